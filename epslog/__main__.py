@@ -1,0 +1,3 @@
+from epslog.cli import main
+
+main()

@@ -1,0 +1,131 @@
+"""The library functions behind the commands; usable from Python without the CLI.
+
+Each takes paths and keyword-only options and returns a result object.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from .errors import EpslogError
+from .log import Log
+from .observers.run import DEFAULT_METHOD, METHODS, Estimates
+from .params import Params, load_params
+
+
+@dataclass(eq=False, kw_only=True)
+class EstimateResult:
+    """What :func:`estimate_file` did.
+
+    Attributes
+    ----------
+    log : Log
+        The log that was read.
+    estimates : Estimates
+        The observer outputs.
+    params : Params
+        The parameters used.
+    output : Path or None
+        The table written, if any.
+    """
+
+    log: Log
+    estimates: Estimates
+    params: Params
+    output: Path | None
+
+
+def estimate_file(
+    log_path: str | Path,
+    *,
+    output: str | Path | None = None,
+    params: Params | str | Path | None = None,
+    method: str = DEFAULT_METHOD,
+) -> EstimateResult:
+    """Read a log, run the observers, and write the estimates.
+
+    Parameters
+    ----------
+    log_path : str or Path
+        The log (CSV or Parquet, canonical channel names, SI units).
+    output : str or Path, optional
+        Where to write the estimate table (``.parquet`` or ``.csv``); the
+        columns are ``time``, ``driver_torque_est`` [Nm],
+        ``shaft_velocity_est`` [rad/s], ``rack_force_est`` [N], ``kappa5``.
+    params : Params or path, optional
+        A parameter set, or a parameter file over the built-in preset.
+    method : {'implicit', 'euler'}
+        Discretization of the observers.
+    """
+    from .io import read_log
+    from .observers.run import estimate
+    from .outputs.tables import TABLE_SUFFIXES, write_table
+
+    if method not in METHODS:
+        raise EpslogError(f"unknown method '{method}' (choose from {', '.join(METHODS)})")
+    if output is not None and Path(output).suffix.lower() not in TABLE_SUFFIXES:
+        raise EpslogError(f"{output}: unknown output format '{Path(output).suffix}' (use .parquet or .csv)")
+    params = params if isinstance(params, Params) else load_params(params)
+    log = read_log(log_path)
+    est = estimate(log, params, method=method)
+    written = None
+    if output is not None:
+        meta = {"epslog.method": method, "epslog.log": str(log_path), "epslog.params": params.to_toml()}
+        written = write_table(output, est.columns(), inputs=[log_path], metadata=meta)
+    return EstimateResult(log=log, estimates=est, params=params, output=written)
+
+
+@dataclass(eq=False, kw_only=True)
+class SimulateResult:
+    """What :func:`simulate_file` did: the simulated log and where it went."""
+
+    log: Log
+    params: Params
+    output: Path
+
+
+#: Column order of a simulated log file.
+SIM_COLUMNS = (
+    "time", "wheel_velocity", "torsion_bar_torque", "motor_torque", "rack_force",
+    "motor_velocity", "steering_angle", "driver_torque", "shaft_velocity",
+)  # fmt: skip
+
+
+def simulate_file(
+    output: str | Path,
+    *,
+    scenario: str = "paper",
+    seed: int = 0,
+    params: Params | str | Path | None = None,
+    duration: float | None = None,
+) -> SimulateResult:
+    """Simulate a scenario and write the log (measured channels and ground truth).
+
+    Parameters
+    ----------
+    output : str or Path
+        ``.parquet`` or ``.csv``.
+    scenario : str
+        ``paper``, ``parking`` or ``lane_change``.
+    seed : int
+        Seed of the ``numpy.random.Generator`` behind the sensor noise.
+    params : Params or path, optional
+        Plant and tyre parameters.
+    duration : float, optional
+        Length [s], the scenario's own by default.
+    """
+    from .outputs.tables import write_table
+    from .sim import simulate
+
+    params = params if isinstance(params, Params) else load_params(params)
+    if duration is not None and not duration > 0:
+        raise EpslogError(f"duration must be positive, got {duration}")
+    log = simulate(scenario, params, rng=np.random.default_rng(seed), duration=duration)
+    log.metadata["seed"] = seed
+    cols = {"time": log.time, **{name: log[name] for name in SIM_COLUMNS[1:]}}
+    meta = {"epslog.scenario": scenario, "epslog.seed": str(seed), "epslog.params": params.to_toml()}
+    path = write_table(output, cols, metadata=meta)
+    return SimulateResult(log=log, params=params, output=path)

@@ -1,0 +1,77 @@
+"""Exceptions raised by epslog, and the exit codes the command line maps them to.
+
+Every error a user can cause derives from :class:`EpslogError`; its message is
+one line that names what went wrong and where (file, channel, row, key).  The
+command line prints it as ``Error: <message>`` and exits with the class's
+``exit_code``:
+
+====  ==========================================================
+code  meaning
+====  ==========================================================
+0     success
+1     a ``--fail-if`` gate did not hold (validate, batch)
+2     usage error (bad option, missing argument), from click
+3     the input cannot be processed (file, format, channel, data,
+      parameter file)
+4     an output cannot be written
+====  ==========================================================
+"""
+
+from __future__ import annotations
+
+import difflib
+from collections.abc import Iterable
+
+EXIT_OK = 0
+EXIT_GATE_FAILED = 1
+EXIT_USAGE = 2
+EXIT_INPUT = 3
+EXIT_OUTPUT = 4
+
+
+class EpslogError(Exception):
+    """Base class of every error epslog reports to its user."""
+
+    exit_code = EXIT_INPUT
+
+
+class InputFileError(EpslogError):
+    """A log file is missing, unreadable, of unknown format, corrupt or empty."""
+
+
+class ChannelError(EpslogError):
+    """A required channel is missing from a log."""
+
+
+class DataError(EpslogError):
+    """A channel holds values that cannot be used (non-numeric, NaN, bad time base)."""
+
+
+class ParameterError(EpslogError):
+    """A parameter file or parameter value is invalid."""
+
+
+class OutputError(EpslogError):
+    """An output file cannot be written."""
+
+    exit_code = EXIT_OUTPUT
+
+
+def nearest_names(name: str, candidates: Iterable[str], *, n: int = 3) -> list[str]:
+    """Return up to ``n`` names from ``candidates`` closest to ``name``.
+
+    Used in error messages so that a misspelt channel or key points at the
+    names that exist.  Case is ignored for the comparison.
+    """
+    candidates = list(candidates)
+    lowered = {c.lower(): c for c in candidates}
+    close = difflib.get_close_matches(name.lower(), list(lowered), n=n, cutoff=0.4)
+    return [lowered[c] for c in close]
+
+
+def did_you_mean(name: str, candidates: Iterable[str]) -> str:
+    """A ``"; did you mean 'a', 'b'?"`` suffix, or an empty string."""
+    close = nearest_names(name, candidates)
+    if not close:
+        return ""
+    return "; did you mean " + ", ".join(repr(c) for c in close) + "?"

@@ -1,0 +1,106 @@
+"""The in-memory log every reader returns.
+
+A :class:`Log` is a set of channels as float64 arrays in SI units on one time
+base (seconds, strictly increasing).  Canonical channel names:
+
+=====================  ========  ==========================================
+name                   unit      meaning
+=====================  ========  ==========================================
+``time``               s         sample time
+``wheel_velocity``     rad/s     steering-wheel angular velocity, y1
+``torsion_bar_torque`` Nm        torque-sensor signal, y2 = k_s (phi_s - phi_t)
+``motor_torque``       Nm        motor torque at the motor shaft, T_m
+``rack_force``         N         rack force sensor (optional reference)
+``motor_velocity``     rad/s     motor shaft velocity (optional reference)
+``steering_angle``     rad       steering-wheel angle (optional)
+``driver_torque``      Nm        driver torque, ground truth (simulation)
+``shaft_velocity``     rad/s     intermediate-shaft velocity, ground truth (simulation)
+=====================  ========  ==========================================
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .errors import ChannelError, did_you_mean
+
+REQUIRED = ("wheel_velocity", "torsion_bar_torque", "motor_torque")
+OPTIONAL = ("rack_force", "motor_velocity", "steering_angle", "driver_torque", "shaft_velocity")
+CANONICAL = ("time", *REQUIRED, *OPTIONAL)
+UNITS = {
+    "time": "s",
+    "wheel_velocity": "rad/s",
+    "torsion_bar_torque": "Nm",
+    "motor_torque": "Nm",
+    "rack_force": "N",
+    "motor_velocity": "rad/s",
+    "steering_angle": "rad",
+    "driver_torque": "Nm",
+    "shaft_velocity": "rad/s",
+}
+
+
+@dataclass(eq=False)
+class Log:
+    """Channels on one time base.
+
+    Attributes
+    ----------
+    time : ndarray, shape (n,)
+        Sample times [s], float64, strictly increasing.
+    channels : dict of str to ndarray, each shape (n,)
+        Channel values, float64, SI units, keyed by canonical name (other
+        channels of the file may be kept under their own names).
+    source : str
+        Where the log came from (a path, or a description for simulated logs).
+    metadata : dict
+        Free-form facts about the log (scenario, seed, ...), JSON-serialisable.
+    """
+
+    time: np.ndarray
+    channels: dict[str, np.ndarray]
+    source: str = "<memory>"
+    metadata: dict = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        self.time = np.ascontiguousarray(self.time, dtype=np.float64)
+        n = self.time.shape[0]
+        for name, values in list(self.channels.items()):
+            values = np.ascontiguousarray(values, dtype=np.float64)
+            if values.shape != (n,):
+                raise ValueError(f"channel {name!r} has shape {values.shape}, time has ({n},)")
+            self.channels[name] = values
+
+    def __len__(self) -> int:
+        return int(self.time.shape[0])
+
+    def __contains__(self, name: str) -> bool:
+        return name in self.channels
+
+    def __getitem__(self, name: str) -> np.ndarray:
+        """The channel ``name``; :class:`ChannelError` names the nearest existing ones."""
+        try:
+            return self.channels[name]
+        except KeyError:
+            raise ChannelError(
+                f"{self.source}: no channel '{name}'{did_you_mean(name, self.channels)}"
+                + ("" if self.channels else " (the log has no channels)")
+            ) from None
+
+    def require(self, *names: str) -> None:
+        """Raise :class:`ChannelError` for the first of ``names`` that is missing."""
+        missing = [name for name in names if name not in self.channels]
+        if missing:
+            first = missing[0]
+            raise ChannelError(
+                f"{self.source}: missing required channel '{first}'"
+                f"{did_you_mean(first, self.channels)}"
+                + (f" (also missing: {', '.join(missing[1:])})" if len(missing) > 1 else "")
+            )
+
+    @property
+    def duration(self) -> float:
+        """Time from the first to the last sample [s]."""
+        return float(self.time[-1] - self.time[0]) if len(self) else 0.0

@@ -1,0 +1,200 @@
+"""Compiled observer loops: one pass of observers A, B and C over sampled arrays.
+
+These are the only hot loops of epslog.  Each kernel takes the measured
+signals at the sample times ``t`` and writes the estimates at the same samples;
+the step ``h = t[k+1] - t[k]`` is the actual one, so irregular sampling is
+handled.  Everything else (reading, aligning, gaps, output) lives elsewhere.
+
+Constants are passed packed in one float64 array ``c`` in the order of
+:data:`CONSTANTS`, so that one compiled signature serves every parameter set.
+
+Initial state (sample 0, and after every restart): the measured outputs are
+taken as exact (``y1_hat = y1``, ``y2_hat = y2``, ``z3 = x2_hat``) and the
+unknown inputs start at their quasi-static values, i.e. (1a), (1b) with the
+accelerations set to zero: ``T_d_hat = d_s y1 + y2``, ``x2_hat = y1``,
+``F_hat = (y2 + r_m T_m - d_m x2_hat) / r_t``; ``k5 = delta``.  This is what an
+ECU would do at power-up with the column at rest, and it shortens the transient.
+
+Discretizations (see ``docs/observers.md``):
+
+``euler``
+    Forward Euler of (8), (14), (19)-(20) and (23), as in the paper.
+``implicit``
+    The known drift terms explicitly, the super-twisting terms implicitly
+    (backward Euler, set-valued sign) with the closed-form step of
+    :func:`sta_implicit_step`, after Brogliato, Polyakov and Efimov (IEEE TAC
+    2020).  The correction at step ``k+1`` uses the measurement at ``k+1``,
+    which an ECU has at that instant, so the scheme is causal.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+
+#: Order of the constants in the packed array ``c`` passed to the kernels.
+CONSTANTS = (
+    "J_s", "d_s", "k_s", "J_t", "d_m", "r_t", "r_m",
+    "k1", "k2", "k3", "k4", "k5_0", "alpha", "beta", "gamma", "delta", "epsilon",
+)  # fmt: skip
+
+
+@numba.njit(cache=True, inline="always")
+def _sign(x):
+    if x > 0.0:
+        return 1.0
+    if x < 0.0:
+        return -1.0
+    return 0.0
+
+
+@numba.njit(cache=True, inline="always")
+def sta_implicit_step(q, h, ka, kb):
+    """Closed-form implicit super-twisting step.
+
+    Solves ``e + h ka sig(e)^(1/2) + h^2 kb s = q`` with ``s`` in ``Sign(e)``
+    (``Sign(0) = [-1, 1]``) for ``e`` and ``s``; ``q`` is the error the next
+    sample would have without the super-twisting correction.  Returns
+    ``(e, s)``.  The integral state then moves by ``h kb s``.
+    """
+    thr = h * h * kb
+    aq = abs(q)
+    if aq <= thr:
+        return 0.0, q / thr
+    r = aq - thr
+    # u = sqrt|e| is the positive root of u^2 + h ka u - r = 0, written
+    # without cancellation.
+    b = h * ka
+    u = 2.0 * r / (b + math.sqrt(b * b + 4.0 * r))
+    s = 1.0 if q > 0.0 else -1.0
+    return s * u * u, s
+
+
+@numba.njit(cache=True, inline="always")
+def _adapt(k5, e3, h, alpha, beta, gamma, delta):
+    """One Euler step of the adaptation law (23a), never below ``delta``."""
+    if k5 > delta:
+        k5 += h * alpha * _sign(abs(e3) - beta)
+        if k5 < delta:
+            k5 = delta
+    else:
+        k5 += h * gamma
+    return k5
+
+
+@numba.njit(cache=True, nogil=True)
+def run_euler(t, y1, y2, tm, c, td_hat, x2_hat, f_hat, k5_out):
+    """Forward-Euler pass of observers A, B, C over ``t``; writes the four outputs.
+
+    Parameters
+    ----------
+    t, y1, y2, tm : ndarray, shape (n,)
+        Sample times [s], wheel velocity [rad/s], torsion bar torque [Nm],
+        motor torque [Nm].
+    c : ndarray, shape (17,)
+        Constants in the order of :data:`CONSTANTS`.
+    td_hat, x2_hat, f_hat, k5_out : ndarray, shape (n,)
+        Outputs: driver torque [Nm], shaft velocity [rad/s], rack force [N],
+        adaptive gain k5.
+    """
+    J_s, d_s, k_s, J_t, d_m, r_t, r_m = c[0], c[1], c[2], c[3], c[4], c[5], c[6]
+    k1, k2, k3, k4, k5 = c[7], c[8], c[9], c[10], c[11]
+    alpha, beta, gamma, delta, eps = c[12], c[13], c[14], c[15], c[16]
+    n = t.shape[0]
+    if n == 0:
+        return
+    y1h = y1[0]
+    w1 = (d_s * y1[0] + y2[0]) / J_s
+    y2h = y2[0]
+    w2 = -k_s * y1[0]
+    z3 = y1[0]
+    w3 = -(y2[0] + r_m * tm[0] - d_m * y1[0]) / J_t
+    for k in range(n):
+        x2 = -w2 / k_s
+        td_hat[k] = J_s * w1
+        x2_hat[k] = x2
+        f_hat[k] = -(J_t / r_t) * w3
+        k5_out[k] = k5
+        if k == n - 1:
+            break
+        h = t[k + 1] - t[k]
+        # Observer A, (8)
+        e1 = y1[k] - y1h
+        y1h += h * (-(d_s * y1[k] + y2[k]) / J_s + k1 * math.sqrt(abs(e1)) * _sign(e1) + w1)
+        w1 += h * k2 * _sign(e1)
+        # Observer B, (14)
+        e2 = y2[k] - y2h
+        y2h += h * (k_s * y1[k] + k3 * math.sqrt(abs(e2)) * _sign(e2) + w2)
+        w2 += h * k4 * _sign(e2)
+        # Observer C, (19)-(20) with (23)
+        e3 = x2 - z3
+        z3 += h * ((-d_m * x2 + y2[k] + r_m * tm[k]) / J_t + k5 * math.sqrt(abs(e3)) * _sign(e3) + w3)
+        w3 += h * 2.0 * eps * k5 * _sign(e3)
+        k5 = _adapt(k5, e3, h, alpha, beta, gamma, delta)
+
+
+@numba.njit(cache=True, nogil=True)
+def run_implicit(t, y1, y2, tm, c, td_hat, x2_hat, f_hat, k5_out):
+    """Implicit (backward-Euler super-twisting) pass of observers A, B, C.
+
+    Same arguments as :func:`run_euler`.
+    """
+    J_s, d_s, k_s, J_t, d_m, r_t, r_m = c[0], c[1], c[2], c[3], c[4], c[5], c[6]
+    k1, k2, k3, k4, k5 = c[7], c[8], c[9], c[10], c[11]
+    alpha, beta, gamma, delta, eps = c[12], c[13], c[14], c[15], c[16]
+    n = t.shape[0]
+    if n == 0:
+        return
+    y1h = y1[0]
+    w1 = (d_s * y1[0] + y2[0]) / J_s
+    y2h = y2[0]
+    w2 = -k_s * y1[0]
+    x2 = y1[0]
+    z3 = x2
+    w3 = -(y2[0] + r_m * tm[0] - d_m * x2) / J_t
+    td_hat[0] = J_s * w1
+    x2_hat[0] = x2
+    f_hat[0] = -(J_t / r_t) * w3
+    k5_out[0] = k5
+    for k in range(n - 1):
+        h = t[k + 1] - t[k]
+        # Observer A
+        q = y1[k + 1] - y1h + h * ((d_s * y1[k] + y2[k]) / J_s - w1)
+        e, s = sta_implicit_step(q, h, k1, k2)
+        w1 += h * k2 * s
+        y1h = y1[k + 1] - e
+        # Observer B
+        q = y2[k + 1] - y2h - h * (k_s * y1[k] + w2)
+        e, s = sta_implicit_step(q, h, k3, k4)
+        w2 += h * k4 * s
+        y2h = y2[k + 1] - e
+        x2_prev = x2
+        x2 = -w2 / k_s
+        # Observer C, driven by the new x2_hat
+        k6 = 2.0 * eps * k5
+        q = x2 - z3 - h * ((-d_m * x2_prev + y2[k] + r_m * tm[k]) / J_t + w3)
+        e3, s = sta_implicit_step(q, h, k5, k6)
+        w3 += h * k6 * s
+        z3 = x2 - e3
+        k5 = _adapt(k5, e3, h, alpha, beta, gamma, delta)
+        td_hat[k + 1] = J_s * w1
+        x2_hat[k + 1] = x2
+        f_hat[k + 1] = -(J_t / r_t) * w3
+        k5_out[k + 1] = k5
+
+
+KERNELS = {"euler": run_euler, "implicit": run_implicit}
+
+
+def pack_constants(params, gains) -> np.ndarray:
+    """Pack plant parameters and gains into the array ``c`` the kernels take."""
+    p = params.plant
+    values = dict(
+        J_s=p.J_s, d_s=p.d_s, k_s=p.k_s, J_t=p.J_t, d_m=p.d_m, r_t=p.r_t, r_m=p.r_m,
+        k1=gains.k1, k2=gains.k2, k3=gains.k3, k4=gains.k4, k5_0=gains.k5_0,
+        alpha=gains.alpha, beta=gains.beta, gamma=gains.gamma, delta=gains.delta,
+        epsilon=gains.epsilon,
+    )  # fmt: skip
+    return np.array([values[name] for name in CONSTANTS], dtype=np.float64)

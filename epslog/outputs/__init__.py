@@ -1,0 +1,1 @@
+"""Writing results: tables, reports, Rerun recordings (the outputs step of the pipeline)."""

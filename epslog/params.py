@@ -1,0 +1,227 @@
+"""Parameter sets: the plant of eq. (1)-(2), the observer bounds, the tyre model.
+
+Parameters carry the paper's symbols.  A parameter file is TOML with the
+tables ``[plant]``, ``[observer]`` and (for the simulator) ``[tyre]``; it
+overrides any subset of the built-in preset (:func:`default_params`), whose
+Table I values are partly inferred from a damaged extraction of the paper (see
+``docs/model.md``).  All values are SI.
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import asdict, dataclass, fields, replace
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+from .errors import ParameterError, did_you_mean
+
+
+@dataclass(frozen=True, kw_only=True)
+class PlantParams:
+    """Column EPS plant of eq. (1): two inertias coupled by the torsion bar.
+
+    Attributes
+    ----------
+    J_s : float
+        Inertia of the steering wheel and upper column [kg m^2].
+    I_c : float
+        Inertia of the intermediate shaft [kg m^2].
+    I_m : float
+        Inertia of the motor shaft [kg m^2].
+    m : float
+        Mass of the steering rack [kg].
+    d_s : float
+        Viscous damping of the steering column [Nm s/rad].
+    d_m : float
+        Viscous damping of the intermediate shaft and motor, at the shaft [Nm s/rad].
+    k_s : float
+        Stiffness of the torsion bar of the torque sensor [Nm/rad].
+    r_t : float
+        Pinion radius [m].
+    r_m : float
+        Gear ratio from the motor shaft to the intermediate shaft [-].
+    """
+
+    J_s: float
+    I_c: float
+    I_m: float
+    m: float
+    d_s: float
+    d_m: float
+    k_s: float
+    r_t: float
+    r_m: float
+
+    @property
+    def J_t(self) -> float:
+        """Inertia of the lower part seen at the intermediate shaft, eq. (2) [kg m^2]."""
+        return self.I_c + self.r_m**2 * self.I_m + self.r_t**2 * self.m
+
+
+@dataclass(frozen=True, kw_only=True)
+class ObserverParams:
+    """Bounds and adaptation constants of the three observers.
+
+    Attributes
+    ----------
+    L1 : float
+        Bound on ``|dT_d/dt|`` [Nm/s]; gives the gains (12) of observer A.
+    L2 : float
+        Bound on ``|d omega_t/dt|`` [rad/s^2]; gives the gains (17) of observer B.
+    alpha : float
+        Rate of change of the adaptive gain ``k5`` outside/inside the band (23a).
+    beta : float
+        Half-width of the band ``|e3| <= beta`` [rad/s] (23a).
+    gamma : float
+        Rate of growth of ``k5`` while ``k5 <= delta`` (23a).
+    delta : float
+        Lower bound of ``k5`` (23a); ``k5`` starts there.
+    epsilon : float
+        Ratio in ``k6 = 2 * epsilon * k5`` (23b).
+    """
+
+    L1: float
+    L2: float
+    alpha: float
+    beta: float
+    gamma: float
+    delta: float
+    epsilon: float
+
+
+@dataclass(frozen=True, kw_only=True)
+class TyreParams:
+    """Spring-damper tyre model (25), ``F = d r_t omega_t + k r_t phi_t``; simulator only.
+
+    Attributes
+    ----------
+    d : float
+        Damping [N s/m].
+    k : float
+        Stiffness [N/m] (the simulator's scenarios scale it over time).
+    """
+
+    d: float
+    k: float
+
+
+@dataclass(frozen=True, kw_only=True)
+class Params:
+    """A complete parameter set."""
+
+    plant: PlantParams
+    observer: ObserverParams
+    tyre: TyreParams
+    source: str = "built-in preset 'paper'"
+
+    def to_dict(self) -> dict[str, dict[str, float]]:
+        """The parameters as nested dicts, in the parameter file's layout."""
+        return {name: asdict(getattr(self, name)) for name in _TABLES}
+
+    def to_toml(self) -> str:
+        """The parameters as a TOML parameter file that :func:`load_params` reads back."""
+        lines = [f"# epslog parameters (from {self.source})", 'preset = "none"']
+        for table, values in self.to_dict().items():
+            lines.append(f"\n[{table}]")
+            lines.extend(f"{key} = {value!r}" for key, value in values.items())
+        return "\n".join(lines) + "\n"
+
+
+_TABLES: dict[str, type] = {"plant": PlantParams, "observer": ObserverParams, "tyre": TyreParams}
+# Every parameter is a physical constant or a bound: all must be > 0.
+_POSITIVE = {"plant", "observer", "tyre"}
+
+
+def default_params() -> Params:
+    """The built-in preset ``paper``: Table I of the paper and tuned observer bounds."""
+    text = resources.files("epslog").joinpath("presets/paper.toml").read_text(encoding="utf-8")
+    data = tomllib.loads(text)
+    return _build(data, base=None, source="built-in preset 'paper'")
+
+
+def load_params(path: str | Path | None = None) -> Params:
+    """Load a parameter file over the built-in preset.
+
+    Parameters
+    ----------
+    path : str or Path or None
+        A TOML file with any of the tables ``[plant]``, ``[observer]``,
+        ``[tyre]``.  Keys it sets override the preset; the rest keep the
+        preset's values.  A top-level ``preset = "none"`` makes every
+        ``[plant]`` value required, so that no inferred Table I value is used
+        for a testbed by accident (observer bounds and tyre still default to
+        the preset).  ``None`` returns the preset.
+
+    Raises
+    ------
+    ParameterError
+        The file is missing or not TOML, or has an unknown table or key, a
+        non-numeric or non-finite value, or a value that is not positive.
+    """
+    base = default_params()
+    if path is None:
+        return base
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise ParameterError(f"parameter file not found: {path}") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ParameterError(f"cannot read parameter file {path}: {exc}") from None
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ParameterError(f"{path}: not valid TOML: {exc}") from None
+    return _build(data, base=base, source=str(path))
+
+
+def _build(data: dict[str, Any], *, base: Params | None, source: str) -> Params:
+    data = dict(data)
+    preset = data.pop("preset", "paper")
+    if preset not in ("paper", "none"):
+        raise ParameterError(f"{source}: 'preset' must be \"paper\" or \"none\", got {preset!r}")
+    for table in data:
+        if table not in _TABLES:
+            raise ParameterError(
+                f"{source}: unknown table [{table}]{did_you_mean(table, _TABLES)}"
+            )
+    parts = {}
+    for table, cls in _TABLES.items():
+        given = data.get(table, {})
+        if not isinstance(given, dict):
+            raise ParameterError(f"{source}: '{table}' must be a table [{table}]")
+        names = [f.name for f in fields(cls)]
+        for key in given:
+            if key not in names:
+                raise ParameterError(
+                    f"{source}: unknown key '{key}' in [{table}]{did_you_mean(key, names)}"
+                )
+        values = {}
+        for key in names:
+            if key in given:
+                values[key] = _number(given[key], f"{table}.{key}", source)
+            elif base is not None and not (preset == "none" and table == "plant"):
+                values[key] = getattr(getattr(base, table), key)
+            else:
+                raise ParameterError(f"{source}: missing key '{key}' in [{table}]")
+        parts[table] = cls(**values)
+    return Params(**parts, source=source)
+
+
+def _number(value: Any, key: str, source: str) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ParameterError(f"{source}: '{key}' must be a number, got {value!r}")
+    value = float(value)
+    if not math.isfinite(value):
+        raise ParameterError(f"{source}: '{key}' must be finite, got {value!r}")
+    if key.split(".")[0] in _POSITIVE and value <= 0.0:
+        raise ParameterError(f"{source}: '{key}' must be positive, got {value!r}")
+    return value
+
+
+def with_observer(params: Params, **changes: float) -> Params:
+    """A copy of ``params`` with some observer parameters changed (keyword-only)."""
+    return replace(params, observer=replace(params.observer, **changes))
