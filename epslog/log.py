@@ -57,12 +57,16 @@ class Log:
         Where the log came from (a path, or a description for simulated logs).
     metadata : dict
         Free-form facts about the log (scenario, seed, ...), JSON-serialisable.
+    restarts : tuple of int
+        Sample indices after a gap in the recording, where the observers
+        restart from their initial state instead of integrating across.
     """
 
     time: np.ndarray
     channels: dict[str, np.ndarray]
     source: str = "<memory>"
     metadata: dict = field(default_factory=dict)
+    restarts: tuple[int, ...] = ()
 
     def __post_init__(self) -> None:
         self.time = np.ascontiguousarray(self.time, dtype=np.float64)

@@ -130,11 +130,12 @@ def estimate(
     params: Params,
     *,
     method: str = DEFAULT_METHOD,
-    restarts: Sequence[int] = (),
+    restarts: Sequence[int] | None = None,
 ) -> Estimates:
     """Run the observers over a :class:`~epslog.log.Log` (its required channels).
 
-    See :func:`run_observers` for the parameters.
+    See :func:`run_observers` for the parameters; ``restarts`` defaults to
+    the log's own (the samples after its gaps).
     """
     log.require("wheel_velocity", "torsion_bar_torque", "motor_torque")
     return run_observers(
@@ -144,5 +145,5 @@ def estimate(
         log["motor_torque"],
         params,
         method=method,
-        restarts=restarts,
+        restarts=log.restarts if restarts is None else restarts,
     )

@@ -38,6 +38,10 @@ def atomic_path(out: str | Path, *, inputs: Iterable[str | Path] = ()) -> Iterat
         raise OutputError(f"{out}: cannot write in {parent}: {exc.strerror or exc}") from None
     os.close(fd)
     tmp_path = Path(tmp)
+    # mkstemp creates 0600; give the output the permissions a plain open() would.
+    umask = os.umask(0)
+    os.umask(umask)
+    os.chmod(tmp_path, 0o666 & ~umask)
     try:
         yield tmp_path
         os.replace(tmp_path, out)
