@@ -161,7 +161,7 @@ def run_implicit(t, y1, y2, tm, c, td_hat, x2_hat, f_hat, k5_out):
     for k in range(n - 1):
         h = t[k + 1] - t[k]
         # Observer A
-        q = y1[k + 1] - y1h + h * ((d_s * y1[k] + y2[k]) / J_s - w1)
+        q = y1[k + 1] - y1h - h * (-(d_s * y1[k] + y2[k]) / J_s + w1)
         e, s = sta_implicit_step(q, h, k1, k2)
         w1 += h * k2 * s
         y1h = y1[k + 1] - e
