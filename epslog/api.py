@@ -44,6 +44,7 @@ def estimate_file(
     output: str | Path | None = None,
     params: Params | str | Path | None = None,
     method: str = DEFAULT_METHOD,
+    rrd: str | Path | None = None,
 ) -> EstimateResult:
     """Read a log, run the observers, and write the estimates.
 
@@ -59,6 +60,8 @@ def estimate_file(
         A parameter set, or a parameter file over the built-in preset.
     method : {'implicit', 'euler'}
         Discretization of the observers.
+    rrd : str or Path, optional
+        Also write a Rerun recording of the run (see :mod:`epslog.outputs.rrd`).
     """
     from .io import read_log
     from .observers.run import estimate
@@ -68,6 +71,8 @@ def estimate_file(
         raise EpslogError(f"unknown method '{method}' (choose from {', '.join(METHODS)})")
     if output is not None and Path(output).suffix.lower() not in TABLE_SUFFIXES:
         raise EpslogError(f"{output}: unknown output format '{Path(output).suffix}' (use .parquet or .csv)")
+    if rrd is not None and Path(rrd).suffix.lower() != ".rrd":
+        raise EpslogError(f"{rrd}: a Rerun recording must end in .rrd")
     params = params if isinstance(params, Params) else load_params(params)
     log = read_log(log_path)
     est = estimate(log, params, method=method)
@@ -75,7 +80,25 @@ def estimate_file(
     if output is not None:
         meta = {"epslog.method": method, "epslog.log": str(log_path), "epslog.params": params.to_toml()}
         written = write_table(output, est.columns(), inputs=[log_path], metadata=meta)
+    if rrd is not None:
+        write_run_rrd(rrd, log=log, estimates=est, params=params, method=method, log_path=log_path)
     return EstimateResult(log=log, estimates=est, params=params, output=written)
+
+
+def write_run_rrd(path, *, log, estimates, params, method, log_path, references=None, metrics_markdown=None):
+    """Write the Rerun recording of one run (see :func:`epslog.outputs.rrd.build_recording`)."""
+    from .outputs.rrd import build_recording, write_rrd
+
+    recording = build_recording(
+        log=log,
+        estimates=estimates,
+        params=params,
+        method=method,
+        log_path=log_path,
+        references=references,
+        metrics_markdown=metrics_markdown,
+    )
+    return write_rrd(path, recording, inputs=[log_path])
 
 
 @dataclass(eq=False, kw_only=True)

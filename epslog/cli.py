@@ -66,23 +66,72 @@ def cli() -> None:
     """
 
 
+rrd_option = click.option(
+    "--rrd",
+    type=click.Path(dir_okay=False, path_type=Path),
+    default=None,
+    help="Also write a Rerun recording (.rrd) of the run, to open with the Rerun viewer.",
+)
+spawn_option = click.option(
+    "--spawn", is_flag=True, help="Open the run in the Rerun viewer (a temporary .rrd unless --rrd is given)."
+)
+
+
+def _viewer_target(rrd: Path | None, spawn: bool, log: Path) -> Path | None:
+    """Where the recording goes: --rrd, or a temporary file for --spawn alone."""
+    if rrd is not None or not spawn:
+        return rrd
+    import tempfile
+
+    folder = Path(tempfile.mkdtemp(prefix="epslog-"))
+    return folder / f"{Path(log).stem}.rrd"
+
+
 @cli.command()
 @click.argument("log", type=click.Path(path_type=Path))
-@click.option("-o", "--output", type=click.Path(dir_okay=False, path_type=Path), required=True,
+@click.option("-o", "--output", type=click.Path(dir_okay=False, path_type=Path), default=None,
               help="Estimate table to write: .parquet or .csv.")
 @params_option
 @method_option
+@rrd_option
+@spawn_option
 @reports_errors
-def estimate(log: Path, output: Path, params_path: Path | None, method: str) -> None:
-    """Run the observers over LOG and write the estimates to OUTPUT."""
+def estimate(log: Path, output: Path | None, params_path: Path | None, method: str, rrd: Path | None,
+             spawn: bool) -> None:
+    """Run the observers over LOG and write the estimates to OUTPUT (and/or a Rerun recording)."""
     from .api import estimate_file
 
-    result = estimate_file(log, output=output, params=params_path, method=method)
+    if output is None and rrd is None and not spawn:
+        raise click.UsageError("give -o/--output, --rrd or --spawn: there is nothing to write")
+    target = _viewer_target(rrd, spawn, log)
+    result = estimate_file(log, output=output, params=params_path, method=method, rrd=target)
     log_ = result.log
-    click.echo(
-        f"{output}: {len(log_)} samples, {log_.duration:.3f} s, method {method}",
-        err=True,
-    )
+    written = ", ".join(str(p) for p in (output, target) if p is not None)
+    click.echo(f"{written}: {len(log_)} samples, {log_.duration:.3f} s, method {method}", err=True)
+    if spawn:
+        from .outputs.rrd import open_viewer
+
+        open_viewer(target)
+
+
+@cli.command()
+@click.argument("log", type=click.Path(path_type=Path))
+@params_option
+@method_option
+@reports_errors
+def view(log: Path, params_path: Path | None, method: str) -> None:
+    """Run the observers over LOG and open the result in the Rerun viewer (desktop).
+
+    The recording is written to a temporary file, which is kept for the
+    viewer to read; its path is printed.
+    """
+    from .api import estimate_file
+    from .outputs.rrd import open_viewer
+
+    target = _viewer_target(None, True, log)
+    estimate_file(log, params=params_path, method=method, rrd=target)
+    click.echo(f"{target}: opening the Rerun viewer", err=True)
+    open_viewer(target)
 
 
 @cli.command()

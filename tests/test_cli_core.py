@@ -151,7 +151,7 @@ def test_bad_params_and_usage(tmp_path, canonical_csv):
     res = run("estimate", canonical_csv, "-o", tmp_path / "o.csv", "--method", "rk4")
     assert res.exit_code == 2
     res = run("estimate", canonical_csv)
-    assert res.exit_code == 2 and "Missing option '-o'" in res.output
+    assert res.exit_code == 2 and "give -o/--output, --rrd or --spawn" in res.output
 
 
 def test_failed_write_leaves_nothing(tmp_path, canonical_csv, monkeypatch):

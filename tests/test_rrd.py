@@ -1,0 +1,110 @@
+"""Rerun recordings: read back with RrdReader, verified by the bundled `rerun rrd verify`."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+from click.testing import CliRunner
+
+from epslog.cli import cli
+from epslog.io import read_log
+from epslog.observers import estimate
+from epslog.outputs.rrd import COLORS, read_rrd_series, recording_id_for
+
+
+@pytest.fixture()
+def sim_log(tmp_path):
+    path = tmp_path / "sim.parquet"
+    res = CliRunner().invoke(cli, ["simulate", "--scenario", "paper", "--duration", "2.5", "--seed", "2", "-o", str(path)])
+    assert res.exit_code == 0, res.output
+    return path
+
+
+def static_chunks(path):
+    from rerun.chunk import RrdReader
+
+    out = {}
+    for chunk in RrdReader(path).stream().to_chunks():
+        if chunk.is_static:
+            rb = chunk.to_record_batch()
+            out.setdefault(chunk.entity_path, {}).update({n: rb.column(n).to_pylist() for n in rb.schema.names})
+    return out
+
+
+def test_estimate_rrd_holds_every_series_exactly(tmp_path, sim_log, params):
+    rrd = tmp_path / "run.rrd"
+    res = CliRunner().invoke(cli, ["estimate", str(sim_log), "--rrd", str(rrd)])
+    assert res.exit_code == 0, res.output
+    log = read_log(sim_log)
+    est = estimate(log, params)
+    series = read_rrd_series(rrd)
+    assert set(series) == {"/driver_torque", "/rack_force", "/shaft_velocity", "/adaptive_gain", "/measured"}
+    want_ns = np.round((log.time - log.time[0]) * 1e9).astype(np.int64)
+    for entity, (t, values) in series.items():
+        assert len(t) == len(log), entity
+        np.testing.assert_array_equal(t, want_ns)  # exact to the nanosecond
+    np.testing.assert_array_equal(series["/driver_torque"][1][:, 0], est.driver_torque)
+    np.testing.assert_array_equal(series["/rack_force"][1][:, 0], est.rack_force)
+    np.testing.assert_array_equal(series["/rack_force"][1][:, 1], log["rack_force"])
+    np.testing.assert_array_equal(series["/rack_force"][1][:, -1], est.rack_force - log["rack_force"])
+    np.testing.assert_array_equal(series["/shaft_velocity"][1][:, 0], est.shaft_velocity)
+    np.testing.assert_array_equal(series["/shaft_velocity"][1][:, 1], log["motor_velocity"] / params.plant.r_m)
+    np.testing.assert_array_equal(series["/adaptive_gain"][1][:, 0], est.kappa5)
+    np.testing.assert_array_equal(series["/measured"][1][:, 1], log["torsion_bar_torque"])
+
+    static = static_chunks(rrd)
+    names = static["/rack_force"]["SeriesLines:names"][0]
+    assert names[0] == "F_hat [N]" and names[-1] == "error [N]"
+    colors = static["/rack_force"]["SeriesLines:colors"][0]
+    assert colors[0] == COLORS["estimate"] and colors[-1] == COLORS["error"]
+    assert static["/driver_torque"]["SeriesLines:colors"][0][0] == COLORS["estimate"]
+    assert "k_s = 200.0" in static["/info/parameters"]["TextDocument:text"][0][0]
+    assert "method: `implicit`" in static["/info/run"]["TextDocument:text"][0][0]
+
+
+def test_recording_id_and_blueprint(tmp_path, sim_log):
+    from rerun.chunk import RrdReader
+
+    rrd = tmp_path / "a.rrd"
+    assert CliRunner().invoke(cli, ["estimate", str(sim_log), "--rrd", str(rrd)]).exit_code == 0
+    reader = RrdReader(rrd)
+    (entry,) = reader.recordings()
+    assert entry.recording_id == recording_id_for(sim_log)
+    assert len(reader.blueprints()) == 1
+    again = tmp_path / "b.rrd"
+    assert CliRunner().invoke(cli, ["estimate", str(sim_log), "--rrd", str(again)]).exit_code == 0
+    assert RrdReader(again).recordings()[0].recording_id == entry.recording_id
+
+
+def test_rerun_rrd_verify(tmp_path, sim_log):
+    rrd = tmp_path / "v.rrd"
+    assert CliRunner().invoke(cli, ["estimate", str(sim_log), "--rrd", str(rrd)]).exit_code == 0
+    env = dict(os.environ, HOME=str(tmp_path))  # the CLI's first-run banner and config stay in tmp
+    res = subprocess.run([sys.executable, "-m", "rerun", "rrd", "verify", str(rrd)], capture_output=True, text=True,
+                         env=env, check=False)  # fmt: skip
+    assert res.returncode == 0, res.stderr
+    assert "verified without error" in (res.stdout + res.stderr)
+
+
+def test_rrd_errors_leave_nothing(tmp_path, sim_log):
+    res = CliRunner().invoke(cli, ["estimate", str(sim_log), "--rrd", str(tmp_path / "x.mcap")])
+    assert res.exit_code == 3 and "must end in .rrd" in res.output
+    res = CliRunner().invoke(cli, ["estimate", str(sim_log), "--rrd", str(tmp_path / "nope" / "x.rrd")])
+    assert res.exit_code == 4
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["sim.parquet"]
+
+
+def test_spawn_and_view_open_the_viewer(tmp_path, sim_log, monkeypatch):
+    opened = []
+    monkeypatch.setattr("epslog.outputs.rrd.open_viewer", lambda path: opened.append(path))
+    res = CliRunner().invoke(cli, ["view", str(sim_log)])
+    assert res.exit_code == 0, res.output
+    res = CliRunner().invoke(cli, ["estimate", str(sim_log), "--spawn", "--rrd", str(tmp_path / "s.rrd")])
+    assert res.exit_code == 0, res.output
+    assert len(opened) == 2 and opened[1] == tmp_path / "s.rrd"
+    assert all(p.exists() and p.suffix == ".rrd" for p in opened)
+    assert len(read_rrd_series(opened[0])["/rack_force"][0]) == 2501
