@@ -1,0 +1,55 @@
+"""Shared pieces of the benchmarks: timing, the cached one-hour log, the result table."""
+
+from __future__ import annotations
+
+import os
+import platform
+import statistics
+import subprocess
+import sys
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+CACHE = ROOT / "benchmarks" / ".cache"
+HOUR = 3600.0
+
+
+def median_time(fn: Callable[[], object], repeat: int) -> float:
+    """Median wall time of ``repeat`` calls of ``fn`` [s]."""
+    times = []
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t0)
+    return statistics.median(times)
+
+
+def median_run(argv: list[str], repeat: int, **kwargs) -> float:
+    """Median wall time of running a command ``repeat`` times [s]; it must succeed."""
+    def once():
+        subprocess.run(argv, check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, **kwargs)
+
+    return median_time(once, repeat)
+
+
+def hour_log(*, seed: int = 1) -> Path:
+    """A one-hour 1 kHz simulated log (the paper scenario repeated), cached as Parquet."""
+    CACHE.mkdir(parents=True, exist_ok=True)
+    path = CACHE / f"hour_paper_seed{seed}.parquet"
+    if not path.exists():
+        from epslog.api import simulate_file
+
+        simulate_file(path, scenario="paper", seed=seed, duration=HOUR)
+    return path
+
+
+def epslog_argv(*args: str) -> list[str]:
+    """The command line of ``epslog ARGS`` in this interpreter."""
+    return [sys.executable, "-m", "epslog", *args]
+
+
+def machine() -> str:
+    """One line naming the machine the figures come from."""
+    return f"{platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}, {platform.system()}"
