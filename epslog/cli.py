@@ -162,6 +162,211 @@ def show_params(params_path: Path | None) -> None:
     click.echo(load_params(params_path).to_toml(), nl=False)
 
 
+# --- validate and batch (issue 4) -------------------------------------------
+
+
+def _parse_with(parser_name: str):
+    """A click callback parsing each value of a multiple option with an epslog parser."""
+
+    def callback(ctx, param, values):
+        from . import gates, validate
+
+        parse = {"gate": gates.parse_gate, "segment": validate.parse_segment,
+                 "tolerance": validate.parse_tolerance}[parser_name]  # fmt: skip
+        try:
+            return tuple(parse(v) for v in values)
+        except EpslogError as exc:
+            raise click.BadParameter(str(exc)) from None
+
+    return callback
+
+
+def _validation_options(func):
+    """The options ``validate`` and ``batch`` share."""
+    options = [
+        click.option("--skip", type=click.FloatRange(min=0), default=1.0, show_default=True,
+                     help="Start-up transient left out of the evaluation window [s]."),
+        click.option("--segment", "segments", multiple=True, callback=_parse_with("segment"),
+                     metavar="[NAME=]START:END",
+                     help="Also compute the metrics over this span of the log's time [s], e.g. 11:14 or "
+                          "hold=11:14 (repeatable; an empty bound is open)."),
+        click.option("--fail-if", "gates", multiple=True, callback=_parse_with("gate"), metavar="EXPR",
+                     help="Gate: fail (exit code 1) when QUANTITY.METRIC[@SEGMENT] OP NUMBER holds, e.g. "
+                          "'rack_force.nrmse > 0.05' (repeatable; OP one of < <= > >= == !=). A gate whose "
+                          "quantity has no reference in the log, or whose metric is undefined, fails too."),
+        click.option("--tolerance", "tolerances", multiple=True, callback=_parse_with("tolerance"),
+                     metavar="QUANTITY=VALUE",
+                     help="Half-width of the tolerance band of in_band and convergence_s for a quantity, in its "
+                          "SI unit, e.g. rack_force=50 (repeatable)."),
+        click.option("--band", "band_fraction", type=click.FloatRange(min=0, min_open=True), default=0.05,
+                     show_default=True,
+                     help="Default tolerance band, as a share of the reference's largest magnitude."),
+        click.option("--deriv-window", type=click.FloatRange(min=0, min_open=True), default=0.04,
+                     show_default=True,
+                     help="Window of the zero-phase Savitzky-Golay filter behind T_d_ref [s] "
+                          "(41 samples at 1 kHz)."),
+        click.option("--deriv-order", type=click.IntRange(min=1), default=3, show_default=True,
+                     help="Polynomial degree of that filter."),
+        params_option,
+        method_option,
+    ]
+    for option in reversed(options):
+        func = option(func)
+    return func
+
+
+_VALIDATE_HELP = """
+    \b
+    References:
+      driver_torque   the log's driver_torque channel if it has one, else
+                      T_d_ref = J_s d(omega_s)/dt + d_s omega_s + y2 from eq.
+                      (1a), through one zero-phase Savitzky-Golay filter
+                      (--deriv-window, --deriv-order); with the channel, the
+                      estimate against T_d_ref is reported as driver_torque_1a
+                      and T_d_ref's own error against the channel beside it
+      rack_force      the rack force sensor (channel rack_force)
+      shaft_velocity  motor_velocity / r_m (else a shaft_velocity channel)
+    A quantity without a reference is left out, and the output says why.
+
+    \b
+    Metrics, over the window from --skip seconds after the first sample to the
+    last (and over each --segment): rmse, mae, max_abs, bias (mean of estimate
+    - reference), nrmse (RMSE / peak-to-peak range of the reference),
+    nrmse_peak (RMSE / max |reference|), r2, pearson, lag_s (by
+    cross-correlation; positive: the estimate lags behind the reference),
+    convergence_s (time from the first sample, or the segment's start, after
+    which |error| stays inside the tolerance band; undefined if it never
+    does), in_band (share of samples with |error| <= band).
+
+    \b
+    Exit codes: 0 every gate holds, 1 a --fail-if gate failed (the failing
+    ones are printed), 2 usage error (including a malformed --fail-if,
+    --segment or --tolerance), 3 a log cannot be processed, 4 an output
+    cannot be written.
+"""
+
+
+@cli.command(help="Validate the observers on LOG against its references and print the error metrics.\n"
+                  + _VALIDATE_HELP)  # fmt: skip
+@click.argument("log", type=click.Path(path_type=Path))
+@click.option("--json", "json_path", type=click.Path(dir_okay=False, path_type=Path),
+              help="Also write the metrics (and the gates) as JSON to this file.")
+@_validation_options
+@reports_errors
+def validate(log: Path, json_path: Path | None, skip: float, segments, gates, tolerances, band_fraction: float,
+             deriv_window: float, deriv_order: int, params_path: Path | None, method: str) -> None:
+    from .gates import evaluate_gates
+    from .validate import validate_file
+
+    result = validate_file(
+        log, params=params_path, method=method, skip=skip, segments=segments, tolerances=dict(tolerances),
+        band_fraction=band_fraction, deriv_window_s=deriv_window, deriv_polyorder=deriv_order,
+    )  # fmt: skip
+    results = evaluate_gates(gates, result)
+    click.echo(result.format_table())
+    if json_path is not None:
+        result.write_json(json_path, inputs=[log], extra={"gates": [g.to_dict() for g in results]})
+    for g in results:
+        if not g.failed:
+            click.echo(f"gate ok: {g.message}")
+    failed = [g for g in results if g.failed]
+    for g in failed:
+        click.echo(f"Gate failed: {g.message}", err=True)
+    if failed:
+        raise click.exceptions.Exit(1)
+
+
+def _progress_wanted() -> bool:
+    import os
+    import sys
+
+    return sys.stderr.isatty() and not os.environ.get("CI")
+
+
+@cli.command(help="Validate many logs (files, folders, globs) in parallel and write reports.\n\n"
+                  "    Each log is validated as by 'epslog validate' and the gates are checked on each; "
+                  "one log that cannot be processed is reported as an error beside the others. "
+                  "The report format follows the suffix of --report: .json (all results), .md (a summary "
+                  "table for a merge request), .xml (JUnit: a test case per log and per log and gate), "
+                  ".html (a self-contained page with a plot per log of estimate against reference).\n\n"
+                  "    Exit code: that of the worst log (3 a log could not be processed, worse than 1 a gate "
+                  "failed, worse than 0), at least 1 when a metric got worse than in --baseline by more than "
+                  "--regression-tol; 2 usage error, 4 a report cannot be written.\n" + _VALIDATE_HELP)  # fmt: skip
+@click.argument("paths", nargs=-1, required=True)
+@click.option("--report", "reports", multiple=True, required=True, type=click.Path(dir_okay=False, path_type=Path),
+              help="Report to write: .json, .md, .xml (JUnit) or .html (repeatable).")
+@click.option("-j", "--jobs", type=click.IntRange(min=1), default=None,
+              help="Worker processes [default: the number of cores].")
+@click.option("--baseline", type=click.Path(dir_okay=False, path_type=Path),
+              help="An earlier JSON report (batch, or validate --json) to compare with.")
+@click.option("--regression-tol", type=click.FloatRange(min=0), default=0.05, show_default=True,
+              help="Relative worsening of a metric against --baseline that counts as a regression.")
+@click.option("--compare", "compare_metrics", multiple=True, metavar="METRIC",
+              help="Metric to compare with --baseline (repeatable) [default: rmse mae max_abs nrmse "
+                   "nrmse_peak r2 pearson in_band convergence_s].")
+@_validation_options
+@reports_errors
+def batch(paths, reports, jobs: int | None, baseline: Path | None, regression_tol: float, compare_metrics,
+          skip: float, segments, gates, tolerances, band_fraction: float, deriv_window: float, deriv_order: int,
+          params_path: Path | None, method: str) -> None:
+    from .batch import DEFAULT_COMPARE, run_batch
+    from .metrics import METRICS
+    from .outputs.reports import REPORT_SUFFIXES, write_report
+
+    for report in reports:
+        if report.suffix.lower() not in REPORT_SUFFIXES:
+            raise click.BadParameter(f"{report}: unknown report format '{report.suffix}' "
+                                     f"(use {', '.join(REPORT_SUFFIXES)})", param_hint="'--report'")  # fmt: skip
+    for metric in compare_metrics:
+        if metric not in METRICS:
+            raise click.BadParameter(f"unknown metric '{metric}' (known: {', '.join(METRICS)})",
+                                     param_hint="'--compare'")  # fmt: skip
+    bar = None
+    if _progress_wanted():
+        from .batch import collect_logs
+
+        found, unmatched = collect_logs(paths)
+        bar = click.progressbar(length=len(found) + len(unmatched), label="validating",
+                                file=click.get_text_stream("stderr"))  # fmt: skip
+
+    def progress(outcome) -> None:
+        if bar is not None:
+            bar.update(1)
+
+    common = dict(
+        params=params_path, method=method, skip=skip, segments=segments, gates=gates, jobs=jobs,
+        tolerances=dict(tolerances), band_fraction=band_fraction, deriv_window_s=deriv_window,
+        deriv_polyorder=deriv_order, baseline=baseline, regression_tol=regression_tol,
+        compare_metrics=tuple(compare_metrics) or DEFAULT_COMPARE, progress=progress,
+    )  # fmt: skip
+    if bar is not None:
+        with bar:
+            result = run_batch(paths, **common)
+    else:
+        result = run_batch(paths, **common)
+    for o in result.outcomes:
+        for w in o.warnings:
+            click.echo(f"Warning: {w}", err=True)
+        if o.status == "error":
+            click.echo(f"ERROR {o.error if o.error.startswith(o.path) else f'{o.path}: {o.error}'}")
+        else:
+            click.echo(f"{'pass ' if o.status == 'passed' else 'FAIL '} {o.path}")
+            for g in o.failed_gates:
+                click.echo(f"      gate failed: {g.message}")
+    if result.baseline is not None:
+        for r in result.baseline.regressions:
+            click.echo(f"REGRESSION {r.message}")
+    for report in reports:
+        write_report(report, result, inputs=[baseline] if baseline else [])
+        click.echo(f"wrote {report}", err=True)
+    click.echo(result.summary())
+    if result.exit_code:
+        raise click.exceptions.Exit(result.exit_code)
+
+
+# --- end of validate and batch ----------------------------------------------
+
+
 def main() -> None:
     """Console-script entry point."""
     cli(prog_name="epslog")

@@ -1,1 +1,48 @@
-"""metrics"""
+"""Error metrics of estimates against references: the metrics step of the pipeline.
+
+Pure numpy; see :mod:`epslog.metrics.core` for the definitions and sign
+conventions (``lag_s`` positive when the estimate lags behind the reference;
+``convergence_s`` the time after which the error stays inside the band).
+"""
+
+from .core import (
+    DEFAULT_MAX_LAG_S,
+    HIGHER_IS_BETTER,
+    METRICS,
+    QuantityMetrics,
+    bias,
+    compute_metrics,
+    convergence_time,
+    cross_correlation,
+    in_band,
+    lag,
+    lagged_pearson,
+    mae,
+    max_abs_error,
+    nrmse,
+    nrmse_peak,
+    pearson,
+    r2,
+    rmse,
+)
+
+__all__ = [
+    "DEFAULT_MAX_LAG_S",
+    "HIGHER_IS_BETTER",
+    "METRICS",
+    "QuantityMetrics",
+    "bias",
+    "compute_metrics",
+    "convergence_time",
+    "cross_correlation",
+    "in_band",
+    "lag",
+    "lagged_pearson",
+    "mae",
+    "max_abs_error",
+    "nrmse",
+    "nrmse_peak",
+    "pearson",
+    "r2",
+    "rmse",
+]

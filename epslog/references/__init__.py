@@ -1,1 +1,358 @@
-"""references"""
+"""Reference signals to validate the observers against: the references step of the pipeline.
+
+A testbed has no driver-torque sensor, but section V of the paper shows how
+to get a reference anyway (see ``/work/shared/paper/NOTES.md``):
+
+``driver_torque``
+    The log's ``driver_torque`` channel where it has one (measured, or the
+    simulator's ground truth); otherwise the reconstruction from eq. (1a)
+    and the torque sensor, ``T_d_ref = J_s * d(omega_s)/dt + d_s * omega_s
+    + y2``, with the derivative of the wheel velocity ``y1 = omega_s`` taken
+    offline without phase lag by a Savitzky-Golay differentiator
+    (:func:`savgol_derivative`).  Where the channel exists, the
+    reconstruction is built as well and reported beside it.
+``rack_force``
+    The rack force sensor, channel ``rack_force``.
+``shaft_velocity``
+    ``motor_velocity / r_m`` where the log has the motor velocity, else the
+    log's ``shaft_velocity`` channel (ground truth) where it has that.
+
+The Savitzky-Golay differentiator fits a polynomial of degree ``polyorder``
+(default 3) by least squares over a centred window of ``DEFAULT_WINDOW_S``
+= 40 ms (41 samples at 1 kHz; the odd number of samples nearest to the
+window at the log's median sample rate, at least ``polyorder + 2``) and
+takes its slope at the centre: symmetric, so no phase lag.  The wheel
+velocity and the torque-sensor signal in the other two terms pass through
+the same fit (its value at the centre), so that ``T_d_ref`` is the (1a)
+expression seen through one zero-phase filter.  The window is wide enough
+to average out the sensors' noise and quantisation (the derivative
+amplifies the wheel velocity's; the torque sensor's would pass straight
+through) and short against the driver's neuromuscular lag (about 50 ms): on
+the shipped simulated logs ``T_d_ref`` stays within 0.35 % of the peak
+driver torque of the ground truth (0.7 % without smoothing the other two
+terms).  Both are overridable.  The log is filtered piecewise between its
+restarts (gaps), never across one.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..errors import DataError
+from ..log import Log
+from ..params import Params
+
+#: Default length of the Savitzky-Golay window [s].
+DEFAULT_WINDOW_S = 0.04
+#: Default degree of the Savitzky-Golay polynomial.
+DEFAULT_POLYORDER = 3
+
+#: Quantities that have references, with their SI units.
+QUANTITIES = {"driver_torque": "Nm", "shaft_velocity": "rad/s", "rack_force": "N"}
+
+
+@dataclass(frozen=True, kw_only=True)
+class Reference:
+    """One reference signal.
+
+    Attributes
+    ----------
+    quantity : str
+        ``driver_torque``, ``shaft_velocity`` or ``rack_force``.
+    values : ndarray, shape (n,)
+        The reference on the log's time base, SI unit.
+    unit : str
+        Its unit.
+    source : str
+        Where it comes from, for the output (``"rack_force sensor"``, ...).
+    channel : str or None
+        The log channel it is (or is computed from) for error messages.
+    """
+
+    quantity: str
+    values: np.ndarray
+    unit: str
+    source: str
+    channel: str | None = None
+
+
+@dataclass(frozen=True, kw_only=True)
+class DerivativeSettings:
+    """The Savitzky-Golay differentiator actually used.
+
+    Attributes
+    ----------
+    window_s : float
+        Window length asked for [s].
+    window : int
+        Window length used [samples], odd.
+    polyorder : int
+        Degree of the fitted polynomial.
+    rate_hz : float
+        Median sample rate of the log [Hz], from which ``window`` follows.
+    """
+
+    window_s: float
+    window: int
+    polyorder: int
+    rate_hz: float
+
+    def to_dict(self) -> dict:
+        """JSON-ready form."""
+        return {"method": "Savitzky-Golay", "window_s": self.window_s, "window_samples": self.window,
+                "polyorder": self.polyorder, "rate_hz": self.rate_hz}  # fmt: skip
+
+
+@dataclass(frozen=True, kw_only=True)
+class References:
+    """The references a log provides.
+
+    Attributes
+    ----------
+    references : dict of str to Reference
+        By quantity, those the log has.
+    missing : dict of str to str
+        By quantity, why there is no reference.
+    reconstruction : Reference or None
+        ``T_d_ref`` from eq. (1a) when the log also has a ``driver_torque``
+        channel (which is then the reference); ``None`` otherwise.
+    derivative : DerivativeSettings
+        The differentiator behind ``T_d_ref``.
+    """
+
+    references: dict[str, Reference]
+    missing: dict[str, str] = field(default_factory=dict)
+    reconstruction: Reference | None = None
+    derivative: DerivativeSettings | None = None
+
+
+def window_samples(time: np.ndarray, window_s: float, polyorder: int) -> tuple[int, float]:
+    """The odd window length [samples] nearest ``window_s`` at the median rate of ``time``.
+
+    Returns
+    -------
+    (int, float)
+        The window, at least ``polyorder + 2`` (and odd), and the median
+        sample rate [Hz].
+    """
+    if not window_s > 0:
+        raise DataError(f"the differentiator window must be positive, got {window_s} s")
+    if polyorder < 1:
+        raise DataError(f"the differentiator's polynomial order must be at least 1, got {polyorder}")
+    if time.size < 2:
+        raise DataError("cannot differentiate a log of fewer than 2 samples")
+    dt = float(np.median(np.diff(time)))
+    w = int(round(window_s / dt))
+    w = max(w, polyorder + 2)
+    if w % 2 == 0:
+        w += 1
+    return w, 1.0 / dt
+
+
+def _pieces(n: int, restarts: Sequence[int]) -> list[tuple[int, int]]:
+    bounds = [0, *sorted({int(r) for r in restarts if 0 < int(r) < n}), n]
+    pieces = list(zip(bounds[:-1], bounds[1:]))
+    for a, b in pieces:
+        if b - a < 3:
+            m = b - a
+            raise DataError(
+                f"cannot differentiate the {m} sample{'s' if m > 1 else ''} between gaps at rows {a + 1} to {b}"
+            )
+    return pieces
+
+
+def _check_window(window: int, polyorder: int) -> None:
+    if window % 2 == 0 or window <= polyorder:
+        raise ValueError(f"window must be odd and greater than polyorder, got {window} and {polyorder}")
+
+
+def savgol_derivative(
+    time: np.ndarray,
+    values: np.ndarray,
+    *,
+    window: int,
+    polyorder: int = DEFAULT_POLYORDER,
+    restarts: Sequence[int] = (),
+) -> np.ndarray:
+    """Zero-phase derivative ``d(values)/dt`` by Savitzky-Golay filtering.
+
+    The derivative with respect to the sample index of ``values`` and of
+    ``time`` are both taken by the same centred least-squares polynomial fit
+    (``scipy.signal.savgol_filter``, ``mode='interp'`` at the ends) and
+    divided, so a slightly irregular time base (sample jitter) is handled.
+
+    Parameters
+    ----------
+    time : ndarray, shape (n,)
+        Sample times [s], strictly increasing.
+    values : ndarray, shape (n,)
+        The signal.
+    window : int
+        Window length [samples], odd, greater than ``polyorder``.
+    polyorder : int
+        Degree of the fitted polynomial.
+    restarts : sequence of int
+        Sample indices after gaps: each piece between them is differentiated
+        on its own (with a shorter odd window where the piece is shorter).
+
+    Returns
+    -------
+    ndarray, shape (n,)
+        The derivative [unit of values / s].
+
+    Raises
+    ------
+    DataError
+        A piece between gaps has fewer than 3 samples.
+    """
+    from scipy.signal import savgol_filter
+
+    _check_window(window, polyorder)
+    t = np.asarray(time, dtype=np.float64)
+    y = np.asarray(values, dtype=np.float64)
+    out = np.empty(t.size)
+    for a, b in _pieces(t.size, restarts):
+        m = b - a
+        w = min(window, m if m % 2 else m - 1)
+        p = min(polyorder, w - 1)
+        dy = savgol_filter(y[a:b], w, p, deriv=1, mode="interp")
+        dt = savgol_filter(t[a:b], w, p, deriv=1, mode="interp")
+        out[a:b] = dy / dt
+    return out
+
+
+def savgol_smooth(
+    values: np.ndarray,
+    *,
+    window: int,
+    polyorder: int = DEFAULT_POLYORDER,
+    restarts: Sequence[int] = (),
+) -> np.ndarray:
+    """Zero-phase Savitzky-Golay smoothing (the fit's value at each centre), piecewise between gaps.
+
+    Parameters and errors as :func:`savgol_derivative`; returns shape (n,),
+    the unit of ``values``.
+    """
+    from scipy.signal import savgol_filter
+
+    _check_window(window, polyorder)
+    y = np.asarray(values, dtype=np.float64)
+    out = np.empty(y.size)
+    for a, b in _pieces(y.size, restarts):
+        m = b - a
+        w = min(window, m if m % 2 else m - 1)
+        p = min(polyorder, w - 1)
+        out[a:b] = savgol_filter(y[a:b], w, p, mode="interp")
+    return out
+
+
+def driver_torque_1a(
+    log: Log,
+    params: Params,
+    *,
+    window_s: float = DEFAULT_WINDOW_S,
+    polyorder: int = DEFAULT_POLYORDER,
+) -> tuple[Reference, DerivativeSettings]:
+    """``T_d_ref = J_s d(omega_s)/dt + d_s omega_s + y2`` from eq. (1a) [Nm].
+
+    The derivative is :func:`savgol_derivative` of the wheel velocity;
+    ``omega_s`` and ``y2`` pass through the same zero-phase Savitzky-Golay
+    fit (:func:`savgol_smooth`), so that all three terms see one filter and
+    the torque sensor's noise, which would otherwise go straight into
+    ``T_d_ref``, is averaged too.
+
+    Parameters
+    ----------
+    log : Log
+        Needs ``wheel_velocity`` (y1 = omega_s) and ``torsion_bar_torque`` (y2).
+    params : Params
+        ``J_s`` and ``d_s`` are used.
+    window_s : float
+        Savitzky-Golay window [s].
+    polyorder : int
+        Savitzky-Golay polynomial degree.
+
+    Returns
+    -------
+    (Reference, DerivativeSettings)
+    """
+    log.require("wheel_velocity", "torsion_bar_torque")
+    w, rate = window_samples(log.time, window_s, polyorder)
+    y1 = log["wheel_velocity"]
+    dy1 = savgol_derivative(log.time, y1, window=w, polyorder=polyorder, restarts=log.restarts)
+    y1s = savgol_smooth(y1, window=w, polyorder=polyorder, restarts=log.restarts)
+    y2s = savgol_smooth(log["torsion_bar_torque"], window=w, polyorder=polyorder, restarts=log.restarts)
+    p = params.plant
+    values = p.J_s * dy1 + p.d_s * y1s + y2s
+    ref = Reference(
+        quantity="driver_torque",
+        values=values,
+        unit="Nm",
+        source=f"eq. (1a): J_s d(omega_s)/dt + d_s omega_s + y2 (zero-phase Savitzky-Golay, {w} samples, "
+               f"order {polyorder})",
+        channel="wheel_velocity",
+    )
+    return ref, DerivativeSettings(window_s=float(window_s), window=w, polyorder=int(polyorder), rate_hz=rate)
+
+
+def build_references(
+    log: Log,
+    params: Params,
+    *,
+    window_s: float = DEFAULT_WINDOW_S,
+    polyorder: int = DEFAULT_POLYORDER,
+) -> References:
+    """All references ``log`` provides, and why the others are missing.
+
+    See the module docstring for where each comes from.
+    """
+    refs: dict[str, Reference] = {}
+    missing: dict[str, str] = {}
+    recon, settings = driver_torque_1a(log, params, window_s=window_s, polyorder=polyorder)
+    reconstruction = None
+    if "driver_torque" in log:
+        refs["driver_torque"] = Reference(
+            quantity="driver_torque", values=log["driver_torque"], unit="Nm",
+            source="driver_torque channel", channel="driver_torque",
+        )  # fmt: skip
+        reconstruction = recon
+    else:
+        refs["driver_torque"] = recon
+    if "rack_force" in log:
+        refs["rack_force"] = Reference(
+            quantity="rack_force", values=log["rack_force"], unit="N", source="rack_force sensor", channel="rack_force"
+        )
+    else:
+        missing["rack_force"] = "no rack_force channel (rack force sensor)"
+    r_m = params.plant.r_m
+    if "motor_velocity" in log:
+        refs["shaft_velocity"] = Reference(
+            quantity="shaft_velocity", values=log["motor_velocity"] / r_m, unit="rad/s",
+            source=f"motor_velocity / r_m (r_m = {r_m:g})", channel="motor_velocity",
+        )  # fmt: skip
+    elif "shaft_velocity" in log:
+        refs["shaft_velocity"] = Reference(
+            quantity="shaft_velocity", values=log["shaft_velocity"], unit="rad/s",
+            source="shaft_velocity channel", channel="shaft_velocity",
+        )  # fmt: skip
+    else:
+        missing["shaft_velocity"] = "no motor_velocity channel (nor shaft_velocity)"
+    return References(references=refs, missing=missing, reconstruction=reconstruction, derivative=settings)
+
+
+__all__ = [
+    "DEFAULT_POLYORDER",
+    "DEFAULT_WINDOW_S",
+    "QUANTITIES",
+    "DerivativeSettings",
+    "Reference",
+    "References",
+    "build_references",
+    "driver_torque_1a",
+    "savgol_derivative",
+    "savgol_smooth",
+    "window_samples",
+]

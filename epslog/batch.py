@@ -1,0 +1,652 @@
+"""Validation over many logs in parallel, and comparison with a baseline: ``epslog batch``.
+
+:func:`run_batch` expands files, folders and globs into logs, validates each
+(:func:`epslog.validate.validate_file`) in a pool of worker processes, checks
+the gates on each, and optionally compares the metrics with an earlier
+report.  One log that cannot be processed does not stop the batch: it is
+reported as an error beside the others.
+
+Exit code of a batch (:attr:`BatchResult.exit_code`): the worst of its logs
+(3 a log could not be processed, worse than 1 a gate failed, worse than 0),
+and at least 1 when a metric regressed against the baseline.
+"""
+
+from __future__ import annotations
+
+import glob
+import json
+import math
+import os
+import time
+from collections.abc import Callable, Iterable, Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from . import __version__
+from .errors import EXIT_GATE_FAILED, EXIT_INPUT, EXIT_OK, EpslogError, InputFileError
+from .gates import Gate, GateResult, evaluate_gates
+from .metrics import DEFAULT_MAX_LAG_S, HIGHER_IS_BETTER
+from .observers.run import DEFAULT_METHOD
+from .params import Params, load_params
+from .references import DEFAULT_POLYORDER, DEFAULT_WINDOW_S
+from .validate import DEFAULT_BAND_FRACTION, DEFAULT_SKIP_S, Segment, ValidationResult, parse_segment
+
+#: Metrics compared with the baseline by default (bias and lag_s, which may
+#: rightly sit near zero with either sign, only when asked).
+DEFAULT_COMPARE = ("rmse", "mae", "max_abs", "nrmse", "nrmse_peak", "r2", "pearson", "in_band", "convergence_s")
+#: Default relative worsening of a metric that counts as a regression.
+DEFAULT_REGRESSION_TOL = 0.05
+#: Samples kept per trace for the reports' plots.
+TRACE_POINTS = 1000
+
+
+def default_jobs() -> int:
+    """The number of cores this process may run on."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except (AttributeError, OSError):
+        return max(1, os.cpu_count() or 1)
+
+
+@dataclass(kw_only=True, eq=False)
+class LogOutcome:
+    """What happened to one log of a batch.
+
+    Attributes
+    ----------
+    path : str
+        The log, as found.
+    status : {'passed', 'failed', 'error'}
+        ``failed``: a gate failed; ``error``: the log could not be processed.
+    exit_code : int
+        0, 1 (a gate failed) or the error's code (3 for bad input).
+    result : ValidationResult or None
+        The validation (traces decimated for plots); ``None`` on error.
+    gates : list of GateResult
+        The gates checked, in order.
+    error : str or None
+        The error message, on error.
+    seconds : float
+        Wall time spent on the log [s].
+    warnings : list of str
+        Warnings raised while reading or validating the log (for example
+        from the reader), one line each.
+    """
+
+    path: str
+    status: str
+    exit_code: int
+    result: ValidationResult | None = None
+    gates: list[GateResult] = field(default_factory=list)
+    error: str | None = None
+    seconds: float = 0.0
+    warnings: list[str] = field(default_factory=list)
+
+    @property
+    def failed_gates(self) -> list[GateResult]:
+        """The gates that failed."""
+        return [g for g in self.gates if g.failed]
+
+    def to_dict(self) -> dict:
+        """JSON-ready form (the validation in :meth:`ValidationResult.to_dict` form)."""
+        return {
+            "log": self.path,
+            "status": self.status,
+            "exit_code": self.exit_code,
+            "error": self.error,
+            "seconds": round(self.seconds, 6),
+            "warnings": list(self.warnings),
+            "gates": [g.to_dict() for g in self.gates],
+            "result": None if self.result is None else self.result.to_dict(),
+        }
+
+
+@dataclass(frozen=True, kw_only=True)
+class Regression:
+    """A metric that got worse than in the baseline by more than the tolerance.
+
+    Attributes
+    ----------
+    log : str
+        The log.
+    key : str
+        ``quantity.metric`` (``@segment``), or ``status`` / ``quantity`` for
+        a log that failed or a quantity that is no longer validated.
+    old, new : float or None
+        The values (``None``: undefined or missing).
+    message : str
+        One line for the user.
+    """
+
+    log: str
+    key: str
+    old: float | None
+    new: float | None
+    message: str
+
+    def to_dict(self) -> dict:
+        """JSON-ready form."""
+        return {"log": self.log, "key": self.key, "old": self.old, "new": self.new, "message": self.message}
+
+
+@dataclass(frozen=True, kw_only=True)
+class BaselineComparison:
+    """The outcome of comparing a batch with an earlier report.
+
+    Attributes
+    ----------
+    baseline : str
+        The earlier report's path.
+    tolerance : float
+        Relative worsening allowed [-].
+    metrics : tuple of str
+        The metrics compared.
+    regressions : list of Regression
+        What got worse.
+    notes : list of str
+        Logs new in this batch or gone from it, metrics that improved a lot.
+    compared : int
+        Number of values compared.
+    """
+
+    baseline: str
+    tolerance: float
+    metrics: tuple[str, ...]
+    regressions: list[Regression]
+    notes: list[str]
+    compared: int
+
+    def to_dict(self) -> dict:
+        """JSON-ready form."""
+        return {"baseline": self.baseline, "tolerance": self.tolerance, "metrics": list(self.metrics),
+                "compared": self.compared, "regressions": [r.to_dict() for r in self.regressions],
+                "notes": list(self.notes)}  # fmt: skip
+
+
+@dataclass(kw_only=True, eq=False)
+class BatchResult:
+    """The outcome of :func:`run_batch`.
+
+    Attributes
+    ----------
+    outcomes : list of LogOutcome
+        One per log (and per path argument that named no log), input order.
+    gates : list of Gate
+        The gates checked on each log.
+    method : str
+        Observer discretization.
+    skip : float
+        Start-up transient skipped [s].
+    params_source : str
+        Where the parameters came from.
+    jobs : int
+        Worker processes used.
+    seconds : float
+        Wall time [s].
+    baseline : BaselineComparison or None
+        The comparison with ``--baseline``, if asked.
+    """
+
+    outcomes: list[LogOutcome]
+    gates: list[Gate]
+    method: str
+    skip: float
+    params_source: str
+    jobs: int
+    seconds: float
+    baseline: BaselineComparison | None = None
+
+    @property
+    def exit_code(self) -> int:
+        """The worst log's exit code, at least 1 on a baseline regression."""
+        code = max((o.exit_code for o in self.outcomes), default=EXIT_OK)
+        if self.baseline is not None and self.baseline.regressions:
+            code = max(code, EXIT_GATE_FAILED)
+        return code
+
+    def counts(self) -> dict[str, int]:
+        """How many logs passed, failed a gate, or could not be processed."""
+        out = {"passed": 0, "failed": 0, "error": 0}
+        for o in self.outcomes:
+            out[o.status] += 1
+        return out
+
+    def summary(self) -> str:
+        """One line: counts, regressions, exit code."""
+        c = self.counts()
+        text = f"{len(self.outcomes)} logs: {c['passed']} passed, {c['failed']} failed a gate, {c['error']} errors"
+        if self.baseline is not None:
+            text += f"; {len(self.baseline.regressions)} regressions against {self.baseline.baseline}"
+        return text + f"; exit code {self.exit_code}"
+
+    def to_dict(self) -> dict:
+        """The JSON report: the options, every log's result, the baseline comparison."""
+        return {
+            "epslog": __version__,
+            "kind": "epslog batch report",
+            "method": self.method,
+            "skip_s": self.skip,
+            "params": self.params_source,
+            "jobs": self.jobs,
+            "seconds": round(self.seconds, 6),
+            "gates": [g.text for g in self.gates],
+            "counts": self.counts(),
+            "exit_code": self.exit_code,
+            "logs": [o.to_dict() for o in self.outcomes],
+            "baseline": None if self.baseline is None else self.baseline.to_dict(),
+        }
+
+
+# ---------------------------------------------------------------------------
+# Finding the logs
+
+
+def _log_suffixes() -> tuple[str, ...]:
+    from .io import SUFFIXES
+
+    return tuple(sorted(SUFFIXES))
+
+
+def collect_logs(paths: Iterable[str | Path]) -> tuple[list[str], list[LogOutcome]]:
+    """Expand files, folders (searched recursively for log suffixes) and globs.
+
+    Returns
+    -------
+    (list of str, list of LogOutcome)
+        The log paths, in the order given (each once), and an error outcome
+        for each argument that names no log.
+    """
+    suffixes = _log_suffixes()
+    found: list[str] = []
+    errors: list[LogOutcome] = []
+    seen: set[str] = set()
+
+    def add(p: Path) -> None:
+        key = os.path.realpath(p)
+        if key not in seen:
+            seen.add(key)
+            found.append(str(p))
+
+    for raw in paths:
+        arg = str(raw)
+        p = Path(arg)
+        if p.is_dir():
+            files = sorted(f for f in p.rglob("*") if f.is_file() and f.suffix.lower() in suffixes
+                           and not any(part.startswith(".") for part in f.relative_to(p).parts))  # fmt: skip
+            if not files:
+                errors.append(_error(arg, InputFileError(
+                    f"{arg}: no log files in this folder (looked for {', '.join(suffixes)})")))  # fmt: skip
+            for f in files:
+                add(f)
+        elif p.exists():
+            add(p)
+        elif glob.has_magic(arg):
+            files = sorted(Path(f) for f in glob.glob(arg, recursive=True) if Path(f).is_file())
+            if not files:
+                errors.append(_error(arg, InputFileError(f"{arg}: no file matches this pattern")))
+            for f in files:
+                add(f)
+        else:
+            errors.append(_error(arg, InputFileError(f"{arg}: no such file or folder")))
+    return found, errors
+
+
+def _error(path: str, exc: BaseException, seconds: float = 0.0) -> LogOutcome:
+    if isinstance(exc, EpslogError):
+        return LogOutcome(path=path, status="error", exit_code=exc.exit_code, error=str(exc), seconds=seconds)
+    return LogOutcome(path=path, status="error", exit_code=EXIT_INPUT, seconds=seconds,
+                      error=f"{path}: internal error: {type(exc).__name__}: {exc}")  # fmt: skip
+
+
+# ---------------------------------------------------------------------------
+# Running
+
+
+@dataclass(frozen=True, kw_only=True)
+class _Job:
+    """Everything a worker needs to validate one log (picklable)."""
+
+    params: Params
+    method: str
+    skip: float
+    segments: tuple[Segment, ...]
+    tolerances: tuple[tuple[str, float], ...]
+    band_fraction: float
+    deriv_window_s: float
+    deriv_polyorder: int
+    max_lag_s: float
+    read_options: tuple[tuple[str, object], ...]
+    gates: tuple[Gate, ...]
+    trace_points: int
+
+
+def _validate_one(path: str, job: _Job) -> LogOutcome:
+    """Validate one log; never raises for a bad log (top level: runs in the workers)."""
+    import warnings
+
+    start = time.perf_counter()
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        outcome = _validate_caught(path, job, start)
+    outcome.warnings = [f"{path}: {w.message}" if not str(w.message).startswith(path) else str(w.message)
+                        for w in caught]  # fmt: skip
+    return outcome
+
+
+def _validate_caught(path: str, job: _Job, start: float) -> LogOutcome:
+    from .validate import validate_file
+
+    try:
+        result = validate_file(
+            path, params=job.params, method=job.method, skip=job.skip, segments=job.segments,
+            read_options=dict(job.read_options) or None, tolerances=dict(job.tolerances),
+            band_fraction=job.band_fraction, deriv_window_s=job.deriv_window_s,
+            deriv_polyorder=job.deriv_polyorder, max_lag_s=job.max_lag_s,
+        )  # fmt: skip
+    except Exception as exc:  # one bad log must not stop the batch; it is reported
+        return _error(path, exc, time.perf_counter() - start)
+    gate_results = evaluate_gates(job.gates, result)
+    failed = any(g.failed for g in gate_results)
+    return LogOutcome(
+        path=path,
+        status="failed" if failed else "passed",
+        exit_code=EXIT_GATE_FAILED if failed else EXIT_OK,
+        result=result.decimated(job.trace_points),
+        gates=gate_results,
+        seconds=time.perf_counter() - start,
+    )
+
+
+def _warm_worker(method: str) -> None:
+    """Worker initializer: import the heavy modules and load the compiled kernel of ``method`` once."""
+    import numpy as np
+
+    import scipy.signal  # noqa: F401
+
+    from .io import read_log  # noqa: F401
+    from .observers.run import run_observers
+    from .params import default_params
+
+    n = 8
+    t = np.arange(n) * 1e-3
+    z = np.zeros(n)
+    run_observers(t, z, z, z, default_params(), method=method)
+
+
+#: Modules the fork server imports once, so that each worker forked from it
+#: starts with them loaded instead of importing them itself (about 1.5 s).
+_PRELOAD = ["numpy", "numba", "scipy.signal", "scipy.ndimage", "pyarrow.parquet", "pandas",
+            "epslog.observers.kernels", "epslog.io", "epslog.validate", "epslog.gates", "epslog.batch"]  # fmt: skip
+
+
+def _pool_context():
+    import multiprocessing as mp
+
+    # forkserver: workers are forked from a clean single-threaded server, not
+    # from a parent that may run pyarrow's or numba's threads (where fork is
+    # unsafe); spawn where there is no fork server.
+    if "forkserver" in mp.get_all_start_methods():
+        ctx = mp.get_context("forkserver")
+        ctx.set_forkserver_preload(_PRELOAD)  # takes effect when the server starts (once per process)
+        return ctx
+    return mp.get_context("spawn")
+
+
+def run_batch(
+    paths: Iterable[str | Path],
+    *,
+    params: Params | str | Path | None = None,
+    method: str = DEFAULT_METHOD,
+    skip: float = DEFAULT_SKIP_S,
+    segments: Sequence[Segment | str] = (),
+    gates: Sequence[Gate] = (),
+    jobs: int | None = None,
+    read_options: Mapping | None = None,
+    tolerances: Mapping[str, float] | None = None,
+    band_fraction: float = DEFAULT_BAND_FRACTION,
+    deriv_window_s: float = DEFAULT_WINDOW_S,
+    deriv_polyorder: int = DEFAULT_POLYORDER,
+    max_lag_s: float = DEFAULT_MAX_LAG_S,
+    baseline: str | Path | None = None,
+    regression_tol: float = DEFAULT_REGRESSION_TOL,
+    compare_metrics: Sequence[str] = DEFAULT_COMPARE,
+    trace_points: int = TRACE_POINTS,
+    progress: Callable[[LogOutcome], None] | None = None,
+) -> BatchResult:
+    """Validate many logs in parallel and check the gates on each.
+
+    Parameters
+    ----------
+    paths : iterable of str or Path
+        Log files, folders (searched recursively for log files) and glob
+        patterns (``logs/**/*.parquet``).
+    params : Params or path, optional
+        Parameters for every log (a bad parameter file stops the batch before
+        it starts: it is not one log's fault).
+    jobs : int, optional
+        Worker processes; the number of cores by default; 1 runs in this
+        process.
+    baseline : str or Path, optional
+        An earlier JSON report (of ``batch``, or of ``validate --json``) to
+        compare with: a metric of a log that got worse by more than
+        ``regression_tol`` (relative) is a regression.
+    compare_metrics : sequence of str
+        The metrics compared with the baseline.
+    trace_points : int
+        Samples kept per trace for the reports' plots.
+    progress : callable, optional
+        Called with each :class:`LogOutcome` as it finishes.
+
+    The other parameters are those of :func:`epslog.validate.validate_log`.
+
+    Returns
+    -------
+    BatchResult
+        Outcomes in the order of the logs found.
+
+    Raises
+    ------
+    EpslogError
+        The parameters, segments or baseline file are invalid (before any
+        log is run).
+    """
+    from .observers.run import METHODS
+    from .validate import OptionError
+
+    start = time.perf_counter()
+    if method not in METHODS:
+        raise EpslogError(f"unknown method '{method}' (choose from {', '.join(METHODS)})")
+    params = params if isinstance(params, Params) else load_params(params)
+    segs = tuple(parse_segment(s) if isinstance(s, str) else s for s in segments)
+    if jobs is not None and jobs < 1:
+        raise OptionError(f"jobs must be at least 1, got {jobs}")
+    unknown = [m for m in compare_metrics if m not in _metric_names()]
+    if unknown:
+        raise OptionError(f"unknown metric '{unknown[0]}' to compare (known: {', '.join(_metric_names())})")
+    if not (regression_tol >= 0 and math.isfinite(regression_tol)):
+        raise OptionError(f"the regression tolerance must be a non-negative number, got {regression_tol}")
+    old = load_baseline(baseline) if baseline is not None else None
+    found, errors = collect_logs(paths)
+    job = _Job(
+        params=params, method=method, skip=float(skip), segments=segs,
+        tolerances=tuple(sorted((tolerances or {}).items())), band_fraction=band_fraction,
+        deriv_window_s=deriv_window_s, deriv_polyorder=deriv_polyorder, max_lag_s=max_lag_s,
+        read_options=tuple((read_options or {}).items()), gates=tuple(gates), trace_points=trace_points,
+    )  # fmt: skip
+    for e in errors:
+        if progress is not None:
+            progress(e)
+    n_jobs = min(jobs or default_jobs(), max(1, len(found)))
+    done: dict[str, LogOutcome] = {}
+    if n_jobs == 1:
+        for path in found:
+            done[path] = _validate_one(path, job)
+            if progress is not None:
+                progress(done[path])
+    else:
+        from concurrent.futures import ProcessPoolExecutor, as_completed
+
+        with ProcessPoolExecutor(max_workers=n_jobs, mp_context=_pool_context(), initializer=_warm_worker,
+                                 initargs=(method,)) as pool:
+            futures = {pool.submit(_validate_one, path, job): path for path in found}
+            for fut in as_completed(futures):
+                path = futures[fut]
+                try:
+                    done[path] = fut.result()
+                except Exception as exc:  # a worker that died (killed, out of memory)
+                    done[path] = _error(path, EpslogError(f"{path}: the worker process failed: {exc}"))
+                if progress is not None:
+                    progress(done[path])
+    # Arguments that named no log keep their place before the logs found.
+    outcomes = errors + [done[p] for p in found]
+    result = BatchResult(
+        outcomes=outcomes, gates=list(gates), method=method, skip=float(skip), params_source=params.source,
+        jobs=n_jobs, seconds=0.0,
+    )  # fmt: skip
+    if old is not None:
+        result.baseline = compare_with_baseline(
+            outcomes, old, baseline=str(baseline), tolerance=regression_tol, metrics=tuple(compare_metrics)
+        )
+    result.seconds = time.perf_counter() - start
+    return result
+
+
+def _metric_names() -> tuple[str, ...]:
+    from .metrics import METRICS
+
+    return tuple(METRICS)
+
+
+# ---------------------------------------------------------------------------
+# Baseline
+
+
+def load_baseline(path: str | Path) -> dict[str, dict]:
+    """Read an earlier report: a ``batch`` JSON report or a ``validate --json`` file.
+
+    Returns
+    -------
+    dict of str to dict
+        By log path: ``{"status": ..., "result": <validation dict or None>}``.
+
+    Raises
+    ------
+    InputFileError
+        Missing, not JSON, or not an epslog report.
+    """
+    path = Path(path)
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise InputFileError(f"baseline {path}: no such file") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise InputFileError(f"baseline {path}: cannot read: {exc}") from None
+    except json.JSONDecodeError as exc:
+        raise InputFileError(f"baseline {path}: not valid JSON: {exc.msg} at line {exc.lineno}") from None
+    if isinstance(data, dict) and isinstance(data.get("logs"), list):
+        out = {}
+        for i, entry in enumerate(data["logs"]):
+            if not (isinstance(entry, dict) and isinstance(entry.get("log"), str)):
+                raise InputFileError(f"baseline {path}: entry {i + 1} of 'logs' has no 'log' name")
+            out[entry["log"]] = {"status": entry.get("status"), "result": entry.get("result")}
+        return out
+    if isinstance(data, dict) and isinstance(data.get("quantities"), dict) and isinstance(data.get("log"), str):
+        return {data["log"]: {"status": "passed", "result": data}}
+    raise InputFileError(f"baseline {path}: not an epslog report (no 'logs' list, nor a validate result)")
+
+
+def _badness(metric: str, value) -> float | None:
+    """A number that grows as ``metric`` gets worse; ``None`` if undefined."""
+    if value is None:
+        return math.inf if metric == "convergence_s" else None
+    v = float(value)
+    if metric in HIGHER_IS_BETTER:
+        return 1.0 - v
+    if metric in ("bias", "lag_s"):
+        return abs(v)
+    return v
+
+
+def _match(path: str, old: Mapping[str, dict]) -> str | None:
+    if path in old:
+        return path
+    by_name = [k for k in old if Path(k).name == Path(path).name]
+    return by_name[0] if len(by_name) == 1 else None
+
+
+def compare_with_baseline(
+    outcomes: Sequence[LogOutcome],
+    old: Mapping[str, dict],
+    *,
+    baseline: str,
+    tolerance: float = DEFAULT_REGRESSION_TOL,
+    metrics: Sequence[str] = DEFAULT_COMPARE,
+) -> BaselineComparison:
+    """Flag the metrics that got worse than in ``old`` by more than ``tolerance``.
+
+    A metric regresses when ``bad_new - bad_old > tolerance * |bad_old|``
+    (plus 1e-12 for rounding), where ``bad`` is the metric itself for the
+    error metrics, ``1 - value`` for ``r2``, ``pearson`` and ``in_band``,
+    ``|value|`` for ``bias`` and ``lag_s``, and infinite for a convergence
+    time of an estimate that never converged.  Logs are matched by path,
+    else by file name when that is unique.  A log that was processed in the
+    baseline but fails now, and a quantity validated then but not now, are
+    regressions too.
+    """
+    regressions: list[Regression] = []
+    notes: list[str] = []
+    compared = 0
+    matched: set[str] = set()
+    for o in outcomes:
+        key = _match(o.path, old)
+        if key is None:
+            notes.append(f"{o.path}: not in the baseline")
+            continue
+        matched.add(key)
+        before = old[key].get("result")
+        if o.result is None:
+            if before is not None:
+                regressions.append(Regression(log=o.path, key="status", old=None, new=None,
+                                              message=f"{o.path}: processed in the baseline, now an error: {o.error}"))  # fmt: skip
+            continue
+        if before is None:
+            notes.append(f"{o.path}: an error in the baseline, processed now")
+            continue
+        now = o.result.to_dict()
+        spans = [(None, before.get("quantities") or {}, now["quantities"])]
+        for name, seg in (now.get("segments") or {}).items():
+            old_seg = (before.get("segments") or {}).get(name)
+            if old_seg is not None:
+                spans.append((name, old_seg.get("quantities") or {}, seg["quantities"]))
+        for seg_name, old_q, new_q in spans:
+            where = f"@{seg_name}" if seg_name else ""
+            for q, old_m in old_q.items():
+                if q not in new_q:
+                    regressions.append(Regression(log=o.path, key=f"{q}{where}", old=None, new=None,
+                                                  message=f"{o.path}: {q}{where} was validated in the baseline, "
+                                                          f"not now ({o.result.missing.get(q, 'no reference')})"))  # fmt: skip
+                    continue
+                for metric in metrics:
+                    a, b = old_m.get(metric), new_q[q].get(metric)
+                    bad_a, bad_b = _badness(metric, a), _badness(metric, b)
+                    if bad_a is None or bad_b is None:
+                        continue
+                    compared += 1
+                    if bad_a == math.inf:
+                        continue
+                    limit = bad_a + tolerance * abs(bad_a) + 1e-12
+                    if bad_b > limit:
+                        regressions.append(Regression(
+                            log=o.path, key=f"{q}.{metric}{where}", old=a, new=b,
+                            message=f"{o.path}: {q}.{metric}{where} got worse: {_num(a)} -> {_num(b)} "
+                                    f"(tolerance {100 * tolerance:g} %)",
+                        ))  # fmt: skip
+    for key in old:
+        if key not in matched:
+            notes.append(f"{key}: in the baseline, not in this batch")
+    return BaselineComparison(baseline=baseline, tolerance=tolerance, metrics=tuple(metrics),
+                              regressions=regressions, notes=notes, compared=compared)  # fmt: skip
+
+
+def _num(v) -> str:
+    return "undefined" if v is None else f"{float(v):.6g}"

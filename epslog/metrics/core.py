@@ -1,0 +1,400 @@
+"""Error metrics of an estimate against a reference signal, plain numpy.
+
+Every function takes an ``estimate`` and a ``reference`` of one shape ``(n,)``
+(float64, the same SI unit) and works on the error ``e = estimate - reference``.
+A metric that is undefined for the data (for example R^2 of a constant
+reference) is ``nan``; :meth:`QuantityMetrics.to_dict` turns it into ``None``
+(JSON ``null``).
+
+Sign conventions
+----------------
+``bias``
+    Mean error ``mean(estimate - reference)``: positive when the estimate is
+    too large on average.
+``lag_s``
+    The delay [s] that best aligns the two by cross-correlation: positive when
+    the estimate *lags behind* the reference, i.e. ``estimate(t) ~
+    reference(t - lag_s)``.
+``convergence_s``
+    The time [s], counted from the first sample of the span it is computed on,
+    after which ``|e|`` stays inside the tolerance band ``band`` up to the end
+    of the span.  ``0`` when the error never leaves the band, ``nan`` (never
+    converged) when the last sample is outside it.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, fields
+
+import numpy as np
+
+#: Default half-width of the cross-correlation search for the lag [s].
+DEFAULT_MAX_LAG_S = 0.5
+
+
+def _pair(estimate: np.ndarray, reference: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    est = np.asarray(estimate, dtype=np.float64)
+    ref = np.asarray(reference, dtype=np.float64)
+    if est.ndim != 1 or est.shape != ref.shape:
+        raise ValueError(f"estimate and reference must have one shape (n,), got {est.shape} and {ref.shape}")
+    if est.size == 0:
+        raise ValueError("no samples to compute a metric on")
+    return est, ref
+
+
+def rmse(estimate: np.ndarray, reference: np.ndarray) -> float:
+    """Root-mean-square error ``sqrt(mean(e^2))``, in the signals' unit."""
+    est, ref = _pair(estimate, reference)
+    e = est - ref
+    return float(np.sqrt(np.mean(e * e)))
+
+
+def mae(estimate: np.ndarray, reference: np.ndarray) -> float:
+    """Mean absolute error ``mean(|e|)``, in the signals' unit."""
+    est, ref = _pair(estimate, reference)
+    return float(np.mean(np.abs(est - ref)))
+
+
+def max_abs_error(estimate: np.ndarray, reference: np.ndarray) -> float:
+    """Largest absolute error ``max(|e|)``, in the signals' unit."""
+    est, ref = _pair(estimate, reference)
+    return float(np.max(np.abs(est - ref)))
+
+
+def bias(estimate: np.ndarray, reference: np.ndarray) -> float:
+    """Mean error ``mean(estimate - reference)`` (positive: the estimate is too large)."""
+    est, ref = _pair(estimate, reference)
+    return float(np.mean(est - ref))
+
+
+def nrmse(estimate: np.ndarray, reference: np.ndarray) -> float:
+    """RMSE over the reference's peak-to-peak range ``max(ref) - min(ref)`` [-]; ``nan`` for a constant reference."""
+    est, ref = _pair(estimate, reference)
+    span = float(np.max(ref) - np.min(ref))
+    return rmse(est, ref) / span if span > 0 else math.nan
+
+
+def nrmse_peak(estimate: np.ndarray, reference: np.ndarray) -> float:
+    """RMSE over the reference's peak magnitude ``max(|ref|)`` [-]; ``nan`` for a zero reference.
+
+    This is the normalisation of the accuracy targets ("RMSE within 3 % of
+    max |T_d|").
+    """
+    est, ref = _pair(estimate, reference)
+    peak = float(np.max(np.abs(ref)))
+    return rmse(est, ref) / peak if peak > 0 else math.nan
+
+
+def r2(estimate: np.ndarray, reference: np.ndarray) -> float:
+    """Coefficient of determination ``1 - sum(e^2) / sum((ref - mean(ref))^2)``; ``nan`` for a constant reference."""
+    est, ref = _pair(estimate, reference)
+    dev = ref - np.mean(ref)
+    ss_tot = float(np.sum(dev * dev))
+    if not ss_tot > 0:
+        return math.nan
+    e = est - ref
+    return 1.0 - float(np.sum(e * e)) / ss_tot
+
+
+def pearson(estimate: np.ndarray, reference: np.ndarray) -> float:
+    """Pearson correlation coefficient; ``nan`` when either signal is constant."""
+    est, ref = _pair(estimate, reference)
+    a = est - np.mean(est)
+    b = ref - np.mean(ref)
+    den = math.sqrt(float(np.sum(a * a)) * float(np.sum(b * b)))
+    if not den > 0:
+        return math.nan
+    return float(np.clip(float(np.sum(a * b)) / den, -1.0, 1.0))
+
+
+def in_band(estimate: np.ndarray, reference: np.ndarray, *, band: float) -> float:
+    """Share of samples with ``|e| <= band`` [-], between 0 and 1."""
+    est, ref = _pair(estimate, reference)
+    return float(np.count_nonzero(np.abs(est - ref) <= band)) / est.size
+
+
+def convergence_time(time: np.ndarray, estimate: np.ndarray, reference: np.ndarray, *, band: float) -> float:
+    """Time [s] from ``time[0]`` after which ``|e| <= band`` holds to the end.
+
+    Parameters
+    ----------
+    time : ndarray, shape (n,)
+        Sample times [s], increasing.
+    estimate, reference : ndarray, shape (n,)
+        The signals.
+    band : float
+        Half-width of the tolerance band, in the signals' unit.
+
+    Returns
+    -------
+    float
+        ``time[k] - time[0]`` for the first sample ``k`` from which every
+        later error is inside the band; ``0.0`` if all are; ``nan`` if the
+        last sample is outside (the estimate never converged).
+    """
+    est, ref = _pair(estimate, reference)
+    t = np.asarray(time, dtype=np.float64)
+    if t.shape != est.shape:
+        raise ValueError(f"time has shape {t.shape}, the signals {est.shape}")
+    outside = np.flatnonzero(np.abs(est - ref) > band)
+    if outside.size == 0:
+        return 0.0
+    last = int(outside[-1])
+    if last == est.size - 1:
+        return math.nan
+    return float(t[last + 1] - t[0])
+
+
+def _uniform(time: np.ndarray, *signals: np.ndarray) -> tuple[float, list[np.ndarray]]:
+    """Resample ``signals`` onto a uniform grid with the median step of ``time``."""
+    dt = float(np.median(np.diff(time)))
+    steps = np.diff(time)
+    if np.all(np.abs(steps - dt) <= 1e-9 * dt):
+        return dt, [np.asarray(s, dtype=np.float64) for s in signals]
+    grid = time[0] + dt * np.arange(int(np.floor((time[-1] - time[0]) / dt)) + 1)
+    return dt, [np.interp(grid, time, s) for s in signals]
+
+
+def cross_correlation(a: np.ndarray, b: np.ndarray, max_lag: int) -> np.ndarray:
+    """``c[k + max_lag] = sum_n a[n + k] * b[n]`` for ``k = -max_lag .. max_lag`` (FFT).
+
+    The same as ``numpy.correlate(a, b, 'full')`` restricted to those lags,
+    in O(n log n).
+    """
+    n = a.size
+    size = 1 << int(np.ceil(np.log2(2 * n - 1))) if n > 1 else 1
+    fa = np.fft.rfft(a, size)
+    fb = np.fft.rfft(b, size)
+    full = np.fft.irfft(fa * np.conj(fb), size)  # full[k mod size] = sum_n a[n+k] b[n]
+    ks = np.arange(-max_lag, max_lag + 1)
+    return full[ks % size]
+
+
+def lagged_pearson(a: np.ndarray, b: np.ndarray, max_lag: int) -> np.ndarray:
+    """Pearson correlation of ``a[n + k]`` with ``b[n]`` over their overlap, ``k = -max_lag .. max_lag``.
+
+    The sums over each overlap come from :func:`cross_correlation` and
+    cumulative sums, so the whole curve costs O(n log n).  A lag whose
+    overlap is constant in either signal gets ``-inf``.
+    """
+    n = a.size
+    ks = np.arange(-max_lag, max_lag + 1)
+    sab = cross_correlation(a, b, max_lag)
+    ca = np.concatenate(([0.0], np.cumsum(a)))
+    caa = np.concatenate(([0.0], np.cumsum(a * a)))
+    cb = np.concatenate(([0.0], np.cumsum(b)))
+    cbb = np.concatenate(([0.0], np.cumsum(b * b)))
+    a_lo, a_hi = np.maximum(ks, 0), n + np.minimum(ks, 0)
+    b_lo, b_hi = np.maximum(-ks, 0), n - np.maximum(ks, 0)
+    m = (a_hi - a_lo).astype(np.float64)
+    sa, saa = ca[a_hi] - ca[a_lo], caa[a_hi] - caa[a_lo]
+    sb, sbb = cb[b_hi] - cb[b_lo], cbb[b_hi] - cbb[b_lo]
+    cov = sab - sa * sb / m
+    var = (saa - sa * sa / m) * (sbb - sb * sb / m)
+    ok = var > 1e-24 * np.maximum(saa * sbb, 1e-300)
+    out = np.full(ks.size, -np.inf)
+    out[ok] = cov[ok] / np.sqrt(var[ok])
+    return out
+
+
+def lag(time: np.ndarray, estimate: np.ndarray, reference: np.ndarray, *, max_lag_s: float = DEFAULT_MAX_LAG_S) -> float:
+    """Delay [s] of the estimate behind the reference, by cross-correlation.
+
+    The signals are resampled onto a uniform grid with the median sample
+    step if the time base is not regular.  For each lag within
+    ``+-max_lag_s`` (and at most half the samples, so that the two always
+    overlap by half), the Pearson correlation of the overlapping parts is
+    computed (:func:`lagged_pearson`: a normalised cross-correlation, free
+    of the bias of a plain sum towards short overlaps and zero lag); the lag
+    is its peak (the smallest lag among equal peaks), refined to a fraction
+    of a sample by a parabola through the peak and its neighbours.
+
+    Returns
+    -------
+    float
+        Positive when the estimate lags behind the reference
+        (``estimate(t) ~ reference(t - lag)``), negative when it leads;
+        ``nan`` when either signal is constant or there are fewer than 3
+        samples.
+    """
+    est, ref = _pair(estimate, reference)
+    t = np.asarray(time, dtype=np.float64)
+    if t.shape != est.shape:
+        raise ValueError(f"time has shape {t.shape}, the signals {est.shape}")
+    if est.size < 3:
+        return math.nan
+    dt, (e, r) = _uniform(t, est, ref)
+    e = e - np.mean(e)
+    r = r - np.mean(r)
+    se, sr = float(np.std(e)), float(np.std(r))
+    if not (se > 0 and sr > 0):
+        return math.nan
+    k_max = int(min((e.size - 1) // 2, max(1, round(max_lag_s / dt))))
+    if k_max < 1:
+        return math.nan
+    c = lagged_pearson(e / se, r / sr, k_max)
+    best = float(np.max(c))
+    if not np.isfinite(best):
+        return math.nan
+    ks = np.arange(-k_max, k_max + 1)
+    ties = np.flatnonzero(c >= best - 1e-12)
+    i = int(ties[np.argmin(np.abs(ks[ties]))])
+    shift = float(ks[i])
+    if 0 < i < c.size - 1 and np.isfinite(c[i - 1]) and np.isfinite(c[i + 1]):
+        y0, y1, y2 = c[i - 1], c[i], c[i + 1]
+        den = y0 - 2.0 * y1 + y2
+        if den < 0:
+            shift += float(np.clip(0.5 * (y0 - y2) / den, -0.5, 0.5))
+    return shift * dt
+
+
+#: Metric names, in output order, and what a user reads from them.
+METRICS: dict[str, str] = {
+    "rmse": "root-mean-square error [unit]",
+    "mae": "mean absolute error [unit]",
+    "max_abs": "maximum absolute error [unit]",
+    "bias": "mean error, estimate - reference [unit]",
+    "nrmse": "RMSE / peak-to-peak range of the reference [-]",
+    "nrmse_peak": "RMSE / max |reference| [-]",
+    "r2": "coefficient of determination R^2 [-]",
+    "pearson": "Pearson correlation [-]",
+    "lag_s": "lag by cross-correlation [s], positive: the estimate lags behind",
+    "convergence_s": "time after which |error| stays inside the band [s]",
+    "in_band": "share of samples with |error| <= band [-]",
+}
+
+#: Metrics for which a larger value is better (the rest: smaller is better).
+HIGHER_IS_BETTER = frozenset({"r2", "pearson", "in_band"})
+
+
+@dataclass(frozen=True, kw_only=True)
+class QuantityMetrics:
+    """The error metrics of one estimated quantity over one evaluation window.
+
+    Attributes
+    ----------
+    rmse, mae, max_abs, bias : float
+        In the quantity's SI unit (see :data:`METRICS`).
+    nrmse : float
+        RMSE over the reference's peak-to-peak range [-].
+    nrmse_peak : float
+        RMSE over the reference's largest magnitude [-].
+    r2, pearson : float
+        [-]; ``nan`` for a constant reference.
+    lag_s : float
+        [s], positive when the estimate lags behind the reference.
+    convergence_s : float
+        [s] from the start of the span; ``nan`` if never converged.
+    in_band : float
+        Share of the window's samples inside the band [-].
+    band : float
+        Half-width of the tolerance band used [unit].
+    n : int
+        Number of samples in the window.
+    peak : float
+        ``max |reference|`` over the window [unit].
+    range : float
+        Peak-to-peak range of the reference over the window [unit].
+    """
+
+    rmse: float
+    mae: float
+    max_abs: float
+    bias: float
+    nrmse: float
+    nrmse_peak: float
+    r2: float
+    pearson: float
+    lag_s: float
+    convergence_s: float
+    in_band: float
+    band: float
+    n: int
+    peak: float
+    range: float
+
+    def value(self, metric: str) -> float | None:
+        """The value of ``metric``, ``None`` if undefined (``nan``)."""
+        v = getattr(self, metric)
+        return None if isinstance(v, float) and math.isnan(v) else v
+
+    def to_dict(self) -> dict[str, float | int | None]:
+        """JSON-ready: the metrics first, ``nan`` as ``None``."""
+        out = {}
+        for key, v in asdict(self).items():
+            out[key] = None if isinstance(v, float) and not math.isfinite(v) else v
+        return out
+
+    @classmethod
+    def from_dict(cls, data: dict) -> QuantityMetrics:
+        """Inverse of :meth:`to_dict` (``None`` back to ``nan``)."""
+        values = {}
+        for f in fields(cls):
+            v = data.get(f.name)
+            values[f.name] = int(v) if f.name == "n" else (math.nan if v is None else float(v))
+        return cls(**values)
+
+
+def compute_metrics(
+    time: np.ndarray,
+    estimate: np.ndarray,
+    reference: np.ndarray,
+    *,
+    band: float,
+    window: tuple[float, float] | None = None,
+    max_lag_s: float = DEFAULT_MAX_LAG_S,
+) -> QuantityMetrics:
+    """All metrics of ``estimate`` against ``reference``.
+
+    Parameters
+    ----------
+    time : ndarray, shape (n,)
+        Sample times [s], increasing.
+    estimate, reference : ndarray, shape (n,)
+        The signals, one SI unit.
+    band : float
+        Half-width of the tolerance band [unit] (``in_band``, ``convergence_s``).
+    window : (float, float), optional
+        ``(t0, t1)`` [s], inclusive: the samples the metrics are computed on.
+        The convergence time is computed from ``time[0]`` to ``t1`` (the
+        span before ``t0`` is the transient it measures).  All samples if
+        omitted.
+    max_lag_s : float
+        Half-width of the lag search [s].
+
+    Returns
+    -------
+    QuantityMetrics
+    """
+    t = np.asarray(time, dtype=np.float64)
+    est, ref = _pair(estimate, reference)
+    if t.shape != est.shape:
+        raise ValueError(f"time has shape {t.shape}, the signals {est.shape}")
+    if window is None:
+        sel = slice(None)
+        upto = slice(None)
+    else:
+        t0, t1 = window
+        sel = (t >= t0) & (t <= t1)
+        upto = t <= t1
+    tw, ew, rw = t[sel], est[sel], ref[sel]
+    if tw.size == 0:
+        raise ValueError(f"no samples in the window {window}")
+    return QuantityMetrics(
+        rmse=rmse(ew, rw),
+        mae=mae(ew, rw),
+        max_abs=max_abs_error(ew, rw),
+        bias=bias(ew, rw),
+        nrmse=nrmse(ew, rw),
+        nrmse_peak=nrmse_peak(ew, rw),
+        r2=r2(ew, rw),
+        pearson=pearson(ew, rw),
+        lag_s=lag(tw, ew, rw, max_lag_s=max_lag_s),
+        convergence_s=convergence_time(t[upto], est[upto], ref[upto], band=band),
+        in_band=in_band(ew, rw, band=band),
+        band=float(band),
+        n=int(tw.size),
+        peak=float(np.max(np.abs(rw))),
+        range=float(np.max(rw) - np.min(rw)),
+    )

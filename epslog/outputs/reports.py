@@ -1,0 +1,402 @@
+"""Batch reports: JSON, Markdown, JUnit XML and self-contained HTML, chosen by suffix.
+
+``.json``
+    Everything: options, every log's metrics, gates, errors, the baseline
+    comparison (:meth:`epslog.batch.BatchResult.to_dict`).
+``.md``
+    A summary table to paste into a merge request, then the failed gates,
+    the errors and the regressions.
+``.xml``
+    JUnit XML: one test case per log (an ``<error>`` when it could not be
+    processed), one per log and gate (a ``<failure>`` when the gate failed),
+    and one per log for the baseline comparison; GitLab, Jenkins and GitHub
+    show them as tests.
+``.html``
+    One page, no network: the summary table, and per log its metrics and a
+    plot (inline SVG drawn here) of each estimate against its reference.
+
+Every report is written atomically and never over an input.
+"""
+
+from __future__ import annotations
+
+import html
+import json
+import math
+import re
+from collections.abc import Iterable, Sequence
+from datetime import datetime, timezone
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import OutputError
+from .files import atomic_path
+
+REPORT_SUFFIXES = (".json", ".md", ".xml", ".html")
+
+#: Short labels of the quantities in the tables.
+LABELS = {
+    "driver_torque": "T_d",
+    "shaft_velocity": "omega_t",
+    "rack_force": "F",
+    "driver_torque_1a": "T_d vs (1a)",
+}
+_UNITS = {"driver_torque": "Nm", "shaft_velocity": "rad/s", "rack_force": "N", "driver_torque_1a": "Nm"}
+_SUMMARY_QUANTITIES = ("driver_torque", "shaft_velocity", "rack_force")
+_STATUS = {"passed": "pass", "failed": "FAIL", "error": "ERROR"}
+
+
+def write_report(path: str | Path, batch, *, inputs: Iterable[str | Path] = ()) -> Path:
+    """Write ``batch`` (a :class:`~epslog.batch.BatchResult`) in the format of ``path``'s suffix.
+
+    Parameters
+    ----------
+    path : str or Path
+        ``.json``, ``.md``, ``.xml`` (JUnit) or ``.html``.
+    batch : BatchResult
+        The batch.
+    inputs : iterable of paths
+        Files the report must not overwrite (the logs and the baseline are
+        added to them).
+
+    Raises
+    ------
+    OutputError
+        An unknown suffix, or the file cannot be written.
+    """
+    path = Path(path)
+    suffix = path.suffix.lower()
+    renderers = {".json": render_json, ".md": render_markdown, ".xml": render_junit, ".html": render_html}
+    if suffix not in renderers:
+        raise OutputError(f"{path}: unknown report format '{path.suffix}' (use {', '.join(REPORT_SUFFIXES)})")
+    text = renderers[suffix](batch)
+    protected = [*inputs, *(o.path for o in batch.outcomes)]
+    if batch.baseline is not None:
+        protected.append(batch.baseline.baseline)
+    with atomic_path(path, inputs=protected) as tmp:
+        tmp.write_text(text, encoding="utf-8")
+    return path
+
+
+# ---------------------------------------------------------------------------
+# JSON
+
+
+def render_json(batch) -> str:
+    """The JSON report (strict JSON: undefined metrics are ``null``)."""
+    return json.dumps(batch.to_dict(), indent=2, allow_nan=False) + "\n"
+
+
+# ---------------------------------------------------------------------------
+# Markdown
+
+
+def _md(text: str) -> str:
+    return str(text).replace("\\", "\\\\").replace("|", "\\|").replace("\n", " ").replace("\r", " ")
+
+
+def _g(v) -> str:
+    if v is None or (isinstance(v, float) and not math.isfinite(v)):
+        return "-"
+    return f"{v:.4g}"
+
+
+def _summary_cell(outcome, q: str) -> str:
+    r = outcome.result
+    if r is None:
+        return "-"
+    m = r.quantities.get(q)
+    if m is None:
+        return "no reference"
+    pct = m.value("nrmse_peak")
+    return f"{m.rmse:.4g}" + (f" ({100 * pct:.2f} %)" if pct is not None else "")
+
+
+def render_markdown(batch) -> str:
+    """A Markdown summary: the table, then failed gates, errors and regressions."""
+    c = batch.counts()
+    lines = [
+        "## epslog validation",
+        "",
+        f"{len(batch.outcomes)} logs: **{c['passed']} passed**, **{c['failed']} failed a gate**, "
+        f"**{c['error']} errors**; method `{batch.method}`, first {batch.skip:g} s skipped, "
+        f"exit code {batch.exit_code}.",
+    ]
+    if batch.gates:
+        lines.append("Gates (`--fail-if`): " + ", ".join(f"`{_md(g.text)}`" for g in batch.gates) + ".")
+    lines += ["", "| log | result | " + " | ".join(
+        f"{LABELS[q]} RMSE [{_UNITS[q]}] (% of peak)" for q in _SUMMARY_QUANTITIES) + " | gates |"]  # fmt: skip
+    lines.append("|" + "---|" * (3 + len(_SUMMARY_QUANTITIES)))
+    for o in batch.outcomes:
+        gates = f"{len(o.gates) - len(o.failed_gates)}/{len(o.gates)} ok" if o.gates else "-"
+        cells = [f"`{_md(o.path)}`", _STATUS[o.status], *(_summary_cell(o, q) for q in _SUMMARY_QUANTITIES), gates]
+        lines.append("| " + " | ".join(cells) + " |")
+    lines += ["", "RMSE after the skipped start; % of peak = RMSE / max |reference|. "
+              "References: driver torque from the log's channel or eq. (1a), shaft velocity from "
+              "motor_velocity / r_m, rack force from the sensor."]  # fmt: skip
+    failed = [(o, g) for o in batch.outcomes for g in o.failed_gates]
+    if failed:
+        lines += ["", "### Failed gates", ""]
+        lines += [f"- `{_md(o.path)}`: {_md(g.message)}" for o, g in failed]
+    errors = [o for o in batch.outcomes if o.status == "error"]
+    if errors:
+        lines += ["", "### Errors", ""]
+        lines += [f"- `{_md(o.path)}` (exit code {o.exit_code}): {_md(o.error)}" for o in errors]
+    warned = [w for o in batch.outcomes for w in o.warnings]
+    if warned:
+        lines += ["", "### Warnings", ""]
+        lines += [f"- {_md(w)}" for w in warned]
+    missing = [(o, q, why) for o in batch.outcomes if o.result for q, why in o.result.missing.items()]
+    if missing:
+        lines += ["", "### Missing references", ""]
+        lines += [f"- `{_md(o.path)}`: {q}: {_md(why)}" for o, q, why in missing]
+    if batch.baseline is not None:
+        b = batch.baseline
+        lines += ["", f"### Baseline `{_md(b.baseline)}`", "",
+                  f"{b.compared} values compared, tolerance {100 * b.tolerance:g} %: "
+                  f"**{len(b.regressions)} regressions**."]  # fmt: skip
+        if b.regressions:
+            lines += ["", "| log | metric | baseline | now |", "|---|---|---|---|"]
+            lines += [f"| `{_md(r.log)}` | {_md(r.key)} | {_g(r.old)} | {_g(r.new)} |" for r in b.regressions]
+        if b.notes:
+            lines += [""] + [f"- {_md(n)}" for n in b.notes]
+    return "\n".join(lines) + "\n"
+
+
+# ---------------------------------------------------------------------------
+# JUnit XML
+
+_XML_BAD = re.compile("[^\t\n\r\x20-\ud7ff\ue000-\ufffd\U00010000-\U0010ffff]")
+
+
+def _x(text) -> str:
+    """Text with the characters XML 1.0 cannot hold removed."""
+    return _XML_BAD.sub("", str(text))
+
+
+def render_junit(batch) -> str:
+    """JUnit XML: a test case per log, per log and gate, and per log for the baseline."""
+    import xml.etree.ElementTree as ET
+
+    cases = []
+    regressions: dict[str, list] = {}
+    if batch.baseline is not None:
+        for r in batch.baseline.regressions:
+            regressions.setdefault(r.log, []).append(r)
+    for o in batch.outcomes:
+        secs = f"{o.seconds:.3f}"
+        case = ET.Element("testcase", {"classname": _x(o.path), "name": "validate", "file": _x(o.path), "time": secs})
+        if o.status == "error":
+            ET.SubElement(case, "error", {"message": _x(o.error), "type": f"exit code {o.exit_code}"}).text = _x(o.error)
+        elif o.result is not None:
+            out = ET.SubElement(case, "system-out")
+            out.text = _x(o.result.format_table())
+        cases.append(case)
+        for g in batch.gates:
+            gcase = ET.Element("testcase", {"classname": _x(o.path), "name": _x(f"fail-if {g.text}"),
+                                            "file": _x(o.path), "time": "0"})  # fmt: skip
+            res = next((r for r in o.gates if r.gate == g), None)
+            if res is None:
+                ET.SubElement(gcase, "skipped", {"message": "the log could not be processed"})
+            elif res.failed:
+                ET.SubElement(gcase, "failure", {"message": _x(res.message), "type": "gate"}).text = _x(res.message)
+            cases.append(gcase)
+        if batch.baseline is not None:
+            bcase = ET.Element("testcase", {"classname": _x(o.path), "name": "baseline", "file": _x(o.path),
+                                            "time": "0"})  # fmt: skip
+            regs = regressions.get(o.path, [])
+            if regs:
+                msg = f"{len(regs)} metric{'s' if len(regs) > 1 else ''} got worse than in {batch.baseline.baseline}"
+                ET.SubElement(bcase, "failure", {"message": _x(msg), "type": "regression"}).text = _x(
+                    "\n".join(r.message for r in regs))
+            elif o.result is None:
+                ET.SubElement(bcase, "skipped", {"message": "the log could not be processed"})
+            cases.append(bcase)
+    failures = sum(1 for c in cases if c.find("failure") is not None)
+    errors = sum(1 for c in cases if c.find("error") is not None)
+    skipped = sum(1 for c in cases if c.find("skipped") is not None)
+    attrs = {"name": "epslog validate", "tests": str(len(cases)), "failures": str(failures), "errors": str(errors),
+             "skipped": str(skipped), "time": f"{batch.seconds:.3f}",
+             "timestamp": datetime.now(timezone.utc).strftime("%Y-%m-%dT%H:%M:%S")}  # fmt: skip
+    root = ET.Element("testsuites", {k: v for k, v in attrs.items() if k not in ("timestamp", "skipped")})
+    suite = ET.SubElement(root, "testsuite", attrs)
+    props = ET.SubElement(suite, "properties")
+    for name, value in (("method", batch.method), ("skip_s", f"{batch.skip:g}"), ("params", batch.params_source)):
+        ET.SubElement(props, "property", {"name": name, "value": _x(value)})
+    suite.extend(cases)
+    ET.indent(root)
+    return '<?xml version="1.0" encoding="utf-8"?>\n' + ET.tostring(root, encoding="unicode") + "\n"
+
+
+# ---------------------------------------------------------------------------
+# HTML with inline SVG plots
+
+
+def _nice_ticks(lo: float, hi: float, n: int = 5) -> list[float]:
+    """Round tick values covering ``[lo, hi]``, about ``n`` of them."""
+    if not (math.isfinite(lo) and math.isfinite(hi)):
+        return []
+    if hi <= lo:
+        return [lo]
+    raw = (hi - lo) / n
+    mag = 10.0 ** math.floor(math.log10(raw))
+    step = max(m * mag for m in (1, 2, 2.5, 5) if m * mag <= raw * (1 + 1e-9))
+    first = math.ceil(lo / step - 1e-9) * step
+    ticks = []
+    v = first
+    while v <= hi + 1e-9 * step:
+        ticks.append(0.0 if abs(v) < 1e-12 * step else v)
+        v += step
+    return ticks
+
+
+def svg_plot(
+    time: np.ndarray,
+    series: Sequence[tuple[str, np.ndarray, str, float]],
+    *,
+    title: str,
+    ylabel: str,
+    width: int = 760,
+    height: int = 230,
+) -> str:
+    """An SVG line plot of ``series`` (label, values, colour, line width) over ``time`` [s].
+
+    ``time`` and each series have shape (m,); non-finite values are left out.
+    The SVG carries no namespace URL and no external reference.
+    """
+    left, right, top, bottom = 64, 14, 26, 36
+    pw, ph = width - left - right, height - top - bottom
+    t = np.asarray(time, dtype=np.float64)
+    ys = [np.asarray(v, dtype=np.float64) for _, v, _, _ in series]
+    finite = np.concatenate([y[np.isfinite(y)] for y in ys]) if ys else np.empty(0)
+    t0, t1 = (float(t[0]), float(t[-1])) if t.size else (0.0, 1.0)
+    if t1 <= t0:
+        t1 = t0 + 1.0
+    y0, y1 = (float(finite.min()), float(finite.max())) if finite.size else (0.0, 1.0)
+    if y1 <= y0:
+        y0, y1 = y0 - 1.0, y1 + 1.0
+    pad = 0.05 * (y1 - y0)
+    y0, y1 = y0 - pad, y1 + pad
+
+    def px(v):
+        return left + (np.asarray(v) - t0) / (t1 - t0) * pw
+
+    def py(v):
+        return top + (y1 - np.asarray(v)) / (y1 - y0) * ph
+
+    out = [f'<svg viewBox="0 0 {width} {height}" width="{width}" '
+           f'height="{height}" role="img" aria-label="{html.escape(title)}" font-family="sans-serif" font-size="11">',
+           f'<rect x="{left}" y="{top}" width="{pw}" height="{ph}" fill="#fff" stroke="#999"/>',
+           f'<text x="{left}" y="16" font-size="12" font-weight="bold">{html.escape(title)}</text>']  # fmt: skip
+    for v in _nice_ticks(y0, y1):
+        y = float(py(v))
+        out.append(f'<line x1="{left}" x2="{left + pw}" y1="{y:.1f}" y2="{y:.1f}" stroke="#eee"/>')
+        out.append(f'<text x="{left - 4}" y="{y + 4:.1f}" text-anchor="end">{v:.4g}</text>')
+    for v in _nice_ticks(t0, t1, 8):
+        x = float(px(v))
+        out.append(f'<line x1="{x:.1f}" x2="{x:.1f}" y1="{top}" y2="{top + ph}" stroke="#eee"/>')
+        out.append(f'<text x="{x:.1f}" y="{top + ph + 14}" text-anchor="middle">{v:.4g}</text>')
+    out.append(f'<text x="{left + pw / 2:.0f}" y="{height - 4}" text-anchor="middle">time [s]</text>')
+    out.append(f'<text transform="translate(12 {top + ph / 2:.0f}) rotate(-90)" text-anchor="middle">'
+               f"{html.escape(ylabel)}</text>")  # fmt: skip
+    for i, ((label, _, colour, lw), y) in enumerate(zip(series, ys)):
+        ok = np.isfinite(y)
+        pts = " ".join(f"{a:.1f},{b:.1f}" for a, b in zip(px(t[ok]), py(y[ok])))
+        out.append(f'<polyline fill="none" stroke="{colour}" stroke-width="{lw:g}" points="{pts}"/>')
+        lx = left + pw - 150
+        ly = top + 14 + 14 * i
+        if label:
+            out.append(f'<line x1="{lx}" x2="{lx + 18}" y1="{ly - 4}" y2="{ly - 4}" stroke="{colour}" '
+                       'stroke-width="2"/>')
+            out.append(f'<text x="{lx + 22}" y="{ly}">{html.escape(label)}</text>')
+    out.append("</svg>")
+    return "\n".join(out)
+
+
+_CSS = """
+body{font-family:sans-serif;margin:1.5em;color:#222}
+table{border-collapse:collapse;margin:.5em 0}
+td,th{border:1px solid #ccc;padding:.25em .5em;text-align:right}
+td:first-child,th:first-child{text-align:left}
+.passed{color:#176317}.failed{color:#b00}.error{color:#b00;font-weight:bold}
+code{background:#f4f4f4;padding:0 .2em}
+section{margin-top:2em;border-top:1px solid #ddd}
+"""
+
+
+def render_html(batch) -> str:
+    """A self-contained HTML page: inline CSS and SVG, no scripts, nothing fetched."""
+    from ..metrics import METRICS
+
+    e = html.escape
+    c = batch.counts()
+    parts = ["<!DOCTYPE html>", '<html lang="en"><head><meta charset="utf-8">',
+             "<title>epslog validation report</title>", f"<style>{_CSS}</style></head><body>",
+             "<h1>epslog validation report</h1>",
+             f"<p>{len(batch.outcomes)} logs: {c['passed']} passed, {c['failed']} failed a gate, {c['error']} errors; "
+             f"method <code>{e(batch.method)}</code>, first {batch.skip:g} s skipped, parameters {e(batch.params_source)}; "
+             f"exit code {batch.exit_code}.</p>"]  # fmt: skip
+    if batch.gates:
+        parts.append("<p>Gates: " + ", ".join(f"<code>{e(g.text)}</code>" for g in batch.gates) + "</p>")
+    parts.append("<table><tr><th>log</th><th>result</th>" + "".join(
+        f"<th>{e(LABELS[q])} RMSE [{e(_UNITS[q])}] (% of peak)</th>" for q in _SUMMARY_QUANTITIES)
+        + "<th>gates</th></tr>")  # fmt: skip
+    for i, o in enumerate(batch.outcomes):
+        gates = f"{len(o.gates) - len(o.failed_gates)}/{len(o.gates)} ok" if o.gates else "-"
+        parts.append(f'<tr><td><a href="#log{i}">{e(o.path)}</a></td><td class="{o.status}">{_STATUS[o.status]}</td>'
+                     + "".join(f"<td>{e(_summary_cell(o, q))}</td>" for q in _SUMMARY_QUANTITIES)
+                     + f"<td>{gates}</td></tr>")  # fmt: skip
+    parts.append("</table><p>% of peak = RMSE / max |reference|; nrmse = RMSE / peak-to-peak range of the "
+                 "reference; lag_s &gt; 0: the estimate lags behind the reference.</p>")  # fmt: skip
+    if batch.baseline is not None:
+        b = batch.baseline
+        parts.append(f"<h2>Baseline {e(b.baseline)}</h2><p>{b.compared} values compared, tolerance "
+                     f"{100 * b.tolerance:g} %: {len(b.regressions)} regressions.</p>")  # fmt: skip
+        if b.regressions:
+            parts.append("<table><tr><th>log</th><th>metric</th><th>baseline</th><th>now</th></tr>")
+            parts += [f"<tr><td>{e(r.log)}</td><td>{e(r.key)}</td><td>{_g(r.old)}</td><td>{_g(r.new)}</td></tr>"
+                      for r in b.regressions]  # fmt: skip
+            parts.append("</table>")
+        if b.notes:
+            parts.append("<ul>" + "".join(f"<li>{e(n)}</li>" for n in b.notes) + "</ul>")
+    for i, o in enumerate(batch.outcomes):
+        parts.append(f'<section id="log{i}"><h2>{e(o.path)} <span class="{o.status}">{_STATUS[o.status]}</span></h2>')
+        if o.error:
+            parts.append(f'<p class="error">Error (exit code {o.exit_code}): {e(o.error)}</p>')
+        for w in o.warnings:
+            parts.append(f"<p>Warning: {e(w)}</p>")
+        for g in o.gates:
+            parts.append(f'<p class="{"failed" if g.failed else "passed"}">{e(g.message)}</p>')
+        r = o.result
+        if r is not None:
+            qs = list(r.quantities)
+            parts.append(f"<p>Window {r.window[0]:.3f} to {r.window[1]:.3f} s, {r.samples} samples.</p>")
+            parts.append("<table><tr><th>metric</th>" + "".join(f"<th>{e(q)} [{e(_UNITS[q])}]</th>" for q in qs)
+                         + "</tr>")  # fmt: skip
+            for metric in (*METRICS, "band", "peak"):
+                parts.append(f'<tr><td title="{e(METRICS.get(metric, ""))}">{e(metric)}</td>'
+                             + "".join(f"<td>{_g(r.quantities[q].value(metric))}</td>" for q in qs) + "</tr>")  # fmt: skip
+            parts.append("</table><ul>" + "".join(f"<li>{e(q)}: {e(s)}</li>" for q, s in r.references.items())
+                         + "".join(f"<li>{e(q)}: missing, {e(w)}</li>" for q, w in r.missing.items()) + "</ul>")  # fmt: skip
+            if r.reconstruction is not None:
+                rc = r.reconstruction
+                parts.append(f"<p>T_d_ref of eq. (1a) against the driver_torque channel: RMSE {rc.metrics.rmse:.4g} "
+                             f"Nm, max |error| {100 * rc.max_abs_over_peak:.2f} % of the peak.</p>")  # fmt: skip
+            for q, tr in r.traces.items():
+                parts.append(svg_plot(
+                    tr.time, [("reference", tr.reference, "#f0a030", 2.4), ("estimate", tr.estimate, "#1f5fbf", 1.0)],
+                    title=f"{q}: estimate against {r.references.get(q, 'reference')}",
+                    ylabel=f"{q} [{_UNITS[q]}]",
+                ))
+                band = r.quantities[q].band
+                ones = np.ones_like(tr.time)
+                parts.append(svg_plot(
+                    tr.time, [("error", tr.estimate - tr.reference, "#b22", 1.0),
+                              ("band", band * ones, "#999", 0.8), ("", -band * ones, "#999", 0.8)],
+                    title=f"{q}: error, estimate - reference (band +-{band:.4g} {_UNITS[q]})",
+                    ylabel=f"error [{_UNITS[q]}]", height=170,
+                ))  # fmt: skip
+        parts.append("</section>")
+    parts.append("</body></html>")
+    return "\n".join(parts) + "\n"

@@ -1,0 +1,594 @@
+"""Validation of the observers against a log's references: what ``epslog validate`` does.
+
+:func:`validate_log` runs the observers over a log, builds the references
+(:mod:`epslog.references`), and computes the error metrics
+(:mod:`epslog.metrics`) of each estimated quantity that has a reference:
+
+``rack_force``
+    ``F_hat`` against the rack force sensor.
+``driver_torque``
+    ``T_d_hat`` against the log's ``driver_torque`` channel where it has one
+    (measured, or simulated ground truth), else against ``T_d_ref`` from
+    eq. (1a).
+``shaft_velocity``
+    ``omega_t_hat`` against ``motor_velocity / r_m``.
+``driver_torque_1a``
+    Only for logs with a ``driver_torque`` channel: ``T_d_hat`` against the
+    eq. (1a) reconstruction, i.e. what a testbed without the channel would
+    report; the reconstruction's own error against the channel is reported
+    in :attr:`ValidationResult.reconstruction`.
+
+The metrics are computed over the evaluation window from ``skip`` seconds
+after the first sample to the last (the start-up transient is skipped;
+the convergence time is measured from the first sample), and over named
+segments of the log's time when asked.  The tolerance band of ``in_band``
+and ``convergence_s`` is ``band_fraction`` (default 5 %) of the reference's
+largest magnitude over the window unless given in SI units per quantity.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import re
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+
+import numpy as np
+
+from .errors import EXIT_USAGE, DataError, EpslogError, did_you_mean
+from .log import Log
+from .metrics import DEFAULT_MAX_LAG_S, METRICS, QuantityMetrics, compute_metrics
+from .observers.run import DEFAULT_METHOD, METHODS
+from .params import Params, load_params
+from .references import DEFAULT_POLYORDER, DEFAULT_WINDOW_S, DerivativeSettings
+
+#: Default start-up transient skipped before the evaluation window [s].
+DEFAULT_SKIP_S = 1.0
+#: Default half-width of the tolerance band, as a share of max |reference|.
+DEFAULT_BAND_FRACTION = 0.05
+
+#: Quantities that can be validated, in output order, with their units.
+QUANTITY_UNITS = {
+    "rack_force": "N",
+    "driver_torque": "Nm",
+    "shaft_velocity": "rad/s",
+    "driver_torque_1a": "Nm",
+}
+
+
+class OptionError(EpslogError):
+    """A malformed option value (``--segment``, ``--tolerance``, ``--fail-if``): a usage error."""
+
+    exit_code = EXIT_USAGE
+
+
+@dataclass(frozen=True, kw_only=True)
+class Segment:
+    """A named span of the log's time axis to compute the metrics on.
+
+    Attributes
+    ----------
+    name : str
+        How it is reported (``"11:14"`` unless named ``hold=11:14``).
+    start, end : float
+        Times [s] in the log's time column, inclusive; ``-inf`` / ``inf`` for
+        an open end.
+    """
+
+    name: str
+    start: float
+    end: float
+
+
+_SEGMENT = re.compile(r"^\s*(?:(?P<name>[A-Za-z_][\w.-]*)\s*=\s*)?(?P<start>[^:=]*):(?P<end>[^:=]*)$")
+
+
+def parse_segment(text: str) -> Segment:
+    """Parse ``START:END`` or ``NAME=START:END`` (seconds; an empty end is open).
+
+    Raises
+    ------
+    OptionError
+        Not of that form, a bound is not a number, or ``END <= START``.
+    """
+    m = _SEGMENT.match(text)
+    if not m:
+        raise OptionError(f"segment '{text}' is not START:END or NAME=START:END (seconds, e.g. 11:14)")
+    bounds = []
+    for key, default in (("start", -math.inf), ("end", math.inf)):
+        raw = m.group(key).strip()
+        if not raw:
+            bounds.append(default)
+            continue
+        try:
+            value = float(raw)
+        except ValueError:
+            raise OptionError(f"segment '{text}': {key} '{raw}' is not a number of seconds") from None
+        if math.isnan(value):
+            raise OptionError(f"segment '{text}': {key} is NaN")
+        bounds.append(value)
+    start, end = bounds
+    if not end > start:
+        raise OptionError(f"segment '{text}': the end must come after the start")
+    return Segment(name=m.group("name") or text.strip(), start=start, end=end)
+
+
+def parse_tolerance(text: str) -> tuple[str, float]:
+    """Parse ``QUANTITY=VALUE`` (the band's half-width in the quantity's SI unit).
+
+    Raises
+    ------
+    OptionError
+        Not of that form, an unknown quantity, or a value that is not positive.
+    """
+    name, sep, raw = text.partition("=")
+    name = name.strip()
+    if not sep:
+        raise OptionError(f"tolerance '{text}' is not QUANTITY=VALUE (e.g. rack_force=50)")
+    if name not in QUANTITY_UNITS:
+        raise OptionError(
+            f"tolerance '{text}': unknown quantity '{name}'{did_you_mean(name, QUANTITY_UNITS)}"
+            f" (known: {', '.join(QUANTITY_UNITS)})"
+        )
+    try:
+        value = float(raw)
+    except ValueError:
+        raise OptionError(f"tolerance '{text}': '{raw.strip()}' is not a number") from None
+    if not (value > 0 and math.isfinite(value)):
+        raise OptionError(f"tolerance '{text}': the band must be positive and finite")
+    return name, value
+
+
+@dataclass(frozen=True, kw_only=True, eq=False)
+class Trace:
+    """An estimate and its reference on one time base, for plots.
+
+    Attributes
+    ----------
+    time : ndarray, shape (m,)
+        [s].
+    estimate, reference : ndarray, shape (m,)
+        In the quantity's SI unit.
+    """
+
+    time: np.ndarray
+    estimate: np.ndarray
+    reference: np.ndarray
+
+    def decimated(self, max_points: int) -> Trace:
+        """At most about ``max_points`` samples, keeping each bucket's extremes of both signals."""
+        n = self.time.size
+        if n <= max_points:
+            return self
+        buckets = max(1, max_points // 4)
+        size = n // buckets
+        keep = [np.array([0, n - 1])]
+        starts = np.arange(buckets) * size
+        for y in (self.estimate, self.reference):
+            body = y[: buckets * size].reshape(buckets, size)
+            keep += [starts + np.argmin(body, axis=1), starts + np.argmax(body, axis=1)]
+            if buckets * size < n:
+                tail = y[buckets * size :]
+                keep.append(np.array([buckets * size + int(np.argmin(tail)), buckets * size + int(np.argmax(tail))]))
+        idx = np.unique(np.concatenate(keep))
+        return Trace(time=self.time[idx], estimate=self.estimate[idx], reference=self.reference[idx])
+
+
+@dataclass(frozen=True, kw_only=True)
+class SegmentResult:
+    """The metrics over one segment.
+
+    Attributes
+    ----------
+    segment : Segment
+        As asked.
+    window : (float, float)
+        The times [s] of the segment's first and last samples.
+    quantities : dict of str to QuantityMetrics
+        By quantity.
+    """
+
+    segment: Segment
+    window: tuple[float, float]
+    quantities: dict[str, QuantityMetrics]
+
+
+@dataclass(frozen=True, kw_only=True)
+class ReconstructionCheck:
+    """How well ``T_d_ref`` of eq. (1a) agrees with a log's ``driver_torque`` channel.
+
+    Attributes
+    ----------
+    source : str
+        How ``T_d_ref`` was computed.
+    metrics : QuantityMetrics
+        ``T_d_ref`` as the "estimate" against the channel, over the window.
+    max_abs_over_peak : float
+        ``max |T_d_ref - T_d|`` over ``max |T_d|`` in the window [-].
+    """
+
+    source: str
+    metrics: QuantityMetrics
+    max_abs_over_peak: float
+
+    def to_dict(self) -> dict:
+        """JSON-ready form."""
+        return {"source": self.source, "max_abs_over_peak": _finite(self.max_abs_over_peak),
+                "vs_channel": self.metrics.to_dict()}  # fmt: skip
+
+
+@dataclass(frozen=True, kw_only=True, eq=False)
+class ValidationResult:
+    """What :func:`validate_log` found for one log.
+
+    Attributes
+    ----------
+    log : str
+        The log's path (or description).
+    method : str
+        Observer discretization.
+    params_source : str
+        Where the parameters came from.
+    skip : float
+        Start-up transient skipped [s].
+    window : (float, float)
+        Evaluation window [s], in the log's time.
+    quantities : dict of str to QuantityMetrics
+        Metrics by quantity, over the window (see the module docstring).
+    references : dict of str to str
+        Where each quantity's reference came from.
+    missing : dict of str to str
+        Quantities without a reference, and why.
+    segments : dict of str to SegmentResult
+        Metrics over the segments asked for, by name.
+    reconstruction : ReconstructionCheck or None
+        ``T_d_ref`` against the ``driver_torque`` channel, where there is one.
+    derivative : DerivativeSettings
+        The Savitzky-Golay differentiator behind ``T_d_ref``.
+    traces : dict of str to Trace
+        Estimate and reference by quantity (whole log; not part of the JSON).
+    samples : int
+        Samples in the log.
+    """
+
+    log: str
+    method: str
+    params_source: str
+    skip: float
+    window: tuple[float, float]
+    quantities: dict[str, QuantityMetrics]
+    references: dict[str, str]
+    missing: dict[str, str]
+    segments: dict[str, SegmentResult] = field(default_factory=dict)
+    reconstruction: ReconstructionCheck | None = None
+    derivative: DerivativeSettings | None = None
+    traces: dict[str, Trace] = field(default_factory=dict)
+    samples: int = 0
+
+    def metric(self, quantity: str, metric: str, *, segment: str | None = None) -> float | None:
+        """The value of ``quantity.metric`` (over ``segment``), ``None`` if undefined.
+
+        Raises
+        ------
+        KeyError
+            The quantity (or segment) has no metrics in this result.
+        """
+        table = self.quantities if segment is None else self.segments[segment].quantities
+        return table[quantity].value(metric)
+
+    def to_dict(self) -> dict:
+        """The JSON form: ``{"log", "method", "window", "quantities": {...}, ...}``."""
+        return {
+            "log": self.log,
+            "method": self.method,
+            "params": self.params_source,
+            "skip_s": self.skip,
+            "window": [self.window[0], self.window[1]],
+            "samples": self.samples,
+            "quantities": {q: m.to_dict() for q, m in self.quantities.items()},
+            "units": {q: QUANTITY_UNITS[q] for q in self.quantities},
+            "references": dict(self.references),
+            "missing": dict(self.missing),
+            "segments": {
+                name: {"start": _finite(s.segment.start), "end": _finite(s.segment.end),
+                       "window": [s.window[0], s.window[1]],
+                       "quantities": {q: m.to_dict() for q, m in s.quantities.items()}}
+                for name, s in self.segments.items()
+            },  # fmt: skip
+            "reconstruction": None if self.reconstruction is None else self.reconstruction.to_dict(),
+            "derivative": None if self.derivative is None else self.derivative.to_dict(),
+            "definitions": {
+                **METRICS,
+                "window": "evaluation window [t0, t1] in the log's time [s]; starts skip_s after the first sample",
+                "band": "tolerance band half-width [unit] of in_band and convergence_s",
+            },
+        }
+
+    def write_json(
+        self, path: str | Path, *, inputs: Iterable[str | Path] = (), extra: Mapping[str, object] | None = None
+    ) -> Path:
+        """Write :meth:`to_dict` (and the keys of ``extra``) as JSON to ``path``.
+
+        Written atomically, never over one of ``inputs``.
+        """
+        from .outputs.files import atomic_path
+
+        path = Path(path)
+        text = json.dumps({**self.to_dict(), **(extra or {})}, indent=2, allow_nan=False) + "\n"
+        with atomic_path(path, inputs=inputs) as tmp:
+            tmp.write_text(text, encoding="utf-8")
+        return path
+
+    def decimated(self, max_points: int = 2000) -> ValidationResult:
+        """A copy whose traces hold at most about ``max_points`` samples each (for reports)."""
+        return replace(self, traces={q: t.decimated(max_points) for q, t in self.traces.items()})
+
+    def format_table(self) -> str:
+        """A readable text table: one column per quantity, one row per metric."""
+        lines = [
+            f"{self.log}: method {self.method}, window {self.window[0]:.3f} to {self.window[1]:.3f} s "
+            f"(first {self.skip:g} s skipped), {self.samples} samples"
+        ]
+        lines.extend(_metric_table(self.quantities))
+        for name, seg in self.segments.items():
+            lines.append("")
+            lines.append(f"segment {name}: {seg.window[0]:.3f} to {seg.window[1]:.3f} s")
+            lines.extend(_metric_table(seg.quantities))
+        lines.append("")
+        lines.append("references:")
+        for q, src in self.references.items():
+            lines.append(f"  {q}: {src}")
+        for q, why in self.missing.items():
+            lines.append(f"  {q}: missing, {why}")
+        if self.reconstruction is not None:
+            rc = self.reconstruction
+            lines.append(
+                f"  T_d_ref of eq. (1a) against the driver_torque channel: RMSE {rc.metrics.rmse:.4g} Nm, "
+                f"max |error| {rc.metrics.max_abs:.4g} Nm = {100 * rc.max_abs_over_peak:.2f} % of the peak "
+                f"{rc.metrics.peak:.4g} Nm"
+            )
+        lines.append(
+            "nrmse = RMSE / peak-to-peak range of the reference; nrmse_peak = RMSE / max |reference|; "
+            "lag_s > 0: the estimate lags behind;"
+        )
+        lines.append(
+            "convergence_s: time from the first sample after which |error| stays inside the band; "
+            "in_band: share of samples inside it."
+        )
+        return "\n".join(lines)
+
+
+def _finite(v: float) -> float | None:
+    return v if math.isfinite(v) else None
+
+
+def _fmt(v: float | int | None) -> str:
+    if v is None or (isinstance(v, float) and math.isnan(v)):
+        return "-"
+    if isinstance(v, int):
+        return str(v)
+    return f"{v:.4g}"
+
+
+def _metric_table(quantities: Mapping[str, QuantityMetrics]) -> list[str]:
+    if not quantities:
+        return ["  (no quantity has a reference)"]
+    rows = [("metric", *quantities), ("unit", *(QUANTITY_UNITS[q] for q in quantities))]
+    for metric in (*METRICS, "band", "peak", "n"):
+        rows.append((metric, *(_fmt(getattr(m, metric)) for m in quantities.values())))
+    widths = [max(len(r[i]) for r in rows) for i in range(len(rows[0]))]
+    return ["  " + "  ".join(c.ljust(w) if i == 0 else c.rjust(w) for i, (c, w) in enumerate(zip(r, widths)))
+            for r in rows]  # fmt: skip
+
+
+def _check_finite(values: np.ndarray, *, source: str, channel: str, what: str) -> None:
+    bad = np.flatnonzero(~np.isfinite(values))
+    if bad.size:
+        raise DataError(
+            f"{source}: {what} '{channel}', row {int(bad[0]) + 1}: "
+            f"{'missing value' if np.isnan(values[bad[0]]) else repr(float(values[bad[0]]))} "
+            f"({bad.size} non-finite value{'s' if bad.size > 1 else ''} in all)"
+        )
+
+
+def validate_log(
+    log: Log,
+    params: Params,
+    *,
+    method: str = DEFAULT_METHOD,
+    skip: float = DEFAULT_SKIP_S,
+    segments: Sequence[Segment | str] = (),
+    tolerances: Mapping[str, float] | None = None,
+    band_fraction: float = DEFAULT_BAND_FRACTION,
+    deriv_window_s: float = DEFAULT_WINDOW_S,
+    deriv_polyorder: int = DEFAULT_POLYORDER,
+    max_lag_s: float = DEFAULT_MAX_LAG_S,
+    name: str | None = None,
+) -> ValidationResult:
+    """Run the observers over ``log`` and compute their error metrics against its references.
+
+    Parameters
+    ----------
+    log : Log
+        Needs the observers' channels; ``rack_force``, ``motor_velocity``
+        and ``driver_torque`` add references.
+    params : Params
+        Plant parameters and observer bounds.
+    method : {'implicit', 'euler'}
+        Observer discretization.
+    skip : float
+        Start-up transient [s] left out of the evaluation window.
+    segments : sequence of Segment or str
+        Extra spans (``"11:14"``, ``"hold=11:14"``) to compute the metrics on.
+    tolerances : mapping of str to float, optional
+        Band half-width per quantity [SI unit]; the others get
+        ``band_fraction * max |reference|`` over the window.
+    band_fraction : float
+        See ``tolerances``.
+    deriv_window_s, deriv_polyorder : float, int
+        Savitzky-Golay differentiator of ``T_d_ref`` (window [s], degree).
+    max_lag_s : float
+        Half-width of the lag search [s].
+    name : str, optional
+        How the log is named in the result (its ``source`` by default).
+
+    Returns
+    -------
+    ValidationResult
+
+    Raises
+    ------
+    EpslogError
+        Unknown method, a channel missing, non-finite reference values, a
+        window or segment without samples.
+    """
+    from .observers.run import estimate
+    from .references import build_references
+
+    if method not in METHODS:
+        raise EpslogError(f"unknown method '{method}' (choose from {', '.join(METHODS)})")
+    if not (math.isfinite(skip) and skip >= 0):
+        raise OptionError(f"skip must be a non-negative number of seconds, got {skip}")
+    if not (band_fraction > 0 and math.isfinite(band_fraction)):
+        raise OptionError(f"the band fraction must be positive, got {band_fraction}")
+    tolerances = dict(tolerances or {})
+    for q in tolerances:
+        if q not in QUANTITY_UNITS:
+            raise OptionError(f"unknown quantity '{q}' in the tolerances{did_you_mean(q, QUANTITY_UNITS)}")
+    segs = [parse_segment(s) if isinstance(s, str) else s for s in segments]
+    names = [s.name for s in segs]
+    dup = sorted({n for n in names if names.count(n) > 1})
+    if dup:
+        raise OptionError(f"segment name '{dup[0]}' is given twice")
+    source = name or log.source
+    if len(log) < 3:
+        raise DataError(f"{source}: {len(log)} samples, too few to validate")
+
+    est = estimate(log, params, method=method)
+    estimates = {"rack_force": est.rack_force, "driver_torque": est.driver_torque,
+                 "shaft_velocity": est.shaft_velocity}  # fmt: skip
+    for q, values in estimates.items():
+        _check_finite(values, source=source, channel=q, what="estimate")
+    refs = build_references(log, params, window_s=deriv_window_s, polyorder=deriv_polyorder)
+
+    t = log.time
+    t0 = float(t[0]) + skip
+    t1 = float(t[-1])
+    in_window = t >= t0
+    if np.count_nonzero(in_window) < 3:
+        raise DataError(
+            f"{source}: skipping the first {skip:g} s leaves {np.count_nonzero(in_window)} samples "
+            f"(the log lasts {log.duration:.3f} s); use a shorter --skip"
+        )
+    window = (float(t[in_window][0]), t1)
+
+    pairs: dict[str, tuple[np.ndarray, np.ndarray, str]] = {}
+    for q in ("rack_force", "driver_torque", "shaft_velocity"):
+        ref = refs.references.get(q)
+        if ref is None:
+            continue
+        _check_finite(ref.values, source=source, channel=ref.channel or q, what="channel")
+        pairs[q] = (estimates[q], ref.values, ref.source)
+    if refs.reconstruction is not None:
+        _check_finite(refs.reconstruction.values, source=source, channel="wheel_velocity", what="channel")
+        pairs["driver_torque_1a"] = (est.driver_torque, refs.reconstruction.values, refs.reconstruction.source)
+
+    bands: dict[str, float] = {}
+    quantities: dict[str, QuantityMetrics] = {}
+    for q, (e, r, _) in pairs.items():
+        band = tolerances.get(q, tolerances.get("driver_torque") if q == "driver_torque_1a" else None)
+        if band is None:
+            peak = float(np.max(np.abs(r[in_window])))
+            band = band_fraction * peak if peak > 0 else band_fraction
+        bands[q] = band
+        quantities[q] = compute_metrics(t, e, r, band=band, window=window, max_lag_s=max_lag_s)
+
+    seg_results: dict[str, SegmentResult] = {}
+    for seg in segs:
+        sel = (t >= seg.start) & (t <= seg.end)
+        count = int(np.count_nonzero(sel))
+        if count < 3:
+            raise DataError(
+                f"{source}: segment '{seg.name}' holds {count} sample{'s' if count != 1 else ''} "
+                f"(the log spans {t[0]:.3f} to {t1:.3f} s)"
+            )
+        ts = t[sel]
+        seg_results[seg.name] = SegmentResult(
+            segment=seg,
+            window=(float(ts[0]), float(ts[-1])),
+            quantities={q: compute_metrics(ts, e[sel], r[sel], band=bands[q], max_lag_s=max_lag_s)
+                        for q, (e, r, _) in pairs.items()},  # fmt: skip
+        )
+
+    reconstruction = None
+    if refs.reconstruction is not None:
+        truth = refs.references["driver_torque"].values
+        m = compute_metrics(t, refs.reconstruction.values, truth, band=bands["driver_torque"], window=window,
+                            max_lag_s=max_lag_s)  # fmt: skip
+        reconstruction = ReconstructionCheck(
+            source=refs.reconstruction.source,
+            metrics=m,
+            max_abs_over_peak=m.max_abs / m.peak if m.peak > 0 else math.nan,
+        )
+
+    return ValidationResult(
+        log=source,
+        method=method,
+        params_source=params.source,
+        skip=float(skip),
+        window=window,
+        quantities=quantities,
+        references={q: src for q, (_, _, src) in pairs.items()},
+        missing=dict(refs.missing),
+        segments=seg_results,
+        reconstruction=reconstruction,
+        derivative=refs.derivative,
+        traces={q: Trace(time=t, estimate=e, reference=r) for q, (e, r, _) in pairs.items()},
+        samples=len(log),
+    )
+
+
+def validate_file(
+    path: str | Path,
+    *,
+    params: Params | str | Path | None = None,
+    method: str = DEFAULT_METHOD,
+    skip: float = DEFAULT_SKIP_S,
+    segments: Sequence[Segment | str] = (),
+    read_options: Mapping | None = None,
+    tolerances: Mapping[str, float] | None = None,
+    band_fraction: float = DEFAULT_BAND_FRACTION,
+    deriv_window_s: float = DEFAULT_WINDOW_S,
+    deriv_polyorder: int = DEFAULT_POLYORDER,
+    max_lag_s: float = DEFAULT_MAX_LAG_S,
+    json_path: str | Path | None = None,
+) -> ValidationResult:
+    """Read a log and validate the observers on it (see :func:`validate_log`).
+
+    Parameters
+    ----------
+    path : str or Path
+        The log file.
+    params : Params or path, optional
+        A parameter set, or a parameter file over the built-in preset.
+    read_options : mapping, optional
+        Keyword arguments of :func:`epslog.io.read_log` (channel map, ...).
+    json_path : str or Path, optional
+        Where to write the result's JSON form (atomically, never over the log).
+
+    The other parameters are those of :func:`validate_log`.
+    """
+    from .io import read_log
+
+    params = params if isinstance(params, Params) else load_params(params)
+    log = read_log(path, **dict(read_options)) if read_options else read_log(path)
+    result = validate_log(
+        log, params, method=method, skip=skip, segments=segments, tolerances=tolerances,
+        band_fraction=band_fraction, deriv_window_s=deriv_window_s, deriv_polyorder=deriv_polyorder,
+        max_lag_s=max_lag_s, name=str(path),
+    )  # fmt: skip
+    if json_path is not None:
+        result.write_json(json_path, inputs=[path])
+    return result

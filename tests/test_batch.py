@@ -1,0 +1,193 @@
+"""``epslog batch``: finding logs, parallel runs, bad logs beside good ones, exit codes, baseline."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+from click.testing import CliRunner
+
+from epslog.batch import collect_logs, compare_with_baseline, load_baseline, run_batch
+from epslog.cli import cli
+from epslog.errors import InputFileError
+from epslog.gates import parse_gate
+from epslog.validate import OptionError
+
+
+@pytest.fixture(scope="module")
+def logs(tmp_path_factory):
+    from epslog.api import simulate_file
+
+    d = tmp_path_factory.mktemp("batch")
+    (d / "sub").mkdir()
+    simulate_file(d / "a.parquet", scenario="paper", seed=1, duration=3.0)
+    simulate_file(d / "sub" / "b.parquet", scenario="lane_change", seed=2, duration=3.0)
+    simulate_file(d / "c.csv", scenario="parking", seed=3, duration=2.0)
+    (d / "bad.csv").write_text("time,wheel_velocity\n0.0,1.0\n0.001,1.0\n0.002,1.0\n")  # channels missing
+    (d / "notes.md").write_text("not a log\n")
+    (d / ".hidden.parquet").write_bytes(b"junk")
+    return d
+
+
+def test_collect_logs(logs):
+    found, errors = collect_logs([logs, logs / "a.parquet", str(logs / "sub" / "*.parquet"), logs / "nope.parquet",
+                                  str(logs / "*.mf9")])
+    names = [p.rsplit("/", 1)[-1] for p in found]
+    assert names == ["a.parquet", "bad.csv", "c.csv", "b.parquet"]  # folder sorted, recursive, each once
+    assert [e.error for e in errors] == [f"{logs / 'nope.parquet'}: no such file or folder",
+                                         f"{logs / '*.mf9'}: no file matches this pattern"]
+    assert all(e.status == "error" and e.exit_code == 3 for e in errors)
+    empty = logs / "sub" / "empty"
+    empty.mkdir(exist_ok=True)
+    _, errors = collect_logs([empty])
+    assert "no log files in this folder" in errors[0].error
+
+
+def test_one_bad_log_does_not_stop_the_batch(logs):
+    gates = [parse_gate("rack_force.nrmse > 0.5"), parse_gate("driver_torque.rmse > 0.001")]
+    serial = run_batch([logs], jobs=1, gates=gates)
+    parallel = run_batch([logs], jobs=2, gates=gates)
+    assert parallel.jobs == 2 and serial.jobs == 1
+    for res in (serial, parallel):
+        by_name = {o.path.rsplit("/", 1)[-1]: o for o in res.outcomes}
+        assert by_name["bad.csv"].status == "error"
+        assert "missing required channel 'torsion_bar_torque'" in by_name["bad.csv"].error
+        for name in ("a.parquet", "b.parquet", "c.csv"):
+            o = by_name[name]
+            assert o.status == "failed" and o.exit_code == 1  # the second gate fails everywhere
+            assert [g.failed for g in o.gates] == [False, True]
+        assert res.exit_code == 3  # worst log: the error
+        assert res.counts() == {"passed": 0, "failed": 3, "error": 1}
+    # The same numbers whether run in this process or in workers, in the same order.
+    assert [o.path for o in serial.outcomes] == [o.path for o in parallel.outcomes]
+    for a, b in zip(serial.outcomes, parallel.outcomes):
+        if a.result is not None:
+            assert a.result.to_dict()["quantities"] == b.result.to_dict()["quantities"]
+
+
+def test_exit_code_is_that_of_the_worst_log(logs):
+    good = [logs / "a.parquet", logs / "c.csv"]
+    assert run_batch(good, jobs=1).exit_code == 0
+    assert run_batch(good, jobs=1, gates=[parse_gate("rack_force.rmse > 0")]).exit_code == 1
+    assert run_batch([*good, logs / "bad.csv"], jobs=1, gates=[parse_gate("rack_force.rmse > 0")]).exit_code == 3
+
+
+def test_baseline_comparison(logs, tmp_path):
+    first = run_batch([logs / "a.parquet", logs / "c.csv"], jobs=1)
+    report = tmp_path / "old.json"
+    report.write_text(json.dumps(first.to_dict(), allow_nan=False))
+    same = run_batch([logs / "a.parquet", logs / "c.csv"], jobs=1, baseline=report)
+    assert same.baseline.regressions == [] and same.baseline.compared > 0
+    assert same.exit_code == 0
+    # Make the baseline better than now: rack_force.rmse by 10 % (flagged at 5 %), mae by 2 % (not flagged).
+    data = json.loads(report.read_text())
+    q = data["logs"][0]["result"]["quantities"]["rack_force"]
+    q["rmse"] /= 1.10
+    q["mae"] /= 1.02
+    data["logs"][0]["result"]["quantities"]["driver_torque"]["in_band"] = 1.0
+    report.write_text(json.dumps(data))
+    worse = run_batch([logs / "a.parquet", logs / "c.csv"], jobs=1, baseline=report)
+    keys = sorted(r.key for r in worse.baseline.regressions)
+    now_in_band = worse.outcomes[0].result.quantities["driver_torque"].in_band
+    assert keys == (["driver_torque.in_band", "rack_force.rmse"] if now_in_band < 1.0 else ["rack_force.rmse"])
+    reg = next(r for r in worse.baseline.regressions if r.key == "rack_force.rmse")
+    assert reg.new == pytest.approx(reg.old * 1.10)
+    assert worse.exit_code == 1
+    # A looser tolerance lets the 10 % pass.
+    loose = run_batch([logs / "a.parquet"], jobs=1, baseline=report, regression_tol=0.2, compare_metrics=("rmse",))
+    assert loose.baseline.regressions == []
+
+
+def test_baseline_flags_a_log_that_now_fails_and_notes_new_ones(logs, tmp_path):
+    ok = run_batch([logs / "a.parquet"], jobs=1)
+    old = {o.path: {"status": o.status, "result": o.result.to_dict()} for o in ok.outcomes}
+    old[str(logs / "bad.csv")] = old.pop(str(logs / "a.parquet"))
+    now = run_batch([logs / "bad.csv", logs / "c.csv"], jobs=1)
+    cmp = compare_with_baseline(now.outcomes, old, baseline="old.json")
+    assert [r.key for r in cmp.regressions] == ["status"]
+    assert any("c.csv: not in the baseline" in n for n in cmp.notes)
+
+
+def test_baseline_from_validate_json_and_bad_baselines(logs, tmp_path):
+    v = tmp_path / "v.json"
+    r = CliRunner().invoke(cli, ["validate", str(logs / "a.parquet"), "--json", str(v)])
+    assert r.exit_code == 0, r.output
+    assert list(load_baseline(v)) == [str(logs / "a.parquet")]
+    (tmp_path / "bad.json").write_text("{not json")
+    with pytest.raises(InputFileError, match="not valid JSON"):
+        load_baseline(tmp_path / "bad.json")
+    (tmp_path / "other.json").write_text('{"x": 1}')
+    with pytest.raises(InputFileError, match="not an epslog report"):
+        load_baseline(tmp_path / "other.json")
+    with pytest.raises(InputFileError, match="no such file"):
+        run_batch([logs / "a.parquet"], baseline=tmp_path / "none.json")
+    with pytest.raises(OptionError, match="unknown metric"):
+        run_batch([logs / "a.parquet"], compare_metrics=("rsme",))
+
+
+def test_cli_batch(logs, tmp_path, monkeypatch):
+    monkeypatch.delenv("CI", raising=False)
+    out = tmp_path / "r.json"
+    r = CliRunner().invoke(cli, ["batch", str(logs), "--report", str(out), "--jobs", "1",
+                                 "--fail-if", "rack_force.nrmse > 0.5"])
+    assert r.exit_code == 3, r.output
+    assert "validating" not in r.stderr  # not a terminal: no progress bar
+    assert f"ERROR {logs / 'bad.csv'}: missing required channel" in r.stdout
+    assert "4 logs: 3 passed, 0 failed a gate, 1 errors; exit code 3" in r.stdout
+    data = json.loads(out.read_text())
+    assert data["exit_code"] == 3 and len(data["logs"]) == 4
+    # Baseline against itself: no regression; only the bad log decides the exit code.
+    r = CliRunner().invoke(cli, ["batch", str(logs / "a.parquet"), "--report", str(tmp_path / "s.md"),
+                                 "--baseline", str(out), "-j", "1"])
+    assert r.exit_code == 0, r.output
+    assert "0 regressions" in r.stdout
+
+
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["--report", "r.pdf"], "unknown report format '.pdf'"),
+        (["--report", "r.json", "--jobs", "0"], "Invalid value for '-j' / '--jobs'"),
+        (["--report", "r.json", "--fail-if", "force > 1"], "Invalid value for '--fail-if'"),
+        (["--report", "r.json", "--compare", "rsme"], "unknown metric 'rsme'"),
+        ([], "Missing option '--report'"),
+    ],
+)
+def test_cli_batch_usage_errors(logs, tmp_path, args, message):
+    args = [a if not a.startswith("r.") else str(tmp_path / a) for a in args]
+    r = CliRunner().invoke(cli, ["batch", str(logs / "a.parquet"), *args])
+    assert r.exit_code == 2
+    assert message in r.stderr
+    assert not list(tmp_path.iterdir())
+
+
+def test_progress_bar_only_on_a_terminal_outside_ci(monkeypatch):
+    import sys
+
+    from epslog.cli import _progress_wanted
+
+    monkeypatch.setattr(sys.stderr, "isatty", lambda: True, raising=False)
+    monkeypatch.delenv("CI", raising=False)
+    assert _progress_wanted()
+    monkeypatch.setenv("CI", "true")
+    assert not _progress_wanted()
+    monkeypatch.delenv("CI")
+    monkeypatch.setattr(sys.stderr, "isatty", lambda: False, raising=False)
+    assert not _progress_wanted()
+
+
+def test_warnings_of_a_log_are_kept_with_it(logs, monkeypatch):
+    import warnings
+
+    import epslog.validate as V
+
+    original = V.validate_file
+
+    def warn_then_validate(path, **kw):
+        warnings.warn(f"{path}: 3 timestamps sorted", UserWarning, stacklevel=1)
+        return original(path, **kw)
+
+    monkeypatch.setattr(V, "validate_file", warn_then_validate)
+    res = run_batch([logs / "a.parquet"], jobs=1)
+    assert res.outcomes[0].warnings == [f"{logs / 'a.parquet'}: 3 timestamps sorted"]
+    assert res.to_dict()["logs"][0]["warnings"] == res.outcomes[0].warnings

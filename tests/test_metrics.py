@@ -1,0 +1,246 @@
+"""Error metrics: each against a plain-Python computation, and their properties (hypothesis)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import assume, given, settings
+from hypothesis import strategies as st
+from hypothesis.extra.numpy import arrays
+
+from epslog import metrics as M
+
+RNG = np.random.default_rng(20240613)
+
+
+def _py(x):
+    return [float(v) for v in x]
+
+
+def _pair(n=200):
+    ref = RNG.normal(size=n).cumsum()
+    est = ref + RNG.normal(scale=0.3, size=n) + 0.1
+    return est, ref
+
+
+# --- each metric against plain Python ---------------------------------------------
+
+
+def test_rmse_mae_max_bias_against_plain_python():
+    est, ref = _pair()
+    e = [a - b for a, b in zip(_py(est), _py(ref))]
+    n = len(e)
+    assert M.rmse(est, ref) == pytest.approx(math.sqrt(sum(x * x for x in e) / n), rel=1e-12)
+    assert M.mae(est, ref) == pytest.approx(sum(abs(x) for x in e) / n, rel=1e-12)
+    assert M.max_abs_error(est, ref) == pytest.approx(max(abs(x) for x in e), rel=1e-12)
+    assert M.bias(est, ref) == pytest.approx(sum(e) / n, rel=1e-12)
+
+
+def test_nrmse_and_nrmse_peak_against_plain_python():
+    est, ref = _pair()
+    r = _py(ref)
+    rm = math.sqrt(sum((a - b) ** 2 for a, b in zip(_py(est), r)) / len(r))
+    assert M.nrmse(est, ref) == pytest.approx(rm / (max(r) - min(r)), rel=1e-12)
+    assert M.nrmse_peak(est, ref) == pytest.approx(rm / max(abs(x) for x in r), rel=1e-12)
+
+
+def test_r2_and_pearson_against_plain_python():
+    est, ref = _pair()
+    a, b = _py(est), _py(ref)
+    mb = sum(b) / len(b)
+    ss_res = sum((x - y) ** 2 for x, y in zip(a, b))
+    ss_tot = sum((y - mb) ** 2 for y in b)
+    assert M.r2(est, ref) == pytest.approx(1 - ss_res / ss_tot, rel=1e-12)
+    ma = sum(a) / len(a)
+    cov = sum((x - ma) * (y - mb) for x, y in zip(a, b))
+    sa = math.sqrt(sum((x - ma) ** 2 for x in a))
+    sb = math.sqrt(sum((y - mb) ** 2 for y in b))
+    assert M.pearson(est, ref) == pytest.approx(cov / (sa * sb), rel=1e-12)
+    assert M.pearson(est, ref) == pytest.approx(np.corrcoef(est, ref)[0, 1], rel=1e-12)
+
+
+def test_in_band_and_convergence_against_plain_python():
+    t = np.arange(100) * 0.01
+    ref = np.zeros(100)
+    est = np.exp(-t / 0.1) * np.cos(40 * t)  # a decaying oscillation
+    band = 0.05
+    inside = [abs(x) <= band for x in _py(est)]
+    assert M.in_band(est, ref, band=band) == pytest.approx(sum(inside) / len(inside))
+    last_out = max(i for i, ok in enumerate(inside) if not ok)
+    assert M.convergence_time(t, est, ref, band=band) == pytest.approx(t[last_out + 1] - t[0])
+
+
+def test_convergence_edge_cases():
+    t = np.linspace(5.0, 6.0, 11)
+    zero = np.zeros(11)
+    assert M.convergence_time(t, zero, zero, band=0.1) == 0.0  # never outside: converged at the start
+    late = zero.copy()
+    late[-1] = 1.0
+    assert math.isnan(M.convergence_time(t, late, zero, band=0.1))  # outside at the end: never converged
+    step = np.where(t < 5.45, 1.0, 0.0)
+    # Relative to the span's first sample (5.0), the first sample inside to the end is t = 5.5.
+    assert M.convergence_time(t, step, zero, band=0.1) == pytest.approx(0.5)
+
+
+def test_lagged_pearson_matches_numpy_corrcoef():
+    a = RNG.normal(size=50)
+    b = RNG.normal(size=50)
+    got = M.lagged_pearson(a, b, 7)
+    for k in range(-7, 8):
+        x, y = (a[k:], b[: 50 - k]) if k >= 0 else (a[: 50 + k], b[-k:])
+        assert got[k + 7] == pytest.approx(np.corrcoef(x, y)[0, 1], rel=1e-9)
+
+
+def test_cross_correlation_matches_numpy_correlate():
+    a = RNG.normal(size=64)
+    b = RNG.normal(size=64)
+    full = np.correlate(a, b, "full")  # full[k + n - 1] = sum_n a[n + k] b[n]
+    k = 10
+    expected = full[64 - 1 - k : 64 + k]
+    np.testing.assert_allclose(M.cross_correlation(a, b, k), expected, rtol=1e-10, atol=1e-10)
+
+
+def test_lag_brute_force_and_sign():
+    # est(t) = ref(t - 0.023): the estimate lags behind by 23 ms.
+    dt = 1e-3
+    t = np.arange(3000) * dt
+    f = lambda x: np.sin(2 * np.pi * 1.3 * x) + 0.5 * np.sin(2 * np.pi * 3.1 * x + 1.0)  # noqa: E731
+    ref = f(t)
+    est = f(t - 0.023)
+    # Brute force over integer lags, plain Python on the mean-removed signals.
+    a = est - est.mean()
+    b = ref - ref.mean()
+    def corr(k):  # Pearson correlation of the overlapping parts
+        idx = range(max(0, -k), min(len(a), len(a) - k))
+        x = [a[n + k] for n in idx]
+        y = [b[n] for n in idx]
+        mx, my = sum(x) / len(x), sum(y) / len(y)
+        cov = sum((u - mx) * (v - my) for u, v in zip(x, y))
+        return cov / math.sqrt(sum((u - mx) ** 2 for u in x) * sum((v - my) ** 2 for v in y))
+
+    best = max(range(-60, 61), key=corr)
+    assert best == 23
+    assert M.lag(t, est, ref) == pytest.approx(0.023, abs=0.2 * dt)
+    assert M.lag(t, ref, est) == pytest.approx(-0.023, abs=0.2 * dt)  # leads: negative
+
+
+def test_lag_on_irregular_time_base():
+    rng = np.random.default_rng(3)
+    t = np.arange(4000) * 1e-3 + rng.uniform(-2e-4, 2e-4, 4000)
+    t[0] = 0.0
+    f = lambda x: np.sin(2 * np.pi * 0.7 * x) + 0.3 * np.sin(2 * np.pi * 2.9 * x)  # noqa: E731
+    assert M.lag(t, f(t - 0.0415), f(t)) == pytest.approx(0.0415, abs=3e-4)
+
+
+def test_undefined_metrics_are_nan_and_none_in_json():
+    t = np.arange(10.0)
+    ref = np.full(10, 2.0)
+    est = ref + np.arange(10.0)
+    assert math.isnan(M.r2(est, ref))
+    assert math.isnan(M.nrmse(est, ref))
+    assert math.isnan(M.pearson(est, ref))
+    assert math.isnan(M.lag(t, est, ref))
+    m = M.compute_metrics(t, est, ref, band=0.5)
+    d = m.to_dict()
+    assert d["r2"] is None and d["nrmse"] is None and d["pearson"] is None
+    assert m.value("r2") is None
+    assert M.QuantityMetrics.from_dict(d).to_dict() == d
+
+
+def test_compute_metrics_window_and_convergence_span():
+    t = np.arange(0, 10, 0.01)
+    ref = np.sin(t)
+    est = ref + np.where(t < 2.0, 1.0, 0.01)
+    m = M.compute_metrics(t, est, ref, band=0.1, window=(3.0, 10.0))
+    sel = t >= 3.0
+    assert m.n == int(sel.sum())
+    assert m.rmse == pytest.approx(0.01)
+    assert m.bias == pytest.approx(0.01)
+    assert m.in_band == 1.0
+    # The convergence time is counted from the first sample, not the window start.
+    assert m.convergence_s == pytest.approx(2.0, abs=0.011)
+    assert m.peak == pytest.approx(np.max(np.abs(ref[sel])))
+
+
+def test_shape_mismatch_is_rejected():
+    with pytest.raises(ValueError, match="one shape"):
+        M.rmse(np.zeros(3), np.zeros(4))
+    with pytest.raises(ValueError, match="no samples"):
+        M.rmse(np.zeros(0), np.zeros(0))
+
+
+# --- properties ------------------------------------------------------------------
+
+finite = st.floats(min_value=-1e3, max_value=1e3, allow_nan=False, allow_infinity=False)
+
+
+@st.composite
+def pairs(draw, min_size=2):
+    n = draw(st.integers(min_value=min_size, max_value=60))
+    est = draw(arrays(np.float64, n, elements=finite))
+    ref = draw(arrays(np.float64, n, elements=finite))
+    return est, ref
+
+
+@settings(max_examples=150, deadline=None)
+@given(pairs())
+def test_rmse_bounds(p):
+    est, ref = p
+    r, a, mx, b = M.rmse(est, ref), M.mae(est, ref), M.max_abs_error(est, ref), M.bias(est, ref)
+    tol = 1e-9 * (1 + mx)
+    assert r + tol >= abs(b)
+    assert a <= r + tol
+    assert r <= mx + tol
+
+
+@settings(max_examples=150, deadline=None)
+@given(pairs(), st.floats(min_value=1e-3, max_value=1e3) | st.floats(min_value=-1e3, max_value=-1e-3))
+def test_nrmse_invariant_under_common_scaling(p, c):
+    est, ref = p
+    assume(np.ptp(ref) > 1e-6)
+    assert M.nrmse(c * est, c * ref) == pytest.approx(M.nrmse(est, ref), rel=1e-9, abs=1e-12)
+    assert M.r2(c * est, c * ref) == pytest.approx(M.r2(est, ref), rel=1e-7, abs=1e-9)
+
+
+@settings(max_examples=100, deadline=None)
+@given(arrays(np.float64, st.integers(3, 60), elements=finite))
+def test_perfect_estimate(ref):
+    assume(np.ptp(ref) > 1e-6)
+    t = np.arange(ref.size) * 1e-3
+    m = M.compute_metrics(t, ref.copy(), ref, band=1e-9)
+    assert m.rmse == m.mae == m.max_abs == m.bias == 0.0
+    assert m.r2 == 1.0
+    assert m.pearson == pytest.approx(1.0, abs=1e-12)
+    assert m.in_band == 1.0 and m.convergence_s == 0.0
+    assert m.lag_s == pytest.approx(0.0, abs=1e-3)
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.integers(min_value=-40, max_value=40), st.integers(min_value=0, max_value=2**32 - 1))
+def test_lag_recovered_for_shifted_signal(shift, seed):
+    # A smooth random signal (low-passed noise), and the same delayed by `shift` samples.
+    rng = np.random.default_rng(seed)
+    n = 1500
+    base = np.convolve(rng.normal(size=n + 200), np.hanning(41), "same")
+    dt = 2e-3
+    ref = base[100 : 100 + n]
+    est = base[100 - shift : 100 - shift + n]  # est[i] = ref[i - shift]
+    t = np.arange(n) * dt
+    assert M.lag(t, est, ref, max_lag_s=0.2) == pytest.approx(shift * dt, abs=0.5 * dt)
+
+
+@settings(max_examples=100, deadline=None)
+@given(pairs(), st.floats(min_value=0.0, max_value=2e3))
+def test_in_band_and_convergence_consistent(p, band):
+    est, ref = p
+    t = np.arange(est.size) * 0.01
+    share = M.in_band(est, ref, band=band)
+    conv = M.convergence_time(t, est, ref, band=band)
+    assert 0.0 <= share <= 1.0
+    if share == 1.0:
+        assert conv == 0.0
+    if not math.isnan(conv):
+        # From the convergence time on, every sample is inside the band.
+        assert np.all(np.abs(est - ref)[t - t[0] >= conv - 1e-12] <= band)
