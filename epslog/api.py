@@ -45,6 +45,7 @@ def estimate_file(
     params: Params | str | Path | None = None,
     method: str = DEFAULT_METHOD,
     rrd: str | Path | None = None,
+    read_options: dict | None = None,
 ) -> EstimateResult:
     """Read a log, run the observers, and write the estimates.
 
@@ -62,6 +63,10 @@ def estimate_file(
         Discretization of the observers.
     rrd : str or Path, optional
         Also write a Rerun recording of the run (see :mod:`epslog.outputs.rrd`).
+    read_options : dict, optional
+        Keyword options of :func:`epslog.io.read_log` (``mapping``, ``rate``,
+        ``time_source``, ``sort``, ``fill``): how to read a log that is not
+        canonical.
     """
     from .io import read_log
     from .observers.run import estimate
@@ -74,7 +79,7 @@ def estimate_file(
     if rrd is not None and Path(rrd).suffix.lower() != ".rrd":
         raise EpslogError(f"{rrd}: a Rerun recording must end in .rrd")
     params = params if isinstance(params, Params) else load_params(params)
-    log = read_log(log_path)
+    log = read_log(log_path, **(read_options or {}))
     est = estimate(log, params, method=method)
     written = None
     if output is not None:
@@ -86,9 +91,16 @@ def estimate_file(
 
 
 def write_run_rrd(path, *, log, estimates, params, method, log_path, references=None, metrics_markdown=None):
-    """Write the Rerun recording of one run (see :func:`epslog.outputs.rrd.build_recording`)."""
+    """Write the Rerun recording of one run (see :func:`epslog.outputs.rrd.build_recording`).
+
+    ``references`` defaults to :func:`epslog.references.build_references` of the log.
+    """
     from .outputs.rrd import build_recording, write_rrd
 
+    if references is None:
+        from .references import build_references
+
+        references = build_references(log, params)
     recording = build_recording(
         log=log,
         estimates=estimates,

@@ -252,16 +252,24 @@ _VALIDATE_HELP = """
 @click.option("--json", "json_path", type=click.Path(dir_okay=False, path_type=Path),
               help="Also write the metrics (and the gates) as JSON to this file.")
 @_validation_options
+@rrd_option
+@spawn_option
 @reports_errors
 def validate(log: Path, json_path: Path | None, skip: float, segments, gates, tolerances, band_fraction: float,
-             deriv_window: float, deriv_order: int, params_path: Path | None, method: str) -> None:
+             deriv_window: float, deriv_order: int, params_path: Path | None, method: str, rrd: Path | None,
+             spawn: bool) -> None:
     from .gates import evaluate_gates
     from .validate import validate_file
 
+    target = _viewer_target(rrd, spawn, log)
     result = validate_file(
         log, params=params_path, method=method, skip=skip, segments=segments, tolerances=dict(tolerances),
-        band_fraction=band_fraction, deriv_window_s=deriv_window, deriv_polyorder=deriv_order,
+        band_fraction=band_fraction, deriv_window_s=deriv_window, deriv_polyorder=deriv_order, rrd=target,
     )  # fmt: skip
+    if spawn:
+        from .outputs.rrd import open_viewer
+
+        open_viewer(target)
     results = evaluate_gates(gates, result)
     click.echo(result.format_table())
     if json_path is not None:

@@ -40,9 +40,9 @@ import numpy as np
 from .errors import EXIT_USAGE, DataError, EpslogError, did_you_mean
 from .log import Log
 from .metrics import DEFAULT_MAX_LAG_S, METRICS, QuantityMetrics, compute_metrics
-from .observers.run import DEFAULT_METHOD, METHODS
+from .observers.run import DEFAULT_METHOD, METHODS, Estimates
 from .params import Params, load_params
-from .references import DEFAULT_POLYORDER, DEFAULT_WINDOW_S, DerivativeSettings
+from .references import DEFAULT_POLYORDER, DEFAULT_WINDOW_S, DerivativeSettings, References
 
 #: Default start-up transient skipped before the evaluation window [s].
 DEFAULT_SKIP_S = 1.0
@@ -251,6 +251,10 @@ class ValidationResult:
         Estimate and reference by quantity (whole log; not part of the JSON).
     samples : int
         Samples in the log.
+    estimates : Estimates or None
+        The observer outputs (not part of the JSON).
+    reference_set : References or None
+        The references built from the log (not part of the JSON).
     """
 
     log: str
@@ -266,6 +270,8 @@ class ValidationResult:
     derivative: DerivativeSettings | None = None
     traces: dict[str, Trace] = field(default_factory=dict)
     samples: int = 0
+    estimates: Estimates | None = field(default=None, repr=False)
+    reference_set: References | None = field(default=None, repr=False)
 
     def metric(self, quantity: str, metric: str, *, segment: str | None = None) -> float | None:
         """The value of ``quantity.metric`` (over ``segment``), ``None`` if undefined.
@@ -547,6 +553,8 @@ def validate_log(
         derivative=refs.derivative,
         traces={q: Trace(time=t, estimate=e, reference=r) for q, (e, r, _) in pairs.items()},
         samples=len(log),
+        estimates=est,
+        reference_set=refs,
     )
 
 
@@ -564,6 +572,7 @@ def validate_file(
     deriv_polyorder: int = DEFAULT_POLYORDER,
     max_lag_s: float = DEFAULT_MAX_LAG_S,
     json_path: str | Path | None = None,
+    rrd: str | Path | None = None,
 ) -> ValidationResult:
     """Read a log and validate the observers on it (see :func:`validate_log`).
 
@@ -577,6 +586,8 @@ def validate_file(
         Keyword arguments of :func:`epslog.io.read_log` (channel map, ...).
     json_path : str or Path, optional
         Where to write the result's JSON form (atomically, never over the log).
+    rrd : str or Path, optional
+        Where to write a Rerun recording of the run, with the metrics table.
 
     The other parameters are those of :func:`validate_log`.
     """
@@ -591,4 +602,12 @@ def validate_file(
     )  # fmt: skip
     if json_path is not None:
         result.write_json(json_path, inputs=[path])
+    if rrd is not None:
+        from .api import write_run_rrd
+
+        write_run_rrd(
+            rrd, log=log, estimates=result.estimates, params=params, method=method, log_path=path,
+            references=result.reference_set,
+            metrics_markdown="# Metrics\n\n```text\n" + result.format_table() + "\n```\n",
+        )  # fmt: skip
     return result

@@ -74,7 +74,15 @@ def test_recording_id_and_blueprint(tmp_path, sim_log):
     reader = RrdReader(rrd)
     (entry,) = reader.recordings()
     assert entry.recording_id == recording_id_for(sim_log)
-    assert len(reader.blueprints()) == 1
+    (bp,) = reader.blueprints()
+    views = {}
+    for chunk in reader.stream(store=bp).to_chunks():
+        rb = chunk.to_record_batch()
+        if "ViewBlueprint:space_origin" in rb.schema.names:
+            views[rb.column("ViewBlueprint:space_origin").to_pylist()[0][0]] = chunk.entity_path
+    # one time-series panel per quantity, then the documents
+    assert {"/driver_torque", "/rack_force", "/shaft_velocity", "/adaptive_gain", "/info/run",
+            "/info/parameters"} <= set(views)  # fmt: skip
     again = tmp_path / "b.rrd"
     assert CliRunner().invoke(cli, ["estimate", str(sim_log), "--rrd", str(again)]).exit_code == 0
     assert RrdReader(again).recordings()[0].recording_id == entry.recording_id
@@ -108,3 +116,26 @@ def test_spawn_and_view_open_the_viewer(tmp_path, sim_log, monkeypatch):
     assert len(opened) == 2 and opened[1] == tmp_path / "s.rrd"
     assert all(p.exists() and p.suffix == ".rrd" for p in opened)
     assert len(read_rrd_series(opened[0])["/rack_force"][0]) == 2501
+
+
+def test_validate_rrd_has_references_errors_and_metrics(tmp_path, sim_log, params):
+    from epslog.references import build_references
+
+    rrd = tmp_path / "val.rrd"
+    res = CliRunner().invoke(cli, ["validate", str(sim_log), "--rrd", str(rrd)])
+    assert res.exit_code == 0, res.output
+    log = read_log(sim_log)
+    est = estimate(log, params)
+    refs = build_references(log, params)
+    dt = read_rrd_series(rrd)["/driver_torque"][1]
+    np.testing.assert_array_equal(dt[:, 0], est.driver_torque)
+    np.testing.assert_array_equal(dt[:, 1], refs.reconstruction.values)  # T_d_ref of (1a)
+    np.testing.assert_array_equal(dt[:, 2], log["driver_torque"])  # ground truth
+    np.testing.assert_array_equal(dt[:, 3], est.driver_torque - log["driver_torque"])  # as in the metrics
+    static = static_chunks(rrd)
+    assert static["/driver_torque"]["SeriesLines:names"][0] == ["T_d_hat [Nm]", "T_d_ref (1a) [Nm]",
+                                                                 "T_d truth [Nm]", "error [Nm]"]  # fmt: skip
+    assert static["/driver_torque"]["SeriesLines:colors"][0] == [COLORS[r] for r in ("estimate", "reference",
+                                                                                     "truth", "error")]  # fmt: skip
+    metrics = static["/info/metrics"]["TextDocument:text"][0][0]
+    assert "rmse" in metrics and "rack_force" in metrics and "nrmse" in metrics

@@ -7,9 +7,9 @@ together and share one time column):
 ==================  ===================================================
 entity              series (names carry the unit)
 ==================  ===================================================
-``/driver_torque``  T_d_hat, T_d_ref (eq. 1a), T_d (truth), error
-``/rack_force``     F_hat, F (sensor), F (truth), error
-``/shaft_velocity`` omega_t_hat, omega_t (motor/r_m), omega_t (truth), error
+``/driver_torque``  T_d_hat, T_d_ref (eq. 1a), T_d truth, error
+``/rack_force``     F_hat, F from the sensor, F truth, error
+``/shaft_velocity`` omega_t_hat, omega_t from motor/r_m, omega_t truth, error
 ``/adaptive_gain``  k5
 ``/measured``       y1 wheel velocity, y2 torsion bar torque, T_m motor torque
 ``/info/...``       static text documents: parameters, run, metrics
@@ -112,6 +112,10 @@ def time_ns(time: np.ndarray) -> np.ndarray:
     return np.round((t - t[0]) * 1e9).astype(np.int64)
 
 
+#: Log channels that hold ground truth (simulation), by quantity.
+TRUTH_CHANNELS = {"driver_torque": "driver_torque", "shaft_velocity": "shaft_velocity", "rack_force": "rack_force_true"}
+
+
 def build_recording(
     *,
     log,
@@ -119,7 +123,7 @@ def build_recording(
     params,
     method: str,
     log_path: str | Path,
-    references: Mapping[str, tuple[np.ndarray, str]] | None = None,
+    references,
     metrics_markdown: str | None = None,
 ) -> Recording:
     """Assemble the recording of one run.
@@ -136,42 +140,36 @@ def build_recording(
         The discretization used.
     log_path : str or Path
         The log's path (stored, and the source of the recording id).
-    references : mapping, optional
-        Quantity (``driver_torque``, ``rack_force``, ``shaft_velocity``) to
-        ``(values, label)`` of the reference the metrics use; the error series
-        is estimate minus this.  Without it the references are taken from the
-        log's own channels (force sensor, motor velocity / r_m, ground truth).
+    references : References
+        From :func:`epslog.references.build_references`: the reference of each
+        quantity (the error series is the estimate minus it, as in the
+        metrics) and ``T_d_ref`` of eq. (1a) where the log has a driver torque
+        channel.  A ground-truth channel of the log is shown in the truth
+        colour, whether or not it is the reference.
     metrics_markdown : str, optional
         The metrics table, as a document.
     """
-    refs = dict(references or {})
-    r_m = params.plant.r_m
-    if "rack_force" not in refs and "rack_force" in log:
-        refs["rack_force"] = (log["rack_force"], "F sensor")
-    if "shaft_velocity" not in refs:
-        if "motor_velocity" in log:
-            refs["shaft_velocity"] = (log["motor_velocity"] / r_m, "omega_t = motor/r_m")
-        elif "shaft_velocity" in log:
-            refs["shaft_velocity"] = (log["shaft_velocity"], "omega_t truth")
-    if "driver_torque" not in refs and "driver_torque" in log:
-        refs["driver_torque"] = (log["driver_torque"], "T_d truth")
-    truth = {"driver_torque": "driver_torque", "shaft_velocity": "shaft_velocity", "rack_force": "rack_force_true"}
     quantities = (
-        ("driver_torque", "Driver torque", "T_d_hat", "Nm", estimates.driver_torque),
-        ("rack_force", "Rack force", "F_hat", "N", estimates.rack_force),
-        ("shaft_velocity", "Shaft velocity", "omega_t_hat", "rad/s", estimates.shaft_velocity),
+        ("driver_torque", "Driver torque", "T_d", "Nm", estimates.driver_torque),
+        ("rack_force", "Rack force", "F", "N", estimates.rack_force),
+        ("shaft_velocity", "Shaft velocity", "omega_t", "rad/s", estimates.shaft_velocity),
     )
     groups = []
-    for key, title, est_name, unit, est in quantities:
-        series = [Series(name=f"{est_name} [{unit}]", role="estimate", values=est)]
-        ref = refs.get(key)
+    for key, title, symbol, unit, est in quantities:
+        series = [Series(name=f"{symbol}_hat [{unit}]", role="estimate", values=est)]
+        ref = references.references.get(key)
+        truth_channel = TRUTH_CHANNELS[key]
+        ref_is_truth = ref is not None and ref.channel == truth_channel
+        if key == "driver_torque" and references.reconstruction is not None:
+            series.append(Series(name=f"T_d_ref (1a) [{unit}]", role="reference",
+                                 values=references.reconstruction.values))  # fmt: skip
+        if ref is not None and not ref_is_truth:
+            label = "T_d_ref (1a)" if key == "driver_torque" else f"{symbol} from {ref.source}"
+            series.append(Series(name=f"{label} [{unit}]", role="reference", values=ref.values))
+        if truth_channel in log:
+            series.append(Series(name=f"{symbol} truth [{unit}]", role="truth", values=log[truth_channel]))
         if ref is not None:
-            series.append(Series(name=f"{ref[1]} [{unit}]", role="reference", values=ref[0]))
-        truth_channel = truth[key]
-        if truth_channel in log and (ref is None or ref[0] is not log[truth_channel]):
-            series.append(Series(name=f"{est_name[:-4]} truth [{unit}]", role="truth", values=log[truth_channel]))
-        if ref is not None:
-            series.append(Series(name=f"error [{unit}]", role="error", values=est - ref[0]))
+            series.append(Series(name=f"error [{unit}]", role="error", values=est - ref.values))
         groups.append(Group(path=f"/{key}", title=f"{title} [{unit}]", series=tuple(series)))
     groups.append(
         Group(
@@ -189,9 +187,12 @@ def build_recording(
         )
     )
     groups.append(Group(path="/measured", title="Measured", series=measured))
+    refs_text = "".join(f"- {q}: {r.source}\n" for q, r in references.references.items())
+    refs_text += "".join(f"- {q}: missing ({why})\n" for q, why in references.missing.items())
     run_doc = (
         f"# epslog run\n\n- log: `{log_path}`\n- method: `{method}`\n- samples: {len(log)}\n"
         f"- span: {log.time[0]:.6f} s to {log.time[-1]:.6f} s\n- parameters: {params.source}\n"
+        f"\n## References (the error is estimate minus these)\n\n{refs_text}"
     )
     documents = {
         "/info/run": run_doc,
