@@ -375,7 +375,7 @@ def _warm_worker(method: str) -> None:
 
 #: Modules the fork server imports once, so that each worker forked from it
 #: starts with them loaded instead of importing them itself (about 1.5 s).
-_PRELOAD = ["numpy", "numba", "scipy.signal", "scipy.ndimage", "pyarrow.parquet", "pandas",
+_PRELOAD = ["numpy", "numba", "pyarrow.parquet", "pandas",
             "epslog.observers.kernels", "epslog.io", "epslog.validate", "epslog.gates", "epslog.batch"]  # fmt: skip
 
 

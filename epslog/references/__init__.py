@@ -42,6 +42,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..errors import DataError
+from .savgol import savgol_filter
 from ..log import Log
 from ..params import Params
 
@@ -181,7 +182,8 @@ def savgol_derivative(
 
     The derivative with respect to the sample index of ``values`` and of
     ``time`` are both taken by the same centred least-squares polynomial fit
-    (``scipy.signal.savgol_filter``, ``mode='interp'`` at the ends) and
+    (:func:`epslog.references.savgol.savgol_filter`, which is
+    ``scipy.signal.savgol_filter`` with ``mode='interp'`` at the ends) and
     divided, so a slightly irregular time base (sample jitter) is handled.
 
     Parameters
@@ -208,8 +210,6 @@ def savgol_derivative(
     DataError
         A piece between gaps has fewer than 3 samples.
     """
-    from scipy.signal import savgol_filter
-
     _check_window(window, polyorder)
     t = np.asarray(time, dtype=np.float64)
     y = np.asarray(values, dtype=np.float64)
@@ -218,8 +218,8 @@ def savgol_derivative(
         m = b - a
         w = min(window, m if m % 2 else m - 1)
         p = min(polyorder, w - 1)
-        dy = savgol_filter(y[a:b], w, p, deriv=1, mode="interp")
-        dt = savgol_filter(t[a:b], w, p, deriv=1, mode="interp")
+        dy = savgol_filter(y[a:b], w, p, deriv=1)
+        dt = savgol_filter(t[a:b], w, p, deriv=1)
         out[a:b] = dy / dt
     return out
 
@@ -236,8 +236,6 @@ def savgol_smooth(
     Parameters and errors as :func:`savgol_derivative`; returns shape (n,),
     the unit of ``values``.
     """
-    from scipy.signal import savgol_filter
-
     _check_window(window, polyorder)
     y = np.asarray(values, dtype=np.float64)
     out = np.empty(y.size)
@@ -245,7 +243,7 @@ def savgol_smooth(
         m = b - a
         w = min(window, m if m % 2 else m - 1)
         p = min(polyorder, w - 1)
-        out[a:b] = savgol_filter(y[a:b], w, p, mode="interp")
+        out[a:b] = savgol_filter(y[a:b], w, p)
     return out
 
 
