@@ -375,6 +375,95 @@ def batch(paths, reports, jobs: int | None, baseline: Path | None, regression_to
 # --- end of validate and batch ----------------------------------------------
 
 
+# --- info (issue 3: the reader layer) -----------------------------------------------------------
+
+
+@cli.command()
+@click.argument("log", type=click.Path(path_type=Path))
+@click.option("--json", "as_json", is_flag=True, help="Print the report as JSON.")
+@log_read_options
+@reports_errors
+def info(log: Path, as_json: bool, read_options: dict) -> None:
+    """Describe LOG: its channels (or topics and fields), units, rates, spans, gaps,
+    and which canonical channels are found or missing (with --map, through the mapping).
+    """
+    from .io.info import describe_file
+
+    report = describe_file(log, **read_options)
+    click.echo(report.to_json() if as_json else report.to_text())
+
+
+# --- end of info --------------------------------------------------------------------------------
+
+# --- tune (issue 7) ------------------------------------------------------------------------------
+
+
+@cli.command()
+@click.argument("logs", nargs=-1, required=True, type=click.Path(path_type=Path))
+@click.option("--bounds", "bounds", is_flag=True,
+              help="Measure L1 (|dT_d/dt|) and L2 (|d omega_t/dt|) on the logs, the paper's way, and print the "
+                   "gains (12) and (17) they give.")
+@click.option("--search", "search_", is_flag=True,
+              help="Search the free parameters (--vary) minimising nrmse(rack_force) + nrmse(driver_torque) "
+                   "against the references, scored on held-out data too.")
+@click.option("--margin", type=click.FloatRange(min=1.0), default=1.5, show_default=True,
+              help="--bounds: the bound used is the measured one times this.")
+@click.option("--percentile", type=click.FloatRange(min=0, max=100, min_open=True), default=99.9,
+              show_default=True, help="--bounds: percentile of the absolute derivative taken as the measured bound.")
+@click.option("--vary", default="L1,L2,alpha,beta,epsilon", show_default=True,
+              help="--search: comma-separated keys of [observer] to search.")
+@click.option("--budget", type=click.IntRange(min=1), default=64, show_default=True,
+              help="--search: most evaluations (each runs the observers over every log).")
+@click.option("--time-limit", type=click.FloatRange(min=0, min_open=True), default=None,
+              help="--search: stop after this many seconds.")
+@click.option("--holdout", type=click.FloatRange(min=0, max=0.5), default=0.3, show_default=True,
+              help="--search: share of each log held out from the search (one 2 s block in round(1/share)).")
+@click.option("--holdout-log", "holdout_logs", multiple=True, type=click.Path(path_type=Path),
+              help="--search: hold out this whole log instead (repeatable).")
+@click.option("--skip", type=click.FloatRange(min=0), default=1.0, show_default=True,
+              help="Start-up transient left out of the objective [s].")
+@click.option("-j", "--jobs", type=click.IntRange(min=1), default=None,
+              help="--search: evaluations in parallel [default: the number of cores].")
+@click.option("--seed", type=int, default=0, show_default=True, help="--search: seed of the perturbations.")
+@click.option("-o", "--output", type=click.Path(dir_okay=False, path_type=Path), default=None,
+              help="Write the tuned parameter file (.toml) here, for --params.")
+@params_option
+@method_option
+@reports_errors
+def tune(logs, bounds, search_, margin, percentile, vary, budget, time_limit, holdout, holdout_logs, skip, jobs,
+         seed, output, params_path, method) -> None:
+    """Choose the observer parameters from LOGS: --bounds, --search, or both (the search then starts from
+    the measured bounds)."""
+    import os
+
+    from .tune import tune_files
+
+    keys = tuple(k.strip() for k in vary.split(",") if k.strip())
+    bar = None
+    progress = None
+    if search_ and _progress_wanted():
+        bar = click.progressbar(length=budget, label="tuning", file=None)
+        bar.__enter__()
+
+        def progress(done, best):
+            bar.update(done - bar.pos)
+
+    try:
+        report = tune_files(
+            logs, bounds=bounds, search_params=search_, params=params_path, method=method, margin=margin,
+            percentile=percentile, vary=keys, budget=budget, time_limit=time_limit, holdout=holdout,
+            holdout_paths=holdout_logs, skip=skip, jobs=jobs or os.cpu_count() or 1, seed=seed, output=output,
+            progress=progress,
+        )  # fmt: skip
+    finally:
+        if bar is not None:
+            bar.__exit__(None, None, None)
+    click.echo(report.format())
+
+
+# --- end of tune ------------------------------------------------------------------------------------
+
+
 def main() -> None:
     """Console-script entry point."""
     cli(prog_name="epslog")

@@ -1,0 +1,512 @@
+"""Choosing the observer parameters from logs: ``epslog tune``.
+
+Two ways:
+
+:func:`estimate_bounds` (``--bounds``), the paper's way
+    ``L1`` bounds ``|dT_d/dt|`` and ``L2`` bounds ``|d omega_t/dt|``.  Both
+    derivatives are taken from the log with the zero-phase Savitzky-Golay
+    differentiator of :mod:`epslog.references` (window ``window_s``, 20 ms by
+    default, which averages the sensor noise the derivative amplifies), of
+    ``T_d_ref`` of eq. (1a) for ``L1`` and of the shaft velocity for ``L2``:
+    ``motor_velocity / r_m`` where the log has it, else the reconstruction
+    ``omega_t = y1 - (dy2/dt) / k_s`` of eq. (13).  The *measured* bound is a
+    high percentile (99.9 % by default) of the absolute derivative, robust to
+    noise spikes where the raw maximum is not; the *recommended* bound
+    multiplies it by a margin (1.5 by default), because (11) and (16) must
+    hold everywhere, also in manoeuvres the log did not contain.
+
+:func:`search` (``--search``)
+    Minimises a validation objective over some free parameters (by default
+    ``L1, L2, alpha, beta, epsilon``), the mean over logs of
+    ``nrmse(rack_force) + nrmse(driver_torque)`` against the references of
+    ``epslog validate`` (a log without a rack force sensor counts its driver
+    torque only).  A (1+lambda) evolution strategy in log space: each round
+    perturbs the best point found so far multiplicatively (step ``sigma``,
+    times 1.2 after a round that improved, times 0.7 after one that did not;
+    converged below 0.01), the ``lambda`` candidates evaluated in parallel.  The starting point is evaluated first and kept
+    unless a candidate beats it, so the result is never worse than the start
+    on the tuning data.  To keep the result from being fitted to noise, it is
+    scored on held-out data that the search never sees: by default every
+    k-th block of 2 s of each log's evaluation window, ``k = round(1 /
+    holdout)`` (a third of the samples for ``holdout = 0.3``), so that the
+    held-out part has the same kinds of manoeuvre as the rest; or whole
+    held-out logs.  The observers run over the whole log either way (they
+    are causal and carry their state across blocks); only the scoring is
+    split.
+"""
+
+from __future__ import annotations
+
+import math
+import time as _time
+from collections.abc import Callable, Sequence
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from .errors import EpslogError
+from .log import Log
+from .observers.gains import Gains, observer_gains
+from .observers.run import DEFAULT_METHOD
+from .params import ObserverParams, Params
+
+DEFAULT_MARGIN = 1.5
+DEFAULT_PERCENTILE = 99.9
+DEFAULT_WINDOW_S = 0.02
+DEFAULT_VARY = ("L1", "L2", "alpha", "beta", "epsilon")
+HOLDOUT_BLOCK_S = 2.0
+SEARCHABLE = tuple(f.name for f in ObserverParams.__dataclass_fields__.values())
+
+
+# --- bounds -----------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True, kw_only=True)
+class BoundsEstimate:
+    """Bounds (11) and (16) measured on logs, and the gains they give.
+
+    Attributes
+    ----------
+    L1_measured : float
+        ``percentile`` of ``|dT_d_ref/dt|`` [Nm/s], the largest over the logs.
+    L2_measured : float
+        ``percentile`` of ``|d omega_t/dt|`` [rad/s^2], the largest over the logs.
+    L1, L2 : float
+        The measured bounds times ``margin``: the values to use.
+    margin, percentile, window_s : float
+        How they were obtained.
+    L2_sources : tuple of str
+        Per log, where omega_t came from.
+    gains : Gains
+        The gains (12), (17) of ``L1`` and ``L2`` (with the other parameters).
+    params : Params
+        The parameter set with ``L1`` and ``L2`` replaced.
+    """
+
+    L1_measured: float
+    L2_measured: float
+    L1: float
+    L2: float
+    margin: float
+    percentile: float
+    window_s: float
+    L2_sources: tuple[str, ...]
+    gains: Gains
+    params: Params
+
+
+def _robust_peak(time: np.ndarray, values: np.ndarray, *, window_s: float, percentile: float, restarts) -> float:
+    from .references import savgol_derivative, window_samples
+
+    w, _ = window_samples(time, window_s, 3)
+    d = savgol_derivative(time, values, window=w, polyorder=3, restarts=restarts)
+    return float(np.percentile(np.abs(d), percentile))
+
+
+def shaft_velocity_for_bounds(log: Log, params: Params, *, window_s: float) -> tuple[np.ndarray, str]:
+    """omega_t from the motor velocity, else from eq. (13): ``y1 - (dy2/dt) / k_s``."""
+    if "motor_velocity" in log:
+        return log["motor_velocity"] / params.plant.r_m, "motor_velocity / r_m"
+    from .references import savgol_derivative, window_samples
+
+    w, _ = window_samples(log.time, window_s, 3)
+    dy2 = savgol_derivative(log.time, log["torsion_bar_torque"], window=w, polyorder=3, restarts=log.restarts)
+    return log["wheel_velocity"] - dy2 / params.plant.k_s, "eq. (13): y1 - (dy2/dt) / k_s"
+
+
+def estimate_bounds(
+    logs: Sequence[Log],
+    params: Params,
+    *,
+    margin: float = DEFAULT_MARGIN,
+    percentile: float = DEFAULT_PERCENTILE,
+    window_s: float = DEFAULT_WINDOW_S,
+) -> BoundsEstimate:
+    """Measure the bounds L1 and L2 on ``logs`` (see the module docstring).
+
+    Raises
+    ------
+    EpslogError
+        No log, a margin below 1 or a percentile outside (0, 100].
+    """
+    from .references import driver_torque_1a
+
+    if not logs:
+        raise EpslogError("no log to measure the bounds on")
+    if not margin >= 1.0:
+        raise EpslogError(f"the margin must be at least 1, got {margin}")
+    if not 0 < percentile <= 100:
+        raise EpslogError(f"the percentile must be in (0, 100], got {percentile}")
+    l1, l2, sources = 0.0, 0.0, []
+    for log in logs:
+        td, _ = driver_torque_1a(log, params)
+        l1 = max(l1, _robust_peak(log.time, td.values, window_s=window_s, percentile=percentile,
+                                  restarts=log.restarts))  # fmt: skip
+        om, source = shaft_velocity_for_bounds(log, params, window_s=window_s)
+        l2 = max(l2, _robust_peak(log.time, om, window_s=window_s, percentile=percentile, restarts=log.restarts))
+        sources.append(source)
+    if not (l1 > 0 and l2 > 0):
+        raise EpslogError("the logs hold no motion: the measured bounds are zero")
+    tuned = replace(params, observer=replace(params.observer, L1=margin * l1, L2=margin * l2),
+                    source=f"{params.source}, L1 and L2 from epslog tune --bounds")  # fmt: skip
+    return BoundsEstimate(
+        L1_measured=l1, L2_measured=l2, L1=margin * l1, L2=margin * l2, margin=margin, percentile=percentile,
+        window_s=window_s, L2_sources=tuple(sources), gains=observer_gains(tuned), params=tuned,
+    )  # fmt: skip
+
+
+# --- search -----------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True, kw_only=True)
+class _Case:
+    """One log prepared for evaluation: its references and the two windows."""
+
+    name: str
+    log: Log
+    references: dict[str, np.ndarray]
+    tune: np.ndarray  # boolean mask of the tuning window
+    holdout: np.ndarray | None  # boolean mask of the held-out window, if any
+
+
+def objective_terms(estimates, references: dict[str, np.ndarray], mask: np.ndarray) -> dict[str, float]:
+    """NRMSE of rack force and driver torque over ``mask`` (those with a reference)."""
+    from .metrics import nrmse
+
+    est = {"rack_force": estimates.rack_force, "driver_torque": estimates.driver_torque}
+    out = {}
+    for q, ref in references.items():
+        e = est[q][mask]
+        if not np.all(np.isfinite(e)):
+            out[q] = math.inf
+            continue
+        out[q] = nrmse(e, ref[mask])
+    return out
+
+
+def _score(terms: list[dict[str, float]]) -> float:
+    total = [sum(t.values()) for t in terms]
+    value = float(np.mean(total)) if total else math.nan
+    return value if math.isfinite(value) else math.inf
+
+
+@dataclass(frozen=True, kw_only=True)
+class TuneResult:
+    """What :func:`search` found.
+
+    Attributes
+    ----------
+    start, best : dict of str to float
+        The free parameters at the start and at the best point.
+    objective_start, objective_best : float
+        The objective on the tuning data [-].
+    holdout_start, holdout_best : float or None
+        The objective on the held-out data (``None`` without held-out data).
+    evaluations : int
+        Objective evaluations made (each runs the observers over every log).
+    seconds : float
+        Wall time of the search [s].
+    stopped_by : str
+        ``budget``, ``time`` or ``converged``.
+    params : Params
+        The parameter set at the best point.
+    history : list of (dict, float)
+        Every evaluated point and its objective, in order.
+    """
+
+    start: dict[str, float]
+    best: dict[str, float]
+    objective_start: float
+    objective_best: float
+    holdout_start: float | None
+    holdout_best: float | None
+    evaluations: int
+    seconds: float
+    stopped_by: str
+    params: Params
+    method: str
+    holdout: str
+    history: list = field(default_factory=list, repr=False)
+
+
+def prepare_cases(
+    logs: Sequence[Log], params: Params, *, skip: float, holdout: float, whole: bool = False
+) -> list[_Case]:
+    """References and windows of each log; ``whole`` keeps the whole window for tuning."""
+    from .references import build_references
+
+    cases = []
+    for log in logs:
+        refs = build_references(log, params)
+        wanted = {q: refs.references[q].values for q in ("rack_force", "driver_torque") if q in refs.references}
+        t = log.time
+        usable = t >= t[0] + skip
+        if np.count_nonzero(usable) < 10:
+            raise EpslogError(f"{log.source}: skipping {skip:g} s leaves too few samples to tune on")
+        if whole or holdout <= 0:
+            cases.append(_Case(name=log.source, log=log, references=wanted, tune=usable, holdout=None))
+            continue
+        period = max(2, round(1.0 / holdout))
+        block = np.floor((t - t[usable][0]) / HOLDOUT_BLOCK_S).astype(np.int64)
+        held = usable & (block % period == period - 1)
+        if not held.any() or not (usable & ~held).any():
+            raise EpslogError(
+                f"{log.source}: too short to hold out one {HOLDOUT_BLOCK_S:g} s block in {period}; "
+                "give --holdout-log files or --holdout 0"
+            )
+        cases.append(_Case(name=log.source, log=log, references=wanted, tune=usable & ~held, holdout=held))
+    return cases
+
+
+# Worker state, set once per process by the pool initializer (never in the parent).
+_WORKER: dict = {}
+
+
+def _init_worker(cases, holdout_cases, params, method):
+    _WORKER.update(cases=cases, holdout_cases=holdout_cases, params=params, method=method)
+
+
+def _evaluate(point: dict[str, float]) -> tuple[float, float | None]:
+    return evaluate(point, _WORKER["cases"], _WORKER["holdout_cases"], _WORKER["params"], _WORKER["method"])
+
+
+def evaluate(point, cases, holdout_cases, params, method) -> tuple[float, float | None]:
+    """The objective at ``point`` on the tuning windows, and on the held-out data."""
+    from .observers.run import estimate
+
+    p = replace(params, observer=replace(params.observer, **point))
+    tune_terms, hold_terms = [], []
+    for case in cases:
+        est = estimate(case.log, p, method=method)
+        tune_terms.append(objective_terms(est, case.references, case.tune))
+        if case.holdout is not None:
+            hold_terms.append(objective_terms(est, case.references, case.holdout))
+    for case in holdout_cases:
+        est = estimate(case.log, p, method=method)
+        hold_terms.append(objective_terms(est, case.references, case.tune))
+    return _score(tune_terms), (_score(hold_terms) if hold_terms else None)
+
+
+def search(
+    logs: Sequence[Log],
+    params: Params,
+    *,
+    method: str = DEFAULT_METHOD,
+    vary: Sequence[str] = DEFAULT_VARY,
+    budget: int = 64,
+    time_limit: float | None = None,
+    holdout: float = 0.3,
+    holdout_logs: Sequence[Log] = (),
+    skip: float = 1.0,
+    jobs: int = 1,
+    rng: np.random.Generator,
+    sigma: float = 0.5,
+    progress: Callable[[int, float], None] | None = None,
+) -> TuneResult:
+    """Search the free parameters ``vary`` that minimise the objective (module docstring).
+
+    Parameters
+    ----------
+    logs : sequence of Log
+        The logs to tune on.
+    params : Params
+        The starting point (and the fixed parameters).
+    method : str
+        Observer discretization to tune.
+    vary : sequence of str
+        Keys of ``[observer]`` to search.
+    budget : int
+        Most objective evaluations, the starting point included.
+    time_limit : float, optional
+        Stop starting new rounds after this many seconds.
+    holdout : float
+        Share of each log's evaluation window held out (every k-th block of
+        2 s, k = round(1/holdout)), in [0, 0.5]; ignored when
+        ``holdout_logs`` are given.
+    holdout_logs : sequence of Log
+        Whole logs held out from the search.
+    skip : float
+        Start-up transient left out of every window [s].
+    jobs : int
+        Candidates evaluated in parallel (processes); also the number of
+        candidates per round.
+    rng : numpy.random.Generator
+        Source of the perturbations.
+    sigma : float
+        Initial step, as a standard deviation of the log of each parameter.
+    progress : callable, optional
+        Called as ``progress(evaluations, best_objective)`` after each round.
+    """
+    unknown = [k for k in vary if k not in SEARCHABLE]
+    if unknown:
+        from .errors import did_you_mean
+
+        raise EpslogError(f"cannot tune '{unknown[0]}'{did_you_mean(unknown[0], SEARCHABLE)}")
+    if not vary:
+        raise EpslogError("nothing to tune: --vary is empty")
+    if budget < 1:
+        raise EpslogError(f"the budget must be at least 1 evaluation, got {budget}")
+    if not 0 <= holdout <= 0.5:
+        raise EpslogError(f"the held-out share must be between 0 and 0.5, got {holdout}")
+    if not logs:
+        raise EpslogError("no log to tune on")
+    t_start = _time.perf_counter()
+    cases = prepare_cases(logs, params, skip=skip, holdout=0.0 if holdout_logs else holdout,
+                          whole=bool(holdout_logs))  # fmt: skip
+    hold_cases = prepare_cases(holdout_logs, params, skip=skip, holdout=0.0, whole=True) if holdout_logs else []
+    start = {k: getattr(params.observer, k) for k in vary}
+    history: list = []
+    pool = None
+    if jobs > 1:
+        pool = ProcessPoolExecutor(max_workers=jobs, initializer=_init_worker,
+                                   initargs=(cases, hold_cases, params, method))  # fmt: skip
+
+    def run(points):
+        if pool is None:
+            return [evaluate(p, cases, hold_cases, params, method) for p in points]
+        return list(pool.map(_evaluate, points))
+
+    try:
+        f0, h0 = run([start])[0]
+        history.append((dict(start), f0))
+        best, f_best, h_best = dict(start), f0, h0
+        evaluations, step, stopped_by = 1, sigma, "budget"
+        lam = max(1, jobs)
+        while evaluations < budget:
+            if time_limit is not None and _time.perf_counter() - t_start >= time_limit:
+                stopped_by = "time"
+                break
+            if step < 0.01:
+                stopped_by = "converged"
+                break
+            n = min(lam, budget - evaluations)
+            points = [{k: v * math.exp(step * rng.standard_normal()) for k, v in best.items()} for _ in range(n)]
+            results = run(points)
+            evaluations += n
+            improved = False
+            for point, (f, h) in zip(points, results):
+                history.append((point, f))
+                if f < f_best:
+                    best, f_best, h_best, improved = point, f, h, True
+            step = min(step * 1.2, 2.0 * sigma) if improved else step * 0.7
+            if progress is not None:
+                progress(evaluations, f_best)
+    finally:
+        if pool is not None:
+            pool.shutdown()
+    tuned = replace(params, observer=replace(params.observer, **best),
+                    source=f"{params.source}, tuned by epslog tune --search")  # fmt: skip
+    how = (f"{len(holdout_logs)} held-out log(s)" if holdout_logs
+           else (f"one {HOLDOUT_BLOCK_S:g} s block in {max(2, round(1 / holdout))} of each log"
+                 if holdout > 0 else "none"))  # fmt: skip
+    return TuneResult(
+        start=start, best=best, objective_start=f0, objective_best=f_best, holdout_start=h0, holdout_best=h_best,
+        evaluations=evaluations, seconds=_time.perf_counter() - t_start, stopped_by=stopped_by, params=tuned,
+        method=method, holdout=how, history=history,
+    )  # fmt: skip
+
+
+# --- files ------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True, kw_only=True)
+class TuneReport:
+    """What :func:`tune_files` did: the bounds and/or the search, and the file written."""
+
+    bounds: BoundsEstimate | None
+    search: TuneResult | None
+    params: Params
+    output: object | None
+
+    def format(self) -> str:
+        """A readable summary."""
+        lines = []
+        b = self.bounds
+        if b is not None:
+            lines += [
+                f"bounds ({b.percentile:g}th percentile of a {1000 * b.window_s:g} ms Savitzky-Golay derivative, "
+                f"margin {b.margin:g}):",
+                f"  L1  measured {b.L1_measured:10.4g} Nm/s     -> L1 = {b.L1:.4g} Nm/s    (from T_d_ref of eq. 1a)",
+                f"  L2  measured {b.L2_measured:10.4g} rad/s^2  -> L2 = {b.L2:.4g} rad/s^2 "
+                f"(from {', '.join(sorted(set(b.L2_sources)))})",
+                f"  gains (12): k1 = {b.gains.k1:.4g}, k2 = {b.gains.k2:.4g};  "
+                f"(17): k3 = {b.gains.k3:.4g}, k4 = {b.gains.k4:.4g}",
+            ]
+        r = self.search
+        if r is not None:
+            def fmt(v):
+                return "n/a" if v is None else f"{v:.5g}"
+
+            lines += [
+                f"search ({r.method}, {r.evaluations} evaluations in {r.seconds:.1f} s, stopped by {r.stopped_by}; "
+                f"held out: {r.holdout}):",
+                "  objective = mean over logs of nrmse(rack_force) + nrmse(driver_torque)",
+                f"  {'':10} {'start':>12} {'tuned':>12}",
+                f"  {'tuning':10} {fmt(r.objective_start):>12} {fmt(r.objective_best):>12}",
+                f"  {'held-out':10} {fmt(r.holdout_start):>12} {fmt(r.holdout_best):>12}",
+            ]
+            if r.holdout_start is not None and r.holdout_best is not None and r.holdout_best > r.holdout_start:
+                lines.append("  the tuned values do worse on the held-out data than the start: they fit the tuning "
+                             "data, do not use them")  # fmt: skip
+            lines += [f"  {k:8} {r.start[k]:12.5g} -> {r.best[k]:.5g}" for k in r.best]
+        if self.output is not None:
+            lines.append(f"wrote {self.output}")
+        return "\n".join(lines)
+
+
+def tune_files(
+    paths: Sequence,
+    *,
+    bounds: bool = False,
+    search_params: bool = False,
+    params: Params | str | None = None,
+    method: str = DEFAULT_METHOD,
+    margin: float = DEFAULT_MARGIN,
+    percentile: float = DEFAULT_PERCENTILE,
+    vary: Sequence[str] = DEFAULT_VARY,
+    budget: int = 64,
+    time_limit: float | None = None,
+    holdout: float = 0.3,
+    holdout_paths: Sequence = (),
+    skip: float = 1.0,
+    jobs: int = 1,
+    seed: int = 0,
+    output=None,
+    read_options: dict | None = None,
+    progress: Callable[[int, float], None] | None = None,
+) -> TuneReport:
+    """Read logs and run :func:`estimate_bounds` and/or :func:`search`; write the tuned parameters.
+
+    With both, the search starts from the measured bounds.  ``output`` (a
+    ``.toml`` path) receives the resulting parameter file, which ``--params``
+    takes.
+    """
+    from pathlib import Path
+
+    from .io import read_log
+    from .outputs.files import atomic_path
+    from .params import load_params
+
+    if not (bounds or search_params):
+        raise EpslogError("say what to tune: --bounds, --search or both")
+    if output is not None and Path(output).suffix.lower() != ".toml":
+        raise EpslogError(f"{output}: the tuned parameter file must end in .toml")
+    params = params if isinstance(params, Params) else load_params(params)
+    opts = dict(read_options or {})
+    logs = [read_log(p, **opts) for p in paths]
+    hold = [read_log(p, **opts) for p in holdout_paths]
+    b = estimate_bounds(logs, params, margin=margin, percentile=percentile) if bounds else None
+    current = b.params if b is not None else params
+    r = None
+    if search_params:
+        r = search(logs, current, method=method, vary=vary, budget=budget, time_limit=time_limit, holdout=holdout,
+                   holdout_logs=hold, skip=skip, jobs=jobs, rng=np.random.default_rng(seed),
+                   progress=progress)  # fmt: skip
+        current = r.params
+    written = None
+    if output is not None:
+        with atomic_path(output, inputs=[*paths, *holdout_paths]) as tmp:
+            tmp.write_text(current.to_toml(), encoding="utf-8")
+        written = Path(output)
+    return TuneReport(bounds=b, search=r, params=current, output=written)

@@ -1,0 +1,93 @@
+"""`epslog tune`: bounds recovered on simulated logs, a search that never loses on its data."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from click.testing import CliRunner
+
+from epslog.cli import cli
+from epslog.errors import EpslogError
+from epslog.log import Log
+from epslog.params import load_params
+from epslog.sim import simulate
+from epslog.tune import estimate_bounds, evaluate, prepare_cases, search
+
+
+@pytest.fixture(scope="module")
+def scenario_logs(params):
+    return {name: simulate(name, params, rng=np.random.default_rng(21)) for name in ("paper", "parking", "lane_change")}
+
+
+def true_bounds(log):
+    t = log.time
+    return (np.max(np.abs(np.gradient(log["driver_torque"], t))),
+            np.max(np.abs(np.gradient(log["shaft_velocity"], t))))  # fmt: skip
+
+
+@pytest.mark.parametrize("name", ["paper", "parking", "lane_change"])
+def test_bounds_recovered_within_25_percent(scenario_logs, params, name):
+    log = scenario_logs[name]
+    L1, L2 = true_bounds(log)
+    b = estimate_bounds([log], params)
+    assert b.L1_measured == pytest.approx(L1, rel=0.25)
+    assert b.L2_measured == pytest.approx(L2, rel=0.25)
+    assert b.L1 == pytest.approx(1.5 * b.L1_measured) and b.params.observer.L1 == b.L1
+    # the printed gains are (12) and (17) of the recommended bounds
+    assert b.gains.k2 == pytest.approx(1.1 * b.L1 / params.plant.J_s)
+    assert b.gains.k4 == pytest.approx(1.1 * params.plant.k_s * b.L2)
+
+
+def test_L2_from_eq_13_without_motor_velocity(scenario_logs, params):
+    log = scenario_logs["paper"]
+    bare = Log(time=log.time, channels={k: v for k, v in log.channels.items() if k != "motor_velocity"})
+    b = estimate_bounds([bare], params)
+    assert b.L2_sources == ("eq. (13): y1 - (dy2/dt) / k_s",)
+    assert b.L2_measured == pytest.approx(true_bounds(log)[1], rel=0.25)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_search_never_worse_than_start_and_holdout_is_honest(scenario_logs, params, seed):
+    logs = [scenario_logs["lane_change"]]
+    r = search(logs, params, budget=9, jobs=1, rng=np.random.default_rng(seed), sigma=1.0)
+    assert r.evaluations == 9 and len(r.history) == 9
+    assert r.objective_best <= r.objective_start
+    assert r.objective_best == min(f for _, f in r.history)
+    # the held-out figure is what the tuned parameters really give on data the search never scored
+    cases = prepare_cases(logs, params, skip=1.0, holdout=0.3)
+    assert not np.any(cases[0].tune & cases[0].holdout)
+    f, h = evaluate(r.best, cases, [], params, "implicit")
+    assert f == pytest.approx(r.objective_best) and h == pytest.approx(r.holdout_best)
+    f0, h0 = evaluate(r.start, cases, [], params, "implicit")
+    assert h0 == pytest.approx(r.holdout_start)
+
+
+def test_search_with_held_out_logs(scenario_logs, params):
+    r = search([scenario_logs["paper"]], params, budget=3, holdout_logs=[scenario_logs["lane_change"]],
+               rng=np.random.default_rng(0))  # fmt: skip
+    assert r.holdout == "1 held-out log(s)" and r.holdout_best is not None
+
+
+def test_search_errors(scenario_logs, params):
+    logs = [scenario_logs["paper"]]
+    with pytest.raises(EpslogError, match="cannot tune 'L3'; did you mean"):
+        search(logs, params, vary=("L3",), rng=np.random.default_rng(0))
+    with pytest.raises(EpslogError, match="held-out share"):
+        search(logs, params, holdout=0.8, rng=np.random.default_rng(0))
+
+
+def test_tune_cli_writes_a_params_file(tmp_path):
+    runner = CliRunner()
+    log = tmp_path / "log.parquet"
+    assert runner.invoke(cli, ["simulate", "--scenario", "lane_change", "--duration", "8", "-o", str(log)]).exit_code == 0
+    out = tmp_path / "tuned.toml"
+    res = runner.invoke(cli, ["tune", str(log), "--bounds", "--search", "--budget", "4", "-j", "1", "-o", str(out)])
+    assert res.exit_code == 0, res.output
+    assert "L1  measured" in res.output and "held-out" in res.output and f"wrote {out}" in res.output
+    tuned = load_params(out)
+    assert runner.invoke(cli, ["estimate", str(log), "--params", str(out), "-o", str(tmp_path / "e.csv")]).exit_code == 0
+    assert tuned.observer.L2 > 0
+    res = runner.invoke(cli, ["tune", str(log)])
+    assert res.exit_code == 3 and "say what to tune" in res.output
+    res = runner.invoke(cli, ["tune", str(log), "--search", "--vary", "L1,gama", "-j", "1"])
+    assert res.exit_code == 3 and "cannot tune 'gama'; did you mean 'gamma'" in res.output
