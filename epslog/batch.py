@@ -361,8 +361,6 @@ def _warm_worker(method: str) -> None:
     """Worker initializer: import the heavy modules and load the compiled kernel of ``method`` once."""
     import numpy as np
 
-    import scipy.signal  # noqa: F401
-
     from .io import read_log  # noqa: F401
     from .observers.run import run_observers
     from .params import default_params
@@ -412,6 +410,8 @@ def run_batch(
     compare_metrics: Sequence[str] = DEFAULT_COMPARE,
     trace_points: int = TRACE_POINTS,
     progress: Callable[[LogOutcome], None] | None = None,
+    cluster: str | None = None,
+    cluster_timeout: float = 10.0,
 ) -> BatchResult:
     """Validate many logs in parallel and check the gates on each.
 
@@ -436,6 +436,14 @@ def run_batch(
         Samples kept per trace for the reports' plots.
     progress : callable, optional
         Called with each :class:`LogOutcome` as it finishes.
+    cluster : str, optional
+        Address of a Dask distributed scheduler (``tcp://host:8786``): each
+        log is one task on its workers, which read the file by its absolute
+        path (so they must see the same file system) and need epslog
+        installed; ``jobs`` is then ignored.  Needs the ``distributed``
+        package (``pip install 'epslog[cluster]'``).
+    cluster_timeout : float
+        How long to try to reach the scheduler [s].
 
     The other parameters are those of :func:`epslog.validate.validate_log`.
 
@@ -478,7 +486,9 @@ def run_batch(
             progress(e)
     n_jobs = min(jobs or default_jobs(), max(1, len(found)))
     done: dict[str, LogOutcome] = {}
-    if n_jobs == 1:
+    if cluster is not None:
+        n_jobs = _run_on_cluster(cluster, found, job, done, progress, timeout=cluster_timeout)
+    elif n_jobs == 1:
         for path in found:
             done[path] = _validate_one(path, job)
             if progress is not None:
@@ -509,6 +519,34 @@ def run_batch(
         )
     result.seconds = time.perf_counter() - start
     return result
+
+
+def _run_on_cluster(address: str, found: Sequence[str], job: _Job, done: dict, progress, *, timeout: float) -> int:
+    """Validate ``found`` as tasks on the Dask scheduler at ``address``; returns the worker count."""
+    try:
+        from distributed import Client, as_completed
+    except ImportError:
+        raise EpslogError("--cluster needs the 'distributed' package: pip install 'epslog[cluster]'") from None
+    try:
+        client = Client(address, timeout=f"{timeout}s")
+    except (OSError, TimeoutError, ValueError) as exc:
+        raise EpslogError(f"cannot connect to the Dask scheduler at {address}: {exc}") from None
+    with client:
+        workers = len(client.scheduler_info().get("workers", {}))
+        absolute = [str(Path(p).resolve()) for p in found]
+        futures = client.map(_validate_one, absolute, job=job, pure=False)
+        by_future = dict(zip(futures, found))
+        for fut in as_completed(futures):
+            path = by_future[fut]
+            try:
+                outcome = fut.result()
+                outcome.path = path
+            except Exception as exc:  # a worker that died, or a task the scheduler lost
+                outcome = _error(path, EpslogError(f"{path}: the cluster task failed: {exc}"))
+            done[path] = outcome
+            if progress is not None:
+                progress(outcome)
+    return workers
 
 
 def _metric_names() -> tuple[str, ...]:

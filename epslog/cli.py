@@ -312,11 +312,15 @@ def _progress_wanted() -> bool:
 @click.option("--compare", "compare_metrics", multiple=True, metavar="METRIC",
               help="Metric to compare with --baseline (repeatable) [default: rmse mae max_abs nrmse "
                    "nrmse_peak r2 pearson in_band convergence_s].")
+@click.option("--cluster", metavar="ADDRESS", default=None,
+              help="Run the logs as tasks on an existing Dask distributed cluster, e.g. tcp://scheduler:8786 "
+                   "(needs pip install 'epslog[cluster]'; the workers must see the log files at the same "
+                   "absolute paths and have epslog installed). --jobs is then ignored.")
 @_validation_options
 @reports_errors
 def batch(paths, reports, jobs: int | None, baseline: Path | None, regression_tol: float, compare_metrics,
-          skip: float, segments, gates, tolerances, band_fraction: float, deriv_window: float, deriv_order: int,
-          params_path: Path | None, method: str) -> None:
+          cluster: str | None, skip: float, segments, gates, tolerances, band_fraction: float,
+          deriv_window: float, deriv_order: int, params_path: Path | None, method: str) -> None:
     from .batch import DEFAULT_COMPARE, run_batch
     from .metrics import METRICS
     from .outputs.reports import REPORT_SUFFIXES, write_report
@@ -345,7 +349,7 @@ def batch(paths, reports, jobs: int | None, baseline: Path | None, regression_to
         params=params_path, method=method, skip=skip, segments=segments, gates=gates, jobs=jobs,
         tolerances=dict(tolerances), band_fraction=band_fraction, deriv_window_s=deriv_window,
         deriv_polyorder=deriv_order, baseline=baseline, regression_tol=regression_tol,
-        compare_metrics=tuple(compare_metrics) or DEFAULT_COMPARE, progress=progress,
+        compare_metrics=tuple(compare_metrics) or DEFAULT_COMPARE, progress=progress, cluster=cluster,
     )  # fmt: skip
     if bar is not None:
         with bar:
