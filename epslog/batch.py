@@ -365,6 +365,11 @@ def _warm_worker(method: str) -> None:
     from .observers.run import run_observers
     from .params import default_params
 
+    if method in ("kalman", "smoother"):
+        from .observers.kalman import warm_up
+
+        warm_up()
+        return
     n = 8
     t = np.arange(n) * 1e-3
     z = np.zeros(n)

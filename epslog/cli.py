@@ -16,7 +16,7 @@ import click
 from . import __version__
 from .errors import EpslogError
 
-METHOD_CHOICES = ("implicit", "euler")
+METHOD_CHOICES = ("implicit", "euler", "kalman", "smoother")
 SCENARIO_CHOICES = ("paper", "parking", "lane_change")
 
 
@@ -52,7 +52,9 @@ method_option = click.option(
     type=click.Choice(METHOD_CHOICES),
     default="implicit",
     show_default=True,
-    help="Discretization: implicit super-twisting (no chattering) or forward Euler (the paper's).",
+    help="Estimator: the paper's observers with implicit super-twisting (no chattering) or forward Euler "
+         "(the paper's); or the Kalman filter (kalman, causal) or RTS smoother (smoother, offline), whose "
+         "noise levels come from [kalman] in --params or from the log (docs/kalman.md).",
 )
 
 

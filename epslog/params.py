@@ -1,17 +1,18 @@
 """Parameter sets: the plant of eq. (1)-(2), the observer bounds, the tyre model.
 
 Parameters carry the paper's symbols.  A parameter file is TOML with the
-tables ``[plant]``, ``[observer]`` and (for the simulator) ``[tyre]``; it
-overrides any subset of the built-in preset (:func:`default_params`), whose
-Table I values are partly inferred from a damaged extraction of the paper (see
-``docs/model.md``).  All values are SI.
+tables ``[plant]``, ``[observer]``, (for the simulator) ``[tyre]`` and (for
+the Kalman methods, all keys optional) ``[kalman]``; it overrides any subset of
+the built-in preset (:func:`default_params`), whose Table I values are partly
+inferred from a damaged extraction of the paper (see ``docs/model.md``).  All
+values are SI.
 """
 
 from __future__ import annotations
 
 import math
 import tomllib
-from dataclasses import asdict, dataclass, fields, replace
+from dataclasses import asdict, dataclass, field, fields, replace
 from importlib import resources
 from pathlib import Path
 from typing import Any
@@ -109,30 +110,75 @@ class TyreParams:
 
 
 @dataclass(frozen=True, kw_only=True)
+class KalmanParams:
+    """Noise levels of the Kalman filter and smoother (``--method kalman``, ``smoother``).
+
+    Every key is optional: ``None`` (the key absent from the file) means
+    "derive it from the log being processed", as ``docs/kalman.md`` explains
+    (sensor noise from the high-frequency residual of the channel, the two
+    process-noise densities by maximum likelihood of the filter's innovations).
+
+    Attributes
+    ----------
+    wheel_velocity_noise : float or None
+        Standard deviation of the noise of y1, the wheel-velocity sensor [rad/s].
+    torque_noise : float or None
+        Standard deviation of the noise of y2, the torque sensor [Nm].
+    motor_torque_noise : float or None
+        Standard deviation of the noise of the logged motor torque T_m, at the
+        motor shaft [Nm]; it enters the model as process noise through the input.
+    driver_torque_q : float or None
+        Spectral density of the white noise driving ``d^2 T_d/dt^2`` (T_d is an
+        integrated random walk) [Nm^2/s^3].
+    rack_force_q : float or None
+        Spectral density of the white noise driving ``d^2 F/dt^2`` [N^2/s^3].
+    """
+
+    wheel_velocity_noise: float | None = None
+    torque_noise: float | None = None
+    motor_torque_noise: float | None = None
+    driver_torque_q: float | None = None
+    rack_force_q: float | None = None
+
+
+@dataclass(frozen=True, kw_only=True)
 class Params:
     """A complete parameter set."""
 
     plant: PlantParams
     observer: ObserverParams
     tyre: TyreParams
+    kalman: KalmanParams = field(default_factory=KalmanParams)
     source: str = "built-in preset 'paper'"
 
     def to_dict(self) -> dict[str, dict[str, float]]:
-        """The parameters as nested dicts, in the parameter file's layout."""
-        return {name: asdict(getattr(self, name)) for name in _TABLES}
+        """The parameters as nested dicts, in the parameter file's layout.
+
+        ``[kalman]`` holds only the keys that are set (``None``, derived from
+        the log, is left out).
+        """
+        out = {name: asdict(getattr(self, name)) for name in _TABLES}
+        out["kalman"] = {k: v for k, v in out["kalman"].items() if v is not None}
+        return out
 
     def to_toml(self) -> str:
         """The parameters as a TOML parameter file that :func:`load_params` reads back."""
         lines = [f"# epslog parameters (from {self.source})", 'preset = "none"']
         for table, values in self.to_dict().items():
             lines.append(f"\n[{table}]")
+            if table == "kalman":
+                lines.append("# keys left out are derived from each log (docs/kalman.md)")
             lines.extend(f"{key} = {value!r}" for key, value in values.items())
         return "\n".join(lines) + "\n"
 
 
-_TABLES: dict[str, type] = {"plant": PlantParams, "observer": ObserverParams, "tyre": TyreParams}
+_TABLES: dict[str, type] = {
+    "plant": PlantParams, "observer": ObserverParams, "tyre": TyreParams, "kalman": KalmanParams,
+}  # fmt: skip
 # Every parameter is a physical constant or a bound: all must be > 0.
-_POSITIVE = {"plant", "observer", "tyre"}
+_POSITIVE = {"plant", "observer", "tyre", "kalman"}
+# Tables whose keys may be absent everywhere (None: derived from the log).
+_OPTIONAL = {"kalman"}
 
 
 def default_params() -> Params:
@@ -149,8 +195,9 @@ def load_params(path: str | Path | None = None) -> Params:
     ----------
     path : str or Path or None
         A TOML file with any of the tables ``[plant]``, ``[observer]``,
-        ``[tyre]``.  Keys it sets override the preset; the rest keep the
-        preset's values.  A top-level ``preset = "none"`` makes every
+        ``[tyre]``, ``[kalman]``.  Keys it sets override the preset; the rest
+        keep the preset's values (``[kalman]`` keys left out are derived from
+        each log).  A top-level ``preset = "none"`` makes every
         ``[plant]`` value required, so that no inferred Table I value is used
         for a testbed by accident (observer bounds and tyre still default to
         the preset).  ``None`` returns the preset.
@@ -205,6 +252,8 @@ def _build(data: dict[str, Any], *, base: Params | None, source: str) -> Params:
                 values[key] = _number(given[key], f"{table}.{key}", source)
             elif base is not None and not (preset == "none" and table == "plant"):
                 values[key] = getattr(getattr(base, table), key)
+            elif table in _OPTIONAL:
+                values[key] = None
             else:
                 raise ParameterError(f"{source}: missing key '{key}' in [{table}]")
         parts[table] = cls(**values)
@@ -225,3 +274,8 @@ def _number(value: Any, key: str, source: str) -> float:
 def with_observer(params: Params, **changes: float) -> Params:
     """A copy of ``params`` with some observer parameters changed (keyword-only)."""
     return replace(params, observer=replace(params.observer, **changes))
+
+
+def with_kalman(params: Params, **changes: float | None) -> Params:
+    """A copy of ``params`` with some ``[kalman]`` noise levels changed (keyword-only)."""
+    return replace(params, kalman=replace(params.kalman, **changes))

@@ -1,9 +1,10 @@
-"""Run observers A, B and C over a log: the estimate step of the pipeline."""
+"""Run observers A, B and C (or the Kalman filter or smoother) over a log: the estimate step."""
 
 from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -12,10 +13,17 @@ from ..log import Log
 from ..params import Params
 from .gains import Gains, observer_gains
 
-#: Discretizations, best first: ``implicit`` is the default (it is the more
-#: accurate on the simulated scenarios, see the README's accuracy table).
-METHODS = ("implicit", "euler")
+if TYPE_CHECKING:
+    from .kalman import KalmanNoise
+
+#: Methods: the observers' discretizations, best first (``implicit`` is the
+#: default: it is the more accurate on the simulated scenarios, see the
+#: README's accuracy table), then the Kalman filter (causal) and the RTS
+#: smoother (offline), see :mod:`epslog.observers.kalman`.
+METHODS = ("implicit", "euler", "kalman", "smoother")
 DEFAULT_METHOD = "implicit"
+#: The methods of :mod:`epslog.observers.kalman` (no adaptive gain, no observer gains).
+KALMAN_METHODS = ("kalman", "smoother")
 
 
 @dataclass(eq=False, kw_only=True)
@@ -33,11 +41,16 @@ class Estimates:
     rack_force : ndarray, shape (n,)
         ``F_hat`` [N], observer C.
     kappa5 : ndarray, shape (n,)
-        The adaptive gain ``k5`` of observer C.
+        The adaptive gain ``k5`` of observer C; all NaN for the Kalman
+        methods, which have none (the column is kept so that every method
+        writes the same table).
     method : str
-        The discretization used.
-    gains : Gains
-        The gains used.
+        The method used (one of :data:`METHODS`).
+    gains : Gains or None
+        The observer gains used; ``None`` for the Kalman methods.
+    noise : KalmanNoise or None
+        The noise levels the Kalman methods used (and which of them were
+        derived from the log); ``None`` for the observers.
     """
 
     time: np.ndarray
@@ -46,7 +59,8 @@ class Estimates:
     rack_force: np.ndarray
     kappa5: np.ndarray
     method: str
-    gains: Gains
+    gains: Gains | None
+    noise: KalmanNoise | None = None
 
     #: Column names of the estimate output table, in order.
     COLUMNS = ("time", "driver_torque_est", "shaft_velocity_est", "rack_force_est", "kappa5")
@@ -71,8 +85,9 @@ def run_observers(
     *,
     method: str = DEFAULT_METHOD,
     restarts: Sequence[int] = (),
+    source: str = "<memory>",
 ) -> Estimates:
-    """Run the three observers over sampled signals.
+    """Run the three observers (or a Kalman method) over sampled signals.
 
     Parameters
     ----------
@@ -85,17 +100,27 @@ def run_observers(
     motor_torque : ndarray, shape (n,)
         T_m, motor torque at the motor shaft [Nm].
     params : Params
-        Plant parameters and observer bounds.
-    method : {'implicit', 'euler'}
-        Discretization of the super-twisting terms.
+        Plant parameters, observer bounds and the ``[kalman]`` noise levels.
+    method : {'implicit', 'euler', 'kalman', 'smoother'}
+        Discretization of the super-twisting terms, or the Kalman filter
+        (causal) or RTS smoother (offline) of :mod:`epslog.observers.kalman`.
     restarts : sequence of int
         Sample indices at which the observers restart from their initial state
-        (after a gap in the recording), instead of integrating across.
+        (after a gap in the recording), instead of integrating across; the
+        Kalman filter restarts from its initial state and covariance there, and
+        the smoother does not smooth across.
+    source : str
+        Name of the log, for error messages of the Kalman methods (which
+        derive their noise levels from the signals).
 
     Returns
     -------
     Estimates
+        For the Kalman methods ``kappa5`` is all NaN and ``gains`` is None.
     """
+    if method in KALMAN_METHODS:
+        return _run_kalman(time, wheel_velocity, torsion_bar_torque, motor_torque, params,
+                           method=method, restarts=restarts, source=source)  # fmt: skip
     from .kernels import KERNELS, pack_constants  # numba is imported only here
 
     if method not in KERNELS:
@@ -125,6 +150,23 @@ def run_observers(
     )
 
 
+def _run_kalman(time, wheel_velocity, torsion_bar_torque, motor_torque, params, *, method, restarts, source):
+    from .kalman import run_kalman
+
+    res = run_kalman(time, wheel_velocity, torsion_bar_torque, motor_torque, params,
+                     smoother=method == "smoother", restarts=restarts, source=source)  # fmt: skip
+    return Estimates(
+        time=res.time,
+        driver_torque=res.driver_torque,
+        shaft_velocity=res.shaft_velocity,
+        rack_force=res.rack_force,
+        kappa5=np.full(res.time.shape, np.nan),
+        method=method,
+        gains=None,
+        noise=res.noise,
+    )
+
+
 def estimate(
     log: Log,
     params: Params,
@@ -146,4 +188,5 @@ def estimate(
         params,
         method=method,
         restarts=log.restarts if restarts is None else restarts,
+        source=log.source,
     )

@@ -1,0 +1,781 @@
+"""Kalman filter and Rauch-Tung-Striebel smoother for the unknown inputs T_d and F.
+
+The methods ``kalman`` (causal, as an ECU would run it) and ``smoother``
+(fixed-interval RTS smoother over each gap-free segment of the log, which only
+an offline tool can run) estimate the same quantities as the paper's
+observers from the same signals: ``y1`` (wheel velocity), ``y2`` (torque
+sensor) and the known input ``T_m``.  ``docs/kalman.md`` has the derivation;
+in short:
+
+Model
+    The plant (3) with ``tau = k_s (phi_s - phi_t)`` (the torque-sensor
+    signal) as its third state, augmented with the unknown inputs as
+    integrated random walks (``d^2 T_d/dt^2`` and ``d^2 F/dt^2`` white noise
+    of densities ``q_d``, ``q_F``)::
+
+        x = [omega_s, omega_t, tau, T_d, dT_d/dt, F, dF/dt]        (STATES)
+        d omega_s/dt = (T_d - tau - d_s omega_s) / J_s
+        d omega_t/dt = (tau + r_m T_m - d_m omega_t - r_t F) / J_t
+        d tau/dt     = k_s (omega_s - omega_t)
+        y = [omega_s, tau] + v
+
+    ``T_m`` is held from each sample to the next (zero-order hold, as the
+    ECU applies it), and its logged noise enters as process noise through
+    the input column.
+
+Discretization
+    Exact at the actual step of every sample (zero-order hold; the matrix
+    exponential, Van Loan's method for the noise), see
+    :mod:`epslog.observers.kalman_kernels`.
+
+Noise levels
+    From the parameter file's ``[kalman]`` table; each key left out is
+    derived from the log: the three sensor noises from the high-frequency
+    residual of the channel (:func:`sensor_noise`), then the two process
+    noise densities by maximising the likelihood of the filter's innovations
+    on the log (:func:`fit_process_noise`).  Nothing is taken from reference
+    or ground-truth channels.
+
+Steady state
+    Where the step is within ``step_tolerance`` (10 %) of the segment's median
+    step, the gain is that of the nominal step, and once the covariance
+    recursion has converged to the solution of the discrete algebraic
+    Riccati equation the constant steady-state gains are used (filter and
+    smoother); elsewhere (after a restart, off-nominal steps) the full
+    recursion runs, in Joseph form.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, fields, replace
+
+import numpy as np
+
+from ..errors import DataError, ParameterError
+from ..params import KalmanParams, Params, PlantParams
+
+#: The states of the augmented model, in order (SI units: rad/s, rad/s, Nm, Nm, Nm/s, N, N/s).
+STATES = (
+    "wheel_velocity", "shaft_velocity", "torsion_bar_torque",
+    "driver_torque", "driver_torque_rate", "rack_force", "rack_force_rate",
+)  # fmt: skip
+I_WS, I_WT, I_TAU, I_TD, I_DTD, I_F, I_DF = range(len(STATES))
+NX = len(STATES)
+
+#: Relative deviation of a step from the segment's nominal step up to which the
+#: nominal (steady-state) covariance and gains are used.
+STEP_TOLERANCE = 0.10
+#: Relative gain difference at which the covariance recursion is taken as converged.
+CONVERGENCE_TOLERANCE = 1e-6
+#: Initial covariance: this multiple of the steady-state prediction variance of each state.
+INITIAL_VARIANCE_FACTOR = 100.0
+#: Samples of the log the maximum-likelihood fit of the process noise uses at most.
+FIT_SAMPLES = 20_000
+#: Number of excerpts the fit takes from a log longer than ``FIT_SAMPLES`` (spread evenly).
+FIT_EXCERPTS = 4
+#: Samples the sensor-noise estimate uses at most (in ``NOISE_EXCERPTS`` excerpts spread evenly).
+NOISE_SAMPLES = 200_000
+NOISE_EXCERPTS = 8
+#: Start of each piece of the fit whose innovations are left out (the filter's start-up transient) [s];
+#: at most a quarter of the piece.
+FIT_BURN_IN = 0.5
+
+
+@dataclass(frozen=True, kw_only=True)
+class KalmanNoise:
+    """The noise levels a Kalman run used, and which of them came from the log.
+
+    Attributes
+    ----------
+    wheel_velocity_noise : float
+        Standard deviation of the y1 noise [rad/s].
+    torque_noise : float
+        Standard deviation of the y2 noise [Nm].
+    motor_torque_noise : float
+        Standard deviation of the T_m noise at the motor shaft [Nm].
+    driver_torque_q : float
+        Spectral density of ``d^2 T_d/dt^2`` [Nm^2/s^3].
+    rack_force_q : float
+        Spectral density of ``d^2 F/dt^2`` [N^2/s^3].
+    derived : tuple of str
+        The names of the values derived from the log (the others came from
+        the parameter file).
+    """
+
+    wheel_velocity_noise: float
+    torque_noise: float
+    motor_torque_noise: float
+    driver_torque_q: float
+    rack_force_q: float
+    derived: tuple[str, ...] = ()
+
+    def to_params(self) -> KalmanParams:
+        """These values as a ``[kalman]`` table (every key set)."""
+        return KalmanParams(**{f.name: getattr(self, f.name) for f in fields(KalmanParams)})
+
+
+@dataclass(frozen=True, kw_only=True)
+class KalmanStats:
+    """How a Kalman run went.
+
+    Attributes
+    ----------
+    nominal_steps : tuple of float
+        The nominal step of each gap-free segment [s].
+    full_steps : int
+        Samples that ran the full covariance recursion (the rest used the
+        steady-state gains).
+    exact_discretizations : int
+        Off-nominal steps whose discretization was computed anew.
+    log_likelihood : float
+        Log-likelihood of the innovations (Gaussian, constant terms included).
+    """
+
+    nominal_steps: tuple[float, ...]
+    full_steps: int
+    exact_discretizations: int
+    log_likelihood: float
+
+
+@dataclass(eq=False, kw_only=True)
+class KalmanResult:
+    """Estimates of the Kalman filter or smoother, one value per sample.
+
+    Attributes
+    ----------
+    time : ndarray, shape (n,)
+        Sample times [s].
+    driver_torque : ndarray, shape (n,)
+        ``T_d_hat`` [Nm].
+    shaft_velocity : ndarray, shape (n,)
+        ``omega_t_hat`` [rad/s].
+    rack_force : ndarray, shape (n,)
+        ``F_hat`` [N].
+    method : str
+        ``"kalman"`` (filtered) or ``"smoother"`` (smoothed).
+    noise : KalmanNoise
+        The noise levels used.
+    stats : KalmanStats
+        Steady-state use and the likelihood.
+    covariance : ndarray, shape (7, 7)
+        Covariance of the *filtered* state at the last sample, in the order
+        of :data:`STATES` (SI units squared).
+    """
+
+    time: np.ndarray
+    driver_torque: np.ndarray
+    shaft_velocity: np.ndarray
+    rack_force: np.ndarray
+    method: str
+    noise: KalmanNoise
+    stats: KalmanStats
+    covariance: np.ndarray
+
+
+@dataclass(frozen=True, kw_only=True)
+class ContinuousModel:
+    """The augmented continuous-time model ``dx/dt = A x + B T_m + G w``, ``y = H x + v``.
+
+    Attributes
+    ----------
+    A : ndarray, shape (7, 7)
+    B : ndarray, shape (7,)
+        Input column of the motor torque (at the motor shaft).
+    G : ndarray, shape (7, 2)
+        Where the white noises driving ``d^2 T_d/dt^2`` and ``d^2 F/dt^2`` enter.
+    H : ndarray, shape (2, 7)
+        Measurement matrix: y1 = omega_s, y2 = tau.
+    """
+
+    A: np.ndarray
+    B: np.ndarray
+    G: np.ndarray
+    H: np.ndarray
+
+
+def continuous_model(plant: PlantParams) -> ContinuousModel:
+    """The plant (3) in the states of :data:`STATES`, with T_d and F as integrated random walks."""
+    p = plant
+    J_t = p.J_t
+    A = np.zeros((NX, NX))
+    A[I_WS, I_WS] = -p.d_s / p.J_s
+    A[I_WS, I_TAU] = -1.0 / p.J_s
+    A[I_WS, I_TD] = 1.0 / p.J_s
+    A[I_WT, I_WT] = -p.d_m / J_t
+    A[I_WT, I_TAU] = 1.0 / J_t
+    A[I_WT, I_F] = -p.r_t / J_t
+    A[I_TAU, I_WS] = p.k_s
+    A[I_TAU, I_WT] = -p.k_s
+    A[I_TD, I_DTD] = 1.0
+    A[I_F, I_DF] = 1.0
+    B = np.zeros(NX)
+    B[I_WT] = p.r_m / J_t
+    G = np.zeros((NX, 2))
+    G[I_DTD, 0] = 1.0
+    G[I_DF, 1] = 1.0
+    H = np.zeros((2, NX))
+    H[0, I_WS] = 1.0
+    H[1, I_TAU] = 1.0
+    return ContinuousModel(A=A, B=B, G=G, H=H)
+
+
+def discretize(model: ContinuousModel, noise: KalmanNoise, h: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Exact zero-order-hold discretization over a step ``h`` [s].
+
+    Returns
+    -------
+    Phi : ndarray, shape (7, 7)
+        ``expm(A h)``.
+    Gam : ndarray, shape (7,)
+        ``int_0^h expm(A s) ds B``, the column of the held ``T_m``.
+    Qd : ndarray, shape (7, 7)
+        Process noise covariance of the step: Van Loan's integral of the
+        integrated-random-walk noise plus ``motor_torque_noise^2 Gam Gam'``.
+
+    Notes
+    -----
+    Computed by :func:`~epslog.observers.kalman_kernels.discretize_exact`
+    (scaling and squaring of a Taylor series), the same code the compiled
+    pass uses off the nominal step.
+    """
+    from .kalman_kernels import discretize_exact
+
+    phi, gam, qd = np.empty((NX, NX)), np.empty(NX), np.empty((NX, NX))
+    discretize_exact(model.A, model.B, _gqg(model, noise), noise.motor_torque_noise**2, float(h), phi, gam, qd)
+    return phi, gam, qd
+
+
+def _gqg(model: ContinuousModel, noise: KalmanNoise) -> np.ndarray:
+    """``G diag(q_d, q_F) G'``: the continuous process noise intensity [SI^2 / s]."""
+    return np.ascontiguousarray(model.G @ np.diag([noise.driver_torque_q, noise.rack_force_q]) @ model.G.T)
+
+
+@dataclass(frozen=True, kw_only=True)
+class SteadyState:
+    """The discretization at a nominal step and the steady state of its Riccati equation.
+
+    Attributes
+    ----------
+    h : float
+        The nominal step [s].
+    Phi, Gam, Qd : ndarray
+        Its discretization (see :func:`discretize`).
+    R : ndarray, shape (2, 2)
+        Measurement noise covariance.
+    P_prior : ndarray, shape (7, 7)
+        Stabilizing solution of the discrete algebraic Riccati equation: the
+        steady-state covariance of the prediction.
+    P_post : ndarray, shape (7, 7)
+        Steady-state covariance after the measurement update.
+    K : ndarray, shape (7, 2)
+        Steady-state Kalman gain.
+    S : ndarray, shape (2, 2)
+        Steady-state innovation covariance.
+    G : ndarray, shape (7, 7)
+        Steady-state RTS smoother gain ``P_post Phi' inv(P_prior)``.
+    """
+
+    h: float
+    Phi: np.ndarray
+    Gam: np.ndarray
+    Qd: np.ndarray
+    R: np.ndarray
+    P_prior: np.ndarray
+    P_post: np.ndarray
+    K: np.ndarray
+    S: np.ndarray
+    G: np.ndarray
+
+
+def solve_steady_state(model: ContinuousModel, noise: KalmanNoise, h: float) -> SteadyState:
+    """Discretize at ``h`` and solve the discrete algebraic Riccati equation.
+
+    The Riccati equation is solved by the structure-preserving doubling
+    algorithm (:func:`~epslog.observers.kalman_kernels.dare_doubling`);
+    ``tests/test_kalman.py`` checks it against scipy's ``solve_discrete_are``.
+
+    Raises
+    ------
+    ParameterError
+        The Riccati equation has no stabilizing solution for these
+        parameters and noise levels.
+    """
+    from .kalman_kernels import dare_doubling
+
+    Phi, Gam, Qd = discretize(model, noise, h)
+    H = model.H
+    R = np.diag([noise.wheel_velocity_noise**2, noise.torque_noise**2])
+    P = np.empty((NX, NX))
+    if dare_doubling(Phi, H, Qd, R, P) < 0 or not (np.all(np.isfinite(P)) and np.all(np.diag(P) > 0)):
+        raise ParameterError(
+            f"the Kalman model has no steady state at a step of {h:g} s with these parameters and noise levels"
+        )
+    S = H @ P @ H.T + R
+    K = np.linalg.solve(S, H @ P).T
+    IKH = np.eye(NX) - K @ H
+    P_post = IKH @ P @ IKH.T + K @ R @ K.T
+    P_post = 0.5 * (P_post + P_post.T)
+    G = np.linalg.solve(P, Phi @ P_post).T
+    return SteadyState(h=h, Phi=Phi, Gam=Gam, Qd=Qd, R=R, P_prior=P, P_post=P_post, K=K, S=S, G=G)
+
+
+def nelder_mead(fun, x0: np.ndarray, *, step: float, xatol: float, fatol: float, maxfev: int) -> tuple[np.ndarray, float]:
+    """Minimise ``fun`` from ``x0`` by the Nelder-Mead simplex method (standard coefficients 1, 2, 1/2, 1/2).
+
+    Stops when the simplex is smaller than ``xatol`` in every coordinate and
+    its values differ by less than ``fatol``, or after ``maxfev``
+    evaluations.  Returns the best point and its value.
+    """
+    n = len(x0)
+    pts = [np.asarray(x0, dtype=float)] + [np.asarray(x0, dtype=float) + step * np.eye(n)[i] for i in range(n)]
+    vals = [fun(p) for p in pts]
+    nfev = len(pts)
+    while nfev < maxfev:
+        order = np.argsort(vals)
+        pts = [pts[i] for i in order]
+        vals = [vals[i] for i in order]
+        if max(np.max(np.abs(p - pts[0])) for p in pts[1:]) <= xatol and vals[-1] - vals[0] <= fatol:
+            break
+        centroid = np.mean(pts[:-1], axis=0)
+        xr = centroid + (centroid - pts[-1])
+        fr = fun(xr)
+        nfev += 1
+        if fr < vals[0]:
+            xe = centroid + 2.0 * (centroid - pts[-1])
+            fe = fun(xe)
+            nfev += 1
+            pts[-1], vals[-1] = (xe, fe) if fe < fr else (xr, fr)
+        elif fr < vals[-2]:
+            pts[-1], vals[-1] = xr, fr
+        else:
+            xc = centroid + 0.5 * ((xr if fr < vals[-1] else pts[-1]) - centroid)
+            fc = fun(xc)
+            nfev += 1
+            if fc < min(fr, vals[-1]):
+                pts[-1], vals[-1] = xc, fc
+            else:  # shrink towards the best point
+                for i in range(1, n + 1):
+                    pts[i] = pts[0] + 0.5 * (pts[i] - pts[0])
+                    vals[i] = fun(pts[i])
+                nfev += n
+    best = int(np.argmin(vals))
+    return pts[best], float(vals[best])
+
+
+# --- noise levels from the log ----------------------------------------------
+
+
+def sensor_noise(values: np.ndarray, *, bounds: Sequence[int], name: str, source: str) -> float:
+    """Standard deviation of the white noise on a channel, from its high-frequency residual.
+
+    The third difference of a sampled signal removes any smooth content (a
+    signal with bandwidth well below the sample rate contributes
+    ``h^3 x'''``) and multiplies white noise of variance ``s^2`` by
+    ``C(6, 3) = 20``.  The estimate is the standard deviation of the third
+    differences within each gap-free segment, over those within four robust
+    (MAD) standard deviations of their median (so that fast transients do
+    not count as noise), divided by ``sqrt(20)``.  It is floored at the
+    quantization noise ``q / sqrt(12)``, ``q`` the smallest nonzero change of
+    the channel, for a signal whose noise is below its resolution.
+
+    Parameters
+    ----------
+    values : ndarray, shape (n,)
+        The channel.
+    bounds : sequence of int
+        Segment boundaries ``[0, ..., n]`` (differences never span a gap).
+    name, source : str
+        Channel name and log, for the error message.
+
+    Raises
+    ------
+    DataError
+        Fewer than 16 third differences, or a constant channel.
+    """
+    pieces = [np.diff(values[a:b], 3) for a, b in zip(bounds[:-1], bounds[1:]) if b - a >= 4]
+    d3 = np.concatenate(pieces) if pieces else np.empty(0)
+    hint = f"; set kalman.{_NOISE_KEY[name]} in the parameter file"
+    if d3.size < 16:
+        raise DataError(f"{source}: too few samples to measure the noise of channel '{name}'{hint}")
+    steps = np.abs(np.concatenate([np.diff(values[a:b]) for a, b in zip(bounds[:-1], bounds[1:]) if b - a >= 2]))
+    positive = steps[steps > 0]
+    if positive.size == 0:
+        raise DataError(f"{source}: channel '{name}' is constant, its noise cannot be measured{hint}")
+    med = np.median(d3)
+    mad = 1.4826 * np.median(np.abs(d3 - med))
+    kept = d3[np.abs(d3 - med) <= 4.0 * mad] if mad > 0 else d3[d3 == med]
+    sigma = float(np.sqrt(np.mean((kept - med) ** 2) / 20.0)) if kept.size else 0.0
+    return max(sigma, float(np.min(positive)) / np.sqrt(12.0))
+
+
+_NOISE_KEY = {
+    "wheel_velocity": "wheel_velocity_noise",
+    "torsion_bar_torque": "torque_noise",
+    "motor_torque": "motor_torque_noise",
+}
+
+
+def _segment_bounds(n: int, restarts: Sequence[int]) -> list[int]:
+    return [0, *sorted({int(r) for r in restarts if 0 < int(r) < n}), n]
+
+
+def _excerpts(bounds: list[int], budget: int, count: int) -> list[tuple[int, int]]:
+    """Up to ``budget`` samples of the log for the fit: everything if it fits, else ``count`` pieces."""
+    segments = [(a, b) for a, b in zip(bounds[:-1], bounds[1:]) if b - a >= 3]
+    total = sum(b - a for a, b in segments)
+    if total <= 1.5 * budget:
+        return segments
+    # `count` windows at evenly spaced positions of the concatenated segments
+    size = budget // count
+    cum = np.cumsum([0] + [b - a for a, b in segments])
+    out = []
+    for i in range(count):
+        pos = int((i + 0.5) * total / count)
+        j = int(np.searchsorted(cum, pos, side="right") - 1)
+        a, b = segments[j]
+        start = max(a, min(a + pos - int(cum[j]) - size // 2, b - size))
+        out.append((start, min(b, start + size)))
+    return out
+
+
+def fit_process_noise(
+    time: np.ndarray,
+    wheel_velocity: np.ndarray,
+    torsion_bar_torque: np.ndarray,
+    motor_torque: np.ndarray,
+    plant: PlantParams,
+    noise: KalmanNoise,
+    *,
+    fit: Sequence[str] = ("driver_torque_q", "rack_force_q"),
+    restarts: Sequence[int] = (),
+) -> KalmanNoise:
+    """Maximum-likelihood process noise densities, given the sensor noise.
+
+    The log-likelihood of the innovations of the filter (which the filter
+    computes as it runs) is maximised over ``log10`` of the densities named
+    in ``fit``: a coarse grid of three decades, relative to the scales
+    ``sigma_y2^2 / h^3`` [Nm^2/s^3] and ``(sigma_y2 / r_t)^2 / h^3`` [N^2/s^3],
+    then Nelder-Mead from its best point to a twentieth of a decade.  The
+    likelihood is evaluated on the whole log up to :data:`FIT_SAMPLES`
+    samples, else on :data:`FIT_EXCERPTS` excerpts spread evenly over it,
+    each filtered from the initial state, with the innovations of its first
+    :data:`FIT_BURN_IN` seconds (the start-up transient, which the
+    quasi-static initial state does not describe) left out.  This uses the
+    measured channels only.
+
+    Returns
+    -------
+    KalmanNoise
+        ``noise`` with the fitted values (and their names added to ``derived``).
+    """
+    fit = tuple(fit)
+    if not fit:
+        return noise
+    t = np.ascontiguousarray(time, dtype=np.float64)
+    bounds = _segment_bounds(t.shape[0], restarts)
+    pieces = [(a, b) for a, b in _excerpts(bounds, FIT_SAMPLES, FIT_EXCERPTS) if b - a >= 16]
+    if not pieces:
+        raise DataError(f"too few samples between gaps to fit kalman.{fit[0]}; set it in the parameter file")
+    h = float(np.median(np.concatenate([np.diff(t[a:b]) for a, b in pieces])))
+    # the start-up transient of each piece (the filter's, from the quasi-static state) does not count
+    burn_in = [max(1, min(int(np.searchsorted(t[a:b], t[a] + FIT_BURN_IN)), (b - a) // 4)) for a, b in pieces]
+    scale = {
+        "driver_torque_q": noise.torque_noise**2 / h**3,
+        "rack_force_q": (noise.torque_noise / plant.r_t) ** 2 / h**3,
+    }
+    model = continuous_model(plant)
+    signals = [np.ascontiguousarray(s, dtype=np.float64) for s in (wheel_velocity, torsion_bar_torque, motor_torque)]
+
+    def with_values(theta):
+        return replace(noise, **{k: float(scale[k] * 10.0**v) for k, v in zip(fit, theta)})
+
+    def objective(theta):
+        theta = np.clip(theta, -12.0, 4.0)
+        trial = with_values(theta)
+        try:
+            ss = solve_steady_state(model, trial, h)
+        except ParameterError:
+            return np.inf
+        total = 0.0
+        for (a, b), skip in zip(pieces, burn_in):
+            _, stats, _ = _forward(t[a:b], *(s[a:b] for s in signals), model=model, ss=ss, noise=trial,
+                                   plant=plant, smooth=False, lik_start=skip)  # fmt: skip
+            total += stats[2] + stats[3]
+        return total if np.isfinite(total) else np.inf
+
+    grid = np.arange(-9.0, 0.1, 3.0)
+    if len(fit) == 1:
+        candidates = [np.array([g]) for g in grid]
+    else:
+        candidates = [np.array([g1, g2]) for g1 in grid for g2 in grid]
+    values = [objective(c) for c in candidates]
+    best = candidates[int(np.argmin(values))]
+    theta, value = nelder_mead(objective, best, step=1.5, xatol=0.05, fatol=0.01, maxfev=120)
+    if not value <= min(values):
+        theta = best
+    fitted = with_values(np.clip(theta, -12.0, 4.0))
+    return replace(fitted, derived=tuple(dict.fromkeys((*noise.derived, *fit))))
+
+
+def resolve_noise(
+    time: np.ndarray,
+    wheel_velocity: np.ndarray,
+    torsion_bar_torque: np.ndarray,
+    motor_torque: np.ndarray,
+    params: Params,
+    *,
+    restarts: Sequence[int] = (),
+    source: str = "<memory>",
+) -> KalmanNoise:
+    """The noise levels of a run: the ``[kalman]`` values given, the others derived from the log.
+
+    See :func:`sensor_noise` and :func:`fit_process_noise` for the derivation
+    (it reads the measured channels only, never a reference).  On a long
+    log the sensor noise is measured on :data:`NOISE_SAMPLES` samples in
+    :data:`NOISE_EXCERPTS` excerpts spread over it.
+
+    Raises
+    ------
+    DataError
+        A noise level cannot be derived (a constant channel, too few
+        samples); the message names the ``[kalman]`` key to set instead.
+    """
+    k = params.kalman
+    n = int(np.shape(time)[0])
+    bounds = _segment_bounds(n, restarts)
+    # a long log is sampled: NOISE_EXCERPTS pieces of it, never across a gap
+    pieces = _excerpts(bounds, NOISE_SAMPLES, NOISE_EXCERPTS)
+    piece_bounds = np.concatenate([[0], np.cumsum([b - a for a, b in pieces])]).astype(int).tolist()
+    derived = []
+    values = {}
+    for key, channel, x in (
+        ("wheel_velocity_noise", "wheel_velocity", wheel_velocity),
+        ("torque_noise", "torsion_bar_torque", torsion_bar_torque),
+        ("motor_torque_noise", "motor_torque", motor_torque),
+    ):
+        given = getattr(k, key)
+        if given is None:
+            x = np.asarray(x, dtype=np.float64)
+            part = np.concatenate([x[a:b] for a, b in pieces]) if pieces else x[:0]
+            values[key] = sensor_noise(part, bounds=piece_bounds, name=channel, source=source)
+            derived.append(key)
+        else:
+            values[key] = float(given)
+    fit = [key for key in ("driver_torque_q", "rack_force_q") if getattr(k, key) is None]
+    # placeholders for the densities being fitted are replaced by the fit
+    noise = KalmanNoise(
+        **values,
+        driver_torque_q=1.0 if k.driver_torque_q is None else float(k.driver_torque_q),
+        rack_force_q=1.0 if k.rack_force_q is None else float(k.rack_force_q),
+        derived=tuple(derived),
+    )
+    if fit:
+        if n < 16:
+            raise DataError(f"{source}: too few samples ({n}) to fit kalman.{fit[0]}; set it in the parameter file")
+        try:
+            noise = fit_process_noise(time, wheel_velocity, torsion_bar_torque, motor_torque, params.plant, noise,
+                                      fit=fit, restarts=restarts)  # fmt: skip
+        except DataError as exc:
+            raise DataError(f"{source}: {exc}") from None
+    return noise
+
+
+# --- the passes ---------------------------------------------------------------
+
+
+def _initial_state(y1: float, y2: float, tm: float, plant: PlantParams) -> np.ndarray:
+    """The quasi-static state of the observers' start (accelerations and rates zero)."""
+    x = np.zeros(NX)
+    x[I_WS] = y1
+    x[I_WT] = y1
+    x[I_TAU] = y2
+    x[I_TD] = plant.d_s * y1 + y2
+    x[I_F] = (y2 + plant.r_m * tm - plant.d_m * y1) / plant.r_t
+    return x
+
+
+def _forward(t, y1, y2, tm, *, model, ss, noise, plant, smooth, step_tolerance=STEP_TOLERANCE,
+             conv_tol=CONVERGENCE_TOLERANCE, lik_start=1):
+    """Run the compiled passes over one gap-free segment.
+
+    Returns ``(out, stats, p_last)``: ``out`` of shape (3, m) holds the
+    filtered (or, with ``smooth``, smoothed) T_d, omega_t and F; ``stats`` as
+    :data:`~epslog.observers.kalman_kernels.STATS`; ``p_last`` the filtered
+    covariance at the last sample (unscaled).
+    """
+    from .kalman_kernels import kalman_forward, rts_backward, taylor_terms
+
+    m = t.shape[0]
+    # scaled coordinates x = D xs, D the steady-state prediction standard deviations
+    d = np.sqrt(np.diag(ss.P_prior))
+    di = 1.0 / d
+
+    def sim(mat):  # D^-1 mat D
+        return np.ascontiguousarray(di[:, None] * mat * d[None, :])
+
+    def cov(mat):  # D^-1 mat D^-1
+        return np.ascontiguousarray(di[:, None] * mat * di[None, :])
+
+    a_s = sim(model.A)
+    b_s = np.ascontiguousarray(di * model.B)
+    gqg_s = cov(_gqg(model, noise))
+    h_s = np.ascontiguousarray(model.H * d[None, :])
+    phi_s = sim(ss.Phi)
+    mm = np.zeros((NX + 1, NX + 1))
+    mm[:NX, :NX] = a_s
+    mm[:NX, NX] = b_s
+    tt0 = np.empty((4, NX + 1, NX))
+    taylor_terms(phi_s, np.ascontiguousarray(di * ss.Gam), mm, tt0)
+    sel = np.array([I_TD, I_WT, I_F], dtype=np.int64)
+    scale = d[sel].copy()
+    x0 = _initial_state(y1[0], y2[0], tm[0], plant) * di
+    p0 = np.diag(INITIAL_VARIANCE_FACTOR * np.diag(cov(ss.P_prior)))
+    out = np.empty((3, m))
+    xf = np.empty((m if smooth else 0, NX))
+    flags = np.zeros(m if smooth else 0, dtype=np.int8)
+    cap = 256 if smooth else 0
+    gbuf, xpbuf = np.empty((cap, NX, NX)), np.empty((cap, NX))
+    stats = np.zeros(5)
+    p_last = np.empty((NX, NX))
+    gbuf, xpbuf, count = kalman_forward(
+        t, y1, y2, tm, a_s, b_s, gqg_s, noise.motor_torque_noise**2, h_s, ss.R, ss.h, step_tolerance,
+        tt0, phi_s, cov(ss.Qd), np.ascontiguousarray(di[:, None] * ss.K), cov(ss.P_post), ss.S,
+        x0, p0, conv_tol, sel, scale, smooth, out, xf, flags, gbuf, xpbuf, stats, p_last, lik_start,
+    )  # fmt: skip
+    if count == -3:
+        raise ValueError(f"the model must have {NX} states")
+    if count < 0:
+        what = {-1: "the predicted covariance", -2: "the innovation covariance"}[count]
+        raise ParameterError(
+            f"the Kalman recursion broke down near t = {t[int(stats[4])]:.6g} s: {what} is no longer "
+            "positive definite (check the [plant] and [kalman] values)"
+        )
+    if smooth:
+        g_t = np.ascontiguousarray(sim(ss.G).T)
+        rts_backward(t, tm, ss.h, tt0, xf, flags, gbuf, xpbuf, count, g_t, sel, scale, out)
+    return out, stats, d[:, None] * p_last * d[None, :]
+
+
+def run_kalman(
+    time: np.ndarray,
+    wheel_velocity: np.ndarray,
+    torsion_bar_torque: np.ndarray,
+    motor_torque: np.ndarray,
+    params: Params,
+    *,
+    smoother: bool = False,
+    restarts: Sequence[int] = (),
+    noise: KalmanNoise | None = None,
+    step_tolerance: float = STEP_TOLERANCE,
+    steady_state: bool = True,
+    source: str = "<memory>",
+) -> KalmanResult:
+    """Run the Kalman filter (``smoother=False``) or the RTS smoother over sampled signals.
+
+    Parameters
+    ----------
+    time : ndarray, shape (n,)
+        Sample times [s], strictly increasing (need not be regular).
+    wheel_velocity : ndarray, shape (n,)
+        y1 [rad/s].
+    torsion_bar_torque : ndarray, shape (n,)
+        y2 [Nm].
+    motor_torque : ndarray, shape (n,)
+        T_m at the motor shaft [Nm], held from each sample to the next.
+    params : Params
+        Plant parameters and the ``[kalman]`` table.
+    smoother : bool
+        Run the fixed-interval RTS smoother over each segment (non-causal)
+        instead of returning the causal filtered estimates.
+    restarts : sequence of int
+        Sample indices after a gap: the filter restarts there from its initial
+        state and covariance, and the smoother does not smooth across.
+    noise : KalmanNoise, optional
+        Noise levels to use as they are; by default :func:`resolve_noise`
+        (``[kalman]`` values, the rest derived from the log).
+    step_tolerance : float
+        Relative deviation of a step from the segment's median step up to
+        which the nominal step's covariance and (once converged) steady-state
+        gains are used.
+    steady_state : bool
+        Use the steady-state gains once the covariance recursion has
+        converged (the default); ``False`` runs the full recursion at every
+        sample (slower, same result to within the convergence tolerance; for
+        checks).
+    source : str
+        Name of the log, for error messages.
+
+    Returns
+    -------
+    KalmanResult
+
+    Raises
+    ------
+    DataError
+        A signal holds a non-finite value, or the noise cannot be derived.
+    ParameterError
+        No steady state exists for the parameters and noise levels.
+    """
+    t = np.ascontiguousarray(time, dtype=np.float64)
+    signals = {
+        "wheel_velocity": np.ascontiguousarray(wheel_velocity, dtype=np.float64),
+        "torsion_bar_torque": np.ascontiguousarray(torsion_bar_torque, dtype=np.float64),
+        "motor_torque": np.ascontiguousarray(motor_torque, dtype=np.float64),
+    }
+    n = t.shape[0]
+    for name, x in {"time": t, **signals}.items():
+        if x.shape != (n,):
+            raise ValueError("time and the three signals must have the same shape (n,)")
+        bad = np.flatnonzero(~np.isfinite(x))
+        if bad.size:
+            raise DataError(f"{source}: channel '{name}' has a non-finite value at row {int(bad[0])}")
+    y1, y2, tm = signals.values()
+    bounds = _segment_bounds(n, restarts)
+    if noise is None:
+        noise = resolve_noise(t, y1, y2, tm, params, restarts=restarts, source=source)
+    model = continuous_model(params.plant)
+    steps = [np.diff(t[a:b]) for a, b in zip(bounds[:-1], bounds[1:]) if b - a >= 2]
+    h_all = float(np.median(np.concatenate(steps))) if steps else 1e-3
+    if steps and not h_all > 0:
+        raise DataError(f"{source}: time is not strictly increasing")
+    cache: dict[float, SteadyState] = {}
+    est = np.empty((3, n))
+    nominal, full, exact, quad, logdet, updates = [], 0, 0, 0.0, 0.0, 0
+    for a, b in zip(bounds[:-1], bounds[1:]):
+        h_seg = float(np.median(np.diff(t[a:b]))) if b - a >= 2 else h_all
+        h0 = h_all if abs(h_seg - h_all) <= step_tolerance * h_all else h_seg
+        if h0 not in cache:
+            cache[h0] = solve_steady_state(model, noise, h0)
+        est[:, a:b], st, p_last = _forward(t[a:b], y1[a:b], y2[a:b], tm[a:b], model=model, ss=cache[h0], noise=noise,
+                          plant=params.plant, smooth=smoother, step_tolerance=step_tolerance,
+                          conv_tol=CONVERGENCE_TOLERANCE if steady_state else -1.0)  # fmt: skip
+        nominal.append(h0)
+        full += int(st[0])
+        exact += int(st[1])
+        quad += st[2]
+        logdet += st[3]
+        updates += int(st[4])
+    loglik = -0.5 * (quad + logdet + updates * 2 * np.log(2 * np.pi))
+    stats = KalmanStats(nominal_steps=tuple(nominal), full_steps=full, exact_discretizations=exact,
+                        log_likelihood=float(loglik))  # fmt: skip
+    return KalmanResult(time=t, driver_torque=est[0], shaft_velocity=est[1], rack_force=est[2],
+                        method="smoother" if smoother else "kalman", noise=noise, stats=stats,
+                        covariance=p_last)  # fmt: skip
+
+
+def warm_up() -> None:
+    """Load (or, the first time, compile) the compiled loops of both methods, e.g. in a worker initializer.
+
+    Runs the filter and the smoother over a few samples with fixed noise
+    levels, so that nothing is derived from the (meaningless) signals.
+    """
+    n = 8
+    t = np.arange(n) * 1e-3
+    z = np.zeros(n)
+    noise = KalmanNoise(wheel_velocity_noise=1e-3, torque_noise=1e-3, motor_torque_noise=1e-3,
+                        driver_torque_q=1.0, rack_force_q=1.0)  # fmt: skip
+    from ..params import default_params
+
+    for smoother in (False, True):
+        run_kalman(t, z, z, z, default_params(), noise=noise, smoother=smoother)
