@@ -1,4 +1,4 @@
-"""Accuracy of both methods on the shipped simulated sample logs, against their ground truth.
+"""Accuracy of every method on the shipped simulated sample logs, against their ground truth.
 
 RMSE after the first second: driver torque and rack force relative to the
 peak of the truth, shaft velocity in rad/s.  Run from the repository root::
@@ -25,10 +25,8 @@ def main() -> list[dict]:
         log = read_log(ROOT / "sample_logs" / f"{name}.parquet")
         params = load_params(ROOT / "sample_logs" / "params.toml")
         sel = log.time >= log.time[0] + 1.0
-        T_d, om = log["driver_torque"][sel], log["shaft_velocity"][sel]
-        # the sample logs carry the force sensor; its noise (3 N) is far below the errors
-        F = log["rack_force"][sel]
-        for method in ("implicit", "euler"):
+        T_d, om, F = log["driver_torque"][sel], log["shaft_velocity"][sel], log["rack_force_true"][sel]
+        for method in ("implicit", "euler", "kalman", "smoother"):
             est = estimate(log, params, method=method)
             rmse = lambda a, b: float(np.sqrt(np.mean((a[sel] - b) ** 2)))  # noqa: E731
             rows.append({

@@ -125,7 +125,7 @@ class SimulateResult:
 #: Column order of a simulated log file.
 SIM_COLUMNS = (
     "time", "wheel_velocity", "torsion_bar_torque", "motor_torque", "rack_force",
-    "motor_velocity", "steering_angle", "driver_torque", "shaft_velocity",
+    "motor_velocity", "steering_angle", "driver_torque", "shaft_velocity", "rack_force_true",
 )  # fmt: skip
 
 

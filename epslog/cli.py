@@ -210,7 +210,6 @@ def _validation_options(func):
         click.option("--deriv-order", type=click.IntRange(min=1), default=3, show_default=True,
                      help="Polynomial degree of that filter."),
         params_option,
-        method_option,
     ]
     for option in reversed(options):
         func = option(func)
@@ -254,6 +253,9 @@ _VALIDATE_HELP = """
 @click.option("--json", "json_path", type=click.Path(dir_okay=False, path_type=Path),
               help="Also write the metrics (and the gates) as JSON to this file.")
 @_validation_options
+@click.option("--method", type=click.Choice((*METHOD_CHOICES, "all")), default="implicit", show_default=True,
+              help="Estimator (see epslog estimate --help), or all: every method on the log, one table with the "
+                   "best per quantity marked, and in --json one key per method; gates are checked on each.")
 @rrd_option
 @spawn_option
 @reports_errors
@@ -263,6 +265,13 @@ def validate(log: Path, json_path: Path | None, skip: float, segments, gates, to
     from .gates import evaluate_gates
     from .validate import validate_file
 
+    if method == "all":
+        if rrd is not None or spawn:
+            raise click.UsageError("--rrd and --spawn need one method, not --method all")
+        _validate_all(log, json_path, gates, params=params_path, skip=skip, segments=segments,
+                      tolerances=dict(tolerances), band_fraction=band_fraction, deriv_window_s=deriv_window,
+                      deriv_polyorder=deriv_order)  # fmt: skip
+        return
     target = _viewer_target(rrd, spawn, log)
     result = validate_file(
         log, params=params_path, method=method, skip=skip, segments=segments, tolerances=dict(tolerances),
@@ -282,6 +291,28 @@ def validate(log: Path, json_path: Path | None, skip: float, segments, gates, to
     failed = [g for g in results if g.failed]
     for g in failed:
         click.echo(f"Gate failed: {g.message}", err=True)
+    if failed:
+        raise click.exceptions.Exit(1)
+
+
+def _validate_all(log: Path, json_path: Path | None, gates, **options) -> None:
+    """``validate --method all``: every method, one table, gates on each method."""
+    from .gates import evaluate_gates
+    from .validate import compare_file
+
+    comparison = compare_file(log, **options)
+    click.echo(comparison.format_table())
+    checked = {m: evaluate_gates(gates, r) for m, r in comparison.results.items()}
+    if json_path is not None:
+        extra = {"gates": {m: [g.to_dict() for g in gs] for m, gs in checked.items()}}
+        comparison.write_json(json_path, inputs=[log], extra=extra)
+    failed = [(m, g) for m, gs in checked.items() for g in gs if g.failed]
+    for m, gs in checked.items():
+        for g in gs:
+            if not g.failed:
+                click.echo(f"gate ok ({m}): {g.message}")
+    for m, g in failed:
+        click.echo(f"Gate failed ({m}): {g.message}", err=True)
     if failed:
         raise click.exceptions.Exit(1)
 
@@ -314,6 +345,7 @@ def _progress_wanted() -> bool:
 @click.option("--compare", "compare_metrics", multiple=True, metavar="METRIC",
               help="Metric to compare with --baseline (repeatable) [default: rmse mae max_abs nrmse "
                    "nrmse_peak r2 pearson in_band convergence_s].")
+@method_option
 @click.option("--cluster", metavar="ADDRESS", default=None,
               help="Run the logs as tasks on an existing Dask distributed cluster, e.g. tcp://scheduler:8786 "
                    "(needs pip install 'epslog[cluster]'; the workers must see the log files at the same "

@@ -22,6 +22,7 @@ from dataclasses import dataclass, fields
 
 from .errors import did_you_mean
 from .metrics import QuantityMetrics
+from .references import BESIDE
 from .validate import QUANTITY_UNITS, OptionError, ValidationResult
 
 _OPS = {
@@ -156,8 +157,8 @@ def evaluate_gate(gate: Gate, result: ValidationResult) -> GateResult:
     if gate.quantity not in table:
         why = result.missing.get(gate.quantity)
         if why is None:
-            why = ("the log has no driver_torque channel to compare T_d_ref with"
-                   if gate.quantity == "driver_torque_1a" else "no reference")  # fmt: skip
+            why = (f"the log has no ground truth of {BESIDE[gate.quantity]} to report it beside"
+                   if gate.quantity in BESIDE else "no reference")  # fmt: skip
         return GateResult(gate=gate, value=None, failed=True, message=f"{gate.text}: cannot check, {why}")
     value = table[gate.quantity].value(gate.metric)
     if value is None:

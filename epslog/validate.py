@@ -5,18 +5,21 @@
 (:mod:`epslog.metrics`) of each estimated quantity that has a reference:
 
 ``rack_force``
-    ``F_hat`` against the rack force sensor.
+    ``F_hat`` against ``rack_force_true`` (simulated ground truth) where the
+    log has it, else against the rack force sensor.
 ``driver_torque``
     ``T_d_hat`` against the log's ``driver_torque`` channel where it has one
     (measured, or simulated ground truth), else against ``T_d_ref`` from
     eq. (1a).
 ``shaft_velocity``
-    ``omega_t_hat`` against ``motor_velocity / r_m``.
-``driver_torque_1a``
-    Only for logs with a ``driver_torque`` channel: ``T_d_hat`` against the
-    eq. (1a) reconstruction, i.e. what a testbed without the channel would
-    report; the reconstruction's own error against the channel is reported
-    in :attr:`ValidationResult.reconstruction`.
+    ``omega_t_hat`` against the ``shaft_velocity`` channel (simulated ground
+    truth) where the log has it, else against ``motor_velocity / r_m``.
+``driver_torque_1a``, ``rack_force_sensor``, ``shaft_velocity_motor``
+    Only for logs with ground truth: the same estimates against the
+    testbed's references (eq. (1a), the force sensor, the motor velocity),
+    i.e. what a testbed without the truth would report; the
+    reconstruction's own error against the driver torque channel is
+    reported in :attr:`ValidationResult.reconstruction`.
 
 The metrics are computed over the evaluation window from ``skip`` seconds
 after the first sample to the last (the start-up transient is skipped;
@@ -42,7 +45,7 @@ from .log import Log
 from .metrics import DEFAULT_MAX_LAG_S, METRICS, QuantityMetrics, compute_metrics
 from .observers.run import DEFAULT_METHOD, METHODS, Estimates
 from .params import Params, load_params
-from .references import DEFAULT_POLYORDER, DEFAULT_WINDOW_S, DerivativeSettings, References
+from .references import BESIDE, DEFAULT_POLYORDER, DEFAULT_WINDOW_S, DerivativeSettings, References
 
 #: Default start-up transient skipped before the evaluation window [s].
 DEFAULT_SKIP_S = 1.0
@@ -55,6 +58,8 @@ QUANTITY_UNITS = {
     "driver_torque": "Nm",
     "shaft_velocity": "rad/s",
     "driver_torque_1a": "Nm",
+    "rack_force_sensor": "N",
+    "shaft_velocity_motor": "rad/s",
 }
 
 
@@ -497,14 +502,14 @@ def validate_log(
             continue
         _check_finite(ref.values, source=source, channel=ref.channel or q, what="channel")
         pairs[q] = (estimates[q], ref.values, ref.source)
-    if refs.reconstruction is not None:
-        _check_finite(refs.reconstruction.values, source=source, channel="wheel_velocity", what="channel")
-        pairs["driver_torque_1a"] = (est.driver_torque, refs.reconstruction.values, refs.reconstruction.source)
+    for name, ref in refs.beside.items():
+        _check_finite(ref.values, source=source, channel=ref.channel or name, what="channel")
+        pairs[name] = (estimates[BESIDE[name]], ref.values, ref.source)
 
     bands: dict[str, float] = {}
     quantities: dict[str, QuantityMetrics] = {}
     for q, (e, r, _) in pairs.items():
-        band = tolerances.get(q, tolerances.get("driver_torque") if q == "driver_torque_1a" else None)
+        band = tolerances.get(q, tolerances.get(BESIDE[q]) if q in BESIDE else None)
         if band is None:
             peak = float(np.max(np.abs(r[in_window])))
             band = band_fraction * peak if peak > 0 else band_fraction
@@ -611,3 +616,104 @@ def validate_file(
             metrics_markdown="# Metrics\n\n```text\n" + result.format_table() + "\n```\n",
         )  # fmt: skip
     return result
+
+
+# --- every method side by side (``validate --method all``) -----------------------------------
+
+#: The metrics of the side-by-side table, and the one that picks the best method.
+COMPARE_METRICS = ("rmse", "nrmse_peak", "max_abs", "bias", "lag_s", "r2")
+BEST_BY = "rmse"
+
+
+@dataclass(frozen=True, kw_only=True, eq=False)
+class MethodComparison:
+    """Every method validated on one log.
+
+    Attributes
+    ----------
+    results : dict of str to ValidationResult
+        By method, in the order run.
+    best : dict of str to str
+        By quantity, the method with the smallest RMSE.
+    causal_best : dict of str to str
+        By quantity, the best of the methods an ECU could run (all but
+        ``smoother``, which sees the future).
+    """
+
+    results: dict[str, ValidationResult]
+    best: dict[str, str]
+    causal_best: dict[str, str]
+
+    def to_dict(self) -> dict:
+        """JSON form: ``{"log", "window", "best", "causal_best", "methods": {method: <validate JSON>}}``."""
+        first = next(iter(self.results.values()))
+        return {
+            "log": first.log,
+            "window": [first.window[0], first.window[1]],
+            "best_by": BEST_BY,
+            "best": dict(self.best),
+            "causal_best": dict(self.causal_best),
+            "methods": {m: r.to_dict() for m, r in self.results.items()},
+        }
+
+    def write_json(self, path: str | Path, *, inputs: Iterable[str | Path] = (),
+                   extra: Mapping[str, object] | None = None) -> Path:  # fmt: skip
+        """Write :meth:`to_dict` (and ``extra``) as JSON, atomically, never over one of ``inputs``."""
+        from .outputs.files import atomic_path
+
+        path = Path(path)
+        text = json.dumps({**self.to_dict(), **(extra or {})}, indent=2, allow_nan=False) + "\n"
+        with atomic_path(path, inputs=inputs) as tmp:
+            tmp.write_text(text, encoding="utf-8")
+        return path
+
+    def format_table(self) -> str:
+        """One table: a block of rows per quantity, a row per method; ``*`` marks the best."""
+        first = next(iter(self.results.values()))
+        lines = [
+            f"{first.log}: every method, window {first.window[0]:.3f} to {first.window[1]:.3f} s "
+            f"(first {first.skip:g} s skipped), {first.samples} samples; * = smallest {BEST_BY}"
+        ]
+        rows = [("quantity", "", "method", *COMPARE_METRICS)]
+        for q in first.quantities:
+            for i, (m, r) in enumerate(self.results.items()):
+                metrics = r.quantities.get(q)
+                values = [_fmt(metrics.value(k)) if metrics else "-" for k in COMPARE_METRICS]
+                label = f"{q} [{QUANTITY_UNITS[q]}]" if i == 0 else ""
+                rows.append((label, "*" if self.best.get(q) == m else "", m, *values))
+        widths = [max(len(row[i]) for row in rows) for i in range(len(rows[0]))]
+        for row in rows:
+            cells = [row[0].ljust(widths[0]), row[1].rjust(1), row[2].ljust(widths[2])]
+            cells += [c.rjust(w) for c, w in zip(row[3:], widths[3:])]
+            lines.append("  " + " ".join(cells))
+        lines.append("")
+        lines.append("references: " + "; ".join(f"{q}: {src}" for q, src in first.references.items()))
+        lines.append("smoother: offline only (it sees the future); the causal methods are those an ECU can run.")
+        return "\n".join(lines)
+
+
+def compare_methods(log: Log, params: Params, *, methods: Sequence[str] = METHODS, **options) -> MethodComparison:
+    """:func:`validate_log` with each of ``methods`` on ``log``; the best per quantity."""
+    results = {m: validate_log(log, params, method=m, **options) for m in methods}
+
+    def best_of(candidates):
+        out = {}
+        for q in next(iter(results.values())).quantities:
+            scored = [(results[m].quantities[q].value(BEST_BY), m) for m in candidates]
+            scored = [(v, m) for v, m in scored if v is not None]
+            if scored:
+                out[q] = min(scored)[1]
+        return out
+
+    causal = [m for m in methods if m != "smoother"]
+    return MethodComparison(results=results, best=best_of(methods), causal_best=best_of(causal))
+
+
+def compare_file(path: str | Path, *, params: Params | str | Path | None = None,
+                 read_options: Mapping | None = None, **options) -> MethodComparison:  # fmt: skip
+    """Read a log once and run :func:`compare_methods` on it (``options`` as :func:`validate_log`'s)."""
+    from .io import read_log
+
+    params = params if isinstance(params, Params) else load_params(params)
+    log = read_log(path, **dict(read_options)) if read_options else read_log(path)
+    return compare_methods(log, params, name=str(path), **options)

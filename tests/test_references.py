@@ -132,9 +132,26 @@ def test_build_references_on_a_full_log():
     assert refs.missing == {}
     assert refs.references["driver_torque"].source == "driver_torque channel"
     np.testing.assert_array_equal(refs.references["driver_torque"].values, log["driver_torque"])
-    np.testing.assert_array_equal(refs.references["rack_force"].values, log["rack_force"])
-    np.testing.assert_allclose(refs.references["shaft_velocity"].values, log["motor_velocity"] / params.plant.r_m)
-    assert refs.reconstruction is not None and "eq. (1a)" in refs.reconstruction.source
+    # ground truth first, the testbed's references beside it
+    np.testing.assert_array_equal(refs.references["rack_force"].values, log["rack_force_true"])
+    np.testing.assert_array_equal(refs.references["shaft_velocity"].values, log["shaft_velocity"])
+    assert set(refs.beside) == {"driver_torque_1a", "rack_force_sensor", "shaft_velocity_motor"}
+    np.testing.assert_array_equal(refs.beside["rack_force_sensor"].values, log["rack_force"])
+    np.testing.assert_allclose(refs.beside["shaft_velocity_motor"].values, log["motor_velocity"] / params.plant.r_m)
+    assert refs.reconstruction is refs.beside["driver_torque_1a"] and "eq. (1a)" in refs.reconstruction.source
+
+
+def test_build_references_on_a_testbed_log():
+    params = default_params()
+    full = simulate("lane_change", params, rng=np.random.default_rng(1), duration=2.0)
+    testbed = {k: v for k, v in full.channels.items() if k not in ("driver_torque", "shaft_velocity", "rack_force_true")}
+    from epslog.log import Log
+
+    refs = build_references(Log(time=full.time, channels=testbed), params)
+    assert refs.beside == {}
+    assert "eq. (1a)" in refs.references["driver_torque"].source
+    np.testing.assert_array_equal(refs.references["rack_force"].values, full["rack_force"])
+    np.testing.assert_allclose(refs.references["shaft_velocity"].values, full["motor_velocity"] / params.plant.r_m)
 
 
 def test_build_references_on_a_testbed_log_without_truth_or_force():

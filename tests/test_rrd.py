@@ -49,16 +49,19 @@ def test_estimate_rrd_holds_every_series_exactly(tmp_path, sim_log, params):
         np.testing.assert_array_equal(t, want_ns)  # exact to the nanosecond
     np.testing.assert_array_equal(series["/driver_torque"][1][:, 0], est.driver_torque)
     np.testing.assert_array_equal(series["/rack_force"][1][:, 0], est.rack_force)
+    # the testbed references, the ground truth, and the error against the truth (the metrics' reference)
     np.testing.assert_array_equal(series["/rack_force"][1][:, 1], log["rack_force"])
-    np.testing.assert_array_equal(series["/rack_force"][1][:, -1], est.rack_force - log["rack_force"])
+    np.testing.assert_array_equal(series["/rack_force"][1][:, 2], log["rack_force_true"])
+    np.testing.assert_array_equal(series["/rack_force"][1][:, -1], est.rack_force - log["rack_force_true"])
     np.testing.assert_array_equal(series["/shaft_velocity"][1][:, 0], est.shaft_velocity)
     np.testing.assert_array_equal(series["/shaft_velocity"][1][:, 1], log["motor_velocity"] / params.plant.r_m)
+    np.testing.assert_array_equal(series["/shaft_velocity"][1][:, -1], est.shaft_velocity - log["shaft_velocity"])
     np.testing.assert_array_equal(series["/adaptive_gain"][1][:, 0], est.kappa5)
     np.testing.assert_array_equal(series["/measured"][1][:, 1], log["torsion_bar_torque"])
 
     static = static_chunks(rrd)
     names = static["/rack_force"]["SeriesLines:names"][0]
-    assert names[0] == "F_hat [N]" and names[-1] == "error [N]"
+    assert names == ["F_hat [N]", "F sensor [N]", "F truth [N]", "error [N]"]
     colors = static["/rack_force"]["SeriesLines:colors"][0]
     assert colors[0] == COLORS["estimate"] and colors[-1] == COLORS["error"]
     assert static["/driver_torque"]["SeriesLines:colors"][0][0] == COLORS["estimate"]
@@ -139,3 +142,10 @@ def test_validate_rrd_has_references_errors_and_metrics(tmp_path, sim_log, param
                                                                                      "truth", "error")]  # fmt: skip
     metrics = static["/info/metrics"]["TextDocument:text"][0][0]
     assert "rmse" in metrics and "rack_force" in metrics and "nrmse" in metrics
+
+
+def test_kalman_recording_has_no_adaptive_gain(tmp_path, sim_log):
+    rrd = tmp_path / "k.rrd"
+    res = CliRunner().invoke(cli, ["estimate", str(sim_log), "--method", "kalman", "--rrd", str(rrd)])
+    assert res.exit_code == 0, res.output
+    assert set(read_rrd_series(rrd)) == {"/driver_torque", "/rack_force", "/shaft_velocity", "/measured"}

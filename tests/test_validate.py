@@ -33,11 +33,17 @@ def test_shipped_logs_meet_the_accuracy_targets_from_the_references_alone(name):
     path = SAMPLES / f"{name}.parquet"
     r = validate_file(path)
     assert r.window[0] >= 1.0 and r.skip == 1.0 and r.method == "implicit"
-    # From the testbed's references alone: T_d_ref of (1a), the force sensor, motor_velocity / r_m.
+    # From the testbed's references alone: T_d_ref of (1a), the force sensor, motor_velocity / r_m
+    # (reported beside the ground truth, which the sample logs carry).
     assert r.references["driver_torque_1a"].startswith("eq. (1a)")
-    assert r.references["rack_force"] == "rack_force sensor"
-    assert r.references["shaft_velocity"].startswith("motor_velocity / r_m")
+    assert r.references["rack_force_sensor"] == "rack_force sensor"
+    assert r.references["shaft_velocity_motor"].startswith("motor_velocity / r_m")
     assert r.quantities["driver_torque_1a"].nrmse_peak <= 0.03
+    assert r.quantities["rack_force_sensor"].nrmse_peak <= 0.05
+    assert r.quantities["shaft_velocity_motor"].rmse <= 0.05
+    # and against the ground truth
+    assert r.references["rack_force"] == "rack_force_true channel (ground truth)"
+    assert r.quantities["driver_torque"].nrmse_peak <= 0.03
     assert r.quantities["rack_force"].nrmse_peak <= 0.05
     assert r.quantities["shaft_velocity"].rmse <= 0.05
     # T_d_ref agrees with the simulated ground truth within 1 % of its peak.
@@ -51,11 +57,15 @@ def test_shipped_logs_meet_the_accuracy_targets_from_the_references_alone(name):
     sel = log.time >= log.time[0] + 1.0
     assert r.quantities["driver_torque"].rmse == pytest.approx(
         _rmse(est.driver_torque[sel], log["driver_torque"][sel]), rel=1e-12)  # fmt: skip
-    assert r.quantities["rack_force"].rmse == pytest.approx(_rmse(est.rack_force[sel], log["rack_force"][sel]),
+    assert r.quantities["rack_force"].rmse == pytest.approx(_rmse(est.rack_force[sel], log["rack_force_true"][sel]),
                                                             rel=1e-12)  # fmt: skip
+    assert r.quantities["rack_force_sensor"].rmse == pytest.approx(
+        _rmse(est.rack_force[sel], log["rack_force"][sel]), rel=1e-12)  # fmt: skip
     omega_ref = log["motor_velocity"][sel] / PARAMS.plant.r_m
-    assert r.quantities["shaft_velocity"].max_abs == pytest.approx(
+    assert r.quantities["shaft_velocity_motor"].max_abs == pytest.approx(
         np.max(np.abs(est.shaft_velocity[sel] - omega_ref)), rel=1e-12)  # fmt: skip
+    assert r.quantities["shaft_velocity"].max_abs == pytest.approx(
+        np.max(np.abs(est.shaft_velocity[sel] - log["shaft_velocity"][sel])), rel=1e-12)  # fmt: skip
 
 
 def test_metrics_and_bands(sim_log):
@@ -65,13 +75,15 @@ def test_metrics_and_bands(sim_log):
     m = r.quantities["rack_force"]
     assert m.n == int(sel.sum())
     assert m.band == 25.0
-    e = est.rack_force[sel] - sim_log["rack_force"][sel]
+    e = est.rack_force[sel] - sim_log["rack_force_true"][sel]
     assert m.in_band == pytest.approx(np.mean(np.abs(e) <= 25.0))
     assert m.bias == pytest.approx(np.mean(e), rel=1e-10, abs=1e-12)
     # Default band: 5 % of max |reference| over the window.
     td = r.quantities["driver_torque"]
     assert td.band == pytest.approx(0.05 * np.max(np.abs(sim_log["driver_torque"][sel])))
-    assert set(r.quantities) == {"rack_force", "driver_torque", "shaft_velocity", "driver_torque_1a"}
+    assert set(r.quantities) == {"rack_force", "driver_torque", "shaft_velocity", "driver_torque_1a",
+                                 "rack_force_sensor", "shaft_velocity_motor"}  # fmt: skip
+    assert r.quantities["rack_force_sensor"].band == 25.0  # the quantity's tolerance carries over
 
 
 def test_segments_against_plain_numpy(sim_log):

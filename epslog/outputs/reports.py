@@ -41,8 +41,11 @@ LABELS = {
     "shaft_velocity": "omega_t",
     "rack_force": "F",
     "driver_torque_1a": "T_d vs (1a)",
+    "rack_force_sensor": "F vs sensor",
+    "shaft_velocity_motor": "omega_t vs motor",
 }
-_UNITS = {"driver_torque": "Nm", "shaft_velocity": "rad/s", "rack_force": "N", "driver_torque_1a": "Nm"}
+_UNITS = {"driver_torque": "Nm", "shaft_velocity": "rad/s", "rack_force": "N", "driver_torque_1a": "Nm",
+          "rack_force_sensor": "N", "shaft_velocity_motor": "rad/s"}  # fmt: skip
 _SUMMARY_QUANTITIES = ("driver_torque", "shaft_velocity", "rack_force")
 _STATUS = {"passed": "pass", "failed": "FAIL", "error": "ERROR"}
 

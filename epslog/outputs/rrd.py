@@ -8,8 +8,8 @@ together and share one time column):
 entity              series (names carry the unit)
 ==================  ===================================================
 ``/driver_torque``  T_d_hat, T_d_ref (eq. 1a), T_d truth, error
-``/rack_force``     F_hat, F from the sensor, F truth, error
-``/shaft_velocity`` omega_t_hat, omega_t from motor/r_m, omega_t truth, error
+``/rack_force``     F_hat, F sensor, F truth, error
+``/shaft_velocity`` omega_t_hat, omega_t = motor/r_m, omega_t truth, error
 ``/adaptive_gain``  k5
 ``/measured``       y1 wheel velocity, y2 torsion bar torque, T_m motor torque
 ``/info/...``       static text documents: parameters, run, metrics
@@ -143,41 +143,42 @@ def build_recording(
     references : References
         From :func:`epslog.references.build_references`: the reference of each
         quantity (the error series is the estimate minus it, as in the
-        metrics) and ``T_d_ref`` of eq. (1a) where the log has a driver torque
-        channel.  A ground-truth channel of the log is shown in the truth
-        colour, whether or not it is the reference.
+        metrics), and the testbed references reported beside ground truth.
+        The testbed reference (eq. (1a), force sensor, motor velocity) is
+        drawn in the reference colour, a ground-truth channel of the log in
+        the truth colour.
     metrics_markdown : str, optional
         The metrics table, as a document.
     """
     quantities = (
-        ("driver_torque", "Driver torque", "T_d", "Nm", estimates.driver_torque),
-        ("rack_force", "Rack force", "F", "N", estimates.rack_force),
-        ("shaft_velocity", "Shaft velocity", "omega_t", "rad/s", estimates.shaft_velocity),
-    )
+        ("driver_torque", "Driver torque", "T_d", "Nm", estimates.driver_torque, "driver_torque_1a", "T_d_ref (1a)"),
+        ("rack_force", "Rack force", "F", "N", estimates.rack_force, "rack_force_sensor", "F sensor"),
+        ("shaft_velocity", "Shaft velocity", "omega_t", "rad/s", estimates.shaft_velocity, "shaft_velocity_motor",
+         "omega_t = motor/r_m"),
+    )  # fmt: skip
     groups = []
-    for key, title, symbol, unit, est in quantities:
+    for key, title, symbol, unit, est, beside_name, testbed_label in quantities:
         series = [Series(name=f"{symbol}_hat [{unit}]", role="estimate", values=est)]
         ref = references.references.get(key)
         truth_channel = TRUTH_CHANNELS[key]
-        ref_is_truth = ref is not None and ref.channel == truth_channel
-        if key == "driver_torque" and references.reconstruction is not None:
-            series.append(Series(name=f"T_d_ref (1a) [{unit}]", role="reference",
-                                 values=references.reconstruction.values))  # fmt: skip
-        if ref is not None and not ref_is_truth:
-            label = "T_d_ref (1a)" if key == "driver_torque" else f"{symbol} from {ref.source}"
-            series.append(Series(name=f"{label} [{unit}]", role="reference", values=ref.values))
+        # the testbed's reference: the metric's own, or the one reported beside the ground truth
+        testbed = references.beside.get(beside_name) if ref is not None and ref.channel == truth_channel else ref
+        if testbed is not None:
+            series.append(Series(name=f"{testbed_label} [{unit}]", role="reference", values=testbed.values))
         if truth_channel in log:
             series.append(Series(name=f"{symbol} truth [{unit}]", role="truth", values=log[truth_channel]))
         if ref is not None:
             series.append(Series(name=f"error [{unit}]", role="error", values=est - ref.values))
         groups.append(Group(path=f"/{key}", title=f"{title} [{unit}]", series=tuple(series)))
-    groups.append(
-        Group(
-            path="/adaptive_gain",
-            title="Adaptive gain k5",
-            series=(Series(name="k5 [rad^(1/2)/s^(3/2)]", role="gain", values=estimates.kappa5),),
+    has_gain = not np.all(np.isnan(estimates.kappa5))  # the Kalman methods have no adaptive gain
+    if has_gain:
+        groups.append(
+            Group(
+                path="/adaptive_gain",
+                title="Adaptive gain k5",
+                series=(Series(name="k5 [rad^(1/2)/s^(3/2)]", role="gain", values=estimates.kappa5),),
+            )
         )
-    )
     measured = tuple(
         Series(name=label, role="measured", values=log[name])
         for name, label in (
@@ -205,7 +206,7 @@ def build_recording(
         groups=tuple(groups),
         documents=documents,
         recording_id=recording_id_for(log_path),
-        panels=("/driver_torque", "/rack_force", "/shaft_velocity", "/adaptive_gain"),
+        panels=("/driver_torque", "/rack_force", "/shaft_velocity", *(("/adaptive_gain",) if has_gain else ())),
     )
 
 

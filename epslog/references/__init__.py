@@ -3,19 +3,25 @@
 A testbed has no driver-torque sensor, but section V of the paper shows how
 to get a reference anyway (see ``/work/shared/paper/NOTES.md``):
 
+Where a log carries ground truth (a simulation's ``driver_torque``,
+``rack_force_true`` and ``shaft_velocity`` channels, or a measured driver
+torque), that is the reference, and the testbed's own reference is built as
+well and reported beside it under its own name, so that the figures a
+testbed without the truth would see stay visible:
+
 ``driver_torque``
-    The log's ``driver_torque`` channel where it has one (measured, or the
-    simulator's ground truth); otherwise the reconstruction from eq. (1a)
-    and the torque sensor, ``T_d_ref = J_s * d(omega_s)/dt + d_s * omega_s
-    + y2``, with the derivative of the wheel velocity ``y1 = omega_s`` taken
-    offline without phase lag by a Savitzky-Golay differentiator
-    (:func:`savgol_derivative`).  Where the channel exists, the
-    reconstruction is built as well and reported beside it.
+    The log's ``driver_torque`` channel where it has one; otherwise the
+    reconstruction from eq. (1a) and the torque sensor, ``T_d_ref = J_s *
+    d(omega_s)/dt + d_s * omega_s + y2``, with the derivative of the wheel
+    velocity ``y1 = omega_s`` taken offline without phase lag by a
+    Savitzky-Golay differentiator (:func:`savgol_derivative`).  Beside the
+    channel: ``driver_torque_1a``, the reconstruction.
 ``rack_force``
-    The rack force sensor, channel ``rack_force``.
+    ``rack_force_true`` where the log has it, else the rack force sensor,
+    channel ``rack_force``.  Beside the truth: ``rack_force_sensor``.
 ``shaft_velocity``
-    ``motor_velocity / r_m`` where the log has the motor velocity, else the
-    log's ``shaft_velocity`` channel (ground truth) where it has that.
+    The ``shaft_velocity`` channel where the log has it, else
+    ``motor_velocity / r_m``.  Beside the truth: ``shaft_velocity_motor``.
 
 The Savitzky-Golay differentiator fits a polynomial of degree ``polyorder``
 (default 3) by least squares over a centred window of ``DEFAULT_WINDOW_S``
@@ -117,17 +123,23 @@ class References:
         By quantity, those the log has.
     missing : dict of str to str
         By quantity, why there is no reference.
-    reconstruction : Reference or None
-        ``T_d_ref`` from eq. (1a) when the log also has a ``driver_torque``
-        channel (which is then the reference); ``None`` otherwise.
+    beside : dict of str to Reference
+        The testbed references of the quantities whose reference is ground
+        truth, under the names ``driver_torque_1a``, ``rack_force_sensor``
+        and ``shaft_velocity_motor`` (see :data:`BESIDE`).
     derivative : DerivativeSettings
         The differentiator behind ``T_d_ref``.
     """
 
     references: dict[str, Reference]
     missing: dict[str, str] = field(default_factory=dict)
-    reconstruction: Reference | None = None
+    beside: dict[str, Reference] = field(default_factory=dict)
     derivative: DerivativeSettings | None = None
+
+    @property
+    def reconstruction(self) -> Reference | None:
+        """``T_d_ref`` of eq. (1a) when the log has a ``driver_torque`` channel (else it is the reference)."""
+        return self.beside.get("driver_torque_1a")
 
 
 def window_samples(time: np.ndarray, window_s: float, polyorder: int) -> tuple[int, float]:
@@ -309,39 +321,59 @@ def build_references(
     """
     refs: dict[str, Reference] = {}
     missing: dict[str, str] = {}
+    beside: dict[str, Reference] = {}
     recon, settings = driver_torque_1a(log, params, window_s=window_s, polyorder=polyorder)
-    reconstruction = None
     if "driver_torque" in log:
         refs["driver_torque"] = Reference(
             quantity="driver_torque", values=log["driver_torque"], unit="Nm",
             source="driver_torque channel", channel="driver_torque",
         )  # fmt: skip
-        reconstruction = recon
+        beside["driver_torque_1a"] = recon
     else:
         refs["driver_torque"] = recon
+    sensor = None
     if "rack_force" in log:
-        refs["rack_force"] = Reference(
+        sensor = Reference(
             quantity="rack_force", values=log["rack_force"], unit="N", source="rack_force sensor", channel="rack_force"
         )
+    if "rack_force_true" in log:
+        refs["rack_force"] = Reference(
+            quantity="rack_force", values=log["rack_force_true"], unit="N",
+            source="rack_force_true channel (ground truth)", channel="rack_force_true",
+        )  # fmt: skip
+        if sensor is not None:
+            beside["rack_force_sensor"] = sensor
+    elif sensor is not None:
+        refs["rack_force"] = sensor
     else:
         missing["rack_force"] = "no rack_force channel (rack force sensor)"
     r_m = params.plant.r_m
+    motor = None
     if "motor_velocity" in log:
-        refs["shaft_velocity"] = Reference(
+        motor = Reference(
             quantity="shaft_velocity", values=log["motor_velocity"] / r_m, unit="rad/s",
             source=f"motor_velocity / r_m (r_m = {r_m:g})", channel="motor_velocity",
         )  # fmt: skip
-    elif "shaft_velocity" in log:
+    if "shaft_velocity" in log:
         refs["shaft_velocity"] = Reference(
             quantity="shaft_velocity", values=log["shaft_velocity"], unit="rad/s",
-            source="shaft_velocity channel", channel="shaft_velocity",
+            source="shaft_velocity channel (ground truth)", channel="shaft_velocity",
         )  # fmt: skip
+        if motor is not None:
+            beside["shaft_velocity_motor"] = motor
+    elif motor is not None:
+        refs["shaft_velocity"] = motor
     else:
         missing["shaft_velocity"] = "no motor_velocity channel (nor shaft_velocity)"
-    return References(references=refs, missing=missing, reconstruction=reconstruction, derivative=settings)
+    return References(references=refs, missing=missing, beside=beside, derivative=settings)
+
+
+#: The testbed reference reported beside a ground-truth reference: name -> quantity.
+BESIDE = {"driver_torque_1a": "driver_torque", "rack_force_sensor": "rack_force", "shaft_velocity_motor": "shaft_velocity"}
 
 
 __all__ = [
+    "BESIDE",
     "DEFAULT_POLYORDER",
     "DEFAULT_WINDOW_S",
     "QUANTITIES",
