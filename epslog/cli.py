@@ -8,7 +8,9 @@ imported inside the commands, so ``epslog --help`` starts fast.
 
 from __future__ import annotations
 
+import contextlib
 import functools
+import warnings
 from pathlib import Path
 
 import click
@@ -89,6 +91,68 @@ def _viewer_target(rrd: Path | None, spawn: bool, log: Path) -> Path | None:
     return folder / f"{Path(log).stem}.rrd"
 
 
+# --- reading options (issue 3: the reader layer) -------------------------------------------------
+
+FILL_CHOICES = ("interpolate", "hold")
+
+
+@contextlib.contextmanager
+def _warnings_to_stderr():
+    """Print each :class:`~epslog.errors.EpslogWarning` as one ``Warning: ...`` line on stderr."""
+    from .errors import EpslogWarning
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("always", EpslogWarning)
+        shown = warnings.showwarning
+
+        def show(message, category, filename, lineno, file=None, line=None):
+            if issubclass(category, EpslogWarning):
+                click.echo(f"Warning: {message}", err=True)
+            else:
+                shown(message, category, filename, lineno, file, line)
+
+        warnings.showwarning = show
+        yield
+
+
+def log_read_options(func):
+    """Add the options that say how to read a log, and pass them on as ``read_options``.
+
+    The options are ``--map FILE``, ``--rate HZ``, ``--time-source``,
+    ``--sort`` and ``--fill``; the command gets them as one keyword argument
+    ``read_options: dict``, ready for ``epslog.io.read_log(path,
+    **read_options)``.  Warnings about the input (a truncated MCAP file read
+    up to the damage, samples sorted on request) are printed as ``Warning:``
+    lines on stderr while the command runs.
+    """
+
+    @functools.wraps(func)
+    def wrapper(*args, map_path, rate, time_source, sort, fill, **kwargs):
+        read_options = {"mapping": map_path, "rate": rate, "time_source": time_source, "sort": sort, "fill": fill}
+        with _warnings_to_stderr():
+            return func(*args, read_options=read_options, **kwargs)
+
+    options = (
+        click.option("--map", "map_path", type=click.Path(dir_okay=False, path_type=Path), metavar="FILE",
+                     help="Channel mapping (TOML): the file's name, unit, scale and offset of each canonical channel."),
+        click.option("--rate", type=click.FloatRange(min=0, min_open=True), metavar="HZ",
+                     help="Resample all channels onto a regular grid at HZ (default: the samples of wheel_velocity)."),
+        click.option("--time-source", metavar="SOURCE",
+                     help="MCAP: log (default), publish, header (the header stamp), or a field path such as header.stamp."),
+        click.option("--sort", is_flag=True,
+                     help="Sort samples out of time order and drop duplicate timestamps (with a warning) instead of failing."),
+        click.option("--fill", type=click.Choice(FILL_CHOICES),
+                     help="Fill NaN or infinite values in required channels instead of failing: "
+                          "interpolate linearly, or hold the last value."),
+    )  # fmt: skip
+    for option in reversed(options):
+        wrapper = option(wrapper)
+    return wrapper
+
+
+# --- end of reading options ---------------------------------------------------------------------
+
+
 @cli.command()
 @click.argument("log", type=click.Path(path_type=Path))
 @click.option("-o", "--output", type=click.Path(dir_okay=False, path_type=Path), default=None,
@@ -97,16 +161,18 @@ def _viewer_target(rrd: Path | None, spawn: bool, log: Path) -> Path | None:
 @method_option
 @rrd_option
 @spawn_option
+@log_read_options
 @reports_errors
 def estimate(log: Path, output: Path | None, params_path: Path | None, method: str, rrd: Path | None,
-             spawn: bool) -> None:
+             spawn: bool, read_options: dict) -> None:
     """Run the observers over LOG and write the estimates to OUTPUT (and/or a Rerun recording)."""
     from .api import estimate_file
 
     if output is None and rrd is None and not spawn:
         raise click.UsageError("give -o/--output, --rrd or --spawn: there is nothing to write")
     target = _viewer_target(rrd, spawn, log)
-    result = estimate_file(log, output=output, params=params_path, method=method, rrd=target)
+    result = estimate_file(log, output=output, params=params_path, method=method, rrd=target,
+                           read_options=read_options)
     log_ = result.log
     written = ", ".join(str(p) for p in (output, target) if p is not None)
     click.echo(f"{written}: {len(log_)} samples, {log_.duration:.3f} s, method {method}", err=True)

@@ -75,3 +75,23 @@ def did_you_mean(name: str, candidates: Iterable[str]) -> str:
     if not close:
         return ""
     return "; did you mean " + ", ".join(repr(c) for c in close) + "?"
+
+
+# --- reader layer (issue 3) -------------------------------------------------
+
+
+class MappingError(EpslogError):
+    """A channel-mapping file (``--map``) is invalid: syntax, key, channel or unit."""
+
+
+class UnitError(EpslogError):
+    """A unit is unknown, or of the wrong dimension for the channel it is given for."""
+
+
+class EpslogWarning(UserWarning):
+    """Something the user should know about the input that did not stop the run.
+
+    For example a truncated MCAP file read up to the damage, or timestamps
+    sorted on request.  The command line prints each as one ``Warning: ...``
+    line on stderr.
+    """

@@ -52,9 +52,9 @@ def to_log(table: Table, *, required=REQUIRED) -> Log:
         The time base is not strictly increasing, or a required channel holds
         NaN or infinite values.
     """
-    cols = dict(table.columns)
-    if "time" not in cols:
-        raise ChannelError(f"{table.source}: missing time column 'time'{did_you_mean('time', cols)}")
+    if "time" not in table.columns:
+        raise ChannelError(f"{table.source}: missing time column 'time'{did_you_mean('time', table.columns)}")
+    cols = {name: table.float_column(name) for name in table.columns}
     time = cols.pop("time")
     check_time(time, source=table.source, where=table.where)
     log = Log(time=time, channels=cols, source=table.source)

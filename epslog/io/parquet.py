@@ -1,16 +1,20 @@
-"""Parquet reader."""
+"""Parquet reader.
+
+The time column may be float seconds (or another unit given by the mapping)
+or an Arrow timestamp.  A unit stored in a field's metadata under ``unit``
+(or ``units``) is used for conversion like a CSV units row.
+"""
 
 from __future__ import annotations
 
 from pathlib import Path
 
 from ..errors import InputFileError
-from ._numeric import column_to_float
 from .table import Table
 
 
 def read_parquet(path: Path) -> Table:
-    """Read a Parquet file into a :class:`Table` (every column)."""
+    """Read a Parquet file into a :class:`Table` (every column, converted on use)."""
     import pyarrow as pa
     import pyarrow.parquet as pq
 
@@ -23,6 +27,13 @@ def read_parquet(path: Path) -> Table:
         raise InputFileError(f"{path}: the table has no rows")
     source = str(path)
     out = Table(columns={}, source=source)
-    for name in table.column_names:
-        out.columns[name] = column_to_float(table[name], name=name, source=source, where=out.where)
+    for i, name in enumerate(table.column_names):
+        if name in out.columns:
+            raise InputFileError(f"{path}: the table has column '{name}' twice")
+        out.columns[name] = table.column(i)
+        meta = table.schema.field(i).metadata or {}
+        for key in (b"unit", b"units"):
+            if key in meta:
+                out.units[name] = meta[key].decode("utf-8", errors="replace")
+                break
     return out

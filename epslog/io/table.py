@@ -1,20 +1,25 @@
-"""The raw columns a reader returns, before the time base is checked."""
+"""The raw columns a table reader (CSV, Parquet) returns, before the time base is checked."""
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
+
+from ..errors import DataError
 
 
 @dataclass(eq=False)
 class Table:
-    """Columns of one file, float64, all of one length.
+    """Columns of one file, all of one length.
 
     Attributes
     ----------
-    columns : dict of str to ndarray, shape (n,)
-        The file's numeric columns under their names in the file.
+    columns : dict of str to ndarray or Arrow array
+        The file's columns under their names in the file: float64 arrays, or
+        Arrow (chunked) arrays that :meth:`float_column` converts on first use
+        (so that a text column nobody asks for costs nothing).
     source : str
         The file's path.
     row_offset : int
@@ -22,16 +27,108 @@ class Table:
         where error messages give lines as well as rows); 0 where lines mean
         nothing.
     units : dict of str to str
-        Units stored in the file, where it stores any.
+        Units stored in the file (a CSV units row, Parquet field metadata).
+    details : dict
+        How the file was read (CSV dialect, ...), JSON-serialisable.
     """
 
-    columns: dict[str, np.ndarray]
+    columns: dict[str, Any]
     source: str
     row_offset: int = 0
     units: dict[str, str] = field(default_factory=dict)
+    details: dict = field(default_factory=dict)
 
     def where(self, row: int) -> str:
         """``row N`` (1-based data row) and, for text files, the file line."""
         if self.row_offset:
             return f"row {row + 1} (line {row + 1 + self.row_offset})"
         return f"row {row + 1}"
+
+    @property
+    def num_rows(self) -> int:
+        """Number of data rows."""
+        for col in self.columns.values():
+            return len(col)
+        return 0
+
+    def float_column(self, name: str) -> np.ndarray:
+        """Column ``name`` as float64 (nulls are NaN).
+
+        Raises
+        ------
+        DataError
+            A value is not a number (the message names the column and row).
+        """
+        from ._numeric import column_to_float
+
+        col = self.columns[name]
+        if not isinstance(col, np.ndarray):
+            col = column_to_float(col, name=name, source=self.source, where=self.where)
+            self.columns[name] = col
+        return col
+
+    def is_numeric(self, name: str) -> bool:
+        """Whether column ``name`` holds numbers (or can be converted without error)."""
+        col = self.columns[name]
+        if isinstance(col, np.ndarray):
+            return True
+        import pyarrow as pa
+
+        typ = col.type
+        if pa.types.is_floating(typ) or pa.types.is_integer(typ) or pa.types.is_boolean(typ) or pa.types.is_null(typ):
+            return True
+        if pa.types.is_string(typ) or pa.types.is_large_string(typ):
+            try:
+                self.float_column(name)
+            except DataError:
+                return False
+            return True
+        return False
+
+    def datetime_ns(self, name: str) -> np.ndarray | None:
+        """Column ``name`` as int64 nanoseconds if it holds date-times (or times of day), else ``None``.
+
+        Arrow timestamp, date and time-of-day columns convert directly; a text
+        column converts if every value is an ISO 8601 date-time (a decimal
+        comma before the fraction of a second is accepted).
+
+        Raises
+        ------
+        DataError
+            A date-time column has an empty value.
+        """
+        import pyarrow as pa
+        import pyarrow.compute as pc
+
+        col = self.columns[name]
+        if isinstance(col, np.ndarray):
+            return None
+        typ = col.type
+        if pa.types.is_timestamp(typ):
+            ns = col.cast(pa.timestamp("ns", typ.tz))  # stored as UTC when a time zone is given
+        elif pa.types.is_date(typ):
+            ns = col.cast(pa.timestamp("ns"))
+        elif pa.types.is_time(typ):
+            ns = col.cast(pa.time64("ns"))
+        elif pa.types.is_string(typ) or pa.types.is_large_string(typ):
+            text = pc.utf8_trim_whitespace(col)
+            sample = text.slice(0, 1).to_pylist()
+            if not sample or not sample[0] or not any(c in sample[0] for c in "-:"):
+                return None
+            if self.details.get("decimal") == ",":
+                text = pc.replace_substring_regex(text, r"(\d{2}:\d{2}:\d{2}),(\d)", r"\1.\2")
+            for typ in (pa.timestamp("ns"), pa.timestamp("ns", "UTC")):
+                try:
+                    ns = pc.cast(text, typ)
+                    break
+                except (pa.ArrowInvalid, pa.ArrowNotImplementedError):
+                    continue
+            else:
+                return None
+        else:
+            return None
+        if ns.null_count:
+            mask = ns.is_null()
+            row = int(np.flatnonzero(np.asarray(mask.to_numpy(zero_copy_only=False)))[0])
+            raise DataError(f"{self.source}: column '{name}', {self.where(row)}: missing date-time")
+        return np.ascontiguousarray(ns.cast(pa.int64()).to_numpy(zero_copy_only=False), dtype=np.int64)

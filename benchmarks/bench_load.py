@@ -1,0 +1,173 @@
+"""Load throughput of each input format for a one-hour 1 kHz recording.
+
+The recording (the lane-change scenario repeated for an hour, 1 kHz with
+jittered sample times) is written once in every format by
+:func:`epslog.io.writers.write_examples` and cached in
+``benchmarks/.cache/load_3600s/``: CSV in both dialects, Parquet, MCAP in
+JSON, protobuf and ROS 2 encodings (three topics at 1 kHz, one message a
+sample each: 10.8 million messages) and MF4.  Each is then read with
+:func:`epslog.io.read_log` (to the aligned, SI, canonical log) several
+times after one warm-up read (imports); the median wall time gives rows
+(samples) or messages per second.
+
+A baseline of the same run puts each figure in context: ``pandas.read_csv``
+(C engine) and ``pandas.read_parquet`` for the tables, the pure-Python
+``mcap`` reader with its protobuf and ROS 2 decoders (and ``json.loads``) for
+MCAP, measured on the first minute of each file, and asammdf's
+``to_dataframe`` for MF4.  The targets of issue 3 are checked: CSV at
+1 million rows per second or more, Parquet 5 million, MCAP 500 thousand
+messages.  Run from the repository root::
+
+    python -m benchmarks.bench_load [--duration S] [--repeat R] [--json FILE]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import time
+import warnings
+from pathlib import Path
+
+import numpy as np
+
+from benchmarks.common import CACHE, ROOT, machine
+
+TARGETS = {"csv": 1e6, "parquet": 5e6, "mcap": 5e5}
+FORMATS = ("canonical_csv", "semicolon_csv", "comma_csv", "parquet", "mcap_json", "mcap_protobuf", "mcap_ros2", "mf4")
+
+
+def recording(duration: float) -> dict[str, tuple[Path, Path | None]]:
+    """The cached files (written on first use)."""
+    from epslog.io.writers import MEASURED, quantized_time, write_examples
+    from epslog.params import default_params
+    from epslog.sim import simulate
+
+    folder = CACHE / f"load_{duration:g}s"
+    stamp = folder / "files.json"
+    if stamp.exists():
+        files = json.loads(stamp.read_text())
+        return {k: (Path(p), Path(m) if m else None) for k, (p, m) in files.items()}
+    folder.mkdir(parents=True, exist_ok=True)
+    t0 = time.perf_counter()
+    log = simulate("lane_change", default_params(), rng=np.random.default_rng(1), duration=duration)
+    print(f"simulated {duration:g} s in {time.perf_counter() - t0:.1f} s; writing every format (once) ...", flush=True)
+    t0 = time.perf_counter()
+    files = write_examples(folder, {c: log[c] for c in MEASURED}, time=quantized_time(log.time))
+    print(f"written in {time.perf_counter() - t0:.1f} s", flush=True)
+    stamp.write_text(json.dumps({k: [str(p), str(m) if m else None] for k, (p, m) in files.items()}))
+    return files
+
+
+def median(fn, repeat: int) -> tuple[float, object]:
+    times, out = [], None
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        out = fn()
+        times.append(time.perf_counter() - t0)
+    return statistics.median(times), out
+
+
+def mcap_baseline(path: Path, seconds: float = 60.0) -> tuple[int, float]:
+    """Messages decoded and wall time of the pure-Python reader over the first ``seconds`` of ``path``."""
+    from mcap.reader import make_reader
+    from mcap_protobuf.decoder import DecoderFactory as Protobuf
+    from mcap_ros2.decoder import DecoderFactory as Ros2
+
+    factories = [Protobuf(), Ros2()]
+    decoders: dict[int, object] = {}
+    n = 0
+    t0 = time.perf_counter()
+    with open(path, "rb") as fh:
+        reader = make_reader(fh)
+        end = reader.get_summary().statistics.message_start_time + int(seconds * 1e9)
+        for schema, channel, message in reader.iter_messages(ending_before=end, log_time_order=True):
+            if channel.message_encoding == "json":
+                json.loads(message.data)
+            else:
+                dec = decoders.get(channel.id)
+                if dec is None:
+                    dec = next(d for f in factories if (d := f.decoder_for(channel.message_encoding, schema)))
+                    decoders[channel.id] = dec
+                dec(message.data)
+            n += 1
+    return n, time.perf_counter() - t0
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--duration", type=float, default=3600.0, help="length of the recording [s]")
+    parser.add_argument("--repeat", type=int, default=3, help="runs per format (the median is reported)")
+    parser.add_argument("--formats", default=",".join(FORMATS), help="comma-separated subset of " + ", ".join(FORMATS))
+    parser.add_argument("--json", type=Path, default=ROOT / "benchmarks" / "results" / "bench_load.json")
+    args = parser.parse_args(argv)
+
+    import pandas as pd
+
+    from epslog.errors import EpslogWarning
+    from epslog.io import read_log
+
+    warnings.simplefilter("error", EpslogWarning)  # the recording is clean: a warning is a bug
+    files = recording(args.duration)
+    rows_out = []
+    print(f"\nload throughput, {args.duration:g} s at 1 kHz, median of {args.repeat}; {machine()}\n")
+    head = f"{'format':14s} {'size MB':>8s} {'items':>11s} {'median s':>9s} {'per second':>12s} {'baseline':>26s} {'ratio':>6s}  target"
+    print(head)
+    print("-" * len(head))
+    for fmt in args.formats.split(","):
+        path, mapping = files[fmt]
+        read_log(path, mapping=mapping)  # warm-up: imports and first-call costs are not throughput
+        wall, log = median(lambda: read_log(path, mapping=mapping), args.repeat)
+        kind = "mcap" if fmt.startswith("mcap") else ("csv" if fmt.endswith("csv") else fmt)
+        if kind == "mcap":
+            from epslog.io.mcap import McapSource
+
+            items = sum(t.count for t in McapSource(path).topics.values())
+            unit = "msg"
+            n_base, t_base = mcap_baseline(path)
+            base_rate, base_name = n_base / t_base, "mcap pure Python, 1st min"
+        else:
+            items, unit = len(log), "rows"
+            if fmt == "canonical_csv":
+                t_base, _ = median(lambda: pd.read_csv(path, engine="c"), 1)
+                base_name = "pandas.read_csv"
+            elif fmt == "semicolon_csv":
+                t_base, _ = median(lambda: pd.read_csv(path, sep=";", decimal=",", skiprows=[1], engine="c"), 1)
+                base_name = "pandas.read_csv"
+            elif fmt == "comma_csv":
+                t_base, _ = median(lambda: pd.read_csv(path, engine="c", parse_dates=["Timestamp"]), 1)
+                base_name = "pandas.read_csv dates"
+            elif fmt == "parquet":
+                t_base, _ = median(lambda: pd.read_parquet(path), args.repeat)
+                base_name = "pandas.read_parquet"
+            else:
+                from asammdf import MDF
+
+                def mdf_frame():
+                    with MDF(path) as mdf:
+                        return mdf.to_dataframe()
+
+                t_base, _ = median(mdf_frame, 1)
+                base_name = "asammdf to_dataframe"
+            base_rate = items / t_base
+        rate = items / wall
+        target = TARGETS.get(kind)
+        verdict = "" if target is None else f"{'ok' if rate >= target else 'MISSED'} (>= {target:,.0f} {unit}/s)"
+        size = path.stat().st_size / 1e6
+        print(f"{fmt:14s} {size:8.1f} {items:11,d} {wall:9.2f} {rate:12,.0f} {base_name:>21s} {base_rate:>9,.0f}/s "
+              f"{rate / base_rate:5.1f}x  {verdict}")  # fmt: skip
+        rows_out.append({
+            "format": fmt, "file": str(path), "bytes": path.stat().st_size, "items": items, "unit": unit,
+            "median_s": wall, "per_second": rate, "baseline": base_name, "baseline_per_second": base_rate,
+            "ratio": rate / base_rate, "target_per_second": target, "target_met": None if target is None else rate >= target,
+        })  # fmt: skip
+    args.json.parent.mkdir(parents=True, exist_ok=True)
+    args.json.write_text(json.dumps({"machine": machine(), "duration_s": args.duration, "repeat": args.repeat,
+                                     "results": rows_out}, indent=2))  # fmt: skip
+    print(f"\n{args.json}")
+    return 0 if all(r["target_met"] is not False for r in rows_out) else 1
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,414 @@
+"""What a log file holds: the library function behind ``epslog info``.
+
+:func:`describe_file` lists the file's signals by group (the table's
+columns, each MCAP topic and its fields, each MDF data group and its
+channels) with their units, sample counts, rates, spans and gaps; says which
+canonical channels are found (and where) or missing; and, when the required
+channels are there, what :func:`epslog.io.read_log` would make of the file
+(time base, common span, gaps and restarts).
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import EpslogError
+from ..log import CANONICAL, REQUIRED, UNITS
+
+
+@dataclass(kw_only=True)
+class ClockInfo:
+    """Sample times of a group.
+
+    Attributes
+    ----------
+    label : str
+        The clock (``"column 'time'"``, ``"topic '/eps/motor' (log time)"``).
+    samples : int
+        Number of samples.
+    start, end : float
+        First and last sample time [s].
+    rate_hz : float or None
+        Median sample rate [Hz].
+    gaps : list of [float, float]
+        Steps longer than the gap factor times the median period: [start, end] [s].
+    problem : str or None
+        Timestamps that are not finite or not strictly increasing.
+    """
+
+    label: str
+    samples: int
+    start: float
+    end: float
+    rate_hz: float | None
+    gaps: list[list[float]] = field(default_factory=list)
+    problem: str | None = None
+
+
+@dataclass(kw_only=True)
+class FieldInfo:
+    """One signal: its name (as a mapping names it), unit and type."""
+
+    name: str
+    unit: str | None
+    type: str
+    numeric: bool
+
+
+@dataclass(kw_only=True)
+class GroupInfo:
+    """Signals sampled together: a table, an MCAP topic, an MDF data group."""
+
+    name: str
+    kind: str
+    description: str
+    clock: ClockInfo | None
+    fields: list[FieldInfo]
+
+
+@dataclass(kw_only=True)
+class ChannelStatus:
+    """Whether a canonical channel was found, and where.
+
+    Attributes
+    ----------
+    channel : str
+        Canonical name.
+    required : bool
+        Whether the observers need it.
+    found : bool
+        Whether the file has it.
+    source : str or None
+        The file's name for it.
+    unit : str or None
+        The unit it is read in (converted to ``si_unit``).
+    si_unit : str
+        The channel's SI unit.
+    note : str
+        Why it is missing, or how it was found.
+    """
+
+    channel: str
+    required: bool
+    found: bool
+    source: str | None
+    unit: str | None
+    si_unit: str
+    note: str = ""
+
+
+@dataclass(kw_only=True)
+class LogInfo:
+    """What :func:`describe_file` found out.
+
+    Attributes
+    ----------
+    path : str
+        The file.
+    format : str
+        ``csv``, ``parquet``, ``mcap`` or ``mdf``.
+    details : dict
+        How the file was read (dialect, engine, compression, time origin).
+    groups : list of GroupInfo
+        The signals, by group.
+    channels : list of ChannelStatus
+        Each canonical channel.
+    alignment : dict or None
+        The time base, span, gaps and restarts :func:`~epslog.io.read_log`
+        gives, when the required channels are found and readable.
+    problem : str or None
+        Why the file could not be read as a log, if it cannot.
+    """
+
+    path: str
+    format: str
+    details: dict
+    groups: list[GroupInfo]
+    channels: list[ChannelStatus]
+    alignment: dict | None = None
+    problem: str | None = None
+    warnings: list[str] = field(default_factory=list)
+
+    def to_dict(self) -> dict:
+        """JSON-serialisable form."""
+        return asdict(self)
+
+    def to_json(self) -> str:
+        """The report as indented JSON."""
+        return json.dumps(self.to_dict(), indent=2, allow_nan=False, default=str)
+
+    def to_text(self) -> str:
+        """The report as text for a terminal."""
+        out = [f"{self.path}: {_describe_format(self.format, self.details)}"]
+        for g in self.groups:
+            out.append("")
+            head = f"{g.kind} {g.name}" if g.kind != "table" else "columns"
+            out.append(f"{head} ({g.description})" if g.description else head)
+            if g.clock is None:
+                out.append("  no samples")
+            else:
+                out.append(f"  {_clock_line(g.clock)}")
+            width = max((len(f.name) for f in g.fields), default=0)
+            for f in g.fields:
+                unit = f"[{f.unit}]" if f.unit else ""
+                kind = "" if f.numeric else f"  ({f.type}, not a signal)"
+                out.append(f"    {f.name:<{width}}  {unit}{kind}".rstrip())
+        out.append("")
+        out.append("canonical channels")
+        width = max(len(c.channel) for c in self.channels)
+        for c in self.channels:
+            if c.found:
+                unit = f" [{c.unit}]" if c.unit else ""
+                conv = f" -> {c.si_unit}" if c.unit and c.unit != c.si_unit else ""
+                out.append(f"  {c.channel:<{width}}  found: {c.source}{unit}{conv}" + (f" ({c.note})" if c.note else ""))
+            else:
+                need = "required" if c.required else "optional"
+                out.append(f"  {c.channel:<{width}}  missing ({need})" + (f": {c.note}" if c.note else ""))
+        out.append("")
+        if self.alignment is not None:
+            a = self.alignment
+            base = a["time_base"]
+            if base["mode"] == "shared":
+                how = f"the samples of {base['clock']}"
+            elif base["mode"] == "channel":
+                how = f"the samples of {base['channel']}"
+            else:
+                how = f"a {base['rate_hz']:g} Hz grid"
+            span = a["span"]
+            out.append(f"read as a log: {base['samples']} samples on {how}, "
+                       f"common span {span['start']:.6g} to {span['end']:.6g} s")  # fmt: skip
+            for name, (before, after) in span.get("trimmed_samples", {}).items():
+                out.append(f"  {name}: {before} samples before and {after} after the common span left out")
+            if a["gaps"]:
+                for gap in a["gaps"]:
+                    out.append(f"  gap {gap['start']:.6g} to {gap['end']:.6g} s ({gap['duration']:.6g} s) "
+                               f"in {', '.join(gap['channels'])}: the observers restart after it")  # fmt: skip
+            else:
+                out.append("  no gaps")
+            for w in a.get("warnings", []):
+                out.append(f"  warning: {w}")
+        else:
+            out.append(f"cannot be read as a log: {self.problem}")
+        for w in self.warnings:
+            if self.alignment is None or w not in self.alignment.get("warnings", []):
+                out.append(f"warning: {w}")
+        return "\n".join(out)
+
+
+def _describe_format(fmt: str, d: dict) -> str:
+    if fmt == "csv":
+        delim = {"\t": "tab", ";": "';'", ",": "','"}.get(d.get("delimiter"), repr(d.get("delimiter")))
+        extra = ", units row" if d.get("units_row") else ""
+        return f"CSV ({delim} delimited, decimal '{d.get('decimal')}'{extra}, {d.get('encoding')}), {d.get('rows')} rows"
+    if fmt == "parquet":
+        return f"Parquet, {d.get('rows')} rows"
+    if fmt == "mcap":
+        state = "complete" if d.get("complete") else "TRUNCATED"
+        summary = "with summary" if d.get("summary") else "no summary"
+        comp = ", ".join(d.get("compression") or []) or "not chunked"
+        origin = f", starts {d['time_origin']}" if d.get("time_origin") else ""
+        return f"MCAP ({state}, {summary}, chunks {comp}; read by {d.get('engine')}), {len(d.get('topics', {}))} topics{origin}"
+    if fmt == "mdf":
+        start = f", starts {d['start_time']}" if d.get("start_time") else ""
+        return f"MDF {d.get('version')}, {d.get('data_groups')} data groups{start}"
+    return fmt
+
+
+def _clock_line(c: ClockInfo) -> str:
+    rate = f"{c.rate_hz:.6g} Hz" if c.rate_hz else "rate n/a"
+    gaps = "no gaps" if not c.gaps else f"{len(c.gaps)} gap{'s' if len(c.gaps) > 1 else ''} (longest {max(b - a for a, b in c.gaps):.6g} s)"
+    line = f"{c.samples} samples, {c.start:.6g} to {c.end:.6g} s, {rate}, {gaps}  [{c.label}]"
+    return line + (f"; {c.problem}" if c.problem else "")
+
+
+def clock_info(clock, *, gap_factor: float) -> ClockInfo:
+    """Samples, span, median rate and gaps of a :class:`~epslog.align.Clock`."""
+    t = np.asarray(clock.time, dtype=np.float64)
+    problem = None
+    finite = np.isfinite(t)
+    if not finite.all():
+        i = int(np.flatnonzero(~finite)[0])
+        problem = f"non-finite time at {clock.where(i)}"
+        t = t[finite]
+    steps = np.diff(t)
+    if problem is None and np.any(steps <= 0):
+        i = int(np.flatnonzero(steps <= 0)[0])
+        problem = f"{'duplicate timestamp' if steps[i] == 0 else 'time goes backwards'} at {clock.where(i + 1)}"
+    good = steps[steps > 0]
+    period = float(np.median(good)) if good.size else None
+    gaps = []
+    if period:
+        big = np.flatnonzero(steps > gap_factor * period)
+        gaps = [[float(t[i]), float(t[i + 1])] for i in big]
+    return ClockInfo(
+        label=clock.label,
+        samples=int(t.size),
+        start=float(t[0]) if t.size else float("nan"),
+        end=float(t[-1]) if t.size else float("nan"),
+        rate_hz=1.0 / period if period else None,
+        gaps=gaps,
+        problem=problem,
+    )
+
+
+def _table_groups(src, gap_factor: float) -> list[GroupInfo]:
+    import pyarrow as pa
+
+    table = src.table
+    fields = []
+    for name, col in table.columns.items():
+        if isinstance(col, np.ndarray):
+            typ, numeric = "double", True
+        else:
+            typ = str(col.type)
+            numeric = name != src.time_column and src.is_numeric(name)
+            if pa.types.is_timestamp(col.type):
+                typ = "date-time"
+        unit = table.units.get(name)
+        if name == src.time_column:
+            unit = src.time_unit
+        fields.append(FieldInfo(name=name, unit=unit, type=typ, numeric=numeric))
+    return [GroupInfo(name="table", kind="table", description=f"time column '{src.time_column}'",
+                      clock=clock_info(src.clock, gap_factor=gap_factor), fields=fields)]  # fmt: skip
+
+
+def _mcap_groups(src, gap_factor: float) -> list[GroupInfo]:
+    from .mcap import _numeric_name
+
+    src.load()
+    with_data = [t for t in src.topics if t in src._data and len(src._data[t].log_ns)]
+    errors: dict[str, str] = {}
+    clocks = src.clocks(with_data, errors=errors)
+    src.warn_damage()  # a truncated file says so, whatever else can be read
+    groups = []
+    for topic, t in src.topics.items():
+        fields = [FieldInfo(name=f"{topic}.{p}", unit=None, type=typ, numeric=_numeric_name(typ) and not p.endswith("[]"))
+                  for p, typ in (src.fields(topic) if topic in with_data else [])]  # fmt: skip
+        count = len(src._data[topic].log_ns) if topic in with_data else 0
+        desc = f"{t.encoding}, {t.schema or 'no schema'}, {count} messages"
+        clock = clock_info(clocks[topic], gap_factor=gap_factor) if topic in clocks else None
+        if topic in errors:
+            desc += f"; {_strip_path(errors[topic], src.path)}"
+        groups.append(GroupInfo(name=topic, kind="topic", description=desc, clock=clock, fields=fields))
+    return groups
+
+
+def _mdf_groups(src, gap_factor: float) -> list[GroupInfo]:
+    names = src.names()
+    units = src.units()
+    by_group: dict[int, list[str]] = {}
+    for name in names:
+        by_group.setdefault(src.group_of(name), []).append(name)
+    groups = []
+    for g, members in sorted(by_group.items()):
+        sig = src.signals(members[:1])[0]
+        comment = getattr(src.mdf.groups[g].channel_group, "comment", "") or ""
+        fields = [FieldInfo(name=n, unit=units.get(n), type="number", numeric=True) for n in members]
+        groups.append(GroupInfo(name=str(g), kind="data group", description=comment,
+                                clock=clock_info(sig.clock, gap_factor=gap_factor), fields=fields))  # fmt: skip
+    return groups
+
+
+def describe_file(
+    path: str | Path,
+    *,
+    mapping=None,
+    rate: float | None = None,
+    time_source: str | None = None,
+    sort: bool = False,
+    fill: str | None = None,
+    gap_factor: float | None = None,
+) -> LogInfo:
+    """Describe the log file ``path`` (see the module docstring).
+
+    Takes the options of :func:`epslog.io.read_log`, so that the report
+    shows what reading with them gives.
+
+    Raises
+    ------
+    InputFileError, MappingError, UnitError
+        The file (or the mapping) cannot be read at all.  Missing channels
+        and bad samples do not raise: they are reported.
+    """
+    from ..align.series import DEFAULT_GAP_FACTOR
+    from ..mapping import as_mapping
+    from . import log_from_source, open_source
+
+    gap_factor = DEFAULT_GAP_FACTOR if gap_factor is None else gap_factor
+    path = Path(path)
+    cmap = as_mapping(mapping)
+    notes: list[str] = []
+    src = open_source(path, mapping=cmap, time_source=time_source, notes=notes)
+    try:
+        if src.format in ("csv", "parquet"):
+            groups = _table_groups(src, gap_factor)
+        elif src.format == "mcap":
+            groups = _mcap_groups(src, gap_factor)
+        else:
+            groups = _mdf_groups(src, gap_factor)
+        channels = _channel_status(src, cmap)
+        alignment, problem = None, None
+        try:
+            log = log_from_source(src, cmap, notes=notes, rate=rate, sort=sort, fill=fill, gap_factor=gap_factor)
+        except EpslogError as exc:
+            problem = str(exc)
+        else:
+            keys = ("time_base", "span", "gaps", "restarts", "sample_rates", "filled", "sorted", "warnings")
+            alignment = {k: log.metadata[k] for k in keys}
+            for c in channels:
+                info = log.metadata["channels"].get(c.channel)
+                if info is not None:
+                    c.unit = info["unit"]
+        details = src.details()
+    finally:
+        src.close()
+    return LogInfo(path=str(path), format=src.format, details=details, groups=groups, channels=channels,
+                   alignment=alignment, problem=problem, warnings=list(notes))  # fmt: skip
+
+
+def _channel_status(src, cmap) -> list[ChannelStatus]:
+    out = []
+    for name in CANONICAL:
+        required = name in REQUIRED
+        entry = cmap.get(name) if cmap is not None else None
+        si = UNITS[name]
+        if name == "time":
+            if src.format in ("csv", "parquet"):
+                out.append(ChannelStatus(channel=name, required=True, found=True, source=f"column '{src.time_column}'",
+                                         unit=src.time_unit, si_unit=si))  # fmt: skip
+            else:
+                what = f"MCAP {src.time_source} time of each topic" if src.format == "mcap" else "each data group's master channel"
+                out.append(ChannelStatus(channel=name, required=True, found=True, source=what, unit="s", si_unit=si))
+            continue
+        if entry is not None:
+            try:
+                src.signals([entry.source])
+            except EpslogError as exc:
+                out.append(ChannelStatus(channel=name, required=required, found=False, source=entry.source,
+                                         unit=entry.unit, si_unit=si, note=_strip_path(str(exc), src.path)))  # fmt: skip
+            else:
+                out.append(ChannelStatus(channel=name, required=required, found=True, source=entry.source,
+                                         unit=entry.unit, si_unit=si, note=f"mapped in {cmap.path}"))  # fmt: skip
+            continue
+        if cmap is not None:
+            out.append(ChannelStatus(channel=name, required=required, found=False, source=None, unit=None,
+                                     si_unit=si, note=f"not in the mapping {cmap.path}"))  # fmt: skip
+            continue
+        try:
+            own = src.lookup(name)
+        except EpslogError as exc:
+            out.append(ChannelStatus(channel=name, required=required, found=False, source=None, unit=None,
+                                     si_unit=si, note=_strip_path(str(exc), src.path)))  # fmt: skip
+            continue
+        out.append(ChannelStatus(channel=name, required=required, found=own is not None, source=own, unit=None,
+                                 si_unit=si, note="" if own is not None else "not in the file"))  # fmt: skip
+    return out
+
+
+def _strip_path(message: str, path) -> str:
+    prefix = f"{path}: "
+    return message[len(prefix) :] if message.startswith(prefix) else message

@@ -1,0 +1,560 @@
+"""Writing a recording in each input format the readers take.
+
+These are the files a testbed, a CAN logger, a ROS 2 or Foxglove recorder or
+ControlDesk would write; the tests, the shipped examples in
+``sample_logs/formats/`` and ``benchmarks/bench_load.py`` make theirs here.
+Every writer writes atomically (:func:`epslog.outputs.files.atomic_path`).
+
+* :func:`write_csv_log`: ``comma`` dialect (``,`` and decimal point) or
+  ``semicolon`` dialect (``;`` and decimal comma), with an optional units row;
+  the time column as numbers or as ISO 8601 date-times.
+* :func:`write_parquet_log`: float seconds or a timestamp column, units in
+  the field metadata.
+* :func:`write_mcap_log`: one topic per :class:`McapTopic`, messages in JSON,
+  protobuf or ROS 2 CDR, each with a header stamp; zstd, lz4 or no chunk
+  compression; with or without chunks, message indexes and summary.
+* :func:`write_mf4_log`: one data group per :class:`Mf4Group`, channel units
+  stored in the file.
+
+:func:`write_examples` writes one recording in all of them, with the mapping
+file each needs.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import EpslogError
+from ..outputs.files import atomic_path
+
+#: The MCAP message encodings :func:`write_mcap_log` writes.
+MCAP_ENCODINGS = ("json", "protobuf", "ros2")
+#: Default absolute time of the first sample of written MCAP files [ns since 1970].
+DEFAULT_ORIGIN_NS = 1_767_225_600_000_000_000  # 2026-01-01T00:00:00Z
+
+
+def _float_text(values: np.ndarray, decimal: str):
+    """Shortest round-trip decimal text of each value (an Arrow string array)."""
+    import pyarrow as pa
+    import pyarrow.compute as pc
+
+    arr = pa.array(np.asarray(values, dtype=np.float64), from_pandas=True)
+    text = arr.cast(pa.string())
+    if decimal == ",":
+        text = pc.replace_substring(text, ".", ",")
+    return pc.fill_null(text, "")
+
+
+def write_csv_log(
+    path: str | Path,
+    columns: Mapping[str, np.ndarray],
+    *,
+    dialect: str = "comma",
+    units: Mapping[str, str] | None = None,
+    time_column: str | None = None,
+    origin_ns: int | None = None,
+) -> Path:
+    """Write ``columns`` as a delimited text file.
+
+    Parameters
+    ----------
+    path : str or Path
+        The file.
+    columns : mapping of str to ndarray, shape (n,)
+        Column name to values, in order, as they are to appear in the file.
+    dialect : {'comma', 'semicolon'}
+        ``,`` with a decimal point, or ``;`` with a decimal comma.
+    units : mapping of str to str, optional
+        Write a units row under the header (empty for columns not listed).
+    time_column : str, optional
+        With ``origin_ns``: write this column (seconds) as ISO 8601 UTC
+        date-times ``origin_ns + time``, to the nanosecond.
+    origin_ns : int, optional
+        Absolute time of ``time = 0`` [ns since 1970].
+    """
+    import pyarrow as pa
+    import pyarrow.csv as pacsv
+
+    if dialect not in ("comma", "semicolon"):
+        raise EpslogError(f"unknown CSV dialect '{dialect}' (comma or semicolon)")
+    delimiter, decimal = ("," , ".") if dialect == "comma" else (";", ",")
+    path = Path(path)
+    cols = {}
+    for name, values in columns.items():
+        if name == time_column and origin_ns is not None:
+            ns = origin_ns + np.round(np.asarray(values, dtype=np.float64) * 1e9).astype(np.int64)
+            iso = pa.array(ns, type=pa.timestamp("ns")).cast(pa.string())
+            cols[name] = iso
+        else:
+            cols[name] = _float_text(values, decimal)
+    table = pa.table(cols)
+    header = delimiter.join(columns) + "\n"
+    if units is not None:
+        header += delimiter.join(units.get(name, "") for name in columns) + "\n"
+    with atomic_path(path) as tmp:
+        with open(tmp, "wb") as fh:
+            fh.write(header.encode("utf-8"))
+            pacsv.write_csv(
+                table,
+                fh,
+                write_options=pacsv.WriteOptions(
+                    include_header=False, delimiter=delimiter, quoting_style="none"
+                ),
+            )
+    return path
+
+
+def write_parquet_log(
+    path: str | Path,
+    columns: Mapping[str, np.ndarray],
+    *,
+    units: Mapping[str, str] | None = None,
+    time_column: str | None = None,
+    origin_ns: int | None = None,
+) -> Path:
+    """Write ``columns`` as Parquet (zstd), units in each field's metadata under ``unit``.
+
+    With ``time_column`` and ``origin_ns``, that column (seconds) is written
+    as a ``timestamp[ns, UTC]`` column ``origin_ns + time``.
+    """
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    path = Path(path)
+    fields, arrays = [], []
+    for name, values in columns.items():
+        meta = {"unit": units[name]} if units and name in units else None
+        if name == time_column and origin_ns is not None:
+            ns = origin_ns + np.round(np.asarray(values, dtype=np.float64) * 1e9).astype(np.int64)
+            arrays.append(pa.array(ns, type=pa.timestamp("ns", "UTC")))
+            fields.append(pa.field(name, pa.timestamp("ns", "UTC"), metadata=meta))
+        else:
+            arrays.append(pa.array(np.asarray(values, dtype=np.float64)))
+            fields.append(pa.field(name, pa.float64(), metadata=meta))
+    table = pa.Table.from_arrays(arrays, schema=pa.schema(fields))
+    with atomic_path(path) as tmp:
+        pq.write_table(table, tmp, compression="zstd")
+    return path
+
+
+# --- MCAP ---------------------------------------------------------------------------------------
+
+
+@dataclass(kw_only=True)
+class McapTopic:
+    """One topic of an MCAP file: a message type with float64 fields and a header stamp.
+
+    Attributes
+    ----------
+    topic : str
+        ``/eps/column``.
+    type_name : str
+        Message type name, ``Column``.
+    time : ndarray, shape (n,)
+        Message times [s] from the file's origin: log time, publish time and
+        header stamp alike (unless ``stamp`` is given).
+    fields : dict of str to ndarray, shape (n,)
+        Field name to values.
+    stamp : ndarray, shape (n,), optional
+        Header stamps [s] when they differ from the log times.
+    """
+
+    topic: str
+    type_name: str
+    time: np.ndarray
+    fields: dict[str, np.ndarray] = field(default_factory=dict)
+    stamp: np.ndarray | None = None
+
+
+def _ns(origin_ns: int, seconds: np.ndarray) -> np.ndarray:
+    return origin_ns + np.round(np.asarray(seconds, dtype=np.float64) * 1e9).astype(np.int64)
+
+
+def _json_payloads(t: McapTopic, stamp_ns: np.ndarray) -> list[bytes]:
+    names = list(t.fields)
+    cols = [np.asarray(t.fields[n], dtype=np.float64) for n in names]
+    sec = (stamp_ns // 1_000_000_000).tolist()
+    nsec = (stamp_ns % 1_000_000_000).tolist()
+    values = [[(repr(v) if np.isfinite(v) else "null") for v in c.tolist()] for c in cols]
+    head = '{"header":{"stamp":{"sec":%d,"nanosec":%d},"frame_id":"eps"}'
+    body = "".join(f',"{n}":%s' for n in names) + "}"
+    fmt = head + body
+    return [(fmt % (s, ns, *row)).encode() for s, ns, *row in zip(sec, nsec, *values)]
+
+
+def _json_schema(t: McapTopic) -> bytes:
+    stamp = {"type": "object", "properties": {"sec": {"type": "integer"}, "nanosec": {"type": "integer"}}}
+    props = {"header": {"type": "object", "properties": {"stamp": stamp, "frame_id": {"type": "string"}}}}
+    props.update({n: {"type": ["number", "null"]} for n in t.fields})
+    return json.dumps({"title": t.type_name, "type": "object", "properties": props}).encode()
+
+
+def _protobuf_schema(t: McapTopic) -> tuple[str, bytes]:
+    """The FileDescriptorSet of ``eps.<type>``: header {stamp {sfixed64 sec, fixed32 nanosec}}, doubles."""
+    from google.protobuf import descriptor_pb2
+
+    fd = descriptor_pb2.FileDescriptorProto(name=f"eps/{t.type_name}.proto", package="eps", syntax="proto3")
+    F = descriptor_pb2.FieldDescriptorProto
+    time = fd.message_type.add(name="Time")
+    time.field.add(name="sec", number=1, type=F.TYPE_SFIXED64, label=F.LABEL_OPTIONAL)
+    time.field.add(name="nanosec", number=2, type=F.TYPE_FIXED32, label=F.LABEL_OPTIONAL)
+    header = fd.message_type.add(name="Header")
+    header.field.add(name="stamp", number=1, type=F.TYPE_MESSAGE, type_name=".eps.Time", label=F.LABEL_OPTIONAL)
+    msg = fd.message_type.add(name=t.type_name)
+    msg.field.add(name="header", number=1, type=F.TYPE_MESSAGE, type_name=".eps.Header", label=F.LABEL_OPTIONAL)
+    if len(t.fields) > 14:
+        raise EpslogError("the protobuf writer takes at most 14 fields a topic")
+    for k, name in enumerate(t.fields, start=2):
+        msg.field.add(name=name, number=k, type=F.TYPE_DOUBLE, label=F.LABEL_OPTIONAL)
+    fds = descriptor_pb2.FileDescriptorSet(file=[fd])
+    return f"eps.{t.type_name}", fds.SerializeToString()
+
+
+def _protobuf_payloads(t: McapTopic, stamp_ns: np.ndarray) -> tuple[bytes, int]:
+    """Protobuf wire format of every message, fixed layout (every field present), back to back."""
+    names = list(t.fields)
+    nf = len(names)
+    formats = ["u1", "u1", "u1", "u1", "u1", "<i8", "u1", "<u4"] + ["u1", "<f8"] * nf
+    offsets = [0, 1, 2, 3, 4, 5, 13, 14] + [o for k in range(nf) for o in (18 + 9 * k, 19 + 9 * k)]
+    dt = np.dtype({"names": [f"f{i}" for i in range(len(formats))], "formats": formats,
+                   "offsets": offsets, "itemsize": 18 + 9 * nf})  # fmt: skip
+    n = len(stamp_ns)
+    rec = np.zeros(n, dtype=dt)
+    rec["f0"], rec["f1"] = 0x0A, 16  # header: field 1, length-delimited, 16 bytes
+    rec["f2"], rec["f3"] = 0x0A, 14  # stamp: field 1, length-delimited, 14 bytes
+    rec["f4"] = 0x09  # sec: field 1, 64-bit
+    rec["f5"] = stamp_ns // 1_000_000_000
+    rec["f6"] = 0x15  # nanosec: field 2, 32-bit
+    rec["f7"] = stamp_ns % 1_000_000_000
+    for k, name in enumerate(names):
+        rec[f"f{8 + 2 * k}"] = ((k + 2) << 3) | 1
+        rec[f"f{9 + 2 * k}"] = np.asarray(t.fields[name], dtype=np.float64)
+    return rec.tobytes(), dt.itemsize
+
+
+_ROS2_DEPS = (
+    "================================================================================\n"
+    "MSG: std_msgs/Header\n"
+    "builtin_interfaces/Time stamp\n"
+    "string frame_id\n"
+    "================================================================================\n"
+    "MSG: builtin_interfaces/Time\n"
+    "int32 sec\n"
+    "uint32 nanosec\n"
+)
+
+
+def _ros2_schema(t: McapTopic) -> tuple[str, bytes]:
+    text = "std_msgs/Header header\n" + "".join(f"float64 {n}\n" for n in t.fields) + _ROS2_DEPS
+    return f"eps_msgs/msg/{t.type_name}", text.encode()
+
+
+def _ros2_payloads(t: McapTopic, stamp_ns: np.ndarray) -> tuple[bytes, int]:
+    """CDR (little endian) of every message: header {stamp, frame_id ''}, then the doubles."""
+    names = list(t.fields)
+    fields = [("encapsulation", "<u4"), ("sec", "<i4"), ("nanosec", "<u4"), ("frame_len", "<u4"),
+              ("frame", "u1"), ("pad", "u1", (3,))] + [(f"v{k}", "<f8") for k in range(len(names))]  # fmt: skip
+    dt = np.dtype(fields)
+    rec = np.zeros(len(stamp_ns), dtype=dt)
+    rec["encapsulation"] = 0x0100  # bytes 00 01 00 00: CDR, little endian
+    rec["sec"] = stamp_ns // 1_000_000_000
+    rec["nanosec"] = stamp_ns % 1_000_000_000
+    rec["frame_len"] = 1  # the empty string and its terminating zero
+    for k, name in enumerate(names):
+        rec[f"v{k}"] = np.asarray(t.fields[name], dtype=np.float64)
+    return rec.tobytes(), dt.itemsize
+
+
+def write_mcap_log(
+    path: str | Path,
+    topics: Sequence[McapTopic],
+    *,
+    encoding: str,
+    compression: str = "zstd",
+    chunked: bool = True,
+    message_indexes: bool = True,
+    summary: bool = True,
+    origin_ns: int = DEFAULT_ORIGIN_NS,
+    chunk_size: int = 1 << 20,
+    empty_topics: Sequence[str] = (),
+) -> Path:
+    """Write ``topics`` as an MCAP file, messages in log-time order.
+
+    Parameters
+    ----------
+    path : str or Path
+        The file.
+    topics : sequence of McapTopic
+        The topics and their messages.
+    encoding : {'json', 'protobuf', 'ros2'}
+        Message encoding (``ros2`` is CDR with ``ros2msg`` schemas).
+    compression : {'zstd', 'lz4', 'none'}
+        Chunk compression.
+    chunked, message_indexes, summary : bool
+        Group messages in chunks; write message indexes after each chunk;
+        write the summary section (schemas, channels, statistics, chunk
+        indexes).  Streaming recorders that were killed write no summary.
+    origin_ns : int
+        Absolute time of ``time = 0`` [ns since 1970].
+    chunk_size : int
+        Target uncompressed chunk size [bytes].
+    empty_topics : sequence of str
+        Topics declared (with the first topic's schema) but without messages.
+    """
+    from mcap.writer import CompressionType, IndexType, Writer
+
+    if encoding not in MCAP_ENCODINGS:
+        raise EpslogError(f"unknown MCAP encoding '{encoding}' (choose from {', '.join(MCAP_ENCODINGS)})")
+    kinds = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4, "none": CompressionType.NONE}
+    if compression not in kinds:
+        raise EpslogError(f"unknown MCAP compression '{compression}' (zstd, lz4 or none)")
+    path = Path(path)
+    index = IndexType.ALL if summary else IndexType.NONE
+    if message_indexes:
+        index |= IndexType.MESSAGE
+    else:
+        index &= ~IndexType.MESSAGE
+    options = dict(chunk_size=chunk_size, compression=kinds[compression], use_chunking=chunked, index_types=index)
+    if not summary:
+        options.update(repeat_channels=False, repeat_schemas=False, use_statistics=False, use_summary_offsets=False)
+    payloads, ids, times = [], [], []
+    with atomic_path(path) as tmp, open(tmp, "wb") as fh:
+        writer = Writer(fh, **options)
+        writer.start(profile="ros2" if encoding == "ros2" else "", library="epslog")
+        for k, t in enumerate(topics):
+            log_ns = _ns(origin_ns, t.time)
+            stamp_ns = _ns(origin_ns, t.stamp) if t.stamp is not None else log_ns
+            if encoding == "json":
+                sid = writer.register_schema(name=f"eps.{t.type_name}", encoding="jsonschema", data=_json_schema(t))
+                cid = writer.register_channel(topic=t.topic, message_encoding="json", schema_id=sid)
+                msgs = _json_payloads(t, stamp_ns)
+            else:
+                name, data = _protobuf_schema(t) if encoding == "protobuf" else _ros2_schema(t)
+                sid = writer.register_schema(name=name, encoding="protobuf" if encoding == "protobuf" else "ros2msg", data=data)
+                cid = writer.register_channel(topic=t.topic, message_encoding="protobuf" if encoding == "protobuf" else "cdr",
+                                              schema_id=sid)  # fmt: skip
+                raw, size = (_protobuf_payloads if encoding == "protobuf" else _ros2_payloads)(t, stamp_ns)
+                msgs = [raw[i * size : (i + 1) * size] for i in range(len(log_ns))]
+            payloads.append(msgs)
+            ids.append(cid)
+            times.append(log_ns)
+            if k == 0:
+                for extra in empty_topics:
+                    writer.register_channel(topic=extra, message_encoding=writer_encoding(encoding), schema_id=sid)
+        which = np.concatenate([np.full(len(ts), k) for k, ts in enumerate(times)]) if times else np.empty(0, int)
+        row = np.concatenate([np.arange(len(ts)) for ts in times]) if times else np.empty(0, int)
+        all_t = np.concatenate(times) if times else np.empty(0, np.int64)
+        order = np.argsort(all_t, kind="stable")
+        add = writer.add_message
+        for k, i, t_ns in zip(which[order].tolist(), row[order].tolist(), all_t[order].tolist()):
+            add(ids[k], log_time=t_ns, publish_time=t_ns, data=payloads[k][i], sequence=i)
+        writer.finish()
+    return path
+
+
+def writer_encoding(encoding: str) -> str:
+    """The MCAP message encoding of a writer encoding name."""
+    return {"json": "json", "protobuf": "protobuf", "ros2": "cdr"}[encoding]
+
+
+# --- MDF ----------------------------------------------------------------------------------------
+
+
+@dataclass(kw_only=True)
+class Mf4Group:
+    """One data group of an MF4 file: channels sampled together.
+
+    Attributes
+    ----------
+    time : ndarray, shape (n,)
+        Sample times [s] (the master channel).
+    channels : dict of str to (ndarray, str)
+        Channel name to (values, unit).
+    comment : str
+        The group's comment (``"1 kHz"``).
+    """
+
+    time: np.ndarray
+    channels: dict[str, tuple[np.ndarray, str]] = field(default_factory=dict)
+    comment: str = ""
+
+
+def write_mf4_log(path: str | Path, groups: Sequence[Mf4Group]) -> Path:
+    """Write ``groups`` as an ASAM MDF 4.10 file (asammdf), one data group each."""
+    from asammdf import MDF, Signal
+
+    path = Path(path)
+    mdf = MDF(version="4.10")
+    try:
+        for g in groups:
+            time = np.asarray(g.time, dtype=np.float64)
+            sigs = [Signal(np.asarray(v, dtype=np.float64), time, name=name, unit=unit)
+                    for name, (v, unit) in g.channels.items()]  # fmt: skip
+            mdf.append(sigs, comment=g.comment or "data group")
+        with atomic_path(path) as tmp, open(tmp, "r+b") as fh:
+            mdf.save(fh, overwrite=True)
+    finally:
+        mdf.close()
+    return path
+
+
+# --- one recording in every format --------------------------------------------------------------
+
+#: How a testbed export names the measured channels, and the units it uses.
+TESTBED_NAMES = {
+    "wheel_velocity": ("SWA_Speed", "deg/s"),
+    "torsion_bar_torque": ("TBT_Nm", "Nm"),
+    "motor_torque": ("MotTrq", "mNm"),
+    "rack_force": ("RackForce", "kN"),
+    "motor_velocity": ("MotSpd", "rpm"),
+    "steering_angle": ("SWA", "deg"),
+}
+#: The MCAP topics of the examples: topic, type, {field: canonical channel}.
+MCAP_TOPICS = (
+    ("/eps/column", "Column", {"wheel_velocity": "wheel_velocity", "steering_angle": "steering_angle",
+                                "torsion_bar_torque": "torsion_bar_torque"}),
+    ("/eps/motor", "Motor", {"torque": "motor_torque", "velocity": "motor_velocity"}),
+    ("/testbed/rack", "Rack", {"force": "rack_force"}),
+)  # fmt: skip
+MEASURED = tuple(TESTBED_NAMES)
+
+
+def quantized_time(time: np.ndarray) -> np.ndarray:
+    """``time`` [s] rounded to whole nanoseconds, as every MCAP (and most logger) clock stores it."""
+    return np.round(np.asarray(time, dtype=np.float64) * 1e9) / 1e9
+
+
+def _toml_mapping(entries: dict[str, tuple[str, str | None]], comment: str) -> str:
+    lines = [f"# {comment}", "[channels]"]
+    for name, (source, unit) in entries.items():
+        lines.append(f'{name} = {{ source = "{source}", unit = "{unit}" }}' if unit else f'{name} = "{source}"')
+    return "\n".join(lines) + "\n"
+
+
+def _write_text(path: Path, text: str) -> Path:
+    with atomic_path(path) as tmp:
+        tmp.write_text(text, encoding="utf-8")
+    return path
+
+
+def write_examples(
+    folder: str | Path,
+    channels: Mapping[str, np.ndarray],
+    *,
+    time: np.ndarray,
+    rates: Mapping[str, int] | None = None,
+    formats: Sequence[str] | None = None,
+    origin_ns: int = DEFAULT_ORIGIN_NS,
+) -> dict[str, tuple[Path, Path | None]]:
+    """Write one recording in every format, with the mapping file each needs.
+
+    Parameters
+    ----------
+    folder : str or Path
+        Where to write (it must exist).
+    channels : mapping of str to ndarray, shape (n,)
+        The measured canonical channels (:data:`MEASURED`), SI units.
+    time : ndarray, shape (n,)
+        Sample times [s] (whole nanoseconds, see :func:`quantized_time`).
+    rates : mapping of str to int, optional
+        Keep only every ``k``-th sample of the MCAP topic or MF4 group named
+        (``{"/testbed/rack": 5, "mf4_slow": 2}``) to make them multi-rate;
+        the tables are always written at the full rate.
+    formats : sequence of str, optional
+        A subset of ``canonical_csv``, ``comma_csv``, ``semicolon_csv``,
+        ``parquet``, ``mcap_json``, ``mcap_protobuf``, ``mcap_ros2``,
+        ``mf4``; all by default.
+    origin_ns : int
+        Absolute time of ``time = 0``, for the date-time and MCAP clocks.
+
+    Returns
+    -------
+    dict of str to (Path, Path or None)
+        Format to (log file, mapping file or ``None`` when none is needed).
+
+    Notes
+    -----
+    The testbed files store the channels in their own units (deg/s, mNm,
+    kN, rpm, deg); the SI files store what reading those gives, so every file
+    yields the same SI samples to the last bit.  The times agree to the last
+    bit too when they are multiples of 1/512 s (whole nanoseconds, exact in
+    binary and in ms); otherwise the millisecond CSV may differ from the
+    others by one unit in the last place.
+    """
+    from ..units import from_si, parse_unit, to_si
+
+    folder = Path(folder)
+    rates = dict(rates or {})
+    every = ("canonical_csv", "comma_csv", "semicolon_csv", "parquet", "mcap_json", "mcap_protobuf", "mcap_ros2", "mf4")
+    formats = list(every if formats is None else formats)
+    unknown = [f for f in formats if f not in every]
+    if unknown:
+        raise EpslogError(f"unknown example format '{unknown[0]}' (choose from {', '.join(every)})")
+    time = np.asarray(time, dtype=np.float64)
+    out: dict[str, tuple[Path, Path | None]] = {}
+    testbed = {TESTBED_NAMES[c][0]: from_si(channels[c], TESTBED_NAMES[c][1]) for c in MEASURED}
+    testbed_units = {TESTBED_NAMES[c][0]: TESTBED_NAMES[c][1] for c in MEASURED}
+    # the SI values a reader makes of the testbed files: the SI formats store
+    # exactly these, so that every file yields the same samples bit for bit
+    channels = {c: to_si(testbed[TESTBED_NAMES[c][0]], parse_unit(TESTBED_NAMES[c][1])) for c in MEASURED}
+    if "canonical_csv" in formats:
+        p = write_csv_log(folder / "canonical.csv", {"time": time, **{c: channels[c] for c in MEASURED}})
+        out["canonical_csv"] = (p, None)
+    if "comma_csv" in formats:
+        # a CAN logger export: date-time stamps, no units row, units in the mapping
+        p = write_csv_log(folder / "can_export.csv", {"Timestamp": time, **testbed}, dialect="comma",
+                          time_column="Timestamp", origin_ns=origin_ns)  # fmt: skip
+        m = _write_text(folder / "can_export.toml", _toml_mapping(
+            {"time": ("Timestamp", None), **{c: TESTBED_NAMES[c] for c in MEASURED}},
+            "CAN logger export: ISO 8601 time stamps, units given here"))  # fmt: skip
+        out["comma_csv"] = (p, m)
+    if "semicolon_csv" in formats:
+        # a dSPACE export: ';' and decimal commas, a units row, time in ms
+        p = write_csv_log(folder / "dspace_export.csv", {"Zeit": time * 1e3, **testbed}, dialect="semicolon",
+                          units={"Zeit": "ms", **testbed_units})  # fmt: skip
+        m = _write_text(folder / "dspace_export.toml", _toml_mapping(
+            {"time": ("Zeit", "ms"), **{c: TESTBED_NAMES[c] for c in MEASURED}},
+            "dSPACE export: semicolons, decimal commas, a units row, time in ms"))  # fmt: skip
+        out["semicolon_csv"] = (p, m)
+    if "parquet" in formats:
+        p = write_parquet_log(folder / "testbed.parquet", {"t": time, **testbed}, units={"t": "s", **testbed_units})
+        m = _write_text(folder / "testbed_parquet.toml", _toml_mapping(
+            {"time": ("t", None), **{c: (TESTBED_NAMES[c][0], None) for c in MEASURED}},
+            "Parquet with the units in the field metadata"))  # fmt: skip
+        out["parquet"] = (p, m)
+    mcap_map = None
+    for enc, compression in (("json", "zstd"), ("protobuf", "lz4"), ("ros2", "zstd")):
+        key = f"mcap_{enc}"
+        if key not in formats:
+            continue
+        topics = []
+        for topic, type_name, fields in MCAP_TOPICS:
+            k = rates.get(topic, 1)
+            topics.append(McapTopic(topic=topic, type_name=type_name, time=time[::k],
+                                    fields={f: channels[c][::k] for f, c in fields.items()}))  # fmt: skip
+        p = write_mcap_log(folder / f"{enc}.mcap", topics, encoding=enc, compression=compression, origin_ns=origin_ns)
+        if mcap_map is None:
+            entries = {c: (f"{topic}.{f}", None) for topic, _, fields in MCAP_TOPICS for f, c in fields.items()}
+            mcap_map = _write_text(folder / "mcap.toml", _toml_mapping(
+                {c: entries[c] for c in MEASURED}, "MCAP topics (any encoding): message paths, SI units"))  # fmt: skip
+        out[key] = (p, mcap_map)
+    if "mf4" in formats:
+        k = rates.get("mf4_slow", 1)
+        fast = ("wheel_velocity", "torsion_bar_torque", "motor_torque", "steering_angle")
+        slow = ("rack_force", "motor_velocity")
+        groups = [
+            Mf4Group(time=time, comment="column and motor torque",
+                     channels={TESTBED_NAMES[c][0]: (testbed[TESTBED_NAMES[c][0]], TESTBED_NAMES[c][1]) for c in fast}),
+            Mf4Group(time=time[::k], comment="rack force and motor speed",
+                     channels={TESTBED_NAMES[c][0]: (testbed[TESTBED_NAMES[c][0]][::k], TESTBED_NAMES[c][1]) for c in slow}),
+        ]  # fmt: skip
+        p = write_mf4_log(folder / "testbed.mf4", groups)
+        m = _write_text(folder / "testbed_mf4.toml", _toml_mapping(
+            {c: (TESTBED_NAMES[c][0], None) for c in MEASURED}, "MF4: channel names, the units stored in the file"))  # fmt: skip
+        out["mf4"] = (p, m)
+    return out

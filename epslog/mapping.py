@@ -1,0 +1,191 @@
+"""Channel mappings: which of a file's signals is which canonical channel, in which unit.
+
+A mapping file (``--map FILE``) is TOML with one table, ``[channels]``; each
+key is a canonical channel name (:data:`epslog.log.CANONICAL`) and each value
+either the source name alone (the signal is then in the channel's SI unit, or
+in the unit the file itself states) or a table::
+
+    [channels]
+    time = { source = "Zeit", unit = "ms" }
+    wheel_velocity = { source = "SWA_Speed", unit = "deg/s" }
+    torsion_bar_torque = "TBT_Nm"                      # shorthand: source only
+    motor_torque = { source = "/eps/motor.torque", unit = "mNm" }
+    rack_force = { source = "RackForce", unit = "kN", scale = 1.0, offset = 0.0 }
+
+``source`` is a column name (CSV, Parquet), a channel name (MDF4, where
+``Name@G`` picks the channel of data group ``G`` when several groups hold a
+channel of that name) or a message path ``/topic.field.subfield`` (MCAP, where
+``[i]`` indexes an array field).  The value used is
+``(raw * scale + offset)`` in ``unit``, converted to SI.  Canonical channels
+the mapping leaves out are looked up in the file under their own names.
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from .errors import MappingError, UnitError, did_you_mean
+from .log import CANONICAL
+from .units import is_blank, unit_for_channel
+
+_ENTRY_KEYS = ("source", "unit", "scale", "offset")
+
+
+@dataclass(frozen=True, kw_only=True)
+class ChannelSource:
+    """Where one canonical channel comes from.
+
+    Attributes
+    ----------
+    channel : str
+        The canonical channel name.
+    source : str
+        The file's name for it (column, MDF channel, or MCAP message path).
+    unit : str or None
+        The unit of ``raw * scale + offset``; ``None`` to use the unit the
+        file states, or the channel's SI unit if it states none.
+    scale, offset : float
+        Linear calibration of the raw values, applied before the unit.
+    """
+
+    channel: str
+    source: str
+    unit: str | None = None
+    scale: float = 1.0
+    offset: float = 0.0
+
+    def to_dict(self) -> dict:
+        """JSON-serialisable form."""
+        return {"source": self.source, "unit": self.unit, "scale": self.scale, "offset": self.offset}
+
+
+@dataclass(frozen=True, kw_only=True)
+class ChannelMap:
+    """A parsed mapping file.
+
+    Attributes
+    ----------
+    channels : dict of str to ChannelSource
+        By canonical channel name.
+    path : str or None
+        The file it was read from, for messages.
+    """
+
+    channels: dict[str, ChannelSource] = field(default_factory=dict)
+    path: str | None = None
+
+    def get(self, channel: str) -> ChannelSource | None:
+        """The source of ``channel``, or ``None`` if the mapping leaves it out."""
+        return self.channels.get(channel)
+
+    def to_dict(self) -> dict:
+        """JSON-serialisable form."""
+        return {"path": self.path, "channels": {k: v.to_dict() for k, v in self.channels.items()}}
+
+
+def _number(value: Any, *, where: str, key: str) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+        raise MappingError(f"{where}: '{key}' must be a finite number, got {value!r}")
+    return float(value)
+
+
+def parse_mapping(data: dict, *, path: str = "<mapping>") -> ChannelMap:
+    """Check a mapping given as a dict (the parsed TOML) and return a :class:`ChannelMap`.
+
+    Raises
+    ------
+    MappingError
+        An unknown table or key, a channel that is not canonical, a missing
+        or empty source, a scale that is zero or not a number.
+    UnitError
+        An unknown unit or one of the wrong dimension for its channel.
+    """
+    if not isinstance(data, dict):
+        raise MappingError(f"{path}: a mapping is a table with a [channels] table")
+    unknown = [k for k in data if k != "channels"]
+    if unknown:
+        raise MappingError(f"{path}: unknown table '{unknown[0]}' (a mapping has one table, [channels])")
+    table = data.get("channels")
+    if table is None:
+        raise MappingError(f"{path}: no [channels] table")
+    if not isinstance(table, dict):
+        raise MappingError(f"{path}: 'channels' must be a table")
+    channels: dict[str, ChannelSource] = {}
+    for name, value in table.items():
+        where = f"{path}, channel '{name}'"
+        if name not in CANONICAL:
+            raise MappingError(
+                f"{path}: '{name}' is not a canonical channel{did_you_mean(name, CANONICAL)} "
+                f"(canonical: {', '.join(CANONICAL)})"
+            )
+        if isinstance(value, str):
+            value = {"source": value}
+        if not isinstance(value, dict):
+            raise MappingError(f"{where}: expected a source name or a table with 'source', got {value!r}")
+        bad = [k for k in value if k not in _ENTRY_KEYS]
+        if bad:
+            raise MappingError(f"{where}: unknown key '{bad[0]}'{did_you_mean(bad[0], _ENTRY_KEYS)}")
+        source = value.get("source")
+        if not isinstance(source, str) or not source.strip():
+            raise MappingError(f"{where}: 'source' must be a non-empty string, got {source!r}")
+        unit = value.get("unit")
+        if unit is not None:
+            if not isinstance(unit, str):
+                raise MappingError(f"{where}: 'unit' must be a string, got {unit!r}")
+            if is_blank(unit):
+                unit = None
+            else:
+                unit_for_channel(unit, name, where=where)
+        scale = _number(value.get("scale", 1.0), where=where, key="scale")
+        if scale == 0.0:
+            raise MappingError(f"{where}: 'scale' must not be zero")
+        offset = _number(value.get("offset", 0.0), where=where, key="offset")
+        channels[name] = ChannelSource(channel=name, source=source.strip(), unit=unit, scale=scale, offset=offset)
+    return ChannelMap(channels=channels, path=path)
+
+
+def load_mapping(path: str | Path) -> ChannelMap:
+    """Read and check a mapping file (TOML).
+
+    Raises
+    ------
+    MappingError
+        The file is missing, not TOML, or not a valid mapping (the message
+        names the file and the key).
+    UnitError
+        A unit is unknown or of the wrong dimension.
+    """
+    path = Path(path)
+    try:
+        text = path.read_bytes().decode("utf-8")
+    except FileNotFoundError:
+        raise MappingError(f"{path}: no such mapping file") from None
+    except IsADirectoryError:
+        raise MappingError(f"{path}: is a directory, not a mapping file") from None
+    except UnicodeDecodeError as exc:
+        raise MappingError(f"{path}: not a text file (byte {exc.start} is not UTF-8)") from None
+    except OSError as exc:
+        raise MappingError(f"{path}: cannot read: {exc.strerror or exc}") from None
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise MappingError(f"{path}: not a valid TOML file: {exc}") from None
+    return parse_mapping(data, path=str(path))
+
+
+def as_mapping(mapping: ChannelMap | dict | str | Path | None) -> ChannelMap | None:
+    """Accept a :class:`ChannelMap`, a dict as in the TOML file, a path, or ``None``."""
+    if mapping is None or isinstance(mapping, ChannelMap):
+        return mapping
+    if isinstance(mapping, dict):
+        return parse_mapping(mapping)
+    if isinstance(mapping, (str, Path)):
+        return load_mapping(mapping)
+    raise TypeError(f"mapping must be a ChannelMap, a dict or a path, not {type(mapping).__name__}")
+
+
+__all__ = ["ChannelMap", "ChannelSource", "UnitError", "as_mapping", "load_mapping", "parse_mapping"]

@@ -1,0 +1,52 @@
+"""Write the example of each input format in this folder, with the mapping file each needs.
+
+    python sample_logs/formats/make_samples.py
+
+Three seconds of the simulated ``lane_change`` scenario (seed 3) at 1 kHz,
+as a testbed would record it:
+
+==========================  =============================  =====================================
+file                        mapping                        what it shows
+==========================  =============================  =====================================
+``canonical.csv``           (none)                         canonical names, SI units
+``dspace_export.csv``       ``dspace_export.toml``         ``;``, decimal commas, units row, ms
+``can_export.csv``          ``can_export.toml``            ISO 8601 time stamps, units in the map
+``testbed.parquet``         ``testbed_parquet.toml``       units in the field metadata
+``json.mcap``               ``mcap.toml``                  JSON messages, zstd chunks
+``protobuf.mcap``           ``mcap.toml``                  protobuf messages, lz4 chunks
+``ros2.mcap``               ``mcap.toml``                  ROS 2 (CDR) messages, zstd chunks
+``testbed.mf4``             ``testbed_mf4.toml``           MDF 4.10, units stored in the file
+==========================  =============================  =====================================
+
+In the MCAP files the rack force topic runs at 200 Hz and in the MF4 file
+the rack force and motor speed group at 250 Hz, while the rest is at 1 kHz:
+the readers align them onto the wheel-velocity samples.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from epslog.io.writers import MEASURED, quantized_time, write_examples
+from epslog.params import default_params
+from epslog.sim import simulate
+
+HERE = Path(__file__).resolve().parent
+
+
+def main() -> None:
+    log = simulate("lane_change", default_params(), rng=np.random.default_rng(3), duration=3.0)
+    files = write_examples(
+        HERE,
+        {name: log[name] for name in MEASURED},
+        time=quantized_time(log.time),
+        rates={"/testbed/rack": 5, "mf4_slow": 4},
+    )
+    for fmt, (path, mapping) in files.items():
+        print(f"{fmt:14s} {path.name:20s} {path.stat().st_size:8d} bytes  {mapping.name if mapping else ''}")
+
+
+if __name__ == "__main__":
+    main()
