@@ -186,8 +186,9 @@ def estimate(log: Path, output: Path | None, params_path: Path | None, method: s
 @click.argument("log", type=click.Path(path_type=Path))
 @params_option
 @method_option
+@log_read_options
 @reports_errors
-def view(log: Path, params_path: Path | None, method: str) -> None:
+def view(log: Path, params_path: Path | None, method: str, read_options: dict) -> None:
     """Run the observers over LOG and open the result in the Rerun viewer (desktop).
 
     The recording is written to a temporary file, which is kept for the
@@ -197,7 +198,7 @@ def view(log: Path, params_path: Path | None, method: str) -> None:
     from .outputs.rrd import open_viewer
 
     target = _viewer_target(None, True, log)
-    estimate_file(log, params=params_path, method=method, rrd=target)
+    estimate_file(log, params=params_path, method=method, rrd=target, read_options=read_options)
     click.echo(f"{target}: opening the Rerun viewer", err=True)
     open_viewer(target)
 
@@ -324,10 +325,11 @@ _VALIDATE_HELP = """
                    "best per quantity marked, and in --json one key per method; gates are checked on each.")
 @rrd_option
 @spawn_option
+@log_read_options
 @reports_errors
 def validate(log: Path, json_path: Path | None, skip: float, segments, gates, tolerances, band_fraction: float,
              deriv_window: float, deriv_order: int, params_path: Path | None, method: str, rrd: Path | None,
-             spawn: bool) -> None:
+             spawn: bool, read_options: dict) -> None:
     from .gates import evaluate_gates
     from .validate import validate_file
 
@@ -336,12 +338,13 @@ def validate(log: Path, json_path: Path | None, skip: float, segments, gates, to
             raise click.UsageError("--rrd and --spawn need one method, not --method all")
         _validate_all(log, json_path, gates, params=params_path, skip=skip, segments=segments,
                       tolerances=dict(tolerances), band_fraction=band_fraction, deriv_window_s=deriv_window,
-                      deriv_polyorder=deriv_order)  # fmt: skip
+                      deriv_polyorder=deriv_order, read_options=read_options)  # fmt: skip
         return
     target = _viewer_target(rrd, spawn, log)
     result = validate_file(
         log, params=params_path, method=method, skip=skip, segments=segments, tolerances=dict(tolerances),
         band_fraction=band_fraction, deriv_window_s=deriv_window, deriv_polyorder=deriv_order, rrd=target,
+        read_options=read_options,
     )  # fmt: skip
     if spawn:
         from .outputs.rrd import open_viewer
@@ -417,10 +420,11 @@ def _progress_wanted() -> bool:
                    "(needs pip install 'epslog[cluster]'; the workers must see the log files at the same "
                    "absolute paths and have epslog installed). --jobs is then ignored.")
 @_validation_options
+@log_read_options
 @reports_errors
 def batch(paths, reports, jobs: int | None, baseline: Path | None, regression_tol: float, compare_metrics,
           cluster: str | None, skip: float, segments, gates, tolerances, band_fraction: float,
-          deriv_window: float, deriv_order: int, params_path: Path | None, method: str) -> None:
+          deriv_window: float, deriv_order: int, params_path: Path | None, method: str, read_options: dict) -> None:
     from .batch import DEFAULT_COMPARE, run_batch
     from .metrics import METRICS
     from .outputs.reports import REPORT_SUFFIXES, write_report
@@ -450,6 +454,7 @@ def batch(paths, reports, jobs: int | None, baseline: Path | None, regression_to
         tolerances=dict(tolerances), band_fraction=band_fraction, deriv_window_s=deriv_window,
         deriv_polyorder=deriv_order, baseline=baseline, regression_tol=regression_tol,
         compare_metrics=tuple(compare_metrics) or DEFAULT_COMPARE, progress=progress, cluster=cluster,
+        read_options=read_options,
     )  # fmt: skip
     if bar is not None:
         with bar:
@@ -533,9 +538,10 @@ def info(log: Path, as_json: bool, read_options: dict) -> None:
               help="Write the tuned parameter file (.toml) here, for --params.")
 @params_option
 @method_option
+@log_read_options
 @reports_errors
 def tune(logs, bounds, search_, margin, percentile, vary, budget, time_limit, holdout, holdout_logs, skip, jobs,
-         seed, output, params_path, method) -> None:
+         seed, output, params_path, method, read_options) -> None:
     """Choose the observer parameters from LOGS: --bounds, --search, or both (the search then starts from
     the measured bounds)."""
     import os
@@ -557,7 +563,7 @@ def tune(logs, bounds, search_, margin, percentile, vary, budget, time_limit, ho
             logs, bounds=bounds, search_params=search_, params=params_path, method=method, margin=margin,
             percentile=percentile, vary=keys, budget=budget, time_limit=time_limit, holdout=holdout,
             holdout_paths=holdout_logs, skip=skip, jobs=jobs or os.cpu_count() or 1, seed=seed, output=output,
-            progress=progress,
+            progress=progress, read_options=read_options,
         )  # fmt: skip
     finally:
         if bar is not None:
