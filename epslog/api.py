@@ -59,8 +59,8 @@ def estimate_file(
         ``shaft_velocity_est`` [rad/s], ``rack_force_est`` [N], ``kappa5``.
     params : Params or path, optional
         A parameter set, or a parameter file over the built-in preset.
-    method : {'implicit', 'euler'}
-        Discretization of the observers.
+    method : {'implicit', 'euler', 'kalman', 'smoother'}
+        The estimator (see :data:`epslog.observers.run.METHODS`).
     rrd : str or Path, optional
         Also write a Rerun recording of the run (see :mod:`epslog.outputs.rrd`).
     read_options : dict, optional
@@ -68,18 +68,27 @@ def estimate_file(
         ``time_source``, ``sort``, ``fill``): how to read a log that is not
         canonical.
     """
-    from .io import read_log
-    from .observers.run import estimate
+    from .observers.run import estimate, preload
     from .outputs.tables import TABLE_SUFFIXES, write_table
 
     if method not in METHODS:
         raise EpslogError(f"unknown method '{method}' (choose from {', '.join(METHODS)})")
+    loading = preload(method)  # the compiled kernel loads while the log is read
+    from .io import read_log
+
     if output is not None and Path(output).suffix.lower() not in TABLE_SUFFIXES:
         raise EpslogError(f"{output}: unknown output format '{Path(output).suffix}' (use .parquet or .csv)")
     if rrd is not None and Path(rrd).suffix.lower() != ".rrd":
         raise EpslogError(f"{rrd}: a Rerun recording must end in .rrd")
     params = params if isinstance(params, Params) else load_params(params)
-    log = read_log(log_path, **(read_options or {}))
+    opts = dict(read_options or {})
+    if rrd is None:
+        # the estimate needs the required channels only; the recording shows the references too
+        from .log import REQUIRED
+
+        opts.setdefault("channels", REQUIRED)
+    log = read_log(log_path, **opts)
+    loading.join()
     est = estimate(log, params, method=method)
     written = None
     if output is not None:

@@ -10,6 +10,7 @@ the values and puts every channel onto one time base.
 from __future__ import annotations
 
 import warnings
+from collections.abc import Sequence
 from pathlib import Path
 
 from ..errors import ChannelError, EpslogError, EpslogWarning, InputFileError, MappingError, did_you_mean
@@ -143,7 +144,7 @@ def _series(canonical: str, sig, entry, *, source: str, map_path: str | None, no
     }
 
 
-def _plan_channels(src, cmap) -> tuple[dict[str, str], dict[str, str]]:
+def _plan_channels(src, cmap, channels=None) -> tuple[dict[str, str], dict[str, str]]:
     """Which file signal each canonical channel comes from.
 
     Returns
@@ -161,6 +162,8 @@ def _plan_channels(src, cmap) -> tuple[dict[str, str], dict[str, str]]:
     found: dict[str, str] = {}
     why: dict[str, str] = {}
     for name in CANONICAL[1:]:
+        if channels is not None and name not in channels and name not in REQUIRED:
+            continue
         entry = cmap.get(name) if cmap is not None else None
         if entry is not None:
             found[name] = entry.source
@@ -191,6 +194,7 @@ def read_log(
     sort: bool = False,
     fill: str | None = None,
     gap_factor: float | None = None,
+    channels: Sequence[str] | None = None,
 ) -> Log:
     """Read a log file into a :class:`~epslog.log.Log` with canonical channels, SI units.
 
@@ -220,6 +224,12 @@ def read_log(
     gap_factor : float, optional
         A step longer than this many median sample periods is a gap
         (default :data:`epslog.align.DEFAULT_GAP_FACTOR`).
+    channels : sequence of str, optional
+        Read only these canonical channels (the required ones always), and no
+        other column: what a command that needs no reference asks for, so that
+        the rest of a large file is neither decoded nor kept in memory.  By
+        default every canonical channel the file has, and for tables without
+        a mapping every other numeric column.
 
     Returns
     -------
@@ -248,7 +258,8 @@ def read_log(
     notes: list[str] = []
     src = open_source(path, mapping=cmap, time_source=time_source, notes=notes)
     try:
-        return log_from_source(src, cmap, notes=notes, rate=rate, sort=sort, fill=fill, gap_factor=gap_factor)
+        return log_from_source(src, cmap, notes=notes, rate=rate, sort=sort, fill=fill, gap_factor=gap_factor,
+                               channels=channels)  # fmt: skip
     finally:
         src.close()
 
@@ -262,6 +273,7 @@ def log_from_source(
     sort: bool = False,
     fill: str | None = None,
     gap_factor: float | None = None,
+    channels: Sequence[str] | None = None,
 ) -> Log:
     """The :class:`~epslog.log.Log` of an opened source (see :func:`read_log` for the options).
 
@@ -274,10 +286,10 @@ def log_from_source(
 
     path = src.path
     try:
-        found, why = _plan_channels(src, cmap)
+        found, why = _plan_channels(src, cmap, channels)
         wanted = list(dict.fromkeys(found.values()))
         extras: list[str] = []
-        if cmap is None and src.format in ("csv", "parquet"):
+        if cmap is None and channels is None and src.format in ("csv", "parquet"):
             extras = [n for n in src.names() if n not in CANONICAL and n not in wanted and src.is_numeric(n)]
         signals = dict(zip(wanted + extras, src.signals(wanted + extras, context=why)))
     except EpslogError as exc:

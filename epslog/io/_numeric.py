@@ -7,6 +7,42 @@ import numpy as np
 from ..errors import DataError
 
 
+def arrow_to_numpy(column) -> np.ndarray:
+    """An Arrow array or chunked array as numpy, without pyarrow's pandas shim.
+
+    pyarrow's ``to_numpy`` imports pandas (a third of a second at start-up)
+    on its way; for float64 and int64 data this reads the values buffer
+    directly (nulls become NaN for floats; integer columns must have none),
+    without a copy for a single chunk (then read-only).
+    """
+    import pyarrow as pa
+
+    chunks = column.chunks if isinstance(column, pa.ChunkedArray) else [column]
+    parts = [_chunk_to_numpy(c) for c in chunks]
+    if len(parts) == 1:
+        return parts[0]
+    if not parts:
+        return np.empty(0, dtype=_DTYPES.get(str(column.type), np.float64))
+    return np.concatenate(parts)
+
+
+_DTYPES = {"double": np.float64, "int64": np.int64}
+
+
+def _chunk_to_numpy(arr) -> np.ndarray:
+    dtype = _DTYPES.get(str(arr.type))
+    if dtype is None:
+        return arr.to_numpy(zero_copy_only=False)
+    if arr.null_count:
+        import pyarrow.compute as pc  # 65 ms to import: only where there are nulls
+
+        if dtype is not np.float64:
+            raise ValueError("integer column with nulls")
+        arr = pc.fill_null(arr, float("nan"))
+    data = arr.buffers()[1]
+    return np.frombuffer(data, dtype=dtype, count=len(arr), offset=arr.offset * np.dtype(dtype).itemsize)
+
+
 def column_to_float(column, *, name: str, source: str, where) -> np.ndarray:
     """Convert one Arrow (chunked) array to float64.
 
@@ -15,13 +51,14 @@ def column_to_float(column, *, name: str, source: str, where) -> np.ndarray:
     value that is not a number.
     """
     import pyarrow as pa
-    import pyarrow.compute as pc
 
     typ = column.type
     if pa.types.is_floating(typ) or pa.types.is_integer(typ) or pa.types.is_boolean(typ) or pa.types.is_null(typ):
         arr = column.cast(pa.float64()) if not pa.types.is_float64(typ) else column
-        return np.ascontiguousarray(arr.to_numpy(zero_copy_only=False), dtype=np.float64)
+        return np.ascontiguousarray(arrow_to_numpy(arr), dtype=np.float64)
     if pa.types.is_string(typ) or pa.types.is_large_string(typ):
+        import pyarrow.compute as pc
+
         text = pc.utf8_trim_whitespace(column)
         try:
             arr = pc.cast(text, pa.float64())
@@ -37,5 +74,5 @@ def column_to_float(column, *, name: str, source: str, where) -> np.ndarray:
                         f"{source}: column '{name}', {where(row)}: {value!r} is not a number"
                     ) from None
             arr = pc.cast(pc.if_else(pc.equal(text, ""), None, text), pa.float64())
-        return np.ascontiguousarray(arr.to_numpy(zero_copy_only=False), dtype=np.float64)
+        return np.ascontiguousarray(arrow_to_numpy(arr), dtype=np.float64)
     raise DataError(f"{source}: column '{name}' has type {typ}, not numbers")

@@ -8,6 +8,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import DataError
+from ._numeric import arrow_to_numpy
 
 
 @dataclass(eq=False)
@@ -30,6 +31,8 @@ class Table:
         Units stored in the file (a CSV units row, Parquet field metadata).
     details : dict
         How the file was read (CSV dialect, ...), JSON-serialisable.
+    rows : int or None
+        Number of rows, where the reader knows it without reading a column.
     """
 
     columns: dict[str, Any]
@@ -37,6 +40,7 @@ class Table:
     row_offset: int = 0
     units: dict[str, str] = field(default_factory=dict)
     details: dict = field(default_factory=dict)
+    rows: int | None = None
 
     def where(self, row: int) -> str:
         """``row N`` (1-based data row) and, for text files, the file line."""
@@ -47,6 +51,8 @@ class Table:
     @property
     def num_rows(self) -> int:
         """Number of data rows."""
+        if self.rows is not None:
+            return self.rows
         for col in self.columns.values():
             return len(col)
         return 0
@@ -98,12 +104,15 @@ class Table:
             A date-time column has an empty value.
         """
         import pyarrow as pa
-        import pyarrow.compute as pc
 
         col = self.columns[name]
         if isinstance(col, np.ndarray):
             return None
         typ = col.type
+        if pa.types.is_floating(typ) or pa.types.is_integer(typ):
+            return None  # numbers, not date-times (and no pyarrow.compute import for them)
+        import pyarrow.compute as pc
+
         if pa.types.is_timestamp(typ):
             ns = col.cast(pa.timestamp("ns", typ.tz))  # stored as UTC when a time zone is given
         elif pa.types.is_date(typ):
@@ -129,6 +138,6 @@ class Table:
             return None
         if ns.null_count:
             mask = ns.is_null()
-            row = int(np.flatnonzero(np.asarray(mask.to_numpy(zero_copy_only=False)))[0])
+            row = int(np.flatnonzero(np.asarray(arrow_to_numpy(mask)))[0])
             raise DataError(f"{self.source}: column '{name}', {self.where(row)}: missing date-time")
-        return np.ascontiguousarray(ns.cast(pa.int64()).to_numpy(zero_copy_only=False), dtype=np.int64)
+        return np.ascontiguousarray(arrow_to_numpy(ns.cast(pa.int64())), dtype=np.int64)

@@ -190,3 +190,32 @@ def estimate(
         restarts=log.restarts if restarts is None else restarts,
         source=log.source,
     )
+
+
+def preload(method: str = DEFAULT_METHOD):
+    """Start loading the compiled kernel of ``method`` in a background thread; returns the thread.
+
+    Loading numba and its cached machine code takes about half a second,
+    mostly in LLVM, which releases the GIL: started before a log is read, it
+    overlaps with the reading.  ``join()`` the thread before estimating (the
+    estimate works without it too; this only saves time).
+    """
+    import threading
+
+    def load():
+        if method in KALMAN_METHODS:
+            from .kalman import warm_up
+
+            warm_up()
+            return
+        from .kernels import KERNELS
+
+        z = np.zeros(2)
+        t = np.array([0.0, 1e-3])
+        c = np.ones(17)
+        out = [np.empty(2) for _ in range(4)]
+        KERNELS[method](t, z, z, z, c, *out)
+
+    thread = threading.Thread(target=load, name=f"epslog-preload-{method}", daemon=True)
+    thread.start()
+    return thread

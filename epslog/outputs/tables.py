@@ -25,7 +25,7 @@ def write_table(
     Parameters
     ----------
     path : str or Path
-        ``.parquet`` (zstd-compressed) or ``.csv`` (full float precision,
+        ``.parquet`` (snappy-compressed) or ``.csv`` (full float precision,
         values round-trip exactly).
     columns : mapping of str to ndarray
         Column name to values, in output order.
@@ -47,7 +47,8 @@ def write_table(
         if suffix == ".parquet":
             import pyarrow.parquet as pq
 
-            pq.write_table(table, tmp, compression="zstd")
+            # no dictionary encoding: it does not pay on float columns and costs half the write time
+            pq.write_table(table, tmp, compression="snappy", use_dictionary=False, write_statistics=False)
         else:
             import pyarrow.csv as pacsv
 
