@@ -238,7 +238,7 @@ def lag(time: np.ndarray, estimate: np.ndarray, reference: np.ndarray, *, max_la
     if not np.isfinite(best):
         return math.nan
     ks = np.arange(-k_max, k_max + 1)
-    ties = np.flatnonzero(c >= best - 1e-12)
+    ties = np.flatnonzero(c >= best - 1e-9)  # round-off of the FFT sums is about 1e-12 to 1e-10
     i = int(ties[np.argmin(np.abs(ks[ties]))])
     shift = float(ks[i])
     if 0 < i < c.size - 1 and np.isfinite(c[i - 1]) and np.isfinite(c[i + 1]):
