@@ -377,9 +377,11 @@ def _warm_worker(method: str) -> None:
 
 
 #: Modules the fork server imports once, so that each worker forked from it
-#: starts with them loaded instead of importing them itself (about 1.5 s).
-_PRELOAD = ["numpy", "numba", "pyarrow.parquet", "pandas",
-            "epslog.observers.kernels", "epslog.io", "epslog.validate", "epslog.gates", "epslog.batch"]  # fmt: skip
+#: starts with them loaded instead of importing them itself; the last one
+#: also loads the compiled observer kernels there (numba's cache, half a
+#: second), which the forked workers then inherit.
+_PRELOAD = ["numpy", "pyarrow.parquet", "epslog.io", "epslog.validate", "epslog.gates", "epslog.batch",
+            "epslog._forkserver_preload"]  # fmt: skip
 
 
 def _pool_context():
