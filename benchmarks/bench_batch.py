@@ -57,6 +57,7 @@ def main() -> None:
     ap.add_argument("--logs", type=int, default=20)
     ap.add_argument("--duration", type=float, default=60.0, help="length of each log [s]")
     ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--json", type=Path, default=ROOT / "benchmarks" / "results" / "bench_batch.json")
     args = ap.parse_args()
     if args.logs < 3:
         ap.error("--logs must be at least 3")
@@ -91,7 +92,7 @@ def main() -> None:
     print(f"speed-up of --jobs 2 over --jobs 1: {ratio:.2f}x in wall time (interpreter, worker start-up and "
           f"report included), {marginal_ratio:.2f}x in marginal time per log (wall time of {args.logs} logs "
           f"less that of 2, over {args.logs - 2})")  # fmt: skip
-    out = ROOT / "benchmarks" / "results" / "bench_batch.json"
+    out = args.json
     out.parent.mkdir(parents=True, exist_ok=True)
     result = {
         "benchmark": "bench_batch",
@@ -108,7 +109,7 @@ def main() -> None:
         "speedup_marginal": marginal_ratio,
     }
     out.write_text(json.dumps(result, indent=2) + "\n")
-    print(f"wrote {out.relative_to(ROOT)}")
+    print(f"wrote {out}")
 
 
 if __name__ == "__main__":

@@ -239,7 +239,9 @@ def write_rrd(path: str | Path, recording: Recording, *, inputs: Iterable[str | 
     ns = time_ns(recording.time).astype("timedelta64[ns]")
     n = ns.shape[0]
     with atomic_path(path, inputs=inputs) as tmp:
-        rec = rr.RecordingStream("epslog", recording_id=recording.recording_id or None, send_properties=True)
+        # Our chunks are already 100k rows each: the batcher would only re-buffer them.
+        rec = rr.RecordingStream("epslog", recording_id=recording.recording_id or None, send_properties=True,
+                                 batcher_config=rr.ChunkBatcherConfig.NEVER())  # fmt: skip
         try:
             rec.save(tmp, default_blueprint=blueprint(recording))
             for group in recording.groups:
@@ -270,15 +272,21 @@ def _send_group(rr, rec, group: Group, ns: np.ndarray, n: int) -> None:
     values = np.empty((n, width), dtype=np.float64)
     for j, s in enumerate(group.series):
         values[:, j] = s.values
+    # The descriptor of Scalars:scalars, and each slice's column built straight
+    # from the values and precomputed offsets: rr.Scalars.columns(...).partition()
+    # costs five times as much per slice.
+    (template,) = rr.Scalars.columns(scalars=np.zeros(1))
     for a in range(0, n, SLICE_ROWS):
         b = min(a + SLICE_ROWS, n)
-        cols = rr.Scalars.columns(scalars=values[a:b].ravel())
-        if width > 1:
-            cols = cols.partition(np.full(b - a, width, dtype=np.int32))
+        column = rr.ComponentColumn(
+            template.descriptor,
+            rr.components.ScalarBatch(values[a:b].ravel()),
+            offsets=np.arange(0, (b - a) * width + 1, width, dtype=np.int32),
+        )
         rec.send_columns(
             group.path,
             indexes=[rr.TimeColumn(TIMELINE, duration=ns[a:b])],
-            columns=cols,
+            columns=[column],
             strict=True,
         )
 

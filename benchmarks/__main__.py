@@ -1,0 +1,93 @@
+"""All benchmarks, one table: ``python -m benchmarks`` from the repository root.
+
+Runs each benchmark module in a fresh interpreter (they generate and cache
+their own long logs under ``benchmarks/.cache/``; the first run of the load
+benchmark writes about 2 GB and takes minutes), collects their JSON into
+``benchmarks/results/``, prints one table of the figures with their targets,
+and writes it as ``benchmarks/results/summary.json`` so that runs can be
+compared.  ``--only observers,e2e`` runs a subset.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+from benchmarks.common import ROOT, machine
+
+RESULTS = ROOT / "benchmarks" / "results"
+BENCHMARKS = ("observers", "kalman", "load", "e2e", "rrd", "batch", "startup")
+
+
+def _run(name: str) -> dict:
+    out = RESULTS / f"bench_{name}.json"
+    argv = [sys.executable, "-m", f"benchmarks.bench_{name}", "--json", str(out)]
+    out.unlink(missing_ok=True)
+    # a benchmark may exit 1 when it misses a target; its figures are still what we report
+    subprocess.run(argv, check=False, cwd=ROOT)
+    if not out.exists():
+        raise SystemExit(f"benchmarks.bench_{name} wrote no results")
+    return json.loads(out.read_text())
+
+
+def _rows(name: str, r: dict) -> list[tuple[str, str, str]]:
+    """(measurement, figure, target) rows of one benchmark's JSON."""
+    if name == "observers":
+        return [(f"observers {x['method']}, one pass of A+B+C",
+                 f"{x['compiled_samples_per_s'] / 1e6:.1f} M samples/s = {x['ratio']:.0f} x plain Python",
+                 ">= 20 M samples/s") for x in r["rows"]]  # fmt: skip
+    if name == "kalman":
+        return [(f"{x['method']}, one pass over 1 h", f"{x['samples_per_s'] / 1e6:.1f} M samples/s = "
+                 f"{x['ratio_to_implicit']:.2f} x implicit", "") for x in r["rows"]]  # fmt: skip
+    if name == "load":
+        target = {"csv": ">= 1 M rows/s", "parquet": ">= 5 M rows/s", "mcap": ">= 500 k msg/s"}
+        rows = []
+        for x in r["results"]:
+            kind = "mcap" if x["format"].startswith("mcap") else ("csv" if x["format"].endswith("csv") else x["format"])
+            rows.append((f"load {x['format']}", f"{x['per_second'] / 1e6:.2f} M {x.get('unit', 'items')}/s",
+                         target.get(kind, "")))  # fmt: skip
+        return rows
+    if name == "e2e":
+        return [
+            ("estimate, 1 h Parquet -> Parquet", f"{r['estimate_s']:.2f} s = {r['time_ratio']:.2f} x read+write",
+             "<= 1.5 x"),
+            ("peak memory over the interpreter", f"{r['memory_ratio']:.2f} x the decoded input", "<= 2 x"),
+        ]  # fmt: skip
+    if name == "rrd":
+        return [
+            ("estimate --rrd, 1 h", f"{r['time_ratio']:.2f} x estimate alone", "<= 3 x"),
+            (".rrd size", f"{r['rrd_bytes'] / 1e6:.0f} MB = {r['size_ratio']:.3f} x raw float64", "<= 1.1 x"),
+        ]
+    if name == "batch":
+        return [(f"batch --jobs 2 over --jobs 1, {r.get('logs', 20)} logs",
+                 f"{r['speedup_wall']:.2f} x wall, {r['speedup_marginal']:.2f} x per log", ">= 1.7 x")]  # fmt: skip
+    if name == "startup":
+        return [(k, f"+{v:.3f} s over python -c pass", "<= +0.3 s") for k, v in r["over_bare_s"].items()
+                if k != "python -c pass"]  # fmt: skip
+    return []
+
+
+def main(argv=None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--only", default=",".join(BENCHMARKS), help="comma-separated subset of " + ", ".join(BENCHMARKS))
+    args = ap.parse_args(argv)
+    RESULTS.mkdir(parents=True, exist_ok=True)
+    results, rows = {}, []
+    for name in args.only.split(","):
+        results[name] = _run(name)
+        rows += _rows(name, results[name])
+    print(f"\nepslog benchmarks ({machine()}); medians, ratios against baselines of the same run\n")
+    w0 = max(len(r[0]) for r in rows)
+    w1 = max(len(r[1]) for r in rows)
+    print(f"| {'measurement'.ljust(w0)} | {'figure'.ljust(w1)} | target |")
+    print(f"|{'-' * (w0 + 2)}|{'-' * (w1 + 2)}|---|")
+    for a, b, c in rows:
+        print(f"| {a.ljust(w0)} | {b.ljust(w1)} | {c} |")
+    (RESULTS / "summary.json").write_text(json.dumps({"machine": machine(), "results": results}, indent=2))
+
+
+if __name__ == "__main__":
+    main()
