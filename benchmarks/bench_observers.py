@@ -12,9 +12,7 @@ from __future__ import annotations
 import argparse
 import json
 import platform
-import statistics
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
@@ -22,6 +20,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT / "tests"))
 
+from benchmarks.common import median_time  # noqa: E402
 from epslog.observers import observer_gains, run_observers  # noqa: E402
 from epslog.params import default_params  # noqa: E402
 from reference_observers import reference_run  # noqa: E402
@@ -34,15 +33,6 @@ def signals(n: int, rng: np.random.Generator):
     y2 = 2.0 * np.sin(2 * np.pi * 0.5 * t + 0.3) + rng.normal(0, 0.005, n)
     tm = 0.3 * np.sin(2 * np.pi * 0.5 * t + 0.5)
     return t, y1, y2, tm
-
-
-def median_time(fn, repeat: int) -> float:
-    times = []
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t0)
-    return statistics.median(times)
 
 
 def main(argv=None) -> dict:

@@ -485,7 +485,7 @@ def tune_files(
     from pathlib import Path
 
     from .io import read_log
-    from .outputs.files import atomic_path
+    from .outputs.files import write_text
     from .params import load_params
 
     if not (bounds or search_params):
@@ -506,7 +506,5 @@ def tune_files(
         current = r.params
     written = None
     if output is not None:
-        with atomic_path(output, inputs=[*paths, *holdout_paths]) as tmp:
-            tmp.write_text(current.to_toml(), encoding="utf-8")
-        written = Path(output)
+        written = write_text(output, current.to_toml(), inputs=[*paths, *holdout_paths])
     return TuneReport(bounds=b, search=r, params=current, output=written)

@@ -324,13 +324,9 @@ class ValidationResult:
 
         Written atomically, never over one of ``inputs``.
         """
-        from .outputs.files import atomic_path
+        from .outputs.files import write_json
 
-        path = Path(path)
-        text = json.dumps({**self.to_dict(), **(extra or {})}, indent=2, allow_nan=False) + "\n"
-        with atomic_path(path, inputs=inputs) as tmp:
-            tmp.write_text(text, encoding="utf-8")
-        return path
+        return write_json(path, {**self.to_dict(), **(extra or {})}, inputs=inputs)
 
     def decimated(self, max_points: int = 2000) -> ValidationResult:
         """A copy whose traces hold at most about ``max_points`` samples each (for reports)."""
@@ -659,13 +655,9 @@ class MethodComparison:
     def write_json(self, path: str | Path, *, inputs: Iterable[str | Path] = (),
                    extra: Mapping[str, object] | None = None) -> Path:  # fmt: skip
         """Write :meth:`to_dict` (and ``extra``) as JSON, atomically, never over one of ``inputs``."""
-        from .outputs.files import atomic_path
+        from .outputs.files import write_json
 
-        path = Path(path)
-        text = json.dumps({**self.to_dict(), **(extra or {})}, indent=2, allow_nan=False) + "\n"
-        with atomic_path(path, inputs=inputs) as tmp:
-            tmp.write_text(text, encoding="utf-8")
-        return path
+        return write_json(path, {**self.to_dict(), **(extra or {})}, inputs=inputs)
 
     def format_table(self) -> str:
         """One table: a block of rows per quantity, a row per method; ``*`` marks the best."""

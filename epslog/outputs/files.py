@@ -51,3 +51,18 @@ def atomic_path(out: str | Path, *, inputs: Iterable[str | Path] = ()) -> Iterat
     except BaseException:
         tmp_path.unlink(missing_ok=True)
         raise
+
+
+def write_text(path: str | Path, text: str, *, inputs: Iterable[str | Path] = ()) -> Path:
+    """Write ``text`` (UTF-8) to ``path`` atomically, never over one of ``inputs``."""
+    path = Path(path)
+    with atomic_path(path, inputs=inputs) as tmp:
+        tmp.write_text(text, encoding="utf-8")
+    return path
+
+
+def write_json(path: str | Path, data, *, inputs: Iterable[str | Path] = ()) -> Path:
+    """Write ``data`` as indented JSON (no NaN: they are ``null`` upstream) atomically."""
+    import json
+
+    return write_text(path, json.dumps(data, indent=2, allow_nan=False) + "\n", inputs=inputs)

@@ -323,48 +323,34 @@ def build_references(
     missing: dict[str, str] = {}
     beside: dict[str, Reference] = {}
     recon, settings = driver_torque_1a(log, params, window_s=window_s, polyorder=polyorder)
-    if "driver_torque" in log:
-        refs["driver_torque"] = Reference(
-            quantity="driver_torque", values=log["driver_torque"], unit="Nm",
-            source="driver_torque channel", channel="driver_torque",
-        )  # fmt: skip
-        beside["driver_torque_1a"] = recon
-    else:
-        refs["driver_torque"] = recon
-    sensor = None
-    if "rack_force" in log:
-        sensor = Reference(
-            quantity="rack_force", values=log["rack_force"], unit="N", source="rack_force sensor", channel="rack_force"
-        )
-    if "rack_force_true" in log:
-        refs["rack_force"] = Reference(
-            quantity="rack_force", values=log["rack_force_true"], unit="N",
-            source="rack_force_true channel (ground truth)", channel="rack_force_true",
-        )  # fmt: skip
-        if sensor is not None:
-            beside["rack_force_sensor"] = sensor
-    elif sensor is not None:
-        refs["rack_force"] = sensor
-    else:
-        missing["rack_force"] = "no rack_force channel (rack force sensor)"
     r_m = params.plant.r_m
-    motor = None
-    if "motor_velocity" in log:
-        motor = Reference(
-            quantity="shaft_velocity", values=log["motor_velocity"] / r_m, unit="rad/s",
-            source=f"motor_velocity / r_m (r_m = {r_m:g})", channel="motor_velocity",
-        )  # fmt: skip
-    if "shaft_velocity" in log:
-        refs["shaft_velocity"] = Reference(
-            quantity="shaft_velocity", values=log["shaft_velocity"], unit="rad/s",
-            source="shaft_velocity channel (ground truth)", channel="shaft_velocity",
-        )  # fmt: skip
-        if motor is not None:
-            beside["shaft_velocity_motor"] = motor
-    elif motor is not None:
-        refs["shaft_velocity"] = motor
-    else:
-        missing["shaft_velocity"] = "no motor_velocity channel (nor shaft_velocity)"
+    # The testbed's own reference of each quantity (None where the log lacks its sensor) ...
+    testbed = {
+        "driver_torque": recon,
+        "rack_force": Reference(quantity="rack_force", values=log["rack_force"], unit="N",
+                                source="rack_force sensor", channel="rack_force") if "rack_force" in log else None,
+        "shaft_velocity": Reference(quantity="shaft_velocity", values=log["motor_velocity"] / r_m, unit="rad/s",
+                                    source=f"motor_velocity / r_m (r_m = {r_m:g})",
+                                    channel="motor_velocity") if "motor_velocity" in log else None,
+    }  # fmt: skip
+    # ... and the channel that holds its ground truth, with how it is named in the output.
+    truth = {
+        "driver_torque": ("driver_torque", "Nm", "driver_torque channel"),
+        "rack_force": ("rack_force_true", "N", "rack_force_true channel (ground truth)"),
+        "shaft_velocity": ("shaft_velocity", "rad/s", "shaft_velocity channel (ground truth)"),
+    }
+    why = {"rack_force": "no rack_force channel (rack force sensor)",
+           "shaft_velocity": "no motor_velocity channel (nor shaft_velocity)"}  # fmt: skip
+    beside_name = {quantity: name for name, quantity in BESIDE.items()}
+    for q, (channel, unit, source) in truth.items():
+        if channel in log:
+            refs[q] = Reference(quantity=q, values=log[channel], unit=unit, source=source, channel=channel)
+            if testbed[q] is not None:
+                beside[beside_name[q]] = testbed[q]
+        elif testbed[q] is not None:
+            refs[q] = testbed[q]
+        else:
+            missing[q] = why[q]
     return References(references=refs, missing=missing, beside=beside, derivative=settings)
 
 
