@@ -11,6 +11,9 @@ from ..errors import OutputError
 from .files import atomic_path
 
 TABLE_SUFFIXES = (".parquet", ".csv")
+#: Rows per Parquet row group: small enough that the writer's buffers stay a
+#: few MB (a hundred thousand rows of five columns), large enough to read fast.
+ROW_GROUP_ROWS = 131_072
 
 
 def write_table(
@@ -48,7 +51,8 @@ def write_table(
             import pyarrow.parquet as pq
 
             # no dictionary encoding: it does not pay on float columns and costs half the write time
-            pq.write_table(table, tmp, compression="snappy", use_dictionary=False, write_statistics=False)
+            pq.write_table(table, tmp, compression="snappy", use_dictionary=False, write_statistics=False,
+                           row_group_size=ROW_GROUP_ROWS)
         else:
             import pyarrow.csv as pacsv
 
