@@ -82,21 +82,55 @@ def estimate_file(
         raise EpslogError(f"{rrd}: a Rerun recording must end in .rrd")
     params = params if isinstance(params, Params) else load_params(params)
     opts = dict(read_options or {})
-    if rrd is None:
-        # the estimate needs the required channels only; the recording shows the references too
-        from .log import REQUIRED
+    # the estimate needs the required channels only; the recording shows the references too
+    from .log import REQUIRED
 
-        opts.setdefault("channels", REQUIRED)
+    shown = ("rack_force", "motor_velocity", "driver_torque", "shaft_velocity", "rack_force_true")
+    opts.setdefault("channels", REQUIRED if rrd is None else (*REQUIRED, *shown))
     log = read_log(log_path, **opts)
     loading.join()
-    est = estimate(log, params, method=method)
-    written = None
-    if output is not None:
-        meta = {"epslog.method": method, "epslog.log": str(log_path), "epslog.params": params.to_toml()}
-        written = write_table(output, est.columns(), inputs=[log_path], metadata=meta)
-    if rrd is not None:
-        write_run_rrd(rrd, log=log, estimates=est, params=params, method=method, log_path=log_path)
+    meta = {"epslog.method": method, "epslog.log": str(log_path), "epslog.params": params.to_toml()}
+
+    def write_output(est):
+        return None if output is None else write_table(output, est.columns(), inputs=[log_path], metadata=meta)
+
+    if rrd is None:
+        est = estimate(log, params, method=method)
+        written = write_output(est)
+    else:
+        est, written = _estimate_with_rrd(rrd, log=log, params=params, method=method, log_path=log_path,
+                                          write_output=write_output)  # fmt: skip
     return EstimateResult(log=log, estimates=est, params=params, output=written)
+
+
+def _estimate_with_rrd(rrd, *, log, params, method, log_path, write_output):
+    """Estimate and write the recording, sending each part as soon as it exists.
+
+    Rerun encodes what it has been sent in background threads, so the
+    measured channels are encoded while the observers run, the estimates
+    while the references are computed, and everything while the table is
+    written.
+    """
+    from .observers.run import estimate
+    from .outputs.rrd import RrdWriter, gain_group, measured_group, panels_for, quantity_groups, recording_id_for
+    from .outputs.rrd import run_documents
+    from .references import build_references
+
+    with RrdWriter(rrd, time=log.time, recording_id=recording_id_for(log_path), panels=panels_for(method),
+                   documents=("/info/run", "/info/parameters"), inputs=[log_path]) as writer:  # fmt: skip
+        writer.send(measured_group(log))
+        est = estimate(log, params, method=method)
+        gain = gain_group(est)
+        if gain is not None:
+            writer.send(gain)
+        references = build_references(log, params)
+        for group in quantity_groups(log, est, references):
+            writer.send(group)
+        docs = run_documents(log=log, params=params, method=method, log_path=log_path, references=references)
+        for entity, text in docs.items():
+            writer.document(entity, text)
+        written = write_output(est)
+    return est, written
 
 
 def write_run_rrd(path, *, log, estimates, params, method, log_path, references=None, metrics_markdown=None):

@@ -15,6 +15,7 @@ name                   unit      meaning
 ``steering_angle``     rad       steering-wheel angle (optional)
 ``driver_torque``      Nm        driver torque, ground truth (simulation)
 ``shaft_velocity``     rad/s     intermediate-shaft velocity, ground truth (simulation)
+``rack_force_true``    N         rack force, ground truth (simulation)
 =====================  ========  ==========================================
 """
 
@@ -27,7 +28,7 @@ import numpy as np
 from .errors import ChannelError, did_you_mean
 
 REQUIRED = ("wheel_velocity", "torsion_bar_torque", "motor_torque")
-OPTIONAL = ("rack_force", "motor_velocity", "steering_angle", "driver_torque", "shaft_velocity")
+OPTIONAL = ("rack_force", "motor_velocity", "steering_angle", "driver_torque", "shaft_velocity", "rack_force_true")
 CANONICAL = ("time", *REQUIRED, *OPTIONAL)
 UNITS = {
     "time": "s",
@@ -39,6 +40,7 @@ UNITS = {
     "steering_angle": "rad",
     "driver_torque": "Nm",
     "shaft_velocity": "rad/s",
+    "rack_force_true": "N",
 }
 
 

@@ -116,6 +116,76 @@ def time_ns(time: np.ndarray) -> np.ndarray:
 TRUTH_CHANNELS = {"driver_torque": "driver_torque", "shaft_velocity": "shaft_velocity", "rack_force": "rack_force_true"}
 
 
+def quantity_groups(log, estimates, references) -> list[Group]:
+    """The driver torque, rack force and shaft velocity entities (see :func:`build_recording`)."""
+    quantities = (
+        ("driver_torque", "Driver torque", "T_d", "Nm", estimates.driver_torque, "driver_torque_1a", "T_d_ref (1a)"),
+        ("rack_force", "Rack force", "F", "N", estimates.rack_force, "rack_force_sensor", "F sensor"),
+        ("shaft_velocity", "Shaft velocity", "omega_t", "rad/s", estimates.shaft_velocity, "shaft_velocity_motor",
+         "omega_t = motor/r_m"),
+    )  # fmt: skip
+    groups = []
+    for key, title, symbol, unit, est, beside_name, testbed_label in quantities:
+        series = [Series(name=f"{symbol}_hat [{unit}]", role="estimate", values=est)]
+        ref = references.references.get(key)
+        truth_channel = TRUTH_CHANNELS[key]
+        # the testbed's reference: the metric's own, or the one reported beside the ground truth
+        testbed = references.beside.get(beside_name) if ref is not None and ref.channel == truth_channel else ref
+        if testbed is not None:
+            series.append(Series(name=f"{testbed_label} [{unit}]", role="reference", values=testbed.values))
+        if truth_channel in log:
+            series.append(Series(name=f"{symbol} truth [{unit}]", role="truth", values=log[truth_channel]))
+        if ref is not None:
+            series.append(Series(name=f"error [{unit}]", role="error", values=est - ref.values))
+        groups.append(Group(path=f"/{key}", title=f"{title} [{unit}]", series=tuple(series)))
+    return groups
+
+
+def gain_group(estimates) -> Group | None:
+    """The adaptive gain k5, or ``None`` for the Kalman methods, which have none."""
+    if np.all(np.isnan(estimates.kappa5)):
+        return None
+    return Group(path="/adaptive_gain", title=GAIN_TITLE,
+                 series=(Series(name="k5 [rad^(1/2)/s^(3/2)]", role="gain", values=estimates.kappa5),))  # fmt: skip
+
+
+def measured_group(log) -> Group:
+    """The three measured channels the observers run on."""
+    measured = tuple(
+        Series(name=label, role="measured", values=log[name])
+        for name, label in (
+            ("wheel_velocity", "y1 wheel velocity [rad/s]"),
+            ("torsion_bar_torque", "y2 torsion bar torque [Nm]"),
+            ("motor_torque", "T_m motor torque [Nm]"),
+        )
+    )
+    return Group(path="/measured", title="Measured", series=measured)
+
+
+def run_documents(*, log, params, method: str, log_path, references, metrics_markdown: str | None = None):
+    """The static documents: the run, the parameters, and the metrics where given."""
+    refs_text = "".join(f"- {q}: {r.source}\n" for q, r in references.references.items())
+    refs_text += "".join(f"- {q}: missing ({why})\n" for q, why in references.missing.items())
+    run_doc = (
+        f"# epslog run\n\n- log: `{log_path}`\n- method: `{method}`\n- samples: {len(log)}\n"
+        f"- span: {log.time[0]:.6f} s to {log.time[-1]:.6f} s\n- parameters: {params.source}\n"
+        f"\n## References (the error is estimate minus these)\n\n{refs_text}"
+    )
+    documents = {
+        "/info/run": run_doc,
+        "/info/parameters": "# Parameters\n\n```toml\n" + params.to_toml() + "```\n",
+    }
+    if metrics_markdown is not None:
+        documents["/info/metrics"] = metrics_markdown
+    return documents
+
+
+def panels_for(method: str) -> tuple[str, ...]:
+    """The time-series panels of the default blueprint (no adaptive gain for the Kalman methods)."""
+    gain = () if method in ("kalman", "smoother") else ("/adaptive_gain",)
+    return ("/driver_torque", "/rack_force", "/shaft_velocity", *gain)
+
+
 def build_recording(
     *,
     log,
@@ -150,74 +220,34 @@ def build_recording(
     metrics_markdown : str, optional
         The metrics table, as a document.
     """
-    quantities = (
-        ("driver_torque", "Driver torque", "T_d", "Nm", estimates.driver_torque, "driver_torque_1a", "T_d_ref (1a)"),
-        ("rack_force", "Rack force", "F", "N", estimates.rack_force, "rack_force_sensor", "F sensor"),
-        ("shaft_velocity", "Shaft velocity", "omega_t", "rad/s", estimates.shaft_velocity, "shaft_velocity_motor",
-         "omega_t = motor/r_m"),
-    )  # fmt: skip
-    groups = []
-    for key, title, symbol, unit, est, beside_name, testbed_label in quantities:
-        series = [Series(name=f"{symbol}_hat [{unit}]", role="estimate", values=est)]
-        ref = references.references.get(key)
-        truth_channel = TRUTH_CHANNELS[key]
-        # the testbed's reference: the metric's own, or the one reported beside the ground truth
-        testbed = references.beside.get(beside_name) if ref is not None and ref.channel == truth_channel else ref
-        if testbed is not None:
-            series.append(Series(name=f"{testbed_label} [{unit}]", role="reference", values=testbed.values))
-        if truth_channel in log:
-            series.append(Series(name=f"{symbol} truth [{unit}]", role="truth", values=log[truth_channel]))
-        if ref is not None:
-            series.append(Series(name=f"error [{unit}]", role="error", values=est - ref.values))
-        groups.append(Group(path=f"/{key}", title=f"{title} [{unit}]", series=tuple(series)))
-    has_gain = not np.all(np.isnan(estimates.kappa5))  # the Kalman methods have no adaptive gain
-    if has_gain:
-        groups.append(
-            Group(
-                path="/adaptive_gain",
-                title="Adaptive gain k5",
-                series=(Series(name="k5 [rad^(1/2)/s^(3/2)]", role="gain", values=estimates.kappa5),),
-            )
-        )
-    measured = tuple(
-        Series(name=label, role="measured", values=log[name])
-        for name, label in (
-            ("wheel_velocity", "y1 wheel velocity [rad/s]"),
-            ("torsion_bar_torque", "y2 torsion bar torque [Nm]"),
-            ("motor_torque", "T_m motor torque [Nm]"),
-        )
-    )
-    groups.append(Group(path="/measured", title="Measured", series=measured))
-    refs_text = "".join(f"- {q}: {r.source}\n" for q, r in references.references.items())
-    refs_text += "".join(f"- {q}: missing ({why})\n" for q, why in references.missing.items())
-    run_doc = (
-        f"# epslog run\n\n- log: `{log_path}`\n- method: `{method}`\n- samples: {len(log)}\n"
-        f"- span: {log.time[0]:.6f} s to {log.time[-1]:.6f} s\n- parameters: {params.source}\n"
-        f"\n## References (the error is estimate minus these)\n\n{refs_text}"
-    )
-    documents = {
-        "/info/run": run_doc,
-        "/info/parameters": "# Parameters\n\n```toml\n" + params.to_toml() + "```\n",
-    }
-    if metrics_markdown is not None:
-        documents["/info/metrics"] = metrics_markdown
+    gain = gain_group(estimates)
+    groups = [*quantity_groups(log, estimates, references), *([gain] if gain else []), measured_group(log)]
     return Recording(
         time=log.time,
         groups=tuple(groups),
-        documents=documents,
+        documents=run_documents(log=log, params=params, method=method, log_path=log_path, references=references,
+                                metrics_markdown=metrics_markdown),  # fmt: skip
         recording_id=recording_id_for(log_path),
-        panels=("/driver_torque", "/rack_force", "/shaft_velocity", *(("/adaptive_gain",) if has_gain else ())),
+        panels=tuple(p for p in panels_for(method) if gain is not None or p != "/adaptive_gain"),
     )
 
 
-def blueprint(recording: Recording):
+PANEL_TITLES = {
+    "/driver_torque": "Driver torque [Nm]",
+    "/rack_force": "Rack force [N]",
+    "/shaft_velocity": "Shaft velocity [rad/s]",
+    "/adaptive_gain": "Adaptive gain k5",
+}
+GAIN_TITLE = PANEL_TITLES["/adaptive_gain"]
+
+
+def blueprint(panels: Sequence[str], documents: Sequence[str]):
     """Default layout: stacked time-series panels with a linked time axis, then the documents."""
     import rerun.blueprint as rrb
 
     axis = rrb.archetypes.TimeAxis(link=rrb.components.LinkAxis.LinkToGlobal)
-    titles = {g.path: g.title for g in recording.groups}
-    views = [rrb.TimeSeriesView(origin=p, name=titles.get(p, p), axis_x=axis) for p in recording.panels]
-    docs = [rrb.TextDocumentView(origin=p, name=p.rsplit("/", 1)[-1]) for p in recording.documents]
+    views = [rrb.TimeSeriesView(origin=p, name=PANEL_TITLES.get(p, p), axis_x=axis) for p in panels]
+    docs = [rrb.TextDocumentView(origin=p, name=p.rsplit("/", 1)[-1]) for p in documents]
     doc_first = sorted(docs, key=lambda v: 0 if "metrics" in str(v.origin) else 1)
     return rrb.Blueprint(
         rrb.Horizontal(rrb.Vertical(*views), rrb.Tabs(*doc_first), column_shares=[3, 1]),
@@ -225,33 +255,88 @@ def blueprint(recording: Recording):
     )
 
 
-def write_rrd(path: str | Path, recording: Recording, *, inputs: Iterable[str | Path] = ()) -> Path:
-    """Write ``recording`` to ``path`` atomically, with its default blueprint.
+class RrdWriter:
+    """A ``.rrd`` file written as its parts become ready; atomic (temporary file, then rename).
 
-    Every call to rerun is strict: a rejected component raises instead of
-    being dropped with a warning.
+    Rerun encodes and writes in background threads, so what is sent early is
+    encoded while the caller computes the rest.  Every call to rerun is
+    strict: a rejected component raises instead of being dropped.
+
+    Parameters
+    ----------
+    path : str or Path
+        The ``.rrd`` to write.
+    time : ndarray, shape (n,)
+        The sample times [s] every group is sent on.
+    recording_id : str
+        See :func:`recording_id_for`.
+    panels, documents : sequence of str
+        Entity paths of the default blueprint's time-series panels and documents.
+    inputs : iterable of paths
+        Files the output must not overwrite.
     """
-    import rerun as rr
 
-    path = Path(path)
-    if path.suffix.lower() != ".rrd":
-        raise OutputError(f"{path}: a Rerun recording must end in .rrd")
-    ns = time_ns(recording.time).astype("timedelta64[ns]")
-    n = ns.shape[0]
-    with atomic_path(path, inputs=inputs) as tmp:
-        # Our chunks are already 100k rows each: the batcher would only re-buffer them.
-        rec = rr.RecordingStream("epslog", recording_id=recording.recording_id or None, send_properties=True,
-                                 batcher_config=rr.ChunkBatcherConfig.NEVER())  # fmt: skip
+    def __init__(self, path, *, time, recording_id: str, panels, documents, inputs=()):
+        path = Path(path)
+        if path.suffix.lower() != ".rrd":
+            raise OutputError(f"{path}: a Rerun recording must end in .rrd")
+        self.path = path
+        self._ns = time_ns(time).astype("timedelta64[ns]")
+        self._id = recording_id
+        self._blueprint = (tuple(panels), tuple(documents))
+        self._atomic = atomic_path(path, inputs=inputs)
+        self._rec = None
+
+    def __enter__(self) -> RrdWriter:
+        import rerun as rr
+
+        tmp = self._atomic.__enter__()
         try:
-            rec.save(tmp, default_blueprint=blueprint(recording))
-            for group in recording.groups:
-                _send_group(rr, rec, group, ns, n)
-            for entity, text in recording.documents.items():
-                rec.log(entity, rr.TextDocument(text, media_type="text/markdown"), static=True, strict=True)
-            rec.flush()
+            # Our chunks are already 100k rows each: the batcher would only re-buffer them.
+            self._rec = rr.RecordingStream("epslog", recording_id=self._id or None, send_properties=True,
+                                           batcher_config=rr.ChunkBatcherConfig.NEVER())  # fmt: skip
+            self._rec.save(tmp, default_blueprint=blueprint(*self._blueprint))
+        except BaseException as exc:
+            self._close()
+            self._atomic.__exit__(type(exc), exc, exc.__traceback__)
+            raise
+        return self
+
+    def send(self, group: Group) -> None:
+        """Send one entity's time series."""
+        import rerun as rr
+
+        _send_group(rr, self._rec, group, self._ns, self._ns.shape[0])
+
+    def document(self, entity: str, text: str) -> None:
+        """Log a static markdown document."""
+        import rerun as rr
+
+        self._rec.log(entity, rr.TextDocument(text, media_type="text/markdown"), static=True, strict=True)
+
+    def _close(self) -> None:
+        if self._rec is not None:
+            self._rec.disconnect()
+            self._rec = None
+
+    def __exit__(self, kind, exc, tb):
+        try:
+            if kind is None:
+                self._rec.flush()
         finally:
-            rec.disconnect()
-    return path
+            self._close()
+        return self._atomic.__exit__(kind, exc, tb)
+
+
+def write_rrd(path: str | Path, recording: Recording, *, inputs: Iterable[str | Path] = ()) -> Path:
+    """Write ``recording`` to ``path`` atomically, with its default blueprint."""
+    with RrdWriter(path, time=recording.time, recording_id=recording.recording_id, panels=recording.panels,
+                   documents=tuple(recording.documents), inputs=inputs) as writer:  # fmt: skip
+        for group in recording.groups:
+            writer.send(group)
+        for entity, text in recording.documents.items():
+            writer.document(entity, text)
+    return writer.path
 
 
 def _send_group(rr, rec, group: Group, ns: np.ndarray, n: int) -> None:
