@@ -10,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import EpslogError
+from .errors import EpslogError, OutputError
 from .log import Log
 from .observers.run import DEFAULT_METHOD, METHODS, Estimates
 from .params import Params, load_params
@@ -77,9 +77,9 @@ def estimate_file(
     from .io import read_log
 
     if output is not None and Path(output).suffix.lower() not in TABLE_SUFFIXES:
-        raise EpslogError(f"{output}: unknown output format '{Path(output).suffix}' (use .parquet or .csv)")
+        raise OutputError(f"{output}: unknown output format '{Path(output).suffix}' (use .parquet or .csv)")
     if rrd is not None and Path(rrd).suffix.lower() != ".rrd":
-        raise EpslogError(f"{rrd}: a Rerun recording must end in .rrd")
+        raise OutputError(f"{rrd}: a Rerun recording must end in .rrd")
     params = params if isinstance(params, Params) else load_params(params)
     opts = dict(read_options or {})
     # the estimate needs the required channels only; the recording shows the references too

@@ -139,7 +139,7 @@ def test_output_errors(tmp_path, canonical_csv):
     res = run("estimate", canonical_csv, "-o", tmp_path / "no" / "such" / "dir.parquet")
     assert res.exit_code == 4 and "does not exist" in res.output
     res = run("estimate", canonical_csv, "-o", tmp_path / "out.xlsx")
-    assert res.exit_code == 3 and "unknown output format '.xlsx'" in res.output
+    assert res.exit_code == 4 and "unknown output format '.xlsx'" in res.output  # as for simulate
     assert files_in(tmp_path) == ["log.csv"]
 
 
@@ -167,3 +167,9 @@ def test_failed_write_leaves_nothing(tmp_path, canonical_csv, monkeypatch):
 def test_python_dash_m(tmp_path):
     res = subprocess.run([sys.executable, "-m", "epslog", "--help"], capture_output=True, text=True, check=False)
     assert res.returncode == 0 and "estimate" in res.stdout and "simulate" in res.stdout
+
+
+def test_simulate_to_an_unknown_format_is_an_output_error(tmp_path):
+    res = run("simulate", "--duration", "0.1", "-o", tmp_path / "log.xlsx")
+    assert res.exit_code == 4 and "unknown output format '.xlsx'" in res.output
+    assert list(tmp_path.iterdir()) == []
