@@ -84,6 +84,16 @@ def _adapt(k5, e3, h, alpha, beta, gamma, delta):
     return k5
 
 
+@numba.njit(cache=True, inline="always")
+def _initial_state(y1_0, y2_0, tm_0, c):
+    """The quasi-static start (module docstring): ``(y1h, w1, y2h, w2, z3, w3)``."""
+    J_s, d_s, k_s, J_t, d_m, r_m = c[0], c[1], c[2], c[3], c[4], c[6]
+    w1 = (d_s * y1_0 + y2_0) / J_s
+    w2 = -k_s * y1_0
+    w3 = -(y2_0 + r_m * tm_0 - d_m * y1_0) / J_t
+    return y1_0, w1, y2_0, w2, y1_0, w3
+
+
 @numba.njit(cache=True, nogil=True)
 def run_euler(t, y1, y2, tm, c, td_hat, x2_hat, f_hat, k5_out):
     """Forward-Euler pass of observers A, B, C over ``t``; writes the four outputs.
@@ -105,12 +115,7 @@ def run_euler(t, y1, y2, tm, c, td_hat, x2_hat, f_hat, k5_out):
     n = t.shape[0]
     if n == 0:
         return
-    y1h = y1[0]
-    w1 = (d_s * y1[0] + y2[0]) / J_s
-    y2h = y2[0]
-    w2 = -k_s * y1[0]
-    z3 = y1[0]
-    w3 = -(y2[0] + r_m * tm[0] - d_m * y1[0]) / J_t
+    y1h, w1, y2h, w2, z3, w3 = _initial_state(y1[0], y2[0], tm[0], c)
     for k in range(n):
         x2 = -w2 / k_s
         td_hat[k] = J_s * w1
@@ -147,13 +152,8 @@ def run_implicit(t, y1, y2, tm, c, td_hat, x2_hat, f_hat, k5_out):
     n = t.shape[0]
     if n == 0:
         return
-    y1h = y1[0]
-    w1 = (d_s * y1[0] + y2[0]) / J_s
-    y2h = y2[0]
-    w2 = -k_s * y1[0]
-    x2 = y1[0]
-    z3 = x2
-    w3 = -(y2[0] + r_m * tm[0] - d_m * x2) / J_t
+    y1h, w1, y2h, w2, z3, w3 = _initial_state(y1[0], y2[0], tm[0], c)
+    x2 = z3
     td_hat[0] = J_s * w1
     x2_hat[0] = x2
     f_hat[0] = -(J_t / r_t) * w3
