@@ -24,8 +24,9 @@ class EstimateResult:
     ----------
     log : Log
         The log that was read.
-    estimates : Estimates
-        The observer outputs.
+    estimates : Estimates or None
+        The observer outputs; ``None`` when they were written block by block
+        and not kept (``keep_estimates=False``).
     params : Params
         The parameters used.
     output : Path or None
@@ -33,7 +34,7 @@ class EstimateResult:
     """
 
     log: Log
-    estimates: Estimates
+    estimates: Estimates | None
     params: Params
     output: Path | None
 
@@ -46,6 +47,7 @@ def estimate_file(
     method: str = DEFAULT_METHOD,
     rrd: str | Path | None = None,
     read_options: dict | None = None,
+    keep_estimates: bool = True,
 ) -> EstimateResult:
     """Read a log, run the observers, and write the estimates.
 
@@ -67,9 +69,15 @@ def estimate_file(
         Keyword options of :func:`epslog.io.read_log` (``mapping``, ``rate``,
         ``time_source``, ``sort``, ``fill``): how to read a log that is not
         canonical.
+    keep_estimates : bool
+        Keep the estimates in the result.  With ``False``, an ``output`` and
+        no ``rrd``, they are computed and written one row group at a time,
+        and only the current block is held beside the log (the result's
+        ``estimates`` is then ``None``): the lean way for long logs, and the
+        CLI's.  The table is the same either way, bit for bit.
     """
-    from .observers.run import estimate, preload
-    from .outputs.tables import TABLE_SUFFIXES, write_table
+    from .observers.run import estimate, iter_observers, preload
+    from .outputs.tables import ROW_GROUP_ROWS, TABLE_SUFFIXES, open_table, write_table
 
     if method not in METHODS:
         raise EpslogError(f"unknown method '{method}' (choose from {', '.join(METHODS)})")
@@ -94,7 +102,16 @@ def estimate_file(
     def write_output(est):
         return None if output is None else write_table(output, est.columns(), inputs=[log_path], metadata=meta)
 
-    if rrd is None:
+    if rrd is None and output is not None and not keep_estimates:
+        log.require(*REQUIRED)
+        blocks = iter_observers(log.time, log["wheel_velocity"], log["torsion_bar_torque"], log["motor_torque"],
+                                params, method=method, restarts=log.restarts, block=ROW_GROUP_ROWS,
+                                source=log.source)  # fmt: skip
+        with open_table(output, Estimates.COLUMNS, inputs=[log_path], metadata=meta) as table:
+            for block in blocks:
+                table.write(block.columns())
+        est, written = None, Path(output)
+    elif rrd is None:
         est = estimate(log, params, method=method)
         written = write_output(est)
     else:

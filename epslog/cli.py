@@ -171,8 +171,9 @@ def estimate(log: Path, output: Path | None, params_path: Path | None, method: s
     if output is None and rrd is None and not spawn:
         raise click.UsageError("give -o/--output, --rrd or --spawn: there is nothing to write")
     target = _viewer_target(rrd, spawn, log)
+    # without a recording, the table is written block by block: memory holds the log and one block
     result = estimate_file(log, output=output, params=params_path, method=method, rrd=target,
-                           read_options=read_options)
+                           read_options=read_options, keep_estimates=target is not None)
     log_ = result.log
     written = ", ".join(str(p) for p in (output, target) if p is not None)
     click.echo(f"{written}: {len(log_)} samples, {log_.duration:.3f} s, method {method}", err=True)

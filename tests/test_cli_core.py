@@ -155,12 +155,22 @@ def test_bad_params_and_usage(tmp_path, canonical_csv):
 
 
 def test_failed_write_leaves_nothing(tmp_path, canonical_csv, monkeypatch):
-    def broken(*args, **kwargs):
-        raise OSError(28, "No space left on device")
+    import pyarrow.parquet as pq
 
-    monkeypatch.setattr("pyarrow.parquet.write_table", broken)
+    calls = []
+    real = pq.ParquetWriter.write_table
+
+    def full_after_one_block(self, *args, **kwargs):  # the disk fills up after the first block
+        calls.append(1)
+        if len(calls) > 1:
+            raise OSError(28, "No space left on device")
+        return real(self, *args, **kwargs)
+
+    monkeypatch.setattr("epslog.outputs.tables.ROW_GROUP_ROWS", 100)  # several blocks from a small log
+    monkeypatch.setattr(pq.ParquetWriter, "write_table", full_after_one_block)
     res = run("estimate", canonical_csv, "-o", tmp_path / "o.parquet")
     assert res.exit_code == 4 and "No space left on device" in res.output
+    assert len(calls) == 2
     assert files_in(tmp_path) == ["log.csv"]
 
 

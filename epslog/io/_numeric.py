@@ -76,3 +76,17 @@ def column_to_float(column, *, name: str, source: str, where) -> np.ndarray:
             arr = pc.cast(pc.if_else(pc.equal(text, ""), None, text), pa.float64())
         return np.ascontiguousarray(arrow_to_numpy(arr), dtype=np.float64)
     raise DataError(f"{source}: column '{name}' has type {typ}, not numbers")
+
+
+def float64_array(values: np.ndarray):
+    """A float64 numpy array as an Arrow array, without a copy and without pyarrow's pandas shim.
+
+    ``pyarrow.array`` of a numpy array imports pandas (a third of a second)
+    to check for pandas types; this wraps the array's buffer instead.  NaN
+    stays a NaN value (not a null), as with ``pyarrow.array``.  The Arrow
+    array keeps the numpy array alive.
+    """
+    import pyarrow as pa
+
+    arr = np.ascontiguousarray(values, dtype=np.float64)
+    return pa.Array.from_buffers(pa.float64(), arr.shape[0], [None, pa.py_buffer(arr)])

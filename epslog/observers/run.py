@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
@@ -121,7 +121,78 @@ def run_observers(
     if method in KALMAN_METHODS:
         return _run_kalman(time, wheel_velocity, torsion_bar_torque, motor_torque, params,
                            method=method, restarts=restarts, source=source)  # fmt: skip
-    from .kernels import KERNELS, pack_constants  # numba is imported only here
+    out = np.empty((4, np.shape(time)[0]), dtype=np.float64)
+    gains = None
+    for block in _observer_blocks(time, wheel_velocity, torsion_bar_torque, motor_torque, params, method=method,
+                                  restarts=restarts, out=out):  # fmt: skip
+        gains = block.gains
+    return Estimates(
+        time=np.ascontiguousarray(time, dtype=np.float64),
+        driver_torque=out[0],
+        shaft_velocity=out[1],
+        rack_force=out[2],
+        kappa5=out[3],
+        method=method,
+        gains=gains if gains is not None else observer_gains(params),
+    )
+
+
+def iter_observers(
+    time: np.ndarray,
+    wheel_velocity: np.ndarray,
+    torsion_bar_torque: np.ndarray,
+    motor_torque: np.ndarray,
+    params: Params,
+    *,
+    method: str = DEFAULT_METHOD,
+    restarts: Sequence[int] = (),
+    block: int = 131_072,
+    source: str = "<memory>",
+) -> Iterator[Estimates]:
+    """Run the observers block by block: yields the estimates of consecutive blocks of samples.
+
+    The same estimates as :func:`run_observers`, bit for bit, in pieces of
+    at most ``block`` samples (cut at the restarts too), each with its own
+    arrays: what a writer needs to write a long log without holding every
+    estimate in memory.  The kernels carry their state from one block to the
+    next, as an ECU carries it from one sample to the next.  The Kalman
+    methods (whose noise levels and smoothing need the whole log) are run in
+    one go and yielded in slices.
+
+    Parameters
+    ----------
+    block : int
+        Samples per block (positive).
+
+    See :func:`run_observers` for the others.
+    """
+    if not block > 0:
+        raise ValueError(f"block must be positive, got {block}")
+    if method in KALMAN_METHODS:
+        est = run_observers(time, wheel_velocity, torsion_bar_torque, motor_torque, params, method=method,
+                            restarts=restarts, source=source)  # fmt: skip
+        for a in range(0, est.time.shape[0], block):
+            yield _slice(est, a, a + block)
+        return
+    yield from _observer_blocks(time, wheel_velocity, torsion_bar_torque, motor_torque, params, method=method,
+                                restarts=restarts, block=block)  # fmt: skip
+
+
+def _slice(est: Estimates, a: int, b: int) -> Estimates:
+    return Estimates(time=est.time[a:b], driver_torque=est.driver_torque[a:b], shaft_velocity=est.shaft_velocity[a:b],
+                     rack_force=est.rack_force[a:b], kappa5=est.kappa5[a:b], method=est.method, gains=est.gains,
+                     noise=est.noise)  # fmt: skip
+
+
+def _observer_blocks(time, wheel_velocity, torsion_bar_torque, motor_torque, params, *, method, restarts,
+                     block=None, out=None):  # fmt: skip
+    """Run the observer kernel over blocks; yields each block's :class:`Estimates`.
+
+    With ``out`` (shape (4, n)), the blocks are views into it and the whole
+    log is one block between restarts; else each block has new arrays of at
+    most ``block`` samples.
+    """
+    from .kernels import KERNELS, new_state, pack_constants  # numba is imported only here
 
     if method not in KERNELS:
         raise EpslogError(f"unknown method '{method}' (choose from {', '.join(METHODS)})")
@@ -134,20 +205,19 @@ def run_observers(
         raise ValueError("time and the three signals must have the same shape (n,)")
     gains = observer_gains(params)
     c = pack_constants(params, gains)
-    out = np.empty((4, n), dtype=np.float64)
     kernel = KERNELS[method]
-    bounds = [0, *sorted({int(r) for r in restarts if 0 < int(r) < n}), n]
-    for a, b in zip(bounds[:-1], bounds[1:]):
-        kernel(t[a:b], y1[a:b], y2[a:b], tm[a:b], c, out[0, a:b], out[1, a:b], out[2, a:b], out[3, a:b])
-    return Estimates(
-        time=t,
-        driver_torque=out[0],
-        shaft_velocity=out[1],
-        rack_force=out[2],
-        kappa5=out[3],
-        method=method,
-        gains=gains,
-    )
+    state = new_state()
+    step = n if block is None else block
+    cuts = sorted({int(r) for r in restarts if 0 < int(r) < n})
+    edges = [0, *cuts, n]
+    for lo, hi in zip(edges[:-1], edges[1:]):
+        state[0] = 0.0  # a restart: the observers start again from the quasi-static state
+        for a in range(lo, hi, max(step, 1)):
+            b = min(a + step, hi)
+            o = out[:, a:b] if out is not None else np.empty((4, b - a), dtype=np.float64)
+            kernel(t[a:b], y1[a:b], y2[a:b], tm[a:b], c, state, o[0], o[1], o[2], o[3])
+            yield Estimates(time=t[a:b], driver_torque=o[0], shaft_velocity=o[1], rack_force=o[2], kappa5=o[3],
+                            method=method, gains=gains)  # fmt: skip
 
 
 def _run_kalman(time, wheel_velocity, torsion_bar_torque, motor_torque, params, *, method, restarts, source):
@@ -208,13 +278,9 @@ def preload(method: str = DEFAULT_METHOD):
 
             warm_up()
             return
-        from .kernels import KERNELS
+        from .kernels import warm_up
 
-        z = np.zeros(2)
-        t = np.array([0.0, 1e-3])
-        c = np.ones(17)
-        out = [np.empty(2) for _ in range(4)]
-        KERNELS[method](t, z, z, z, c, *out)
+        warm_up(method)
 
     thread = threading.Thread(target=load, name=f"epslog-preload-{method}", daemon=True)
     thread.start()

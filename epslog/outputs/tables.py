@@ -1,8 +1,9 @@
-"""Writing column tables as Parquet or CSV, chosen by the output's suffix."""
+"""Writing column tables as Parquet or CSV, chosen by the output's suffix, whole or block by block."""
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Mapping
+import contextlib
+from collections.abc import Iterable, Iterator, Mapping, Sequence
 from pathlib import Path
 
 import numpy as np
@@ -14,6 +15,90 @@ TABLE_SUFFIXES = (".parquet", ".csv")
 #: Rows per Parquet row group: small enough that the writer's buffers stay a
 #: few MB (a hundred thousand rows of five columns), large enough to read fast.
 ROW_GROUP_ROWS = 131_072
+
+
+class TableWriter:
+    """An open output table: :meth:`write` appends rows (see :func:`open_table`)."""
+
+    def __init__(self, writer, names: Sequence[str], suffix: str, schema):
+        self._writer = writer
+        self.names = tuple(names)
+        self._suffix = suffix
+        self._schema = schema
+        self.rows = 0
+
+    def write(self, columns: Mapping[str, np.ndarray]) -> None:
+        """Append rows: float64 arrays of one length under the table's column names, in any order."""
+        import pyarrow as pa
+
+        from ..io._numeric import float64_array
+
+        if set(columns) != set(self.names):
+            raise ValueError(f"columns {sorted(columns)} do not match the table's {sorted(self.names)}")
+        table = pa.Table.from_arrays([float64_array(columns[n]) for n in self.names], schema=self._schema)
+        if self._suffix == ".parquet":
+            self._writer.write_table(table, row_group_size=ROW_GROUP_ROWS)
+        else:
+            self._writer.write_table(table)
+        self.rows += table.num_rows
+
+
+@contextlib.contextmanager
+def open_table(
+    path: str | Path,
+    names: Sequence[str],
+    *,
+    inputs: Iterable[str | Path] = (),
+    metadata: Mapping[str, str] | None = None,
+) -> Iterator[TableWriter]:
+    """Open ``path`` for writing a table of float64 columns ``names``, block by block, atomically.
+
+    The rows written go to a temporary file beside ``path``, which replaces
+    ``path`` when the block ends without an exception; on an exception it is
+    removed and ``path`` is untouched.
+
+    Parameters
+    ----------
+    path : str or Path
+        ``.parquet`` (snappy-compressed, row groups of :data:`ROW_GROUP_ROWS`)
+        or ``.csv`` (full float precision, values round-trip exactly).
+    names : sequence of str
+        The column names, in output order.
+    inputs : iterable of paths
+        Files the output must not overwrite.
+    metadata : mapping of str to str, optional
+        Key-value metadata stored in the Parquet schema (ignored for CSV).
+
+    Yields
+    ------
+    TableWriter
+        Call :meth:`TableWriter.write` with each block of rows.
+    """
+    import pyarrow as pa
+
+    path = Path(path)
+    suffix = path.suffix.lower()
+    if suffix not in TABLE_SUFFIXES:
+        raise OutputError(f"{path}: unknown output format '{path.suffix}' (use .parquet or .csv)")
+    schema = pa.schema([pa.field(str(n), pa.float64()) for n in names])
+    if metadata and suffix == ".parquet":
+        schema = schema.with_metadata({str(k): str(v) for k, v in metadata.items()})
+    with atomic_path(path, inputs=inputs) as tmp:
+        if suffix == ".parquet":
+            import pyarrow.parquet as pq
+
+            # no dictionary encoding: it does not pay on float columns and costs half the write time
+            writer = pq.ParquetWriter(tmp, schema, compression="snappy", use_dictionary=False,
+                                      write_statistics=False)  # fmt: skip
+        else:
+            import pyarrow.csv as pacsv
+
+            options = pacsv.WriteOptions(quoting_style="none", quoting_header="none")
+            writer = pacsv.CSVWriter(tmp, schema, write_options=options)
+        try:
+            yield TableWriter(writer, names, suffix, schema)
+        finally:
+            writer.close()
 
 
 def write_table(
@@ -28,8 +113,7 @@ def write_table(
     Parameters
     ----------
     path : str or Path
-        ``.parquet`` (snappy-compressed) or ``.csv`` (full float precision,
-        values round-trip exactly).
+        ``.parquet`` or ``.csv`` (see :func:`open_table`).
     columns : mapping of str to ndarray
         Column name to values, in output order.
     inputs : iterable of paths
@@ -37,24 +121,6 @@ def write_table(
     metadata : mapping of str to str, optional
         Key-value metadata stored in the Parquet schema (ignored for CSV).
     """
-    import pyarrow as pa
-
-    path = Path(path)
-    suffix = path.suffix.lower()
-    if suffix not in TABLE_SUFFIXES:
-        raise OutputError(f"{path}: unknown output format '{path.suffix}' (use .parquet or .csv)")
-    table = pa.table({name: pa.array(np.asarray(v, dtype=np.float64)) for name, v in columns.items()})
-    if metadata:
-        table = table.replace_schema_metadata({str(k): str(v) for k, v in metadata.items()})
-    with atomic_path(path, inputs=inputs) as tmp:
-        if suffix == ".parquet":
-            import pyarrow.parquet as pq
-
-            # no dictionary encoding: it does not pay on float columns and costs half the write time
-            pq.write_table(table, tmp, compression="snappy", use_dictionary=False, write_statistics=False,
-                           row_group_size=ROW_GROUP_ROWS)
-        else:
-            import pyarrow.csv as pacsv
-
-            pacsv.write_csv(table, tmp, write_options=pacsv.WriteOptions(quoting_style="none", quoting_header="none"))
-    return path
+    with open_table(path, list(columns), inputs=inputs, metadata=metadata) as table:
+        table.write(columns)
+    return Path(path)
