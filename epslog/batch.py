@@ -376,27 +376,6 @@ def _warm_worker(method: str) -> None:
     run_observers(t, z, z, z, default_params(), method=method)
 
 
-#: Modules the fork server imports once, so that each worker forked from it
-#: starts with them loaded instead of importing them itself; the last one
-#: also loads the compiled observer kernels there (numba's cache, half a
-#: second), which the forked workers then inherit.
-_PRELOAD = ["numpy", "pyarrow.parquet", "epslog.io", "epslog.validate", "epslog.gates", "epslog.batch",
-            "epslog._forkserver_preload"]  # fmt: skip
-
-
-def _pool_context():
-    import multiprocessing as mp
-
-    # forkserver: workers are forked from a clean single-threaded server, not
-    # from a parent that may run pyarrow's or numba's threads (where fork is
-    # unsafe); spawn where there is no fork server.
-    if "forkserver" in mp.get_all_start_methods():
-        ctx = mp.get_context("forkserver")
-        ctx.set_forkserver_preload(_PRELOAD)  # takes effect when the server starts (once per process)
-        return ctx
-    return mp.get_context("spawn")
-
-
 def run_batch(
     paths: Iterable[str | Path],
     *,
@@ -503,7 +482,9 @@ def run_batch(
     else:
         from concurrent.futures import ProcessPoolExecutor, as_completed
 
-        with ProcessPoolExecutor(max_workers=n_jobs, mp_context=_pool_context(), initializer=_warm_worker,
+        from .workers import pool_context
+
+        with ProcessPoolExecutor(max_workers=n_jobs, mp_context=pool_context(), initializer=_warm_worker,
                                  initargs=(method,)) as pool:
             futures = {pool.submit(_validate_one, path, job): path for path in found}
             for fut in as_completed(futures):

@@ -239,6 +239,8 @@ def _parse_with(parser_name: str):
     """A click callback parsing each value of a multiple option with an epslog parser."""
 
     def callback(ctx, param, values):
+        if not values:
+            return ()  # nothing to parse: no need to import the parsers (numpy, for batch's early start)
         from . import gates, validate
 
         parse = {"gate": gates.parse_gate, "segment": validate.parse_segment,
@@ -426,6 +428,10 @@ def _progress_wanted() -> bool:
 def batch(paths, reports, jobs: int | None, baseline: Path | None, regression_tol: float, compare_metrics,
           cluster: str | None, skip: float, segments, gates, tolerances, band_fraction: float,
           deriv_window: float, deriv_order: int, params_path: Path | None, method: str, read_options: dict) -> None:
+    if cluster is None and jobs != 1:
+        from .workers import start_server
+
+        start_server()  # the workers' fork server loads epslog while this process does the same
     from .batch import DEFAULT_COMPARE, run_batch
     from .metrics import METRICS
     from .outputs.reports import REPORT_SUFFIXES, write_report
@@ -583,4 +589,40 @@ def main() -> None:
     # peak memory of a run about 35 MB lower than pyarrow's default (mimalloc)
     # on a one-hour log; a pool the user chose is kept.
     os.environ.setdefault("ARROW_DEFAULT_MEMORY_POOL", "system")
-    cli(prog_name="epslog")
+    try:
+        cli(prog_name="epslog")  # click's standalone mode ends in SystemExit with the exit code
+        code = 0
+    except SystemExit as exc:
+        code = exc.code
+    _exit_now(code)
+
+
+def _exit_now(code) -> None:
+    """End the process with ``code`` without the interpreter's finalization.
+
+    Every output is complete and closed by the time a command returns (they
+    are written atomically); what finalization would still do is tear down
+    numba's and pyarrow's machinery and collect every module's objects,
+    about 0.2 s of each run's wall time on a one-hour log, and as much per
+    ``epslog batch`` worker.  So the standard streams are flushed and the
+    process exits at once, with the code :class:`SystemExit` carried
+    (``None`` is 0, a message is printed and gives 1, as in Python).  Under a
+    profiler or a tracer (pyinstrument, cProfile, coverage), which report at
+    exit, the process ends the normal way.
+    """
+    import os
+    import sys
+
+    if sys.getprofile() is not None or sys.gettrace() is not None:
+        sys.exit(code)
+    if code is None:
+        code = 0
+    elif not isinstance(code, int):
+        print(code, file=sys.stderr)
+        code = 1
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (OSError, ValueError):  # a closed pipe (epslog info | head): nothing more to say
+            pass
+    os._exit(code)

@@ -130,9 +130,9 @@ def test_estimate_imports_neither_pandas_nor_scipy(tmp_path):
     """What start-up costs: an estimate loads the libraries it needs only (pandas and scipy take a third of a second each)."""
     code = (
         "import sys\n"
-        "from epslog.cli import main\n"
-        f"sys.argv = ['epslog', 'estimate', {str(tmp_path / 'log.parquet')!r}, '-o', {str(tmp_path / 'o.parquet')!r}]\n"
-        "try:\n    main()\nexcept SystemExit as e:\n    assert e.code in (0, None), e.code\n"
+        "from epslog.cli import cli\n"
+        f"cli(['estimate', {str(tmp_path / 'log.parquet')!r}, '-o', {str(tmp_path / 'o.parquet')!r}],"
+        " standalone_mode=False)\n"
         "print(sorted({m.split('.')[0] for m in sys.modules} & {'pandas', 'rerun', 'asammdf', 'mcap'}),"
         " 'scipy.linalg' in sys.modules)\n"
     )

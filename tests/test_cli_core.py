@@ -179,6 +179,25 @@ def test_python_dash_m(tmp_path):
     assert res.returncode == 0 and "estimate" in res.stdout and "simulate" in res.stdout
 
 
+def test_the_process_ends_with_the_commands_exit_code_and_all_its_output(tmp_path):
+    """The console script skips the interpreter's finalization: codes and buffered output must survive it."""
+
+    def epslog(*args):
+        return subprocess.run([sys.executable, "-m", "epslog", *map(str, args)], capture_output=True, text=True,
+                              check=False, cwd=tmp_path)  # fmt: skip
+
+    res = epslog("estimate", "missing.csv", "-o", "out.csv")
+    assert res.returncode == 3 and res.stderr == "Error: missing.csv: no such file\n" and res.stdout == ""
+    res = epslog("estimate", "log.csv")
+    assert res.returncode == 2 and "give -o/--output" in res.stderr
+    res = epslog("params")  # a long stdout through a pipe: flushed in full
+    assert res.returncode == 0 and res.stdout == CliRunner().invoke(cli, ["params"]).output
+    res = epslog("simulate", "--duration", "0.2", "-o", "log.parquet")
+    assert res.returncode == 0 and (tmp_path / "log.parquet").exists()
+    res = epslog("estimate", "log.parquet", "-o", "est.csv")
+    assert res.returncode == 0 and len((tmp_path / "est.csv").read_text().splitlines()) == 1 + 201
+
+
 def test_simulate_to_an_unknown_format_is_an_output_error(tmp_path):
     res = run("simulate", "--duration", "0.1", "-o", tmp_path / "log.xlsx")
     assert res.exit_code == 4 and "unknown output format '.xlsx'" in res.output

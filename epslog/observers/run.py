@@ -192,10 +192,12 @@ def _observer_blocks(time, wheel_velocity, torsion_bar_torque, motor_torque, par
     log is one block between restarts; else each block has new arrays of at
     most ``block`` samples.
     """
-    from .kernels import KERNELS, new_state, pack_constants  # numba is imported only here
+    from .kernels import KERNELS, new_state, pack_constants, warm_up  # numba is imported only here
 
     if method not in KERNELS:
         raise EpslogError(f"unknown method '{method}' (choose from {', '.join(METHODS)})")
+    if not KERNELS[method].signatures:
+        warm_up(method)  # the first call in this process: load the kernel without numba's BLAS probe
     t = np.ascontiguousarray(time, dtype=np.float64)
     y1 = np.ascontiguousarray(wheel_velocity, dtype=np.float64)
     y2 = np.ascontiguousarray(torsion_bar_torque, dtype=np.float64)
