@@ -54,3 +54,27 @@ def test_truncated_and_corrupt(tmp_path):
         bad.write_bytes(blob)
         with pytest.raises(InputFileError, match="not a readable Parquet file"):
             read_log(bad, mapping=MAP)
+
+
+@pytest.mark.parametrize("typ", ["int8", "int16", "int32", "int64", "uint8", "uint16", "uint32", "uint64",
+                                 "float32", "float64"])  # fmt: skip
+@pytest.mark.parametrize("chunks", [1, 3])
+def test_numeric_column_types_read_as_arrows_own_cast(tmp_path, typ, chunks):
+    """Integer and float32 columns (e.g. a raw CAN signal), in one or several row groups, with or without nulls."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    from epslog.io import read_table
+
+    n = 300
+    values = (np.arange(n) % 97).astype(typ)
+    with_null = pa.array(values, mask=np.arange(n) == 5)
+    table = pa.table({"time": np.arange(n) * 1e-3, "a": values, "b": with_null})
+    pq.write_table(table, tmp_path / "t.parquet", row_group_size=-(-n // chunks))
+    got = read_table(tmp_path / "t.parquet")
+    a, b = got.float_column("a"), got.float_column("b")
+    assert a.dtype == b.dtype == np.float64 and a.flags.c_contiguous
+    np.testing.assert_array_equal(a, table.column("a").cast(pa.float64()).to_numpy())
+    want = table.column("b").cast(pa.float64()).to_numpy(zero_copy_only=False)
+    np.testing.assert_array_equal(b, want)  # the null is NaN
+    assert np.isnan(b[5]) and np.isfinite(np.delete(b, 5)).all()

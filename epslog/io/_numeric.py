@@ -26,7 +26,12 @@ def arrow_to_numpy(column) -> np.ndarray:
     return np.concatenate(parts)
 
 
-_DTYPES = {"double": np.float64, "int64": np.int64}
+#: Arrow types whose values buffer numpy reads as it is.
+_DTYPES = {
+    "double": np.float64, "float": np.float32,
+    "int8": np.int8, "int16": np.int16, "int32": np.int32, "int64": np.int64,
+    "uint8": np.uint8, "uint16": np.uint16, "uint32": np.uint32, "uint64": np.uint64,
+}  # fmt: skip
 
 
 def _chunk_to_numpy(arr) -> np.ndarray:
@@ -37,7 +42,7 @@ def _chunk_to_numpy(arr) -> np.ndarray:
         import pyarrow.compute as pc  # 65 ms to import: only where there are nulls
 
         if dtype is not np.float64:
-            raise ValueError("integer column with nulls")
+            raise ValueError(f"{arr.type} column with nulls")
         arr = pc.fill_null(arr, float("nan"))
     data = arr.buffers()[1]
     return np.frombuffer(data, dtype=dtype, count=len(arr), offset=arr.offset * np.dtype(dtype).itemsize)
@@ -53,6 +58,9 @@ def column_to_float(column, *, name: str, source: str, where) -> np.ndarray:
     import pyarrow as pa
 
     typ = column.type
+    if str(typ) in _DTYPES and (column.null_count == 0 or pa.types.is_float64(typ)):
+        # numbers read from their buffer (no pyarrow.compute import for a cast: 65 ms)
+        return np.ascontiguousarray(arrow_to_numpy(column), dtype=np.float64)
     if pa.types.is_floating(typ) or pa.types.is_integer(typ) or pa.types.is_boolean(typ) or pa.types.is_null(typ):
         arr = column.cast(pa.float64()) if not pa.types.is_float64(typ) else column
         return np.ascontiguousarray(arrow_to_numpy(arr), dtype=np.float64)
