@@ -30,6 +30,7 @@ from .observers.run import DEFAULT_METHOD
 from .params import Params, load_params
 from .references import DEFAULT_POLYORDER, DEFAULT_WINDOW_S
 from .validate import DEFAULT_BAND_FRACTION, DEFAULT_SKIP_S, Segment, ValidationResult, parse_segment
+from .workers import default_jobs
 
 #: Metrics compared with the baseline by default (bias and lag_s, which may
 #: rightly sit near zero with either sign, only when asked).
@@ -38,14 +39,6 @@ DEFAULT_COMPARE = ("rmse", "mae", "max_abs", "nrmse", "nrmse_peak", "r2", "pears
 DEFAULT_REGRESSION_TOL = 0.05
 #: Samples kept per trace for the reports' plots.
 TRACE_POINTS = 1000
-
-
-def default_jobs() -> int:
-    """The number of cores this process may run on."""
-    try:
-        return max(1, len(os.sched_getaffinity(0)))
-    except (AttributeError, OSError):
-        return max(1, os.cpu_count() or 1)
 
 
 @dataclass(kw_only=True, eq=False)

@@ -428,9 +428,9 @@ def _progress_wanted() -> bool:
 def batch(paths, reports, jobs: int | None, baseline: Path | None, regression_tol: float, compare_metrics,
           cluster: str | None, skip: float, segments, gates, tolerances, band_fraction: float,
           deriv_window: float, deriv_order: int, params_path: Path | None, method: str, read_options: dict) -> None:
-    if cluster is None and jobs != 1:
-        from .workers import start_server
+    from .workers import default_jobs, start_server
 
+    if cluster is None and (jobs or default_jobs()) > 1:
         start_server()  # the workers' fork server loads epslog while this process does the same
     from .batch import DEFAULT_COMPARE, run_batch
     from .metrics import METRICS

@@ -9,12 +9,22 @@ the parent's.
 
 from __future__ import annotations
 
+import os
+
 #: Modules the fork server imports once, so that each worker forked from it
 #: starts with them loaded instead of importing them itself; the last one
 #: also loads the compiled observer kernels there (numba's cache, half a
 #: second), which the forked workers then inherit.
 PRELOAD = ["numpy", "pyarrow.parquet", "epslog.io", "epslog.validate", "epslog.gates", "epslog.batch",
            "epslog._forkserver_preload"]  # fmt: skip
+
+
+def default_jobs() -> int:
+    """The number of cores this process may run on."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except (AttributeError, OSError):
+        return max(1, os.cpu_count() or 1)
 
 
 def pool_context():
