@@ -20,11 +20,15 @@ from benchmarks.common import ROOT, machine
 
 RESULTS = ROOT / "benchmarks" / "results"
 BENCHMARKS = ("observers", "kalman", "load", "e2e", "rrd", "batch", "startup")
+#: Extra runs of a benchmark with other arguments: the batch on one-minute
+#: logs (where the fixed start-up of the workers weighs most) and on
+#: five-minute logs (a typical testbed manoeuvre recording).
+VARIANTS = {"batch": (("batch_60s", ["--duration", "60"]), ("batch_300s", ["--duration", "300"]))}
 
 
-def _run(name: str) -> dict:
-    out = RESULTS / f"bench_{name}.json"
-    argv = [sys.executable, "-m", f"benchmarks.bench_{name}", "--json", str(out)]
+def _run(name: str, label: str | None = None, extra: list[str] = ()) -> dict:
+    out = RESULTS / f"bench_{label or name}.json"
+    argv = [sys.executable, "-m", f"benchmarks.bench_{name}", "--json", str(out), *extra]
     out.unlink(missing_ok=True)
     # a benchmark may exit 1 when it misses a target; its figures are still what we report
     subprocess.run(argv, check=False, cwd=ROOT)
@@ -62,7 +66,7 @@ def _rows(name: str, r: dict) -> list[tuple[str, str, str]]:
             (".rrd size", f"{r['rrd_bytes'] / 1e6:.0f} MB = {r['size_ratio']:.3f} x raw float64", "<= 1.1 x"),
         ]
     if name == "batch":
-        return [(f"batch --jobs 2 over --jobs 1, {r.get('logs', 20)} logs",
+        return [(f"batch --jobs 2 over --jobs 1, {r.get('logs', 20)} logs of {r.get('duration_s', 60):g} s",
                  f"{r['speedup_wall']:.2f} x wall, {r['speedup_marginal']:.2f} x per log", ">= 1.7 x")]  # fmt: skip
     if name == "startup":
         return [(k, f"+{v:.3f} s over python -c pass", "<= +0.3 s") for k, v in r["over_bare_s"].items()
@@ -77,8 +81,9 @@ def main(argv=None) -> None:
     RESULTS.mkdir(parents=True, exist_ok=True)
     results, rows = {}, []
     for name in args.only.split(","):
-        results[name] = _run(name)
-        rows += _rows(name, results[name])
+        for label, extra in VARIANTS.get(name, ((name, []),)):
+            results[label] = _run(name, label, extra)
+            rows += _rows(name, results[label])
     print(f"\nepslog benchmarks ({machine()}); medians, ratios against baselines of the same run\n")
     w0 = max(len(r[0]) for r in rows)
     w1 = max(len(r[1]) for r in rows)

@@ -82,6 +82,11 @@ def estimate_file(
     if method not in METHODS:
         raise EpslogError(f"unknown method '{method}' (choose from {', '.join(METHODS)})")
     loading = preload(method)  # the compiled kernel loads while the log is read
+    if rrd is not None:
+        from .outputs.rrd import panels_for
+        from .outputs.rrd import preload as preload_rerun
+
+        preload_rerun(panels_for(method), ("/info/run", "/info/parameters"))  # and rerun, for the recording
     from .io import read_log
 
     if output is not None and Path(output).suffix.lower() not in TABLE_SUFFIXES:

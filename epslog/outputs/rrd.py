@@ -339,6 +339,24 @@ def write_rrd(path: str | Path, recording: Recording, *, inputs: Iterable[str | 
     return writer.path
 
 
+def preload(panels: Sequence[str] = tuple(PANEL_TITLES), documents: Sequence[str] = ("/info/run",)):
+    """Import rerun and build a blueprint once, in a background thread; returns the thread.
+
+    Importing rerun and building the first blueprint (whose classes rerun
+    creates on first use) take about a second; started before a log is
+    read, most of it overlaps with the reading and the observers.  Joining
+    the thread is optional: the writer works without it.
+    """
+    import threading
+
+    def load():
+        blueprint(panels, documents)
+
+    thread = threading.Thread(target=load, name="epslog-preload-rerun", daemon=True)
+    thread.start()
+    return thread
+
+
 def _send_group(rr, rec, group: Group, ns: np.ndarray, n: int) -> None:
     colors, k = [], 0
     for s in group.series:
@@ -354,18 +372,19 @@ def _send_group(rr, rec, group: Group, ns: np.ndarray, n: int) -> None:
         strict=True,
     )
     width = len(group.series)
-    values = np.empty((n, width), dtype=np.float64)
-    for j, s in enumerate(group.series):
-        values[:, j] = s.values
     # The descriptor of Scalars:scalars, and each slice's column built straight
     # from the values and precomputed offsets: rr.Scalars.columns(...).partition()
     # costs five times as much per slice.
     (template,) = rr.Scalars.columns(scalars=np.zeros(1))
     for a in range(0, n, SLICE_ROWS):
         b = min(a + SLICE_ROWS, n)
+        # the series interleaved row by row, one slice at a time (it stays in cache)
+        values = np.empty((b - a, width), dtype=np.float64)
+        for j, s in enumerate(group.series):
+            values[:, j] = s.values[a:b]
         column = rr.ComponentColumn(
             template.descriptor,
-            rr.components.ScalarBatch(values[a:b].ravel()),
+            rr.components.ScalarBatch(values.ravel()),
             offsets=np.arange(0, (b - a) * width + 1, width, dtype=np.int32),
         )
         rec.send_columns(
