@@ -147,18 +147,18 @@ def run_euler(t, y1, y2, tm, c, s, td_hat, x2_hat, f_hat, k5_out):
     if s[0] == 0.0:
         y1h, w1, y2h, w2, z3, w3 = _initial_state(y1[0], y2[0], tm[0], c)
         k5 = c[11]
+        x2 = -w2 / k_s
         td_hat[0] = J_s * w1
-        x2_hat[0] = -w2 / k_s
+        x2_hat[0] = x2
         f_hat[0] = -(J_t / r_t) * w3
         k5_out[0] = k5
         tp, y1p, y2p, tmp = t[0], y1[0], y2[0], tm[0]
         first = 1
     else:
-        y1h, w1, y2h, w2, z3, w3, k5 = s[1], s[2], s[3], s[4], s[5], s[6], s[7]
+        y1h, w1, y2h, w2, z3, w3, k5, x2 = s[1], s[2], s[3], s[4], s[5], s[6], s[7], s[8]
         tp, y1p, y2p, tmp = s[9], s[10], s[11], s[12]
     for k in range(first, n):
         h = t[k] - tp
-        x2 = -w2 / k_s
         # Observer A, (8)
         e1 = y1p - y1h
         y1h += h * (-(d_s * y1p + y2p) / J_s + k1 * math.sqrt(abs(e1)) * _sign(e1) + w1)
@@ -172,13 +172,14 @@ def run_euler(t, y1, y2, tm, c, s, td_hat, x2_hat, f_hat, k5_out):
         z3 += h * ((-d_m * x2 + y2p + r_m * tmp) / J_t + k5 * math.sqrt(abs(e3)) * _sign(e3) + w3)
         w3 += h * 2.0 * eps * k5 * _sign(e3)
         k5 = _adapt(k5, e3, h, alpha, beta, gamma, delta)
+        x2 = -w2 / k_s  # the estimate at k, and what drives observer C in the next step
         td_hat[k] = J_s * w1
-        x2_hat[k] = -w2 / k_s
+        x2_hat[k] = x2
         f_hat[k] = -(J_t / r_t) * w3
         k5_out[k] = k5
         tp, y1p, y2p, tmp = t[k], y1[k], y2[k], tm[k]
     s[0], s[1], s[2], s[3], s[4], s[5], s[6], s[7] = 1.0, y1h, w1, y2h, w2, z3, w3, k5
-    s[8], s[9], s[10], s[11], s[12] = -w2 / k_s, tp, y1p, y2p, tmp
+    s[8], s[9], s[10], s[11], s[12] = x2, tp, y1p, y2p, tmp
 
 
 @numba.njit(cache=True, nogil=True)
