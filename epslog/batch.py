@@ -351,8 +351,11 @@ def _validate_caught(path: str, job: _Job, start: float) -> LogOutcome:
 
 
 def _warm_worker(method: str) -> None:
-    """Worker initializer: import the heavy modules and load the compiled kernel of ``method`` once."""
+    """Worker initializer: one Arrow thread, the heavy modules imported and the kernel of ``method`` loaded once."""
     import numpy as np
+    import pyarrow as pa
+
+    pa.set_cpu_count(1)  # a worker among N on N cores (the fork server's environment says so too)
 
     from .io import read_log  # noqa: F401
     from .observers.run import run_observers
@@ -475,7 +478,9 @@ def run_batch(
     else:
         from concurrent.futures import ProcessPoolExecutor, as_completed
 
-        from .workers import pool_context
+        from .workers import pool_context, start_server
+
+        start_server()  # if the command line has not started it already: with the workers' environment
 
         with ProcessPoolExecutor(max_workers=n_jobs, mp_context=pool_context(), initializer=_warm_worker,
                                  initargs=(method,)) as pool:

@@ -19,6 +19,12 @@ PRELOAD = ["numpy", "pyarrow.parquet", "epslog.io", "epslog.validate", "epslog.g
            "epslog._forkserver_preload"]  # fmt: skip
 
 
+#: Environment the fork server starts with, and so every worker: one thread
+#: for OpenBLAS and for Arrow's CPU pool (which follows ``OMP_NUM_THREADS``),
+#: so that N workers on N cores run N threads, not N times the cores.
+WORKER_ENV = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
+
+
 def default_jobs() -> int:
     """The number of cores this process may run on."""
     try:
@@ -50,7 +56,17 @@ def start_server() -> None:
     imports run while the caller does its own.
     """
     ctx = pool_context()
-    if ctx.get_start_method() == "forkserver":
-        from multiprocessing import forkserver
+    if ctx.get_start_method() != "forkserver":
+        return
+    from multiprocessing import forkserver
 
+    saved = {k: os.environ.get(k) for k in WORKER_ENV}
+    os.environ.update(WORKER_ENV)  # the server process copies the environment when it starts, here
+    try:
         forkserver.ensure_running()
+    finally:
+        for k, v in saved.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v

@@ -191,3 +191,23 @@ def test_warnings_of_a_log_are_kept_with_it(logs, monkeypatch):
     res = run_batch([logs / "a.parquet"], jobs=1)
     assert res.outcomes[0].warnings == [f"{logs / 'a.parquet'}: 3 timestamps sorted"]
     assert res.to_dict()["logs"][0]["warnings"] == res.outcomes[0].warnings
+
+
+def test_workers_run_one_thread_each_for_blas_and_arrow():
+    """N workers on N cores: each with one OpenBLAS and one Arrow thread, not one per core each."""
+    import os
+    from concurrent.futures import ProcessPoolExecutor
+
+    import pyarrow as pa
+
+    from epslog.batch import _warm_worker
+    from epslog.workers import WORKER_ENV, pool_context, start_server
+
+    before = dict(os.environ)
+    start_server()
+    assert dict(os.environ) == before  # the caller's environment is left as it was
+    with ProcessPoolExecutor(max_workers=1, mp_context=pool_context(), initializer=_warm_worker,
+                             initargs=("implicit",)) as pool:  # fmt: skip
+        env = {k: pool.submit(os.getenv, k).result() for k in WORKER_ENV}
+        arrow_threads = pool.submit(pa.cpu_count).result()
+    assert env == WORKER_ENV and arrow_threads == 1

@@ -102,6 +102,17 @@ def test_cross_correlation_matches_numpy_correlate():
     np.testing.assert_allclose(M.cross_correlation(a, b, k), expected, rtol=1e-10, atol=1e-10)
 
 
+@settings(max_examples=60, deadline=None)
+@given(n=st.integers(2, 400), frac=st.floats(0, 1), seed=st.integers(0, 2**16))
+def test_cross_correlation_never_wraps_around(n, frac, seed):
+    """Any length and any lag up to n - 1: the short transforms must not fold the ends onto each other."""
+    rng = np.random.default_rng(seed)
+    a, b = rng.normal(size=n), rng.normal(size=n)
+    k = int(round(frac * (n - 1)))
+    full = np.correlate(a, b, "full")
+    np.testing.assert_allclose(M.cross_correlation(a, b, k), full[n - 1 - k : n + k], rtol=1e-9, atol=1e-9 * n)
+
+
 def test_lag_brute_force_and_sign():
     # est(t) = ref(t - 0.023): the estimate lags behind by 23 ms.
     dt = 1e-3

@@ -156,14 +156,32 @@ def _uniform(time: np.ndarray, *signals: np.ndarray) -> tuple[float, list[np.nda
     return dt, [np.interp(grid, time, s) for s in signals]
 
 
+def _fft_size(m: int) -> int:
+    """The smallest ``2**i * 3**j * 5**k >= m``."""
+    best = 1 << max(0, int(m - 1).bit_length())
+    p5 = 1
+    while p5 < best:
+        p35 = p5
+        while p35 < best:
+            q = p35
+            while q < m:
+                q *= 2
+            best = min(best, q)
+            p35 *= 3
+        p5 *= 5
+    return best
+
+
 def cross_correlation(a: np.ndarray, b: np.ndarray, max_lag: int) -> np.ndarray:
     """``c[k + max_lag] = sum_n a[n + k] * b[n]`` for ``k = -max_lag .. max_lag`` (FFT).
 
     The same as ``numpy.correlate(a, b, 'full')`` restricted to those lags,
-    in O(n log n).
+    in O(n log n).  The transforms are ``n + max_lag`` long (rounded up to
+    a size with no prime factor above 5, which FFTs are fast at): enough
+    that the circular correlation does not wrap around within those lags.
     """
     n = a.size
-    size = 1 << int(np.ceil(np.log2(2 * n - 1))) if n > 1 else 1
+    size = _fft_size(n + max_lag)
     fa = np.fft.rfft(a, size)
     fb = np.fft.rfft(b, size)
     full = np.fft.irfft(fa * np.conj(fb), size)  # full[k mod size] = sum_n a[n+k] b[n]
