@@ -603,8 +603,9 @@ def _exit_now(code) -> None:
     Every output is complete and closed by the time a command returns (they
     are written atomically); what finalization would still do is tear down
     numba's and pyarrow's machinery and collect every module's objects,
-    about 0.2 s of each run's wall time on a one-hour log, and as much per
-    ``epslog batch`` worker.  So the standard streams are flushed and the
+    about 0.2 s of each run's wall time on a one-hour log (the workers of
+    ``epslog batch`` end this way already, as multiprocessing's children
+    do).  So the standard streams are flushed and the
     process exits at once, with the code :class:`SystemExit` carried
     (``None`` is 0, a message is printed and gives 1, as in Python).  Under a
     profiler or a tracer (pyinstrument, cProfile, coverage), which report at

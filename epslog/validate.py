@@ -329,8 +329,14 @@ class ValidationResult:
         return write_json(path, {**self.to_dict(), **(extra or {})}, inputs=inputs)
 
     def decimated(self, max_points: int = 2000) -> ValidationResult:
-        """A copy whose traces hold at most about ``max_points`` samples each (for reports)."""
-        return replace(self, traces={q: t.decimated(max_points) for q, t in self.traces.items()})
+        """A copy for reports: traces of at most about ``max_points`` samples each, and no whole-log arrays.
+
+        The estimates and the reference set (every sample of the log) are
+        left out: a batch keeps one such result per log, and a worker sends
+        it to the parent process.
+        """
+        traces = {q: t.decimated(max_points) for q, t in self.traces.items()}
+        return replace(self, traces=traces, estimates=None, reference_set=None)
 
     def format_table(self) -> str:
         """A readable text table: one column per quantity, one row per metric."""

@@ -211,3 +211,18 @@ def test_workers_run_one_thread_each_for_blas_and_arrow():
         env = {k: pool.submit(os.getenv, k).result() for k in WORKER_ENV}
         arrow_threads = pool.submit(pa.cpu_count).result()
     assert env == WORKER_ENV and arrow_threads == 1
+
+
+def test_a_batch_keeps_no_whole_log_arrays(tmp_path):
+    """Thousands of logs: each outcome holds its metrics and short traces, not every sample of its log."""
+    import pickle
+
+    from epslog.api import simulate_file
+    from epslog.batch import run_batch
+
+    log = simulate_file(tmp_path / "a.parquet", duration=6.0, seed=2).output
+    (outcome,) = run_batch([log], jobs=1).outcomes
+    r = outcome.result
+    assert r.estimates is None and r.reference_set is None
+    assert all(t.time.size <= 1100 for t in r.traces.values()) and r.samples == 6001
+    assert len(pickle.dumps(outcome)) < 200_000  # what a worker sends back: 6001 samples would be ~50 kB a channel
