@@ -2,7 +2,7 @@
 
 Run from the repository root::
 
-    python -m benchmarks.bench_batch [--logs 20] [--duration 60] [--repeat 3]
+    python -m benchmarks.bench_batch [--logs 20] [--duration 60] [--repeat 5]
 
 The logs (the three scenarios in turn, one seed each) are simulated once into
 ``benchmarks/.cache/`` and reused.  Each configuration runs the real command
@@ -56,7 +56,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--logs", type=int, default=20)
     ap.add_argument("--duration", type=float, default=60.0, help="length of each log [s]")
-    ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--repeat", type=int, default=5)
     ap.add_argument("--json", type=Path, default=ROOT / "benchmarks" / "results" / "bench_batch.json")
     args = ap.parse_args()
     if args.logs < 3:

@@ -11,6 +11,7 @@ from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
 from epslog import metrics as M
+from epslog.metrics.core import BLOCK_FFT
 
 RNG = np.random.default_rng(20240613)
 
@@ -111,6 +112,19 @@ def test_cross_correlation_never_wraps_around(n, frac, seed):
     k = int(round(frac * (n - 1)))
     full = np.correlate(a, b, "full")
     np.testing.assert_allclose(M.cross_correlation(a, b, k), full[n - 1 - k : n + k], rtol=1e-9, atol=1e-9 * n)
+
+
+@pytest.mark.parametrize(("n", "k"), [(40_000, 500), (300_001, 500), (50_000, 4095), (70_000, 1)])
+def test_blockwise_cross_correlation_against_direct_sums(n, k):
+    """Long signals go through blocks of BLOCK_FFT points: every lag against its plain dot product."""
+    rng = np.random.default_rng(n + k)
+    a, b = rng.normal(size=n), rng.normal(size=n)
+    assert n > 2 * BLOCK_FFT and BLOCK_FFT - 2 * k >= BLOCK_FFT // 2  # the blocks are used
+    got = M.cross_correlation(a, b, k)
+    lags = np.unique(np.r_[-k, -k + 1, -1, 0, 1, k // 3, k - 1, k, rng.integers(-k, k + 1, size=20)])
+    for lag in lags:
+        direct = np.dot(a[max(lag, 0) : n + min(lag, 0)], b[max(-lag, 0) : n - max(lag, 0)])
+        assert got[lag + k] == pytest.approx(direct, rel=1e-9, abs=1e-9 * n)
 
 
 def test_lag_brute_force_and_sign():

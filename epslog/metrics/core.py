@@ -172,21 +172,45 @@ def _fft_size(m: int) -> int:
     return best
 
 
+#: Transform length of the blocks of :func:`cross_correlation`: a block's
+#: transforms stay in a core's cache (two processes on two cores share one
+#: last-level cache; one long transform per signal does not fit in it).
+BLOCK_FFT = 16_384
+
+
 def cross_correlation(a: np.ndarray, b: np.ndarray, max_lag: int) -> np.ndarray:
     """``c[k + max_lag] = sum_n a[n + k] * b[n]`` for ``k = -max_lag .. max_lag`` (FFT).
 
     The same as ``numpy.correlate(a, b, 'full')`` restricted to those lags,
-    in O(n log n).  The transforms are ``n + max_lag`` long (rounded up to
-    a size with no prime factor above 5, which FFTs are fast at): enough
-    that the circular correlation does not wrap around within those lags.
+    in O(n log n).  ``b`` is cut into blocks of ``L = BLOCK_FFT - 2 max_lag``
+    samples; each block is correlated with the ``L + 2 max_lag`` samples of
+    ``a`` around it by transforms of :data:`BLOCK_FFT` points, long enough
+    that the circular correlation does not wrap around within the lags, and
+    the blocks' correlations add up.  Where ``max_lag`` is too long for such
+    blocks, or the signals short, one pair of transforms of ``n + max_lag``
+    points (rounded up to a size with no prime factor above 5) does it.
     """
+    a = np.asarray(a, dtype=np.float64)
+    b = np.asarray(b, dtype=np.float64)
     n = a.size
-    size = _fft_size(n + max_lag)
-    fa = np.fft.rfft(a, size)
-    fb = np.fft.rfft(b, size)
-    full = np.fft.irfft(fa * np.conj(fb), size)  # full[k mod size] = sum_n a[n+k] b[n]
-    ks = np.arange(-max_lag, max_lag + 1)
-    return full[ks % size]
+    block = BLOCK_FFT - 2 * max_lag
+    if block < BLOCK_FFT // 2 or n <= 2 * BLOCK_FFT:
+        size = _fft_size(n + max_lag)
+        full = np.fft.irfft(np.fft.rfft(a, size) * np.conj(np.fft.rfft(b, size)), size)
+        return full[np.arange(-max_lag, max_lag + 1) % size]  # full[k mod size] = sum_n a[n+k] b[n]
+    blocks = -(-n // block)
+    # row j: b[j L : (j + 1) L], and a[j L - K : (j + 1) L + K] (zeros outside the signal)
+    bb = np.zeros((blocks, block))
+    bb.reshape(-1)[:n] = b
+    padded = np.zeros(blocks * block + 2 * max_lag)
+    padded[max_lag : max_lag + n] = a
+    starts = np.arange(blocks) * block
+    aa = np.lib.stride_tricks.sliding_window_view(padded, block + 2 * max_lag)[starts]
+    fa = np.fft.rfft(aa, BLOCK_FFT, axis=1)
+    fb = np.fft.rfft(bb, BLOCK_FFT, axis=1)
+    # row j, index d: sum_m a[j L - K + m + d] b[j L + m], i.e. lag k = d - K
+    full = np.fft.irfft(fa * np.conj(fb), BLOCK_FFT, axis=1)
+    return full[:, : 2 * max_lag + 1].sum(axis=0)
 
 
 def lagged_pearson(a: np.ndarray, b: np.ndarray, max_lag: int) -> np.ndarray:

@@ -776,6 +776,8 @@ def warm_up() -> None:
     noise = KalmanNoise(wheel_velocity_noise=1e-3, torque_noise=1e-3, motor_torque_noise=1e-3,
                         driver_torque_q=1.0, rack_force_q=1.0)  # fmt: skip
     from ..params import default_params
+    from .kernels import blas_probe_answered_no
 
-    for smoother in (False, True):
-        run_kalman(t, z, z, z, default_params(), noise=noise, smoother=smoother)
+    with blas_probe_answered_no():  # the compiled loops use no BLAS: numba need not import scipy.linalg
+        for smoother in (False, True):
+            run_kalman(t, z, z, z, default_params(), noise=noise, smoother=smoother)

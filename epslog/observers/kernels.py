@@ -269,13 +269,17 @@ def warm_up(method: str) -> None:
     t = np.array([0.0, 1e-3])
     c = np.ones(len(CONSTANTS))
     out = [np.empty(2) for _ in range(4)]
-    with _blas_probe_answered_no():
+    with blas_probe_answered_no():
         KERNELS[method](t, z, z, z, c, new_state(), *out)
 
 
 @contextlib.contextmanager
-def _blas_probe_answered_no():
-    """While numba loads its registries for the first time, ``import scipy.linalg.cython_blas`` fails."""
+def blas_probe_answered_no():
+    """While numba loads its registries for the first time, ``import scipy.linalg.cython_blas`` fails.
+
+    For the first call of a compiled function that uses no BLAS (see
+    :func:`warm_up`); a no-op once numba has probed or scipy is loaded.
+    """
     probe = "scipy.linalg.cython_blas"
     if probe in sys.modules or "numba.np.arraymath" in sys.modules:
         yield  # scipy is loaded already, or numba has probed before: nothing to save
