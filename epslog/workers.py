@@ -3,7 +3,7 @@
 This module imports nothing heavy, so that the command line can start the
 fork server (:func:`start_server`) before it imports numpy and the rest
 itself: the server's start-up (an interpreter, the imports of
-:data:`PRELOAD` and numba's cached kernels, about 0.8 s) then overlaps with
+:data:`PRELOAD` and numba's cached kernels, about 1 s) then overlaps with
 the parent's.
 """
 
