@@ -6,7 +6,7 @@ starts with the kernels ready.  Importing this module has that side effect
 on purpose; no other module imports it.
 """
 
-from epslog.observers.run import preload
+from epslog.observers.run import load_kernels
 
 for _method in ("implicit", "euler"):
-    preload(_method).join()
+    load_kernels(_method)

@@ -76,7 +76,7 @@ def estimate_file(
         ``estimates`` is then ``None``): the lean way for long logs, and the
         CLI's.  The table is the same either way, bit for bit.
     """
-    from .observers.run import estimate, iter_observers, preload
+    from .observers.run import estimate, iter_estimate, preload
     from .outputs.tables import ROW_GROUP_ROWS, TABLE_SUFFIXES, open_table, write_table
 
     if method not in METHODS:
@@ -108,12 +108,8 @@ def estimate_file(
         return None if output is None else write_table(output, est.columns(), inputs=[log_path], metadata=meta)
 
     if rrd is None and output is not None and not keep_estimates:
-        log.require(*REQUIRED)
-        blocks = iter_observers(log.time, log["wheel_velocity"], log["torsion_bar_torque"], log["motor_torque"],
-                                params, method=method, restarts=log.restarts, block=ROW_GROUP_ROWS,
-                                source=log.source)  # fmt: skip
         with open_table(output, Estimates.COLUMNS, inputs=[log_path], metadata=meta) as table:
-            for block in blocks:
+            for block in iter_estimate(log, params, method=method, block=ROW_GROUP_ROWS):
                 table.write(block.columns())
         est, written = None, Path(output)
     elif rrd is None:

@@ -352,24 +352,14 @@ def _validate_caught(path: str, job: _Job, start: float) -> LogOutcome:
 
 def _warm_worker(method: str) -> None:
     """Worker initializer: one Arrow thread, the heavy modules imported and the kernel of ``method`` loaded once."""
-    import numpy as np
     import pyarrow as pa
 
     pa.set_cpu_count(1)  # a worker among N on N cores (the fork server's environment says so too)
 
     from .io import read_log  # noqa: F401
-    from .observers.run import run_observers
-    from .params import default_params
+    from .observers.run import load_kernels
 
-    if method in ("kalman", "smoother"):
-        from .observers.kalman import warm_up
-
-        warm_up()
-        return
-    n = 8
-    t = np.arange(n) * 1e-3
-    z = np.zeros(n)
-    run_observers(t, z, z, z, default_params(), method=method)
+    load_kernels(method)
 
 
 def run_batch(

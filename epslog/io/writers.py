@@ -31,6 +31,7 @@ import numpy as np
 
 from ..errors import EpslogError
 from ..outputs.files import atomic_path
+from ._numeric import float64_array
 
 #: The MCAP message encodings :func:`write_mcap_log` writes.
 MCAP_ENCODINGS = ("json", "protobuf", "ros2")
@@ -134,7 +135,7 @@ def write_parquet_log(
             arrays.append(pa.array(ns, type=pa.timestamp("ns", "UTC")))
             fields.append(pa.field(name, pa.timestamp("ns", "UTC"), metadata=meta))
         else:
-            arrays.append(pa.array(np.asarray(values, dtype=np.float64)))
+            arrays.append(float64_array(values))
             fields.append(pa.field(name, pa.float64(), metadata=meta))
     table = pa.Table.from_arrays(arrays, schema=pa.schema(fields))
     with atomic_path(path) as tmp:

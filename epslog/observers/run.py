@@ -251,21 +251,47 @@ def estimate(
     See :func:`run_observers` for the parameters; ``restarts`` defaults to
     the log's own (the samples after its gaps).
     """
+    return run_observers(*_signals(log), params, method=method,
+                         restarts=log.restarts if restarts is None else restarts, source=log.source)  # fmt: skip
+
+
+def iter_estimate(
+    log: Log,
+    params: Params,
+    *,
+    method: str = DEFAULT_METHOD,
+    block: int = 131_072,
+) -> Iterator[Estimates]:
+    """:func:`iter_observers` over a :class:`~epslog.log.Log`: its estimates block by block, restarting after its gaps."""
+    return iter_observers(*_signals(log), params, method=method, restarts=log.restarts, block=block,
+                          source=log.source)  # fmt: skip
+
+
+def _signals(log: Log) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The time and the three measured signals the observers take, from ``log``."""
     log.require("wheel_velocity", "torsion_bar_torque", "motor_torque")
-    return run_observers(
-        log.time,
-        log["wheel_velocity"],
-        log["torsion_bar_torque"],
-        log["motor_torque"],
-        params,
-        method=method,
-        restarts=log.restarts if restarts is None else restarts,
-        source=log.source,
-    )
+    return log.time, log["wheel_velocity"], log["torsion_bar_torque"], log["motor_torque"]
+
+
+def load_kernels(method: str = DEFAULT_METHOD) -> None:
+    """Load the compiled loops of ``method`` into this process (numba's cache, or a compilation the first time).
+
+    What a first estimate would do anyway, done ahead of time: by
+    :func:`preload`, by the batch's worker initializer and by its fork
+    server.
+    """
+    if method in KALMAN_METHODS:
+        from .kalman import warm_up
+
+        warm_up()
+        return
+    from .kernels import warm_up
+
+    warm_up(method)
 
 
 def preload(method: str = DEFAULT_METHOD):
-    """Start loading the compiled kernel of ``method`` in a background thread; returns the thread.
+    """Start :func:`load_kernels` of ``method`` in a background thread; returns the thread.
 
     Loading numba and its cached machine code takes about half a second,
     mostly in LLVM, which releases the GIL: started before a log is read, it
@@ -274,16 +300,6 @@ def preload(method: str = DEFAULT_METHOD):
     """
     import threading
 
-    def load():
-        if method in KALMAN_METHODS:
-            from .kalman import warm_up
-
-            warm_up()
-            return
-        from .kernels import warm_up
-
-        warm_up(method)
-
-    thread = threading.Thread(target=load, name=f"epslog-preload-{method}", daemon=True)
+    thread = threading.Thread(target=load_kernels, args=(method,), name=f"epslog-preload-{method}", daemon=True)
     thread.start()
     return thread
