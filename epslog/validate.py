@@ -489,13 +489,13 @@ def validate_log(
     t = log.time
     t0 = float(t[0]) + skip
     t1 = float(t[-1])
-    in_window = t >= t0
-    if np.count_nonzero(in_window) < 3:
+    first = int(np.searchsorted(t, t0, "left"))  # the window: t[first:] (time increases)
+    if t.size - first < 3:
         raise DataError(
-            f"{source}: skipping the first {skip:g} s leaves {np.count_nonzero(in_window)} samples "
+            f"{source}: skipping the first {skip:g} s leaves {t.size - first} samples "
             f"(the log lasts {log.duration:.3f} s); use a shorter --skip"
         )
-    window = (float(t[in_window][0]), t1)
+    window = (float(t[first]), t1)
 
     pairs: dict[str, tuple[np.ndarray, np.ndarray, str]] = {}
     for q in ("rack_force", "driver_torque", "shaft_velocity"):
@@ -513,7 +513,7 @@ def validate_log(
     for q, (e, r, _) in pairs.items():
         band = tolerances.get(q, tolerances.get(BESIDE[q]) if q in BESIDE else None)
         if band is None:
-            peak = float(np.max(np.abs(r[in_window])))
+            peak = float(np.max(np.abs(r[first:])))
             band = band_fraction * peak if peak > 0 else band_fraction
         bands[q] = band
         quantities[q] = compute_metrics(t, e, r, band=band, window=window, max_lag_s=max_lag_s)

@@ -11,7 +11,7 @@ from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
 from epslog import metrics as M
-from epslog.metrics.core import BLOCK_FFT
+from epslog.metrics.core import BLOCK_FFT, CHUNK
 
 RNG = np.random.default_rng(20240613)
 
@@ -92,6 +92,18 @@ def test_lagged_pearson_matches_numpy_corrcoef():
     for k in range(-7, 8):
         x, y = (a[k:], b[: 50 - k]) if k >= 0 else (a[: 50 + k], b[-k:])
         assert got[k + 7] == pytest.approx(np.corrcoef(x, y)[0, 1], rel=1e-9)
+
+
+def test_lagged_pearson_in_blocks_matches_numpy_corrcoef():
+    """A long signal far from zero mean: the blocks correlate it less its mean (round-off), every lag as corrcoef."""
+    n, k = 3 * BLOCK_FFT + 11, 300
+    rng = np.random.default_rng(7)
+    a = 1e3 + rng.normal(size=n).cumsum()
+    b = -2e3 + np.roll(a, 5) + rng.normal(size=n)
+    got = M.lagged_pearson(a, b, k)
+    for lag in (-k, -k + 1, -5, -1, 0, 1, 5, 17, k - 1, k):
+        x, y = (a[lag:], b[: n - lag]) if lag >= 0 else (a[: n + lag], b[-lag:])
+        assert got[lag + k] == pytest.approx(np.corrcoef(x, y)[0, 1], rel=1e-9), lag
 
 
 def test_cross_correlation_matches_numpy_correlate():
@@ -187,6 +199,37 @@ def test_compute_metrics_window_and_convergence_span():
     # The convergence time is counted from the first sample, not the window start.
     assert m.convergence_s == pytest.approx(2.0, abs=0.011)
     assert m.peak == pytest.approx(np.max(np.abs(ref[sel])))
+
+
+@pytest.mark.parametrize("converges", ["in the window", "before the window", "never"])
+def test_compute_metrics_in_chunks_against_each_metric(converges):
+    """Over many chunks and a window that starts and ends inside one: each field as its own function gives it."""
+    n = 5 * CHUNK + 123
+    rng = np.random.default_rng(len(converges))
+    t = np.cumsum(rng.uniform(0.8e-3, 1.2e-3, n))  # a jittered clock: lag resamples
+    ref = 50.0 + np.sin(2 * np.pi * 0.9 * t) + 0.1 * rng.normal(size=n)
+    est = ref + 0.05 * rng.normal(size=n) + 0.01
+    i0, i1 = CHUNK + 77, n - CHUNK // 3
+    outside = {"in the window": i0 + 2 * CHUNK + 5, "before the window": 31, "never": None}[converges]
+    if outside is not None:
+        est[outside] += 10.0
+    if converges == "never":
+        est[i1 - 1] += 10.0  # the window's last sample is outside: never converged
+    band = 0.5
+    m = M.compute_metrics(t, est, ref, band=band, window=(t[i0], t[i1 - 1]))
+    ew, rw, tw = est[i0:i1], ref[i0:i1], t[i0:i1]
+    assert m.n == i1 - i0
+    for field, value in [("rmse", M.rmse(ew, rw)), ("mae", M.mae(ew, rw)), ("max_abs", M.max_abs_error(ew, rw)),
+                         ("bias", M.bias(ew, rw)), ("nrmse", M.nrmse(ew, rw)), ("nrmse_peak", M.nrmse_peak(ew, rw)),
+                         ("r2", M.r2(ew, rw)), ("pearson", M.pearson(ew, rw)), ("lag_s", M.lag(tw, ew, rw)),
+                         ("in_band", M.in_band(ew, rw, band=band)),
+                         ("peak", float(np.max(np.abs(rw)))), ("range", float(np.ptp(rw)))]:  # fmt: skip
+        assert getattr(m, field) == pytest.approx(value, rel=1e-11, abs=1e-13), field
+    expected = M.convergence_time(t[:i1], est[:i1], ref[:i1], band=band)
+    if converges == "never":
+        assert math.isnan(m.convergence_s) and math.isnan(expected)
+    else:
+        assert m.convergence_s == expected == pytest.approx(t[outside + 1] - t[0])
 
 
 def test_shape_mismatch_is_rejected():

@@ -146,11 +146,19 @@ def convergence_time(time: np.ndarray, estimate: np.ndarray, reference: np.ndarr
     return float(t[last + 1] - t[0])
 
 
+#: Samples per chunk of the passes of :func:`compute_metrics` and
+#: :func:`lagged_pearson`: a chunk and its temporaries stay in a core's own
+#: cache, so that each pass reads the signals from memory once, not once per
+#: operation (two processes on two cores share one memory bus).
+CHUNK = 16_384
+
+
 def _uniform(time: np.ndarray, *signals: np.ndarray) -> tuple[float, list[np.ndarray]]:
     """Resample ``signals`` onto a uniform grid with the median step of ``time``."""
-    dt = float(np.median(np.diff(time)))
     steps = np.diff(time)
-    if np.all(np.abs(steps - dt) <= 1e-9 * dt):
+    lo, hi = float(steps.min()), float(steps.max())
+    dt = float(np.median(steps, overwrite_input=True))
+    if hi - dt <= 1e-9 * dt and dt - lo <= 1e-9 * dt:
         return dt, [np.asarray(s, dtype=np.float64) for s in signals]
     grid = time[0] + dt * np.arange(int(np.floor((time[-1] - time[0]) / dt)) + 1)
     return dt, [np.interp(grid, time, s) for s in signals]
@@ -186,52 +194,88 @@ def cross_correlation(a: np.ndarray, b: np.ndarray, max_lag: int) -> np.ndarray:
     samples; each block is correlated with the ``L + 2 max_lag`` samples of
     ``a`` around it by transforms of :data:`BLOCK_FFT` points, long enough
     that the circular correlation does not wrap around within the lags, and
-    the blocks' correlations add up.  Where ``max_lag`` is too long for such
-    blocks, or the signals short, one pair of transforms of ``n + max_lag``
-    points (rounded up to a size with no prime factor above 5) does it.
+    the blocks' cross-spectra add up (one inverse transform at the end).
+    Where ``max_lag`` is too long for such blocks, or the signals short, one
+    pair of transforms of ``n + max_lag`` points (rounded up to a size with
+    no prime factor above 5) does it.
     """
     a = np.asarray(a, dtype=np.float64)
     b = np.asarray(b, dtype=np.float64)
+    return _correlate(a, b, max_lag, 0.0, 0.0)
+
+
+def _correlate(a: np.ndarray, b: np.ndarray, max_lag: int, a_off: float, b_off: float) -> np.ndarray:
+    """:func:`cross_correlation` of ``a - a_off`` with ``b - b_off``, each block shifted as it is transformed."""
     n = a.size
     block = BLOCK_FFT - 2 * max_lag
     if block < BLOCK_FFT // 2 or n <= 2 * BLOCK_FFT:
         size = _fft_size(n + max_lag)
-        full = np.fft.irfft(np.fft.rfft(a, size) * np.conj(np.fft.rfft(b, size)), size)
+        full = np.fft.irfft(np.fft.rfft(a - a_off, size) * np.conj(np.fft.rfft(b - b_off, size)), size)
         return full[np.arange(-max_lag, max_lag + 1) % size]  # full[k mod size] = sum_n a[n+k] b[n]
-    blocks = -(-n // block)
-    # row j: b[j L : (j + 1) L], and a[j L - K : (j + 1) L + K] (zeros outside the signal)
-    bb = np.zeros((blocks, block))
-    bb.reshape(-1)[:n] = b
-    padded = np.zeros(blocks * block + 2 * max_lag)
-    padded[max_lag : max_lag + n] = a
-    starts = np.arange(blocks) * block
-    aa = np.lib.stride_tricks.sliding_window_view(padded, block + 2 * max_lag)[starts]
-    fa = np.fft.rfft(aa, BLOCK_FFT, axis=1)
-    fb = np.fft.rfft(bb, BLOCK_FFT, axis=1)
-    # row j, index d: sum_m a[j L - K + m + d] b[j L + m], i.e. lag k = d - K
-    full = np.fft.irfft(fa * np.conj(fb), BLOCK_FFT, axis=1)
-    return full[:, : 2 * max_lag + 1].sum(axis=0)
+    # block j: b[j0 : j0 + L] and a[j0 - K : j0 + L + K] (zeros outside the signal); in the
+    # circular correlation of the two, index d holds sum_m a[j0 - K + m + d] b[j0 + m]: lag d - K.
+    spectrum = np.zeros(BLOCK_FFT // 2 + 1, dtype=np.complex128)
+    seg = np.zeros(BLOCK_FFT)
+    for j0 in range(0, n, block):
+        j1 = min(j0 + block, n)
+        lo, hi = max(j0 - max_lag, 0), min(j1 + max_lag, n)
+        seg[:] = 0.0
+        np.subtract(a[lo:hi], a_off, out=seg[lo - (j0 - max_lag) : hi - (j0 - max_lag)])
+        fb = np.fft.rfft(b[j0:j1] - b_off, BLOCK_FFT)
+        np.conjugate(fb, out=fb)
+        fb *= np.fft.rfft(seg)
+        spectrum += fb
+    return np.fft.irfft(spectrum, BLOCK_FFT)[: 2 * max_lag + 1]
+
+
+def _deviation_sums(x: np.ndarray, m: float) -> tuple[float, float]:
+    """``sum(x - m)`` and ``sum((x - m)**2)``, chunk by chunk."""
+    s = ss = 0.0
+    for i in range(0, x.size, CHUNK):
+        d = x[i : i + CHUNK] - m
+        s += float(d.sum())
+        ss += float((d * d).sum())
+    return s, ss
+
+
+def _end_sums(x: np.ndarray, m: float, count: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Sums of ``x - m`` and of its square over the first and over the last ``j`` samples, ``j = 0 .. count``."""
+    head = x[:count] - m
+    tail = x[::-1][:count] - m
+    zero = np.zeros(1)
+    return (np.concatenate((zero, np.cumsum(head))), np.concatenate((zero, np.cumsum(head * head))),
+            np.concatenate((zero, np.cumsum(tail))), np.concatenate((zero, np.cumsum(tail * tail))))  # fmt: skip
 
 
 def lagged_pearson(a: np.ndarray, b: np.ndarray, max_lag: int) -> np.ndarray:
     """Pearson correlation of ``a[n + k]`` with ``b[n]`` over their overlap, ``k = -max_lag .. max_lag``.
 
-    The sums over each overlap come from :func:`cross_correlation` and
-    cumulative sums, so the whole curve costs O(n log n).  A lag whose
-    overlap is constant in either signal gets ``-inf``.
+    The cross sums over each overlap come from :func:`cross_correlation`
+    (of the signals less their means, for round-off), the sums of each
+    signal and of its square from the whole signal's less those of the
+    ``|k|`` samples the overlap leaves out at one end, so the whole curve
+    costs O(n log n).  A lag whose overlap is constant in either signal
+    gets ``-inf``.
     """
+    a = np.asarray(a, dtype=np.float64)
+    b = np.asarray(b, dtype=np.float64)
     n = a.size
+    if not 0 <= max_lag < n or b.size != n:
+        raise ValueError(f"need two signals of one length above max_lag, got {a.size}, {b.size} and {max_lag}")
+    ma, mb = float(np.mean(a)), float(np.mean(b))
+    sab = _correlate(a, b, max_lag, ma, mb)
+    sa_all, saa_all = _deviation_sums(a, ma)
+    sb_all, sbb_all = _deviation_sums(b, mb)
+    a_head, a2_head, a_tail, a2_tail = _end_sums(a, ma, max_lag)
+    b_head, b2_head, b_tail, b2_tail = _end_sums(b, mb, max_lag)
     ks = np.arange(-max_lag, max_lag + 1)
-    sab = cross_correlation(a, b, max_lag)
-    ca = np.concatenate(([0.0], np.cumsum(a)))
-    caa = np.concatenate(([0.0], np.cumsum(a * a)))
-    cb = np.concatenate(([0.0], np.cumsum(b)))
-    cbb = np.concatenate(([0.0], np.cumsum(b * b)))
-    a_lo, a_hi = np.maximum(ks, 0), n + np.minimum(ks, 0)
-    b_lo, b_hi = np.maximum(-ks, 0), n - np.maximum(ks, 0)
-    m = (a_hi - a_lo).astype(np.float64)
-    sa, saa = ca[a_hi] - ca[a_lo], caa[a_hi] - caa[a_lo]
-    sb, sbb = cb[b_hi] - cb[b_lo], cbb[b_hi] - cbb[b_lo]
+    j = np.abs(ks)
+    later = ks >= 0  # lag k >= 0: a[k:] against b[:n - k]; k < 0: a[:n + k] against b[-k:]
+    sa = sa_all - np.where(later, a_head[j], a_tail[j])
+    saa = saa_all - np.where(later, a2_head[j], a2_tail[j])
+    sb = sb_all - np.where(later, b_tail[j], b_head[j])
+    sbb = sbb_all - np.where(later, b2_tail[j], b2_head[j])
+    m = (n - j).astype(np.float64)
     cov = sab - sa * sb / m
     var = (saa - sa * sa / m) * (sbb - sb * sb / m)
     ok = var > 1e-24 * np.maximum(saa * sbb, 1e-300)
@@ -267,15 +311,12 @@ def lag(time: np.ndarray, estimate: np.ndarray, reference: np.ndarray, *, max_la
     if est.size < 3:
         return math.nan
     dt, (e, r) = _uniform(t, est, ref)
-    e = e - np.mean(e)
-    r = r - np.mean(r)
-    se, sr = float(np.std(e)), float(np.std(r))
-    if not (se > 0 and sr > 0):
+    if not (e.max() > e.min() and r.max() > r.min()):
         return math.nan
     k_max = int(min((e.size - 1) // 2, max(1, round(max_lag_s / dt))))
     if k_max < 1:
         return math.nan
-    c = lagged_pearson(e / se, r / sr, k_max)
+    c = lagged_pearson(e, r, k_max)
     best = float(np.max(c))
     if not np.isfinite(best):
         return math.nan
@@ -414,29 +455,74 @@ def compute_metrics(
     if t.shape != est.shape:
         raise ValueError(f"time has shape {t.shape}, the signals {est.shape}")
     if window is None:
-        sel = slice(None)
-        upto = slice(None)
-    else:
-        t0, t1 = window
-        sel = (t >= t0) & (t <= t1)
-        upto = t <= t1
-    tw, ew, rw = t[sel], est[sel], ref[sel]
-    if tw.size == 0:
+        i0, i1 = 0, t.size
+    else:  # time increases: the window is one run of samples
+        i0, i1 = int(np.searchsorted(t, window[0], "left")), int(np.searchsorted(t, window[1], "right"))
+    if i1 <= i0:
         raise ValueError(f"no samples in the window {window}")
+    n = i1 - i0
+    ew, rw = est[i0:i1], ref[i0:i1]
+    # One pass over the window, chunk by chunk: the error's sums and extremes.
+    s_e = s_e2 = s_abs = s_est = s_ref = 0.0
+    max_abs = r_max = -math.inf
+    r_min = math.inf
+    inside = 0
+    last_out = -1  # the last sample outside the band, as an index into time
+    for c in range(0, n, CHUNK):
+        ec, rc = ew[c : c + CHUNK], rw[c : c + CHUNK]
+        e = ec - rc
+        a = np.abs(e)
+        s_e += float(e.sum())
+        s_e2 += float((e * e).sum())
+        s_abs += float(a.sum())
+        max_abs = max(max_abs, float(a.max()))
+        inside += int(np.count_nonzero(a <= band))
+        out = np.flatnonzero(a > band)
+        if out.size:
+            last_out = i0 + c + int(out[-1])
+        s_est += float(ec.sum())
+        s_ref += float(rc.sum())
+        r_min, r_max = min(r_min, float(rc.min())), max(r_max, float(rc.max()))
+    # A second pass: the sums of squares about the means.
+    m_est, m_ref = s_est / n, s_ref / n
+    s_aa = s_bb = s_ab = 0.0
+    for c in range(0, n, CHUNK):
+        da, db = ew[c : c + CHUNK] - m_est, rw[c : c + CHUNK] - m_ref
+        s_aa += float((da * da).sum())
+        s_bb += float((db * db).sum())
+        s_ab += float((da * db).sum())
+    # The convergence time is counted over time[0 : i1]: before the window only if it never left the band in it.
+    c = i0
+    while last_out < 0 and c > 0:
+        lo = max(0, c - CHUNK)
+        out = np.flatnonzero(np.abs(est[lo:c] - ref[lo:c]) > band)
+        if out.size:
+            last_out = lo + int(out[-1])
+        c = lo
+    if last_out < 0:
+        converged = 0.0
+    elif last_out == i1 - 1:
+        converged = math.nan
+    else:
+        converged = float(t[last_out + 1] - t[0])
+    rms = math.sqrt(s_e2 / n)
+    span = r_max - r_min
+    peak = max(r_max, -r_min)
+    den = math.sqrt(s_aa * s_bb)
     return QuantityMetrics(
-        rmse=rmse(ew, rw),
-        mae=mae(ew, rw),
-        max_abs=max_abs_error(ew, rw),
-        bias=bias(ew, rw),
-        nrmse=nrmse(ew, rw),
-        nrmse_peak=nrmse_peak(ew, rw),
-        r2=r2(ew, rw),
-        pearson=pearson(ew, rw),
-        lag_s=lag(tw, ew, rw, max_lag_s=max_lag_s),
-        convergence_s=convergence_time(t[upto], est[upto], ref[upto], band=band),
-        in_band=in_band(ew, rw, band=band),
+        rmse=rms,
+        mae=s_abs / n,
+        max_abs=max_abs,
+        bias=s_e / n,
+        nrmse=rms / span if span > 0 else math.nan,
+        nrmse_peak=rms / peak if peak > 0 else math.nan,
+        r2=1.0 - s_e2 / s_bb if s_bb > 0 else math.nan,
+        pearson=float(np.clip(s_ab / den, -1.0, 1.0)) if den > 0 else math.nan,
+        lag_s=lag(t[i0:i1], ew, rw, max_lag_s=max_lag_s),
+        convergence_s=converged,
+        in_band=inside / n,
         band=float(band),
-        n=int(tw.size),
-        peak=float(np.max(np.abs(rw))),
-        range=float(np.max(rw) - np.min(rw)),
+        n=n,
+        peak=peak,
+        range=span,
     )
