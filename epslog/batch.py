@@ -351,9 +351,12 @@ def _validate_caught(path: str, job: _Job, start: float) -> LogOutcome:
 
 
 def _warm_worker(method: str) -> None:
-    """Worker initializer: one Arrow thread, the heavy modules imported and the kernel of ``method`` loaded once."""
+    """Worker initializer: one Arrow thread, freed memory kept, the kernel of ``method`` loaded once."""
     import pyarrow as pa
 
+    from .workers import retain_freed_memory
+
+    retain_freed_memory()
     pa.set_cpu_count(1)  # a worker among N on N cores (the fork server's environment says so too)
 
     from .io import read_log  # noqa: F401
@@ -468,11 +471,9 @@ def run_batch(
     else:
         from concurrent.futures import ProcessPoolExecutor, as_completed
 
-        from .workers import pool_context, start_server
+        from .workers import pool_context
 
-        start_server()  # if the command line has not started it already: with the workers' environment
-
-        with ProcessPoolExecutor(max_workers=n_jobs, mp_context=pool_context(), initializer=_warm_worker,
+        with ProcessPoolExecutor(max_workers=n_jobs, mp_context=pool_context(method), initializer=_warm_worker,
                                  initargs=(method,)) as pool:
             futures = {pool.submit(_validate_one, path, job): path for path in found}
             for fut in as_completed(futures):

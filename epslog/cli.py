@@ -335,7 +335,9 @@ def validate(log: Path, json_path: Path | None, skip: float, segments, gates, to
              spawn: bool, read_options: dict) -> None:
     from .gates import evaluate_gates
     from .validate import validate_file
+    from .workers import retain_freed_memory
 
+    retain_freed_memory()  # the metrics' temporaries reuse freed memory (0.15 s of a 5-minute log)
     if method == "all":
         if rrd is not None or spawn:
             raise click.UsageError("--rrd and --spawn need one method, not --method all")
@@ -428,10 +430,11 @@ def _progress_wanted() -> bool:
 def batch(paths, reports, jobs: int | None, baseline: Path | None, regression_tol: float, compare_metrics,
           cluster: str | None, skip: float, segments, gates, tolerances, band_fraction: float,
           deriv_window: float, deriv_order: int, params_path: Path | None, method: str, read_options: dict) -> None:
-    from .workers import default_jobs, start_server
+    from .workers import can_fork, default_jobs, retain_freed_memory, start_server
 
-    if cluster is None and (jobs or default_jobs()) > 1:
-        start_server()  # the workers' fork server loads epslog while this process does the same
+    if cluster is None and (jobs or default_jobs()) > 1 and not can_fork():
+        start_server()  # the workers' fork server loads epslog while this process does its own imports
+    retain_freed_memory()  # as in the workers, for logs validated in this process (--jobs 1)
     from .batch import DEFAULT_COMPARE, run_batch
     from .metrics import METRICS
     from .outputs.reports import REPORT_SUFFIXES, write_report
@@ -585,10 +588,14 @@ def main() -> None:
     """Console-script entry point."""
     import os
 
+    from .workers import QUIET_ENV
+
     # The system allocator returns freed Arrow buffers to the OS and keeps the
     # peak memory of a run about 35 MB lower than pyarrow's default (mimalloc)
     # on a one-hour log; a pool the user chose is kept.
     os.environ.setdefault("ARROW_DEFAULT_MEMORY_POOL", "system")
+    for key, value in QUIET_ENV.items():  # no BLAS or jemalloc threads: batch can fork its workers
+        os.environ.setdefault(key, value)
     try:
         cli(prog_name="epslog")  # click's standalone mode ends in SystemExit with the exit code
         code = 0

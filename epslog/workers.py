@@ -1,10 +1,20 @@
-"""The worker processes of ``epslog batch``: forked from a server that has loaded epslog and its kernels.
+"""The worker processes of ``epslog batch``: forked with epslog and its kernels loaded.
 
-This module imports nothing heavy, so that the command line can start the
-fork server (:func:`start_server`) before it imports numpy and the rest
-itself: the server's start-up (an interpreter, the imports of
-:data:`PRELOAD` and numba's cached kernels, about 1 s) then overlaps with
-the parent's.
+Starting a worker that then imports numpy, pyarrow, numba and epslog and
+loads the compiled observer kernels costs about 0.8 s; a batch of a few
+minutes' logs takes a few seconds.  So the workers are forked from a process
+that has done all that once, and start with it done:
+
+- from this process itself (:func:`pool_context`) when it runs a single
+  thread, as the command line does (it keeps OpenBLAS and jemalloc from
+  starting theirs: :data:`QUIET_ENV`): forking a process with other threads
+  running may copy a lock that one of them holds, and deadlock the child;
+- otherwise from a fork server (:func:`start_server`): a clean
+  single-threaded process that imports :data:`PRELOAD` and the kernels, about
+  1 s, and forks the workers from there.
+
+This module imports nothing heavy, so that the command line can decide,
+and start the fork server if it must, before it imports numpy itself.
 """
 
 from __future__ import annotations
@@ -24,6 +34,14 @@ PRELOAD = ["numpy", "pyarrow.parquet", "epslog.io", "epslog.validate", "epslog.g
 #: so that N workers on N cores run N threads, not N times the cores.
 WORKER_ENV = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
 
+#: Set by the command line (where the user has not) before numpy and pyarrow
+#: are loaded: no OpenBLAS thread pool (epslog's linear algebra is a few
+#: 3-by-N products, which a pool only slows down) and no jemalloc background
+#: thread (the command line has Arrow allocate with the system allocator, so
+#: jemalloc has nothing to purge).  The process then runs one thread until
+#: it reads a log, and ``batch`` can fork its workers from it.
+QUIET_ENV = {"OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "JE_ARROW_MALLOC_CONF": "background_thread:false"}
+
 
 def default_jobs() -> int:
     """The number of cores this process may run on."""
@@ -33,20 +51,54 @@ def default_jobs() -> int:
         return max(1, os.cpu_count() or 1)
 
 
-def pool_context():
-    """The multiprocessing context of the batch's worker pool.
+def thread_count() -> int | None:
+    """The threads this process runs (native ones included), ``None`` where the system does not tell."""
+    try:
+        return len(os.listdir("/proc/self/task"))
+    except OSError:
+        return None
 
-    forkserver: workers are forked from a clean single-threaded server, not
-    from a parent that may run pyarrow's or numba's threads (where fork is
-    unsafe); spawn where there is no fork server.
+
+def can_fork() -> bool:
+    """Whether workers may be forked from this process now: fork exists and this process runs one thread."""
+    import multiprocessing as mp
+
+    return "fork" in mp.get_all_start_methods() and thread_count() == 1
+
+
+def pool_context(method: str = "implicit"):
+    """The multiprocessing context of the batch's worker pool, ready to start workers.
+
+    fork, from this process, once it has imported what the workers need and
+    loaded the kernel of ``method`` (about 0.8 s), where it runs a single
+    thread before and after that; otherwise the fork server
+    (:func:`start_server`, started here if it is not running); spawn where
+    there is neither.
     """
     import multiprocessing as mp
 
+    if can_fork():
+        import importlib
+
+        from .observers.run import load_kernels
+
+        for name in PRELOAD[:-1]:  # what the fork server would import, and the one kernel the batch runs
+            importlib.import_module(name)
+        load_kernels(method)
+        if can_fork():
+            return mp.get_context("fork")
     if "forkserver" in mp.get_all_start_methods():
-        ctx = mp.get_context("forkserver")
-        ctx.set_forkserver_preload(PRELOAD)  # takes effect when the server starts (once per process)
-        return ctx
+        start_server()
+        return _server_context()
     return mp.get_context("spawn")
+
+
+def _server_context():
+    import multiprocessing as mp
+
+    ctx = mp.get_context("forkserver")
+    ctx.set_forkserver_preload(PRELOAD)  # takes effect when the server starts (once per process)
+    return ctx
 
 
 def start_server() -> None:
@@ -55,11 +107,13 @@ def start_server() -> None:
     The first worker of a pool would start it anyway; started early, its
     imports run while the caller does its own.
     """
-    ctx = pool_context()
-    if ctx.get_start_method() != "forkserver":
+    import multiprocessing as mp
+
+    if "forkserver" not in mp.get_all_start_methods():
         return
     from multiprocessing import forkserver
 
+    _server_context()
     saved = {k: os.environ.get(k) for k in WORKER_ENV}
     os.environ.update(WORKER_ENV)  # the server process copies the environment when it starts, here
     try:
@@ -70,3 +124,40 @@ def start_server() -> None:
                 os.environ.pop(k, None)
             else:
                 os.environ[k] = v
+
+
+#: glibc ``mallopt`` parameters (``malloc.h``) and the values set by
+#: :func:`retain_freed_memory`: freed memory at the top of the heap is
+#: returned to the kernel only beyond 1 GiB, and blocks up to 32 MiB (a
+#: channel of a 70-minute 1 kHz log) come from the heap rather than from a
+#: mapping of their own that is unmapped when freed.
+MALLOC_OPTIONS = {"M_TRIM_THRESHOLD": (-1, 1 << 30), "M_MMAP_THRESHOLD": (-3, 32 << 20)}
+
+
+def retain_freed_memory() -> bool:
+    """Have the C allocator keep freed memory for the next arrays instead of giving it back to the kernel.
+
+    By default glibc maps each large array (a channel, an estimate, a
+    temporary of the metrics) on its own and unmaps it when freed, and
+    trims the heap as soon as its top is free: the next array of the same
+    size is faulted in again, page by page, and zeroed by the kernel.  A
+    5-minute log's validation did about 55 000 such page faults, a fifth of
+    its time, and more when two processes share the memory bus.  With the
+    settings of :data:`MALLOC_OPTIONS` the memory freed by one step or one
+    log is reused by the next; the peak stays the same, the process just
+    keeps it until it ends.
+
+    Returns
+    -------
+    bool
+        Whether the settings took effect: ``False`` where the C library is
+        not glibc (no ``mallopt``), which only costs that speed.
+    """
+    import ctypes
+
+    try:
+        mallopt = ctypes.CDLL(None).mallopt
+    except (OSError, AttributeError):
+        return False
+    mallopt.argtypes = (ctypes.c_int, ctypes.c_int)
+    return all(mallopt(param, value) == 1 for param, value in MALLOC_OPTIONS.values())

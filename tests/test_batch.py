@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import sys
 
 import pytest
 from click.testing import CliRunner
@@ -194,23 +195,88 @@ def test_warnings_of_a_log_are_kept_with_it(logs, monkeypatch):
 
 
 def test_workers_run_one_thread_each_for_blas_and_arrow():
-    """N workers on N cores: each with one OpenBLAS and one Arrow thread, not one per core each."""
+    """N workers from the fork server on N cores: each with one OpenBLAS and one Arrow thread, not one per core each."""
     import os
     from concurrent.futures import ProcessPoolExecutor
 
     import pyarrow as pa
 
     from epslog.batch import _warm_worker
-    from epslog.workers import WORKER_ENV, pool_context, start_server
+    from epslog.workers import WORKER_ENV, _server_context, start_server
 
     before = dict(os.environ)
     start_server()
     assert dict(os.environ) == before  # the caller's environment is left as it was
-    with ProcessPoolExecutor(max_workers=1, mp_context=pool_context(), initializer=_warm_worker,
+    with ProcessPoolExecutor(max_workers=1, mp_context=_server_context(), initializer=_warm_worker,
                              initargs=("implicit",)) as pool:  # fmt: skip
         env = {k: pool.submit(os.getenv, k).result() for k in WORKER_ENV}
         arrow_threads = pool.submit(pa.cpu_count).result()
     assert env == WORKER_ENV and arrow_threads == 1
+
+
+_FORKED = """
+import json, os, sys, threading
+from epslog.workers import QUIET_ENV
+os.environ.update(QUIET_ENV)  # as the command line does, before numpy and pyarrow load
+from epslog import workers
+from epslog.batch import run_batch
+if sys.argv[1] == "threaded":  # a caller with a thread of its own: fork is not safe there
+    threading.Thread(target=threading.Event().wait, daemon=True).start()
+method = workers.pool_context("implicit").get_start_method()
+outcomes = run_batch(sys.argv[2:], jobs=2).outcomes
+print(json.dumps({"method": method, "threads": workers.thread_count(),
+                  "results": [o.result.to_dict()["quantities"] for o in outcomes]}))
+"""
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="fork, and /proc/self/task")
+def test_workers_fork_from_a_single_threaded_caller_and_give_the_same_results(logs):
+    """The command line's process runs one thread: its workers are forked from it, loaded; else a fork server."""
+    import json
+    import subprocess
+
+    paths = [str(logs / "a.parquet"), str(logs / "sub" / "b.parquet")]
+    serial = [o.result.to_dict()["quantities"] for o in run_batch(paths, jobs=1).outcomes]
+    for mode, expected in (("plain", "fork"), ("threaded", "forkserver")):
+        out = subprocess.run([sys.executable, "-c", _FORKED, mode, *paths], capture_output=True, text=True,
+                             check=True)  # fmt: skip
+        got = json.loads(out.stdout)
+        assert got["method"] == expected, (mode, out.stderr)
+        assert got["results"] == serial
+        assert "DeprecationWarning" not in out.stderr
+
+
+_FAULTS = """
+import resource, sys
+import numpy as np
+from epslog.workers import retain_freed_memory
+took = retain_freed_memory() if sys.argv[1] == "retain" else None
+before = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
+for _ in range(40):  # a log's arrays, freed and allocated again for the next log
+    a = np.ones(1_250_000)
+    b = a * 2.0
+    del a, b
+print(took, resource.getrusage(resource.RUSAGE_SELF).ru_minflt - before)
+"""
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="glibc's allocator; page faults from getrusage")
+def test_freed_memory_is_reused_not_faulted_in_again():
+    """Log after log in one worker: the arrays of the next log reuse the memory of the last, page faults once."""
+    import subprocess
+
+    def faults(mode: str) -> tuple[str, int]:
+        out = subprocess.run([sys.executable, "-c", _FAULTS, mode], capture_output=True, text=True, check=True)
+        took, count = out.stdout.split()
+        return took, int(count)
+
+    took, kept = faults("retain")
+    if took != "True":
+        pytest.skip("not glibc: no mallopt")
+    _, default = faults("default")
+    pages = 2 * 1_250_000 * 8 // 4096  # two 10 MB arrays (fewer faults where they get huge pages)
+    assert kept < pages  # the first round only
+    assert default > 5 * kept  # round after round, memory given back and faulted in again
 
 
 def test_a_batch_keeps_no_whole_log_arrays(tmp_path):
