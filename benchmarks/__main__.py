@@ -21,9 +21,10 @@ from benchmarks.common import ROOT, machine
 RESULTS = ROOT / "benchmarks" / "results"
 BENCHMARKS = ("observers", "kalman", "load", "e2e", "rrd", "batch", "startup")
 #: Extra runs of a benchmark with other arguments: the batch on one-minute
-#: logs (where the fixed start-up of the workers weighs most) and on
-#: five-minute logs (a typical testbed manoeuvre recording).
-VARIANTS = {"batch": (("batch_60s", ["--duration", "60"]), ("batch_300s", ["--duration", "300"]))}
+#: logs (where the fixed start-up weighs most), on five-minute logs (a
+#: typical testbed manoeuvre recording) and on ten-minute ones.
+VARIANTS = {"batch": (("batch_60s", ["--duration", "60"]), ("batch_300s", ["--duration", "300"]),
+                      ("batch_600s", ["--duration", "600"]))}  # fmt: skip
 
 
 def _run(name: str, label: str | None = None, extra: list[str] = ()) -> dict:

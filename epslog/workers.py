@@ -1,17 +1,19 @@
 """The worker processes of ``epslog batch``: forked with epslog and its kernels loaded.
 
-Starting a worker that then imports numpy, pyarrow, numba and epslog and
-loads the compiled observer kernels costs about 0.8 s; a batch of a few
-minutes' logs takes a few seconds.  So the workers are forked from a process
-that has done all that once, and start with it done:
+Starting a worker that then imports numpy, pyarrow and epslog and loads the
+observer kernels costs about 0.25 s (0.8 s where the kernels run on numba's
+JIT rather than the module built at install, see
+:mod:`epslog.observers.aot`); a batch of a few minutes' logs takes a few
+seconds.  So the workers are forked from a process that has done all that
+once, and start with it done:
 
 - from this process itself (:func:`pool_context`) when it runs a single
   thread, as the command line does (it keeps OpenBLAS and jemalloc from
   starting theirs: :data:`QUIET_ENV`): forking a process with other threads
   running may copy a lock that one of them holds, and deadlock the child;
 - otherwise from a fork server (:func:`start_server`): a clean
-  single-threaded process that imports :data:`PRELOAD` and the kernels, about
-  1 s, and forks the workers from there.
+  single-threaded process that imports :data:`PRELOAD` and the kernels, and
+  forks the workers from there.
 
 This module imports nothing heavy, so that the command line can decide,
 and start the fork server if it must, before it imports numpy itself.
@@ -23,8 +25,8 @@ import os
 
 #: Modules the fork server imports once, so that each worker forked from it
 #: starts with them loaded instead of importing them itself; the last one
-#: also loads the compiled observer kernels there (numba's cache, half a
-#: second), which the forked workers then inherit.
+#: also loads the compiled observer kernels there, which the forked workers
+#: then inherit.
 PRELOAD = ["numpy", "pyarrow.parquet", "epslog.io", "epslog.validate", "epslog.gates", "epslog.batch",
            "epslog._forkserver_preload"]  # fmt: skip
 
@@ -70,7 +72,7 @@ def pool_context(method: str = "implicit"):
     """The multiprocessing context of the batch's worker pool, ready to start workers.
 
     fork, from this process, once it has imported what the workers need and
-    loaded the kernel of ``method`` (about 0.8 s), where it runs a single
+    loaded the kernel of ``method`` (about 0.25 s), where it runs a single
     thread before and after that; otherwise the fork server
     (:func:`start_server`, started here if it is not running); spawn where
     there is neither.

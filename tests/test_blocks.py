@@ -126,14 +126,15 @@ def test_a_nan_is_written_as_a_value_not_a_null(tmp_path):
     assert col.null_count == 0 and np.isnan(col.to_numpy()[1]) and col.to_numpy()[2] == -np.inf
 
 
-def test_estimate_imports_neither_pandas_nor_scipy(tmp_path):
-    """What start-up costs: an estimate loads the libraries it needs only (pandas and scipy take a third of a second each)."""
+def test_estimate_imports_neither_pandas_nor_scipy_nor_numba(tmp_path):
+    """What start-up costs: an estimate loads the libraries it needs only (pandas and scipy take a third of a second
+    each; numba half a second, and the kernels built at install run without it)."""
     code = (
         "import sys\n"
         "from epslog.cli import cli\n"
         f"cli(['estimate', {str(tmp_path / 'log.parquet')!r}, '-o', {str(tmp_path / 'o.parquet')!r}],"
         " standalone_mode=False)\n"
-        "print(sorted({m.split('.')[0] for m in sys.modules} & {'pandas', 'rerun', 'asammdf', 'mcap'}),"
+        "print(sorted({m.split('.')[0] for m in sys.modules} & {'pandas', 'rerun', 'asammdf', 'mcap', 'numba'}),"
         " 'scipy.linalg' in sys.modules)\n"
     )
     from epslog.api import simulate_file

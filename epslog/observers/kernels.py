@@ -41,11 +41,7 @@ import sys
 import numba
 import numpy as np
 
-#: Order of the constants in the packed array ``c`` passed to the kernels.
-CONSTANTS = (
-    "J_s", "d_s", "k_s", "J_t", "d_m", "r_t", "r_m",
-    "k1", "k2", "k3", "k4", "k5_0", "alpha", "beta", "gamma", "delta", "epsilon",
-)  # fmt: skip
+from .layout import CONSTANTS, STATE, new_state, pack_constants  # noqa: F401  (the kernels' array layouts)
 
 
 @numba.njit(cache=True, inline="always")
@@ -99,19 +95,6 @@ def _initial_state(y1_0, y2_0, tm_0, c):
     w2 = -k_s * y1_0
     w3 = -(y2_0 + r_m * tm_0 - d_m * y1_0) / J_t
     return y1_0, w1, y2_0, w2, y1_0, w3
-
-
-#: Layout of the state array ``s`` a kernel carries from one call to the next:
-#: whether the observers have started, their states, the adaptive gain, the
-#: last shaft-velocity estimate, and the last sample's time and inputs (which
-#: the next step needs).  ``s[0] == 0`` starts (or restarts) the observers at
-#: the first sample of the next call.
-STATE = ("started", "y1_hat", "w1", "y2_hat", "w2", "z3", "w3", "k5", "x2_hat", "t", "y1", "y2", "tm")
-
-
-def new_state() -> np.ndarray:
-    """A state array (see :data:`STATE`) for observers that have not started."""
-    return np.zeros(len(STATE), dtype=np.float64)
 
 
 @numba.njit(cache=True, nogil=True)
@@ -239,18 +222,6 @@ def run_implicit(t, y1, y2, tm, c, s, td_hat, x2_hat, f_hat, k5_out):
 
 
 KERNELS = {"euler": run_euler, "implicit": run_implicit}
-
-
-def pack_constants(params, gains) -> np.ndarray:
-    """Pack plant parameters and gains into the array ``c`` the kernels take."""
-    p = params.plant
-    values = dict(
-        J_s=p.J_s, d_s=p.d_s, k_s=p.k_s, J_t=p.J_t, d_m=p.d_m, r_t=p.r_t, r_m=p.r_m,
-        k1=gains.k1, k2=gains.k2, k3=gains.k3, k4=gains.k4, k5_0=gains.k5_0,
-        alpha=gains.alpha, beta=gains.beta, gamma=gains.gamma, delta=gains.delta,
-        epsilon=gains.epsilon,
-    )  # fmt: skip
-    return np.array([values[name] for name in CONSTANTS], dtype=np.float64)
 
 
 def warm_up(method: str) -> None:

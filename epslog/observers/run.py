@@ -192,12 +192,11 @@ def _observer_blocks(time, wheel_velocity, torsion_bar_torque, motor_torque, par
     log is one block between restarts; else each block has new arrays of at
     most ``block`` samples.
     """
-    from .kernels import KERNELS, new_state, pack_constants, warm_up  # numba is imported only here
+    from .layout import KERNEL_METHODS, new_state, pack_constants
 
-    if method not in KERNELS:
+    if method not in KERNEL_METHODS:
         raise EpslogError(f"unknown method '{method}' (choose from {', '.join(METHODS)})")
-    if not KERNELS[method].signatures:
-        warm_up(method)  # the first call in this process: load the kernel without numba's BLAS probe
+    kernel = _kernel(method)
     t = np.ascontiguousarray(time, dtype=np.float64)
     y1 = np.ascontiguousarray(wheel_velocity, dtype=np.float64)
     y2 = np.ascontiguousarray(torsion_bar_torque, dtype=np.float64)
@@ -207,7 +206,6 @@ def _observer_blocks(time, wheel_velocity, torsion_bar_torque, motor_torque, par
         raise ValueError("time and the three signals must have the same shape (n,)")
     gains = observer_gains(params)
     c = pack_constants(params, gains)
-    kernel = KERNELS[method]
     state = new_state()
     step = n if block is None else block
     cuts = sorted({int(r) for r in restarts if 0 < int(r) < n})
@@ -273,29 +271,49 @@ def _signals(log: Log) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     return log.time, log["wheel_velocity"], log["torsion_bar_torque"], log["motor_torque"]
 
 
-def load_kernels(method: str = DEFAULT_METHOD) -> None:
-    """Load the compiled loops of ``method`` into this process (numba's cache, or a compilation the first time).
+def _kernel(method: str):
+    """The compiled loop of ``method``: the one built at install (:mod:`.aot`), else numba's JIT, loaded."""
+    from . import aot
 
-    What a first estimate would do anyway, done ahead of time: by
-    :func:`preload`, by the batch's worker initializer and by its fork
-    server.
+    compiled = aot.load(method)
+    if compiled is not None:
+        return compiled
+    from .kernels import KERNELS, warm_up  # numba is imported only here
+
+    if not KERNELS[method].signatures:
+        warm_up(method)  # the first call in this process: load the kernel without numba's BLAS probe
+    return KERNELS[method]
+
+
+def kernel_source(method: str = DEFAULT_METHOD) -> str:
+    """Where the compiled loop of ``method`` comes from: ``"ahead-of-time"`` or ``"numba JIT"``."""
+    from . import aot
+
+    return "ahead-of-time" if aot.load(method) is not None else "numba JIT"
+
+
+def load_kernels(method: str = DEFAULT_METHOD) -> None:
+    """Load the compiled loops of ``method`` into this process.
+
+    The ahead-of-time module (a millisecond) or numba and its cache (half a
+    second; a compilation the first time): what a first estimate would do
+    anyway, done ahead of time by :func:`preload`, by the batch's worker
+    initializer and by its fork server.
     """
     if method in KALMAN_METHODS:
         from .kalman import warm_up
 
         warm_up()
         return
-    from .kernels import warm_up
-
-    warm_up(method)
+    _kernel(method)
 
 
 def preload(method: str = DEFAULT_METHOD):
     """Start :func:`load_kernels` of ``method`` in a background thread; returns the thread.
 
-    Loading numba and its cached machine code takes about half a second,
-    mostly in LLVM, which releases the GIL: started before a log is read, it
-    overlaps with the reading.  ``join()`` the thread before estimating (the
+    Where the kernels run on numba's JIT (not built at install), loading
+    numba and its cached machine code takes about half a second: started
+    before a log is read, it overlaps with the reading.  ``join()`` the thread before estimating (the
     estimate works without it too; this only saves time).
     """
     import threading
