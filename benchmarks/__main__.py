@@ -41,7 +41,7 @@ def _run(name: str, label: str | None = None, extra: list[str] = ()) -> dict:
 def _rows(name: str, r: dict) -> list[tuple[str, str, str]]:
     """(measurement, figure, target) rows of one benchmark's JSON."""
     if name == "observers":
-        return [(f"observers {x['method']}, one pass of A+B+C",
+        return [(f"observers {x['method']} ({x.get('kernel', 'numba JIT')}), one pass of A+B+C",
                  f"{x['compiled_samples_per_s'] / 1e6:.1f} M samples/s = {x['ratio']:.0f} x plain Python",
                  ">= 20 M samples/s") for x in r["rows"]]  # fmt: skip
     if name == "kalman":

@@ -22,6 +22,7 @@ sys.path.insert(0, str(ROOT / "tests"))
 
 from benchmarks.common import median_time  # noqa: E402
 from epslog.observers import observer_gains, run_observers  # noqa: E402
+from epslog.observers.run import kernel_source  # noqa: E402
 from epslog.params import default_params  # noqa: E402
 from reference_observers import reference_run  # noqa: E402
 
@@ -56,6 +57,7 @@ def main(argv=None) -> dict:
         rows.append(
             {
                 "method": method,
+                "kernel": kernel_source(method),
                 "compiled_samples_per_s": args.samples / compiled,
                 "python_samples_per_s": m / plain,
                 "ratio": (args.samples / compiled) / (m / plain),
@@ -64,10 +66,10 @@ def main(argv=None) -> dict:
     result = {"benchmark": "observers", "machine": platform.platform(), "python": platform.python_version(),
               "samples": args.samples, "repeat": args.repeat, "rows": rows}  # fmt: skip
     print(f"observer throughput, one pass of A+B+C, median of {args.repeat} ({platform.machine()}, 1 core)")
-    print(f"{'method':10} {'compiled [Msamples/s]':>22} {'plain Python [ksamples/s]':>26} {'ratio':>8}")
+    print(f"{'method':10} {'kernel':14} {'compiled [Msamples/s]':>22} {'plain Python [ksamples/s]':>26} {'ratio':>8}")
     for r in rows:
-        print(f"{r['method']:10} {r['compiled_samples_per_s'] / 1e6:22.1f} {r['python_samples_per_s'] / 1e3:26.1f} "
-              f"{r['ratio']:8.0f}")  # fmt: skip
+        print(f"{r['method']:10} {r['kernel']:14} {r['compiled_samples_per_s'] / 1e6:22.1f} "
+              f"{r['python_samples_per_s'] / 1e3:26.1f} {r['ratio']:8.0f}")  # fmt: skip
     if args.json:
         args.json.write_text(json.dumps(result, indent=2))
     return result
