@@ -44,7 +44,7 @@ def test_a_stale_build_is_not_used(monkeypatch, params):
     t, y1, y2, tm = _random_signals(800, seed=3)
     fresh = run_observers(t, y1, y2, tm, params)
     monkeypatch.setattr(aot, "source_digest", lambda: 12345)
-    with pytest.warns(RuntimeWarning, match="another version of epslog/observers/kernels.py"):
+    with pytest.warns(RuntimeWarning, match="another version of epslog/observers/ .kernels.py"):
         assert aot.load("implicit") is None
     with pytest.warns(RuntimeWarning):
         stale = run_observers(t, y1, y2, tm, params)

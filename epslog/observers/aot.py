@@ -12,8 +12,8 @@ without numba.  It is the same source compiled by the same LLVM, so the
 estimates are bit for bit those of the JIT (tested).
 
 Where the module is missing (no C compiler at install) or was built from
-other kernels than the installed source (an edited checkout: the module
-carries the digest of the source it was built from), :func:`load` gives
+another source than the installed one (an edited checkout: the module
+carries the digest of :data:`SOURCES` as it was built), :func:`load` gives
 ``None`` and the observers run with numba's JIT and its on-disk cache.
 """
 
@@ -24,8 +24,8 @@ from pathlib import Path
 
 #: Name of the extension module, in this package.
 MODULE = "_kernels_aot"
-#: The source files the compiled loops come from; their digest is built in.
-SOURCES = ("kernels.py", "layout.py")
+#: The source files the compiled module comes from (the loops, their arrays, this build); their digest is built in.
+SOURCES = ("kernels.py", "layout.py", "aot.py")
 #: Signature of every kernel: ``t, y1, y2, tm, c, s`` and the four outputs, C-contiguous float64.
 SIGNATURE = "void(" + ", ".join(["float64[::1]"] * 10) + ")"
 
@@ -48,8 +48,12 @@ def build(path: str | Path) -> Path:
     """
     import warnings
 
+    from numba.core.errors import NumbaDeprecationWarning, NumbaPendingDeprecationWarning
+
     with warnings.catch_warnings():
-        warnings.simplefilter("ignore")  # numba.pycc is marked as pending deprecation; it is what AOT numba has
+        # numba.pycc is marked as pending deprecation; it is what numba has for ahead-of-time builds
+        warnings.simplefilter("ignore", NumbaPendingDeprecationWarning)
+        warnings.simplefilter("ignore", NumbaDeprecationWarning)
         from numba.pycc import CC
 
     from . import kernels
@@ -69,7 +73,8 @@ def build(path: str | Path) -> Path:
 
     cc.export("source_digest", "int64()")(built_from)
     with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
+        warnings.simplefilter("ignore", NumbaPendingDeprecationWarning)
+        warnings.simplefilter("ignore", NumbaDeprecationWarning)
         cc.compile()
     return path
 
@@ -85,7 +90,8 @@ def load(method: str):
 
         warnings.warn(
             "the observer kernels compiled at install come from another version of "
-            "epslog/observers/kernels.py; numba's JIT runs them instead (rebuild: python -m pip install -e .)",
+            f"epslog/observers/ ({', '.join(SOURCES)}); numba's JIT runs them instead "
+            "(rebuild: python -m pip install -e .)",
             RuntimeWarning,
             stacklevel=2,
         )
