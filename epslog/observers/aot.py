@@ -30,12 +30,15 @@ SOURCES = ("kernels.py", "layout.py", "aot.py")
 SIGNATURE = "void(" + ", ".join(["float64[::1]"] * 10) + ")"
 
 
-def source_digest() -> int:
-    """A 63-bit digest of :data:`SOURCES` as they are installed."""
+def source_digest() -> int | None:
+    """A 63-bit digest of :data:`SOURCES` as they are installed; ``None`` where they are not (bytecode only)."""
     h = hashlib.sha256()
     here = Path(__file__).parent
-    for name in SOURCES:
-        h.update((here / name).read_bytes())
+    try:
+        for name in SOURCES:
+            h.update((here / name).read_bytes())
+    except OSError:
+        return None
     return int.from_bytes(h.digest()[:8], "little") >> 1
 
 
@@ -67,6 +70,8 @@ def build(path: str | Path) -> Path:
     for method in KERNEL_METHODS:
         cc.export(f"run_{method}", SIGNATURE)(kernels.KERNELS[method].py_func)
     digest = source_digest()
+    if digest is None:
+        raise FileNotFoundError(f"the sources {', '.join(SOURCES)} are not all in {Path(__file__).parent}")
 
     def built_from() -> int:
         return digest
@@ -85,7 +90,8 @@ def load(method: str):
         from . import _kernels_aot as compiled
     except ImportError:
         return None
-    if compiled.source_digest() != source_digest():
+    installed = source_digest()
+    if installed is not None and compiled.source_digest() != installed:  # no source beside it: nothing to differ
         import warnings
 
         warnings.warn(
