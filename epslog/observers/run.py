@@ -313,8 +313,9 @@ def preload(method: str = DEFAULT_METHOD):
 
     Where the kernels run on numba's JIT (not built at install), loading
     numba and its cached machine code takes about half a second: started
-    before a log is read, it overlaps with the reading.  ``join()`` the thread before estimating (the
-    estimate works without it too; this only saves time).
+    before a log is read, it overlaps with the reading.  ``join()`` the
+    thread before estimating (the estimate works without it too; this only
+    saves time).
     """
     import threading
 
