@@ -115,7 +115,7 @@ def start_server() -> None:
         return
     from multiprocessing import forkserver
 
-    _server_context()
+    _server_context()  # the preload list, which the server reads when it starts
     saved = {k: os.environ.get(k) for k in WORKER_ENV}
     os.environ.update(WORKER_ENV)  # the server process copies the environment when it starts, here
     try:

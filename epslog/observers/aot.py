@@ -19,6 +19,7 @@ carries the digest of :data:`SOURCES` as it was built), :func:`load` gives
 
 from __future__ import annotations
 
+import functools
 import hashlib
 from pathlib import Path
 
@@ -30,6 +31,7 @@ SOURCES = ("kernels.py", "layout.py", "aot.py")
 SIGNATURE = "void(" + ", ".join(["float64[::1]"] * 10) + ")"
 
 
+@functools.cache  # the installed files do not change under a running process; every estimate asks
 def source_digest() -> int | None:
     """A 63-bit digest of :data:`SOURCES` as they are installed; ``None`` where they are not (bytecode only)."""
     h = hashlib.sha256()
