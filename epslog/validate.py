@@ -42,7 +42,7 @@ import numpy as np
 
 from .errors import EXIT_USAGE, DataError, EpslogError, did_you_mean
 from .log import Log
-from .metrics import DEFAULT_MAX_LAG_S, METRICS, QuantityMetrics, compute_metrics
+from .metrics import DEFAULT_MAX_LAG_S, METRICS, QuantityMetrics, compute_metrics, lag_grid
 from .observers.run import DEFAULT_METHOD, METHODS, Estimates
 from .params import Params, load_params
 from .references import BESIDE, DEFAULT_POLYORDER, DEFAULT_WINDOW_S, DerivativeSettings, References
@@ -510,13 +510,14 @@ def validate_log(
 
     bands: dict[str, float] = {}
     quantities: dict[str, QuantityMetrics] = {}
+    grid = lag_grid(t[first:])  # the lag's resampling, shared by every quantity over the window
     for q, (e, r, _) in pairs.items():
         band = tolerances.get(q, tolerances.get(BESIDE[q]) if q in BESIDE else None)
         if band is None:
             peak = float(np.max(np.abs(r[first:])))
             band = band_fraction * peak if peak > 0 else band_fraction
         bands[q] = band
-        quantities[q] = compute_metrics(t, e, r, band=band, window=window, max_lag_s=max_lag_s)
+        quantities[q] = compute_metrics(t, e, r, band=band, window=window, max_lag_s=max_lag_s, grid=grid)
 
     seg_results: dict[str, SegmentResult] = {}
     for seg in segs:
@@ -528,10 +529,11 @@ def validate_log(
                 f"(the log spans {t[0]:.3f} to {t1:.3f} s)"
             )
         ts = t[sel]
+        seg_grid = lag_grid(ts)
         seg_results[seg.name] = SegmentResult(
             segment=seg,
             window=(float(ts[0]), float(ts[-1])),
-            quantities={q: compute_metrics(ts, e[sel], r[sel], band=bands[q], max_lag_s=max_lag_s)
+            quantities={q: compute_metrics(ts, e[sel], r[sel], band=bands[q], max_lag_s=max_lag_s, grid=seg_grid)
                         for q, (e, r, _) in pairs.items()},  # fmt: skip
         )
 
@@ -539,7 +541,7 @@ def validate_log(
     if refs.reconstruction is not None:
         truth = refs.references["driver_torque"].values
         m = compute_metrics(t, refs.reconstruction.values, truth, band=bands["driver_torque"], window=window,
-                            max_lag_s=max_lag_s)  # fmt: skip
+                            max_lag_s=max_lag_s, grid=grid)  # fmt: skip
         reconstruction = ReconstructionCheck(
             source=refs.reconstruction.source,
             metrics=m,

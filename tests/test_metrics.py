@@ -171,6 +171,47 @@ def test_lag_on_irregular_time_base():
     assert M.lag(t, f(t - 0.0415), f(t)) == pytest.approx(0.0415, abs=3e-4)
 
 
+@settings(max_examples=40, deadline=None)
+@given(st.integers(min_value=2, max_value=3000), st.floats(min_value=0.0, max_value=0.45),
+       st.integers(min_value=0, max_value=2**32 - 1))  # fmt: skip
+def test_lag_grid_resamples_as_numpy_interp(n, jitter, seed):
+    # An irregular clock (each step 1 ms +- up to 45 %), and a uniform one: the grid's
+    # resampling is numpy.interp onto t[0] + k * median step, to round-off.
+    rng = np.random.default_rng(seed)
+    t = np.concatenate(([0.0], np.cumsum(1e-3 * (1 + rng.uniform(-jitter, jitter, n - 1)))))
+    x = rng.normal(size=n).cumsum()
+    grid = M.lag_grid(t)
+    dt = float(np.median(np.diff(t)))
+    assert grid.dt == dt and grid.n == n
+    points = t[0] + dt * np.arange(int(np.floor((t[-1] - t[0]) / dt)) + 1)
+    expected = np.interp(points, t, x)
+    got = grid.resample(x)
+    if grid.index is None:  # uniform to 1e-9 of a step: the signal itself
+        assert jitter < 1e-6 or n == 2
+        assert got is x or np.array_equal(got, x)
+    else:
+        assert got.shape == points.shape
+        np.testing.assert_allclose(got, expected, rtol=0, atol=1e-12 * (1 + np.max(np.abs(x))))
+    with pytest.raises(ValueError, match="made for"):
+        grid.resample(x[:-1])
+
+
+def test_lag_with_a_shared_grid_equals_lag_without():
+    rng = np.random.default_rng(5)
+    t = np.arange(6000) * 1e-3 + rng.uniform(-2e-4, 2e-4, 6000)
+    t[0] = 0.0
+    f = lambda x: np.sin(2 * np.pi * 0.7 * x) + 0.3 * np.sin(2 * np.pi * 2.9 * x)  # noqa: E731
+    grid = M.lag_grid(t)
+    for delay in (0.0125, -0.031, 0.2):
+        own = M.lag(t, f(t - delay), f(t))
+        assert own == pytest.approx(delay, abs=3e-4)
+        assert M.lag(t, f(t - delay), f(t), grid=grid) == own
+        m = M.compute_metrics(t, f(t - delay), f(t), band=0.1, grid=grid)
+        assert m.lag_s == own
+    with pytest.raises(ValueError, match="made for 6000 samples"):
+        M.lag(t[:100], f(t[:100]), f(t[:100]), grid=grid)
+
+
 def test_undefined_metrics_are_nan_and_none_in_json():
     t = np.arange(10.0)
     ref = np.full(10, 2.0)

@@ -153,15 +153,62 @@ def convergence_time(time: np.ndarray, estimate: np.ndarray, reference: np.ndarr
 CHUNK = 16_384
 
 
-def _uniform(time: np.ndarray, *signals: np.ndarray) -> tuple[float, list[np.ndarray]]:
-    """Resample ``signals`` onto a uniform grid with the median step of ``time``."""
-    steps = np.diff(time)
+@dataclass(frozen=True, eq=False)
+class LagGrid:
+    """The uniform grid that :func:`lag` resamples signals of one time base onto.
+
+    Made by :func:`lag_grid` once for a time base and used for every signal
+    on it: the median step and the interpolation weights are worked out
+    once rather than once per signal.
+
+    Attributes
+    ----------
+    dt : float
+        Grid step [s]: the median sample step of the time base.
+    n : int
+        Samples of the time base it was made for.
+    index : ndarray of intp, shape (m,), or None
+        For grid point ``k``, the sample ``j`` with ``time[j] <= grid[k] <
+        time[j + 1]``; ``None`` where the time base is uniform already (the
+        signals are used as they are).
+    weight : ndarray, shape (m,), or None
+        ``(grid[k] - time[j]) / (time[j + 1] - time[j])``.
+    """
+
+    dt: float
+    n: int
+    index: np.ndarray | None = None
+    weight: np.ndarray | None = None
+
+    def resample(self, x: np.ndarray) -> np.ndarray:
+        """``x`` (shape ``(n,)``) linearly interpolated onto the grid (as ``numpy.interp``, to round-off)."""
+        x = np.asarray(x, dtype=np.float64)
+        if x.shape != (self.n,):
+            raise ValueError(f"the grid was made for {self.n} samples, the signal has shape {x.shape}")
+        if self.index is None:
+            return x
+        lo = x[self.index]
+        out = x[1:][self.index]  # x[index + 1] without a second index array
+        out -= lo
+        out *= self.weight
+        out += lo
+        return out
+
+
+def lag_grid(time: np.ndarray) -> LagGrid:
+    """The :class:`LagGrid` of ``time`` (shape ``(n,)``, increasing, ``n >= 2``) [s]."""
+    t = np.asarray(time, dtype=np.float64)
+    steps = np.diff(t)
     lo, hi = float(steps.min()), float(steps.max())
     dt = float(np.median(steps, overwrite_input=True))
     if hi - dt <= 1e-9 * dt and dt - lo <= 1e-9 * dt:
-        return dt, [np.asarray(s, dtype=np.float64) for s in signals]
-    grid = time[0] + dt * np.arange(int(np.floor((time[-1] - time[0]) / dt)) + 1)
-    return dt, [np.interp(grid, time, s) for s in signals]
+        return LagGrid(dt=dt, n=t.size)
+    grid = t[0] + dt * np.arange(int(np.floor((t[-1] - t[0]) / dt)) + 1)
+    index = np.searchsorted(t, grid, "right") - 1
+    np.clip(index, 0, t.size - 2, out=index)  # the last grid point may sit on time[-1]
+    weight = grid - t[index]
+    weight /= t[1:][index] - t[index]
+    return LagGrid(dt=dt, n=t.size, index=index, weight=weight)
 
 
 def _fft_size(m: int) -> int:
@@ -284,7 +331,14 @@ def lagged_pearson(a: np.ndarray, b: np.ndarray, max_lag: int) -> np.ndarray:
     return out
 
 
-def lag(time: np.ndarray, estimate: np.ndarray, reference: np.ndarray, *, max_lag_s: float = DEFAULT_MAX_LAG_S) -> float:
+def lag(
+    time: np.ndarray,
+    estimate: np.ndarray,
+    reference: np.ndarray,
+    *,
+    max_lag_s: float = DEFAULT_MAX_LAG_S,
+    grid: LagGrid | None = None,
+) -> float:
     """Delay [s] of the estimate behind the reference, by cross-correlation.
 
     The signals are resampled onto a uniform grid with the median sample
@@ -295,6 +349,9 @@ def lag(time: np.ndarray, estimate: np.ndarray, reference: np.ndarray, *, max_la
     of the bias of a plain sum towards short overlaps and zero lag); the lag
     is its peak (the smallest lag among equal peaks), refined to a fraction
     of a sample by a parabola through the peak and its neighbours.
+
+    ``grid``, the :func:`lag_grid` of ``time``, saves working it out again
+    for each pair of signals on one time base.
 
     Returns
     -------
@@ -310,7 +367,11 @@ def lag(time: np.ndarray, estimate: np.ndarray, reference: np.ndarray, *, max_la
         raise ValueError(f"time has shape {t.shape}, the signals {est.shape}")
     if est.size < 3:
         return math.nan
-    dt, (e, r) = _uniform(t, est, ref)
+    if grid is None:
+        grid = lag_grid(t)
+    elif grid.n != t.size:
+        raise ValueError(f"the grid was made for {grid.n} samples, time has {t.size}")
+    dt, e, r = grid.dt, grid.resample(est), grid.resample(ref)
     if not (e.max() > e.min() and r.max() > r.min()):
         return math.nan
     k_max = int(min((e.size - 1) // 2, max(1, round(max_lag_s / dt))))
@@ -427,6 +488,7 @@ def compute_metrics(
     band: float,
     window: tuple[float, float] | None = None,
     max_lag_s: float = DEFAULT_MAX_LAG_S,
+    grid: LagGrid | None = None,
 ) -> QuantityMetrics:
     """All metrics of ``estimate`` against ``reference``.
 
@@ -445,6 +507,9 @@ def compute_metrics(
         omitted.
     max_lag_s : float
         Half-width of the lag search [s].
+    grid : LagGrid, optional
+        The :func:`lag_grid` of the window's sample times, where several
+        signals share them (worked out here if omitted).
 
     Returns
     -------
@@ -518,7 +583,7 @@ def compute_metrics(
         nrmse_peak=rms / peak if peak > 0 else math.nan,
         r2=1.0 - s_e2 / s_bb if s_bb > 0 else math.nan,
         pearson=float(np.clip(s_ab / den, -1.0, 1.0)) if den > 0 else math.nan,
-        lag_s=lag(t[i0:i1], ew, rw, max_lag_s=max_lag_s),
+        lag_s=lag(t[i0:i1], ew, rw, max_lag_s=max_lag_s, grid=grid),
         convergence_s=converged,
         in_band=inside / n,
         band=float(band),
