@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import os
 import platform
 import statistics
@@ -45,8 +46,25 @@ def hour_log(*, seed: int = 1) -> Path:
     return path
 
 
+@functools.cache
+def compile_epslog() -> None:
+    """Byte-compile epslog's modules, as installing it does.
+
+    An editable install compiles a module when it is first imported, unless
+    ``PYTHONDONTWRITEBYTECODE`` is set (as in some sandboxes and CI images):
+    then every process would compile each module edited since the last
+    compilation again, about 35 ms that a user's install never pays.
+    """
+    import compileall
+
+    import epslog
+
+    compileall.compile_dir(Path(epslog.__file__).parent, quiet=1)
+
+
 def epslog_argv(*args: str) -> list[str]:
-    """The command line of ``epslog ARGS`` in this interpreter."""
+    """The command line of ``epslog ARGS`` in this interpreter (its modules byte-compiled first)."""
+    compile_epslog()
     return [sys.executable, "-m", "epslog", *args]
 
 

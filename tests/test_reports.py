@@ -14,7 +14,7 @@ from junitparser import Error, Failure, JUnitXml, Skipped
 from epslog.batch import run_batch
 from epslog.errors import OutputError
 from epslog.gates import parse_gate
-from epslog.outputs.reports import _nice_ticks, render_html, render_markdown, svg_plot, write_report
+from epslog.outputs.reports import _nice_ticks, _x, render_html, render_markdown, svg_plot, write_report
 
 GATES = ["rack_force.nrmse > 0.5", "driver_torque.rmse > 0.001"]
 
@@ -106,6 +106,15 @@ class _Collector(HTMLParser):
 
     def handle_starttag(self, tag, attrs):
         self.tags.append((tag, dict(attrs)))
+
+
+def test_junit_text_keeps_exactly_the_xml_characters():
+    # XML 1.0, production [2]: Char ::= #x9 | #xA | #xD | [#x20-#xD7FF] | [#xE000-#xFFFD] | [#x10000-#x10FFFF]
+    def is_char(c: int) -> bool:
+        return c in (0x9, 0xA, 0xD) or 0x20 <= c <= 0xD7FF or 0xE000 <= c <= 0xFFFD or 0x10000 <= c <= 0x10FFFF
+
+    every = "".join(map(chr, range(0x110000)))
+    assert _x(every) == "".join(ch for ch in every if is_char(ord(ch)))
 
 
 def test_html_report_is_self_contained(batch, tmp_path):

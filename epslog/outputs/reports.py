@@ -170,7 +170,9 @@ def render_markdown(batch) -> str:
 # ---------------------------------------------------------------------------
 # JUnit XML
 
-_XML_BAD = re.compile("[^\t\n\r\x20-\ud7ff\ue000-\ufffd\U00010000-\U0010ffff]")
+#: What XML 1.0 cannot hold: the complement of its ``Char`` production, spelled out (compiling the
+#: complement as a negated class took 10 ms, on every start of the command line).
+_XML_BAD = re.compile("[\x00-\x08\x0b\x0c\x0e-\x1f\ud800-\udfff\ufffe\uffff]")
 
 
 def _x(text) -> str:
