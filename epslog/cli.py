@@ -554,9 +554,8 @@ def tune(logs, bounds, search_, margin, percentile, vary, budget, time_limit, ho
          seed, output, params_path, method, read_options) -> None:
     """Choose the observer parameters from LOGS: --bounds, --search, or both (the search then starts from
     the measured bounds)."""
-    import os
-
     from .tune import tune_files
+    from .workers import default_jobs
 
     keys = tuple(k.strip() for k in vary.split(",") if k.strip())
     bar = None
@@ -572,7 +571,7 @@ def tune(logs, bounds, search_, margin, percentile, vary, budget, time_limit, ho
         report = tune_files(
             logs, bounds=bounds, search_params=search_, params=params_path, method=method, margin=margin,
             percentile=percentile, vary=keys, budget=budget, time_limit=time_limit, holdout=holdout,
-            holdout_paths=holdout_logs, skip=skip, jobs=jobs or os.cpu_count() or 1, seed=seed, output=output,
+            holdout_paths=holdout_logs, skip=skip, jobs=jobs or default_jobs(), seed=seed, output=output,
             progress=progress, read_options=read_options,
         )  # fmt: skip
     finally:

@@ -260,6 +260,8 @@ def prepare_cases(
 
 
 # Worker state, set once per process by the pool initializer (never in the parent).
+#: What each worker process of a parallel search evaluates on, set once by its initializer
+#: (the logs are passed to a worker once, not with every candidate).
 _WORKER: dict = {}
 
 
@@ -359,7 +361,9 @@ def search(
     history: list = []
     pool = None
     if jobs > 1:
-        pool = ProcessPoolExecutor(max_workers=jobs, initializer=_init_worker,
+        from .workers import pool_context  # forked from here where that is safe, as batch's workers
+
+        pool = ProcessPoolExecutor(max_workers=jobs, mp_context=pool_context(method), initializer=_init_worker,
                                    initargs=(cases, hold_cases, params, method))  # fmt: skip
 
     def run(points):

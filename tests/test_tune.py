@@ -62,6 +62,16 @@ def test_search_never_worse_than_start_and_holdout_is_honest(scenario_logs, para
     assert h0 == pytest.approx(r.holdout_start)
 
 
+def test_parallel_search_scores_each_candidate_as_in_process(scenario_logs, params):
+    # jobs=2: two candidates a round, evaluated in worker processes; each score is the in-process one.
+    logs = [scenario_logs["lane_change"]]
+    r = search(logs, params, budget=5, jobs=2, rng=np.random.default_rng(4), sigma=1.0)
+    assert r.evaluations == 5 and len(r.history) == 5
+    cases = prepare_cases(logs, params, skip=1.0, holdout=0.3)
+    for point, f in r.history:
+        assert evaluate(point, cases, [], params, "implicit")[0] == pytest.approx(f, rel=1e-12)
+
+
 def test_search_with_held_out_logs(scenario_logs, params):
     r = search([scenario_logs["paper"]], params, budget=3, holdout_logs=[scenario_logs["lane_change"]],
                rng=np.random.default_rng(0))  # fmt: skip
