@@ -259,9 +259,8 @@ def prepare_cases(
     return cases
 
 
-# Worker state, set once per process by the pool initializer (never in the parent).
-#: What each worker process of a parallel search evaluates on, set once by its initializer
-#: (the logs are passed to a worker once, not with every candidate).
+# Worker state, set once per process by the pool initializer (never in the parent): the logs
+# go to each worker once, not with every candidate.
 _WORKER: dict = {}
 
 

@@ -153,7 +153,7 @@ def convergence_time(time: np.ndarray, estimate: np.ndarray, reference: np.ndarr
 CHUNK = 16_384
 
 
-@dataclass(frozen=True, eq=False)
+@dataclass(frozen=True, kw_only=True, eq=False)
 class LagGrid:
     """The uniform grid that :func:`lag` resamples signals of one time base onto.
 
@@ -169,8 +169,9 @@ class LagGrid:
         Samples of the time base it was made for.
     index : ndarray of intp, shape (m,), or None
         For grid point ``k``, the sample ``j`` with ``time[j] <= grid[k] <
-        time[j + 1]``; ``None`` where the time base is uniform already (the
-        signals are used as they are).
+        time[j + 1]`` (``j = n - 2`` for a last point on ``time[-1]``);
+        ``None`` where the time base is uniform already (the signals are
+        used as they are).
     weight : ndarray, shape (m,), or None
         ``(grid[k] - time[j]) / (time[j + 1] - time[j])``.
     """
