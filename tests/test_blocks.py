@@ -126,23 +126,28 @@ def test_a_nan_is_written_as_a_value_not_a_null(tmp_path):
     assert col.null_count == 0 and np.isnan(col.to_numpy()[1]) and col.to_numpy()[2] == -np.inf
 
 
-def test_estimate_imports_neither_pandas_nor_scipy_nor_numba(tmp_path):
+def test_estimate_and_validate_import_only_what_they_need(tmp_path):
     """What start-up costs: an estimate loads the libraries it needs only (pandas and scipy take a third of a second
-    each; numba half a second, and the kernels built at install run without it)."""
+    each; numba half a second, and the kernels built at install run without it), and neither it nor validate
+    loads numpy.ma (15 ms, which numpy.median imports on its first call)."""
+    log, out = str(tmp_path / "log.parquet"), str(tmp_path / "o.parquet")
     code = (
         "import sys\n"
         "from epslog.cli import cli\n"
-        f"cli(['estimate', {str(tmp_path / 'log.parquet')!r}, '-o', {str(tmp_path / 'o.parquet')!r}],"
-        " standalone_mode=False)\n"
+        f"cli(['estimate', {log!r}, '-o', {out!r}], standalone_mode=False)\n"
         "print(sorted({m.split('.')[0] for m in sys.modules} & {'pandas', 'rerun', 'asammdf', 'mcap', 'numba'}),"
-        " 'scipy.linalg' in sys.modules)\n"
+        " 'scipy.linalg' in sys.modules, 'numpy.ma' in sys.modules)\n"
+        f"cli(['validate', {log!r}], standalone_mode=False)\n"
+        "print('numpy.ma' in sys.modules)\n"
     )
     from epslog.api import simulate_file
 
-    simulate_file(tmp_path / "log.parquet", duration=0.5, seed=1)
+    simulate_file(tmp_path / "log.parquet", duration=2.0, seed=1)
     res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=False)
     assert res.returncode == 0, res.stderr
-    assert res.stdout.split() == ["[]", "False"]
+    lines = res.stdout.splitlines()
+    assert lines[0].split() == ["[]", "False", "False"]
+    assert lines[-1] == "False"
 
 
 def test_after_warm_up_scipy_and_numba_linear_algebra_still_work():

@@ -36,6 +36,7 @@ import numpy as np
 
 from ..errors import DataError, EpslogError, EpslogWarning
 from ..log import Log
+from ..stats import median
 
 #: Fill policies for NaN or infinite values (``fill=``).
 FILL_POLICIES = ("interpolate", "hold")
@@ -210,7 +211,7 @@ def _find_gaps(time: np.ndarray, gap_factor: float) -> tuple[list[tuple[float, f
     # the median step of at most 2**17 evenly spread steps: the same typical
     # period for any real log, at a fraction of the cost for long ones
     stride = max(1, dt.size >> 17)
-    period = float(np.median(dt[::stride]))
+    period = median(dt[::stride])
     big = np.flatnonzero(dt > gap_factor * period)
     return [(float(time[i]), float(time[i + 1])) for i in big], 1.0 / period
 

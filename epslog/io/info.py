@@ -18,6 +18,7 @@ import numpy as np
 
 from ..errors import EpslogError
 from ..log import CANONICAL, REQUIRED, UNITS
+from ..stats import median
 
 
 @dataclass(kw_only=True)
@@ -239,7 +240,7 @@ def clock_info(clock, *, gap_factor: float) -> ClockInfo:
         i = int(np.flatnonzero(steps <= 0)[0])
         problem = f"{'duplicate timestamp' if steps[i] == 0 else 'time goes backwards'} at {clock.where(i + 1)}"
     good = steps[steps > 0]
-    period = float(np.median(good)) if good.size else None
+    period = median(good) if good.size else None
     gaps = []
     if period:
         big = np.flatnonzero(steps > gap_factor * period)

@@ -54,6 +54,7 @@ import numpy as np
 
 from ..errors import DataError, ParameterError
 from ..params import KalmanParams, Params, PlantParams
+from ..stats import median
 
 #: The states of the augmented model, in order (SI units: rad/s, rad/s, Nm, Nm, Nm/s, N, N/s).
 STATES = (
@@ -402,8 +403,8 @@ def sensor_noise(values: np.ndarray, *, bounds: Sequence[int], name: str, source
     positive = steps[steps > 0]
     if positive.size == 0:
         raise DataError(f"{source}: channel '{name}' is constant, its noise cannot be measured{hint}")
-    med = np.median(d3)
-    mad = 1.4826 * np.median(np.abs(d3 - med))
+    med = median(d3)
+    mad = 1.4826 * median(np.abs(d3 - med))
     kept = d3[np.abs(d3 - med) <= 4.0 * mad] if mad > 0 else d3[d3 == med]
     sigma = float(np.sqrt(np.mean((kept - med) ** 2) / 20.0)) if kept.size else 0.0
     return max(sigma, float(np.min(positive)) / np.sqrt(12.0))
@@ -477,7 +478,7 @@ def fit_process_noise(
     pieces = [(a, b) for a, b in _excerpts(bounds, FIT_SAMPLES, FIT_EXCERPTS) if b - a >= 16]
     if not pieces:
         raise DataError(f"too few samples between gaps to fit kalman.{fit[0]}; set it in the parameter file")
-    h = float(np.median(np.concatenate([np.diff(t[a:b]) for a, b in pieces])))
+    h = median(np.concatenate([np.diff(t[a:b]) for a, b in pieces]))
     # the start-up transient of each piece (the filter's, from the quasi-static state) does not count
     burn_in = [max(1, min(int(np.searchsorted(t[a:b], t[a] + FIT_BURN_IN)), (b - a) // 4)) for a, b in pieces]
     scale = {
@@ -736,14 +737,14 @@ def run_kalman(
         noise = resolve_noise(t, y1, y2, tm, params, restarts=restarts, source=source)
     model = continuous_model(params.plant)
     steps = [np.diff(t[a:b]) for a, b in zip(bounds[:-1], bounds[1:]) if b - a >= 2]
-    h_all = float(np.median(np.concatenate(steps))) if steps else 1e-3
+    h_all = median(np.concatenate(steps)) if steps else 1e-3
     if steps and not h_all > 0:
         raise DataError(f"{source}: time is not strictly increasing")
     cache: dict[float, SteadyState] = {}
     est = np.empty((3, n))
     nominal, full, exact, quad, logdet, updates = [], 0, 0, 0.0, 0.0, 0
     for a, b in zip(bounds[:-1], bounds[1:]):
-        h_seg = float(np.median(np.diff(t[a:b]))) if b - a >= 2 else h_all
+        h_seg = median(np.diff(t[a:b])) if b - a >= 2 else h_all
         h0 = h_all if abs(h_seg - h_all) <= step_tolerance * h_all else h_seg
         if h0 not in cache:
             cache[h0] = solve_steady_state(model, noise, h0)

@@ -51,6 +51,7 @@ from ..errors import DataError
 from .savgol import savgol_filter
 from ..log import Log
 from ..params import Params
+from ..stats import median
 
 #: Default length of the Savitzky-Golay window [s].
 DEFAULT_WINDOW_S = 0.04
@@ -157,7 +158,7 @@ def window_samples(time: np.ndarray, window_s: float, polyorder: int) -> tuple[i
         raise DataError(f"the differentiator's polynomial order must be at least 1, got {polyorder}")
     if time.size < 2:
         raise DataError("cannot differentiate a log of fewer than 2 samples")
-    dt = float(np.median(np.diff(time)))
+    dt = median(np.diff(time))
     w = int(round(window_s / dt))
     w = max(w, polyorder + 2)
     if w % 2 == 0:

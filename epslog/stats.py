@@ -1,0 +1,34 @@
+"""Order statistics shared by the pipeline steps, in plain numpy.
+
+``numpy.median`` imports ``numpy.ma`` the first time it runs (its check for
+NaN asks whether the data is a masked array), about 15 ms that every command
+reading a log paid, since the aligner takes the median sample step.  The
+function here gives the same value for the float arrays epslog uses.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+
+def median(values: np.ndarray) -> float:
+    """The median of ``values`` (any shape, flattened, as float64), as ``numpy.median`` gives it.
+
+    Returns
+    -------
+    float
+        The middle value, or the mean of the two middle values for an even
+        count; ``nan`` if any value is NaN or there is none.
+    """
+    x = np.asarray(values, dtype=np.float64).ravel()
+    n = x.size
+    if n == 0:
+        return math.nan
+    k = n // 2
+    odd = n % 2 == 1
+    part = np.partition(x, [k, n - 1] if odd else [k - 1, k, n - 1])  # NaN sorts last
+    if math.isnan(part[-1]):
+        return math.nan
+    return float(part[k]) if odd else float((part[k - 1] + part[k]) / 2.0)
