@@ -63,7 +63,7 @@ def _rows(name: str, r: dict) -> list[tuple[str, str, str]]:
         ]  # fmt: skip
     if name == "rrd":
         return [
-            ("estimate --rrd, 1 h", f"{r['time_ratio']:.2f} x estimate alone", "<= 3 x"),
+            ("estimate --rrd, 1 h", f"{r['time_ratio']:.2f} x estimate alone ({r['estimate_rrd_s']:.2f} s)", "<= 3 x"),
             (".rrd size", f"{r['rrd_bytes'] / 1e6:.0f} MB = {r['size_ratio']:.3f} x raw float64", "<= 1.1 x"),
         ]
     if name == "batch":
