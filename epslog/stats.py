@@ -13,8 +13,16 @@ import math
 import numpy as np
 
 
-def median(values: np.ndarray) -> float:
+def median(values: np.ndarray, *, overwrite_input: bool = False) -> float:
     """The median of ``values`` (any shape, flattened, as float64), as ``numpy.median`` gives it.
+
+    Parameters
+    ----------
+    values : array_like
+        The data.
+    overwrite_input : bool
+        As in ``numpy.median``: the data may be reordered in place, which
+        saves a copy of a temporary the caller no longer needs.
 
     Returns
     -------
@@ -28,7 +36,12 @@ def median(values: np.ndarray) -> float:
         return math.nan
     k = n // 2
     odd = n % 2 == 1
-    part = np.partition(x, [k, n - 1] if odd else [k - 1, k, n - 1])  # NaN sorts last
+    kth = [k, n - 1] if odd else [k - 1, k, n - 1]  # NaN sorts last
+    if overwrite_input:
+        x.partition(kth)
+        part = x
+    else:
+        part = np.partition(x, kth)
     if math.isnan(part[-1]):
         return math.nan
     return float(part[k]) if odd else float((part[k - 1] + part[k]) / 2.0)

@@ -19,7 +19,10 @@ def test_median_is_numpys(x):
     assert median(x) == expected or (math.isnan(expected) and math.isnan(median(x)))
     before = x.copy()
     median(x)
-    np.testing.assert_array_equal(x, before)
+    np.testing.assert_array_equal(x, before)  # left as it was
+    scratch = x.copy()
+    assert median(scratch, overwrite_input=True) == median(x)  # reordered in place, the same value
+    np.testing.assert_array_equal(np.sort(scratch, axis=None), np.sort(before, axis=None))
 
 
 def test_median_edges():

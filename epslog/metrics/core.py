@@ -203,7 +203,7 @@ def lag_grid(time: np.ndarray) -> LagGrid:
     t = np.asarray(time, dtype=np.float64)
     steps = np.diff(t)
     lo, hi = float(steps.min()), float(steps.max())
-    dt = median(steps)
+    dt = median(steps, overwrite_input=True)
     if hi - dt <= 1e-9 * dt and dt - lo <= 1e-9 * dt:
         return LagGrid(dt=dt, n=t.size)
     grid = t[0] + dt * np.arange(int(np.floor((t[-1] - t[0]) / dt)) + 1)

@@ -478,7 +478,7 @@ def fit_process_noise(
     pieces = [(a, b) for a, b in _excerpts(bounds, FIT_SAMPLES, FIT_EXCERPTS) if b - a >= 16]
     if not pieces:
         raise DataError(f"too few samples between gaps to fit kalman.{fit[0]}; set it in the parameter file")
-    h = median(np.concatenate([np.diff(t[a:b]) for a, b in pieces]))
+    h = median(np.concatenate([np.diff(t[a:b]) for a, b in pieces]), overwrite_input=True)
     # the start-up transient of each piece (the filter's, from the quasi-static state) does not count
     burn_in = [max(1, min(int(np.searchsorted(t[a:b], t[a] + FIT_BURN_IN)), (b - a) // 4)) for a, b in pieces]
     scale = {
@@ -737,14 +737,14 @@ def run_kalman(
         noise = resolve_noise(t, y1, y2, tm, params, restarts=restarts, source=source)
     model = continuous_model(params.plant)
     steps = [np.diff(t[a:b]) for a, b in zip(bounds[:-1], bounds[1:]) if b - a >= 2]
-    h_all = median(np.concatenate(steps)) if steps else 1e-3
+    h_all = median(np.concatenate(steps), overwrite_input=True) if steps else 1e-3
     if steps and not h_all > 0:
         raise DataError(f"{source}: time is not strictly increasing")
     cache: dict[float, SteadyState] = {}
     est = np.empty((3, n))
     nominal, full, exact, quad, logdet, updates = [], 0, 0, 0.0, 0.0, 0
     for a, b in zip(bounds[:-1], bounds[1:]):
-        h_seg = median(np.diff(t[a:b])) if b - a >= 2 else h_all
+        h_seg = median(np.diff(t[a:b]), overwrite_input=True) if b - a >= 2 else h_all
         h0 = h_all if abs(h_seg - h_all) <= step_tolerance * h_all else h_seg
         if h0 not in cache:
             cache[h0] = solve_steady_state(model, noise, h0)

@@ -158,7 +158,7 @@ def window_samples(time: np.ndarray, window_s: float, polyorder: int) -> tuple[i
         raise DataError(f"the differentiator's polynomial order must be at least 1, got {polyorder}")
     if time.size < 2:
         raise DataError("cannot differentiate a log of fewer than 2 samples")
-    dt = median(np.diff(time))
+    dt = median(np.diff(time), overwrite_input=True)
     w = int(round(window_s / dt))
     w = max(w, polyorder + 2)
     if w % 2 == 0:
