@@ -357,7 +357,6 @@ def search(
                           whole=bool(holdout_logs))  # fmt: skip
     hold_cases = prepare_cases(holdout_logs, params, skip=skip, holdout=0.0, whole=True) if holdout_logs else []
     start = {k: getattr(params.observer, k) for k in vary}
-    history: list = []
     pool = None
     if jobs > 1:
         from .workers import pool_context  # forked from here where that is safe, as batch's workers
@@ -370,43 +369,26 @@ def search(
             return [evaluate(p, cases, hold_cases, params, method) for p in points]
         return list(pool.map(_evaluate, points))
 
+    from .fit import evolution_strategy
+
     try:
-        f0, h0 = run([start])[0]
-        history.append((dict(start), f0))
-        best, f_best, h_best = dict(start), f0, h0
-        evaluations, step, stopped_by = 1, sigma, "budget"
-        lam = max(1, jobs)
-        while evaluations < budget:
-            if time_limit is not None and _time.perf_counter() - t_start >= time_limit:
-                stopped_by = "time"
-                break
-            if step < 0.01:
-                stopped_by = "converged"
-                break
-            n = min(lam, budget - evaluations)
-            points = [{k: v * math.exp(step * rng.standard_normal()) for k, v in best.items()} for _ in range(n)]
-            results = run(points)
-            evaluations += n
-            improved = False
-            for point, (f, h) in zip(points, results):
-                history.append((point, f))
-                if f < f_best:
-                    best, f_best, h_best, improved = point, f, h, True
-            step = min(step * 1.2, 2.0 * sigma) if improved else step * 0.7
-            if progress is not None:
-                progress(evaluations, f_best)
+        found = evolution_strategy(run, start, rng=rng, budget=budget, population=jobs, sigma=sigma,
+                                   deadline=None if time_limit is None else t_start + time_limit,
+                                   progress=progress)  # fmt: skip
     finally:
         if pool is not None:
             pool.shutdown()
+    best = found.best
     tuned = replace(params, observer=replace(params.observer, **best),
                     source=f"{params.source}, tuned by epslog tune --search")  # fmt: skip
     how = (f"{len(holdout_logs)} held-out log(s)" if holdout_logs
            else (f"one {HOLDOUT_BLOCK_S:g} s block in {max(2, round(1 / holdout))} of each log"
                  if holdout > 0 else "none"))  # fmt: skip
     return TuneResult(
-        start=start, best=best, objective_start=f0, objective_best=f_best, holdout_start=h0, holdout_best=h_best,
-        evaluations=evaluations, seconds=_time.perf_counter() - t_start, stopped_by=stopped_by, params=tuned,
-        method=method, holdout=how, history=history,
+        start=start, best=best, objective_start=found.value_start, objective_best=found.value_best,
+        holdout_start=found.extra_start, holdout_best=found.extra_best, evaluations=found.evaluations,
+        seconds=_time.perf_counter() - t_start, stopped_by=found.stopped_by, params=tuned, method=method,
+        holdout=how, history=found.history,
     )  # fmt: skip
 
 

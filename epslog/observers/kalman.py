@@ -53,6 +53,7 @@ from dataclasses import dataclass, fields, replace
 import numpy as np
 
 from ..errors import DataError, ParameterError
+from ..fit import nelder_mead
 from ..params import KalmanParams, Params, PlantParams
 from ..stats import median
 
@@ -319,49 +320,6 @@ def solve_steady_state(model: ContinuousModel, noise: KalmanNoise, h: float) -> 
     P_post = 0.5 * (P_post + P_post.T)
     G = np.linalg.solve(P, Phi @ P_post).T
     return SteadyState(h=h, Phi=Phi, Gam=Gam, Qd=Qd, R=R, P_prior=P, P_post=P_post, K=K, S=S, G=G)
-
-
-def nelder_mead(fun, x0: np.ndarray, *, step: float, xatol: float, fatol: float, maxfev: int) -> tuple[np.ndarray, float]:
-    """Minimise ``fun`` from ``x0`` by the Nelder-Mead simplex method (standard coefficients 1, 2, 1/2, 1/2).
-
-    Stops when the simplex is smaller than ``xatol`` in every coordinate and
-    its values differ by less than ``fatol``, or after ``maxfev``
-    evaluations.  Returns the best point and its value.
-    """
-    n = len(x0)
-    pts = [np.asarray(x0, dtype=float)] + [np.asarray(x0, dtype=float) + step * np.eye(n)[i] for i in range(n)]
-    vals = [fun(p) for p in pts]
-    nfev = len(pts)
-    while nfev < maxfev:
-        order = np.argsort(vals)
-        pts = [pts[i] for i in order]
-        vals = [vals[i] for i in order]
-        if max(np.max(np.abs(p - pts[0])) for p in pts[1:]) <= xatol and vals[-1] - vals[0] <= fatol:
-            break
-        centroid = np.mean(pts[:-1], axis=0)
-        xr = centroid + (centroid - pts[-1])
-        fr = fun(xr)
-        nfev += 1
-        if fr < vals[0]:
-            xe = centroid + 2.0 * (centroid - pts[-1])
-            fe = fun(xe)
-            nfev += 1
-            pts[-1], vals[-1] = (xe, fe) if fe < fr else (xr, fr)
-        elif fr < vals[-2]:
-            pts[-1], vals[-1] = xr, fr
-        else:
-            xc = centroid + 0.5 * ((xr if fr < vals[-1] else pts[-1]) - centroid)
-            fc = fun(xc)
-            nfev += 1
-            if fc < min(fr, vals[-1]):
-                pts[-1], vals[-1] = xc, fc
-            else:  # shrink towards the best point
-                for i in range(1, n + 1):
-                    pts[i] = pts[0] + 0.5 * (pts[i] - pts[0])
-                    vals[i] = fun(pts[i])
-                nfev += n
-    best = int(np.argmin(vals))
-    return pts[best], float(vals[best])
 
 
 # --- noise levels from the log ----------------------------------------------

@@ -1,0 +1,173 @@
+"""Derivative-free minimisers that the estimation and tuning code share.
+
+Two methods, each a plain loop over a user's objective:
+
+:func:`nelder_mead`
+    The simplex method, for the few smooth parameters of a likelihood (the
+    Kalman methods' process noise, :mod:`epslog.observers.kalman`).
+:func:`evolution_strategy`
+    A (1+lambda) evolution strategy in log space, for positive parameters
+    whose objective is noisy and not smooth (the observer bounds and
+    adaptation constants, :mod:`epslog.tune`): each round perturbs the best
+    point found so far multiplicatively, by ``exp(step * N(0, 1))`` per
+    coordinate; the step grows by 1.2 after a round that improved (up to
+    twice the initial one) and shrinks by 0.7 after one that did not.  The
+    start is evaluated first and kept unless a candidate beats it, so the
+    result is never worse than the start.
+
+Neither imports more than numpy; random numbers come from the
+``numpy.random.Generator`` the caller passes.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+
+def nelder_mead(fun, x0: np.ndarray, *, step: float, xatol: float, fatol: float, maxfev: int) -> tuple[np.ndarray, float]:
+    """Minimise ``fun`` from ``x0`` by the Nelder-Mead simplex method (standard coefficients 1, 2, 1/2, 1/2).
+
+    Stops when the simplex is smaller than ``xatol`` in every coordinate and
+    its values differ by less than ``fatol``, or after ``maxfev``
+    evaluations.  Returns the best point and its value.
+    """
+    n = len(x0)
+    pts = [np.asarray(x0, dtype=float)] + [np.asarray(x0, dtype=float) + step * np.eye(n)[i] for i in range(n)]
+    vals = [fun(p) for p in pts]
+    nfev = len(pts)
+    while nfev < maxfev:
+        order = np.argsort(vals)
+        pts = [pts[i] for i in order]
+        vals = [vals[i] for i in order]
+        if max(np.max(np.abs(p - pts[0])) for p in pts[1:]) <= xatol and vals[-1] - vals[0] <= fatol:
+            break
+        centroid = np.mean(pts[:-1], axis=0)
+        xr = centroid + (centroid - pts[-1])
+        fr = fun(xr)
+        nfev += 1
+        if fr < vals[0]:
+            xe = centroid + 2.0 * (centroid - pts[-1])
+            fe = fun(xe)
+            nfev += 1
+            pts[-1], vals[-1] = (xe, fe) if fe < fr else (xr, fr)
+        elif fr < vals[-2]:
+            pts[-1], vals[-1] = xr, fr
+        else:
+            xc = centroid + 0.5 * ((xr if fr < vals[-1] else pts[-1]) - centroid)
+            fc = fun(xc)
+            nfev += 1
+            if fc < min(fr, vals[-1]):
+                pts[-1], vals[-1] = xc, fc
+            else:  # shrink towards the best point
+                for i in range(1, n + 1):
+                    pts[i] = pts[0] + 0.5 * (pts[i] - pts[0])
+                    vals[i] = fun(pts[i])
+                nfev += n
+    best = int(np.argmin(vals))
+    return pts[best], float(vals[best])
+
+
+@dataclass(frozen=True, kw_only=True)
+class SearchResult:
+    """What :func:`evolution_strategy` found.
+
+    Attributes
+    ----------
+    start, best : dict of str to float
+        The parameters at the start and at the best point.
+    value_start, value_best : float
+        The objective there.
+    extra_start, extra_best : object
+        What the objective returned beside the value there (for example a
+        score on held-out data).
+    evaluations : int
+        Objective evaluations made, the start included.
+    stopped_by : {'budget', 'time', 'converged'}
+        Why the search ended.
+    history : list of (dict, float)
+        Every point evaluated and its value, in order.
+    """
+
+    start: dict[str, float]
+    best: dict[str, float]
+    value_start: float
+    value_best: float
+    extra_start: Any
+    extra_best: Any
+    evaluations: int
+    stopped_by: str
+    history: list = field(default_factory=list, repr=False)
+
+
+def evolution_strategy(
+    evaluate: Callable[[Sequence[dict[str, float]]], Sequence[tuple[float, Any]]],
+    start: Mapping[str, float],
+    *,
+    rng: np.random.Generator,
+    budget: int,
+    population: int = 1,
+    sigma: float = 0.5,
+    min_step: float = 0.01,
+    deadline: float | None = None,
+    progress: Callable[[int, float], None] | None = None,
+) -> SearchResult:
+    """Minimise an objective of positive parameters by a (1+lambda) evolution strategy (module docstring).
+
+    Parameters
+    ----------
+    evaluate : callable
+        ``evaluate(points)`` returns ``(value, extra)`` for each point (a
+        dict of the parameters), in order; a batch of points can be
+        evaluated in parallel.
+    start : mapping of str to float
+        The starting point; every value positive.
+    rng : numpy.random.Generator
+        Source of the perturbations.
+    budget : int
+        Most evaluations, the start included (at least 1).
+    population : int
+        Candidates per round (lambda).
+    sigma : float
+        Initial step, a standard deviation of the log of each parameter.
+    min_step : float
+        The search has converged when the step falls below this.
+    deadline : float, optional
+        A ``time.perf_counter()`` value after which no new round starts.
+    progress : callable, optional
+        Called as ``progress(evaluations, best_value)`` after each round.
+    """
+    if budget < 1:
+        raise ValueError(f"the budget must be at least 1 evaluation, got {budget}")
+    start = dict(start)
+    ((f0, x0),) = evaluate([start])
+    history: list = [(dict(start), f0)]
+    best, f_best, x_best = dict(start), f0, x0
+    evaluations, step, stopped_by = 1, sigma, "budget"
+    lam = max(1, population)
+    while evaluations < budget:
+        if deadline is not None and time.perf_counter() >= deadline:
+            stopped_by = "time"
+            break
+        if step < min_step:
+            stopped_by = "converged"
+            break
+        n = min(lam, budget - evaluations)
+        points = [{k: v * math.exp(step * rng.standard_normal()) for k, v in best.items()} for _ in range(n)]
+        results = evaluate(points)
+        evaluations += n
+        improved = False
+        for point, (f, x) in zip(points, results):
+            history.append((point, f))
+            if f < f_best:
+                best, f_best, x_best, improved = point, f, x, True
+        step = min(step * 1.2, 2.0 * sigma) if improved else step * 0.7
+        if progress is not None:
+            progress(evaluations, f_best)
+    return SearchResult(start=start, best=best, value_start=f0, value_best=f_best, extra_start=x0, extra_best=x_best,
+                        evaluations=evaluations, stopped_by=stopped_by, history=history)  # fmt: skip
