@@ -7,13 +7,18 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from .errors import EpslogError, OutputError
 from .log import Log
-from .observers.run import DEFAULT_METHOD, METHODS, Estimates
+from .observers.methods import DEFAULT_METHOD, get_method
+from .observers.run import Estimates
 from .params import Params, load_params
+
+if TYPE_CHECKING:
+    from .io import ReadOptions
 
 
 @dataclass(eq=False, kw_only=True)
@@ -46,7 +51,7 @@ def estimate_file(
     params: Params | str | Path | None = None,
     method: str = DEFAULT_METHOD,
     rrd: str | Path | None = None,
-    read_options: dict | None = None,
+    read: ReadOptions | None = None,
     keep_estimates: bool = True,
 ) -> EstimateResult:
     """Read a log, run the observers, and write the estimates.
@@ -54,21 +59,20 @@ def estimate_file(
     Parameters
     ----------
     log_path : str or Path
-        The log (CSV or Parquet, canonical channel names, SI units).
+        The log, in any format :func:`epslog.io.read_log` reads.
     output : str or Path, optional
         Where to write the estimate table (``.parquet`` or ``.csv``); the
         columns are ``time``, ``driver_torque_est`` [Nm],
         ``shaft_velocity_est`` [rad/s], ``rack_force_est`` [N], ``kappa5``.
     params : Params or path, optional
         A parameter set, or a parameter file over the built-in preset.
-    method : {'implicit', 'euler', 'kalman', 'smoother'}
-        The estimator (see :data:`epslog.observers.run.METHODS`).
+    method : str
+        The estimator (see :data:`epslog.observers.methods.METHODS`).
     rrd : str or Path, optional
         Also write a Rerun recording of the run (see :mod:`epslog.outputs.rrd`).
-    read_options : dict, optional
-        Keyword options of :func:`epslog.io.read_log` (``mapping``, ``rate``,
-        ``time_source``, ``sort``, ``fill``): how to read a log that is not
-        canonical.
+    read : ReadOptions, optional
+        How to read a log that is not canonical: channel map, resampling,
+        time source, sorting, filling (see :class:`epslog.io.ReadOptions`).
     keep_estimates : bool
         Keep the estimates in the result.  With ``False``, an ``output`` and
         no ``rrd``, they are computed and written one row group at a time,
@@ -79,8 +83,7 @@ def estimate_file(
     from .observers.run import estimate, iter_estimate, preload
     from .outputs.tables import ROW_GROUP_ROWS, TABLE_SUFFIXES, open_table, write_table
 
-    if method not in METHODS:
-        raise EpslogError(f"unknown method '{method}' (choose from {', '.join(METHODS)})")
+    get_method(method)
     loading = preload(method)  # the compiled kernel loads while the log is read
     if rrd is not None:
         from .outputs.rrd import panels_for
@@ -94,13 +97,12 @@ def estimate_file(
     if rrd is not None and Path(rrd).suffix.lower() != ".rrd":
         raise OutputError(f"{rrd}: a Rerun recording must end in .rrd")
     params = params if isinstance(params, Params) else load_params(params)
-    opts = dict(read_options or {})
     # the estimate needs the required channels only; the recording shows the references too
     from .log import REQUIRED
 
     shown = ("rack_force", "motor_velocity", "driver_torque", "shaft_velocity", "rack_force_true")
-    opts.setdefault("channels", REQUIRED if rrd is None else (*REQUIRED, *shown))
-    log = read_log(log_path, **opts)
+    channels = REQUIRED if rrd is None else (*REQUIRED, *shown)
+    log = read_log(log_path, **dict(read or {}), channels=channels)
     loading.join()
     meta = {"epslog.method": method, "epslog.log": str(log_path), "epslog.params": params.to_toml()}
 

@@ -25,20 +25,11 @@ from pathlib import Path
 from . import __version__
 from .errors import EXIT_GATE_FAILED, EXIT_INPUT, EXIT_OK, EpslogError, InputFileError
 from .gates import Gate, GateResult, evaluate_gates
-from .metrics import DEFAULT_MAX_LAG_S, HIGHER_IS_BETTER
-from .observers.run import DEFAULT_METHOD
+from .metrics import HIGHER_IS_BETTER
 from .params import Params, load_params
-from .references import DEFAULT_POLYORDER, DEFAULT_WINDOW_S
-from .validate import DEFAULT_BAND_FRACTION, DEFAULT_SKIP_S, Segment, ValidationResult, parse_segment
+from .settings import DEFAULT_COMPARE, DEFAULT_REGRESSION_TOL, BatchSettings
+from .validate import ValidationResult
 from .workers import default_jobs
-
-#: Metrics compared with the baseline by default (bias and lag_s, which may
-#: rightly sit near zero with either sign, only when asked).
-DEFAULT_COMPARE = ("rmse", "mae", "max_abs", "nrmse", "nrmse_peak", "r2", "pearson", "in_band", "convergence_s")
-#: Default relative worsening of a metric that counts as a regression.
-DEFAULT_REGRESSION_TOL = 0.05
-#: Samples kept per trace for the reports' plots.
-TRACE_POINTS = 1000
 
 
 @dataclass(kw_only=True, eq=False)
@@ -164,12 +155,8 @@ class BatchResult:
     ----------
     outcomes : list of LogOutcome
         One per log (and per path argument that named no log), input order.
-    gates : list of Gate
-        The gates checked on each log.
-    method : str
-        Observer discretization.
-    skip : float
-        Start-up transient skipped [s].
+    settings : BatchSettings
+        How the logs were validated and compared.
     params_source : str
         Where the parameters came from.
     jobs : int
@@ -181,13 +168,26 @@ class BatchResult:
     """
 
     outcomes: list[LogOutcome]
-    gates: list[Gate]
-    method: str
-    skip: float
+    settings: BatchSettings
     params_source: str
     jobs: int
     seconds: float
     baseline: BaselineComparison | None = None
+
+    @property
+    def method(self) -> str:
+        """The estimator."""
+        return self.settings.method
+
+    @property
+    def skip(self) -> float:
+        """The start-up transient skipped [s]."""
+        return self.settings.validation.skip
+
+    @property
+    def gates(self) -> tuple[Gate, ...]:
+        """The gates checked on each log."""
+        return self.settings.gates
 
     @property
     def exit_code(self) -> int:
@@ -218,7 +218,7 @@ class BatchResult:
             "epslog": __version__,
             "kind": "epslog batch report",
             "method": self.method,
-            "skip_s": self.skip,
+            "settings": self.settings.validation.to_dict(),
             "params": self.params_source,
             "jobs": self.jobs,
             "seconds": round(self.seconds, 6),
@@ -300,17 +300,7 @@ class _Job:
     """Everything a worker needs to validate one log (picklable)."""
 
     params: Params
-    method: str
-    skip: float
-    segments: tuple[Segment, ...]
-    tolerances: tuple[tuple[str, float], ...]
-    band_fraction: float
-    deriv_window_s: float
-    deriv_polyorder: int
-    max_lag_s: float
-    read_options: tuple[tuple[str, object], ...]
-    gates: tuple[Gate, ...]
-    trace_points: int
+    settings: BatchSettings
 
 
 def _validate_one(path: str, job: _Job) -> LogOutcome:
@@ -329,22 +319,18 @@ def _validate_one(path: str, job: _Job) -> LogOutcome:
 def _validate_caught(path: str, job: _Job, start: float) -> LogOutcome:
     from .validate import validate_file
 
+    s = job.settings
     try:
-        result = validate_file(
-            path, params=job.params, method=job.method, skip=job.skip, segments=job.segments,
-            read_options=dict(job.read_options) or None, tolerances=dict(job.tolerances),
-            band_fraction=job.band_fraction, deriv_window_s=job.deriv_window_s,
-            deriv_polyorder=job.deriv_polyorder, max_lag_s=job.max_lag_s,
-        )  # fmt: skip
+        result = validate_file(path, params=job.params, method=s.method, settings=s.validation, read=s.read)
     except Exception as exc:  # one bad log must not stop the batch; it is reported
         return _error(path, exc, time.perf_counter() - start)
-    gate_results = evaluate_gates(job.gates, result)
+    gate_results = evaluate_gates(s.gates, result)
     failed = any(g.failed for g in gate_results)
     return LogOutcome(
         path=path,
         status="failed" if failed else "passed",
         exit_code=EXIT_GATE_FAILED if failed else EXIT_OK,
-        result=result.decimated(job.trace_points),
+        result=result.decimated(s.trace_points),
         gates=gate_results,
         seconds=time.perf_counter() - start,
     )
@@ -369,24 +355,8 @@ def run_batch(
     paths: Iterable[str | Path],
     *,
     params: Params | str | Path | None = None,
-    method: str = DEFAULT_METHOD,
-    skip: float = DEFAULT_SKIP_S,
-    segments: Sequence[Segment | str] = (),
-    gates: Sequence[Gate] = (),
-    jobs: int | None = None,
-    read_options: Mapping | None = None,
-    tolerances: Mapping[str, float] | None = None,
-    band_fraction: float = DEFAULT_BAND_FRACTION,
-    deriv_window_s: float = DEFAULT_WINDOW_S,
-    deriv_polyorder: int = DEFAULT_POLYORDER,
-    max_lag_s: float = DEFAULT_MAX_LAG_S,
-    baseline: str | Path | None = None,
-    regression_tol: float = DEFAULT_REGRESSION_TOL,
-    compare_metrics: Sequence[str] = DEFAULT_COMPARE,
-    trace_points: int = TRACE_POINTS,
+    settings: BatchSettings | None = None,
     progress: Callable[[LogOutcome], None] | None = None,
-    cluster: str | None = None,
-    cluster_timeout: float = 10.0,
 ) -> BatchResult:
     """Validate many logs in parallel and check the gates on each.
 
@@ -398,29 +368,14 @@ def run_batch(
     params : Params or path, optional
         Parameters for every log (a bad parameter file stops the batch before
         it starts: it is not one log's fault).
-    jobs : int, optional
-        Worker processes; the number of cores by default; 1 runs in this
-        process.
-    baseline : str or Path, optional
-        An earlier JSON report (of ``batch``, or of ``validate --json``) to
-        compare with: a metric of a log that got worse by more than
+    settings : BatchSettings, optional
+        The method, how each log is read and validated, the gates, the
+        workers and the baseline to compare with (the defaults of
+        :class:`~epslog.settings.BatchSettings` if not given).  A metric of a
+        log that got worse than in the baseline by more than
         ``regression_tol`` (relative) is a regression.
-    compare_metrics : sequence of str
-        The metrics compared with the baseline.
-    trace_points : int
-        Samples kept per trace for the reports' plots.
     progress : callable, optional
         Called with each :class:`LogOutcome` as it finishes.
-    cluster : str, optional
-        Address of a Dask distributed scheduler (``tcp://host:8786``): each
-        log is one task on its workers, which read the file by its absolute
-        path (so they must see the same file system) and need epslog
-        installed; ``jobs`` is then ignored.  Needs the ``distributed``
-        package (``pip install 'epslog[cluster]'``).
-    cluster_timeout : float
-        How long to try to reach the scheduler [s].
-
-    The other parameters are those of :func:`epslog.validate.validate_log`.
 
     Returns
     -------
@@ -430,72 +385,58 @@ def run_batch(
     Raises
     ------
     EpslogError
-        The parameters, segments or baseline file are invalid (before any
-        log is run).
+        The parameters or the baseline file are invalid (before any log is
+        run), or the cluster cannot be reached.
     """
-    from .observers.run import METHODS
-    from .validate import OptionError
-
     start = time.perf_counter()
-    if method not in METHODS:
-        raise EpslogError(f"unknown method '{method}' (choose from {', '.join(METHODS)})")
+    settings = settings if settings is not None else BatchSettings()
     params = params if isinstance(params, Params) else load_params(params)
-    segs = tuple(parse_segment(s) if isinstance(s, str) else s for s in segments)
-    if jobs is not None and jobs < 1:
-        raise OptionError(f"jobs must be at least 1, got {jobs}")
-    unknown = [m for m in compare_metrics if m not in _metric_names()]
-    if unknown:
-        raise OptionError(f"unknown metric '{unknown[0]}' to compare (known: {', '.join(_metric_names())})")
-    if not (regression_tol >= 0 and math.isfinite(regression_tol)):
-        raise OptionError(f"the regression tolerance must be a non-negative number, got {regression_tol}")
-    old = load_baseline(baseline) if baseline is not None else None
+    old = load_baseline(settings.baseline) if settings.baseline is not None else None
     found, errors = collect_logs(paths)
-    job = _Job(
-        params=params, method=method, skip=float(skip), segments=segs,
-        tolerances=tuple(sorted((tolerances or {}).items())), band_fraction=band_fraction,
-        deriv_window_s=deriv_window_s, deriv_polyorder=deriv_polyorder, max_lag_s=max_lag_s,
-        read_options=tuple((read_options or {}).items()), gates=tuple(gates), trace_points=trace_points,
-    )  # fmt: skip
+    job = _Job(params=params, settings=settings)
     for e in errors:
         if progress is not None:
             progress(e)
-    n_jobs = min(jobs or default_jobs(), max(1, len(found)))
     done: dict[str, LogOutcome] = {}
-    if cluster is not None:
-        n_jobs = _run_on_cluster(cluster, found, job, done, progress, timeout=cluster_timeout)
-    elif n_jobs == 1:
+    if settings.cluster is not None:
+        n_jobs = _run_on_cluster(settings.cluster, found, job, done, progress, timeout=settings.cluster_timeout)
+    else:
+        n_jobs = min(settings.jobs or default_jobs(), max(1, len(found)))
+        _run_local(found, job, done, progress, jobs=n_jobs)
+    # Arguments that named no log keep their place before the logs found.
+    outcomes = errors + [done[p] for p in found]
+    result = BatchResult(outcomes=outcomes, settings=settings, params_source=params.source, jobs=n_jobs, seconds=0.0)
+    if old is not None:
+        result.baseline = compare_with_baseline(outcomes, old, baseline=str(settings.baseline),
+                                                tolerance=settings.regression_tol, metrics=settings.compare)  # fmt: skip
+    result.seconds = time.perf_counter() - start
+    return result
+
+
+def _run_local(found: Sequence[str], job: _Job, done: dict, progress, *, jobs: int) -> None:
+    """Validate ``found`` in this process (``jobs == 1``) or in a pool of ``jobs`` worker processes."""
+    if jobs == 1:
         for path in found:
             done[path] = _validate_one(path, job)
             if progress is not None:
                 progress(done[path])
-    else:
-        from concurrent.futures import ProcessPoolExecutor, as_completed
+        return
+    from concurrent.futures import ProcessPoolExecutor, as_completed
 
-        from .workers import pool_context
+    from .workers import pool_context
 
-        with ProcessPoolExecutor(max_workers=n_jobs, mp_context=pool_context(method), initializer=_warm_worker,
-                                 initargs=(method,)) as pool:
-            futures = {pool.submit(_validate_one, path, job): path for path in found}
-            for fut in as_completed(futures):
-                path = futures[fut]
-                try:
-                    done[path] = fut.result()
-                except Exception as exc:  # a worker that died (killed, out of memory)
-                    done[path] = _error(path, EpslogError(f"{path}: the worker process failed: {exc}"))
-                if progress is not None:
-                    progress(done[path])
-    # Arguments that named no log keep their place before the logs found.
-    outcomes = errors + [done[p] for p in found]
-    result = BatchResult(
-        outcomes=outcomes, gates=list(gates), method=method, skip=float(skip), params_source=params.source,
-        jobs=n_jobs, seconds=0.0,
-    )  # fmt: skip
-    if old is not None:
-        result.baseline = compare_with_baseline(
-            outcomes, old, baseline=str(baseline), tolerance=regression_tol, metrics=tuple(compare_metrics)
-        )
-    result.seconds = time.perf_counter() - start
-    return result
+    method = job.settings.method
+    with ProcessPoolExecutor(max_workers=jobs, mp_context=pool_context(method), initializer=_warm_worker,
+                             initargs=(method,)) as pool:  # fmt: skip
+        futures = {pool.submit(_validate_one, path, job): path for path in found}
+        for fut in as_completed(futures):
+            path = futures[fut]
+            try:
+                done[path] = fut.result()
+            except Exception as exc:  # a worker that died (killed, out of memory)
+                done[path] = _error(path, EpslogError(f"{path}: the worker process failed: {exc}"))
+            if progress is not None:
+                progress(done[path])
 
 
 def _run_on_cluster(address: str, found: Sequence[str], job: _Job, done: dict, progress, *, timeout: float) -> int:
@@ -524,12 +465,6 @@ def _run_on_cluster(address: str, found: Sequence[str], job: _Job, done: dict, p
             if progress is not None:
                 progress(outcome)
     return workers
-
-
-def _metric_names() -> tuple[str, ...]:
-    from .metrics import METRICS
-
-    return tuple(METRICS)
 
 
 # ---------------------------------------------------------------------------

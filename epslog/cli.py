@@ -17,8 +17,8 @@ import click
 
 from . import __version__
 from .errors import EpslogError
+from .observers.methods import DEFAULT_METHOD, METHODS
 
-METHOD_CHOICES = ("implicit", "euler", "kalman", "smoother")
 SCENARIO_CHOICES = ("paper", "parking", "lane_change")
 
 
@@ -35,12 +35,31 @@ def reports_errors(func):
 
     @functools.wraps(func)
     def wrapper(*args, **kwargs):
-        try:
+        with _library_errors():
             return func(*args, **kwargs)
-        except EpslogError as exc:
-            raise CLIError(str(exc), exc.exit_code) from None
 
     return wrapper
+
+
+@contextlib.contextmanager
+def _library_errors():
+    try:
+        yield
+    except EpslogError as exc:
+        raise CLIError(str(exc), exc.exit_code) from None
+
+
+def _method_help() -> str:
+    return "Estimator: " + "; ".join(f"{m.name}: {m.summary}" for m in METHODS.values()) + \
+        ". The Kalman methods' noise levels come from [kalman] in --params or from the log (docs/kalman.md)."
+
+
+def _vary_defaults() -> str:
+    """The default keys of ``tune --vary``, by the methods that share them."""
+    groups: dict[tuple, list[str]] = {}
+    for m in METHODS.values():
+        groups.setdefault((m.tune_table, m.default_vary), []).append(m.name)
+    return "; ".join(f"{','.join(keys)} of [{table}] for {', '.join(names)}" for (table, keys), names in groups.items())
 
 
 params_option = click.option(
@@ -51,12 +70,10 @@ params_option = click.option(
 )
 method_option = click.option(
     "--method",
-    type=click.Choice(METHOD_CHOICES),
-    default="implicit",
+    type=click.Choice(tuple(METHODS)),
+    default=DEFAULT_METHOD,
     show_default=True,
-    help="Estimator: the paper's observers with implicit super-twisting (no chattering) or forward Euler "
-         "(the paper's); or the Kalman filter (kalman, causal) or RTS smoother (smoother, offline), whose "
-         "noise levels come from [kalman] in --params or from the log (docs/kalman.md).",
+    help=_method_help(),
 )
 
 
@@ -91,8 +108,6 @@ def _viewer_target(rrd: Path | None, spawn: bool, log: Path) -> Path | None:
     return folder / f"{Path(log).stem}.rrd"
 
 
-# --- reading options (issue 3: the reader layer) -------------------------------------------------
-
 FILL_CHOICES = ("interpolate", "hold")
 
 
@@ -116,21 +131,21 @@ def _warnings_to_stderr():
 
 
 def log_read_options(func):
-    """Add the options that say how to read a log, and pass them on as ``read_options``.
+    """Add the options that say how to read a log, and pass them on as ``read``.
 
     The options are ``--map FILE``, ``--rate HZ``, ``--time-source``,
     ``--sort`` and ``--fill``; the command gets them as one keyword argument
-    ``read_options: dict``, ready for ``epslog.io.read_log(path,
-    **read_options)``.  Warnings about the input (a truncated MCAP file read
-    up to the damage, samples sorted on request) are printed as ``Warning:``
-    lines on stderr while the command runs.
+    ``read``, the reading options of :func:`epslog.io.read_log`.  Warnings
+    about the input (a truncated MCAP file read up to the damage, samples
+    sorted on request) are printed as ``Warning:`` lines on stderr while the
+    command runs.
     """
 
     @functools.wraps(func)
     def wrapper(*args, map_path, rate, time_source, sort, fill, **kwargs):
-        read_options = {"mapping": map_path, "rate": rate, "time_source": time_source, "sort": sort, "fill": fill}
+        read = {"mapping": map_path, "rate": rate, "time_source": time_source, "sort": sort, "fill": fill}
         with _warnings_to_stderr():
-            return func(*args, read_options=read_options, **kwargs)
+            return func(*args, read=read, **kwargs)
 
     options = (
         click.option("--map", "map_path", type=click.Path(dir_okay=False, path_type=Path), metavar="FILE",
@@ -150,9 +165,6 @@ def log_read_options(func):
     return wrapper
 
 
-# --- end of reading options ---------------------------------------------------------------------
-
-
 @cli.command()
 @click.argument("log", type=click.Path(path_type=Path))
 @click.option("-o", "--output", type=click.Path(dir_okay=False, path_type=Path), default=None,
@@ -164,7 +176,7 @@ def log_read_options(func):
 @log_read_options
 @reports_errors
 def estimate(log: Path, output: Path | None, params_path: Path | None, method: str, rrd: Path | None,
-             spawn: bool, read_options: dict) -> None:
+             spawn: bool, read) -> None:
     """Run the observers over LOG and write the estimates to OUTPUT (and/or a Rerun recording)."""
     from .api import estimate_file
 
@@ -172,8 +184,8 @@ def estimate(log: Path, output: Path | None, params_path: Path | None, method: s
         raise click.UsageError("give -o/--output, --rrd or --spawn: there is nothing to write")
     target = _viewer_target(rrd, spawn, log)
     # without a recording, the table is written block by block: memory holds the log and one block
-    result = estimate_file(log, output=output, params=params_path, method=method, rrd=target,
-                           read_options=read_options, keep_estimates=target is not None)
+    result = estimate_file(log, output=output, params=params_path, method=method, rrd=target, read=read,
+                           keep_estimates=target is not None)
     log_ = result.log
     written = ", ".join(str(p) for p in (output, target) if p is not None)
     click.echo(f"{written}: {len(log_)} samples, {log_.duration:.3f} s, method {method}", err=True)
@@ -189,7 +201,7 @@ def estimate(log: Path, output: Path | None, params_path: Path | None, method: s
 @method_option
 @log_read_options
 @reports_errors
-def view(log: Path, params_path: Path | None, method: str, read_options: dict) -> None:
+def view(log: Path, params_path: Path | None, method: str, read) -> None:
     """Run the observers over LOG and open the result in the Rerun viewer (desktop).
 
     The recording is written to a temporary file, which is kept for the
@@ -199,7 +211,7 @@ def view(log: Path, params_path: Path | None, method: str, read_options: dict) -
     from .outputs.rrd import open_viewer
 
     target = _viewer_target(None, True, log)
-    estimate_file(log, params=params_path, method=method, rrd=target, read_options=read_options)
+    estimate_file(log, params=params_path, method=method, rrd=target, read=read)
     click.echo(f"{target}: opening the Rerun viewer", err=True)
     open_viewer(target)
 
@@ -232,19 +244,16 @@ def show_params(params_path: Path | None) -> None:
     click.echo(load_params(params_path).to_toml(), nl=False)
 
 
-# --- validate and batch (issue 4) -------------------------------------------
-
-
 def _parse_with(parser_name: str):
     """A click callback parsing each value of a multiple option with an epslog parser."""
 
     def callback(ctx, param, values):
         if not values:
             return ()  # nothing to parse: no need to import the parsers (numpy, for batch's early start)
-        from . import gates, validate
+        from . import gates, settings
 
-        parse = {"gate": gates.parse_gate, "segment": validate.parse_segment,
-                 "tolerance": validate.parse_tolerance}[parser_name]  # fmt: skip
+        parse = {"gate": gates.parse_gate, "segment": settings.parse_segment,
+                 "tolerance": settings.parse_tolerance}[parser_name]  # fmt: skip
         try:
             return tuple(parse(v) for v in values)
         except EpslogError as exc:
@@ -254,7 +263,23 @@ def _parse_with(parser_name: str):
 
 
 def _validation_options(func):
-    """The options ``validate`` and ``batch`` share."""
+    """The options ``validate`` and ``batch`` share; the command gets them as ``settings`` and ``gates``.
+
+    ``settings`` is the :class:`~epslog.settings.ValidationSettings` of
+    ``--skip``, ``--segment``, ``--tolerance``, ``--band``,
+    ``--deriv-window`` and ``--deriv-order``; ``gates`` the parsed
+    ``--fail-if`` conditions; ``--params`` passes through as ``params_path``.
+    """
+
+    @functools.wraps(func)
+    def wrapper(*args, skip, segments, tolerances, band, deriv_window, deriv_order, **kwargs):
+        from .settings import ValidationSettings
+
+        with _library_errors():
+            settings = ValidationSettings(skip=skip, segments=segments, tolerances=tolerances, band=band,
+                                          deriv_window=deriv_window, deriv_order=deriv_order)  # fmt: skip
+        return func(*args, settings=settings, **kwargs)
+
     options = [
         click.option("--skip", type=click.FloatRange(min=0), default=1.0, show_default=True,
                      help="Start-up transient left out of the evaluation window [s]."),
@@ -270,7 +295,7 @@ def _validation_options(func):
                      metavar="QUANTITY=VALUE",
                      help="Half-width of the tolerance band of in_band and convergence_s for a quantity, in its "
                           "SI unit, e.g. rack_force=50 (repeatable)."),
-        click.option("--band", "band_fraction", type=click.FloatRange(min=0, min_open=True), default=0.05,
+        click.option("--band", type=click.FloatRange(min=0, min_open=True), default=0.05,
                      show_default=True,
                      help="Default tolerance band, as a share of the reference's largest magnitude."),
         click.option("--deriv-window", type=click.FloatRange(min=0, min_open=True), default=0.04,
@@ -282,8 +307,8 @@ def _validation_options(func):
         params_option,
     ]
     for option in reversed(options):
-        func = option(func)
-    return func
+        wrapper = option(wrapper)
+    return wrapper
 
 
 _VALIDATE_HELP = """
@@ -323,16 +348,15 @@ _VALIDATE_HELP = """
 @click.option("--json", "json_path", type=click.Path(dir_okay=False, path_type=Path),
               help="Also write the metrics (and the gates) as JSON to this file.")
 @_validation_options
-@click.option("--method", type=click.Choice((*METHOD_CHOICES, "all")), default="implicit", show_default=True,
+@click.option("--method", type=click.Choice((*METHODS, "all")), default=DEFAULT_METHOD, show_default=True,
               help="Estimator (see epslog estimate --help), or all: every method on the log, one table with the "
                    "best per quantity marked, and in --json one key per method; gates are checked on each.")
 @rrd_option
 @spawn_option
 @log_read_options
 @reports_errors
-def validate(log: Path, json_path: Path | None, skip: float, segments, gates, tolerances, band_fraction: float,
-             deriv_window: float, deriv_order: int, params_path: Path | None, method: str, rrd: Path | None,
-             spawn: bool, read_options: dict) -> None:
+def validate(log: Path, json_path: Path | None, settings, gates, params_path: Path | None, method: str,
+             rrd: Path | None, spawn: bool, read) -> None:
     from .gates import evaluate_gates
     from .validate import validate_file
     from .workers import retain_freed_memory
@@ -341,16 +365,10 @@ def validate(log: Path, json_path: Path | None, skip: float, segments, gates, to
     if method == "all":
         if rrd is not None or spawn:
             raise click.UsageError("--rrd and --spawn need one method, not --method all")
-        _validate_all(log, json_path, gates, params=params_path, skip=skip, segments=segments,
-                      tolerances=dict(tolerances), band_fraction=band_fraction, deriv_window_s=deriv_window,
-                      deriv_polyorder=deriv_order, read_options=read_options)  # fmt: skip
+        _validate_all(log, json_path, gates, params=params_path, settings=settings, read=read)
         return
     target = _viewer_target(rrd, spawn, log)
-    result = validate_file(
-        log, params=params_path, method=method, skip=skip, segments=segments, tolerances=dict(tolerances),
-        band_fraction=band_fraction, deriv_window_s=deriv_window, deriv_polyorder=deriv_order, rrd=target,
-        read_options=read_options,
-    )  # fmt: skip
+    result = validate_file(log, params=params_path, method=method, settings=settings, rrd=target, read=read)
     if spawn:
         from .outputs.rrd import open_viewer
 
@@ -362,9 +380,14 @@ def validate(log: Path, json_path: Path | None, skip: float, segments, gates, to
     for g in results:
         if not g.failed:
             click.echo(f"gate ok: {g.message}")
-    failed = [g for g in results if g.failed]
-    for g in failed:
-        click.echo(f"Gate failed: {g.message}", err=True)
+    _fail_on([(None, g) for g in results])
+
+
+def _fail_on(checked) -> None:
+    """Print the gates that failed, ``(method or None, GateResult)`` pairs, and exit 1 if any did."""
+    failed = [(m, g) for m, g in checked if g.failed]
+    for m, g in failed:
+        click.echo(f"Gate failed{f' ({m})' if m else ''}: {g.message}", err=True)
     if failed:
         raise click.exceptions.Exit(1)
 
@@ -380,15 +403,11 @@ def _validate_all(log: Path, json_path: Path | None, gates, **options) -> None:
     if json_path is not None:
         extra = {"gates": {m: [g.to_dict() for g in gs] for m, gs in checked.items()}}
         comparison.write_json(json_path, inputs=[log], extra=extra)
-    failed = [(m, g) for m, gs in checked.items() for g in gs if g.failed]
     for m, gs in checked.items():
         for g in gs:
             if not g.failed:
                 click.echo(f"gate ok ({m}): {g.message}")
-    for m, g in failed:
-        click.echo(f"Gate failed ({m}): {g.message}", err=True)
-    if failed:
-        raise click.exceptions.Exit(1)
+    _fail_on([(m, g) for m, gs in checked.items() for g in gs])
 
 
 def _progress_wanted() -> bool:
@@ -428,25 +447,26 @@ def _progress_wanted() -> bool:
 @log_read_options
 @reports_errors
 def batch(paths, reports, jobs: int | None, baseline: Path | None, regression_tol: float, compare_metrics,
-          cluster: str | None, skip: float, segments, gates, tolerances, band_fraction: float,
-          deriv_window: float, deriv_order: int, params_path: Path | None, method: str, read_options: dict) -> None:
+          cluster: str | None, settings, gates, params_path: Path | None, method: str, read) -> None:
     from .workers import can_fork, default_jobs, retain_freed_memory, start_server
 
     if cluster is None and (jobs or default_jobs()) > 1 and not can_fork():
         start_server()  # the workers' fork server loads epslog while this process does its own imports
     retain_freed_memory()  # as in the workers, for logs validated in this process (--jobs 1)
-    from .batch import DEFAULT_COMPARE, run_batch
-    from .metrics import METRICS
+    from .batch import run_batch
     from .outputs.reports import REPORT_SUFFIXES, write_report
+    from .settings import DEFAULT_COMPARE, BatchSettings
 
     for report in reports:
         if report.suffix.lower() not in REPORT_SUFFIXES:
             raise click.BadParameter(f"{report}: unknown report format '{report.suffix}' "
                                      f"(use {', '.join(REPORT_SUFFIXES)})", param_hint="'--report'")  # fmt: skip
-    for metric in compare_metrics:
-        if metric not in METRICS:
-            raise click.BadParameter(f"unknown metric '{metric}' (known: {', '.join(METRICS)})",
-                                     param_hint="'--compare'")  # fmt: skip
+    try:
+        batch_settings = BatchSettings(method=method, validation=settings, read=read, gates=gates, jobs=jobs,
+                                       baseline=baseline, regression_tol=regression_tol,
+                                       compare=tuple(compare_metrics) or DEFAULT_COMPARE, cluster=cluster)  # fmt: skip
+    except EpslogError as exc:
+        raise click.BadParameter(str(exc), param_hint="'--compare'" if "metric" in str(exc) else None) from None
     bar = None
     if _progress_wanted():
         from .batch import collect_logs
@@ -459,18 +479,19 @@ def batch(paths, reports, jobs: int | None, baseline: Path | None, regression_to
         if bar is not None:
             bar.update(1)
 
-    common = dict(
-        params=params_path, method=method, skip=skip, segments=segments, gates=gates, jobs=jobs,
-        tolerances=dict(tolerances), band_fraction=band_fraction, deriv_window_s=deriv_window,
-        deriv_polyorder=deriv_order, baseline=baseline, regression_tol=regression_tol,
-        compare_metrics=tuple(compare_metrics) or DEFAULT_COMPARE, progress=progress, cluster=cluster,
-        read_options=read_options,
-    )  # fmt: skip
-    if bar is not None:
-        with bar:
-            result = run_batch(paths, **common)
-    else:
-        result = run_batch(paths, **common)
+    with bar if bar is not None else contextlib.nullcontext():
+        result = run_batch(paths, params=params_path, settings=batch_settings, progress=progress)
+    _print_batch(result)
+    for report in reports:
+        write_report(report, result, inputs=[baseline] if baseline else [])
+        click.echo(f"wrote {report}", err=True)
+    click.echo(result.summary())
+    if result.exit_code:
+        raise click.exceptions.Exit(result.exit_code)
+
+
+def _print_batch(result) -> None:
+    """One line per log (and per regression) of a batch."""
     for o in result.outcomes:
         for w in o.warnings:
             click.echo(f"Warning: {w}", err=True)
@@ -483,18 +504,6 @@ def batch(paths, reports, jobs: int | None, baseline: Path | None, regression_to
     if result.baseline is not None:
         for r in result.baseline.regressions:
             click.echo(f"REGRESSION {r.message}")
-    for report in reports:
-        write_report(report, result, inputs=[baseline] if baseline else [])
-        click.echo(f"wrote {report}", err=True)
-    click.echo(result.summary())
-    if result.exit_code:
-        raise click.exceptions.Exit(result.exit_code)
-
-
-# --- end of validate and batch ----------------------------------------------
-
-
-# --- info (issue 3: the reader layer) -----------------------------------------------------------
 
 
 @cli.command()
@@ -502,19 +511,14 @@ def batch(paths, reports, jobs: int | None, baseline: Path | None, regression_to
 @click.option("--json", "as_json", is_flag=True, help="Print the report as JSON.")
 @log_read_options
 @reports_errors
-def info(log: Path, as_json: bool, read_options: dict) -> None:
+def info(log: Path, as_json: bool, read) -> None:
     """Describe LOG: its channels (or topics and fields), units, rates, spans, gaps,
     and which canonical channels are found or missing (with --map, through the mapping).
     """
     from .io.info import describe_file
 
-    report = describe_file(log, **read_options)
+    report = describe_file(log, **read)
     click.echo(report.to_json() if as_json else report.to_text())
-
-
-# --- end of info --------------------------------------------------------------------------------
-
-# --- tune (issue 7) ------------------------------------------------------------------------------
 
 
 @cli.command()
@@ -529,8 +533,9 @@ def info(log: Path, as_json: bool, read_options: dict) -> None:
               help="--bounds: the bound used is the measured one times this.")
 @click.option("--percentile", type=click.FloatRange(min=0, max=100, min_open=True), default=99.9,
               show_default=True, help="--bounds: percentile of the absolute derivative taken as the measured bound.")
-@click.option("--vary", default="L1,L2,alpha,beta,epsilon", show_default=True,
-              help="--search: comma-separated keys of [observer] to search.")
+@click.option("--vary", default=None, metavar="KEYS",
+              help="--search: comma-separated keys of the method's parameter table to search [default: "
+                   + _vary_defaults() + "].")
 @click.option("--budget", type=click.IntRange(min=1), default=64, show_default=True,
               help="--search: most evaluations (each runs the observers over every log).")
 @click.option("--time-limit", type=click.FloatRange(min=0, min_open=True), default=None,
@@ -551,36 +556,30 @@ def info(log: Path, as_json: bool, read_options: dict) -> None:
 @log_read_options
 @reports_errors
 def tune(logs, bounds, search_, margin, percentile, vary, budget, time_limit, holdout, holdout_logs, skip, jobs,
-         seed, output, params_path, method, read_options) -> None:
+         seed, output, params_path, method, read) -> None:
     """Choose the observer parameters from LOGS: --bounds, --search, or both (the search then starts from
     the measured bounds)."""
+    from .settings import BoundsSettings, SearchSettings
     from .tune import tune_files
     from .workers import default_jobs
 
-    keys = tuple(k.strip() for k in vary.split(",") if k.strip())
+    keys = None if vary is None else tuple(k.strip() for k in vary.split(",") if k.strip())
+    bounds_settings = BoundsSettings(margin=margin, percentile=percentile) if bounds else None
+    search_settings = SearchSettings(vary=keys, budget=budget, time_limit=time_limit, holdout=holdout, skip=skip,
+                                     jobs=jobs or default_jobs(), seed=seed) if search_ else None  # fmt: skip
     bar = None
     progress = None
     if search_ and _progress_wanted():
         bar = click.progressbar(length=budget, label="tuning", file=None)
-        bar.__enter__()
 
         def progress(done, best):
             bar.update(done - bar.pos)
 
-    try:
-        report = tune_files(
-            logs, bounds=bounds, search_params=search_, params=params_path, method=method, margin=margin,
-            percentile=percentile, vary=keys, budget=budget, time_limit=time_limit, holdout=holdout,
-            holdout_paths=holdout_logs, skip=skip, jobs=jobs or default_jobs(), seed=seed, output=output,
-            progress=progress, read_options=read_options,
-        )  # fmt: skip
-    finally:
-        if bar is not None:
-            bar.__exit__(None, None, None)
+    with bar if bar is not None else contextlib.nullcontext():
+        report = tune_files(logs, bounds=bounds_settings, search_settings=search_settings, params=params_path,
+                            method=method, holdout_paths=holdout_logs, read=read, output=output,
+                            progress=progress)  # fmt: skip
     click.echo(report.format())
-
-
-# --- end of tune ------------------------------------------------------------------------------------
 
 
 def main() -> None:

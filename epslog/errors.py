@@ -57,6 +57,20 @@ class OutputError(EpslogError):
     exit_code = EXIT_OUTPUT
 
 
+class OptionError(EpslogError):
+    """A malformed option value (``--segment``, ``--tolerance``, ``--fail-if``, a setting): a usage error."""
+
+    exit_code = EXIT_USAGE
+
+
+class MappingError(EpslogError):
+    """A channel-mapping file (``--map``) is invalid: syntax, key, channel or unit."""
+
+
+class UnitError(EpslogError):
+    """A unit is unknown, or of the wrong dimension for the channel it is given for."""
+
+
 def nearest_names(name: str, candidates: Iterable[str], *, n: int = 3) -> list[str]:
     """Return up to ``n`` names from ``candidates`` closest to ``name``.
 
@@ -75,17 +89,6 @@ def did_you_mean(name: str, candidates: Iterable[str]) -> str:
     if not close:
         return ""
     return "; did you mean " + ", ".join(repr(c) for c in close) + "?"
-
-
-# --- reader layer (issue 3) -------------------------------------------------
-
-
-class MappingError(EpslogError):
-    """A channel-mapping file (``--map``) is invalid: syntax, key, channel or unit."""
-
-
-class UnitError(EpslogError):
-    """A unit is unknown, or of the wrong dimension for the channel it is given for."""
 
 
 class EpslogWarning(UserWarning):

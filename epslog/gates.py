@@ -8,7 +8,7 @@ quantity, or the metric is undefined for it (``nan``, e.g. a convergence
 time of an estimate that never converged): a gate that cannot be checked
 does not pass silently.
 
-Quantities: see :data:`epslog.validate.QUANTITY_UNITS`; metrics: those of
+Quantities: see :data:`epslog.quantities.QUANTITIES`; metrics: those of
 :class:`epslog.metrics.QuantityMetrics`.
 """
 
@@ -17,13 +17,16 @@ from __future__ import annotations
 import math
 import operator
 import re
-from collections.abc import Iterable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass, fields
+from typing import TYPE_CHECKING
 
-from .errors import did_you_mean
+from .errors import OptionError, did_you_mean
 from .metrics import QuantityMetrics
-from .references import BESIDE
-from .validate import QUANTITY_UNITS, OptionError, ValidationResult
+from .quantities import BESIDE, QUANTITIES
+
+if TYPE_CHECKING:
+    from .validate import ValidationResult
 
 _OPS = {
     "<=": operator.le,
@@ -94,10 +97,10 @@ def parse_gate(text: str) -> Gate:
             f"(OP one of {' '.join(sorted(_OPS, key=len))})"
         )
     quantity, metric = m.group("quantity"), m.group("metric")
-    if quantity not in QUANTITY_UNITS:
+    if quantity not in QUANTITIES:
         raise GateError(
-            f"gate '{text}': unknown quantity '{quantity}'{did_you_mean(quantity, QUANTITY_UNITS)}"
-            f" (known: {', '.join(QUANTITY_UNITS)})"
+            f"gate '{text}': unknown quantity '{quantity}'{did_you_mean(quantity, QUANTITIES)}"
+            f" (known: {', '.join(QUANTITIES)})"
         )
     if metric not in METRIC_NAMES:
         raise GateError(
@@ -113,11 +116,6 @@ def parse_gate(text: str) -> Gate:
         raise GateError(f"gate '{text}': the threshold is NaN")
     return Gate(text=text.strip(), quantity=quantity, metric=metric, op=m.group("op"), threshold=threshold,
                 segment=m.group("segment"))  # fmt: skip
-
-
-def parse_gates(texts: Iterable[str]) -> list[Gate]:
-    """:func:`parse_gate` over each expression."""
-    return [parse_gate(t) for t in texts]
 
 
 @dataclass(frozen=True, kw_only=True)

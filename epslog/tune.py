@@ -5,7 +5,7 @@ Two ways:
 :func:`estimate_bounds` (``--bounds``), the paper's way
     ``L1`` bounds ``|dT_d/dt|`` and ``L2`` bounds ``|d omega_t/dt|``.  Both
     derivatives are taken from the log with the zero-phase Savitzky-Golay
-    differentiator of :mod:`epslog.references` (window ``window_s``, 20 ms by
+    differentiator of :mod:`epslog.references` (window ``window``, 20 ms by
     default, which averages the sensor noise the derivative amplifies), of
     ``T_d_ref`` of eq. (1a) for ``L1`` and of the shaft velocity for ``L2``:
     ``motor_velocity / r_m`` where the log has it, else the reconstruction
@@ -16,16 +16,18 @@ Two ways:
     hold everywhere, also in manoeuvres the log did not contain.
 
 :func:`search` (``--search``)
-    Minimises a validation objective over some free parameters (by default
-    ``L1, L2, alpha, beta, epsilon``), the mean over logs of
+    Minimises a validation objective over some free parameters of the
+    method (those of its entry in :data:`epslog.observers.methods.METHODS`:
+    by default ``L1, L2, alpha, beta, epsilon`` of ``[observer]`` for the
+    paper's observers, the process-noise densities ``driver_torque_q,
+    rack_force_q`` of ``[kalman]`` for the Kalman methods, which start from
+    the values they derive from the logs), the mean over logs of
     ``nrmse(rack_force) + nrmse(driver_torque)`` against the references of
     ``epslog validate`` (a log without a rack force sensor counts its driver
-    torque only).  A (1+lambda) evolution strategy in log space: each round
-    perturbs the best point found so far multiplicatively (step ``sigma``,
-    times 1.2 after a round that improved, times 0.7 after one that did not;
-    converged below 0.01), the ``lambda`` candidates evaluated in parallel.  The starting point is evaluated first and kept
-    unless a candidate beats it, so the result is never worse than the start
-    on the tuning data.  To keep the result from being fitted to noise, it is
+    torque only), by the evolution strategy of :func:`epslog.fit.evolution_strategy`
+    with the candidates of a round evaluated in parallel.  The starting
+    point is evaluated first and kept unless a candidate beats it, so the
+    result is never worse than the start on the tuning data.  To keep the result from being fitted to noise, it is
     scored on held-out data that the search never sees: by default every
     k-th block of 2 s of each log's evaluation window, ``k = round(1 /
     holdout)`` (a third of the samples for ``holdout = 0.3``), so that the
@@ -42,21 +44,23 @@ import time as _time
 from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
-from .errors import EpslogError
+from .errors import EpslogError, OptionError
 from .log import Log
 from .observers.gains import Gains, observer_gains
-from .observers.run import DEFAULT_METHOD
-from .params import ObserverParams, Params
+from .observers.methods import DEFAULT_METHOD, get_method
+from .params import Params
+from .settings import BoundsSettings, SearchSettings
 
-DEFAULT_MARGIN = 1.5
-DEFAULT_PERCENTILE = 99.9
-DEFAULT_WINDOW_S = 0.02
-DEFAULT_VARY = ("L1", "L2", "alpha", "beta", "epsilon")
+if TYPE_CHECKING:
+    from .io import ReadOptions
+
+#: Length of the blocks of which one in ``round(1 / holdout)`` is held out [s].
 HOLDOUT_BLOCK_S = 2.0
-SEARCHABLE = tuple(f.name for f in ObserverParams.__dataclass_fields__.values())
 
 
 # --- bounds -----------------------------------------------------------------------------------
@@ -74,8 +78,8 @@ class BoundsEstimate:
         ``percentile`` of ``|d omega_t/dt|`` [rad/s^2], the largest over the logs.
     L1, L2 : float
         The measured bounds times ``margin``: the values to use.
-    margin, percentile, window_s : float
-        How they were obtained.
+    margin, percentile, window : float
+        How they were obtained (:class:`~epslog.settings.BoundsSettings`).
     L2_sources : tuple of str
         Per log, where omega_t came from.
     gains : Gains
@@ -90,7 +94,7 @@ class BoundsEstimate:
     L2: float
     margin: float
     percentile: float
-    window_s: float
+    window: float
     L2_sources: tuple[str, ...]
     gains: Gains
     params: Params
@@ -115,29 +119,29 @@ def shaft_velocity_for_bounds(log: Log, params: Params, *, window_s: float) -> t
     return log["wheel_velocity"] - dy2 / params.plant.k_s, "eq. (13): y1 - (dy2/dt) / k_s"
 
 
-def estimate_bounds(
-    logs: Sequence[Log],
-    params: Params,
-    *,
-    margin: float = DEFAULT_MARGIN,
-    percentile: float = DEFAULT_PERCENTILE,
-    window_s: float = DEFAULT_WINDOW_S,
-) -> BoundsEstimate:
+def estimate_bounds(logs: Sequence[Log], params: Params, *, settings: BoundsSettings | None = None) -> BoundsEstimate:
     """Measure the bounds L1 and L2 on ``logs`` (see the module docstring).
+
+    Parameters
+    ----------
+    logs : sequence of Log
+        The logs to measure on.
+    params : Params
+        The plant parameters of the references, and the rest of the set.
+    settings : BoundsSettings, optional
+        Margin, percentile and differentiator window (the defaults if not given).
 
     Raises
     ------
     EpslogError
-        No log, a margin below 1 or a percentile outside (0, 100].
+        No log, or logs without motion.
     """
     from .references import driver_torque_1a
 
+    settings = settings if settings is not None else BoundsSettings()
+    margin, percentile, window_s = settings.margin, settings.percentile, settings.window
     if not logs:
         raise EpslogError("no log to measure the bounds on")
-    if not margin >= 1.0:
-        raise EpslogError(f"the margin must be at least 1, got {margin}")
-    if not 0 < percentile <= 100:
-        raise EpslogError(f"the percentile must be in (0, 100], got {percentile}")
     l1, l2, sources = 0.0, 0.0, []
     for log in logs:
         td, _ = driver_torque_1a(log, params)
@@ -152,7 +156,7 @@ def estimate_bounds(
                     source=f"{params.source}, L1 and L2 from epslog tune --bounds")  # fmt: skip
     return BoundsEstimate(
         L1_measured=l1, L2_measured=l2, L1=margin * l1, L2=margin * l2, margin=margin, percentile=percentile,
-        window_s=window_s, L2_sources=tuple(sources), gains=observer_gains(tuned), params=tuned,
+        window=window_s, L2_sources=tuple(sources), gains=observer_gains(tuned), params=tuned,
     )  # fmt: skip
 
 
@@ -198,7 +202,7 @@ class TuneResult:
     Attributes
     ----------
     start, best : dict of str to float
-        The free parameters at the start and at the best point.
+        The free parameters (keys of ``table``) at the start and at the best point.
     objective_start, objective_best : float
         The objective on the tuning data [-].
     holdout_start, holdout_best : float or None
@@ -227,6 +231,7 @@ class TuneResult:
     params: Params
     method: str
     holdout: str
+    table: str = "observer"
     history: list = field(default_factory=list, repr=False)
 
 
@@ -273,10 +278,10 @@ def _evaluate(point: dict[str, float]) -> tuple[float, float | None]:
 
 
 def evaluate(point, cases, holdout_cases, params, method) -> tuple[float, float | None]:
-    """The objective at ``point`` on the tuning windows, and on the held-out data."""
+    """The objective at ``point`` (values of the method's tuning table) on the tuning windows and held-out data."""
     from .observers.run import estimate
 
-    p = replace(params, observer=replace(params.observer, **point))
+    p = get_method(method).with_values(params, point)
     tune_terms, hold_terms = [], []
     for case in cases:
         est = estimate(case.log, p, method=method)
@@ -294,18 +299,12 @@ def search(
     params: Params,
     *,
     method: str = DEFAULT_METHOD,
-    vary: Sequence[str] = DEFAULT_VARY,
-    budget: int = 64,
-    time_limit: float | None = None,
-    holdout: float = 0.3,
+    settings: SearchSettings | None = None,
     holdout_logs: Sequence[Log] = (),
-    skip: float = 1.0,
-    jobs: int = 1,
     rng: np.random.Generator,
-    sigma: float = 0.5,
     progress: Callable[[int, float], None] | None = None,
 ) -> TuneResult:
-    """Search the free parameters ``vary`` that minimise the objective (module docstring).
+    """Search the free parameters of ``method`` that minimise the objective (module docstring).
 
     Parameters
     ----------
@@ -314,49 +313,58 @@ def search(
     params : Params
         The starting point (and the fixed parameters).
     method : str
-        Observer discretization to tune.
-    vary : sequence of str
-        Keys of ``[observer]`` to search.
-    budget : int
-        Most objective evaluations, the starting point included.
-    time_limit : float, optional
-        Stop starting new rounds after this many seconds.
-    holdout : float
-        Share of each log's evaluation window held out (every k-th block of
-        2 s, k = round(1/holdout)), in [0, 0.5]; ignored when
-        ``holdout_logs`` are given.
+        The estimator to tune (:data:`epslog.observers.methods.METHODS`);
+        its entry says which keys may be varied and where they start.
+    settings : SearchSettings, optional
+        The keys to vary, budget, time limit, held-out share, workers (the
+        defaults if not given).
     holdout_logs : sequence of Log
-        Whole logs held out from the search.
-    skip : float
-        Start-up transient left out of every window [s].
-    jobs : int
-        Candidates evaluated in parallel (processes); also the number of
-        candidates per round.
+        Whole logs held out from the search (instead of blocks of each log).
     rng : numpy.random.Generator
         Source of the perturbations.
-    sigma : float
-        Initial step, as a standard deviation of the log of each parameter.
     progress : callable, optional
         Called as ``progress(evaluations, best_objective)`` after each round.
-    """
-    unknown = [k for k in vary if k not in SEARCHABLE]
-    if unknown:
-        from .errors import did_you_mean
 
-        raise EpslogError(f"cannot tune '{unknown[0]}'{did_you_mean(unknown[0], SEARCHABLE)}")
-    if not vary:
-        raise EpslogError("nothing to tune: --vary is empty")
-    if budget < 1:
-        raise EpslogError(f"the budget must be at least 1 evaluation, got {budget}")
-    if not 0 <= holdout <= 0.5:
-        raise EpslogError(f"the held-out share must be between 0 and 0.5, got {holdout}")
+    Raises
+    ------
+    OptionError
+        A key the method cannot vary, or a method with nothing to vary.
+    EpslogError
+        No log, or logs too short for the held-out blocks.
+    """
+    settings = settings if settings is not None else SearchSettings()
+    entry = get_method(method)
+    keys = settings.keys_for(method)
     if not logs:
         raise EpslogError("no log to tune on")
     t_start = _time.perf_counter()
-    cases = prepare_cases(logs, params, skip=skip, holdout=0.0 if holdout_logs else holdout,
-                          whole=bool(holdout_logs))  # fmt: skip
-    hold_cases = prepare_cases(holdout_logs, params, skip=skip, holdout=0.0, whole=True) if holdout_logs else []
-    start = {k: getattr(params.observer, k) for k in vary}
+    holdout = 0.0 if holdout_logs else settings.holdout
+    cases = prepare_cases(logs, params, skip=settings.skip, holdout=holdout, whole=bool(holdout_logs))
+    hold_cases = prepare_cases(holdout_logs, params, skip=settings.skip, holdout=0.0, whole=True) if holdout_logs else []
+    start = entry.starting_point(logs, params, keys)
+    bad = [k for k, v in start.items() if not (v > 0 and math.isfinite(v))]
+    if bad:
+        raise OptionError(f"cannot tune '{bad[0]}': its starting value {start[bad[0]]!r} is not a positive number")
+    found = _run_search(start, cases, hold_cases, params, method=method, settings=settings, rng=rng,
+                        deadline=None if settings.time_limit is None else t_start + settings.time_limit,
+                        progress=progress)  # fmt: skip
+    how = (f"{len(holdout_logs)} held-out log(s)" if holdout_logs
+           else (f"one {HOLDOUT_BLOCK_S:g} s block in {max(2, round(1 / holdout))} of each log"
+                 if holdout > 0 else "none"))  # fmt: skip
+    tuned = replace(entry.with_values(params, found.best), source=f"{params.source}, tuned by epslog tune --search")
+    return TuneResult(
+        start=start, best=found.best, objective_start=found.value_start, objective_best=found.value_best,
+        holdout_start=found.extra_start, holdout_best=found.extra_best, evaluations=found.evaluations,
+        seconds=_time.perf_counter() - t_start, stopped_by=found.stopped_by, params=tuned, method=method,
+        holdout=how, table=entry.tune_table, history=found.history,
+    )  # fmt: skip
+
+
+def _run_search(start, cases, hold_cases, params, *, method, settings: SearchSettings, rng, deadline, progress):
+    """The evolution strategy over ``start``, its candidates evaluated here or in a pool of workers."""
+    from .fit import evolution_strategy
+
+    jobs = settings.jobs
     pool = None
     if jobs > 1:
         from .workers import pool_context  # forked from here where that is safe, as batch's workers
@@ -369,27 +377,12 @@ def search(
             return [evaluate(p, cases, hold_cases, params, method) for p in points]
         return list(pool.map(_evaluate, points))
 
-    from .fit import evolution_strategy
-
     try:
-        found = evolution_strategy(run, start, rng=rng, budget=budget, population=jobs, sigma=sigma,
-                                   deadline=None if time_limit is None else t_start + time_limit,
-                                   progress=progress)  # fmt: skip
+        return evolution_strategy(run, start, rng=rng, budget=settings.budget, population=jobs, sigma=settings.sigma,
+                                  deadline=deadline, progress=progress)  # fmt: skip
     finally:
         if pool is not None:
             pool.shutdown()
-    best = found.best
-    tuned = replace(params, observer=replace(params.observer, **best),
-                    source=f"{params.source}, tuned by epslog tune --search")  # fmt: skip
-    how = (f"{len(holdout_logs)} held-out log(s)" if holdout_logs
-           else (f"one {HOLDOUT_BLOCK_S:g} s block in {max(2, round(1 / holdout))} of each log"
-                 if holdout > 0 else "none"))  # fmt: skip
-    return TuneResult(
-        start=start, best=best, objective_start=found.value_start, objective_best=found.value_best,
-        holdout_start=found.extra_start, holdout_best=found.extra_best, evaluations=found.evaluations,
-        seconds=_time.perf_counter() - t_start, stopped_by=found.stopped_by, params=tuned, method=method,
-        holdout=how, history=found.history,
-    )  # fmt: skip
 
 
 # --- files ------------------------------------------------------------------------------------
@@ -410,7 +403,7 @@ class TuneReport:
         b = self.bounds
         if b is not None:
             lines += [
-                f"bounds ({b.percentile:g}th percentile of a {1000 * b.window_s:g} ms Savitzky-Golay derivative, "
+                f"bounds ({b.percentile:g}th percentile of a {1000 * b.window:g} ms Savitzky-Golay derivative, "
                 f"margin {b.margin:g}):",
                 f"  L1  measured {b.L1_measured:10.4g} Nm/s     -> L1 = {b.L1:.4g} Nm/s    (from T_d_ref of eq. 1a)",
                 f"  L2  measured {b.L2_measured:10.4g} rad/s^2  -> L2 = {b.L2:.4g} rad/s^2 "
@@ -434,6 +427,8 @@ class TuneReport:
             if r.holdout_start is not None and r.holdout_best is not None and r.holdout_best > r.holdout_start:
                 lines.append("  the tuned values do worse on the held-out data than the start: they fit the tuning "
                              "data, do not use them")  # fmt: skip
+            if not r.objective_best < r.objective_start:
+                lines.append(f"  no candidate did better than the start on the tuning data: [{r.table}] is kept as it was")
             lines += [f"  {k:8} {r.start[k]:12.5g} -> {r.best[k]:.5g}" for k in r.best]
         if self.output is not None:
             lines.append(f"wrote {self.output}")
@@ -441,53 +436,43 @@ class TuneReport:
 
 
 def tune_files(
-    paths: Sequence,
+    paths: Sequence[str | Path],
     *,
-    bounds: bool = False,
-    search_params: bool = False,
-    params: Params | str | None = None,
+    bounds: BoundsSettings | None = None,
+    search_settings: SearchSettings | None = None,
+    params: Params | str | Path | None = None,
     method: str = DEFAULT_METHOD,
-    margin: float = DEFAULT_MARGIN,
-    percentile: float = DEFAULT_PERCENTILE,
-    vary: Sequence[str] = DEFAULT_VARY,
-    budget: int = 64,
-    time_limit: float | None = None,
-    holdout: float = 0.3,
-    holdout_paths: Sequence = (),
-    skip: float = 1.0,
-    jobs: int = 1,
-    seed: int = 0,
-    output=None,
-    read_options: dict | None = None,
+    holdout_paths: Sequence[str | Path] = (),
+    read: ReadOptions | None = None,
+    output: str | Path | None = None,
     progress: Callable[[int, float], None] | None = None,
 ) -> TuneReport:
-    """Read logs and run :func:`estimate_bounds` and/or :func:`search`; write the tuned parameters.
+    """Read logs and run :func:`estimate_bounds` (``bounds``) and/or :func:`search` (``search_settings``).
 
     With both, the search starts from the measured bounds.  ``output`` (a
     ``.toml`` path) receives the resulting parameter file, which ``--params``
-    takes.
+    takes; the search's generator is seeded with ``search_settings.seed``.
     """
-    from pathlib import Path
-
     from .io import read_log
     from .outputs.files import write_text
-    from .params import load_params
 
-    if not (bounds or search_params):
+    if bounds is None and search_settings is None:
         raise EpslogError("say what to tune: --bounds, --search or both")
     if output is not None and Path(output).suffix.lower() != ".toml":
         raise EpslogError(f"{output}: the tuned parameter file must end in .toml")
+    from .params import load_params
+
     params = params if isinstance(params, Params) else load_params(params)
-    opts = dict(read_options or {})
-    logs = [read_log(p, **opts) for p in paths]
-    hold = [read_log(p, **opts) for p in holdout_paths]
-    b = estimate_bounds(logs, params, margin=margin, percentile=percentile) if bounds else None
+    if search_settings is not None:
+        search_settings.keys_for(method)  # a key the method cannot vary: say so before reading the logs
+    logs = [read_log(p, **dict(read or {})) for p in paths]
+    hold = [read_log(p, **dict(read or {})) for p in holdout_paths]
+    b = estimate_bounds(logs, params, settings=bounds) if bounds is not None else None
     current = b.params if b is not None else params
     r = None
-    if search_params:
-        r = search(logs, current, method=method, vary=vary, budget=budget, time_limit=time_limit, holdout=holdout,
-                   holdout_logs=hold, skip=skip, jobs=jobs, rng=np.random.default_rng(seed),
-                   progress=progress)  # fmt: skip
+    if search_settings is not None:
+        r = search(logs, current, method=method, settings=search_settings, holdout_logs=hold,
+                   rng=np.random.default_rng(search_settings.seed), progress=progress)  # fmt: skip
         current = r.params
     written = None
     if output is not None:

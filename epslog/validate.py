@@ -25,125 +25,33 @@ The metrics are computed over the evaluation window from ``skip`` seconds
 after the first sample to the last (the start-up transient is skipped;
 the convergence time is measured from the first sample), and over named
 segments of the log's time when asked.  The tolerance band of ``in_band``
-and ``convergence_s`` is ``band_fraction`` (default 5 %) of the reference's
-largest magnitude over the window unless given in SI units per quantity.
+and ``convergence_s`` is ``band`` (default 5 %) of the reference's largest
+magnitude over the window unless given in SI units per quantity.  How a log
+is validated travels as one :class:`~epslog.settings.ValidationSettings`.
 """
 
 from __future__ import annotations
 
-import json
 import math
-import re
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
-from .errors import EXIT_USAGE, DataError, EpslogError, did_you_mean
+from .errors import DataError
 from .log import Log
-from .metrics import DEFAULT_MAX_LAG_S, METRICS, QuantityMetrics, compute_metrics, lag_grid
-from .observers.run import DEFAULT_METHOD, METHODS, Estimates
+from .metrics import METRICS, QuantityMetrics, compute_metrics, lag_grid
+from .observers.methods import DEFAULT_METHOD, METHODS, get_method
+from .observers.run import Estimates
 from .params import Params, load_params
-from .references import BESIDE, DEFAULT_POLYORDER, DEFAULT_WINDOW_S, DerivativeSettings, References
+from .quantities import BESIDE, ESTIMATED, UNITS
+from .references import DerivativeSettings, References
+from .settings import Segment, ValidationSettings
 
-#: Default start-up transient skipped before the evaluation window [s].
-DEFAULT_SKIP_S = 1.0
-#: Default half-width of the tolerance band, as a share of max |reference|.
-DEFAULT_BAND_FRACTION = 0.05
-
-#: Quantities that can be validated, in output order, with their units.
-QUANTITY_UNITS = {
-    "rack_force": "N",
-    "driver_torque": "Nm",
-    "shaft_velocity": "rad/s",
-    "driver_torque_1a": "Nm",
-    "rack_force_sensor": "N",
-    "shaft_velocity_motor": "rad/s",
-}
-
-
-class OptionError(EpslogError):
-    """A malformed option value (``--segment``, ``--tolerance``, ``--fail-if``): a usage error."""
-
-    exit_code = EXIT_USAGE
-
-
-@dataclass(frozen=True, kw_only=True)
-class Segment:
-    """A named span of the log's time axis to compute the metrics on.
-
-    Attributes
-    ----------
-    name : str
-        How it is reported (``"11:14"`` unless named ``hold=11:14``).
-    start, end : float
-        Times [s] in the log's time column, inclusive; ``-inf`` / ``inf`` for
-        an open end.
-    """
-
-    name: str
-    start: float
-    end: float
-
-
-_SEGMENT = re.compile(r"^\s*(?:(?P<name>[A-Za-z_][\w.-]*)\s*=\s*)?(?P<start>[^:=]*):(?P<end>[^:=]*)$")
-
-
-def parse_segment(text: str) -> Segment:
-    """Parse ``START:END`` or ``NAME=START:END`` (seconds; an empty end is open).
-
-    Raises
-    ------
-    OptionError
-        Not of that form, a bound is not a number, or ``END <= START``.
-    """
-    m = _SEGMENT.match(text)
-    if not m:
-        raise OptionError(f"segment '{text}' is not START:END or NAME=START:END (seconds, e.g. 11:14)")
-    bounds = []
-    for key, default in (("start", -math.inf), ("end", math.inf)):
-        raw = m.group(key).strip()
-        if not raw:
-            bounds.append(default)
-            continue
-        try:
-            value = float(raw)
-        except ValueError:
-            raise OptionError(f"segment '{text}': {key} '{raw}' is not a number of seconds") from None
-        if math.isnan(value):
-            raise OptionError(f"segment '{text}': {key} is NaN")
-        bounds.append(value)
-    start, end = bounds
-    if not end > start:
-        raise OptionError(f"segment '{text}': the end must come after the start")
-    return Segment(name=m.group("name") or text.strip(), start=start, end=end)
-
-
-def parse_tolerance(text: str) -> tuple[str, float]:
-    """Parse ``QUANTITY=VALUE`` (the band's half-width in the quantity's SI unit).
-
-    Raises
-    ------
-    OptionError
-        Not of that form, an unknown quantity, or a value that is not positive.
-    """
-    name, sep, raw = text.partition("=")
-    name = name.strip()
-    if not sep:
-        raise OptionError(f"tolerance '{text}' is not QUANTITY=VALUE (e.g. rack_force=50)")
-    if name not in QUANTITY_UNITS:
-        raise OptionError(
-            f"tolerance '{text}': unknown quantity '{name}'{did_you_mean(name, QUANTITY_UNITS)}"
-            f" (known: {', '.join(QUANTITY_UNITS)})"
-        )
-    try:
-        value = float(raw)
-    except ValueError:
-        raise OptionError(f"tolerance '{text}': '{raw.strip()}' is not a number") from None
-    if not (value > 0 and math.isfinite(value)):
-        raise OptionError(f"tolerance '{text}': the band must be positive and finite")
-    return name, value
+if TYPE_CHECKING:
+    from .io import ReadOptions
 
 
 @dataclass(frozen=True, kw_only=True, eq=False)
@@ -233,11 +141,11 @@ class ValidationResult:
     log : str
         The log's path (or description).
     method : str
-        Observer discretization.
+        The estimator (:data:`epslog.observers.methods.METHODS`).
     params_source : str
         Where the parameters came from.
-    skip : float
-        Start-up transient skipped [s].
+    settings : ValidationSettings
+        How the log was validated.
     window : (float, float)
         Evaluation window [s], in the log's time.
     quantities : dict of str to QuantityMetrics
@@ -265,7 +173,7 @@ class ValidationResult:
     log: str
     method: str
     params_source: str
-    skip: float
+    settings: ValidationSettings
     window: tuple[float, float]
     quantities: dict[str, QuantityMetrics]
     references: dict[str, str]
@@ -277,6 +185,11 @@ class ValidationResult:
     samples: int = 0
     estimates: Estimates | None = field(default=None, repr=False)
     reference_set: References | None = field(default=None, repr=False)
+
+    @property
+    def skip(self) -> float:
+        """The start-up transient skipped [s] (``settings.skip``)."""
+        return self.settings.skip
 
     def metric(self, quantity: str, metric: str, *, segment: str | None = None) -> float | None:
         """The value of ``quantity.metric`` (over ``segment``), ``None`` if undefined.
@@ -295,11 +208,11 @@ class ValidationResult:
             "log": self.log,
             "method": self.method,
             "params": self.params_source,
-            "skip_s": self.skip,
+            "settings": self.settings.to_dict(),
             "window": [self.window[0], self.window[1]],
             "samples": self.samples,
             "quantities": {q: m.to_dict() for q, m in self.quantities.items()},
-            "units": {q: QUANTITY_UNITS[q] for q in self.quantities},
+            "units": {q: UNITS[q] for q in self.quantities},
             "references": dict(self.references),
             "missing": dict(self.missing),
             "segments": {
@@ -312,7 +225,7 @@ class ValidationResult:
             "derivative": None if self.derivative is None else self.derivative.to_dict(),
             "definitions": {
                 **METRICS,
-                "window": "evaluation window [t0, t1] in the log's time [s]; starts skip_s after the first sample",
+                "window": "evaluation window [t0, t1] in the log's time [s]; starts settings.skip after the first sample",
                 "band": "tolerance band half-width [unit] of in_band and convergence_s",
             },
         }
@@ -388,7 +301,7 @@ def _fmt(v: float | int | None) -> str:
 def _metric_table(quantities: Mapping[str, QuantityMetrics]) -> list[str]:
     if not quantities:
         return ["  (no quantity has a reference)"]
-    rows = [("metric", *quantities), ("unit", *(QUANTITY_UNITS[q] for q in quantities))]
+    rows = [("metric", *quantities), ("unit", *(UNITS[q] for q in quantities))]
     for metric in (*METRICS, "band", "peak", "n"):
         rows.append((metric, *(_fmt(getattr(m, metric)) for m in quantities.values())))
     widths = [max(len(r[i]) for r in rows) for i in range(len(rows[0]))]
@@ -411,16 +324,10 @@ def validate_log(
     params: Params,
     *,
     method: str = DEFAULT_METHOD,
-    skip: float = DEFAULT_SKIP_S,
-    segments: Sequence[Segment | str] = (),
-    tolerances: Mapping[str, float] | None = None,
-    band_fraction: float = DEFAULT_BAND_FRACTION,
-    deriv_window_s: float = DEFAULT_WINDOW_S,
-    deriv_polyorder: int = DEFAULT_POLYORDER,
-    max_lag_s: float = DEFAULT_MAX_LAG_S,
+    settings: ValidationSettings | None = None,
     name: str | None = None,
 ) -> ValidationResult:
-    """Run the observers over ``log`` and compute their error metrics against its references.
+    """Run the estimator over ``log`` and compute its error metrics against the log's references.
 
     Parameters
     ----------
@@ -428,22 +335,12 @@ def validate_log(
         Needs the observers' channels; ``rack_force``, ``motor_velocity``
         and ``driver_torque`` add references.
     params : Params
-        Plant parameters and observer bounds.
-    method : {'implicit', 'euler'}
-        Observer discretization.
-    skip : float
-        Start-up transient [s] left out of the evaluation window.
-    segments : sequence of Segment or str
-        Extra spans (``"11:14"``, ``"hold=11:14"``) to compute the metrics on.
-    tolerances : mapping of str to float, optional
-        Band half-width per quantity [SI unit]; the others get
-        ``band_fraction * max |reference|`` over the window.
-    band_fraction : float
-        See ``tolerances``.
-    deriv_window_s, deriv_polyorder : float, int
-        Savitzky-Golay differentiator of ``T_d_ref`` (window [s], degree).
-    max_lag_s : float
-        Half-width of the lag search [s].
+        Plant parameters, observer bounds, ``[kalman]`` noise levels.
+    method : str
+        The estimator (:data:`epslog.observers.methods.METHODS`).
+    settings : ValidationSettings, optional
+        Window, segments, tolerance bands, the differentiator of ``T_d_ref``;
+        the defaults of :class:`~epslog.settings.ValidationSettings` if not given.
     name : str, optional
         How the log is named in the result (its ``source`` by default).
 
@@ -460,105 +357,35 @@ def validate_log(
     from .observers.run import estimate
     from .references import build_references
 
-    if method not in METHODS:
-        raise EpslogError(f"unknown method '{method}' (choose from {', '.join(METHODS)})")
-    if not (math.isfinite(skip) and skip >= 0):
-        raise OptionError(f"skip must be a non-negative number of seconds, got {skip}")
-    if not (band_fraction > 0 and math.isfinite(band_fraction)):
-        raise OptionError(f"the band fraction must be positive, got {band_fraction}")
-    tolerances = dict(tolerances or {})
-    for q in tolerances:
-        if q not in QUANTITY_UNITS:
-            raise OptionError(f"unknown quantity '{q}' in the tolerances{did_you_mean(q, QUANTITY_UNITS)}")
-    segs = [parse_segment(s) if isinstance(s, str) else s for s in segments]
-    names = [s.name for s in segs]
-    dup = sorted({n for n in names if names.count(n) > 1})
-    if dup:
-        raise OptionError(f"segment name '{dup[0]}' is given twice")
+    get_method(method)
+    settings = settings if settings is not None else ValidationSettings()
     source = name or log.source
     if len(log) < 3:
         raise DataError(f"{source}: {len(log)} samples, too few to validate")
-
     est = estimate(log, params, method=method)
-    estimates = {"rack_force": est.rack_force, "driver_torque": est.driver_torque,
-                 "shaft_velocity": est.shaft_velocity}  # fmt: skip
+    estimates = {q: getattr(est, q) for q in ESTIMATED}
     for q, values in estimates.items():
         _check_finite(values, source=source, channel=q, what="estimate")
-    refs = build_references(log, params, window_s=deriv_window_s, polyorder=deriv_polyorder)
-
+    refs = build_references(log, params, window_s=settings.deriv_window, polyorder=settings.deriv_order)
+    first = _window_start(log, settings.skip, source)
     t = log.time
-    t0 = float(t[0]) + skip
-    t1 = float(t[-1])
-    first = int(np.searchsorted(t, t0, "left"))  # the window: t[first:] (time increases)
-    if t.size - first < 3:
-        raise DataError(
-            f"{source}: skipping the first {skip:g} s leaves {t.size - first} samples "
-            f"(the log lasts {log.duration:.3f} s); use a shorter --skip"
-        )
-    window = (float(t[first]), t1)
-
-    pairs: dict[str, tuple[np.ndarray, np.ndarray, str]] = {}
-    for q in ("rack_force", "driver_torque", "shaft_velocity"):
-        ref = refs.references.get(q)
-        if ref is None:
-            continue
-        _check_finite(ref.values, source=source, channel=ref.channel or q, what="channel")
-        pairs[q] = (estimates[q], ref.values, ref.source)
-    for name, ref in refs.beside.items():
-        _check_finite(ref.values, source=source, channel=ref.channel or name, what="channel")
-        pairs[name] = (estimates[BESIDE[name]], ref.values, ref.source)
-
-    bands: dict[str, float] = {}
-    quantities: dict[str, QuantityMetrics] = {}
+    window = (float(t[first]), float(t[-1]))
+    pairs = _pairs(estimates, refs, source)
+    bands = {q: _band(r[first:], q, settings) for q, (_, r, _) in pairs.items()}
     grid = lag_grid(t[first:])  # the lag's resampling, shared by every quantity over the window
-    for q, (e, r, _) in pairs.items():
-        band = tolerances.get(q, tolerances.get(BESIDE[q]) if q in BESIDE else None)
-        if band is None:
-            peak = float(np.max(np.abs(r[first:])))
-            band = band_fraction * peak if peak > 0 else band_fraction
-        bands[q] = band
-        quantities[q] = compute_metrics(t, e, r, band=band, window=window, max_lag_s=max_lag_s, grid=grid)
-
-    seg_results: dict[str, SegmentResult] = {}
-    for seg in segs:
-        sel = (t >= seg.start) & (t <= seg.end)
-        count = int(np.count_nonzero(sel))
-        if count < 3:
-            raise DataError(
-                f"{source}: segment '{seg.name}' holds {count} sample{'s' if count != 1 else ''} "
-                f"(the log spans {t[0]:.3f} to {t1:.3f} s)"
-            )
-        ts = t[sel]
-        seg_grid = lag_grid(ts)
-        seg_results[seg.name] = SegmentResult(
-            segment=seg,
-            window=(float(ts[0]), float(ts[-1])),
-            quantities={q: compute_metrics(ts, e[sel], r[sel], band=bands[q], max_lag_s=max_lag_s, grid=seg_grid)
-                        for q, (e, r, _) in pairs.items()},  # fmt: skip
-        )
-
-    reconstruction = None
-    if refs.reconstruction is not None:
-        truth = refs.references["driver_torque"].values
-        m = compute_metrics(t, refs.reconstruction.values, truth, band=bands["driver_torque"], window=window,
-                            max_lag_s=max_lag_s, grid=grid)  # fmt: skip
-        reconstruction = ReconstructionCheck(
-            source=refs.reconstruction.source,
-            metrics=m,
-            max_abs_over_peak=m.max_abs / m.peak if m.peak > 0 else math.nan,
-        )
-
+    quantities = {q: compute_metrics(t, e, r, band=bands[q], window=window, max_lag_s=settings.max_lag, grid=grid)
+                  for q, (e, r, _) in pairs.items()}  # fmt: skip
     return ValidationResult(
         log=source,
         method=method,
         params_source=params.source,
-        skip=float(skip),
+        settings=settings,
         window=window,
         quantities=quantities,
         references={q: src for q, (_, _, src) in pairs.items()},
         missing=dict(refs.missing),
-        segments=seg_results,
-        reconstruction=reconstruction,
+        segments={seg.name: _segment_result(seg, t, pairs, bands, settings, source) for seg in settings.segments},
+        reconstruction=_reconstruction_check(refs, t, window, bands, settings, grid),
         derivative=refs.derivative,
         traces={q: Trace(time=t, estimate=e, reference=r) for q, (e, r, _) in pairs.items()},
         samples=len(log),
@@ -567,48 +394,117 @@ def validate_log(
     )
 
 
+def _window_start(log: Log, skip: float, source: str) -> int:
+    """The first sample of the evaluation window, ``skip`` seconds after the first."""
+    t = log.time
+    first = int(np.searchsorted(t, float(t[0]) + skip, "left"))  # the window: t[first:] (time increases)
+    if t.size - first < 3:
+        raise DataError(
+            f"{source}: skipping the first {skip:g} s leaves {t.size - first} samples "
+            f"(the log lasts {log.duration:.3f} s); use a shorter --skip"
+        )
+    return first
+
+
+def _pairs(estimates: Mapping[str, np.ndarray], refs: References,
+           source: str) -> dict[str, tuple[np.ndarray, np.ndarray, str]]:  # fmt: skip
+    """Each validated quantity's (estimate, reference, where the reference comes from), in output order."""
+    pairs: dict[str, tuple[np.ndarray, np.ndarray, str]] = {}
+    for q in ESTIMATED:
+        ref = refs.references.get(q)
+        if ref is None:
+            continue
+        _check_finite(ref.values, source=source, channel=ref.channel or q, what="channel")
+        pairs[q] = (estimates[q], ref.values, ref.source)
+    for name, ref in refs.beside.items():
+        _check_finite(ref.values, source=source, channel=ref.channel or name, what="channel")
+        pairs[name] = (estimates[BESIDE[name]], ref.values, ref.source)
+    return pairs
+
+
+def _band(reference: np.ndarray, quantity: str, settings: ValidationSettings) -> float:
+    """The tolerance band of ``quantity``: given, else a share of the reference's peak over the window."""
+    band = settings.tolerance(quantity)
+    if band is None:
+        peak = float(np.max(np.abs(reference)))
+        band = settings.band * peak if peak > 0 else settings.band
+    return band
+
+
+def _segment_result(seg: Segment, t: np.ndarray, pairs, bands: Mapping[str, float], settings: ValidationSettings,
+                    source: str) -> SegmentResult:  # fmt: skip
+    """The metrics over one segment of the log's time."""
+    sel = (t >= seg.start) & (t <= seg.end)
+    count = int(np.count_nonzero(sel))
+    if count < 3:
+        raise DataError(
+            f"{source}: segment '{seg.name}' holds {count} sample{'s' if count != 1 else ''} "
+            f"(the log spans {t[0]:.3f} to {t[-1]:.3f} s)"
+        )
+    ts = t[sel]
+    grid = lag_grid(ts)
+    return SegmentResult(
+        segment=seg,
+        window=(float(ts[0]), float(ts[-1])),
+        quantities={q: compute_metrics(ts, e[sel], r[sel], band=bands[q], max_lag_s=settings.max_lag, grid=grid)
+                    for q, (e, r, _) in pairs.items()},  # fmt: skip
+    )
+
+
+def _reconstruction_check(refs: References, t: np.ndarray, window, bands, settings: ValidationSettings,
+                          grid) -> ReconstructionCheck | None:  # fmt: skip
+    """``T_d_ref`` of eq. (1a) against the log's ``driver_torque`` channel, where it has one."""
+    if refs.reconstruction is None:
+        return None
+    truth = refs.references["driver_torque"].values
+    m = compute_metrics(t, refs.reconstruction.values, truth, band=bands["driver_torque"], window=window,
+                        max_lag_s=settings.max_lag, grid=grid)  # fmt: skip
+    return ReconstructionCheck(source=refs.reconstruction.source, metrics=m,
+                               max_abs_over_peak=m.max_abs / m.peak if m.peak > 0 else math.nan)  # fmt: skip
+
+
+def _read(path, read):
+    from .io import read_log
+
+    if read is None:
+        return read_log(path)
+    if isinstance(read, Mapping):
+        return read_log(path, **dict(read))
+    return read_log(path, read)
+
+
 def validate_file(
     path: str | Path,
     *,
     params: Params | str | Path | None = None,
     method: str = DEFAULT_METHOD,
-    skip: float = DEFAULT_SKIP_S,
-    segments: Sequence[Segment | str] = (),
-    read_options: Mapping | None = None,
-    tolerances: Mapping[str, float] | None = None,
-    band_fraction: float = DEFAULT_BAND_FRACTION,
-    deriv_window_s: float = DEFAULT_WINDOW_S,
-    deriv_polyorder: int = DEFAULT_POLYORDER,
-    max_lag_s: float = DEFAULT_MAX_LAG_S,
+    settings: ValidationSettings | None = None,
+    read: ReadOptions | None = None,
     json_path: str | Path | None = None,
     rrd: str | Path | None = None,
 ) -> ValidationResult:
-    """Read a log and validate the observers on it (see :func:`validate_log`).
+    """Read a log and validate the estimator on it (see :func:`validate_log`).
 
     Parameters
     ----------
     path : str or Path
-        The log file.
+        The log file (any format :func:`epslog.io.read_log` reads).
     params : Params or path, optional
         A parameter set, or a parameter file over the built-in preset.
-    read_options : mapping, optional
-        Keyword arguments of :func:`epslog.io.read_log` (channel map, ...).
+    method : str
+        The estimator (:data:`epslog.observers.methods.METHODS`).
+    settings : ValidationSettings, optional
+        How to validate (defaults if not given).
+    read : ReadOptions, optional
+        How to read the log (channel map, resampling, ...).
     json_path : str or Path, optional
         Where to write the result's JSON form (atomically, never over the log).
     rrd : str or Path, optional
         Where to write a Rerun recording of the run, with the metrics table.
-
-    The other parameters are those of :func:`validate_log`.
     """
-    from .io import read_log
-
     params = params if isinstance(params, Params) else load_params(params)
-    log = read_log(path, **dict(read_options)) if read_options else read_log(path)
-    result = validate_log(
-        log, params, method=method, skip=skip, segments=segments, tolerances=tolerances,
-        band_fraction=band_fraction, deriv_window_s=deriv_window_s, deriv_polyorder=deriv_polyorder,
-        max_lag_s=max_lag_s, name=str(path),
-    )  # fmt: skip
+    log = _read(path, read)
+    result = validate_log(log, params, method=method, settings=settings, name=str(path))
     if json_path is not None:
         result.write_json(json_path, inputs=[path])
     if rrd is not None:
@@ -640,8 +536,8 @@ class MethodComparison:
     best : dict of str to str
         By quantity, the method with the smallest RMSE.
     causal_best : dict of str to str
-        By quantity, the best of the methods an ECU could run (all but
-        ``smoother``, which sees the future).
+        By quantity, the best of the causal methods, those an ECU could run
+        (:attr:`epslog.observers.methods.Method.causal`).
     """
 
     results: dict[str, ValidationResult]
@@ -679,7 +575,7 @@ class MethodComparison:
             for i, (m, r) in enumerate(self.results.items()):
                 metrics = r.quantities.get(q)
                 values = [_fmt(metrics.value(k)) if metrics else "-" for k in COMPARE_METRICS]
-                label = f"{q} [{QUANTITY_UNITS[q]}]" if i == 0 else ""
+                label = f"{q} [{UNITS[q]}]" if i == 0 else ""
                 rows.append((label, "*" if self.best.get(q) == m else "", m, *values))
         widths = [max(len(row[i]) for row in rows) for i in range(len(rows[0]))]
         for row in rows:
@@ -688,13 +584,17 @@ class MethodComparison:
             lines.append("  " + " ".join(cells))
         lines.append("")
         lines.append("references: " + "; ".join(f"{q}: {src}" for q, src in first.references.items()))
-        lines.append("smoother: offline only (it sees the future); the causal methods are those an ECU can run.")
+        offline = [m for m in self.results if not get_method(m).causal]
+        if offline:
+            lines.append(f"{', '.join(offline)}: offline only (it sees the future); the causal methods are those "
+                         "an ECU can run.")  # fmt: skip
         return "\n".join(lines)
 
 
-def compare_methods(log: Log, params: Params, *, methods: Sequence[str] = METHODS, **options) -> MethodComparison:
-    """:func:`validate_log` with each of ``methods`` on ``log``; the best per quantity."""
-    results = {m: validate_log(log, params, method=m, **options) for m in methods}
+def compare_methods(log: Log, params: Params, *, methods: Sequence[str] = tuple(METHODS),
+                    settings: ValidationSettings | None = None, name: str | None = None) -> MethodComparison:  # fmt: skip
+    """:func:`validate_log` with each of ``methods`` on ``log``; the best per quantity, and the best causal one."""
+    results = {m: validate_log(log, params, method=m, settings=settings, name=name) for m in methods}
 
     def best_of(candidates):
         out = {}
@@ -705,15 +605,13 @@ def compare_methods(log: Log, params: Params, *, methods: Sequence[str] = METHOD
                 out[q] = min(scored)[1]
         return out
 
-    causal = [m for m in methods if m != "smoother"]
+    causal = [m for m in methods if get_method(m).causal]
     return MethodComparison(results=results, best=best_of(methods), causal_best=best_of(causal))
 
 
 def compare_file(path: str | Path, *, params: Params | str | Path | None = None,
-                 read_options: Mapping | None = None, **options) -> MethodComparison:  # fmt: skip
-    """Read a log once and run :func:`compare_methods` on it (``options`` as :func:`validate_log`'s)."""
-    from .io import read_log
-
+                 settings: ValidationSettings | None = None, read: ReadOptions | None = None,
+                 methods: Sequence[str] = tuple(METHODS)) -> MethodComparison:  # fmt: skip
+    """Read a log once and run :func:`compare_methods` on it."""
     params = params if isinstance(params, Params) else load_params(params)
-    log = read_log(path, **dict(read_options)) if read_options else read_log(path)
-    return compare_methods(log, params, name=str(path), **options)
+    return compare_methods(_read(path, read), params, methods=methods, settings=settings, name=str(path))

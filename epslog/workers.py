@@ -68,7 +68,7 @@ def can_fork() -> bool:
     return "fork" in mp.get_all_start_methods() and thread_count() == 1
 
 
-def pool_context(method: str = "implicit"):
+def pool_context(method: str):
     """The multiprocessing context of the batch's worker pool, ready to start workers.
 
     fork, from this process, once it has imported what the workers need and

@@ -12,7 +12,8 @@ from epslog.batch import collect_logs, compare_with_baseline, load_baseline, run
 from epslog.cli import cli
 from epslog.errors import InputFileError
 from epslog.gates import parse_gate
-from epslog.validate import OptionError
+from epslog.errors import OptionError
+from epslog.settings import BatchSettings
 
 
 @pytest.fixture(scope="module")
@@ -46,8 +47,8 @@ def test_collect_logs(logs):
 
 def test_one_bad_log_does_not_stop_the_batch(logs):
     gates = [parse_gate("rack_force.nrmse > 0.5"), parse_gate("driver_torque.rmse > 0.001")]
-    serial = run_batch([logs], jobs=1, gates=gates)
-    parallel = run_batch([logs], jobs=2, gates=gates)
+    serial = run_batch([logs], settings=BatchSettings(jobs=1, gates=gates))
+    parallel = run_batch([logs], settings=BatchSettings(jobs=2, gates=gates))
     assert parallel.jobs == 2 and serial.jobs == 1
     for res in (serial, parallel):
         by_name = {o.path.rsplit("/", 1)[-1]: o for o in res.outcomes}
@@ -68,16 +69,17 @@ def test_one_bad_log_does_not_stop_the_batch(logs):
 
 def test_exit_code_is_that_of_the_worst_log(logs):
     good = [logs / "a.parquet", logs / "c.csv"]
-    assert run_batch(good, jobs=1).exit_code == 0
-    assert run_batch(good, jobs=1, gates=[parse_gate("rack_force.rmse > 0")]).exit_code == 1
-    assert run_batch([*good, logs / "bad.csv"], jobs=1, gates=[parse_gate("rack_force.rmse > 0")]).exit_code == 3
+    assert run_batch(good, settings=BatchSettings(jobs=1)).exit_code == 0
+    assert run_batch(good, settings=BatchSettings(jobs=1, gates=[parse_gate("rack_force.rmse > 0")])).exit_code == 1
+    gate = [parse_gate("rack_force.rmse > 0")]
+    assert run_batch([*good, logs / "bad.csv"], settings=BatchSettings(jobs=1, gates=gate)).exit_code == 3
 
 
 def test_baseline_comparison(logs, tmp_path):
-    first = run_batch([logs / "a.parquet", logs / "c.csv"], jobs=1)
+    first = run_batch([logs / "a.parquet", logs / "c.csv"], settings=BatchSettings(jobs=1))
     report = tmp_path / "old.json"
     report.write_text(json.dumps(first.to_dict(), allow_nan=False))
-    same = run_batch([logs / "a.parquet", logs / "c.csv"], jobs=1, baseline=report)
+    same = run_batch([logs / "a.parquet", logs / "c.csv"], settings=BatchSettings(jobs=1, baseline=report))
     assert same.baseline.regressions == [] and same.baseline.compared > 0
     assert same.exit_code == 0
     # Make the baseline better than now: rack_force.rmse by 10 % (flagged at 5 %), mae by 2 % (not flagged).
@@ -87,7 +89,7 @@ def test_baseline_comparison(logs, tmp_path):
     q["mae"] /= 1.02
     data["logs"][0]["result"]["quantities"]["driver_torque"]["in_band"] = 1.0
     report.write_text(json.dumps(data))
-    worse = run_batch([logs / "a.parquet", logs / "c.csv"], jobs=1, baseline=report)
+    worse = run_batch([logs / "a.parquet", logs / "c.csv"], settings=BatchSettings(jobs=1, baseline=report))
     keys = sorted(r.key for r in worse.baseline.regressions)
     now_in_band = worse.outcomes[0].result.quantities["driver_torque"].in_band
     assert keys == (["driver_torque.in_band", "rack_force.rmse"] if now_in_band < 1.0 else ["rack_force.rmse"])
@@ -95,15 +97,16 @@ def test_baseline_comparison(logs, tmp_path):
     assert reg.new == pytest.approx(reg.old * 1.10)
     assert worse.exit_code == 1
     # A looser tolerance lets the 10 % pass.
-    loose = run_batch([logs / "a.parquet"], jobs=1, baseline=report, regression_tol=0.2, compare_metrics=("rmse",))
+    loose_settings = BatchSettings(jobs=1, baseline=report, regression_tol=0.2, compare=("rmse",))
+    loose = run_batch([logs / "a.parquet"], settings=loose_settings)
     assert loose.baseline.regressions == []
 
 
 def test_baseline_flags_a_log_that_now_fails_and_notes_new_ones(logs, tmp_path):
-    ok = run_batch([logs / "a.parquet"], jobs=1)
+    ok = run_batch([logs / "a.parquet"], settings=BatchSettings(jobs=1))
     old = {o.path: {"status": o.status, "result": o.result.to_dict()} for o in ok.outcomes}
     old[str(logs / "bad.csv")] = old.pop(str(logs / "a.parquet"))
-    now = run_batch([logs / "bad.csv", logs / "c.csv"], jobs=1)
+    now = run_batch([logs / "bad.csv", logs / "c.csv"], settings=BatchSettings(jobs=1))
     cmp = compare_with_baseline(now.outcomes, old, baseline="old.json")
     assert [r.key for r in cmp.regressions] == ["status"]
     assert any("c.csv: not in the baseline" in n for n in cmp.notes)
@@ -121,9 +124,9 @@ def test_baseline_from_validate_json_and_bad_baselines(logs, tmp_path):
     with pytest.raises(InputFileError, match="not an epslog report"):
         load_baseline(tmp_path / "other.json")
     with pytest.raises(InputFileError, match="no such file"):
-        run_batch([logs / "a.parquet"], baseline=tmp_path / "none.json")
+        run_batch([logs / "a.parquet"], settings=BatchSettings(baseline=tmp_path / "none.json"))
     with pytest.raises(OptionError, match="unknown metric"):
-        run_batch([logs / "a.parquet"], compare_metrics=("rsme",))
+        run_batch([logs / "a.parquet"], settings=BatchSettings(compare=("rsme",)))
 
 
 def test_cli_batch(logs, tmp_path, monkeypatch):
@@ -189,7 +192,7 @@ def test_warnings_of_a_log_are_kept_with_it(logs, monkeypatch):
         return original(path, **kw)
 
     monkeypatch.setattr(V, "validate_file", warn_then_validate)
-    res = run_batch([logs / "a.parquet"], jobs=1)
+    res = run_batch([logs / "a.parquet"], settings=BatchSettings(jobs=1))
     assert res.outcomes[0].warnings == [f"{logs / 'a.parquet'}: 3 timestamps sorted"]
     assert res.to_dict()["logs"][0]["warnings"] == res.outcomes[0].warnings
 
@@ -220,10 +223,11 @@ from epslog.workers import QUIET_ENV
 os.environ.update(QUIET_ENV)  # as the command line does, before numpy and pyarrow load
 from epslog import workers
 from epslog.batch import run_batch
+from epslog.settings import BatchSettings
 if sys.argv[1] == "threaded":  # a caller with a thread of its own: fork is not safe there
     threading.Thread(target=threading.Event().wait, daemon=True).start()
 method = workers.pool_context("implicit").get_start_method()
-outcomes = run_batch(sys.argv[2:], jobs=2).outcomes
+outcomes = run_batch(sys.argv[2:], settings=BatchSettings(jobs=2)).outcomes
 print(json.dumps({"method": method, "threads": workers.thread_count(),
                   "results": [o.result.to_dict()["quantities"] for o in outcomes]}))
 """
@@ -236,7 +240,7 @@ def test_workers_fork_from_a_single_threaded_caller_and_give_the_same_results(lo
     import subprocess
 
     paths = [str(logs / "a.parquet"), str(logs / "sub" / "b.parquet")]
-    serial = [o.result.to_dict()["quantities"] for o in run_batch(paths, jobs=1).outcomes]
+    serial = [o.result.to_dict()["quantities"] for o in run_batch(paths, settings=BatchSettings(jobs=1)).outcomes]
     for mode, expected in (("plain", "fork"), ("threaded", "forkserver")):
         out = subprocess.run([sys.executable, "-c", _FORKED, mode, *paths], capture_output=True, text=True,
                              check=True)  # fmt: skip
@@ -287,7 +291,7 @@ def test_a_batch_keeps_no_whole_log_arrays(tmp_path):
     from epslog.batch import run_batch
 
     log = simulate_file(tmp_path / "a.parquet", duration=6.0, seed=2).output
-    (outcome,) = run_batch([log], jobs=1).outcomes
+    (outcome,) = run_batch([log], settings=BatchSettings(jobs=1)).outcomes
     r = outcome.result
     assert r.estimates is None and r.reference_set is None
     assert all(t.time.size <= 1100 for t in r.traces.values()) and r.samples == 6001

@@ -53,4 +53,6 @@ def test_unreachable_scheduler_is_one_error(logs):
     from epslog.errors import EpslogError
 
     with pytest.raises(EpslogError, match="^cannot connect to the Dask scheduler at tcp://127.0.0.1:9"):
-        run_batch([str(logs)], cluster="tcp://127.0.0.1:9", cluster_timeout=0.5)
+        from epslog.settings import BatchSettings
+
+        run_batch([str(logs)], settings=BatchSettings(cluster="tcp://127.0.0.1:9", cluster_timeout=0.5))

@@ -7,7 +7,7 @@ import json
 from click.testing import CliRunner
 
 from epslog.cli import cli
-from epslog.observers.run import METHODS
+from epslog.observers.methods import METHODS
 from epslog.params import default_params
 from epslog.validate import compare_file, validate_file
 
@@ -19,7 +19,7 @@ PAPER = SAMPLE_LOGS / "paper.parquet"
 def test_smoother_beats_every_causal_method_twice_on_the_paper_log():
     cmp = compare_file(PAPER)
     assert list(cmp.results) == list(METHODS)
-    causal = [m for m in METHODS if m != "smoother"]
+    causal = [m for m in METHODS if m != "smoother"]  # the smoother alone sees the future
     for q in ("rack_force", "driver_torque"):
         best_causal = min(cmp.results[m].quantities[q].rmse for m in causal)
         assert cmp.results["smoother"].quantities[q].rmse * 2 <= best_causal, q

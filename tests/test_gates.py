@@ -11,7 +11,8 @@ from hypothesis import strategies as st
 from epslog.errors import EXIT_USAGE
 from epslog.gates import GateError, evaluate_gate, evaluate_gates, parse_gate
 from epslog.metrics import QuantityMetrics
-from epslog.validate import Segment, SegmentResult, ValidationResult
+from epslog.settings import Segment, ValidationSettings
+from epslog.validate import SegmentResult, ValidationResult
 
 
 def _metrics(**changes):
@@ -25,7 +26,7 @@ def _result():
     hold = SegmentResult(segment=Segment(name="hold", start=11.0, end=14.0), window=(11.0, 14.0),
                          quantities={"rack_force": _metrics(nrmse=0.08)})
     return ValidationResult(
-        log="x.parquet", method="implicit", params_source="preset", skip=1.0, window=(1.0, 22.0),
+        log="x.parquet", method="implicit", params_source="preset", settings=ValidationSettings(), window=(1.0, 22.0),
         quantities={"rack_force": _metrics(), "driver_torque": _metrics(rmse=0.05, convergence_s=math.nan)},
         references={"rack_force": "rack_force sensor", "driver_torque": "eq. (1a)"},
         missing={"shaft_velocity": "no motor_velocity channel"},

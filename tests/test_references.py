@@ -10,8 +10,8 @@ import pytest
 from epslog.errors import DataError
 from epslog.log import Log
 from epslog.params import default_params
+from epslog.settings import DEFAULT_DERIV_WINDOW
 from epslog.references import (
-    DEFAULT_WINDOW_S,
     build_references,
     driver_torque_1a,
     savgol_derivative,
@@ -81,9 +81,9 @@ def test_smoothing_keeps_a_cubic_and_averages_noise():
 
 
 def test_window_samples_from_the_rate():
-    assert window_samples(np.arange(100) * 1e-3, DEFAULT_WINDOW_S, 3) == (41, pytest.approx(1000.0))
-    assert window_samples(np.arange(100) * 2e-3, DEFAULT_WINDOW_S, 3)[0] == 21
-    assert window_samples(np.arange(100) * 1e-2, DEFAULT_WINDOW_S, 3)[0] == 5  # at least polyorder + 2, odd
+    assert window_samples(np.arange(100) * 1e-3, DEFAULT_DERIV_WINDOW, 3) == (41, pytest.approx(1000.0))
+    assert window_samples(np.arange(100) * 2e-3, DEFAULT_DERIV_WINDOW, 3)[0] == 21
+    assert window_samples(np.arange(100) * 1e-2, DEFAULT_DERIV_WINDOW, 3)[0] == 5  # at least polyorder + 2, odd
     with pytest.raises(DataError, match="window must be positive"):
         window_samples(np.arange(10.0), 0.0, 3)
 

@@ -12,6 +12,7 @@ import pytest
 from junitparser import Error, Failure, JUnitXml, Skipped
 
 from epslog.batch import run_batch
+from epslog.settings import BatchSettings
 from epslog.errors import OutputError
 from epslog.gates import parse_gate
 from epslog.outputs.reports import _nice_ticks, _x, render_html, render_markdown, svg_plot, write_report
@@ -27,12 +28,12 @@ def batch(tmp_path_factory):
     simulate_file(d / "a.parquet", scenario="paper", seed=1, duration=3.0)
     simulate_file(d / "we|ird.csv", scenario="parking", seed=2, duration=2.0)
     (d / "bad.csv").write_text("time,wheel_velocity\n0.0,1.0\n")
-    first = run_batch([d / "a.parquet", d / "we|ird.csv"], jobs=1)
+    first = run_batch([d / "a.parquet", d / "we|ird.csv"], settings=BatchSettings(jobs=1))
     data = first.to_dict()
     data["logs"][0]["result"]["quantities"]["rack_force"]["rmse"] /= 2  # the baseline was better
     (d / "old.json").write_text(json.dumps(data))
-    result = run_batch([d / "a.parquet", d / "we|ird.csv", d / "bad.csv"], jobs=1,
-                       gates=[parse_gate(g) for g in GATES], baseline=d / "old.json")  # fmt: skip
+    settings = BatchSettings(jobs=1, gates=[parse_gate(g) for g in GATES], baseline=d / "old.json")
+    result = run_batch([d / "a.parquet", d / "we|ird.csv", d / "bad.csv"], settings=settings)
     return d, result
 
 

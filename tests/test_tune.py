@@ -11,6 +11,7 @@ from epslog.errors import EpslogError
 from epslog.log import Log
 from epslog.params import load_params
 from epslog.sim import simulate
+from epslog.settings import SearchSettings
 from epslog.tune import estimate_bounds, evaluate, prepare_cases, search
 
 
@@ -49,7 +50,7 @@ def test_L2_from_eq_13_without_motor_velocity(scenario_logs, params):
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_search_never_worse_than_start_and_holdout_is_honest(scenario_logs, params, seed):
     logs = [scenario_logs["lane_change"]]
-    r = search(logs, params, budget=9, jobs=1, rng=np.random.default_rng(seed), sigma=1.0)
+    r = search(logs, params, settings=SearchSettings(budget=9, jobs=1, sigma=1.0), rng=np.random.default_rng(seed))
     assert r.evaluations == 9 and len(r.history) == 9
     assert r.objective_best <= r.objective_start
     assert r.objective_best == min(f for _, f in r.history)
@@ -65,7 +66,7 @@ def test_search_never_worse_than_start_and_holdout_is_honest(scenario_logs, para
 def test_parallel_search_scores_each_candidate_as_in_process(scenario_logs, params):
     # jobs=2: two candidates a round, evaluated in worker processes; each score is the in-process one.
     logs = [scenario_logs["lane_change"]]
-    r = search(logs, params, budget=5, jobs=2, rng=np.random.default_rng(4), sigma=1.0)
+    r = search(logs, params, settings=SearchSettings(budget=5, jobs=2, sigma=1.0), rng=np.random.default_rng(4))
     assert r.evaluations == 5 and len(r.history) == 5
     cases = prepare_cases(logs, params, skip=1.0, holdout=0.3)
     for point, f in r.history:
@@ -73,17 +74,17 @@ def test_parallel_search_scores_each_candidate_as_in_process(scenario_logs, para
 
 
 def test_search_with_held_out_logs(scenario_logs, params):
-    r = search([scenario_logs["paper"]], params, budget=3, holdout_logs=[scenario_logs["lane_change"]],
-               rng=np.random.default_rng(0))  # fmt: skip
+    r = search([scenario_logs["paper"]], params, settings=SearchSettings(budget=3),
+               holdout_logs=[scenario_logs["lane_change"]], rng=np.random.default_rng(0))  # fmt: skip
     assert r.holdout == "1 held-out log(s)" and r.holdout_best is not None
 
 
 def test_search_errors(scenario_logs, params):
     logs = [scenario_logs["paper"]]
     with pytest.raises(EpslogError, match="cannot tune 'L3'; did you mean"):
-        search(logs, params, vary=("L3",), rng=np.random.default_rng(0))
+        search(logs, params, settings=SearchSettings(vary=("L3",)), rng=np.random.default_rng(0))
     with pytest.raises(EpslogError, match="held-out share"):
-        search(logs, params, holdout=0.8, rng=np.random.default_rng(0))
+        search(logs, params, settings=SearchSettings(holdout=0.8), rng=np.random.default_rng(0))
 
 
 def test_tune_cli_writes_a_params_file(tmp_path):

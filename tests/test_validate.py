@@ -13,7 +13,9 @@ from epslog.log import Log
 from epslog.observers.run import estimate
 from epslog.params import default_params
 from epslog.sim import simulate
-from epslog.validate import OptionError, parse_segment, parse_tolerance, validate_file, validate_log
+from epslog.errors import OptionError
+from epslog.settings import ValidationSettings, parse_segment, parse_tolerance
+from epslog.validate import validate_file, validate_log
 
 SAMPLES = Path(__file__).resolve().parents[1] / "sample_logs"
 PARAMS = default_params()
@@ -69,7 +71,7 @@ def test_shipped_logs_meet_the_accuracy_targets_from_the_references_alone(name):
 
 
 def test_metrics_and_bands(sim_log):
-    r = validate_log(sim_log, PARAMS, skip=0.5, tolerances={"rack_force": 25.0})
+    r = validate_log(sim_log, PARAMS, settings=ValidationSettings(skip=0.5, tolerances={"rack_force": 25.0}))
     est = estimate(sim_log, PARAMS)
     sel = sim_log.time >= sim_log.time[0] + 0.5
     m = r.quantities["rack_force"]
@@ -87,7 +89,7 @@ def test_metrics_and_bands(sim_log):
 
 
 def test_segments_against_plain_numpy(sim_log):
-    r = validate_log(sim_log, PARAMS, segments=["1.5:2.5", parse_segment("late=2:")])
+    r = validate_log(sim_log, PARAMS, settings=ValidationSettings(segments=["1.5:2.5", parse_segment("late=2:")]))
     est = estimate(sim_log, PARAMS)
     t = sim_log.time
     sel = (t >= 1.5) & (t <= 2.5)
@@ -117,7 +119,7 @@ def test_a_log_without_force_sensor_is_validated_on_what_it_has(sim_log):
 
 
 def test_json_form_round_trips(tmp_path, sim_log):
-    r = validate_log(sim_log, PARAMS, segments=["hold=1:2"])
+    r = validate_log(sim_log, PARAMS, settings=ValidationSettings(segments=["hold=1:2"]))
     out = r.write_json(tmp_path / "v.json", extra={"gates": []})
     data = json.loads(out.read_text())
     assert data["method"] == "implicit" and data["log"] == sim_log.source
@@ -144,13 +146,13 @@ def test_json_never_overwrites_the_log(tmp_path):
 
 def test_errors(sim_log):
     with pytest.raises(DataError, match="skipping the first 10 s leaves 0 samples"):
-        validate_log(sim_log, PARAMS, skip=10.0)
+        validate_log(sim_log, PARAMS, settings=ValidationSettings(skip=10.0))
     with pytest.raises(DataError, match="segment '30:40' holds 0 samples"):
-        validate_log(sim_log, PARAMS, segments=["30:40"])
+        validate_log(sim_log, PARAMS, settings=ValidationSettings(segments=["30:40"]))
     with pytest.raises(EpslogError, match="unknown method 'rk4'"):
         validate_log(sim_log, PARAMS, method="rk4")
     with pytest.raises(OptionError, match="given twice"):
-        validate_log(sim_log, PARAMS, segments=["a=1:2", "a=2:3"])
+        validate_log(sim_log, PARAMS, settings=ValidationSettings(segments=["a=1:2", "a=2:3"]))
     bad = dict(sim_log.channels)
     force = bad["rack_force"].copy()
     force[1234] = np.nan

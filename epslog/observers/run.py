@@ -8,22 +8,13 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from ..errors import EpslogError
 from ..log import Log
 from ..params import Params
 from .gains import Gains, observer_gains
+from .methods import DEFAULT_METHOD, get_method
 
 if TYPE_CHECKING:
     from .kalman import KalmanNoise
-
-#: Methods: the observers' discretizations, best first (``implicit`` is the
-#: default: it is the more accurate on the simulated scenarios, see the
-#: README's accuracy table), then the Kalman filter (causal) and the RTS
-#: smoother (offline), see :mod:`epslog.observers.kalman`.
-METHODS = ("implicit", "euler", "kalman", "smoother")
-DEFAULT_METHOD = "implicit"
-#: The methods of :mod:`epslog.observers.kalman` (no adaptive gain, no observer gains).
-KALMAN_METHODS = ("kalman", "smoother")
 
 
 @dataclass(eq=False, kw_only=True)
@@ -45,7 +36,7 @@ class Estimates:
         methods, which have none (the column is kept so that every method
         writes the same table).
     method : str
-        The method used (one of :data:`METHODS`).
+        The method used (a key of :data:`epslog.observers.methods.METHODS`).
     gains : Gains or None
         The observer gains used; ``None`` for the Kalman methods.
     noise : KalmanNoise or None
@@ -101,9 +92,11 @@ def run_observers(
         T_m, motor torque at the motor shaft [Nm].
     params : Params
         Plant parameters, observer bounds and the ``[kalman]`` noise levels.
-    method : {'implicit', 'euler', 'kalman', 'smoother'}
-        Discretization of the super-twisting terms, or the Kalman filter
-        (causal) or RTS smoother (offline) of :mod:`epslog.observers.kalman`.
+    method : str
+        A method of :data:`epslog.observers.methods.METHODS`: a
+        discretization of the super-twisting terms (``implicit``, ``euler``),
+        or the Kalman filter (``kalman``, causal) or RTS smoother
+        (``smoother``, offline) of :mod:`epslog.observers.kalman`.
     restarts : sequence of int
         Sample indices at which the observers restart from their initial state
         (after a gap in the recording), instead of integrating across; the
@@ -118,13 +111,17 @@ def run_observers(
     Estimates
         For the Kalman methods ``kappa5`` is all NaN and ``gains`` is None.
     """
-    if method in KALMAN_METHODS:
-        return _run_kalman(time, wheel_velocity, torsion_bar_torque, motor_torque, params,
-                           method=method, restarts=restarts, source=source)  # fmt: skip
+    return get_method(method).run(time, wheel_velocity, torsion_bar_torque, motor_torque, params,
+                                  restarts=restarts, source=source)  # fmt: skip
+
+
+def run_sliding_mode(time, wheel_velocity, torsion_bar_torque, motor_torque, params, *, method: str, kernel: str,
+                     restarts: Sequence[int] = (), source: str = "<memory>") -> Estimates:  # fmt: skip
+    """:func:`run_observers` for the paper's observers with the compiled loop ``kernel``."""
     out = np.empty((4, np.shape(time)[0]), dtype=np.float64)
     gains = None
     for block in _observer_blocks(time, wheel_velocity, torsion_bar_torque, motor_torque, params, method=method,
-                                  restarts=restarts, out=out):  # fmt: skip
+                                  kernel=kernel, restarts=restarts, out=out):  # fmt: skip
         gains = block.gains
     return Estimates(
         time=np.ascontiguousarray(time, dtype=np.float64),
@@ -135,6 +132,13 @@ def run_observers(
         method=method,
         gains=gains if gains is not None else observer_gains(params),
     )
+
+
+def iter_sliding_mode(time, wheel_velocity, torsion_bar_torque, motor_torque, params, *, method: str, kernel: str,
+                      restarts: Sequence[int] = (), block: int, source: str = "<memory>") -> Iterator[Estimates]:
+    """:func:`iter_observers` for the paper's observers: the kernel carries its state across blocks."""
+    return _observer_blocks(time, wheel_velocity, torsion_bar_torque, motor_torque, params, method=method,
+                            kernel=kernel, restarts=restarts, block=block)  # fmt: skip
 
 
 def iter_observers(
@@ -168,14 +172,14 @@ def iter_observers(
     """
     if not block > 0:
         raise ValueError(f"block must be positive, got {block}")
-    if method in KALMAN_METHODS:
-        est = run_observers(time, wheel_velocity, torsion_bar_torque, motor_torque, params, method=method,
-                            restarts=restarts, source=source)  # fmt: skip
-        for a in range(0, est.time.shape[0], block):
-            yield _slice(est, a, a + block)
+    entry = get_method(method)
+    if entry.streams:
+        yield from entry.run_blocks(time, wheel_velocity, torsion_bar_torque, motor_torque, params,
+                                    restarts=restarts, block=block, source=source)  # fmt: skip
         return
-    yield from _observer_blocks(time, wheel_velocity, torsion_bar_torque, motor_torque, params, method=method,
-                                restarts=restarts, block=block)  # fmt: skip
+    est = entry.run(time, wheel_velocity, torsion_bar_torque, motor_torque, params, restarts=restarts, source=source)
+    for a in range(0, est.time.shape[0], block):
+        yield _slice(est, a, a + block)
 
 
 def _slice(est: Estimates, a: int, b: int) -> Estimates:
@@ -184,19 +188,17 @@ def _slice(est: Estimates, a: int, b: int) -> Estimates:
                      noise=est.noise)  # fmt: skip
 
 
-def _observer_blocks(time, wheel_velocity, torsion_bar_torque, motor_torque, params, *, method, restarts,
+def _observer_blocks(time, wheel_velocity, torsion_bar_torque, motor_torque, params, *, method, kernel, restarts,
                      block=None, out=None):  # fmt: skip
-    """Run the observer kernel over blocks; yields each block's :class:`Estimates`.
+    """Run the observer loop ``kernel`` over blocks; yields each block's :class:`Estimates`.
 
     With ``out`` (shape (4, n)), the blocks are views into it and the whole
     log is one block between restarts; else each block has new arrays of at
     most ``block`` samples.
     """
-    from .layout import KERNEL_METHODS, new_state, pack_constants
+    from .layout import new_state, pack_constants
 
-    if method not in KERNEL_METHODS:
-        raise EpslogError(f"unknown method '{method}' (choose from {', '.join(METHODS)})")
-    kernel = _kernel(method)
+    loop = _kernel(kernel)
     t = np.ascontiguousarray(time, dtype=np.float64)
     y1 = np.ascontiguousarray(wheel_velocity, dtype=np.float64)
     y2 = np.ascontiguousarray(torsion_bar_torque, dtype=np.float64)
@@ -215,16 +217,18 @@ def _observer_blocks(time, wheel_velocity, torsion_bar_torque, motor_torque, par
         for a in range(lo, hi, max(step, 1)):
             b = min(a + step, hi)
             o = out[:, a:b] if out is not None else np.empty((4, b - a), dtype=np.float64)
-            kernel(t[a:b], y1[a:b], y2[a:b], tm[a:b], c, state, o[0], o[1], o[2], o[3])
+            loop(t[a:b], y1[a:b], y2[a:b], tm[a:b], c, state, o[0], o[1], o[2], o[3])
             yield Estimates(time=t[a:b], driver_torque=o[0], shaft_velocity=o[1], rack_force=o[2], kappa5=o[3],
                             method=method, gains=gains)  # fmt: skip
 
 
-def _run_kalman(time, wheel_velocity, torsion_bar_torque, motor_torque, params, *, method, restarts, source):
+def run_kalman_method(time, wheel_velocity, torsion_bar_torque, motor_torque, params, *, method: str, smoother: bool,
+                      restarts: Sequence[int] = (), source: str = "<memory>") -> Estimates:  # fmt: skip
+    """:func:`run_observers` for the Kalman filter or the RTS smoother (:mod:`epslog.observers.kalman`)."""
     from .kalman import run_kalman
 
     res = run_kalman(time, wheel_velocity, torsion_bar_torque, motor_torque, params,
-                     smoother=method == "smoother", restarts=restarts, source=source)  # fmt: skip
+                     smoother=smoother, restarts=restarts, source=source)  # fmt: skip
     return Estimates(
         time=res.time,
         driver_torque=res.driver_torque,
@@ -271,41 +275,71 @@ def _signals(log: Log) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     return log.time, log["wheel_velocity"], log["torsion_bar_torque"], log["motor_torque"]
 
 
-def _kernel(method: str):
-    """The compiled loop of ``method``: the one built at install (:mod:`.aot`), else numba's JIT, loaded."""
+def _kernel(kernel: str):
+    """The compiled loop ``kernel``: the one built at install (:mod:`.aot`), else numba's JIT, loaded."""
     from . import aot
 
-    compiled = aot.load(method)
+    compiled = aot.load(kernel)
     if compiled is not None:
         return compiled
     from .kernels import KERNELS, warm_up  # numba is imported only here
 
-    if not KERNELS[method].signatures:
-        warm_up(method)  # the first call in this process: load the kernel without numba's BLAS probe
-    return KERNELS[method]
+    if not KERNELS[kernel].signatures:
+        warm_up(kernel)  # the first call in this process: load the kernel without numba's BLAS probe
+    return KERNELS[kernel]
 
 
 def kernel_source(method: str = DEFAULT_METHOD) -> str:
-    """Where the compiled loop of ``method`` comes from: ``"ahead-of-time"`` or ``"numba JIT"``."""
+    """Where the compiled loop of a sliding-mode ``method`` comes from: ``"ahead-of-time"`` or ``"numba JIT"``."""
     from . import aot
 
-    return "ahead-of-time" if aot.load(method) is not None else "numba JIT"
+    kernel = dict(get_method(method).options).get("kernel", method)
+    return "ahead-of-time" if aot.load(kernel) is not None else "numba JIT"
 
 
 def load_kernels(method: str = DEFAULT_METHOD) -> None:
     """Load the compiled loops of ``method`` into this process.
 
-    The ahead-of-time module (a millisecond) or numba and its cache (half a
-    second; a compilation the first time): what a first estimate would do
-    anyway, done ahead of time by :func:`preload`, by the batch's worker
-    initializer and by its fork server.
+    For the paper's observers the ahead-of-time module (a millisecond) or
+    numba and its cache (half a second; a compilation the first time): what a
+    first estimate would do anyway, done ahead of time by :func:`preload`, by
+    the batch's worker initializer and by its fork server.
     """
-    if method in KALMAN_METHODS:
-        from .kalman import warm_up
+    get_method(method).load()
 
-        warm_up()
-        return
-    _kernel(method)
+
+def load_sliding_mode(*, kernel: str) -> None:
+    """Load the compiled observer loop ``kernel``."""
+    _kernel(kernel)
+
+
+def load_kalman(*, smoother: bool) -> None:
+    """Load the Kalman filter's and smoother's compiled loops (both are loaded together)."""
+    from .kalman import warm_up
+
+    warm_up()
+
+
+def observer_start(logs, params: Params, keys) -> dict[str, float]:
+    """Where ``tune --search`` starts for the paper's observers: the ``[observer]`` values of ``params``."""
+    return {k: float(getattr(params.observer, k)) for k in keys}
+
+
+def kalman_start(logs, params: Params, keys) -> dict[str, float]:
+    """Where ``tune --search`` starts for the Kalman methods: the ``[kalman]`` values of ``params``.
+
+    A noise level that ``params`` leaves to the log is derived from each log
+    as the methods derive it (:func:`epslog.observers.kalman.resolve_noise`),
+    and the search starts from its median over the logs.
+    """
+    from .kalman import resolve_noise
+
+    given = {k: getattr(params.kalman, k) for k in keys}
+    if all(v is not None for v in given.values()):
+        return {k: float(v) for k, v in given.items()}
+    derived = [resolve_noise(*_signals(log), params, restarts=log.restarts, source=log.source) for log in logs]
+    return {k: float(v) if v is not None else float(np.median([getattr(n, k) for n in derived]))
+            for k, v in given.items()}  # fmt: skip
 
 
 def preload(method: str = DEFAULT_METHOD):

@@ -31,21 +31,13 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import OutputError
+from ..quantities import QUANTITIES, UNITS
 from .files import atomic_path
 
 REPORT_SUFFIXES = (".json", ".md", ".xml", ".html")
 
 #: Short labels of the quantities in the tables.
-LABELS = {
-    "driver_torque": "T_d",
-    "shaft_velocity": "omega_t",
-    "rack_force": "F",
-    "driver_torque_1a": "T_d vs (1a)",
-    "rack_force_sensor": "F vs sensor",
-    "shaft_velocity_motor": "omega_t vs motor",
-}
-_UNITS = {"driver_torque": "Nm", "shaft_velocity": "rad/s", "rack_force": "N", "driver_torque_1a": "Nm",
-          "rack_force_sensor": "N", "shaft_velocity_motor": "rad/s"}  # fmt: skip
+LABELS = {q.name: q.label for q in QUANTITIES.values()}
 _SUMMARY_QUANTITIES = ("driver_torque", "shaft_velocity", "rack_force")
 _STATUS = {"passed": "pass", "failed": "FAIL", "error": "ERROR"}
 
@@ -129,7 +121,7 @@ def render_markdown(batch) -> str:
     if batch.gates:
         lines.append("Gates (`--fail-if`): " + ", ".join(f"`{_md(g.text)}`" for g in batch.gates) + ".")
     lines += ["", "| log | result | " + " | ".join(
-        f"{LABELS[q]} RMSE [{_UNITS[q]}] (% of peak)" for q in _SUMMARY_QUANTITIES) + " | gates |"]  # fmt: skip
+        f"{LABELS[q]} RMSE [{UNITS[q]}] (% of peak)" for q in _SUMMARY_QUANTITIES) + " | gates |"]  # fmt: skip
     lines.append("|" + "---|" * (3 + len(_SUMMARY_QUANTITIES)))
     for o in batch.outcomes:
         gates = f"{len(o.gates) - len(o.failed_gates)}/{len(o.gates)} ok" if o.gates else "-"
@@ -227,7 +219,7 @@ def render_junit(batch) -> str:
     root = ET.Element("testsuites", {k: v for k, v in attrs.items() if k not in ("timestamp", "skipped")})
     suite = ET.SubElement(root, "testsuite", attrs)
     props = ET.SubElement(suite, "properties")
-    for name, value in (("method", batch.method), ("skip_s", f"{batch.skip:g}"), ("params", batch.params_source)):
+    for name, value in (("method", batch.method), ("skip", f"{batch.skip:g}"), ("params", batch.params_source)):
         ET.SubElement(props, "property", {"name": name, "value": _x(value)})
     suite.extend(cases)
     ET.indent(root)
@@ -345,7 +337,7 @@ def render_html(batch) -> str:
     if batch.gates:
         parts.append("<p>Gates: " + ", ".join(f"<code>{e(g.text)}</code>" for g in batch.gates) + "</p>")
     parts.append("<table><tr><th>log</th><th>result</th>" + "".join(
-        f"<th>{e(LABELS[q])} RMSE [{e(_UNITS[q])}] (% of peak)</th>" for q in _SUMMARY_QUANTITIES)
+        f"<th>{e(LABELS[q])} RMSE [{e(UNITS[q])}] (% of peak)</th>" for q in _SUMMARY_QUANTITIES)
         + "<th>gates</th></tr>")  # fmt: skip
     for i, o in enumerate(batch.outcomes):
         gates = f"{len(o.gates) - len(o.failed_gates)}/{len(o.gates)} ok" if o.gates else "-"
@@ -377,7 +369,7 @@ def render_html(batch) -> str:
         if r is not None:
             qs = list(r.quantities)
             parts.append(f"<p>Window {r.window[0]:.3f} to {r.window[1]:.3f} s, {r.samples} samples.</p>")
-            parts.append("<table><tr><th>metric</th>" + "".join(f"<th>{e(q)} [{e(_UNITS[q])}]</th>" for q in qs)
+            parts.append("<table><tr><th>metric</th>" + "".join(f"<th>{e(q)} [{e(UNITS[q])}]</th>" for q in qs)
                          + "</tr>")  # fmt: skip
             for metric in (*METRICS, "band", "peak"):
                 parts.append(f'<tr><td title="{e(METRICS.get(metric, ""))}">{e(metric)}</td>'
@@ -392,15 +384,15 @@ def render_html(batch) -> str:
                 parts.append(svg_plot(
                     tr.time, [("reference", tr.reference, "#f0a030", 2.4), ("estimate", tr.estimate, "#1f5fbf", 1.0)],
                     title=f"{q}: estimate against {r.references.get(q, 'reference')}",
-                    ylabel=f"{q} [{_UNITS[q]}]",
+                    ylabel=f"{q} [{UNITS[q]}]",
                 ))
                 band = r.quantities[q].band
                 ones = np.ones_like(tr.time)
                 parts.append(svg_plot(
                     tr.time, [("error", tr.estimate - tr.reference, "#b22", 1.0),
                               ("band", band * ones, "#999", 0.8), ("", -band * ones, "#999", 0.8)],
-                    title=f"{q}: error, estimate - reference (band +-{band:.4g} {_UNITS[q]})",
-                    ylabel=f"error [{_UNITS[q]}]", height=170,
+                    title=f"{q}: error, estimate - reference (band +-{band:.4g} {UNITS[q]})",
+                    ylabel=f"error [{UNITS[q]}]", height=170,
                 ))  # fmt: skip
         parts.append("</section>")
     parts.append("</body></html>")

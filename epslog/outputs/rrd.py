@@ -181,8 +181,10 @@ def run_documents(*, log, params, method: str, log_path, references, metrics_mar
 
 
 def panels_for(method: str) -> tuple[str, ...]:
-    """The time-series panels of the default blueprint (no adaptive gain for the Kalman methods)."""
-    gain = () if method in ("kalman", "smoother") else ("/adaptive_gain",)
+    """The time-series panels of the default blueprint (the adaptive gain for the methods that have one)."""
+    from ..observers.methods import get_method
+
+    gain = ("/adaptive_gain",) if get_method(method).has_adaptive_gain else ()
     return ("/driver_torque", "/rack_force", "/shaft_velocity", *gain)
 
 

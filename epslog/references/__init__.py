@@ -1,7 +1,7 @@
 """Reference signals to validate the observers against: the references step of the pipeline.
 
 A testbed has no driver-torque sensor, but section V of the paper shows how
-to get a reference anyway (see ``/work/shared/paper/NOTES.md``):
+to get a reference anyway (see ``docs/model.md``):
 
 Where a log carries ground truth (a simulation's ``driver_torque``,
 ``rack_force_true`` and ``shaft_velocity`` channels, or a measured driver
@@ -24,8 +24,8 @@ testbed without the truth would see stay visible:
     ``motor_velocity / r_m``.  Beside the truth: ``shaft_velocity_motor``.
 
 The Savitzky-Golay differentiator fits a polynomial of degree ``polyorder``
-(default 3) by least squares over a centred window of ``DEFAULT_WINDOW_S``
-= 40 ms (41 samples at 1 kHz; the odd number of samples nearest to the
+(default 3) by least squares over a centred window of
+:data:`~epslog.settings.DEFAULT_DERIV_WINDOW` = 40 ms (41 samples at 1 kHz; the odd number of samples nearest to the
 window at the log's median sample rate, at least ``polyorder + 2``) and
 takes its slope at the centre: symmetric, so no phase lag.  The wheel
 velocity and the torque-sensor signal in the other two terms pass through
@@ -48,18 +48,12 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..errors import DataError
-from .savgol import savgol_filter
 from ..log import Log
 from ..params import Params
+from ..quantities import BESIDE
+from ..settings import DEFAULT_DERIV_ORDER, DEFAULT_DERIV_WINDOW
 from ..stats import median
-
-#: Default length of the Savitzky-Golay window [s].
-DEFAULT_WINDOW_S = 0.04
-#: Default degree of the Savitzky-Golay polynomial.
-DEFAULT_POLYORDER = 3
-
-#: Quantities that have references, with their SI units.
-QUANTITIES = {"driver_torque": "Nm", "shaft_velocity": "rad/s", "rack_force": "N"}
+from .savgol import savgol_filter
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -127,7 +121,7 @@ class References:
     beside : dict of str to Reference
         The testbed references of the quantities whose reference is ground
         truth, under the names ``driver_torque_1a``, ``rack_force_sensor``
-        and ``shaft_velocity_motor`` (see :data:`BESIDE`).
+        and ``shaft_velocity_motor`` (see :data:`epslog.quantities.BESIDE`).
     derivative : DerivativeSettings
         The differentiator behind ``T_d_ref``.
     """
@@ -188,7 +182,7 @@ def savgol_derivative(
     values: np.ndarray,
     *,
     window: int,
-    polyorder: int = DEFAULT_POLYORDER,
+    polyorder: int = DEFAULT_DERIV_ORDER,
     restarts: Sequence[int] = (),
 ) -> np.ndarray:
     """Zero-phase derivative ``d(values)/dt`` by Savitzky-Golay filtering.
@@ -241,7 +235,7 @@ def savgol_smooth(
     values: np.ndarray,
     *,
     window: int,
-    polyorder: int = DEFAULT_POLYORDER,
+    polyorder: int = DEFAULT_DERIV_ORDER,
     restarts: Sequence[int] = (),
 ) -> np.ndarray:
     """Zero-phase Savitzky-Golay smoothing (the fit's value at each centre), piecewise between gaps.
@@ -264,8 +258,8 @@ def driver_torque_1a(
     log: Log,
     params: Params,
     *,
-    window_s: float = DEFAULT_WINDOW_S,
-    polyorder: int = DEFAULT_POLYORDER,
+    window_s: float = DEFAULT_DERIV_WINDOW,
+    polyorder: int = DEFAULT_DERIV_ORDER,
 ) -> tuple[Reference, DerivativeSettings]:
     """``T_d_ref = J_s d(omega_s)/dt + d_s omega_s + y2`` from eq. (1a) [Nm].
 
@@ -313,8 +307,8 @@ def build_references(
     log: Log,
     params: Params,
     *,
-    window_s: float = DEFAULT_WINDOW_S,
-    polyorder: int = DEFAULT_POLYORDER,
+    window_s: float = DEFAULT_DERIV_WINDOW,
+    polyorder: int = DEFAULT_DERIV_ORDER,
 ) -> References:
     """All references ``log`` provides, and why the others are missing.
 
@@ -355,15 +349,7 @@ def build_references(
     return References(references=refs, missing=missing, beside=beside, derivative=settings)
 
 
-#: The testbed reference reported beside a ground-truth reference: name -> quantity.
-BESIDE = {"driver_torque_1a": "driver_torque", "rack_force_sensor": "rack_force", "shaft_velocity_motor": "shaft_velocity"}
-
-
 __all__ = [
-    "BESIDE",
-    "DEFAULT_POLYORDER",
-    "DEFAULT_WINDOW_S",
-    "QUANTITIES",
     "DerivativeSettings",
     "Reference",
     "References",

@@ -1,0 +1,401 @@
+"""The settings of a validation, a batch and a tuning run: frozen, keyword-only, one name per concept.
+
+The command line builds them from its options and hands them to the
+library, which hands them on, whole, to the batch's workers; the JSON
+reports write them under the same names (``settings`` of a validation
+result).  Each checks its values when it is made, so that a bad value is one
+clear error before any log is read.  The reading options are
+:class:`epslog.io.ReadOptions`.
+
+Standard library only: the command line makes them before it loads numpy.
+
+=================  ===================  =========================================
+option             field                meaning
+=================  ===================  =========================================
+``--skip``         ``skip``             start-up transient left out [s]
+``--segment``      ``segments``         extra spans of the log's time [s]
+``--tolerance``    ``tolerances``       band half-width per quantity [SI unit]
+``--band``         ``band``             default band, share of max abs reference
+``--deriv-window`` ``deriv_window``     Savitzky-Golay window of T_d_ref [s]
+``--deriv-order``  ``deriv_order``      its polynomial degree
+=================  ===================  =========================================
+"""
+
+from __future__ import annotations
+
+import math
+import re
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+from .errors import EpslogError, OptionError, did_you_mean
+from .observers.methods import DEFAULT_METHOD, get_method
+from .quantities import BESIDE, QUANTITIES
+
+if TYPE_CHECKING:
+    from .gates import Gate
+
+#: Default start-up transient skipped before the evaluation window [s].
+DEFAULT_SKIP = 1.0
+#: Default half-width of the tolerance band, as a share of max |reference|.
+DEFAULT_BAND = 0.05
+#: Default length of the Savitzky-Golay window behind T_d_ref [s] (41 samples at 1 kHz).
+DEFAULT_DERIV_WINDOW = 0.04
+#: Default degree of its polynomial.
+DEFAULT_DERIV_ORDER = 3
+#: Default half-width of the lag search of the ``lag_s`` metric [s].
+DEFAULT_MAX_LAG = 0.5
+#: Metrics compared with a baseline by default (bias and lag_s, which may
+#: rightly sit near zero with either sign, only when asked).
+DEFAULT_COMPARE = ("rmse", "mae", "max_abs", "nrmse", "nrmse_peak", "r2", "pearson", "in_band", "convergence_s")
+#: Default relative worsening of a metric that counts as a regression.
+DEFAULT_REGRESSION_TOL = 0.05
+#: Samples kept per trace for the reports' plots.
+DEFAULT_TRACE_POINTS = 1000
+
+
+@dataclass(frozen=True, kw_only=True)
+class Segment:
+    """A named span of the log's time axis to compute the metrics on.
+
+    Attributes
+    ----------
+    name : str
+        How it is reported (``"11:14"`` unless named ``hold=11:14``).
+    start, end : float
+        Times [s] in the log's time column, inclusive; ``-inf`` / ``inf`` for
+        an open end.
+    """
+
+    name: str
+    start: float
+    end: float
+
+    def to_dict(self) -> dict:
+        """JSON-ready form (an open end is ``None``)."""
+        return {"name": self.name, "start": _finite(self.start), "end": _finite(self.end)}
+
+
+_SEGMENT = re.compile(r"^\s*(?:(?P<name>[A-Za-z_][\w.-]*)\s*=\s*)?(?P<start>[^:=]*):(?P<end>[^:=]*)$")
+
+
+def parse_segment(text: str) -> Segment:
+    """Parse ``START:END`` or ``NAME=START:END`` (seconds; an empty end is open).
+
+    Raises
+    ------
+    OptionError
+        Not of that form, a bound is not a number, or ``END <= START``.
+    """
+    m = _SEGMENT.match(text)
+    if not m:
+        raise OptionError(f"segment '{text}' is not START:END or NAME=START:END (seconds, e.g. 11:14)")
+    bounds = []
+    for key, default in (("start", -math.inf), ("end", math.inf)):
+        raw = m.group(key).strip()
+        if not raw:
+            bounds.append(default)
+            continue
+        try:
+            value = float(raw)
+        except ValueError:
+            raise OptionError(f"segment '{text}': {key} '{raw}' is not a number of seconds") from None
+        if math.isnan(value):
+            raise OptionError(f"segment '{text}': {key} is NaN")
+        bounds.append(value)
+    start, end = bounds
+    if not end > start:
+        raise OptionError(f"segment '{text}': the end must come after the start")
+    return Segment(name=m.group("name") or text.strip(), start=start, end=end)
+
+
+def parse_tolerance(text: str) -> tuple[str, float]:
+    """Parse ``QUANTITY=VALUE`` (the band's half-width in the quantity's SI unit).
+
+    Raises
+    ------
+    OptionError
+        Not of that form, an unknown quantity, or a value that is not positive.
+    """
+    name, sep, raw = text.partition("=")
+    name = name.strip()
+    if not sep:
+        raise OptionError(f"tolerance '{text}' is not QUANTITY=VALUE (e.g. rack_force=50)")
+    try:
+        value = float(raw)
+    except ValueError:
+        _check_quantity(name, f"tolerance '{text}'")
+        raise OptionError(f"tolerance '{text}': '{raw.strip()}' is not a number") from None
+    _check_quantity(name, f"tolerance '{text}'")
+    _check_band(value, f"tolerance '{text}'")
+    return name, value
+
+
+def _check_quantity(name: str, where: str) -> None:
+    if name not in QUANTITIES:
+        raise OptionError(f"{where}: unknown quantity '{name}'{did_you_mean(name, QUANTITIES)}"
+                          f" (known: {', '.join(QUANTITIES)})")  # fmt: skip
+
+
+def _check_band(value: float, where: str) -> None:
+    if not (isinstance(value, (int, float)) and value > 0 and math.isfinite(value)):
+        raise OptionError(f"{where}: the band must be positive and finite")
+
+
+def _finite(v: float) -> float | None:
+    return v if math.isfinite(v) else None
+
+
+@dataclass(frozen=True, kw_only=True)
+class ValidationSettings:
+    """How a log is validated (:func:`epslog.validate.validate_log`).
+
+    Attributes
+    ----------
+    skip : float
+        Start-up transient [s] left out of the evaluation window, which runs
+        from ``skip`` seconds after the first sample to the last.
+    segments : tuple of Segment
+        Extra spans to compute the metrics on; strings (``"11:14"``,
+        ``"hold=11:14"``) are parsed.
+    tolerances : tuple of (str, float)
+        Band half-width per quantity [its SI unit] of ``in_band`` and
+        ``convergence_s``; a mapping is accepted.  A quantity reported beside
+        ground truth (``rack_force_sensor``) takes the band of its estimated
+        quantity unless given its own.
+    band : float
+        The band of the other quantities, as a share of the reference's
+        largest magnitude over the window [-].
+    deriv_window : float
+        Window of the zero-phase Savitzky-Golay filter behind ``T_d_ref`` of
+        eq. (1a) [s].
+    deriv_order : int
+        Degree of its polynomial.
+    max_lag : float
+        Half-width of the lag search of ``lag_s`` [s].
+
+    Raises
+    ------
+    OptionError
+        A value out of range, an unknown quantity, a segment name given twice.
+    """
+
+    skip: float = DEFAULT_SKIP
+    segments: tuple[Segment, ...] = ()
+    tolerances: tuple[tuple[str, float], ...] = ()
+    band: float = DEFAULT_BAND
+    deriv_window: float = DEFAULT_DERIV_WINDOW
+    deriv_order: int = DEFAULT_DERIV_ORDER
+    max_lag: float = DEFAULT_MAX_LAG
+
+    def __post_init__(self) -> None:
+        if not (isinstance(self.skip, (int, float)) and math.isfinite(self.skip) and self.skip >= 0):
+            raise OptionError(f"skip must be a non-negative number of seconds, got {self.skip}")
+        if not (isinstance(self.band, (int, float)) and self.band > 0 and math.isfinite(self.band)):
+            raise OptionError(f"the band fraction must be positive, got {self.band}")
+        if not (self.deriv_window > 0 and math.isfinite(self.deriv_window)):
+            raise OptionError(f"the derivative window must be a positive number of seconds, got {self.deriv_window}")
+        if not (isinstance(self.deriv_order, int) and self.deriv_order >= 1):
+            raise OptionError(f"the derivative order must be a whole number of at least 1, got {self.deriv_order}")
+        if not (self.max_lag > 0 and math.isfinite(self.max_lag)):
+            raise OptionError(f"the lag search must be a positive number of seconds, got {self.max_lag}")
+        segs = tuple(parse_segment(s) if isinstance(s, str) else s for s in self.segments)
+        names = [s.name for s in segs]
+        dup = sorted({n for n in names if names.count(n) > 1})
+        if dup:
+            raise OptionError(f"segment name '{dup[0]}' is given twice")
+        pairs = self.tolerances.items() if isinstance(self.tolerances, Mapping) else self.tolerances
+        tolerances = {}
+        for q, value in pairs:
+            _check_quantity(q, "the tolerances")
+            _check_band(value, f"the tolerance of {q}")
+            tolerances[q] = float(value)
+        object.__setattr__(self, "skip", float(self.skip))
+        object.__setattr__(self, "segments", segs)
+        object.__setattr__(self, "tolerances", tuple(sorted(tolerances.items())))
+
+    def tolerance(self, quantity: str) -> float | None:
+        """The band given for ``quantity`` (or for the estimate it is reported beside), ``None`` if none."""
+        given = dict(self.tolerances)
+        if quantity in given:
+            return given[quantity]
+        return given.get(BESIDE[quantity]) if quantity in BESIDE else None
+
+    def to_dict(self) -> dict:
+        """JSON-ready form, under the field names."""
+        return {
+            "skip": self.skip,
+            "segments": [s.to_dict() for s in self.segments],
+            "tolerances": dict(self.tolerances),
+            "band": self.band,
+            "deriv_window": self.deriv_window,
+            "deriv_order": self.deriv_order,
+            "max_lag": self.max_lag,
+        }
+
+
+@dataclass(frozen=True, kw_only=True)
+class BatchSettings:
+    """How :func:`epslog.batch.run_batch` validates its logs and compares them with a baseline.
+
+    Attributes
+    ----------
+    method : str
+        The estimator (:data:`epslog.observers.methods.METHODS`).
+    validation : ValidationSettings
+        How each log is validated.
+    read : ReadOptions or None
+        How each log is read (:class:`epslog.io.ReadOptions`).
+    gates : tuple of Gate
+        Checked on each log (:func:`epslog.gates.parse_gate`).
+    jobs : int or None
+        Worker processes; the number of cores by default; 1 runs in this process.
+    baseline : Path or None
+        An earlier JSON report (``batch``, or ``validate --json``) to compare with.
+    regression_tol : float
+        Relative worsening of a metric against the baseline that counts as a
+        regression [-].
+    compare : tuple of str
+        The metrics compared with the baseline.
+    trace_points : int
+        Samples kept per trace for the reports' plots.
+    cluster : str or None
+        Address of a Dask distributed scheduler (``tcp://host:8786``) to run
+        the logs on instead of local processes.
+    cluster_timeout : float
+        How long to try to reach the scheduler [s].
+    """
+
+    method: str = DEFAULT_METHOD
+    validation: ValidationSettings = field(default_factory=ValidationSettings)
+    read: Any = None
+    gates: tuple[Gate, ...] = ()
+    jobs: int | None = None
+    baseline: Path | None = None
+    regression_tol: float = DEFAULT_REGRESSION_TOL
+    compare: tuple[str, ...] = DEFAULT_COMPARE
+    trace_points: int = DEFAULT_TRACE_POINTS
+    cluster: str | None = None
+    cluster_timeout: float = 10.0
+
+    def __post_init__(self) -> None:
+        get_method(self.method)
+        if self.jobs is not None and not (isinstance(self.jobs, int) and self.jobs >= 1):
+            raise OptionError(f"jobs must be at least 1, got {self.jobs}")
+        if not (self.regression_tol >= 0 and math.isfinite(self.regression_tol)):
+            raise OptionError(f"the regression tolerance must be a non-negative number, got {self.regression_tol}")
+        if not self.trace_points >= 10:
+            raise OptionError(f"trace_points must be at least 10, got {self.trace_points}")
+        from .metrics import METRICS  # numpy: only once the command has decided how to start its workers
+
+        unknown = [m for m in self.compare if m not in METRICS]
+        if unknown:
+            raise OptionError(f"unknown metric '{unknown[0]}' to compare{did_you_mean(unknown[0], METRICS)} "
+                              f"(known: {', '.join(METRICS)})")  # fmt: skip
+        object.__setattr__(self, "gates", tuple(self.gates))
+        object.__setattr__(self, "compare", tuple(self.compare))
+        if self.baseline is not None:
+            object.__setattr__(self, "baseline", Path(self.baseline))
+
+
+@dataclass(frozen=True, kw_only=True)
+class BoundsSettings:
+    """How ``tune --bounds`` measures the bounds L1 and L2 (:func:`epslog.tune.estimate_bounds`).
+
+    Attributes
+    ----------
+    margin : float
+        The bound used is the measured one times this (at least 1).
+    percentile : float
+        Percentile of the absolute derivative taken as the measured bound, in (0, 100].
+    window : float
+        Window of the Savitzky-Golay differentiator [s].
+    """
+
+    margin: float = 1.5
+    percentile: float = 99.9
+    window: float = 0.02
+
+    def __post_init__(self) -> None:
+        if not self.margin >= 1.0:
+            raise EpslogError(f"the margin must be at least 1, got {self.margin}")
+        if not 0 < self.percentile <= 100:
+            raise EpslogError(f"the percentile must be in (0, 100], got {self.percentile}")
+        if not self.window > 0:
+            raise EpslogError(f"the derivative window must be positive, got {self.window}")
+
+
+@dataclass(frozen=True, kw_only=True)
+class SearchSettings:
+    """How ``tune --search`` searches (:func:`epslog.tune.search`).
+
+    Attributes
+    ----------
+    vary : tuple of str or None
+        Keys of the method's tuning table to vary (:attr:`Method.tunable`);
+        ``None`` for the method's default (:attr:`Method.default_vary`).
+    budget : int
+        Most objective evaluations, the start included.
+    time_limit : float or None
+        Stop starting new rounds after this many seconds.
+    holdout : float
+        Share of each log's evaluation window held out, in [0, 0.5] (every
+        k-th block of 2 s, k = round(1/holdout)); ignored with held-out logs.
+    skip : float
+        Start-up transient left out of every window [s].
+    jobs : int
+        Candidates evaluated in parallel (processes), and per round.
+    seed : int
+        Seed of the ``numpy.random.Generator`` behind the perturbations.
+    sigma : float
+        Initial step, a standard deviation of the log of each parameter.
+    """
+
+    vary: tuple[str, ...] | None = None
+    budget: int = 64
+    time_limit: float | None = None
+    holdout: float = 0.3
+    skip: float = DEFAULT_SKIP
+    jobs: int = 1
+    seed: int = 0
+    sigma: float = 0.5
+
+    def __post_init__(self) -> None:
+        if self.vary is not None:
+            object.__setattr__(self, "vary", tuple(self.vary))
+            if not self.vary:
+                raise EpslogError("nothing to tune: --vary is empty")
+        if not (isinstance(self.budget, int) and self.budget >= 1):
+            raise EpslogError(f"the budget must be at least 1 evaluation, got {self.budget}")
+        if not 0 <= self.holdout <= 0.5:
+            raise EpslogError(f"the held-out share must be between 0 and 0.5, got {self.holdout}")
+        if self.time_limit is not None and not self.time_limit > 0:
+            raise EpslogError(f"the time limit must be positive, got {self.time_limit}")
+        if not (isinstance(self.jobs, int) and self.jobs >= 1):
+            raise EpslogError(f"jobs must be at least 1, got {self.jobs}")
+        if not (math.isfinite(self.skip) and self.skip >= 0):
+            raise EpslogError(f"skip must be a non-negative number of seconds, got {self.skip}")
+        if not self.sigma > 0:
+            raise EpslogError(f"the initial step must be positive, got {self.sigma}")
+
+    def keys_for(self, method: str) -> tuple[str, ...]:
+        """The keys varied for ``method``: ``vary``, checked against what it may vary, or its default.
+
+        Raises
+        ------
+        EpslogError
+            A key the method does not read, or a method with nothing to vary.
+        """
+        entry = get_method(method)
+        if not entry.tunable:
+            raise EpslogError(f"method '{entry.name}' has no parameter that tune --search can vary")
+        keys = self.vary if self.vary is not None else entry.default_vary
+        for k in keys:
+            if k not in entry.tunable:
+                raise EpslogError(
+                    f"cannot tune '{k}'{did_you_mean(k, entry.tunable)} (method '{entry.name}' varies keys of "
+                    f"[{entry.tune_table}]: {', '.join(entry.tunable)})"
+                )
+        return tuple(keys)
