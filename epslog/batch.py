@@ -1,7 +1,7 @@
 """Validation over many logs in parallel, and comparison with a baseline: ``epslog batch``.
 
 :func:`run_batch` expands files, folders and globs into logs, validates each
-(:func:`epslog.validate.validate_file`) in a pool of worker processes, checks
+(:func:`epslog.validation.validate_file`) in a pool of worker processes, checks
 the gates on each, and optionally compares the metrics with an earlier
 report.  One log that cannot be processed does not stop the batch: it is
 reported as an error beside the others.
@@ -28,7 +28,7 @@ from .gates import Gate, GateResult, evaluate_gates
 from .metrics import HIGHER_IS_BETTER
 from .params import Params, load_params
 from .settings import DEFAULT_COMPARE, DEFAULT_REGRESSION_TOL, BatchSettings
-from .validate import ValidationResult
+from .validation import ValidationResult
 from .workers import default_jobs
 
 
@@ -317,7 +317,7 @@ def _validate_one(path: str, job: _Job) -> LogOutcome:
 
 
 def _validate_caught(path: str, job: _Job, start: float) -> LogOutcome:
-    from .validate import validate_file
+    from .validation import validate_file
 
     s = job.settings
     try:

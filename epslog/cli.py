@@ -358,7 +358,7 @@ _VALIDATE_HELP = """
 def validate(log: Path, json_path: Path | None, settings, gates, params_path: Path | None, method: str,
              rrd: Path | None, spawn: bool, read) -> None:
     from .gates import evaluate_gates
-    from .validate import validate_file
+    from .validation import validate_file
     from .workers import retain_freed_memory
 
     retain_freed_memory()  # the metrics' temporaries reuse freed memory (0.15 s of a 5-minute log)
@@ -395,7 +395,7 @@ def _fail_on(checked) -> None:
 def _validate_all(log: Path, json_path: Path | None, gates, **options) -> None:
     """``validate --method all``: every method, one table, gates on each method."""
     from .gates import evaluate_gates
-    from .validate import compare_file
+    from .validation import compare_file
 
     comparison = compare_file(log, **options)
     click.echo(comparison.format_table())

@@ -26,7 +26,7 @@ from .metrics import QuantityMetrics
 from .quantities import BESIDE, QUANTITIES
 
 if TYPE_CHECKING:
-    from .validate import ValidationResult
+    from .validation import ValidationResult
 
 _OPS = {
     "<=": operator.le,

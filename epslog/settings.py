@@ -150,7 +150,7 @@ def _finite(v: float) -> float | None:
 
 @dataclass(frozen=True, kw_only=True)
 class ValidationSettings:
-    """How a log is validated (:func:`epslog.validate.validate_log`).
+    """How a log is validated (:func:`epslog.validation.validate_log`).
 
     Attributes
     ----------

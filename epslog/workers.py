@@ -27,7 +27,7 @@ import os
 #: starts with them loaded instead of importing them itself; the last one
 #: also loads the compiled observer kernels there, which the forked workers
 #: then inherit.
-PRELOAD = ["numpy", "pyarrow.parquet", "epslog.io", "epslog.validate", "epslog.gates", "epslog.batch",
+PRELOAD = ["numpy", "pyarrow.parquet", "epslog.io", "epslog.validation", "epslog.gates", "epslog.batch",
            "epslog._forkserver_preload"]  # fmt: skip
 
 

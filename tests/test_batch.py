@@ -183,7 +183,7 @@ def test_progress_bar_only_on_a_terminal_outside_ci(monkeypatch):
 def test_warnings_of_a_log_are_kept_with_it(logs, monkeypatch):
     import warnings
 
-    import epslog.validate as V
+    import epslog.validation as V
 
     original = V.validate_file
 

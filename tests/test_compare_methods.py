@@ -9,7 +9,7 @@ from click.testing import CliRunner
 from epslog.cli import cli
 from epslog.observers.methods import METHODS
 from epslog.params import default_params
-from epslog.validate import compare_file, validate_file
+from epslog.validation import compare_file, validate_file
 
 from conftest import SAMPLE_LOGS
 

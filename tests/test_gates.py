@@ -12,7 +12,7 @@ from epslog.errors import EXIT_USAGE
 from epslog.gates import GateError, evaluate_gate, evaluate_gates, parse_gate
 from epslog.metrics import QuantityMetrics
 from epslog.settings import Segment, ValidationSettings
-from epslog.validate import SegmentResult, ValidationResult
+from epslog.validation import SegmentResult, ValidationResult
 
 
 def _metrics(**changes):

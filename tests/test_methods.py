@@ -20,7 +20,7 @@ from epslog.outputs.rrd import panels_for
 from epslog.params import with_kalman
 from epslog.settings import SearchSettings
 from epslog.tune import search
-from epslog.validate import compare_methods
+from epslog.validation import compare_methods
 
 NAMES = tuple(METHODS)
 

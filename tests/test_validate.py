@@ -15,7 +15,7 @@ from epslog.params import default_params
 from epslog.sim import simulate
 from epslog.errors import OptionError
 from epslog.settings import ValidationSettings, parse_segment, parse_tolerance
-from epslog.validate import validate_file, validate_log
+from epslog.validation import validate_file, validate_log
 
 SAMPLES = Path(__file__).resolve().parents[1] / "sample_logs"
 PARAMS = default_params()

@@ -27,11 +27,19 @@ import uuid
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from ..errors import OutputError
+from ..observers.methods import get_method
 from .files import atomic_path
+
+if TYPE_CHECKING:
+    from ..log import Log
+    from ..observers.run import Estimates
+    from ..params import Params
+    from ..references import References
 
 #: Fixed colours (RGBA) by role of a series.
 COLORS = {
@@ -116,7 +124,7 @@ def time_ns(time: np.ndarray) -> np.ndarray:
 TRUTH_CHANNELS = {"driver_torque": "driver_torque", "shaft_velocity": "shaft_velocity", "rack_force": "rack_force_true"}
 
 
-def quantity_groups(log, estimates, references) -> list[Group]:
+def quantity_groups(log: Log, estimates: Estimates, references: References) -> list[Group]:
     """The driver torque, rack force and shaft velocity entities (see :func:`build_recording`)."""
     quantities = (
         ("driver_torque", "Driver torque", "T_d", "Nm", estimates.driver_torque, "driver_torque_1a", "T_d_ref (1a)"),
@@ -141,15 +149,15 @@ def quantity_groups(log, estimates, references) -> list[Group]:
     return groups
 
 
-def gain_group(estimates) -> Group | None:
-    """The adaptive gain k5, or ``None`` for the Kalman methods, which have none."""
-    if np.all(np.isnan(estimates.kappa5)):
+def gain_group(estimates: Estimates) -> Group | None:
+    """The adaptive gain k5, or ``None`` for a method that has none (the Kalman methods)."""
+    if not get_method(estimates.method).has_adaptive_gain:
         return None
     return Group(path="/adaptive_gain", title=GAIN_TITLE,
                  series=(Series(name="k5 [rad^(1/2)/s^(3/2)]", role="gain", values=estimates.kappa5),))  # fmt: skip
 
 
-def measured_group(log) -> Group:
+def measured_group(log: Log) -> Group:
     """The three measured channels the observers run on."""
     measured = tuple(
         Series(name=label, role="measured", values=log[name])
@@ -162,7 +170,8 @@ def measured_group(log) -> Group:
     return Group(path="/measured", title="Measured", series=measured)
 
 
-def run_documents(*, log, params, method: str, log_path, references, metrics_markdown: str | None = None):
+def run_documents(*, log: Log, params: Params, method: str, log_path: str | Path, references: References,
+                  metrics_markdown: str | None = None) -> dict[str, str]:  # fmt: skip
     """The static documents: the run, the parameters, and the metrics where given."""
     refs_text = "".join(f"- {q}: {r.source}\n" for q, r in references.references.items())
     refs_text += "".join(f"- {q}: missing ({why})\n" for q, why in references.missing.items())
@@ -182,20 +191,18 @@ def run_documents(*, log, params, method: str, log_path, references, metrics_mar
 
 def panels_for(method: str) -> tuple[str, ...]:
     """The time-series panels of the default blueprint (the adaptive gain for the methods that have one)."""
-    from ..observers.methods import get_method
-
     gain = ("/adaptive_gain",) if get_method(method).has_adaptive_gain else ()
     return ("/driver_torque", "/rack_force", "/shaft_velocity", *gain)
 
 
 def build_recording(
     *,
-    log,
-    estimates,
-    params,
+    log: Log,
+    estimates: Estimates,
+    params: Params,
     method: str,
     log_path: str | Path,
-    references,
+    references: References,
     metrics_markdown: str | None = None,
 ) -> Recording:
     """Assemble the recording of one run.
