@@ -470,7 +470,7 @@ def tune_files(
     from pathlib import Path
 
     from .io import read_log
-    from .outputs.files import write_text
+    from .files import write_text
     from .params import load_params
 
     if not (bounds or search_params):

@@ -324,7 +324,7 @@ class ValidationResult:
 
         Written atomically, never over one of ``inputs``.
         """
-        from .outputs.files import write_json
+        from .files import write_json
 
         return write_json(path, {**self.to_dict(), **(extra or {})}, inputs=inputs)
 
@@ -663,7 +663,7 @@ class MethodComparison:
     def write_json(self, path: str | Path, *, inputs: Iterable[str | Path] = (),
                    extra: Mapping[str, object] | None = None) -> Path:  # fmt: skip
         """Write :meth:`to_dict` (and ``extra``) as JSON, atomically, never over one of ``inputs``."""
-        from .outputs.files import write_json
+        from .files import write_json
 
         return write_json(path, {**self.to_dict(), **(extra or {})}, inputs=inputs)
 

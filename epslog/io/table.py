@@ -8,7 +8,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import DataError
-from ._numeric import arrow_to_numpy
+from .arrow import arrow_to_numpy
 
 
 @dataclass(eq=False)
@@ -65,7 +65,7 @@ class Table:
         DataError
             A value is not a number (the message names the column and row).
         """
-        from ._numeric import column_to_float
+        from .arrow import column_to_float
 
         col = self.columns[name]
         if not isinstance(col, np.ndarray):

@@ -3,7 +3,7 @@
 These are the files a testbed, a CAN logger, a ROS 2 or Foxglove recorder or
 ControlDesk would write; the tests, the shipped examples in
 ``sample_logs/formats/`` and ``benchmarks/bench_load.py`` make theirs here.
-Every writer writes atomically (:func:`epslog.outputs.files.atomic_path`).
+Every writer writes atomically (:func:`epslog.files.atomic_path`).
 
 * :func:`write_csv_log`: ``comma`` dialect (``,`` and decimal point) or
   ``semicolon`` dialect (``;`` and decimal comma), with an optional units row;
@@ -30,8 +30,8 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import EpslogError
-from ..outputs.files import atomic_path
-from ._numeric import float64_array
+from ..files import atomic_path
+from .arrow import float64_array
 
 #: The MCAP message encodings :func:`write_mcap_log` writes.
 MCAP_ENCODINGS = ("json", "protobuf", "ros2")

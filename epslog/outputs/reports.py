@@ -31,7 +31,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import OutputError
-from .files import atomic_path
+from ..files import atomic_path
 
 REPORT_SUFFIXES = (".json", ".md", ".xml", ".html")
 

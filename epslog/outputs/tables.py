@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import OutputError
-from .files import atomic_path
+from ..files import atomic_path
 
 TABLE_SUFFIXES = (".parquet", ".csv")
 #: Rows per Parquet row group: small enough that the writer's buffers stay a
@@ -31,7 +31,7 @@ class TableWriter:
         """Append rows: float64 arrays of one length under the table's column names, in any order."""
         import pyarrow as pa
 
-        from ..io._numeric import float64_array
+        from ..io.arrow import float64_array
 
         if set(columns) != set(self.names):
             raise ValueError(f"columns {sorted(columns)} do not match the table's {sorted(self.names)}")

@@ -8,7 +8,7 @@ import tempfile
 from collections.abc import Iterable, Iterator
 from pathlib import Path
 
-from ..errors import OutputError
+from .errors import OutputError
 
 
 def check_not_input(out: Path, inputs: Iterable[str | Path]) -> None:
