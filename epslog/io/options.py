@@ -1,0 +1,115 @@
+"""How to read a log: the options of :func:`epslog.io.read_log` as one value.
+
+A :class:`ReadOptions` is frozen and picklable, so that one value can be
+handed to every batch worker and stored with a result.  Its values are
+checked when it is made: a bad option fails before any file is opened.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields, replace
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+from ..errors import EpslogError
+
+if TYPE_CHECKING:
+    from ..mapping import ChannelMap
+
+
+@dataclass(frozen=True, kw_only=True)
+class ReadOptions:
+    """How a log file is read (see :func:`epslog.io.read_log`).
+
+    Attributes
+    ----------
+    mapping : ChannelMap, dict, str, Path or None
+        The channel mapping (``--map FILE``): which of the file's signals is
+        which canonical channel, in which unit (see :mod:`epslog.mapping`).
+        Without one, the canonical names are looked up in the file directly.
+    rate : float or None
+        Resample every channel onto a regular grid at this rate [Hz]; by
+        default the timestamps of ``wheel_velocity`` are the time base.
+    time_source : str or None
+        MCAP only: ``log`` (the default), ``publish``, ``header`` or a field
+        path such as ``header.stamp``.
+    sort : bool
+        Sort samples that are out of time order and drop duplicate
+        timestamps, with a warning, instead of failing.
+    fill : {None, 'interpolate', 'hold'}
+        Fill NaN or infinite values instead of failing on them.
+    gap_factor : float or None
+        A step longer than this many median sample periods [-] is a gap
+        (default :data:`epslog.align.DEFAULT_GAP_FACTOR`); greater than 1.
+
+    Raises
+    ------
+    EpslogError
+        An unknown fill policy, a rate that is not a positive number of Hz,
+        a gap factor not greater than 1.
+    """
+
+    mapping: ChannelMap | dict | str | Path | None = None
+    rate: float | None = None
+    time_source: str | None = None
+    sort: bool = False
+    fill: str | None = None
+    gap_factor: float | None = None
+
+    def __post_init__(self) -> None:
+        # the messages are those of epslog.align.align, which checks the same values
+        from ..align.series import FILL_POLICIES
+
+        if self.fill is not None and self.fill not in FILL_POLICIES:
+            raise EpslogError(f"unknown fill policy '{self.fill}' (choose from {', '.join(FILL_POLICIES)})")
+        if self.rate is not None and not _above(self.rate, 0.0, finite=True):
+            raise EpslogError(f"the rate must be a positive number of Hz, got {self.rate}")
+        if self.gap_factor is not None and not _above(self.gap_factor, 1.0, finite=False):
+            raise EpslogError(f"the gap factor must be greater than 1, got {self.gap_factor}")
+
+
+def _above(value, bound: float, *, finite: bool) -> bool:
+    """Whether ``value`` is a number greater than ``bound`` (and finite, if asked)."""
+    try:
+        return bool(value > bound) and (math.isfinite(value) or not finite)
+    except TypeError:
+        return False
+
+
+#: The field names of :class:`ReadOptions`.
+OPTION_NAMES = tuple(f.name for f in fields(ReadOptions))
+
+
+def read_options(options: ReadOptions | None = None, overrides: dict | None = None, *, caller: str) -> ReadOptions:
+    """``options`` (default: all defaults) with the fields in ``overrides`` replaced.
+
+    Parameters
+    ----------
+    options : ReadOptions, optional
+        The base options.
+    overrides : dict, optional
+        Field names of :class:`ReadOptions` to their values.
+    caller : str
+        The function taking them, for the message about an unknown keyword.
+
+    Raises
+    ------
+    TypeError
+        ``options`` is not a :class:`ReadOptions`, or a keyword is not one of its fields.
+    """
+    if options is None:
+        options = ReadOptions()
+    elif not isinstance(options, ReadOptions):
+        raise TypeError(f"{caller}() options must be a ReadOptions, not {type(options).__name__}")
+    if not overrides:
+        return options
+    unknown = [name for name in overrides if name not in OPTION_NAMES]
+    if unknown:
+        raise TypeError(
+            f"{caller}() got an unexpected keyword argument '{unknown[0]}' (reading options: {', '.join(OPTION_NAMES)})"
+        )
+    return replace(options, **overrides)
+
+
+__all__ = ["OPTION_NAMES", "ReadOptions", "read_options"]
