@@ -257,12 +257,12 @@ def test_odd_topic_names(tmp_path):
 
 @pytest.mark.parametrize("encoding", ["json", "protobuf", "ros2"])
 def test_two_time_slices_read_the_same_as_one(tmp_path, monkeypatch, encoding):
-    import epslog.io.mcap as mcap_module
+    import epslog.io.mcap.engine_rerun as engine_rerun
 
     t, topics = make_topics()
     path = write_mcap_log(tmp_path / "x.mcap", topics, encoding=encoding, chunk_size=4096)
     serial = read_log(path, mapping=MAP)
-    monkeypatch.setattr(mcap_module, "_PARALLEL_MESSAGES", 10)
+    monkeypatch.setattr(engine_rerun, "PARALLEL_MESSAGES", 10)
     split = read_log(path, mapping=MAP)
     assert split.metadata["reader"]["engine"] == "rerun"
     np.testing.assert_array_equal(split.time, serial.time)
@@ -272,19 +272,20 @@ def test_two_time_slices_read_the_same_as_one(tmp_path, monkeypatch, encoding):
 
 def test_falls_back_to_the_python_reader_when_messages_are_missing(tmp_path, monkeypatch):
     """If the fast reader returned fewer messages than the file declares, the strict one reads it."""
-    import epslog.io.mcap as mcap_module
+    import epslog.io.mcap.engine_rerun as engine_rerun
+    from epslog.io.mcap import TopicData
 
     t, topics = make_topics()
     path = write_mcap_log(tmp_path / "x.mcap", topics, encoding="ros2")
-    fast = mcap_module._read_rerun
+    fast = engine_rerun.read_rerun
 
     def lossy(*args, **kwargs):
         out = fast(*args, **kwargs)
         d = out["/eps/motor"]
-        out["/eps/motor"] = mcap_module.TopicData(d.log_ns[:-5], d.publish_ns[:-5], d.messages.slice(0, len(d.log_ns) - 5))
+        out["/eps/motor"] = TopicData(d.log_ns[:-5], d.publish_ns[:-5], d.messages.slice(0, len(d.log_ns) - 5))
         return out
 
-    monkeypatch.setattr(mcap_module, "_read_rerun", lossy)
+    monkeypatch.setattr(engine_rerun, "read_rerun", lossy)
     log = read_log(path, mapping=MAP)
     assert log.metadata["reader"]["engine"] == "python"
     check(log, t, topics)
@@ -292,12 +293,12 @@ def test_falls_back_to_the_python_reader_when_messages_are_missing(tmp_path, mon
 
 def test_cut_inside_the_last_message_index(tmp_path):
     """The chunk is whole, its index is not: rerun would drop the chunk, the strict reader keeps it."""
-    from epslog.io.mcap import _read_layout
+    from epslog.io.mcap import read_layout
 
     t, topics = make_topics()
     path = write_mcap_log(tmp_path / "x.mcap", topics, encoding="json")  # one chunk
     data = path.read_bytes()
-    assert _read_layout(path, data).chunk_indexes == 1
+    assert read_layout(path, data).chunk_indexes == 1
     at = 8  # after the magic: walk the records to the end of the chunk
     while data[at] != 0x06:
         at += 9 + int.from_bytes(data[at + 1 : at + 9], "little")

@@ -11,109 +11,75 @@ from __future__ import annotations
 
 import warnings
 from collections.abc import Sequence
+from dataclasses import replace
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-from ..errors import ChannelError, EpslogError, EpslogWarning, InputFileError, MappingError, did_you_mean
+from ..errors import ChannelError, EpslogError, EpslogWarning, did_you_mean
 from ..log import CANONICAL, REQUIRED, UNITS, Log
+from .options import ReadOptions, read_options
+from .registry import FORMATS, suffixes
+from .registry import detect_format as find_format
 from .table import Table
 
-#: Reader modules by format name, and the suffixes that select them.
-SUFFIXES = {
-    ".csv": "csv",
-    ".tsv": "csv",
-    ".txt": "csv",
-    ".parquet": "parquet",
-    ".pq": "parquet",
-    ".mcap": "mcap",
-    ".mf4": "mdf",
-    ".mdf": "mdf",
-}
-_MAGIC = {b"PAR1": "parquet", b"\x89MCAP0\r\n": "mcap", b"MDF     ": "mdf"}
-_FORMAT_NAMES = {"csv": "CSV", "parquet": "Parquet", "mcap": "MCAP", "mdf": "MDF"}
+if TYPE_CHECKING:
+    from ..align.series import Series
+    from ..mapping import ChannelMap, ChannelSource
+    from .source import Signal, Source
+
+#: Suffix to format name of every log format (:data:`epslog.io.registry.FORMATS`).
+SUFFIXES = {suffix: fmt.name for fmt in FORMATS for suffix in fmt.suffixes}
 
 
 def detect_format(path: Path) -> str:
     """The format name of ``path``: from its first bytes, else from its suffix."""
-    try:
-        with open(path, "rb") as fh:
-            head = fh.read(8)
-    except FileNotFoundError:
-        raise InputFileError(f"{path}: no such file") from None
-    except IsADirectoryError:
-        raise InputFileError(f"{path}: is a directory, not a log file") from None
-    except OSError as exc:
-        raise InputFileError(f"{path}: cannot read: {exc.strerror or exc}") from None
-    for magic, fmt in _MAGIC.items():
-        if head.startswith(magic):
-            return fmt
-    fmt = SUFFIXES.get(path.suffix.lower())
-    if fmt is None:
-        known = ", ".join(sorted(SUFFIXES))
-        raise InputFileError(f"{path}: unknown log format '{path.suffix or '(no suffix)'}' (known: {known})")
-    if fmt == "parquet":
-        raise InputFileError(f"{path}: not a Parquet file (no PAR1 magic bytes); truncated or corrupt?")
-    if fmt == "mcap":
-        raise InputFileError(f"{path}: not an MCAP file (no MCAP magic bytes at the start); empty or corrupt?")
-    if fmt == "mdf":
-        raise InputFileError(f"{path}: not an MDF file (no 'MDF' identification block); empty or corrupt?")
-    return fmt
+    return find_format(Path(path)).name
 
 
 def read_table(path: str | Path) -> Table:
     """Read the raw columns of a table file (CSV or Parquet)."""
     path = Path(path)
-    fmt = detect_format(path)
-    if fmt == "csv":
-        from .csv import read_csv
-
-        return read_csv(path)
-    if fmt == "parquet":
-        from .parquet import read_parquet
-
-        return read_parquet(path)
-    raise InputFileError(f"{path}: an {_FORMAT_NAMES[fmt]} file is not a table; use read_log")
+    return find_format(path).read_table(path)
 
 
-def open_source(path: str | Path, *, mapping=None, time_source: str | None = None, notes: list[str] | None = None):
+def open_source(
+    path: str | Path, options: ReadOptions | None = None, *, notes: list[str] | None = None, **overrides
+) -> Source:
     """Open ``path`` with the reader of its format.
+
+    Parameters
+    ----------
+    path : str or Path
+        The log file.
+    options : ReadOptions, optional
+        How to read it; ``overrides`` replace any of its fields.
+    notes : list of str, optional
+        Warnings for the user are appended here (and given by the caller).
 
     Returns
     -------
     Source
         See :mod:`epslog.io.source`.
+
+    Raises
+    ------
+    MappingError, EpslogError
+        The mapping has a ``time`` entry, or a time source is given, for a
+        format that does not take it.
     """
     from ..mapping import as_mapping
 
     path = Path(path)
-    fmt = detect_format(path)
-    cmap = as_mapping(mapping)
-    time_entry = cmap.get("time") if cmap is not None else None
-    if fmt in ("csv", "parquet"):
-        from .source import TableSource
-
-        if time_source is not None:
-            raise EpslogError(
-                f"{path}: a time source applies to MCAP files; the time of a table is its "
-                "'time' column, or the column the mapping's 'time' entry names"
-            )
-        return TableSource(read_table(path), fmt=fmt, time=time_entry, map_path=cmap.path if cmap else None)
-    if time_entry is not None:
-        how = "the time of each topic's messages (see --time-source)" if fmt == "mcap" else "the master channel of each data group"
-        raise MappingError(
-            f"{cmap.path}: a 'time' entry does not apply to {_FORMAT_NAMES[fmt]} files, whose time is {how}"
-        )
-    if fmt == "mcap":
-        from .mcap import McapSource
-
-        return McapSource(path, time_source=time_source, notes=notes)
-    from .mdf import MdfSource
-
-    if time_source is not None:
-        raise EpslogError(f"{path}: a time source applies to MCAP files; MDF data groups are timed by their master channels")
-    return MdfSource(path)
+    options = read_options(options, overrides, caller="open_source")
+    fmt = find_format(path)
+    cmap = as_mapping(options.mapping)
+    fmt.check_options(path, options, cmap)
+    return fmt.open(path, replace(options, mapping=cmap), notes=notes if notes is not None else [])
 
 
-def _series(canonical: str, sig, entry, *, source: str, map_path: str | None, notes: list[str]):
+def _series(
+    canonical: str, sig: Signal, entry: ChannelSource | None, *, source: str, map_path: str | None, notes: list[str]
+):
     """The :class:`~epslog.align.Series` of ``canonical`` from the file's signal, in SI units."""
     from ..align.series import Series
     from ..units import UNITS as UNIT_TABLE
@@ -144,7 +110,9 @@ def _series(canonical: str, sig, entry, *, source: str, map_path: str | None, no
     }
 
 
-def _plan_channels(src, cmap, channels=None) -> tuple[dict[str, str], dict[str, str]]:
+def _plan_channels(
+    src: Source, cmap: ChannelMap | None, channels: Sequence[str] | None = None
+) -> tuple[dict[str, str], dict[str, str]]:
     """Which file signal each canonical channel comes from.
 
     Returns
@@ -187,14 +155,10 @@ def _plan_channels(src, cmap, channels=None) -> tuple[dict[str, str], dict[str, 
 
 def read_log(
     path: str | Path,
+    options: ReadOptions | None = None,
     *,
-    mapping=None,
-    rate: float | None = None,
-    time_source: str | None = None,
-    sort: bool = False,
-    fill: str | None = None,
-    gap_factor: float | None = None,
     channels: Sequence[str] | None = None,
+    **overrides,
 ) -> Log:
     """Read a log file into a :class:`~epslog.log.Log` with canonical channels, SI units.
 
@@ -204,6 +168,11 @@ def read_log(
         A CSV (``,`` ``;`` or tab delimited, decimal point or comma, optional
         units row), Parquet, MCAP (JSON, protobuf or ROS 2 messages) or MDF 4
         file.
+    options : ReadOptions, optional
+        How to read it: the fields below, all defaults without it.
+    **overrides
+        Any field of :class:`ReadOptions`, replacing the one of ``options``
+        (``read_log(path, mapping="map.toml")``):
     mapping : ChannelMap, dict or path, optional
         Which of the file's signals is which canonical channel, in which unit
         (see :mod:`epslog.mapping`).  Without one, the canonical names are
@@ -244,6 +213,10 @@ def read_log(
     InputFileError, ChannelError, DataError, MappingError, UnitError
         With a one-line message that names the file and, where it applies,
         the channel and the first bad row.
+    EpslogError
+        An option the file's format does not take (a time source for a table).
+    TypeError
+        A keyword that is not a field of :class:`ReadOptions`.
 
     Warns
     -----
@@ -253,83 +226,49 @@ def read_log(
     """
     from ..mapping import as_mapping
 
-    path = Path(path)
-    cmap = as_mapping(mapping)
+    options = read_options(options, overrides, caller="read_log")
+    options = replace(options, mapping=as_mapping(options.mapping))
     notes: list[str] = []
-    src = open_source(path, mapping=cmap, time_source=time_source, notes=notes)
+    src = open_source(path, options, notes=notes)
     try:
-        return log_from_source(src, cmap, notes=notes, rate=rate, sort=sort, fill=fill, gap_factor=gap_factor,
-                               channels=channels)  # fmt: skip
+        return log_from_source(src, options, notes=notes, channels=channels)
     finally:
         src.close()
 
 
 def log_from_source(
-    src,
-    cmap,
-    *,
-    notes: list[str],
-    rate: float | None = None,
-    sort: bool = False,
-    fill: str | None = None,
-    gap_factor: float | None = None,
-    channels: Sequence[str] | None = None,
+    src: Source, options: ReadOptions, *, notes: list[str], channels: Sequence[str] | None = None
 ) -> Log:
     """The :class:`~epslog.log.Log` of an opened source (see :func:`read_log` for the options).
 
     ``notes`` holds the warnings the source gave so far; they are issued as
     :class:`~epslog.errors.EpslogWarning` and kept in ``Log.metadata``.
     """
-    from ..align.series import DEFAULT_GAP_FACTOR, Series, align
-    from ..units import UNITS as UNIT_TABLE
-    from ..units import is_blank, parse_unit, to_si
+    from ..align.series import DEFAULT_GAP_FACTOR, align
+    from ..mapping import as_mapping
 
-    path = src.path
-    try:
-        found, why = _plan_channels(src, cmap, channels)
-        wanted = list(dict.fromkeys(found.values()))
-        extras: list[str] = []
-        if cmap is None and channels is None and src.format in ("csv", "parquet"):
-            extras = [n for n in src.names() if n not in CANONICAL and n not in wanted and src.is_numeric(n)]
-        signals = dict(zip(wanted + extras, src.signals(wanted + extras, context=why)))
-    except EpslogError as exc:
-        # an error says it all: what the reader noticed on the way (a truncated
-        # file) goes into its message instead of a warning line of its own
-        damage = [m for m in notes if "truncated" in m]
-        if damage and "truncated" not in str(exc):
-            raise type(exc)(f"{exc} ({damage[0][len(str(path)) + 2 :]})") from None
-        raise
+    cmap = as_mapping(options.mapping)
+    found, signals, extras = _read_signals(src, cmap, channels, notes=notes)
     series = []
     sources = {}
     for name, own in found.items():
-        s, info = _series(name, signals[own], cmap.get(name) if cmap else None, source=str(path),
+        s, info = _series(name, signals[own], cmap.get(name) if cmap else None, source=str(src.path),
                           map_path=cmap.path if cmap else None, notes=notes)  # fmt: skip
         series.append(s)
         sources[name] = info
     for name in extras:
-        sig = signals[name]
-        unit = None
-        if not is_blank(sig.unit):
-            try:
-                unit = parse_unit(sig.unit)
-            except EpslogError:
-                unit = None  # an extra column in a unit we do not know: kept as stored
-        values = to_si(sig.values, unit) if unit is not None else sig.values
-        series.append(Series(name, values, sig.clock, label=sig.label))
-        si = sig.unit
-        if unit is not None:
-            si = next(u.name for u in UNIT_TABLE.values() if u.dimension == unit.dimension and u.scale == 1.0)
-        sources[name] = {"source": sig.label, "unit": sig.unit, "si_unit": si}
+        series_, sources[name] = _extra_series(signals[name])
+        series.append(series_)
     details = src.details()
     for message in notes:
         warnings.warn(message, EpslogWarning, stacklevel=3)
     log = align(
         series,
-        source=str(path),
-        rate=rate,
-        sort=sort,
-        fill=fill,
-        gap_factor=DEFAULT_GAP_FACTOR if gap_factor is None else gap_factor,
+        source=str(src.path),
+        rate=options.rate,
+        sort=options.sort,
+        fill=options.fill,
+        gap_factor=DEFAULT_GAP_FACTOR if options.gap_factor is None else options.gap_factor,
         notes=notes,
     )
     meta = {"format": src.format, "reader": details, "channels": sources}
@@ -340,4 +279,54 @@ def log_from_source(
     return log
 
 
-__all__ = ["SUFFIXES", "detect_format", "log_from_source", "open_source", "read_log", "read_table"]
+def _read_signals(
+    src: Source, cmap: ChannelMap | None, channels: Sequence[str] | None, *, notes: list[str]
+) -> tuple[dict[str, str], dict[str, Signal], list[str]]:
+    """Which file signal each canonical channel comes from, the signals read, and which of them are extras.
+
+    The extras are the signals the source keeps besides the canonical ones
+    (:meth:`Source.extras`), read only without a mapping and a channel selection.
+    """
+    try:
+        found, why = _plan_channels(src, cmap, channels)
+        wanted = list(dict.fromkeys(found.values()))
+        extras = src.extras(wanted) if cmap is None and channels is None else []
+        return found, dict(zip(wanted + extras, src.signals(wanted + extras, context=why))), extras
+    except EpslogError as exc:
+        # an error says it all: what the reader noticed on the way (a truncated
+        # file) goes into its message instead of a warning line of its own
+        damage = [m for m in notes if "truncated" in m]
+        if damage and "truncated" not in str(exc):
+            raise type(exc)(f"{exc} ({damage[0][len(str(src.path)) + 2 :]})") from None
+        raise
+
+
+def _extra_series(sig: Signal) -> tuple[Series, dict]:
+    """A signal kept under its own name: in SI units if the file states a unit epslog knows, else as stored."""
+    from ..align.series import Series
+    from ..units import UNITS as UNIT_TABLE
+    from ..units import is_blank, parse_unit, to_si
+
+    unit = None
+    if not is_blank(sig.unit):
+        try:
+            unit = parse_unit(sig.unit)
+        except EpslogError:
+            unit = None  # an extra column in a unit we do not know: kept as stored
+    values = to_si(sig.values, unit) if unit is not None else sig.values
+    si = sig.unit
+    if unit is not None:
+        si = next(u.name for u in UNIT_TABLE.values() if u.dimension == unit.dimension and u.scale == 1.0)
+    return Series(sig.name, values, sig.clock, label=sig.label), {"source": sig.label, "unit": sig.unit, "si_unit": si}
+
+
+__all__ = [
+    "SUFFIXES",
+    "ReadOptions",
+    "detect_format",
+    "log_from_source",
+    "open_source",
+    "read_log",
+    "read_table",
+    "suffixes",
+]

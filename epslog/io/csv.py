@@ -17,9 +17,14 @@ from __future__ import annotations
 
 import re
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from ..errors import InputFileError
 from .table import Table
+
+if TYPE_CHECKING:
+    from .options import ReadOptions
+    from .source import TableSource
 
 _HEAD_BYTES = 1 << 16
 _DELIMITERS = ("\t", ";", ",")
@@ -168,3 +173,18 @@ def read_csv(path: Path) -> Table:
         if has_units and i < len(units_row) and units_row[i]:
             out.units[clean] = units_row[i]
     return out
+
+
+def open_csv(path: Path, options: ReadOptions, *, notes: list[str]) -> TableSource:
+    """The :class:`~epslog.io.source.TableSource` of a CSV file (its format entry's opener)."""
+    from .source import TableSource
+
+    return TableSource.of(read_csv(path), options, fmt="csv")
+
+
+def describe_csv(details: dict) -> str:
+    """``CSV (';' delimited, decimal ',', units row, utf8), 3001 rows``, from the source's details."""
+    d = details
+    delim = {"\t": "tab", ";": "';'", ",": "','"}.get(d.get("delimiter"), repr(d.get("delimiter")))
+    extra = ", units row" if d.get("units_row") else ""
+    return f"CSV ({delim} delimited, decimal '{d.get('decimal')}'{extra}, {d.get('encoding')}), {d.get('rows')} rows"

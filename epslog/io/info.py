@@ -11,14 +11,22 @@ channels are there, what :func:`epslog.io.read_log` would make of the file
 from __future__ import annotations
 
 import json
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from ..errors import EpslogError
 from ..log import CANONICAL, REQUIRED, UNITS
 from ..stats import median
+from .options import ReadOptions, read_options
+from .registry import format_named
+
+if TYPE_CHECKING:
+    from ..align.series import Clock
+    from ..mapping import ChannelMap
+    from .source import Source
 
 
 @dataclass(kw_only=True)
@@ -144,7 +152,8 @@ class LogInfo:
 
     def to_text(self) -> str:
         """The report as text for a terminal."""
-        out = [f"{self.path}: {_describe_format(self.format, self.details)}"]
+        fmt = format_named(self.format)
+        out = [f"{self.path}: {fmt.describe(self.details) if fmt is not None else self.format}"]
         for g in self.groups:
             out.append("")
             head = f"{g.kind} {g.name}" if g.kind != "table" else "columns"
@@ -200,25 +209,6 @@ class LogInfo:
         return "\n".join(out)
 
 
-def _describe_format(fmt: str, d: dict) -> str:
-    if fmt == "csv":
-        delim = {"\t": "tab", ";": "';'", ",": "','"}.get(d.get("delimiter"), repr(d.get("delimiter")))
-        extra = ", units row" if d.get("units_row") else ""
-        return f"CSV ({delim} delimited, decimal '{d.get('decimal')}'{extra}, {d.get('encoding')}), {d.get('rows')} rows"
-    if fmt == "parquet":
-        return f"Parquet, {d.get('rows')} rows"
-    if fmt == "mcap":
-        state = "complete" if d.get("complete") else "TRUNCATED"
-        summary = "with summary" if d.get("summary") else "no summary"
-        comp = ", ".join(d.get("compression") or []) or "not chunked"
-        origin = f", starts {d['time_origin']}" if d.get("time_origin") else ""
-        return f"MCAP ({state}, {summary}, chunks {comp}; read by {d.get('engine')}), {len(d.get('topics', {}))} topics{origin}"
-    if fmt == "mdf":
-        start = f", starts {d['start_time']}" if d.get("start_time") else ""
-        return f"MDF {d.get('version')}, {d.get('data_groups')} data groups{start}"
-    return fmt
-
-
 def _clock_line(c: ClockInfo) -> str:
     rate = f"{c.rate_hz:.6g} Hz" if c.rate_hz else "rate n/a"
     gaps = "no gaps" if not c.gaps else f"{len(c.gaps)} gap{'s' if len(c.gaps) > 1 else ''} (longest {max(b - a for a, b in c.gaps):.6g} s)"
@@ -226,7 +216,7 @@ def _clock_line(c: ClockInfo) -> str:
     return line + (f"; {c.problem}" if c.problem else "")
 
 
-def clock_info(clock, *, gap_factor: float) -> ClockInfo:
+def clock_info(clock: Clock, *, gap_factor: float) -> ClockInfo:
     """Samples, span, median rate and gaps of a :class:`~epslog.align.Clock`."""
     t = np.asarray(clock.time, dtype=np.float64)
     problem = None
@@ -256,105 +246,38 @@ def clock_info(clock, *, gap_factor: float) -> ClockInfo:
     )
 
 
-def _table_groups(src, gap_factor: float) -> list[GroupInfo]:
-    import pyarrow as pa
-
-    table = src.table
-    fields = []
-    for name, col in table.columns.items():
-        if isinstance(col, np.ndarray):
-            typ, numeric = "double", True
-        else:
-            typ = str(col.type)
-            numeric = name != src.time_column and src.is_numeric(name)
-            if pa.types.is_timestamp(col.type):
-                typ = "date-time"
-        unit = table.units.get(name)
-        if name == src.time_column:
-            unit = src.time_unit
-        fields.append(FieldInfo(name=name, unit=unit, type=typ, numeric=numeric))
-    return [GroupInfo(name="table", kind="table", description=f"time column '{src.time_column}'",
-                      clock=clock_info(src.clock, gap_factor=gap_factor), fields=fields)]  # fmt: skip
-
-
-def _mcap_groups(src, gap_factor: float) -> list[GroupInfo]:
-    from .mcap import _numeric_name
-
-    src.load()
-    with_data = [t for t in src.topics if t in src._data and len(src._data[t].log_ns)]
-    errors: dict[str, str] = {}
-    clocks = src.clocks(with_data, errors=errors)
-    src.warn_damage()  # a truncated file says so, whatever else can be read
-    groups = []
-    for topic, t in src.topics.items():
-        fields = [FieldInfo(name=f"{topic}.{p}", unit=None, type=typ, numeric=_numeric_name(typ) and not p.endswith("[]"))
-                  for p, typ in (src.fields(topic) if topic in with_data else [])]  # fmt: skip
-        count = len(src._data[topic].log_ns) if topic in with_data else 0
-        desc = f"{t.encoding}, {t.schema or 'no schema'}, {count} messages"
-        clock = clock_info(clocks[topic], gap_factor=gap_factor) if topic in clocks else None
-        if topic in errors:
-            desc += f"; {_strip_path(errors[topic], src.path)}"
-        groups.append(GroupInfo(name=topic, kind="topic", description=desc, clock=clock, fields=fields))
-    return groups
-
-
-def _mdf_groups(src, gap_factor: float) -> list[GroupInfo]:
-    names = src.names()
-    units = src.units()
-    by_group: dict[int, list[str]] = {}
-    for name in names:
-        by_group.setdefault(src.group_of(name), []).append(name)
-    groups = []
-    for g, members in sorted(by_group.items()):
-        sig = src.signals(members[:1])[0]
-        comment = getattr(src.mdf.groups[g].channel_group, "comment", "") or ""
-        fields = [FieldInfo(name=n, unit=units.get(n), type="number", numeric=True) for n in members]
-        groups.append(GroupInfo(name=str(g), kind="data group", description=comment,
-                                clock=clock_info(sig.clock, gap_factor=gap_factor), fields=fields))  # fmt: skip
-    return groups
-
-
-def describe_file(
-    path: str | Path,
-    *,
-    mapping=None,
-    rate: float | None = None,
-    time_source: str | None = None,
-    sort: bool = False,
-    fill: str | None = None,
-    gap_factor: float | None = None,
-) -> LogInfo:
+def describe_file(path: str | Path, options: ReadOptions | None = None, **overrides) -> LogInfo:
     """Describe the log file ``path`` (see the module docstring).
 
-    Takes the options of :func:`epslog.io.read_log`, so that the report
-    shows what reading with them gives.
+    Takes the options of :func:`epslog.io.read_log` (a :class:`ReadOptions`,
+    and any of its fields as keywords), so that the report shows what reading
+    with them gives.
 
     Raises
     ------
     InputFileError, MappingError, UnitError
         The file (or the mapping) cannot be read at all.  Missing channels
         and bad samples do not raise: they are reported.
+    TypeError
+        A keyword that is not a field of :class:`ReadOptions`.
     """
     from ..align.series import DEFAULT_GAP_FACTOR
     from ..mapping import as_mapping
     from . import log_from_source, open_source
 
-    gap_factor = DEFAULT_GAP_FACTOR if gap_factor is None else gap_factor
+    options = read_options(options, overrides, caller="describe_file")
+    gap_factor = DEFAULT_GAP_FACTOR if options.gap_factor is None else options.gap_factor
     path = Path(path)
-    cmap = as_mapping(mapping)
+    cmap = as_mapping(options.mapping)
+    options = replace(options, mapping=cmap, gap_factor=gap_factor)
     notes: list[str] = []
-    src = open_source(path, mapping=cmap, time_source=time_source, notes=notes)
+    src = open_source(path, options, notes=notes)
     try:
-        if src.format in ("csv", "parquet"):
-            groups = _table_groups(src, gap_factor)
-        elif src.format == "mcap":
-            groups = _mcap_groups(src, gap_factor)
-        else:
-            groups = _mdf_groups(src, gap_factor)
+        groups = src.groups(gap_factor)
         channels = _channel_status(src, cmap)
         alignment, problem = None, None
         try:
-            log = log_from_source(src, cmap, notes=notes, rate=rate, sort=sort, fill=fill, gap_factor=gap_factor)
+            log = log_from_source(src, options, notes=notes)
         except EpslogError as exc:
             problem = str(exc)
         else:
@@ -371,26 +294,22 @@ def describe_file(
                    alignment=alignment, problem=problem, warnings=list(notes))  # fmt: skip
 
 
-def _channel_status(src, cmap) -> list[ChannelStatus]:
+def _channel_status(src: Source, cmap: ChannelMap | None) -> list[ChannelStatus]:
     out = []
     for name in CANONICAL:
         required = name in REQUIRED
         entry = cmap.get(name) if cmap is not None else None
         si = UNITS[name]
         if name == "time":
-            if src.format in ("csv", "parquet"):
-                out.append(ChannelStatus(channel=name, required=True, found=True, source=f"column '{src.time_column}'",
-                                         unit=src.time_unit, si_unit=si))  # fmt: skip
-            else:
-                what = f"MCAP {src.time_source} time of each topic" if src.format == "mcap" else "each data group's master channel"
-                out.append(ChannelStatus(channel=name, required=True, found=True, source=what, unit="s", si_unit=si))
+            source, unit = src.time_channel()
+            out.append(ChannelStatus(channel=name, required=True, found=True, source=source, unit=unit, si_unit=si))
             continue
         if entry is not None:
             try:
                 src.signals([entry.source])
             except EpslogError as exc:
                 out.append(ChannelStatus(channel=name, required=required, found=False, source=entry.source,
-                                         unit=entry.unit, si_unit=si, note=_strip_path(str(exc), src.path)))  # fmt: skip
+                                         unit=entry.unit, si_unit=si, note=strip_path(str(exc), src.path)))  # fmt: skip
             else:
                 out.append(ChannelStatus(channel=name, required=required, found=True, source=entry.source,
                                          unit=entry.unit, si_unit=si, note=f"mapped in {cmap.path}"))  # fmt: skip
@@ -403,13 +322,14 @@ def _channel_status(src, cmap) -> list[ChannelStatus]:
             own = src.lookup(name)
         except EpslogError as exc:
             out.append(ChannelStatus(channel=name, required=required, found=False, source=None, unit=None,
-                                     si_unit=si, note=_strip_path(str(exc), src.path)))  # fmt: skip
+                                     si_unit=si, note=strip_path(str(exc), src.path)))  # fmt: skip
             continue
         out.append(ChannelStatus(channel=name, required=required, found=own is not None, source=own, unit=None,
                                  si_unit=si, note="" if own is not None else "not in the file"))  # fmt: skip
     return out
 
 
-def _strip_path(message: str, path) -> str:
+def strip_path(message: str, path: str | Path) -> str:
+    """``message`` without its leading ``"<path>: "``, for a report that names the file once."""
     prefix = f"{path}: "
     return message[len(prefix) :] if message.startswith(prefix) else message

@@ -20,12 +20,17 @@ import struct
 import sys
 from collections.abc import Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from ..align.series import Clock
 from ..errors import ChannelError, DataError, InputFileError
 from .source import Signal, Source, missing
+
+if TYPE_CHECKING:
+    from .info import GroupInfo
+    from .options import ReadOptions
 
 MDF_MAGIC = b"MDF     "
 _MAX_BLOCKS = 2_000_000
@@ -191,6 +196,25 @@ class MdfSource(Source):
                 out[name] = unit
         return out
 
+    def time_channel(self) -> tuple[str, str | None]:
+        return "each data group's master channel", "s"
+
+    def groups(self, gap_factor: float) -> list[GroupInfo]:
+        from .info import FieldInfo, GroupInfo, clock_info
+
+        units = self.units()
+        by_group: dict[int, list[str]] = {}
+        for name in self.names():
+            by_group.setdefault(self.group_of(name), []).append(name)
+        groups = []
+        for g, members in sorted(by_group.items()):
+            sig = self.signals(members[:1])[0]
+            comment = getattr(self.mdf.groups[g].channel_group, "comment", "") or ""
+            fields = [FieldInfo(name=n, unit=units.get(n), type="number", numeric=True) for n in members]
+            groups.append(GroupInfo(name=str(g), kind="data group", description=comment,
+                                    clock=clock_info(sig.clock, gap_factor=gap_factor), fields=fields))  # fmt: skip
+        return groups
+
     def details(self) -> dict:
         start = getattr(self.mdf.header, "start_time", None)
         return {
@@ -201,3 +225,14 @@ class MdfSource(Source):
 
     def close(self) -> None:
         self.mdf.close()
+
+
+def open_mdf(path: Path, options: ReadOptions, *, notes: list[str]) -> MdfSource:
+    """The :class:`MdfSource` of ``path`` (its format entry's opener)."""
+    return MdfSource(path)
+
+
+def describe_mdf(details: dict) -> str:
+    """``MDF 4.10, 2 data groups, starts ...``, from the source's details."""
+    start = f", starts {details['start_time']}" if details.get("start_time") else ""
+    return f"MDF {details.get('version')}, {details.get('data_groups')} data groups{start}"

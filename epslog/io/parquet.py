@@ -8,9 +8,14 @@ or an Arrow timestamp.  A unit stored in a field's metadata under ``unit``
 from __future__ import annotations
 
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from ..errors import InputFileError
 from .table import Table
+
+if TYPE_CHECKING:
+    from .options import ReadOptions
+    from .source import TableSource
 
 
 class LazyColumns(dict):
@@ -81,3 +86,15 @@ def read_parquet(path: Path) -> Table:
                 out.units[name] = meta[key].decode("utf-8", errors="replace")
                 break
     return out
+
+
+def open_parquet(path: Path, options: ReadOptions, *, notes: list[str]) -> TableSource:
+    """The :class:`~epslog.io.source.TableSource` of a Parquet file (its format entry's opener)."""
+    from .source import TableSource
+
+    return TableSource.of(read_parquet(path), options, fmt="parquet")
+
+
+def describe_parquet(details: dict) -> str:
+    """``Parquet, 3001 rows``, from the source's details."""
+    return f"Parquet, {details.get('rows')} rows"

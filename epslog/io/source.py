@@ -5,7 +5,9 @@ finds the one a canonical channel has under its own name (:meth:`lookup`)
 and returns the requested ones as :class:`Signal` objects: values as stored,
 on the :class:`~epslog.align.Clock` of their table, topic or data group, with
 the unit the file states.  Unit conversion and alignment happen in
-:func:`epslog.io.read_log`.
+:func:`epslog.io.read_log`.  For ``epslog info`` a source also describes
+itself: its signals group by group (:meth:`Source.groups`) and where its
+time comes from (:meth:`Source.time_channel`).
 """
 
 from __future__ import annotations
@@ -14,14 +16,20 @@ from abc import ABC, abstractmethod
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from ..align.series import Clock
 from ..errors import ChannelError, UnitError, did_you_mean
+from ..log import CANONICAL
 from ..mapping import ChannelSource
 from ..units import is_blank, to_si, unit_for_channel
 from .table import Table
+
+if TYPE_CHECKING:
+    from .info import GroupInfo
+    from .options import ReadOptions
 
 
 @dataclass(eq=False)
@@ -50,7 +58,15 @@ class Signal:
 
 
 class Source(ABC):
-    """Base of the format readers' sources (see the module docstring)."""
+    """Base of the format readers' sources (see the module docstring).
+
+    Attributes
+    ----------
+    path : Path
+        The file.
+    format : str
+        The name of its format entry (:data:`epslog.io.registry.FORMATS`).
+    """
 
     path: Path
     format: str = ""
@@ -71,6 +87,24 @@ class Source(ABC):
         'wheel_velocity' in map.toml"``), for the error message when it is
         missing.
         """
+
+    def extras(self, wanted: Sequence[str]) -> list[str]:
+        """The signals besides ``wanted`` that a read without a mapping or a channel selection keeps.
+
+        None by default; a table keeps its other numeric columns.
+        """
+        return []
+
+    @abstractmethod
+    def groups(self, gap_factor: float) -> list[GroupInfo]:
+        """The file's signals by group (table, topic, data group), with their clocks, for ``epslog info``.
+
+        ``gap_factor`` is the step, in median sample periods, that counts as a gap.
+        """
+
+    @abstractmethod
+    def time_channel(self) -> tuple[str, str | None]:
+        """Where the canonical ``time`` comes from (``"column 'Zeit'"``) and the unit it is read in."""
 
     def details(self) -> dict:
         """How the file was read, JSON-serialisable (dialect, encodings, time origin, ...)."""
@@ -138,9 +172,42 @@ class TableSource(Source):
     def lookup(self, channel: str) -> str | None:
         return channel if channel in self.table.columns and channel != self.time_column else None
 
+    @classmethod
+    def of(cls, table: Table, options: ReadOptions, *, fmt: str) -> TableSource:
+        """The source of ``table`` read with ``options`` (its ``mapping`` a parsed ChannelMap or ``None``)."""
+        cmap = options.mapping
+        time = cmap.get("time") if cmap is not None else None
+        return cls(table, fmt=fmt, time=time, map_path=cmap.path if cmap is not None else None)
+
     def is_numeric(self, name: str) -> bool:
         """Whether column ``name`` holds numbers."""
         return self.table.is_numeric(name)
+
+    def extras(self, wanted: Sequence[str]) -> list[str]:
+        return [n for n in self.names() if n not in CANONICAL and n not in wanted and self.is_numeric(n)]
+
+    def time_channel(self) -> tuple[str, str | None]:
+        return f"column '{self.time_column}'", self.time_unit
+
+    def groups(self, gap_factor: float) -> list[GroupInfo]:
+        import pyarrow as pa
+
+        from .info import FieldInfo, GroupInfo, clock_info
+
+        table = self.table
+        fields = []
+        for name, col in table.columns.items():
+            if isinstance(col, np.ndarray):
+                typ, numeric = "double", True
+            else:
+                typ = str(col.type)
+                numeric = name != self.time_column and self.is_numeric(name)
+                if pa.types.is_timestamp(col.type):
+                    typ = "date-time"
+            unit = self.time_unit if name == self.time_column else table.units.get(name)
+            fields.append(FieldInfo(name=name, unit=unit, type=typ, numeric=numeric))
+        return [GroupInfo(name="table", kind="table", description=f"time column '{self.time_column}'",
+                          clock=clock_info(self.clock, gap_factor=gap_factor), fields=fields)]  # fmt: skip
 
     def signals(self, names: Sequence[str], *, context: dict[str, str] | None = None) -> list[Signal]:
         out = []

@@ -1,0 +1,237 @@
+"""The log formats the readers take: one :class:`Format` entry each.
+
+Everything that depends on the format loops over :data:`FORMATS`: picking
+the reader by magic bytes or suffix (:func:`detect_format`), opening the file
+(:meth:`Format.open`), reading a raw table (:meth:`Format.read_table`),
+refusing an option the format does not take (:meth:`Format.check_options`),
+the one-line description ``epslog info`` prints (:meth:`Format.describe`) and
+the suffixes ``epslog batch`` looks for in a folder (:func:`suffixes`).
+What the file holds, group by group, is the opened source's own
+(:meth:`epslog.io.source.Source.groups`).
+
+Adding a format is its reader module and one entry here.  An entry names its
+functions as ``"module:function"`` strings, imported on first use: the
+readers pull in pyarrow, asammdf, mcap or rerun, which ``epslog --help`` and
+``epslog info`` must not pay for at start-up.
+"""
+
+from __future__ import annotations
+
+import importlib
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+from ..errors import EpslogError, InputFileError, MappingError
+
+if TYPE_CHECKING:
+    from ..mapping import ChannelMap
+    from .options import ReadOptions
+    from .source import Source
+    from .table import Table
+
+#: The reading options only some formats take: the mapping's ``time`` entry
+#: and :attr:`ReadOptions.time_source`, checked in this order.
+SPECIFIC_OPTIONS = ("time", "time_source")
+
+
+@dataclass(frozen=True, kw_only=True)
+class Format:
+    """One log format and how to read it.
+
+    Attributes
+    ----------
+    name : str
+        The format's name in metadata and JSON (``"mcap"``).
+    display : str
+        Its name in messages (``"MCAP"``).
+    suffixes : tuple of str
+        The file suffixes that select it (lower case, with the dot).
+    magic : bytes or None
+        The bytes every file of the format starts with; ``None`` for text.
+    no_magic : str
+        The message for a file with one of the suffixes whose first bytes are
+        not ``magic`` (after ``"<path>: "``).
+    opener : str
+        ``"module:function"`` of ``(path, options, *, notes) -> Source``.
+    describer : str
+        ``"module:function"`` of ``(details) -> str``: the one-line
+        description of a file from its :meth:`Source.details`.
+    table_reader : str or None
+        ``"module:function"`` of ``(path) -> Table`` for table formats (their
+        raw columns, :func:`epslog.io.read_table`); ``None`` otherwise.
+    takes : frozenset of str
+        Which of :data:`SPECIFIC_OPTIONS` apply to the format.
+    refusals : mapping of str to str
+        For the options of :data:`SPECIFIC_OPTIONS` it does not take, how its
+        samples are timed instead: the end of the message that refuses them.
+    """
+
+    name: str
+    display: str
+    suffixes: tuple[str, ...]
+    magic: bytes | None = None
+    no_magic: str = ""
+    opener: str
+    describer: str
+    table_reader: str | None = None
+    takes: frozenset[str] = frozenset()
+    refusals: Mapping[str, str] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        bad = [s for s in self.suffixes if not s.startswith(".") or s != s.lower()]
+        if bad:
+            raise ValueError(f"format '{self.name}': suffix '{bad[0]}' is not lower case with a leading dot")
+        if self.magic is not None and not self.no_magic:
+            raise ValueError(f"format '{self.name}': magic bytes need the message for a file without them")
+        unknown = sorted((set(self.takes) | set(self.refusals)) - set(SPECIFIC_OPTIONS))
+        if unknown:
+            raise ValueError(f"format '{self.name}': unknown reading option '{unknown[0]}'")
+
+    def open(self, path: Path, options: ReadOptions, *, notes: list[str]) -> Source:
+        """Open ``path`` (of this format) with ``options`` (its mapping parsed); warnings go to ``notes``."""
+        return _load(self.opener)(path, options, notes=notes)
+
+    def read_table(self, path: Path) -> Table:
+        """The raw columns of ``path``.
+
+        Raises
+        ------
+        InputFileError
+            The format is not a table.
+        """
+        if self.table_reader is None:
+            raise InputFileError(f"{path}: an {self.display} file is not a table; use read_log")
+        return _load(self.table_reader)(path)
+
+    def describe(self, details: dict) -> str:
+        """The one-line description of a file of this format (``epslog info``'s first line)."""
+        return _load(self.describer)(details)
+
+    def check_options(self, path: Path, options: ReadOptions, cmap: ChannelMap | None) -> None:
+        """Refuse an option of :data:`SPECIFIC_OPTIONS` the format does not take.
+
+        Raises
+        ------
+        MappingError
+            The mapping has a ``time`` entry and the format does not take one.
+        EpslogError
+            A time source is given and the format does not take one.
+        """
+        for option in SPECIFIC_OPTIONS:
+            if option in self.takes:
+                continue
+            why = self.refusals.get(option, f"{self.display} files do not take it")
+            if option == "time" and cmap is not None and cmap.get("time") is not None:
+                raise MappingError(f"{cmap.path}: a 'time' entry does not apply to {self.display} files, whose time is {why}")
+            if option == "time_source" and options.time_source is not None:
+                takers = " and ".join(f.display for f in FORMATS if option in f.takes)
+                raise EpslogError(f"{path}: a time source applies to {takers} files; {why}")
+
+
+def _load(target: str) -> Callable:
+    module, _, name = target.partition(":")
+    return getattr(importlib.import_module(module), name)
+
+
+_TABLE_TIME = "the time of a table is its 'time' column, or the column the mapping's 'time' entry names"
+
+#: Every format, in the order their magic bytes are tried.
+FORMATS: tuple[Format, ...] = (
+    Format(
+        name="csv",
+        display="CSV",
+        suffixes=(".csv", ".tsv", ".txt"),
+        opener="epslog.io.csv:open_csv",
+        describer="epslog.io.csv:describe_csv",
+        table_reader="epslog.io.csv:read_csv",
+        takes=frozenset({"time"}),
+        refusals={"time_source": _TABLE_TIME},
+    ),
+    Format(
+        name="parquet",
+        display="Parquet",
+        suffixes=(".parquet", ".pq"),
+        magic=b"PAR1",
+        no_magic="not a Parquet file (no PAR1 magic bytes); truncated or corrupt?",
+        opener="epslog.io.parquet:open_parquet",
+        describer="epslog.io.parquet:describe_parquet",
+        table_reader="epslog.io.parquet:read_parquet",
+        takes=frozenset({"time"}),
+        refusals={"time_source": _TABLE_TIME},
+    ),
+    Format(
+        name="mcap",
+        display="MCAP",
+        suffixes=(".mcap",),
+        magic=b"\x89MCAP0\r\n",
+        no_magic="not an MCAP file (no MCAP magic bytes at the start); empty or corrupt?",
+        opener="epslog.io.mcap:open_mcap",
+        describer="epslog.io.mcap:describe_mcap",
+        takes=frozenset({"time_source"}),
+        refusals={"time": "the time of each topic's messages (see --time-source)"},
+    ),
+    Format(
+        name="mdf",
+        display="MDF",
+        suffixes=(".mf4", ".mdf"),
+        magic=b"MDF     ",
+        no_magic="not an MDF file (no 'MDF' identification block); empty or corrupt?",
+        opener="epslog.io.mdf:open_mdf",
+        describer="epslog.io.mdf:describe_mdf",
+        refusals={
+            "time": "the master channel of each data group",
+            "time_source": "MDF data groups are timed by their master channels",
+        },
+    ),
+)
+
+_BY_NAME = {f.name: f for f in FORMATS}
+_BY_SUFFIX = {s: f for f in FORMATS for s in f.suffixes}
+if len(_BY_NAME) != len(FORMATS) or len(_BY_SUFFIX) != sum(len(f.suffixes) for f in FORMATS):
+    raise ValueError("two log formats share a name or a suffix")
+_HEAD = max(len(f.magic) for f in FORMATS if f.magic is not None)
+
+
+def suffixes() -> tuple[str, ...]:
+    """Every log file suffix, sorted (``.csv``, ``.mcap``, ...)."""
+    return tuple(sorted(_BY_SUFFIX))
+
+
+def format_named(name: str) -> Format | None:
+    """The entry of format ``name`` (``"csv"``), or ``None``."""
+    return _BY_NAME.get(name)
+
+
+def detect_format(path: Path) -> Format:
+    """The format of ``path``: from its first bytes, else from its suffix.
+
+    Raises
+    ------
+    InputFileError
+        The file cannot be read, its suffix is unknown, or it lacks the magic
+        bytes its suffix promises.
+    """
+    try:
+        with open(path, "rb") as fh:
+            head = fh.read(_HEAD)
+    except FileNotFoundError:
+        raise InputFileError(f"{path}: no such file") from None
+    except IsADirectoryError:
+        raise InputFileError(f"{path}: is a directory, not a log file") from None
+    except OSError as exc:
+        raise InputFileError(f"{path}: cannot read: {exc.strerror or exc}") from None
+    for fmt in FORMATS:
+        if fmt.magic is not None and head.startswith(fmt.magic):
+            return fmt
+    fmt = _BY_SUFFIX.get(path.suffix.lower())
+    if fmt is None:
+        known = ", ".join(suffixes())
+        raise InputFileError(f"{path}: unknown log format '{path.suffix or '(no suffix)'}' (known: {known})")
+    if fmt.magic is not None:
+        raise InputFileError(f"{path}: {fmt.no_magic}")
+    return fmt
+
+
+__all__ = ["FORMATS", "SPECIFIC_OPTIONS", "Format", "detect_format", "format_named", "suffixes"]
