@@ -145,7 +145,8 @@ def _plan_channels(
         first = absent[0]
         also = f" (also missing: {', '.join(absent[1:])})" if len(absent) > 1 else ""
         if cmap is None:
-            raise ChannelError(f"{src.path}: missing required channel '{first}'{did_you_mean(first, src.names())}{also}")
+            hint = did_you_mean(first, src.names())
+            raise ChannelError(f"{src.path}: missing required channel '{first}'{hint}{also}")
         raise ChannelError(
             f"{src.path}: required channel '{first}' is not in the mapping {cmap.path}; "
             f"add {first} = \"<name in the file>\" to its [channels]{also}"
@@ -169,30 +170,12 @@ def read_log(
         units row), Parquet, MCAP (JSON, protobuf or ROS 2 messages) or MDF 4
         file.
     options : ReadOptions, optional
-        How to read it: the fields below, all defaults without it.
+        How to read it (all defaults without it): the channel ``mapping``,
+        a resampling ``rate`` [Hz], the MCAP ``time_source``, ``sort``,
+        ``fill`` and the ``gap_factor``; see :class:`ReadOptions`.
     **overrides
-        Any field of :class:`ReadOptions`, replacing the one of ``options``
-        (``read_log(path, mapping="map.toml")``):
-    mapping : ChannelMap, dict or path, optional
-        Which of the file's signals is which canonical channel, in which unit
-        (see :mod:`epslog.mapping`).  Without one, the canonical names are
-        looked up in the file directly, and for tables every other numeric
-        column is kept under its own name.
-    rate : float, optional
-        Resample every channel onto a regular grid at this rate [Hz]; by
-        default the timestamps of ``wheel_velocity`` are the time base (for a
-        table, its time column).
-    time_source : str, optional
-        MCAP only: ``log`` (the default), ``publish``, ``header`` or a field
-        path such as ``header.stamp``.
-    sort : bool
-        Sort samples that are out of time order and drop duplicate timestamps,
-        with a warning, instead of failing.
-    fill : {None, 'interpolate', 'hold'}
-        Fill NaN or infinite values instead of failing on them.
-    gap_factor : float, optional
-        A step longer than this many median sample periods is a gap
-        (default :data:`epslog.align.DEFAULT_GAP_FACTOR`).
+        Fields of :class:`ReadOptions` replacing those of ``options``
+        (``read_log(path, mapping="map.toml")``).
     channels : sequence of str, optional
         Read only these canonical channels (the required ones always), and no
         other column: what a command that needs no reference asks for, so that

@@ -152,7 +152,9 @@ def read_csv(path: Path) -> Table:
                 ) from None
         raise InputFileError(f"{path}: not a readable CSV file: {msg}") from None
     except UnicodeDecodeError as exc:
-        raise InputFileError(f"{path}: not a text file in {encoding} (byte {exc.start} of a block cannot be decoded); corrupt?") from None
+        raise InputFileError(
+            f"{path}: not a text file in {encoding} (byte {exc.start} of a block cannot be decoded); corrupt?"
+        ) from None
     except OSError as exc:
         raise InputFileError(f"{path}: cannot read: {exc}") from None
     if table.num_rows == 0:

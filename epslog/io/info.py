@@ -174,7 +174,8 @@ class LogInfo:
             if c.found:
                 unit = f" [{c.unit}]" if c.unit else ""
                 conv = f" -> {c.si_unit}" if c.unit and c.unit != c.si_unit else ""
-                out.append(f"  {c.channel:<{width}}  found: {c.source}{unit}{conv}" + (f" ({c.note})" if c.note else ""))
+                note = f" ({c.note})" if c.note else ""
+                out.append(f"  {c.channel:<{width}}  found: {c.source}{unit}{conv}{note}")
             else:
                 need = "required" if c.required else "optional"
                 out.append(f"  {c.channel:<{width}}  missing ({need})" + (f": {c.note}" if c.note else ""))
@@ -211,7 +212,10 @@ class LogInfo:
 
 def _clock_line(c: ClockInfo) -> str:
     rate = f"{c.rate_hz:.6g} Hz" if c.rate_hz else "rate n/a"
-    gaps = "no gaps" if not c.gaps else f"{len(c.gaps)} gap{'s' if len(c.gaps) > 1 else ''} (longest {max(b - a for a, b in c.gaps):.6g} s)"
+    gaps = "no gaps"
+    if c.gaps:
+        longest = max(b - a for a, b in c.gaps)
+        gaps = f"{len(c.gaps)} gap{'s' if len(c.gaps) > 1 else ''} (longest {longest:.6g} s)"
     line = f"{c.samples} samples, {c.start:.6g} to {c.end:.6g} s, {rate}, {gaps}  [{c.label}]"
     return line + (f"; {c.problem}" if c.problem else "")
 

@@ -178,7 +178,8 @@ class MdfSource(Source):
             if sig.timestamps.shape != samples.shape:
                 raise DataError(f"{self.path}: data group {g} has no time channel for '{name}'")
             label = f"channel '{name}' (data group {g})"
-            out.append(Signal(name, samples.astype(np.float64), self._clock(g, sig.timestamps), sig.unit or None, label))
+            clock = self._clock(g, sig.timestamps)
+            out.append(Signal(name, samples.astype(np.float64), clock, sig.unit or None, label))
         return out
 
     def _base(self, name: str) -> str:

@@ -27,10 +27,12 @@ class ReadOptions:
     mapping : ChannelMap, dict, str, Path or None
         The channel mapping (``--map FILE``): which of the file's signals is
         which canonical channel, in which unit (see :mod:`epslog.mapping`).
-        Without one, the canonical names are looked up in the file directly.
+        Without one, the canonical names are looked up in the file directly,
+        and for tables every other numeric column is kept under its own name.
     rate : float or None
         Resample every channel onto a regular grid at this rate [Hz]; by
-        default the timestamps of ``wheel_velocity`` are the time base.
+        default the timestamps of ``wheel_velocity`` are the time base (for a
+        table, its time column).
     time_source : str or None
         MCAP only: ``log`` (the default), ``publish``, ``header`` or a field
         path such as ``header.stamp``.

@@ -124,7 +124,9 @@ class Format:
                 continue
             why = self.refusals.get(option, f"{self.display} files do not take it")
             if option == "time" and cmap is not None and cmap.get("time") is not None:
-                raise MappingError(f"{cmap.path}: a 'time' entry does not apply to {self.display} files, whose time is {why}")
+                raise MappingError(
+                    f"{cmap.path}: a 'time' entry does not apply to {self.display} files, whose time is {why}"
+                )
             if option == "time_source" and options.time_source is not None:
                 takers = " and ".join(f.display for f in FORMATS if option in f.takes)
                 raise EpslogError(f"{path}: a time source applies to {takers} files; {why}")

@@ -307,14 +307,39 @@ def write_mcap_log(
     empty_topics : sequence of str
         Topics declared (with the first topic's schema) but without messages.
     """
-    from mcap.writer import CompressionType, IndexType, Writer
+    from mcap.writer import Writer
 
     if encoding not in MCAP_ENCODINGS:
         raise EpslogError(f"unknown MCAP encoding '{encoding}' (choose from {', '.join(MCAP_ENCODINGS)})")
+    options = _writer_options(compression, chunked=chunked, message_indexes=message_indexes, summary=summary,
+                              chunk_size=chunk_size)  # fmt: skip
+    path = Path(path)
+    payloads, ids, times = [], [], []
+    with atomic_path(path) as tmp, open(tmp, "wb") as fh:
+        writer = Writer(fh, **options)
+        writer.start(profile="ros2" if encoding == "ros2" else "", library="epslog")
+        for k, t in enumerate(topics):
+            log_ns = _ns(origin_ns, t.time)
+            stamp_ns = _ns(origin_ns, t.stamp) if t.stamp is not None else log_ns
+            sid, cid = _register_topic(writer, t, encoding)
+            payloads.append(_payloads(t, encoding, stamp_ns))
+            ids.append(cid)
+            times.append(log_ns)
+            if k == 0:
+                for extra in empty_topics:
+                    writer.register_channel(topic=extra, message_encoding=writer_encoding(encoding), schema_id=sid)
+        _add_in_log_time_order(writer, ids, payloads, times)
+        writer.finish()
+    return path
+
+
+def _writer_options(compression: str, *, chunked: bool, message_indexes: bool, summary: bool, chunk_size: int) -> dict:
+    """The keywords of ``mcap.writer.Writer`` for the layout :func:`write_mcap_log` is asked for."""
+    from mcap.writer import CompressionType, IndexType
+
     kinds = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4, "none": CompressionType.NONE}
     if compression not in kinds:
         raise EpslogError(f"unknown MCAP compression '{compression}' (zstd, lz4 or none)")
-    path = Path(path)
     index = IndexType.ALL if summary else IndexType.NONE
     if message_indexes:
         index |= IndexType.MESSAGE
@@ -323,39 +348,36 @@ def write_mcap_log(
     options = dict(chunk_size=chunk_size, compression=kinds[compression], use_chunking=chunked, index_types=index)
     if not summary:
         options.update(repeat_channels=False, repeat_schemas=False, use_statistics=False, use_summary_offsets=False)
-    payloads, ids, times = [], [], []
-    with atomic_path(path) as tmp, open(tmp, "wb") as fh:
-        writer = Writer(fh, **options)
-        writer.start(profile="ros2" if encoding == "ros2" else "", library="epslog")
-        for k, t in enumerate(topics):
-            log_ns = _ns(origin_ns, t.time)
-            stamp_ns = _ns(origin_ns, t.stamp) if t.stamp is not None else log_ns
-            if encoding == "json":
-                sid = writer.register_schema(name=f"eps.{t.type_name}", encoding="jsonschema", data=_json_schema(t))
-                cid = writer.register_channel(topic=t.topic, message_encoding="json", schema_id=sid)
-                msgs = _json_payloads(t, stamp_ns)
-            else:
-                name, data = _protobuf_schema(t) if encoding == "protobuf" else _ros2_schema(t)
-                sid = writer.register_schema(name=name, encoding="protobuf" if encoding == "protobuf" else "ros2msg", data=data)
-                cid = writer.register_channel(topic=t.topic, message_encoding="protobuf" if encoding == "protobuf" else "cdr",
-                                              schema_id=sid)  # fmt: skip
-                raw, size = (_protobuf_payloads if encoding == "protobuf" else _ros2_payloads)(t, stamp_ns)
-                msgs = [raw[i * size : (i + 1) * size] for i in range(len(log_ns))]
-            payloads.append(msgs)
-            ids.append(cid)
-            times.append(log_ns)
-            if k == 0:
-                for extra in empty_topics:
-                    writer.register_channel(topic=extra, message_encoding=writer_encoding(encoding), schema_id=sid)
-        which = np.concatenate([np.full(len(ts), k) for k, ts in enumerate(times)]) if times else np.empty(0, int)
-        row = np.concatenate([np.arange(len(ts)) for ts in times]) if times else np.empty(0, int)
-        all_t = np.concatenate(times) if times else np.empty(0, np.int64)
-        order = np.argsort(all_t, kind="stable")
-        add = writer.add_message
-        for k, i, t_ns in zip(which[order].tolist(), row[order].tolist(), all_t[order].tolist()):
-            add(ids[k], log_time=t_ns, publish_time=t_ns, data=payloads[k][i], sequence=i)
-        writer.finish()
-    return path
+    return options
+
+
+def _register_topic(writer, t: McapTopic, encoding: str) -> tuple[int, int]:
+    """Register the schema and the channel of ``t``: their ids."""
+    if encoding == "json":
+        sid = writer.register_schema(name=f"eps.{t.type_name}", encoding="jsonschema", data=_json_schema(t))
+        return sid, writer.register_channel(topic=t.topic, message_encoding="json", schema_id=sid)
+    name, data = _protobuf_schema(t) if encoding == "protobuf" else _ros2_schema(t)
+    sid = writer.register_schema(name=name, encoding="protobuf" if encoding == "protobuf" else "ros2msg", data=data)
+    return sid, writer.register_channel(topic=t.topic, message_encoding=writer_encoding(encoding), schema_id=sid)
+
+
+def _payloads(t: McapTopic, encoding: str, stamp_ns: np.ndarray) -> list[bytes]:
+    """The encoded messages of ``t``, one per time."""
+    if encoding == "json":
+        return _json_payloads(t, stamp_ns)
+    raw, size = (_protobuf_payloads if encoding == "protobuf" else _ros2_payloads)(t, stamp_ns)
+    return [raw[i * size : (i + 1) * size] for i in range(len(stamp_ns))]
+
+
+def _add_in_log_time_order(writer, ids: list[int], payloads: list[list[bytes]], times: list[np.ndarray]) -> None:
+    """Add every topic's messages, merged in log-time order (a topic's own order kept for equal times)."""
+    which = np.concatenate([np.full(len(ts), k) for k, ts in enumerate(times)]) if times else np.empty(0, int)
+    row = np.concatenate([np.arange(len(ts)) for ts in times]) if times else np.empty(0, int)
+    all_t = np.concatenate(times) if times else np.empty(0, np.int64)
+    order = np.argsort(all_t, kind="stable")
+    add = writer.add_message
+    for k, i, t_ns in zip(which[order].tolist(), row[order].tolist(), all_t[order].tolist()):
+        add(ids[k], log_time=t_ns, publish_time=t_ns, data=payloads[k][i], sequence=i)
 
 
 def writer_encoding(encoding: str) -> str:
@@ -443,6 +465,11 @@ def _write_text(path: Path, text: str) -> Path:
     return path
 
 
+#: The example formats of :func:`write_examples`, in the order they are written.
+EXAMPLE_FORMATS = ("canonical_csv", "comma_csv", "semicolon_csv", "parquet", "mcap_json", "mcap_protobuf", "mcap_ros2",
+                   "mf4")  # fmt: skip
+
+
 def write_examples(
     folder: str | Path,
     channels: Mapping[str, np.ndarray],
@@ -491,20 +518,30 @@ def write_examples(
 
     folder = Path(folder)
     rates = dict(rates or {})
-    every = ("canonical_csv", "comma_csv", "semicolon_csv", "parquet", "mcap_json", "mcap_protobuf", "mcap_ros2", "mf4")
-    formats = list(every if formats is None else formats)
-    unknown = [f for f in formats if f not in every]
+    formats = list(EXAMPLE_FORMATS if formats is None else formats)
+    unknown = [f for f in formats if f not in EXAMPLE_FORMATS]
     if unknown:
-        raise EpslogError(f"unknown example format '{unknown[0]}' (choose from {', '.join(every)})")
+        raise EpslogError(f"unknown example format '{unknown[0]}' (choose from {', '.join(EXAMPLE_FORMATS)})")
     time = np.asarray(time, dtype=np.float64)
-    out: dict[str, tuple[Path, Path | None]] = {}
     testbed = {TESTBED_NAMES[c][0]: from_si(channels[c], TESTBED_NAMES[c][1]) for c in MEASURED}
-    testbed_units = {TESTBED_NAMES[c][0]: TESTBED_NAMES[c][1] for c in MEASURED}
     # the SI values a reader makes of the testbed files: the SI formats store
     # exactly these, so that every file yields the same samples bit for bit
-    channels = {c: to_si(testbed[TESTBED_NAMES[c][0]], parse_unit(TESTBED_NAMES[c][1])) for c in MEASURED}
+    si = {c: to_si(testbed[TESTBED_NAMES[c][0]], parse_unit(TESTBED_NAMES[c][1])) for c in MEASURED}
+    out = _write_table_examples(folder, formats, time=time, si=si, testbed=testbed, origin_ns=origin_ns)
+    out.update(_write_mcap_examples(folder, formats, time=time, si=si, rates=rates, origin_ns=origin_ns))
+    if "mf4" in formats:
+        out["mf4"] = _write_mf4_example(folder, time=time, testbed=testbed, slow_every=rates.get("mf4_slow", 1))
+    return out
+
+
+def _write_table_examples(
+    folder: Path, formats: Sequence[str], *, time: np.ndarray, si: dict, testbed: dict, origin_ns: int
+) -> dict[str, tuple[Path, Path | None]]:
+    """The CSV and Parquet examples of ``formats`` (see :func:`write_examples`), at the full rate."""
+    testbed_units = {TESTBED_NAMES[c][0]: TESTBED_NAMES[c][1] for c in MEASURED}
+    out: dict[str, tuple[Path, Path | None]] = {}
     if "canonical_csv" in formats:
-        p = write_csv_log(folder / "canonical.csv", {"time": time, **{c: channels[c] for c in MEASURED}})
+        p = write_csv_log(folder / "canonical.csv", {"time": time, **{c: si[c] for c in MEASURED}})
         out["canonical_csv"] = (p, None)
     if "comma_csv" in formats:
         # a CAN logger export: date-time stamps, no units row, units in the mapping
@@ -528,6 +565,14 @@ def write_examples(
             {"time": ("t", None), **{c: (TESTBED_NAMES[c][0], None) for c in MEASURED}},
             "Parquet with the units in the field metadata"))  # fmt: skip
         out["parquet"] = (p, m)
+    return out
+
+
+def _write_mcap_examples(
+    folder: Path, formats: Sequence[str], *, time: np.ndarray, si: dict, rates: dict, origin_ns: int
+) -> dict[str, tuple[Path, Path | None]]:
+    """The MCAP examples of ``formats``, topics thinned by ``rates``, and the one mapping they share."""
+    out: dict[str, tuple[Path, Path | None]] = {}
     mcap_map = None
     for enc, compression in (("json", "zstd"), ("protobuf", "lz4"), ("ros2", "zstd")):
         key = f"mcap_{enc}"
@@ -537,25 +582,30 @@ def write_examples(
         for topic, type_name, fields in MCAP_TOPICS:
             k = rates.get(topic, 1)
             topics.append(McapTopic(topic=topic, type_name=type_name, time=time[::k],
-                                    fields={f: channels[c][::k] for f, c in fields.items()}))  # fmt: skip
+                                    fields={f: si[c][::k] for f, c in fields.items()}))  # fmt: skip
         p = write_mcap_log(folder / f"{enc}.mcap", topics, encoding=enc, compression=compression, origin_ns=origin_ns)
         if mcap_map is None:
             entries = {c: (f"{topic}.{f}", None) for topic, _, fields in MCAP_TOPICS for f, c in fields.items()}
             mcap_map = _write_text(folder / "mcap.toml", _toml_mapping(
                 {c: entries[c] for c in MEASURED}, "MCAP topics (any encoding): message paths, SI units"))  # fmt: skip
         out[key] = (p, mcap_map)
-    if "mf4" in formats:
-        k = rates.get("mf4_slow", 1)
-        fast = ("wheel_velocity", "torsion_bar_torque", "motor_torque", "steering_angle")
-        slow = ("rack_force", "motor_velocity")
-        groups = [
-            Mf4Group(time=time, comment="column and motor torque",
-                     channels={TESTBED_NAMES[c][0]: (testbed[TESTBED_NAMES[c][0]], TESTBED_NAMES[c][1]) for c in fast}),
-            Mf4Group(time=time[::k], comment="rack force and motor speed",
-                     channels={TESTBED_NAMES[c][0]: (testbed[TESTBED_NAMES[c][0]][::k], TESTBED_NAMES[c][1]) for c in slow}),
-        ]  # fmt: skip
-        p = write_mf4_log(folder / "testbed.mf4", groups)
-        m = _write_text(folder / "testbed_mf4.toml", _toml_mapping(
-            {c: (TESTBED_NAMES[c][0], None) for c in MEASURED}, "MF4: channel names, the units stored in the file"))  # fmt: skip
-        out["mf4"] = (p, m)
     return out
+
+
+def _write_mf4_example(folder: Path, *, time: np.ndarray, testbed: dict, slow_every: int) -> tuple[Path, Path]:
+    """The MF4 example: a fast and a slow data group (every ``slow_every``-th sample), and its mapping."""
+    k = slow_every
+    fast = ("wheel_velocity", "torsion_bar_torque", "motor_torque", "steering_angle")
+    slow = ("rack_force", "motor_velocity")
+    groups = [
+        Mf4Group(time=time, comment="column and motor torque",
+                 channels={TESTBED_NAMES[c][0]: (testbed[TESTBED_NAMES[c][0]], TESTBED_NAMES[c][1]) for c in fast}),
+        Mf4Group(time=time[::k], comment="rack force and motor speed",
+                 channels={TESTBED_NAMES[c][0]: (testbed[TESTBED_NAMES[c][0]][::k], TESTBED_NAMES[c][1])
+                           for c in slow}),
+    ]  # fmt: skip
+    p = write_mf4_log(folder / "testbed.mf4", groups)
+    m = _write_text(folder / "testbed_mf4.toml", _toml_mapping(
+        {c: (TESTBED_NAMES[c][0], None) for c in MEASURED},
+        "MF4: channel names, the units stored in the file"))  # fmt: skip
+    return p, m

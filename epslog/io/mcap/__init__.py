@@ -61,7 +61,18 @@ def describe_mcap(details: dict) -> str:
     summary = "with summary" if d.get("summary") else "no summary"
     comp = ", ".join(d.get("compression") or []) or "not chunked"
     origin = f", starts {d['time_origin']}" if d.get("time_origin") else ""
-    return f"MCAP ({state}, {summary}, chunks {comp}; read by {d.get('engine')}), {len(d.get('topics', {}))} topics{origin}"
+    topics = len(d.get("topics", {}))
+    return f"MCAP ({state}, {summary}, chunks {comp}; read by {d.get('engine')}), {topics} topics{origin}"
 
 
-__all__ = ["ENCODINGS", "MAGIC", "Layout", "McapSource", "Topic", "TopicData", "describe_mcap", "open_mcap", "read_layout"]
+__all__ = [
+    "ENCODINGS",
+    "MAGIC",
+    "Layout",
+    "McapSource",
+    "Topic",
+    "TopicData",
+    "describe_mcap",
+    "open_mcap",
+    "read_layout",
+]

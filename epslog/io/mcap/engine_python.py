@@ -38,7 +38,9 @@ def _ros_to_dict(obj):
     return obj
 
 
-def read_python(path: Path, wanted: set[str] | None, lay: Layout) -> tuple[dict[str, Topic], dict[str, TopicData], dict]:
+def read_python(
+    path: Path, wanted: set[str] | None, lay: Layout
+) -> tuple[dict[str, Topic], dict[str, TopicData], dict]:
     """Decode with the pure-Python ``mcap`` reader, up to any damage.
 
     Returns the topics, the decoded messages of those in ``wanted`` (all if
@@ -123,7 +125,9 @@ def _python_decoder(path: Path, ch, schema, factories):
     for factory in factories:
         dec = factory.decoder_for(enc, schema)
         if dec is not None:
-            return (lambda data: _proto_to_dict(dec(data))) if enc == "protobuf" else (lambda data: _ros_to_dict(dec(data)))
+            if enc == "protobuf":
+                return lambda data: _proto_to_dict(dec(data))
+            return lambda data: _ros_to_dict(dec(data))
     raise InputFileError(
         f"{path}: topic '{ch.topic}': message encoding '{enc}' with schema encoding "
         f"'{schema.encoding if schema else 'none'}' is not supported (json, protobuf, cdr with ros2msg schemas)"

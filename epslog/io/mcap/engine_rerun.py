@@ -175,7 +175,9 @@ def _scan(path: Path, names: list[str], bounds: tuple[int, int] | None, *, recov
         msgs = rb.column(comp[0])
         flat = msgs.flatten()
         if len(flat) != len(msgs):
-            raise InputFileError(f"{path}: topic '{name}': the reader returned {len(flat)} messages for {len(msgs)} rows")
+            raise InputFileError(
+                f"{path}: topic '{name}': the reader returned {len(flat)} messages for {len(msgs)} rows"
+            )
         log = rb.column("message_log_time").view(pa.int64()).to_numpy(zero_copy_only=False)
         pub = rb.column("message_publish_time").view(pa.int64()).to_numpy(zero_copy_only=False) \
             if "message_publish_time" in cols else log  # fmt: skip

@@ -89,8 +89,8 @@ def parse_json(path: Path, topic: str, blobs: list, fields: Sequence[str] | None
     table = None
     if schema is not None:
         try:
-            table = pj.read_json(pa.BufferReader(buf), read_options=options,
-                                 parse_options=pj.ParseOptions(explicit_schema=schema, unexpected_field_behavior="ignore"))  # fmt: skip
+            parse = pj.ParseOptions(explicit_schema=schema, unexpected_field_behavior="ignore")
+            table = pj.read_json(pa.BufferReader(buf), read_options=options, parse_options=parse)
         except (pa.ArrowInvalid, pa.ArrowNotImplementedError):
             table = None
         if table is not None and any(_all_null(table.column(i)) for i in range(table.num_columns)):

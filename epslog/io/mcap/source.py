@@ -116,8 +116,10 @@ class McapSource(Source):
             try:
                 got = engine_rerun.read_rerun(self.path, todo, recover=self.recover, fields=fields)
             except ValueError as exc:
-                raise InputFileError(f"{self.path}: corrupt MCAP file (the reader says: {str(exc).splitlines()[0]})") from None
-            short = [n for n, t in todo.items() if t.count is not None and (len(got[n].log_ns) if n in got else 0) < t.count]
+                says = str(exc).splitlines()[0]
+                raise InputFileError(f"{self.path}: corrupt MCAP file (the reader says: {says})") from None
+            short = [n for n, t in todo.items()
+                     if t.count is not None and (len(got[n].log_ns) if n in got else 0) < t.count]  # fmt: skip
             if short and not self.recover:
                 # rerun returned fewer messages than the file declares: read it the slow, strict way
                 self.engine = "python"
@@ -171,7 +173,9 @@ class McapSource(Source):
             why = f" ({context[name]})" if context and name in context else ""
             guess = re.split(r"[.\[]", name[1:] if name.startswith("/") else name, maxsplit=1)[0]
             guess = ("/" if name.startswith("/") else "") + guess
-            damage = "" if self.layout.complete else "; the file is truncated, and what it holds before the damage has no such topic"
+            damage = ""
+            if not self.layout.complete:
+                damage = "; the file is truncated, and what it holds before the damage has no such topic"
             raise ChannelError(f"{self.path}: no topic for '{name}'{why}{did_you_mean(guess, self.topics)}{damage}")
         return best, name[len(best) :].lstrip(".")
 
@@ -197,7 +201,8 @@ class McapSource(Source):
         cands = [n for n in names if self._split(n)[1].split(".")[-1] == channel]
         for topic in self.topics:
             if topic.rstrip("/").rsplit("/", 1)[-1] == channel:
-                numeric = [f"{topic}.{p}" for p, t in self.fields(topic) if not p.endswith("[]") and is_numeric_type_name(t)]
+                numeric = [f"{topic}.{p}" for p, t in self.fields(topic)
+                           if not p.endswith("[]") and is_numeric_type_name(t)]  # fmt: skip
                 if len(numeric) == 1 and numeric[0] not in cands:
                     cands.append(numeric[0])
         if len(cands) > 1:
@@ -384,7 +389,8 @@ class McapSource(Source):
             "summary": lay.summary,
             "compression": sorted(lay.compression),
             "time_source": self.time_source,
-            "topics": {t.name: {"encoding": t.encoding, "schema": t.schema, "messages": t.count} for t in self.topics.values()},
+            "topics": {t.name: {"encoding": t.encoding, "schema": t.schema, "messages": t.count}
+                       for t in self.topics.values()},  # fmt: skip
         }
         if self.origin_ns is not None:
             d["time_origin_ns"] = self.origin_ns
