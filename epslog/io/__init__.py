@@ -1,10 +1,12 @@
 """Reading logs: one module per format, one :class:`~epslog.log.Log` out.
 
 :func:`read_log` picks the reader by the file's magic bytes, then by its
-suffix (CSV, Parquet, MCAP, MDF 4), finds the canonical channels (through a
+suffix (CSV, Parquet, MCAP, MDF 4: the entries of
+:data:`epslog.io.registry.FORMATS`), finds the canonical channels (through a
 channel mapping, or under their own names), converts them to SI units and
 hands them to :func:`epslog.align.align`, which checks the timestamps and
-the values and puts every channel onto one time base.
+the values and puts every channel onto one time base.  How to read a file is
+one :class:`ReadOptions` value.
 """
 
 from __future__ import annotations

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import numpy as np
 
 from ..errors import DataError
@@ -48,7 +50,7 @@ def _chunk_to_numpy(arr) -> np.ndarray:
     return np.frombuffer(data, dtype=dtype, count=len(arr), offset=arr.offset * np.dtype(dtype).itemsize)
 
 
-def column_to_float(column, *, name: str, source: str, where) -> np.ndarray:
+def column_to_float(column, *, name: str, source: str, where: Callable[[int], str]) -> np.ndarray:
     """Convert one Arrow (chunked) array to float64.
 
     Numbers of any width convert; a null is NaN (caught later if the channel

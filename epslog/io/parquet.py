@@ -7,6 +7,7 @@ or an Arrow timestamp.  A unit stored in a field's metadata under ``unit``
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -26,12 +27,12 @@ class LazyColumns(dict):
     and memory.  Keys are known from the schema at once.
     """
 
-    def __init__(self, parquet_file, names, *, path):
+    def __init__(self, parquet_file, names: Sequence[str], *, path: Path):
         super().__init__((name, None) for name in names)
         self._file = parquet_file
         self._path = path
 
-    def __getitem__(self, name):
+    def __getitem__(self, name: str):
         value = super().__getitem__(name)
         if value is None:
             import pyarrow as pa
@@ -46,7 +47,7 @@ class LazyColumns(dict):
             super().__setitem__(name, value)
         return value
 
-    def get(self, name, default=None):
+    def get(self, name: str, default=None):
         return self[name] if name in self else default
 
     def values(self):

@@ -91,7 +91,7 @@ class Format:
 
     def open(self, path: Path, options: ReadOptions, *, notes: list[str]) -> Source:
         """Open ``path`` (of this format) with ``options`` (its mapping parsed); warnings go to ``notes``."""
-        return _load(self.opener)(path, options, notes=notes)
+        return resolve(self.opener)(path, options, notes=notes)
 
     def read_table(self, path: Path) -> Table:
         """The raw columns of ``path``.
@@ -103,11 +103,11 @@ class Format:
         """
         if self.table_reader is None:
             raise InputFileError(f"{path}: an {self.display} file is not a table; use read_log")
-        return _load(self.table_reader)(path)
+        return resolve(self.table_reader)(path)
 
     def describe(self, details: dict) -> str:
         """The one-line description of a file of this format (``epslog info``'s first line)."""
-        return _load(self.describer)(details)
+        return resolve(self.describer)(details)
 
     def check_options(self, path: Path, options: ReadOptions, cmap: ChannelMap | None) -> None:
         """Refuse an option of :data:`SPECIFIC_OPTIONS` the format does not take.
@@ -132,7 +132,8 @@ class Format:
                 raise EpslogError(f"{path}: a time source applies to {takers} files; {why}")
 
 
-def _load(target: str) -> Callable:
+def resolve(target: str) -> Callable:
+    """The function a ``"module:function"`` string names (importing its module)."""
     module, _, name = target.partition(":")
     return getattr(importlib.import_module(module), name)
 
@@ -236,4 +237,4 @@ def detect_format(path: Path) -> Format:
     return fmt
 
 
-__all__ = ["FORMATS", "SPECIFIC_OPTIONS", "Format", "detect_format", "format_named", "suffixes"]
+__all__ = ["FORMATS", "SPECIFIC_OPTIONS", "Format", "detect_format", "format_named", "resolve", "suffixes"]

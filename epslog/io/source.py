@@ -13,7 +13,7 @@ time comes from (:meth:`Source.time_channel`).
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
-from collections.abc import Sequence
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -114,7 +114,9 @@ class Source(ABC):
         """Release the file."""
 
 
-def missing(path: Path, what: str, name: str, candidates, context: dict[str, str] | None) -> ChannelError:
+def missing(
+    path: Path, what: str, name: str, candidates: Iterable[str], context: dict[str, str] | None
+) -> ChannelError:
     """A :class:`ChannelError` for a missing signal: names the nearest ones."""
     why = f" ({context[name]})" if context and name in context else ""
     return ChannelError(f"{path}: no {what} '{name}'{why}{did_you_mean(name, candidates)}")

@@ -16,6 +16,7 @@ from ...errors import DataError, EpslogError, InputFileError
 from .layout import Layout
 from .topics import Topic, TopicData, in_log_time_order
 
+
 def _proto_to_dict(msg) -> dict:
     out = {}
     for f in msg.DESCRIPTOR.fields:

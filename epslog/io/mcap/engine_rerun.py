@@ -20,6 +20,7 @@ from ...errors import InputFileError
 from .json_messages import parse_json
 from .topics import ENCODINGS, Topic, TopicData, in_log_time_order
 
+
 def _escape_re2(text: str) -> str:
     return "".join("\\" + c if (c.isascii() and not c.isalnum() and c not in "_ ") else c for c in text)
 

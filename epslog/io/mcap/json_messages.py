@@ -11,6 +11,7 @@ import numpy as np
 from ...errors import DataError
 from .fields import tokens
 
+
 def _json_schema_for(paths: Sequence[str]):
     """An Arrow schema with just the fields ``paths`` name (numbers as float64)."""
     import pyarrow as pa

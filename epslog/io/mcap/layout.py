@@ -13,15 +13,25 @@ from __future__ import annotations
 import struct
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from ...errors import InputFileError
 
+if TYPE_CHECKING:
+    import mmap
+
+    #: The file's bytes: read whole, or memory-mapped.
+    Buffer = bytes | memoryview | mmap.mmap
+
+#: The bytes an MCAP file starts and ends with.
 MAGIC = b"\x89MCAP0\r\n"
+#: Record kinds by opcode (the names of the MCAP specification).
 OPCODES = {
     0x01: "header", 0x02: "footer", 0x03: "schema", 0x04: "channel", 0x05: "message", 0x06: "chunk",
     0x07: "message index", 0x08: "chunk index", 0x09: "attachment", 0x0A: "attachment index",
     0x0B: "statistics", 0x0C: "metadata", 0x0D: "metadata index", 0x0E: "summary offset", 0x0F: "data end",
 }  # fmt: skip
+#: Footer record: opcode, length, summary start and summary offset start, CRC [bytes].
 _FOOTER_LEN = 1 + 8 + 20
 
 
@@ -72,7 +82,8 @@ class Layout:
     compression: set[str] = field(default_factory=set)
 
 
-def read_layout(path: Path, data) -> Layout:
+def read_layout(path: Path, data: Buffer) -> Layout:
+    """The :class:`Layout` of the MCAP file ``path`` whose bytes are ``data`` (a memory map)."""
     size = len(data)
     lay = Layout(size=size)
     if size < len(MAGIC) or bytes(data[: len(MAGIC)]) != MAGIC:
@@ -91,7 +102,7 @@ def read_layout(path: Path, data) -> Layout:
     return lay
 
 
-def _read_summary(data, start: int, end: int, lay: Layout) -> None:
+def _read_summary(data: Buffer, start: int, end: int, lay: Layout) -> None:
     at = start
     while at + 9 <= end:
         op, length = struct.unpack_from("<BQ", data, at)
@@ -116,7 +127,7 @@ def _read_summary(data, start: int, end: int, lay: Layout) -> None:
         at = body + length
 
 
-def _scan(data, lay: Layout) -> None:
+def _scan(data: Buffer, lay: Layout) -> None:
     """Walk the data section record by record (skipping their bodies)."""
     lay.scanned = True
     size = lay.size

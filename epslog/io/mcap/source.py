@@ -16,7 +16,7 @@ from ...errors import ChannelError, DataError, EpslogError, InputFileError, did_
 from ..source import Signal, Source
 from . import engine_python, engine_rerun
 from .fields import is_number_type, is_numeric_type_name, leaves, tokens
-from .layout import read_layout, loss_warning
+from .layout import loss_warning, read_layout
 from .topics import ENCODINGS, Topic, TopicData
 
 if TYPE_CHECKING:

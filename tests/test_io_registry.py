@@ -1,0 +1,236 @@
+"""The reader registry: every format entry wired everywhere, options refused clearly, ReadOptions itself."""
+
+from __future__ import annotations
+
+import json
+import pickle
+import shutil
+import subprocess
+import sys
+from dataclasses import FrozenInstanceError
+
+import numpy as np
+import pytest
+
+from epslog.batch import collect_logs
+from epslog.errors import EpslogError, InputFileError, MappingError
+from epslog.io import SUFFIXES, ReadOptions, detect_format, open_source, read_log, read_table, suffixes
+from epslog.io.info import describe_file
+from epslog.io.registry import FORMATS, SPECIFIC_OPTIONS, Format, format_named, resolve
+from epslog.io.writers import McapTopic, Mf4Group, write_csv_log, write_mcap_log, write_mf4_log, write_parquet_log
+from epslog.log import REQUIRED
+
+N = 200
+TIME = np.arange(N) / 100.0
+CHANNELS = {
+    "wheel_velocity": np.sin(TIME),
+    "torsion_bar_torque": np.cos(TIME),
+    "motor_torque": 0.1 * TIME,
+}
+
+
+def _write_csv(path):
+    return write_csv_log(path.with_suffix(".csv"), {"time": TIME, **CHANNELS})
+
+
+def _write_parquet(path):
+    return write_parquet_log(path.with_suffix(".parquet"), {"time": TIME, **CHANNELS})
+
+
+def _mcap_writer(encoding):
+    def write(path):
+        topics = [
+            McapTopic(topic="/eps/column", type_name="Column", time=TIME,
+                      fields={k: CHANNELS[k] for k in ("wheel_velocity", "torsion_bar_torque")}),
+            McapTopic(topic="/eps/motor", type_name="Motor", time=TIME,
+                      fields={"motor_torque": CHANNELS["motor_torque"]}),
+        ]  # fmt: skip
+        return write_mcap_log(path.with_suffix(".mcap"), topics, encoding=encoding)
+
+    return write
+
+
+def _write_mf4(path):
+    group = Mf4Group(time=TIME, channels={k: (v, "") for k, v in CHANNELS.items()}, comment="all")
+    return write_mf4_log(path.with_suffix(".mf4"), [group])
+
+
+#: For each format entry, the writers of small files of it with the canonical channel names.
+WRITERS = {
+    "csv": {"csv": _write_csv},
+    "parquet": {"parquet": _write_parquet},
+    "mcap": {f"mcap_{e}": _mcap_writer(e) for e in ("json", "protobuf", "ros2")},
+    "mdf": {"mf4": _write_mf4},
+}
+CASES = [(fmt, kind, write) for fmt in FORMATS for kind, write in WRITERS.get(fmt.name, {"missing": None}).items()]
+
+
+def test_every_format_has_a_writer_here():
+    """A format added to the registry is added to this test too."""
+    assert sorted(WRITERS) == sorted(f.name for f in FORMATS)
+
+
+@pytest.mark.parametrize("fmt", FORMATS, ids=lambda f: f.name)
+def test_every_entry_names_functions_that_exist(fmt):
+    assert callable(resolve(fmt.opener)) and callable(resolve(fmt.describer))
+    assert fmt.table_reader is None or callable(resolve(fmt.table_reader))
+    assert format_named(fmt.name) is fmt
+
+
+@pytest.mark.parametrize(("fmt", "kind", "write"), CASES, ids=[c[1] for c in CASES])
+def test_every_entry_is_wired_everywhere(tmp_path, fmt, kind, write):
+    path = write(tmp_path / "log")
+    # by magic bytes: whatever the suffix
+    if fmt.magic is not None:
+        renamed = shutil.copy(path, tmp_path / "log.bin")
+        assert detect_format(renamed) == fmt.name
+    # by suffix: every suffix of the entry selects it, and batch looks for each in a folder
+    folder = tmp_path / "folder"
+    folder.mkdir()
+    for suffix in fmt.suffixes:
+        copy = shutil.copy(path, folder / f"log{suffix.upper() if suffix == fmt.suffixes[-1] else suffix}")
+        assert detect_format(copy) == fmt.name
+        assert SUFFIXES[suffix] == fmt.name and suffix in suffixes()
+    found, errors = collect_logs([folder])
+    assert not errors
+    assert sorted(found) == sorted(str(p) for p in folder.iterdir())
+    # read as a log: the canonical channels, the format in the metadata
+    for copy in folder.iterdir():
+        log = read_log(copy)
+        assert set(REQUIRED) <= set(log.channels)
+        assert log.metadata["format"] == fmt.name
+        np.testing.assert_allclose(log["wheel_velocity"], CHANNELS["wheel_velocity"])
+    # described for info, as text and JSON
+    info = describe_file(path)
+    first = info.to_text().splitlines()[0]
+    assert first.startswith(f"{path}: {fmt.display}")
+    assert json.loads(info.to_json())["format"] == fmt.name
+    assert info.alignment is not None and info.problem is None
+    # a raw table only for table formats
+    if fmt.table_reader is None:
+        with pytest.raises(InputFileError, match=f"an {fmt.display} file is not a table; use read_log"):
+            read_table(path)
+    else:
+        assert set(CHANNELS) <= set(read_table(path).columns)
+
+
+@pytest.mark.parametrize("fmt", [f for f in FORMATS if f.magic is not None], ids=lambda f: f.name)
+def test_a_suffix_without_its_magic_bytes_is_refused(tmp_path, fmt):
+    for suffix in fmt.suffixes:
+        bad = tmp_path / f"bad{suffix}"
+        bad.write_bytes(b"not this format at all")
+        with pytest.raises(InputFileError) as err:
+            detect_format(bad)
+        assert str(err.value) == f"{bad}: {fmt.no_magic}"
+
+
+def test_an_unknown_suffix_lists_the_known_ones(tmp_path):
+    bad = tmp_path / "log.xyz"
+    bad.write_text("time\n0\n")
+    with pytest.raises(InputFileError, match=r"unknown log format '\.xyz' \(known: \.csv, \.mcap, "):
+        detect_format(bad)
+
+
+REFUSALS = [(fmt, option) for fmt in FORMATS for option in SPECIFIC_OPTIONS if option not in fmt.takes]
+
+
+@pytest.mark.parametrize(("fmt", "option"), REFUSALS, ids=[f"{f.name}-{o}" for f, o in REFUSALS])
+def test_an_option_a_format_does_not_take_is_one_clear_error(tmp_path, fmt, option):
+    path = next(iter(WRITERS[fmt.name].values()))(tmp_path / "log")
+    if option == "time_source":
+        kwargs, error = {"time_source": "header"}, EpslogError
+        takers = " and ".join(f.display for f in FORMATS if option in f.takes)
+        want = f"{path}: a time source applies to {takers} files; "
+    else:
+        kwargs, error = {"mapping": {"channels": {"time": "time"}}}, MappingError
+        want = f"a 'time' entry does not apply to {fmt.display} files, whose time is "
+    for call in (read_log, describe_file, open_source):
+        with pytest.raises(error) as err:
+            call(path, **kwargs)
+        message = str(err.value)
+        assert want in message and "\n" not in message
+        assert message.endswith(fmt.refusals[option])
+
+
+def test_time_source_on_a_csv(tmp_path):
+    path = _write_csv(tmp_path / "log")
+    with pytest.raises(EpslogError) as err:
+        read_log(path, ReadOptions(time_source="publish"))
+    assert str(err.value) == (
+        f"{path}: a time source applies to MCAP files; the time of a table is its 'time' column, "
+        "or the column the mapping's 'time' entry names"
+    )
+
+
+def test_a_format_entry_checks_itself():
+    with pytest.raises(ValueError, match="lower case with a leading dot"):
+        Format(name="x", display="X", suffixes=("X",), opener="m:f", describer="m:g")
+    with pytest.raises(ValueError, match="need the message"):
+        Format(name="x", display="X", suffixes=(".x",), magic=b"X", opener="m:f", describer="m:g")
+    with pytest.raises(ValueError, match="unknown reading option 'rate'"):
+        Format(name="x", display="X", suffixes=(".x",), opener="m:f", describer="m:g", takes=frozenset({"rate"}))
+
+
+# --- ReadOptions --------------------------------------------------------------------------------
+
+
+def test_read_options_are_frozen_keyword_only_and_picklable():
+    opts = ReadOptions(mapping="map.toml", rate=100.0, time_source="header", sort=True, fill="hold", gap_factor=3.0)
+    assert pickle.loads(pickle.dumps(opts)) == opts
+    with pytest.raises(FrozenInstanceError):
+        opts.rate = 5.0
+    with pytest.raises(TypeError):
+        ReadOptions("map.toml")
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "message"),
+    [
+        ({"fill": "zero"}, "unknown fill policy 'zero' (choose from interpolate, hold)"),
+        ({"rate": 0.0}, "the rate must be a positive number of Hz, got 0.0"),
+        ({"rate": float("inf")}, "the rate must be a positive number of Hz, got inf"),
+        ({"rate": "fast"}, "the rate must be a positive number of Hz, got fast"),
+        ({"gap_factor": 1.0}, "the gap factor must be greater than 1, got 1.0"),
+    ],
+)
+def test_read_options_refuse_bad_values(kwargs, message):
+    with pytest.raises(EpslogError) as err:
+        ReadOptions(**kwargs)
+    assert str(err.value) == message
+
+
+def test_read_log_takes_options_and_overrides(tmp_path):
+    path = _write_csv(tmp_path / "log")
+    base = ReadOptions(rate=50.0)
+    assert read_log(path, base).metadata["time_base"]["rate_hz"] == 50.0
+    assert read_log(path, base, rate=25.0).metadata["time_base"]["rate_hz"] == 25.0
+    assert read_log(path, **{"mapping": None, "rate": None, "time_source": None, "sort": False, "fill": None})
+    for call in (read_log, describe_file):
+        with pytest.raises(TypeError, match=rf"{call.__name__}\(\) got an unexpected keyword argument 'map'"):
+            call(path, map="m.toml")
+    with pytest.raises(TypeError, match="options must be a ReadOptions, not dict"):
+        read_log(path, {"rate": 5.0})
+
+
+def test_importing_the_reader_layer_imports_no_reader_library():
+    code = (
+        "import sys, epslog.io, epslog.io.registry, epslog.io.options\n"
+        "names = ('pyarrow', 'asammdf', 'mcap', 'rerun', 'rerun_bindings', 'epslog.outputs')\n"
+        "heavy = [m for m in names if m in sys.modules]\n"
+        "print(heavy)\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "[]"
+
+
+def test_the_reader_layer_imports_nothing_from_outputs():
+    import ast
+    from pathlib import Path
+
+    import epslog.io
+
+    root = Path(epslog.io.__file__).parent
+    for path in root.rglob("*.py"):
+        for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+            if isinstance(node, ast.ImportFrom):
+                assert "outputs" not in (node.module or ""), f"{path} imports {node.module}"
