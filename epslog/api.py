@@ -102,7 +102,7 @@ def estimate_file(
 
     shown = ("rack_force", "motor_velocity", "driver_torque", "shaft_velocity", "rack_force_true")
     channels = REQUIRED if rrd is None else (*REQUIRED, *shown)
-    log = read_log(log_path, **dict(read or {}), channels=channels)
+    log = read_log(log_path, read, channels=channels)
     loading.join()
     meta = {"epslog.method": method, "epslog.log": str(log_path), "epslog.params": params.to_toml()}
 

@@ -235,9 +235,9 @@ class BatchResult:
 
 
 def _log_suffixes() -> tuple[str, ...]:
-    from .io import SUFFIXES
+    from .io import suffixes
 
-    return tuple(sorted(SUFFIXES))
+    return tuple(sorted(suffixes()))
 
 
 def collect_logs(paths: Iterable[str | Path]) -> tuple[list[str], list[LogOutcome]]:

@@ -143,7 +143,10 @@ def log_read_options(func):
 
     @functools.wraps(func)
     def wrapper(*args, map_path, rate, time_source, sort, fill, **kwargs):
-        read = {"mapping": map_path, "rate": rate, "time_source": time_source, "sort": sort, "fill": fill}
+        from .io.options import ReadOptions
+
+        with _library_errors():
+            read = ReadOptions(mapping=map_path, rate=rate, time_source=time_source, sort=sort, fill=fill)
         with _warnings_to_stderr():
             return func(*args, read=read, **kwargs)
 
@@ -517,7 +520,7 @@ def info(log: Path, as_json: bool, read) -> None:
     """
     from .io.info import describe_file
 
-    report = describe_file(log, **read)
+    report = describe_file(log, read)
     click.echo(report.to_json() if as_json else report.to_text())
 
 

@@ -28,7 +28,7 @@ import re
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
 from .errors import EpslogError, OptionError, did_you_mean
 from .observers.methods import DEFAULT_METHOD, get_method
@@ -36,6 +36,7 @@ from .quantities import BESIDE, QUANTITIES
 
 if TYPE_CHECKING:
     from .gates import Gate
+    from .io.options import ReadOptions
 
 #: Default start-up transient skipped before the evaluation window [s].
 DEFAULT_SKIP = 1.0
@@ -270,7 +271,7 @@ class BatchSettings:
 
     method: str = DEFAULT_METHOD
     validation: ValidationSettings = field(default_factory=ValidationSettings)
-    read: Any = None
+    read: ReadOptions | None = None
     gates: tuple[Gate, ...] = ()
     jobs: int | None = None
     baseline: Path | None = None

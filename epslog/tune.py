@@ -454,7 +454,7 @@ def tune_files(
     takes; the search's generator is seeded with ``search_settings.seed``.
     """
     from .io import read_log
-    from .outputs.files import write_text
+    from .files import write_text
 
     if bounds is None and search_settings is None:
         raise EpslogError("say what to tune: --bounds, --search or both")
@@ -465,8 +465,8 @@ def tune_files(
     params = params if isinstance(params, Params) else load_params(params)
     if search_settings is not None:
         search_settings.keys_for(method)  # a key the method cannot vary: say so before reading the logs
-    logs = [read_log(p, **dict(read or {})) for p in paths]
-    hold = [read_log(p, **dict(read or {})) for p in holdout_paths]
+    logs = [read_log(p, read) for p in paths]
+    hold = [read_log(p, read) for p in holdout_paths]
     b = estimate_bounds(logs, params, settings=bounds) if bounds is not None else None
     current = b.params if b is not None else params
     r = None

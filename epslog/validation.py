@@ -237,7 +237,7 @@ class ValidationResult:
 
         Written atomically, never over one of ``inputs``.
         """
-        from .outputs.files import write_json
+        from .files import write_json
 
         return write_json(path, {**self.to_dict(), **(extra or {})}, inputs=inputs)
 
@@ -463,16 +463,6 @@ def _reconstruction_check(refs: References, t: np.ndarray, window, bands, settin
                                max_abs_over_peak=m.max_abs / m.peak if m.peak > 0 else math.nan)  # fmt: skip
 
 
-def _read(path, read):
-    from .io import read_log
-
-    if read is None:
-        return read_log(path)
-    if isinstance(read, Mapping):
-        return read_log(path, **dict(read))
-    return read_log(path, read)
-
-
 def validate_file(
     path: str | Path,
     *,
@@ -503,7 +493,9 @@ def validate_file(
         Where to write a Rerun recording of the run, with the metrics table.
     """
     params = params if isinstance(params, Params) else load_params(params)
-    log = _read(path, read)
+    from .io import read_log
+
+    log = read_log(path, read)
     result = validate_log(log, params, method=method, settings=settings, name=str(path))
     if json_path is not None:
         result.write_json(json_path, inputs=[path])
@@ -559,7 +551,7 @@ class MethodComparison:
     def write_json(self, path: str | Path, *, inputs: Iterable[str | Path] = (),
                    extra: Mapping[str, object] | None = None) -> Path:  # fmt: skip
         """Write :meth:`to_dict` (and ``extra``) as JSON, atomically, never over one of ``inputs``."""
-        from .outputs.files import write_json
+        from .files import write_json
 
         return write_json(path, {**self.to_dict(), **(extra or {})}, inputs=inputs)
 
@@ -613,5 +605,7 @@ def compare_file(path: str | Path, *, params: Params | str | Path | None = None,
                  settings: ValidationSettings | None = None, read: ReadOptions | None = None,
                  methods: Sequence[str] = tuple(METHODS)) -> MethodComparison:  # fmt: skip
     """Read a log once and run :func:`compare_methods` on it."""
+    from .io import read_log
+
     params = params if isinstance(params, Params) else load_params(params)
-    return compare_methods(_read(path, read), params, methods=methods, settings=settings, name=str(path))
+    return compare_methods(read_log(path, read), params, methods=methods, settings=settings, name=str(path))

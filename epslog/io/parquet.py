@@ -7,10 +7,16 @@ or an Arrow timestamp.  A unit stored in a field's metadata under ``unit``
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from ..errors import InputFileError
 from .table import Table
+
+if TYPE_CHECKING:
+    from .options import ReadOptions
+    from .source import TableSource
 
 
 class LazyColumns(dict):
@@ -21,12 +27,12 @@ class LazyColumns(dict):
     and memory.  Keys are known from the schema at once.
     """
 
-    def __init__(self, parquet_file, names, *, path):
+    def __init__(self, parquet_file, names: Sequence[str], *, path: Path):
         super().__init__((name, None) for name in names)
         self._file = parquet_file
         self._path = path
 
-    def __getitem__(self, name):
+    def __getitem__(self, name: str):
         value = super().__getitem__(name)
         if value is None:
             import pyarrow as pa
@@ -41,7 +47,7 @@ class LazyColumns(dict):
             super().__setitem__(name, value)
         return value
 
-    def get(self, name, default=None):
+    def get(self, name: str, default=None):
         return self[name] if name in self else default
 
     def values(self):
@@ -81,3 +87,15 @@ def read_parquet(path: Path) -> Table:
                 out.units[name] = meta[key].decode("utf-8", errors="replace")
                 break
     return out
+
+
+def open_parquet(path: Path, options: ReadOptions, *, notes: list[str]) -> TableSource:
+    """The :class:`~epslog.io.source.TableSource` of a Parquet file (its format entry's opener)."""
+    from .source import TableSource
+
+    return TableSource.of(read_parquet(path), options, fmt="parquet")
+
+
+def describe_parquet(details: dict) -> str:
+    """``Parquet, 3001 rows``, from the source's details."""
+    return f"Parquet, {details.get('rows')} rows"

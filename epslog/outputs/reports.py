@@ -31,8 +31,8 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import OutputError
+from ..files import atomic_path
 from ..quantities import QUANTITIES, UNITS
-from .files import atomic_path
 
 REPORT_SUFFIXES = (".json", ".md", ".xml", ".html")
 

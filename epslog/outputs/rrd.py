@@ -32,8 +32,8 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from ..errors import OutputError
+from ..files import atomic_path
 from ..observers.methods import get_method
-from .files import atomic_path
 
 if TYPE_CHECKING:
     from ..log import Log
