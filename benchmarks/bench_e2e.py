@@ -23,12 +23,12 @@ from pathlib import Path
 from benchmarks.common import CACHE, epslog_argv, hour_log, machine
 
 COLUMNS = ["time", "wheel_velocity", "torsion_bar_torque", "motor_torque"]
-BASELINE = """
+BASELINE = f"""
 import sys
 import pyarrow as pa, pyarrow.parquet as pq
-t = pq.read_table(sys.argv[1], columns={cols!r})
-pq.write_table(pa.table({{n: t[n] for n in {cols!r}}}), sys.argv[2])
-""".format(cols=COLUMNS)
+t = pq.read_table(sys.argv[1], columns={COLUMNS!r})
+pq.write_table(pa.table({{n: t[n] for n in {COLUMNS!r}}}), sys.argv[2])
+"""
 
 
 def run_measured(argv: list[str]) -> tuple[float, float]:

@@ -20,11 +20,12 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT / "tests"))
 
+from reference_observers import reference_run  # noqa: E402
+
 from benchmarks.common import median_time  # noqa: E402
 from epslog.observers import observer_gains, run_observers  # noqa: E402
 from epslog.observers.run import kernel_source  # noqa: E402
 from epslog.params import default_params  # noqa: E402
-from reference_observers import reference_run  # noqa: E402
 
 
 def signals(n: int, rng: np.random.Generator):

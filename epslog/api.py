@@ -132,8 +132,15 @@ def _estimate_with_rrd(rrd, *, log, params, method, log_path, write_output):
     written.
     """
     from .observers.run import estimate
-    from .outputs.rrd import RrdWriter, gain_group, measured_group, panels_for, quantity_groups, recording_id_for
-    from .outputs.rrd import run_documents
+    from .outputs.rrd import (
+        RrdWriter,
+        gain_group,
+        measured_group,
+        panels_for,
+        quantity_groups,
+        recording_id_for,
+        run_documents,
+    )
     from .references import build_references
 
     with RrdWriter(rrd, time=log.time, recording_id=recording_id_for(log_path), panels=panels_for(method),

@@ -453,8 +453,8 @@ def tune_files(
     ``.toml`` path) receives the resulting parameter file, which ``--params``
     takes; the search's generator is seeded with ``search_settings.seed``.
     """
-    from .io import read_log
     from .files import write_text
+    from .io import read_log
 
     if bounds is None and search_settings is None:
         raise EpslogError("say what to tune: --bounds, --search or both")

@@ -10,9 +10,8 @@ from click.testing import CliRunner
 
 from epslog.batch import collect_logs, compare_with_baseline, load_baseline, run_batch
 from epslog.cli import cli
-from epslog.errors import InputFileError
+from epslog.errors import InputFileError, OptionError
 from epslog.gates import parse_gate
-from epslog.errors import OptionError
 from epslog.settings import BatchSettings
 
 

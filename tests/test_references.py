@@ -10,7 +10,6 @@ import pytest
 from epslog.errors import DataError
 from epslog.log import Log
 from epslog.params import default_params
-from epslog.settings import DEFAULT_DERIV_WINDOW
 from epslog.references import (
     build_references,
     driver_torque_1a,
@@ -18,6 +17,7 @@ from epslog.references import (
     savgol_smooth,
     window_samples,
 )
+from epslog.settings import DEFAULT_DERIV_WINDOW
 from epslog.sim import simulate
 
 SAMPLES = Path(__file__).resolve().parents[1] / "sample_logs"

@@ -10,8 +10,8 @@ from epslog.cli import cli
 from epslog.errors import EpslogError
 from epslog.log import Log
 from epslog.params import load_params
-from epslog.sim import simulate
 from epslog.settings import SearchSettings
+from epslog.sim import simulate
 from epslog.tune import estimate_bounds, evaluate, prepare_cases, search
 
 

@@ -8,13 +8,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from epslog.errors import DataError, EpslogError, OutputError
+from epslog.errors import DataError, EpslogError, OptionError, OutputError
 from epslog.log import Log
 from epslog.observers.run import estimate
 from epslog.params import default_params
-from epslog.sim import simulate
-from epslog.errors import OptionError
 from epslog.settings import ValidationSettings, parse_segment, parse_tolerance
+from epslog.sim import simulate
 from epslog.validation import validate_file, validate_log
 
 SAMPLES = Path(__file__).resolve().parents[1] / "sample_logs"

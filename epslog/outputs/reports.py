@@ -25,7 +25,7 @@ import json
 import math
 import re
 from collections.abc import Iterable, Sequence
-from datetime import datetime, timezone
+from datetime import UTC, datetime
 from pathlib import Path
 
 import numpy as np
@@ -215,7 +215,7 @@ def render_junit(batch) -> str:
     skipped = sum(1 for c in cases if c.find("skipped") is not None)
     attrs = {"name": "epslog validate", "tests": str(len(cases)), "failures": str(failures), "errors": str(errors),
              "skipped": str(skipped), "time": f"{batch.seconds:.3f}",
-             "timestamp": datetime.now(timezone.utc).strftime("%Y-%m-%dT%H:%M:%S")}  # fmt: skip
+             "timestamp": datetime.now(UTC).strftime("%Y-%m-%dT%H:%M:%S")}  # fmt: skip
     root = ET.Element("testsuites", {k: v for k, v in attrs.items() if k not in ("timestamp", "skipped")})
     suite = ET.SubElement(root, "testsuite", attrs)
     props = ET.SubElement(suite, "properties")
