@@ -54,6 +54,7 @@ import numpy as np
 
 from ..errors import DataError, ParameterError
 from ..fit import nelder_mead
+from ..model import StateSpace, quasi_static_inputs
 from ..params import KalmanParams, Params, PlantParams
 from ..stats import median
 
@@ -197,28 +198,26 @@ class ContinuousModel:
 
 
 def continuous_model(plant: PlantParams) -> ContinuousModel:
-    """The plant (3) in the states of :data:`STATES`, with T_d and F as integrated random walks."""
-    p = plant
-    J_t = p.J_t
+    """The plant (3) in the states of :data:`STATES`, with T_d and F as integrated random walks.
+
+    The plant's rows and the input and measurement columns are the entries of
+    :class:`epslog.model.StateSpace`; the rows of the two random walks are
+    this filter's own.
+    """
+    plant_ss = StateSpace.from_plant(plant)
+    plant_states = [I_WS, I_WT, I_TAU]
     A = np.zeros((NX, NX))
-    A[I_WS, I_WS] = -p.d_s / p.J_s
-    A[I_WS, I_TAU] = -1.0 / p.J_s
-    A[I_WS, I_TD] = 1.0 / p.J_s
-    A[I_WT, I_WT] = -p.d_m / J_t
-    A[I_WT, I_TAU] = 1.0 / J_t
-    A[I_WT, I_F] = -p.r_t / J_t
-    A[I_TAU, I_WS] = p.k_s
-    A[I_TAU, I_WT] = -p.k_s
+    A[np.ix_(plant_states, plant_states)] = plant_ss.A
+    A[np.ix_(plant_states, [I_TD, I_F])] = plant_ss.D
     A[I_TD, I_DTD] = 1.0
     A[I_F, I_DF] = 1.0
     B = np.zeros(NX)
-    B[I_WT] = p.r_m / J_t
+    B[plant_states] = plant_ss.b
     G = np.zeros((NX, 2))
     G[I_DTD, 0] = 1.0
     G[I_DF, 1] = 1.0
     H = np.zeros((2, NX))
-    H[0, I_WS] = 1.0
-    H[1, I_TAU] = 1.0
+    H[:, plant_states] = plant_ss.C
     return ContinuousModel(A=A, B=B, G=G, H=H)
 
 
@@ -549,8 +548,7 @@ def _initial_state(y1: float, y2: float, tm: float, plant: PlantParams) -> np.nd
     x[I_WS] = y1
     x[I_WT] = y1
     x[I_TAU] = y2
-    x[I_TD] = plant.d_s * y1 + y2
-    x[I_F] = (y2 + plant.r_m * tm - plant.d_m * y1) / plant.r_t
+    x[I_TD], x[I_F] = quasi_static_inputs(y1, y1, y2, tm, d_s=plant.d_s, d_m=plant.d_m, r_m=plant.r_m, r_t=plant.r_t)
     return x
 
 

@@ -25,11 +25,25 @@ import math
 import numba
 import numpy as np
 
+from .. import model
+
 #: Order of the constants in the packed array ``c`` of :func:`simulate_closed_loop`.
 SIM_CONSTANTS = (
     "J_s", "d_s", "k_s", "J_t", "d_m", "r_t", "r_m", "d_tyre",
     "Kp", "Ki", "Kd", "tau_d", "Td_max", "tau0", "c_damp", "Tm_max", "q_y2",
 )  # fmt: skip
+
+# The plant's equations are those of epslog.model, compiled into the loop.  numba's cache keys a kernel on its
+# own file only: after editing epslog/model.py, delete epslog/sim/__pycache__/*.nbi so that the loop is rebuilt.
+_torsion_torque = numba.njit(inline="always")(model.torsion_torque)
+_wheel_acceleration = numba.njit(inline="always")(model.wheel_acceleration)
+_shaft_acceleration = numba.njit(inline="always")(model.shaft_acceleration)
+
+
+@numba.njit(cache=True, inline="always")
+def _tyre_force(om_t, phi_t, k_tyre, d_tyre, r_t):
+    """Rack force of the spring-damper tyre (25), ``d r_t omega_t + k r_t phi_t`` [N]."""
+    return d_tyre * r_t * om_t + k_tyre * r_t * phi_t
 
 
 @numba.njit(cache=True, inline="always")
@@ -38,13 +52,13 @@ def _deriv(x, Td_cmd, Tm, k_tyre, c):
     J_s, d_s, k_s, J_t, d_m, r_t, r_m, d_tyre = c[0], c[1], c[2], c[3], c[4], c[5], c[6], c[7]
     tau_d = c[11]
     phi_s, om_s, phi_t, om_t, Td = x[0], x[1], x[2], x[3], x[4]
-    tors = k_s * (phi_s - phi_t)
-    F = d_tyre * r_t * om_t + k_tyre * r_t * phi_t
+    tors = _torsion_torque(phi_s, phi_t, k_s=k_s)
+    F = _tyre_force(om_t, phi_t, k_tyre, d_tyre, r_t)
     return (
         om_s,
-        (Td - tors - d_s * om_s) / J_s,
+        _wheel_acceleration(om_s, tors, Td, J_s=J_s, d_s=d_s),
         om_t,
-        (tors + r_m * Tm - d_m * om_t - r_t * F) / J_t,
+        _shaft_acceleration(om_t, tors, Tm, F, J_t=J_t, d_m=d_m, r_m=r_m, r_t=r_t),
         (Td_cmd - Td) / tau_d,
     )
 
@@ -59,6 +73,70 @@ def _driver(x, ref, dref, c):
     elif u < -Td_max:
         u = -Td_max
     return u
+
+
+@numba.njit(cache=True, inline="always")
+def _ecu(x, n_y2, n_om, gain, c):
+    """The ECU at a sample: ``(T_m, y2, omega_t)``, the motor torque it holds and what it measured.
+
+    From the measured (noisy, quantized) torque-sensor signal a boost curve
+    gives little assist on centre and ``gain`` times the torque above
+    ``tau0``; the measured shaft velocity gives active damping; the sum is
+    limited to ``Tm_max`` at the motor.
+    """
+    k_s, r_m = c[2], c[6]
+    tau0, c_damp, Tm_max, q_y2 = c[13], c[14], c[15], c[16]
+    y2m = _torsion_torque(x[0], x[2], k_s=k_s) + n_y2
+    y2m = q_y2 * math.floor(y2m / q_y2 + 0.5)
+    omm = x[3] + n_om
+    boost = gain * y2m * y2m * y2m / (y2m * y2m + tau0 * tau0)
+    Tm = (boost - c_damp * omm) / r_m
+    if Tm > Tm_max:
+        Tm = Tm_max
+    elif Tm < -Tm_max:
+        Tm = -Tm_max
+    return Tm, y2m, omm
+
+
+@numba.njit(cache=True, inline="always")
+def _between(v, k, a):
+    """``v`` linearly interpolated at the fraction ``a`` of the interval from sample ``k`` to ``k + 1``."""
+    return v[k] + a * (v[k + 1] - v[k])
+
+
+@numba.njit(cache=True, inline="always")
+def _rk4_substep(x, xs, h, j, nsub, k, ref, dref, k_tyre, Tm, c):
+    """Advance ``x`` = [phi_s, omega_s, phi_t, omega_t, T_d, integral of angle error] by substep ``j`` of ``h``.
+
+    The references and the tyre stiffness are interpolated within the sample
+    interval ``k``; ``T_m`` is held; ``xs`` is work space, shape (6,).
+    """
+    a0 = j / nsub
+    a1 = (j + 0.5) / nsub
+    a2 = (j + 1.0) / nsub
+    r0, r1, r2 = _between(ref, k, a0), _between(ref, k, a1), _between(ref, k, a2)
+    d0, d1, d2 = _between(dref, k, a0), _between(dref, k, a1), _between(dref, k, a2)
+    kt0, kt1, kt2 = _between(k_tyre, k, a0), _between(k_tyre, k, a1), _between(k_tyre, k, a2)
+    f1 = _deriv(x, _driver(x, r0, d0, c), Tm, kt0, c)
+    g1 = r0 - x[0]
+    for i in range(5):
+        xs[i] = x[i] + 0.5 * h * f1[i]
+    xs[5] = x[5] + 0.5 * h * g1
+    f2 = _deriv(xs, _driver(xs, r1, d1, c), Tm, kt1, c)
+    g2 = r1 - xs[0]
+    for i in range(5):
+        xs[i] = x[i] + 0.5 * h * f2[i]
+    xs[5] = x[5] + 0.5 * h * g2
+    f3 = _deriv(xs, _driver(xs, r1, d1, c), Tm, kt1, c)
+    g3 = r1 - xs[0]
+    for i in range(5):
+        xs[i] = x[i] + h * f3[i]
+    xs[5] = x[5] + h * g3
+    f4 = _deriv(xs, _driver(xs, r2, d2, c), Tm, kt2, c)
+    g4 = r2 - xs[0]
+    for i in range(5):
+        x[i] += h / 6.0 * (f1[i] + 2.0 * f2[i] + 2.0 * f3[i] + f4[i])
+    x[5] += h / 6.0 * (g1 + 2.0 * g2 + 2.0 * g3 + g4)
 
 
 @numba.njit(cache=True, nogil=True)
@@ -87,31 +165,18 @@ def simulate_closed_loop(t, ref, dref, k_tyre, gain, c, n_y2, n_om, nsub, out):
         Rows: phi_s, omega_s, phi_t, omega_t, T_d, F, T_m (applied, at the
         motor), y2 as measured (with noise, quantized), omega_t as measured.
     """
-    k_s, r_t, r_m, d_tyre = c[2], c[5], c[6], c[7]
-    tau0, c_damp, Tm_max, q_y2 = c[13], c[14], c[15], c[16]
+    r_t, d_tyre = c[5], c[7]
     n = t.shape[0]
     x = np.zeros(6)
     x[0] = ref[0]
     x[2] = ref[0]
     xs = np.zeros(6)
     for k in range(n):
-        # ECU at sample k: measured torque and velocity -> motor torque, held.
-        y2m = k_s * (x[0] - x[2]) + n_y2[k]
-        y2m = q_y2 * math.floor(y2m / q_y2 + 0.5)
-        omm = x[3] + n_om[k]
-        # Boost curve: little assist on centre, gain[k] times the torque above tau0.
-        boost = gain[k] * y2m * y2m * y2m / (y2m * y2m + tau0 * tau0)
-        Tm = (boost - c_damp * omm) / r_m
-        if Tm > Tm_max:
-            Tm = Tm_max
-        elif Tm < -Tm_max:
-            Tm = -Tm_max
-        out[0, k] = x[0]
-        out[1, k] = x[1]
-        out[2, k] = x[2]
-        out[3, k] = x[3]
-        out[4, k] = x[4]
-        out[5, k] = d_tyre * r_t * x[3] + k_tyre[k] * r_t * x[2]
+        # the ECU's motor torque at sample k is held over the interval to the next sample
+        Tm, y2m, omm = _ecu(x, n_y2[k], n_om[k], gain[k], c)
+        for i in range(5):
+            out[i, k] = x[i]
+        out[5, k] = _tyre_force(x[3], x[2], k_tyre[k], d_tyre, r_t)
         out[6, k] = Tm
         out[7, k] = y2m
         out[8, k] = omm
@@ -119,36 +184,4 @@ def simulate_closed_loop(t, ref, dref, k_tyre, gain, c, n_y2, n_om, nsub, out):
             break
         h = (t[k + 1] - t[k]) / nsub
         for j in range(nsub):
-            a0 = j / nsub
-            a1 = (j + 0.5) / nsub
-            a2 = (j + 1.0) / nsub
-            r0 = ref[k] + a0 * (ref[k + 1] - ref[k])
-            r1 = ref[k] + a1 * (ref[k + 1] - ref[k])
-            r2 = ref[k] + a2 * (ref[k + 1] - ref[k])
-            d0 = dref[k] + a0 * (dref[k + 1] - dref[k])
-            d1 = dref[k] + a1 * (dref[k + 1] - dref[k])
-            d2 = dref[k] + a2 * (dref[k + 1] - dref[k])
-            kt0 = k_tyre[k] + a0 * (k_tyre[k + 1] - k_tyre[k])
-            kt1 = k_tyre[k] + a1 * (k_tyre[k + 1] - k_tyre[k])
-            kt2 = k_tyre[k] + a2 * (k_tyre[k + 1] - k_tyre[k])
-            # RK4 over [phi_s, omega_s, phi_t, omega_t, T_d, integral of angle error]
-            f1 = _deriv(x, _driver(x, r0, d0, c), Tm, kt0, c)
-            g1 = r0 - x[0]
-            for i in range(5):
-                xs[i] = x[i] + 0.5 * h * f1[i]
-            xs[5] = x[5] + 0.5 * h * g1
-            f2 = _deriv(xs, _driver(xs, r1, d1, c), Tm, kt1, c)
-            g2 = r1 - xs[0]
-            for i in range(5):
-                xs[i] = x[i] + 0.5 * h * f2[i]
-            xs[5] = x[5] + 0.5 * h * g2
-            f3 = _deriv(xs, _driver(xs, r1, d1, c), Tm, kt1, c)
-            g3 = r1 - xs[0]
-            for i in range(5):
-                xs[i] = x[i] + h * f3[i]
-            xs[5] = x[5] + h * g3
-            f4 = _deriv(xs, _driver(xs, r2, d2, c), Tm, kt2, c)
-            g4 = r2 - xs[0]
-            for i in range(5):
-                x[i] += h / 6.0 * (f1[i] + 2.0 * f2[i] + 2.0 * f3[i] + f4[i])
-            x[5] += h / 6.0 * (g1 + 2.0 * g2 + 2.0 * g3 + g4)
+            _rk4_substep(x, xs, h, j, nsub, k, ref, dref, k_tyre, Tm, c)
