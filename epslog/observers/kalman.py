@@ -552,6 +552,54 @@ def _initial_state(y1: float, y2: float, tm: float, plant: PlantParams) -> np.nd
     return x
 
 
+def _similar(mat: np.ndarray, d: np.ndarray, di: np.ndarray) -> np.ndarray:
+    """``D^-1 mat D``: a transition or state matrix in the scaled coordinates ``x = D x_s``."""
+    return np.ascontiguousarray(di[:, None] * mat * d[None, :])
+
+
+def _congruent(mat: np.ndarray, di: np.ndarray) -> np.ndarray:
+    """``D^-1 mat D^-1``: a covariance in the scaled coordinates."""
+    return np.ascontiguousarray(di[:, None] * mat * di[None, :])
+
+
+def _scaled_problem(model: ContinuousModel, ss: SteadyState, noise: KalmanNoise, *, step_tolerance: float):
+    """The model and the nominal step as the compiled passes take them, in scaled coordinates ``x = D x_s``.
+
+    ``D`` holds the steady-state prediction standard deviations, so that
+    every state is of order one.  Returns ``(KernelModel, NominalStep, d)``,
+    ``d`` the diagonal of ``D``, shape (7,).
+    """
+    from .kalman_kernels import KernelModel, NominalStep, taylor_terms
+
+    d = np.sqrt(np.diag(ss.P_prior))
+    di = 1.0 / d
+    kernel_model = KernelModel(
+        a=_similar(model.A, d, di), b=np.ascontiguousarray(di * model.B), gqg=_congruent(_gqg(model, noise), di),
+        sig_tm2=noise.motor_torque_noise**2, hm=np.ascontiguousarray(model.H * d[None, :]), r=ss.R,
+    )  # fmt: skip
+    phi_s = _similar(ss.Phi, d, di)
+    mm = np.zeros((NX + 1, NX + 1))
+    mm[:NX, :NX] = kernel_model.a
+    mm[:NX, NX] = kernel_model.b
+    tt0 = np.empty((4, NX + 1, NX))
+    taylor_terms(phi_s, np.ascontiguousarray(di * ss.Gam), mm, tt0)
+    nominal = NominalStep(h0=ss.h, tol=step_tolerance, tt=tt0, phi=phi_s, qd=_congruent(ss.Qd, di),
+                          k=np.ascontiguousarray(di[:, None] * ss.K), p_post=_congruent(ss.P_post, di), s=ss.S)
+    return kernel_model, nominal, d
+
+
+def _raise_on_breakdown(count: int, t: np.ndarray, stats: np.ndarray) -> None:
+    """Turn the compiled pass's error codes into exceptions."""
+    if count == -3:
+        raise ValueError(f"the model must have {NX} states")
+    if count < 0:
+        what = {-1: "the predicted covariance", -2: "the innovation covariance"}[count]
+        raise ParameterError(
+            f"the Kalman recursion broke down near t = {t[int(stats[4])]:.6g} s: {what} is no longer "
+            "positive definite (check the [plant] and [kalman] values)"
+        )
+
+
 def _forward(t, y1, y2, tm, *, model, ss, noise, plant, smooth, step_tolerance=STEP_TOLERANCE,
              conv_tol=CONVERGENCE_TOLERANCE, lik_start=1):
     """Run the compiled passes over one gap-free segment.
@@ -561,57 +609,26 @@ def _forward(t, y1, y2, tm, *, model, ss, noise, plant, smooth, step_tolerance=S
     :data:`~epslog.observers.kalman_kernels.STATS`; ``p_last`` the filtered
     covariance at the last sample (unscaled).
     """
-    from .kalman_kernels import kalman_forward, rts_backward, taylor_terms
+    from .kalman_kernels import FilterOutput, SmootherStore, kalman_forward, rts_backward
 
     m = t.shape[0]
-    # scaled coordinates x = D xs, D the steady-state prediction standard deviations
-    d = np.sqrt(np.diag(ss.P_prior))
+    kernel_model, nominal, d = _scaled_problem(model, ss, noise, step_tolerance=step_tolerance)
     di = 1.0 / d
-
-    def sim(mat):  # D^-1 mat D
-        return np.ascontiguousarray(di[:, None] * mat * d[None, :])
-
-    def cov(mat):  # D^-1 mat D^-1
-        return np.ascontiguousarray(di[:, None] * mat * di[None, :])
-
-    a_s = sim(model.A)
-    b_s = np.ascontiguousarray(di * model.B)
-    gqg_s = cov(_gqg(model, noise))
-    h_s = np.ascontiguousarray(model.H * d[None, :])
-    phi_s = sim(ss.Phi)
-    mm = np.zeros((NX + 1, NX + 1))
-    mm[:NX, :NX] = a_s
-    mm[:NX, NX] = b_s
-    tt0 = np.empty((4, NX + 1, NX))
-    taylor_terms(phi_s, np.ascontiguousarray(di * ss.Gam), mm, tt0)
     sel = np.array([I_TD, I_WT, I_F], dtype=np.int64)
-    scale = d[sel].copy()
+    output = FilterOutput(sel=sel, scale=d[sel].copy(), out=np.empty((3, m)), stats=np.zeros(5),
+                          p_last=np.empty((NX, NX)))  # fmt: skip
+    kept, cap = (m, 256) if smooth else (0, 0)
+    store = SmootherStore(xf=np.empty((kept, NX)), flags=np.zeros(kept, dtype=np.int8),
+                          gbuf=np.empty((cap, NX, NX)), xpbuf=np.empty((cap, NX)))  # fmt: skip
     x0 = _initial_state(y1[0], y2[0], tm[0], plant) * di
-    p0 = np.diag(INITIAL_VARIANCE_FACTOR * np.diag(cov(ss.P_prior)))
-    out = np.empty((3, m))
-    xf = np.empty((m if smooth else 0, NX))
-    flags = np.zeros(m if smooth else 0, dtype=np.int8)
-    cap = 256 if smooth else 0
-    gbuf, xpbuf = np.empty((cap, NX, NX)), np.empty((cap, NX))
-    stats = np.zeros(5)
-    p_last = np.empty((NX, NX))
-    gbuf, xpbuf, count = kalman_forward(
-        t, y1, y2, tm, a_s, b_s, gqg_s, noise.motor_torque_noise**2, h_s, ss.R, ss.h, step_tolerance,
-        tt0, phi_s, cov(ss.Qd), np.ascontiguousarray(di[:, None] * ss.K), cov(ss.P_post), ss.S,
-        x0, p0, conv_tol, sel, scale, smooth, out, xf, flags, gbuf, xpbuf, stats, p_last, lik_start,
-    )  # fmt: skip
-    if count == -3:
-        raise ValueError(f"the model must have {NX} states")
-    if count < 0:
-        what = {-1: "the predicted covariance", -2: "the innovation covariance"}[count]
-        raise ParameterError(
-            f"the Kalman recursion broke down near t = {t[int(stats[4])]:.6g} s: {what} is no longer "
-            "positive definite (check the [plant] and [kalman] values)"
-        )
+    p0 = np.diag(INITIAL_VARIANCE_FACTOR * np.diag(_congruent(ss.P_prior, di)))
+    gbuf, xpbuf, count = kalman_forward((t, y1, y2, tm), kernel_model, nominal, (x0, p0), conv_tol, lik_start,
+                                        output, store)  # fmt: skip
+    _raise_on_breakdown(count, t, output.stats)
     if smooth:
-        g_t = np.ascontiguousarray(sim(ss.G).T)
-        rts_backward(t, tm, ss.h, tt0, xf, flags, gbuf, xpbuf, count, g_t, sel, scale, out)
-    return out, stats, d[:, None] * p_last * d[None, :]
+        g_t = np.ascontiguousarray(_similar(ss.G, d, di).T)
+        rts_backward(t, tm, nominal, store._replace(gbuf=gbuf, xpbuf=xpbuf), count, g_t, output)
+    return output.out, output.stats, d[:, None] * output.p_last * d[None, :]
 
 
 def run_kalman(
@@ -674,6 +691,60 @@ def run_kalman(
     ParameterError
         No steady state exists for the parameters and noise levels.
     """
+    t, (y1, y2, tm) = _checked_signals(time, wheel_velocity, torsion_bar_torque, motor_torque, source=source)
+    n = t.shape[0]
+    bounds = _segment_bounds(n, restarts)
+    if noise is None:
+        noise = resolve_noise(t, y1, y2, tm, params, restarts=restarts, source=source)
+    model = continuous_model(params.plant)
+    est, stats, p_last = _run_segments(t, y1, y2, tm, bounds, model=model, noise=noise, plant=params.plant,
+                                       h_all=_log_step(t, bounds, source=source), smoother=smoother,
+                                       step_tolerance=step_tolerance, steady_state=steady_state)  # fmt: skip
+    return KalmanResult(time=t, driver_torque=est[0], shaft_velocity=est[1], rack_force=est[2],
+                        method="smoother" if smoother else "kalman", noise=noise, stats=stats,
+                        covariance=p_last)  # fmt: skip
+
+
+def _run_segments(t, y1, y2, tm, bounds, *, model, noise, plant, h_all, smoother, step_tolerance, steady_state):
+    """The compiled passes over each gap-free segment ``bounds[i]:bounds[i + 1]``.
+
+    Segments with one nominal step share its steady state.  Returns
+    ``(est, stats, p_last)``: the estimates T_d, omega_t, F, shape (3, n);
+    the :class:`KalmanStats` of the run; the filtered covariance at the last
+    sample, shape (7, 7).
+    """
+    cache: dict[float, SteadyState] = {}
+    est = np.empty((3, t.shape[0]))
+    nominal, full, exact, quad, logdet, updates = [], 0, 0, 0.0, 0.0, 0
+    for a, b in zip(bounds[:-1], bounds[1:]):
+        h0 = _nominal_step(t[a:b], h_all, step_tolerance=step_tolerance)
+        if h0 not in cache:
+            cache[h0] = solve_steady_state(model, noise, h0)
+        est[:, a:b], st, p_last = _forward(t[a:b], y1[a:b], y2[a:b], tm[a:b], model=model, ss=cache[h0], noise=noise,
+                          plant=plant, smooth=smoother, step_tolerance=step_tolerance,
+                          conv_tol=CONVERGENCE_TOLERANCE if steady_state else -1.0)  # fmt: skip
+        nominal.append(h0)
+        full += int(st[0])
+        exact += int(st[1])
+        quad += st[2]
+        logdet += st[3]
+        updates += int(st[4])
+    loglik = -0.5 * (quad + logdet + updates * 2 * np.log(2 * np.pi))
+    stats = KalmanStats(nominal_steps=tuple(nominal), full_steps=full, exact_discretizations=exact,
+                        log_likelihood=float(loglik))  # fmt: skip
+    return est, stats, p_last
+
+
+def _checked_signals(time, wheel_velocity, torsion_bar_torque, motor_torque, *, source):
+    """``(t, (y1, y2, T_m))`` as contiguous float64 arrays of one shape (n,), every value finite.
+
+    Raises
+    ------
+    ValueError
+        The shapes differ.
+    DataError
+        A non-finite value (the message names the channel and the row).
+    """
     t = np.ascontiguousarray(time, dtype=np.float64)
     signals = {
         "wheel_velocity": np.ascontiguousarray(wheel_velocity, dtype=np.float64),
@@ -687,38 +758,25 @@ def run_kalman(
         bad = np.flatnonzero(~np.isfinite(x))
         if bad.size:
             raise DataError(f"{source}: channel '{name}' has a non-finite value at row {int(bad[0])}")
-    y1, y2, tm = signals.values()
-    bounds = _segment_bounds(n, restarts)
-    if noise is None:
-        noise = resolve_noise(t, y1, y2, tm, params, restarts=restarts, source=source)
-    model = continuous_model(params.plant)
+    return t, tuple(signals.values())
+
+
+def _log_step(t: np.ndarray, bounds: list[int], *, source: str) -> float:
+    """The median step of the log within its gap-free segments [s] (1 ms if no segment has two samples)."""
     steps = [np.diff(t[a:b]) for a, b in zip(bounds[:-1], bounds[1:]) if b - a >= 2]
     h_all = median(np.concatenate(steps), overwrite_input=True) if steps else 1e-3
     if steps and not h_all > 0:
         raise DataError(f"{source}: time is not strictly increasing")
-    cache: dict[float, SteadyState] = {}
-    est = np.empty((3, n))
-    nominal, full, exact, quad, logdet, updates = [], 0, 0, 0.0, 0.0, 0
-    for a, b in zip(bounds[:-1], bounds[1:]):
-        h_seg = median(np.diff(t[a:b]), overwrite_input=True) if b - a >= 2 else h_all
-        h0 = h_all if abs(h_seg - h_all) <= step_tolerance * h_all else h_seg
-        if h0 not in cache:
-            cache[h0] = solve_steady_state(model, noise, h0)
-        est[:, a:b], st, p_last = _forward(t[a:b], y1[a:b], y2[a:b], tm[a:b], model=model, ss=cache[h0], noise=noise,
-                          plant=params.plant, smooth=smoother, step_tolerance=step_tolerance,
-                          conv_tol=CONVERGENCE_TOLERANCE if steady_state else -1.0)  # fmt: skip
-        nominal.append(h0)
-        full += int(st[0])
-        exact += int(st[1])
-        quad += st[2]
-        logdet += st[3]
-        updates += int(st[4])
-    loglik = -0.5 * (quad + logdet + updates * 2 * np.log(2 * np.pi))
-    stats = KalmanStats(nominal_steps=tuple(nominal), full_steps=full, exact_discretizations=exact,
-                        log_likelihood=float(loglik))  # fmt: skip
-    return KalmanResult(time=t, driver_torque=est[0], shaft_velocity=est[1], rack_force=est[2],
-                        method="smoother" if smoother else "kalman", noise=noise, stats=stats,
-                        covariance=p_last)  # fmt: skip
+    return h_all
+
+
+def _nominal_step(t: np.ndarray, h_all: float, *, step_tolerance: float) -> float:
+    """A segment's nominal step [s]: the log's median step if the segment's is within the tolerance of it.
+
+    So that segments at one sample rate share one steady state.
+    """
+    h_seg = median(np.diff(t), overwrite_input=True) if t.shape[0] >= 2 else h_all
+    return h_all if abs(h_seg - h_all) <= step_tolerance * h_all else h_seg
 
 
 def warm_up() -> None:
