@@ -2,7 +2,9 @@
 
 Pure numpy; see :mod:`epslog.metrics.core` for the definitions and sign
 conventions (``lag_s`` positive when the estimate lags behind the reference;
-``convergence_s`` the time after which the error stays inside the band).
+``convergence_s`` the time after which the error stays inside the band), and
+:mod:`epslog.metrics.sums` for :class:`ErrorSums`, the mergeable sums each
+metric is a formula of.
 """
 
 from .core import (
@@ -27,9 +29,11 @@ from .core import (
     r2,
     rmse,
 )
+from .sums import ErrorSums
 
 __all__ = [
     "DEFAULT_MAX_LAG_S",
+    "ErrorSums",
     "HIGHER_IS_BETTER",
     "METRICS",
     "LagGrid",

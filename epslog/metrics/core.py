@@ -30,6 +30,7 @@ from dataclasses import asdict, dataclass, fields
 import numpy as np
 
 from ..stats import median
+from .sums import CHUNK, ErrorSums
 
 #: Default half-width of the cross-correlation search for the lag [s].
 DEFAULT_MAX_LAG_S = 0.5
@@ -45,36 +46,33 @@ def _pair(estimate: np.ndarray, reference: np.ndarray) -> tuple[np.ndarray, np.n
     return est, ref
 
 
+def _sums(estimate: np.ndarray, reference: np.ndarray, *, band: float = math.inf) -> ErrorSums:
+    return ErrorSums.of(*_pair(estimate, reference), band=band)
+
+
 def rmse(estimate: np.ndarray, reference: np.ndarray) -> float:
     """Root-mean-square error ``sqrt(mean(e^2))``, in the signals' unit."""
-    est, ref = _pair(estimate, reference)
-    e = est - ref
-    return float(np.sqrt(np.mean(e * e)))
+    return _sums(estimate, reference).rmse
 
 
 def mae(estimate: np.ndarray, reference: np.ndarray) -> float:
     """Mean absolute error ``mean(|e|)``, in the signals' unit."""
-    est, ref = _pair(estimate, reference)
-    return float(np.mean(np.abs(est - ref)))
+    return _sums(estimate, reference).mae
 
 
 def max_abs_error(estimate: np.ndarray, reference: np.ndarray) -> float:
     """Largest absolute error ``max(|e|)``, in the signals' unit."""
-    est, ref = _pair(estimate, reference)
-    return float(np.max(np.abs(est - ref)))
+    return _sums(estimate, reference).max_abs
 
 
 def bias(estimate: np.ndarray, reference: np.ndarray) -> float:
     """Mean error ``mean(estimate - reference)`` (positive: the estimate is too large)."""
-    est, ref = _pair(estimate, reference)
-    return float(np.mean(est - ref))
+    return _sums(estimate, reference).bias
 
 
 def nrmse(estimate: np.ndarray, reference: np.ndarray) -> float:
     """RMSE over the reference's peak-to-peak range ``max(ref) - min(ref)`` [-]; ``nan`` for a constant reference."""
-    est, ref = _pair(estimate, reference)
-    span = float(np.max(ref) - np.min(ref))
-    return rmse(est, ref) / span if span > 0 else math.nan
+    return _sums(estimate, reference).nrmse
 
 
 def nrmse_peak(estimate: np.ndarray, reference: np.ndarray) -> float:
@@ -83,37 +81,31 @@ def nrmse_peak(estimate: np.ndarray, reference: np.ndarray) -> float:
     This is the normalisation of the accuracy targets ("RMSE within 3 % of
     max |T_d|").
     """
-    est, ref = _pair(estimate, reference)
-    peak = float(np.max(np.abs(ref)))
-    return rmse(est, ref) / peak if peak > 0 else math.nan
+    return _sums(estimate, reference).nrmse_peak
 
 
 def r2(estimate: np.ndarray, reference: np.ndarray) -> float:
     """Coefficient of determination ``1 - sum(e^2) / sum((ref - mean(ref))^2)``; ``nan`` for a constant reference."""
-    est, ref = _pair(estimate, reference)
-    dev = ref - np.mean(ref)
-    ss_tot = float(np.sum(dev * dev))
-    if not ss_tot > 0:
-        return math.nan
-    e = est - ref
-    return 1.0 - float(np.sum(e * e)) / ss_tot
+    return _sums(estimate, reference).r2
 
 
 def pearson(estimate: np.ndarray, reference: np.ndarray) -> float:
     """Pearson correlation coefficient; ``nan`` when either signal is constant."""
-    est, ref = _pair(estimate, reference)
-    a = est - np.mean(est)
-    b = ref - np.mean(ref)
-    den = math.sqrt(float(np.sum(a * a)) * float(np.sum(b * b)))
-    if not den > 0:
-        return math.nan
-    return float(np.clip(float(np.sum(a * b)) / den, -1.0, 1.0))
+    return _sums(estimate, reference).pearson
 
 
 def in_band(estimate: np.ndarray, reference: np.ndarray, *, band: float) -> float:
     """Share of samples with ``|e| <= band`` [-], between 0 and 1."""
-    est, ref = _pair(estimate, reference)
-    return float(np.count_nonzero(np.abs(est - ref) <= band)) / est.size
+    return _sums(estimate, reference, band=band).in_band
+
+
+def _convergence(time: np.ndarray, last_outside: int, end: int) -> float:
+    """The convergence time [s] of ``time[0:end]`` whose last sample outside the band is ``last_outside`` (-1: none)."""
+    if last_outside < 0:
+        return 0.0
+    if last_outside == end - 1:
+        return math.nan
+    return float(time[last_outside + 1] - time[0])
 
 
 def convergence_time(time: np.ndarray, estimate: np.ndarray, reference: np.ndarray, *, band: float) -> float:
@@ -140,19 +132,7 @@ def convergence_time(time: np.ndarray, estimate: np.ndarray, reference: np.ndarr
     if t.shape != est.shape:
         raise ValueError(f"time has shape {t.shape}, the signals {est.shape}")
     outside = np.flatnonzero(np.abs(est - ref) > band)
-    if outside.size == 0:
-        return 0.0
-    last = int(outside[-1])
-    if last == est.size - 1:
-        return math.nan
-    return float(t[last + 1] - t[0])
-
-
-#: Samples per chunk of the passes of :func:`compute_metrics` and
-#: :func:`lagged_pearson`: a chunk and its temporaries stay in a core's own
-#: cache, so that each pass reads the signals from memory once, not once per
-#: operation (two processes on two cores share one memory bus).
-CHUNK = 16_384
+    return _convergence(t, int(outside[-1]) if outside.size else -1, est.size)
 
 
 @dataclass(frozen=True, kw_only=True, eq=False)
@@ -522,75 +502,48 @@ def compute_metrics(
     est, ref = _pair(estimate, reference)
     if t.shape != est.shape:
         raise ValueError(f"time has shape {t.shape}, the signals {est.shape}")
+    i0, i1 = _window_indices(t, window)
+    ew, rw = est[i0:i1], ref[i0:i1]
+    sums = ErrorSums.of(ew, rw, band=band)
+    # the convergence time is counted over time[0 : i1]: before the window only if it never left the band in it
+    last_out = i0 + sums.last_outside if sums.last_outside >= 0 else _last_outside_before(est, ref, i0, band=band)
+    return QuantityMetrics(
+        rmse=sums.rmse,
+        mae=sums.mae,
+        max_abs=sums.max_abs,
+        bias=sums.bias,
+        nrmse=sums.nrmse,
+        nrmse_peak=sums.nrmse_peak,
+        r2=sums.r2,
+        pearson=sums.pearson,
+        lag_s=lag(t[i0:i1], ew, rw, max_lag_s=max_lag_s, grid=grid),
+        convergence_s=_convergence(t, last_out, i1),
+        in_band=sums.in_band,
+        band=float(band),
+        n=sums.n,
+        peak=sums.peak,
+        range=sums.range,
+    )
+
+
+def _window_indices(t: np.ndarray, window: tuple[float, float] | None) -> tuple[int, int]:
+    """``(i0, i1)``: the samples ``t[i0:i1]`` within ``window`` (inclusive), all of them for ``None``."""
     if window is None:
         i0, i1 = 0, t.size
     else:  # time increases: the window is one run of samples
         i0, i1 = int(np.searchsorted(t, window[0], "left")), int(np.searchsorted(t, window[1], "right"))
     if i1 <= i0:
         raise ValueError(f"no samples in the window {window}")
-    n = i1 - i0
-    ew, rw = est[i0:i1], ref[i0:i1]
-    # One pass over the window, chunk by chunk: the error's sums and extremes.
-    s_e = s_e2 = s_abs = s_est = s_ref = 0.0
-    max_abs = r_max = -math.inf
-    r_min = math.inf
-    inside = 0
-    last_out = -1  # the last sample outside the band, as an index into time
-    for c in range(0, n, CHUNK):
-        ec, rc = ew[c : c + CHUNK], rw[c : c + CHUNK]
-        e = ec - rc
-        a = np.abs(e)
-        s_e += float(e.sum())
-        s_e2 += float((e * e).sum())
-        s_abs += float(a.sum())
-        max_abs = max(max_abs, float(a.max()))
-        inside += int(np.count_nonzero(a <= band))
-        out = np.flatnonzero(a > band)
-        if out.size:
-            last_out = i0 + c + int(out[-1])
-        s_est += float(ec.sum())
-        s_ref += float(rc.sum())
-        r_min, r_max = min(r_min, float(rc.min())), max(r_max, float(rc.max()))
-    # A second pass: the sums of squares about the means.
-    m_est, m_ref = s_est / n, s_ref / n
-    s_aa = s_bb = s_ab = 0.0
-    for c in range(0, n, CHUNK):
-        da, db = ew[c : c + CHUNK] - m_est, rw[c : c + CHUNK] - m_ref
-        s_aa += float((da * da).sum())
-        s_bb += float((db * db).sum())
-        s_ab += float((da * db).sum())
-    # The convergence time is counted over time[0 : i1]: before the window only if it never left the band in it.
-    c = i0
-    while last_out < 0 and c > 0:
+    return i0, i1
+
+
+def _last_outside_before(est: np.ndarray, ref: np.ndarray, end: int, *, band: float) -> int:
+    """The last sample before ``end`` with ``|e| > band``, -1 if none; read backwards a chunk at a time."""
+    c = end
+    while c > 0:
         lo = max(0, c - CHUNK)
         out = np.flatnonzero(np.abs(est[lo:c] - ref[lo:c]) > band)
         if out.size:
-            last_out = lo + int(out[-1])
+            return lo + int(out[-1])
         c = lo
-    if last_out < 0:
-        converged = 0.0
-    elif last_out == i1 - 1:
-        converged = math.nan
-    else:
-        converged = float(t[last_out + 1] - t[0])
-    rms = math.sqrt(s_e2 / n)
-    span = r_max - r_min
-    peak = max(r_max, -r_min)
-    den = math.sqrt(s_aa * s_bb)
-    return QuantityMetrics(
-        rmse=rms,
-        mae=s_abs / n,
-        max_abs=max_abs,
-        bias=s_e / n,
-        nrmse=rms / span if span > 0 else math.nan,
-        nrmse_peak=rms / peak if peak > 0 else math.nan,
-        r2=1.0 - s_e2 / s_bb if s_bb > 0 else math.nan,
-        pearson=float(np.clip(s_ab / den, -1.0, 1.0)) if den > 0 else math.nan,
-        lag_s=lag(t[i0:i1], ew, rw, max_lag_s=max_lag_s, grid=grid),
-        convergence_s=converged,
-        in_band=inside / n,
-        band=float(band),
-        n=n,
-        peak=peak,
-        range=span,
-    )
+    return -1
