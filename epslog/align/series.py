@@ -132,7 +132,8 @@ def _prepare_clock(clock: Clock, *, source: str, sort: bool, notes: list[str], s
         raise DataError(f"{source}: {clock.label}: no samples")
     bad = np.flatnonzero(~np.isfinite(time))
     if bad.size:
-        raise DataError(f"{source}: {clock.label}, {clock.where(int(bad[0]))}: {float(time[bad[0]])!r} is not a finite time")
+        where = clock.where(int(bad[0]))
+        raise DataError(f"{source}: {clock.label}, {where}: {float(time[bad[0]])!r} is not a finite time")
     step = np.diff(time)
     bad = np.flatnonzero(step <= 0)
     if not bad.size:
@@ -276,6 +277,34 @@ def align(
         common span.
     """
     notes = list(notes or [])
+    _check_options(series, source=source, rate=rate, fill=fill, gap_factor=gap_factor)
+    tracks, n_clocks, sorted_info, filled = _tracks(series, source=source, sort=sort, fill=fill,
+                                                    gap_factor=gap_factor, notes=notes)  # fmt: skip
+    shared = rate is None and n_clocks == 1 and all(t.time is t.prepared.time for t in tracks)
+    b = _shared_base(tracks) if shared else _common_base(tracks, source=source, rate=rate, base=base)
+    restarts = [r for r in b.restarts if 0 < r < b.time.size]
+    meta: dict = {
+        "time_base": b.time_base,
+        "span": {
+            "start": b.start,
+            "end": b.end,
+            "channels": {t.series.name: [float(t.time[0]), float(t.time[-1])] for t in tracks},
+            "trimmed_samples": b.trimmed,
+        },
+        "gaps": b.gaps,
+        "gap_factor": float(gap_factor),
+        "sample_rates": {t.series.name: t.rate for t in tracks},
+        "restarts": list(restarts),
+        "filled": filled,
+        "sorted": sorted_info,
+        "warnings": notes,
+    }
+    return Log(time=b.time, channels=b.channels, source=source, metadata=meta, restarts=tuple(restarts))
+
+
+def _check_options(series: Sequence[Series], *, source: str, rate: float | None, fill: str | None,
+                   gap_factor: float) -> None:  # fmt: skip
+    """The options of :func:`align`, checked before any channel is read."""
     if fill is not None and fill not in FILL_POLICIES:
         raise EpslogError(f"unknown fill policy '{fill}' (choose from {', '.join(FILL_POLICIES)})")
     if rate is not None and not (np.isfinite(rate) and rate > 0):
@@ -284,6 +313,15 @@ def align(
         raise EpslogError(f"the gap factor must be greater than 1, got {gap_factor}")
     if not series:
         raise DataError(f"{source}: no channels to read")
+
+
+def _tracks(series: Sequence[Series], *, source: str, sort: bool, fill: str | None, gap_factor: float,
+            notes: list[str]) -> tuple[list[_Track], int, dict, dict]:  # fmt: skip
+    """Steps 1 to 3: each series on its checked clock, with its gaps.
+
+    Returns the tracks, the number of distinct clocks, and the ``sorted``
+    and ``filled`` entries of the metadata.
+    """
     prepared: dict[int, _Prepared] = {}
     sorted_info: dict = {}
     filled: dict = {}
@@ -299,82 +337,100 @@ def align(
             gap_memo[id(time)] = (time, _find_gaps(time, gap_factor))
         gaps, r = gap_memo[id(time)][1]
         tracks.append(_Track(series=s, time=time, values=values, prepared=prep, gaps=list(gaps), rate=r))
+    return tracks, len(prepared), sorted_info, filled
 
-    shared = rate is None and len(prepared) == 1 and all(t.time is t.prepared.time for t in tracks)
-    meta: dict = {}
-    if shared:
-        t_base = tracks[0].time
-        channels = {t.series.name: t.values for t in tracks}
-        gaps = tracks[0].gaps
-        restarts = sorted({int(np.searchsorted(t_base, b)) for _, b in gaps})
-        start, end = float(t_base[0]), float(t_base[-1])
-        meta["time_base"] = {"mode": "shared", "clock": tracks[0].prepared.clock.label, "samples": int(t_base.size)}
-        trimmed = {}
+
+@dataclass(eq=False)
+class _Base:
+    """The time base chosen and the channels on it, with what the metadata records of it."""
+
+    time: np.ndarray
+    channels: dict[str, np.ndarray]
+    restarts: list[int]
+    start: float
+    end: float
+    time_base: dict
+    trimmed: dict
+    gaps: list[dict]
+
+
+def _shared_base(tracks: Sequence[_Track]) -> _Base:
+    """Steps 4 and 5 when every channel is on one clock: its samples, as they are."""
+    t_base = tracks[0].time
+    gaps = tracks[0].gaps
+    names = [t.series.name for t in tracks]
+    return _Base(
+        time=t_base,
+        channels={t.series.name: t.values for t in tracks},
+        restarts=sorted({int(np.searchsorted(t_base, b)) for _, b in gaps}),
+        start=float(t_base[0]),
+        end=float(t_base[-1]),
+        time_base={"mode": "shared", "clock": tracks[0].prepared.clock.label, "samples": int(t_base.size)},
+        trimmed={},
+        gaps=[{"start": a, "end": b, "channels": list(names), "duration": b - a} for a, b in gaps],
+    )
+
+
+def _common_base(tracks: Sequence[_Track], *, source: str, rate: float | None, base: str) -> _Base:
+    """Steps 4 and 5 for channels on several clocks (or a rate): the span all cover, without the gaps."""
+    start, end = _common_span(tracks, source=source)
+    if rate is None:
+        by_name = {t.series.name: t for t in tracks}
+        if base not in by_name:
+            raise DataError(f"{source}: no channel '{base}' to take the time base from; pass a rate")
+        base_time = by_name[base].prepared.time
+        t_base = base_time[(base_time >= start) & (base_time <= end)]
+        time_base = {"mode": "channel", "channel": base}
     else:
-        for t in tracks:
-            if t.time.size < 2:
-                label = f" ({t.series.label})" if t.series.label else ""
-                raise DataError(f"{source}: channel '{t.series.name}'{label} has {t.time.size} sample; "
-                                "at least 2 are needed to align it with the others")
-        start = max(float(t.time[0]) for t in tracks)
-        end = min(float(t.time[-1]) for t in tracks)
-        if not start < end:
-            first = max(tracks, key=lambda t: t.time[0])
-            last = min(tracks, key=lambda t: t.time[-1])
-            raise DataError(
-                f"{source}: the channels do not overlap in time: '{first.series.name}' starts at "
-                f"{_fmt_t(first.time[0])}, '{last.series.name}' ends at {_fmt_t(last.time[-1])}"
-            )
-        if rate is None:
-            by_name = {t.series.name: t for t in tracks}
-            if base not in by_name:
-                raise DataError(f"{source}: no channel '{base}' to take the time base from; pass a rate")
-            base_time = by_name[base].prepared.time
-            t_base = base_time[(base_time >= start) & (base_time <= end)]
-            meta["time_base"] = {"mode": "channel", "channel": base}
+        n = int(np.floor((end - start) * rate * (1 + 1e-12))) + 1
+        t_base = start + np.arange(n) / rate
+        t_base = t_base[t_base <= end]
+        time_base = {"mode": "rate", "rate_hz": float(rate)}
+    merged = _merge_gaps(tracks)
+    inside = np.zeros(t_base.size, dtype=bool)
+    for g in merged:
+        lo = int(np.searchsorted(t_base, g["start"], side="right"))  # first instant after the gap opens
+        hi = int(np.searchsorted(t_base, g["end"], side="left"))  # first instant at or after it closes
+        inside[lo:hi] = True
+    t_base = t_base[~inside]
+    if t_base.size == 0:
+        raise DataError(f"{source}: no sample of the time base lies in the span all channels cover")
+    channels = {}
+    for t in tracks:
+        if t.time.size == t_base.size and np.array_equal(t.time, t_base):
+            channels[t.series.name] = t.values
         else:
-            n = int(np.floor((end - start) * rate * (1 + 1e-12))) + 1
-            t_base = start + np.arange(n) / rate
-            t_base = t_base[t_base <= end]
-            meta["time_base"] = {"mode": "rate", "rate_hz": float(rate)}
-        merged = _merge_gaps(tracks)
-        inside = np.zeros(t_base.size, dtype=bool)
-        for g in merged:
-            lo = int(np.searchsorted(t_base, g["start"], side="right"))  # first instant after the gap opens
-            hi = int(np.searchsorted(t_base, g["end"], side="left"))  # first instant at or after it closes
-            inside[lo:hi] = True
-        t_base = t_base[~inside]
-        if t_base.size == 0:
-            raise DataError(f"{source}: no sample of the time base lies in the span all channels cover")
-        channels = {}
-        for t in tracks:
-            if t.time.size == t_base.size and np.array_equal(t.time, t_base):
-                channels[t.series.name] = t.values
-            else:
-                channels[t.series.name] = np.interp(t_base, t.time, t.values)
-        gaps = [(g["start"], g["end"]) for g in merged]
-        restarts = sorted({int(np.searchsorted(t_base, b)) for _, b in gaps})
-        meta["time_base"]["samples"] = int(t_base.size)
-        trimmed = {
-            t.series.name: [int(np.count_nonzero(t.time < start)), int(np.count_nonzero(t.time > end))]
-            for t in tracks
-        }
-        trimmed = {k: v for k, v in trimmed.items() if v != [0, 0]}
-    restarts = [r for r in restarts if 0 < r < t_base.size]
-    merged_gaps = _merge_gaps(tracks) if not shared else [
-        {"start": a, "end": b, "channels": [t.series.name for t in tracks], "duration": b - a} for a, b in gaps
-    ]
-    meta["span"] = {
-        "start": start,
-        "end": end,
-        "channels": {t.series.name: [float(t.time[0]), float(t.time[-1])] for t in tracks},
-        "trimmed_samples": trimmed,
+            channels[t.series.name] = np.interp(t_base, t.time, t.values)
+    time_base["samples"] = int(t_base.size)
+    trimmed = {
+        t.series.name: [int(np.count_nonzero(t.time < start)), int(np.count_nonzero(t.time > end))] for t in tracks
     }
-    meta["gaps"] = merged_gaps
-    meta["gap_factor"] = float(gap_factor)
-    meta["sample_rates"] = {t.series.name: t.rate for t in tracks}
-    meta["restarts"] = list(restarts)
-    meta["filled"] = filled
-    meta["sorted"] = sorted_info
-    meta["warnings"] = notes
-    return Log(time=t_base, channels=channels, source=source, metadata=meta, restarts=tuple(restarts))
+    return _Base(
+        time=t_base,
+        channels=channels,
+        restarts=sorted({int(np.searchsorted(t_base, g["end"])) for g in merged}),
+        start=start,
+        end=end,
+        time_base=time_base,
+        trimmed={k: v for k, v in trimmed.items() if v != [0, 0]},
+        gaps=merged,
+    )
+
+
+def _common_span(tracks: Sequence[_Track], *, source: str) -> tuple[float, float]:
+    """``(start, end)`` [s]: the span every channel covers (each needs two samples)."""
+    for t in tracks:
+        if t.time.size < 2:
+            label = f" ({t.series.label})" if t.series.label else ""
+            raise DataError(f"{source}: channel '{t.series.name}'{label} has {t.time.size} sample; "
+                            "at least 2 are needed to align it with the others")
+    start = max(float(t.time[0]) for t in tracks)
+    end = min(float(t.time[-1]) for t in tracks)
+    if not start < end:
+        first = max(tracks, key=lambda t: t.time[0])
+        last = min(tracks, key=lambda t: t.time[-1])
+        raise DataError(
+            f"{source}: the channels do not overlap in time: '{first.series.name}' starts at "
+            f"{_fmt_t(first.time[0])}, '{last.series.name}' ends at {_fmt_t(last.time[-1])}"
+        )
+    return start, end

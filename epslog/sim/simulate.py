@@ -110,60 +110,83 @@ def simulate(
         ``steering_angle``) and ground truth (``driver_torque``,
         ``shaft_velocity``, ``rack_force_true``).
     """
-    from .plant import SIM_CONSTANTS, simulate_closed_loop
+    from .plant import simulate_closed_loop
 
     if scenario not in SCENARIOS:
         raise EpslogError(f"unknown scenario '{scenario}' (choose from {', '.join(SCENARIOS)})")
     sc = SCENARIOS[scenario]
     s = settings or SimulationSettings()
-    sens = s.sensors
     duration = sc.duration if duration is None else float(duration)
-    n = int(round(duration * s.rate)) + 1
-    dt = 1.0 / s.rate
-    t = np.arange(n) * dt
-    if sens.time_jitter > 0:
-        jitter = np.clip(rng.normal(0.0, sens.time_jitter, n), -0.4 * dt, 0.4 * dt)
-        jitter[0] = 0.0
-        t = t + jitter
+    t = _sample_times(duration, s, rng)
+    n = t.shape[0]
     prof = sc.profile(np.mod(t, sc.duration) if duration > sc.duration else t)
     dref = np.gradient(prof.ref, t)
     gain = s.boost_standstill / (1.0 + prof.speed / s.boost_speed)
-    p = params.plant
-    consts = dict(
-        J_s=p.J_s, d_s=p.d_s, k_s=p.k_s, J_t=p.J_t, d_m=p.d_m, r_t=p.r_t, r_m=p.r_m,
-        d_tyre=params.tyre.d, Kp=s.Kp, Ki=s.Ki, Kd=s.Kd, tau_d=s.tau_d, Td_max=s.Td_max,
-        tau0=s.tau0, c_damp=s.c_damp, Tm_max=s.Tm_max, q_y2=sens.torque_step,
-    )  # fmt: skip
-    c = np.array([consts[name] for name in SIM_CONSTANTS], dtype=np.float64)
-    n_y2 = rng.normal(0.0, sens.torque_noise, n)
-    n_om = rng.normal(0.0, sens.motor_velocity_noise, n) / p.r_m
+    # the draws keep one order (jitter, the ECU's noise, then the logged sensors'), so that a seed reproduces
+    n_y2 = rng.normal(0.0, s.sensors.torque_noise, n)
+    n_om = rng.normal(0.0, s.sensors.motor_velocity_noise, n) / params.plant.r_m
     out = np.empty((9, n))
-    simulate_closed_loop(t, prof.ref, dref, params.tyre.k * prof.k_scale, gain, c, n_y2, n_om, s.substeps, out)
-    phi_s, om_s, phi_t, om_t, T_d, F, T_m, y2m, om_m = out
+    simulate_closed_loop(t, prof.ref, dref, params.tyre.k * prof.k_scale, gain, _constants(params, s), n_y2, n_om,
+                         s.substeps, out)  # fmt: skip
     if not np.all(np.isfinite(out)):
         raise EpslogError(f"simulation of '{scenario}' diverged; check the parameters")
-
-    def sensor(x: np.ndarray, noise: float, step: float) -> np.ndarray:
-        y = x + rng.normal(0.0, noise, x.shape) if noise > 0 else x.copy()
-        return step * np.round(y / step) if step > 0 else y
-
-    channels = {
-        "wheel_velocity": sensor(om_s, sens.wheel_velocity_noise, sens.wheel_velocity_step),
-        "torsion_bar_torque": y2m,
-        "motor_torque": sensor(T_m, sens.motor_torque_noise, sens.motor_torque_step),
-        "rack_force": sensor(F, sens.rack_force_noise, sens.rack_force_step),
-        "motor_velocity": sensor(om_t * p.r_m, sens.motor_velocity_noise, sens.motor_velocity_step),
-        "steering_angle": sensor(phi_s, 0.0, sens.steering_angle_step),
-        "driver_torque": T_d,
-        "shaft_velocity": om_t,
-        "rack_force_true": F,
-    }
     meta = {
         "scenario": scenario,
         "description": sc.description,
         "duration_s": duration,
         "rate_hz": s.rate,
         "settings": {k: v for k, v in asdict(s).items() if k != "sensors"},
-        "sensors": asdict(sens),
+        "sensors": asdict(s.sensors),
     }
+    channels = _channels(out, s.sensors, params.plant.r_m, rng)
     return Log(time=t, channels=channels, source=f"simulated '{scenario}'", metadata=meta)
+
+
+def _sample_times(duration: float, s: SimulationSettings, rng: np.random.Generator) -> np.ndarray:
+    """The sample instants [s], shape (n,): the rate's grid with the sensors' jitter (the first instant 0)."""
+    n = int(round(duration * s.rate)) + 1
+    dt = 1.0 / s.rate
+    t = np.arange(n) * dt
+    if s.sensors.time_jitter > 0:
+        jitter = np.clip(rng.normal(0.0, s.sensors.time_jitter, n), -0.4 * dt, 0.4 * dt)
+        jitter[0] = 0.0
+        t = t + jitter
+    return t
+
+
+def _constants(params: Params, s: SimulationSettings) -> np.ndarray:
+    """The constants of the compiled loop, in the order of :data:`~epslog.sim.plant.SIM_CONSTANTS`."""
+    from .plant import SIM_CONSTANTS
+
+    p = params.plant
+    consts = dict(
+        J_s=p.J_s, d_s=p.d_s, k_s=p.k_s, J_t=p.J_t, d_m=p.d_m, r_t=p.r_t, r_m=p.r_m,
+        d_tyre=params.tyre.d, Kp=s.Kp, Ki=s.Ki, Kd=s.Kd, tau_d=s.tau_d, Td_max=s.Td_max,
+        tau0=s.tau0, c_damp=s.c_damp, Tm_max=s.Tm_max, q_y2=s.sensors.torque_step,
+    )  # fmt: skip
+    return np.array([consts[name] for name in SIM_CONSTANTS], dtype=np.float64)
+
+
+def _channels(out: np.ndarray, sens: SensorModel, r_m: float, rng: np.random.Generator) -> dict[str, np.ndarray]:
+    """The logged channels from the loop's rows (see :func:`~epslog.sim.plant.simulate_closed_loop`).
+
+    Each sensor adds its noise (drawn from ``rng`` in the order of the
+    channels) and quantizes; the ground truth is logged as it is.
+    """
+    phi_s, om_s, phi_t, om_t, T_d, F, T_m, y2m, om_m = out
+
+    def sensor(x: np.ndarray, noise: float, step: float) -> np.ndarray:
+        y = x + rng.normal(0.0, noise, x.shape) if noise > 0 else x.copy()
+        return step * np.round(y / step) if step > 0 else y
+
+    return {
+        "wheel_velocity": sensor(om_s, sens.wheel_velocity_noise, sens.wheel_velocity_step),
+        "torsion_bar_torque": y2m,
+        "motor_torque": sensor(T_m, sens.motor_torque_noise, sens.motor_torque_step),
+        "rack_force": sensor(F, sens.rack_force_noise, sens.rack_force_step),
+        "motor_velocity": sensor(om_t * r_m, sens.motor_velocity_noise, sens.motor_velocity_step),
+        "steering_angle": sensor(phi_s, 0.0, sens.steering_angle_step),
+        "driver_torque": T_d,
+        "shaft_velocity": om_t,
+        "rack_force_true": F,
+    }
