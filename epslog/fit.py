@@ -1,6 +1,11 @@
-"""Derivative-free minimisers that the estimation and tuning code share.
+"""Fitters that the estimation, identification and tuning code share.
 
-Two methods, each a plain loop over a user's objective:
+:func:`linear_least_squares`
+    Coefficients of a model linear in its parameters, with their standard
+    errors, for the identification of plant parameters from the equations of
+    :mod:`epslog.model` (each is linear in its parameters once multiplied out).
+
+Two derivative-free minimisers, each a plain loop over a user's objective:
 
 :func:`nelder_mead`
     The simplex method, for the few smooth parameters of a likelihood (the
@@ -15,7 +20,7 @@ Two methods, each a plain loop over a user's objective:
     start is evaluated first and kept unless a candidate beats it, so the
     result is never worse than the start.
 
-Neither imports more than numpy; random numbers come from the
+None imports more than numpy; random numbers come from the
 ``numpy.random.Generator`` the caller passes.
 """
 
@@ -30,7 +35,124 @@ from typing import Any
 import numpy as np
 
 
-def nelder_mead(fun, x0: np.ndarray, *, step: float, xatol: float, fatol: float, maxfev: int) -> tuple[np.ndarray, float]:
+@dataclass(frozen=True, kw_only=True, eq=False)
+class LinearFit:
+    """What :func:`linear_least_squares` found.
+
+    Attributes
+    ----------
+    coef : ndarray, shape (p,)
+        The coefficients, in the units of ``y`` over those of each column.
+    stderr : ndarray, shape (p,)
+        Their standard errors, from the residual variance (``nan`` with no
+        degree of freedom left, or for a rank-deficient problem).
+    residual_rms : float
+        ``sqrt(mean(r^2))`` of the (weighted) residuals ``r = y - X coef``, in the unit of ``y``.
+    dof : int
+        Degrees of freedom of the residual, ``n - rank``.
+    rank : int
+        Rank of ``X`` (after the columns are scaled to unit norm).
+    condition : float
+        Condition number of ``X`` with its columns scaled to unit norm: how
+        well the data separate the parameters (large: nearly collinear).
+    names : tuple of str
+        The parameters' names, in column order (empty if none were given).
+    """
+
+    coef: np.ndarray
+    stderr: np.ndarray
+    residual_rms: float
+    dof: int
+    rank: int
+    condition: float
+    names: tuple[str, ...] = ()
+
+    def as_dict(self) -> dict[str, float]:
+        """``{name: coefficient}`` (needs ``names``)."""
+        if len(self.names) != self.coef.size:
+            raise ValueError("the fit has no parameter names")
+        return {k: float(v) for k, v in zip(self.names, self.coef)}
+
+
+def linear_least_squares(
+    X: np.ndarray,
+    y: np.ndarray,
+    *,
+    weights: np.ndarray | None = None,
+    names: Sequence[str] = (),
+    rcond: float = 1e-12,
+) -> LinearFit:
+    """Minimise ``sum(w (y - X coef)^2)`` over ``coef``.
+
+    The columns are scaled to unit norm before the solve (by SVD), so that
+    parameters of very different sizes (an inertia of 0.04 kg m^2 beside a
+    damping of 0.7 Nm s/rad) are solved as accurately as the data allow, and
+    the condition number says how well they are separated.
+
+    Parameters
+    ----------
+    X : ndarray, shape (n, p)
+        Regressors, one column per parameter.
+    y : ndarray, shape (n,)
+        Observations.
+    weights : ndarray, shape (n,), optional
+        Non-negative weight of each observation (for example the inverse of
+        its variance); all 1 by default.
+    names : sequence of str
+        The parameters' names, ``p`` of them, or none.
+    rcond : float
+        Singular values below ``rcond`` times the largest count as zero.
+
+    Returns
+    -------
+    LinearFit
+
+    Raises
+    ------
+    ValueError
+        Shapes that do not match, a non-finite value, a negative weight, or
+        fewer observations than parameters.
+    """
+    X = np.asarray(X, dtype=np.float64)
+    y = np.asarray(y, dtype=np.float64)
+    if X.ndim != 2 or y.shape != (X.shape[0],):
+        raise ValueError(f"X must have shape (n, p) and y shape (n,), got {X.shape} and {y.shape}")
+    n, p = X.shape
+    if names and len(names) != p:
+        raise ValueError(f"{len(names)} names for {p} parameters")
+    if n < p:
+        raise ValueError(f"{n} observations cannot determine {p} parameters")
+    if not (np.all(np.isfinite(X)) and np.all(np.isfinite(y))):
+        raise ValueError("X and y must be finite")
+    if weights is not None:
+        w = np.asarray(weights, dtype=np.float64)
+        if w.shape != (n,) or not np.all(np.isfinite(w)) or np.any(w < 0):
+            raise ValueError("the weights must be n finite non-negative numbers")
+        sw = np.sqrt(w)
+        X, y = X * sw[:, None], y * sw
+    norms = np.linalg.norm(X, axis=0)
+    norms[norms == 0] = 1.0
+    u, sv, vt = np.linalg.svd(X / norms, full_matrices=False)
+    keep = sv > rcond * sv[0] if sv.size and sv[0] > 0 else np.zeros(sv.shape, dtype=bool)
+    rank = int(np.count_nonzero(keep))
+    inv = np.where(keep, 1.0 / np.where(keep, sv, 1.0), 0.0)
+    coef = (vt.T @ (inv * (u.T @ y))) / norms
+    resid = y - X @ coef
+    dof = n - rank
+    if dof > 0 and rank == p:
+        sigma2 = float(resid @ resid) / dof
+        stderr = np.sqrt(sigma2 * np.sum((vt.T * inv) ** 2, axis=1)) / norms
+    else:
+        stderr = np.full(p, np.nan)
+    condition = float(sv[0] / sv[-1]) if rank == p and p else math.inf
+    rms = float(np.sqrt(np.mean(resid * resid))) if n else 0.0
+    return LinearFit(coef=coef, stderr=stderr, residual_rms=rms, dof=dof, rank=rank, condition=condition,
+                     names=tuple(names))  # fmt: skip
+
+
+def nelder_mead(
+    fun, x0: np.ndarray, *, step: float, xatol: float, fatol: float, maxfev: int
+) -> tuple[np.ndarray, float]:
     """Minimise ``fun`` from ``x0`` by the Nelder-Mead simplex method (standard coefficients 1, 2, 1/2, 1/2).
 
     Stops when the simplex is smaller than ``xatol`` in every coordinate and
