@@ -31,6 +31,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from .errors import EpslogError, OptionError, did_you_mean
+from .metrics.names import DEFAULT_MAX_LAG, METRICS
 from .observers.methods import DEFAULT_METHOD, get_method
 from .quantities import BESIDE, QUANTITIES
 
@@ -46,8 +47,6 @@ DEFAULT_BAND = 0.05
 DEFAULT_DERIV_WINDOW = 0.04
 #: Default degree of its polynomial.
 DEFAULT_DERIV_ORDER = 3
-#: Default half-width of the lag search of the ``lag_s`` metric [s].
-DEFAULT_MAX_LAG = 0.5
 #: Metrics compared with a baseline by default (bias and lag_s, which may
 #: rightly sit near zero with either sign, only when asked).
 DEFAULT_COMPARE = ("rmse", "mae", "max_abs", "nrmse", "nrmse_peak", "r2", "pearson", "in_band", "convergence_s")
@@ -289,8 +288,6 @@ class BatchSettings:
             raise OptionError(f"the regression tolerance must be a non-negative number, got {self.regression_tol}")
         if not self.trace_points >= 10:
             raise OptionError(f"trace_points must be at least 10, got {self.trace_points}")
-        from .metrics import METRICS  # numpy: only once the command has decided how to start its workers
-
         unknown = [m for m in self.compare if m not in METRICS]
         if unknown:
             raise OptionError(f"unknown metric '{unknown[0]}' to compare{did_you_mean(unknown[0], METRICS)} "

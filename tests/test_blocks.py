@@ -12,9 +12,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from epslog.api import estimate_file
-from epslog.observers import run_observers
+from epslog.observers import iter_observers, run_observers
 from epslog.observers.kernels import STATE, new_state
-from epslog.observers import iter_observers
 from epslog.outputs.tables import open_table, write_table
 
 
@@ -83,8 +82,8 @@ def test_bad_block_size(short_log, params):
 @pytest.mark.parametrize("suffix", [".parquet", ".csv"])
 def test_estimate_written_in_blocks_is_the_same_file(tmp_path, monkeypatch, suffix):
     """The CLI's lean path writes the same table as the in-memory one, restarts and all."""
-    from epslog.sim import simulate
     from epslog.params import default_params
+    from epslog.sim import simulate
 
     log = simulate("paper", default_params(), rng=np.random.default_rng(5), duration=2.0)
     keep = np.ones(len(log.time), dtype=bool)

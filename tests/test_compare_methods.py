@@ -5,13 +5,12 @@ from __future__ import annotations
 import json
 
 from click.testing import CliRunner
+from conftest import SAMPLE_LOGS
 
 from epslog.cli import cli
 from epslog.observers.methods import METHODS
 from epslog.params import default_params
 from epslog.validation import compare_file, validate_file
-
-from conftest import SAMPLE_LOGS
 
 PAPER = SAMPLE_LOGS / "paper.parquet"
 

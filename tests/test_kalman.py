@@ -104,12 +104,12 @@ def reference_run(t, y1, y2, tm, plant, noise, *, restarts=(), smooth=False, tol
     M = np.zeros((8, 8))
     M[:7, :7], M[:7, 7] = A, B
 
-    @functools.lru_cache(maxsize=None)
+    @functools.cache
     def transition(h):
         E = sla.expm(M * h)
         return E[:7, :7], E[:7, 7]
 
-    @functools.lru_cache(maxsize=None)
+    @functools.cache
     def disc(h):
         Phi, Gam = transition(h)
         V = np.block([[-A, Qc], [np.zeros((7, 7)), A.T]])

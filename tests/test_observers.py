@@ -8,11 +8,11 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from reference_observers import implicit_sta, reference_run
 
 from epslog.observers import observer_gains, run_observers
 from epslog.observers.kernels import sta_implicit_step
 from epslog.params import with_observer
-from reference_observers import implicit_sta, reference_run
 
 
 @pytest.mark.parametrize("method", ["euler", "implicit"])

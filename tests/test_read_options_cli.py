@@ -5,10 +5,9 @@ from __future__ import annotations
 import json
 
 from click.testing import CliRunner
+from conftest import SAMPLE_LOGS
 
 from epslog.cli import cli
-
-from conftest import SAMPLE_LOGS
 
 FORMATS = SAMPLE_LOGS / "formats"
 DSPACE = [str(FORMATS / "dspace_export.csv"), "--map", str(FORMATS / "dspace_export.toml")]

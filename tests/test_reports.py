@@ -12,10 +12,10 @@ import pytest
 from junitparser import Error, Failure, JUnitXml, Skipped
 
 from epslog.batch import run_batch
-from epslog.settings import BatchSettings
 from epslog.errors import OutputError
 from epslog.gates import parse_gate
 from epslog.outputs.reports import _nice_ticks, _x, render_html, render_markdown, svg_plot, write_report
+from epslog.settings import BatchSettings
 
 GATES = ["rack_force.nrmse > 0.5", "driver_torque.rmse > 0.001"]
 

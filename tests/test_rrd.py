@@ -44,7 +44,7 @@ def test_estimate_rrd_holds_every_series_exactly(tmp_path, sim_log, params):
     series = read_rrd_series(rrd)
     assert set(series) == {"/driver_torque", "/rack_force", "/shaft_velocity", "/adaptive_gain", "/measured"}
     want_ns = np.round((log.time - log.time[0]) * 1e9).astype(np.int64)
-    for entity, (t, values) in series.items():
+    for entity, (t, _values) in series.items():
         assert len(t) == len(log), entity
         np.testing.assert_array_equal(t, want_ns)  # exact to the nanosecond
     np.testing.assert_array_equal(series["/driver_torque"][1][:, 0], est.driver_torque)

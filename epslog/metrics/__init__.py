@@ -4,53 +4,36 @@ Pure numpy; see :mod:`epslog.metrics.core` for the definitions and sign
 conventions (``lag_s`` positive when the estimate lags behind the reference;
 ``convergence_s`` the time after which the error stays inside the band), and
 :mod:`epslog.metrics.sums` for :class:`ErrorSums`, the mergeable sums each
-metric is a formula of.
+metric is a formula of.  The names below are imported on first use, so that
+:mod:`epslog.metrics.names` (the metric names, which the settings check
+against) loads no numpy.
 """
 
-from .core import (
-    DEFAULT_MAX_LAG_S,
-    HIGHER_IS_BETTER,
-    METRICS,
-    LagGrid,
-    QuantityMetrics,
-    bias,
-    compute_metrics,
-    convergence_time,
-    cross_correlation,
-    in_band,
-    lag,
-    lag_grid,
-    lagged_pearson,
-    mae,
-    max_abs_error,
-    nrmse,
-    nrmse_peak,
-    pearson,
-    r2,
-    rmse,
-)
-from .sums import ErrorSums
+from __future__ import annotations
 
-__all__ = [
-    "DEFAULT_MAX_LAG_S",
-    "ErrorSums",
-    "HIGHER_IS_BETTER",
-    "METRICS",
-    "LagGrid",
-    "QuantityMetrics",
-    "bias",
-    "compute_metrics",
-    "convergence_time",
-    "cross_correlation",
-    "in_band",
-    "lag",
-    "lag_grid",
-    "lagged_pearson",
-    "mae",
-    "max_abs_error",
-    "nrmse",
-    "nrmse_peak",
-    "pearson",
-    "r2",
-    "rmse",
-]
+import importlib
+
+_EXPORTS = {
+    "ErrorSums": "sums",
+    "DEFAULT_MAX_LAG": "names", "HIGHER_IS_BETTER": "names", "METRICS": "names",
+    **{name: "core" for name in (
+        "LagGrid", "QuantityMetrics", "bias", "compute_metrics", "convergence_time", "cross_correlation",
+        "in_band", "lag", "lag_grid", "lagged_pearson", "mae", "max_abs_error", "nrmse", "nrmse_peak", "pearson",
+        "r2", "rmse",
+    )},
+}  # fmt: skip
+
+__all__ = sorted(_EXPORTS)
+
+
+def __getattr__(name: str):
+    module = _EXPORTS.get(name)
+    if module is None:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    value = getattr(importlib.import_module(f"{__name__}.{module}"), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted([*globals(), *_EXPORTS])

@@ -30,10 +30,8 @@ from dataclasses import asdict, dataclass, fields
 import numpy as np
 
 from ..stats import median
+from .names import DEFAULT_MAX_LAG
 from .sums import CHUNK, ErrorSums
-
-#: Default half-width of the cross-correlation search for the lag [s].
-DEFAULT_MAX_LAG_S = 0.5
 
 
 def _pair(estimate: np.ndarray, reference: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -319,7 +317,7 @@ def lag(
     estimate: np.ndarray,
     reference: np.ndarray,
     *,
-    max_lag_s: float = DEFAULT_MAX_LAG_S,
+    max_lag_s: float = DEFAULT_MAX_LAG,
     grid: LagGrid | None = None,
 ) -> float:
     """Delay [s] of the estimate behind the reference, by cross-correlation.
@@ -376,25 +374,6 @@ def lag(
     return shift * dt
 
 
-#: Metric names, in output order, and what a user reads from them.
-METRICS: dict[str, str] = {
-    "rmse": "root-mean-square error [unit]",
-    "mae": "mean absolute error [unit]",
-    "max_abs": "maximum absolute error [unit]",
-    "bias": "mean error, estimate - reference [unit]",
-    "nrmse": "RMSE / peak-to-peak range of the reference [-]",
-    "nrmse_peak": "RMSE / max |reference| [-]",
-    "r2": "coefficient of determination R^2 [-]",
-    "pearson": "Pearson correlation [-]",
-    "lag_s": "lag by cross-correlation [s], positive: the estimate lags behind",
-    "convergence_s": "time after which |error| stays inside the band [s]",
-    "in_band": "share of samples with |error| <= band [-]",
-}
-
-#: Metrics for which a larger value is better (the rest: smaller is better).
-HIGHER_IS_BETTER = frozenset({"r2", "pearson", "in_band"})
-
-
 @dataclass(frozen=True, kw_only=True)
 class QuantityMetrics:
     """The error metrics of one estimated quantity over one evaluation window.
@@ -402,7 +381,7 @@ class QuantityMetrics:
     Attributes
     ----------
     rmse, mae, max_abs, bias : float
-        In the quantity's SI unit (see :data:`METRICS`).
+        In the quantity's SI unit (see :data:`epslog.metrics.names.METRICS`).
     nrmse : float
         RMSE over the reference's peak-to-peak range [-].
     nrmse_peak : float
@@ -470,7 +449,7 @@ def compute_metrics(
     *,
     band: float,
     window: tuple[float, float] | None = None,
-    max_lag_s: float = DEFAULT_MAX_LAG_S,
+    max_lag_s: float = DEFAULT_MAX_LAG,
     grid: LagGrid | None = None,
 ) -> QuantityMetrics:
     """All metrics of ``estimate`` against ``reference``.

@@ -199,8 +199,8 @@ def _predict(v, dh, tt, tiny, out):
 
 
 @numba.njit(cache=True, error_model="numpy")
-def _chol_solve(p, rhs, l, out):
-    """``out = inv(p) @ rhs`` for a symmetric positive definite ``p`` by Cholesky; ``l`` is work space.
+def _chol_solve(p, rhs, low, out):
+    """``out = inv(p) @ rhs`` for a symmetric positive definite ``p`` by Cholesky; ``low`` is work space.
 
     Returns False (and leaves ``out`` undefined) if ``p`` is not positive definite.
     """
@@ -208,27 +208,27 @@ def _chol_solve(p, rhs, l, out):
     for j in range(n):
         s = p[j, j]
         for k in range(j):
-            s -= l[j, k] * l[j, k]
+            s -= low[j, k] * low[j, k]
         if not s > 0.0:
             return False
-        l[j, j] = math.sqrt(s)
+        low[j, j] = math.sqrt(s)
         for i in range(j + 1, n):
             s = p[i, j]
             for k in range(j):
-                s -= l[i, k] * l[j, k]
-            l[i, j] = s / l[j, j]
+                s -= low[i, k] * low[j, k]
+            low[i, j] = s / low[j, j]
     for c in range(rhs.shape[1]):
         # L z = rhs[:, c], then L' out[:, c] = z (z kept in out[:, c])
         for i in range(n):
             s = rhs[i, c]
             for k in range(i):
-                s -= l[i, k] * out[k, c]
-            out[i, c] = s / l[i, i]
+                s -= low[i, k] * out[k, c]
+            out[i, c] = s / low[i, i]
         for i in range(n - 1, -1, -1):
             s = out[i, c]
             for k in range(i + 1, n):
-                s -= l[k, i] * out[k, c]
-            out[i, c] = s / l[i, i]
+                s -= low[k, i] * out[k, c]
+            out[i, c] = s / low[i, i]
     return True
 
 
