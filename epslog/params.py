@@ -59,7 +59,9 @@ class PlantParams:
     @property
     def J_t(self) -> float:
         """Inertia of the lower part seen at the intermediate shaft, eq. (2) [kg m^2]."""
-        return self.I_c + self.r_m**2 * self.I_m + self.r_t**2 * self.m
+        from .model import shaft_inertia
+
+        return shaft_inertia(I_c=self.I_c, I_m=self.I_m, m=self.m, r_m=self.r_m, r_t=self.r_t)
 
 
 @dataclass(frozen=True, kw_only=True)
