@@ -128,7 +128,8 @@ class Format:
                     f"{cmap.path}: a 'time' entry does not apply to {self.display} files, whose time is {why}"
                 )
             if option == "time_source" and options.time_source is not None:
-                takers = " and ".join(f.display for f in FORMATS if option in f.takes)
+                takers = [f.display for f in FORMATS if option in f.takes]
+                takers = ", ".join(takers[:-1]) + " and " + takers[-1] if len(takers) > 1 else takers[0]
                 raise EpslogError(f"{path}: a time source applies to {takers} files; {why}")
 
 
@@ -139,6 +140,7 @@ def resolve(target: str) -> Callable:
 
 
 _TABLE_TIME = "the time of a table is its 'time' column, or the column the mapping's 'time' entry names"
+_BAG_TIME = "the time of each topic's messages (see --time-source)"
 
 #: Every format, in the order their magic bytes are tried.
 FORMATS: tuple[Format, ...] = (
@@ -188,6 +190,37 @@ FORMATS: tuple[Format, ...] = (
             "time_source": "MDF data groups are timed by their master channels",
         },
     ),
+    Format(
+        name="rosbag2",
+        display="ROS 2 bag",
+        suffixes=(),  # a directory holding metadata.yaml: see detect_format
+        opener="epslog.io.rosbag:open_rosbag2",
+        describer="epslog.io.rosbag:describe_rosbag2",
+        takes=frozenset({"time_source"}),
+        refusals={"time": _BAG_TIME},
+    ),
+    Format(
+        name="db3",
+        display="ROS 2 db3",
+        suffixes=(".db3",),
+        magic=b"SQLite format 3\x00",
+        no_magic="not an SQLite database (no 'SQLite format 3' header); empty or corrupt?",
+        opener="epslog.io.rosbag:open_db3",
+        describer="epslog.io.rosbag:describe_db3",
+        takes=frozenset({"time_source"}),
+        refusals={"time": _BAG_TIME},
+    ),
+    Format(
+        name="rosbag1",
+        display="ROS 1 bag",
+        suffixes=(".bag",),
+        magic=b"#ROSBAG V2.0",
+        no_magic="not a ROS 1 bag (no '#ROSBAG V2.0' line at the start); empty or corrupt?",
+        opener="epslog.io.rosbag:open_rosbag1",
+        describer="epslog.io.rosbag:describe_rosbag1",
+        takes=frozenset({"time_source"}),
+        refusals={"time": _BAG_TIME},
+    ),
 )
 
 _BY_NAME = {f.name: f for f in FORMATS}
@@ -222,6 +255,8 @@ def detect_format(path: Path) -> Format:
     except FileNotFoundError:
         raise InputFileError(f"{path}: no such file") from None
     except IsADirectoryError:
+        if (path / "metadata.yaml").is_file():
+            return _BY_NAME["rosbag2"]
         raise InputFileError(f"{path}: is a directory, not a log file") from None
     except OSError as exc:
         raise InputFileError(f"{path}: cannot read: {exc.strerror or exc}") from None

@@ -23,6 +23,7 @@ file each needs.
 from __future__ import annotations
 
 import json
+import os
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -383,6 +384,184 @@ def _add_in_log_time_order(writer, ids: list[int], payloads: list[list[bytes]], 
 def writer_encoding(encoding: str) -> str:
     """The MCAP message encoding of a writer encoding name."""
     return {"json": "json", "protobuf": "protobuf", "ros2": "cdr"}[encoding]
+
+
+# --- ROS bags -----------------------------------------------------------------------------------
+
+#: The storages :func:`write_rosbag2_log` writes.
+ROSBAG2_STORAGES = ("sqlite3", "mcap")
+_NUMPY_OF_ROS = {"float64": "f8", "float32": "f4", "int8": "i1", "uint8": "u1", "byte": "u1", "char": "u1",
+                 "int16": "i2", "uint16": "u2", "int32": "i4", "uint32": "u4", "int64": "i8", "uint64": "u8",
+                 "bool": "?"}  # fmt: skip
+
+
+def _custom_type(t: McapTopic) -> str | None:
+    """The message type name of a topic with float64 fields (``eps_msgs/msg/<type_name>``), or ``None``."""
+    return None if "/" in t.type_name else f"eps_msgs/msg/{t.type_name}"
+
+
+def _bag_typestore(topics: Sequence[McapTopic], *, ros1: bool):
+    """The standard types of the bag's ROS version, with the custom float64 types of ``topics`` registered."""
+    from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+
+    store = get_typestore(Stores.ROS1_NOETIC if ros1 else Stores.LATEST)
+    typs: dict = {}
+    for t in topics:
+        name = _custom_type(t)
+        if name is not None:
+            typs.update(get_types_from_msg("std_msgs/Header header\n" + "".join(f"float64 {f}\n" for f in t.fields),
+                                           name))  # fmt: skip
+    store.register(typs)
+    return store
+
+
+def _ros1_payloads(t: McapTopic, stamp_ns: np.ndarray) -> list[bytes]:
+    """ROS 1 serialisation of every message of a custom type: header {seq, stamp, frame_id ''}, the doubles."""
+    fields = [("seq", "<u4"), ("sec", "<u4"), ("nsec", "<u4"), ("frame_len", "<u4")]
+    fields += [(f"v{k}", "<f8") for k in range(len(t.fields))]
+    rec = np.zeros(len(stamp_ns), dtype=np.dtype(fields))
+    rec["seq"] = np.arange(len(stamp_ns))
+    rec["sec"] = stamp_ns // 1_000_000_000
+    rec["nsec"] = stamp_ns % 1_000_000_000
+    for k, values in enumerate(t.fields.values()):
+        rec[f"v{k}"] = np.asarray(values, dtype=np.float64)
+    data, size = rec.tobytes(), rec.dtype.itemsize
+    return [data[i : i + size] for i in range(0, len(data), size)]
+
+
+def _build_message(store, desc, prefix: str, values: dict):
+    """A message (or field) of type ``desc`` whose field paths in ``values`` are set, the rest zero or empty."""
+    from rosbags.typesys.base import normalize_fieldname
+
+    kind = desc[0]
+    if kind == 2:  # a message
+        return store.types[desc[1]](**{
+            normalize_fieldname(n): _build_message(store, d, f"{prefix}.{n}" if prefix else n, values)
+            for n, d in store.fielddefs[desc[1]][1]})  # fmt: skip
+    if kind == 1:  # a primitive
+        typ = desc[1][0]
+        value = values.get(prefix)
+        if typ == "string":
+            return "" if value is None else str(value)
+        return np.dtype(_NUMPY_OF_ROS[typ]).type(0 if value is None else value).item()
+    elem, length = desc[1]
+    if kind == 4:  # a sequence: as long as the highest element set
+        keys = [k for k in values if k.startswith(prefix + "[")]
+        length = 1 + max((int(k[len(prefix) + 1 :].split("]")[0]) for k in keys), default=-1)
+    items = [_build_message(store, elem, f"{prefix}[{k}]", values) for k in range(length)]
+    if elem[0] == 1 and elem[1][0] != "string":
+        return np.array(items, dtype=_NUMPY_OF_ROS[elem[1][0]])
+    return items
+
+
+def _bag_payloads(store, t: McapTopic, stamp_ns: np.ndarray, *, ros1: bool) -> tuple[str, list]:
+    """The message type of ``t`` and its serialised messages (CDR for ROS 2, ROS 1 otherwise)."""
+    name = _custom_type(t)
+    if name is not None:
+        if ros1:
+            return name, _ros1_payloads(t, stamp_ns)
+        data, size = _ros2_payloads(t, stamp_ns)
+        return name, [data[i : i + size] for i in range(0, len(data), size)]
+    name = t.type_name
+    if name not in store.fielddefs:
+        raise EpslogError(f"unknown ROS message type '{name}'")
+    has_header = dict(store.fielddefs[name][1]).get("header") == (2, "std_msgs/msg/Header")
+    paths = list(t.fields)
+    cols = [np.asarray(t.fields[p], dtype=np.float64).tolist() for p in paths]
+    serialize = store.serialize_ros1 if ros1 else store.serialize_cdr
+    out = []
+    for i, row in enumerate(zip(*cols) if cols else ((),) * len(stamp_ns)):
+        values = dict(zip(paths, row))
+        if has_header:
+            values.update({"header.stamp.sec": int(stamp_ns[i] // 1_000_000_000),
+                           "header.stamp.nanosec": int(stamp_ns[i] % 1_000_000_000), "header.frame_id": "eps"})
+        out.append(bytes(serialize(_build_message(store, (2, name), "", values), name)))
+    return name, out
+
+
+def _bag_messages(topics: Sequence[McapTopic], store, origin_ns: int, *, ros1: bool):
+    """``(types, [(log time [ns], topic index, payload)] in log-time order)`` of ``topics``."""
+    types, rows = [], []
+    for k, t in enumerate(topics):
+        log_ns = _ns(origin_ns, t.time)
+        stamp_ns = _ns(origin_ns, t.stamp) if t.stamp is not None else log_ns
+        name, payloads = _bag_payloads(store, t, stamp_ns, ros1=ros1)
+        types.append(name)
+        rows.extend(zip(log_ns.tolist(), [k] * len(payloads), payloads))
+    rows.sort(key=lambda r: (r[0], r[1]))
+    return types, rows
+
+
+def write_rosbag2_log(
+    path: str | Path, topics: Sequence[McapTopic], *, storage: str = "sqlite3", origin_ns: int = DEFAULT_ORIGIN_NS
+) -> Path:
+    """Write ``topics`` as a ROS 2 bag directory (``metadata.yaml`` and one storage file), what ``ros2 bag record`` leaves.
+
+    Parameters
+    ----------
+    path : str or Path
+        The bag directory (replaced if it exists).
+    topics : sequence of McapTopic
+        A ``type_name`` without ``/`` (``Column``) is a custom ``eps_msgs/msg/<type_name>``
+        of a ``std_msgs/Header header`` and its float64 fields, its definition stored in the
+        bag; one with ``/`` is a standard type (``geometry_msgs/msg/TwistStamped``) whose
+        ``fields`` are field paths (``twist.angular.z``, ``velocity[0]``), its header stamped.
+    storage : {'sqlite3', 'mcap'}
+        The storage plugin (MCAP with zstd chunks).
+    origin_ns : int
+        Absolute time of ``time = 0`` [ns since 1970].
+    """
+    import shutil
+    import tempfile
+
+    from rosbags.rosbag2 import CompressionFormat, CompressionMode, StoragePlugin, Writer
+
+    if storage not in ROSBAG2_STORAGES:
+        raise EpslogError(f"unknown ROS 2 bag storage '{storage}' (choose from {', '.join(ROSBAG2_STORAGES)})")
+    path = Path(path)
+    store = _bag_typestore(topics, ros1=False)
+    types, rows = _bag_messages(topics, store, origin_ns, ros1=False)
+    # written beside the target and moved into place, so that a reader never sees half a bag
+    tmp = Path(tempfile.mkdtemp(prefix=f".{path.name}.", dir=path.parent))
+    try:
+        plugin = StoragePlugin.MCAP if storage == "mcap" else StoragePlugin.SQLITE3
+        writer = Writer(tmp / path.name, version=Writer.VERSION_LATEST, storage_plugin=plugin)
+        if storage == "mcap":
+            writer.set_compression(CompressionMode.STORAGE, CompressionFormat.ZSTD)
+        with writer:
+            conns = [writer.add_connection(t.topic, name, typestore=store) for t, name in zip(topics, types)]
+            for stamp, k, payload in rows:
+                writer.write(conns[k], stamp, payload)
+        if path.exists():
+            shutil.rmtree(path)
+        os.replace(tmp / path.name, path)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+    return path
+
+
+def write_rosbag1_log(path: str | Path, topics: Sequence[McapTopic], *, origin_ns: int = DEFAULT_ORIGIN_NS,
+                      compression: str = "lz4") -> Path:  # fmt: skip
+    """Write ``topics`` as a ROS 1 bag (``#ROSBAG V2.0``), chunks ``lz4``, ``bz2`` or ``none``.
+
+    The topics are those of :func:`write_rosbag2_log`, with the types of ROS 1 (a
+    header with a sequence number); the definitions are stored in the bag.
+    """
+    from rosbags.rosbag1 import Writer
+
+    path = Path(path)
+    store = _bag_typestore(topics, ros1=True)
+    types, rows = _bag_messages(topics, store, origin_ns, ros1=True)
+    with atomic_path(path) as tmp:
+        tmp.unlink()  # the writer creates the file itself
+        writer = Writer(tmp)
+        if compression != "none":
+            writer.set_compression(Writer.CompressionFormat[compression.upper()])
+        with writer:
+            conns = [writer.add_connection(t.topic, name, typestore=store) for t, name in zip(topics, types)]
+            for stamp, k, payload in rows:
+                writer.write(conns[k], stamp, payload)
+    return path
 
 
 # --- MDF ----------------------------------------------------------------------------------------
