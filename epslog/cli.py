@@ -156,7 +156,8 @@ def log_read_options(func):
         click.option("--rate", type=click.FloatRange(min=0, min_open=True), metavar="HZ",
                      help="Resample all channels onto a regular grid at HZ (default: the samples of wheel_velocity)."),
         click.option("--time-source", metavar="SOURCE",
-                     help="MCAP: log (default), publish, header (the header stamp), or a field path such as header.stamp."),
+                     help="MCAP and ROS bags: log (default), publish (MCAP), header (the header stamp), or a field path "
+                          "such as header.stamp."),
         click.option("--sort", is_flag=True,
                      help="Sort samples out of time order and drop duplicate timestamps (with a warning) instead of failing."),
         click.option("--fill", type=click.Choice(FILL_CHOICES),

@@ -38,7 +38,8 @@ def files_in(folder):
     return sorted(p.name for p in folder.iterdir())
 
 
-@pytest.mark.parametrize("fmt", ["semicolon_csv", "comma_csv", "parquet", "mcap_json", "mcap_protobuf", "mcap_ros2", "mf4"])
+@pytest.mark.parametrize("fmt", ["semicolon_csv", "comma_csv", "parquet", "mcap_json", "mcap_protobuf", "mcap_ros2", "mf4",
+                                 "rosbag2_db3", "rosbag2_mcap", "rosbag1"])
 def test_info_text_and_json(files, fmt):
     path, mapping = files[fmt]
     res = run("info", path, "--map", mapping)
@@ -270,7 +271,7 @@ def test_bad_input_is_one_line_exit_3_nothing_written(files, tmp_path, case):
 def test_time_source_is_for_mcap_only(files, tmp_path):
     path, mapping = files["semicolon_csv"]
     res = run("estimate", path, "--map", mapping, "--time-source", "header", "-o", tmp_path / "o.parquet")
-    assert res.exit_code == 3 and "a time source applies to MCAP files" in res.output
+    assert res.exit_code == 3 and "a time source applies to MCAP, ROS 2 bag" in res.output
 
 
 def test_mf4_group_names_in_info(tmp_path):

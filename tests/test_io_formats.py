@@ -9,7 +9,8 @@ from epslog.io import read_log
 from epslog.io.writers import MEASURED, quantized_time, write_examples
 from epslog.observers.run import estimate
 
-FORMATS = ("canonical_csv", "comma_csv", "semicolon_csv", "parquet", "mcap_json", "mcap_protobuf", "mcap_ros2", "mf4")
+FORMATS = ("canonical_csv", "comma_csv", "semicolon_csv", "parquet", "mcap_json", "mcap_protobuf", "mcap_ros2", "mf4",
+           "rosbag2_db3", "rosbag2_mcap", "rosbag1")  # fmt: skip
 
 
 @pytest.fixture(scope="module")

@@ -17,7 +17,16 @@ from epslog.errors import EpslogError, InputFileError, MappingError
 from epslog.io import SUFFIXES, ReadOptions, detect_format, open_source, read_log, read_table, suffixes
 from epslog.io.info import describe_file
 from epslog.io.registry import FORMATS, SPECIFIC_OPTIONS, Format, format_named, resolve
-from epslog.io.writers import McapTopic, Mf4Group, write_csv_log, write_mcap_log, write_mf4_log, write_parquet_log
+from epslog.io.writers import (
+    McapTopic,
+    Mf4Group,
+    write_csv_log,
+    write_mcap_log,
+    write_mf4_log,
+    write_parquet_log,
+    write_rosbag1_log,
+    write_rosbag2_log,
+)
 from epslog.log import REQUIRED
 
 N = 200
@@ -55,12 +64,40 @@ def _write_mf4(path):
     return write_mf4_log(path.with_suffix(".mf4"), [group])
 
 
+def _bag_topics():
+    return [
+        McapTopic(topic="/eps/column", type_name="Column", time=TIME,
+                  fields={k: CHANNELS[k] for k in ("wheel_velocity", "torsion_bar_torque")}),
+        McapTopic(topic="/eps/motor_torque", type_name="std_msgs/msg/Float64", time=TIME,
+                  fields={"data": CHANNELS["motor_torque"]}),
+    ]  # fmt: skip
+
+
+def _rosbag2_writer(storage):
+    def write(path):
+        return write_rosbag2_log(path.with_name(f"bag_{storage}"), _bag_topics(), storage=storage)
+
+    return write
+
+
+def _write_db3(path):
+    bag = write_rosbag2_log(path.with_name("bag_db3"), _bag_topics(), storage="sqlite3")
+    return next(bag.glob("*.db3"))
+
+
+def _write_rosbag1(path):
+    return write_rosbag1_log(path.with_suffix(".bag"), _bag_topics())
+
+
 #: For each format entry, the writers of small files of it with the canonical channel names.
 WRITERS = {
     "csv": {"csv": _write_csv},
     "parquet": {"parquet": _write_parquet},
     "mcap": {f"mcap_{e}": _mcap_writer(e) for e in ("json", "protobuf", "ros2")},
     "mdf": {"mf4": _write_mf4},
+    "rosbag2": {f"rosbag2_{s}": _rosbag2_writer(s) for s in ("sqlite3", "mcap")},
+    "db3": {"db3": _write_db3},
+    "rosbag1": {"rosbag1": _write_rosbag1},
 }
 CASES = [(fmt, kind, write) for fmt in FORMATS for kind, write in WRITERS.get(fmt.name, {"missing": None}).items()]
 
@@ -80,6 +117,8 @@ def test_every_entry_names_functions_that_exist(fmt):
 @pytest.mark.parametrize(("fmt", "kind", "write"), CASES, ids=[c[1] for c in CASES])
 def test_every_entry_is_wired_everywhere(tmp_path, fmt, kind, write):
     path = write(tmp_path / "log")
+    if path.is_dir():  # a ROS 2 bag: a directory with metadata.yaml, whatever its name
+        assert detect_format(path) == fmt.name and not fmt.suffixes
     # by magic bytes: whatever the suffix
     if fmt.magic is not None:
         renamed = shutil.copy(path, tmp_path / "log.bin")
@@ -91,9 +130,10 @@ def test_every_entry_is_wired_everywhere(tmp_path, fmt, kind, write):
         copy = shutil.copy(path, folder / f"log{suffix.upper() if suffix == fmt.suffixes[-1] else suffix}")
         assert detect_format(copy) == fmt.name
         assert SUFFIXES[suffix] == fmt.name and suffix in suffixes()
-    found, errors = collect_logs([folder])
-    assert not errors
-    assert sorted(found) == sorted(str(p) for p in folder.iterdir())
+    if fmt.suffixes:
+        found, errors = collect_logs([folder])
+        assert not errors
+        assert sorted(found) == sorted(str(p) for p in folder.iterdir())
     # read as a log: the canonical channels, the format in the metadata
     for copy in folder.iterdir():
         log = read_log(copy)
@@ -127,7 +167,7 @@ def test_a_suffix_without_its_magic_bytes_is_refused(tmp_path, fmt):
 def test_an_unknown_suffix_lists_the_known_ones(tmp_path):
     bad = tmp_path / "log.xyz"
     bad.write_text("time\n0\n")
-    with pytest.raises(InputFileError, match=r"unknown log format '\.xyz' \(known: \.csv, \.mcap, "):
+    with pytest.raises(InputFileError, match=r"unknown log format '\.xyz' \(known: (\.\w+, )*\.csv, (\.\w+, )*\.mcap, "):
         detect_format(bad)
 
 
@@ -139,7 +179,8 @@ def test_an_option_a_format_does_not_take_is_one_clear_error(tmp_path, fmt, opti
     path = next(iter(WRITERS[fmt.name].values()))(tmp_path / "log")
     if option == "time_source":
         kwargs, error = {"time_source": "header"}, EpslogError
-        takers = " and ".join(f.display for f in FORMATS if option in f.takes)
+        *most, last = [f.display for f in FORMATS if option in f.takes]
+        takers = f"{', '.join(most)} and {last}" if most else last
         want = f"{path}: a time source applies to {takers} files; "
     else:
         kwargs, error = {"mapping": {"channels": {"time": "time"}}}, MappingError
@@ -157,7 +198,8 @@ def test_time_source_on_a_csv(tmp_path):
     with pytest.raises(EpslogError) as err:
         read_log(path, ReadOptions(time_source="publish"))
     assert str(err.value) == (
-        f"{path}: a time source applies to MCAP files; the time of a table is its 'time' column, "
+        f"{path}: a time source applies to MCAP, ROS 2 bag, ROS 2 db3 and ROS 1 bag files; the time of a table is "
+        "its 'time' column, "
         "or the column the mapping's 'time' entry names"
     )
 
@@ -215,7 +257,7 @@ def test_read_log_takes_options_and_overrides(tmp_path):
 def test_importing_the_reader_layer_imports_no_reader_library():
     code = (
         "import sys, epslog.io, epslog.io.registry, epslog.io.options\n"
-        "names = ('pyarrow', 'asammdf', 'mcap', 'rerun', 'rerun_bindings', 'epslog.outputs')\n"
+        "names = ('pyarrow', 'asammdf', 'mcap', 'rerun', 'rerun_bindings', 'rosbags', 'apsw', 'epslog.outputs')\n"
         "heavy = [m for m in names if m in sys.modules]\n"
         "print(heavy)\n"
     )

@@ -34,8 +34,8 @@ class ReadOptions:
         default the timestamps of ``wheel_velocity`` are the time base (for a
         table, its time column).
     time_source : str or None
-        MCAP only: ``log`` (the default), ``publish``, ``header`` or a field
-        path such as ``header.stamp``.
+        MCAP and ROS bags only: ``log`` (the default), ``publish`` (MCAP),
+        ``header`` or a field path such as ``header.stamp``.
     sort : bool
         Sort samples that are out of time order and drop duplicate
         timestamps, with a warning, instead of failing.

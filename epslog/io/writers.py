@@ -15,6 +15,9 @@ Every writer writes atomically (:func:`epslog.files.atomic_path`).
   compression; with or without chunks, message indexes and summary.
 * :func:`write_mf4_log`: one data group per :class:`Mf4Group`, channel units
   stored in the file.
+* :func:`write_rosbag2_log`: a ROS 2 bag directory (``metadata.yaml`` and a
+  sqlite3 or MCAP storage file), one topic per :class:`McapTopic`, custom or
+  standard message types, header stamps; :func:`write_rosbag1_log`: a ROS 1 bag.
 
 :func:`write_examples` writes one recording in all of them, with the mapping
 file each needs.
@@ -149,7 +152,7 @@ def write_parquet_log(
 
 @dataclass(kw_only=True)
 class McapTopic:
-    """One topic of an MCAP file: a message type with float64 fields and a header stamp.
+    """One topic of an MCAP file or a ROS bag: a message type with float64 fields and a header stamp.
 
     Attributes
     ----------
@@ -646,7 +649,10 @@ def _write_text(path: Path, text: str) -> Path:
 
 #: The example formats of :func:`write_examples`, in the order they are written.
 EXAMPLE_FORMATS = ("canonical_csv", "comma_csv", "semicolon_csv", "parquet", "mcap_json", "mcap_protobuf", "mcap_ros2",
-                   "mf4")  # fmt: skip
+                   "mf4", "rosbag2_db3", "rosbag2_mcap", "rosbag1")  # fmt: skip
+#: The ROS bag examples: format to (file or bag directory, storage).
+BAG_EXAMPLES = {"rosbag2_db3": ("ros2_sqlite3", "sqlite3"), "rosbag2_mcap": ("ros2_mcap", "mcap"),
+                "rosbag1": ("ros1.bag", None)}  # fmt: skip
 
 
 def write_examples(
@@ -675,7 +681,8 @@ def write_examples(
     formats : sequence of str, optional
         A subset of ``canonical_csv``, ``comma_csv``, ``semicolon_csv``,
         ``parquet``, ``mcap_json``, ``mcap_protobuf``, ``mcap_ros2``,
-        ``mf4``; all by default.
+        ``mf4``, ``rosbag2_db3``, ``rosbag2_mcap`` (ROS 2 bag directories),
+        ``rosbag1``; all by default.
     origin_ns : int
         Absolute time of ``time = 0``, for the date-time and MCAP clocks.
 
@@ -710,6 +717,7 @@ def write_examples(
     out.update(_write_mcap_examples(folder, formats, time=time, si=si, rates=rates, origin_ns=origin_ns))
     if "mf4" in formats:
         out["mf4"] = _write_mf4_example(folder, time=time, testbed=testbed, slow_every=rates.get("mf4_slow", 1))
+    out.update(_write_bag_examples(folder, formats, time=time, si=si, rates=rates, origin_ns=origin_ns))
     return out
 
 
@@ -763,11 +771,34 @@ def _write_mcap_examples(
             topics.append(McapTopic(topic=topic, type_name=type_name, time=time[::k],
                                     fields={f: si[c][::k] for f, c in fields.items()}))  # fmt: skip
         p = write_mcap_log(folder / f"{enc}.mcap", topics, encoding=enc, compression=compression, origin_ns=origin_ns)
-        if mcap_map is None:
-            entries = {c: (f"{topic}.{f}", None) for topic, _, fields in MCAP_TOPICS for f, c in fields.items()}
-            mcap_map = _write_text(folder / "mcap.toml", _toml_mapping(
-                {c: entries[c] for c in MEASURED}, "MCAP topics (any encoding): message paths, SI units"))  # fmt: skip
+        mcap_map = mcap_map or _write_mcap_map(folder)
         out[key] = (p, mcap_map)
+    return out
+
+
+def _write_mcap_map(folder: Path) -> Path:
+    """The mapping of the MCAP and ROS bag examples' topics (:data:`MCAP_TOPICS`)."""
+    entries = {c: (f"{topic}.{f}", None) for topic, _, fields in MCAP_TOPICS for f, c in fields.items()}
+    return _write_text(folder / "mcap.toml", _toml_mapping(
+        {c: entries[c] for c in MEASURED}, "MCAP topics (any encoding): message paths, SI units"))  # fmt: skip
+
+
+def _write_bag_examples(
+    folder: Path, formats: Sequence[str], *, time: np.ndarray, si: dict, rates: dict, origin_ns: int
+) -> dict[str, tuple[Path, Path | None]]:
+    """The ROS bag examples of ``formats``: the topics and custom types of the MCAP examples, their mapping."""
+    out: dict[str, tuple[Path, Path | None]] = {}
+    topics = [McapTopic(topic=topic, type_name=type_name, time=time[:: rates.get(topic, 1)],
+                        fields={f: si[c][:: rates.get(topic, 1)] for f, c in fields.items()})
+              for topic, type_name, fields in MCAP_TOPICS]  # fmt: skip
+    for key, (name, storage) in BAG_EXAMPLES.items():
+        if key not in formats:
+            continue
+        if storage is None:
+            p = write_rosbag1_log(folder / name, topics, origin_ns=origin_ns)
+        else:
+            p = write_rosbag2_log(folder / name, topics, storage=storage, origin_ns=origin_ns)
+        out[key] = (p, _write_mcap_map(folder))
     return out
 
 

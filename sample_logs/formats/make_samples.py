@@ -16,9 +16,13 @@ file                        mapping                        what it shows
 ``protobuf.mcap``           ``mcap.toml``                  protobuf messages, lz4 chunks
 ``ros2.mcap``               ``mcap.toml``                  ROS 2 (CDR) messages, zstd chunks
 ``testbed.mf4``             ``testbed_mf4.toml``           MDF 4.10, units stored in the file
+``ros2_sqlite3/``           ``mcap.toml``                  ROS 2 bag directory, sqlite3 storage
+``ros2_mcap/``              ``mcap.toml``                  ROS 2 bag directory, MCAP storage
+``ros1.bag``                ``mcap.toml``                  ROS 1 bag, lz4 chunks
 ==========================  =============================  =====================================
 
-In the MCAP files the rack force topic runs at 200 Hz and in the MF4 file
+The bags hold the topics and custom message types of ``ros2.mcap``, their
+definitions stored in the bag.  In the MCAP files and the bags the rack force topic runs at 200 Hz and in the MF4 file
 the rack force and motor speed group at 250 Hz, while the rest is at 1 kHz:
 the readers align them onto the wheel-velocity samples.
 """
@@ -45,7 +49,8 @@ def main() -> None:
         rates={"/testbed/rack": 5, "mf4_slow": 4},
     )
     for fmt, (path, mapping) in files.items():
-        print(f"{fmt:14s} {path.name:20s} {path.stat().st_size:8d} bytes  {mapping.name if mapping else ''}")
+        size = sum(f.stat().st_size for f in path.iterdir()) if path.is_dir() else path.stat().st_size
+        print(f"{fmt:14s} {path.name:20s} {size:8d} bytes  {mapping.name if mapping else ''}")
 
 
 if __name__ == "__main__":

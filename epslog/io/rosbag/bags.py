@@ -97,6 +97,9 @@ class Bag:
         with translated(path, what):
             if self.ros1:
                 from rosbags.rosbag1 import Reader
+            elif kind == "db3":
+                # the storage reader itself: rosbags' Reader picks it by the suffix, which may be another
+                from rosbags.rosbag2.storage_sqlite3 import Sqlite3Reader as Reader
             else:
                 from rosbags.rosbag2 import Reader
             self.reader = Reader(path)
@@ -120,9 +123,10 @@ class Bag:
                 t = self.topics[conn.topic] = BagTopic(conn.topic, conn.msgtype, 0, "")
             t.count += conn.msgcount
             t.connections.append(conn)
-        self.message_count = int(reader.message_count)
-        self.start_ns = int(reader.start_time) if self.message_count else None
-        self.end_ns = int(reader.end_time) - 1 if self.message_count else None
+        meta = reader if self.ros1 else getattr(reader, "storage", reader).metadata
+        self.message_count = int(meta.message_count)
+        self.start_ns = int(meta.start_time) if self.message_count else None
+        self.end_ns = int(meta.end_time) - 1 if self.message_count else None
         if self.ros1:
             self.storage = "rosbag1"
             self.files = [self.path.name]
@@ -130,16 +134,16 @@ class Bag:
             self.chunks = len(reader.chunk_infos)
             self.ros_distro = None
         else:
-            storage = reader.storage
             if self.kind == "db3":
                 self.storage, self.files = "sqlite3", [self.path.name]
             else:
-                self.storage = "mcap" if type(storage.storages[0]).__name__ == "McapReader" else "sqlite3"
-                self.files = [Path(getattr(s, "path", "")).name for s in storage.storages]
-            mode = reader.compression_mode
-            self.compression = [f"{reader.compression_format} per {mode}"] if mode else []
+                storages = reader.storage.storages
+                self.storage = "mcap" if storages and type(storages[0]).__name__ == "McapReader" else "sqlite3"
+                self.files = [Path(getattr(s, "path", "")).name for s in storages]
+            mode = meta.compression_mode
+            self.compression = [f"{meta.compression_format} per {mode}"] if mode else []
             self.chunks = None
-            self.ros_distro = reader.ros_distro
+            self.ros_distro = meta.ros_distro
 
     def _definitions(self) -> None:
         """Say for each topic where its type's definition comes from (once the typestore is built)."""
@@ -157,7 +161,7 @@ class Bag:
         """``(topic, receive time [ns], raw message)`` of ``topics``, in storage order."""
         conns = [c for name in topics for c in self.topics[name].connections]
         with translated(self.path, KINDS[self.kind]):
-            for conn, stamp, raw in self.reader.messages(connections=conns):
+            for conn, stamp, raw in self.reader.messages(conns):
                 yield conn.topic, stamp, raw
 
     def close(self) -> None:
