@@ -212,7 +212,12 @@ class RosbagSource(Source):
         if ts == "header":
             raise ChannelError(f"{self.path}: topic '{topic}' ({msgtype}) has no header stamp (looked for "
                                f"{', '.join(_STAMP_CANDIDATES)})")  # fmt: skip
-        fp = field_path(store, f"{self.path}: topic '{topic}' has no time field '{ts}':", msgtype, ts)
+        try:
+            fp = field_path(store, f"{self.path}: '{topic}'", msgtype, ts)
+        except ChannelError:
+            fields = [p for p, _ in self.fields(topic)]
+            raise ChannelError(f"{self.path}: topic '{topic}' ({msgtype}) has no time field '{ts}'"
+                               f"{did_you_mean(ts, fields)}") from None  # fmt: skip
         if not is_number(fp.type):
             raise DataError(f"{self.path}: topic '{topic}', time field '{ts}': of type {fp.type}, not a time")
         self.load({topic: [fp]})
