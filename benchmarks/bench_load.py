@@ -35,16 +35,19 @@ import numpy as np
 from benchmarks.common import CACHE, ROOT, machine
 
 TARGETS = {"csv": 1e6, "parquet": 5e6, "mcap": 5e5}
-FORMATS = ("canonical_csv", "semicolon_csv", "comma_csv", "parquet", "mcap_json", "mcap_protobuf", "mcap_ros2", "mf4")
+#: The ROS bags, read message by message with rosbags: a shorter recording (``--bag-duration``).
+BAG_FORMATS = ("rosbag2_db3", "rosbag2_mcap", "rosbag1")
+FORMATS = ("canonical_csv", "semicolon_csv", "comma_csv", "parquet", "mcap_json", "mcap_protobuf", "mcap_ros2", "mf4",
+           *BAG_FORMATS)  # fmt: skip
 
 
-def recording(duration: float) -> dict[str, tuple[Path, Path | None]]:
-    """The cached files (written on first use)."""
+def recording(duration: float, *, bags: bool = False) -> dict[str, tuple[Path, Path | None]]:
+    """The cached files (written on first use): every format but the bags, or the bags only."""
     from epslog.io.writers import MEASURED, quantized_time, write_examples
     from epslog.params import default_params
     from epslog.sim import simulate
 
-    folder = CACHE / f"load_{duration:g}s"
+    folder = CACHE / (f"load_bags_{duration:g}s" if bags else f"load_{duration:g}s")
     stamp = folder / "files.json"
     if stamp.exists():
         files = json.loads(stamp.read_text())
@@ -54,7 +57,8 @@ def recording(duration: float) -> dict[str, tuple[Path, Path | None]]:
     log = simulate("lane_change", default_params(), rng=np.random.default_rng(1), duration=duration)
     print(f"simulated {duration:g} s in {time.perf_counter() - t0:.1f} s; writing every format (once) ...", flush=True)
     t0 = time.perf_counter()
-    files = write_examples(folder, {c: log[c] for c in MEASURED}, time=quantized_time(log.time))
+    formats = BAG_FORMATS if bags else [f for f in FORMATS if f not in BAG_FORMATS]
+    files = write_examples(folder, {c: log[c] for c in MEASURED}, time=quantized_time(log.time), formats=formats)
     print(f"written in {time.perf_counter() - t0:.1f} s", flush=True)
     stamp.write_text(json.dumps({k: [str(p), str(m) if m else None] for k, (p, m) in files.items()}))
     return files
@@ -95,9 +99,31 @@ def mcap_baseline(path: Path, seconds: float = 60.0) -> tuple[int, float]:
     return n, time.perf_counter() - t0
 
 
+def bag_baseline(path: Path) -> tuple[int, float]:
+    """Messages of the bag, and the wall time of rosbags alone: its reader and deserialiser, every message."""
+    from epslog.io.rosbag.bags import Bag
+
+    kind = "rosbag1" if path.suffix == ".bag" else "rosbag2"
+    bag = Bag(path, kind)
+    try:
+        types = {name: t.msgtype for name, t in bag.topics.items()}
+        t0 = time.perf_counter()
+        n = sum(1 for topic, _, raw in bag.messages(list(types)) if bag.deserialize(raw, types[topic]) is not None)
+        assert n == bag.message_count
+        return n, time.perf_counter() - t0
+    finally:
+        bag.close()
+
+
+def _files(path: Path) -> list[Path]:
+    return [f for f in path.iterdir() if f.is_file()] if path.is_dir() else [path]
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--duration", type=float, default=3600.0, help="length of the recording [s]")
+    parser.add_argument("--bag-duration", type=float, default=300.0,
+                        help="length of the ROS bag recording [s] (rosbags decodes about 100 thousand messages/s)")
     parser.add_argument("--repeat", type=int, default=3, help="runs per format (the median is reported)")
     parser.add_argument("--formats", default=",".join(FORMATS), help="comma-separated subset of " + ", ".join(FORMATS))
     parser.add_argument("--json", type=Path, default=ROOT / "benchmarks" / "results" / "bench_load.json")
@@ -109,18 +135,25 @@ def main(argv: list[str] | None = None) -> int:
     from epslog.io import read_log
 
     warnings.simplefilter("error", EpslogWarning)  # the recording is clean: a warning is a bug
-    files = recording(args.duration)
+    wanted = args.formats.split(",")
+    files = recording(args.duration) if any(f not in BAG_FORMATS for f in wanted) else {}
+    if any(f in BAG_FORMATS for f in wanted):
+        files.update(recording(args.bag_duration, bags=True))
     rows_out = []
     print(f"\nload throughput, {args.duration:g} s at 1 kHz, median of {args.repeat}; {machine()}\n")
     head = f"{'format':14s} {'size MB':>8s} {'items':>11s} {'median s':>9s} {'per second':>12s} {'baseline':>26s} {'ratio':>6s}  target"
     print(head)
     print("-" * len(head))
-    for fmt in args.formats.split(","):
+    for fmt in wanted:
         path, mapping = files[fmt]
         read_log(path, mapping=mapping)  # warm-up: imports and first-call costs are not throughput
         wall, log = median(lambda: read_log(path, mapping=mapping), args.repeat)
         kind = "mcap" if fmt.startswith("mcap") else ("csv" if fmt.endswith("csv") else fmt)
-        if kind == "mcap":
+        if fmt in BAG_FORMATS:
+            kind, unit = "rosbag", "msg"
+            items, t_base = bag_baseline(path)
+            base_rate, base_name = items / t_base, f"rosbags alone, {args.bag_duration:g} s"
+        elif kind == "mcap":
             from epslog.io.mcap import McapSource
 
             items = sum(t.count for t in McapSource(path).topics.values())
@@ -154,11 +187,11 @@ def main(argv: list[str] | None = None) -> int:
         rate = items / wall
         target = TARGETS.get(kind)
         verdict = "" if target is None else f"{'ok' if rate >= target else 'MISSED'} (>= {target:,.0f} {unit}/s)"
-        size = path.stat().st_size / 1e6
+        size = sum(f.stat().st_size for f in _files(path)) / 1e6
         print(f"{fmt:14s} {size:8.1f} {items:11,d} {wall:9.2f} {rate:12,.0f} {base_name:>21s} {base_rate:>9,.0f}/s "
               f"{rate / base_rate:5.1f}x  {verdict}")  # fmt: skip
         rows_out.append({
-            "format": fmt, "file": str(path), "bytes": path.stat().st_size, "items": items, "unit": unit,
+            "format": fmt, "file": str(path), "bytes": int(size * 1e6), "items": items, "unit": unit,
             "median_s": wall, "per_second": rate, "baseline": base_name, "baseline_per_second": base_rate,
             "ratio": rate / base_rate, "target_per_second": target, "target_met": None if target is None else rate >= target,
         })  # fmt: skip

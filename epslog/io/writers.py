@@ -517,7 +517,12 @@ def write_rosbag2_log(
     import shutil
     import tempfile
 
-    from rosbags.rosbag2 import CompressionFormat, CompressionMode, StoragePlugin, Writer
+    from rosbags.rosbag2 import (
+        CompressionFormat,
+        CompressionMode,
+        StoragePlugin,
+        Writer,
+    )
 
     if storage not in ROSBAG2_STORAGES:
         raise EpslogError(f"unknown ROS 2 bag storage '{storage}' (choose from {', '.join(ROSBAG2_STORAGES)})")

@@ -2,9 +2,10 @@
 
 from __future__ import annotations
 
+import gc
 import re
 from collections.abc import Sequence
-from datetime import datetime, timezone
+from datetime import UTC, datetime
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -20,8 +21,9 @@ if TYPE_CHECKING:
     from ..info import GroupInfo
 
 _STAMP_CANDIDATES = ("header.stamp", "stamp")
-#: Messages deserialised before their fields are collected into arrays (bounds the objects held at once).
-BATCH = 50_000
+#: Messages of a topic deserialised before their fields are collected into arrays: few enough that
+#: the objects held at once stay in the processor's caches and out of the garbage collector's way.
+BATCH = 4096
 
 
 class RosbagSource(Source):
@@ -43,7 +45,7 @@ class RosbagSource(Source):
         self.path = path
         self.format = kind
         ts = (time_source or "log").strip()
-        self.time_source = ts[1:] if ts.startswith(".") else ts
+        self.time_source = ts.removeprefix(".")
         if not self.time_source:
             raise EpslogError("the time source must be log, header or a field path")
         if self.time_source == "publish":
@@ -103,7 +105,7 @@ class RosbagSource(Source):
                     best = topic
         if best is None:
             why = f" ({context[name]})" if context and name in context else ""
-            guess = re.split(r"[.\[]", name[1:] if name.startswith("/") else name, maxsplit=1)[0]
+            guess = re.split(r"[.\[]", name.removeprefix("/"), maxsplit=1)[0]
             guess = ("/" if name.startswith("/") else "") + guess
             raise ChannelError(f"{self.path}: no topic for '{name}'{why}{did_you_mean(guess, self.topics)}")
         return best, name[len(best) :].lstrip(".")
@@ -150,6 +152,17 @@ class RosbagSource(Source):
 
     def _decode(self, need: dict[str, list[FieldPath]]) -> None:
         """One pass over the bag's messages of the topics of ``need``, collecting those fields."""
+        # the message objects are acyclic and dropped batch by batch: the cycle collector,
+        # which their millions of allocations would wake again and again, has nothing to find
+        enabled = gc.isenabled()
+        gc.disable()
+        try:
+            self._decode_pass(need)
+        finally:
+            if enabled:
+                gc.enable()
+
+    def _decode_pass(self, need: dict[str, list[FieldPath]]) -> None:
         from rosbags.serde import SerdeError
 
         deserialize = self.bag.deserialize
@@ -313,7 +326,7 @@ class RosbagSource(Source):
         if origin is not None:
             d["time_origin_ns"] = origin
             if origin > 946_684_800 * 10**9:  # after 2000-01-01: a wall-clock time
-                d["time_origin"] = datetime.fromtimestamp(origin / 1e9, tz=timezone.utc).isoformat()
+                d["time_origin"] = datetime.fromtimestamp(origin / 1e9, tz=UTC).isoformat()
         return d
 
 
