@@ -5,7 +5,13 @@ jittered sample times) is written once in every format by
 :func:`epslog.io.writers.write_examples` and cached in
 ``benchmarks/.cache/load_3600s/``: CSV in both dialects, Parquet, MCAP in
 JSON, protobuf and ROS 2 encodings (three topics at 1 kHz, one message a
-sample each: 10.8 million messages) and MF4.  Each is then read with
+sample each: 10.8 million messages) and MF4.  The ROS bags (a ROS 2 bag
+directory with sqlite3 and one with MCAP storage, a ROS 1 bag: the MCAP
+topics) are read by rosbags message by message, about 30 times slower than
+the compiled MCAP reader: they are written for a shorter recording
+(``--bag-duration``, 300 s, 0.9 million messages) in
+``benchmarks/.cache/load_bags_300s/``; the figure is messages per second
+all the same.  Each is then read with
 :func:`epslog.io.read_log` (to the aligned, SI, canonical log) several
 times after one warm-up read (imports); the median wall time gives rows
 (samples) or messages per second.
@@ -14,11 +20,12 @@ A baseline of the same run puts each figure in context: ``pandas.read_csv``
 (C engine) and ``pandas.read_parquet`` for the tables, the pure-Python
 ``mcap`` reader with its protobuf and ROS 2 decoders (and ``json.loads``) for
 MCAP, measured on the first minute of each file, and asammdf's
-``to_dataframe`` for MF4.  The targets of issue 3 are checked: CSV at
+``to_dataframe`` for MF4, rosbags' own reader and deserialiser (every
+message, nothing kept) for the bags.  The targets of issue 3 are checked: CSV at
 1 million rows per second or more, Parquet 5 million, MCAP 500 thousand
 messages.  Run from the repository root::
 
-    python -m benchmarks.bench_load [--duration S] [--repeat R] [--json FILE]
+    python -m benchmarks.bench_load [--duration S] [--bag-duration S] [--repeat R] [--json FILE]
 """
 
 from __future__ import annotations
@@ -140,7 +147,8 @@ def main(argv: list[str] | None = None) -> int:
     if any(f in BAG_FORMATS for f in wanted):
         files.update(recording(args.bag_duration, bags=True))
     rows_out = []
-    print(f"\nload throughput, {args.duration:g} s at 1 kHz, median of {args.repeat}; {machine()}\n")
+    bags = f" (ROS bags {args.bag_duration:g} s)" if any(f in BAG_FORMATS for f in wanted) else ""
+    print(f"\nload throughput, {args.duration:g} s at 1 kHz{bags}, median of {args.repeat}; {machine()}\n")
     head = f"{'format':14s} {'size MB':>8s} {'items':>11s} {'median s':>9s} {'per second':>12s} {'baseline':>26s} {'ratio':>6s}  target"
     print(head)
     print("-" * len(head))

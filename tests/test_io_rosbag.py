@@ -313,3 +313,14 @@ def test_a_corrupt_or_truncated_bag_is_one_error_line(files, tmp_path, case):
     assert not (tmp_path / "o.parquet").exists()
     with pytest.raises(InputFileError):
         read_log(path, mapping=mapping)
+
+
+def test_the_mcap_storage_of_a_truncated_bag_reads_up_to_the_damage_on_its_own(files, tmp_path):
+    from epslog.errors import EpslogWarning
+
+    bag = BAD_BAGS["truncated_mcap_storage"](files, tmp_path)
+    one_error_line(run("info", bag), "its MCAP storage file alone is read up to the damage")
+    storage = next(bag.glob("*.mcap"))
+    with pytest.warns(EpslogWarning, match="truncated"):
+        log = read_log(storage, mapping=files["rosbag2_mcap"][1])
+    assert len(log.time) > 100 and any("truncated" in w for w in log.metadata["warnings"])

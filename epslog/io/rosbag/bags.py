@@ -70,7 +70,17 @@ def translated(path: Path, what: str) -> Iterator[None]:
     except EpslogError:
         raise
     except _library_errors() as exc:
-        raise InputFileError(f"{path}: corrupt or truncated {what} (rosbags says: {library_message(exc)})") from None
+        says = library_message(exc)
+        raise InputFileError(f"{path}: corrupt or truncated {what} (rosbags says: {says}){_hint(says)}") from None
+
+
+def _hint(says: str) -> str:
+    """What to do about the damage rosbags reports, where there is something to do."""
+    if "index looks damaged" in says or "not indexed" in says:
+        return "; a ROS 1 bag cut short has no index: 'rosbag reindex' rebuilds it"
+    if "end magic" in says or "Truncated record" in says:
+        return "; its MCAP storage file alone is read up to the damage"
+    return ""
 
 
 class Bag:
