@@ -100,9 +100,9 @@ class RosbagSource(Source):
         """``(topic, field path)`` of a message path ``/topic.field``."""
         best = None
         for topic in self.topics:
-            if name == topic or name.startswith(topic + ".") or name.startswith(topic + "["):
-                if best is None or len(topic) > len(best):
-                    best = topic
+            within = name == topic or name.startswith((topic + ".", topic + "["))
+            if within and (best is None or len(topic) > len(best)):
+                best = topic
         if best is None:
             why = f" ({context[name]})" if context and name in context else ""
             guess = re.split(r"[.\[]", name.removeprefix("/"), maxsplit=1)[0]
@@ -315,8 +315,10 @@ class RosbagSource(Source):
             "messages": bag.message_count,
             "compression": list(bag.compression),
             "time_source": self.time_source,
-            "topics": {t.name: {"type": t.msgtype, "messages": t.count, "definition": t.defined or None}
-                       for t in self.topics.values()},  # fmt: skip
+            "topics": {
+                t.name: {"type": t.msgtype, "messages": t.count, "definition": t.defined or None}
+                for t in self.topics.values()
+            },
         }
         if bag.chunks is not None:
             d["chunks"] = bag.chunks
