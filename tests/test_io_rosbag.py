@@ -214,9 +214,9 @@ def test_a_custom_type_is_read_from_the_definition_stored_in_the_bag(files):
 
 
 def test_without_stored_definitions_standard_types_still_read_custom_ones_fail_clearly(tmp_path, short_log, files):
-    topics = standard_topics(short_log) + [McapTopic(topic="/eps/column", type_name="Column",
-                                                     time=quantized_time(short_log.time),
-                                                     fields={"wheel_velocity": short_log["wheel_velocity"]})]  # fmt: skip
+    column = McapTopic(topic="/eps/column", type_name="Column", time=quantized_time(short_log.time),
+                       fields={"wheel_velocity": short_log["wheel_velocity"]})  # fmt: skip
+    topics = [*standard_topics(short_log), column]
     bag = write_rosbag2_log(tmp_path / "bag", topics)
     db3 = next(bag.glob("*.db3"))
     with sqlite3.connect(db3) as db:  # an older recorder stored no definitions

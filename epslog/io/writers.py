@@ -498,7 +498,7 @@ def _bag_messages(topics: Sequence[McapTopic], store, origin_ns: int, *, ros1: b
 def write_rosbag2_log(
     path: str | Path, topics: Sequence[McapTopic], *, storage: str = "sqlite3", origin_ns: int = DEFAULT_ORIGIN_NS
 ) -> Path:
-    """Write ``topics`` as a ROS 2 bag directory (``metadata.yaml`` and one storage file), what ``ros2 bag record`` leaves.
+    """Write ``topics`` as a ROS 2 bag directory: ``metadata.yaml`` and one storage file, as ``ros2 bag record`` does.
 
     Parameters
     ----------

@@ -64,7 +64,7 @@ def library_message(exc: BaseException) -> str:
 
 @contextlib.contextmanager
 def translated(path: Path, what: str) -> Iterator[None]:
-    """Turn what the readers raise into one :class:`InputFileError` line: ``<path>: corrupt or truncated <what> ...``."""
+    """Turn what the readers raise into one :class:`InputFileError` line: ``<path>: corrupt or truncated ...``."""
     try:
         yield
     except EpslogError:
