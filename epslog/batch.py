@@ -243,6 +243,9 @@ def _log_suffixes() -> tuple[str, ...]:
 def collect_logs(paths: Iterable[str | Path]) -> tuple[list[str], list[LogOutcome]]:
     """Expand files, folders (searched recursively for log suffixes) and globs.
 
+    A folder that is itself one log (a ROS 2 bag directory) is that log, and
+    a search does not look inside it for its storage files.
+
     Returns
     -------
     (list of str, list of LogOutcome)
@@ -263,9 +266,10 @@ def collect_logs(paths: Iterable[str | Path]) -> tuple[list[str], list[LogOutcom
     for raw in paths:
         arg = str(raw)
         p = Path(arg)
-        if p.is_dir():
-            files = sorted(f for f in p.rglob("*") if f.is_file() and f.suffix.lower() in suffixes
-                           and not any(part.startswith(".") for part in f.relative_to(p).parts))  # fmt: skip
+        if p.is_dir() and _log_directory(p):
+            add(p)
+        elif p.is_dir():
+            files = _logs_in(p, suffixes)
             if not files:
                 errors.append(_error(arg, InputFileError(
                     f"{arg}: no log files in this folder (looked for {', '.join(suffixes)})")))  # fmt: skip
@@ -274,7 +278,8 @@ def collect_logs(paths: Iterable[str | Path]) -> tuple[list[str], list[LogOutcom
         elif p.exists():
             add(p)
         elif glob.has_magic(arg):
-            files = sorted(Path(f) for f in glob.glob(arg, recursive=True) if Path(f).is_file())
+            files = sorted(Path(f) for f in glob.glob(arg, recursive=True)
+                           if Path(f).is_file() or _log_directory(Path(f)))  # fmt: skip
             if not files:
                 errors.append(_error(arg, InputFileError(f"{arg}: no file matches this pattern")))
             for f in files:
@@ -282,6 +287,26 @@ def collect_logs(paths: Iterable[str | Path]) -> tuple[list[str], list[LogOutcom
         else:
             errors.append(_error(arg, InputFileError(f"{arg}: no such file or folder")))
     return found, errors
+
+
+def _log_directory(path: Path) -> bool:
+    from .io.registry import directory_format
+
+    return directory_format(path) is not None
+
+
+def _logs_in(folder: Path, suffixes: Sequence[str]) -> list[Path]:
+    """The log files and log directories below ``folder``, sorted; hidden ones left out."""
+    found = []
+    for root, dirs, files in os.walk(folder):
+        here = Path(root)
+        dirs[:] = [d for d in dirs if not d.startswith(".")]
+        for d in list(dirs):
+            if _log_directory(here / d):
+                found.append(here / d)
+                dirs.remove(d)  # its storage files belong to it
+        found += [here / f for f in files if not f.startswith(".") and Path(f).suffix.lower() in suffixes]
+    return sorted(found)
 
 
 def _error(path: str, exc: BaseException, seconds: float = 0.0) -> LogOutcome:

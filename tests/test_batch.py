@@ -7,6 +7,7 @@ import sys
 
 import pytest
 from click.testing import CliRunner
+from conftest import SAMPLE_LOGS
 
 from epslog.batch import collect_logs, compare_with_baseline, load_baseline, run_batch
 from epslog.cli import cli
@@ -295,3 +296,20 @@ def test_a_batch_keeps_no_whole_log_arrays(tmp_path):
     assert r.estimates is None and r.reference_set is None
     assert all(t.time.size <= 1100 for t in r.traces.values()) and r.samples == 6001
     assert len(pickle.dumps(outcome)) < 200_000  # what a worker sends back: 6001 samples would be ~50 kB a channel
+
+
+def test_a_bag_directory_is_one_log_not_a_folder_of_storage_files(tmp_path):
+    import shutil
+
+    from epslog.io import ReadOptions
+
+    formats = SAMPLE_LOGS / "formats"
+    for bag in ("ros2_sqlite3", "ros2_mcap"):
+        shutil.copytree(formats / bag, tmp_path / "runs" / bag)
+    shutil.copy(formats / "ros1.bag", tmp_path / "runs" / "ros1.bag")
+    found, errors = collect_logs([tmp_path / "runs"])
+    assert [p.rsplit("/", 1)[-1] for p in found] == ["ros1.bag", "ros2_mcap", "ros2_sqlite3"] and not errors
+    found, _ = collect_logs([str(tmp_path / "runs" / "ros2_*")])
+    assert len(found) == 2
+    res = run_batch([tmp_path / "runs"], settings=BatchSettings(jobs=1, read=ReadOptions(mapping=formats / "mcap.toml")))
+    assert res.counts() == {"passed": 3, "failed": 0, "error": 0}, [o.error for o in res.outcomes]

@@ -61,6 +61,9 @@ class Format:
     table_reader : str or None
         ``"module:function"`` of ``(path) -> Table`` for table formats (their
         raw columns, :func:`epslog.io.read_table`); ``None`` otherwise.
+    directory_marker : str or None
+        For a format whose log is a directory (a ROS 2 bag): the file every
+        such directory holds (``metadata.yaml``); ``None`` for file formats.
     takes : frozenset of str
         Which of :data:`SPECIFIC_OPTIONS` apply to the format.
     refusals : mapping of str to str
@@ -76,6 +79,7 @@ class Format:
     opener: str
     describer: str
     table_reader: str | None = None
+    directory_marker: str | None = None
     takes: frozenset[str] = frozenset()
     refusals: Mapping[str, str] = field(default_factory=dict)
 
@@ -193,7 +197,8 @@ FORMATS: tuple[Format, ...] = (
     Format(
         name="rosbag2",
         display="ROS 2 bag",
-        suffixes=(),  # a directory holding metadata.yaml: see detect_format
+        suffixes=(),
+        directory_marker="metadata.yaml",
         opener="epslog.io.rosbag:open_rosbag2",
         describer="epslog.io.rosbag:describe_rosbag2",
         takes=frozenset({"time_source"}),
@@ -240,6 +245,14 @@ def format_named(name: str) -> Format | None:
     return _BY_NAME.get(name)
 
 
+def directory_format(path: Path) -> Format | None:
+    """The format of a directory that is one log (it holds its format's marker file), else ``None``."""
+    for fmt in FORMATS:
+        if fmt.directory_marker is not None and (path / fmt.directory_marker).is_file():
+            return fmt
+    return None
+
+
 def detect_format(path: Path) -> Format:
     """The format of ``path``: from its first bytes, else from its suffix.
 
@@ -255,8 +268,9 @@ def detect_format(path: Path) -> Format:
     except FileNotFoundError:
         raise InputFileError(f"{path}: no such file") from None
     except IsADirectoryError:
-        if (path / "metadata.yaml").is_file():
-            return _BY_NAME["rosbag2"]
+        fmt = directory_format(path)
+        if fmt is not None:
+            return fmt
         raise InputFileError(f"{path}: is a directory, not a log file") from None
     except OSError as exc:
         raise InputFileError(f"{path}: cannot read: {exc.strerror or exc}") from None
@@ -272,4 +286,6 @@ def detect_format(path: Path) -> Format:
     return fmt
 
 
-__all__ = ["FORMATS", "SPECIFIC_OPTIONS", "Format", "detect_format", "format_named", "resolve", "suffixes"]
+__all__ = [
+    "FORMATS", "SPECIFIC_OPTIONS", "Format", "detect_format", "directory_format", "format_named", "resolve", "suffixes",
+]  # fmt: skip
