@@ -134,7 +134,7 @@ def log_read_options(func):
     """Add the options that say how to read a log, and pass them on as ``read``.
 
     The options are ``--map FILE``, ``--rate HZ``, ``--time-source``,
-    ``--sort`` and ``--fill``; the command gets them as one keyword argument
+    ``--sort``, ``--fill`` and ``--comment``; the command gets them as one keyword argument
     ``read``, the reading options of :func:`epslog.io.read_log`.  Warnings
     about the input (a truncated MCAP file read up to the damage, samples
     sorted on request) are printed as ``Warning:`` lines on stderr while the
@@ -142,11 +142,13 @@ def log_read_options(func):
     """
 
     @functools.wraps(func)
-    def wrapper(*args, map_path, rate, time_source, sort, fill, **kwargs):
+    def wrapper(*args, map_path, rate, time_source, sort, fill, comment, **kwargs):
         from .io.options import ReadOptions
 
+        # not given: the default marker; given empty: no comment lines
+        marked = {} if comment is None else {"comment": comment or None}
         with _library_errors():
-            read = ReadOptions(mapping=map_path, rate=rate, time_source=time_source, sort=sort, fill=fill)
+            read = ReadOptions(mapping=map_path, rate=rate, time_source=time_source, sort=sort, fill=fill, **marked)
         with _warnings_to_stderr():
             return func(*args, read=read, **kwargs)
 
@@ -162,6 +164,9 @@ def log_read_options(func):
         click.option("--fill", type=click.Choice(FILL_CHOICES),
                      help="Fill NaN or infinite values in required channels instead of failing: "
                           "interpolate linearly, or hold the last value."),
+        click.option("--comment", metavar="CHAR",
+                     help="CSV: lines starting with CHAR are comments (default '#'; '' for none); "
+                          "those above the header are the file's metadata."),
     )  # fmt: skip
     for option in reversed(options):
         wrapper = option(wrapper)

@@ -279,5 +279,6 @@ def test_mf4_group_names_in_info(tmp_path):
                                               Mf4Group(time=t[::2], comment="slow", channels={"F": (t[::2], "kN")})])  # fmt: skip
     report = json.loads(run("info", path, "--json").stdout)
     assert [(g["name"], g["description"]) for g in report["groups"]] == [("0", "fast"), ("1", "slow")]
-    assert report["groups"][1]["fields"][0] == {"name": "F", "unit": "kN", "type": "number", "numeric": True}
+    assert report["groups"][1]["fields"][0] == {"name": "F", "unit": "kN", "type": "number", "numeric": True,
+                                                   "empty": None, "note": ""}
     assert report["groups"][1]["clock"]["rate_hz"] == pytest.approx(500.0)

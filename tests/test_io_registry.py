@@ -137,10 +137,14 @@ REFUSALS = [(fmt, option) for fmt in FORMATS for option in SPECIFIC_OPTIONS if o
 @pytest.mark.parametrize(("fmt", "option"), REFUSALS, ids=[f"{f.name}-{o}" for f, o in REFUSALS])
 def test_an_option_a_format_does_not_take_is_one_clear_error(tmp_path, fmt, option):
     path = next(iter(WRITERS[fmt.name].values()))(tmp_path / "log")
+    takers = " and ".join(f.display for f in FORMATS if option in f.takes)
+    why = fmt.refusals.get(option, f"{fmt.display} files have no comment lines" if option == "comment" else "")
     if option == "time_source":
         kwargs, error = {"time_source": "header"}, EpslogError
-        takers = " and ".join(f.display for f in FORMATS if option in f.takes)
         want = f"{path}: a time source applies to {takers} files; "
+    elif option == "comment":
+        kwargs, error = {"comment": ";"}, EpslogError
+        want = f"{path}: a comment marker applies to {takers} files; "
     else:
         kwargs, error = {"mapping": {"channels": {"time": "time"}}}, MappingError
         want = f"a 'time' entry does not apply to {fmt.display} files, whose time is "
@@ -149,7 +153,7 @@ def test_an_option_a_format_does_not_take_is_one_clear_error(tmp_path, fmt, opti
             call(path, **kwargs)
         message = str(err.value)
         assert want in message and "\n" not in message
-        assert message.endswith(fmt.refusals[option])
+        assert message.endswith(why or fmt.refusals[option])
 
 
 def test_time_source_on_a_csv(tmp_path):

@@ -1,13 +1,30 @@
 """CSV reader (pyarrow's multithreaded parser) with dialect detection.
 
-The dialect is read from the first lines of the file:
+The dialect is read from the first 64 kB of the file:
 
-* the delimiter: ``,``, ``;`` or tab (the one the header and the first data
-  lines have the same number of);
+* comment lines: lines that start with the marker ``comment`` (``#`` by
+  default, :attr:`epslog.io.ReadOptions.comment`, ``--comment``) are left
+  out wherever they are; those before the header are the file's metadata;
+* a preamble: the data lines' field count is the most common one among the
+  last lines of the sample; the header is the first line with that many
+  fields, and the lines above it (a vendor's metadata block: ``Device: EPS
+  rig 3``, ``Sample rate;1000 Hz``, a title line) are metadata too, read as
+  ``key: value`` pairs where they have that form (``key = value`` and two
+  fields also count);
+* the delimiter: ``,``, ``;`` or tab (of those that give the data lines two
+  fields or more, the one whose header comes first);
 * a decimal comma (only with ``;`` or tab as delimiter), as in German exports;
 * an optional units row under the header (``s;deg/s;Nm``): a second line in
   which no field is a number;
 * the encoding: UTF-8 (with or without BOM), else Windows-1252.
+
+pyarrow reads from the header on (a byte offset into the file, so a preamble
+costs nothing); comment lines inside the data are dropped by its handler of
+rows with the wrong field count (a comment line with as many fields as the
+header, by one vectorised test of the first column when it is text), so that
+a file without them is read at full speed.  A metadata line that happens to
+have as many fields as the data is taken for the header: mark such lines as
+comments.
 
 A time column may hold numbers (seconds, or the unit of the units row or the
 mapping) or ISO 8601 date-times.
@@ -15,9 +32,15 @@ mapping) or ISO 8601 date-times.
 
 from __future__ import annotations
 
+import csv as _csv
 import re
+from array import array
+from collections.abc import Callable
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING
+
+import numpy as np
 
 from ..errors import InputFileError
 from .table import Table
@@ -39,21 +62,53 @@ def _split(line: str, delimiter: str) -> list[str]:
     return [f.strip().strip('"').strip() for f in line.split(delimiter)]
 
 
-def _sniff(lines: list[str]) -> tuple[str, str, bool]:
-    """(delimiter, decimal point, has units row) from the first lines of a file."""
-    header, data = lines[0], lines[1:6]
-    delimiter = ","
-    best = 0
-    for d in _DELIMITERS:
-        n = header.count(d)
-        if n > best and all(line.count(d) == n for line in data[:3] if line.strip()):
-            delimiter, best = d, n
-    if best == 0 and data:
-        # the header has no delimiter that the data lines agree with: take the
-        # most frequent one of the header
-        counts = {d: header.count(d) for d in _DELIMITERS}
-        if max(counts.values()) > 0:
-            delimiter = max(counts, key=counts.get)
+def _fields(line: str, delimiter: str) -> int:
+    """Number of fields of ``line`` (a delimiter inside double quotes does not count)."""
+    if '"' not in line:
+        return line.count(delimiter) + 1
+    return len(next(_csv.reader([line], delimiter=delimiter), [""]))
+
+
+def _data_fields(counts: list[int], last_is_end: bool) -> int:
+    """The field count of the data lines: the most common one among the last lines of the head.
+
+    The last line of a file may be truncated, so it does not vote (unless it
+    is the only line); ties go to the larger count.
+    """
+    voters = counts[:-1] if last_is_end and len(counts) > 1 else counts
+    voters = voters[-8:]
+    return max(set(voters), key=lambda n: (voters.count(n), n))
+
+
+def _layout(texts: list[str], last_is_end: bool) -> tuple[str, int]:
+    """(delimiter, index of the header) among the non-comment lines of a file's head.
+
+    The header is the first line with as many fields as the data lines; the
+    lines before it are a preamble.  Of the delimiters that give the data
+    lines two fields or more, the one whose header comes first wins, then the
+    one with more fields, then tab, ``;``, ``,`` in that order.
+    """
+    best: tuple[tuple[int, int, int], str] | None = None
+    for order, d in enumerate(_DELIMITERS):
+        counts = [_fields(t, d) for t in texts]
+        n = _data_fields(counts, last_is_end)
+        if n < 2:
+            continue
+        key = (counts.index(n), -n, order)
+        if best is None or key < best[0]:
+            best = (key, d)
+    if best is not None:
+        return best[1], best[0][0]
+    # a single column, or no delimiter the lines agree on: the first line is
+    # the header, with the delimiter it has most of
+    counts = {d: texts[0].count(d) for d in _DELIMITERS}
+    return (max(counts, key=counts.get) if max(counts.values()) > 0 else ","), 0
+
+
+def _sniff(texts: list[str], last_is_end: bool = True) -> tuple[str, int, str, bool]:
+    """(delimiter, index of the header, decimal point, has units row) from the non-comment lines of a head."""
+    delimiter, at = _layout(texts, last_is_end)
+    data = texts[at + 1 : at + 6]
     decimal = "."
     if delimiter != ",":
         comma = re.compile(r"^[+-]?\d*,\d+([eE][+-]?\d+)?$")
@@ -70,7 +125,42 @@ def _sniff(lines: list[str]) -> tuple[str, str, bool]:
             # below are no numbers either (then it is data, and fails later)
             below = [f for line in data[1:3] for f in _split(line, delimiter) if f]
             units = not below or any(num.match(f) for f in below)
-    return delimiter, decimal, units
+    return delimiter, at, decimal, units
+
+
+def is_comment(line: str, comment: str | None) -> bool:
+    """Whether ``line`` is a comment line: it starts with the marker ``comment`` (after blanks)."""
+    return comment is not None and line.lstrip().startswith(comment)
+
+
+_KEY_VALUE = re.compile(r"^([^:=]{1,80}?)\s*[:=]\s*(.*)$")
+
+
+def preamble_metadata(lines: list[str], delimiter: str, comment: str | None) -> tuple[dict[str, str], list[str]]:
+    """The ``key: value`` pairs of the lines before the header, and the lines that are not of that form.
+
+    A line is a pair when it reads ``key: value`` or ``key = value`` (after
+    its comment marker), or when it has two non-empty fields (``Sample
+    rate;1000 Hz``); a key given twice keeps its first value, the repeats go
+    with the other lines.
+    """
+    pairs: dict[str, str] = {}
+    others: list[str] = []
+    for line in lines:
+        body = line.strip()
+        if is_comment(body, comment):
+            body = body[len(comment):].strip()
+        body = body.rstrip(delimiter + " \t")
+        if not body:
+            continue
+        m = _KEY_VALUE.match(body)
+        fields = [f for f in _split(body, delimiter) if f] if not m else []
+        key, value = (m.group(1).strip(), m.group(2).strip()) if m else (fields + ["", ""])[:2]
+        if (m or len(fields) == 2) and key and key not in pairs:
+            pairs[key] = value
+        else:
+            others.append(body)
+    return pairs, others
 
 
 def _encoding(head: bytes) -> str:
@@ -83,31 +173,42 @@ def _encoding(head: bytes) -> str:
     return "utf8"
 
 
-def _first_bad_line(path: Path, delimiter: str, ncols: int, encoding: str) -> tuple[int, int] | None:
-    """(line number, fields) of the first line whose field count is not ``ncols``."""
-    with open(path, encoding="utf-8-sig" if encoding == "utf8" else encoding, errors="replace", newline="") as fh:
-        for number, line in enumerate(fh, start=1):
-            line = line.rstrip("\r\n")
-            if not line:
-                continue
-            n = line.count(delimiter) + 1
-            if n != ncols:
-                return number, n
-    return None
+@dataclass(eq=False)
+class _Layout:
+    """How a CSV file is laid out, from its first bytes (see the module docstring)."""
+
+    encoding: str
+    delimiter: str
+    decimal: str
+    units: bool
+    names: list[str]
+    units_row: list[str]
+    header_line: int  # 1-based line number of the header
+    header_offset: int  # byte offset of the header
+    preamble: list[str] = field(default_factory=list)  # the non-blank lines before the header
 
 
-def read_csv(path: Path) -> Table:
-    """Read a delimited text file with a header row into a :class:`Table`.
+def _head_lines(head: bytes, codec: str, complete: bool) -> list[tuple[int, int, str]]:
+    """(line number, byte offset, text) of each line of ``head``; a line the sample may cut is left out."""
+    newline = b"\n" if b"\n" in head or b"\r" not in head else b"\r"
+    pos = 3 if head.startswith(b"\xef\xbb\xbf") else 0
+    out = []
+    for number, piece in enumerate(head[pos:].split(newline), start=1):
+        out.append((number, pos, piece.rstrip(b"\r").decode(codec, errors="replace")))
+        pos += len(piece) + 1
+    if not complete and len(out) > 1:
+        out.pop()
+    return out
+
+
+def _read_layout(path: Path, comment: str | None) -> _Layout:
+    """The layout of ``path`` from its first 64 kB.
 
     Raises
     ------
     InputFileError
-        The file is empty, has no data rows, has rows of the wrong length
-        (truncated or corrupt), or cannot be parsed.
+        The file cannot be read, is empty, holds a zero byte or only comments.
     """
-    import pyarrow as pa
-    import pyarrow.csv as pacsv
-
     try:
         with open(path, "rb") as fh:
             head = fh.read(_HEAD_BYTES)
@@ -119,49 +220,179 @@ def read_csv(path: Path) -> Table:
     if zero >= 0:
         raise InputFileError(f"{path}: not a text file (a zero byte at byte {zero}); corrupt, or not CSV?")
     encoding = _encoding(head)
-    text = head.decode("utf-8-sig" if encoding == "utf8" else encoding, errors="replace")
-    lines = text.splitlines()
-    if len(head) == _HEAD_BYTES and len(lines) > 1:
-        lines = lines[:-1]  # the last line of the sample may be cut
-    lines = [line for line in lines if line.strip()]
-    delimiter, decimal, has_units = _sniff(lines)
-    names = _split(lines[0], delimiter)
-    units_row = _split(lines[1], delimiter) if has_units else []
+    complete = len(head) < _HEAD_BYTES
+    lines = [ln for ln in _head_lines(head, "utf-8" if encoding == "utf8" else encoding, complete) if ln[2].strip()]
+    body = [ln for ln in lines if not is_comment(ln[2], comment)]
+    if not body:
+        raise InputFileError(f"{path}: no header row, only comment lines ('{comment}')")
+    delimiter, at, decimal, units = _sniff([ln[2] for ln in body], complete)
+    number, offset, header = body[at]
+    return _Layout(
+        encoding=encoding,
+        delimiter=delimiter,
+        decimal=decimal,
+        units=units,
+        names=_split(header, delimiter),
+        units_row=_split(body[at + 1][2], delimiter) if units else [],
+        header_line=number,
+        header_offset=offset,
+        preamble=[ln[2] for ln in lines if ln[0] < number],
+    )
+
+
+def _first_bad_line(path: Path, lay: _Layout, comment: str | None) -> tuple[int, int, bool] | None:
+    """(line number, fields, whether it is the last line) of the first data line without the header's field count."""
+    ncols = len(lay.names)
+    codec = "utf-8-sig" if lay.encoding == "utf8" else lay.encoding
+    with open(path, encoding=codec, errors="replace", newline="") as fh:
+        bad = None
+        for number, line in enumerate(fh, start=1):
+            if bad is not None:
+                if line.strip():
+                    return bad[0], bad[1], False
+                continue
+            line = line.rstrip("\r\n")
+            if number < lay.header_line or not line.strip() or is_comment(line, comment):
+                continue
+            n = _fields(line, lay.delimiter)
+            if n != ncols:
+                bad = (number, n)
+    return (bad[0], bad[1], True) if bad is not None else None
+
+
+def _parse(path: Path, lay: _Layout, comment: str | None):
+    """The Arrow table of the data below the header, and how many comment lines in it were left out.
+
+    pyarrow reads from the header's byte offset (after a preamble) and hands
+    the rows whose field count is not the header's to a handler that drops
+    comment and blank lines; the other rows stay errors.
+    """
+    import pyarrow as pa
+    import pyarrow.csv as pacsv
+
+    skipped: list[int] = []
+
+    def skip_comments(row) -> str:
+        text = row.text.strip()
+        if not text or is_comment(text, comment):
+            if text:
+                skipped.append(1)
+            return "skip"
+        return "error"
+
+    handle = None
+    if lay.header_line > 1:
+        handle = pa.OSFile(str(path))
+        handle.seek(lay.header_offset)
     try:
         table = pacsv.read_csv(
-            path,
-            read_options=pacsv.ReadOptions(
-                skip_rows_after_names=1 if has_units else 0,
-                encoding=encoding,
-                block_size=1 << 22,
-            ),
-            parse_options=pacsv.ParseOptions(delimiter=delimiter),
-            convert_options=pacsv.ConvertOptions(strings_can_be_null=False, decimal_point=decimal),
+            handle if handle is not None else path,
+            read_options=pacsv.ReadOptions(skip_rows_after_names=1 if lay.units else 0, encoding=lay.encoding,
+                                           block_size=1 << 22),  # fmt: skip
+            parse_options=pacsv.ParseOptions(delimiter=lay.delimiter, invalid_row_handler=skip_comments),
+            convert_options=pacsv.ConvertOptions(strings_can_be_null=False, decimal_point=lay.decimal),
         )
+    finally:
+        if handle is not None:
+            handle.close()
+    if comment is not None and table.num_rows and table.num_columns:
+        first = table.column(0)
+        if pa.types.is_string(first.type) or pa.types.is_large_string(first.type):
+            # comment lines with as many fields as the header: their first field starts with the marker
+            import pyarrow.compute as pc
+
+            marked = pc.starts_with(pc.utf8_ltrim_whitespace(first), comment)
+            n = pc.sum(marked).as_py() or 0
+            if n:
+                table = table.filter(pc.invert(marked))
+                skipped.extend([1] * n)
+    return table, len(skipped)
+
+
+def _read_arrow(path: Path, lay: _Layout, comment: str | None):
+    """:func:`_parse` with pyarrow's errors as one-line :class:`InputFileError`."""
+    import pyarrow as pa
+
+    try:
+        return _parse(path, lay, comment)
     except pa.ArrowInvalid as exc:
         msg = str(exc).splitlines()[0]
         if "Empty CSV file" in msg:
             raise InputFileError(f"{path}: empty file, no header row") from None
         if "Expected" in msg and "columns" in msg:
-            bad = _first_bad_line(path, delimiter, len(names), encoding)
+            bad = _first_bad_line(path, lay, comment)
             if bad is not None:
-                line, got = bad
+                line, got, last = bad
+                why = "truncated or corrupt file?"
+                if not last and got < len(lay.names):
+                    marker = f"the marker '{comment}'" if comment is not None else "a comment marker"
+                    why = f"truncated or corrupt file, or a comment line without {marker}?"
                 raise InputFileError(
                     f"{path}: line {line} has {got} field{'s' if got != 1 else ''}, the header has "
-                    f"{len(names)} (truncated or corrupt file?)"
+                    f"{len(lay.names)} ({why})"
                 ) from None
         raise InputFileError(f"{path}: not a readable CSV file: {msg}") from None
     except UnicodeDecodeError as exc:
         raise InputFileError(
-            f"{path}: not a text file in {encoding} (byte {exc.start} of a block cannot be decoded); corrupt?"
+            f"{path}: not a text file in {lay.encoding} (byte {exc.start} of a block cannot be decoded); corrupt?"
         ) from None
     except OSError as exc:
         raise InputFileError(f"{path}: cannot read: {exc}") from None
+
+
+def _line_numbers(path: Path, lay: _Layout, comment: str | None) -> Callable[[int], int]:
+    """``line_of(row)``: the file line of data row ``row``, for a file with comment lines in its data.
+
+    The lines are counted (one pass over the file) on first use: only an
+    error message needs them.
+    """
+    found: list[np.ndarray] = []
+
+    def line_of(row: int) -> int:
+        if not found:
+            first = lay.header_line + (2 if lay.units else 1)
+            numbers = array("q")
+            codec = "utf-8-sig" if lay.encoding == "utf8" else lay.encoding
+            with open(path, encoding=codec, errors="replace", newline="") as fh:
+                for number, line in enumerate(fh, start=1):
+                    if number >= first and line.strip() and not is_comment(line, comment):
+                        numbers.append(number)
+            found.append(np.frombuffer(numbers, dtype=np.int64))
+        numbers = found[0]
+        return int(numbers[row]) if 0 <= row < numbers.size else row + 1 + lay.header_line
+
+    return line_of
+
+
+def read_csv(path: Path, *, comment: str | None = "#") -> Table:
+    """Read a delimited text file with a header row into a :class:`Table`.
+
+    Parameters
+    ----------
+    path : Path
+        The file.
+    comment : str or None
+        The marker that starts a comment line (``#``); ``None``: no comment lines.
+
+    Raises
+    ------
+    InputFileError
+        The file is empty, has no data rows, has rows of the wrong length
+        (truncated or corrupt), or cannot be parsed.
+    """
+    lay = _read_layout(path, comment)
+    table, comments = _read_arrow(path, lay, comment)
     if table.num_rows == 0:
-        raise InputFileError(f"{path}: no data rows below the {'units row' if has_units else 'header'}")
-    source = str(path)
-    out = Table(columns={}, source=source, row_offset=2 if has_units else 1)
-    out.details = {"delimiter": delimiter, "decimal": decimal, "units_row": has_units, "encoding": encoding}
+        raise InputFileError(f"{path}: no data rows below the {'units row' if lay.units else 'header'}")
+    out = Table(columns={}, source=str(path), row_offset=lay.header_line + (1 if lay.units else 0))
+    out.details = {"delimiter": lay.delimiter, "decimal": lay.decimal, "units_row": lay.units,
+                   "encoding": lay.encoding, "comment": comment}  # fmt: skip
+    if lay.preamble:
+        pairs, others = preamble_metadata(lay.preamble, lay.delimiter, comment)
+        out.details.update(header_line=lay.header_line, preamble=lay.preamble, metadata=pairs, notes=others)
+    if comments:
+        out.details["comment_lines"] = comments
+        out.line_of = _line_numbers(path, lay, comment)
     seen: set[str] = set()
     for i, name in enumerate(table.column_names):
         clean = name.strip()
@@ -172,8 +403,8 @@ def read_csv(path: Path) -> Table:
             raise InputFileError(f"{path}: the header has column '{clean}' twice")
         seen.add(clean)
         out.columns[clean] = col
-        if has_units and i < len(units_row) and units_row[i]:
-            out.units[clean] = units_row[i]
+        if lay.units and i < len(lay.units_row) and lay.units_row[i]:
+            out.units[clean] = lay.units_row[i]
     return out
 
 
@@ -181,12 +412,22 @@ def open_csv(path: Path, options: ReadOptions, *, notes: list[str]) -> TableSour
     """The :class:`~epslog.io.source.TableSource` of a CSV file (its format entry's opener)."""
     from .source import TableSource
 
-    return TableSource.of(read_csv(path), options, fmt="csv")
+    return TableSource.of(read_csv(path, comment=options.comment), options, fmt="csv", notes=notes)
 
 
 def describe_csv(details: dict) -> str:
-    """``CSV (';' delimited, decimal ',', units row, utf8), 3001 rows``, from the source's details."""
+    """``CSV (';' delimited, decimal ',', units row, utf8), 3001 rows``, from the source's details.
+
+    A preamble and comment lines in the data are counted:
+    ``CSV (',' delimited, decimal '.', utf8, header on line 7, 2 comment lines), 3001 rows``.
+    """
     d = details
     delim = {"\t": "tab", ";": "';'", ",": "','"}.get(d.get("delimiter"), repr(d.get("delimiter")))
     extra = ", units row" if d.get("units_row") else ""
-    return f"CSV ({delim} delimited, decimal '{d.get('decimal')}'{extra}, {d.get('encoding')}), {d.get('rows')} rows"
+    extra += f", {d.get('encoding')}"
+    if d.get("header_line", 1) > 1:
+        extra += f", header on line {d['header_line']}"
+    if d.get("comment_lines"):
+        n = d["comment_lines"]
+        extra += f", {n} comment line{'s' if n != 1 else ''} in the data"
+    return f"CSV ({delim} delimited, decimal '{d.get('decimal')}'{extra}), {d.get('rows')} rows"

@@ -60,12 +60,23 @@ class ClockInfo:
 
 @dataclass(kw_only=True)
 class FieldInfo:
-    """One signal: its name (as a mapping names it), unit and type."""
+    """One signal: its name (as a mapping names it), unit and type.
+
+    Attributes
+    ----------
+    empty : int or None
+        Its empty, NaN or infinite values (counted for table columns; ``None``
+        where they are not counted).
+    note : str
+        What reading makes of them (a column read at its own rate).
+    """
 
     name: str
     unit: str | None
     type: str
     numeric: bool
+    empty: int | None = None
+    note: str = ""
 
 
 @dataclass(kw_only=True)
@@ -154,6 +165,7 @@ class LogInfo:
         """The report as text for a terminal."""
         fmt = format_named(self.format)
         out = [f"{self.path}: {fmt.describe(self.details) if fmt is not None else self.format}"]
+        out.extend(_metadata_lines(self.details))
         for g in self.groups:
             out.append("")
             head = f"{g.kind} {g.name}" if g.kind != "table" else "columns"
@@ -166,7 +178,8 @@ class LogInfo:
             for f in g.fields:
                 unit = f"[{f.unit}]" if f.unit else ""
                 kind = "" if f.numeric else f"  ({f.type}, not a signal)"
-                out.append(f"    {f.name:<{width}}  {unit}{kind}".rstrip())
+                empty = f"  {f.note}" if f.note else ""
+                out.append(f"    {f.name:<{width}}  {unit}{kind}{empty}".rstrip())
         out.append("")
         out.append("canonical channels")
         width = max(len(c.channel) for c in self.channels)
@@ -208,6 +221,27 @@ class LogInfo:
             if self.alignment is None or w not in self.alignment.get("warnings", []):
                 out.append(f"warning: {w}")
         return "\n".join(out)
+
+
+def _metadata_lines(details: dict) -> list[str]:
+    """The file's own metadata (a CSV preamble): its ``key: value`` pairs, then its other lines."""
+    pairs, others = details.get("metadata") or {}, details.get("notes") or []
+    if not pairs and not others:
+        return []
+    out = ["", "metadata" + (f" (the lines above the header on line {details['header_line']})"
+                             if details.get("header_line") else "")]  # fmt: skip
+    out.extend(f"  {key}: {value}" for key, value in pairs.items())
+    out.extend(f"  {line}" for line in others)
+    return out
+
+
+def _note_empty_cells(channels: list[ChannelStatus], groups: list[GroupInfo]) -> None:
+    """Say, for each channel found, how many of its values are empty or not finite."""
+    fields = {f.name: f for g in groups for f in g.fields}
+    for c in channels:
+        f = fields.get(c.source) if c.found and c.source else None
+        if f is not None and f.empty:
+            c.note = f"{c.note}; {f.note}" if c.note else f.note
 
 
 def _clock_line(c: ClockInfo) -> str:
@@ -279,6 +313,7 @@ def describe_file(path: str | Path, options: ReadOptions | None = None, **overri
     try:
         groups = src.groups(gap_factor)
         channels = _channel_status(src, cmap)
+        _note_empty_cells(channels, groups)
         alignment, problem = None, None
         try:
             log = log_from_source(src, options, notes=notes)

@@ -17,6 +17,9 @@ from ..errors import EpslogError
 if TYPE_CHECKING:
     from ..mapping import ChannelMap
 
+#: The comment marker of CSV files by default (:attr:`ReadOptions.comment`).
+DEFAULT_COMMENT = "#"
+
 
 @dataclass(frozen=True, kw_only=True)
 class ReadOptions:
@@ -44,12 +47,18 @@ class ReadOptions:
     gap_factor : float or None
         A step longer than this many median sample periods [-] is a gap
         (default :data:`epslog.align.DEFAULT_GAP_FACTOR`); greater than 1.
+    comment : str or None
+        CSV only: the marker that starts a comment line (``#``), left out
+        wherever it is (those above the header are the file's metadata);
+        ``None``: no line is a comment.  Another value than the default is
+        refused for the other formats.
 
     Raises
     ------
     EpslogError
         An unknown fill policy, a rate that is not a positive number of Hz,
-        a gap factor not greater than 1.
+        a gap factor not greater than 1, a comment marker that is empty,
+        spans lines, has blanks at its ends or starts like a number.
     """
 
     mapping: ChannelMap | dict | str | Path | None = None
@@ -58,6 +67,7 @@ class ReadOptions:
     sort: bool = False
     fill: str | None = None
     gap_factor: float | None = None
+    comment: str | None = DEFAULT_COMMENT
 
     def __post_init__(self) -> None:
         # the messages are those of epslog.align.align, which checks the same values
@@ -69,6 +79,16 @@ class ReadOptions:
             raise EpslogError(f"the rate must be a positive number of Hz, got {self.rate}")
         if self.gap_factor is not None and not _above(self.gap_factor, 1.0, finite=False):
             raise EpslogError(f"the gap factor must be greater than 1, got {self.gap_factor}")
+        if self.comment is not None:
+            _check_comment(self.comment)
+
+
+def _check_comment(marker) -> None:
+    """Refuse a comment marker that would make blank or data lines comments."""
+    if not isinstance(marker, str) or not marker or marker.strip() != marker or "\n" in marker or "\r" in marker:
+        raise EpslogError(f"the comment marker must be one or more characters without blanks at its ends, got {marker!r}")
+    if marker[0] in "0123456789+-.,":
+        raise EpslogError(f"the comment marker must not start like a number, got {marker!r}")
 
 
 def _above(value, bound: float, *, finite: bool) -> bool:
@@ -114,4 +134,4 @@ def read_options(options: ReadOptions | None = None, overrides: dict | None = No
     return replace(options, **overrides)
 
 
-__all__ = ["OPTION_NAMES", "ReadOptions", "read_options"]
+__all__ = ["DEFAULT_COMMENT", "OPTION_NAMES", "ReadOptions", "read_options"]

@@ -93,7 +93,7 @@ def open_parquet(path: Path, options: ReadOptions, *, notes: list[str]) -> Table
     """The :class:`~epslog.io.source.TableSource` of a Parquet file (its format entry's opener)."""
     from .source import TableSource
 
-    return TableSource.of(read_parquet(path), options, fmt="parquet")
+    return TableSource.of(read_parquet(path), options, fmt="parquet", notes=notes)
 
 
 def describe_parquet(details: dict) -> str:

@@ -24,6 +24,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from ..errors import EpslogError, InputFileError, MappingError
+from .options import DEFAULT_COMMENT
 
 if TYPE_CHECKING:
     from ..mapping import ChannelMap
@@ -31,9 +32,10 @@ if TYPE_CHECKING:
     from .source import Source
     from .table import Table
 
-#: The reading options only some formats take: the mapping's ``time`` entry
-#: and :attr:`ReadOptions.time_source`, checked in this order.
-SPECIFIC_OPTIONS = ("time", "time_source")
+#: The reading options only some formats take: the mapping's ``time`` entry,
+#: :attr:`ReadOptions.time_source` and :attr:`ReadOptions.comment` (another
+#: marker than the default), checked in this order.
+SPECIFIC_OPTIONS = ("time", "time_source", "comment")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -117,12 +119,14 @@ class Format:
         MappingError
             The mapping has a ``time`` entry and the format does not take one.
         EpslogError
-            A time source is given and the format does not take one.
+            A time source, or another comment marker than the default, is
+            given and the format does not take one.
         """
         for option in SPECIFIC_OPTIONS:
             if option in self.takes:
                 continue
-            why = self.refusals.get(option, f"{self.display} files do not take it")
+            default = f"{self.display} files have no comment lines" if option == "comment" else None
+            why = self.refusals.get(option, default or f"{self.display} files do not take it")
             if option == "time" and cmap is not None and cmap.get("time") is not None:
                 raise MappingError(
                     f"{cmap.path}: a 'time' entry does not apply to {self.display} files, whose time is {why}"
@@ -130,6 +134,9 @@ class Format:
             if option == "time_source" and options.time_source is not None:
                 takers = " and ".join(f.display for f in FORMATS if option in f.takes)
                 raise EpslogError(f"{path}: a time source applies to {takers} files; {why}")
+            if option == "comment" and options.comment != DEFAULT_COMMENT:
+                takers = " and ".join(f.display for f in FORMATS if option in f.takes)
+                raise EpslogError(f"{path}: a comment marker applies to {takers} files; {why}")
 
 
 def resolve(target: str) -> Callable:
@@ -149,7 +156,7 @@ FORMATS: tuple[Format, ...] = (
         opener="epslog.io.csv:open_csv",
         describer="epslog.io.csv:describe_csv",
         table_reader="epslog.io.csv:read_csv",
-        takes=frozenset({"time"}),
+        takes=frozenset({"time", "comment"}),
         refusals={"time_source": _TABLE_TIME},
     ),
     Format(

@@ -20,11 +20,12 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from ..align.series import Clock
+from ..align.series import DEFAULT_GAP_FACTOR, Clock
 from ..errors import ChannelError, UnitError, did_you_mean
-from ..log import CANONICAL
+from ..log import CANONICAL, REQUIRED
 from ..mapping import ChannelSource
 from ..units import is_blank, to_si, unit_for_channel
+from .sparse import Sparsity, sparsity, table_period
 from .table import Table
 
 if TYPE_CHECKING:
@@ -125,6 +126,11 @@ def missing(
 class TableSource(Source):
     """A CSV or Parquet table: every column on the one time column.
 
+    A column with empty (or NaN, or infinite) cells on a regular pattern, a
+    slower channel merged into the table, is read on its finite samples, on
+    a clock of its own, and so is an optional channel whose empty cells leave
+    only short gaps (see :mod:`epslog.io.sparse`); a note says so.
+
     Parameters
     ----------
     table : Table
@@ -136,10 +142,27 @@ class TableSource(Source):
         column ``time`` in seconds (or in the unit the file states) by default.
     map_path : str, optional
         The mapping file, for messages.
+    required : collection of str, optional
+        The file's names of the required channels (their empty cells become
+        a clock of their own only on a regular pattern); the canonical names
+        by default.
+    gap_factor : float, optional
+        A step longer than this many median periods is a gap
+        (:data:`epslog.align.DEFAULT_GAP_FACTOR` by default).
+    notes : list of str, optional
+        Where the notes about columns read on their own clocks go.
     """
 
-    def __init__(self, table: Table, *, fmt: str, time: ChannelSource | None = None, map_path: str | None = None):
+    def __init__(self, table: Table, *, fmt: str, time: ChannelSource | None = None, map_path: str | None = None,
+                 required: Iterable[str] = REQUIRED, gap_factor: float | None = None,
+                 notes: list[str] | None = None):  # fmt: skip
         self.table = table
+        self.required = frozenset(required)
+        self.gap_factor = DEFAULT_GAP_FACTOR if gap_factor is None else gap_factor
+        self.notes = notes if notes is not None else []
+        self._sparse: dict[str, tuple[Sparsity, np.ndarray] | None] = {}
+        self._clocks: dict[bytes, Clock] = {}
+        self._period: list[float | None] = []  # the table's median period, once asked for
         self.path = Path(table.source)
         self.format = fmt
         self.time_origin_ns: int | None = None
@@ -175,11 +198,38 @@ class TableSource(Source):
         return channel if channel in self.table.columns and channel != self.time_column else None
 
     @classmethod
-    def of(cls, table: Table, options: ReadOptions, *, fmt: str) -> TableSource:
+    def of(cls, table: Table, options: ReadOptions, *, fmt: str, notes: list[str] | None = None) -> TableSource:
         """The source of ``table`` read with ``options`` (its ``mapping`` a parsed ChannelMap or ``None``)."""
         cmap = options.mapping
         time = cmap.get("time") if cmap is not None else None
-        return cls(table, fmt=fmt, time=time, map_path=cmap.path if cmap is not None else None)
+        required: Iterable[str] = REQUIRED
+        if cmap is not None:
+            required = [e.source for e in (cmap.get(name) for name in REQUIRED) if e is not None]
+        return cls(table, fmt=fmt, time=time, map_path=cmap.path if cmap is not None else None, required=required,
+                   gap_factor=options.gap_factor, notes=notes)  # fmt: skip
+
+    def sparsity(self, name: str) -> tuple[Sparsity, np.ndarray] | None:
+        """How column ``name`` is empty, and the rows of its finite cells (``None``: every cell is finite)."""
+        if name not in self._sparse:
+            if not self._period:
+                self._period.append(table_period(self.clock.time))
+            self._sparse[name] = sparsity(self.clock.time, self.table.float_column(name), period=self._period[0],
+                                          gap_factor=self.gap_factor, required=name in self.required)  # fmt: skip
+        return self._sparse[name]
+
+    def _own_clock(self, name: str, rows: np.ndarray, how: Sparsity) -> Clock:
+        """The clock of the finite samples ``rows`` of column ``name`` (shared by columns with the same rows)."""
+        key = rows.tobytes()
+        clock = self._clocks.get(key)
+        if clock is None:
+            where = self.table.where
+            clock = Clock(time=self.clock.time[rows], label=f"the finite samples of column '{name}'",
+                          where=lambda i: where(int(rows[i])))  # fmt: skip
+            self._clocks[key] = clock
+        message = f"{self.path}: column '{name}': {how.describe()}"
+        if message not in self.notes:
+            self.notes.append(message)
+        return clock
 
     def is_numeric(self, name: str) -> bool:
         """Whether column ``name`` holds numbers."""
@@ -207,7 +257,10 @@ class TableSource(Source):
                 if pa.types.is_timestamp(col.type):
                     typ = "date-time"
             unit = self.time_unit if name == self.time_column else table.units.get(name)
-            fields.append(FieldInfo(name=name, unit=unit, type=typ, numeric=numeric))
+            sparse = self.sparsity(name) if numeric else None
+            fields.append(FieldInfo(name=name, unit=unit, type=typ, numeric=numeric,
+                                    empty=sparse[0].empty if sparse else (0 if numeric else None),
+                                    note=sparse[0].describe() if sparse else ""))  # fmt: skip
         return [GroupInfo(name="table", kind="table", description=f"time column '{self.time_column}'",
                           clock=clock_info(self.clock, gap_factor=gap_factor), fields=fields)]  # fmt: skip
 
@@ -216,8 +269,12 @@ class TableSource(Source):
         for name in names:
             if name not in self.table.columns or name == self.time_column:
                 raise missing(self.path, "column", name, self.names(), context)
-            values = self.table.float_column(name)
-            out.append(Signal(name, values, self.clock, self.table.units.get(name), f"column '{name}'"))
+            values, clock = self.table.float_column(name), self.clock
+            sparse = self.sparsity(name)
+            if sparse is not None and sparse[0].own_clock:
+                how, rows = sparse
+                values, clock = values[rows], self._own_clock(name, rows, how)
+            out.append(Signal(name, values, clock, self.table.units.get(name), f"column '{name}'"))
         return out
 
     def details(self) -> dict:
@@ -225,4 +282,8 @@ class TableSource(Source):
         d.update(self.table.details)
         if self.table.units:
             d["units"] = dict(self.table.units)
+        empty = {name: s[0] for name, s in self._sparse.items() if s is not None}
+        if empty:
+            d["empty_cells"] = {name: {"empty": s.empty, "pattern": s.pattern, "own_clock": s.own_clock,
+                                       "rate_hz": s.rate_hz} for name, s in empty.items()}  # fmt: skip
         return d

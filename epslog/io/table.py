@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -33,6 +34,10 @@ class Table:
         How the file was read (CSV dialect, ...), JSON-serialisable.
     rows : int or None
         Number of rows, where the reader knows it without reading a column.
+    line_of : callable or None
+        ``line_of(row)``: the file line of data row ``row`` (0-based), where
+        ``row_offset`` alone does not give it (comment lines in a CSV file's
+        data).
     """
 
     columns: dict[str, Any]
@@ -41,9 +46,12 @@ class Table:
     units: dict[str, str] = field(default_factory=dict)
     details: dict = field(default_factory=dict)
     rows: int | None = None
+    line_of: Callable[[int], int] | None = field(default=None, repr=False)
 
     def where(self, row: int) -> str:
         """``row N`` (1-based data row) and, for text files, the file line."""
+        if self.line_of is not None:
+            return f"row {row + 1} (line {self.line_of(row)})"
         if self.row_offset:
             return f"row {row + 1} (line {row + 1 + self.row_offset})"
         return f"row {row + 1}"
