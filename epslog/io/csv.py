@@ -7,7 +7,7 @@ The dialect is read from the first 64 kB of the file:
   out wherever they are; those before the header are the file's metadata;
 * a preamble: the data lines' field count is the most common one among the
   last lines of the sample; the header is the first line with that many
-  fields, and the lines above it (a vendor's metadata block: ``Device: EPS
+  fields (at most one of them empty), and the lines above it (a vendor's metadata block: ``Device: EPS
   rig 3``, ``Sample rate;1000 Hz``, a title line) are metadata too, read as
   ``key: value`` pairs where they have that form (``key = value`` and two
   fields also count);
@@ -83,8 +83,8 @@ def _data_fields(counts: list[int], last_is_end: bool) -> int:
 def _layout(texts: list[str], last_is_end: bool) -> tuple[str, int]:
     """(delimiter, index of the header) among the non-comment lines of a file's head.
 
-    The header is the first line with as many fields as the data lines; the
-    lines before it are a preamble.  Of the delimiters that give the data
+    The header is the first line with as many fields as the data lines, all
+    but one of them non-empty; the lines before it are a preamble.  Of the delimiters that give the data
     lines two fields or more, the one whose header comes first wins, then the
     one with more fields, then tab, ``;``, ``,`` in that order.
     """
@@ -94,7 +94,10 @@ def _layout(texts: list[str], last_is_end: bool) -> tuple[str, int]:
         n = _data_fields(counts, last_is_end)
         if n < 2:
             continue
-        key = (counts.index(n), -n, order)
+        # the header names its columns: a metadata line padded with delimiters to the width of the table
+        # (``Sample rate;1000 Hz;;``) is not one (one empty name is: a trailing delimiter, an index column)
+        named = (i for i, t in enumerate(texts) if counts[i] == n and sum(1 for f in _split(t, d) if f) >= n - 1)
+        key = (next(named, counts.index(n)), -n, order)
         if best is None or key < best[0]:
             best = (key, d)
     if best is not None:

@@ -59,6 +59,8 @@ def write_csv_log(
     units: Mapping[str, str] | None = None,
     time_column: str | None = None,
     origin_ns: int | None = None,
+    preamble: Sequence[str] | None = None,
+    every: Mapping[str, int] | None = None,
 ) -> Path:
     """Write ``columns`` as a delimited text file.
 
@@ -77,12 +79,26 @@ def write_csv_log(
         date-times ``origin_ns + time``, to the nanosecond.
     origin_ns : int, optional
         Absolute time of ``time = 0`` [ns since 1970].
+    preamble : sequence of str, optional
+        Lines written above the header as they are: a DAQ's metadata block
+        (``Sample rate: 1000 Hz``), comment lines (``# ...``).
+    every : mapping of str to int, optional
+        Keep only every ``k``-th value of the columns named (from the first
+        row on), the other cells empty: a slower channel merged into the
+        table (``{"RackForce": 5}``).  NaN values are written as empty cells
+        anyway.
     """
     import pyarrow as pa
     import pyarrow.csv as pacsv
 
     if dialect not in ("comma", "semicolon"):
         raise EpslogError(f"unknown CSV dialect '{dialect}' (comma or semicolon)")
+    if every:
+        columns = dict(columns)
+        for name, k in every.items():
+            sparse = np.full(len(columns[name]), np.nan)
+            sparse[::k] = np.asarray(columns[name], dtype=np.float64)[::k]
+            columns[name] = sparse
     delimiter, decimal = ("," , ".") if dialect == "comma" else (";", ",")
     path = Path(path)
     cols = {}
@@ -94,7 +110,7 @@ def write_csv_log(
         else:
             cols[name] = _float_text(values, decimal)
     table = pa.table(cols)
-    header = delimiter.join(columns) + "\n"
+    header = "".join(f"{line}\n" for line in preamble or ()) + delimiter.join(columns) + "\n"
     if units is not None:
         header += delimiter.join(units.get(name, "") for name in columns) + "\n"
     with atomic_path(path) as tmp:
@@ -566,6 +582,49 @@ def _write_table_examples(
             "Parquet with the units in the field metadata"))  # fmt: skip
         out["parquet"] = (p, m)
     return out
+
+
+#: The metadata block of :func:`write_daq_example` (comment lines, then the DAQ's own lines).
+DAQ_PREAMBLE = (
+    "# EPS testbed rig 3, lane change (3 s)",
+    "# exported by the DAQ with its metadata block below",
+    "DAQ export",
+    "Device: EPS-HIL rack 3",
+    "Sample rate: 1000 Hz",
+    "Rack force sample rate: 200 Hz",
+    "Start: 2026-01-01T00:00:00Z",
+)
+
+
+def write_daq_example(
+    folder: str | Path, channels: Mapping[str, np.ndarray], *, time: np.ndarray, every: int = 5
+) -> tuple[Path, Path]:
+    """A DAQ's CSV export of one recording: a metadata block, a units row, a slower rack force merged in.
+
+    ``daq_export.csv`` holds the measured channels (:data:`MEASURED`, SI) in
+    the testbed's names and units (:data:`TESTBED_NAMES`) under the lines of
+    :data:`DAQ_PREAMBLE`, with the rack force in every ``every``-th row only
+    (the cells between empty), as a DAQ merges a slower channel into its
+    table; ``daq_export.toml`` maps the names (the units are in the file).
+    Reading it gives the samples of the MCAP examples written with
+    ``rates={"/testbed/rack": every}``.
+
+    Returns
+    -------
+    (Path, Path)
+        The log file and its mapping file.
+    """
+    from ..units import from_si
+
+    folder = Path(folder)
+    testbed = {TESTBED_NAMES[c][0]: from_si(channels[c], TESTBED_NAMES[c][1]) for c in MEASURED}
+    units = {"time": "s", **{TESTBED_NAMES[c][0]: TESTBED_NAMES[c][1] for c in MEASURED}}
+    p = write_csv_log(folder / "daq_export.csv", {"time": time, **testbed}, units=units, preamble=DAQ_PREAMBLE,
+                      every={TESTBED_NAMES["rack_force"][0]: every})  # fmt: skip
+    m = _write_text(folder / "daq_export.toml", _toml_mapping(
+        {c: (TESTBED_NAMES[c][0], None) for c in MEASURED},
+        f"DAQ export: a metadata block above the header, a units row, the rack force at 1/{every} of the rate"))  # fmt: skip
+    return p, m
 
 
 def _write_mcap_examples(

@@ -16,11 +16,13 @@ file                        mapping                        what it shows
 ``protobuf.mcap``           ``mcap.toml``                  protobuf messages, lz4 chunks
 ``ros2.mcap``               ``mcap.toml``                  ROS 2 (CDR) messages, zstd chunks
 ``testbed.mf4``             ``testbed_mf4.toml``           MDF 4.10, units stored in the file
+``daq_export.csv``          ``daq_export.toml``            a DAQ's metadata block, rack force
+                                                           merged in at 200 Hz (empty cells)
 ==========================  =============================  =====================================
 
-In the MCAP files the rack force topic runs at 200 Hz and in the MF4 file
-the rack force and motor speed group at 250 Hz, while the rest is at 1 kHz:
-the readers align them onto the wheel-velocity samples.
+In the MCAP files (and the DAQ export) the rack force runs at 200 Hz and in
+the MF4 file the rack force and motor speed group at 250 Hz, while the rest
+is at 1 kHz: the readers align them onto the wheel-velocity samples.
 """
 
 from __future__ import annotations
@@ -29,7 +31,7 @@ from pathlib import Path
 
 import numpy as np
 
-from epslog.io.writers import MEASURED, quantized_time, write_examples
+from epslog.io.writers import MEASURED, quantized_time, write_daq_example, write_examples
 from epslog.params import default_params
 from epslog.sim import simulate
 
@@ -44,6 +46,7 @@ def main() -> None:
         time=quantized_time(log.time),
         rates={"/testbed/rack": 5, "mf4_slow": 4},
     )
+    files["daq_csv"] = write_daq_example(HERE, {name: log[name] for name in MEASURED}, time=quantized_time(log.time))
     for fmt, (path, mapping) in files.items():
         print(f"{fmt:14s} {path.name:20s} {path.stat().st_size:8d} bytes  {mapping.name if mapping else ''}")
 
