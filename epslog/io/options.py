@@ -86,7 +86,9 @@ class ReadOptions:
 def _check_comment(marker) -> None:
     """Refuse a comment marker that would make blank or data lines comments."""
     if not isinstance(marker, str) or not marker or marker.strip() != marker or "\n" in marker or "\r" in marker:
-        raise EpslogError(f"the comment marker must be one or more characters without blanks at its ends, got {marker!r}")
+        raise EpslogError(
+            f"the comment marker must be one or more characters without blanks at its ends, got {marker!r}"
+        )
     if marker[0] in "0123456789+-.,":
         raise EpslogError(f"the comment marker must not start like a number, got {marker!r}")
 

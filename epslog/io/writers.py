@@ -623,7 +623,8 @@ def write_daq_example(
                       every={TESTBED_NAMES["rack_force"][0]: every})  # fmt: skip
     m = _write_text(folder / "daq_export.toml", _toml_mapping(
         {c: (TESTBED_NAMES[c][0], None) for c in MEASURED},
-        f"DAQ export: a metadata block above the header, a units row, the rack force at 1/{every} of the rate"))  # fmt: skip
+        f"DAQ export: a metadata block above the header, a units row, the rack force at 1/{every} of the rate",
+    ))  # fmt: skip
     return p, m
 
 
