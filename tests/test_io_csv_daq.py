@@ -133,6 +133,8 @@ def test_comment_lines_inside_the_data(tmp_path):
         # a ragged row in the middle
         ("# rig 3\n" + HEADER + "\n0,1,2,3\n0.001,1,2,3,4\n0.002,1,2,3\n0.003,1,2,3\n", "line 4 has 5 fields, "
          "the header has 4 (truncated or corrupt file?)"),
+        # a header one field wider than the data: not a preamble above the first data line
+        ("time,a,b,\n0,1,2\n0.001,1,2\n0.002,1,2\n", "line 2 has 3 fields, the header has 4 (truncated or corrupt file?)"),
         ("# only comments\n# here\n", "no header row, only comment lines ('#')"),
         ("# rig 3\n" + HEADER + "\n", "no data rows below the header"),
     ],
@@ -301,6 +303,18 @@ def test_a_required_channel(tmp_path):
     assert len(read_log(path, fill="interpolate")) == 400
     line = one_error_line(run("estimate", path, "-o", tmp_path / "e.csv"))
     assert "pass --fill interpolate" in line and not (tmp_path / "e.csv").exists()
+
+
+def test_a_parquet_column_with_nulls_on_a_pattern_too(tmp_path):
+    from epslog.io.writers import write_parquet_log
+
+    t, cols = columns()
+    cols["rack_force"] = np.where(np.arange(t.size) % 4 == 0, cols["rack_force"], np.nan)
+    path = write_parquet_log(tmp_path / "log.parquet", cols)
+    with pytest.warns(EpslogWarning, match=r"every 4th row, 250 Hz\): read at its own rate"):
+        log = read_log(path)
+    good = slice(0, 397, 4)
+    np.testing.assert_allclose(log["rack_force"], np.interp(log.time, t[good], cols["rack_force"][good]), rtol=1e-12)
 
 
 # --- the command line ---------------------------------------------------------------------------

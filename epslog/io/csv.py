@@ -7,7 +7,8 @@ The dialect is read from the first 64 kB of the file:
   out wherever they are; those before the header are the file's metadata;
 * a preamble: the data lines' field count is the most common one among the
   last lines of the sample; the header is the first line with that many
-  fields (at most one of them empty), and the lines above it (a vendor's metadata block: ``Device: EPS
+  fields that are names (at most one empty, not all numbers), and the lines
+  above it (a vendor's metadata block: ``Device: EPS
   rig 3``, ``Sample rate;1000 Hz``, a title line) are metadata too, read as
   ``key: value`` pairs where they have that form (``key = value`` and two
   fields also count);
@@ -80,11 +81,25 @@ def _data_fields(counts: list[int], last_is_end: bool) -> int:
     return max(set(voters), key=lambda n: (voters.count(n), n))
 
 
+_NUMBER = re.compile(r"^[+-]?(\d+([.,]\d*)?|[.,]\d+)([eE][+-]?\d+)?$|^[+-]?(nan|inf|infinity)$", re.IGNORECASE)
+
+
+def _names(fields: list[str]) -> bool:
+    """Whether ``fields`` can be a header: names, all but one non-empty, not all of them numbers.
+
+    A metadata line padded with delimiters to the width of the table
+    (``Sample rate;1000 Hz;;``) is no header; one empty name is (a trailing
+    delimiter, an index column); a data line is none either.
+    """
+    named = [f for f in fields if f]
+    return len(named) >= len(fields) - 1 and not all(_NUMBER.match(f) for f in named)
+
+
 def _layout(texts: list[str], last_is_end: bool) -> tuple[str, int]:
     """(delimiter, index of the header) among the non-comment lines of a file's head.
 
-    The header is the first line with as many fields as the data lines, all
-    but one of them non-empty; the lines before it are a preamble.  Of the delimiters that give the data
+    The header is the first line with as many fields as the data lines that
+    can be a header (:func:`_names`); the lines before it are a preamble.  Of the delimiters that give the data
     lines two fields or more, the one whose header comes first wins, then the
     one with more fields, then tab, ``;``, ``,`` in that order.
     """
@@ -94,10 +109,10 @@ def _layout(texts: list[str], last_is_end: bool) -> tuple[str, int]:
         n = _data_fields(counts, last_is_end)
         if n < 2:
             continue
-        # the header names its columns: a metadata line padded with delimiters to the width of the table
-        # (``Sample rate;1000 Hz;;``) is not one (one empty name is: a trailing delimiter, an index column)
-        named = (i for i, t in enumerate(texts) if counts[i] == n and sum(1 for f in _split(t, d) if f) >= n - 1)
-        key = (next(named, counts.index(n)), -n, order)
+        at = next((i for i, t in enumerate(texts) if counts[i] == n and _names(_split(t, d))), None)
+        if at is None:
+            continue
+        key = (at, -n, order)
         if best is None or key < best[0]:
             best = (key, d)
     if best is not None:
@@ -243,8 +258,8 @@ def _read_layout(path: Path, comment: str | None) -> _Layout:
     )
 
 
-def _first_bad_line(path: Path, lay: _Layout, comment: str | None) -> tuple[int, int, bool] | None:
-    """(line number, fields, whether it is the last line) of the first data line without the header's field count."""
+def _first_bad_line(path: Path, lay: _Layout, comment: str | None) -> tuple[int, int, bool, str] | None:
+    """(line number, fields, whether it is the last line, text) of the first data line of the wrong length."""
     ncols = len(lay.names)
     codec = "utf-8-sig" if lay.encoding == "utf8" else lay.encoding
     with open(path, encoding=codec, errors="replace", newline="") as fh:
@@ -252,15 +267,15 @@ def _first_bad_line(path: Path, lay: _Layout, comment: str | None) -> tuple[int,
         for number, line in enumerate(fh, start=1):
             if bad is not None:
                 if line.strip():
-                    return bad[0], bad[1], False
+                    return (*bad, False, text)
                 continue
-            line = line.rstrip("\r\n")
-            if number < lay.header_line or not line.strip() or is_comment(line, comment):
+            text = line.rstrip("\r\n")
+            if number < lay.header_line or not text.strip() or is_comment(text, comment):
                 continue
-            n = _fields(line, lay.delimiter)
+            n = _fields(text, lay.delimiter)
             if n != ncols:
                 bad = (number, n)
-    return (bad[0], bad[1], True) if bad is not None else None
+    return (*bad, True, text) if bad is not None else None
 
 
 def _parse(path: Path, lay: _Layout, comment: str | None):
@@ -325,9 +340,10 @@ def _read_arrow(path: Path, lay: _Layout, comment: str | None):
         if "Expected" in msg and "columns" in msg:
             bad = _first_bad_line(path, lay, comment)
             if bad is not None:
-                line, got, last = bad
+                line, got, last, text = bad
                 why = "truncated or corrupt file?"
-                if not last and got < len(lay.names):
+                if not last and got < len(lay.names) and not _NUMBER.match(_split(text, lay.delimiter)[0]):
+                    # a short line in the data that does not start with a number: maybe a comment
                     marker = f"the marker '{comment}'" if comment is not None else "a comment marker"
                     why = f"truncated or corrupt file, or a comment line without {marker}?"
                 raise InputFileError(
