@@ -134,7 +134,8 @@ def test_comment_lines_inside_the_data(tmp_path):
         ("# rig 3\n" + HEADER + "\n0,1,2,3\n0.001,1,2,3,4\n0.002,1,2,3\n0.003,1,2,3\n", "line 4 has 5 fields, "
          "the header has 4 (truncated or corrupt file?)"),
         # a header one field wider than the data: not a preamble above the first data line
-        ("time,a,b,\n0,1,2\n0.001,1,2\n0.002,1,2\n", "line 2 has 3 fields, the header has 4 (truncated or corrupt file?)"),
+        ("time,a,b,\n0,1,2\n0.001,1,2\n0.002,1,2\n",
+         "line 2 has 3 fields, the header has 4 (truncated or corrupt file?)"),
         ("# only comments\n# here\n", "no header row, only comment lines ('#')"),
         ("# rig 3\n" + HEADER + "\n", "no data rows below the header"),
     ],
