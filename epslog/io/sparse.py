@@ -123,9 +123,11 @@ def sparsity(
     (Sparsity, ndarray of int) or None
         ``None`` when every cell is finite.
     """
+    if np.isfinite(np.add.reduce(values)):
+        return None  # a finite sum: every value is finite (a NaN or an infinity would make it one)
     finite = np.isfinite(values)
     if finite.all():
-        return None
+        return None  # the sum overflowed
     good = np.flatnonzero(finite)
     rows, samples = int(values.size), int(good.size)
     base = {"rows": rows, "empty": rows - samples, "samples": samples}
