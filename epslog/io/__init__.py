@@ -169,12 +169,14 @@ def read_log(
     ----------
     path : str or Path
         A CSV (``,`` ``;`` or tab delimited, decimal point or comma, optional
-        units row), Parquet, MCAP (JSON, protobuf or ROS 2 messages) or MDF 4
+        units row, comment lines and a metadata block above the header, see
+        :mod:`epslog.io.csv`), Parquet, MCAP (JSON, protobuf or ROS 2 messages) or MDF 4
         file.
     options : ReadOptions, optional
         How to read it (all defaults without it): the channel ``mapping``,
         a resampling ``rate`` [Hz], the MCAP ``time_source``, ``sort``,
-        ``fill`` and the ``gap_factor``; see :class:`ReadOptions`.
+        ``fill``, the ``gap_factor`` and the CSV ``comment`` marker; see
+        :class:`ReadOptions`.
     **overrides
         Fields of :class:`ReadOptions` replacing those of ``options``
         (``read_log(path, mapping="map.toml")``).
