@@ -19,12 +19,15 @@ file                        mapping                        what it shows
 ``ros2_sqlite3/``           ``mcap.toml``                  ROS 2 bag directory, sqlite3 storage
 ``ros2_mcap/``              ``mcap.toml``                  ROS 2 bag directory, MCAP storage
 ``ros1.bag``                ``mcap.toml``                  ROS 1 bag, lz4 chunks
+``daq_export.csv``          ``daq_export.toml``            a DAQ's metadata block, rack force
+                                                           merged in at 200 Hz (empty cells)
 ==========================  =============================  =====================================
 
 The bags hold the topics and custom message types of ``ros2.mcap``, their
-definitions stored in the bag.  In the MCAP files and the bags the rack force topic runs at 200 Hz and in the MF4 file
-the rack force and motor speed group at 250 Hz, while the rest is at 1 kHz:
-the readers align them onto the wheel-velocity samples.
+definitions stored in the bag.  In the MCAP files, the bags and the DAQ
+export the rack force runs at 200 Hz and in the MF4 file the rack force and
+motor speed group at 250 Hz, while the rest is at 1 kHz: the readers align
+them onto the wheel-velocity samples.
 """
 
 from __future__ import annotations
@@ -33,7 +36,7 @@ from pathlib import Path
 
 import numpy as np
 
-from epslog.io.writers import MEASURED, quantized_time, write_examples
+from epslog.io.writers import MEASURED, quantized_time, write_daq_example, write_examples
 from epslog.params import default_params
 from epslog.sim import simulate
 
@@ -48,6 +51,7 @@ def main() -> None:
         time=quantized_time(log.time),
         rates={"/testbed/rack": 5, "mf4_slow": 4},
     )
+    files["daq_csv"] = write_daq_example(HERE, {name: log[name] for name in MEASURED}, time=quantized_time(log.time))
     for fmt, (path, mapping) in files.items():
         size = sum(f.stat().st_size for f in path.iterdir()) if path.is_dir() else path.stat().st_size
         print(f"{fmt:14s} {path.name:20s} {size:8d} bytes  {mapping.name if mapping else ''}")
