@@ -263,19 +263,19 @@ def _first_bad_line(path: Path, lay: _Layout, comment: str | None) -> tuple[int,
     ncols = len(lay.names)
     codec = "utf-8-sig" if lay.encoding == "utf8" else lay.encoding
     with open(path, encoding=codec, errors="replace", newline="") as fh:
-        bad = None
+        bad = None  # (line number, fields, text) of the first line of the wrong length
         for number, line in enumerate(fh, start=1):
             if bad is not None:
                 if line.strip():
-                    return (*bad, False, text)
+                    return bad[0], bad[1], False, bad[2]
                 continue
             text = line.rstrip("\r\n")
             if number < lay.header_line or not text.strip() or is_comment(text, comment):
                 continue
             n = _fields(text, lay.delimiter)
             if n != ncols:
-                bad = (number, n)
-    return (*bad, True, text) if bad is not None else None
+                bad = (number, n, text)
+    return (bad[0], bad[1], True, bad[2]) if bad is not None else None
 
 
 def _parse(path: Path, lay: _Layout, comment: str | None):

@@ -111,7 +111,7 @@ class Source(ABC):
         """How the file was read, JSON-serialisable (dialect, encodings, time origin, ...)."""
         return {}
 
-    def close(self) -> None:
+    def close(self) -> None:  # noqa: B027  (most sources hold nothing to release; those that do override it)
         """Release the file."""
 
 

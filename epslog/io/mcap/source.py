@@ -5,7 +5,7 @@ from __future__ import annotations
 import mmap
 import re
 from collections.abc import Sequence
-from datetime import datetime, timezone
+from datetime import UTC, datetime
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -191,7 +191,7 @@ class McapSource(Source):
         self.load()
         out = []
         for topic in self.topics:
-            for path, typ in self.fields(topic):
+            for path, _ in self.fields(topic):
                 if not path.endswith("[]"):
                     out.append(f"{topic}.{path}")
         return out
@@ -395,6 +395,6 @@ class McapSource(Source):
         if self.origin_ns is not None:
             d["time_origin_ns"] = self.origin_ns
             if self.origin_ns > 946_684_800 * 10**9:  # after 2000-01-01: a wall-clock time
-                d["time_origin"] = datetime.fromtimestamp(self.origin_ns / 1e9, tz=timezone.utc).isoformat()
+                d["time_origin"] = datetime.fromtimestamp(self.origin_ns / 1e9, tz=UTC).isoformat()
         return d
 
