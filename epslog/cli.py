@@ -134,7 +134,7 @@ def log_read_options(func):
     """Add the options that say how to read a log, and pass them on as ``read``.
 
     The options are ``--map FILE``, ``--rate HZ``, ``--time-source``,
-    ``--sort`` and ``--fill``; the command gets them as one keyword argument
+    ``--sort``, ``--fill``, ``--dbc FILE`` and ``--can-channel N``; the command gets them as one keyword argument
     ``read``, the reading options of :func:`epslog.io.read_log`.  Warnings
     about the input (a truncated MCAP file read up to the damage, samples
     sorted on request) are printed as ``Warning:`` lines on stderr while the
@@ -142,11 +142,12 @@ def log_read_options(func):
     """
 
     @functools.wraps(func)
-    def wrapper(*args, map_path, rate, time_source, sort, fill, **kwargs):
+    def wrapper(*args, map_path, rate, time_source, sort, fill, dbc, can_channel, **kwargs):
         from .io.options import ReadOptions
 
         with _library_errors():
-            read = ReadOptions(mapping=map_path, rate=rate, time_source=time_source, sort=sort, fill=fill)
+            read = ReadOptions(mapping=map_path, rate=rate, time_source=time_source, sort=sort, fill=fill,
+                               dbc=tuple(dbc), can_channel=can_channel)
         with _warnings_to_stderr():
             return func(*args, read=read, **kwargs)
 
@@ -162,6 +163,11 @@ def log_read_options(func):
         click.option("--fill", type=click.Choice(FILL_CHOICES),
                      help="Fill NaN or infinite values in required channels instead of failing: "
                           "interpolate linearly, or hold the last value."),
+        click.option("--dbc", type=click.Path(dir_okay=False, path_type=Path), metavar="FILE", multiple=True,
+                     help="CAN traces (BLF, ASC, candump, TRC) and MF4 bus logging: a DBC file decoding the frames "
+                          "(repeatable; besides the map's dbc list)."),
+        click.option("--can-channel", metavar="N",
+                     help="CAN traces and MF4 bus logging: read the frames of this bus only (1, 2, ... or can0)."),
     )  # fmt: skip
     for option in reversed(options):
         wrapper = option(wrapper)

@@ -12,6 +12,14 @@ in the unit the file itself states) or a table::
     motor_torque = { source = "/eps/motor.torque", unit = "mNm" }
     rack_force = { source = "RackForce", unit = "kN", scale = 1.0, offset = 0.0 }
 
+For CAN traces and MF4 bus logging, a top-level ``dbc`` list names the DBC
+files that decode the frames, paths relative to the mapping file (merged with
+``--dbc``), and a source is a decoded signal, ``MESSAGE.SIGNAL``::
+
+    dbc = ["eps.dbc"]
+    [channels]
+    wheel_velocity = { source = "EPS_1.SteerWhlVel", unit = "deg/s" }
+
 ``source`` is a column name (CSV, Parquet), a channel name (MDF4, where
 ``Name@G`` picks the channel of data group ``G`` when several groups hold a
 channel of that name) or a message path ``/topic.field.subfield`` (MCAP, where
@@ -73,10 +81,14 @@ class ChannelMap:
         By canonical channel name.
     path : str or None
         The file it was read from, for messages.
+    dbc : tuple of Path
+        The DBC files of its ``dbc`` list, relative paths resolved against
+        the mapping file's folder.
     """
 
     channels: dict[str, ChannelSource] = field(default_factory=dict)
     path: str | None = None
+    dbc: tuple[Path, ...] = ()
 
     def get(self, channel: str) -> ChannelSource | None:
         """The source of ``channel``, or ``None`` if the mapping leaves it out."""
@@ -84,7 +96,10 @@ class ChannelMap:
 
     def to_dict(self) -> dict:
         """JSON-serialisable form."""
-        return {"path": self.path, "channels": {k: v.to_dict() for k, v in self.channels.items()}}
+        out = {"path": self.path, "channels": {k: v.to_dict() for k, v in self.channels.items()}}
+        if self.dbc:
+            out["dbc"] = [str(p) for p in self.dbc]
+        return out
 
 
 def _number(value: Any, *, where: str, key: str) -> float:
@@ -106,9 +121,11 @@ def parse_mapping(data: dict, *, path: str = "<mapping>") -> ChannelMap:
     """
     if not isinstance(data, dict):
         raise MappingError(f"{path}: a mapping is a table with a [channels] table")
-    unknown = [k for k in data if k != "channels"]
+    unknown = [k for k in data if k not in ("channels", "dbc")]
     if unknown:
-        raise MappingError(f"{path}: unknown table '{unknown[0]}' (a mapping has one table, [channels])")
+        raise MappingError(f"{path}: unknown table '{unknown[0]}' (a mapping has one table, [channels], "
+                           "and optionally a dbc list)")  # fmt: skip
+    dbc = _dbc_list(data.get("dbc", []), path=path)
     table = data.get("channels")
     if table is None:
         raise MappingError(f"{path}: no [channels] table")
@@ -145,7 +162,17 @@ def parse_mapping(data: dict, *, path: str = "<mapping>") -> ChannelMap:
             raise MappingError(f"{where}: 'scale' must not be zero")
         offset = _number(value.get("offset", 0.0), where=where, key="offset")
         channels[name] = ChannelSource(channel=name, source=source.strip(), unit=unit, scale=scale, offset=offset)
-    return ChannelMap(channels=channels, path=path)
+    return ChannelMap(channels=channels, path=path, dbc=dbc)
+
+
+def _dbc_list(value: Any, *, path: str) -> tuple[Path, ...]:
+    """The mapping's ``dbc`` list: paths relative to the mapping file's folder (the working folder for a dict)."""
+    if isinstance(value, str):
+        value = [value]
+    if not isinstance(value, list) or not all(isinstance(v, str) and v.strip() for v in value):
+        raise MappingError(f"{path}: 'dbc' must be a list of DBC file paths, got {value!r}")
+    base = Path(path).parent if path != "<mapping>" else None
+    return tuple(Path(v) if base is None or Path(v).is_absolute() else base / v for v in value)
 
 
 def load_mapping(path: str | Path) -> ChannelMap:

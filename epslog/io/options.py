@@ -44,12 +44,20 @@ class ReadOptions:
     gap_factor : float or None
         A step longer than this many median sample periods [-] is a gap
         (default :data:`epslog.align.DEFAULT_GAP_FACTOR`); greater than 1.
+    dbc : tuple of Path
+        CAN traces and MF4 bus logging: the DBC files that decode the
+        frames (``--dbc FILE``), besides those the mapping's ``dbc`` names;
+        a single path is taken as one file.
+    can_channel : int, str or None
+        CAN traces and MF4 bus logging: read the frames of this bus only
+        (``--can-channel N``), as the file numbers or names it (``1``, ``can0``).
 
     Raises
     ------
     EpslogError
         An unknown fill policy, a rate that is not a positive number of Hz,
-        a gap factor not greater than 1.
+        a gap factor not greater than 1, a DBC that is not a path, an empty
+        CAN channel.
     """
 
     mapping: ChannelMap | dict | str | Path | None = None
@@ -58,6 +66,8 @@ class ReadOptions:
     sort: bool = False
     fill: str | None = None
     gap_factor: float | None = None
+    dbc: tuple[Path, ...] = ()
+    can_channel: int | str | None = None
 
     def __post_init__(self) -> None:
         # the messages are those of epslog.align.align, which checks the same values
@@ -69,6 +79,18 @@ class ReadOptions:
             raise EpslogError(f"the rate must be a positive number of Hz, got {self.rate}")
         if self.gap_factor is not None and not _above(self.gap_factor, 1.0, finite=False):
             raise EpslogError(f"the gap factor must be greater than 1, got {self.gap_factor}")
+        dbc = (self.dbc,) if isinstance(self.dbc, (str, Path)) else self.dbc
+        if not isinstance(dbc, (tuple, list)) or not all(isinstance(p, (str, Path)) and str(p) for p in dbc):
+            raise EpslogError(f"dbc must be DBC file paths, got {self.dbc!r}")
+        object.__setattr__(self, "dbc", tuple(Path(p) for p in dbc))  # frozen: normalised once, here
+        ch = self.can_channel
+        if isinstance(ch, str):
+            ch = ch.strip()
+            ch = int(ch) if ch.isdigit() else ch
+        if ch is not None and (isinstance(ch, bool) or not isinstance(ch, (int, str)) or ch == "" or
+                               (isinstance(ch, int) and ch < 0)):  # fmt: skip
+            raise EpslogError(f"the CAN channel must be a bus number or name, got {self.can_channel!r}")
+        object.__setattr__(self, "can_channel", ch)
 
 
 def _above(value, bound: float, *, finite: bool) -> bool:

@@ -31,9 +31,12 @@ if TYPE_CHECKING:
     from .source import Source
     from .table import Table
 
-#: The reading options only some formats take: the mapping's ``time`` entry
-#: and :attr:`ReadOptions.time_source`, checked in this order.
-SPECIFIC_OPTIONS = ("time", "time_source")
+#: The reading options only some formats take: the mapping's ``time`` entry,
+#: :attr:`ReadOptions.time_source`, the DBC files (:attr:`ReadOptions.dbc` and
+#: the mapping's ``dbc``) and :attr:`ReadOptions.can_channel`, checked in this order.
+SPECIFIC_OPTIONS = ("time", "time_source", "dbc", "can_channel")
+#: How messages name the options of :data:`SPECIFIC_OPTIONS` that are not the mapping's ``time``.
+_OPTION_TEXT = {"time_source": "a time source", "dbc": "a DBC", "can_channel": "a CAN channel"}
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -117,7 +120,7 @@ class Format:
         MappingError
             The mapping has a ``time`` entry and the format does not take one.
         EpslogError
-            A time source is given and the format does not take one.
+            A time source, a DBC or a CAN channel is given and the format does not take it.
         """
         for option in SPECIFIC_OPTIONS:
             if option in self.takes:
@@ -127,9 +130,14 @@ class Format:
                 raise MappingError(
                     f"{cmap.path}: a 'time' entry does not apply to {self.display} files, whose time is {why}"
                 )
-            if option == "time_source" and options.time_source is not None:
-                takers = " and ".join(f.display for f in FORMATS if option in f.takes)
-                raise EpslogError(f"{path}: a time source applies to {takers} files; {why}")
+            if option == "dbc" and cmap is not None and getattr(cmap, "dbc", ()):
+                raise MappingError(f"{cmap.path}: a 'dbc' list does not apply to {self.display} files; {why}")
+            given = {"time_source": options.time_source, "dbc": options.dbc or None,
+                     "can_channel": options.can_channel}  # fmt: skip
+            if option in given and given[option] is not None:
+                takers = [f.display for f in FORMATS if option in f.takes]
+                takers = ", ".join(takers[:-1]) + " and " + takers[-1] if len(takers) > 1 else takers[0]
+                raise EpslogError(f"{path}: {_OPTION_TEXT[option]} applies to {takers} files; {why}")
 
 
 def resolve(target: str) -> Callable:
@@ -139,6 +147,16 @@ def resolve(target: str) -> Callable:
 
 
 _TABLE_TIME = "the time of a table is its 'time' column, or the column the mapping's 'time' entry names"
+_DECODED = "{} files hold decoded signals, not CAN frames"
+_CAN_TIME = {"time": "the time stamp of each frame", "time_source": "CAN frames are timed by their time stamps"}
+
+
+def _can_trace(name: str, display: str, suffixes: tuple[str, ...], **magic) -> Format:
+    """The entry of a CAN trace format, read by :mod:`epslog.io.can` with DBC files."""
+    return Format(name=name, display=display, suffixes=suffixes, opener=f"epslog.io.can:open_{name}",
+                  describer="epslog.io.can:describe_can", takes=frozenset({"dbc", "can_channel"}),
+                  refusals=_CAN_TIME, **magic)  # fmt: skip
+
 
 #: Every format, in the order their magic bytes are tried.
 FORMATS: tuple[Format, ...] = (
@@ -150,7 +168,7 @@ FORMATS: tuple[Format, ...] = (
         describer="epslog.io.csv:describe_csv",
         table_reader="epslog.io.csv:read_csv",
         takes=frozenset({"time"}),
-        refusals={"time_source": _TABLE_TIME},
+        refusals={"time_source": _TABLE_TIME, "dbc": _DECODED.format("CSV"), "can_channel": _DECODED.format("CSV")},
     ),
     Format(
         name="parquet",
@@ -162,7 +180,8 @@ FORMATS: tuple[Format, ...] = (
         describer="epslog.io.parquet:describe_parquet",
         table_reader="epslog.io.parquet:read_parquet",
         takes=frozenset({"time"}),
-        refusals={"time_source": _TABLE_TIME},
+        refusals={"time_source": _TABLE_TIME, "dbc": _DECODED.format("Parquet"),
+                  "can_channel": _DECODED.format("Parquet")},  # fmt: skip
     ),
     Format(
         name="mcap",
@@ -173,7 +192,8 @@ FORMATS: tuple[Format, ...] = (
         opener="epslog.io.mcap:open_mcap",
         describer="epslog.io.mcap:describe_mcap",
         takes=frozenset({"time_source"}),
-        refusals={"time": "the time of each topic's messages (see --time-source)"},
+        refusals={"time": "the time of each topic's messages (see --time-source)", "dbc": _DECODED.format("MCAP"),
+                  "can_channel": _DECODED.format("MCAP")},  # fmt: skip
     ),
     Format(
         name="mdf",
@@ -183,11 +203,16 @@ FORMATS: tuple[Format, ...] = (
         no_magic="not an MDF file (no 'MDF' identification block); empty or corrupt?",
         opener="epslog.io.mdf:open_mdf",
         describer="epslog.io.mdf:describe_mdf",
+        takes=frozenset({"dbc", "can_channel"}),  # for its bus logging
         refusals={
             "time": "the master channel of each data group",
             "time_source": "MDF data groups are timed by their master channels",
         },
     ),
+    _can_trace("blf", "BLF", (".blf",), magic=b"LOGG", no_magic="not a BLF file (no LOGG header); empty or corrupt?"),
+    _can_trace("asc", "ASC", (".asc",)),
+    _can_trace("candump", "candump", (".log",)),
+    _can_trace("trc", "TRC", (".trc",)),
 )
 
 _BY_NAME = {f.name: f for f in FORMATS}

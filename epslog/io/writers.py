@@ -609,3 +609,218 @@ def _write_mf4_example(folder: Path, *, time: np.ndarray, testbed: dict, slow_ev
         {c: (TESTBED_NAMES[c][0], None) for c in MEASURED},
         "MF4: channel names, the units stored in the file"))  # fmt: skip
     return p, m
+
+
+# --- CAN traces and MF4 bus logging -------------------------------------------------------------
+
+#: The DBC of the CAN examples: the EPS column and motor at 1 kHz, a multiplexed status message,
+#: the testbed's rack force and motor speed on an extended ID at 200 Hz.
+SAMPLE_DBC = '''VERSION ""
+
+
+NS_ :
+	CM_
+	BA_DEF_
+	BA_
+	SIG_VALTYPE_
+
+BS_:
+
+BU_: EPS TESTBED
+
+BO_ 257 EPS_1: 8 EPS
+ SG_ SteerWhlVel : 0|16@1- (0.01,0) [-327.68|327.67] "deg/s" TESTBED
+ SG_ TorsionBarTrq : 23|16@0- (0.001,0) [-32.768|32.767] "Nm" TESTBED
+ SG_ EPS1_Counter : 56|4@1+ (1,0) [0|15] "" TESTBED
+
+BO_ 258 EPS_2: 8 EPS
+ SG_ MotorTrq : 0|16@1- (1,0) [-32768|32767] "mNm" TESTBED
+ SG_ MotorTrqF : 16|32@1- (1,0) [-1000|1000] "Nm" TESTBED
+
+BO_ 259 EPS_STAT: 8 EPS
+ SG_ StatMux M : 0|8@1+ (1,0) [0|255] "" TESTBED
+ SG_ SteerAngle m0 : 8|32@1- (1,0) [-1000|1000] "deg" TESTBED
+ SG_ ColumnTemp m1 : 8|8@1+ (1,-40) [-40|215] "degC" TESTBED
+ SG_ MotorCurrent m1 : 23|16@0- (0.01,0) [-327.68|327.67] "A" TESTBED
+
+BO_ 2566851073 RACK: 8 TESTBED
+ SG_ RackForce : 0|16@1- (0.001,0) [-32.768|32.767] "kN" EPS
+ SG_ MotorSpd : 31|16@0- (0.1,0) [-3276.8|3276.7] "rpm" EPS
+
+CM_ BO_ 257 "Column: steering wheel velocity (Intel, signed) and torsion bar torque (Motorola, signed)";
+CM_ BO_ 258 "Motor torque, as an integer in mNm and as an IEEE float in Nm";
+CM_ BO_ 259 "Status, multiplexed: steering angle (float) when StatMux is 0, temperature and current when 1";
+CM_ BO_ 2566851073 "Testbed (extended ID): rack force and motor speed (Motorola), every 5th sample";
+SIG_VALTYPE_ 258 MotorTrqF : 1;
+SIG_VALTYPE_ 259 SteerAngle : 1;
+'''
+#: Where :data:`SAMPLE_DBC` carries each measured channel: ``MESSAGE.SIGNAL`` and its DBC unit.
+CAN_SIGNALS = {
+    "wheel_velocity": ("EPS_1.SteerWhlVel", "deg/s"),
+    "torsion_bar_torque": ("EPS_1.TorsionBarTrq", "Nm"),
+    "motor_torque": ("EPS_2.MotorTrq", "mNm"),
+    "rack_force": ("RACK.RackForce", "kN"),
+    "motor_velocity": ("RACK.MotorSpd", "rpm"),
+    "steering_angle": ("EPS_STAT.SteerAngle", "deg"),
+}
+#: The CAN trace kinds :func:`write_can_log` writes, and their suffixes.
+CAN_KINDS = {"blf": ".blf", "asc": ".asc", "candump": ".log", "trc": ".trc"}
+
+
+def sample_dbc():
+    """:data:`SAMPLE_DBC` as a cantools database."""
+    import cantools
+
+    return cantools.database.load_string(SAMPLE_DBC, database_format="dbc")
+
+
+def encode_recording(channels: Mapping[str, np.ndarray], *, time: np.ndarray, rack_every: int = 5,
+                     status_every: int = 4, bus: int = 1, origin_ns: int = DEFAULT_ORIGIN_NS):  # fmt: skip
+    """The frames of :data:`SAMPLE_DBC` that carry a recording, in time order.
+
+    ``EPS_1`` and ``EPS_2`` at every sample, ``EPS_STAT`` (its multiplexer
+    alternating 0, 1) at every ``status_every``-th and ``RACK`` at every
+    ``rack_every``-th; the measured
+    channels (SI, :data:`MEASURED`) in the DBC's units and resolution.
+
+    Returns
+    -------
+    epslog.io.can.frames.Frames
+        On bus ``bus``, ``time_ns`` from ``origin_ns``.
+    """
+    from ..units import from_si
+    from .can.decode import encode_signal
+    from .can.frames import Frames
+
+    db = sample_dbc()
+    time = np.asarray(time, dtype=np.float64)
+    n = time.size
+    values = {c: from_si(np.asarray(channels[c], dtype=np.float64), unit) for c, (_, unit) in CAN_SIGNALS.items()}
+    by_signal = {CAN_SIGNALS[c][0]: v for c, v in values.items()}
+    by_signal["EPS_1.EPS1_Counter"] = np.arange(n) % 16
+    by_signal["EPS_2.MotorTrqF"] = values["motor_torque"] / 1000.0
+    by_signal["EPS_STAT.StatMux"] = (np.arange(n) // status_every) % 2
+    by_signal["EPS_STAT.ColumnTemp"] = 25.0 + 0.001 * np.arange(n) // 1000
+    by_signal["EPS_STAT.MotorCurrent"] = values["motor_torque"] / 1000.0 / 0.05  # torque constant 0.05 Nm/A
+    rows = {"EPS_1": np.arange(n), "EPS_2": np.arange(n), "EPS_STAT": np.arange(0, n, status_every),
+            "RACK": np.arange(0, n, rack_every)}
+    parts = []
+    for order, (name, at) in enumerate(rows.items()):
+        msg = db.get_message_by_name(name)
+        data = np.zeros((at.size, 8), dtype=np.uint8)
+        for sig in msg.signals:
+            sel = np.ones(at.size, dtype=bool)
+            if sig.multiplexer_signal is not None:
+                sel = np.isin(by_signal[f"{name}.{sig.multiplexer_signal}"][at], sig.multiplexer_ids)
+            sub = data[sel]
+            encode_signal(sub, sig, by_signal[f"{name}.{sig.name}"][at][sel])
+            data[sel] = sub
+        parts.append((at, order, msg, data))
+    t_ns = np.concatenate([np.round(time[at] * 1e9).astype(np.int64) for at, _, _, _ in parts])
+    rank = np.concatenate([np.full(at.size, order) for at, order, _, _ in parts])
+    sort = np.lexsort((rank, t_ns))
+    ids = np.concatenate([np.full(at.size, m.frame_id, dtype=np.uint32) for at, _, m, _ in parts])[sort]
+    ext = np.concatenate([np.full(at.size, m.is_extended_frame) for at, _, m, _ in parts])[sort]
+    return Frames(time_ns=t_ns[sort], ids=ids, extended=ext, bus=np.zeros(ids.size, dtype=np.int16),
+                  buses=[str(bus)], length=np.full(ids.size, 8, dtype=np.uint8),
+                  data=np.concatenate([d for _, _, _, d in parts])[sort], origin_ns=origin_ns)  # fmt: skip
+
+
+def _messages(frames):
+    """python-can messages of ``frames`` (absolute time stamps; channels as python-can counts them)."""
+    import can
+
+    origin = frames.origin_ns or 0
+    stamps = ((frames.time_ns + origin) / 1e9).tolist()
+    buses = [int(b) - 1 if b.isdigit() else b for b in frames.buses]  # python-can counts BLF and ASC channels from 0
+    chans = [buses[b] for b in frames.bus.tolist()]
+    lengths = frames.length.tolist()
+    for t, i, x, ch, n, row in zip(stamps, frames.ids.tolist(), frames.extended.tolist(), chans, lengths, frames.data):
+        yield can.Message(timestamp=t, arbitration_id=i, is_extended_id=x, channel=ch, dlc=n, data=row[:n].tobytes(),
+                          is_fd=n > 8, check=False)  # fmt: skip
+
+
+def write_can_log(path: str | Path, frames, *, kind: str | None = None) -> Path:
+    """Write ``frames`` as a CAN trace with python-can's writer of ``kind``.
+
+    Parameters
+    ----------
+    path : str or Path
+        The file.
+    frames : epslog.io.can.frames.Frames
+        The frames (:func:`encode_recording`); buses ``"1"``, ``"2"``, ...
+        (candump writes them as ``can0``, ``can1``, ...).
+    kind : {'blf', 'asc', 'candump', 'trc'}, optional
+        By default from the suffix (:data:`CAN_KINDS`).
+    """
+    import can
+
+    path = Path(path)
+    if kind is None:
+        kind = next((k for k, s in CAN_KINDS.items() if s == path.suffix.lower()), None)
+    writers = {"blf": can.BLFWriter, "asc": can.ASCWriter, "candump": can.CanutilsLogWriter, "trc": can.TRCWriter}
+    if kind not in writers:
+        raise EpslogError(f"unknown CAN trace kind '{kind}' (choose from {', '.join(writers)})")
+    with atomic_path(path) as tmp:
+        writer = writers[kind](str(tmp))
+        try:
+            for msg in _messages(frames):
+                writer.on_message_received(msg)
+        finally:
+            writer.stop()
+        if kind == "asc":
+            _asc_date(tmp)
+    return path
+
+
+def _asc_date(path: Path) -> None:
+    """Date the ASC header as its trigger block (python-can's writer dates it with the wall clock)."""
+    text = path.read_text(encoding="utf-8")
+    head, _, rest = text.partition("\n")
+    begin = next((line for line in rest.splitlines() if line.startswith("Begin Triggerblock ")), None)
+    if head.startswith("date ") and begin is not None:
+        path.write_text("date " + begin[len("Begin Triggerblock ") :] + "\n" + rest, encoding="utf-8")
+
+
+def write_mf4_bus_log(path: str | Path, frames, *, groups: Sequence[Mf4Group] = ()) -> Path:
+    """Write ``frames`` as MF4 bus logging (a ``CAN_DataFrame`` channel group), with ``groups`` of signals besides.
+
+    The layout CANedge, CANape and python-can's ``MF4Writer`` write: one
+    structure channel ``CAN_DataFrame`` with ``BusChannel``, ``ID``, ``IDE``,
+    ``DLC``, ``DataLength``, ``DataBytes`` (64 bytes), ``Dir``, ``EDL``,
+    ``BRS`` and ``ESI`` fields, its source a CAN bus; times in seconds from
+    the recording's start (the header's start time, ``frames.origin_ns``).
+    """
+    import datetime
+
+    from asammdf import MDF, Signal, Source
+    from asammdf.blocks.v4_constants import BUS_TYPE_CAN, SOURCE_BUS
+
+    fields = ["BusChannel", "ID", "IDE", "DLC", "DataLength", "DataBytes", "Dir", "EDL", "BRS", "ESI"]
+    types = ["<u1", "<u4", "<u1", "<u1", "<u1", "(64,)u1", "<u1", "<u1", "<u1", "<u1"]
+    dtype = np.dtype([(f"CAN_DataFrame.{f}", t) for f, t in zip(fields, types)])
+    rec = np.zeros(len(frames), dtype=dtype)
+    rec["CAN_DataFrame.BusChannel"] = np.asarray([int(b) for b in frames.buses], dtype=np.uint8)[frames.bus]
+    rec["CAN_DataFrame.ID"] = frames.ids
+    rec["CAN_DataFrame.IDE"] = frames.extended
+    rec["CAN_DataFrame.DataLength"] = frames.length
+    rec["CAN_DataFrame.DLC"] = np.minimum(frames.length, 8)  # classic CAN: the DLC is the length
+    rec["CAN_DataFrame.DataBytes"][:, : frames.data.shape[1]] = frames.data
+    t0 = int(frames.time_ns.min()) if len(frames) else 0
+    path = Path(path)
+    mdf = MDF(version="4.10")
+    try:
+        mdf.header.start_time = datetime.datetime.fromtimestamp(((frames.origin_ns or 0) + t0) / 1e9,
+                                                                tz=datetime.timezone.utc)  # fmt: skip
+        for g in groups:
+            time = np.asarray(g.time, dtype=np.float64)
+            mdf.append([Signal(np.asarray(v, dtype=np.float64), time, name=name, unit=unit)
+                        for name, (v, unit) in g.channels.items()], comment=g.comment or "data group")  # fmt: skip
+        source = Source(name="CAN", path="CAN", comment="", source_type=SOURCE_BUS, bus_type=BUS_TYPE_CAN)
+        mdf.append(Signal(rec, (frames.time_ns - t0) / 1e9, name="CAN_DataFrame", source=source),
+                   comment="CAN bus logging")  # fmt: skip
+        with atomic_path(path) as tmp, open(tmp, "r+b") as fh:
+            mdf.save(fh, overwrite=True, compression=2)
+    finally:
+        mdf.close()
+    return path
