@@ -76,6 +76,9 @@ class DecodedBus:
         Keep only the frames of this bus (as :attr:`Frames.buses` names it).
     notes : list of str
         Warnings for the user (frames shorter than their message).
+    relative : bool
+        Time counts from the first frame (a trace); else from ``time_ns = 0``
+        (MF4, whose other data groups count from the file's start).
 
     Raises
     ------
@@ -84,7 +87,7 @@ class DecodedBus:
     """
 
     def __init__(self, frames: Frames, dbc: Dbc, *, path: Path, can_channel: int | str | None = None,
-                 notes: list[str]):  # fmt: skip
+                 notes: list[str], relative: bool = True):  # fmt: skip
         self.path = path
         self.dbc = dbc
         self.notes = notes
@@ -97,7 +100,7 @@ class DecodedBus:
             frames = frames.take(frames.bus == frames.buses.index(self.can_channel))
         self.frames = frames
         self.skipped = dict(frames.skipped)
-        self.t0 = int(frames.time_ns.min()) if len(frames) else 0
+        self.t0 = int(frames.time_ns.min()) if len(frames) and relative else 0
         self.groups_ = _groups(frames, dbc)
         self.known: dict[str, list[_Group]] = {}
         self.unknown: dict[tuple[int, bool], int] = {}
