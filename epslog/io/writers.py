@@ -468,6 +468,9 @@ def _write_text(path: Path, text: str) -> Path:
 #: The example formats of :func:`write_examples`, in the order they are written.
 EXAMPLE_FORMATS = ("canonical_csv", "comma_csv", "semicolon_csv", "parquet", "mcap_json", "mcap_protobuf", "mcap_ros2",
                    "mf4")  # fmt: skip
+#: The CAN examples :func:`write_examples` writes when asked: frames of :data:`SAMPLE_DBC`, which
+#: quantises the channels (they are not the same samples to the last bit as the other formats').
+CAN_EXAMPLE_FORMATS = ("can_blf", "can_asc", "can_candump", "mf4_bus")
 
 
 def write_examples(
@@ -496,7 +499,11 @@ def write_examples(
     formats : sequence of str, optional
         A subset of ``canonical_csv``, ``comma_csv``, ``semicolon_csv``,
         ``parquet``, ``mcap_json``, ``mcap_protobuf``, ``mcap_ros2``,
-        ``mf4``; all by default.
+        ``mf4`` (all of them by default) and of the CAN examples
+        ``can_blf``, ``can_asc``, ``can_candump``, ``mf4_bus``
+        (:data:`CAN_EXAMPLE_FORMATS`, written only when asked for: the
+        frames of :data:`SAMPLE_DBC`, shipped as ``eps.dbc`` with the mapping
+        ``can.toml``).
     origin_ns : int
         Absolute time of ``time = 0``, for the date-time and MCAP clocks.
 
@@ -519,9 +526,10 @@ def write_examples(
     folder = Path(folder)
     rates = dict(rates or {})
     formats = list(EXAMPLE_FORMATS if formats is None else formats)
-    unknown = [f for f in formats if f not in EXAMPLE_FORMATS]
+    known = EXAMPLE_FORMATS + CAN_EXAMPLE_FORMATS
+    unknown = [f for f in formats if f not in known]
     if unknown:
-        raise EpslogError(f"unknown example format '{unknown[0]}' (choose from {', '.join(EXAMPLE_FORMATS)})")
+        raise EpslogError(f"unknown example format '{unknown[0]}' (choose from {', '.join(known)})")
     time = np.asarray(time, dtype=np.float64)
     testbed = {TESTBED_NAMES[c][0]: from_si(channels[c], TESTBED_NAMES[c][1]) for c in MEASURED}
     # the SI values a reader makes of the testbed files: the SI formats store
@@ -531,6 +539,26 @@ def write_examples(
     out.update(_write_mcap_examples(folder, formats, time=time, si=si, rates=rates, origin_ns=origin_ns))
     if "mf4" in formats:
         out["mf4"] = _write_mf4_example(folder, time=time, testbed=testbed, slow_every=rates.get("mf4_slow", 1))
+    if any(f in CAN_EXAMPLE_FORMATS for f in formats):
+        out.update(_write_can_examples(folder, formats, time=time, si=si, origin_ns=origin_ns))
+    return out
+
+
+def _write_can_examples(
+    folder: Path, formats: Sequence[str], *, time: np.ndarray, si: dict, origin_ns: int
+) -> dict[str, tuple[Path, Path | None]]:
+    """The CAN examples of ``formats``: :data:`SAMPLE_DBC` as ``eps.dbc``, the mapping ``can.toml`` they share."""
+    frames = encode_recording(si, time=time, origin_ns=origin_ns)
+    _write_text(folder / "eps.dbc", SAMPLE_DBC)
+    entries = "\n".join(f'{c} = {{ source = "{src}", unit = "{unit}" }}' for c, (src, unit) in CAN_SIGNALS.items())
+    mapping = _write_text(folder / "can.toml", "# CAN traces and MF4 bus logging: signals MESSAGE.SIGNAL of the DBC\n"
+                          f'dbc = ["eps.dbc"]\n[channels]\n{entries}\n')  # fmt: skip
+    out: dict[str, tuple[Path, Path | None]] = {}
+    for key, name in (("can_blf", "can.blf"), ("can_asc", "can.asc"), ("can_candump", "can.log")):
+        if key in formats:
+            out[key] = (write_can_log(folder / name, frames), mapping)
+    if "mf4_bus" in formats:
+        out["mf4_bus"] = (write_mf4_bus_log(folder / "can_bus.mf4", frames), mapping)
     return out
 
 

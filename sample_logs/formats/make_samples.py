@@ -16,11 +16,17 @@ file                        mapping                        what it shows
 ``protobuf.mcap``           ``mcap.toml``                  protobuf messages, lz4 chunks
 ``ros2.mcap``               ``mcap.toml``                  ROS 2 (CDR) messages, zstd chunks
 ``testbed.mf4``             ``testbed_mf4.toml``           MDF 4.10, units stored in the file
+``can.blf``                 ``can.toml`` (``eps.dbc``)     Vector BLF CAN trace, decoded with the DBC
+``can.asc``                 ``can.toml`` (``eps.dbc``)     Vector ASC CAN trace
+``can.log``                 ``can.toml`` (``eps.dbc``)     candump log
+``can_bus.mf4``             ``can.toml`` (``eps.dbc``)     MF4 bus logging (``CAN_DataFrame``)
 ==========================  =============================  =====================================
 
 In the MCAP files the rack force topic runs at 200 Hz and in the MF4 file
 the rack force and motor speed group at 250 Hz, while the rest is at 1 kHz:
-the readers align them onto the wheel-velocity samples.
+the readers align them onto the wheel-velocity samples.  In the CAN traces
+the ``RACK`` message (rack force, motor speed) runs at 200 Hz and the
+multiplexed ``EPS_STAT`` at 250 Hz, its steering angle at 125 Hz.
 """
 
 from __future__ import annotations
@@ -29,7 +35,7 @@ from pathlib import Path
 
 import numpy as np
 
-from epslog.io.writers import MEASURED, quantized_time, write_examples
+from epslog.io.writers import CAN_EXAMPLE_FORMATS, EXAMPLE_FORMATS, MEASURED, quantized_time, write_examples
 from epslog.params import default_params
 from epslog.sim import simulate
 
@@ -43,6 +49,7 @@ def main() -> None:
         {name: log[name] for name in MEASURED},
         time=quantized_time(log.time),
         rates={"/testbed/rack": 5, "mf4_slow": 4},
+        formats=EXAMPLE_FORMATS + CAN_EXAMPLE_FORMATS,
     )
     for fmt, (path, mapping) in files.items():
         print(f"{fmt:14s} {path.name:20s} {path.stat().st_size:8d} bytes  {mapping.name if mapping else ''}")
