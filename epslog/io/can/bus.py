@@ -227,7 +227,7 @@ class DecodedBus:
         """One group per message (and bus) with its signals, then one per ID the DBC does not know."""
         from ..info import FieldInfo, GroupInfo, clock_info
 
-        several = len(self.frames.buses) > 1
+        several = len({g.bus for g in self.groups_}) > 1
         out = []
         for g in self.groups_:
             t = (self.frames.time_ns[g.rows] - self.t0).astype(np.float64) / 1e9

@@ -68,7 +68,9 @@ def bus_codes(channels: list) -> tuple[np.ndarray, list[str]]:
     names: dict[str, int] = {}
     codes = np.fromiter((names.setdefault(str(c), len(names)) for c in channels), dtype=np.int16,
                         count=len(channels))  # fmt: skip
-    return codes, list(names)
+    ordered = sorted(names, key=lambda n: (not n.isdigit(), int(n) if n.isdigit() else 0, n))  # 1, 2, 10, can0
+    remap = np.asarray([ordered.index(n) for n in names], dtype=np.int16)
+    return (remap[codes] if codes.size else codes), ordered
 
 
 def payloads(chunks: list[bytes]) -> tuple[np.ndarray, np.ndarray]:
