@@ -16,7 +16,10 @@ A baseline of the same run puts each figure in context: ``pandas.read_csv``
 MCAP, measured on the first minute of each file, and asammdf's
 ``to_dataframe`` for MF4.  The targets of issue 3 are checked: CSV at
 1 million rows per second or more, Parquet 5 million, MCAP 500 thousand
-messages.  Run from the repository root::
+messages.  The CAN traces (``can_blf``, ``can_asc``: the frames of the
+sample DBC, 2450 a second, decoded with it; cached in
+``benchmarks/.cache/load_3600s_can/``) are measured in frames per second
+against python-can's reader alone; BLF's target is 1 million frames a second.  Run from the repository root::
 
     python -m benchmarks.bench_load [--duration S] [--repeat R] [--json FILE]
 """
@@ -34,8 +37,12 @@ import numpy as np
 
 from benchmarks.common import CACHE, ROOT, machine
 
-TARGETS = {"csv": 1e6, "parquet": 5e6, "mcap": 5e5}
-FORMATS = ("canonical_csv", "semicolon_csv", "comma_csv", "parquet", "mcap_json", "mcap_protobuf", "mcap_ros2", "mf4")
+TARGETS = {"csv": 1e6, "parquet": 5e6, "mcap": 5e5, "can_blf": 1e6}
+FORMATS = ("canonical_csv", "semicolon_csv", "comma_csv", "parquet", "mcap_json", "mcap_protobuf", "mcap_ros2", "mf4",
+           "can_blf", "can_asc")
+#: The CAN traces: ``write_examples``' CAN examples (the frames of its DBC: EPS_1 and EPS_2 at 1 kHz,
+#: EPS_STAT at 250 Hz, RACK at 200 Hz), written once into their own cache folder (the writers are slow).
+CAN_FORMATS = {"can_blf": "can_blf", "can_asc": "can_asc"}
 
 
 def recording(duration: float) -> dict[str, tuple[Path, Path | None]]:
@@ -58,6 +65,41 @@ def recording(duration: float) -> dict[str, tuple[Path, Path | None]]:
     print(f"written in {time.perf_counter() - t0:.1f} s", flush=True)
     stamp.write_text(json.dumps({k: [str(p), str(m) if m else None] for k, (p, m) in files.items()}))
     return files
+
+
+def can_recording(duration: float) -> dict[str, tuple[Path, Path | None]]:
+    """The cached CAN traces of the recording (written on first use: python-can's writers, minutes for an hour)."""
+    from epslog.io.writers import MEASURED, quantized_time, write_examples
+    from epslog.params import default_params
+    from epslog.sim import simulate
+
+    folder = CACHE / f"load_{duration:g}s_can"
+    stamp = folder / "files.json"
+    if stamp.exists():
+        files = json.loads(stamp.read_text())
+        return {k: (Path(p), Path(m) if m else None) for k, (p, m) in files.items()}
+    folder.mkdir(parents=True, exist_ok=True)
+    log = simulate("lane_change", default_params(), rng=np.random.default_rng(1), duration=duration)
+    t0 = time.perf_counter()
+    files = write_examples(folder, {c: log[c] for c in MEASURED}, time=quantized_time(log.time),
+                           formats=tuple(CAN_FORMATS.values()))  # fmt: skip
+    print(f"CAN traces written in {time.perf_counter() - t0:.1f} s", flush=True)
+    stamp.write_text(json.dumps({k: [str(p), str(m) if m else None] for k, (p, m) in files.items()}))
+    return files
+
+
+def can_baseline(path: Path, kind: str, seconds: float = 60.0) -> tuple[int, float]:
+    """Frames read and wall time of python-can's reader (a Python object per frame) over the first ``seconds``."""
+    import can
+
+    reader = (can.BLFReader if kind == "can_blf" else can.ASCReader)(str(path))
+    n, t0, first = 0, time.perf_counter(), None
+    for msg in reader:
+        first = msg.timestamp if first is None else first
+        if msg.timestamp - first > seconds:
+            break
+        n += 1
+    return n, time.perf_counter() - t0
 
 
 def median(fn, repeat: int) -> tuple[float, object]:
@@ -109,18 +151,27 @@ def main(argv: list[str] | None = None) -> int:
     from epslog.io import read_log
 
     warnings.simplefilter("error", EpslogWarning)  # the recording is clean: a warning is a bug
-    files = recording(args.duration)
+    wanted = args.formats.split(",")
+    files = recording(args.duration) if any(f not in CAN_FORMATS for f in wanted) else {}
+    if any(f in CAN_FORMATS for f in wanted):
+        files.update(can_recording(args.duration))
     rows_out = []
     print(f"\nload throughput, {args.duration:g} s at 1 kHz, median of {args.repeat}; {machine()}\n")
     head = f"{'format':14s} {'size MB':>8s} {'items':>11s} {'median s':>9s} {'per second':>12s} {'baseline':>26s} {'ratio':>6s}  target"
     print(head)
     print("-" * len(head))
-    for fmt in args.formats.split(","):
+    for fmt in wanted:
         path, mapping = files[fmt]
         read_log(path, mapping=mapping)  # warm-up: imports and first-call costs are not throughput
         wall, log = median(lambda: read_log(path, mapping=mapping), args.repeat)
         kind = "mcap" if fmt.startswith("mcap") else ("csv" if fmt.endswith("csv") else fmt)
-        if kind == "mcap":
+        if kind in CAN_FORMATS:
+            from epslog.io import open_source
+
+            items, unit = open_source(path, mapping=mapping).details()["frames"], "frames"
+            n_base, t_base = can_baseline(path, kind)
+            base_rate, base_name = n_base / t_base, "python-can reader, 1st min"
+        elif kind == "mcap":
             from epslog.io.mcap import McapSource
 
             items = sum(t.count for t in McapSource(path).topics.values())

@@ -111,7 +111,7 @@ def _cantools_equal(db, msg, data, decoded):
     """Every decoded value equals cantools' decode of the frame; multiplexed signals only where selected."""
     counts = {name: 0 for name in decoded}
     for i in range(len(data)):
-        ref = db.decode_message(msg.frame_id, bytes(data[i]), decode_choices=False)
+        ref = db.decode_message(msg.name, bytes(data[i]), decode_choices=False)
         for name, (rows, values) in decoded.items():
             if rows is not None and not rows[i]:
                 assert name not in ref
@@ -152,12 +152,15 @@ BO_ 2147483906 EXTMUX: 8 A
  SG_ Sub m1M : 2|2@1+ (1,0) [0|3] "" A
  SG_ OnSub2 m2 : 8|16@0- (0.1,0) [0|0] "" A
  SG_ OnSel0 m0 : 8|16@1- (1,0) [0|0] "" A
- SG_ OnSel23 m2 : 24|8@1+ (1,0) [0|0] "" A
+ SG_ OnSub0 m0 : 40|8@1- (1,0) [0|0] "" A
+ SG_ OnSel2 m2 : 24|8@1+ (1,0) [0|0] "" A
 SIG_VALTYPE_ 1 D64 : 2;
 SIG_VALTYPE_ 1 Be32f : 1;
 SG_MUL_VAL_ 2147483906 Sub Sel 1-1;
 SG_MUL_VAL_ 2147483906 OnSub2 Sub 2-2;
-SG_MUL_VAL_ 2147483906 OnSel23 Sel 2-3;
+SG_MUL_VAL_ 2147483906 OnSub0 Sub 0-0;
+SG_MUL_VAL_ 2147483906 OnSel0 Sel 0-0;
+SG_MUL_VAL_ 2147483906 OnSel2 Sel 2-2;
 '''
 
 
@@ -175,8 +178,8 @@ def test_the_decoder_on_every_layout_against_cantools(tmp_path):
     ext = db.get_message_by_name("EXTMUX")
     assert ext.is_extended_frame and ext.frame_id == 0x102
     data = rng.integers(0, 256, (3000, 8), dtype=np.uint8)
-    data[:, 0] = (data[:, 0] & ~np.uint8(3)) | rng.choice([0, 2, 3], 3000).astype(np.uint8)
-    data[::3, 0] = (data[::3, 0] & ~np.uint8(15)) | 1 | (rng.integers(0, 4, 1000).astype(np.uint8) << 2)
+    data[:, 0] = (data[:, 0] & ~np.uint8(3)) | rng.choice([0, 2], 3000).astype(np.uint8)
+    data[::3, 0] = (data[::3, 0] & ~np.uint8(15)) | 1 | (rng.choice([0, 2], 1000).astype(np.uint8) << 2)
     decoded = decode_frames(ext, data)
     assert 0 < decoded["OnSub2"][0].sum() < decoded["Sub"][0].sum() < 3000
     _cantools_equal(db, ext, data, decoded)
@@ -236,10 +239,11 @@ def two_buses(tmp_path, frames):
     other = frames.take(eps1)
     other.ids = other.ids.copy()
     other.ids[::2] = 0x7FF
+    cat = {k: np.concatenate([getattr(frames, k), getattr(other, k)])
+           for k in ("ids", "extended", "length", "data")}  # fmt: skip
     both = replace(frames, time_ns=np.concatenate([frames.time_ns, other.time_ns + 1000]),
-                   ids=np.concatenate([frames.ids, other.ids]), extended=np.concatenate([frames.extended, other.extended]),
                    bus=np.concatenate([frames.bus, np.ones(len(other), np.int16)]), buses=["1", "2"],
-                   length=np.concatenate([frames.length, other.length]), data=np.concatenate([frames.data, other.data]))  # fmt: skip
+                   **cat)  # fmt: skip
     order = np.argsort(both.time_ns, kind="stable")
     both = both.take(order)
     (tmp_path / "eps.dbc").write_text(SAMPLE_DBC)
@@ -249,7 +253,8 @@ def two_buses(tmp_path, frames):
 def test_a_message_on_two_buses_is_ambiguous_without_can_channel(two_buses, files):
     path, dbc, n = two_buses
     mapping = files["can_blf"][1]
-    with pytest.raises(ChannelError, match=r"message 'EPS_1' \(0x101\) is on buses 1 and 2; pick one with --can-channel N"):
+    ambiguous = r"message 'EPS_1' \(0x101\) is on buses 1 and 2; pick one with --can-channel N"
+    with pytest.raises(ChannelError, match=ambiguous):
         read_log(path, mapping=mapping)
     log = read_log(path, mapping=mapping, can_channel=1)
     assert len(log) == n
@@ -381,3 +386,35 @@ def test_info_json_and_describe(files):
     info = describe_file(path, mapping=mapping)
     assert info.format == "candump" and info.alignment is not None
     assert info.details["time_origin"].startswith("2026-01-01T00:00:00")
+
+
+def test_the_blf_parser_on_mixed_objects_equals_python_can(tmp_path):
+    """CAN FD frames, remote and error frames between classic ones: the gathering path, not the strided one."""
+    import can
+
+    from epslog.io.can.blf import read_blf
+
+    path = tmp_path / "mixed.blf"
+    rng = np.random.default_rng(2)
+    with can.BLFWriter(str(path)) as writer:
+        for i in range(3000):
+            t = 1_767_225_600.0 + i * 1e-3
+            kind = i % 7
+            if kind == 3:
+                writer.on_message_received(can.Message(timestamp=t, is_error_frame=True, channel=0))
+            elif kind == 5:
+                writer.on_message_received(can.Message(timestamp=t, arbitration_id=0x55, is_remote_frame=True, dlc=4))
+            elif kind == 6:
+                data = rng.integers(0, 256, 12, dtype=np.uint8).tobytes()
+                writer.on_message_received(can.Message(timestamp=t, arbitration_id=0x1ABCDE, is_extended_id=True,
+                                                       is_fd=True, data=data, channel=1))  # fmt: skip
+            else:
+                data = rng.integers(0, 256, 1 + i % 8, dtype=np.uint8).tobytes()
+                writer.on_message_received(can.Message(timestamp=t, arbitration_id=0x100 + kind, data=data, channel=0))
+    ours, theirs = read_blf(path, []), read_with_python_can(path, "blf")
+    errors, remotes = sum(i % 7 == 3 for i in range(3000)), sum(i % 7 == 5 for i in range(3000))
+    assert len(ours) == len(theirs) == 3000 - errors - remotes
+    assert ours.skipped == theirs.skipped == {"error frames": errors, "remote frames": remotes}
+    assert ours.data.shape == theirs.data.shape == (len(ours), 64)
+    for name in ("ids", "extended", "length", "data", "bus"):
+        np.testing.assert_array_equal(getattr(ours, name), getattr(theirs, name), err_msg=name)

@@ -17,7 +17,15 @@ from epslog.errors import EpslogError, InputFileError, MappingError
 from epslog.io import SUFFIXES, ReadOptions, detect_format, open_source, read_log, read_table, suffixes
 from epslog.io.info import describe_file
 from epslog.io.registry import FORMATS, SPECIFIC_OPTIONS, Format, format_named, resolve
-from epslog.io.writers import McapTopic, Mf4Group, write_csv_log, write_mcap_log, write_mf4_log, write_parquet_log
+from epslog.io.writers import (
+    McapTopic,
+    Mf4Group,
+    write_can_log,
+    write_csv_log,
+    write_mcap_log,
+    write_mf4_log,
+    write_parquet_log,
+)
 from epslog.log import REQUIRED
 
 N = 200
@@ -55,13 +63,56 @@ def _write_mf4(path):
     return write_mf4_log(path.with_suffix(".mf4"), [group])
 
 
+#: A DBC whose signals have the canonical names, each an IEEE double (no quantisation).
+CANONICAL_DBC = """VERSION ""
+NS_ :
+BS_:
+BU_: EPS
+BO_ 16 VELOCITY: 8 EPS
+ SG_ wheel_velocity : 0|64@1- (1,0) [0|0] "" EPS
+BO_ 18 TORSION: 8 EPS
+ SG_ torsion_bar_torque : 0|64@1- (1,0) [0|0] "" EPS
+BO_ 2147483665 MOTOR: 8 EPS
+ SG_ motor_torque : 0|64@1- (1,0) [0|0] "" EPS
+SIG_VALTYPE_ 16 wheel_velocity : 2;
+SIG_VALTYPE_ 18 torsion_bar_torque : 2;
+SIG_VALTYPE_ 2147483665 motor_torque : 2;
+"""
+
+
+def _can_writer(kind):
+    """A CAN trace of :data:`CANONICAL_DBC` (one standard and one extended ID), the DBC beside it as ``log.dbc``."""
+
+    def write(path):
+        from epslog.io.can.frames import Frames
+
+        path.with_suffix(".dbc").write_text(CANONICAL_DBC)
+        names = ("wheel_velocity", "torsion_bar_torque", "motor_torque")
+        data = np.stack([CHANNELS[c] for c in names], axis=1).reshape(-1, 1).view(np.uint8)
+        frames = Frames(time_ns=np.repeat(np.round(TIME * 1e9).astype(np.int64), 3),
+                        ids=np.tile(np.uint32([16, 18, 17]), N),
+                        extended=np.tile([False, False, True], N), bus=np.zeros(3 * N, np.int16), buses=["1"],
+                        length=np.full(3 * N, 8, np.uint8), data=data, origin_ns=1_767_225_600_000_000_000)  # fmt: skip
+        suffix = {"blf": ".blf", "asc": ".asc", "candump": ".log", "trc": ".trc"}[kind]
+        return write_can_log(path.with_suffix(suffix), frames, kind=kind)
+
+    return write
+
+
 #: For each format entry, the writers of small files of it with the canonical channel names.
 WRITERS = {
     "csv": {"csv": _write_csv},
     "parquet": {"parquet": _write_parquet},
     "mcap": {f"mcap_{e}": _mcap_writer(e) for e in ("json", "protobuf", "ros2")},
     "mdf": {"mf4": _write_mf4},
+    **{k: {k: _can_writer(k)} for k in ("blf", "asc", "candump", "trc")},
 }
+
+
+def _options(fmt, path):
+    """The reading options a file of ``fmt`` needs: the DBC a CAN trace's writer put beside it."""
+    dbc = path.with_suffix(".dbc")
+    return {"dbc": (dbc,)} if "dbc" in fmt.takes and dbc.exists() else {}
 CASES = [(fmt, kind, write) for fmt in FORMATS for kind, write in WRITERS.get(fmt.name, {"missing": None}).items()]
 
 
@@ -96,12 +147,12 @@ def test_every_entry_is_wired_everywhere(tmp_path, fmt, kind, write):
     assert sorted(found) == sorted(str(p) for p in folder.iterdir())
     # read as a log: the canonical channels, the format in the metadata
     for copy in folder.iterdir():
-        log = read_log(copy)
+        log = read_log(copy, **_options(fmt, path))
         assert set(REQUIRED) <= set(log.channels)
         assert log.metadata["format"] == fmt.name
         np.testing.assert_allclose(log["wheel_velocity"], CHANNELS["wheel_velocity"])
     # described for info, as text and JSON
-    info = describe_file(path)
+    info = describe_file(path, **_options(fmt, path))
     first = info.to_text().splitlines()[0]
     assert first.startswith(f"{path}: {fmt.display}")
     assert json.loads(info.to_json())["format"] == fmt.name
@@ -127,7 +178,8 @@ def test_a_suffix_without_its_magic_bytes_is_refused(tmp_path, fmt):
 def test_an_unknown_suffix_lists_the_known_ones(tmp_path):
     bad = tmp_path / "log.xyz"
     bad.write_text("time\n0\n")
-    with pytest.raises(InputFileError, match=r"unknown log format '\.xyz' \(known: \.csv, \.mcap, "):
+    known = r"\(known: (\.\w+, )*\.csv, (\.\w+, )*\.mcap, "
+    with pytest.raises(InputFileError, match=r"unknown log format '\.xyz' " + known):
         detect_format(bad)
 
 
@@ -137,10 +189,14 @@ REFUSALS = [(fmt, option) for fmt in FORMATS for option in SPECIFIC_OPTIONS if o
 @pytest.mark.parametrize(("fmt", "option"), REFUSALS, ids=[f"{f.name}-{o}" for f, o in REFUSALS])
 def test_an_option_a_format_does_not_take_is_one_clear_error(tmp_path, fmt, option):
     path = next(iter(WRITERS[fmt.name].values()))(tmp_path / "log")
-    if option == "time_source":
-        kwargs, error = {"time_source": "header"}, EpslogError
-        takers = " and ".join(f.display for f in FORMATS if option in f.takes)
-        want = f"{path}: a time source applies to {takers} files; "
+    takers = [f.display for f in FORMATS if option in f.takes]
+    takers = ", ".join(takers[:-1]) + " and " + takers[-1] if len(takers) > 1 else takers[0]
+    if option in ("time_source", "dbc", "can_channel"):
+        kwargs = {"time_source": {"time_source": "header"}, "dbc": {"dbc": ("x.dbc",)},
+                  "can_channel": {"can_channel": 1}}[option]  # fmt: skip
+        error = EpslogError
+        what = {"time_source": "a time source", "dbc": "a DBC", "can_channel": "a CAN channel"}[option]
+        want = f"{path}: {what} applies to {takers} files; "
     else:
         kwargs, error = {"mapping": {"channels": {"time": "time"}}}, MappingError
         want = f"a 'time' entry does not apply to {fmt.display} files, whose time is "
@@ -149,7 +205,7 @@ def test_an_option_a_format_does_not_take_is_one_clear_error(tmp_path, fmt, opti
             call(path, **kwargs)
         message = str(err.value)
         assert want in message and "\n" not in message
-        assert message.endswith(fmt.refusals[option])
+        assert message.endswith(fmt.refusals.get(option, f"{fmt.display} files do not take it"))
 
 
 def test_time_source_on_a_csv(tmp_path):
@@ -215,7 +271,7 @@ def test_read_log_takes_options_and_overrides(tmp_path):
 def test_importing_the_reader_layer_imports_no_reader_library():
     code = (
         "import sys, epslog.io, epslog.io.registry, epslog.io.options\n"
-        "names = ('pyarrow', 'asammdf', 'mcap', 'rerun', 'rerun_bindings', 'epslog.outputs')\n"
+        "names = ('pyarrow', 'asammdf', 'mcap', 'rerun', 'rerun_bindings', 'epslog.outputs', 'can', 'cantools')\n"
         "heavy = [m for m in names if m in sys.modules]\n"
         "print(heavy)\n"
     )

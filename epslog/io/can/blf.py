@@ -50,6 +50,36 @@ def _systemtime_ns(fields: tuple) -> int | None:
     return int(t.timestamp()) * 1_000_000_000 + ms * 1_000_000
 
 
+_BASE = np.dtype([("sig", "<u4"), ("header_size", "<u2"), ("version", "<u2"), ("size", "<u4"), ("type", "<u4")])
+
+
+def _records(buf: np.ndarray, pos: np.ndarray, dtype: np.dtype) -> np.ndarray:
+    """The ``dtype`` records at ``pos`` in ``buf``: one gather of ``dtype.itemsize`` bytes an object.
+
+    Objects at equal steps (frames of one type, nothing between them: the
+    common case) are read in place, a strided view, without the gather.
+    """
+    if pos.size > 1:
+        step = np.diff(pos)
+        if step[0] >= dtype.itemsize and bool(np.all(step == step[0])):
+            return np.ndarray(shape=(pos.size,), dtype=dtype, buffer=buf, offset=int(pos[0]), strides=(int(step[0]),))
+    rows = buf[pos[:, None] + np.arange(dtype.itemsize)]
+    return rows.view(dtype)[:, 0]
+
+
+def _frame_dtype(header_size: int, how: str) -> np.dtype:
+    """An object header (v1 or v2) and the fixed part of a CAN_MESSAGE(2) or CAN_FD_MESSAGE body."""
+    h = header_size
+    if how == "classic":
+        names, offsets, size = ["ch", "flags", "dlc", "id", "data"], [0, 2, 3, 4, 8], 16
+        formats = ["<u2", "u1", "u1", "<u4", ("u1", 8)]
+    else:
+        names, offsets, size = ["ch", "flags", "dlc", "id", "fd_flags", "valid", "data"], [0, 2, 3, 4, 13, 14, 20], 84
+        formats = ["<u2", "u1", "u1", "<u4", "u1", "u1", ("u1", 64)]
+    return np.dtype({"names": ["time_flags", "stamp"] + names, "formats": ["<u4", "<u8"] + formats,
+                     "offsets": [16, 24] + [h + o for o in offsets], "itemsize": h + size})
+
+
 def _u(buf: np.ndarray, pos: np.ndarray, size: int) -> np.ndarray:
     """The little-endian unsigned integers of ``size`` bytes at ``pos`` in ``buf``."""
     out = buf[pos].astype(np.uint64)
@@ -64,50 +94,79 @@ class _Parts:
     def __init__(self) -> None:
         self.cols: dict[str, list[np.ndarray]] = {k: [] for k in ("t", "id", "ch", "len", "data")}
         self.skipped = {"error frames": 0, "remote frames": 0}
+        self._batch: list[tuple] = []  # (positions, times, ids, channels, lengths, payloads) of each frame type
 
-    def add(self, buf: np.ndarray, pos: np.ndarray) -> None:
-        """Add the frame objects at ``pos`` (object starts) in ``buf``; count the rest."""
-        kind = _u(buf, pos + 12, 4)
+    def add(self, buf: np.ndarray, pos: np.ndarray, kind: np.ndarray, header_size: np.ndarray) -> None:
+        """Add the frame objects at ``pos`` (object starts, of types ``kind``) in ``buf``; count the rest."""
         self.skipped["error frames"] += int(np.count_nonzero(kind == CAN_ERROR_EXT))
-        classic = pos[(kind == CAN_MESSAGE) | (kind == CAN_MESSAGE2)]
-        fd = pos[kind == CAN_FD_MESSAGE]
         fd64 = pos[kind == CAN_FD_MESSAGE_64]
-        for starts, how in ((classic, "classic"), (fd, "fd"), (fd64, "fd64")):
-            if starts.size:
-                self._frames(buf, starts, how)
+        self._batch = []
+        for sel, how in (((kind == CAN_MESSAGE) | (kind == CAN_MESSAGE2), "classic"), (kind == CAN_FD_MESSAGE, "fd")):
+            for h in np.unique(header_size[sel]).tolist():
+                self._fixed(buf, pos[sel & (header_size == h)], h, how)
+        if fd64.size:
+            self._frames(buf, fd64, "fd64")
+        self._merge()
+
+    def _merge(self) -> None:
+        """The batch's frames of every type, back in file order."""
+        parts = self._batch
+        if not parts:
+            return
+        if len(parts) == 1:
+            self._append(*parts[0][1:])
+            return
+        order = np.argsort(np.concatenate([p[0] for p in parts]), kind="stable")
+        width = max(p[5].shape[1] for p in parts)
+        cols = [np.concatenate([p[k] for p in parts])[order] for k in range(1, 5)]
+        data = np.concatenate([np.pad(p[5], ((0, 0), (0, width - p[5].shape[1]))) for p in parts])[order]
+        self._append(*cols, data)
+    def _fixed(self, buf: np.ndarray, pos: np.ndarray, header_size: int, how: str) -> None:
+        """Frames of a fixed layout: each object's header and body read as one record."""
+        rec = _records(buf, pos, _frame_dtype(header_size, how))
+        stamp = rec["stamp"].astype(np.int64)
+        t = np.where(rec["time_flags"] == 1, stamp * 10_000, stamp)
+        remote = (rec["flags"] & 0x80) != 0
+        if how == "classic":
+            length = np.minimum(rec["dlc"], 8)
+        else:
+            length = np.minimum(rec["valid"], _FD_LENGTHS[rec["dlc"] & 15])
+        keep = ~remote
+        n_remote = int(np.count_nonzero(remote))
+        if n_remote:
+            self.skipped["remote frames"] += n_remote
+            rec, t, length, pos = rec[keep], t[keep], length[keep], pos[keep]
+        data = np.ascontiguousarray(rec["data"])
+        short = length < data.shape[1]
+        if short.any():
+            data[np.arange(data.shape[1]) >= length[:, None]] = 0
+        self._batch.append((pos, t, rec["id"].astype(np.uint32), rec["ch"].astype(np.int64), length.astype(np.uint8),
+                            data))  # fmt: skip
+
+    def _append(self, t, raw_id, ch, length, data) -> None:
+        for key, value in (("t", t), ("id", raw_id), ("ch", ch), ("len", length), ("data", data)):
+            self.cols[key].append(value)
 
     def _frames(self, buf: np.ndarray, pos: np.ndarray, how: str) -> None:
         body = pos + _u(buf, pos + 4, 2).astype(np.int64)  # after the object header (v1 or v2)
         stamp = _u(buf, pos + 24, 8).astype(np.int64)
         ten_us = _u(buf, pos + 16, 4) == 1
         t = np.where(ten_us, stamp * 10_000, stamp)
-        if how == "fd64":
-            ch, raw_id = buf[body].astype(np.int64), _u(buf, body + 4, 4)
-            remote = (_u(buf, body + 12, 4) & np.uint64(0x10)) != 0
-            size = _u(buf, pos + 8, 4).astype(np.int64)
-            ext_off = buf[body + 35].astype(np.int64)
-            room = np.where(ext_off > 0, ext_off, size) - (body - pos) - 40
-            length = np.minimum(buf[body + 2].astype(np.int64), np.maximum(room, 0))
-            start, width = body + 40, 64
-        else:
-            ch, raw_id = _u(buf, body, 2).astype(np.int64), _u(buf, body + 4, 4)
-            remote = (buf[body + 2] & 0x80) != 0
-            if how == "classic":
-                length = np.minimum(buf[body + 3], 8).astype(np.int64)
-                start, width = body + 8, 8
-            else:
-                length = np.minimum(buf[body + 14], _FD_LENGTHS[buf[body + 3] & 15]).astype(np.int64)
-                start, width = body + 20, 64
+        # CAN_FD_MESSAGE_64: its payload length depends on the optional extended data
+        ch, raw_id = buf[body].astype(np.int64), _u(buf, body + 4, 4)
+        remote = (_u(buf, body + 12, 4) & np.uint64(0x10)) != 0
+        size = _u(buf, pos + 8, 4).astype(np.int64)
+        ext_off = buf[body + 35].astype(np.int64)
+        room = np.where(ext_off > 0, ext_off, size) - (body - pos) - 40
+        length = np.minimum(buf[body + 2].astype(np.int64), np.maximum(room, 0))
+        start, width = body + 40, 64
         self.skipped["remote frames"] += int(np.count_nonzero(remote))
         keep = ~remote
         data = buf[start[keep, None] + np.arange(width)]
         length = length[keep]
         data[np.arange(width) >= length[:, None]] = 0
-        self.cols["t"].append(t[keep])
-        self.cols["id"].append(raw_id[keep].astype(np.uint32))
-        self.cols["ch"].append(ch[keep])
-        self.cols["len"].append(length.astype(np.uint8))
-        self.cols["data"].append(data)
+        self._batch.append((pos[keep], t[keep], raw_id[keep].astype(np.uint32), ch[keep], length.astype(np.uint8),
+                            data))  # fmt: skip
 
     def frames(self, origin_ns: int | None) -> Frames:
         c = self.cols
@@ -122,8 +181,8 @@ class _Parts:
                       origin_ns=origin_ns, skipped={k: v for k, v in self.skipped.items() if v})  # fmt: skip
 
 
-def _objects(buf: np.ndarray) -> tuple[np.ndarray, int]:
-    """The starts of the complete objects in ``buf``, and where the first incomplete one starts."""
+def _objects(buf: np.ndarray) -> tuple[np.ndarray, int, np.ndarray, np.ndarray]:
+    """Starts, types and header sizes of the complete objects in ``buf``; where the first incomplete one starts."""
     n = buf.size
     hits = []
     for o in range(4):
@@ -134,14 +193,18 @@ def _objects(buf: np.ndarray) -> tuple[np.ndarray, int]:
     cand = cand[cand + 16 <= n]
     if cand.size == 0:
         if n < 24:
-            return cand, 0
+            return cand, 0, cand, cand
         raise ValueError("no object in the decompressed data")
-    size = _u(buf, cand + 8, 4).astype(np.int64)
+    head = _records(buf, cand, _BASE)
+    size = head["size"].astype(np.int64)
     nxt = cand + size + size % 4
     if cand[0] == 0 and np.all(nxt[:-1] == cand[1:]) and np.all(size >= 16):
         whole = nxt <= n
-        return cand[whole], int(nxt[whole][-1]) if whole.any() else 0
-    return _walk(buf, cand, size)
+        rest = int(nxt[whole][-1]) if whole.any() else 0
+    else:
+        starts, rest = _walk(buf, cand, size)
+        whole = np.isin(cand, starts)
+    return cand[whole], rest, head["type"][whole], head["header_size"][whole]
 
 
 def _walk(buf: np.ndarray, cand: np.ndarray, size: np.ndarray) -> tuple[np.ndarray, int]:
@@ -229,11 +292,11 @@ def _batch(path: Path, parts: _Parts, tail: bytes, pending: list[bytes]) -> byte
         return b""
     buf = np.frombuffer(raw, dtype=np.uint8)
     try:
-        starts, rest = _objects(buf)
+        starts, rest, kind, header_size = _objects(buf)
     except ValueError as exc:
         raise InputFileError(f"{path}: corrupt BLF file: {exc}") from None
     if starts.size:
-        parts.add(buf, starts)
+        parts.add(buf, starts, kind, header_size)
     return raw[rest:]
 
 
