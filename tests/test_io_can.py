@@ -251,7 +251,7 @@ def two_buses(tmp_path, frames):
 
 
 def test_a_message_on_two_buses_is_ambiguous_without_can_channel(two_buses, files):
-    path, dbc, n = two_buses
+    path, _, n = two_buses
     mapping = files["can_blf"][1]
     ambiguous = r"message 'EPS_1' \(0x101\) is on buses 1 and 2; pick one with --can-channel N"
     with pytest.raises(ChannelError, match=ambiguous):

@@ -175,14 +175,16 @@ class MdfSource(Source):
             with _quiet_finalizers():
                 try:
                     sig = self.mdf.get("CAN_DataFrame", group=g)
-                except Exception as exc:  # corrupt data blocks surface here
+                except Exception as exc:  # noqa: BLE001  (corrupt data blocks surface here)
                     error = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
             if error is not None:
                 raise InputFileError(f"{self.path}: cannot read the CAN bus logging of data group {g}: {error}")
             parts.append((sig.samples, np.asarray(sig.timestamps, dtype=np.float64)))
         rec = np.concatenate([p[0] for p in parts]) if len(parts) > 1 else parts[0][0]
         t = np.concatenate([p[1] for p in parts]) if len(parts) > 1 else parts[0][1]
-        field = lambda name: rec[f"CAN_DataFrame.{name}"]  # noqa: E731
+        def field(name: str) -> np.ndarray:
+            return rec[f"CAN_DataFrame.{name}"]
+
         names = rec.dtype.names
         raw = field("DataBytes")
         if raw.dtype == object:  # variable-length payloads (VLSD)
@@ -198,7 +200,7 @@ class MdfSource(Source):
         bus, buses = bus_codes(np.asarray(field("BusChannel")).tolist() if "CAN_DataFrame.BusChannel" in names
                                else [1] * len(rec))  # fmt: skip
         start = getattr(self.mdf.header, "start_time", None)
-        origin = int(round(start.timestamp() * 1e6)) * 1000 if start is not None else None
+        origin = round(start.timestamp() * 1e6) * 1000 if start is not None else None
         order = np.argsort(t, kind="stable") if len(parts) > 1 else slice(None)
         return Frames(time_ns=np.round(t * 1e9).astype(np.int64)[order], ids=(ids & np.uint32(0x1FFFFFFF))[order],
                       extended=ext[order], bus=bus[order], buses=buses, length=length[order], data=data[order],
@@ -337,7 +339,7 @@ class MdfSource(Source):
             with _quiet_finalizers():
                 try:
                     master = self.mdf.get_master(g)
-                except Exception:  # an unreadable master: the frame count says enough
+                except Exception:  # noqa: BLE001  (an unreadable master: the frame count says enough)
                     master = None
             if master is not None and len(master):
                 # frames of many IDs share time stamps: the mean frame rate, not a sample clock's problems
@@ -351,7 +353,7 @@ class MdfSource(Source):
         with _quiet_finalizers():
             try:
                 ch = self.mdf.get("CAN_DataFrame.BusChannel", group=group, samples_only=True)[0]
-            except Exception:  # no BusChannel field: one bus
+            except Exception:  # noqa: BLE001  (no BusChannel field: one bus)
                 return ["1"]
         return [str(int(b)) for b in np.unique(ch)]
 

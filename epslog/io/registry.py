@@ -181,7 +181,7 @@ FORMATS: tuple[Format, ...] = (
         table_reader="epslog.io.parquet:read_parquet",
         takes=frozenset({"time"}),
         refusals={"time_source": _TABLE_TIME, "dbc": _DECODED.format("Parquet"),
-                  "can_channel": _DECODED.format("Parquet")},  # fmt: skip
+                  "can_channel": _DECODED.format("Parquet")},
     ),
     Format(
         name="mcap",
@@ -193,7 +193,7 @@ FORMATS: tuple[Format, ...] = (
         describer="epslog.io.mcap:describe_mcap",
         takes=frozenset({"time_source"}),
         refusals={"time": "the time of each topic's messages (see --time-source)", "dbc": _DECODED.format("MCAP"),
-                  "can_channel": _DECODED.format("MCAP")},  # fmt: skip
+                  "can_channel": _DECODED.format("MCAP")},
     ),
     Format(
         name="mdf",

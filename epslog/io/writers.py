@@ -839,7 +839,7 @@ def write_mf4_bus_log(path: str | Path, frames, *, groups: Sequence[Mf4Group] = 
     mdf = MDF(version="4.10")
     try:
         mdf.header.start_time = datetime.datetime.fromtimestamp(((frames.origin_ns or 0) + t0) / 1e9,
-                                                                tz=datetime.timezone.utc)  # fmt: skip
+                                                                tz=datetime.UTC)  # fmt: skip
         for g in groups:
             time = np.asarray(g.time, dtype=np.float64)
             mdf.append([Signal(np.asarray(v, dtype=np.float64), time, name=name, unit=unit)

@@ -44,7 +44,7 @@ _FD_LENGTHS = np.array([0, 1, 2, 3, 4, 5, 6, 7, 8, 12, 16, 20, 24, 32, 48, 64], 
 def _systemtime_ns(fields: tuple) -> int | None:
     year, month, _, day, hour, minute, second, ms = fields
     try:
-        t = datetime.datetime(year, month, day, hour, minute, second, ms * 1000, tzinfo=datetime.timezone.utc)
+        t = datetime.datetime(year, month, day, hour, minute, second, ms * 1000, tzinfo=datetime.UTC)
     except ValueError:
         return None  # an all-zero SYSTEMTIME: the writer did not know the wall-clock time
     return int(t.timestamp()) * 1_000_000_000 + ms * 1_000_000
@@ -170,7 +170,9 @@ class _Parts:
 
     def frames(self, origin_ns: int | None) -> Frames:
         c = self.cols
-        cat = (lambda k, dt: np.concatenate(c[k]) if c[k] else np.empty(0, dt))  # noqa: E731
+        def cat(k: str, dt) -> np.ndarray:
+            return np.concatenate(c[k]) if c[k] else np.empty(0, dt)
+
         t, raw_id, ch, length = cat("t", np.int64), cat("id", np.uint32), cat("ch", np.int64), cat("len", np.uint8)
         wide = any(d.shape[1] == 64 for d in c["data"])
         blocks = [np.pad(d, ((0, 0), (0, 56))) if wide and d.shape[1] == 8 else d for d in c["data"]]

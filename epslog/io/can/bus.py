@@ -265,7 +265,7 @@ class DecodedBus:
         if origin_ns is not None and len(self.frames):
             d["time_origin_ns"] = origin_ns + self.t0
             d["time_origin"] = datetime.datetime.fromtimestamp((origin_ns + self.t0) / 1e9,
-                                                               tz=datetime.timezone.utc).isoformat()  # fmt: skip
+                                                               tz=datetime.UTC).isoformat()  # fmt: skip
         return d
 
 

@@ -50,7 +50,7 @@ def _load_one(path: Path):
         return cantools.database.load_file(str(path), database_format="dbc")
     except OSError as exc:
         raise InputFileError(f"{path}: cannot read: {exc.strerror or exc}") from None
-    except Exception as exc:  # cantools raises its ParseError, ValueError, ... with multi-line text
+    except Exception as exc:  # noqa: BLE001  (cantools raises its ParseError, ValueError, ... with multi-line text)
         says = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
         raise InputFileError(f"{path}: not a readable DBC file: {says}") from None
 

@@ -125,7 +125,7 @@ def read_with_python_can(path: Path, kind: str) -> Frames:
                 chunks.append(bytes(msg.data))
     except OSError as exc:
         raise InputFileError(f"{path}: cannot read: {exc.strerror or exc}") from None
-    except Exception as exc:  # the readers raise ValueError, struct.error, their own parse errors
+    except Exception as exc:  # noqa: BLE001  (the readers raise ValueError, struct.error, their own parse errors)
         says = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
         raise InputFileError(f"{path}: not a readable {kind} trace: after frame {n}: {says}") from None
     data, lengths = payloads(chunks)
