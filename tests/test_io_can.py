@@ -418,3 +418,21 @@ def test_the_blf_parser_on_mixed_objects_equals_python_can(tmp_path):
     assert ours.data.shape == theirs.data.shape == (len(ours), 64)
     for name in ("ids", "extended", "length", "data", "bus"):
         np.testing.assert_array_equal(getattr(ours, name), getattr(theirs, name), err_msg=name)
+
+
+def test_a_dbc_unit_epslog_does_not_know_needs_a_map_unit(files, tmp_path):
+    from epslog.errors import EpslogWarning, UnitError
+
+    path = files["can_blf"][0]
+    odd = tmp_path / "odd.dbc"
+    odd.write_text(SAMPLE_DBC.replace('"deg/s"', '"Grad/sek"'))
+    entries = {"torsion_bar_torque": "TorsionBarTrq", "motor_torque": "EPS_2.MotorTrq"}
+    src = open_source(path, dbc=(odd,))
+    assert "EPS_1.SteerWhlVel" in src.names()  # reading the trace does not mind the unit
+    with pytest.raises(UnitError, match="Grad/sek"):
+        read_log(path, mapping={"channels": {"wheel_velocity": "SteerWhlVel", **entries}}, dbc=(odd,))
+    mapping = {"channels": {"wheel_velocity": {"source": "SteerWhlVel", "unit": "deg/s"}, **entries}}
+    with pytest.warns(EpslogWarning, match="the unit 'deg/s' of the mapping .* is used, not the unit 'Grad/sek'"):
+        log = read_log(path, mapping=mapping, dbc=(odd,))
+    ref = read_log(*files["can_blf"][:1], mapping=files["can_blf"][1])
+    np.testing.assert_array_equal(log["wheel_velocity"], ref["wheel_velocity"])
