@@ -52,13 +52,21 @@ class ReadOptions:
         wherever it is (those above the header are the file's metadata);
         ``None``: no line is a comment.  Another value than the default is
         refused for the other formats.
+    dbc : tuple of Path
+        CAN traces and MF4 bus logging: the DBC files that decode the
+        frames (``--dbc FILE``), besides those the mapping's ``dbc`` names;
+        a single path is taken as one file.
+    can_channel : int, str or None
+        CAN traces and MF4 bus logging: read the frames of this bus only
+        (``--can-channel N``), as the file numbers or names it (``1``, ``can0``).
 
     Raises
     ------
     EpslogError
         An unknown fill policy, a rate that is not a positive number of Hz,
         a gap factor not greater than 1, a comment marker that is empty,
-        spans lines, has blanks at its ends or starts like a number.
+        spans lines, has blanks at its ends or starts like a number, a DBC
+        that is not a path, an empty CAN channel.
     """
 
     mapping: ChannelMap | dict | str | Path | None = None
@@ -68,6 +76,8 @@ class ReadOptions:
     fill: str | None = None
     gap_factor: float | None = None
     comment: str | None = DEFAULT_COMMENT
+    dbc: tuple[Path, ...] = ()
+    can_channel: int | str | None = None
 
     def __post_init__(self) -> None:
         # the messages are those of epslog.align.align, which checks the same values
@@ -81,6 +91,18 @@ class ReadOptions:
             raise EpslogError(f"the gap factor must be greater than 1, got {self.gap_factor}")
         if self.comment is not None:
             _check_comment(self.comment)
+        dbc = (self.dbc,) if isinstance(self.dbc, (str, Path)) else self.dbc
+        if not isinstance(dbc, (tuple, list)) or not all(isinstance(p, (str, Path)) and str(p) for p in dbc):
+            raise EpslogError(f"dbc must be DBC file paths, got {self.dbc!r}")
+        object.__setattr__(self, "dbc", tuple(Path(p) for p in dbc))  # frozen: normalised once, here
+        ch = self.can_channel
+        if isinstance(ch, str):
+            ch = ch.strip()
+            ch = int(ch) if ch.isdigit() else ch
+        if ch is not None and (isinstance(ch, bool) or not isinstance(ch, (int, str)) or ch == "" or
+                               (isinstance(ch, int) and ch < 0)):  # fmt: skip
+            raise EpslogError(f"the CAN channel must be a bus number or name, got {self.can_channel!r}")
+        object.__setattr__(self, "can_channel", ch)
 
 
 def _check_comment(marker) -> None:

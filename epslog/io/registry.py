@@ -33,9 +33,12 @@ if TYPE_CHECKING:
     from .table import Table
 
 #: The reading options only some formats take: the mapping's ``time`` entry,
-#: :attr:`ReadOptions.time_source` and :attr:`ReadOptions.comment` (another
-#: marker than the default), checked in this order.
-SPECIFIC_OPTIONS = ("time", "time_source", "comment")
+#: :attr:`ReadOptions.time_source`, :attr:`ReadOptions.comment` (another
+#: marker than the default), the DBC files (:attr:`ReadOptions.dbc` and the
+#: mapping's ``dbc``) and :attr:`ReadOptions.can_channel`, checked in this order.
+SPECIFIC_OPTIONS = ("time", "time_source", "comment", "dbc", "can_channel")
+#: How messages name the options of :data:`SPECIFIC_OPTIONS` given as values of ReadOptions.
+_OPTION_TEXT = {"time_source": "a time source", "dbc": "a DBC", "can_channel": "a CAN channel"}
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -123,8 +126,8 @@ class Format:
         MappingError
             The mapping has a ``time`` entry and the format does not take one.
         EpslogError
-            A time source, or another comment marker than the default, is
-            given and the format does not take one.
+            A time source, another comment marker than the default, a DBC
+            or a CAN channel is given and the format does not take it.
         """
         for option in SPECIFIC_OPTIONS:
             if option in self.takes:
@@ -135,13 +138,17 @@ class Format:
                 raise MappingError(
                     f"{cmap.path}: a 'time' entry does not apply to {self.display} files, whose time is {why}"
                 )
-            if option == "time_source" and options.time_source is not None:
-                takers = [f.display for f in FORMATS if option in f.takes]
-                takers = ", ".join(takers[:-1]) + " and " + takers[-1] if len(takers) > 1 else takers[0]
-                raise EpslogError(f"{path}: a time source applies to {takers} files; {why}")
+            if option == "dbc" and cmap is not None and getattr(cmap, "dbc", ()):
+                raise MappingError(f"{cmap.path}: a 'dbc' list does not apply to {self.display} files; {why}")
             if option == "comment" and options.comment != DEFAULT_COMMENT:
                 takers = " and ".join(f.display for f in FORMATS if option in f.takes)
                 raise EpslogError(f"{path}: a comment marker applies to {takers} files; {why}")
+            given = {"time_source": options.time_source, "dbc": options.dbc or None,
+                     "can_channel": options.can_channel}  # fmt: skip
+            if option in given and given[option] is not None:
+                takers = [f.display for f in FORMATS if option in f.takes]
+                takers = ", ".join(takers[:-1]) + " and " + takers[-1] if len(takers) > 1 else takers[0]
+                raise EpslogError(f"{path}: {_OPTION_TEXT[option]} applies to {takers} files; {why}")
 
 
 def resolve(target: str) -> Callable:
@@ -152,6 +159,17 @@ def resolve(target: str) -> Callable:
 
 _TABLE_TIME = "the time of a table is its 'time' column, or the column the mapping's 'time' entry names"
 _BAG_TIME = "the time of each topic's messages (see --time-source)"
+_DECODED = "{} files hold decoded signals, not CAN frames"
+_BAG = {"time": _BAG_TIME, "dbc": _DECODED.format("ROS bag"), "can_channel": _DECODED.format("ROS bag")}
+_CAN_TIME = {"time": "the time stamp of each frame", "time_source": "CAN frames are timed by their time stamps"}
+
+
+def _can_trace(name: str, display: str, suffixes: tuple[str, ...], **magic) -> Format:
+    """The entry of a CAN trace format, read by :mod:`epslog.io.can` with DBC files."""
+    return Format(name=name, display=display, suffixes=suffixes, opener=f"epslog.io.can:open_{name}",
+                  describer="epslog.io.can:describe_can", takes=frozenset({"dbc", "can_channel"}),
+                  refusals=_CAN_TIME, **magic)  # fmt: skip
+
 
 #: Every format, in the order their magic bytes are tried.
 FORMATS: tuple[Format, ...] = (
@@ -163,7 +181,7 @@ FORMATS: tuple[Format, ...] = (
         describer="epslog.io.csv:describe_csv",
         table_reader="epslog.io.csv:read_csv",
         takes=frozenset({"time", "comment"}),
-        refusals={"time_source": _TABLE_TIME},
+        refusals={"time_source": _TABLE_TIME, "dbc": _DECODED.format("CSV"), "can_channel": _DECODED.format("CSV")},
     ),
     Format(
         name="parquet",
@@ -175,7 +193,8 @@ FORMATS: tuple[Format, ...] = (
         describer="epslog.io.parquet:describe_parquet",
         table_reader="epslog.io.parquet:read_parquet",
         takes=frozenset({"time"}),
-        refusals={"time_source": _TABLE_TIME},
+        refusals={"time_source": _TABLE_TIME, "dbc": _DECODED.format("Parquet"),
+                  "can_channel": _DECODED.format("Parquet")},
     ),
     Format(
         name="mcap",
@@ -186,7 +205,8 @@ FORMATS: tuple[Format, ...] = (
         opener="epslog.io.mcap:open_mcap",
         describer="epslog.io.mcap:describe_mcap",
         takes=frozenset({"time_source"}),
-        refusals={"time": "the time of each topic's messages (see --time-source)"},
+        refusals={"time": "the time of each topic's messages (see --time-source)", "dbc": _DECODED.format("MCAP"),
+                  "can_channel": _DECODED.format("MCAP")},
     ),
     Format(
         name="mdf",
@@ -196,6 +216,7 @@ FORMATS: tuple[Format, ...] = (
         no_magic="not an MDF file (no 'MDF' identification block); empty or corrupt?",
         opener="epslog.io.mdf:open_mdf",
         describer="epslog.io.mdf:describe_mdf",
+        takes=frozenset({"dbc", "can_channel"}),  # for its bus logging
         refusals={
             "time": "the master channel of each data group",
             "time_source": "MDF data groups are timed by their master channels",
@@ -209,7 +230,7 @@ FORMATS: tuple[Format, ...] = (
         opener="epslog.io.rosbag:open_rosbag2",
         describer="epslog.io.rosbag:describe_rosbag2",
         takes=frozenset({"time_source"}),
-        refusals={"time": _BAG_TIME},
+        refusals=_BAG,
     ),
     Format(
         name="db3",
@@ -220,7 +241,7 @@ FORMATS: tuple[Format, ...] = (
         opener="epslog.io.rosbag:open_db3",
         describer="epslog.io.rosbag:describe_db3",
         takes=frozenset({"time_source"}),
-        refusals={"time": _BAG_TIME},
+        refusals=_BAG,
     ),
     Format(
         name="rosbag1",
@@ -231,8 +252,12 @@ FORMATS: tuple[Format, ...] = (
         opener="epslog.io.rosbag:open_rosbag1",
         describer="epslog.io.rosbag:describe_rosbag1",
         takes=frozenset({"time_source"}),
-        refusals={"time": _BAG_TIME},
+        refusals=_BAG,
     ),
+    _can_trace("blf", "BLF", (".blf",), magic=b"LOGG", no_magic="not a BLF file (no LOGG header); empty or corrupt?"),
+    _can_trace("asc", "ASC", (".asc",)),
+    _can_trace("candump", "candump", (".log",)),
+    _can_trace("trc", "TRC", (".trc",)),
 )
 
 _BY_NAME = {f.name: f for f in FORMATS}

@@ -21,13 +21,19 @@ file                        mapping                        what it shows
 ``ros1.bag``                ``mcap.toml``                  ROS 1 bag, lz4 chunks
 ``daq_export.csv``          ``daq_export.toml``            a DAQ's metadata block, rack force
                                                            merged in at 200 Hz (empty cells)
+``can.blf``                 ``can.toml`` (``eps.dbc``)     Vector BLF CAN trace, decoded with the DBC
+``can.asc``                 ``can.toml`` (``eps.dbc``)     Vector ASC CAN trace
+``can.log``                 ``can.toml`` (``eps.dbc``)     candump log
+``can_bus.mf4``             ``can.toml`` (``eps.dbc``)     MF4 bus logging (``CAN_DataFrame``)
 ==========================  =============================  =====================================
 
 The bags hold the topics and custom message types of ``ros2.mcap``, their
 definitions stored in the bag.  In the MCAP files, the bags and the DAQ
 export the rack force runs at 200 Hz and in the MF4 file the rack force and
 motor speed group at 250 Hz, while the rest is at 1 kHz: the readers align
-them onto the wheel-velocity samples.
+them onto the wheel-velocity samples.  In the CAN traces the ``RACK``
+message (rack force, motor speed) runs at 200 Hz and the multiplexed
+``EPS_STAT`` at 250 Hz, its steering angle at 125 Hz.
 """
 
 from __future__ import annotations
@@ -36,7 +42,14 @@ from pathlib import Path
 
 import numpy as np
 
-from epslog.io.writers import MEASURED, quantized_time, write_daq_example, write_examples
+from epslog.io.writers import (
+    CAN_EXAMPLE_FORMATS,
+    EXAMPLE_FORMATS,
+    MEASURED,
+    quantized_time,
+    write_daq_example,
+    write_examples,
+)
 from epslog.params import default_params
 from epslog.sim import simulate
 
@@ -50,6 +63,7 @@ def main() -> None:
         {name: log[name] for name in MEASURED},
         time=quantized_time(log.time),
         rates={"/testbed/rack": 5, "mf4_slow": 4},
+        formats=EXAMPLE_FORMATS + CAN_EXAMPLE_FORMATS,
     )
     files["daq_csv"] = write_daq_example(HERE, {name: log[name] for name in MEASURED}, time=quantized_time(log.time))
     for fmt, (path, mapping) in files.items():
