@@ -21,7 +21,7 @@ A baseline of the same run puts each figure in context: ``pandas.read_csv``
 ``mcap`` reader with its protobuf and ROS 2 decoders (and ``json.loads``) for
 MCAP, measured on the first minute of each file, and asammdf's
 ``to_dataframe`` for MF4, rosbags' own reader and deserialiser (every
-message, nothing kept) for the bags.  The targets of issue 3 are checked: CSV at
+message, nothing kept) for the bags.  The targets are checked: CSV at
 1 million rows per second or more, Parquet 5 million, MCAP 500 thousand
 messages.  The CAN traces (``can_blf``, ``can_asc``: the frames of the
 sample DBC, 2450 a second, decoded with it; cached in

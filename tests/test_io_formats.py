@@ -83,7 +83,7 @@ def test_topics_at_different_rates_meet_the_accuracy_targets(tmp_path, params):
             assert log.metadata["sample_rates"]["motor_torque"] == pytest.approx(500, rel=0.01)
             assert log.metadata["sample_rates"]["rack_force"] == pytest.approx(200, rel=0.01)
         e = accuracy(log, truth, params)
-        # the targets of the core issue (lane change: 10 % for the small rack forces)
+        # the accuracy targets of the README (lane change: 10 % for the small rack forces)
         assert e["driver_torque"] <= 0.03, (fmt, e)
         assert e["shaft_velocity"] <= 0.05, (fmt, e)
         assert e["rack_force"] <= 0.10, (fmt, e)

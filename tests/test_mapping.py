@@ -1,4 +1,4 @@
-"""Channel mapping files: the issue's example, the shorthand, and every kind of mistake."""
+"""Channel mapping files: a map like the README's example, the shorthand, and every kind of mistake."""
 
 from __future__ import annotations
 
@@ -12,7 +12,7 @@ from epslog.io import read_log
 from epslog.io.writers import write_csv_log
 from epslog.mapping import ChannelMap, as_mapping, load_mapping, parse_mapping
 
-ISSUE_EXAMPLE = """
+README_EXAMPLE = """
 [channels]
 time = { source = "Zeit", unit = "ms" }
 wheel_velocity = { source = "SWA_Speed", unit = "deg/s" }
@@ -29,8 +29,8 @@ def write(tmp_path, text, name="map.toml"):
     return path
 
 
-def test_the_issue_example_parses(tmp_path):
-    m = load_mapping(write(tmp_path, ISSUE_EXAMPLE))
+def test_the_readme_example_parses(tmp_path):
+    m = load_mapping(write(tmp_path, README_EXAMPLE))
     assert m.get("time").source == "Zeit" and m.get("time").unit == "ms"
     assert m.get("torsion_bar_torque").source == "TBT_Nm" and m.get("torsion_bar_torque").unit is None
     assert m.get("motor_torque").source == "/eps/motor.torque"
@@ -40,7 +40,7 @@ def test_the_issue_example_parses(tmp_path):
 
 
 def test_as_mapping_accepts_dicts_paths_and_maps(tmp_path):
-    path = write(tmp_path, ISSUE_EXAMPLE)
+    path = write(tmp_path, README_EXAMPLE)
     from_path = as_mapping(path)
     assert as_mapping(str(path)).channels == from_path.channels
     assert as_mapping(from_path) is from_path
