@@ -552,42 +552,6 @@ def _initial_state(y1: float, y2: float, tm: float, plant: PlantParams) -> np.nd
     return x
 
 
-def _similar(mat: np.ndarray, d: np.ndarray, di: np.ndarray) -> np.ndarray:
-    """``D^-1 mat D``: a transition or state matrix in the scaled coordinates ``x = D x_s``."""
-    return np.ascontiguousarray(di[:, None] * mat * d[None, :])
-
-
-def _congruent(mat: np.ndarray, di: np.ndarray) -> np.ndarray:
-    """``D^-1 mat D^-1``: a covariance in the scaled coordinates."""
-    return np.ascontiguousarray(di[:, None] * mat * di[None, :])
-
-
-def _scaled_problem(model: ContinuousModel, ss: SteadyState, noise: KalmanNoise, *, step_tolerance: float):
-    """The model and the nominal step as the compiled passes take them, in scaled coordinates ``x = D x_s``.
-
-    ``D`` holds the steady-state prediction standard deviations, so that
-    every state is of order one.  Returns ``(KernelModel, NominalStep, d)``,
-    ``d`` the diagonal of ``D``, shape (7,).
-    """
-    from .kalman_kernels import KernelModel, NominalStep, taylor_terms
-
-    d = np.sqrt(np.diag(ss.P_prior))
-    di = 1.0 / d
-    kernel_model = KernelModel(
-        a=_similar(model.A, d, di), b=np.ascontiguousarray(di * model.B), gqg=_congruent(_gqg(model, noise), di),
-        sig_tm2=noise.motor_torque_noise**2, hm=np.ascontiguousarray(model.H * d[None, :]), r=ss.R,
-    )  # fmt: skip
-    phi_s = _similar(ss.Phi, d, di)
-    mm = np.zeros((NX + 1, NX + 1))
-    mm[:NX, :NX] = kernel_model.a
-    mm[:NX, NX] = kernel_model.b
-    tt0 = np.empty((4, NX + 1, NX))
-    taylor_terms(phi_s, np.ascontiguousarray(di * ss.Gam), mm, tt0)
-    nominal = NominalStep(h0=ss.h, tol=step_tolerance, tt=tt0, phi=phi_s, qd=_congruent(ss.Qd, di),
-                          k=np.ascontiguousarray(di[:, None] * ss.K), p_post=_congruent(ss.P_post, di), s=ss.S)
-    return kernel_model, nominal, d
-
-
 def _raise_on_breakdown(count: int, t: np.ndarray, stats: np.ndarray) -> None:
     """Turn the compiled pass's error codes into exceptions."""
     if count == -3:
@@ -609,26 +573,50 @@ def _forward(t, y1, y2, tm, *, model, ss, noise, plant, smooth, step_tolerance=S
     :data:`~epslog.observers.kalman_kernels.STATS`; ``p_last`` the filtered
     covariance at the last sample (unscaled).
     """
-    from .kalman_kernels import FilterOutput, SmootherStore, kalman_forward, rts_backward
+    from .kalman_kernels import kalman_forward, rts_backward, taylor_terms
 
     m = t.shape[0]
-    kernel_model, nominal, d = _scaled_problem(model, ss, noise, step_tolerance=step_tolerance)
+    # scaled coordinates x = D xs, D the steady-state prediction standard deviations
+    d = np.sqrt(np.diag(ss.P_prior))
     di = 1.0 / d
+
+    def sim(mat):  # D^-1 mat D
+        return np.ascontiguousarray(di[:, None] * mat * d[None, :])
+
+    def cov(mat):  # D^-1 mat D^-1
+        return np.ascontiguousarray(di[:, None] * mat * di[None, :])
+
+    a_s = sim(model.A)
+    b_s = np.ascontiguousarray(di * model.B)
+    gqg_s = cov(_gqg(model, noise))
+    h_s = np.ascontiguousarray(model.H * d[None, :])
+    phi_s = sim(ss.Phi)
+    mm = np.zeros((NX + 1, NX + 1))
+    mm[:NX, :NX] = a_s
+    mm[:NX, NX] = b_s
+    tt0 = np.empty((4, NX + 1, NX))
+    taylor_terms(phi_s, np.ascontiguousarray(di * ss.Gam), mm, tt0)
     sel = np.array([I_TD, I_WT, I_F], dtype=np.int64)
-    output = FilterOutput(sel=sel, scale=d[sel].copy(), out=np.empty((3, m)), stats=np.zeros(5),
-                          p_last=np.empty((NX, NX)))  # fmt: skip
-    kept, cap = (m, 256) if smooth else (0, 0)
-    store = SmootherStore(xf=np.empty((kept, NX)), flags=np.zeros(kept, dtype=np.int8),
-                          gbuf=np.empty((cap, NX, NX)), xpbuf=np.empty((cap, NX)))  # fmt: skip
+    scale = d[sel].copy()
     x0 = _initial_state(y1[0], y2[0], tm[0], plant) * di
-    p0 = np.diag(INITIAL_VARIANCE_FACTOR * np.diag(_congruent(ss.P_prior, di)))
-    gbuf, xpbuf, count = kalman_forward((t, y1, y2, tm), kernel_model, nominal, (x0, p0), conv_tol, lik_start,
-                                        output, store)  # fmt: skip
-    _raise_on_breakdown(count, t, output.stats)
+    p0 = np.diag(INITIAL_VARIANCE_FACTOR * np.diag(cov(ss.P_prior)))
+    out = np.empty((3, m))
+    xf = np.empty((m if smooth else 0, NX))
+    flags = np.zeros(m if smooth else 0, dtype=np.int8)
+    cap = 256 if smooth else 0
+    gbuf, xpbuf = np.empty((cap, NX, NX)), np.empty((cap, NX))
+    stats = np.zeros(5)
+    p_last = np.empty((NX, NX))
+    gbuf, xpbuf, count = kalman_forward(
+        t, y1, y2, tm, a_s, b_s, gqg_s, noise.motor_torque_noise**2, h_s, ss.R, ss.h, step_tolerance,
+        tt0, phi_s, cov(ss.Qd), np.ascontiguousarray(di[:, None] * ss.K), cov(ss.P_post), ss.S,
+        x0, p0, conv_tol, sel, scale, smooth, out, xf, flags, gbuf, xpbuf, stats, p_last, lik_start,
+    )  # fmt: skip
+    _raise_on_breakdown(count, t, stats)
     if smooth:
-        g_t = np.ascontiguousarray(_similar(ss.G, d, di).T)
-        rts_backward(t, tm, nominal, store._replace(gbuf=gbuf, xpbuf=xpbuf), count, g_t, output)
-    return output.out, output.stats, d[:, None] * output.p_last * d[None, :]
+        g_t = np.ascontiguousarray(sim(ss.G).T)
+        rts_backward(t, tm, ss.h, tt0, xf, flags, gbuf, xpbuf, count, g_t, sel, scale, out)
+    return out, stats, d[:, None] * p_last * d[None, :]
 
 
 def run_kalman(

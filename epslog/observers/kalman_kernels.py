@@ -30,7 +30,6 @@ The covariance update is in Joseph form and symmetrised after every step.
 from __future__ import annotations
 
 import math
-from typing import NamedTuple
 
 import numba
 import numpy as np
@@ -278,92 +277,6 @@ def _solve_general(a, b, out):
 
 
 @numba.njit(cache=True, error_model="numpy")
-def _inv2(m, out):
-    """``out = inv(m)`` of a 2 x 2 matrix; returns ``det(m)`` (``out`` is meaningless unless it is nonzero)."""
-    det = m[0, 0] * m[1, 1] - m[0, 1] * m[1, 0]
-    out[0, 0] = m[1, 1] / det
-    out[0, 1] = -m[0, 1] / det
-    out[1, 0] = -m[1, 0] / det
-    out[1, 1] = m[0, 0] / det
-    return det
-
-
-@numba.njit(cache=True, error_model="numpy")
-def _symmetrize(m):
-    """Replace ``m`` by ``(m + m') / 2`` in place, so that round-off does not make a covariance asymmetric."""
-    n = m.shape[0]
-    for i in range(n):
-        for j in range(i):
-            avg = 0.5 * (m[i, j] + m[j, i])
-            m[i, j] = avg
-            m[j, i] = avg
-
-
-@numba.njit(cache=True, error_model="numpy")
-def _doubling_start(phi, hm, qd, r, a_k, g_k, q_k):
-    """The doubling algorithm's start: ``A = Phi'``, ``G = H' R^-1 H``, ``Q = Qd``."""
-    n = phi.shape[0]
-    ri = np.empty((2, 2))
-    _inv2(r, ri)
-    for i in range(n):
-        for j in range(n):
-            a_k[i, j] = phi[j, i]
-            q_k[i, j] = qd[i, j]
-            acc = 0.0
-            for p_ in range(2):
-                for q in range(2):
-                    acc += hm[p_, i] * ri[p_, q] * hm[q, j]
-            g_k[i, j] = acc
-
-
-@numba.njit(cache=True, error_model="numpy")
-def _doubling_step(a_k, g_k, q_k, w, wa, wg, tmp, a_new):
-    """One doubling of :func:`dare_doubling` in place; ``w, wa, wg, tmp, a_new`` are work space.
-
-    Returns ``(change, size)``, the largest entry of the increment of ``Q``
-    and of the new ``Q``; ``change`` is -1 if a matrix was singular.
-    """
-    n = a_k.shape[0]
-    # W = I + G Q
-    _matmul(g_k, q_k, w)
-    for i in range(n):
-        w[i, i] += 1.0
-    if not _solve_general(w, a_k, wa):  # W^-1 A
-        return -1.0, 0.0
-    _matmul_bt(g_k, a_k, tmp)  # G A'
-    if not _solve_general(w, tmp, wg):  # W^-1 G A'
-        return -1.0, 0.0
-    change = 0.0
-    size = 0.0
-    # Q+ = Q + A' Q W^-1 A
-    _matmul(q_k, wa, tmp)
-    for i in range(n):
-        for j in range(n):
-            acc = 0.0
-            for k in range(n):
-                acc += a_k[k, i] * tmp[k, j]
-            a_new[i, j] = acc
-    for i in range(n):
-        for j in range(n):
-            q_k[i, j] += a_new[i, j]
-            change = max(change, abs(a_new[i, j]))
-            size = max(size, abs(q_k[i, j]))
-    # G+ = G + A W^-1 G A'
-    _matmul(a_k, wg, tmp)
-    for i in range(n):
-        for j in range(n):
-            g_k[i, j] += tmp[i, j]
-    # A+ = A W^-1 A
-    _matmul(a_k, wa, a_new)
-    for i in range(n):
-        for j in range(n):
-            a_k[i, j] = a_new[i, j]
-    _symmetrize(q_k)
-    _symmetrize(g_k)
-    return change, size
-
-
-@numba.njit(cache=True, error_model="numpy")
 def dare_doubling(phi, hm, qd, r, p_out):
     """Prediction covariance of the steady-state Kalman filter, by the structure-preserving doubling algorithm.
 
@@ -383,15 +296,71 @@ def dare_doubling(phi, hm, qd, r, p_out):
     a_k = np.empty((n, n))
     g_k = np.zeros((n, n))
     q_k = np.empty((n, n))
-    _doubling_start(phi, hm, qd, r, a_k, g_k, q_k)
+    ri = np.empty((2, 2))
+    det = r[0, 0] * r[1, 1] - r[0, 1] * r[1, 0]
+    ri[0, 0] = r[1, 1] / det
+    ri[0, 1] = -r[0, 1] / det
+    ri[1, 0] = -r[1, 0] / det
+    ri[1, 1] = r[0, 0] / det
+    for i in range(n):
+        for j in range(n):
+            a_k[i, j] = phi[j, i]
+            q_k[i, j] = qd[i, j]
+            acc = 0.0
+            for p_ in range(2):
+                for q in range(2):
+                    acc += hm[p_, i] * ri[p_, q] * hm[q, j]
+            g_k[i, j] = acc
     w = np.empty((n, n))
     wa = np.empty((n, n))
     wg = np.empty((n, n))
     tmp = np.empty((n, n))
     a_new = np.empty((n, n))
     for it in range(64):
-        change, size = _doubling_step(a_k, g_k, q_k, w, wa, wg, tmp, a_new)
-        if change < 0.0 or not (size < np.inf):
+        # W = I + G Q
+        _matmul(g_k, q_k, w)
+        for i in range(n):
+            w[i, i] += 1.0
+        if not _solve_general(w, a_k, wa):  # W^-1 A
+            return -1
+        _matmul_bt(g_k, a_k, tmp)  # G A'
+        if not _solve_general(w, tmp, wg):  # W^-1 G A'
+            return -1
+        change = 0.0
+        size = 0.0
+        # Q+ = Q + A' Q W^-1 A
+        _matmul(q_k, wa, tmp)
+        for i in range(n):
+            for j in range(n):
+                acc = 0.0
+                for k in range(n):
+                    acc += a_k[k, i] * tmp[k, j]
+                a_new[i, j] = acc
+        for i in range(n):
+            for j in range(n):
+                q_k[i, j] += a_new[i, j]
+                change = max(change, abs(a_new[i, j]))
+                size = max(size, abs(q_k[i, j]))
+        # G+ = G + A W^-1 G A'
+        _matmul(a_k, wg, tmp)
+        for i in range(n):
+            for j in range(n):
+                g_k[i, j] += tmp[i, j]
+        # A+ = A W^-1 A
+        _matmul(a_k, wa, a_new)
+        for i in range(n):
+            for j in range(n):
+                a_k[i, j] = a_new[i, j]
+        # keep the iterates symmetric
+        for i in range(n):
+            for j in range(i):
+                v = 0.5 * (q_k[i, j] + q_k[j, i])
+                q_k[i, j] = v
+                q_k[j, i] = v
+                v = 0.5 * (g_k[i, j] + g_k[j, i])
+                g_k[i, j] = v
+                g_k[j, i] = v
+        if not (size < np.inf):
             return -1
         if change <= 1e-15 * size:
             for i in range(n):
@@ -401,441 +370,282 @@ def dare_doubling(phi, hm, qd, r, p_out):
     return -1
 
 
-class KernelModel(NamedTuple):
-    """The continuous model ``dx/dt = A x + B T_m + w``, ``y = H x + v``, in scaled coordinates.
-
-    Attributes
-    ----------
-    a, b : ndarray, shapes (nx, nx), (nx,)
-        ``A`` and ``B``.
-    gqg : ndarray, shape (nx, nx)
-        Intensity of ``w``: ``E[w w'] = GQG' dt``.
-    sig_tm2 : float
-        Variance of the noise of the held ``T_m`` [Nm^2].
-    hm, r : ndarray, shapes (2, nx), (2, 2)
-        Measurement matrix and measurement noise covariance.
-    """
-
-    a: np.ndarray
-    b: np.ndarray
-    gqg: np.ndarray
-    sig_tm2: float
-    hm: np.ndarray
-    r: np.ndarray
-
-
-class NominalStep(NamedTuple):
-    """The nominal step, its discretization and its steady state, in scaled coordinates.
-
-    Attributes
-    ----------
-    h0 : float
-        Nominal step [s].
-    tol : float
-        Relative tolerance of a nominal step.
-    tt : ndarray, shape (4, nx + 1, nx)
-        :func:`taylor_terms` of the nominal step.
-    phi, qd : ndarray, shape (nx, nx)
-        Transition and process noise covariance at ``h0``.
-    k : ndarray, shape (nx, 2)
-        Steady-state gain.
-    p_post : ndarray, shape (nx, nx)
-        Steady-state filtered covariance.
-    s : ndarray, shape (2, 2)
-        Steady-state innovation covariance.
-    """
-
-    h0: float
-    tol: float
-    tt: np.ndarray
-    phi: np.ndarray
-    qd: np.ndarray
-    k: np.ndarray
-    p_post: np.ndarray
-    s: np.ndarray
-
-
-class FilterOutput(NamedTuple):
-    """What a forward pass writes besides the smoother's store.
-
-    Attributes
-    ----------
-    sel : ndarray of int64, shape (3,)
-        The states written to ``out``.
-    scale : ndarray, shape (3,)
-        The factors that unscale them.
-    out : ndarray, shape (3, m)
-        The states ``sel`` at every sample, unscaled.
-    stats : ndarray, shape (5,)
-        In the order of :data:`STATS`: steps with the full covariance
-        recursion, exact discretizations computed, sum of ``e' S^-1 e``, sum
-        of ``log det S`` over the measurement updates, number of updates (on
-        a breakdown: the sample where it happened).
-    p_last : ndarray, shape (nx, nx)
-        The filtered covariance at the last sample (scaled).
-    """
-
-    sel: np.ndarray
-    scale: np.ndarray
-    out: np.ndarray
-    stats: np.ndarray
-    p_last: np.ndarray
-
-
-class SmootherStore(NamedTuple):
-    """What the forward pass keeps for :func:`rts_backward` (empty arrays when not smoothing).
-
-    Attributes
-    ----------
-    xf : ndarray, shape (m, nx)
-        The filtered states (scaled).
-    flags : ndarray of int8, shape (m,)
-        1 where the step into that sample ran the full recursion; its
-        smoother gain and prediction are then the next entries of ``gbuf``
-        and ``xpbuf``.
-    gbuf, xpbuf : ndarray, shapes (cap, nx, nx), (cap, nx)
-        The non-steady smoother gains and predictions; the forward pass
-        returns them grown as needed.
-    """
-
-    xf: np.ndarray
-    flags: np.ndarray
-    gbuf: np.ndarray
-    xpbuf: np.ndarray
-
-
-class _FullWork(NamedTuple):
-    """Work arrays of a step of the full recursion."""
-
-    pp: np.ndarray  # P-, (nx, nx)
-    tmp: np.ndarray  # (nx, nx); Phi P+ after the covariance prediction
-    tmp2: np.ndarray  # (nx, nx)
-    ikh: np.ndarray  # I - K H, (nx, nx)
-    lwork: np.ndarray  # Cholesky factor, (nx, nx)
-    k_gain: np.ndarray  # K, (nx, 2)
-    pht: np.ndarray  # P- H', (nx, 2)
-    s: np.ndarray  # S, (2, 2)
-    si: np.ndarray  # S^-1, (2, 2)
-
-
-class _LocalStep(NamedTuple):
-    """The discretization of the last off-nominal step, reused within the tolerance of it."""
-
-    mm: np.ndarray  # [[A, B], [0, 0]], (nx + 1, nx + 1)
-    phi: np.ndarray  # (nx, nx)
-    gam: np.ndarray  # (nx,)
-    qd: np.ndarray  # (nx, nx)
-    tt: np.ndarray  # (4, nx + 1, nx)
-    h: np.ndarray  # [its step (-1 before the first), 1 once computed], (2,)
-
-
-@numba.njit(cache=True, error_model="numpy")
-def _work_arrays(model, x0, p0):
-    """``(work, local, x, ppost, xpred)``: work arrays, and the state ``[x0; T_m]`` and covariance to start from."""
-    n = NX
-    x = np.zeros(n + 1)
-    x[:n] = x0
-    mm = np.zeros((n + 1, n + 1))
-    for i in range(n):
-        for j in range(n):
-            mm[i, j] = model.a[i, j]
-        mm[i, n] = model.b[i]
-    local = _LocalStep(mm, np.empty((n, n)), np.empty(n), np.empty((n, n)), np.empty((4, n + 1, n)),
-                       np.array([-1.0, 0.0]))  # fmt: skip
-    work = _FullWork(np.empty((n, n)), np.empty((n, n)), np.empty((n, n)), np.empty((n, n)), np.zeros((n, n)),
-                     np.empty((n, 2)), np.empty((n, 2)), np.empty((2, 2)), np.empty((2, 2)))  # fmt: skip
-    return work, local, x, p0.copy(), np.empty(n)
-
-
-@numba.njit(cache=True, error_model="numpy")
-def _innovation(hm, xpred, z0, z1):
-    """``z - H x_pred`` of the measurements ``(z0, z1)``."""
-    e0 = z0
-    e1 = z1
-    for i in range(NX):
-        e0 -= hm[0, i] * xpred[i]
-        e1 -= hm[1, i] * xpred[i]
-    return e0, e1
-
-
-@numba.njit(cache=True, error_model="numpy")
-def _apply_gain(x, xpred, k_gain, e0, e1):
-    """The measurement update of the state, ``x = x_pred + K e``."""
-    for i in range(NX):
-        x[i] = xpred[i] + k_gain[i, 0] * e0 + k_gain[i, 1] * e1
-
-
-@numba.njit(cache=True, inline="always", error_model="numpy")
-def _quad(e0, e1, a00, a01, a10, a11):
-    """``e' S^-1 e`` with ``S^-1 = [[a00, a01], [a10, a11]]``."""
-    return e0 * (a00 * e0 + a01 * e1) + e1 * (a10 * e0 + a11 * e1)
-
-
-@numba.njit(cache=True, error_model="numpy")
-def _discretization(h, nominal_step, nominal, model, local, stats):
-    """``(Phi, Qd, Taylor terms, reference step)`` for a step ``h``: the nominal ones, else the local ones.
-
-    The local discretization is computed anew (and counted in ``stats[1]``)
-    unless the last one is within the tolerance of ``h``.
-    """
-    if nominal_step:
-        return nominal.phi, nominal.qd, nominal.tt, nominal.h0
-    h1 = local.h[0]
-    if not (local.h[1] > 0.0 and abs(h - h1) <= nominal.tol * h1):
-        discretize_exact(model.a, model.b, model.gqg, model.sig_tm2, h, local.phi, local.gam, local.qd)
-        taylor_terms(local.phi, local.gam, local.mm, local.tt)
-        local.h[0] = h
-        local.h[1] = 1.0
-        stats[1] += 1.0
-    return local.phi, local.qd, local.tt, local.h[0]
-
-
-@numba.njit(cache=True, error_model="numpy")
-def _covariance_prediction(phi, qd, ppost, w):
-    """``P- = Phi P+ Phi' + Qd`` into ``w.pp``, symmetrised; leaves ``Phi P+`` in ``w.tmp``."""
-    n = NX
-    _matmul(phi, ppost, w.tmp)
-    _matmul_bt(w.tmp, phi, w.pp)
-    for i in range(n):
-        for j in range(n):
-            w.pp[i, j] += qd[i, j]
-    _symmetrize(w.pp)
-
-
-@numba.njit(cache=True, error_model="numpy")
-def _keep_smoother_step(w, xpred, gbuf, xpbuf, count):
-    """Append the smoother gain ``G = P+ Phi' inv(P-)`` and the prediction to the (grown) buffers.
-
-    Needs :func:`_covariance_prediction` just before.  Returns ``(gbuf, xpbuf,
-    count)``, ``count`` the entries now in the buffers, or -1 if ``P-`` is
-    not positive definite.
-    """
-    n = NX
-    # G' = inv(P-) (Phi P+), with w.tmp = Phi P+
-    if not _chol_solve(w.pp, w.tmp, w.lwork, w.tmp2):
-        return gbuf, xpbuf, -1
-    if count == gbuf.shape[0]:
-        bigger = np.empty((2 * count + 16, n, n))
-        biggerx = np.empty((2 * count + 16, n))
-        for c in range(count):
-            for i in range(n):
-                biggerx[c, i] = xpbuf[c, i]
-                for j in range(n):
-                    bigger[c, i, j] = gbuf[c, i, j]
-        gbuf = bigger
-        xpbuf = biggerx
-    for i in range(n):
-        for j in range(n):
-            gbuf[count, i, j] = w.tmp2[j, i]
-        xpbuf[count, i] = xpred[i]
-    return gbuf, xpbuf, count + 1
-
-
-@numba.njit(cache=True, error_model="numpy")
-def _gain(hm, r, w):
-    """``S = H P- H' + R`` and ``K = P- H' S^-1`` into ``w.s``, ``w.si``, ``w.k_gain``; returns ``det S``.
-
-    ``K`` is not computed when ``det S`` is not positive.
-    """
-    n = NX
-    _matmul_bt(w.pp, hm, w.pht)
-    for i in range(2):
-        for j in range(2):
-            acc = r[i, j]
-            for q in range(n):
-                acc += hm[i, q] * w.pht[q, j]
-            w.s[i, j] = acc
-    det = _inv2(w.s, w.si)
-    if det > 0.0:
-        _matmul(w.pht, w.si, w.k_gain)
-    return det
-
-
-@numba.njit(cache=True, error_model="numpy")
-def _joseph_update(hm, r, w, ppost):
-    """``P+ = (I - K H) P- (I - K H)' + K R K'`` into ``ppost``, symmetrised."""
-    n = NX
-    k_gain = w.k_gain
-    for i in range(n):
-        for j in range(n):
-            w.ikh[i, j] = (1.0 if i == j else 0.0) - k_gain[i, 0] * hm[0, j] - k_gain[i, 1] * hm[1, j]
-    _matmul(w.ikh, w.pp, w.tmp)
-    _matmul_bt(w.tmp, w.ikh, w.tmp2)
-    for i in range(n):
-        for j in range(n):
-            kr = 0.0
-            for p_ in range(2):
-                for q in range(2):
-                    kr += k_gain[i, p_] * r[p_, q] * k_gain[j, q]
-            ppost[i, j] = w.tmp2[i, j] + kr
-    _symmetrize(ppost)
-
-
-@numba.njit(cache=True, error_model="numpy")
-def _gain_converged(k_gain, kss, bound):
-    """Whether every entry of ``K`` is within ``bound`` of the steady-state gain's."""
-    diff = 0.0
-    for i in range(NX):
-        for j in range(2):
-            if abs(k_gain[i, j] - kss[i, j]) > diff:
-                diff = abs(k_gain[i, j] - kss[i, j])
-    return diff <= bound
-
-
-@numba.njit(cache=True, inline="always", error_model="numpy")
-def _write_sample(k, x, out, sel, scale, smooth, xf, flags, full):
-    """Sample ``k``: the states ``sel`` to ``out`` (unscaled); if ``smooth``, ``x`` to ``xf``, ``full`` to ``flags``."""
-    for c in range(3):
-        out[c, k] = x[sel[c]] * scale[c]
-    if smooth:
-        for i in range(NX):
-            xf[k, i] = x[i]
-        flags[k] = full
-
-
-@numba.njit(cache=True, error_model="numpy")
-def _pass_constants(nominal, conv_tol):
-    """``(si00, si01, si11, log det S, bound, tiny)`` of a pass.
-
-    The entries of the steady-state ``S^-1`` and its log-determinant, the
-    bound on the gain difference of convergence, and the difference of a
-    step from the nominal one below which it counts as nominal exactly.
-    """
-    si = np.empty((2, 2))
-    logdet_ss = math.log(_inv2(nominal.s, si))
-    kmax = 0.0
-    for i in range(NX):
-        for j in range(2):
-            if abs(nominal.k[i, j]) > kmax:
-                kmax = abs(nominal.k[i, j])
-    return si[0, 0], si[0, 1], si[1, 1], logdet_ss, conv_tol * kmax, 1e-12 * nominal.h0
-
-
-@numba.njit(cache=True, error_model="numpy")
-def _full_step(h, nominal_step, x, xpred, ppost, z0, z1, model, nominal, local, work, stats, tiny, smooth,
-               gbuf, xpbuf, count):  # fmt: skip
-    """A step of the full recursion: prediction, covariance, smoother gain (if ``smooth``), Joseph update.
-
-    Updates ``x``, ``xpred`` and ``ppost`` in place.  Returns ``(gbuf, xpbuf,
-    count, e0, e1, det)``: the smoother's buffers and entries
-    (:func:`_keep_smoother_step`; ``count`` -1 if ``P-`` is not positive
-    definite), the innovation and ``det S`` (not positive: a breakdown).  On
-    a breakdown nothing more is computed.
-    """
-    phi, qd, tt, href = _discretization(h, nominal_step, nominal, model, local, stats)
-    _predict(x, h - href, tt, tiny, xpred)
-    e0, e1 = _innovation(model.hm, xpred, z0, z1)
-    stats[0] += 1.0
-    _covariance_prediction(phi, qd, ppost, work)
-    if smooth:
-        gbuf, xpbuf, count = _keep_smoother_step(work, xpred, gbuf, xpbuf, count)
-        if count < 0:
-            return gbuf, xpbuf, count, e0, e1, 0.0
-    det = _gain(model.hm, model.r, work)
-    if det > 0.0:
-        _apply_gain(x, xpred, work.k_gain, e0, e1)
-        _joseph_update(model.hm, model.r, work, ppost)
-    return gbuf, xpbuf, count, e0, e1, det
-
-
+# One loop with its arrays as plain arguments, on purpose: written as step functions taking tuples of
+# arrays, the full covariance recursion (after a restart, off the nominal step, and every pass of the
+# noise fit) ran twice as slowly, and the fit of the process noise 1.5 times as slowly.
 @numba.njit(cache=True, nogil=True, error_model="numpy")
-def kalman_forward(signals, model, nominal, start, conv_tol, lik_start, output, store):
+def kalman_forward(t, y1, y2, tm, a, b, gqg, sig_tm2, hm, r, h0, tol, tt0, phi0, qd0, kss, pss_post, sss,
+                   x0, p0, conv_tol, sel, scale, smooth, out, xf, flags, gbuf, xpbuf, stats, p_last, lik_start):
     """One forward pass of the Kalman filter over a segment (no restarts inside).
 
     Parameters
     ----------
-    signals : (t, y1, y2, tm), ndarrays of shape (m,)
-        Sample times [s], wheel velocity [rad/s], torsion bar torque [Nm], motor
-        torque at the motor shaft [Nm] (held from each sample to the next).
-    model, nominal : KernelModel, NominalStep
-    start : (x0, p0), ndarrays of shapes (nx,), (nx, nx)
+    t, y1, y2, tm : ndarray, shape (m,)
+        Sample times [s], wheel velocity [rad/s], torsion bar torque [Nm],
+        motor torque at the motor shaft [Nm] (held from each sample to the next).
+    a, b, gqg : ndarray, shapes (nx, nx), (nx,), (nx, nx)
+        Continuous model ``dx/dt = A x + B T_m + w``, ``E[w w'] = GQG' dt``.
+    sig_tm2 : float
+        Variance of the noise of ``T_m`` [Nm^2].
+    hm, r : ndarray, shapes (2, nx), (2, 2)
+        Measurement matrix and measurement noise covariance.
+    h0, tol : float
+        Nominal step [s] and the relative tolerance of a nominal step.
+    tt0 : ndarray, shape (4, nx + 1, nx)
+        :func:`taylor_terms` of the nominal step.
+    phi0, qd0, kss, pss_post, sss : ndarray
+        Transition and process noise at ``h0``, and its steady state: gain
+        (nx, 2), filtered covariance, innovation covariance (2, 2).
+    x0, p0 : ndarray, shapes (nx,), (nx, nx)
         Initial state and covariance, at ``t[0]``.
     conv_tol : float
-        Relative gain difference below which the steady-state gain is taken on nominal steps.
+        Relative gain difference below which the filter switches to the
+        steady-state gain on nominal steps.
+    sel : ndarray of int64, shape (3,); scale : ndarray, shape (3,)
+        The states written to ``out`` and the factors that unscale them.
+    smooth : bool
+        Also keep what the smoother needs (``xf``, ``flags``, ``gbuf``, ``xpbuf``).
+    out : ndarray, shape (3, m)
+        Output: the filtered states ``sel``, unscaled.
+    xf : ndarray, shape (m, nx)
+        Output, if ``smooth``: the filtered states (scaled).
+    flags : ndarray of int8, shape (m,)
+        Output, if ``smooth``: 1 where the step into that sample ran the full
+        recursion; its smoother gain and prediction are then the next entries
+        of ``gbuf`` and ``xpbuf``.
+    gbuf, xpbuf : ndarray, shapes (cap, nx, nx), (cap, nx)
+        Buffers for the non-steady smoother gains and predictions; grown as needed.
+    stats : ndarray, shape (5,)
+        Output, in the order of :data:`STATS`: steps with the full covariance
+        recursion, exact discretizations computed, sum of ``e' S^-1 e``, sum
+        of ``log det S`` over the measurement updates, number of updates (on
+        a breakdown: the sample where it happened).
+    p_last : ndarray, shape (nx, nx)
+        Output: the filtered covariance at the last sample.
     lik_start : int
-        First sample whose innovation counts in the likelihood sums (the start-up transient left out).
-    output : FilterOutput
-        Written: the estimates, the statistics, the last covariance.
-    store : SmootherStore
-        Written if ``store.flags`` has an entry a sample (smoothing); empty arrays otherwise.
+        First sample whose innovation counts in the likelihood sums of
+        ``stats`` (to leave out the start-up transient).
 
     Returns
     -------
-    (gbuf, xpbuf, count)
-        ``store.gbuf``, ``store.xpbuf`` (possibly reallocated) and the entries written to them; ``count`` is
-        -1 (-2) if the predicted (innovation) covariance is no longer positive definite, -3 if not :data:`NX` states.
+    gbuf, xpbuf : ndarray
+        The (possibly reallocated) buffers.
+    count : int
+        Number of entries written to them; -1 if the predicted and -2 if the
+        innovation covariance lost positive definiteness (numerical
+        breakdown), -3 if the arrays do not have :data:`NX` states.
     """
-    # locals, not tuple fields, on the steady-state path: a field would be reference-counted at every sample
-    (t, y1, y2, tm), (x0, p0) = signals, start
-    hm, h0, tol, tt0, kss = model.hm, nominal.h0, nominal.tol, nominal.tt, nominal.k
-    out, sel, scale, stats = output.out, output.sel, output.scale, output.stats
-    xf, flags, gbuf, xpbuf = store
-    n, mlen = NX, t.shape[0]
-    smooth = flags.shape[0] == mlen and mlen > 0
+    n = NX
     if x0.shape[0] != n:
         return gbuf, xpbuf, -3
-    stats[:] = 0.0
+    mlen = t.shape[0]
+    for i in range(stats.shape[0]):
+        stats[i] = 0.0
     if mlen == 0:
         return gbuf, xpbuf, 0
-    work, local, x, ppost, xpred = _work_arrays(model, x0, p0)  # x = [state; T_m of the step]
-    si00, si01, si11, logdet_ss, converged, tiny = _pass_constants(nominal, conv_tol)
-    count, steady, quad, logdet, nsteady = 0, False, 0.0, 0.0, 0
-    _write_sample(0, x, out, sel, scale, smooth, xf, flags, 0)
+    tiny = 1e-12 * h0
+    mm = np.zeros((n + 1, n + 1))
+    for i in range(n):
+        for j in range(n):
+            mm[i, j] = a[i, j]
+        mm[i, n] = b[i]
+    # local (off-nominal) discretization, computed on demand
+    phi1 = np.empty((n, n))
+    gam1 = np.empty(n)
+    qd1 = np.empty((n, n))
+    tt1 = np.empty((4, n + 1, n))
+    h1 = -1.0
+    have1 = False
+    x = np.zeros(n + 1)  # [state; T_m of the step]
+    pp = np.empty((n, n))
+    ppost = np.empty((n, n))
+    for i in range(n):
+        x[i] = x0[i]
+        for j in range(n):
+            ppost[i, j] = p0[i, j]
+    tmp = np.empty((n, n))
+    tmp2 = np.empty((n, n))
+    ikh = np.empty((n, n))
+    k_gain = np.empty((n, 2))
+    pht = np.empty((n, 2))
+    s = np.empty((2, 2))
+    si = np.empty((2, 2))
+    lwork = np.zeros((n, n))
+    xpred = np.empty(n)
+    count = 0
+    steady = False
+    det_ss = sss[0, 0] * sss[1, 1] - sss[0, 1] * sss[1, 0]
+    si00 = sss[1, 1] / det_ss
+    si01 = -sss[0, 1] / det_ss
+    si11 = sss[0, 0] / det_ss
+    logdet_ss = math.log(det_ss)
+    kmax = 0.0
+    for i in range(n):
+        for j in range(2):
+            if abs(kss[i, j]) > kmax:
+                kmax = abs(kss[i, j])
+    quad = 0.0
+    logdet = 0.0
+    nsteady = 0
+    for c in range(3):
+        out[c, 0] = x[sel[c]] * scale[c]
+    if smooth:
+        for i in range(n):
+            xf[0, i] = x[i]
+        flags[0] = 0
     for k in range(1, mlen):
         h = t[k] - t[k - 1]
-        nominal_step = abs(h - h0) <= tol * h0
-        x[n] = tm[k - 1]
-        on_steady_path = steady and nominal_step
-        if on_steady_path:  # constant gain, no covariance arithmetic
+        nominal = abs(h - h0) <= tol * h0
+        if steady and nominal:
+            # steady state: prediction, innovation, constant gain
+            x[n] = tm[k - 1]
             _predict(x, h - h0, tt0, tiny, xpred)
-            e0, e1 = y1[k], y2[k]
+            e0 = y1[k]
+            e1 = y2[k]
             for i in range(n):
                 e0 -= hm[0, i] * xpred[i]
                 e1 -= hm[1, i] * xpred[i]
             for i in range(n):
                 x[i] = xpred[i] + kss[i, 0] * e0 + kss[i, 1] * e1
             if k >= lik_start:
-                quad += _quad(e0, e1, si00, si01, si01, si11)
+                quad += e0 * (si00 * e0 + si01 * e1) + e1 * (si01 * e0 + si11 * e1)
                 nsteady += 1
+            if smooth:
+                flags[k] = 0
         else:
-            steady = False  # it was not, or this step is off nominal
-            gbuf, xpbuf, count, e0, e1, det = _full_step(h, nominal_step, x, xpred, ppost, y1[k], y2[k], model, nominal,
-                                                         local, work, stats, tiny, smooth, gbuf, xpbuf, count)
-            if count < 0 or not det > 0.0:
+            if nominal:
+                phic = phi0
+                qdc = qd0
+                ttc = tt0
+                href = h0
+            else:
+                steady = False
+                if not (have1 and abs(h - h1) <= tol * h1):
+                    discretize_exact(a, b, gqg, sig_tm2, h, phi1, gam1, qd1)
+                    taylor_terms(phi1, gam1, mm, tt1)
+                    h1 = h
+                    have1 = True
+                    stats[1] += 1.0
+                phic = phi1
+                qdc = qd1
+                ttc = tt1
+                href = h1
+            x[n] = tm[k - 1]
+            _predict(x, h - href, ttc, tiny, xpred)
+            e0 = y1[k]
+            e1 = y2[k]
+            for i in range(n):
+                e0 -= hm[0, i] * xpred[i]
+                e1 -= hm[1, i] * xpred[i]
+            stats[0] += 1.0
+            # P- = Phi P+ Phi' + Qd
+            _matmul(phic, ppost, tmp)
+            _matmul_bt(tmp, phic, pp)
+            for i in range(n):
+                for j in range(n):
+                    pp[i, j] += qdc[i, j]
+            for i in range(n):
+                for j in range(i):
+                    avg = 0.5 * (pp[i, j] + pp[j, i])
+                    pp[i, j] = avg
+                    pp[j, i] = avg
+            if smooth:
+                # G = P+ Phi' inv(P-), i.e. G' = inv(P-) (Phi P+), with tmp = Phi P+
+                if not _chol_solve(pp, tmp, lwork, tmp2):
+                    stats[4] = k
+                    return gbuf, xpbuf, -1
+                if count == gbuf.shape[0]:
+                    bigger = np.empty((2 * count + 16, n, n))
+                    biggerx = np.empty((2 * count + 16, n))
+                    for c in range(count):
+                        for i in range(n):
+                            biggerx[c, i] = xpbuf[c, i]
+                            for j in range(n):
+                                bigger[c, i, j] = gbuf[c, i, j]
+                    gbuf = bigger
+                    xpbuf = biggerx
+                for i in range(n):
+                    for j in range(n):
+                        gbuf[count, i, j] = tmp2[j, i]
+                    xpbuf[count, i] = xpred[i]
+                count += 1
+                flags[k] = 1
+            # S = H P- H' + R,  K = P- H' S^-1
+            _matmul_bt(pp, hm, pht)
+            for i in range(2):
+                for j in range(2):
+                    acc = r[i, j]
+                    for q in range(n):
+                        acc += hm[i, q] * pht[q, j]
+                    s[i, j] = acc
+            det = s[0, 0] * s[1, 1] - s[0, 1] * s[1, 0]
+            if not det > 0.0:
                 stats[4] = k
-                return gbuf, xpbuf, -1 if count < 0 else -2
+                return gbuf, xpbuf, -2
+            si[0, 0] = s[1, 1] / det
+            si[0, 1] = -s[0, 1] / det
+            si[1, 0] = -s[1, 0] / det
+            si[1, 1] = s[0, 0] / det
+            _matmul(pht, si, k_gain)
+            for i in range(n):
+                x[i] = xpred[i] + k_gain[i, 0] * e0 + k_gain[i, 1] * e1
             if k >= lik_start:
-                quad += _quad(e0, e1, work.si[0, 0], work.si[0, 1], work.si[1, 0], work.si[1, 1])
+                quad += e0 * (si[0, 0] * e0 + si[0, 1] * e1) + e1 * (si[1, 0] * e0 + si[1, 1] * e1)
                 logdet += math.log(det)
-            if nominal_step and _gain_converged(work.k_gain, kss, converged):
-                steady = True
-                ppost[:, :] = nominal.p_post
+            # Joseph form: P+ = (I - K H) P- (I - K H)' + K R K'
+            for i in range(n):
+                for j in range(n):
+                    ikh[i, j] = (1.0 if i == j else 0.0) - k_gain[i, 0] * hm[0, j] - k_gain[i, 1] * hm[1, j]
+            _matmul(ikh, pp, tmp)
+            _matmul_bt(tmp, ikh, tmp2)
+            for i in range(n):
+                for j in range(n):
+                    kr = 0.0
+                    for p_ in range(2):
+                        for q in range(2):
+                            kr += k_gain[i, p_] * r[p_, q] * k_gain[j, q]
+                    ppost[i, j] = tmp2[i, j] + kr
+            for i in range(n):
+                for j in range(i):
+                    avg = 0.5 * (ppost[i, j] + ppost[j, i])
+                    ppost[i, j] = avg
+                    ppost[j, i] = avg
+            if nominal:
+                diff = 0.0
+                for i in range(n):
+                    for j in range(2):
+                        if abs(k_gain[i, j] - kss[i, j]) > diff:
+                            diff = abs(k_gain[i, j] - kss[i, j])
+                if diff <= conv_tol * kmax:
+                    steady = True
+                    for i in range(n):
+                        for j in range(n):
+                            ppost[i, j] = pss_post[i, j]
         for c in range(3):
             out[c, k] = x[sel[c]] * scale[c]
         if smooth:
             for i in range(n):
                 xf[k, i] = x[i]
-            flags[k] = 0 if on_steady_path else 1
-    stats[2], stats[3], stats[4] = quad, logdet + nsteady * logdet_ss, mlen - max(lik_start, 1)
-    output.p_last[:, :] = ppost
+    stats[2] = quad
+    stats[3] = logdet + nsteady * logdet_ss
+    stats[4] = mlen - max(lik_start, 1)
+    for i in range(n):
+        for j in range(n):
+            p_last[i, j] = ppost[i, j]
     return gbuf, xpbuf, count
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy")
-def rts_backward(t, tm, nominal, store, count, gss_t, output):
-    """Rauch-Tung-Striebel pass over a segment: writes the smoothed states ``output.sel`` to ``output.out``.
+def rts_backward(t, tm, h0, tt0, xf, flags, gbuf, xpbuf, count, gss_t, sel, scale, out):
+    """Rauch-Tung-Striebel pass over a segment: writes the smoothed states ``sel`` to ``out``.
 
-    ``x_s[k] = x_f[k] + G_k (x_s[k+1] - x_p[k+1])``.  Where ``store.flags[k+1]``
-    is 0 the step was a steady-state one: ``G_k`` is the steady-state gain
-    (passed transposed, ``gss_t``) and the prediction ``x_p[k+1]`` is
-    recomputed from ``x_f[k]`` as the forward pass made it; where it is 1
-    both are the next entries of ``store.gbuf`` and ``store.xpbuf`` (``count``
-    of them), taken from the end.  ``store`` and ``output`` as in
-    :func:`kalman_forward` (the estimates unscaled).
+    ``x_s[k] = x_f[k] + G_k (x_s[k+1] - x_p[k+1])``.  Where ``flags[k+1]`` is 0
+    the step was a steady-state one: ``G_k`` is the steady-state gain (passed
+    transposed, ``gss_t``) and the prediction ``x_p[k+1]`` is recomputed from ``x_f[k]`` as the
+    forward pass made it; where it is 1 both are the next entries of
+    ``gbuf`` and ``xpbuf``, taken from the end.  ``out`` as in
+    :func:`kalman_forward` (unscaled).
     """
-    xf, flags, gbuf, xpbuf = store
-    sel, scale, out = output.sel, output.scale, output.out
-    h0, tt0 = nominal.h0, nominal.tt
     mlen = xf.shape[0]
     n = NX
     if mlen == 0:
