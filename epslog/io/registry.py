@@ -164,6 +164,13 @@ _BAG = {"time": _BAG_TIME, "dbc": _DECODED.format("ROS bag"), "can_channel": _DE
 _CAN_TIME = {"time": "the time stamp of each frame", "time_source": "CAN frames are timed by their time stamps"}
 
 
+def _rosbag(name: str, display: str, suffixes: tuple[str, ...], **where) -> Format:
+    """The entry of a ROS bag format, read by :mod:`epslog.io.rosbag`, timed as MCAP topics are."""
+    return Format(name=name, display=display, suffixes=suffixes, opener=f"epslog.io.rosbag:open_{name}",
+                  describer=f"epslog.io.rosbag:describe_{name}", takes=frozenset({"time_source"}), refusals=_BAG,
+                  **where)  # fmt: skip
+
+
 def _can_trace(name: str, display: str, suffixes: tuple[str, ...], **magic) -> Format:
     """The entry of a CAN trace format, read by :mod:`epslog.io.can` with DBC files."""
     return Format(name=name, display=display, suffixes=suffixes, opener=f"epslog.io.can:open_{name}",
@@ -222,38 +229,11 @@ FORMATS: tuple[Format, ...] = (
             "time_source": "MDF data groups are timed by their master channels",
         },
     ),
-    Format(
-        name="rosbag2",
-        display="ROS 2 bag",
-        suffixes=(),
-        directory_marker="metadata.yaml",
-        opener="epslog.io.rosbag:open_rosbag2",
-        describer="epslog.io.rosbag:describe_rosbag2",
-        takes=frozenset({"time_source"}),
-        refusals=_BAG,
-    ),
-    Format(
-        name="db3",
-        display="ROS 2 db3",
-        suffixes=(".db3",),
-        magic=b"SQLite format 3\x00",
-        no_magic="not an SQLite database (no 'SQLite format 3' header); empty or corrupt?",
-        opener="epslog.io.rosbag:open_db3",
-        describer="epslog.io.rosbag:describe_db3",
-        takes=frozenset({"time_source"}),
-        refusals=_BAG,
-    ),
-    Format(
-        name="rosbag1",
-        display="ROS 1 bag",
-        suffixes=(".bag",),
-        magic=b"#ROSBAG V2.0",
-        no_magic="not a ROS 1 bag (no '#ROSBAG V2.0' line at the start); empty or corrupt?",
-        opener="epslog.io.rosbag:open_rosbag1",
-        describer="epslog.io.rosbag:describe_rosbag1",
-        takes=frozenset({"time_source"}),
-        refusals=_BAG,
-    ),
+    _rosbag("rosbag2", "ROS 2 bag", (), directory_marker="metadata.yaml"),
+    _rosbag("db3", "ROS 2 db3", (".db3",), magic=b"SQLite format 3\x00",
+            no_magic="not an SQLite database (no 'SQLite format 3' header); empty or corrupt?"),
+    _rosbag("rosbag1", "ROS 1 bag", (".bag",), magic=b"#ROSBAG V2.0",
+            no_magic="not a ROS 1 bag (no '#ROSBAG V2.0' line at the start); empty or corrupt?"),
     _can_trace("blf", "BLF", (".blf",), magic=b"LOGG", no_magic="not a BLF file (no LOGG header); empty or corrupt?"),
     _can_trace("asc", "ASC", (".asc",)),
     _can_trace("candump", "candump", (".log",)),

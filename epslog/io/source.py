@@ -21,7 +21,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from ..align.series import DEFAULT_GAP_FACTOR, Clock
-from ..errors import ChannelError, UnitError, did_you_mean
+from ..errors import ChannelError, EpslogError, UnitError, did_you_mean
 from ..log import CANONICAL, REQUIRED
 from ..mapping import ChannelSource
 from ..units import is_blank, to_si, unit_for_channel
@@ -113,6 +113,84 @@ class Source(ABC):
 
     def close(self) -> None:  # noqa: B027  (most sources hold nothing to release; those that do override it)
         """Release the file."""
+
+
+class TopicSource(Source):
+    """A source of topics (MCAP files, ROS bags): one clock per topic, every clock on one origin.
+
+    Subclasses keep ``self._clocks`` (a dict), ``self.origin_ns`` (``None``
+    until the first clock is made) and ``self.time_source``, and say how a
+    topic is timed (:meth:`_time_ns`) and where the file's own clock starts
+    (:meth:`file_origin_ns`).
+    """
+
+    _clocks: dict[str, Clock]
+    origin_ns: int | None
+
+    @abstractmethod
+    def _time_ns(self, topic: str) -> tuple[np.ndarray, str]:
+        """The time of each message of ``topic`` [ns] and how it was taken (``"log time"``)."""
+
+    @abstractmethod
+    def file_origin_ns(self) -> int | None:
+        """The start of the file's own clock [ns] where the time source is that clock, else ``None``."""
+
+    @abstractmethod
+    def numeric_fields(self, topic: str) -> list[str]:
+        """The field paths of ``topic`` that hold one number per message (decodes it)."""
+
+    @abstractmethod
+    def _split(self, name: str, context: dict[str, str] | None = None) -> tuple[str, str]:
+        """``(topic, field path)`` of a signal name ``/topic.field``."""
+
+    def lookup(self, channel: str) -> str | None:
+        """The signal named like ``channel``: a field of that name, or the one number of a topic of that name.
+
+        Raises
+        ------
+        ChannelError
+            More than one signal could be it.
+        """
+        cands = [n for n in self.names() if self._split(n)[1].split(".")[-1] == channel]
+        for topic in self.topics:
+            if topic.rstrip("/").rsplit("/", 1)[-1] == channel:
+                numeric = [f"{topic}.{p}" for p in self.numeric_fields(topic)]
+                if len(numeric) == 1 and numeric[0] not in cands:
+                    cands.append(numeric[0])
+        if len(cands) > 1:
+            raise ChannelError(
+                f"{self.path}: channel '{channel}' could be any of {', '.join(cands)}; name one with --map"
+            )
+        return cands[0] if cands else None
+
+    def clocks(self, topics: Sequence[str], *, errors: dict[str, str] | None = None) -> dict[str, Clock]:
+        """The clock of each of ``topics`` (decoded, with messages), on one origin.
+
+        The file's own times (log, publish, receive) count from the file's
+        first message, whichever topics are read, so that two reads of one
+        file agree; header stamps (another clock) count from the first stamp
+        read.  With ``errors``, a topic whose time cannot be taken (no header
+        stamp, ...) is left out and its message stored there instead of
+        raising.
+        """
+        times = {}
+        for topic in topics:
+            if topic in self._clocks:
+                continue
+            try:
+                times[topic] = self._time_ns(topic)
+            except EpslogError as exc:
+                if errors is None:
+                    raise
+                errors[topic] = str(exc)
+        if self.origin_ns is None and times:
+            own = self.file_origin_ns()
+            self.origin_ns = int(own) if own is not None else min(int(ns.min()) for ns, _ in times.values() if ns.size)
+        for topic, (ns, what) in times.items():
+            self._clocks[topic] = Clock(time=(ns - self.origin_ns).astype(np.float64) / 1e9,
+                                        label=f"topic '{topic}' ({what})",
+                                        where=lambda i, t=topic: f"message {i + 1} of topic '{t}'")  # fmt: skip
+        return {t: self._clocks[t] for t in topics if t in self._clocks}
 
 
 def missing(

@@ -8,7 +8,7 @@ options) loads no numpy.
 
 from __future__ import annotations
 
-import importlib
+from ..lazy import exports
 
 _EXPORTS = {
     "DEFAULT_METHOD": "methods", "METHODS": "methods", "Method": "methods", "get_method": "methods",
@@ -19,14 +19,4 @@ _EXPORTS = {
 __all__ = sorted(_EXPORTS)
 
 
-def __getattr__(name: str):
-    module = _EXPORTS.get(name)
-    if module is None:
-        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-    value = getattr(importlib.import_module(f"{__name__}.{module}"), name)
-    globals()[name] = value
-    return value
-
-
-def __dir__() -> list[str]:
-    return sorted([*globals(), *_EXPORTS])
+__getattr__, __dir__ = exports(__name__, {name: f".{module}" for name, module in _EXPORTS.items()})

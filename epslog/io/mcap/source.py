@@ -13,7 +13,7 @@ import numpy as np
 
 from ...align.series import Clock
 from ...errors import ChannelError, DataError, EpslogError, InputFileError, did_you_mean
-from ..source import Signal, Source
+from ..source import Signal, TopicSource
 from . import engine_python, engine_rerun
 from .fields import is_number_type, is_numeric_type_name, leaves, tokens
 from .layout import loss_warning, read_layout
@@ -27,7 +27,7 @@ _SEC = ("sec", "secs", "seconds")
 _NSEC = ("nanosec", "nsec", "nanos", "nanoseconds", "nsecs")
 
 
-class McapSource(Source):
+class McapSource(TopicSource):
     """An MCAP file (see :mod:`epslog.io.mcap`).
 
     Parameters
@@ -196,20 +196,8 @@ class McapSource(Source):
                     out.append(f"{topic}.{path}")
         return out
 
-    def lookup(self, channel: str) -> str | None:
-        names = self.names()
-        cands = [n for n in names if self._split(n)[1].split(".")[-1] == channel]
-        for topic in self.topics:
-            if topic.rstrip("/").rsplit("/", 1)[-1] == channel:
-                numeric = [f"{topic}.{p}" for p, t in self.fields(topic)
-                           if not p.endswith("[]") and is_numeric_type_name(t)]  # fmt: skip
-                if len(numeric) == 1 and numeric[0] not in cands:
-                    cands.append(numeric[0])
-        if len(cands) > 1:
-            raise ChannelError(
-                f"{self.path}: channel '{channel}' could be any of {', '.join(cands)}; name one with --map"
-            )
-        return cands[0] if cands else None
+    def numeric_fields(self, topic: str) -> list[str]:
+        return [p for p, typ in self.fields(topic) if not p.endswith("[]") and is_numeric_type_name(typ)]
 
     # signals -------------------------------------------------------------------------------
 
@@ -289,36 +277,9 @@ class McapSource(Source):
                 done += f"[{tok}]"
         return cur
 
-    def clocks(self, topics: Sequence[str], *, errors: dict[str, str] | None = None) -> dict[str, Clock]:
-        """The clock of each of ``topics`` (decoded, with messages), on one origin.
-
-        With ``errors``, a topic whose time cannot be taken (no header stamp,
-        ...) is left out and its message stored there instead of raising.
-        """
-        times = {}
-        for topic in topics:
-            if topic in self._clocks:
-                continue
-            try:
-                times[topic] = self._time_ns(topic)
-            except EpslogError as exc:
-                if errors is None:
-                    raise
-                errors[topic] = str(exc)
-        if self.origin_ns is None and times:
-            # log and publish times count from the file's first message, whichever
-            # topics are read; header stamps (another clock) from the first stamp read
-            if self.time_source in ("log", "publish") and self.file_start_ns is not None:
-                self.origin_ns = int(self.file_start_ns)
-            else:
-                self.origin_ns = min(int(ns.min()) for ns, _ in times.values())
-        for topic, (ns, what) in times.items():
-            self._clocks[topic] = Clock(
-                time=(ns - self.origin_ns).astype(np.float64) / 1e9,
-                label=f"topic '{topic}' ({what})",
-                where=lambda i, t=topic: f"message {i + 1} of topic '{t}'",
-            )
-        return {t: self._clocks[t] for t in topics if t in self._clocks}
+    def file_origin_ns(self) -> int | None:
+        return int(self.file_start_ns) if self.time_source in ("log", "publish") and self.file_start_ns is not None \
+            else None
 
     def signals(self, names: Sequence[str], *, context: dict[str, str] | None = None) -> list[Signal]:
         import pyarrow as pa
@@ -343,7 +304,7 @@ class McapSource(Source):
         out = []
         for name, (topic, path) in zip(names, parts):
             if not path:
-                numeric = [p for p, typ in self.fields(topic) if not p.endswith("[]") and is_numeric_type_name(typ)]
+                numeric = self.numeric_fields(topic)
                 if len(numeric) != 1:
                     raise ChannelError(
                         f"{self.path}: '{name}' is a topic, not a field; name one of "

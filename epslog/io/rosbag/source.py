@@ -13,7 +13,7 @@ import numpy as np
 
 from ...align.series import Clock
 from ...errors import ChannelError, DataError, EpslogError, InputFileError, did_you_mean
-from ..source import Signal, Source
+from ..source import Signal, TopicSource
 from .bags import KINDS, Bag, library_message
 from .types import NUMBER_TYPES, FieldPath, field_path, is_number, leaves, stamp_fields
 
@@ -26,7 +26,7 @@ _STAMP_CANDIDATES = ("header.stamp", "stamp")
 BATCH = 4096
 
 
-class RosbagSource(Source):
+class RosbagSource(TopicSource):
     """A ROS 2 bag directory, a ``.db3`` storage file or a ROS 1 bag (see :mod:`epslog.io.rosbag`).
 
     Parameters
@@ -82,19 +82,8 @@ class RosbagSource(Source):
     def names(self) -> list[str]:
         return [f"{topic}.{p}" for topic in self.topics for p, _ in self.fields(topic) if not p.endswith("[]")]
 
-    def lookup(self, channel: str) -> str | None:
-        names = self.names()
-        cands = [n for n in names if self._split(n)[1].split(".")[-1] == channel]
-        for topic in self.topics:
-            if topic.rstrip("/").rsplit("/", 1)[-1] == channel:
-                numeric = [f"{topic}.{p}" for p, t in self.fields(topic) if _scalar(p, t)]
-                if len(numeric) == 1 and numeric[0] not in cands:
-                    cands.append(numeric[0])
-        if len(cands) > 1:
-            raise ChannelError(
-                f"{self.path}: channel '{channel}' could be any of {', '.join(cands)}; name one with --map"
-            )
-        return cands[0] if cands else None
+    def numeric_fields(self, topic: str) -> list[str]:
+        return [p for p, t in self.fields(topic) if _scalar(p, t)]
 
     def _split(self, name: str, context: dict[str, str] | None = None) -> tuple[str, str]:
         """``(topic, field path)`` of a message path ``/topic.field``."""
@@ -121,7 +110,7 @@ class RosbagSource(Source):
         self._check_type(topic)
         store, msgtype = self.bag.typestore, self.topics[topic].msgtype
         if not path:
-            numeric = [p for p, t in self.fields(topic) if _scalar(p, t)]
+            numeric = self.numeric_fields(topic)
             if len(numeric) != 1:
                 raise ChannelError(f"{self.path}: '{name}' is a topic, not a field; name one of "
                                    + ", ".join(f"{topic}.{p}" for p in numeric[:8]))  # fmt: skip
@@ -239,30 +228,8 @@ class RosbagSource(Source):
             return np.round(arr * 1e9).astype(np.int64), f"time field '{ts}'"
         return arr.astype(np.int64), f"time field '{ts}'"
 
-    def clocks(self, topics: Sequence[str], *, errors: dict[str, str] | None = None) -> dict[str, Clock]:
-        """The clock of each of ``topics`` (decoded), on one origin; a failing topic goes to ``errors`` if given."""
-        times = {}
-        for topic in topics:
-            if topic in self._clocks:
-                continue
-            try:
-                times[topic] = self._time_ns(topic)
-            except EpslogError as exc:
-                if errors is None:
-                    raise
-                errors[topic] = str(exc)
-        if self.origin_ns is None and times:
-            # receive times count from the bag's first message, whichever topics are read;
-            # header stamps (another clock) from the first stamp read
-            if self.time_source == "log" and self.bag.start_ns is not None:
-                self.origin_ns = self.bag.start_ns
-            else:
-                self.origin_ns = min(int(ns.min()) for ns, _ in times.values() if ns.size)
-        for topic, (ns, what) in times.items():
-            self._clocks[topic] = Clock(time=(ns - self.origin_ns).astype(np.float64) / 1e9,
-                                        label=f"topic '{topic}' ({what})",
-                                        where=lambda i, t=topic: f"message {i + 1} of topic '{t}'")  # fmt: skip
-        return {t: self._clocks[t] for t in topics if t in self._clocks}
+    def file_origin_ns(self) -> int | None:
+        return self.bag.start_ns if self.time_source == "log" else None
 
     # Source --------------------------------------------------------------------------------
 
