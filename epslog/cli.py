@@ -562,19 +562,24 @@ def info(log: Path, as_json: bool, read) -> None:
               help="--search: hold out this whole log instead (repeatable).")
 @click.option("--skip", type=click.FloatRange(min=0), default=1.0, show_default=True,
               help="Start-up transient left out of the objective [s].")
+@click.option("--population", type=click.IntRange(min=1), default=4, show_default=True,
+              help="--search: candidates a round; with --seed, what decides the result.")
 @click.option("-j", "--jobs", type=click.IntRange(min=1), default=None,
-              help="--search: evaluations in parallel [default: the number of cores].")
+              help="--search: how many of a round's candidates run at once; changes the time, never the result "
+                   "[default: the number of cores, at most --population].")
 @click.option("--seed", type=int, default=0, show_default=True, help="--search: seed of the perturbations.")
+@click.option("--below-bounds", is_flag=True,
+              help="--bounds --search: let L1 and L2 go below the measured bounds (kept at or above them by default).")
 @click.option("-o", "--output", type=click.Path(dir_okay=False, path_type=Path), default=None,
               help="Write the tuned parameter file (.toml) here, for --params.")
 @params_option
 @method_option
 @log_read_options
 @reports_errors
-def tune(logs, bounds, search_, margin, percentile, vary, budget, time_limit, holdout, holdout_logs, skip, jobs,
-         seed, output, params_path, method, read) -> None:
+def tune(logs, bounds, search_, margin, percentile, vary, budget, time_limit, holdout, holdout_logs, skip,
+         population, jobs, seed, below_bounds, output, params_path, method, read) -> None:
     """Choose the observer parameters from LOGS: --bounds, --search, or both (the search then starts from
-    the measured bounds)."""
+    the measured bounds times the margin, and keeps L1 and L2 at or above the measured ones)."""
     from .settings import BoundsSettings, SearchSettings
     from .tune import tune_files
     from .workers import default_jobs
@@ -582,7 +587,8 @@ def tune(logs, bounds, search_, margin, percentile, vary, budget, time_limit, ho
     keys = None if vary is None else tuple(k.strip() for k in vary.split(",") if k.strip())
     bounds_settings = BoundsSettings(margin=margin, percentile=percentile) if bounds else None
     search_settings = SearchSettings(vary=keys, budget=budget, time_limit=time_limit, holdout=holdout, skip=skip,
-                                     jobs=jobs or default_jobs(), seed=seed) if search_ else None  # fmt: skip
+                                     population=population, jobs=jobs or default_jobs(), seed=seed,
+                                     below_bounds=below_bounds) if search_ else None  # fmt: skip
     bar = None
     progress = None
     if search_ and _progress_wanted():

@@ -18,7 +18,10 @@ Two derivative-free minimisers, each a plain loop over a user's objective:
     coordinate; the step grows by 1.2 after a round that improved (up to
     twice the initial one) and shrinks by 0.7 after one that did not.  The
     start is evaluated first and kept unless a candidate beats it, so the
-    result is never worse than the start.
+    result is never worse than the start.  The candidates of a round are
+    drawn before any is evaluated, so the draws, and the result, do not
+    depend on how many of them run at once.  Optional per-key lower bounds
+    clip every candidate, so that no point below them is ever evaluated.
 
 None imports more than numpy; random numbers come from the
 ``numpy.random.Generator`` the caller passes.
@@ -227,6 +230,16 @@ class SearchResult:
     history: list = field(default_factory=list, repr=False)
 
 
+def _check_lower(start: dict[str, float], lower: Mapping[str, float] | None) -> dict[str, float]:
+    floor = dict(lower or {})
+    for k, v in floor.items():
+        if k not in start:
+            raise ValueError(f"a lower bound of '{k}', which is not a parameter of the start ({', '.join(start)})")
+        if not start[k] >= v:
+            raise ValueError(f"the start {k} = {start[k]!r} is below its lower bound {v!r}")
+    return floor
+
+
 def evolution_strategy(
     evaluate: Callable[[Sequence[dict[str, float]]], Sequence[tuple[float, Any]]],
     start: Mapping[str, float],
@@ -236,6 +249,7 @@ def evolution_strategy(
     population: int = 1,
     sigma: float = 0.5,
     min_step: float = 0.01,
+    lower: Mapping[str, float] | None = None,
     deadline: float | None = None,
     progress: Callable[[int, float], None] | None = None,
 ) -> SearchResult:
@@ -259,14 +273,24 @@ def evolution_strategy(
         Initial step, a standard deviation of the log of each parameter.
     min_step : float
         The search has converged when the step falls below this.
+    lower : mapping of str to float, optional
+        Lower bounds of some keys of ``start``: a candidate below one is
+        clipped to it (the start must not be below them).
     deadline : float, optional
         A ``time.perf_counter()`` value after which no new round starts.
     progress : callable, optional
         Called as ``progress(evaluations, best_value)`` after each round.
+
+    Raises
+    ------
+    ValueError
+        A budget below 1, a lower bound of a key not in ``start``, or a
+        start below its lower bound.
     """
     if budget < 1:
         raise ValueError(f"the budget must be at least 1 evaluation, got {budget}")
     start = dict(start)
+    floor = _check_lower(start, lower)
     ((f0, x0),) = evaluate([start])
     history: list = [(dict(start), f0)]
     best, f_best, x_best = dict(start), f0, x0
@@ -280,7 +304,8 @@ def evolution_strategy(
             stopped_by = "converged"
             break
         n = min(lam, budget - evaluations)
-        points = [{k: v * math.exp(step * rng.standard_normal()) for k, v in best.items()} for _ in range(n)]
+        points = [{k: max(v * math.exp(step * rng.standard_normal()), floor.get(k, 0.0)) for k, v in best.items()}
+                  for _ in range(n)]  # fmt: skip
         results = evaluate(points)
         evaluations += n
         improved = False

@@ -343,12 +343,19 @@ class SearchSettings:
         k-th block of 2 s, k = round(1/holdout)); ignored with held-out logs.
     skip : float
         Start-up transient left out of every window [s].
+    population : int
+        Candidates per round of the evolution strategy (lambda): with
+        ``seed``, what decides the result.
     jobs : int
-        Candidates evaluated in parallel (processes), and per round.
+        How many of a round's candidates are evaluated at once (processes);
+        it changes the wall time, never the result.
     seed : int
         Seed of the ``numpy.random.Generator`` behind the perturbations.
     sigma : float
         Initial step, a standard deviation of the log of each parameter.
+    below_bounds : bool
+        After ``tune --bounds``, let ``L1`` and ``L2`` go below the measured
+        bounds (by default they are kept at or above them).
     """
 
     vary: tuple[str, ...] | None = None
@@ -356,9 +363,11 @@ class SearchSettings:
     time_limit: float | None = None
     holdout: float = 0.3
     skip: float = DEFAULT_SKIP
+    population: int = 4
     jobs: int = 1
     seed: int = 0
     sigma: float = 0.5
+    below_bounds: bool = False
 
     def __post_init__(self) -> None:
         if self.vary is not None:
@@ -373,6 +382,8 @@ class SearchSettings:
             raise EpslogError(f"the time limit must be positive, got {self.time_limit}")
         if not (isinstance(self.jobs, int) and self.jobs >= 1):
             raise EpslogError(f"jobs must be at least 1, got {self.jobs}")
+        if not (isinstance(self.population, int) and self.population >= 1):
+            raise EpslogError(f"the population must be at least 1 candidate a round, got {self.population}")
         if not (math.isfinite(self.skip) and self.skip >= 0):
             raise EpslogError(f"skip must be a non-negative number of seconds, got {self.skip}")
         if not self.sigma > 0:

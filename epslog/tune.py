@@ -25,7 +25,13 @@ Two ways:
     ``nrmse(rack_force) + nrmse(driver_torque)`` against the references of
     ``epslog validate`` (a log without a rack force sensor counts its driver
     torque only), by the evolution strategy of :func:`epslog.fit.evolution_strategy`
-    with the candidates of a round evaluated in parallel.  The starting
+    with ``population`` candidates a round, ``jobs`` of them evaluated at
+    once: the draws, and so the result, depend on the seed and the
+    population, never on the number of jobs (the time limit aside).  After
+    :func:`estimate_bounds`, ``L1`` and ``L2`` are kept at or above the
+    *measured* bounds (candidates below them are clipped), since the
+    observers' convergence assumes the bounds hold; ``below_bounds`` lifts
+    that floor.  The starting
     point is evaluated first and kept unless a candidate beats it, so the
     result is never worse than the start on the tuning data.  To keep the result from being fitted to noise, it is
     scored on held-out data that the search never sees: by default every
@@ -41,7 +47,7 @@ from __future__ import annotations
 
 import math
 import time as _time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -217,6 +223,10 @@ class TuneResult:
         The parameter set at the best point.
     history : list of (dict, float)
         Every evaluated point and its objective, in order.
+    lower : dict of str to float
+        The floor the search kept the keys above (empty without one).
+    population : int
+        Candidates per round.
     """
 
     start: dict[str, float]
@@ -233,6 +243,8 @@ class TuneResult:
     holdout: str
     table: str = "observer"
     history: list = field(default_factory=list, repr=False)
+    lower: dict = field(default_factory=dict)
+    population: int = 1
 
 
 def prepare_cases(
@@ -302,6 +314,7 @@ def search(
     settings: SearchSettings | None = None,
     holdout_logs: Sequence[Log] = (),
     rng: np.random.Generator,
+    lower: Mapping[str, float] | None = None,
     progress: Callable[[int, float], None] | None = None,
 ) -> TuneResult:
     """Search the free parameters of ``method`` that minimise the objective (module docstring).
@@ -316,19 +329,23 @@ def search(
         The estimator to tune (:data:`epslog.observers.methods.METHODS`);
         its entry says which keys may be varied and where they start.
     settings : SearchSettings, optional
-        The keys to vary, budget, time limit, held-out share, workers (the
-        defaults if not given).
+        The keys to vary, budget, time limit, held-out share, population,
+        workers (the defaults if not given).
     holdout_logs : sequence of Log
         Whole logs held out from the search (instead of blocks of each log).
     rng : numpy.random.Generator
         Source of the perturbations.
+    lower : mapping of str to float, optional
+        Lower bounds of keys of the method's table (those not varied are
+        ignored): no candidate goes below them.
     progress : callable, optional
         Called as ``progress(evaluations, best_objective)`` after each round.
 
     Raises
     ------
     OptionError
-        A key the method cannot vary, or a method with nothing to vary.
+        A key the method cannot vary, a method with nothing to vary, or a
+        starting value below its lower bound.
     EpslogError
         No log, or logs too short for the held-out blocks.
     """
@@ -345,7 +362,12 @@ def search(
     bad = [k for k, v in start.items() if not (v > 0 and math.isfinite(v))]
     if bad:
         raise OptionError(f"cannot tune '{bad[0]}': its starting value {start[bad[0]]!r} is not a positive number")
-    found = _run_search(start, cases, hold_cases, params, method=method, settings=settings, rng=rng,
+    floor = {k: float(v) for k, v in (lower or {}).items() if k in start}
+    below = [k for k, v in floor.items() if not start[k] >= v]
+    if below:
+        raise OptionError(f"cannot tune '{below[0]}': its starting value {start[below[0]]:.6g} is below its "
+                          f"floor {floor[below[0]]:.6g}")  # fmt: skip
+    found = _run_search(start, cases, hold_cases, params, method=method, settings=settings, rng=rng, lower=floor,
                         deadline=None if settings.time_limit is None else t_start + settings.time_limit,
                         progress=progress)  # fmt: skip
     how = (f"{len(holdout_logs)} held-out log(s)" if holdout_logs
@@ -356,15 +378,20 @@ def search(
         start=start, best=found.best, objective_start=found.value_start, objective_best=found.value_best,
         holdout_start=found.extra_start, holdout_best=found.extra_best, evaluations=found.evaluations,
         seconds=_time.perf_counter() - t_start, stopped_by=found.stopped_by, params=tuned, method=method,
-        holdout=how, table=entry.tune_table, history=found.history,
+        holdout=how, table=entry.tune_table, history=found.history, lower=floor, population=settings.population,
     )  # fmt: skip
 
 
-def _run_search(start, cases, hold_cases, params, *, method, settings: SearchSettings, rng, deadline, progress):
-    """The evolution strategy over ``start``, its candidates evaluated here or in a pool of workers."""
+def _run_search(start, cases, hold_cases, params, *, method, settings: SearchSettings, rng, lower, deadline,
+                progress):  # fmt: skip
+    """The evolution strategy over ``start``, its candidates evaluated here or in a pool of workers.
+
+    The pool's size only decides how many of a round's candidates run at
+    once: they are drawn in this process and scored in order.
+    """
     from .fit import evolution_strategy
 
-    jobs = settings.jobs
+    jobs = min(settings.jobs, settings.population)  # more workers than candidates a round would idle
     pool = None
     if jobs > 1:
         from .workers import pool_context  # forked from here where that is safe, as batch's workers
@@ -378,8 +405,8 @@ def _run_search(start, cases, hold_cases, params, *, method, settings: SearchSet
         return list(pool.map(_evaluate, points))
 
     try:
-        return evolution_strategy(run, start, rng=rng, budget=settings.budget, population=jobs, sigma=settings.sigma,
-                                  deadline=deadline, progress=progress)  # fmt: skip
+        return evolution_strategy(run, start, rng=rng, budget=settings.budget, population=settings.population,
+                                  sigma=settings.sigma, lower=lower, deadline=deadline, progress=progress)  # fmt: skip
     finally:
         if pool is not None:
             pool.shutdown()
@@ -417,8 +444,8 @@ class TuneReport:
                 return "n/a" if v is None else f"{v:.5g}"
 
             lines += [
-                f"search ({r.method}, {r.evaluations} evaluations in {r.seconds:.1f} s, stopped by {r.stopped_by}; "
-                f"held out: {r.holdout}):",
+                f"search ({r.method}, {r.evaluations} evaluations, {r.population} a round, in {r.seconds:.1f} s, "
+                f"stopped by {r.stopped_by}; held out: {r.holdout}):",
                 "  objective = mean over logs of nrmse(rack_force) + nrmse(driver_torque)",
                 f"  {'':10} {'start':>12} {'tuned':>12}",
                 f"  {'tuning':10} {fmt(r.objective_start):>12} {fmt(r.objective_best):>12}",
@@ -430,6 +457,11 @@ class TuneReport:
             if not r.objective_best < r.objective_start:
                 lines.append(f"  no candidate did better than the start on the tuning data: [{r.table}] is kept as it was")
             lines += [f"  {k:8} {r.start[k]:12.5g} -> {r.best[k]:.5g}" for k in r.best]
+            if r.lower:
+                lines.append("  floor: " + ", ".join(f"{k} >= {v:.4g}" for k, v in r.lower.items())
+                             + " (the measured bounds: the search kept them; --below-bounds lifts the floor)")
+            elif b is not None and {"L1", "L2"} & set(r.best):
+                lines.append("  no floor: L1 and L2 were free to go below the measured bounds (--below-bounds)")
         if self.output is not None:
             lines.append(f"wrote {self.output}")
         return "\n".join(lines)
@@ -449,7 +481,9 @@ def tune_files(
 ) -> TuneReport:
     """Read logs and run :func:`estimate_bounds` (``bounds``) and/or :func:`search` (``search_settings``).
 
-    With both, the search starts from the measured bounds.  ``output`` (a
+    With both, the search starts from the measured bounds (times the
+    margin) and keeps ``L1`` and ``L2`` at or above the measured ones,
+    unless ``search_settings.below_bounds``.  ``output`` (a
     ``.toml`` path) receives the resulting parameter file, which ``--params``
     takes; the search's generator is seeded with ``search_settings.seed``.
     """
@@ -471,8 +505,9 @@ def tune_files(
     current = b.params if b is not None else params
     r = None
     if search_settings is not None:
+        floor = None if b is None or search_settings.below_bounds else {"L1": b.L1_measured, "L2": b.L2_measured}
         r = search(logs, current, method=method, settings=search_settings, holdout_logs=hold,
-                   rng=np.random.default_rng(search_settings.seed), progress=progress)  # fmt: skip
+                   rng=np.random.default_rng(search_settings.seed), lower=floor, progress=progress)  # fmt: skip
         current = r.params
     written = None
     if output is not None:

@@ -1,4 +1,4 @@
-"""linear_least_squares: the fitter the identification of plant parameters uses."""
+"""linear_least_squares (the identification of plant parameters) and evolution_strategy (epslog tune)."""
 
 from __future__ import annotations
 
@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from epslog import model
-from epslog.fit import linear_least_squares
+from epslog.fit import evolution_strategy, linear_least_squares
 
 
 def test_recovers_the_wheel_equation_1a(params):
@@ -62,3 +62,32 @@ def test_collinear_columns_are_reported_not_hidden():
 def test_bad_input_is_a_value_error(X, y, kw, match):
     with pytest.raises(ValueError, match=match):
         linear_least_squares(X, y, **kw)
+
+
+def _bowl(points):
+    # minimum at a = 0.1, b = 3, below the floor of a in the tests
+    return [((np.log(p["a"] / 0.1)) ** 2 + (np.log(p["b"] / 3.0)) ** 2, None) for p in points]
+
+
+def test_evolution_strategy_never_evaluates_below_its_lower_bounds():
+    seen = []
+
+    def evaluate(points):
+        seen.extend(points)
+        return _bowl(points)
+
+    r = evolution_strategy(evaluate, {"a": 2.0, "b": 1.0}, rng=np.random.default_rng(3), budget=60, population=4,
+                           sigma=1.0, lower={"a": 1.0})  # fmt: skip
+    assert len(seen) == r.evaluations == 60
+    assert min(p["a"] for p in seen) == 1.0  # clipped to the floor, never below it
+    assert r.best["a"] == 1.0 and r.best["b"] == pytest.approx(3.0, rel=0.2)
+    free = evolution_strategy(_bowl, {"a": 2.0, "b": 1.0}, rng=np.random.default_rng(3), budget=60, population=4,
+                              sigma=1.0)  # fmt: skip
+    assert free.best["a"] < 0.5  # without the floor it goes where the minimum is
+
+
+def test_evolution_strategy_lower_bounds_are_checked():
+    with pytest.raises(ValueError, match="below its lower bound"):
+        evolution_strategy(_bowl, {"a": 0.5, "b": 1.0}, rng=np.random.default_rng(0), budget=5, lower={"a": 1.0})
+    with pytest.raises(ValueError, match="lower bound of 'c'"):
+        evolution_strategy(_bowl, {"a": 2.0, "b": 1.0}, rng=np.random.default_rng(0), budget=5, lower={"c": 1.0})
