@@ -10,9 +10,9 @@ from epslog.cli import cli
 from epslog.errors import EpslogError
 from epslog.log import Log
 from epslog.params import load_params
-from epslog.settings import SearchSettings
+from epslog.settings import BoundsSettings, SearchSettings
 from epslog.sim import simulate
-from epslog.tune import estimate_bounds, evaluate, prepare_cases, search
+from epslog.tune import estimate_bounds, evaluate, prepare_cases, search, tune_files
 
 
 @pytest.fixture(scope="module")
@@ -64,9 +64,10 @@ def test_search_never_worse_than_start_and_holdout_is_honest(scenario_logs, para
 
 
 def test_parallel_search_scores_each_candidate_as_in_process(scenario_logs, params):
-    # jobs=2: two candidates a round, evaluated in worker processes; each score is the in-process one.
+    # jobs=2: two candidates at a time, evaluated in worker processes; each score is the in-process one.
     logs = [scenario_logs["lane_change"]]
-    r = search(logs, params, settings=SearchSettings(budget=5, jobs=2, sigma=1.0), rng=np.random.default_rng(4))
+    r = search(logs, params, settings=SearchSettings(budget=5, population=2, jobs=2, sigma=1.0),
+               rng=np.random.default_rng(4))  # fmt: skip
     assert r.evaluations == 5 and len(r.history) == 5
     cases = prepare_cases(logs, params, skip=1.0, holdout=0.3)
     for point, f in r.history:
@@ -95,6 +96,11 @@ def test_tune_cli_writes_a_params_file(tmp_path):
     res = runner.invoke(cli, ["tune", str(log), "--bounds", "--search", "--budget", "4", "-j", "1", "-o", str(out)])
     assert res.exit_code == 0, res.output
     assert "L1  measured" in res.output and "held-out" in res.output and f"wrote {out}" in res.output
+    assert "4 a round" in res.output and "floor: L1 >= " in res.output
+    res = runner.invoke(cli, ["tune", str(log), "--bounds", "--search", "--budget", "3", "--population", "2",
+                              "--below-bounds", "-j", "2"])  # fmt: skip
+    assert res.exit_code == 0, res.output
+    assert "2 a round" in res.output and "no floor" in res.output
     tuned = load_params(out)
     assert runner.invoke(cli, ["estimate", str(log), "--params", str(out), "-o", str(tmp_path / "e.csv")]).exit_code == 0
     assert tuned.observer.L2 > 0
@@ -102,3 +108,51 @@ def test_tune_cli_writes_a_params_file(tmp_path):
     assert res.exit_code == 3 and "say what to tune" in res.output
     res = runner.invoke(cli, ["tune", str(log), "--search", "--vary", "L1,gama", "-j", "1"])
     assert res.exit_code == 3 and "cannot tune 'gama'; did you mean 'gamma'" in res.output
+
+
+@pytest.fixture(scope="module")
+def short_log(params):
+    return simulate("lane_change", params, rng=np.random.default_rng(5), duration=8.0)
+
+
+def test_search_result_does_not_depend_on_the_number_of_jobs(short_log, params):
+    # The same seed and population give the same search on any machine: 1, 2 or 3 processes (3 does not
+    # divide the population of 4) evaluate the same candidates in the same order, to the last bit.
+    def run(jobs):
+        return search([short_log], params, settings=SearchSettings(budget=9, population=4, jobs=jobs, sigma=1.0),
+                      rng=np.random.default_rng(7))  # fmt: skip
+
+    first = run(1)
+    assert first.evaluations == 9 and first.population == 4
+    for jobs in (2, 3):
+        r = run(jobs)
+        assert r.history == first.history
+        assert (r.best, r.objective_best, r.holdout_best, r.stopped_by) == (
+            first.best, first.objective_best, first.holdout_best, first.stopped_by)  # fmt: skip
+        assert r.params == first.params
+
+
+def test_search_stays_at_or_above_the_measured_bounds(tmp_path, short_log):
+    from epslog.outputs.tables import write_table
+
+    path = write_table(tmp_path / "log.parquet", {"time": short_log.time, **short_log.channels})
+    common = dict(bounds=BoundsSettings(), method="implicit")
+    kept = tune_files([path], search_settings=SearchSettings(budget=17, jobs=1, sigma=1.0), **common)
+    b, r = kept.bounds, kept.search
+    assert r.start["L1"] == pytest.approx(1.5 * b.L1_measured) and r.lower == {"L1": b.L1_measured,
+                                                                                "L2": b.L2_measured}
+    assert all(p["L1"] >= b.L1_measured and p["L2"] >= b.L2_measured for p, _ in r.history)
+    assert kept.params.observer.L1 >= b.L1_measured and kept.params.observer.L2 >= b.L2_measured
+    assert "floor: L1 >= " in kept.format()
+    # the same draws without the floor go below it: the option lifts it
+    free = tune_files([path], search_settings=SearchSettings(budget=17, jobs=1, sigma=1.0, below_bounds=True),
+                      **common)  # fmt: skip
+    assert free.search.lower == {}
+    assert any(p["L1"] < b.L1_measured or p["L2"] < b.L2_measured for p, _ in free.search.history)
+    assert "no floor" in free.format()
+
+
+def test_a_floor_above_the_start_is_refused(short_log, params):
+    with pytest.raises(EpslogError, match="cannot tune 'L1': its starting value .* is below its floor"):
+        search([short_log], params, settings=SearchSettings(budget=3), rng=np.random.default_rng(0),
+               lower={"L1": 2 * params.observer.L1, "rack_force_q": 1.0})  # fmt: skip
