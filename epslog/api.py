@@ -11,7 +11,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from .errors import EpslogError, OutputError
+from .errors import OptionError
 from .log import Log
 from .observers.methods import DEFAULT_METHOD, get_method
 from .observers.run import Estimates
@@ -93,9 +93,9 @@ def estimate_file(
     from .io import read_log
 
     if output is not None and Path(output).suffix.lower() not in TABLE_SUFFIXES:
-        raise OutputError(f"{output}: unknown output format '{Path(output).suffix}' (use .parquet or .csv)")
+        raise OptionError(f"{output}: unknown output format '{Path(output).suffix}' (use .parquet or .csv)")
     if rrd is not None and Path(rrd).suffix.lower() != ".rrd":
-        raise OutputError(f"{rrd}: a Rerun recording must end in .rrd")
+        raise OptionError(f"{rrd}: a Rerun recording must end in .rrd")
     params = params if isinstance(params, Params) else load_params(params)
     # the estimate needs the required channels only; the recording shows the references too
     from .log import REQUIRED
@@ -222,12 +222,14 @@ def simulate_file(
     duration : float, optional
         Length [s], the scenario's own by default.
     """
-    from .outputs.tables import write_table
+    from .outputs.tables import TABLE_SUFFIXES, write_table
     from .sim import simulate
 
-    params = params if isinstance(params, Params) else load_params(params)
+    if Path(output).suffix.lower() not in TABLE_SUFFIXES:
+        raise OptionError(f"{output}: unknown output format '{Path(output).suffix}' (use .parquet or .csv)")
     if duration is not None and not duration > 0:
-        raise EpslogError(f"duration must be positive, got {duration}")
+        raise OptionError(f"duration must be positive, got {duration}")
+    params = params if isinstance(params, Params) else load_params(params)
     log = simulate(scenario, params, rng=np.random.default_rng(seed), duration=duration)
     log.metadata["seed"] = seed
     cols = {"time": log.time, **{name: log[name] for name in SIM_COLUMNS[1:]}}

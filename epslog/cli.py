@@ -288,13 +288,18 @@ def _validation_options(func):
     """
 
     @functools.wraps(func)
-    def wrapper(*args, skip, segments, tolerances, band, deriv_window, deriv_order, **kwargs):
+    def wrapper(*args, skip, segments, tolerances, band, deriv_window, deriv_order, gates, **kwargs):
+        from .gates import check_gate_segments
         from .settings import ValidationSettings
 
         with _library_errors():
             settings = ValidationSettings(skip=skip, segments=segments, tolerances=tolerances, band=band,
                                           deriv_window=deriv_window, deriv_order=deriv_order)  # fmt: skip
-        return func(*args, settings=settings, **kwargs)
+        try:  # before any log is read: such a gate could never be checked
+            check_gate_segments(gates, [s.name for s in settings.segments])
+        except EpslogError as exc:
+            raise click.BadParameter(str(exc), param_hint="'--fail-if'") from None
+        return func(*args, settings=settings, gates=gates, **kwargs)
 
     options = [
         click.option("--skip", type=click.FloatRange(min=0), default=1.0, show_default=True,

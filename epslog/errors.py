@@ -10,7 +10,8 @@ code  meaning
 ====  ==========================================================
 0     success
 1     a ``--fail-if`` gate did not hold (validate, batch)
-2     usage error (bad option, missing argument), from click
+2     usage error (bad option value, missing argument), from click
+      or :class:`OptionError`
 3     the input cannot be processed (file, format, channel, data,
       parameter file)
 4     an output cannot be written

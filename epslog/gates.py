@@ -168,6 +168,19 @@ def evaluate_gate(gate: Gate, result: ValidationResult) -> GateResult:
     return GateResult(gate=gate, value=value, failed=failed, message=f"{gate.text}: {gate.key} = {value:.6g}, {verdict}")
 
 
+def check_gate_segments(gates: Sequence[Gate], segments: Sequence[str]) -> None:
+    """Raise :class:`GateError` for a gate on a segment not among ``segments`` (their names).
+
+    Found before any log is read: such a gate could never be checked, and
+    would fail on every log after all the work.
+    """
+    for g in gates:
+        if g.segment is not None and g.segment not in segments:
+            known = ", ".join(repr(s) for s in segments) or "none; give one with --segment"
+            raise GateError(f"gate '{g.text}': no segment '{g.segment}'{did_you_mean(g.segment, segments)} "
+                            f"(segments: {known})")
+
+
 def evaluate_gates(gates: Sequence[Gate], result: ValidationResult) -> list[GateResult]:
     """Check every gate on one validation result, in order."""
     return [evaluate_gate(g, result) for g in gates]

@@ -266,6 +266,12 @@ class BatchSettings:
         the logs on instead of local processes.
     cluster_timeout : float
         How long to try to reach the scheduler [s].
+
+    Raises
+    ------
+    OptionError
+        A value out of range, an unknown metric to compare, a gate on a
+        segment that ``validation`` does not have.
     """
 
     method: str = DEFAULT_METHOD
@@ -292,7 +298,10 @@ class BatchSettings:
         if unknown:
             raise OptionError(f"unknown metric '{unknown[0]}' to compare{did_you_mean(unknown[0], METRICS)} "
                               f"(known: {', '.join(METRICS)})")  # fmt: skip
+        from .gates import check_gate_segments
+
         object.__setattr__(self, "gates", tuple(self.gates))
+        check_gate_segments(self.gates, [s.name for s in self.validation.segments])
         object.__setattr__(self, "compare", tuple(self.compare))
         if self.baseline is not None:
             object.__setattr__(self, "baseline", Path(self.baseline))

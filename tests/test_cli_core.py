@@ -139,7 +139,7 @@ def test_output_errors(tmp_path, canonical_csv):
     res = run("estimate", canonical_csv, "-o", tmp_path / "no" / "such" / "dir.parquet")
     assert res.exit_code == 4 and "does not exist" in res.output
     res = run("estimate", canonical_csv, "-o", tmp_path / "out.xlsx")
-    assert res.exit_code == 4 and "unknown output format '.xlsx'" in res.output  # as for simulate
+    assert res.exit_code == 2 and "unknown output format '.xlsx'" in res.output  # a usage error, as for simulate
     assert files_in(tmp_path) == ["log.csv"]
 
 
@@ -198,7 +198,7 @@ def test_the_process_ends_with_the_commands_exit_code_and_all_its_output(tmp_pat
     assert res.returncode == 0 and len((tmp_path / "est.csv").read_text().splitlines()) == 1 + 201
 
 
-def test_simulate_to_an_unknown_format_is_an_output_error(tmp_path):
+def test_simulate_to_an_unknown_format_is_a_usage_error(tmp_path):
     res = run("simulate", "--duration", "0.1", "-o", tmp_path / "log.xlsx")
-    assert res.exit_code == 4 and "unknown output format '.xlsx'" in res.output
+    assert res.exit_code == 2 and "unknown output format '.xlsx'" in res.output
     assert list(tmp_path.iterdir()) == []

@@ -12,7 +12,7 @@ import pytest
 from junitparser import Error, Failure, JUnitXml, Skipped
 
 from epslog.batch import run_batch
-from epslog.errors import OutputError
+from epslog.errors import OptionError, OutputError
 from epslog.gates import parse_gate
 from epslog.outputs.reports import _nice_ticks, _x, render_html, render_markdown, svg_plot, write_report
 from epslog.settings import BatchSettings
@@ -164,7 +164,7 @@ def test_nice_ticks():
 
 def test_report_errors_leave_nothing_behind(batch, tmp_path, monkeypatch):
     d, result = batch
-    with pytest.raises(OutputError, match="unknown report format '.pdf'"):
+    with pytest.raises(OptionError, match="unknown report format '.pdf'"):
         write_report(tmp_path / "r.pdf", result)
     with pytest.raises(OutputError, match="does not exist") as info:
         write_report(tmp_path / "no" / "r.json", result)

@@ -103,7 +103,7 @@ def test_rerun_rrd_verify(tmp_path, sim_log):
 
 def test_rrd_errors_leave_nothing(tmp_path, sim_log):
     res = CliRunner().invoke(cli, ["estimate", str(sim_log), "--rrd", str(tmp_path / "x.mcap")])
-    assert res.exit_code == 4 and "must end in .rrd" in res.output
+    assert res.exit_code == 2 and "must end in .rrd" in res.output  # a bad option value
     res = CliRunner().invoke(cli, ["estimate", str(sim_log), "--rrd", str(tmp_path / "nope" / "x.rrd")])
     assert res.exit_code == 4
     assert sorted(p.name for p in tmp_path.iterdir()) == ["sim.parquet"]

@@ -30,7 +30,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import OutputError
+from ..errors import OptionError
 from ..files import atomic_path
 from ..quantities import QUANTITIES, UNITS
 
@@ -57,14 +57,16 @@ def write_report(path: str | Path, batch, *, inputs: Iterable[str | Path] = ()) 
 
     Raises
     ------
+    OptionError
+        An unknown suffix (a usage error, exit code 2).
     OutputError
-        An unknown suffix, or the file cannot be written.
+        The file cannot be written.
     """
     path = Path(path)
     suffix = path.suffix.lower()
     renderers = {".json": render_json, ".md": render_markdown, ".xml": render_junit, ".html": render_html}
     if suffix not in renderers:
-        raise OutputError(f"{path}: unknown report format '{path.suffix}' (use {', '.join(REPORT_SUFFIXES)})")
+        raise OptionError(f"{path}: unknown report format '{path.suffix}' (use {', '.join(REPORT_SUFFIXES)})")
     text = renderers[suffix](batch)
     protected = [*inputs, *(o.path for o in batch.outcomes)]
     if batch.baseline is not None:

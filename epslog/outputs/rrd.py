@@ -31,7 +31,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from ..errors import OutputError
+from ..errors import OptionError, OutputError
 from ..files import atomic_path
 from ..observers.methods import get_method
 
@@ -288,7 +288,7 @@ class RrdWriter:
     def __init__(self, path, *, time, recording_id: str, panels, documents, inputs=()):
         path = Path(path)
         if path.suffix.lower() != ".rrd":
-            raise OutputError(f"{path}: a Rerun recording must end in .rrd")
+            raise OptionError(f"{path}: a Rerun recording must end in .rrd")
         self.path = path
         self._ns = time_ns(time).astype("timedelta64[ns]")
         self._id = recording_id

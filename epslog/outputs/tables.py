@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import OutputError
+from ..errors import OptionError
 from ..files import atomic_path
 
 TABLE_SUFFIXES = (".parquet", ".csv")
@@ -79,7 +79,7 @@ def open_table(
     path = Path(path)
     suffix = path.suffix.lower()
     if suffix not in TABLE_SUFFIXES:
-        raise OutputError(f"{path}: unknown output format '{path.suffix}' (use .parquet or .csv)")
+        raise OptionError(f"{path}: unknown output format '{path.suffix}' (use .parquet or .csv)")
     schema = pa.schema([pa.field(str(n), pa.float64()) for n in names])
     if metadata and suffix == ".parquet":
         schema = schema.with_metadata({str(k): str(v) for k, v in metadata.items()})

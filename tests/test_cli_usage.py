@@ -1,0 +1,64 @@
+"""The command line's habits: one exit code per kind of mistake, ``-`` for stdout, texts, batch's running lines."""
+
+from __future__ import annotations
+
+import pytest
+from click.testing import CliRunner
+
+from epslog.cli import cli
+from epslog.errors import OptionError
+from epslog.gates import parse_gate
+from epslog.settings import BatchSettings, ValidationSettings
+
+
+@pytest.fixture(scope="module")
+def log(tmp_path_factory):
+    from epslog.api import simulate_file
+
+    d = tmp_path_factory.mktemp("usage")
+    return simulate_file(d / "short.parquet", scenario="paper", seed=3, duration=2.5).output
+
+
+def run(*args):
+    return CliRunner().invoke(cli, list(map(str, args)))
+
+
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["simulate", "--duration", "-1", "-o", "{tmp}/s.parquet"], "duration must be positive, got -1"),
+        (["simulate", "--duration", "0", "-o", "{tmp}/s.parquet"], "duration must be positive, got 0"),
+        (["simulate", "--duration", "0.1", "-o", "{tmp}/s.txt"], "unknown output format '.txt'"),
+        (["estimate", "{log}", "-o", "{tmp}/x.txt"], "unknown output format '.txt' (use .parquet or .csv)"),
+        (["estimate", "{log}", "--rrd", "{tmp}/x.mcap"], "a Rerun recording must end in .rrd"),
+        (["batch", "{log}", "--report", "{tmp}/r.txt"], "unknown report format '.txt'"),
+        (["validate", "{log}", "--fail-if", "rack_force.rmse@hold > 1"], "no segment 'hold'"),
+        (["validate", "{log}", "--segment", "hold=1:2", "--fail-if", "rack_force.rmse@hlod > 1"],
+         "no segment 'hlod'; did you mean 'hold'?"),
+        (["batch", "{log}", "--report", "{tmp}/r.json", "--fail-if", "rack_force.rmse@hold > 1"],
+         "no segment 'hold'"),
+    ],
+)
+def test_a_bad_option_value_is_a_usage_error_before_any_work(log, tmp_path, args, message):
+    args = [a.format(tmp=tmp_path, log=log) for a in args]
+    r = run(*args)
+    assert r.exit_code == 2, r.output
+    assert message in r.stderr and r.stderr.startswith(("Error: ", "Usage: ")), r.stderr
+    assert "Traceback" not in r.output and r.stdout == ""  # no table, no gate line: nothing ran
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_a_gate_on_a_segment_given_is_checked(log):
+    r = run("validate", log, "--segment", "hold=1:2", "--fail-if", "rack_force.nrmse@hold > 10")
+    assert r.exit_code == 0, r.output
+    assert "gate ok: rack_force.nrmse@hold > 10" in r.stdout
+    r = run("validate", log, "--segment", "1:2", "--fail-if", "rack_force.nrmse@1:2 > 10")  # unnamed: its span
+    assert r.exit_code == 0, r.output
+
+
+def test_the_library_refuses_a_gate_on_an_unknown_segment():
+    gate = parse_gate("rack_force.rmse@hold > 1")
+    with pytest.raises(OptionError, match="no segment 'hold'") as info:
+        BatchSettings(gates=(gate,))
+    assert info.value.exit_code == 2
+    BatchSettings(gates=(gate,), validation=ValidationSettings(segments=("hold=1:2",)))
