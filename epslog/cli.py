@@ -367,7 +367,8 @@ _VALIDATE_HELP = """
                   + _VALIDATE_HELP)  # fmt: skip
 @click.argument("log", type=click.Path(path_type=Path))
 @click.option("--json", "json_path", type=click.Path(dir_okay=False, path_type=Path),
-              help="Also write the metrics (and the gates) as JSON to this file.")
+              help="Also write the metrics (and the gates) as JSON to this file; '-': print the JSON alone on "
+                   "stdout, and the table and the gates' lines on stderr.")
 @_validation_options
 @click.option("--method", type=click.Choice((*METHODS, "all")), default=DEFAULT_METHOD, show_default=True,
               help="Estimator (see epslog estimate --help), or all: every method on the log, one table with the "
@@ -395,13 +396,30 @@ def validate(log: Path, json_path: Path | None, settings, gates, params_path: Pa
 
         open_viewer(target)
     results = evaluate_gates(gates, result)
-    click.echo(result.format_table())
-    if json_path is not None:
-        result.write_json(json_path, inputs=[log], extra={"gates": [g.to_dict() for g in results]})
+    text = _text_stream(json_path)
+    click.echo(result.format_table(), err=text)
+    _json_out(json_path, result, log, {"gates": [g.to_dict() for g in results]})
     for g in results:
         if not g.failed:
-            click.echo(f"gate ok: {g.message}")
+            click.echo(f"gate ok: {g.message}", err=text)
     _fail_on([(None, g) for g in results])
+
+
+def _text_stream(json_path: Path | None) -> bool:
+    """Whether the text output goes to stderr (``err=`` of click.echo): it does when the JSON takes stdout."""
+    return json_path is not None and str(json_path) == "-"
+
+
+def _json_out(json_path: Path | None, result, log: Path, extra: dict) -> None:
+    """``--json``: write the result's JSON to the file, or print it on stdout for ``-``."""
+    if json_path is None:
+        return
+    if _text_stream(json_path):
+        from .files import json_text
+
+        click.echo(json_text({**result.to_dict(), **extra}), nl=False)
+    else:
+        result.write_json(json_path, inputs=[log], extra=extra)
 
 
 def _fail_on(checked) -> None:
@@ -419,15 +437,14 @@ def _validate_all(log: Path, json_path: Path | None, gates, **options) -> None:
     from .validation import compare_file
 
     comparison = compare_file(log, **options)
-    click.echo(comparison.format_table())
+    text = _text_stream(json_path)
+    click.echo(comparison.format_table(), err=text)
     checked = {m: evaluate_gates(gates, r) for m, r in comparison.results.items()}
-    if json_path is not None:
-        extra = {"gates": {m: [g.to_dict() for g in gs] for m, gs in checked.items()}}
-        comparison.write_json(json_path, inputs=[log], extra=extra)
+    _json_out(json_path, comparison, log, {"gates": {m: [g.to_dict() for g in gs] for m, gs in checked.items()}})
     for m, gs in checked.items():
         for g in gs:
             if not g.failed:
-                click.echo(f"gate ok ({m}): {g.message}")
+                click.echo(f"gate ok ({m}): {g.message}", err=text)
     _fail_on([(m, g) for m, gs in checked.items() for g in gs])
 
 

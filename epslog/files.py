@@ -61,8 +61,13 @@ def write_text(path: str | Path, text: str, *, inputs: Iterable[str | Path] = ()
     return path
 
 
-def write_json(path: str | Path, data, *, inputs: Iterable[str | Path] = ()) -> Path:
-    """Write ``data`` as indented JSON (no NaN: they are ``null`` upstream) atomically."""
+def json_text(data) -> str:
+    """``data`` as indented JSON text ending in a newline (no NaN: they are ``null`` upstream)."""
     import json
 
-    return write_text(path, json.dumps(data, indent=2, allow_nan=False) + "\n", inputs=inputs)
+    return json.dumps(data, indent=2, allow_nan=False) + "\n"
+
+
+def write_json(path: str | Path, data, *, inputs: Iterable[str | Path] = ()) -> Path:
+    """Write ``data`` as :func:`json_text` atomically, never over one of ``inputs``."""
+    return write_text(path, json_text(data), inputs=inputs)

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+
 import pytest
 from click.testing import CliRunner
 
@@ -62,3 +64,17 @@ def test_the_library_refuses_a_gate_on_an_unknown_segment():
         BatchSettings(gates=(gate,))
     assert info.value.exit_code == 2
     BatchSettings(gates=(gate,), validation=ValidationSettings(segments=("hold=1:2",)))
+
+
+@pytest.mark.parametrize("method", ["implicit", "all"])
+def test_validate_json_dash_prints_the_json_alone_on_stdout(log, tmp_path, monkeypatch, method):
+    monkeypatch.chdir(tmp_path)
+    r = run("validate", log, "--json", "-", "--method", method, "--fail-if", "rack_force.nrmse > 10")
+    assert r.exit_code == 0, r.output
+    data = json.loads(r.stdout)  # the whole of stdout is one JSON document
+    assert data["log"] == str(log) and "gates" in data
+    assert "rmse" in r.stderr and "gate ok" in r.stderr  # the table and the gates' lines
+    assert list(tmp_path.iterdir()) == []  # no file named '-'
+    r = run("validate", log, "--json", tmp_path / "v.json", "--method", method, "--fail-if", "rack_force.nrmse > 10")
+    assert r.exit_code == 0 and "rmse" in r.stdout  # to a file: the table on stdout, as before
+    assert json.loads((tmp_path / "v.json").read_text()) == data
