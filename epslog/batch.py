@@ -207,9 +207,10 @@ class BatchResult:
     def summary(self) -> str:
         """One line: counts, regressions, exit code."""
         c = self.counts()
-        text = f"{len(self.outcomes)} logs: {c['passed']} passed, {c['failed']} failed a gate, {c['error']} errors"
+        text = (f"{_count(len(self.outcomes), 'log')}: {c['passed']} passed, {c['failed']} failed a gate, "
+                f"{_count(c['error'], 'error')}")  # fmt: skip
         if self.baseline is not None:
-            text += f"; {len(self.baseline.regressions)} regressions against {self.baseline.baseline}"
+            text += f"; {_count(len(self.baseline.regressions), 'regression')} against {self.baseline.baseline}"
         return text + f"; exit code {self.exit_code}"
 
     def to_dict(self) -> dict:
@@ -228,6 +229,11 @@ class BatchResult:
             "logs": [o.to_dict() for o in self.outcomes],
             "baseline": None if self.baseline is None else self.baseline.to_dict(),
         }
+
+
+def _count(n: int, noun: str) -> str:
+    """``1 log``, ``0 logs``, ``2 logs``."""
+    return f"{n} {noun}" + ("" if n == 1 else "s")
 
 
 # ---------------------------------------------------------------------------

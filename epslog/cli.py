@@ -181,7 +181,7 @@ def log_read_options(func):
     return wrapper
 
 
-@cli.command()
+@cli.command(short_help="Run the observers over LOG and write the estimates.")
 @click.argument("log", type=click.Path(path_type=Path))
 @click.option("-o", "--output", type=click.Path(dir_okay=False, path_type=Path), default=None,
               help="Estimate table to write: .parquet or .csv.")
@@ -211,7 +211,7 @@ def estimate(log: Path, output: Path | None, params_path: Path | None, method: s
         open_viewer(target)
 
 
-@cli.command()
+@cli.command(short_help="Run the observers over LOG and open the Rerun viewer.")
 @click.argument("log", type=click.Path(path_type=Path))
 @params_option
 @method_option
@@ -232,7 +232,7 @@ def view(log: Path, params_path: Path | None, method: str, read) -> None:
     open_viewer(target)
 
 
-@cli.command()
+@cli.command(short_help="Simulate a scenario with known ground truth as a log.")
 @click.option("--scenario", type=click.Choice(SCENARIO_CHOICES), default="paper", show_default=True,
               help="paper: section IV of the paper; parking: lock to lock at standstill; "
                    "lane_change: double lane change at 100 km/h.")
@@ -363,7 +363,8 @@ _VALIDATE_HELP = """
 """
 
 
-@cli.command(help="Validate the observers on LOG against its references and print the error metrics.\n"
+@cli.command(short_help="Validate the estimates of LOG against its references.",
+             help="Validate the observers on LOG against its references and print the error metrics.\n"
                   + _VALIDATE_HELP)  # fmt: skip
 @click.argument("log", type=click.Path(path_type=Path))
 @click.option("--json", "json_path", type=click.Path(dir_okay=False, path_type=Path),
@@ -455,11 +456,12 @@ def _progress_wanted() -> bool:
     return sys.stderr.isatty() and not os.environ.get("CI")
 
 
-@cli.command(help="Validate many logs (files, folders, globs) in parallel and write reports.\n\n"
+@cli.command(short_help="Validate many logs in parallel and write reports.",
+             help="Validate many logs (files, folders, globs) in parallel and write reports.\n\n"
                   "    Each log is validated as by 'epslog validate' and the gates are checked on each; "
                   "one log that cannot be processed is reported as an error beside the others. "
                   "The report format follows the suffix of --report: .json (all results), .md (a summary "
-                  "table for a merge request), .xml (JUnit: a test case per log and per log and gate), "
+                  "table for a merge request), .xml (JUnit: a test case per log, and one per gate of each log), "
                   ".html (a self-contained page with a plot per log of estimate against reference).\n\n"
                   "    Exit code: that of the worst log (3 a log could not be processed, worse than 1 a gate "
                   "failed, worse than 0), at least 1 when a metric got worse than in --baseline by more than "
@@ -544,7 +546,7 @@ def _print_batch(result) -> None:
             click.echo(f"REGRESSION {r.message}")
 
 
-@cli.command()
+@cli.command(short_help="Describe LOG: its channels, units, rates, gaps, mapping.")
 @click.argument("log", type=click.Path(path_type=Path))
 @click.option("--json", "as_json", is_flag=True, help="Print the report as JSON.")
 @log_read_options

@@ -164,6 +164,8 @@ class ValidationResult:
         Estimate and reference by quantity (whole log; not part of the JSON).
     samples : int
         Samples in the log.
+    window_samples : int
+        Samples in the evaluation window (the log's from ``skip`` seconds on).
     estimates : Estimates or None
         The observer outputs (not part of the JSON).
     reference_set : References or None
@@ -183,6 +185,7 @@ class ValidationResult:
     derivative: DerivativeSettings | None = None
     traces: dict[str, Trace] = field(default_factory=dict)
     samples: int = 0
+    window_samples: int = 0
     estimates: Estimates | None = field(default=None, repr=False)
     reference_set: References | None = field(default=None, repr=False)
 
@@ -211,6 +214,7 @@ class ValidationResult:
             "settings": self.settings.to_dict(),
             "window": [self.window[0], self.window[1]],
             "samples": self.samples,
+            "window_samples": self.window_samples,
             "quantities": {q: m.to_dict() for q, m in self.quantities.items()},
             "units": {q: UNITS[q] for q in self.quantities},
             "references": dict(self.references),
@@ -226,6 +230,7 @@ class ValidationResult:
             "definitions": {
                 **METRICS,
                 "window": "evaluation window [t0, t1] in the log's time [s]; starts settings.skip after the first sample",
+                "window_samples": "samples in the evaluation window (samples: in the log)",
                 "band": "tolerance band half-width [unit] of in_band and convergence_s",
             },
         }
@@ -255,7 +260,7 @@ class ValidationResult:
         """A readable text table: one column per quantity, one row per metric."""
         lines = [
             f"{self.log}: method {self.method}, window {self.window[0]:.3f} to {self.window[1]:.3f} s "
-            f"(first {self.skip:g} s skipped), {self.samples} samples"
+            f"(first {self.skip:g} s skipped): {self.window_samples} of the log's {self.samples} samples"
         ]
         lines.extend(_metric_table(self.quantities))
         for name, seg in self.segments.items():
@@ -389,6 +394,7 @@ def validate_log(
         derivative=refs.derivative,
         traces={q: Trace(time=t, estimate=e, reference=r) for q, (e, r, _) in pairs.items()},
         samples=len(log),
+        window_samples=len(log) - first,
         estimates=est,
         reference_set=refs,
     )
@@ -560,7 +566,8 @@ class MethodComparison:
         first = next(iter(self.results.values()))
         lines = [
             f"{first.log}: every method, window {first.window[0]:.3f} to {first.window[1]:.3f} s "
-            f"(first {first.skip:g} s skipped), {first.samples} samples; * = smallest {BEST_BY}"
+            f"(first {first.skip:g} s skipped): {first.window_samples} of the log's {first.samples} samples; "
+            f"* = smallest {BEST_BY}"
         ]
         rows = [("quantity", "", "method", *COMPARE_METRICS)]
         for q in first.quantities:

@@ -137,7 +137,7 @@ def test_cli_batch(logs, tmp_path, monkeypatch):
     assert r.exit_code == 3, r.output
     assert "validating" not in r.stderr  # not a terminal: no progress bar
     assert f"ERROR {logs / 'bad.csv'}: missing required channel" in r.stdout
-    assert "4 logs: 3 passed, 0 failed a gate, 1 errors; exit code 3" in r.stdout
+    assert "4 logs: 3 passed, 0 failed a gate, 1 error; exit code 3" in r.stdout
     data = json.loads(out.read_text())
     assert data["exit_code"] == 3 and len(data["logs"]) == 4
     # Baseline against itself: no regression; only the bad log decides the exit code.

@@ -78,3 +78,34 @@ def test_validate_json_dash_prints_the_json_alone_on_stdout(log, tmp_path, monke
     r = run("validate", log, "--json", tmp_path / "v.json", "--method", method, "--fail-if", "rack_force.nrmse > 10")
     assert r.exit_code == 0 and "rmse" in r.stdout  # to a file: the table on stdout, as before
     assert json.loads((tmp_path / "v.json").read_text()) == data
+
+
+def test_the_commands_summaries_are_whole_lines():
+    out = CliRunner().invoke(cli, ["--help"], terminal_width=80).output
+    rows = out.split("Commands:\n")[1].splitlines()
+    # tune's help belongs to the tune command, maintained on its own
+    cut = [r for r in rows if r.rstrip().endswith("...") and not r.split()[0] == "tune"]
+    assert len(rows) == 8 and not cut, out
+
+
+def test_batch_help_and_summary_words(log, tmp_path):
+    text = " ".join(run("batch", "--help").output.split())
+    assert "a test case per log, and one per gate of each log" in text and "per log and per log" not in text
+    r = run("batch", log, "--report", tmp_path / "r.json", "-j", "1")
+    assert r.exit_code == 0, r.output
+    assert "1 log: 1 passed, 0 failed a gate, 0 errors; exit code 0" in r.stdout
+    r = run("batch", log, tmp_path / "none.parquet", "--report", tmp_path / "s.json", "-j", "1",
+            "--baseline", tmp_path / "r.json")
+    assert "2 logs: 1 passed, 0 failed a gate, 1 error; 0 regressions against" in r.stdout
+
+
+def test_validate_header_counts_the_window_and_the_log(log):
+    import pyarrow.parquet as pq
+
+    time = pq.read_table(log, columns=["time"]).column("time").to_numpy()
+    r = run("validate", log, "--json", "-")
+    data = json.loads(r.stdout)
+    inside = int((time >= data["window"][0]).sum())  # the samples from the window's first on
+    assert (data["samples"], data["window_samples"]) == (time.size, inside) and inside < time.size - 900
+    header = r.stderr.splitlines()[0]
+    assert f"(first 1 s skipped): {inside} of the log's {time.size} samples" in header

@@ -370,7 +370,7 @@ def render_html(batch) -> str:
         r = o.result
         if r is not None:
             qs = list(r.quantities)
-            parts.append(f"<p>Window {r.window[0]:.3f} to {r.window[1]:.3f} s, {r.samples} samples.</p>")
+            parts.append(f"<p>Window {r.window[0]:.3f} to {r.window[1]:.3f} s, {r.window_samples} of the log's {r.samples} samples.</p>")
             parts.append("<table><tr><th>metric</th>" + "".join(f"<th>{e(q)} [{e(UNITS[q])}]</th>" for q in qs)
                          + "</tr>")  # fmt: skip
             for metric in (*METRICS, "band", "peak"):
