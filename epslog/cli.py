@@ -515,13 +515,14 @@ def batch(paths, reports, jobs: int | None, baseline: Path | None, regression_to
         bar = click.progressbar(length=len(found) + len(unmatched), label="validating",
                                 file=click.get_text_stream("stderr"))  # fmt: skip
 
-    def progress(outcome) -> None:
+    def progress(outcome) -> None:  # each log's lines as it finishes: a job cut short shows how far it got
+        _print_outcome(outcome)
         if bar is not None:
             bar.update(1)
 
     with bar if bar is not None else contextlib.nullcontext():
         result = run_batch(paths, params=params_path, settings=batch_settings, progress=progress)
-    _print_batch(result)
+    _print_regressions(result)
     for report in reports:
         write_report(report, result, inputs=[baseline] if baseline else [])
         click.echo(f"wrote {report}", err=True)
@@ -530,17 +531,20 @@ def batch(paths, reports, jobs: int | None, baseline: Path | None, regression_to
         raise click.exceptions.Exit(result.exit_code)
 
 
-def _print_batch(result) -> None:
-    """One line per log (and per regression) of a batch."""
-    for o in result.outcomes:
-        for w in o.warnings:
-            click.echo(f"Warning: {w}", err=True)
-        if o.status == "error":
-            click.echo(f"ERROR {o.error if o.error.startswith(o.path) else f'{o.path}: {o.error}'}")
-        else:
-            click.echo(f"{'pass ' if o.status == 'passed' else 'FAIL '} {o.path}")
-            for g in o.failed_gates:
-                click.echo(f"      gate failed: {g.message}")
+def _print_outcome(o) -> None:
+    """The lines of one log of a batch (click.echo flushes each)."""
+    for w in o.warnings:
+        click.echo(f"Warning: {w}", err=True)
+    if o.status == "error":
+        click.echo(f"ERROR {o.error if o.error.startswith(o.path) else f'{o.path}: {o.error}'}")
+    else:
+        click.echo(f"{'pass ' if o.status == 'passed' else 'FAIL '} {o.path}")
+        for g in o.failed_gates:
+            click.echo(f"      gate failed: {g.message}")
+
+
+def _print_regressions(result) -> None:
+    """One line per regression against the baseline."""
     if result.baseline is not None:
         for r in result.baseline.regressions:
             click.echo(f"REGRESSION {r.message}")

@@ -109,3 +109,25 @@ def test_validate_header_counts_the_window_and_the_log(log):
     assert (data["samples"], data["window_samples"]) == (time.size, inside) and inside < time.size - 900
     header = r.stderr.splitlines()[0]
     assert f"(first 1 s skipped): {inside} of the log's {time.size} samples" in header
+
+
+def test_batch_prints_each_log_as_it_finishes(log, tmp_path, monkeypatch):
+    import epslog.batch
+
+    real = epslog.batch.run_batch
+    printed = []
+
+    def finishing_backwards(paths, *, progress, **kwargs):  # the second log finishes first
+        result = real(paths, **kwargs)
+        for o in reversed(result.outcomes):
+            progress(o)
+            printed.append(o.path)
+        return result
+
+    monkeypatch.setattr(epslog.batch, "run_batch", finishing_backwards)
+    missing = str(tmp_path / "none.parquet")
+    r = run("batch", missing, log, "--report", tmp_path / "r.json", "-j", "1")
+    lines = r.stdout.splitlines()
+    assert lines[:2] == [f"pass  {log}", f"ERROR {missing}: no such file or folder"], r.output  # completion order
+    assert lines[2].startswith("2 logs:") and len(lines) == 3  # each log once, then the summary
+    assert [e["log"] for e in json.loads((tmp_path / "r.json").read_text())["logs"]] == [missing, str(log)]
