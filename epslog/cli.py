@@ -181,7 +181,7 @@ def log_read_options(func):
     return wrapper
 
 
-@cli.command()
+@cli.command(short_help="Run the observers over LOG and write the estimates.")
 @click.argument("log", type=click.Path(path_type=Path))
 @click.option("-o", "--output", type=click.Path(dir_okay=False, path_type=Path), default=None,
               help="Estimate table to write: .parquet or .csv.")
@@ -211,7 +211,7 @@ def estimate(log: Path, output: Path | None, params_path: Path | None, method: s
         open_viewer(target)
 
 
-@cli.command()
+@cli.command(short_help="Run the observers over LOG and open the Rerun viewer.")
 @click.argument("log", type=click.Path(path_type=Path))
 @params_option
 @method_option
@@ -232,7 +232,7 @@ def view(log: Path, params_path: Path | None, method: str, read) -> None:
     open_viewer(target)
 
 
-@cli.command()
+@cli.command(short_help="Simulate a scenario with known ground truth as a log.")
 @click.option("--scenario", type=click.Choice(SCENARIO_CHOICES), default="paper", show_default=True,
               help="paper: section IV of the paper; parking: lock to lock at standstill; "
                    "lane_change: double lane change at 100 km/h.")
@@ -288,13 +288,18 @@ def _validation_options(func):
     """
 
     @functools.wraps(func)
-    def wrapper(*args, skip, segments, tolerances, band, deriv_window, deriv_order, **kwargs):
+    def wrapper(*args, skip, segments, tolerances, band, deriv_window, deriv_order, gates, **kwargs):
+        from .gates import check_gate_segments
         from .settings import ValidationSettings
 
         with _library_errors():
             settings = ValidationSettings(skip=skip, segments=segments, tolerances=tolerances, band=band,
                                           deriv_window=deriv_window, deriv_order=deriv_order)  # fmt: skip
-        return func(*args, settings=settings, **kwargs)
+        try:  # before any log is read: such a gate could never be checked
+            check_gate_segments(gates, [s.name for s in settings.segments])
+        except EpslogError as exc:
+            raise click.BadParameter(str(exc), param_hint="'--fail-if'") from None
+        return func(*args, settings=settings, gates=gates, **kwargs)
 
     options = [
         click.option("--skip", type=click.FloatRange(min=0), default=1.0, show_default=True,
@@ -358,11 +363,13 @@ _VALIDATE_HELP = """
 """
 
 
-@cli.command(help="Validate the observers on LOG against its references and print the error metrics.\n"
+@cli.command(short_help="Validate the estimates of LOG against its references.",
+             help="Validate the observers on LOG against its references and print the error metrics.\n"
                   + _VALIDATE_HELP)  # fmt: skip
 @click.argument("log", type=click.Path(path_type=Path))
 @click.option("--json", "json_path", type=click.Path(dir_okay=False, path_type=Path),
-              help="Also write the metrics (and the gates) as JSON to this file.")
+              help="Also write the metrics (and the gates) as JSON to this file; '-': print the JSON alone on "
+                   "stdout, and the table and the gates' lines on stderr.")
 @_validation_options
 @click.option("--method", type=click.Choice((*METHODS, "all")), default=DEFAULT_METHOD, show_default=True,
               help="Estimator (see epslog estimate --help), or all: every method on the log, one table with the "
@@ -390,13 +397,30 @@ def validate(log: Path, json_path: Path | None, settings, gates, params_path: Pa
 
         open_viewer(target)
     results = evaluate_gates(gates, result)
-    click.echo(result.format_table())
-    if json_path is not None:
-        result.write_json(json_path, inputs=[log], extra={"gates": [g.to_dict() for g in results]})
+    text = _text_stream(json_path)
+    click.echo(result.format_table(), err=text)
+    _json_out(json_path, result, log, {"gates": [g.to_dict() for g in results]})
     for g in results:
         if not g.failed:
-            click.echo(f"gate ok: {g.message}")
+            click.echo(f"gate ok: {g.message}", err=text)
     _fail_on([(None, g) for g in results])
+
+
+def _text_stream(json_path: Path | None) -> bool:
+    """Whether the text output goes to stderr (``err=`` of click.echo): it does when the JSON takes stdout."""
+    return json_path is not None and str(json_path) == "-"
+
+
+def _json_out(json_path: Path | None, result, log: Path, extra: dict) -> None:
+    """``--json``: write the result's JSON to the file, or print it on stdout for ``-``."""
+    if json_path is None:
+        return
+    if _text_stream(json_path):
+        from .files import json_text
+
+        click.echo(json_text({**result.to_dict(), **extra}), nl=False)
+    else:
+        result.write_json(json_path, inputs=[log], extra=extra)
 
 
 def _fail_on(checked) -> None:
@@ -414,15 +438,14 @@ def _validate_all(log: Path, json_path: Path | None, gates, **options) -> None:
     from .validation import compare_file
 
     comparison = compare_file(log, **options)
-    click.echo(comparison.format_table())
+    text = _text_stream(json_path)
+    click.echo(comparison.format_table(), err=text)
     checked = {m: evaluate_gates(gates, r) for m, r in comparison.results.items()}
-    if json_path is not None:
-        extra = {"gates": {m: [g.to_dict() for g in gs] for m, gs in checked.items()}}
-        comparison.write_json(json_path, inputs=[log], extra=extra)
+    _json_out(json_path, comparison, log, {"gates": {m: [g.to_dict() for g in gs] for m, gs in checked.items()}})
     for m, gs in checked.items():
         for g in gs:
             if not g.failed:
-                click.echo(f"gate ok ({m}): {g.message}")
+                click.echo(f"gate ok ({m}): {g.message}", err=text)
     _fail_on([(m, g) for m, gs in checked.items() for g in gs])
 
 
@@ -433,11 +456,12 @@ def _progress_wanted() -> bool:
     return sys.stderr.isatty() and not os.environ.get("CI")
 
 
-@cli.command(help="Validate many logs (files, folders, globs) in parallel and write reports.\n\n"
+@cli.command(short_help="Validate many logs in parallel and write reports.",
+             help="Validate many logs (files, folders, globs) in parallel and write reports.\n\n"
                   "    Each log is validated as by 'epslog validate' and the gates are checked on each; "
                   "one log that cannot be processed is reported as an error beside the others. "
                   "The report format follows the suffix of --report: .json (all results), .md (a summary "
-                  "table for a merge request), .xml (JUnit: a test case per log and per log and gate), "
+                  "table for a merge request), .xml (JUnit: a test case per log, and one per gate of each log), "
                   ".html (a self-contained page with a plot per log of estimate against reference).\n\n"
                   "    Exit code: that of the worst log (3 a log could not be processed, worse than 1 a gate "
                   "failed, worse than 0), at least 1 when a metric got worse than in --baseline by more than "
@@ -491,13 +515,14 @@ def batch(paths, reports, jobs: int | None, baseline: Path | None, regression_to
         bar = click.progressbar(length=len(found) + len(unmatched), label="validating",
                                 file=click.get_text_stream("stderr"))  # fmt: skip
 
-    def progress(outcome) -> None:
+    def progress(outcome) -> None:  # each log's lines as it finishes: a job cut short shows how far it got
+        _print_outcome(outcome)
         if bar is not None:
             bar.update(1)
 
     with bar if bar is not None else contextlib.nullcontext():
         result = run_batch(paths, params=params_path, settings=batch_settings, progress=progress)
-    _print_batch(result)
+    _print_regressions(result)
     for report in reports:
         write_report(report, result, inputs=[baseline] if baseline else [])
         click.echo(f"wrote {report}", err=True)
@@ -506,23 +531,26 @@ def batch(paths, reports, jobs: int | None, baseline: Path | None, regression_to
         raise click.exceptions.Exit(result.exit_code)
 
 
-def _print_batch(result) -> None:
-    """One line per log (and per regression) of a batch."""
-    for o in result.outcomes:
-        for w in o.warnings:
-            click.echo(f"Warning: {w}", err=True)
-        if o.status == "error":
-            click.echo(f"ERROR {o.error if o.error.startswith(o.path) else f'{o.path}: {o.error}'}")
-        else:
-            click.echo(f"{'pass ' if o.status == 'passed' else 'FAIL '} {o.path}")
-            for g in o.failed_gates:
-                click.echo(f"      gate failed: {g.message}")
+def _print_outcome(o) -> None:
+    """The lines of one log of a batch (click.echo flushes each)."""
+    for w in o.warnings:
+        click.echo(f"Warning: {w}", err=True)
+    if o.status == "error":
+        click.echo(f"ERROR {o.error if o.error.startswith(o.path) else f'{o.path}: {o.error}'}")
+    else:
+        click.echo(f"{'pass ' if o.status == 'passed' else 'FAIL '} {o.path}")
+        for g in o.failed_gates:
+            click.echo(f"      gate failed: {g.message}")
+
+
+def _print_regressions(result) -> None:
+    """One line per regression against the baseline."""
     if result.baseline is not None:
         for r in result.baseline.regressions:
             click.echo(f"REGRESSION {r.message}")
 
 
-@cli.command()
+@cli.command(short_help="Describe LOG: its channels, units, rates, gaps, mapping.")
 @click.argument("log", type=click.Path(path_type=Path))
 @click.option("--json", "as_json", is_flag=True, help="Print the report as JSON.")
 @log_read_options
