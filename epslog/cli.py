@@ -565,7 +565,7 @@ def info(log: Path, as_json: bool, read) -> None:
     click.echo(report.to_json() if as_json else report.to_text())
 
 
-@cli.command()
+@cli.command(short_help="Choose the observer parameters: --bounds, --search or both.")
 @click.argument("logs", nargs=-1, required=True, type=click.Path(path_type=Path))
 @click.option("--bounds", "bounds", is_flag=True,
               help="Measure L1 (|dT_d/dt|) and L2 (|d omega_t/dt|) on the logs, the paper's way, and print the "

@@ -30,7 +30,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from .errors import EpslogError, OptionError, did_you_mean
+from .errors import OptionError, did_you_mean
 from .metrics.names import DEFAULT_MAX_LAG, METRICS
 from .observers.methods import DEFAULT_METHOD, get_method
 from .quantities import BESIDE, QUANTITIES
@@ -327,11 +327,11 @@ class BoundsSettings:
 
     def __post_init__(self) -> None:
         if not self.margin >= 1.0:
-            raise EpslogError(f"the margin must be at least 1, got {self.margin}")
+            raise OptionError(f"the margin must be at least 1, got {self.margin}")
         if not 0 < self.percentile <= 100:
-            raise EpslogError(f"the percentile must be in (0, 100], got {self.percentile}")
+            raise OptionError(f"the percentile must be in (0, 100], got {self.percentile}")
         if not self.window > 0:
-            raise EpslogError(f"the derivative window must be positive, got {self.window}")
+            raise OptionError(f"the derivative window must be positive, got {self.window}")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -382,37 +382,37 @@ class SearchSettings:
         if self.vary is not None:
             object.__setattr__(self, "vary", tuple(self.vary))
             if not self.vary:
-                raise EpslogError("nothing to tune: --vary is empty")
+                raise OptionError("nothing to tune: --vary is empty")
         if not (isinstance(self.budget, int) and self.budget >= 1):
-            raise EpslogError(f"the budget must be at least 1 evaluation, got {self.budget}")
+            raise OptionError(f"the budget must be at least 1 evaluation, got {self.budget}")
         if not 0 <= self.holdout <= 0.5:
-            raise EpslogError(f"the held-out share must be between 0 and 0.5, got {self.holdout}")
+            raise OptionError(f"the held-out share must be between 0 and 0.5, got {self.holdout}")
         if self.time_limit is not None and not self.time_limit > 0:
-            raise EpslogError(f"the time limit must be positive, got {self.time_limit}")
+            raise OptionError(f"the time limit must be positive, got {self.time_limit}")
         if not (isinstance(self.jobs, int) and self.jobs >= 1):
-            raise EpslogError(f"jobs must be at least 1, got {self.jobs}")
+            raise OptionError(f"jobs must be at least 1, got {self.jobs}")
         if not (isinstance(self.population, int) and self.population >= 1):
-            raise EpslogError(f"the population must be at least 1 candidate a round, got {self.population}")
+            raise OptionError(f"the population must be at least 1 candidate a round, got {self.population}")
         if not (math.isfinite(self.skip) and self.skip >= 0):
-            raise EpslogError(f"skip must be a non-negative number of seconds, got {self.skip}")
+            raise OptionError(f"skip must be a non-negative number of seconds, got {self.skip}")
         if not self.sigma > 0:
-            raise EpslogError(f"the initial step must be positive, got {self.sigma}")
+            raise OptionError(f"the initial step must be positive, got {self.sigma}")
 
     def keys_for(self, method: str) -> tuple[str, ...]:
         """The keys varied for ``method``: ``vary``, checked against what it may vary, or its default.
 
         Raises
         ------
-        EpslogError
+        OptionError
             A key the method does not read, or a method with nothing to vary.
         """
         entry = get_method(method)
         if not entry.tunable:
-            raise EpslogError(f"method '{entry.name}' has no parameter that tune --search can vary")
+            raise OptionError(f"method '{entry.name}' has no parameter that tune --search can vary")
         keys = self.vary if self.vary is not None else entry.default_vary
         for k in keys:
             if k not in entry.tunable:
-                raise EpslogError(
+                raise OptionError(
                     f"cannot tune '{k}'{did_you_mean(k, entry.tunable)} (method '{entry.name}' varies keys of "
                     f"[{entry.tune_table}]: {', '.join(entry.tunable)})"
                 )

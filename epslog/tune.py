@@ -491,7 +491,7 @@ def tune_files(
     from .io import read_log
 
     if bounds is None and search_settings is None:
-        raise EpslogError("say what to tune: --bounds, --search or both")
+        raise OptionError("say what to tune: --bounds, --search or both")
     if output is not None and Path(output).suffix.lower() != ".toml":
         raise EpslogError(f"{output}: the tuned parameter file must end in .toml")
     from .params import load_params

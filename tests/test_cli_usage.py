@@ -83,8 +83,7 @@ def test_validate_json_dash_prints_the_json_alone_on_stdout(log, tmp_path, monke
 def test_the_commands_summaries_are_whole_lines():
     out = CliRunner().invoke(cli, ["--help"], terminal_width=80).output
     rows = out.split("Commands:\n")[1].splitlines()
-    # tune's help belongs to the tune command, maintained on its own
-    cut = [r for r in rows if r.rstrip().endswith("...") and not r.split()[0] == "tune"]
+    cut = [r for r in rows if r.rstrip().endswith("...")]
     assert len(rows) == 8 and not cut, out
 
 

@@ -135,4 +135,4 @@ def test_tune_search_of_the_kalman_filter_from_the_cli(tmp_path, log):
     text = (tmp_path / "k.toml").read_text()
     assert "driver_torque_q = " in text and "rack_force_q = " in text
     res = CliRunner().invoke(cli, ["tune", str(path), "--search", "--method", "kalman", "--vary", "L1"])
-    assert res.exit_code == 3 and "cannot tune 'L1'" in res.output and "Traceback" not in res.output
+    assert res.exit_code == 2 and "cannot tune 'L1'" in res.output and "Traceback" not in res.output

@@ -105,9 +105,9 @@ def test_tune_cli_writes_a_params_file(tmp_path):
     assert runner.invoke(cli, ["estimate", str(log), "--params", str(out), "-o", str(tmp_path / "e.csv")]).exit_code == 0
     assert tuned.observer.L2 > 0
     res = runner.invoke(cli, ["tune", str(log)])
-    assert res.exit_code == 3 and "say what to tune" in res.output
+    assert res.exit_code == 2 and "say what to tune" in res.output
     res = runner.invoke(cli, ["tune", str(log), "--search", "--vary", "L1,gama", "-j", "1"])
-    assert res.exit_code == 3 and "cannot tune 'gama'; did you mean 'gamma'" in res.output
+    assert res.exit_code == 2 and "cannot tune 'gama'; did you mean 'gamma'" in res.output
 
 
 @pytest.fixture(scope="module")
