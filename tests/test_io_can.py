@@ -229,22 +229,24 @@ def test_a_truncated_blf_is_read_up_to_the_damage(tmp_path, files):
     assert f"{cut}: " in res.output
 
 
-def test_a_truncated_asc_loses_its_last_line_with_a_warning(tmp_path, files):
+@pytest.mark.parametrize(("fmt", "why"), [("can_asc", r"ASC file \(no 'End TriggerBlock' line"),
+                                          ("can_candump", r"candump file \(it ends inside a line")])
+def test_a_truncated_text_trace_loses_its_last_line_with_a_warning(tmp_path, files, fmt, why):
     # python-can reads a line cut inside a byte ("0A" -> "0") as a frame with another value: only the
-    # missing closing line tells, so the last line is left out and the user told.
-    path, mapping = files["can_asc"]
+    # missing closing line (ASC) or line break (candump, TRC) tells, so the last line is left out, and said.
+    path, mapping = files[fmt]
     text = path.read_text()
     whole = read_log(path, mapping=mapping)
     cut_at = text.index("\n", len(text) // 2) - 1  # inside the last data byte of a line
-    cut = tmp_path / "cut.asc"
+    cut = tmp_path / f"cut{path.suffix}"
     cut.write_text(text[:cut_at])
-    with pytest.warns(Warning, match=r"cut.asc: truncated ASC file \(no 'End TriggerBlock' line"):
+    with pytest.warns(Warning, match=rf"{cut.name}: truncated {why}"):
         log = read_log(cut, mapping=mapping, dbc=(path.parent / "eps.dbc",))
     n = len(log)
     for name in ("wheel_velocity", "torsion_bar_torque"):
         np.testing.assert_array_equal(log[name], whole[name][:n])  # every sample kept is the file's own
     res = run("info", cut, "--map", mapping)
-    assert res.exit_code == 0 and "truncated ASC file" in res.output and "Traceback" not in res.output
+    assert res.exit_code == 0 and "truncated" in res.output and "Traceback" not in res.output
 
 
 # --- several buses, unknown IDs ------------------------------------------------------------------

@@ -103,32 +103,32 @@ def read_frames(path: Path, fmt: str, notes: list[str]) -> Frames:
     from .frames import read_with_python_can
 
     frames = read_with_python_can(path, fmt)
-    if fmt == "asc":
-        frames = _check_asc_end(path, frames, notes)
-    return frames
+    return _check_text_end(path, frames, fmt, notes)
 
 
 #: The line Vector's loggers end every ASC trace with.
 ASC_END = b"End TriggerBlock"
 
 
-def _check_asc_end(path: Path, frames: Frames, notes: list[str]) -> Frames:
-    """A cut ASC trace (no closing ``End TriggerBlock``): its last frame, which may be cut too, left out with a warning.
+def _check_text_end(path: Path, frames: Frames, fmt: str, notes: list[str]) -> Frames:
+    """A cut text trace: its last frame, which may be cut too, left out with a warning.
 
-    python-can's reader takes a line cut inside a data byte (``0A`` cut to
-    ``0``) as a frame with that byte's value changed; only the missing end
-    line tells.
+    python-can's readers take a line cut inside a data byte (``0A`` cut to
+    ``0``) as a frame with that byte's value changed.  What tells: an ASC
+    trace lacks its closing ``End TriggerBlock`` line; a candump or TRC
+    trace, which have none, ends inside a line (no line break at its end).
     """
     import numpy as np
 
     with open(path, "rb") as fh:
         fh.seek(max(0, path.stat().st_size - 256))
         tail = fh.read()
-    if ASC_END in tail:
+    if (ASC_END in tail) if fmt == "asc" else (not tail or tail.endswith(b"\n")):
         return frames
     kept = frames.take(np.arange(max(0, len(frames) - 1)))
+    why = f"no '{ASC_END.decode()}' line at its end" if fmt == "asc" else "it ends inside a line"
     end = f" up to t = {(int(kept.time_ns[-1]) - int(kept.time_ns[0])) / 1e9:.6g} s" if len(kept) else ""
-    notes.append(f"{path}: truncated ASC file (no '{ASC_END.decode()}' line at its end): read the {len(kept)} "
+    notes.append(f"{path}: truncated {fmt.upper() if fmt != 'candump' else fmt} file ({why}): read the {len(kept)} "
                  f"frames before its last line{end}; the last line, which may be cut, left out")  # fmt: skip
     return kept
 
