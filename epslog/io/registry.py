@@ -158,9 +158,16 @@ def resolve(target: str) -> Callable:
 
 
 _TABLE_TIME = "the time of a table is its 'time' column, or the column the mapping's 'time' entry names"
-_BAG_TIME = "the time of each topic's messages (see --time-source)"
-_DECODED = "{} files hold decoded signals, not CAN frames"
-_BAG = {"time": _BAG_TIME, "dbc": _DECODED.format("ROS bag"), "can_channel": _DECODED.format("ROS bag")}
+_TOPIC_TIME = "the time of each topic's messages (see --time-source)"
+
+
+def _no_frames(display: str) -> dict[str, str]:
+    """The refusals of the CAN options by a format of decoded signals."""
+    why = f"{display} files hold decoded signals, not CAN frames"
+    return {"dbc": why, "can_channel": why}
+
+
+_BAG = {"time": _TOPIC_TIME, **_no_frames("ROS bag")}
 _CAN_TIME = {"time": "the time stamp of each frame", "time_source": "CAN frames are timed by their time stamps"}
 
 
@@ -188,7 +195,7 @@ FORMATS: tuple[Format, ...] = (
         describer="epslog.io.csv:describe_csv",
         table_reader="epslog.io.csv:read_csv",
         takes=frozenset({"time", "comment"}),
-        refusals={"time_source": _TABLE_TIME, "dbc": _DECODED.format("CSV"), "can_channel": _DECODED.format("CSV")},
+        refusals={"time_source": _TABLE_TIME, **_no_frames("CSV")},
     ),
     Format(
         name="parquet",
@@ -200,8 +207,7 @@ FORMATS: tuple[Format, ...] = (
         describer="epslog.io.parquet:describe_parquet",
         table_reader="epslog.io.parquet:read_parquet",
         takes=frozenset({"time"}),
-        refusals={"time_source": _TABLE_TIME, "dbc": _DECODED.format("Parquet"),
-                  "can_channel": _DECODED.format("Parquet")},
+        refusals={"time_source": _TABLE_TIME, **_no_frames("Parquet")},
     ),
     Format(
         name="mcap",
@@ -212,8 +218,7 @@ FORMATS: tuple[Format, ...] = (
         opener="epslog.io.mcap:open_mcap",
         describer="epslog.io.mcap:describe_mcap",
         takes=frozenset({"time_source"}),
-        refusals={"time": "the time of each topic's messages (see --time-source)", "dbc": _DECODED.format("MCAP"),
-                  "can_channel": _DECODED.format("MCAP")},
+        refusals={"time": _TOPIC_TIME, **_no_frames("MCAP")},
     ),
     Format(
         name="mdf",

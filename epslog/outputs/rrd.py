@@ -237,7 +237,7 @@ def build_recording(
         documents=run_documents(log=log, params=params, method=method, log_path=log_path, references=references,
                                 metrics_markdown=metrics_markdown),  # fmt: skip
         recording_id=recording_id_for(log_path),
-        panels=tuple(p for p in panels_for(method) if gain is not None or p != "/adaptive_gain"),
+        panels=panels_for(method),
     )
 
 
