@@ -5,6 +5,8 @@ Each takes paths and keyword-only options and returns a result object.
 
 from __future__ import annotations
 
+import json
+import math
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -206,6 +208,7 @@ def simulate_file(
     seed: int = 0,
     params: Params | str | Path | None = None,
     duration: float | None = None,
+    noise_scale: float = 1.0,
 ) -> SimulateResult:
     """Simulate a scenario and write the log (measured channels and ground truth).
 
@@ -214,13 +217,21 @@ def simulate_file(
     output : str or Path
         ``.parquet`` or ``.csv``.
     scenario : str
-        ``paper``, ``parking`` or ``lane_change``.
+        A name of :data:`epslog.sim.SCENARIOS` (``paper``, ``parking``,
+        ``lane_change``, ``release``).
     seed : int
         Seed of the ``numpy.random.Generator`` behind the sensor noise.
     params : Params or path, optional
         Plant and tyre parameters.
     duration : float, optional
         Length [s], the scenario's own by default.
+    noise_scale : float
+        Factor on every sensor's noise standard deviation
+        (:meth:`epslog.sim.SensorModel.scaled`), >= 0.
+
+    The file's metadata holds the scenario, the seed, the parameters and the
+    windows where the hands are off the wheel (``epslog.hands_off``, JSON
+    ``[[start, end], ...]`` in seconds).
     """
     from .outputs.tables import TABLE_SUFFIXES, write_table
     from .sim import simulate
@@ -229,10 +240,17 @@ def simulate_file(
         raise OptionError(f"{output}: unknown output format '{Path(output).suffix}' (use .parquet or .csv)")
     if duration is not None and not duration > 0:
         raise OptionError(f"duration must be positive, got {duration}")
+    if not (noise_scale >= 0 and math.isfinite(noise_scale)):
+        raise OptionError(f"noise scale must be finite and >= 0, got {noise_scale}")
+    from .sim import SensorModel, SimulationSettings
+
     params = params if isinstance(params, Params) else load_params(params)
-    log = simulate(scenario, params, rng=np.random.default_rng(seed), duration=duration)
+    settings = SimulationSettings(sensors=SensorModel().scaled(noise_scale))
+    log = simulate(scenario, params, rng=np.random.default_rng(seed), duration=duration, settings=settings)
     log.metadata["seed"] = seed
     cols = {"time": log.time, **{name: log[name] for name in SIM_COLUMNS[1:]}}
-    meta = {"epslog.scenario": scenario, "epslog.seed": str(seed), "epslog.params": params.to_toml()}
+    meta = {"epslog.scenario": scenario, "epslog.seed": str(seed), "epslog.params": params.to_toml(),
+            "epslog.noise_scale": repr(float(noise_scale)),
+            "epslog.hands_off": json.dumps(log.metadata["hands_off_s"])}  # fmt: skip
     path = write_table(output, cols, metadata=meta)
     return SimulateResult(log=log, params=params, output=path)

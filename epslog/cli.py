@@ -19,7 +19,7 @@ from . import __version__
 from .errors import EpslogError
 from .observers.methods import DEFAULT_METHOD, METHODS
 
-SCENARIO_CHOICES = ("paper", "parking", "lane_change")
+SCENARIO_CHOICES = ("paper", "parking", "lane_change", "release")
 
 
 class CLIError(click.ClickException):
@@ -235,18 +235,23 @@ def view(log: Path, params_path: Path | None, method: str, read) -> None:
 @cli.command(short_help="Simulate a scenario with known ground truth as a log.")
 @click.option("--scenario", type=click.Choice(SCENARIO_CHOICES), default="paper", show_default=True,
               help="paper: section IV of the paper; parking: lock to lock at standstill; "
-                   "lane_change: double lane change at 100 km/h.")
+                   "lane_change: double lane change at 100 km/h; release: release tests (hands off the wheel "
+                   "at 3-5, 7.5-9.5 and 13-15 s).")
 @click.option("-o", "--output", type=click.Path(dir_okay=False, path_type=Path), required=True,
               help="Log to write: .parquet or .csv.")
 @click.option("--seed", type=int, default=0, show_default=True, help="Seed of the sensor noise.")
 @click.option("--duration", type=float, default=None, help="Length in seconds (default: the scenario's).")
+@click.option("--noise-scale", type=float, default=1.0, show_default=True,
+              help="Multiply the standard deviation of every sensor's noise (quantisation steps kept; README).")
 @params_option
 @reports_errors
-def simulate(scenario: str, output: Path, seed: int, duration: float | None, params_path: Path | None) -> None:
+def simulate(scenario: str, output: Path, seed: int, duration: float | None, noise_scale: float,
+             params_path: Path | None) -> None:
     """Simulate a scenario with known ground truth and write it as a log."""
     from .api import simulate_file
 
-    result = simulate_file(output, scenario=scenario, seed=seed, params=params_path, duration=duration)
+    result = simulate_file(output, scenario=scenario, seed=seed, params=params_path, duration=duration,
+                           noise_scale=noise_scale)  # fmt: skip
     click.echo(f"{output}: scenario {scenario}, {len(result.log)} samples, seed {seed}", err=True)
 
 
@@ -269,7 +274,8 @@ def _parse_with(parser_name: str):
         from . import gates, settings
 
         parse = {"gate": gates.parse_gate, "segment": settings.parse_segment,
-                 "tolerance": settings.parse_tolerance}[parser_name]  # fmt: skip
+                 "tolerance": settings.parse_tolerance, "hands_off": settings.parse_hands_off,
+                 "fix": settings.parse_fix}[parser_name]  # fmt: skip
         try:
             return tuple(parse(v) for v in values)
         except EpslogError as exc:
@@ -630,6 +636,48 @@ def tune(logs, bounds, search_, margin, percentile, vary, budget, time_limit, ho
                             method=method, holdout_paths=holdout_logs, read=read, output=output,
                             progress=progress)  # fmt: skip
     click.echo(report.format())
+
+
+@cli.command(short_help="Identify the testbed's plant parameters from its logs.")
+@click.argument("logs", nargs=-1, required=True, type=click.Path(path_type=Path))
+@click.option("-o", "--output", type=click.Path(dir_okay=False, path_type=Path), required=True,
+              help="Parameter file to write (TOML), for --params of every other command.")
+@click.option("--hands-off", "hands_off", multiple=True, callback=_parse_with("hands_off"),
+              metavar="[LOG:]START:END",
+              help="A release-test window [s] where the hands are off the wheel (T_d = 0): eq. (1a) gives J_s and "
+                   "d_s there; for every log, or for the log named (repeatable).")
+@click.option("--fix", multiple=True, callback=_parse_with("fix"), metavar="KEY=VALUE",
+              help="Hold a known plant value (a gear ratio from the drawing: r_m=18); repeatable.")
+@click.option("--no-friction", is_flag=True, help="Do not fit the rack's Coulomb friction F_c in eq. (1b).")
+@click.option("--deriv-window", type=float, default=None, metavar="SECONDS",
+              help="Savitzky-Golay window of every derivative and smoothed signal [default: 0.04].")
+@click.option("--json", "json_path", type=click.Path(dir_okay=False, path_type=Path),
+              help="Also write the result as JSON ('-' for standard output).")
+@params_option
+@log_read_options
+@reports_errors
+def identify(logs, output, hands_off, fix, no_friction, deriv_window, json_path, params_path, read) -> None:
+    """Fit the plant parameters that LOGS make identifiable, by least squares on the model's equations
+    (13), (1b) and (1a), and write them with the observer bounds and sensor noise levels measured on the
+    same logs as a parameter file; what the logs cannot identify is kept from --params (or the preset),
+    and the file says why beside each value (README: "Calibrating epslog to a testbed")."""
+    from .identify import identify_files
+    from .settings import IdentifySettings
+
+    extra = {} if deriv_window is None else {"deriv_window": deriv_window}
+    with _library_errors():
+        settings = IdentifySettings(hands_off=hands_off, fix=dict(fix), friction=not no_friction, **extra)
+    to_stdout = _text_stream(json_path)
+    result = identify_files(logs, params=params_path, settings=settings, read=read, output=output,
+                            json_path=None if to_stdout else json_path)  # fmt: skip
+    for line in result.warnings:
+        click.echo(f"Warning: {line}", err=True)
+    click.echo(result.format(), err=to_stdout)
+    click.echo(f"{output}: parameters written", err=True)
+    if to_stdout:
+        from .files import json_text
+
+        click.echo(json_text(result.to_dict()), nl=False)
 
 
 def main() -> None:

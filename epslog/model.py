@@ -47,6 +47,9 @@ STATES = ("wheel_velocity", "shaft_velocity", "torsion_bar_torque")
 UNKNOWN_INPUTS = ("driver_torque", "rack_force")
 #: The measurements, the rows of :attr:`StateSpace.C` (units: rad/s, Nm).
 OUTPUTS = ("wheel_velocity", "torsion_bar_torque")
+#: Velocity of the intermediate shaft [rad/s] over which the rack's Coulomb friction changes sign
+#: (the width of the ``tanh`` in :func:`rack_friction`).
+FRICTION_VELOCITY = 0.005
 #: The plant parameters each equation depends on (keys of ``[plant]``, J_t from eq. (2)).
 WHEEL_PARAMETERS = ("J_s", "d_s")
 SHAFT_PARAMETERS = ("J_t", "d_m", "r_m", "r_t")
@@ -145,6 +148,23 @@ def shaft_acceleration(omega_t, tau, T_m, F, J_t, d_m, r_m, r_t):
         Pinion radius [m].
     """
     return (tau + r_m * T_m - d_m * omega_t - r_t * F) / J_t
+
+
+def rack_friction(omega_t, F_c):
+    """Coulomb friction of the rack, as a force at the rack opposing its motion [N].
+
+    ``F_c tanh(omega_t / FRICTION_VELOCITY)``: a sign function smoothed over
+    a few mrad/s, so that the simulator's integrator sees a continuous force.
+    It adds to the rack force ``F`` in eq. (1b).
+
+    Parameters
+    ----------
+    omega_t : float or ndarray, shape (n,)
+        Intermediate-shaft velocity [rad/s].
+    F_c : float
+        Friction force [N], ``>= 0``.
+    """
+    return F_c * np.tanh(omega_t / FRICTION_VELOCITY)
 
 
 def quasi_static_inputs(omega_s, omega_t, tau, T_m, d_s, d_m, r_m, r_t):

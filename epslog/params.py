@@ -24,16 +24,14 @@ from .errors import ParameterError, did_you_mean
 class PlantParams:
     """Column EPS plant of eq. (1): two inertias coupled by the torsion bar.
 
+    The lower inertia ``J_t`` is either given directly (a testbed identifies
+    it as one number, ``epslog identify``) or follows from ``I_c``, ``I_m``
+    and ``m`` by eq. (2); :func:`load_params` takes either form.
+
     Attributes
     ----------
     J_s : float
         Inertia of the steering wheel and upper column [kg m^2].
-    I_c : float
-        Inertia of the intermediate shaft [kg m^2].
-    I_m : float
-        Inertia of the motor shaft [kg m^2].
-    m : float
-        Mass of the steering rack [kg].
     d_s : float
         Viscous damping of the steering column [Nm s/rad].
     d_m : float
@@ -44,24 +42,46 @@ class PlantParams:
         Pinion radius [m].
     r_m : float
         Gear ratio from the motor shaft to the intermediate shaft [-].
+    J_t : float
+        Inertia of the lower part seen at the intermediate shaft [kg m^2]:
+        the value given, or eq. (2) of the three below.
+    I_c, I_m, m : float or None
+        Intermediate shaft inertia [kg m^2], motor shaft inertia [kg m^2]
+        and rack mass [kg]; ``None`` where ``J_t`` is given directly.
+    F_c : float
+        Coulomb friction of the rack [N], ``>= 0``.  The simulator applies it
+        (``F_c tanh(omega_t / FRICTION_VELOCITY)`` at the pinion, see
+        :func:`epslog.model.rack_friction`) and ``epslog identify`` measures
+        it; the estimators' model has no friction term, so their rack force
+        is the force at the pinion, friction included.
     """
 
     J_s: float
-    I_c: float
-    I_m: float
-    m: float
     d_s: float
     d_m: float
     k_s: float
     r_t: float
     r_m: float
+    J_t: float = None  # type: ignore[assignment]  # filled from eq. (2) when not given
+    I_c: float | None = None
+    I_m: float | None = None
+    m: float | None = None
+    F_c: float = 0.0
+
+    def __post_init__(self) -> None:
+        parts = (self.I_c, self.I_m, self.m)
+        if self.J_t is None:
+            if any(v is None for v in parts):
+                raise ValueError("PlantParams needs J_t, or all of I_c, I_m and m")
+            from .model import shaft_inertia
+
+            object.__setattr__(self, "J_t", shaft_inertia(I_c=self.I_c, I_m=self.I_m, m=self.m,
+                                                          r_m=self.r_m, r_t=self.r_t))  # fmt: skip
 
     @property
-    def J_t(self) -> float:
-        """Inertia of the lower part seen at the intermediate shaft, eq. (2) [kg m^2]."""
-        from .model import shaft_inertia
-
-        return shaft_inertia(I_c=self.I_c, I_m=self.I_m, m=self.m, r_m=self.r_m, r_t=self.r_t)
+    def J_t_from_parts(self) -> bool:
+        """Whether ``J_t`` is eq. (2) of ``I_c``, ``I_m``, ``m`` (rather than given directly)."""
+        return self.I_c is not None
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -160,6 +180,7 @@ class Params:
         the log, is left out).
         """
         out = {name: asdict(getattr(self, name)) for name in _TABLES}
+        out["plant"] = {k: v for k, v in out["plant"].items() if v is not None}
         out["kalman"] = {k: v for k, v in out["kalman"].items() if v is not None}
         return out
 
@@ -177,8 +198,12 @@ class Params:
 _TABLES: dict[str, type] = {
     "plant": PlantParams, "observer": ObserverParams, "tyre": TyreParams, "kalman": KalmanParams,
 }  # fmt: skip
-# Every parameter is a physical constant or a bound: all must be > 0.
+# Every parameter is a physical constant or a bound: all must be > 0 (but friction, which may be absent).
 _POSITIVE = {"plant", "observer", "tyre", "kalman"}
+_NON_NEGATIVE = {"plant.F_c"}
+# The [plant] keys always needed, and the three eq. (2) makes J_t of when J_t is not given.
+_PLANT_REQUIRED = ("J_s", "d_s", "d_m", "k_s", "r_t", "r_m")
+_PLANT_PARTS = ("I_c", "I_m", "m")
 # Tables whose keys may be absent everywhere (None: derived from the log).
 _OPTIONAL = {"kalman"}
 
@@ -248,11 +273,16 @@ def _build(data: dict[str, Any], *, base: Params | None, source: str) -> Params:
                 raise ParameterError(
                     f"{source}: unknown key '{key}' in [{table}]{did_you_mean(key, names)}"
                 )
+        given = {key: _number(value, f"{table}.{key}", source) for key, value in given.items()}
+        inherit = base is not None and not (preset == "none" and table == "plant")
+        if table == "plant":
+            parts[table] = _plant(given, base.plant if inherit else None, source)
+            continue
         values = {}
         for key in names:
             if key in given:
-                values[key] = _number(given[key], f"{table}.{key}", source)
-            elif base is not None and not (preset == "none" and table == "plant"):
+                values[key] = given[key]
+            elif inherit:
                 values[key] = getattr(getattr(base, table), key)
             elif table in _OPTIONAL:
                 values[key] = None
@@ -262,15 +292,67 @@ def _build(data: dict[str, Any], *, base: Params | None, source: str) -> Params:
     return Params(**parts, source=source)
 
 
+def _plant(given: dict[str, float], base: PlantParams | None, source: str) -> PlantParams:
+    """The ``[plant]`` table: ``J_t`` directly, or ``I_c``, ``I_m`` and ``m`` of eq. (2)."""
+    values: dict[str, float | None] = {}
+    for key in _PLANT_REQUIRED:
+        if key in given:
+            values[key] = given[key]
+        elif base is not None:
+            values[key] = getattr(base, key)
+        else:
+            raise ParameterError(f"{source}: missing key '{key}' in [plant]")
+    values["F_c"] = given.get("F_c", base.F_c if base is not None else 0.0)
+    parts = [key for key in _PLANT_PARTS if key in given]
+    if "J_t" in given:
+        if parts and len(parts) < len(_PLANT_PARTS):
+            raise ParameterError(f"{source}: [plant] gives J_t and {', '.join(parts)}: "
+                                 "give J_t alone, or I_c, I_m and m (eq. (2))")  # fmt: skip
+        values["J_t"] = given["J_t"]
+        if parts:
+            values.update({key: given[key] for key in _PLANT_PARTS})
+            implied = PlantParams(**{**values, "J_t": None}).J_t
+            if not math.isclose(implied, given["J_t"], rel_tol=1e-9):
+                raise ParameterError(f"{source}: [plant] J_t = {given['J_t']!r} disagrees with eq. (2) of "
+                                     f"I_c, I_m and m ({implied!r}): give one or the other")  # fmt: skip
+        return PlantParams(**values)
+    for key in _PLANT_PARTS:
+        if key in given:
+            values[key] = given[key]
+        elif base is not None and base.J_t_from_parts:
+            values[key] = getattr(base, key)
+        else:
+            raise ParameterError(f"{source}: missing key '{key}' in [plant] (or give J_t directly)")
+    return PlantParams(**values)
+
+
 def _number(value: Any, key: str, source: str) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         raise ParameterError(f"{source}: '{key}' must be a number, got {value!r}")
     value = float(value)
     if not math.isfinite(value):
         raise ParameterError(f"{source}: '{key}' must be finite, got {value!r}")
-    if key.split(".")[0] in _POSITIVE and value <= 0.0:
+    if key in _NON_NEGATIVE:
+        if value < 0.0:
+            raise ParameterError(f"{source}: '{key}' must not be negative, got {value!r}")
+    elif key.split(".")[0] in _POSITIVE and value <= 0.0:
         raise ParameterError(f"{source}: '{key}' must be positive, got {value!r}")
     return value
+
+
+def with_plant(params: Params, **changes: float | None) -> Params:
+    """A copy of ``params`` with some plant parameters changed (keyword-only).
+
+    ``J_t`` follows eq. (2) again where the plant has ``I_c``, ``I_m`` and
+    ``m`` and ``J_t`` is not among the changes (a plain
+    :func:`dataclasses.replace` would keep the old ``J_t``).
+    """
+    plant = params.plant
+    if "J_t" in changes:
+        changes = {"I_c": None, "I_m": None, "m": None, **changes}
+    elif plant.J_t_from_parts:
+        changes = {"J_t": None, **changes}
+    return replace(params, plant=replace(plant, **changes))
 
 
 def with_observer(params: Params, **changes: float) -> Params:

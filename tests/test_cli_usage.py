@@ -84,7 +84,7 @@ def test_the_commands_summaries_are_whole_lines():
     out = CliRunner().invoke(cli, ["--help"], terminal_width=80).output
     rows = out.split("Commands:\n")[1].splitlines()
     cut = [r for r in rows if r.rstrip().endswith("...")]
-    assert len(rows) == 8 and not cut, out
+    assert len(rows) == len(cli.commands) and not cut, out
 
 
 def test_batch_help_and_summary_words(log, tmp_path):

@@ -52,7 +52,7 @@ def test_round_trip_through_toml(tmp_path):
         ("[plant]\nk_s = -200\n", "'plant.k_s' must be positive, got -200.0"),
         ("[observer]\nL1 = 0\n", "'observer.L1' must be positive, got 0.0"),
         ("[plant]\nm = nan\n", "'plant.m' must be finite"),
-        ('preset = "none"\n[plant]\nJ_s = 0.04\n', "missing key 'I_c' in [plant]"),
+        ('preset = "none"\n[plant]\nJ_s = 0.04\n', "missing key 'd_s' in [plant]"),
         ('preset = "mini"\n', "'preset' must be \"paper\" or \"none\""),
         ("[plant\nJ_s = 1\n", "not valid TOML"),
         ("plant = 3\n", "'plant' must be a table"),

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from collections.abc import Iterator, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -110,9 +110,31 @@ def run_observers(
     -------
     Estimates
         For the Kalman methods ``kappa5`` is all NaN and ``gains`` is None.
+        Where the plant has a rack friction ``F_c``, the rack force is the
+        force at the rack (:func:`without_friction`).
     """
-    return get_method(method).run(time, wheel_velocity, torsion_bar_torque, motor_torque, params,
-                                  restarts=restarts, source=source)  # fmt: skip
+    est = get_method(method).run(time, wheel_velocity, torsion_bar_torque, motor_torque, params,
+                                 restarts=restarts, source=source)  # fmt: skip
+    return without_friction(est, params)
+
+
+def without_friction(est: Estimates, params: Params) -> Estimates:
+    """The estimates with the rack's Coulomb friction taken out of the rack force.
+
+    The estimators' model has no friction: the unknown input they estimate
+    is the whole force at the pinion, friction included.  A rack force
+    sensor on a tie rod measures the force without it, so with a friction
+    ``F_c`` in the parameters the estimate becomes
+    ``F - F_c tanh(omega_t / FRICTION_VELOCITY)`` with the estimated shaft
+    velocity (:func:`epslog.model.rack_friction`), sample by sample, as an
+    ECU could.  Without friction the estimates are returned as they are.
+    """
+    F_c = params.plant.F_c
+    if not F_c > 0:
+        return est
+    from ..model import rack_friction
+
+    return replace(est, rack_force=est.rack_force - rack_friction(est.shaft_velocity, F_c=F_c))
 
 
 def run_sliding_mode(time, wheel_velocity, torsion_bar_torque, motor_torque, params, *, method: str, kernel: str,
@@ -174,10 +196,12 @@ def iter_observers(
         raise ValueError(f"block must be positive, got {block}")
     entry = get_method(method)
     if entry.streams:
-        yield from entry.run_blocks(time, wheel_velocity, torsion_bar_torque, motor_torque, params,
-                                    restarts=restarts, block=block, source=source)  # fmt: skip
+        for est in entry.run_blocks(time, wheel_velocity, torsion_bar_torque, motor_torque, params,
+                                    restarts=restarts, block=block, source=source):  # fmt: skip
+            yield without_friction(est, params)
         return
     est = entry.run(time, wheel_velocity, torsion_bar_torque, motor_torque, params, restarts=restarts, source=source)
+    est = without_friction(est, params)
     for a in range(0, est.time.shape[0], block):
         yield _slice(est, a, a + block)
 

@@ -30,7 +30,7 @@ from .. import model
 #: Order of the constants in the packed array ``c`` of :func:`simulate_closed_loop`.
 SIM_CONSTANTS = (
     "J_s", "d_s", "k_s", "J_t", "d_m", "r_t", "r_m", "d_tyre",
-    "Kp", "Ki", "Kd", "tau_d", "Td_max", "tau0", "c_damp", "Tm_max", "q_y2",
+    "Kp", "Ki", "Kd", "tau_d", "Td_max", "tau0", "c_damp", "Tm_max", "q_y2", "F_c", "tau_release",
 )  # fmt: skip
 
 # The plant's equations are those of epslog.model, compiled into the loop.  numba's cache keys a kernel on its
@@ -38,6 +38,7 @@ SIM_CONSTANTS = (
 _torsion_torque = numba.njit(inline="always")(model.torsion_torque)
 _wheel_acceleration = numba.njit(inline="always")(model.wheel_acceleration)
 _shaft_acceleration = numba.njit(inline="always")(model.shaft_acceleration)
+_rack_friction = numba.njit(inline="always")(model.rack_friction)
 
 
 @numba.njit(cache=True, inline="always")
@@ -47,19 +48,27 @@ def _tyre_force(om_t, phi_t, k_tyre, d_tyre, r_t):
 
 
 @numba.njit(cache=True, inline="always")
-def _deriv(x, Td_cmd, Tm, k_tyre, c):
-    """Time derivative of [phi_s, omega_s, phi_t, omega_t, T_d, integral]."""
+def _deriv(x, Td_cmd, Tm, k_tyre, hands, c):
+    """Time derivative of [phi_s, omega_s, phi_t, omega_t, T_d, integral].
+
+    With the hands off (``hands`` 0) the driver's torque decays to zero with
+    the release time constant; the friction of the rack adds to the tyre's
+    force at the pinion.
+    """
     J_s, d_s, k_s, J_t, d_m, r_t, r_m, d_tyre = c[0], c[1], c[2], c[3], c[4], c[5], c[6], c[7]
-    tau_d = c[11]
+    tau_d, F_c, tau_release = c[11], c[17], c[18]
     phi_s, om_s, phi_t, om_t, Td = x[0], x[1], x[2], x[3], x[4]
     tors = _torsion_torque(phi_s, phi_t, k_s=k_s)
     F = _tyre_force(om_t, phi_t, k_tyre, d_tyre, r_t)
+    if F_c > 0.0:
+        F = F + _rack_friction(om_t, F_c=F_c)
+    dTd = (Td_cmd - Td) / tau_d if hands > 0.0 else -Td / tau_release
     return (
         om_s,
         _wheel_acceleration(om_s, tors, Td, J_s=J_s, d_s=d_s),
         om_t,
         _shaft_acceleration(om_t, tors, Tm, F, J_t=J_t, d_m=d_m, r_m=r_m, r_t=r_t),
-        (Td_cmd - Td) / tau_d,
+        dTd,
     )
 
 
@@ -105,11 +114,13 @@ def _between(v, k, a):
 
 
 @numba.njit(cache=True, inline="always")
-def _rk4_substep(x, xs, h, j, nsub, k, ref, dref, k_tyre, Tm, c):
+def _rk4_substep(x, xs, h, j, nsub, k, ref, dref, k_tyre, hands, Tm, c):
     """Advance ``x`` = [phi_s, omega_s, phi_t, omega_t, T_d, integral of angle error] by substep ``j`` of ``h``.
 
     The references and the tyre stiffness are interpolated within the sample
-    interval ``k``; ``T_m`` is held; ``xs`` is work space, shape (6,).
+    interval ``k``; ``T_m`` and ``hands`` (1 hands on, 0 off) are held;
+    ``xs`` is work space, shape (6,).  With the hands off the driver's
+    integral of the angle error is frozen.
     """
     a0 = j / nsub
     a1 = (j + 0.5) / nsub
@@ -117,30 +128,30 @@ def _rk4_substep(x, xs, h, j, nsub, k, ref, dref, k_tyre, Tm, c):
     r0, r1, r2 = _between(ref, k, a0), _between(ref, k, a1), _between(ref, k, a2)
     d0, d1, d2 = _between(dref, k, a0), _between(dref, k, a1), _between(dref, k, a2)
     kt0, kt1, kt2 = _between(k_tyre, k, a0), _between(k_tyre, k, a1), _between(k_tyre, k, a2)
-    f1 = _deriv(x, _driver(x, r0, d0, c), Tm, kt0, c)
-    g1 = r0 - x[0]
+    f1 = _deriv(x, _driver(x, r0, d0, c), Tm, kt0, hands, c)
+    g1 = r0 - x[0] if hands > 0.0 else 0.0
     for i in range(5):
         xs[i] = x[i] + 0.5 * h * f1[i]
     xs[5] = x[5] + 0.5 * h * g1
-    f2 = _deriv(xs, _driver(xs, r1, d1, c), Tm, kt1, c)
-    g2 = r1 - xs[0]
+    f2 = _deriv(xs, _driver(xs, r1, d1, c), Tm, kt1, hands, c)
+    g2 = r1 - xs[0] if hands > 0.0 else 0.0
     for i in range(5):
         xs[i] = x[i] + 0.5 * h * f2[i]
     xs[5] = x[5] + 0.5 * h * g2
-    f3 = _deriv(xs, _driver(xs, r1, d1, c), Tm, kt1, c)
-    g3 = r1 - xs[0]
+    f3 = _deriv(xs, _driver(xs, r1, d1, c), Tm, kt1, hands, c)
+    g3 = r1 - xs[0] if hands > 0.0 else 0.0
     for i in range(5):
         xs[i] = x[i] + h * f3[i]
     xs[5] = x[5] + h * g3
-    f4 = _deriv(xs, _driver(xs, r2, d2, c), Tm, kt2, c)
-    g4 = r2 - xs[0]
+    f4 = _deriv(xs, _driver(xs, r2, d2, c), Tm, kt2, hands, c)
+    g4 = r2 - xs[0] if hands > 0.0 else 0.0
     for i in range(5):
         x[i] += h / 6.0 * (f1[i] + 2.0 * f2[i] + 2.0 * f3[i] + f4[i])
     x[5] += h / 6.0 * (g1 + 2.0 * g2 + 2.0 * g3 + g4)
 
 
 @numba.njit(cache=True, nogil=True)
-def simulate_closed_loop(t, ref, dref, k_tyre, gain, c, n_y2, n_om, nsub, out):
+def simulate_closed_loop(t, ref, dref, k_tyre, hands, gain, c, n_y2, n_om, nsub, out):
     """Integrate the closed loop over the sample times ``t``.
 
     Parameters
@@ -152,6 +163,9 @@ def simulate_closed_loop(t, ref, dref, k_tyre, gain, c, n_y2, n_om, nsub, out):
         (linearly interpolated in between).
     k_tyre : ndarray, shape (n,)
         Tyre stiffness k(t) [N/m] at the samples (interpolated).
+    hands : ndarray, shape (n,)
+        1 where the driver holds the wheel, 0 where the hands are off
+        (held over each sample interval).
     gain : ndarray, shape (n,)
         Boost gain of the assist at each sample (speed-dependent) [-].
     c : ndarray
@@ -184,4 +198,4 @@ def simulate_closed_loop(t, ref, dref, k_tyre, gain, c, n_y2, n_om, nsub, out):
             break
         h = (t[k + 1] - t[k]) / nsub
         for j in range(nsub):
-            _rk4_substep(x, xs, h, j, nsub, k, ref, dref, k_tyre, Tm, c)
+            _rk4_substep(x, xs, h, j, nsub, k, ref, dref, k_tyre, hands[k], Tm, c)

@@ -26,11 +26,15 @@ class Profile:
         Tyre stiffness as a multiple of the parameter set's ``tyre.k`` [-].
     speed : ndarray, shape (n,)
         Vehicle speed [m/s].
+    hands : ndarray, shape (n,) or None
+        1 where the driver holds the wheel, 0 where the hands are off (a
+        release test); ``None``: hands on throughout.
     """
 
     ref: np.ndarray
     k_scale: np.ndarray
     speed: np.ndarray
+    hands: np.ndarray | None = None
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -41,6 +45,7 @@ class Scenario:
     duration: float
     description: str
     profile: Callable[[np.ndarray], Profile]
+    hands_off: tuple[tuple[float, float], ...] = ()
 
 
 def _min_jerk(t: np.ndarray, waypoints: list[tuple[float, float]]) -> np.ndarray:
@@ -118,6 +123,26 @@ def _lane_change(t: np.ndarray) -> Profile:
     return Profile(ref=ref, k_scale=k_scale, speed=speed)
 
 
+# The release test's hands-off windows [s]: the driver lets go at each start and takes the wheel again at each end.
+_RELEASES = ((3.0, 5.0), (7.5, 9.5), (13.0, 15.0))
+
+
+def _release(t: np.ndarray) -> Profile:
+    # Release tests at 60 km/h: steer, let go (the tyre's aligning torque
+    # brings the wheel back to centre through the torsion bar, with no
+    # driver torque at all), take the wheel again; the last release follows
+    # a quick zigzag, so that the wheel is let go while it moves fast.
+    ref = _min_jerk(
+        t, [(0.0, 0.0), (1.0, 0.0), (2.2, 60.0), (3.0, 60.0), (5.0, 0.0), (5.5, 0.0), (6.7, -70.0), (7.5, -70.0),
+            (9.5, 0.0), (10.0, 0.0), (12.0, 50.0), (15.0, 0.0)],
+    )  # fmt: skip
+    ref = ref + _chirp(t, 10.0, 13.0, 15.0, 0.5, 2.0)
+    hands = np.ones_like(t)
+    for a, b in _RELEASES:
+        hands[(t >= a) & (t < b)] = 0.0
+    return Profile(ref=ref, k_scale=np.ones_like(t), speed=np.full_like(t, 60 / 3.6), hands=hands)
+
+
 SCENARIOS: dict[str, Scenario] = {
     s.name: s
     for s in (
@@ -138,6 +163,13 @@ SCENARIOS: dict[str, Scenario] = {
             duration=12.0,
             description="double lane change and a quick zigzag at 100 km/h: low boost",
             profile=_lane_change,
+        ),
+        Scenario(
+            name="release",
+            duration=16.0,
+            description="release tests at 60 km/h: steer, let go of the wheel, take it again (calibration of J_s, d_s)",
+            profile=_release,
+            hands_off=_RELEASES,
         ),
     )
 }

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, fields, replace
 
 import numpy as np
 
@@ -34,6 +34,13 @@ class SensorModel:
     steering_angle_step: float = np.deg2rad(0.1)  # rad
     time_jitter: float = 10e-6               # s, standard deviation of the sample instants
 
+    def scaled(self, factor: float) -> SensorModel:
+        """The same sensors with every noise standard deviation times ``factor`` (quantisation and jitter kept)."""
+        if not (factor >= 0 and np.isfinite(factor)):
+            raise ValueError(f"noise scale must be finite and >= 0, got {factor}")
+        noises = {f.name: getattr(self, f.name) * factor for f in fields(self) if f.name.endswith("_noise")}
+        return replace(self, **noises)
+
 
 @dataclass(frozen=True, kw_only=True)
 class SimulationSettings:
@@ -61,6 +68,9 @@ class SimulationSettings:
         Active damping of the ECU at the intermediate shaft [Nm s/rad].
     Tm_max : float
         Motor torque limit [Nm].
+    tau_release : float
+        Time constant of the driver's torque falling to zero when the hands
+        leave the wheel (release tests) [s].
     """
 
     rate: float = 1000.0
@@ -75,6 +85,7 @@ class SimulationSettings:
     tau0: float = 1.0
     c_damp: float = 0.6
     Tm_max: float = 5.0
+    tau_release: float = 0.01
     sensors: SensorModel = field(default_factory=SensorModel)
 
 
@@ -126,8 +137,9 @@ def simulate(
     n_y2 = rng.normal(0.0, s.sensors.torque_noise, n)
     n_om = rng.normal(0.0, s.sensors.motor_velocity_noise, n) / params.plant.r_m
     out = np.empty((9, n))
-    simulate_closed_loop(t, prof.ref, dref, params.tyre.k * prof.k_scale, gain, _constants(params, s), n_y2, n_om,
-                         s.substeps, out)  # fmt: skip
+    hands = np.ones(n) if prof.hands is None else prof.hands
+    simulate_closed_loop(t, prof.ref, dref, params.tyre.k * prof.k_scale, hands, gain, _constants(params, s), n_y2,
+                         n_om, s.substeps, out)  # fmt: skip
     if not np.all(np.isfinite(out)):
         raise EpslogError(f"simulation of '{scenario}' diverged; check the parameters")
     meta = {
@@ -136,10 +148,21 @@ def simulate(
         "duration_s": duration,
         "rate_hz": s.rate,
         "settings": {k: v for k, v in asdict(s).items() if k != "sensors"},
+        "hands_off_s": [list(w) for w in _repeated(sc.hands_off, sc.duration, duration)],
         "sensors": asdict(s.sensors),
     }
     channels = _channels(out, s.sensors, params.plant.r_m, rng)
     return Log(time=t, channels=channels, source=f"simulated '{scenario}'", metadata=meta)
+
+
+def _repeated(windows, period: float, duration: float) -> list[tuple[float, float]]:
+    """The scenario's windows [s] over a run of ``duration`` that repeats its profile every ``period``."""
+    out = []
+    start = 0.0
+    while start < duration:
+        out.extend((start + a, min(start + b, duration)) for a, b in windows if start + a < duration)
+        start += period
+    return out
 
 
 def _sample_times(duration: float, s: SimulationSettings, rng: np.random.Generator) -> np.ndarray:
@@ -162,7 +185,8 @@ def _constants(params: Params, s: SimulationSettings) -> np.ndarray:
     consts = dict(
         J_s=p.J_s, d_s=p.d_s, k_s=p.k_s, J_t=p.J_t, d_m=p.d_m, r_t=p.r_t, r_m=p.r_m,
         d_tyre=params.tyre.d, Kp=s.Kp, Ki=s.Ki, Kd=s.Kd, tau_d=s.tau_d, Td_max=s.Td_max,
-        tau0=s.tau0, c_damp=s.c_damp, Tm_max=s.Tm_max, q_y2=s.sensors.torque_step,
+        tau0=s.tau0, c_damp=s.c_damp, Tm_max=s.Tm_max, q_y2=s.sensors.torque_step, F_c=p.F_c,
+        tau_release=s.tau_release,
     )  # fmt: skip
     return np.array([consts[name] for name in SIM_CONSTANTS], dtype=np.float64)
 

@@ -1,0 +1,734 @@
+"""The testbed's own plant from its own logs: ``epslog identify``.
+
+Each equation of the plant (``docs/model.md``) is linear in its parameters,
+so each is fitted by least squares on the log's channels
+(``docs/identification.md`` gives the derivation and the limits):
+
+* eq. (13) with (1b)'s kinematics, ``dy2/dt = k_s (omega_s - omega_m / r_m)``:
+  ``k_s`` and ``r_m`` from the torque sensor, the wheel velocity and the
+  motor velocity;
+* eq. (1b), ``J_t d(omega_t)/dt + d_m omega_t + r_t (F + F_c tanh(omega_t / v_c)) = y2 + r_m T_m``
+  with ``omega_t = omega_m / r_m`` and ``F`` from the rack force sensor:
+  ``J_t``, ``d_m``, ``r_t`` and the rack's Coulomb friction ``F_c``;
+* eq. (1a), ``J_s d(omega_s)/dt + d_s omega_s = T_d - y2``: ``J_s``, ``d_s``,
+  with a measured driver torque (a steering robot's ``driver_torque``
+  channel) or over release-test windows, where ``T_d = 0``.
+
+Every regressor and every regressand is filtered by the same zero-phase
+Savitzky-Golay filter (the derivatives by its derivative form), so that the
+filter, applied to both sides of a linear equation, leaves it true.  Each
+log has an intercept of its own in each equation (the sensors' offsets).
+The standard errors come from the scores summed over blocks of samples much
+longer than the filter, which keeps them honest with the filter's correlated
+residuals.  Several logs are fitted jointly.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from . import model
+from .errors import ChannelError, DataError, EpslogError, OptionError
+from .log import Log
+from .params import Params, load_params, with_plant
+from .settings import HandsOff, IdentifySettings
+
+#: Where each equation's parameters come from, and the channels it needs.
+EQUATIONS = {
+    "13": ("eq. (13)", ("k_s", "r_m"), ("wheel_velocity", "torsion_bar_torque", "motor_velocity")),
+    "1b": ("eq. (1b)", ("J_t", "d_m", "r_t", "F_c"),
+           ("torsion_bar_torque", "motor_torque", "motor_velocity", "rack_force")),
+    "1a": ("eq. (1a)", ("J_s", "d_s"), ("wheel_velocity", "torsion_bar_torque")),
+}  # fmt: skip
+#: Units of the plant keys, for the outputs.
+UNITS = {"k_s": "Nm/rad", "r_m": "-", "J_t": "kg m^2", "d_m": "Nm s/rad", "r_t": "m", "F_c": "N",
+         "J_s": "kg m^2", "d_s": "Nm s/rad"}  # fmt: skip
+#: Units of each equation's residual.
+RESIDUAL_UNITS = {"13": "Nm/s", "1b": "Nm", "1a": "Nm"}
+#: Standard error small enough, whatever the value, to identify the small terms of eq. (1b) [their unit]:
+#: a damping of 0.01 Nm s/rad or a friction of 5 N changes the shaft's torque balance by a few mNm.
+ABSOLUTE_SE = {"d_m": 0.01, "F_c": 5.0}
+#: Blocks of this many filter windows carry the scores of the standard errors.
+BLOCK_WINDOWS = 10
+#: The 95 % two-sided quantile of the normal distribution.
+Z95 = 1.959963984540054
+
+
+@dataclass(frozen=True, kw_only=True)
+class ParameterEstimate:
+    """One plant parameter after identification.
+
+    Attributes
+    ----------
+    key : str
+        The ``[plant]`` key.
+    value : float
+        The value written (identified, fixed, or kept from the start).
+    start : float
+        The start value (``--params`` or the preset).
+    status : {'identified', 'fixed', 'kept'}
+        What happened to it.
+    stderr : float or None
+        Standard error of an identified value [its unit].
+    equation : str or None
+        The equation it comes from (``13``, ``1b``, ``1a``).
+    note : str
+        Why it was kept, or where it was identified.
+    """
+
+    key: str
+    value: float
+    start: float
+    status: str
+    stderr: float | None = None
+    equation: str | None = None
+    note: str = ""
+
+    @property
+    def interval(self) -> tuple[float, float] | None:
+        """The 95 % interval of an identified value."""
+        if self.stderr is None:
+            return None
+        return self.value - Z95 * self.stderr, self.value + Z95 * self.stderr
+
+    def to_dict(self) -> dict:
+        """JSON-ready form."""
+        iv = self.interval
+        return {"key": self.key, "unit": UNITS[self.key], "value": self.value, "start": self.start,
+                "status": self.status, "stderr": self.stderr, "ci95": list(iv) if iv else None,
+                "equation": self.equation, "note": self.note}  # fmt: skip
+
+
+@dataclass(frozen=True, kw_only=True)
+class EquationFit:
+    """How well one equation fits the logs.
+
+    Attributes
+    ----------
+    equation : str
+        ``13``, ``1b`` or ``1a``.
+    samples : int
+        Samples used, over all logs.
+    logs : tuple of str
+        The logs that took part.
+    r2 : float
+        Coefficient of determination of the filtered equation [-].
+    residual_rms : float
+        RMS of its residual [:data:`RESIDUAL_UNITS`].
+    condition : float
+        Condition number of the column-scaled regressors [-].
+    offsets : dict of str to float
+        Each log's intercept [residual unit]: the sensors' offsets as the
+        equation sees them.
+    """
+
+    equation: str
+    samples: int
+    logs: tuple[str, ...]
+    r2: float
+    residual_rms: float
+    condition: float
+    offsets: dict[str, float] = field(default_factory=dict)
+
+    def to_dict(self) -> dict:
+        """JSON-ready form."""
+        return {"equation": self.equation, "samples": self.samples, "logs": list(self.logs), "r2": self.r2,
+                "residual_rms": self.residual_rms, "unit": RESIDUAL_UNITS[self.equation],
+                "condition": self.condition, "offsets": self.offsets}  # fmt: skip
+
+
+@dataclass(frozen=True, kw_only=True, eq=False)
+class IdentifyResult:
+    """The identified plant, how each equation fitted, and the calibration file's other values.
+
+    Attributes
+    ----------
+    params : Params
+        The start parameters with the identified plant values, the bounds
+        ``L1``, ``L2`` measured with them, and the sensor noise levels.
+    parameters : dict of str to ParameterEstimate
+        Per plant key of :data:`~epslog.settings.IDENTIFIABLE`.
+    equations : dict of str to EquationFit
+        Per equation fitted.
+    warnings : list of str
+        One line each: what could not be identified and why.
+    notes : dict of str to str
+        Comment per ``[observer]`` and ``[kalman]`` key written.
+    logs : tuple of str
+        The logs.
+    settings : IdentifySettings
+        How they were fitted.
+    """
+
+    params: Params
+    parameters: dict[str, ParameterEstimate]
+    equations: dict[str, EquationFit]
+    warnings: list[str]
+    notes: dict[str, str]
+    logs: tuple[str, ...]
+    settings: IdentifySettings
+
+    def to_dict(self) -> dict:
+        """JSON-ready form."""
+        return {
+            "logs": list(self.logs),
+            "parameters": {k: p.to_dict() for k, p in self.parameters.items()},
+            "equations": {k: e.to_dict() for k, e in self.equations.items()},
+            "warnings": self.warnings,
+            "params": self.params.to_dict(),
+            "settings": {"hands_off": [w.label for w in self.settings.hands_off], "fix": dict(self.settings.fix),
+                         "deriv_window": self.settings.deriv_window, "deriv_order": self.settings.deriv_order,
+                         "friction": self.settings.friction, "max_rel_se": self.settings.max_rel_se,
+                         "max_condition": self.settings.max_condition},
+        }  # fmt: skip
+
+    def to_toml(self) -> str:
+        """The calibration as a parameter file, a comment beside each value saying where it comes from."""
+        lines = [f"# epslog parameters identified from {', '.join(self.logs)}",
+                 "# (epslog identify; each comment says where its value comes from)",
+                 'preset = "none"', "", "[plant]"]  # fmt: skip
+        plant = self.params.plant
+        for key in ("J_s", "d_s", "d_m", "k_s", "r_t", "r_m"):
+            lines.append(self._plant_line(key, getattr(plant, key)))
+        if plant.J_t_from_parts:
+            note = self.parameters["J_t"].note
+            lines.append(f"# J_t = {plant.J_t!r} by eq. (2) of I_c, I_m and m: {note}")
+            lines.extend(f"{key} = {getattr(plant, key)!r}" for key in ("I_c", "I_m", "m"))
+        else:
+            lines.append(self._plant_line("J_t", plant.J_t))
+        lines.append(self._plant_line("F_c", plant.F_c))
+        for table in ("observer", "tyre", "kalman"):
+            lines += ["", f"[{table}]"]
+            for key, value in self.params.to_dict()[table].items():
+                note = self.notes.get(f"{table}.{key}", "kept from the start parameters")
+                lines.append(f"{key} = {value!r}  # {note}")
+        if "kalman.driver_torque_q" not in self.notes:
+            lines.append("# driver_torque_q and rack_force_q are left out: they describe the manoeuvre, not the")
+            lines.append("# testbed, and are fitted on each log (docs/kalman.md)")
+        return "\n".join(lines) + "\n"
+
+    def _plant_line(self, key: str, value: float) -> str:
+        p = self.parameters[key]
+        return f"{key} = {value!r}  # [{UNITS[key]}] {p.note}"
+
+    def format(self) -> str:
+        """The text summary the command line prints: each parameter, then each equation."""
+        out = [f"{'parameter':<10} {'value':>12} {'95 % interval':>27} {'start':>12}  status"]
+        for p in self.parameters.values():
+            iv = p.interval
+            ci = f"[{iv[0]:.6g}, {iv[1]:.6g}]" if iv else "-"
+            out.append(f"{p.key:<10} {p.value:>12.6g} {ci:>27} {p.start:>12.6g}  {p.status} "
+                       f"({UNITS[p.key]}{', eq. (' + p.equation + ')' if p.equation else ''})")  # fmt: skip
+        out.append("")
+        out.append(f"{'equation':<10} {'R^2':>10} {'residual RMS':>16} {'samples':>9} {'condition':>10}")
+        for e in self.equations.values():
+            out.append(f"eq. ({e.equation})".ljust(10) + f" {e.r2:>10.6f} {e.residual_rms:>10.4g} "
+                       f"{RESIDUAL_UNITS[e.equation]:<5} {e.samples:>9d} {e.condition:>10.3g}")  # fmt: skip
+        return "\n".join(out)
+
+
+# --- the signals, filtered once per log ------------------------------------------------------
+
+
+@dataclass(frozen=True, kw_only=True, eq=False)
+class _Prepared:
+    """One log's channels, smoothed (``s_``) and differentiated (``d_``) by the same filter."""
+
+    name: str
+    log: Log
+    window: int
+    smooth: Callable[[np.ndarray], np.ndarray]
+    derive: Callable[[np.ndarray], np.ndarray]
+    presmooth: Callable[[np.ndarray], np.ndarray]
+    cache: dict = field(default_factory=dict)
+
+    def s(self, channel: str) -> np.ndarray:
+        key = ("s", channel)
+        if key not in self.cache:
+            self.cache[key] = self.smooth(self.log[channel])
+        return self.cache[key]
+
+    def d(self, channel: str) -> np.ndarray:
+        key = ("d", channel)
+        if key not in self.cache:
+            self.cache[key] = self.derive(self.log[channel])
+        return self.cache[key]
+
+
+def _prepare(log: Log, name: str, settings: IdentifySettings) -> _Prepared:
+    from .references import savgol_smooth, window_samples
+
+    window, _ = window_samples(log.time, settings.deriv_window, settings.deriv_order)
+    order = settings.deriv_order
+
+    def smooth(x):
+        return savgol_smooth(x, window=window, polyorder=order, restarts=log.restarts)
+
+    def derive(x):
+        # the derivative of the smoothed signal, so that regressand and regressors pass the same filter
+        return _central_derivative(log.time, smooth(x), log.restarts)
+
+    short = max(5, (window // 4) | 1)
+
+    def presmooth(x):
+        # the sign of a velocity is taken after a short filter, which takes the sensor noise out of the
+        # friction term's regressor and leaves the reversals sharp
+        return savgol_smooth(x, window=short, polyorder=2, restarts=log.restarts)
+
+    return _Prepared(name=name, log=log, window=window, smooth=smooth, derive=derive, presmooth=presmooth)
+
+
+def _central_derivative(t: np.ndarray, x: np.ndarray, restarts: Sequence[int]) -> np.ndarray:
+    """``dx/dt`` by central differences (second order at the ends), piecewise between gaps."""
+    out = np.empty_like(x)
+    bounds = [0, *sorted(r for r in restarts if 0 < r < x.size), x.size]
+    for a, b in zip(bounds[:-1], bounds[1:]):
+        out[a:b] = np.gradient(x[a:b], t[a:b], edge_order=2) if b - a > 2 else 0.0
+    return out
+
+
+# --- one linear equation ---------------------------------------------------------------------
+
+
+@dataclass(kw_only=True, eq=False)
+class _Rows:
+    """An equation's rows over all logs: ``y = X coef`` plus one intercept per log."""
+
+    y: list[np.ndarray] = field(default_factory=list)
+    columns: dict[str, list[np.ndarray]] = field(default_factory=dict)
+    logs: list[str] = field(default_factory=list)
+    sizes: list[int] = field(default_factory=list)
+    blocks: list[int] = field(default_factory=list)
+
+    def add(self, name: str, y: np.ndarray, columns: Mapping[str, np.ndarray], block: int) -> None:
+        self.y.append(y)
+        for key, values in columns.items():
+            self.columns.setdefault(key, []).append(values)
+        self.logs.append(name)
+        self.sizes.append(y.size)
+        self.blocks.append(block)
+
+
+@dataclass(frozen=True, kw_only=True)
+class _Solution:
+    coef: dict[str, float]
+    cov: np.ndarray
+    names: tuple[str, ...]
+    fit: EquationFit
+
+
+def _solve(equation: str, rows: _Rows, settings: IdentifySettings) -> _Solution:
+    """Least squares of the rows, with block-sum (autocorrelation-robust) covariance."""
+    from .fit import linear_least_squares
+
+    names = tuple(rows.columns)
+    y = np.concatenate(rows.y)
+    n = y.size
+    X = np.empty((n, len(names) + len(rows.logs)))
+    for j, key in enumerate(names):
+        X[:, j] = np.concatenate(rows.columns[key])
+    X[:, len(names):] = 0.0
+    starts = np.concatenate([[0], np.cumsum(rows.sizes)])
+    for i in range(len(rows.logs)):
+        X[starts[i]:starts[i + 1], len(names) + i] = 1.0
+    label = EQUATIONS[equation][0]
+    if n < 10 * X.shape[1]:
+        raise DataError(f"{label}: {n} samples cannot determine {X.shape[1]} terms")
+    for j, key in enumerate(names):
+        if not np.ptp(X[:, j]) > 0:
+            raise DataError(f"{label}: the regressor of {key} is constant in {', '.join(rows.logs)}: no excitation")
+    fit = linear_least_squares(X, y)
+    if fit.rank < X.shape[1] or not fit.condition <= settings.max_condition:
+        raise DataError(f"{label}: the logs do not separate {', '.join(names)} (condition number "
+                        f"{fit.condition:.3g} > {settings.max_condition:.3g}): too little excitation")  # fmt: skip
+    resid = y - X @ fit.coef
+    cov = _block_covariance(X, resid, starts, rows.blocks)
+    ss_tot = float(np.sum((y - y.mean()) ** 2))
+    r2 = 1.0 - float(resid @ resid) / ss_tot if ss_tot > 0 else math.nan
+    offsets = {log: float(fit.coef[len(names) + i]) for i, log in enumerate(rows.logs)}
+    result = EquationFit(equation=equation, samples=n, logs=tuple(rows.logs), r2=r2,
+                         residual_rms=float(np.sqrt(np.mean(resid**2))), condition=float(fit.condition),
+                         offsets=offsets)  # fmt: skip
+    coef = {key: float(fit.coef[j]) for j, key in enumerate(names)}
+    return _Solution(coef=coef, cov=cov[: len(names), : len(names)], names=names, fit=result)
+
+
+def _block_covariance(X: np.ndarray, resid: np.ndarray, starts: np.ndarray, blocks: Sequence[int]) -> np.ndarray:
+    """``(X'X)^-1 S (X'X)^-1`` with ``S`` the sum over blocks of each block's score ``X_b' r_b`` squared.
+
+    The residuals of filtered signals are correlated over about a filter
+    window; blocks many windows long make the block scores nearly
+    independent, which the ordinary formula (independent samples) is not.
+    """
+    p = X.shape[1]
+    S = np.zeros((p, p))
+    for i in range(len(blocks)):
+        a, b = int(starts[i]), int(starts[i + 1])
+        step = max(int(blocks[i]), 1)
+        for lo in range(a, b, step):
+            hi = min(lo + step, b)
+            g = X[lo:hi].T @ resid[lo:hi]
+            S += np.outer(g, g)
+    inv = np.linalg.pinv(X.T @ X)
+    return inv @ S @ inv
+
+
+# --- the three equations ---------------------------------------------------------------------
+
+
+def _torsion_rows(preps: Sequence[_Prepared], fixed: Mapping[str, float]) -> _Rows:
+    """Eq. (13): ``dy2/dt = k_s omega_s - (k_s / r_m) omega_m``, with what is fixed moved to the left."""
+    rows = _Rows()
+    for p in preps:
+        y = p.d("torsion_bar_torque").copy()
+        ws, wm = p.s("wheel_velocity"), p.s("motor_velocity")
+        cols = {}
+        if "k_s" in fixed and "r_m" in fixed:
+            continue
+        if "r_m" in fixed:
+            cols["k_s"] = ws - wm / fixed["r_m"]
+        elif "k_s" in fixed:
+            y -= fixed["k_s"] * ws
+            cols["k_s/r_m"] = -wm
+        else:
+            cols["k_s"] = ws
+            cols["k_s/r_m"] = -wm
+        rows.add(p.name, y, cols, BLOCK_WINDOWS * p.window)
+    return rows
+
+
+def _torsion_params(sol: _Solution, fixed: Mapping[str, float]) -> dict[str, tuple[float, float]]:
+    """``{key: (value, stderr)}`` of eq. (13)'s coefficients (delta method for ``r_m``)."""
+    c, cov = sol.coef, sol.cov
+    idx = {k: i for i, k in enumerate(sol.names)}
+    out = {}
+    if "k_s" in c:
+        out["k_s"] = (c["k_s"], math.sqrt(cov[idx["k_s"], idx["k_s"]]))
+    if "k_s/r_m" in c:
+        b = c["k_s/r_m"]
+        k = c.get("k_s", fixed.get("k_s"))
+        grad = np.zeros(len(sol.names))
+        grad[idx["k_s/r_m"]] = -k / b**2
+        if "k_s" in idx:
+            grad[idx["k_s"]] = 1.0 / b
+        out["r_m"] = (k / b, math.sqrt(float(grad @ cov @ grad)))
+    return out
+
+
+def _shaft_rows(preps: Sequence[_Prepared], fixed: Mapping[str, float], r_m: float, friction: bool) -> _Rows:
+    """Eq. (1b) as ``y2 + r_m T_m = J_t a_t + d_m omega_t + r_t F + (r_t F_c) tanh(omega_t / v_c)``."""
+    rows = _Rows()
+    for p in preps:
+        y = p.s("torsion_bar_torque") + r_m * p.s("motor_torque")
+        om = p.s("motor_velocity") / r_m
+        key = ("tanh", r_m)
+        if key not in p.cache:
+            # the friction term passes the filter like every other term: smoothed after the sign is taken
+            p.cache[key] = p.smooth(np.tanh(p.presmooth(p.log["motor_velocity"]) / r_m / model.FRICTION_VELOCITY))
+        terms = {"J_t": p.d("motor_velocity") / r_m, "d_m": om}
+        cols = {}
+        for name, x in terms.items():
+            if name in fixed:
+                y = y - fixed[name] * x
+            else:
+                cols[name] = x
+        F, h = p.s("rack_force"), p.cache[key]
+        fit_friction = friction or "F_c" in fixed
+        F_c = fixed.get("F_c")
+        if "r_t" in fixed:
+            y = y - fixed["r_t"] * (F + (F_c or 0.0) * h)
+            if fit_friction and F_c is None:
+                cols["F_c"] = fixed["r_t"] * h
+        elif F_c is not None or not fit_friction:
+            cols["r_t"] = F + (F_c or 0.0) * h
+        else:
+            cols["r_t"] = F
+            cols["r_t*F_c"] = h
+        if not cols:
+            continue
+        rows.add(p.name, y, cols, BLOCK_WINDOWS * p.window)
+    return rows
+
+
+def _shaft_params(sol: _Solution, fixed: Mapping[str, float]) -> dict[str, tuple[float, float]]:
+    c, cov = sol.coef, sol.cov
+    idx = {k: i for i, k in enumerate(sol.names)}
+    out = {k: (c[k], math.sqrt(cov[idx[k], idx[k]])) for k in ("J_t", "d_m", "r_t", "F_c") if k in c}
+    if "r_t*F_c" in c:
+        q, r = c["r_t*F_c"], c["r_t"]
+        grad = np.zeros(len(sol.names))
+        grad[idx["r_t*F_c"]] = 1.0 / r
+        grad[idx["r_t"]] = -q / r**2
+        out["F_c"] = (q / r, math.sqrt(float(grad @ cov @ grad)))
+    return out
+
+
+def _wheel_rows(preps: Sequence[_Prepared], fixed: Mapping[str, float],
+                windows: Mapping[str, Sequence[tuple[int, int]]]) -> _Rows:
+    """Eq. (1a) as ``T_d - y2 = J_s a_s + d_s omega_s``: the whole log with a driver torque, else the windows."""
+    rows = _Rows()
+    for p in preps:
+        if "driver_torque" in p.log:
+            sel = slice(None)
+            y = p.s("driver_torque") - p.s("torsion_bar_torque")
+        elif windows.get(p.name):
+            sel = np.concatenate([np.arange(a, b) for a, b in windows[p.name]])
+            y = -p.s("torsion_bar_torque")[sel]
+        else:
+            continue
+        terms = {"J_s": p.d("wheel_velocity")[sel], "d_s": p.s("wheel_velocity")[sel]}
+        cols = {}
+        for name, x in terms.items():
+            if name in fixed:
+                y = y - fixed[name] * x
+            else:
+                cols[name] = x
+        if cols:
+            rows.add(p.name, y, cols, BLOCK_WINDOWS * p.window)
+    return rows
+
+
+def _plain_params(sol: _Solution, keys: Sequence[str]) -> dict[str, tuple[float, float]]:
+    idx = {k: i for i, k in enumerate(sol.names)}
+    return {k: (sol.coef[k], math.sqrt(sol.cov[idx[k], idx[k]])) for k in keys if k in sol.coef}
+
+
+# --- the whole identification ----------------------------------------------------------------
+
+
+def identify(
+    logs: Sequence[Log],
+    params: Params,
+    *,
+    settings: IdentifySettings | None = None,
+    names: Sequence[str] | None = None,
+) -> IdentifyResult:
+    """Fit the plant parameters the logs make identifiable (see the module docstring).
+
+    Parameters
+    ----------
+    logs : sequence of Log
+        Calibration logs of one testbed, fitted jointly.
+    params : Params
+        The start values: what the logs cannot identify is kept from them.
+    settings : IdentifySettings, optional
+        Release windows, fixed values, filter, limits (the defaults if not given).
+    names : sequence of str, optional
+        The logs' names (paths), for the messages and ``--hands-off LOG:...``.
+
+    Returns
+    -------
+    IdentifyResult
+
+    Raises
+    ------
+    DataError
+        No equation can be fitted (the channels or the excitation are
+        missing), or a release window lies outside its log.
+    """
+    settings = settings if settings is not None else IdentifySettings()
+    if not logs:
+        raise EpslogError("no log to identify the plant from")
+    names = [log.source for log in logs] if names is None else list(names)
+    preps = [_prepare(log, name, settings) for log, name in zip(logs, names)]
+    windows = _release_windows(preps, settings.hands_off)
+    start = params.plant
+    fixed = dict(settings.fix)
+    found: dict[str, tuple[float, float, str]] = {}
+    equations: dict[str, EquationFit] = {}
+    warnings: list[str] = []
+    reasons: dict[str, str] = {}
+
+    def run(eq: str, build: Callable[[Sequence[_Prepared]], _Rows], extract) -> None:
+        label, keys, channels = EQUATIONS[eq]
+        free = [k for k in keys if k not in fixed and (k != "F_c" or settings.friction)]
+        if not free:
+            return
+        usable = [p for p in preps if all(c in p.log for c in channels)]
+        for p in preps:
+            if p not in usable:
+                lacking = [c for c in channels if c not in p.log]
+                warnings.append(f"{p.name}: no {', '.join(lacking)}: {label} ({', '.join(free)}) left out for it")
+        rows = build(usable) if usable else _Rows()
+        if not rows.y:
+            why = _why_not(eq, usable, channels)
+            reasons.update({k: why for k in free})
+            return
+        try:
+            sol = _solve(eq, rows, settings)
+        except DataError as exc:
+            reasons.update({k: str(exc) for k in free})
+            warnings.append(str(exc) + f"; {', '.join(free)} kept")
+            return
+        equations[eq] = sol.fit
+        for key, (value, se) in extract(sol).items():
+            found[key] = (value, se, eq)
+
+    run("13", lambda ps: _torsion_rows(ps, fixed), lambda s: _torsion_params(s, fixed))
+    r_m = fixed.get("r_m", found["r_m"][0] if _accepted("r_m", found.get("r_m"), settings) else start.r_m)
+    run("1b", lambda ps: _shaft_rows(ps, fixed, r_m, settings.friction), lambda s: _shaft_params(s, fixed))
+    run("1a", lambda ps: _wheel_rows(ps, fixed, windows), lambda s: _plain_params(s, ("J_s", "d_s")))
+    if not equations:
+        raise DataError("no plant parameter can be identified: " + "; ".join(sorted(set(reasons.values()))))
+    estimates = _estimates(start, fixed, found, reasons, settings, warnings, n_logs=len(preps))
+    changes = {k: e.value for k, e in estimates.items() if e.status != "kept"}
+    plant_params = with_plant(params, **changes) if changes else params
+    tuned, notes = _calibration(logs, names, plant_params)
+    return IdentifyResult(params=tuned, parameters=estimates, equations=equations, warnings=warnings, notes=notes,
+                          logs=tuple(names), settings=settings)  # fmt: skip
+
+
+def _why_not(eq: str, usable: Sequence[_Prepared], channels: Sequence[str]) -> str:
+    label = EQUATIONS[eq][0]
+    if not usable:
+        return f"{label} needs {', '.join(channels)}"
+    if eq == "1a":
+        return f"{label} needs a driver_torque channel (a steering robot) or --hands-off windows (release tests)"
+    return f"{label}: nothing left to fit"
+
+
+def _accepted(key: str, found: tuple[float, float, str] | None, settings: IdentifySettings) -> bool:
+    """Whether a fitted value is known well enough to replace the start value."""
+    if found is None:
+        return False
+    value, se, _ = found
+    if not (math.isfinite(se) and (value > 0 or (key == "F_c" and value >= 0))):
+        return False
+    return se <= settings.max_rel_se * abs(value) or se <= ABSOLUTE_SE.get(key, 0.0)
+
+
+def _estimates(start, fixed, found, reasons, settings, warnings, *, n_logs: int) -> dict[str, ParameterEstimate]:
+    from .settings import IDENTIFIABLE
+
+    out = {}
+    for key in IDENTIFIABLE:
+        s = float(getattr(start, key))
+        if key in fixed:
+            out[key] = ParameterEstimate(key=key, value=fixed[key], start=s, status="fixed", note="fixed (--fix)")
+            continue
+        if key in found:
+            value, se, eq = found[key]
+            label = EQUATIONS[eq][0]
+            if _accepted(key, found[key], settings):
+                lo, hi = value - Z95 * se, value + Z95 * se
+                note = (f"identified from {label} on {n_logs} log{'s' if n_logs > 1 else ''}: "
+                        f"95 % interval [{lo:.6g}, {hi:.6g}]")  # fmt: skip
+                out[key] = ParameterEstimate(key=key, value=value, start=s, status="identified", stderr=se,
+                                             equation=eq, note=note)  # fmt: skip
+                continue
+            why = (f"{label} gives {value:.6g} +- {se:.3g} (standard error above {settings.max_rel_se:g} of the "
+                   "value" + (f" and above {ABSOLUTE_SE[key]:g}" if key in ABSOLUTE_SE else "")
+                   + "): too little excitation")  # fmt: skip
+            warnings.append(f"{key}: {why}; start value {s:.6g} kept")
+        else:
+            why = reasons.get(key, "not fitted (--no-friction)" if key == "F_c" else "not fitted")
+        out[key] = ParameterEstimate(key=key, value=s, start=s, status="kept", note=f"kept from the start: {why}")
+    return out
+
+
+def _release_windows(preps: Sequence[_Prepared], hands_off: Sequence[HandsOff]) -> dict[str, list[tuple[int, int]]]:
+    """Per log, the sample ranges of its release windows, shortened by half a filter window at each end.
+
+    Raises
+    ------
+    DataError
+        A window outside its log, a window naming no log given, or one too
+        short for the filter.
+    """
+    out: dict[str, list[tuple[int, int]]] = {p.name: [] for p in preps}
+    for w in hands_off:
+        targets = [p for p in preps if w.log is None or w.log in (p.name, Path(p.name).name)]
+        if not targets:
+            raise OptionError(f"--hands-off {w.label}: no log named '{w.log}' "
+                              f"(the logs are {', '.join(p.name for p in preps)})")  # fmt: skip
+        for p in targets:
+            t = p.log.time
+            if w.start < t[0] or w.end > t[-1]:
+                raise DataError(f"--hands-off {w.label} lies outside {p.name}, which spans "
+                                f"{t[0]:g} to {t[-1]:g} s")  # fmt: skip
+            a = int(np.searchsorted(t, w.start, side="left")) + p.window // 2
+            b = int(np.searchsorted(t, w.end, side="right")) - p.window // 2
+            if b - a < 2 * p.window:
+                raise DataError(f"--hands-off {w.label}: too short in {p.name} for the {p.window}-sample filter")
+            out[p.name].append((a, b))
+    return out
+
+
+def _calibration(logs: Sequence[Log], names: Sequence[str], params: Params) -> tuple[Params, dict[str, str]]:
+    """The bounds L1, L2 and the sensor noise levels measured on the logs with the identified plant."""
+    from dataclasses import replace
+
+    from .observers.kalman import resolve_noise
+    from .params import with_kalman
+    from .tune import estimate_bounds
+
+    notes: dict[str, str] = {}
+    try:
+        b = estimate_bounds(logs, params)
+        params = b.params
+        for key, measured in (("L1", b.L1_measured), ("L2", b.L2_measured)):
+            notes[f"observer.{key}"] = (f"measured {measured:.6g} on these logs, times the margin {b.margin:g} "
+                                        "(as epslog tune --bounds)")  # fmt: skip
+    except (EpslogError, ChannelError) as exc:
+        notes["observer.L1"] = notes["observer.L2"] = f"kept from the start: {exc}"
+    levels: dict[str, list[float]] = {}
+    probe = with_kalman(params, driver_torque_q=1.0, rack_force_q=1.0)
+    for log, name in zip(logs, names):
+        try:
+            noise = resolve_noise(log.time, log["wheel_velocity"], log["torsion_bar_torque"], log["motor_torque"],
+                                  probe, restarts=log.restarts, source=name)  # fmt: skip
+        except EpslogError:
+            continue
+        for key in noise.derived:
+            levels.setdefault(key, []).append(getattr(noise, key))
+    measured = {key: float(np.median(v)) for key, v in levels.items()}
+    if measured:
+        params = replace(params, kalman=replace(params.kalman, **measured))
+        for key in measured:
+            notes[f"kalman.{key}"] = f"measured on these logs (median of {len(levels[key])})"
+    return params, notes
+
+
+def identify_files(
+    paths: Sequence[str | Path],
+    *,
+    params: Params | str | Path | None = None,
+    settings: IdentifySettings | None = None,
+    read=None,
+    output: str | Path | None = None,
+    json_path: str | Path | None = None,
+) -> IdentifyResult:
+    """Read the logs, identify the plant, write the parameter file (and its JSON summary).
+
+    Parameters
+    ----------
+    paths : sequence of str or Path
+        The calibration logs.
+    params : Params or path, optional
+        Start values (a parameter file over the preset).
+    settings : IdentifySettings, optional
+        See :func:`identify`.
+    read : ReadOptions, optional
+        How to read the logs.
+    output : str or Path, optional
+        The parameter file to write (TOML), atomically and never over a log.
+    json_path : str or Path, optional
+        The result in JSON form (``-`` for standard output is the caller's).
+    """
+    from .files import write_json, write_text
+    from .io import read_log
+
+    params = params if isinstance(params, Params) else load_params(params)
+    names = [str(p) for p in paths]
+    logs = [read_log(p, read) for p in paths]
+    result = identify(logs, params, settings=settings, names=names)
+    if output is not None:
+        write_text(output, result.to_toml(), inputs=paths)
+    if json_path is not None:
+        write_json(json_path, result.to_dict(), inputs=paths)
+    return result

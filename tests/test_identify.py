@@ -1,0 +1,279 @@
+"""``epslog identify``: the plant of a second vehicle from its simulated logs, against its truth."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+from click.testing import CliRunner
+
+from epslog.cli import cli
+from epslog.errors import DataError, ParameterError
+from epslog.identify import identify
+from epslog.log import Log
+from epslog.params import default_params, load_params, with_plant
+from epslog.settings import HandsOff, IdentifySettings
+from epslog.sim import SCENARIOS, SensorModel, SimulationSettings, simulate
+
+ROOT = Path(__file__).resolve().parent.parent
+TRUTH = load_params(ROOT / "sample_logs" / "vehicle_b" / "truth.toml")
+#: Within 2 % of the truth; the small terms of eq. (1b) within 10 % or these absolute bounds (README).
+REL = 0.02
+SMALL = {"d_m": 0.02, "F_c": 10.0}
+
+
+def sim(scenario: str, noise: float, seed: int, *, clean: bool = False) -> Log:
+    sensors = SensorModel().scaled(noise)
+    if clean:
+        sensors = replace(SensorModel(**{k: 0.0 for k in SensorModel.__dataclass_fields__}), torque_step=1e-9)
+    return simulate(scenario, TRUTH, rng=np.random.default_rng(seed), settings=SimulationSettings(sensors=sensors))
+
+
+def without(log: Log, *names: str) -> Log:
+    return Log(time=log.time, channels={k: v for k, v in log.channels.items() if k not in names}, source=log.source)
+
+
+def check_truth(result, keys) -> None:
+    for key in keys:
+        p = result.parameters[key]
+        assert p.status == "identified", (key, p.note, result.warnings)
+        true = getattr(TRUTH.plant, key)
+        if key in SMALL:
+            assert abs(p.value - true) <= max(0.1 * true, SMALL[key]), (key, p.value, true)
+        else:
+            assert p.value == pytest.approx(true, rel=REL), (key, p.value, true)
+
+
+@pytest.fixture(scope="module")
+def robot_logs():
+    return {noise: sim("paper", noise, 30 + int(noise)) for noise in (1.0, 3.0)}
+
+
+@pytest.fixture(scope="module")
+def release_log():
+    return without(sim("release", 2.0, 41), "driver_torque")
+
+
+RELEASES = tuple(HandsOff(start=a + 0.1, end=b) for a, b in SCENARIOS["release"].hands_off)
+
+
+@pytest.mark.parametrize("noise", [1.0, 3.0])
+def test_a_steering_robot_log_gives_every_parameter(robot_logs, noise):
+    result = identify([robot_logs[noise]], default_params())
+    check_truth(result, ("k_s", "r_m", "J_t", "d_m", "r_t", "F_c", "J_s", "d_s"))
+    assert set(result.equations) == {"13", "1b", "1a"}
+    assert all(e.r2 > 0.95 for e in result.equations.values())
+
+
+def test_release_windows_give_the_wheel_without_a_driver_torque(release_log):
+    result = identify([release_log], default_params(), settings=IdentifySettings(hands_off=RELEASES))
+    check_truth(result, ("J_s", "d_s", "k_s", "r_m", "J_t", "r_t"))
+    # without the windows, eq. (1a) has nothing to fit on and says why
+    bare = identify([release_log], default_params())
+    assert bare.parameters["J_s"].status == "kept"
+    assert "--hands-off" in bare.parameters["J_s"].note
+    assert "1a" not in bare.equations
+
+
+def test_logs_are_fitted_jointly_with_an_offset_each(robot_logs, release_log):
+    shifted = Log(time=robot_logs[1.0].time, source="shifted",
+                  channels={**robot_logs[1.0].channels,
+                            "torsion_bar_torque": robot_logs[1.0]["torsion_bar_torque"] + 0.2})  # fmt: skip
+    result = identify([shifted, release_log], default_params(), names=["robot", "release"],
+                      settings=IdentifySettings(hands_off=tuple(replace(w, log="release") for w in RELEASES)))
+    check_truth(result, ("k_s", "r_m", "J_t", "r_t", "J_s", "d_s"))
+    # a torque-sensor offset is an intercept of the log's own in (1a), -0.2 Nm, and 0 in the other log
+    offsets = result.equations["1a"].offsets
+    assert offsets["robot"] == pytest.approx(-0.2, abs=0.01) and offsets["release"] == pytest.approx(0.0, abs=0.01)
+
+
+def test_agrees_with_plain_least_squares_on_the_exact_states():
+    """An independent fit: numpy lstsq on np.gradient of the noise-free simulated states."""
+    log = sim("paper", 0.0, 5, clean=True)
+    p = TRUTH.plant
+    t, om_s, om_t = log.time, log["wheel_velocity"], log["shaft_velocity"]
+    y2, T_m, F, T_d = log["torsion_bar_torque"], log["motor_torque"], log["rack_force_true"], log["driver_torque"]
+    inner = slice(50, -50)
+
+    def lstsq(columns, y):
+        X = np.column_stack([c[inner] for c in columns])
+        return np.linalg.lstsq(X, y[inner], rcond=None)[0]
+
+    k_s, = lstsq([om_s - om_t], np.gradient(y2, t))
+    J_s, d_s = lstsq([np.gradient(om_s, t), om_s], T_d - y2)
+    friction = np.tanh(om_t / 0.005)
+    J_t, d_m, r_t, q = lstsq([np.gradient(om_t, t), om_t, F, friction], y2 + p.r_m * T_m)
+    plain = {"k_s": k_s, "J_s": J_s, "d_s": d_s, "J_t": J_t, "d_m": d_m, "r_t": r_t, "F_c": q / r_t}
+    ours = identify([sim("paper", 1.0, 6)], default_params()).parameters
+    for key, value in plain.items():
+        true = getattr(p, key)
+        tol = 0.1 if key in SMALL else 0.005
+        assert value == pytest.approx(true, rel=tol), (key, "plain", value, true)
+        assert ours[key].value == pytest.approx(value, rel=max(tol, REL)), (key, ours[key].value, value)
+
+
+def test_fix_holds_a_value_and_fits_the_rest(robot_logs):
+    result = identify([robot_logs[1.0]], default_params(), settings=IdentifySettings(fix={"r_m": 22.0, "J_s": 0.05}))
+    assert result.parameters["r_m"].status == "fixed" and result.params.plant.r_m == 22.0
+    assert result.params.plant.J_s == 0.05
+    check_truth(result, ("k_s", "J_t", "r_t"))
+
+
+def test_what_cannot_be_identified_is_kept_and_said(robot_logs):
+    log = without(robot_logs[1.0], "rack_force", "driver_torque")
+    start = default_params()
+    result = identify([log], start)
+    for key in ("J_t", "d_m", "r_t", "F_c", "J_s", "d_s"):
+        assert result.parameters[key].status == "kept"
+        assert result.parameters[key].value == getattr(start.plant, key)
+    assert any("no rack_force" in w and "eq. (1b)" in w for w in result.warnings)
+    check_truth(result, ("k_s", "r_m"))
+    # J_t not identified: the file keeps I_c, I_m, m and J_t follows eq. (2) with the identified r_m
+    text = result.to_toml()
+    assert "I_c = " in text and "J_t = " not in text.split("[observer]")[0].replace("# J_t", "")
+
+
+def test_the_written_file_is_a_parameter_file_with_its_reasons(robot_logs, tmp_path):
+    result = identify([robot_logs[1.0]], default_params(), names=["robot.parquet"])
+    path = tmp_path / "testbed.toml"
+    path.write_text(result.to_toml())
+    loaded = load_params(path)
+    assert loaded.plant == result.params.plant
+    assert loaded.observer == result.params.observer and loaded.kalman == result.params.kalman
+    text = path.read_text()
+    assert "identified from eq. (13) on 1 log: 95 % interval" in text
+    assert "measured" in text.split("[observer]")[1].split("\n")[1]
+    assert loaded.kalman.wheel_velocity_noise == pytest.approx(0.002, rel=0.2)
+    assert loaded.kalman.driver_torque_q is None
+
+
+def test_too_little_excitation_is_refused(robot_logs):
+    log = robot_logs[1.0]
+    still = Log(time=log.time, source="still",
+                channels={**log.channels, "wheel_velocity": np.zeros(len(log)), "motor_velocity": np.zeros(len(log))})
+    with pytest.raises(DataError, match="constant"):
+        identify([without(still, "driver_torque", "rack_force")], default_params())
+
+
+def test_windows_outside_the_log_are_refused(release_log):
+    with pytest.raises(DataError, match="outside"):
+        identify([release_log], default_params(), settings=IdentifySettings(hands_off=(HandsOff(start=20, end=30),)))
+
+
+# --- parameter files with J_t and friction --------------------------------------------------
+
+
+def test_a_parameter_file_may_give_J_t_directly(tmp_path):
+    path = tmp_path / "p.toml"
+    path.write_text("[plant]\nJ_t = 0.2\nF_c = 30\n")
+    p = load_params(path)
+    assert p.plant.J_t == 0.2 and p.plant.I_c is None and p.plant.F_c == 30.0
+    again = tmp_path / "q.toml"
+    again.write_text(p.to_toml())
+    assert load_params(again).plant == p.plant
+    # eq. (2) when J_t is not given, and a J_t that disagrees with I_c, I_m, m is refused
+    assert default_params().plant.J_t == pytest.approx(0.008 + 18**2 * 0.0004 + 0.0115**2 * 4.7)
+    path.write_text("[plant]\nJ_t = 0.2\nI_c = 0.01\nI_m = 0.001\nm = 5\n")
+    with pytest.raises(ParameterError, match="disagrees with eq. \\(2\\)"):
+        load_params(path)
+    path.write_text("[plant]\nJ_t = 0.2\nI_c = 0.01\n")
+    with pytest.raises(ParameterError, match="give J_t alone"):
+        load_params(path)
+    path.write_text("[plant]\nF_c = -1\n")
+    with pytest.raises(ParameterError, match="must not be negative"):
+        load_params(path)
+
+
+def test_with_plant_keeps_eq_2_true():
+    p = with_plant(default_params(), r_m=20.0)
+    assert p.plant.J_t == pytest.approx(0.008 + 20**2 * 0.0004 + 0.0115**2 * 4.7)
+    assert with_plant(p, J_t=0.3).plant.J_t == 0.3
+
+
+def test_a_known_friction_is_taken_out_of_the_rack_force(robot_logs):
+    from epslog.observers import estimate
+
+    log = robot_logs[1.0]
+    plain = estimate(log, with_plant(TRUTH, F_c=0.0), method="kalman")
+    corrected = estimate(log, TRUTH, method="kalman")
+    expected = plain.rack_force - 50.0 * np.tanh(plain.shaft_velocity / 0.005)
+    np.testing.assert_allclose(corrected.rack_force, expected, rtol=0, atol=1e-9)
+    sel = log.time > 1
+    err = lambda est: np.sqrt(np.mean((est.rack_force - log["rack_force_true"])[sel] ** 2))  # noqa: E731
+    assert err(corrected) < 0.5 * err(plain)
+
+
+# --- the simulator's options --------------------------------------------------------------------
+
+
+def test_noise_scale_multiplies_every_noise_and_keeps_the_steps():
+    s = SensorModel().scaled(3.0)
+    assert s.wheel_velocity_noise == pytest.approx(0.006) and s.torque_noise == pytest.approx(0.015)
+    assert s.torque_step == SensorModel().torque_step and s.time_jitter == SensorModel().time_jitter
+
+
+def test_release_scenario_lets_go_of_the_wheel():
+    log = sim("release", 1.0, 3)
+    for a, b in SCENARIOS["release"].hands_off:
+        sel = (log.time > a + 0.1) & (log.time < b)
+        assert np.max(np.abs(log["driver_torque"][sel])) < 1e-3
+        assert np.max(np.abs(log["wheel_velocity"][sel])) > 0.3  # the wheel comes back by itself
+
+
+# --- the command line ---------------------------------------------------------------------------
+
+
+def run(*args):
+    return CliRunner().invoke(cli, [str(a) for a in args])
+
+
+@pytest.fixture(scope="module")
+def robot_file(tmp_path_factory, robot_logs):
+    from epslog.outputs.tables import write_table
+
+    log = robot_logs[1.0]
+    path = tmp_path_factory.mktemp("id") / "robot.parquet"
+    write_table(path, {"time": log.time, **log.channels})
+    return path
+
+
+def test_cli_writes_the_file_and_prints_the_table(robot_file, tmp_path):
+    out = tmp_path / "testbed.toml"
+    r = run("identify", robot_file, "-o", out, "--json", tmp_path / "id.json", "--fix", "r_m=22")
+    assert r.exit_code == 0, r.output
+    assert "eq. (13)" in r.output and "R^2" in r.output and "r_m" in r.output
+    assert load_params(out).plant.k_s == pytest.approx(150.0, rel=REL)
+    import json
+
+    data = json.loads((tmp_path / "id.json").read_text())
+    assert data["parameters"]["r_m"]["status"] == "fixed" and data["equations"]["1b"]["samples"] > 20000
+
+
+@pytest.mark.parametrize("args, code, message", [
+    (["--fix", "r_x=1"], 2, "unknown key 'r_x'"),
+    (["--hands-off", "30:40"], 3, "--hands-off 30:40 lies outside"),
+    (["--hands-off", "5:4"], 2, "END must be after START"),
+    (["--hands-off", "other.parquet:1:4"], 2, "no log named 'other.parquet'"),
+])  # fmt: skip
+def test_cli_errors_are_one_line_and_write_nothing(robot_file, tmp_path, args, code, message):
+    out = tmp_path / "t.toml"
+    r = run("identify", robot_file, "-o", out, *args)
+    assert r.exit_code == code, r.output
+    assert message in r.output and "Traceback" not in r.output
+    assert not out.exists()
+
+
+def test_cli_on_a_log_without_the_channels(tmp_path):
+    from epslog.outputs.tables import write_table
+
+    path = tmp_path / "bare.parquet"
+    t = np.arange(2000) / 1000.0
+    write_table(path, {"time": t, "wheel_velocity": np.sin(t), "torsion_bar_torque": np.cos(t),
+                       "motor_torque": np.sin(2 * t)})  # fmt: skip
+    out = tmp_path / "t.toml"
+    r = run("identify", path, "-o", out)
+    assert r.exit_code == 3, r.output
+    assert "no plant parameter can be identified" in r.output and "motor_velocity" in r.output
+    assert not out.exists()
