@@ -1,7 +1,11 @@
 """Accuracy of every method on the shipped simulated sample logs, against their ground truth.
 
 RMSE after the first second: driver torque and rack force relative to the
-peak of the truth, shaft velocity in rad/s.  Run from the repository root::
+peak of the truth, shaft velocity in rad/s.  Then the calibration of the
+second vehicle (``sample_logs/vehicle_b``): the plant identified from its
+robot and release logs, and every method on two other logs of the vehicle
+with the true plant, the identified one and the preset's, side by side.
+Run from the repository root::
 
     python -m benchmarks.accuracy
 """
@@ -44,5 +48,49 @@ def main() -> list[dict]:
     return rows
 
 
+def _rmse(a: np.ndarray, b: np.ndarray) -> float:
+    return float(np.sqrt(np.mean((a - b) ** 2)))
+
+
+def calibration() -> list[dict]:
+    """Identify vehicle B, then compare the methods with its true, identified and preset plants."""
+    from dataclasses import replace
+
+    from epslog.identify import identify
+    from epslog.params import default_params
+    from epslog.settings import HandsOff, IdentifySettings
+    from epslog.sim import simulate
+
+    folder = ROOT / "sample_logs" / "vehicle_b"
+    truth = load_params(folder / "truth.toml")
+    windows = tuple(HandsOff(start=a, end=b, log="release") for a, b in ((3.1, 5.0), (7.6, 9.5), (13.1, 15.0)))
+    found = identify([read_log(folder / "robot.parquet"), read_log(folder / "release.parquet")], default_params(),
+                     names=["robot", "release"], settings=IdentifySettings(hands_off=windows))  # fmt: skip
+    sets = {"true": replace(found.params, plant=truth.plant), "identified": found.params,
+            "preset": replace(found.params, plant=default_params().plant)}  # fmt: skip
+    rows = []
+    for scenario, seed in (("lane_change", 21), ("paper", 22)):
+        log = simulate(scenario, truth, rng=np.random.default_rng(seed))
+        sel = log.time >= 1.0
+        T_d, om, F = log["driver_torque"][sel], log["shaft_velocity"][sel], log["rack_force_true"][sel]
+        for method in ("implicit", "euler", "kalman", "smoother"):
+            row = {"log": scenario, "method": method}
+            for name, params in sets.items():
+                est = estimate(log, params, method=method)
+                row[name] = (100 * _rmse(est.driver_torque[sel], T_d) / np.max(np.abs(T_d)),
+                             100 * _rmse(est.rack_force[sel], F) / np.max(np.abs(F)),
+                             _rmse(est.shaft_velocity[sel], om))  # fmt: skip
+            rows.append(row)
+    print("\n| log | method | true plant: T_d, F, omega_t | identified | ratio identified/true | preset |")
+    print("|---|---|---|---|---|---|")
+    cell = lambda v: f"{v[0]:.3f} %, {v[1]:.2f} %, {v[2]:.4f}"  # noqa: E731
+    for r in rows:
+        ratio = ", ".join(f"{i / t:.3f}" for i, t in zip(r["identified"], r["true"]))
+        print(f"| {r['log']} | {r['method']} | {cell(r['true'])} | {cell(r['identified'])} | {ratio} "
+              f"| {cell(r['preset'])} |")  # fmt: skip
+    return rows
+
+
 if __name__ == "__main__":
     main()
+    calibration()
