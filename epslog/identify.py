@@ -732,3 +732,89 @@ def identify_files(
     if json_path is not None:
         write_json(json_path, result.to_dict(), inputs=paths)
     return result
+
+
+# --- does a log fit its parameters? ---------------------------------------------------------
+
+
+@dataclass(frozen=True, kw_only=True)
+class EquationResidual:
+    """The residual of one plant equation on a log, with the parameters in use.
+
+    Attributes
+    ----------
+    equation : str
+        ``13`` or ``1b``.
+    rms : float
+        RMS of the residual about its mean [:data:`RESIDUAL_UNITS`].
+    offset : float
+        Mean of the residual (sensor offsets) [same unit].
+    relative : float
+        ``rms`` over the RMS of the equation's left-hand side (its
+        regressand) [-]: a few percent where the parameters fit the log.
+    samples : int
+        Samples used.
+    """
+
+    equation: str
+    rms: float
+    offset: float
+    relative: float
+    samples: int
+
+    @property
+    def unit(self) -> str:
+        """The residual's unit."""
+        return RESIDUAL_UNITS[self.equation]
+
+    def to_dict(self) -> dict:
+        """JSON-ready form."""
+        return {"equation": self.equation, "rms": self.rms, "offset": self.offset, "relative": self.relative,
+                "unit": self.unit, "samples": self.samples}  # fmt: skip
+
+
+def equation_residuals(
+    log: Log, params: Params, *, window: slice = slice(None), settings: IdentifySettings | None = None
+) -> dict[str, EquationResidual]:
+    """The residuals of eqs. (13) and (1b) with ``params``, where the log has their channels.
+
+    They say whether the parameters fit the log before any estimate is
+    trusted: with the right plant the residual is a few percent of the
+    equation's terms, with a wrong ``k_s``, ``r_m``, ``J_t`` or ``r_t`` many
+    times more.  The signals are filtered as :func:`identify` filters them.
+
+    Parameters
+    ----------
+    log : Log
+        The log.
+    params : Params
+        The parameters in use.
+    window : slice
+        The samples to evaluate (the validation window).
+    settings : IdentifySettings, optional
+        The filter (its ``deriv_window``, ``deriv_order``).
+    """
+    settings = settings if settings is not None else IdentifySettings()
+    p = params.plant
+    prep = _prepare(log, log.source, settings)
+    out = {}
+    if all(c in log for c in EQUATIONS["13"][2]):
+        lhs = prep.d("torsion_bar_torque")
+        rhs = p.k_s * (prep.s("wheel_velocity") - prep.s("motor_velocity") / p.r_m)
+        out["13"] = _residual("13", lhs[window], rhs[window])
+    if all(c in log for c in EQUATIONS["1b"][2]):
+        lhs = prep.s("torsion_bar_torque") + p.r_m * prep.s("motor_torque")
+        om = prep.s("motor_velocity") / p.r_m
+        friction = prep.smooth(np.tanh(prep.presmooth(log["motor_velocity"]) / p.r_m / model.FRICTION_VELOCITY))
+        rhs = p.J_t * prep.d("motor_velocity") / p.r_m + p.d_m * om + p.r_t * (prep.s("rack_force") + p.F_c * friction)
+        out["1b"] = _residual("1b", lhs[window], rhs[window])
+    return out
+
+
+def _residual(eq: str, lhs: np.ndarray, rhs: np.ndarray) -> EquationResidual:
+    r = lhs - rhs
+    offset = float(np.mean(r)) if r.size else math.nan
+    rms = float(np.sqrt(np.mean((r - offset) ** 2))) if r.size else math.nan
+    scale = float(np.sqrt(np.mean((lhs - np.mean(lhs)) ** 2))) if r.size else math.nan
+    return EquationResidual(equation=eq, rms=rms, offset=offset, relative=rms / scale if scale > 0 else math.nan,
+                            samples=int(r.size))  # fmt: skip

@@ -277,3 +277,20 @@ def test_cli_on_a_log_without_the_channels(tmp_path):
     assert r.exit_code == 3, r.output
     assert "no plant parameter can be identified" in r.output and "motor_velocity" in r.output
     assert not out.exists()
+
+
+def test_equation_residuals_show_parameters_that_do_not_fit(robot_logs):
+    from epslog.identify import equation_residuals
+
+    log = robot_logs[1.0]
+    right = equation_residuals(log, TRUTH)
+    wrong = equation_residuals(log, default_params())
+    assert set(right) == {"13", "1b"}
+    assert right["13"].relative < 0.1 and right["1b"].relative < 0.02
+    assert wrong["13"].relative > 10 * right["13"].relative and wrong["1b"].relative > 5 * right["1b"].relative
+    # against a plain numpy evaluation of (13) on central differences of the unfiltered channels
+    p = TRUTH.plant
+    plain = np.gradient(log["torsion_bar_torque"], log.time) - p.k_s * (log["wheel_velocity"]
+                                                                        - log["motor_velocity"] / p.r_m)
+    assert right["13"].offset == pytest.approx(np.mean(plain), abs=0.05)
+    assert equation_residuals(without(log, "rack_force"), TRUTH).keys() == {"13"}
