@@ -56,7 +56,7 @@ if TYPE_CHECKING:
 
 @dataclass(frozen=True, kw_only=True, eq=False)
 class Trace:
-    """An estimate and its reference on one time base, for plots.
+    """An estimate and its reference on one time base (the evaluation window), for plots.
 
     Attributes
     ----------
@@ -71,22 +71,19 @@ class Trace:
     reference: np.ndarray
 
     def decimated(self, max_points: int) -> Trace:
-        """At most about ``max_points`` samples, keeping each bucket's extremes of both signals."""
-        n = self.time.size
-        if n <= max_points:
+        """At most about ``max_points`` samples: each bucket's extremes of the estimate, the reference and the error.
+
+        See :mod:`epslog.outputs.decimate`: the error, ``estimate - reference``
+        at the kept samples, keeps its extremes exactly, so a plot of it spans
+        what the metrics' ``max_abs`` says.
+        """
+        if self.time.size <= max_points:
             return self
-        buckets = max(1, max_points // 4)
-        size = n // buckets
-        keep = [np.array([0, n - 1])]
-        starts = np.arange(buckets) * size
-        for y in (self.estimate, self.reference):
-            body = y[: buckets * size].reshape(buckets, size)
-            keep += [starts + np.argmin(body, axis=1), starts + np.argmax(body, axis=1)]
-            if buckets * size < n:
-                tail = y[buckets * size :]
-                keep.append(np.array([buckets * size + int(np.argmin(tail)), buckets * size + int(np.argmax(tail))]))
-        idx = np.unique(np.concatenate(keep))
-        return Trace(time=self.time[idx], estimate=self.estimate[idx], reference=self.reference[idx])
+        from .outputs.decimate import decimate
+
+        kept = decimate(self.time, (self.estimate, self.reference, self.estimate - self.reference),
+                        max_points=max_points)  # fmt: skip
+        return Trace(time=kept.time, estimate=kept.values[:, 0], reference=kept.values[:, 1])
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -161,7 +158,8 @@ class ValidationResult:
     derivative : DerivativeSettings
         The Savitzky-Golay differentiator behind ``T_d_ref``.
     traces : dict of str to Trace
-        Estimate and reference by quantity (whole log; not part of the JSON).
+        Estimate and reference by quantity over the evaluation window (not
+        part of the JSON).
     samples : int
         Samples in the log.
     window_samples : int
@@ -392,7 +390,7 @@ def validate_log(
         segments={seg.name: _segment_result(seg, t, pairs, bands, settings, source) for seg in settings.segments},
         reconstruction=_reconstruction_check(refs, t, window, bands, settings, grid),
         derivative=refs.derivative,
-        traces={q: Trace(time=t, estimate=e, reference=r) for q, (e, r, _) in pairs.items()},
+        traces={q: Trace(time=t[first:], estimate=e[first:], reference=r[first:]) for q, (e, r, _) in pairs.items()},
         samples=len(log),
         window_samples=len(log) - first,
         estimates=est,

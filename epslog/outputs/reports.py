@@ -302,8 +302,12 @@ def svg_plot(
     for i, ((label, _, colour, lw), y) in enumerate(zip(series, ys)):
         ok = np.isfinite(y)
         pts = " ".join(f"{a:.1f},{b:.1f}" for a, b in zip(px(t[ok]), py(y[ok])))
-        out.append(f'<polyline fill="none" stroke="{colour}" stroke-width="{lw:g}" points="{pts}"/>')
-        lx = left + pw - 150
+        # the tooltip gives the plotted extremes: the data's own (min/max-per-bucket decimation keeps them)
+        tip = ""
+        if label and ok.any():
+            tip = f"<title>{html.escape(label)}: min {y[ok].min():.6g}, max {y[ok].max():.6g}</title>"
+        out.append(f'<polyline fill="none" stroke="{colour}" stroke-width="{lw:g}" points="{pts}">{tip}</polyline>')
+        lx = left + pw - max(150, 30 + 6 * max(len(lab) for lab, _, _, _ in series))  # room for the longest label
         ly = top + 14 + 14 * i
         if label:
             out.append(f'<line x1="{lx}" x2="{lx + 18}" y1="{ly - 4}" y2="{ly - 4}" stroke="{colour}" '
@@ -311,6 +315,28 @@ def svg_plot(
             out.append(f'<text x="{lx + 22}" y="{ly}">{html.escape(label)}</text>')
     out.append("</svg>")
     return "\n".join(out)
+
+
+def _html_plots(q: str, tr, r) -> tuple[str, str]:
+    """The two plots of one quantity: estimate and reference, and the error with its band, over the window.
+
+    ``tr`` is the quantity's :class:`~epslog.validation.Trace`, decimated min/max per bucket of the estimate, the
+    reference and the error, so that the error plot spans exactly the ``max_abs`` of the table.
+    """
+    source = r.references.get(q, "reference")
+    m = r.quantities[q]
+    signals = svg_plot(
+        tr.time, [(f"reference: {source}", tr.reference, "#f0a030", 2.4), ("estimate", tr.estimate, "#1f5fbf", 1.0)],
+        title=f"{q}: estimate against {source}", ylabel=f"{q} [{UNITS[q]}]",
+    )  # fmt: skip
+    ones = np.ones_like(tr.time)
+    error = svg_plot(
+        tr.time, [("error", tr.estimate - tr.reference, "#b22", 1.0),
+                  ("band", m.band * ones, "#999", 0.8), ("", -m.band * ones, "#999", 0.8)],
+        title=f"{q}: error, estimate - reference (max |error| {m.max_abs:.4g} {UNITS[q]}, band +-{m.band:.4g})",
+        ylabel=f"error [{UNITS[q]}]", height=170,
+    )  # fmt: skip
+    return signals, error
 
 
 _CSS = """
@@ -382,20 +408,7 @@ def render_html(batch) -> str:
                 rc = r.reconstruction
                 parts.append(f"<p>T_d_ref of eq. (1a) against the driver_torque channel: RMSE {rc.metrics.rmse:.4g} "
                              f"Nm, max |error| {100 * rc.max_abs_over_peak:.2f} % of the peak.</p>")  # fmt: skip
-            for q, tr in r.traces.items():
-                parts.append(svg_plot(
-                    tr.time, [("reference", tr.reference, "#f0a030", 2.4), ("estimate", tr.estimate, "#1f5fbf", 1.0)],
-                    title=f"{q}: estimate against {r.references.get(q, 'reference')}",
-                    ylabel=f"{q} [{UNITS[q]}]",
-                ))
-                band = r.quantities[q].band
-                ones = np.ones_like(tr.time)
-                parts.append(svg_plot(
-                    tr.time, [("error", tr.estimate - tr.reference, "#b22", 1.0),
-                              ("band", band * ones, "#999", 0.8), ("", -band * ones, "#999", 0.8)],
-                    title=f"{q}: error, estimate - reference (band +-{band:.4g} {UNITS[q]})",
-                    ylabel=f"error [{UNITS[q]}]", height=170,
-                ))  # fmt: skip
+            parts += [plot for q, tr in r.traces.items() for plot in _html_plots(q, tr, r)]
         parts.append("</section>")
     parts.append("</body></html>")
     return "\n".join(parts) + "\n"
