@@ -100,6 +100,9 @@ class Regression:
         The values (``None``: undefined or missing).
     message : str
         One line for the user.
+    change : str
+        What was compared and how it changed, e.g. ``1 - r2 grew 16 % (0.01107
+        -> 0.01287)``; the whole message for a status or a missing quantity.
     """
 
     log: str
@@ -107,10 +110,18 @@ class Regression:
     old: float | None
     new: float | None
     message: str
+    change: str = ""
+
+    @property
+    def group(self) -> str:
+        """The quantity (``@segment``) the regression belongs to, or the key itself (``status``)."""
+        quantity, _, rest = self.key.partition(".")
+        return quantity + rest[rest.index("@"):] if "@" in rest else quantity
 
     def to_dict(self) -> dict:
         """JSON-ready form."""
-        return {"log": self.log, "key": self.key, "old": self.old, "new": self.new, "message": self.message}
+        return {"log": self.log, "key": self.key, "old": self.old, "new": self.new, "message": self.message,
+                "change": self.change}  # fmt: skip
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -139,6 +150,26 @@ class BaselineComparison:
     regressions: list[Regression]
     notes: list[str]
     compared: int
+
+    def grouped(self) -> list[tuple[str, str, list[Regression]]]:
+        """The regressions by log and quantity (``@segment``): ``(log, quantity, regressions)``, in order found."""
+        groups: dict[tuple[str, str], list[Regression]] = {}
+        for r in self.regressions:
+            groups.setdefault((r.log, r.group), []).append(r)
+        return [(log, q, regs) for (log, q), regs in groups.items()]
+
+    def lines(self, log: str | None = None) -> list[str]:
+        """One line per log and quantity (of ``log`` alone, if given), listing what got worse in its metrics."""
+        out = []
+        for name, q, regs in self.grouped():
+            if log is not None and name != log:
+                continue
+            if regs[0].change and regs[0].key != q:
+                out.append(f"{name}: {q}: " + "; ".join(r.change for r in regs)
+                           + f" (tolerance {100 * self.tolerance:g} %)")  # fmt: skip
+            else:
+                out += [r.message for r in regs]
+        return out
 
     def to_dict(self) -> dict:
         """JSON-ready form."""
@@ -569,7 +600,9 @@ def compare_with_baseline(
     (plus 1e-12 for rounding), where ``bad`` is the metric itself for the
     error metrics, ``1 - value`` for ``r2``, ``pearson`` and ``in_band``,
     ``|value|`` for ``bias`` and ``lag_s``, and infinite for a convergence
-    time of an estimate that never converged.  Logs are matched by path,
+    time of an estimate that never converged.  Each regression says what
+    was compared and by how much it grew (:attr:`Regression.change`), and
+    :meth:`BaselineComparison.lines` groups them by log and quantity.  Logs are matched by path,
     else by file name when that is unique.  A log that was processed in the
     baseline but fails now, and a quantity validated then but not now, are
     regressions too.
@@ -617,10 +650,11 @@ def compare_with_baseline(
                         continue
                     limit = bad_a + tolerance * abs(bad_a) + 1e-12
                     if bad_b > limit:
+                        change = _change(metric, a, b, bad_a, bad_b)
                         regressions.append(Regression(
-                            log=o.path, key=f"{q}.{metric}{where}", old=a, new=b,
-                            message=f"{o.path}: {q}.{metric}{where} got worse: {_num(a)} -> {_num(b)} "
-                                    f"(tolerance {100 * tolerance:g} %)",
+                            log=o.path, key=f"{q}.{metric}{where}", old=a, new=b, change=change,
+                            message=f"{o.path}: {q}.{metric}{where} got worse: {change}, "
+                                    f"tolerance {100 * tolerance:g} %",
                         ))  # fmt: skip
     for key in old:
         if key not in matched:
@@ -631,3 +665,25 @@ def compare_with_baseline(
 
 def _num(v) -> str:
     return "undefined" if v is None else f"{float(v):.6g}"
+
+
+def _compared(metric: str) -> str:
+    """What the comparison measures of ``metric`` (see :func:`_badness`)."""
+    if metric in HIGHER_IS_BETTER:
+        return f"1 - {metric}"
+    if metric in ("bias", "lag_s"):
+        return f"|{metric}|"
+    return metric
+
+
+def _change(metric: str, a, b, bad_a: float, bad_b: float) -> str:
+    """``1 - r2 grew 16 % (0.01107 -> 0.01287)``: the compared quantity, its relative growth and its values."""
+    what = _compared(metric)
+    if bad_b == math.inf:
+        return f"{what} undefined now (never reached), {_num(bad_a)} in the baseline"
+    values = f"({bad_a:.4g} -> {bad_b:.4g})"
+    if what != metric:
+        values = f"({bad_a:.4g} -> {bad_b:.4g}; {metric} {_num(a)} -> {_num(b)})"
+    if bad_a == 0:
+        return f"{what} grew from 0 {values}"
+    return f"{what} grew {100 * (bad_b - bad_a) / abs(bad_a):.3g} % {values}"

@@ -477,7 +477,9 @@ def _progress_wanted() -> bool:
               help="Relative worsening of a metric against --baseline that counts as a regression.")
 @click.option("--compare", "compare_metrics", multiple=True, metavar="METRIC",
               help="Metric to compare with --baseline (repeatable) [default: rmse mae max_abs nrmse "
-                   "nrmse_peak r2 pearson in_band convergence_s].")
+                   "nrmse_peak r2 pearson; convergence_s and in_band, which hang on where the error crosses the "
+                   "band, and bias and lag_s only when asked]. What is compared is the metric, 1 - METRIC for r2, "
+                   "pearson and in_band, |METRIC| for bias and lag_s.")
 @method_option
 @click.option("--cluster", metavar="ADDRESS", default=None,
               help="Run the logs as tasks on an existing Dask distributed cluster, e.g. tcp://scheduler:8786 "
@@ -544,10 +546,10 @@ def _print_outcome(o) -> None:
 
 
 def _print_regressions(result) -> None:
-    """One line per regression against the baseline."""
+    """One line per log and quantity that regressed against the baseline, listing its metrics."""
     if result.baseline is not None:
-        for r in result.baseline.regressions:
-            click.echo(f"REGRESSION {r.message}")
+        for line in result.baseline.lines():
+            click.echo(f"REGRESSION {line}")
 
 
 @cli.command(short_help="Describe LOG: its channels, units, rates, gaps, mapping.")

@@ -47,9 +47,10 @@ DEFAULT_BAND = 0.05
 DEFAULT_DERIV_WINDOW = 0.04
 #: Default degree of its polynomial.
 DEFAULT_DERIV_ORDER = 3
-#: Metrics compared with a baseline by default (bias and lag_s, which may
-#: rightly sit near zero with either sign, only when asked).
-DEFAULT_COMPARE = ("rmse", "mae", "max_abs", "nrmse", "nrmse_peak", "r2", "pearson", "in_band", "convergence_s")
+#: Metrics compared with a baseline by default: those that move smoothly with the estimates.  bias and
+#: lag_s (which may rightly sit near zero with either sign) only when asked, and so convergence_s and
+#: in_band, which hang on where the error crosses the tolerance band: a little noise moves them a lot.
+DEFAULT_COMPARE = ("rmse", "mae", "max_abs", "nrmse", "nrmse_peak", "r2", "pearson")
 #: Default relative worsening of a metric that counts as a regression.
 DEFAULT_REGRESSION_TOL = 0.05
 #: Samples kept per trace for the reports' plots.

@@ -87,12 +87,12 @@ def test_baseline_comparison(logs, tmp_path):
     q = data["logs"][0]["result"]["quantities"]["rack_force"]
     q["rmse"] /= 1.10
     q["mae"] /= 1.02
-    data["logs"][0]["result"]["quantities"]["driver_torque"]["in_band"] = 1.0
+    data["logs"][0]["result"]["quantities"]["driver_torque"]["in_band"] = 2.0  # not compared by default
+    data["logs"][0]["result"]["quantities"]["driver_torque"]["convergence_s"] = -1.0  # nor this
     report.write_text(json.dumps(data))
     worse = run_batch([logs / "a.parquet", logs / "c.csv"], settings=BatchSettings(jobs=1, baseline=report))
     keys = sorted(r.key for r in worse.baseline.regressions)
-    now_in_band = worse.outcomes[0].result.quantities["driver_torque"].in_band
-    assert keys == (["driver_torque.in_band", "rack_force.rmse"] if now_in_band < 1.0 else ["rack_force.rmse"])
+    assert keys == ["rack_force.rmse"]
     reg = next(r for r in worse.baseline.regressions if r.key == "rack_force.rmse")
     assert reg.new == pytest.approx(reg.old * 1.10)
     assert worse.exit_code == 1
@@ -313,3 +313,44 @@ def test_a_bag_directory_is_one_log_not_a_folder_of_storage_files(tmp_path):
     assert len(found) == 2
     res = run_batch([tmp_path / "runs"], settings=BatchSettings(jobs=1, read=ReadOptions(mapping=formats / "mcap.toml")))
     assert res.counts() == {"passed": 3, "failed": 0, "error": 0}, [o.error for o in res.outcomes]
+
+
+def test_baseline_messages_say_what_is_compared_and_are_grouped_by_log_and_quantity(logs, tmp_path):
+    now = run_batch([logs / "a.parquet", logs / "c.csv"], settings=BatchSettings(jobs=1))
+    data = now.to_dict()
+    a = data["logs"][0]["result"]["quantities"]
+    r2, rmse, mae = (now.outcomes[0].result.quantities["rack_force"].value(k) for k in ("r2", "rmse", "mae"))
+    a["rack_force"]["r2"] = 1 - (1 - r2) / 1.16  # 1 - r2 grows 16 % from the baseline to now
+    a["rack_force"]["rmse"] = rmse / 1.5
+    a["rack_force"]["mae"] = mae / 1.5
+    a["driver_torque"]["rmse"] /= 2
+    (tmp_path / "old.json").write_text(json.dumps(data))
+    cmp = compare_with_baseline(now.outcomes, load_baseline(tmp_path / "old.json"), baseline="old.json")
+    assert sorted(r.key for r in cmp.regressions) == ["driver_torque.rmse", "rack_force.mae", "rack_force.r2",
+                                                      "rack_force.rmse"]  # fmt: skip
+    reg = next(r for r in cmp.regressions if r.key == "rack_force.r2")
+    assert reg.change.startswith("1 - r2 grew 16 % (") and f"r2 {a['rack_force']['r2']:.6g} -> {r2:.6g}" in reg.change
+    assert reg.message.endswith(", tolerance 5 %")
+    path = str(logs / "a.parquet")
+    assert [(log, q, len(regs)) for log, q, regs in cmp.grouped()] == [(path, "rack_force", 3),
+                                                                        (path, "driver_torque", 1)]  # fmt: skip
+    lines = cmp.lines()
+    assert len(lines) == 2  # one line per log and quantity, not one per metric
+    assert lines[0].startswith(f"{path}: rack_force: rmse grew 50 % (")
+    assert "; mae grew 50 % (" in lines[0] and "; 1 - r2 grew 16 % (" in lines[0]
+    assert lines[0].endswith("(tolerance 5 %)")
+    assert lines[1].startswith(f"{path}: driver_torque: rmse grew 100 % (")
+    assert cmp.lines(str(logs / "c.csv")) == []
+    res = CliRunner().invoke(cli, ["batch", str(logs / "a.parquet"), str(logs / "c.csv"), "--jobs", "1", "--report",
+                                   str(tmp_path / "new.json"), "--baseline", str(tmp_path / "old.json")])  # fmt: skip
+    assert res.exit_code == 1
+    assert [line for line in res.output.splitlines() if line.startswith("REGRESSION")] == [f"REGRESSION {x}"
+                                                                                            for x in lines]  # fmt: skip
+
+
+def test_default_comparison_leaves_out_the_threshold_metrics_and_help_lists_it():
+    from epslog.settings import DEFAULT_COMPARE
+
+    assert "convergence_s" not in DEFAULT_COMPARE and "in_band" not in DEFAULT_COMPARE
+    text = " ".join(CliRunner().invoke(cli, ["batch", "--help"]).output.split())
+    assert f"[default: {' '.join(DEFAULT_COMPARE)};" in text

@@ -85,7 +85,7 @@ def test_junit_report_parsed_by_junitparser(batch, tmp_path):
     failed = by[(a, "fail-if driver_torque.rmse > 0.001")]
     assert isinstance(failed.result[0], Failure) and "driver_torque.rmse =" in failed.result[0].message
     base = by[(a, "baseline")]
-    assert isinstance(base.result[0], Failure) and "got worse" in base.result[0].text
+    assert isinstance(base.result[0], Failure) and "rack_force: rmse grew 100 % (" in base.result[0].text
     assert by[(str(d / "we|ird.csv"), "baseline")].is_passed
     bad = str(d / "bad.csv")
     assert isinstance(by[(bad, "validate")].result[0], Error)

@@ -154,11 +154,16 @@ def render_markdown(batch) -> str:
                   f"{b.compared} values compared, tolerance {100 * b.tolerance:g} %: "
                   f"**{len(b.regressions)} regressions**."]  # fmt: skip
         if b.regressions:
-            lines += ["", "| log | metric | baseline | now |", "|---|---|---|---|"]
-            lines += [f"| `{_md(r.log)}` | {_md(r.key)} | {_g(r.old)} | {_g(r.new)} |" for r in b.regressions]
+            lines += ["", "| log | quantity | what got worse |", "|---|---|---|"]
+            lines += [f"| `{_md(log)}` | {_md(q)} | {_md(_regression_text(regs))} |" for log, q, regs in b.grouped()]
         if b.notes:
             lines += [""] + [f"- {_md(n)}" for n in b.notes]
     return "\n".join(lines) + "\n"
+
+
+def _regression_text(regs) -> str:
+    """What got worse in one log and quantity: its metrics' changes, or the message of a status change."""
+    return "; ".join(r.change or r.message for r in regs)
 
 
 # ---------------------------------------------------------------------------
@@ -208,7 +213,7 @@ def render_junit(batch) -> str:
             if regs:
                 msg = f"{len(regs)} metric{'s' if len(regs) > 1 else ''} got worse than in {batch.baseline.baseline}"
                 ET.SubElement(bcase, "failure", {"message": _x(msg), "type": "regression"}).text = _x(
-                    "\n".join(r.message for r in regs))
+                    "\n".join(batch.baseline.lines(o.path)))
             elif o.result is None:
                 ET.SubElement(bcase, "skipped", {"message": "the log could not be processed"})
             cases.append(bcase)
@@ -379,9 +384,9 @@ def render_html(batch) -> str:
         parts.append(f"<h2>Baseline {e(b.baseline)}</h2><p>{b.compared} values compared, tolerance "
                      f"{100 * b.tolerance:g} %: {len(b.regressions)} regressions.</p>")  # fmt: skip
         if b.regressions:
-            parts.append("<table><tr><th>log</th><th>metric</th><th>baseline</th><th>now</th></tr>")
-            parts += [f"<tr><td>{e(r.log)}</td><td>{e(r.key)}</td><td>{_g(r.old)}</td><td>{_g(r.new)}</td></tr>"
-                      for r in b.regressions]  # fmt: skip
+            parts.append("<table><tr><th>log</th><th>quantity</th><th>what got worse</th></tr>")
+            parts += [f"<tr><td>{e(log)}</td><td>{e(q)}</td><td>{e(_regression_text(regs))}</td></tr>"
+                      for log, q, regs in b.grouped()]  # fmt: skip
             parts.append("</table>")
         if b.notes:
             parts.append("<ul>" + "".join(f"<li>{e(n)}</li>" for n in b.notes) + "</ul>")
