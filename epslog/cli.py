@@ -334,15 +334,25 @@ def _validation_options(func):
 
 _VALIDATE_HELP = """
     \b
-    References:
-      driver_torque   the log's driver_torque channel if it has one, else
+    References: ground truth where the log has it (a simulated log: the
+    metrics are then against the simulation, and the testbed's references
+    are reported beside it), else the testbed's own; every output names the
+    one used for each quantity:
+      rack_force      the rack_force_true channel (ground truth) if the log
+                      has one, else the rack force sensor (channel
+                      rack_force); with the truth, the estimate against the
+                      sensor is reported as rack_force_sensor
+      driver_torque   the log's driver_torque channel (simulated ground truth,
+                      or a measured driver torque) if it has one, else
                       T_d_ref = J_s d(omega_s)/dt + d_s omega_s + y2 from eq.
                       (1a), through one zero-phase Savitzky-Golay filter
                       (--deriv-window, --deriv-order); with the channel, the
                       estimate against T_d_ref is reported as driver_torque_1a
                       and T_d_ref's own error against the channel beside it
-      rack_force      the rack force sensor (channel rack_force)
-      shaft_velocity  motor_velocity / r_m (else a shaft_velocity channel)
+      shaft_velocity  the shaft_velocity channel (ground truth) if the log has
+                      one, else motor_velocity / r_m; with the truth, the
+                      estimate against motor_velocity / r_m is reported as
+                      shaft_velocity_motor
     A quantity without a reference is left out, and the output says why.
 
     \b
@@ -462,7 +472,9 @@ def _progress_wanted() -> bool:
                   "one log that cannot be processed is reported as an error beside the others. "
                   "The report format follows the suffix of --report: .json (all results), .md (a summary "
                   "table for a merge request), .xml (JUnit: a test case per log, and one per gate of each log), "
-                  ".html (a self-contained page with a plot per log of estimate against reference).\n\n"
+                  ".html (a self-contained page with a plot per log of estimate against reference, each "
+                  "named, and of the error). Every report names the reference each quantity was validated "
+                  "against: ground truth or the testbed's.\n\n"
                   "    Exit code: that of the worst log (3 a log could not be processed, worse than 1 a gate "
                   "failed, worse than 0), at least 1 when a metric got worse than in --baseline by more than "
                   "--regression-tol; 2 usage error, 4 a report cannot be written.\n" + _VALIDATE_HELP)  # fmt: skip

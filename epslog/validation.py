@@ -149,6 +149,9 @@ class ValidationResult:
         Metrics by quantity, over the window (see the module docstring).
     references : dict of str to str
         Where each quantity's reference came from.
+    ground_truth : tuple of str
+        The quantities whose reference is ground truth (a simulation's, or a
+        measured driver torque), not one of the testbed's references.
     missing : dict of str to str
         Quantities without a reference, and why.
     segments : dict of str to SegmentResult
@@ -179,6 +182,7 @@ class ValidationResult:
     references: dict[str, str]
     missing: dict[str, str]
     segments: dict[str, SegmentResult] = field(default_factory=dict)
+    ground_truth: tuple[str, ...] = ()
     reconstruction: ReconstructionCheck | None = None
     derivative: DerivativeSettings | None = None
     traces: dict[str, Trace] = field(default_factory=dict)
@@ -216,6 +220,7 @@ class ValidationResult:
             "quantities": {q: m.to_dict() for q, m in self.quantities.items()},
             "units": {q: UNITS[q] for q in self.quantities},
             "references": dict(self.references),
+            "ground_truth": list(self.ground_truth),
             "missing": dict(self.missing),
             "segments": {
                 name: {"start": _finite(s.segment.start), "end": _finite(s.segment.end),
@@ -254,12 +259,21 @@ class ValidationResult:
         traces = {q: t.decimated(max_points) for q, t in self.traces.items()}
         return replace(self, traces=traces, estimates=None, reference_set=None)
 
+    def references_line(self) -> str:
+        """Which quantities were validated against ground truth and which against the testbed's references."""
+        truth = [q for q in self.quantities if q in self.ground_truth]
+        testbed = [q for q in self.quantities if q not in self.ground_truth]
+        parts = ([f"against ground truth: {', '.join(truth)}"] if truth else []) + (
+            [f"against the testbed's references: {', '.join(testbed)}"] if testbed else [])
+        return "; ".join(parts or ["no quantity has a reference"]) + " (the references below)"
+
     def format_table(self) -> str:
         """A readable text table: one column per quantity, one row per metric."""
         lines = [
             f"{self.log}: method {self.method}, window {self.window[0]:.3f} to {self.window[1]:.3f} s "
             f"(first {self.skip:g} s skipped): {self.window_samples} of the log's {self.samples} samples"
         ]
+        lines.append("  " + self.references_line())
         lines.extend(_metric_table(self.quantities))
         for name, seg in self.segments.items():
             lines.append("")
@@ -386,6 +400,7 @@ def validate_log(
         window=window,
         quantities=quantities,
         references={q: src for q, (_, _, src) in pairs.items()},
+        ground_truth=tuple(q for q in pairs if q in refs.references and refs.references[q].truth),
         missing=dict(refs.missing),
         segments={seg.name: _segment_result(seg, t, pairs, bands, settings, source) for seg in settings.segments},
         reconstruction=_reconstruction_check(refs, t, window, bands, settings, grid),

@@ -130,7 +130,7 @@ def test_build_references_on_a_full_log():
     refs = build_references(log, params)
     assert set(refs.references) == {"driver_torque", "rack_force", "shaft_velocity"}
     assert refs.missing == {}
-    assert refs.references["driver_torque"].source == "driver_torque channel"
+    assert refs.references["driver_torque"].source == "driver_torque channel (ground truth)"
     np.testing.assert_array_equal(refs.references["driver_torque"].values, log["driver_torque"])
     # ground truth first, the testbed's references beside it
     np.testing.assert_array_equal(refs.references["rack_force"].values, log["rack_force_true"])

@@ -110,6 +110,26 @@ def _summary_cell(outcome, q: str) -> str:
     return f"{m.rmse:.4g}" + (f" ({100 * pct:.2f} %)" if pct is not None else "")
 
 
+def _references_used(batch) -> dict[str, str]:
+    """By summary quantity, the references its metrics were computed against over the batch's logs.
+
+    ``{"rack_force": "rack_force_true channel (ground truth) (2 logs), rack_force sensor (1 log)"}``; the
+    log count is left out where every processed log used the same.
+    """
+    out = {}
+    results = [o.result for o in batch.outcomes if o.result is not None]
+    for q in _SUMMARY_QUANTITIES:
+        counts: dict[str, int] = {}
+        for r in results:
+            source = r.references.get(q) or f"none ({r.missing.get(q, 'no reference')})"
+            counts[source] = counts.get(source, 0) + 1
+        if len(counts) == 1:
+            out[q] = next(iter(counts))
+        elif counts:
+            out[q] = ", ".join(f"{src} ({n} log{'s' if n > 1 else ''})" for src, n in counts.items())
+    return out
+
+
 def render_markdown(batch) -> str:
     """A Markdown summary: the table, then failed gates, errors and regressions."""
     c = batch.counts()
@@ -129,9 +149,8 @@ def render_markdown(batch) -> str:
         gates = f"{len(o.gates) - len(o.failed_gates)}/{len(o.gates)} ok" if o.gates else "-"
         cells = [f"`{_md(o.path)}`", _STATUS[o.status], *(_summary_cell(o, q) for q in _SUMMARY_QUANTITIES), gates]
         lines.append("| " + " | ".join(cells) + " |")
-    lines += ["", "RMSE after the skipped start; % of peak = RMSE / max |reference|. "
-              "References: driver torque from the log's channel or eq. (1a), shaft velocity from "
-              "motor_velocity / r_m, rack force from the sensor."]  # fmt: skip
+    lines += ["", "RMSE after the skipped start; % of peak = RMSE / max |reference|. References used: "
+              + "; ".join(f"{LABELS[q]}: {_md(used)}" for q, used in _references_used(batch).items()) + "."]  # fmt: skip
     failed = [(o, g) for o in batch.outcomes for g in o.failed_gates]
     if failed:
         lines += ["", "### Failed gates", ""]

@@ -72,6 +72,9 @@ class Reference:
         Where it comes from, for the output (``"rack_force sensor"``, ...).
     channel : str or None
         The log channel it is (or is computed from) for error messages.
+    truth : bool
+        Whether it is ground truth (a simulation's, or a measured driver
+        torque), not one of the testbed's own references.
     """
 
     quantity: str
@@ -79,6 +82,7 @@ class Reference:
     unit: str
     source: str
     channel: str | None = None
+    truth: bool = False
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -329,8 +333,11 @@ def build_references(
                                     channel="motor_velocity") if "motor_velocity" in log else None,
     }  # fmt: skip
     # ... and the channel that holds its ground truth, with how it is named in the output.
+    # a driver_torque channel beside the simulator's other truth channels is the simulation's, else measured
+    simulated = "rack_force_true" in log or "shaft_velocity" in log
     truth = {
-        "driver_torque": ("driver_torque", "Nm", "driver_torque channel"),
+        "driver_torque": ("driver_torque", "Nm",
+                          f"driver_torque channel ({'ground truth' if simulated else 'measured'})"),
         "rack_force": ("rack_force_true", "N", "rack_force_true channel (ground truth)"),
         "shaft_velocity": ("shaft_velocity", "rad/s", "shaft_velocity channel (ground truth)"),
     }
@@ -339,7 +346,7 @@ def build_references(
     beside_name = {quantity: name for name, quantity in BESIDE.items()}
     for q, (channel, unit, source) in truth.items():
         if channel in log:
-            refs[q] = Reference(quantity=q, values=log[channel], unit=unit, source=source, channel=channel)
+            refs[q] = Reference(quantity=q, values=log[channel], unit=unit, source=source, channel=channel, truth=True)
             if testbed[q] is not None:
                 beside[beside_name[q]] = testbed[q]
         elif testbed[q] is not None:
