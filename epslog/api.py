@@ -53,6 +53,7 @@ def estimate_file(
     rrd: str | Path | None = None,
     read: ReadOptions | None = None,
     keep_estimates: bool = True,
+    rrd_max_samples: int | None = None,
 ) -> EstimateResult:
     """Read a log, run the observers, and write the estimates.
 
@@ -79,6 +80,8 @@ def estimate_file(
         and only the current block is held beside the log (the result's
         ``estimates`` is then ``None``): the lean way for long logs, and the
         CLI's.  The table is the same either way, bit for bit.
+    rrd_max_samples : int, optional
+        Longest log recorded sample by sample, else a min/max-per-bucket overview (:mod:`epslog.outputs.rrd`).
     """
     from .observers.run import estimate, iter_estimate, preload
     from .outputs.tables import ROW_GROUP_ROWS, TABLE_SUFFIXES, open_table, write_table
@@ -119,11 +122,11 @@ def estimate_file(
         written = write_output(est)
     else:
         est, written = _estimate_with_rrd(rrd, log=log, params=params, method=method, log_path=log_path,
-                                          write_output=write_output)  # fmt: skip
+                                          write_output=write_output, max_samples=rrd_max_samples)  # fmt: skip
     return EstimateResult(log=log, estimates=est, params=params, output=written)
 
 
-def _estimate_with_rrd(rrd, *, log, params, method, log_path, write_output):
+def _estimate_with_rrd(rrd, *, log, params, method, log_path, write_output, max_samples=None):
     """Estimate and write the recording, sending each part as soon as it exists.
 
     Rerun encodes what it has been sent in background threads, so the
@@ -133,6 +136,7 @@ def _estimate_with_rrd(rrd, *, log, params, method, log_path, write_output):
     """
     from .observers.run import estimate
     from .outputs.rrd import (
+        DEFAULT_MAX_SAMPLES,
         RrdWriter,
         gain_group,
         measured_group,
@@ -144,7 +148,8 @@ def _estimate_with_rrd(rrd, *, log, params, method, log_path, write_output):
     from .references import build_references
 
     with RrdWriter(rrd, time=log.time, recording_id=recording_id_for(log_path), panels=panels_for(method),
-                   documents=("/info/run", "/info/parameters"), inputs=[log_path]) as writer:  # fmt: skip
+                   documents=("/info/run", "/info/parameters"), inputs=[log_path],
+                   max_samples=max_samples or DEFAULT_MAX_SAMPLES) as writer:  # fmt: skip
         writer.send(measured_group(log))
         est = estimate(log, params, method=method)
         gain = gain_group(est)
@@ -160,12 +165,14 @@ def _estimate_with_rrd(rrd, *, log, params, method, log_path, write_output):
     return est, written
 
 
-def write_run_rrd(path, *, log, estimates, params, method, log_path, references=None, metrics_markdown=None):
+def write_run_rrd(path, *, log, estimates, params, method, log_path, references=None, metrics_markdown=None,
+                  max_samples=None):  # fmt: skip
     """Write the Rerun recording of one run (see :func:`epslog.outputs.rrd.build_recording`).
 
-    ``references`` defaults to :func:`epslog.references.build_references` of the log.
+    ``references`` defaults to :func:`epslog.references.build_references` of the log; ``max_samples``
+    to :data:`epslog.outputs.rrd.DEFAULT_MAX_SAMPLES`.
     """
-    from .outputs.rrd import build_recording, write_rrd
+    from .outputs.rrd import DEFAULT_MAX_SAMPLES, build_recording, write_rrd
 
     if references is None:
         from .references import build_references
@@ -180,7 +187,7 @@ def write_run_rrd(path, *, log, estimates, params, method, log_path, references=
         references=references,
         metrics_markdown=metrics_markdown,
     )
-    return write_rrd(path, recording, inputs=[log_path])
+    return write_rrd(path, recording, inputs=[log_path], max_samples=max_samples or DEFAULT_MAX_SAMPLES)
 
 
 @dataclass(eq=False, kw_only=True)

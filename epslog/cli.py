@@ -93,6 +93,14 @@ rrd_option = click.option(
     default=None,
     help="Also write a Rerun recording (.rrd) of the run, to open with the Rerun viewer.",
 )
+#: As epslog.outputs.rrd.DEFAULT_MAX_SAMPLES (a test checks): the CLI does not import numpy to show its help.
+RRD_MAX_SAMPLES = 4_000_000
+rrd_max_option = click.option(
+    "--rrd-max-samples", type=click.IntRange(min=100), default=RRD_MAX_SAMPLES, show_default=True, metavar="N",
+    help="Longest log the recording holds sample by sample; a longer one is recorded as an overview: of each "
+         "of N/6 buckets, the samples where each series has its minimum and maximum (every peak kept), as the "
+         "recording's run document and a warning say.",
+)  # fmt: skip
 spawn_option = click.option(
     "--spawn", is_flag=True, help="Open the run in the Rerun viewer (a temporary .rrd unless --rrd is given)."
 )
@@ -188,11 +196,12 @@ def log_read_options(func):
 @params_option
 @method_option
 @rrd_option
+@rrd_max_option
 @spawn_option
 @log_read_options
 @reports_errors
 def estimate(log: Path, output: Path | None, params_path: Path | None, method: str, rrd: Path | None,
-             spawn: bool, read) -> None:
+             rrd_max_samples: int, spawn: bool, read) -> None:
     """Run the observers over LOG and write the estimates to OUTPUT (and/or a Rerun recording)."""
     from .api import estimate_file
 
@@ -201,7 +210,7 @@ def estimate(log: Path, output: Path | None, params_path: Path | None, method: s
     target = _viewer_target(rrd, spawn, log)
     # without a recording, the table is written block by block: memory holds the log and one block
     result = estimate_file(log, output=output, params=params_path, method=method, rrd=target, read=read,
-                           keep_estimates=target is not None)
+                           keep_estimates=target is not None, rrd_max_samples=rrd_max_samples)
     log_ = result.log
     written = ", ".join(str(p) for p in (output, target) if p is not None)
     click.echo(f"{written}: {len(log_)} samples, {log_.duration:.3f} s, method {method}", err=True)
@@ -385,11 +394,12 @@ _VALIDATE_HELP = """
               help="Estimator (see epslog estimate --help), or all: every method on the log, one table with the "
                    "best per quantity marked, and in --json one key per method; gates are checked on each.")
 @rrd_option
+@rrd_max_option
 @spawn_option
 @log_read_options
 @reports_errors
 def validate(log: Path, json_path: Path | None, settings, gates, params_path: Path | None, method: str,
-             rrd: Path | None, spawn: bool, read) -> None:
+             rrd: Path | None, rrd_max_samples: int, spawn: bool, read) -> None:
     from .gates import evaluate_gates
     from .validation import validate_file
     from .workers import retain_freed_memory
@@ -401,7 +411,8 @@ def validate(log: Path, json_path: Path | None, settings, gates, params_path: Pa
         _validate_all(log, json_path, gates, params=params_path, settings=settings, read=read)
         return
     target = _viewer_target(rrd, spawn, log)
-    result = validate_file(log, params=params_path, method=method, settings=settings, rrd=target, read=read)
+    result = validate_file(log, params=params_path, method=method, settings=settings, rrd=target, read=read,
+                           rrd_max_samples=rrd_max_samples)
     if spawn:
         from .outputs.rrd import open_viewer
 

@@ -491,6 +491,7 @@ def validate_file(
     read: ReadOptions | None = None,
     json_path: str | Path | None = None,
     rrd: str | Path | None = None,
+    rrd_max_samples: int | None = None,
 ) -> ValidationResult:
     """Read a log and validate the estimator on it (see :func:`validate_log`).
 
@@ -510,6 +511,8 @@ def validate_file(
         Where to write the result's JSON form (atomically, never over the log).
     rrd : str or Path, optional
         Where to write a Rerun recording of the run, with the metrics table.
+    rrd_max_samples : int, optional
+        Longest log recorded sample by sample (see :class:`epslog.outputs.rrd.RrdWriter`).
     """
     params = params if isinstance(params, Params) else load_params(params)
     from .io import read_log
@@ -520,11 +523,11 @@ def validate_file(
         result.write_json(json_path, inputs=[path])
     if rrd is not None:
         from .api import write_run_rrd
+        from .outputs.rrd import metrics_markdown
 
         write_run_rrd(
             rrd, log=log, estimates=result.estimates, params=params, method=method, log_path=path,
-            references=result.reference_set,
-            metrics_markdown="# Metrics\n\n```text\n" + result.format_table() + "\n```\n",
+            references=result.reference_set, metrics_markdown=metrics_markdown(result), max_samples=rrd_max_samples,
         )  # fmt: skip
     return result
 

@@ -42,29 +42,34 @@ def test_estimate_rrd_holds_every_series_exactly(tmp_path, sim_log, params):
     log = read_log(sim_log)
     est = estimate(log, params)
     series = read_rrd_series(rrd)
-    assert set(series) == {"/driver_torque", "/rack_force", "/shaft_velocity", "/adaptive_gain", "/measured"}
+    assert set(series) == {"/driver_torque", "/rack_force", "/shaft_velocity", "/adaptive_gain", "/measured",
+                           "/error/driver_torque", "/error/rack_force", "/error/shaft_velocity"}  # fmt: skip
     want_ns = np.round((log.time - log.time[0]) * 1e9).astype(np.int64)
     for entity, (t, _values) in series.items():
         assert len(t) == len(log), entity
         np.testing.assert_array_equal(t, want_ns)  # exact to the nanosecond
-    np.testing.assert_array_equal(series["/driver_torque"][1][:, 0], est.driver_torque)
-    np.testing.assert_array_equal(series["/rack_force"][1][:, 0], est.rack_force)
-    # the testbed references, the ground truth, and the error against the truth (the metrics' reference)
-    np.testing.assert_array_equal(series["/rack_force"][1][:, 1], log["rack_force"])
-    np.testing.assert_array_equal(series["/rack_force"][1][:, 2], log["rack_force_true"])
-    np.testing.assert_array_equal(series["/rack_force"][1][:, -1], est.rack_force - log["rack_force_true"])
-    np.testing.assert_array_equal(series["/shaft_velocity"][1][:, 0], est.shaft_velocity)
-    np.testing.assert_array_equal(series["/shaft_velocity"][1][:, 1], log["motor_velocity"] / params.plant.r_m)
-    np.testing.assert_array_equal(series["/shaft_velocity"][1][:, -1], est.shaft_velocity - log["shaft_velocity"])
+    # the testbed reference, the ground truth, then the estimate (drawn last: on top)
+    np.testing.assert_array_equal(series["/driver_torque"][1][:, -1], est.driver_torque)
+    np.testing.assert_array_equal(series["/rack_force"][1][:, 0], log["rack_force"])
+    np.testing.assert_array_equal(series["/rack_force"][1][:, 1], log["rack_force_true"])
+    np.testing.assert_array_equal(series["/rack_force"][1][:, 2], est.rack_force)
+    # the error against the truth (the metrics' reference), in an entity of its own
+    np.testing.assert_array_equal(series["/error/rack_force"][1][:, 0], est.rack_force - log["rack_force_true"])
+    np.testing.assert_array_equal(series["/shaft_velocity"][1][:, -1], est.shaft_velocity)
+    np.testing.assert_array_equal(series["/shaft_velocity"][1][:, 0], log["motor_velocity"] / params.plant.r_m)
+    np.testing.assert_array_equal(series["/error/shaft_velocity"][1][:, 0], est.shaft_velocity - log["shaft_velocity"])
     np.testing.assert_array_equal(series["/adaptive_gain"][1][:, 0], est.kappa5)
     np.testing.assert_array_equal(series["/measured"][1][:, 1], log["torsion_bar_torque"])
 
     static = static_chunks(rrd)
     names = static["/rack_force"]["SeriesLines:names"][0]
-    assert names == ["F_hat [N]", "F sensor [N]", "F truth [N]", "error [N]"]
+    assert names == ["F sensor [N]", "F truth [N]", "F_hat [N]"]
+    assert static["/error/rack_force"]["SeriesLines:names"][0] == ["F_hat - F truth [N]"]
     colors = static["/rack_force"]["SeriesLines:colors"][0]
-    assert colors[0] == COLORS["estimate"] and colors[-1] == COLORS["error"]
-    assert static["/driver_torque"]["SeriesLines:colors"][0][0] == COLORS["estimate"]
+    assert colors == [COLORS["reference"], COLORS["truth"], COLORS["estimate"]]
+    assert static["/error/rack_force"]["SeriesLines:colors"][0] == [COLORS["error"]]
+    widths = static["/rack_force"]["SeriesLines:widths"][0]
+    assert widths[0] > widths[1] > widths[2]  # the estimate on top and thinnest: the others show beside it
     assert "k_s = 200.0" in static["/info/parameters"]["TextDocument:text"][0][0]
     assert "method: `implicit`" in static["/info/run"]["TextDocument:text"][0][0]
 
@@ -83,9 +88,9 @@ def test_recording_id_and_blueprint(tmp_path, sim_log):
         rb = chunk.to_record_batch()
         if "ViewBlueprint:space_origin" in rb.schema.names:
             views[rb.column("ViewBlueprint:space_origin").to_pylist()[0][0]] = chunk.entity_path
-    # one time-series panel per quantity, then the documents
-    assert {"/driver_torque", "/rack_force", "/shaft_velocity", "/adaptive_gain", "/info/run",
-            "/info/parameters"} <= set(views)  # fmt: skip
+    # a time-series panel per quantity and one per error (its own y axis), then the documents
+    assert {"/driver_torque", "/rack_force", "/shaft_velocity", "/adaptive_gain", "/info/run", "/info/parameters",
+            "/error/driver_torque", "/error/rack_force", "/error/shaft_velocity"} <= set(views)  # fmt: skip
     again = tmp_path / "b.rrd"
     assert CliRunner().invoke(cli, ["estimate", str(sim_log), "--rrd", str(again)]).exit_code == 0
     assert RrdReader(again).recordings()[0].recording_id == entry.recording_id
@@ -130,22 +135,116 @@ def test_validate_rrd_has_references_errors_and_metrics(tmp_path, sim_log, param
     log = read_log(sim_log)
     est = estimate(log, params)
     refs = build_references(log, params)
-    dt = read_rrd_series(rrd)["/driver_torque"][1]
-    np.testing.assert_array_equal(dt[:, 0], est.driver_torque)
-    np.testing.assert_array_equal(dt[:, 1], refs.reconstruction.values)  # T_d_ref of (1a)
-    np.testing.assert_array_equal(dt[:, 2], log["driver_torque"])  # ground truth
-    np.testing.assert_array_equal(dt[:, 3], est.driver_torque - log["driver_torque"])  # as in the metrics
+    series = read_rrd_series(rrd)
+    dt = series["/driver_torque"][1]
+    np.testing.assert_array_equal(dt[:, 0], refs.reconstruction.values)  # T_d_ref of (1a)
+    np.testing.assert_array_equal(dt[:, 1], log["driver_torque"])  # ground truth
+    np.testing.assert_array_equal(dt[:, 2], est.driver_torque)
+    np.testing.assert_array_equal(series["/error/driver_torque"][1][:, 0], est.driver_torque - log["driver_torque"])
     static = static_chunks(rrd)
-    assert static["/driver_torque"]["SeriesLines:names"][0] == ["T_d_hat [Nm]", "T_d_ref (1a) [Nm]",
-                                                                 "T_d truth [Nm]", "error [Nm]"]  # fmt: skip
-    assert static["/driver_torque"]["SeriesLines:colors"][0] == [COLORS[r] for r in ("estimate", "reference",
-                                                                                     "truth", "error")]  # fmt: skip
+    assert static["/driver_torque"]["SeriesLines:names"][0] == ["T_d_ref (1a) [Nm]", "T_d truth [Nm]",
+                                                                 "T_d_hat [Nm]"]  # fmt: skip
+    assert static["/driver_torque"]["SeriesLines:colors"][0] == [COLORS[r] for r in ("reference", "truth",
+                                                                                     "estimate")]  # fmt: skip
     metrics = static["/info/metrics"]["TextDocument:text"][0][0]
-    assert "rmse" in metrics and "rack_force" in metrics and "nrmse" in metrics
+    assert "```" not in metrics  # a Markdown table, not preformatted text that wraps
+    rows = [line for line in metrics.splitlines() if line.startswith("| ")]
+    assert rows[0] == "| metric | F [N] | T_d [Nm] | omega_t [rad/s] |"
+    res_json = CliRunner().invoke(cli, ["validate", str(sim_log), "--json", "-"])
+    import json
+
+    rmse = json.loads(res_json.stdout)["quantities"]["rack_force"]["rmse"]
+    assert f"| rmse | {rmse:.4g} |" in metrics
+    assert "| metric | T_d vs (1a) [Nm] | F vs sensor [N] | omega_t vs motor [rad/s] |" in rows
+    assert "- **F** (rack_force): rack_force_true channel (ground truth)" in metrics
+    assert "against ground truth: rack_force, driver_torque, shaft_velocity" in metrics
 
 
 def test_kalman_recording_has_no_adaptive_gain(tmp_path, sim_log):
     rrd = tmp_path / "k.rrd"
     res = CliRunner().invoke(cli, ["estimate", str(sim_log), "--method", "kalman", "--rrd", str(rrd)])
     assert res.exit_code == 0, res.output
-    assert set(read_rrd_series(rrd)) == {"/driver_torque", "/rack_force", "/shaft_velocity", "/measured"}
+    assert set(read_rrd_series(rrd)) == {"/driver_torque", "/rack_force", "/shaft_velocity", "/measured",
+                                         "/error/driver_torque", "/error/rack_force", "/error/shaft_velocity"}
+
+
+def test_a_long_log_is_recorded_as_an_overview_that_keeps_every_peak(tmp_path, params):
+    """Past --rrd-max-samples each entity holds min/max per bucket; the recording and stderr say so."""
+    from epslog.errors import EpslogWarning
+    from epslog.outputs.rrd import Group, RrdWriter, Series
+
+    n = 200_003
+    t = np.arange(n) * 1e-3
+    rng = np.random.default_rng(8)
+    values = np.cumsum(rng.standard_normal((n, 3)), axis=0)
+    values[123_456, 1] = 1e6  # one spike must survive
+    group = Group(path="/measured", title="m", series=tuple(Series(name=f"s{j}", role="measured",
+                                                                   values=values[:, j]) for j in range(3)))  # fmt: skip
+    rrd = tmp_path / "long.rrd"
+    with pytest.warns(EpslogWarning, match=r"200003 samples, more than --rrd-max-samples 6000: the recording holds "
+                                           r"an overview.* bucket of 201 samples \(0\.201 s\)"):  # fmt: skip
+        with RrdWriter(rrd, time=t, recording_id="x", panels=(), documents=("/info/run",),
+                       max_samples=6000) as writer:  # fmt: skip
+            writer.send(group)
+            writer.document("/info/run", "# run\n")
+    ns, kept = read_rrd_series(rrd)["/measured"]
+    assert len(ns) <= 6000
+    np.testing.assert_array_equal(kept.max(axis=0), values.max(axis=0))
+    np.testing.assert_array_equal(kept.min(axis=0), values.min(axis=0))
+    index = np.round(ns / 1e6).astype(int)  # the kept samples, at their own times
+    np.testing.assert_array_equal(kept, values[index])
+    assert ns[0] == 0 and index[-1] == n - 1
+    doc = static_chunks(rrd)["/info/run"]["TextDocument:text"][0][0]
+    assert "## Resolution" in doc and "bucket of 201 samples" in doc
+
+
+def test_rrd_max_samples_on_the_command_line(tmp_path, sim_log):
+    from epslog.cli import RRD_MAX_SAMPLES
+    from epslog.outputs.rrd import DEFAULT_MAX_SAMPLES
+
+    assert RRD_MAX_SAMPLES == DEFAULT_MAX_SAMPLES
+    for command in ("estimate", "validate"):
+        rrd = tmp_path / f"{command}.rrd"
+        res = CliRunner().invoke(cli, [command, str(sim_log), "--rrd", str(rrd), "--rrd-max-samples", "600"])
+        assert res.exit_code == 0, res.output
+        lines = [line for line in res.stderr.splitlines() if "--rrd-max-samples" in line]
+        assert len(lines) == 1 and lines[0].startswith(f"Warning: {rrd}: 2501 samples, more than --rrd-max-samples 600")
+        assert all(len(t) <= 600 for t, _ in read_rrd_series(rrd).values())
+        full = tmp_path / f"{command}_full.rrd"
+        res = CliRunner().invoke(cli, [command, str(sim_log), "--rrd", str(full)])
+        assert "--rrd-max-samples" not in res.stderr and len(read_rrd_series(full)["/rack_force"][0]) == 2501
+    res = CliRunner().invoke(cli, ["validate", str(sim_log), "--rrd", str(tmp_path / "x.rrd"), "--rrd-max-samples", "5"])
+    assert res.exit_code == 2 and "--rrd-max-samples" in res.output
+
+
+def test_screenshot_shows_estimate_reference_truth_and_error(tmp_path, sim_log):
+    """The recording as a user sees it: the Rerun viewer under Xvfb.
+
+    The software renderer takes 5 to 20 s, so this runs only with EPSLOG_SCREENSHOT=1 (and is skipped where
+    Xvfb, Pillow or a Vulkan driver is missing).
+    """
+    import shutil
+
+    if not os.environ.get("EPSLOG_SCREENSHOT"):
+        pytest.skip("set EPSLOG_SCREENSHOT=1 to run the viewer under Xvfb (5 to 20 s)")
+    image = pytest.importorskip("PIL.Image")
+    if shutil.which("xvfb-run") is None:
+        pytest.skip("no xvfb-run (Debian's xvfb)")
+    rrd = tmp_path / "shot.rrd"
+    assert CliRunner().invoke(cli, ["validate", str(sim_log), "--rrd", str(rrd)]).exit_code == 0
+    png = tmp_path / "shot.png"
+    env = {**os.environ, "HOME": str(tmp_path), "XDG_DATA_HOME": str(tmp_path / "data"),
+           "XDG_CONFIG_HOME": str(tmp_path / "config"), "XDG_CACHE_HOME": str(tmp_path / "cache")}  # fmt: skip
+    res = subprocess.run(["xvfb-run", "-a", "-s", "-screen 0 1400x900x24", sys.executable, "-m", "rerun",
+                          "--renderer", "vulkan", "--window-size", "1200x800", "--screenshot-to", str(png), str(rrd)],
+                         env=env, capture_output=True, text=True, timeout=120, check=False)  # fmt: skip
+    if res.returncode != 0 or not png.exists():
+        pytest.skip(f"the viewer could not render here (vulkan?): {res.stderr.strip().splitlines()[-1:]}")
+    pixels = np.asarray(image.open(png).convert("RGB")).reshape(-1, 3).astype(int)
+
+    def share(rgba):
+        rgb = np.array([(rgba >> 24) & 255, (rgba >> 16) & 255, (rgba >> 8) & 255])
+        return np.mean(np.abs(pixels - rgb).sum(axis=1) < 40)
+
+    for role in ("estimate", "reference", "truth", "error"):
+        assert share(COLORS[role]) > 1e-4, role  # each colour is on screen, none hidden under another

@@ -1,24 +1,35 @@
 """Rerun recordings (``.rrd``) of a run: measured channels, estimates, references, errors.
 
 Layout of a recording (one entity per quantity, its series side by side in
-one multi-scalar column so that the estimate, its reference and its error sit
-together and share one time column):
+one multi-scalar column so that the estimate and its references share one
+time column, and its error in an entity of its own):
 
-==================  ===================================================
-entity              series (names carry the unit)
-==================  ===================================================
-``/driver_torque``  T_d_hat, T_d_ref (eq. 1a), T_d truth, error
-``/rack_force``     F_hat, F sensor, F truth, error
-``/shaft_velocity`` omega_t_hat, omega_t = motor/r_m, omega_t truth, error
-``/adaptive_gain``  k5
-``/measured``       y1 wheel velocity, y2 torsion bar torque, T_m motor torque
-``/info/...``       static text documents: parameters, run, metrics
-==================  ===================================================
+=========================  ===================================================
+entity                     series (names carry the unit), drawn in this order
+=========================  ===================================================
+``/driver_torque``         T_d_ref (eq. 1a), T_d truth, T_d_hat
+``/rack_force``            F sensor, F truth, F_hat
+``/shaft_velocity``        omega_t = motor/r_m, omega_t truth, omega_t_hat
+``/error/driver_torque``   T_d_hat minus the metrics' reference (the truth where the log has it)
+``/error/...``             likewise for the rack force and the shaft velocity
+``/adaptive_gain``         k5
+``/measured``              y1 wheel velocity, y2 torsion bar torque, T_m motor torque
+``/info/...``              static markdown documents: run, parameters, metrics
+=========================  ===================================================
 
 Series absent from a log are left out.  Colours are fixed by role:
-estimate blue, reference orange, truth green, error red.  The one timeline,
-``time``, is the time since the log's first sample as an integer number of
-nanoseconds (a float seconds column would be rounded by rerun).
+estimate blue, reference orange, truth green, error red; the estimate is
+drawn last (on top) and thinnest, the reference widest, so that all three
+stay visible where they agree.  The default blueprint gives each quantity
+a row: its signals, and beside them its error on its own y axis.  The one
+timeline, ``time``, is the time since the log's first sample as an integer
+number of nanoseconds (a float seconds column would be rounded by rerun).
+
+A log longer than ``max_samples`` (:data:`DEFAULT_MAX_SAMPLES`) samples is
+recorded as an overview: each entity keeps, in each of a fixed number of
+buckets, the samples where each of its series has its minimum and its
+maximum (:mod:`epslog.outputs.decimate`), so that every peak is there; the
+run document and a warning say so, with the bucket's length.
 """
 
 from __future__ import annotations
@@ -50,6 +61,12 @@ COLORS = {
     "gain": 0x9467BDFF,  # purple
 }
 MEASURED_COLORS = (0x7F7F7FFF, 0x8C564BFF, 0x17BECFFF)
+#: Line widths [ui points] by role: the estimate, drawn on top, thinnest.
+WIDTHS = {"reference": 5.0, "truth": 3.0, "estimate": 1.25, "error": 1.25, "gain": 1.25, "measured": 1.25}
+#: Longest log recorded sample by sample; a longer one is recorded as a min/max-per-bucket overview.
+DEFAULT_MAX_SAMPLES = 4_000_000
+#: Series of the widest entity: the overview's buckets are sized so that it keeps at most max_samples rows.
+WIDEST = 3
 #: Rows per ``send_columns`` call.
 SLICE_ROWS = 100_000
 TIMELINE = "time"
@@ -125,16 +142,16 @@ TRUTH_CHANNELS = {"driver_torque": "driver_torque", "shaft_velocity": "shaft_vel
 
 
 def quantity_groups(log: Log, estimates: Estimates, references: References) -> list[Group]:
-    """The driver torque, rack force and shaft velocity entities (see :func:`build_recording`)."""
+    """The driver torque, rack force and shaft velocity entities, and their errors (see :func:`build_recording`)."""
     quantities = (
         ("driver_torque", "Driver torque", "T_d", "Nm", estimates.driver_torque, "driver_torque_1a", "T_d_ref (1a)"),
         ("rack_force", "Rack force", "F", "N", estimates.rack_force, "rack_force_sensor", "F sensor"),
         ("shaft_velocity", "Shaft velocity", "omega_t", "rad/s", estimates.shaft_velocity, "shaft_velocity_motor",
          "omega_t = motor/r_m"),
     )  # fmt: skip
-    groups = []
+    groups, errors = [], []
     for key, title, symbol, unit, est, beside_name, testbed_label in quantities:
-        series = [Series(name=f"{symbol}_hat [{unit}]", role="estimate", values=est)]
+        series = []
         ref = references.references.get(key)
         truth_channel = TRUTH_CHANNELS[key]
         # the testbed's reference: the metric's own, or the one reported beside the ground truth
@@ -143,10 +160,13 @@ def quantity_groups(log: Log, estimates: Estimates, references: References) -> l
             series.append(Series(name=f"{testbed_label} [{unit}]", role="reference", values=testbed.values))
         if truth_channel in log:
             series.append(Series(name=f"{symbol} truth [{unit}]", role="truth", values=log[truth_channel]))
-        if ref is not None:
-            series.append(Series(name=f"error [{unit}]", role="error", values=est - ref.values))
+        series.append(Series(name=f"{symbol}_hat [{unit}]", role="estimate", values=est))  # last: on top
         groups.append(Group(path=f"/{key}", title=f"{title} [{unit}]", series=tuple(series)))
-    return groups
+        if ref is not None:
+            against = f"{symbol} truth" if ref.truth else testbed_label
+            errors.append(Group(path=f"/error/{key}", title=f"{title} error [{unit}]", series=(
+                Series(name=f"{symbol}_hat - {against} [{unit}]", role="error", values=est - ref.values),)))  # fmt: skip
+    return groups + errors
 
 
 def gain_group(estimates: Estimates) -> Group | None:
@@ -189,10 +209,47 @@ def run_documents(*, log: Log, params: Params, method: str, log_path: str | Path
     return documents
 
 
+def metrics_markdown(result) -> str:
+    """The metrics document of a validation: Markdown tables, a row per metric and a column per quantity.
+
+    ``result`` is a :class:`~epslog.validation.ValidationResult`.  The estimated quantities come in one
+    table and the testbed references reported beside ground truth in a second one (four columns each: narrow
+    enough for the document panel); the reference each quantity was validated against follows.
+    """
+    from ..metrics import METRICS
+    from ..quantities import QUANTITIES, UNITS
+
+    def cell(v) -> str:
+        return "-" if v is None else f"{v:.4g}"
+
+    lines = [f"# Metrics: method `{result.method}`", "",
+             f"Window {result.window[0]:.3f} to {result.window[1]:.3f} s (first {result.skip:g} s skipped): "
+             f"{result.window_samples} of the log's {result.samples} samples; {result.references_line()}."]  # fmt: skip
+    estimated = [q for q in result.quantities if not QUANTITIES[q].beside]
+    beside = [q for q in result.quantities if QUANTITIES[q].beside]
+    for title, qs in (("", estimated), ("## Against the testbed's references", beside)):
+        if not qs:
+            continue
+        lines += ["", title, ""] if title else [""]
+        lines += ["| metric | " + " | ".join(f"{QUANTITIES[q].label} [{UNITS[q]}]" for q in qs) + " |",
+                  "|---|" + "---:|" * len(qs)]  # fmt: skip
+        lines += [f"| {m} | " + " | ".join(cell(result.quantities[q].value(m)) for q in qs) + " |"
+                  for m in (*METRICS, "band", "peak")]  # fmt: skip
+    lines += ["", "## References", ""]
+    lines += [f"- **{QUANTITIES[q].label}** ({q}): {src}" for q, src in result.references.items()]
+    lines += [f"- **{q}**: missing, {why}" for q, why in result.missing.items()]
+    lines += ["", "nrmse = RMSE / peak-to-peak range of the reference; nrmse_peak = RMSE / max |reference|; "
+              "lag_s > 0: the estimate lags behind."]  # fmt: skip
+    return "\n".join(lines) + "\n"
+
+
 def panels_for(method: str) -> tuple[str, ...]:
-    """The time-series panels of the default blueprint (the adaptive gain for the methods that have one)."""
+    """The time-series panels of the default blueprint (the adaptive gain for the methods that have one).
+
+    Each quantity's panel is followed by its error's (``/error/...``), which the blueprint puts beside it.
+    """
     gain = ("/adaptive_gain",) if get_method(method).has_adaptive_gain else ()
-    return ("/driver_torque", "/rack_force", "/shaft_velocity", *gain)
+    return (*(p for q in ("/driver_torque", "/rack_force", "/shaft_velocity") for p in (q, f"/error{q}")), *gain)
 
 
 def build_recording(
@@ -245,21 +302,35 @@ PANEL_TITLES = {
     "/driver_torque": "Driver torque [Nm]",
     "/rack_force": "Rack force [N]",
     "/shaft_velocity": "Shaft velocity [rad/s]",
+    "/error/driver_torque": "T_d error [Nm]",
+    "/error/rack_force": "F error [N]",
+    "/error/shaft_velocity": "omega_t error [rad/s]",
     "/adaptive_gain": "Adaptive gain k5",
 }
 GAIN_TITLE = PANEL_TITLES["/adaptive_gain"]
 
 
 def blueprint(panels: Sequence[str], documents: Sequence[str]):
-    """Default layout: stacked time-series panels with a linked time axis, then the documents."""
+    """Default layout: a row per quantity (its signals, its error beside them), a linked time axis; the documents."""
     import rerun.blueprint as rrb
 
     axis = rrb.archetypes.TimeAxis(link=rrb.components.LinkAxis.LinkToGlobal)
-    views = [rrb.TimeSeriesView(origin=p, name=PANEL_TITLES.get(p, p), axis_x=axis) for p in panels]
+
+    def view(p):
+        # the error panel's one series is named in its tooltip; a legend would only hide the curve
+        legend = rrb.PlotLegend(visible=not p.startswith("/error/"), corner=rrb.components.Corner2D.LeftTop)
+        return rrb.TimeSeriesView(origin=p, name=PANEL_TITLES.get(p, p), axis_x=axis, plot_legend=legend)
+
+    rows = []
+    for p in panels:
+        if p.startswith("/error/"):
+            continue
+        error = f"/error{p}"
+        rows.append(rrb.Horizontal(view(p), view(error), column_shares=[3, 2]) if error in panels else view(p))
     docs = [rrb.TextDocumentView(origin=p, name=p.rsplit("/", 1)[-1]) for p in documents]
     doc_first = sorted(docs, key=lambda v: 0 if "metrics" in str(v.origin) else 1)
     return rrb.Blueprint(
-        rrb.Horizontal(rrb.Vertical(*views), rrb.Tabs(*doc_first), column_shares=[3, 1]),
+        rrb.Horizontal(rrb.Vertical(*rows), rrb.Tabs(*doc_first), column_shares=[2, 1]),
         collapse_panels=True,
     )
 
@@ -283,13 +354,28 @@ class RrdWriter:
         Entity paths of the default blueprint's time-series panels and documents.
     inputs : iterable of paths
         Files the output must not overwrite.
+    max_samples : int
+        Longest log recorded sample by sample; a longer one is recorded as
+        a min/max-per-bucket overview of at most this many rows an entity
+        (:attr:`overview`), with an :class:`~epslog.errors.EpslogWarning`.
     """
 
-    def __init__(self, path, *, time, recording_id: str, panels, documents, inputs=()):
+    def __init__(self, path, *, time, recording_id: str, panels, documents, inputs=(),
+                 max_samples: int = DEFAULT_MAX_SAMPLES):  # fmt: skip
         path = Path(path)
         if path.suffix.lower() != ".rrd":
             raise OptionError(f"{path}: a Rerun recording must end in .rrd")
+        if not (isinstance(max_samples, int) and max_samples >= 100):
+            raise OptionError(f"--rrd-max-samples must be at least 100, got {max_samples}")
         self.path = path
+        self._time = np.asarray(time, dtype=np.float64)
+        self.overview = overview_plan(self._time, max_samples)
+        if self.overview is not None:
+            import warnings
+
+            from ..errors import EpslogWarning
+
+            warnings.warn(EpslogWarning(f"{path}: {self.overview.text(max_samples)}"), stacklevel=2)
         self._ns = time_ns(time).astype("timedelta64[ns]")
         self._id = recording_id
         self._blueprint = (tuple(panels), tuple(documents))
@@ -312,15 +398,21 @@ class RrdWriter:
         return self
 
     def send(self, group: Group) -> None:
-        """Send one entity's time series."""
+        """Send one entity's time series (its min/max-per-bucket overview, for a log longer than ``max_samples``)."""
         import rerun as rr
 
-        _send_group(rr, self._rec, group, self._ns, self._ns.shape[0])
+        if self.overview is not None:
+            group, ns = self.overview.reduce(group, self._time, self._ns)
+        else:
+            ns = self._ns
+        _send_group(rr, self._rec, group, ns, ns.shape[0])
 
     def document(self, entity: str, text: str) -> None:
-        """Log a static markdown document."""
+        """Log a static markdown document (the run's says whether the series are an overview)."""
         import rerun as rr
 
+        if entity == "/info/run" and self.overview is not None:
+            text += f"\n## Resolution\n\n{self.overview.text(None)}\n"
         self._rec.log(entity, rr.TextDocument(text, media_type="text/markdown"), static=True, strict=True)
 
     def _close(self) -> None:
@@ -337,10 +429,66 @@ class RrdWriter:
         return self._atomic.__exit__(kind, exc, tb)
 
 
-def write_rrd(path: str | Path, recording: Recording, *, inputs: Iterable[str | Path] = ()) -> Path:
-    """Write ``recording`` to ``path`` atomically, with its default blueprint."""
+@dataclass(frozen=True, kw_only=True)
+class Overview:
+    """How a log longer than ``max_samples`` is recorded: each series' min and max per bucket.
+
+    Attributes
+    ----------
+    samples : int
+        Samples in the log.
+    buckets : int
+        Buckets asked for (the same for every entity; the last may be shorter, and one fewer may do).
+    bucket : int
+        Samples per bucket, ``ceil(samples / buckets)``.
+    seconds : float
+        A bucket's length at the log's mean sample step [s].
+    """
+
+    samples: int
+    buckets: int
+    bucket: int
+    seconds: float
+
+    def text(self, max_samples: int | None) -> str:
+        """One sentence for the user."""
+        limit = f", more than --rrd-max-samples {max_samples}" if max_samples is not None else ""
+        return (f"{self.samples} samples{limit}: the recording holds an overview, not every sample: of each "
+                f"bucket of {self.bucket} samples ({self.seconds:.3g} s) the samples where each series has "
+                f"its minimum and its maximum, so every peak is kept ({-(-self.samples // self.bucket)} "
+                f"buckets)")  # fmt: skip
+
+    def reduce(self, group: Group, time: np.ndarray, ns: np.ndarray) -> tuple[Group, np.ndarray]:
+        """``group`` at the samples its overview keeps, and their times [ns]."""
+        from .decimate import MinMaxBuckets
+
+        acc = MinMaxBuckets(self.samples, buckets=self.buckets, width=len(group.series))
+        for a in range(0, self.samples, 1 << 20):
+            b = min(a + (1 << 20), self.samples)
+            acc.add(a, time[a:b], np.column_stack([s.values[a:b] for s in group.series]))
+        kept = acc.result()
+        series = tuple(Series(name=s.name, role=s.role, values=kept.values[:, j]) for j, s in enumerate(group.series))
+        return Group(path=group.path, title=group.title, series=series), ns[kept.index]
+
+
+def overview_plan(time: np.ndarray, max_samples: int) -> Overview | None:
+    """The overview of a log of ``time`` (n,) longer than ``max_samples``, else ``None`` (every sample)."""
+    from .decimate import buckets_for
+
+    n = int(time.size)
+    if n <= max_samples:
+        return None
+    buckets = buckets_for(max_samples, WIDEST)
+    bucket = -(-n // buckets)
+    step = float(time[-1] - time[0]) / (n - 1)
+    return Overview(samples=n, buckets=buckets, bucket=bucket, seconds=bucket * step)
+
+
+def write_rrd(path: str | Path, recording: Recording, *, inputs: Iterable[str | Path] = (),
+              max_samples: int = DEFAULT_MAX_SAMPLES) -> Path:  # fmt: skip
+    """Write ``recording`` to ``path`` atomically, with its default blueprint (see :class:`RrdWriter`)."""
     with RrdWriter(path, time=recording.time, recording_id=recording.recording_id, panels=recording.panels,
-                   documents=tuple(recording.documents), inputs=inputs) as writer:  # fmt: skip
+                   documents=tuple(recording.documents), inputs=inputs, max_samples=max_samples) as writer:  # fmt: skip
         for group in recording.groups:
             writer.send(group)
         for entity, text in recording.documents.items():
@@ -374,9 +522,10 @@ def _send_group(rr, rec, group: Group, ns: np.ndarray, n: int) -> None:
             k += 1
         else:
             colors.append(COLORS[s.role])
+    widths = np.array([WIDTHS[s.role] for s in group.series], dtype=np.float32)
     rec.log(
         group.path,
-        rr.SeriesLines(colors=np.array(colors, dtype=np.uint32), names=[s.name for s in group.series]),
+        rr.SeriesLines(colors=np.array(colors, dtype=np.uint32), names=[s.name for s in group.series], widths=widths),
         static=True,
         strict=True,
     )
