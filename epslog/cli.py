@@ -93,6 +93,14 @@ rrd_option = click.option(
     default=None,
     help="Also write a Rerun recording (.rrd) of the run, to open with the Rerun viewer.",
 )
+#: As epslog.outputs.rrd.DEFAULT_MAX_SAMPLES (a test checks): the CLI does not import numpy to show its help.
+RRD_MAX_SAMPLES = 4_000_000
+rrd_max_option = click.option(
+    "--rrd-max-samples", type=click.IntRange(min=100), default=RRD_MAX_SAMPLES, show_default=True, metavar="N",
+    help="Longest log the recording holds sample by sample; a longer one is recorded as an overview: of each "
+         "of N/6 buckets, the samples where each series has its minimum and maximum (every peak kept), as the "
+         "recording's run document and a warning say.",
+)  # fmt: skip
 spawn_option = click.option(
     "--spawn", is_flag=True, help="Open the run in the Rerun viewer (a temporary .rrd unless --rrd is given)."
 )
@@ -188,11 +196,12 @@ def log_read_options(func):
 @params_option
 @method_option
 @rrd_option
+@rrd_max_option
 @spawn_option
 @log_read_options
 @reports_errors
 def estimate(log: Path, output: Path | None, params_path: Path | None, method: str, rrd: Path | None,
-             spawn: bool, read) -> None:
+             rrd_max_samples: int, spawn: bool, read) -> None:
     """Run the observers over LOG and write the estimates to OUTPUT (and/or a Rerun recording)."""
     from .api import estimate_file
 
@@ -201,7 +210,7 @@ def estimate(log: Path, output: Path | None, params_path: Path | None, method: s
     target = _viewer_target(rrd, spawn, log)
     # without a recording, the table is written block by block: memory holds the log and one block
     result = estimate_file(log, output=output, params=params_path, method=method, rrd=target, read=read,
-                           keep_estimates=target is not None)
+                           keep_estimates=target is not None, rrd_max_samples=rrd_max_samples)
     log_ = result.log
     written = ", ".join(str(p) for p in (output, target) if p is not None)
     click.echo(f"{written}: {len(log_)} samples, {log_.duration:.3f} s, method {method}", err=True)
@@ -340,15 +349,25 @@ def _validation_options(func):
 
 _VALIDATE_HELP = """
     \b
-    References:
-      driver_torque   the log's driver_torque channel if it has one, else
+    References: ground truth where the log has it (a simulated log: the
+    metrics are then against the simulation, and the testbed's references
+    are reported beside it), else the testbed's own; every output names the
+    one used for each quantity:
+      rack_force      the rack_force_true channel (ground truth) if the log
+                      has one, else the rack force sensor (channel
+                      rack_force); with the truth, the estimate against the
+                      sensor is reported as rack_force_sensor
+      driver_torque   the log's driver_torque channel (simulated ground truth,
+                      or a measured driver torque) if it has one, else
                       T_d_ref = J_s d(omega_s)/dt + d_s omega_s + y2 from eq.
                       (1a), through one zero-phase Savitzky-Golay filter
                       (--deriv-window, --deriv-order); with the channel, the
                       estimate against T_d_ref is reported as driver_torque_1a
                       and T_d_ref's own error against the channel beside it
-      rack_force      the rack force sensor (channel rack_force)
-      shaft_velocity  motor_velocity / r_m (else a shaft_velocity channel)
+      shaft_velocity  the shaft_velocity channel (ground truth) if the log has
+                      one, else motor_velocity / r_m; with the truth, the
+                      estimate against motor_velocity / r_m is reported as
+                      shaft_velocity_motor
     A quantity without a reference is left out, and the output says why.
 
     \b
@@ -381,11 +400,12 @@ _VALIDATE_HELP = """
               help="Estimator (see epslog estimate --help), or all: every method on the log, one table with the "
                    "best per quantity marked, and in --json one key per method; gates are checked on each.")
 @rrd_option
+@rrd_max_option
 @spawn_option
 @log_read_options
 @reports_errors
 def validate(log: Path, json_path: Path | None, settings, gates, params_path: Path | None, method: str,
-             rrd: Path | None, spawn: bool, read) -> None:
+             rrd: Path | None, rrd_max_samples: int, spawn: bool, read) -> None:
     from .gates import evaluate_gates
     from .validation import validate_file
     from .workers import retain_freed_memory
@@ -397,7 +417,8 @@ def validate(log: Path, json_path: Path | None, settings, gates, params_path: Pa
         _validate_all(log, json_path, gates, params=params_path, settings=settings, read=read)
         return
     target = _viewer_target(rrd, spawn, log)
-    result = validate_file(log, params=params_path, method=method, settings=settings, rrd=target, read=read)
+    result = validate_file(log, params=params_path, method=method, settings=settings, rrd=target, read=read,
+                           rrd_max_samples=rrd_max_samples)
     if spawn:
         from .outputs.rrd import open_viewer
 
@@ -468,7 +489,9 @@ def _progress_wanted() -> bool:
                   "one log that cannot be processed is reported as an error beside the others. "
                   "The report format follows the suffix of --report: .json (all results), .md (a summary "
                   "table for a merge request), .xml (JUnit: a test case per log, and one per gate of each log), "
-                  ".html (a self-contained page with a plot per log of estimate against reference).\n\n"
+                  ".html (a self-contained page with a plot per log of estimate against reference, each "
+                  "named, and of the error). Every report names the reference each quantity was validated "
+                  "against: ground truth or the testbed's.\n\n"
                   "    Exit code: that of the worst log (3 a log could not be processed, worse than 1 a gate "
                   "failed, worse than 0), at least 1 when a metric got worse than in --baseline by more than "
                   "--regression-tol; 2 usage error, 4 a report cannot be written.\n" + _VALIDATE_HELP)  # fmt: skip
@@ -483,7 +506,9 @@ def _progress_wanted() -> bool:
               help="Relative worsening of a metric against --baseline that counts as a regression.")
 @click.option("--compare", "compare_metrics", multiple=True, metavar="METRIC",
               help="Metric to compare with --baseline (repeatable) [default: rmse mae max_abs nrmse "
-                   "nrmse_peak r2 pearson in_band convergence_s].")
+                   "nrmse_peak r2 pearson; convergence_s and in_band, which hang on where the error crosses the "
+                   "band, and bias and lag_s only when asked]. What is compared is the metric, 1 - METRIC for r2, "
+                   "pearson and in_band, |METRIC| for bias and lag_s.")
 @method_option
 @click.option("--cluster", metavar="ADDRESS", default=None,
               help="Run the logs as tasks on an existing Dask distributed cluster, e.g. tcp://scheduler:8786 "
@@ -550,10 +575,10 @@ def _print_outcome(o) -> None:
 
 
 def _print_regressions(result) -> None:
-    """One line per regression against the baseline."""
+    """One line per log and quantity that regressed against the baseline, listing its metrics."""
     if result.baseline is not None:
-        for r in result.baseline.regressions:
-            click.echo(f"REGRESSION {r.message}")
+        for line in result.baseline.lines():
+            click.echo(f"REGRESSION {line}")
 
 
 @cli.command(short_help="Describe LOG: its channels, units, rates, gaps, mapping.")

@@ -56,7 +56,7 @@ if TYPE_CHECKING:
 
 @dataclass(frozen=True, kw_only=True, eq=False)
 class Trace:
-    """An estimate and its reference on one time base, for plots.
+    """An estimate and its reference on one time base (the evaluation window), for plots.
 
     Attributes
     ----------
@@ -71,22 +71,19 @@ class Trace:
     reference: np.ndarray
 
     def decimated(self, max_points: int) -> Trace:
-        """At most about ``max_points`` samples, keeping each bucket's extremes of both signals."""
-        n = self.time.size
-        if n <= max_points:
+        """At most about ``max_points`` samples: each bucket's extremes of the estimate, the reference and the error.
+
+        See :mod:`epslog.outputs.decimate`: the error, ``estimate - reference``
+        at the kept samples, keeps its extremes exactly, so a plot of it spans
+        what the metrics' ``max_abs`` says.
+        """
+        if self.time.size <= max_points:
             return self
-        buckets = max(1, max_points // 4)
-        size = n // buckets
-        keep = [np.array([0, n - 1])]
-        starts = np.arange(buckets) * size
-        for y in (self.estimate, self.reference):
-            body = y[: buckets * size].reshape(buckets, size)
-            keep += [starts + np.argmin(body, axis=1), starts + np.argmax(body, axis=1)]
-            if buckets * size < n:
-                tail = y[buckets * size :]
-                keep.append(np.array([buckets * size + int(np.argmin(tail)), buckets * size + int(np.argmax(tail))]))
-        idx = np.unique(np.concatenate(keep))
-        return Trace(time=self.time[idx], estimate=self.estimate[idx], reference=self.reference[idx])
+        from .outputs.decimate import decimate
+
+        kept = decimate(self.time, (self.estimate, self.reference, self.estimate - self.reference),
+                        max_points=max_points)  # fmt: skip
+        return Trace(time=kept.time, estimate=kept.values[:, 0], reference=kept.values[:, 1])
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -152,6 +149,9 @@ class ValidationResult:
         Metrics by quantity, over the window (see the module docstring).
     references : dict of str to str
         Where each quantity's reference came from.
+    ground_truth : tuple of str
+        The quantities whose reference is ground truth (a simulation's, or a
+        measured driver torque), not one of the testbed's references.
     missing : dict of str to str
         Quantities without a reference, and why.
     segments : dict of str to SegmentResult
@@ -161,7 +161,8 @@ class ValidationResult:
     derivative : DerivativeSettings
         The Savitzky-Golay differentiator behind ``T_d_ref``.
     traces : dict of str to Trace
-        Estimate and reference by quantity (whole log; not part of the JSON).
+        Estimate and reference by quantity over the evaluation window (not
+        part of the JSON).
     samples : int
         Samples in the log.
     window_samples : int
@@ -181,6 +182,7 @@ class ValidationResult:
     references: dict[str, str]
     missing: dict[str, str]
     segments: dict[str, SegmentResult] = field(default_factory=dict)
+    ground_truth: tuple[str, ...] = ()
     reconstruction: ReconstructionCheck | None = None
     derivative: DerivativeSettings | None = None
     traces: dict[str, Trace] = field(default_factory=dict)
@@ -218,6 +220,7 @@ class ValidationResult:
             "quantities": {q: m.to_dict() for q, m in self.quantities.items()},
             "units": {q: UNITS[q] for q in self.quantities},
             "references": dict(self.references),
+            "ground_truth": list(self.ground_truth),
             "missing": dict(self.missing),
             "segments": {
                 name: {"start": _finite(s.segment.start), "end": _finite(s.segment.end),
@@ -256,12 +259,21 @@ class ValidationResult:
         traces = {q: t.decimated(max_points) for q, t in self.traces.items()}
         return replace(self, traces=traces, estimates=None, reference_set=None)
 
+    def references_line(self) -> str:
+        """Which quantities were validated against ground truth and which against the testbed's references."""
+        truth = [q for q in self.quantities if q in self.ground_truth]
+        testbed = [q for q in self.quantities if q not in self.ground_truth]
+        parts = ([f"against ground truth: {', '.join(truth)}"] if truth else []) + (
+            [f"against the testbed's references: {', '.join(testbed)}"] if testbed else [])
+        return "; ".join(parts or ["no quantity has a reference"]) + " (the references below)"
+
     def format_table(self) -> str:
         """A readable text table: one column per quantity, one row per metric."""
         lines = [
             f"{self.log}: method {self.method}, window {self.window[0]:.3f} to {self.window[1]:.3f} s "
             f"(first {self.skip:g} s skipped): {self.window_samples} of the log's {self.samples} samples"
         ]
+        lines.append("  " + self.references_line())
         lines.extend(_metric_table(self.quantities))
         for name, seg in self.segments.items():
             lines.append("")
@@ -388,11 +400,12 @@ def validate_log(
         window=window,
         quantities=quantities,
         references={q: src for q, (_, _, src) in pairs.items()},
+        ground_truth=tuple(q for q in pairs if q in refs.references and refs.references[q].truth),
         missing=dict(refs.missing),
         segments={seg.name: _segment_result(seg, t, pairs, bands, settings, source) for seg in settings.segments},
         reconstruction=_reconstruction_check(refs, t, window, bands, settings, grid),
         derivative=refs.derivative,
-        traces={q: Trace(time=t, estimate=e, reference=r) for q, (e, r, _) in pairs.items()},
+        traces={q: Trace(time=t[first:], estimate=e[first:], reference=r[first:]) for q, (e, r, _) in pairs.items()},
         samples=len(log),
         window_samples=len(log) - first,
         estimates=est,
@@ -478,6 +491,7 @@ def validate_file(
     read: ReadOptions | None = None,
     json_path: str | Path | None = None,
     rrd: str | Path | None = None,
+    rrd_max_samples: int | None = None,
 ) -> ValidationResult:
     """Read a log and validate the estimator on it (see :func:`validate_log`).
 
@@ -497,6 +511,8 @@ def validate_file(
         Where to write the result's JSON form (atomically, never over the log).
     rrd : str or Path, optional
         Where to write a Rerun recording of the run, with the metrics table.
+    rrd_max_samples : int, optional
+        Longest log recorded sample by sample (see :class:`epslog.outputs.rrd.RrdWriter`).
     """
     params = params if isinstance(params, Params) else load_params(params)
     from .io import read_log
@@ -507,11 +523,11 @@ def validate_file(
         result.write_json(json_path, inputs=[path])
     if rrd is not None:
         from .api import write_run_rrd
+        from .outputs.rrd import metrics_markdown
 
         write_run_rrd(
             rrd, log=log, estimates=result.estimates, params=params, method=method, log_path=path,
-            references=result.reference_set,
-            metrics_markdown="# Metrics\n\n```text\n" + result.format_table() + "\n```\n",
+            references=result.reference_set, metrics_markdown=metrics_markdown(result), max_samples=rrd_max_samples,
         )  # fmt: skip
     return result
 

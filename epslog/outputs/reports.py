@@ -110,6 +110,26 @@ def _summary_cell(outcome, q: str) -> str:
     return f"{m.rmse:.4g}" + (f" ({100 * pct:.2f} %)" if pct is not None else "")
 
 
+def _references_used(batch) -> dict[str, str]:
+    """By summary quantity, the references its metrics were computed against over the batch's logs.
+
+    ``{"rack_force": "rack_force_true channel (ground truth) (2 logs), rack_force sensor (1 log)"}``; the
+    log count is left out where every processed log used the same.
+    """
+    out = {}
+    results = [o.result for o in batch.outcomes if o.result is not None]
+    for q in _SUMMARY_QUANTITIES:
+        counts: dict[str, int] = {}
+        for r in results:
+            source = r.references.get(q) or f"none ({r.missing.get(q, 'no reference')})"
+            counts[source] = counts.get(source, 0) + 1
+        if len(counts) == 1:
+            out[q] = next(iter(counts))
+        elif counts:
+            out[q] = ", ".join(f"{src} ({n} log{'s' if n > 1 else ''})" for src, n in counts.items())
+    return out
+
+
 def render_markdown(batch) -> str:
     """A Markdown summary: the table, then failed gates, errors and regressions."""
     c = batch.counts()
@@ -129,9 +149,8 @@ def render_markdown(batch) -> str:
         gates = f"{len(o.gates) - len(o.failed_gates)}/{len(o.gates)} ok" if o.gates else "-"
         cells = [f"`{_md(o.path)}`", _STATUS[o.status], *(_summary_cell(o, q) for q in _SUMMARY_QUANTITIES), gates]
         lines.append("| " + " | ".join(cells) + " |")
-    lines += ["", "RMSE after the skipped start; % of peak = RMSE / max |reference|. "
-              "References: driver torque from the log's channel or eq. (1a), shaft velocity from "
-              "motor_velocity / r_m, rack force from the sensor."]  # fmt: skip
+    lines += ["", "RMSE after the skipped start; % of peak = RMSE / max |reference|. References used: "
+              + "; ".join(f"{LABELS[q]}: {_md(used)}" for q, used in _references_used(batch).items()) + "."]  # fmt: skip
     failed = [(o, g) for o in batch.outcomes for g in o.failed_gates]
     if failed:
         lines += ["", "### Failed gates", ""]
@@ -154,11 +173,16 @@ def render_markdown(batch) -> str:
                   f"{b.compared} values compared, tolerance {100 * b.tolerance:g} %: "
                   f"**{len(b.regressions)} regressions**."]  # fmt: skip
         if b.regressions:
-            lines += ["", "| log | metric | baseline | now |", "|---|---|---|---|"]
-            lines += [f"| `{_md(r.log)}` | {_md(r.key)} | {_g(r.old)} | {_g(r.new)} |" for r in b.regressions]
+            lines += ["", "| log | quantity | what got worse |", "|---|---|---|"]
+            lines += [f"| `{_md(log)}` | {_md(q)} | {_md(_regression_text(regs))} |" for log, q, regs in b.grouped()]
         if b.notes:
             lines += [""] + [f"- {_md(n)}" for n in b.notes]
     return "\n".join(lines) + "\n"
+
+
+def _regression_text(regs) -> str:
+    """What got worse in one log and quantity: its metrics' changes, or the message of a status change."""
+    return "; ".join(r.change or r.message for r in regs)
 
 
 # ---------------------------------------------------------------------------
@@ -208,7 +232,7 @@ def render_junit(batch) -> str:
             if regs:
                 msg = f"{len(regs)} metric{'s' if len(regs) > 1 else ''} got worse than in {batch.baseline.baseline}"
                 ET.SubElement(bcase, "failure", {"message": _x(msg), "type": "regression"}).text = _x(
-                    "\n".join(r.message for r in regs))
+                    "\n".join(batch.baseline.lines(o.path)))
             elif o.result is None:
                 ET.SubElement(bcase, "skipped", {"message": "the log could not be processed"})
             cases.append(bcase)
@@ -302,8 +326,12 @@ def svg_plot(
     for i, ((label, _, colour, lw), y) in enumerate(zip(series, ys)):
         ok = np.isfinite(y)
         pts = " ".join(f"{a:.1f},{b:.1f}" for a, b in zip(px(t[ok]), py(y[ok])))
-        out.append(f'<polyline fill="none" stroke="{colour}" stroke-width="{lw:g}" points="{pts}"/>')
-        lx = left + pw - 150
+        # the tooltip gives the plotted extremes: the data's own (min/max-per-bucket decimation keeps them)
+        tip = ""
+        if label and ok.any():
+            tip = f"<title>{html.escape(label)}: min {y[ok].min():.6g}, max {y[ok].max():.6g}</title>"
+        out.append(f'<polyline fill="none" stroke="{colour}" stroke-width="{lw:g}" points="{pts}">{tip}</polyline>')
+        lx = left + pw - max(150, 30 + 6 * max(len(lab) for lab, _, _, _ in series))  # room for the longest label
         ly = top + 14 + 14 * i
         if label:
             out.append(f'<line x1="{lx}" x2="{lx + 18}" y1="{ly - 4}" y2="{ly - 4}" stroke="{colour}" '
@@ -311,6 +339,28 @@ def svg_plot(
             out.append(f'<text x="{lx + 22}" y="{ly}">{html.escape(label)}</text>')
     out.append("</svg>")
     return "\n".join(out)
+
+
+def _html_plots(q: str, tr, r) -> tuple[str, str]:
+    """The two plots of one quantity: estimate and reference, and the error with its band, over the window.
+
+    ``tr`` is the quantity's :class:`~epslog.validation.Trace`, decimated min/max per bucket of the estimate, the
+    reference and the error, so that the error plot spans exactly the ``max_abs`` of the table.
+    """
+    source = r.references.get(q, "reference")
+    m = r.quantities[q]
+    signals = svg_plot(
+        tr.time, [(f"reference: {source}", tr.reference, "#f0a030", 2.4), ("estimate", tr.estimate, "#1f5fbf", 1.0)],
+        title=f"{q}: estimate against {source}", ylabel=f"{q} [{UNITS[q]}]",
+    )  # fmt: skip
+    ones = np.ones_like(tr.time)
+    error = svg_plot(
+        tr.time, [("error", tr.estimate - tr.reference, "#b22", 1.0),
+                  ("band", m.band * ones, "#999", 0.8), ("", -m.band * ones, "#999", 0.8)],
+        title=f"{q}: error, estimate - reference (max |error| {m.max_abs:.4g} {UNITS[q]}, band +-{m.band:.4g})",
+        ylabel=f"error [{UNITS[q]}]", height=170,
+    )  # fmt: skip
+    return signals, error
 
 
 _CSS = """
@@ -353,9 +403,9 @@ def render_html(batch) -> str:
         parts.append(f"<h2>Baseline {e(b.baseline)}</h2><p>{b.compared} values compared, tolerance "
                      f"{100 * b.tolerance:g} %: {len(b.regressions)} regressions.</p>")  # fmt: skip
         if b.regressions:
-            parts.append("<table><tr><th>log</th><th>metric</th><th>baseline</th><th>now</th></tr>")
-            parts += [f"<tr><td>{e(r.log)}</td><td>{e(r.key)}</td><td>{_g(r.old)}</td><td>{_g(r.new)}</td></tr>"
-                      for r in b.regressions]  # fmt: skip
+            parts.append("<table><tr><th>log</th><th>quantity</th><th>what got worse</th></tr>")
+            parts += [f"<tr><td>{e(log)}</td><td>{e(q)}</td><td>{e(_regression_text(regs))}</td></tr>"
+                      for log, q, regs in b.grouped()]  # fmt: skip
             parts.append("</table>")
         if b.notes:
             parts.append("<ul>" + "".join(f"<li>{e(n)}</li>" for n in b.notes) + "</ul>")
@@ -382,20 +432,7 @@ def render_html(batch) -> str:
                 rc = r.reconstruction
                 parts.append(f"<p>T_d_ref of eq. (1a) against the driver_torque channel: RMSE {rc.metrics.rmse:.4g} "
                              f"Nm, max |error| {100 * rc.max_abs_over_peak:.2f} % of the peak.</p>")  # fmt: skip
-            for q, tr in r.traces.items():
-                parts.append(svg_plot(
-                    tr.time, [("reference", tr.reference, "#f0a030", 2.4), ("estimate", tr.estimate, "#1f5fbf", 1.0)],
-                    title=f"{q}: estimate against {r.references.get(q, 'reference')}",
-                    ylabel=f"{q} [{UNITS[q]}]",
-                ))
-                band = r.quantities[q].band
-                ones = np.ones_like(tr.time)
-                parts.append(svg_plot(
-                    tr.time, [("error", tr.estimate - tr.reference, "#b22", 1.0),
-                              ("band", band * ones, "#999", 0.8), ("", -band * ones, "#999", 0.8)],
-                    title=f"{q}: error, estimate - reference (band +-{band:.4g} {UNITS[q]})",
-                    ylabel=f"error [{UNITS[q]}]", height=170,
-                ))  # fmt: skip
+            parts += [plot for q, tr in r.traces.items() for plot in _html_plots(q, tr, r)]
         parts.append("</section>")
     parts.append("</body></html>")
     return "\n".join(parts) + "\n"
