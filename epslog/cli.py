@@ -351,9 +351,11 @@ _VALIDATE_HELP = """
     - reference), nrmse (RMSE / peak-to-peak range of the reference),
     nrmse_peak (RMSE / max |reference|), r2, pearson, lag_s (by
     cross-correlation; positive: the estimate lags behind the reference),
-    convergence_s (time from the first sample, or the segment's start, after
-    which |error| stays inside the tolerance band; undefined if it never
-    does), in_band (share of samples with |error| <= band).
+    gain and offset (least-squares line estimate = gain * reference +
+    offset), convergence_s (time from the first sample, or the segment's
+    start, until |error| first stays inside the tolerance band for 1 s;
+    undefined if it never does), in_band (share of samples with |error| <=
+    band).
 
     \b
     Exit codes: 0 every gate holds, 1 a --fail-if gate failed (the failing

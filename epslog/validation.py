@@ -285,8 +285,8 @@ class ValidationResult:
             "lag_s > 0: the estimate lags behind;"
         )
         lines.append(
-            "convergence_s: time from the first sample after which |error| stays inside the band; "
-            "in_band: share of samples inside it."
+            "convergence_s: time from the first sample until |error| first stays inside the band for 1 s "
+            "(- if never); in_band: share of samples inside it; estimate ~ gain * reference + offset."
         )
         return "\n".join(lines)
 

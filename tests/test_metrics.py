@@ -12,6 +12,7 @@ from hypothesis.extra.numpy import arrays
 
 from epslog import metrics as M
 from epslog.metrics.core import BLOCK_FFT, CHUNK
+from epslog.metrics.sums import ConvergenceScan
 
 RNG = np.random.default_rng(20240613)
 
@@ -62,27 +63,62 @@ def test_r2_and_pearson_against_plain_python():
     assert M.pearson(est, ref) == pytest.approx(np.corrcoef(est, ref)[0, 1], rel=1e-12)
 
 
+def _py_convergence(t, abs_error, band, hold):
+    """The convergence time by its definition, one sample at a time: the first run inside that lasts ``hold``."""
+    if all(a <= band for a in abs_error):
+        return 0.0
+    start = None
+    for ti, a in zip(t, abs_error):
+        if a <= band:
+            start = ti if start is None else start
+            if ti - start >= hold:
+                return start - t[0]
+        else:
+            start = None
+    return math.nan
+
+
 def test_in_band_and_convergence_against_plain_python():
-    t = np.arange(100) * 0.01
-    ref = np.zeros(100)
+    t = np.arange(300) * 0.01
+    ref = np.zeros(300)
     est = np.exp(-t / 0.1) * np.cos(40 * t)  # a decaying oscillation
+    est[250] = 1.0  # a late excursion does not move the convergence time
     band = 0.05
     inside = [abs(x) <= band for x in _py(est)]
     assert M.in_band(est, ref, band=band) == pytest.approx(sum(inside) / len(inside))
-    last_out = max(i for i, ok in enumerate(inside) if not ok)
-    assert M.convergence_time(t, est, ref, band=band) == pytest.approx(t[last_out + 1] - t[0])
+    expected = _py_convergence(list(t), [abs(x) for x in _py(est)], band, 1.0)
+    assert 0.2 < expected < 0.3
+    assert M.convergence_time(t, est, ref, band=band) == pytest.approx(expected, abs=0)
+    assert M.convergence_time(t, est, ref, band=band, hold=0.1) == pytest.approx(
+        _py_convergence(list(t), [abs(x) for x in _py(est)], band, 0.1), abs=0)
+
+
+@settings(max_examples=100, deadline=None)
+@given(arrays(np.float64, st.integers(1, 400), elements=st.floats(0.0, 2.0)), st.integers(1, 97),
+       st.floats(0.0, 0.5))  # fmt: skip
+def test_convergence_scan_in_chunks_is_the_definition(abs_error, chunk, hold):
+    t = np.arange(abs_error.size) * 0.01 + 3.0
+    scan = ConvergenceScan(band=1.0, hold=hold)
+    for a in range(0, t.size, chunk):
+        scan.add(t[a : a + chunk], abs_error[a : a + chunk])
+    expected = _py_convergence(list(t), list(abs_error), 1.0, hold)
+    assert scan.convergence_s == pytest.approx(expected, abs=1e-12, nan_ok=True)
 
 
 def test_convergence_edge_cases():
-    t = np.linspace(5.0, 6.0, 11)
-    zero = np.zeros(11)
+    t = np.linspace(5.0, 8.0, 31)
+    zero = np.zeros(31)
     assert M.convergence_time(t, zero, zero, band=0.1) == 0.0  # never outside: converged at the start
     late = zero.copy()
     late[-1] = 1.0
-    assert math.isnan(M.convergence_time(t, late, zero, band=0.1))  # outside at the end: never converged
+    assert M.convergence_time(t, late, zero, band=0.1) == 0.0  # inside for 1 s from the start: converged there
+    noisy = np.where(np.arange(31) % 5 == 0, 1.0, 0.0)  # never 1 s inside: never converged
+    assert math.isnan(M.convergence_time(t, noisy, zero, band=0.1))
     step = np.where(t < 5.45, 1.0, 0.0)
-    # Relative to the span's first sample (5.0), the first sample inside to the end is t = 5.5.
+    # Relative to the span's first sample (5.0), the first sample of the run inside is t = 5.5.
     assert M.convergence_time(t, step, zero, band=0.1) == pytest.approx(0.5)
+    short = np.where(t < 7.45, 1.0, 0.0)  # inside only for the last 0.5 s: not long enough
+    assert math.isnan(M.convergence_time(t, short, zero, band=0.1))
 
 
 def test_lagged_pearson_matches_numpy_corrcoef():
@@ -253,9 +289,9 @@ def test_compute_metrics_in_chunks_against_each_metric(converges):
     i0, i1 = CHUNK + 77, n - CHUNK // 3
     outside = {"in the window": i0 + 2 * CHUNK + 5, "before the window": 31, "never": None}[converges]
     if outside is not None:
-        est[outside] += 10.0
+        est[: outside + 1] += 10.0  # outside the band up to there
     if converges == "never":
-        est[i1 - 1] += 10.0  # the window's last sample is outside: never converged
+        est[i1 - 1] += 10.0  # a last excursion does not undo a convergence
     band = 0.5
     m = M.compute_metrics(t, est, ref, band=band, window=(t[i0], t[i1 - 1]))
     ew, rw, tw = est[i0:i1], ref[i0:i1], t[i0:i1]
@@ -267,10 +303,12 @@ def test_compute_metrics_in_chunks_against_each_metric(converges):
                          ("peak", float(np.max(np.abs(rw)))), ("range", float(np.ptp(rw)))]:  # fmt: skip
         assert getattr(m, field) == pytest.approx(value, rel=1e-11, abs=1e-13), field
     expected = M.convergence_time(t[:i1], est[:i1], ref[:i1], band=band)
-    if converges == "never":
-        assert math.isnan(m.convergence_s) and math.isnan(expected)
+    if converges == "never":  # inside for more than 1 s from the start: converged at once
+        assert m.convergence_s == expected == 0.0
     else:
         assert m.convergence_s == expected == pytest.approx(t[outside + 1] - t[0])
+    assert m.gain == pytest.approx(np.polyfit(rw, ew, 1)[0], rel=1e-9)
+    assert m.offset == pytest.approx(np.polyfit(rw, ew, 1)[1], rel=1e-9)
 
 
 def test_shape_mismatch_is_rejected():
@@ -351,5 +389,6 @@ def test_in_band_and_convergence_consistent(p, band):
     if share == 1.0:
         assert conv == 0.0
     if not math.isnan(conv):
-        # From the convergence time on, every sample is inside the band.
-        assert np.all(np.abs(est - ref)[t - t[0] >= conv - 1e-12] <= band)
+        # From the convergence time on, the samples of the next second are inside the band.
+        held = (t - t[0] >= conv - 1e-12) & (t - t[0] <= conv + 1.0 + 1e-12)
+        assert np.all(np.abs(est - ref)[held] <= band)

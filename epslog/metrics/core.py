@@ -17,9 +17,18 @@ Sign conventions
     reference(t - lag_s)``.
 ``convergence_s``
     The time [s], counted from the first sample of the span it is computed on,
-    after which ``|e|`` stays inside the tolerance band ``band`` up to the end
-    of the span.  ``0`` when the error never leaves the band, ``nan`` (never
-    converged) when the last sample is outside it.
+    to the first sample from which ``|e|`` stays inside the tolerance band
+    ``band`` for at least :data:`~epslog.metrics.names.CONVERGENCE_HOLD_S`
+    (1 s) without a break (:class:`~epslog.metrics.sums.ConvergenceScan`).
+    ``0`` when the error never leaves the band, ``nan`` (never converged)
+    when it never stays inside that long.  A later excursion does not move
+    it (``max_abs`` and ``in_band`` show those): counting to the last
+    excursion instead made it jump to the log's end wherever the noise
+    reaches the band.
+``gain``, ``offset``
+    The least-squares line ``estimate = gain * reference + offset``: a gain
+    away from 1 is a scale error (on the rack force, a wrong ``r_t`` or
+    ``J_t``), an offset a constant one.
 """
 
 from __future__ import annotations
@@ -30,8 +39,8 @@ from dataclasses import asdict, dataclass, fields
 import numpy as np
 
 from ..stats import median
-from .names import DEFAULT_MAX_LAG
-from .sums import CHUNK, ErrorSums
+from .names import CONVERGENCE_HOLD_S, DEFAULT_MAX_LAG
+from .sums import CHUNK, ConvergenceScan, ErrorSums
 
 
 def _pair(estimate: np.ndarray, reference: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -97,17 +106,9 @@ def in_band(estimate: np.ndarray, reference: np.ndarray, *, band: float) -> floa
     return _sums(estimate, reference, band=band).in_band
 
 
-def _convergence(time: np.ndarray, last_outside: int, end: int) -> float:
-    """The convergence time [s] of ``time[0:end]`` whose last sample outside the band is ``last_outside`` (-1: none)."""
-    if last_outside < 0:
-        return 0.0
-    if last_outside == end - 1:
-        return math.nan
-    return float(time[last_outside + 1] - time[0])
-
-
-def convergence_time(time: np.ndarray, estimate: np.ndarray, reference: np.ndarray, *, band: float) -> float:
-    """Time [s] from ``time[0]`` after which ``|e| <= band`` holds to the end.
+def convergence_time(time: np.ndarray, estimate: np.ndarray, reference: np.ndarray, *, band: float,
+                     hold: float = CONVERGENCE_HOLD_S) -> float:  # fmt: skip
+    """Time [s] from ``time[0]`` until ``|e| <= band`` first holds for ``hold`` seconds without a break.
 
     Parameters
     ----------
@@ -117,20 +118,34 @@ def convergence_time(time: np.ndarray, estimate: np.ndarray, reference: np.ndarr
         The signals.
     band : float
         Half-width of the tolerance band, in the signals' unit.
+    hold : float
+        How long the error must stay inside it [s].
 
     Returns
     -------
     float
-        ``time[k] - time[0]`` for the first sample ``k`` from which every
-        later error is inside the band; ``0.0`` if all are; ``nan`` if the
-        last sample is outside (the estimate never converged).
+        ``time[k] - time[0]`` for the first sample ``k`` from which the
+        error stays inside the band until at least ``time[k] + hold``;
+        ``0.0`` if every error is inside; ``nan`` if no such run exists (the
+        estimate never converged).
     """
     est, ref = _pair(estimate, reference)
     t = np.asarray(time, dtype=np.float64)
     if t.shape != est.shape:
         raise ValueError(f"time has shape {t.shape}, the signals {est.shape}")
-    outside = np.flatnonzero(np.abs(est - ref) > band)
-    return _convergence(t, int(outside[-1]) if outside.size else -1, est.size)
+    return _scan(t, est, ref, 0, est.size, band=band, hold=hold).convergence_s
+
+
+def _scan(t: np.ndarray, est: np.ndarray, ref: np.ndarray, i0: int, i1: int, *, band: float,
+          hold: float = CONVERGENCE_HOLD_S) -> ConvergenceScan:  # fmt: skip
+    """The :class:`ConvergenceScan` of samples ``i0:i1``, a chunk at a time (it stops once converged)."""
+    scan = ConvergenceScan(band=float(band), hold=hold)
+    for c in range(i0, i1, CHUNK):
+        d = min(c + CHUNK, i1)
+        scan.add(t[c:d], np.abs(est[c:d] - ref[c:d]))
+        if not math.isnan(scan.converged_at):
+            break
+    return scan
 
 
 @dataclass(frozen=True, kw_only=True, eq=False)
@@ -390,6 +405,10 @@ class QuantityMetrics:
         [-]; ``nan`` for a constant reference.
     lag_s : float
         [s], positive when the estimate lags behind the reference.
+    gain : float
+        Slope of the least-squares line ``estimate = gain * reference + offset`` [-].
+    offset : float
+        Its intercept [unit].
     convergence_s : float
         [s] from the start of the span; ``nan`` if never converged.
     in_band : float
@@ -413,6 +432,8 @@ class QuantityMetrics:
     r2: float
     pearson: float
     lag_s: float
+    gain: float = math.nan
+    offset: float = math.nan
     convergence_s: float
     in_band: float
     band: float
@@ -484,8 +505,6 @@ def compute_metrics(
     i0, i1 = _window_indices(t, window)
     ew, rw = est[i0:i1], ref[i0:i1]
     sums = ErrorSums.of(ew, rw, band=band)
-    # the convergence time is counted over time[0 : i1]: before the window only if it never left the band in it
-    last_out = i0 + sums.last_outside if sums.last_outside >= 0 else _last_outside_before(est, ref, i0, band=band)
     return QuantityMetrics(
         rmse=sums.rmse,
         mae=sums.mae,
@@ -496,7 +515,9 @@ def compute_metrics(
         r2=sums.r2,
         pearson=sums.pearson,
         lag_s=lag(t[i0:i1], ew, rw, max_lag_s=max_lag_s, grid=grid),
-        convergence_s=_convergence(t, last_out, i1),
+        gain=sums.gain,
+        offset=sums.offset,
+        convergence_s=_scan(t, est, ref, 0, i1, band=band).convergence_s,  # counted from time[0]: the transient
         in_band=sums.in_band,
         band=float(band),
         n=sums.n,
@@ -514,15 +535,3 @@ def _window_indices(t: np.ndarray, window: tuple[float, float] | None) -> tuple[
     if i1 <= i0:
         raise ValueError(f"no samples in the window {window}")
     return i0, i1
-
-
-def _last_outside_before(est: np.ndarray, ref: np.ndarray, end: int, *, band: float) -> int:
-    """The last sample before ``end`` with ``|e| > band``, -1 if none; read backwards a chunk at a time."""
-    c = end
-    while c > 0:
-        lo = max(0, c - CHUNK)
-        out = np.flatnonzero(np.abs(est[lo:c] - ref[lo:c]) > band)
-        if out.size:
-            return lo + int(out[-1])
-        c = lo
-    return -1

@@ -201,6 +201,21 @@ class ErrorSums:
         """Share of the samples with ``|e| <= band`` [-]."""
         return self.inside / self.n
 
+    @property
+    def gain(self) -> float:
+        """Slope of the least-squares line ``estimate = gain * reference + offset`` [-]; ``nan`` if ref is constant.
+
+        Far from 1 on the rack force, it points at a wrong ``r_t`` or ``J_t``
+        rather than at noise: a scale error of the estimate.
+        """
+        return self.c_er / self.m2_ref if self.m2_ref > 0 else math.nan
+
+    @property
+    def offset(self) -> float:
+        """Intercept of that line, ``mean(estimate) - gain * mean(reference)`` [unit]; ``nan`` if ref is constant."""
+        g = self.gain
+        return self.mean_est - g * self.mean_ref if g == g else math.nan
+
 
 def _larger(a: float, b: float) -> float:
     """``max(a, b)``, but ``nan`` if either is: a nan sample makes the extreme undefined, as numpy's ``max``."""
@@ -210,3 +225,78 @@ def _larger(a: float, b: float) -> float:
 def _smaller(a: float, b: float) -> float:
     """``min(a, b)``, ``nan`` if either is."""
     return b if b < a or b != b else a
+
+
+@dataclass(kw_only=True, eq=False)
+class ConvergenceScan:
+    """The convergence time of an error, fed chunk by chunk in time order.
+
+    The error has converged at the first sample from which ``|e| <= band``
+    holds without a break for at least ``hold`` seconds (the time from that
+    sample to the last one of the run inside the band); ``convergence_s`` is
+    that sample's time less the span's first.  A span whose every error is
+    inside the band converged at once (0, however short the span).  Where no
+    run lasts ``hold``, the estimate never converged: ``nan``, not the time of
+    a last excursion, which on a noisy error near the band lands anywhere,
+    often at the log's end.
+
+    Attributes
+    ----------
+    band : float
+        Half-width of the band [unit].
+    hold : float
+        The time [s] the error must stay inside it.
+    start : float
+        Time of the span's first sample [s] (``nan`` until fed).
+    run_start : float
+        Start [s] of the run inside the band open at the last sample fed
+        (``nan``: the last sample was outside).
+    converged_at : float
+        Start [s] of the first run that lasted ``hold`` (``nan`` while none did).
+    all_inside : bool
+        Whether every sample fed was inside the band.
+    """
+
+    band: float
+    hold: float
+    start: float = math.nan
+    run_start: float = math.nan
+    converged_at: float = math.nan
+    all_inside: bool = True
+
+    def add(self, time: np.ndarray, abs_error: np.ndarray) -> ConvergenceScan:
+        """Feed the samples that follow: their times [s] and ``|e|``, shape (m,); returns ``self``."""
+        t = np.asarray(time, dtype=np.float64)
+        if t.size == 0:
+            return self
+        if math.isnan(self.start):
+            self.start = float(t[0])
+        if not math.isnan(self.converged_at):
+            return self
+        out = np.flatnonzero(~(np.asarray(abs_error) <= self.band))
+        if out.size:
+            self.all_inside = False
+        # the runs inside the band: between the outside samples, the first one maybe continuing an open run
+        starts = np.concatenate(([0], out + 1))
+        ends = np.concatenate((out, [t.size]))
+        full = ends > starts
+        starts, ends = starts[full], ends[full]
+        if starts.size == 0:
+            self.run_start = math.nan
+            return self
+        first = t[starts]
+        if starts[0] == 0 and not math.isnan(self.run_start):
+            first[0] = self.run_start
+        done = np.flatnonzero(t[ends - 1] - first >= self.hold)
+        if done.size:
+            self.converged_at = float(first[done[0]])
+            return self
+        self.run_start = float(first[-1]) if ends[-1] == t.size else math.nan
+        return self
+
+    @property
+    def convergence_s(self) -> float:
+        """The convergence time [s] of what was fed (see the class docstring)."""
+        if self.all_inside:
+            return 0.0 if not math.isnan(self.start) else math.nan
+        return self.converged_at - self.start
