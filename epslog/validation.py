@@ -314,11 +314,12 @@ def _metric_table(quantities: Mapping[str, QuantityMetrics]) -> list[str]:
             for r in rows]  # fmt: skip
 
 
-def _check_finite(values: np.ndarray, *, source: str, channel: str, what: str) -> None:
+def _check_finite(values: np.ndarray, *, source: str, channel: str, what: str, offset: int = 0) -> None:
+    """A :class:`DataError` naming the first non-finite value (``offset``: the row of ``values[0]``, 0-based)."""
     bad = np.flatnonzero(~np.isfinite(values))
     if bad.size:
         raise DataError(
-            f"{source}: {what} '{channel}', row {int(bad[0]) + 1}: "
+            f"{source}: {what} '{channel}', row {int(bad[0]) + 1 + offset}: "
             f"{'missing value' if np.isnan(values[bad[0]]) else repr(float(values[bad[0]]))} "
             f"({bad.size} non-finite value{'s' if bad.size > 1 else ''} in all)"
         )
@@ -331,6 +332,7 @@ def validate_log(
     method: str = DEFAULT_METHOD,
     settings: ValidationSettings | None = None,
     name: str | None = None,
+    block: int | None = None,
 ) -> ValidationResult:
     """Run the estimator over ``log`` and compute its error metrics against the log's references.
 
@@ -348,6 +350,11 @@ def validate_log(
         the defaults of :class:`~epslog.settings.ValidationSettings` if not given.
     name : str, optional
         How the log is named in the result (its ``source`` by default).
+    block : int, optional
+        Compute it block by block, ``block`` samples at a time, as
+        :func:`epslog.streaming.validate_blocks` does for a long file (the
+        same metrics to round-off; no traces, estimates or references kept).
+        Only for the methods that run block by block; the others ignore it.
 
     Returns
     -------
@@ -362,11 +369,16 @@ def validate_log(
     from .observers.run import estimate
     from .references import build_references
 
-    get_method(method)
+    entry = get_method(method)
     settings = settings if settings is not None else ValidationSettings()
     source = name or log.source
     if len(log) < 3:
         raise DataError(f"{source}: {len(log)} samples, too few to validate")
+    if block is not None and entry.streams:
+        from .streaming import log_blocks, memory_facts, validate_blocks
+
+        return validate_blocks(log_blocks(log, block), memory_facts(log, settings, block), params, method=method,
+                               settings=settings, source=source, block=block)  # fmt: skip
     est = estimate(log, params, method=method)
     estimates = {q: getattr(est, q) for q in ESTIMATED}
     for q, values in estimates.items():

@@ -309,8 +309,21 @@ def lagged_pearson(a: np.ndarray, b: np.ndarray, max_lag: int) -> np.ndarray:
     sab = _correlate(a, b, max_lag, ma, mb)
     sa_all, saa_all = _deviation_sums(a, ma)
     sb_all, sbb_all = _deviation_sums(b, mb)
-    a_head, a2_head, a_tail, a2_tail = _end_sums(a, ma, max_lag)
-    b_head, b2_head, b_tail, b2_tail = _end_sums(b, mb, max_lag)
+    return pearson_curve(sab, n, max_lag, (sa_all, saa_all, *_end_sums(a, ma, max_lag)),
+                         (sb_all, sbb_all, *_end_sums(b, mb, max_lag)))  # fmt: skip
+
+
+def pearson_curve(sab: np.ndarray, n: int, max_lag: int, a_sums, b_sums) -> np.ndarray:
+    """The lagged Pearson curve of :func:`lagged_pearson` from its sums.
+
+    ``sab`` holds the cross sums of the two signals less their means over
+    each lag's overlap; ``a_sums`` and ``b_sums`` are each ``(s, ss, head,
+    head2, tail, tail2)``: the sum of the signal less its mean and of its
+    square over all ``n`` samples, and those over the first and the last
+    ``j`` samples, ``j = 0 .. max_lag`` (:func:`_end_sums`).
+    """
+    sa_all, saa_all, a_head, a2_head, a_tail, a2_tail = a_sums
+    sb_all, sbb_all, b_head, b2_head, b_tail, b2_tail = b_sums
     ks = np.arange(-max_lag, max_lag + 1)
     j = np.abs(ks)
     later = ks >= 0  # lag k >= 0: a[k:] against b[:n - k]; k < 0: a[:n + k] against b[-k:]
@@ -373,7 +386,15 @@ def lag(
     k_max = int(min((e.size - 1) // 2, max(1, round(max_lag_s / dt))))
     if k_max < 1:
         return math.nan
-    c = lagged_pearson(e, r, k_max)
+    return peak_lag(lagged_pearson(e, r, k_max), k_max, dt)
+
+
+def peak_lag(c: np.ndarray, k_max: int, dt: float) -> float:
+    """The lag [s] of the peak of a lagged Pearson curve ``c`` (lags ``-k_max .. k_max`` of step ``dt``), refined.
+
+    The smallest lag among equal peaks, moved by a parabola through the peak
+    and its neighbours; ``nan`` if no lag has a correlation.
+    """
     best = float(np.max(c))
     if not np.isfinite(best):
         return math.nan

@@ -356,3 +356,51 @@ def preload(method: str = DEFAULT_METHOD):
     thread = threading.Thread(target=load_kernels, args=(method,), name=f"epslog-preload-{method}", daemon=True)
     thread.start()
     return thread
+
+
+class ObserverStream:
+    """The paper's observers over the consecutive blocks of a log, the loop's state carried from one to the next.
+
+    What :func:`iter_observers` does over arrays it holds, for blocks that
+    arrive one at a time (read from a file): the estimates are the same, bit
+    for bit, as those of :func:`run_observers` over the whole log.
+
+    Parameters
+    ----------
+    params : Params
+        Plant parameters and observer bounds.
+    method : str
+        A method that streams (:attr:`~epslog.observers.methods.Method.streams`).
+    """
+
+    def __init__(self, params: Params, *, method: str = DEFAULT_METHOD):
+        from .layout import new_state, pack_constants
+
+        entry = get_method(method)
+        if not entry.streams:
+            raise ValueError(f"method '{method}' does not run block by block")
+        self.method = method
+        self.loop = _kernel(dict(entry.options)["kernel"])
+        self.gains = observer_gains(params)
+        self.constants = pack_constants(params, self.gains)
+        self.state = new_state()
+
+    def run(self, time, wheel_velocity, torsion_bar_torque, motor_torque, *, restarts: Sequence[int] = ()) -> Estimates:
+        """The estimates of the next block, arrays of shape (m,); ``restarts`` in the block's own indices.
+
+        A restart at 0 restarts the observers at the block's first sample (the
+        log's first block, or a gap just before the block).
+        """
+        t = np.ascontiguousarray(time, dtype=np.float64)
+        signals = [np.ascontiguousarray(x, dtype=np.float64) for x in (wheel_velocity, torsion_bar_torque, motor_torque)]
+        n = t.shape[0]
+        out = np.empty((4, n), dtype=np.float64)
+        edges = [0, *sorted({int(r) for r in restarts if 0 < int(r) < n}), n]
+        for lo, hi in zip(edges[:-1], edges[1:]):
+            if lo > 0 or 0 in restarts:
+                self.state[0] = 0.0  # a restart: the observers start again from the quasi-static state
+            y1, y2, tm = (x[lo:hi] for x in signals)
+            self.loop(t[lo:hi], y1, y2, tm, self.constants, self.state, out[0, lo:hi], out[1, lo:hi], out[2, lo:hi],
+                      out[3, lo:hi])  # fmt: skip
+        return Estimates(time=t, driver_torque=out[0], shaft_velocity=out[1], rack_force=out[2], kappa5=out[3],
+                         method=self.method, gains=self.gains)  # fmt: skip

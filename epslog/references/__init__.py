@@ -137,8 +137,11 @@ class References:
         return self.beside.get("driver_torque_1a")
 
 
-def window_samples(time: np.ndarray, window_s: float, polyorder: int) -> tuple[int, float]:
+def window_samples(time: np.ndarray, window_s: float, polyorder: int, *, step: float | None = None) -> tuple[int, float]:
     """The odd window length [samples] nearest ``window_s`` at the median rate of ``time``.
+
+    ``step``, the median sample step [s] where the caller knows it (of the
+    whole log, when ``time`` is one block of it), replaces that of ``time``.
 
     Returns
     -------
@@ -152,7 +155,7 @@ def window_samples(time: np.ndarray, window_s: float, polyorder: int) -> tuple[i
         raise DataError(f"the differentiator's polynomial order must be at least 1, got {polyorder}")
     if time.size < 2:
         raise DataError("cannot differentiate a log of fewer than 2 samples")
-    dt = median(np.diff(time), overwrite_input=True)
+    dt = median(np.diff(time), overwrite_input=True) if step is None else step
     w = int(round(window_s / dt))
     w = max(w, polyorder + 2)
     if w % 2 == 0:
@@ -260,6 +263,7 @@ def driver_torque_1a(
     *,
     window_s: float = DEFAULT_DERIV_WINDOW,
     polyorder: int = DEFAULT_DERIV_ORDER,
+    step: float | None = None,
 ) -> tuple[Reference, DerivativeSettings]:
     """``T_d_ref = J_s d(omega_s)/dt + d_s omega_s + y2`` from eq. (1a) [Nm].
 
@@ -279,13 +283,16 @@ def driver_torque_1a(
         Savitzky-Golay window [s].
     polyorder : int
         Savitzky-Golay polynomial degree.
+    step : float, optional
+        The median sample step [s] of the whole log, where ``log`` is one
+        block of it (see :func:`window_samples`).
 
     Returns
     -------
     (Reference, DerivativeSettings)
     """
     log.require("wheel_velocity", "torsion_bar_torque")
-    w, rate = window_samples(log.time, window_s, polyorder)
+    w, rate = window_samples(log.time, window_s, polyorder, step=step)
     y1 = log["wheel_velocity"]
     dy1 = savgol_derivative(log.time, y1, window=w, polyorder=polyorder, restarts=log.restarts)
     y1s = savgol_smooth(y1, window=w, polyorder=polyorder, restarts=log.restarts)
@@ -309,15 +316,17 @@ def build_references(
     *,
     window_s: float = DEFAULT_DERIV_WINDOW,
     polyorder: int = DEFAULT_DERIV_ORDER,
+    step: float | None = None,
 ) -> References:
     """All references ``log`` provides, and why the others are missing.
 
-    See the module docstring for where each comes from.
+    See the module docstring for where each comes from; ``step`` as for
+    :func:`driver_torque_1a`.
     """
     refs: dict[str, Reference] = {}
     missing: dict[str, str] = {}
     beside: dict[str, Reference] = {}
-    recon, settings = driver_torque_1a(log, params, window_s=window_s, polyorder=polyorder)
+    recon, settings = driver_torque_1a(log, params, window_s=window_s, polyorder=polyorder, step=step)
     r_m = params.plant.r_m
     # The testbed's own reference of each quantity (None where the log lacks its sensor) ...
     testbed = {
