@@ -33,6 +33,7 @@ from __future__ import annotations
 import math
 import tempfile
 import warnings
+from contextlib import ExitStack
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -365,8 +366,8 @@ def validate_blocks(blocks: Callable[[], Iterator[Log]], facts: TimeFacts, param
     stream = ObserverStream(params, method=method)
     tracks: dict[str, _Track] = {}
     first = None
-    with tempfile.TemporaryDirectory(prefix="epslog-validate-") as tmp:
-        spill_time = open(Path(tmp) / "time", "wb")  # noqa: SIM115 (closed below, the folder removed on any error)
+    with tempfile.TemporaryDirectory(prefix="epslog-validate-") as tmp, ExitStack() as files:
+        spill_time = files.enter_context(open(Path(tmp) / "time", "wb"))
         a = 0
         for log, before, after in _with_context(_rechunk(blocks(), max(block, w)), w):
             log.require(*REQUIRED)
@@ -383,7 +384,8 @@ def validate_blocks(blocks: Callable[[], Iterator[Log]], facts: TimeFacts, param
                 pairs["\0reconstruction"] = recon
             for name, (e, r, src) in pairs.items():
                 if name not in tracks:
-                    tracks[name] = _Track(source=src, spill=open(Path(tmp) / f"e{len(tracks)}", "wb"),  # noqa: SIM115
+                    spill = files.enter_context(open(Path(tmp) / f"e{len(tracks)}", "wb"))
+                    tracks[name] = _Track(source=src, spill=spill,
                                           window=ErrorSums(), lag=_lag_sums(facts.window, settings),
                                           segments={k: (ErrorSums(), _lag_sums(s, settings))
                                                     for k, s in facts.segments.items()})  # fmt: skip
@@ -394,9 +396,7 @@ def validate_blocks(blocks: Callable[[], Iterator[Log]], facts: TimeFacts, param
                     _feed(sums, lag, facts.segments[k], a, log.time, e, r)
             log.time.tofile(spill_time)
             a += len(log)
-        spill_time.close()
-        for tr in tracks.values():
-            tr.spill.close()
+        files.close()
         return _result(tracks, facts, first, tmp, params=params, method=method, settings=settings, source=source)
 
 
@@ -493,3 +493,106 @@ def memory_facts(log: Log, settings: ValidationSettings, block: int) -> TimeFact
                       skip=settings.skip, segments=settings.segments, gap_factor=math.inf, source=log.source)  # fmt: skip
     facts.restarts = tuple(log.restarts)
     return facts
+
+
+#: Logs of fewer rows are validated whole (one block would hold them anyway).
+STREAM_ROWS = 4 * BLOCK
+
+#: The canonical channels validation reads.
+_CHANNELS = ("wheel_velocity", "torsion_bar_torque", "motor_torque", "rack_force", "motor_velocity", "driver_torque",
+             "shaft_velocity", "rack_force_true")  # fmt: skip
+
+
+def validate_parquet(path: str | Path, params: Params, *, method: str, settings: ValidationSettings,
+                     read: ReadOptions | None = None, block: int = BLOCK,
+                     min_rows: int = STREAM_ROWS) -> ValidationResult | None:  # fmt: skip
+    """Validate a Parquet log block by block (its record batches), or ``None`` where it must be read whole.
+
+    Whole: a file of fewer than ``min_rows`` rows, another format, date-time
+    stamps, a resampling ``rate``, ``sort`` or ``fill``, or a column with
+    empty or non-finite cells (read around or filled over the whole column).
+    """
+    from .io import open_source, read_options
+    from .mapping import as_mapping
+    from .observers.methods import get_method
+
+    options = read_options(read, {}, caller="validate")
+    options = replace_mapping(options, as_mapping(options.mapping))
+    if options.rate is not None or options.sort or options.fill is not None or not get_method(method).streams:
+        return None
+    notes: list[str] = []
+    src = open_source(path, options, notes=notes)
+    try:
+        table = getattr(src, "table", None)
+        if src.format != "parquet" or table is None or table.rows is None or table.rows < min_rows \
+                or src.time_unit == "date-time" or notes:  # fmt: skip
+            return None
+        rows, units = table.rows, dict(table.units)
+        time_column = src.time_column
+    finally:
+        src.close()
+    import pyarrow.parquet as pq
+
+    from .align.series import DEFAULT_GAP_FACTOR
+
+    pf = pq.ParquetFile(path)
+    gap = DEFAULT_GAP_FACTOR if options.gap_factor is None else options.gap_factor
+
+    def batches(columns=None):
+        for batch in pf.iter_batches(batch_size=block, columns=columns, use_threads=True):
+            yield _table(batch, str(path), units)
+
+    def times():
+        for t in batches([time_column]):
+            yield _source(t, options, []).clock.time
+
+    def blocks():
+        for t in batches():
+            yield _block_log(t, options)
+
+    try:
+        facts = scan_time(times, n=rows, skip=settings.skip, segments=settings.segments, gap_factor=gap,
+                          source=str(path))  # fmt: skip
+        return validate_blocks(blocks, facts, params, method=method, settings=settings, source=str(path), block=block)
+    except NotStreamable:
+        return None
+
+
+def replace_mapping(options, mapping):
+    from dataclasses import replace
+
+    return replace(options, mapping=mapping)
+
+
+def _table(batch, source: str, units: dict):
+    from .io.table import Table
+
+    return Table(columns={name: batch.column(i) for i, name in enumerate(batch.schema.names)}, source=source,
+                 units=units, rows=batch.num_rows)  # fmt: skip
+
+
+def _source(table, options, notes):
+    from .io.source import TableSource
+
+    return TableSource.of(table, options, fmt="parquet", notes=notes)
+
+
+def _block_log(table, options) -> Log:
+    """One batch as a :class:`Log`, read as the whole file is; :class:`NotStreamable` where a column has holes."""
+    from .io import log_from_source
+
+    for col in table.columns.values():
+        if col.null_count:
+            raise NotStreamable("empty cells")
+    notes: list[str] = []
+    src = _source(table, options, notes)
+    for name in src.names():
+        values = table.float_column(name) if src.is_numeric(name) else None
+        if values is not None and not np.isfinite(values).all():
+            raise NotStreamable("non-finite values")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", EpslogWarning)
+        log = log_from_source(src, options, notes=notes, channels=[c for c in _CHANNELS if c not in REQUIRED])
+    if notes or len(log) != table.rows:
+        raise NotStreamable("; ".join(notes) or "rows dropped")
+    return log

@@ -511,6 +511,15 @@ def validate_file(
         Where to write a Rerun recording of the run, with the metrics table.
     """
     params = params if isinstance(params, Params) else load_params(params)
+    settings = settings if settings is not None else ValidationSettings()
+    if rrd is None:  # a long Parquet log block by block, in bounded memory (epslog.streaming)
+        from .streaming import validate_parquet
+
+        result = validate_parquet(path, params, method=method, settings=settings, read=read)
+        if result is not None:
+            if json_path is not None:
+                result.write_json(json_path, inputs=[path])
+            return result
     from .io import read_log
 
     log = read_log(path, read)

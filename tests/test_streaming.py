@@ -1,0 +1,122 @@
+"""Validation block by block (epslog.streaming) against the whole-log computation."""
+
+from __future__ import annotations
+
+import math
+import tempfile
+
+import numpy as np
+import pytest
+
+import epslog
+from epslog.errors import DataError
+from epslog.log import Log
+from epslog.observers.run import ObserverStream, run_observers
+from epslog.outputs.tables import write_table
+from epslog.stats import median
+from epslog.streaming import scan_time, validate_parquet
+from epslog.validation import validate_file, validate_log
+
+SETTINGS = epslog.ValidationSettings(skip=1.0, segments=["a=3.2:9.7", "b=12:20.5"])
+
+
+@pytest.fixture(scope="module")
+def gappy_log() -> Log:
+    """The paper log with two gaps (its observers restart after them), one of them inside segment a."""
+    log = epslog.read_log("sample_logs/paper.parquet")
+    keep = np.ones(len(log), bool)
+    keep[5000:5100] = False
+    keep[12345:12400] = False
+    t = log.time[keep]
+    restarts = (int(np.searchsorted(t, log.time[5100])), int(np.searchsorted(t, log.time[12400])))
+    return Log(time=t, channels={k: v[keep] for k, v in log.channels.items()}, source="gappy", restarts=restarts)
+
+
+def _assert_same(whole, blocks, rel=1e-9):
+    assert whole.window == blocks.window and whole.window_samples == blocks.window_samples
+    assert whole.references == blocks.references and whole.missing == blocks.missing
+    tables = [(whole.quantities, blocks.quantities)]
+    tables += [(whole.segments[k].quantities, blocks.segments[k].quantities) for k in whole.segments]
+    if whole.reconstruction is not None:
+        tables.append(({"r": whole.reconstruction.metrics}, {"r": blocks.reconstruction.metrics}))
+    checked = 0
+    for a, b in tables:
+        assert a.keys() == b.keys()
+        for q in a:
+            for field, va in a[q].to_dict().items():
+                vb = b[q].to_dict()[field]
+                if va is None:
+                    assert vb is None, (q, field)
+                else:
+                    assert vb == pytest.approx(va, rel=rel, abs=1e-300), (q, field)
+                    checked += 1
+    assert checked > 100
+
+
+@pytest.mark.parametrize("block", [1000, 4097])
+def test_blocks_give_the_whole_log_metrics(gappy_log, block):
+    params = epslog.load_params()
+    whole = validate_log(gappy_log, params, settings=SETTINGS)
+    blocks = validate_log(gappy_log, params, settings=SETTINGS, block=block)
+    assert whole.segments.keys() == blocks.segments.keys() == {"a", "b"}
+    _assert_same(whole, blocks)
+    assert blocks.traces == {} and blocks.estimates is None  # nothing of the log's length is kept
+
+
+def test_a_parquet_log_read_in_batches_gives_the_whole_log_metrics(tmp_path, gappy_log):
+    path = tmp_path / "gappy.parquet"
+    write_table(path, {"time": gappy_log.time, **gappy_log.channels})
+    params = epslog.load_params()
+    whole = validate_file(path, params=params, settings=SETTINGS)
+    blocks = validate_parquet(path, params, method="implicit", settings=SETTINGS, block=3000, min_rows=0)
+    assert blocks is not None
+    _assert_same(whole, blocks)
+
+
+def test_a_column_with_holes_is_read_whole(tmp_path, gappy_log):
+    """Holes in a reference are read around over the whole column: the block path declines."""
+    rack = gappy_log["rack_force"].copy()
+    rack[7000] = np.nan
+    path = tmp_path / "holes.parquet"
+    write_table(path, {"time": gappy_log.time, **{**gappy_log.channels, "rack_force": rack}})
+    assert validate_parquet(path, epslog.load_params(), method="implicit", settings=SETTINGS, block=3000,
+                            min_rows=0) is None  # fmt: skip
+
+
+def test_the_temporary_files_are_removed_on_an_error(tmp_path, monkeypatch, gappy_log):
+    monkeypatch.setattr(tempfile, "tempdir", str(tmp_path))
+    bad = dict(gappy_log.channels)
+    bad["rack_force_true"] = bad["rack_force_true"].copy()
+    bad["rack_force_true"][15000] = np.inf
+    log = Log(time=gappy_log.time, channels=bad, source="bad", restarts=gappy_log.restarts)
+    with pytest.raises(DataError, match="row 15001"):
+        validate_log(log, epslog.load_params(), settings=SETTINGS, block=2000)
+    assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize("n", [50, 1000, 5001])
+def test_scan_time_medians_are_exact(n):
+    rng = np.random.default_rng(n)
+    t = 5.0 + np.cumsum(rng.choice([0.9e-3, 1e-3, 1.1e-3, 1.0000001e-3], size=n) + rng.uniform(0, 1e-7, n))
+    seg = epslog.ValidationSettings(segments=[f"s={t[n // 3]}:{t[-1]}"]).segments
+
+    def blocks():
+        return (t[a : a + 97] for a in range(0, n, 97))
+
+    facts = scan_time(blocks, n=n, skip=0.0, segments=seg, gap_factor=math.inf, source="x")
+    assert facts.step == median(np.diff(t))
+    span = facts.segments["s"]
+    assert span.step == median(np.diff(t[span.start : span.stop]))
+    assert (span.start, span.stop) == (int(np.searchsorted(t, t[n // 3])), n)
+
+
+def test_observer_stream_is_bit_for_bit_the_whole_run(gappy_log):
+    params = epslog.load_params()
+    args = (gappy_log.time, gappy_log["wheel_velocity"], gappy_log["torsion_bar_torque"], gappy_log["motor_torque"])
+    whole = run_observers(*args, params, restarts=gappy_log.restarts)
+    stream = ObserverStream(params, method="implicit")
+    parts = []
+    for a in range(0, len(gappy_log), 777):
+        local = [r - a for r in gappy_log.restarts if a <= r < a + 777]
+        parts.append(stream.run(*(x[a : a + 777] for x in args), restarts=local).rack_force)
+    np.testing.assert_array_equal(np.concatenate(parts), whole.rack_force)
