@@ -33,8 +33,8 @@ from __future__ import annotations
 import math
 import tempfile
 import warnings
-from contextlib import ExitStack
 from collections.abc import Callable, Iterable, Iterator, Sequence
+from contextlib import ExitStack
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -53,7 +53,6 @@ from .settings import Segment, ValidationSettings
 
 if TYPE_CHECKING:
     from .io import ReadOptions
-    from .validation import ValidationResult
 
 #: Samples per block (a Parquet row group of epslog's own tables).
 BLOCK = 131_072
@@ -61,6 +60,17 @@ BLOCK = 131_072
 
 class NotStreamable(Exception):
     """The log needs the whole-log path (a layout or an option that blocks cannot reproduce)."""
+
+
+def check_finite(values: np.ndarray, *, source: str, channel: str, what: str, offset: int = 0) -> None:
+    """A :class:`DataError` naming the first non-finite value (``offset``: the row of ``values[0]``, 0-based)."""
+    bad = np.flatnonzero(~np.isfinite(values))
+    if bad.size:
+        raise DataError(
+            f"{source}: {what} '{channel}', row {int(bad[0]) + 1 + offset}: "
+            f"{'missing value' if np.isnan(values[bad[0]]) else repr(float(values[bad[0]]))} "
+            f"({bad.size} non-finite value{'s' if bad.size > 1 else ''} in all)"
+        )
 
 
 # --- the time column first ------------------------------------------------------------------------
@@ -324,8 +334,6 @@ def _block_pairs(log: Log, est, params: Params, settings: ValidationSettings, fa
                  before: Log | None, after: Log | None, source: str):  # fmt: skip
     """The block's (estimate, reference, source) by quantity, the references, and T_d_ref against the channel."""
     from .references import build_references
-    from .validation import _check_finite
-
     parts = [x for x in (before, log, after) if x is not None]
     x = _concat(parts) if len(parts) > 1 else log
     x0 = a - (len(before) if before is not None else 0)
@@ -337,10 +345,10 @@ def _block_pairs(log: Log, est, params: Params, settings: ValidationSettings, fa
     for q in ESTIMATED:
         ref = refs.references.get(q)
         if ref is not None:
-            _check_finite(ref.values[lo:hi], source=source, channel=ref.channel or q, what="channel", offset=a)
+            check_finite(ref.values[lo:hi], source=source, channel=ref.channel or q, what="channel", offset=a)
             pairs[q] = (getattr(est, q), ref.values[lo:hi], ref.source)
     for name, ref in refs.beside.items():
-        _check_finite(ref.values[lo:hi], source=source, channel=ref.channel or name, what="channel", offset=a)
+        check_finite(ref.values[lo:hi], source=source, channel=ref.channel or name, what="channel", offset=a)
         pairs[name] = (getattr(est, BESIDE[name]), ref.values[lo:hi], ref.source)
     recon = None
     if refs.reconstruction is not None:
@@ -350,15 +358,14 @@ def _block_pairs(log: Log, est, params: Params, settings: ValidationSettings, fa
 
 
 def validate_blocks(blocks: Callable[[], Iterator[Log]], facts: TimeFacts, params: Params, *, method: str,
-                    settings: ValidationSettings, source: str, block: int = BLOCK) -> ValidationResult:  # fmt: skip
-    """:func:`epslog.validation.validate_log` of a log given as consecutive blocks (see the module docstring).
+                    settings: ValidationSettings, source: str, block: int = BLOCK) -> BlockMetrics:  # fmt: skip
+    """:func:`epslog.validation.validate_log`'s metrics of a log given as consecutive blocks (module docstring).
 
     ``blocks()`` yields the log's blocks in order (each a :class:`Log`);
     ``facts`` is the :func:`scan_time` of its time column.
     """
     from .observers.run import ObserverStream
     from .references import window_samples
-    from .validation import _check_finite
 
     if facts.n < 3:
         raise DataError(f"{source}: {facts.n} samples, too few to validate")
@@ -375,7 +382,7 @@ def validate_blocks(blocks: Callable[[], Iterator[Log]], facts: TimeFacts, param
             est = stream.run(log.time, log["wheel_velocity"], log["torsion_bar_torque"], log["motor_torque"],
                              restarts=[0, *local] if a == 0 else local)  # fmt: skip
             for q in ESTIMATED:
-                _check_finite(getattr(est, q), source=source, channel=q, what="estimate", offset=a)
+                check_finite(getattr(est, q), source=source, channel=q, what="estimate", offset=a)
             pairs, refs, recon = _block_pairs(log, est, params, settings, facts, a=a, before=before, after=after,
                                               source=source)  # fmt: skip
             if first is None:
@@ -397,7 +404,7 @@ def validate_blocks(blocks: Callable[[], Iterator[Log]], facts: TimeFacts, param
             log.time.tofile(spill_time)
             a += len(log)
         files.close()
-        return _result(tracks, facts, first, tmp, params=params, method=method, settings=settings, source=source)
+        return _result(tracks, facts, first, tmp, settings=settings)
 
 
 def _band(tr: _Track, name: str, settings: ValidationSettings) -> float:
@@ -436,38 +443,59 @@ def _metrics(sums: ErrorSums, lag: LagSums, band: float, counts: tuple[int, floa
                            band=float(band), n=sums.n, peak=sums.peak, range=sums.range)  # fmt: skip
 
 
-def _result(tracks, facts: TimeFacts, refs, tmp: str, *, params, method, settings, source):
-    from .validation import ReconstructionCheck, SegmentResult, ValidationResult
+@dataclass(frozen=True, kw_only=True, eq=False)
+class BlockMetrics:
+    """What :func:`validate_blocks` computed (:func:`epslog.validation.validate_log` makes its result of it).
 
+    Attributes
+    ----------
+    window : (float, float)
+        The evaluation window [s].
+    quantities : dict of str to QuantityMetrics
+        Over the window, by quantity.
+    references : dict of str to str
+        Where each quantity's reference comes from.
+    references_set : References
+        Those of the first block (their ``missing`` and ``derivative`` hold for the log).
+    segments : dict of str to ((float, float), dict of str to QuantityMetrics)
+        By segment: its window [s] and metrics.
+    reconstruction : QuantityMetrics or None
+        ``T_d_ref`` against the ``driver_torque`` channel, where there is one.
+    samples, window_samples : int
+        In the log and in the window.
+    """
+
+    window: tuple[float, float]
+    quantities: dict[str, QuantityMetrics]
+    references: dict[str, str]
+    references_set: object
+    segments: dict[str, tuple[tuple[float, float], dict[str, QuantityMetrics]]]
+    reconstruction: QuantityMetrics | None
+    samples: int
+    window_samples: int
+
+
+def _result(tracks, facts: TimeFacts, refs, tmp: str, *, settings) -> BlockMetrics:
     spans = {"window": facts.window, **facts.segments}
     window_m, segment_m, bands = {}, {k: {} for k in facts.segments}, {}
     for i, (name, tr) in enumerate(tracks.items()):
-        band = bands[name] = _band(tr, "driver_torque" if name == "\0reconstruction" else name, settings)
-        if name == "\0reconstruction":
-            band = bands["driver_torque"]
-        counts = _band_counts(Path(tmp) / f"e{i}", Path(tmp) / "time", band, spans if name[0] != "\0" else
-                              {"window": facts.window}, facts.n)  # fmt: skip
+        recon = name == "\0reconstruction"
+        band = bands["driver_torque"] if recon else _band(tr, name, settings)
+        bands[name] = band
+        counts = _band_counts(Path(tmp) / f"e{i}", Path(tmp) / "time", band,
+                              {"window": facts.window} if recon else spans, facts.n)  # fmt: skip
         window_m[name] = _metrics(tr.window, tr.lag, band, counts["window"])
-        if name[0] != "\0":
+        if not recon:
             for k, (sums, lag) in tr.segments.items():
                 segment_m[k][name] = _metrics(sums, lag, band, counts[k])
-    recon = window_m.pop("\0reconstruction", None)
-    tracks.pop("\0reconstruction", None)
-    return ValidationResult(
-        log=source,
-        method=method,
-        params_source=params.source,
-        settings=settings,
+    recon_m = window_m.pop("\0reconstruction", None)
+    return BlockMetrics(
         window=(facts.window.t0, facts.window.t1),
         quantities=window_m,
-        references={q: tr.source for q, tr in tracks.items()},
-        missing=dict(refs.missing),
-        segments={seg.name: SegmentResult(segment=seg, window=(facts.segments[seg.name].t0, facts.segments[seg.name].t1),
-                                          quantities=segment_m[seg.name]) for seg in settings.segments},  # fmt: skip
-        reconstruction=None if recon is None else ReconstructionCheck(
-            source=refs.reconstruction.source, metrics=recon,
-            max_abs_over_peak=recon.max_abs / recon.peak if recon.peak > 0 else math.nan),  # fmt: skip
-        derivative=refs.derivative,
+        references={q: tr.source for q, tr in tracks.items() if q[0] != "\0"},
+        references_set=refs,
+        segments={k: ((facts.segments[k].t0, facts.segments[k].t1), segment_m[k]) for k in facts.segments},
+        reconstruction=recon_m,
         samples=facts.n,
         window_samples=facts.window.n,
     )
@@ -495,8 +523,10 @@ def memory_facts(log: Log, settings: ValidationSettings, block: int) -> TimeFact
     return facts
 
 
-#: Logs of fewer rows are validated whole (one block would hold them anyway).
-STREAM_ROWS = 4 * BLOCK
+#: Logs of fewer rows are validated whole: the block path holds memory flat but takes about 6 times as long
+#: (the lag's grid interpolated per quantity and block, the error written to a file and read back), so it is
+#: kept for the logs whose whole-log validation would need more than about 1 GB (2.3 h at 1 kHz).
+STREAM_ROWS = 1 << 23
 
 #: The canonical channels validation reads.
 _CHANNELS = ("wheel_velocity", "torsion_bar_torque", "motor_torque", "rack_force", "motor_velocity", "driver_torque",
@@ -504,10 +534,11 @@ _CHANNELS = ("wheel_velocity", "torsion_bar_torque", "motor_torque", "rack_force
 
 
 def validate_parquet(path: str | Path, params: Params, *, method: str, settings: ValidationSettings,
-                     read: ReadOptions | None = None, block: int = BLOCK,
-                     min_rows: int = STREAM_ROWS) -> ValidationResult | None:  # fmt: skip
+                     read: ReadOptions | None = None, block: int | None = None,
+                     min_rows: int | None = None) -> BlockMetrics | None:  # fmt: skip
     """Validate a Parquet log block by block (its record batches), or ``None`` where it must be read whole.
 
+    ``block`` defaults to :data:`BLOCK`, ``min_rows`` to :data:`STREAM_ROWS`.
     Whole: a file of fewer than ``min_rows`` rows, another format, date-time
     stamps, a resampling ``rate``, ``sort`` or ``fill``, or a column with
     empty or non-finite cells (read around or filled over the whole column).
@@ -516,6 +547,8 @@ def validate_parquet(path: str | Path, params: Params, *, method: str, settings:
     from .mapping import as_mapping
     from .observers.methods import get_method
 
+    block = BLOCK if block is None else block
+    min_rows = STREAM_ROWS if min_rows is None else min_rows
     options = read_options(read, {}, caller="validate")
     options = replace_mapping(options, as_mapping(options.mapping))
     if options.rate is not None or options.sort or options.fill is not None or not get_method(method).streams:

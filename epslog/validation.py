@@ -49,6 +49,7 @@ from .params import Params, load_params
 from .quantities import BESIDE, ESTIMATED, UNITS
 from .references import DerivativeSettings, References
 from .settings import Segment, ValidationSettings
+from .streaming import check_finite as _check_finite
 
 if TYPE_CHECKING:
     from .io import ReadOptions
@@ -314,17 +315,6 @@ def _metric_table(quantities: Mapping[str, QuantityMetrics]) -> list[str]:
             for r in rows]  # fmt: skip
 
 
-def _check_finite(values: np.ndarray, *, source: str, channel: str, what: str, offset: int = 0) -> None:
-    """A :class:`DataError` naming the first non-finite value (``offset``: the row of ``values[0]``, 0-based)."""
-    bad = np.flatnonzero(~np.isfinite(values))
-    if bad.size:
-        raise DataError(
-            f"{source}: {what} '{channel}', row {int(bad[0]) + 1 + offset}: "
-            f"{'missing value' if np.isnan(values[bad[0]]) else repr(float(values[bad[0]]))} "
-            f"({bad.size} non-finite value{'s' if bad.size > 1 else ''} in all)"
-        )
-
-
 def validate_log(
     log: Log,
     params: Params,
@@ -351,10 +341,9 @@ def validate_log(
     name : str, optional
         How the log is named in the result (its ``source`` by default).
     block : int, optional
-        Compute it block by block, ``block`` samples at a time, as
-        :func:`epslog.streaming.validate_blocks` does for a long file (the
-        same metrics to round-off; no traces, estimates or references kept).
-        Only for the methods that run block by block; the others ignore it.
+        Compute it ``block`` samples at a time, as for a long file
+        (:mod:`epslog.streaming`: the metrics to round-off, no traces kept);
+        the methods that do not run block by block ignore it.
 
     Returns
     -------
@@ -368,17 +357,13 @@ def validate_log(
     """
     from .observers.run import estimate
     from .references import build_references
-
     entry = get_method(method)
     settings = settings if settings is not None else ValidationSettings()
     source = name or log.source
     if len(log) < 3:
         raise DataError(f"{source}: {len(log)} samples, too few to validate")
     if block is not None and entry.streams:
-        from .streaming import log_blocks, memory_facts, validate_blocks
-
-        return validate_blocks(log_blocks(log, block), memory_facts(log, settings, block), params, method=method,
-                               settings=settings, source=source, block=block)  # fmt: skip
+        return _validate_in_blocks(log, params, method=method, settings=settings, source=source, block=block)
     est = estimate(log, params, method=method)
     estimates = {q: getattr(est, q) for q in ESTIMATED}
     for q, values in estimates.items():
@@ -410,6 +395,32 @@ def validate_log(
         estimates=est,
         reference_set=refs,
     )
+
+
+def _validate_in_blocks(log: Log, params: Params, *, method: str, settings: ValidationSettings, source: str,
+                        block: int) -> ValidationResult:  # fmt: skip
+    """:func:`validate_log` of a log in memory, computed block by block (:mod:`epslog.streaming`)."""
+    from .streaming import log_blocks, memory_facts, validate_blocks
+
+    blocks = validate_blocks(log_blocks(log, block), memory_facts(log, settings, block), params, method=method,
+                             settings=settings, source=source, block=block)  # fmt: skip
+    return _from_blocks(blocks, params=params, method=method, settings=settings, source=source)
+
+
+def _from_blocks(blocks, *, params: Params, method: str, settings: ValidationSettings, source: str) -> ValidationResult:
+    """The :class:`ValidationResult` of :func:`epslog.streaming.validate_blocks`' metrics."""
+    refs = blocks.references_set
+    recon = blocks.reconstruction
+    return ValidationResult(
+        log=source, method=method, params_source=params.source, settings=settings, window=blocks.window,
+        quantities=blocks.quantities, references=blocks.references, missing=dict(refs.missing),
+        segments={seg.name: SegmentResult(segment=seg, window=blocks.segments[seg.name][0],
+                                          quantities=blocks.segments[seg.name][1]) for seg in settings.segments},
+        reconstruction=None if recon is None else ReconstructionCheck(
+            source=refs.reconstruction.source, metrics=recon,
+            max_abs_over_peak=recon.max_abs / recon.peak if recon.peak > 0 else math.nan),
+        derivative=refs.derivative, samples=blocks.samples, window_samples=blocks.window_samples,
+    )  # fmt: skip
 
 
 def _window_start(log: Log, skip: float, source: str) -> int:
@@ -515,8 +526,9 @@ def validate_file(
     if rrd is None:  # a long Parquet log block by block, in bounded memory (epslog.streaming)
         from .streaming import validate_parquet
 
-        result = validate_parquet(path, params, method=method, settings=settings, read=read)
-        if result is not None:
+        blocks = validate_parquet(path, params, method=method, settings=settings, read=read)
+        if blocks is not None:
+            result = _from_blocks(blocks, params=params, method=method, settings=settings, source=str(path))
             if json_path is not None:
                 result.write_json(json_path, inputs=[path])
             return result

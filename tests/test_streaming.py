@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 import epslog
+from epslog import streaming
 from epslog.errors import DataError
 from epslog.log import Log
 from epslog.observers.run import ObserverStream, run_observers
@@ -63,14 +64,18 @@ def test_blocks_give_the_whole_log_metrics(gappy_log, block):
     assert blocks.traces == {} and blocks.estimates is None  # nothing of the log's length is kept
 
 
-def test_a_parquet_log_read_in_batches_gives_the_whole_log_metrics(tmp_path, gappy_log):
+def test_a_parquet_log_read_in_batches_gives_the_whole_log_metrics(tmp_path, gappy_log, monkeypatch):
     path = tmp_path / "gappy.parquet"
     write_table(path, {"time": gappy_log.time, **gappy_log.channels})
     params = epslog.load_params()
     whole = validate_file(path, params=params, settings=SETTINGS)
-    blocks = validate_parquet(path, params, method="implicit", settings=SETTINGS, block=3000, min_rows=0)
-    assert blocks is not None
+    assert whole.traces  # read whole: a log of fewer than STREAM_ROWS rows
+    monkeypatch.setattr(streaming, "STREAM_ROWS", 0)
+    monkeypatch.setattr(streaming, "BLOCK", 3000)
+    blocks = validate_file(path, params=params, settings=SETTINGS, json_path=tmp_path / "m.json")
+    assert not blocks.traces  # block by block
     _assert_same(whole, blocks)
+    assert (tmp_path / "m.json").exists()
 
 
 def test_a_column_with_holes_is_read_whole(tmp_path, gappy_log):

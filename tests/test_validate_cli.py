@@ -114,7 +114,7 @@ def test_help_documents_exit_codes_and_conventions():
     text = " ".join(r.output.split())
     for phrase in ("Exit codes: 0 every gate holds, 1 a --fail-if gate failed", "2 usage error",
                    "3 a log cannot be processed", "positive: the estimate lags behind the reference",
-                   "after which |error| stays inside the tolerance band", "[default: 1.0; x>=0]",
+                   "until |error| first stays inside the tolerance band for 1 s", "[default: 1.0; x>=0]",
                    "RMSE / peak-to-peak range"):
         assert phrase in text, phrase
 

@@ -22,7 +22,7 @@ import math
 
 import numpy as np
 
-from .core import BLOCK_FFT, _end_sums, _fft_size, pearson_curve, peak_lag
+from .core import BLOCK_FFT, _end_sums, _fft_size, peak_lag, pearson_curve
 
 
 class LagSums:
