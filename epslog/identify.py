@@ -53,6 +53,9 @@ RESIDUAL_UNITS = {"13": "Nm/s", "1b": "Nm", "1a": "Nm"}
 #: Standard error small enough, whatever the value, to identify the small terms of eq. (1b) [their unit]:
 #: a damping of 0.01 Nm s/rad or a friction of 5 N changes the shaft's torque balance by a few mNm.
 ABSOLUTE_SE = {"d_m": 0.01, "F_c": 5.0}
+#: Residual of an equation, as a share of its terms, above which validate says the parameters do not fit the log
+#: (with the right plant: 5 to 10 % for (13), whose torque-sensor rate is noisy, and below 1 % for (1b)).
+RESIDUAL_LIMITS = {"13": 0.25, "1b": 0.05}
 #: Blocks of this many filter windows carry the scores of the standard errors.
 BLOCK_WINDOWS = 10
 #: The 95 % two-sided quantile of the normal distribution.
@@ -797,17 +800,22 @@ def equation_residuals(
     settings = settings if settings is not None else IdentifySettings()
     p = params.plant
     prep = _prepare(log, log.source, settings)
+    time, restarts = log.time, log.restarts
     out = {}
+    # the filter is linear: each residual is filtered once, as a whole, rather than term by term
     if all(c in log for c in EQUATIONS["13"][2]):
         lhs = prep.d("torsion_bar_torque")
-        rhs = p.k_s * (prep.s("wheel_velocity") - prep.s("motor_velocity") / p.r_m)
+        rhs = p.k_s * prep.smooth(log["wheel_velocity"] - log["motor_velocity"] / p.r_m)
         out["13"] = _residual("13", lhs[window], rhs[window])
     if all(c in log for c in EQUATIONS["1b"][2]):
-        lhs = prep.s("torsion_bar_torque") + p.r_m * prep.s("motor_torque")
-        om = prep.s("motor_velocity") / p.r_m
-        friction = prep.smooth(np.tanh(prep.presmooth(log["motor_velocity"]) / p.r_m / model.FRICTION_VELOCITY))
-        rhs = p.J_t * prep.d("motor_velocity") / p.r_m + p.d_m * om + p.r_t * (prep.s("rack_force") + p.F_c * friction)
-        out["1b"] = _residual("1b", lhs[window], rhs[window])
+        omega_m = log["motor_velocity"]
+        raw = log["torsion_bar_torque"] + p.r_m * log["motor_torque"]
+        terms = raw - p.d_m * omega_m / p.r_m - p.r_t * log["rack_force"]
+        if p.F_c > 0:
+            terms = terms - p.r_t * p.F_c * np.tanh(prep.presmooth(omega_m) / p.r_m / model.FRICTION_VELOCITY)
+        lhs = prep.smooth(raw)
+        acc = _central_derivative(time, prep.smooth(omega_m), restarts) / p.r_m
+        out["1b"] = _residual("1b", lhs[window], (lhs - prep.smooth(terms) + p.J_t * acc)[window])
     return out
 
 

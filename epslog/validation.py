@@ -49,8 +49,10 @@ from .params import Params, load_params
 from .quantities import BESIDE, ESTIMATED, UNITS
 from .references import DerivativeSettings, References
 from .settings import Segment, ValidationSettings
+from .streaming import check_finite as _check_finite
 
 if TYPE_CHECKING:
+    from .identify import EquationResidual
     from .io import ReadOptions
 
 
@@ -171,6 +173,11 @@ class ValidationResult:
         The observer outputs (not part of the JSON).
     reference_set : References or None
         The references built from the log (not part of the JSON).
+    residuals : dict of str to EquationResidual
+        The residuals of eqs. (13) and (1b) over the window with the
+        parameters in use, where the log has their channels
+        (:func:`epslog.identify.equation_residuals`): whether the parameters
+        fit the log at all.
     """
 
     log: str
@@ -190,6 +197,7 @@ class ValidationResult:
     window_samples: int = 0
     estimates: Estimates | None = field(default=None, repr=False)
     reference_set: References | None = field(default=None, repr=False)
+    residuals: dict[str, EquationResidual] = field(default_factory=dict)
 
     @property
     def skip(self) -> float:
@@ -230,6 +238,7 @@ class ValidationResult:
             },  # fmt: skip
             "reconstruction": None if self.reconstruction is None else self.reconstruction.to_dict(),
             "derivative": None if self.derivative is None else self.derivative.to_dict(),
+            "residuals": {eq: r.to_dict() for eq, r in self.residuals.items()},
             "definitions": {
                 **METRICS,
                 "window": "evaluation window [t0, t1] in the log's time [s]; starts settings.skip after the first sample",
@@ -292,13 +301,21 @@ class ValidationResult:
                 f"max |error| {rc.metrics.max_abs:.4g} Nm = {100 * rc.max_abs_over_peak:.2f} % of the peak "
                 f"{rc.metrics.peak:.4g} Nm"
             )
+        from .identify import RESIDUAL_LIMITS
+
+        for eq, r in self.residuals.items():
+            lines.append(
+                f"  residual of eq. ({eq}) with these parameters: RMS {r.rms:.4g} {r.unit} = "
+                f"{100 * r.relative:.2f} % of its terms (offset {r.offset:.4g} {r.unit})"
+                + (": the parameters do not fit this log" if r.relative > RESIDUAL_LIMITS[eq] else "")
+            )
         lines.append(
             "nrmse = RMSE / peak-to-peak range of the reference; nrmse_peak = RMSE / max |reference|; "
             "lag_s > 0: the estimate lags behind;"
         )
         lines.append(
-            "convergence_s: time from the first sample after which |error| stays inside the band; "
-            "in_band: share of samples inside it."
+            "convergence_s: time from the first sample until |error| first stays inside the band for 1 s "
+            "(- if never); in_band: share of samples inside it; estimate ~ gain * reference + offset."
         )
         return "\n".join(lines)
 
@@ -326,16 +343,6 @@ def _metric_table(quantities: Mapping[str, QuantityMetrics]) -> list[str]:
             for r in rows]  # fmt: skip
 
 
-def _check_finite(values: np.ndarray, *, source: str, channel: str, what: str) -> None:
-    bad = np.flatnonzero(~np.isfinite(values))
-    if bad.size:
-        raise DataError(
-            f"{source}: {what} '{channel}', row {int(bad[0]) + 1}: "
-            f"{'missing value' if np.isnan(values[bad[0]]) else repr(float(values[bad[0]]))} "
-            f"({bad.size} non-finite value{'s' if bad.size > 1 else ''} in all)"
-        )
-
-
 def validate_log(
     log: Log,
     params: Params,
@@ -343,6 +350,7 @@ def validate_log(
     method: str = DEFAULT_METHOD,
     settings: ValidationSettings | None = None,
     name: str | None = None,
+    block: int | None = None,
 ) -> ValidationResult:
     """Run the estimator over ``log`` and compute its error metrics against the log's references.
 
@@ -360,6 +368,10 @@ def validate_log(
         the defaults of :class:`~epslog.settings.ValidationSettings` if not given.
     name : str, optional
         How the log is named in the result (its ``source`` by default).
+    block : int, optional
+        Compute it ``block`` samples at a time, as for a long file
+        (:mod:`epslog.streaming`: the metrics to round-off, no traces kept);
+        the methods that do not run block by block ignore it.
 
     Returns
     -------
@@ -373,19 +385,17 @@ def validate_log(
     """
     from .observers.run import estimate
     from .references import build_references
-
-    get_method(method)
+    entry = get_method(method)
     settings = settings if settings is not None else ValidationSettings()
     source = name or log.source
     if len(log) < 3:
         raise DataError(f"{source}: {len(log)} samples, too few to validate")
+    if block is not None and entry.streams:
+        return _validate_in_blocks(log, params, method=method, settings=settings, source=source, block=block)
     est = estimate(log, params, method=method)
-    estimates = {q: getattr(est, q) for q in ESTIMATED}
-    for q, values in estimates.items():
-        _check_finite(values, source=source, channel=q, what="estimate")
+    estimates = _checked_estimates(est, source)
     refs = build_references(log, params, window_s=settings.deriv_window, polyorder=settings.deriv_order)
-    first = _window_start(log, settings.skip, source)
-    t = log.time
+    first, t = _window_start(log, settings.skip, source), log.time
     window = (float(t[first]), float(t[-1]))
     pairs = _pairs(estimates, refs, source)
     bands = {q: _band(r[first:], q, settings) for q, (_, r, _) in pairs.items()}
@@ -410,7 +420,50 @@ def validate_log(
         window_samples=len(log) - first,
         estimates=est,
         reference_set=refs,
+        residuals=_residuals(log, params, first, settings),
     )
+
+
+def _checked_estimates(est: Estimates, source: str) -> dict[str, np.ndarray]:
+    """The estimated quantities by name; a non-finite estimate is an error naming its first bad sample."""
+    estimates = {q: getattr(est, q) for q in ESTIMATED}
+    for q, values in estimates.items():
+        _check_finite(values, source=source, channel=q, what="estimate")
+    return estimates
+
+
+def _residuals(log: Log, params: Params, first: int, settings: ValidationSettings) -> dict:
+    from .identify import equation_residuals
+    from .settings import IdentifySettings
+
+    filt = IdentifySettings(deriv_window=settings.deriv_window, deriv_order=settings.deriv_order)
+    return equation_residuals(log, params, window=slice(first, None), settings=filt)
+
+
+def _validate_in_blocks(log: Log, params: Params, *, method: str, settings: ValidationSettings, source: str,
+                        block: int) -> ValidationResult:  # fmt: skip
+    """:func:`validate_log` of a log in memory, computed block by block (:mod:`epslog.streaming`)."""
+    from .streaming import log_blocks, memory_facts, validate_blocks
+
+    blocks = validate_blocks(log_blocks(log, block), memory_facts(log, settings, block), params, method=method,
+                             settings=settings, source=source, block=block)  # fmt: skip
+    return _from_blocks(blocks, params=params, method=method, settings=settings, source=source)
+
+
+def _from_blocks(blocks, *, params: Params, method: str, settings: ValidationSettings, source: str) -> ValidationResult:
+    """The :class:`ValidationResult` of :func:`epslog.streaming.validate_blocks`' metrics."""
+    refs = blocks.references_set
+    recon = blocks.reconstruction
+    return ValidationResult(
+        log=source, method=method, params_source=params.source, settings=settings, window=blocks.window,
+        quantities=blocks.quantities, references=blocks.references, missing=dict(refs.missing),
+        segments={seg.name: SegmentResult(segment=seg, window=blocks.segments[seg.name][0],
+                                          quantities=blocks.segments[seg.name][1]) for seg in settings.segments},
+        reconstruction=None if recon is None else ReconstructionCheck(
+            source=refs.reconstruction.source, metrics=recon,
+            max_abs_over_peak=recon.max_abs / recon.peak if recon.peak > 0 else math.nan),
+        derivative=refs.derivative, samples=blocks.samples, window_samples=blocks.window_samples,
+    )  # fmt: skip
 
 
 def _window_start(log: Log, skip: float, source: str) -> int:
@@ -515,6 +568,16 @@ def validate_file(
         Longest log recorded sample by sample (see :class:`epslog.outputs.rrd.RrdWriter`).
     """
     params = params if isinstance(params, Params) else load_params(params)
+    settings = settings if settings is not None else ValidationSettings()
+    if rrd is None:  # a long Parquet log block by block, in bounded memory (epslog.streaming)
+        from .streaming import validate_parquet
+
+        blocks = validate_parquet(path, params, method=method, settings=settings, read=read)
+        if blocks is not None:
+            result = _from_blocks(blocks, params=params, method=method, settings=settings, source=str(path))
+            if json_path is not None:
+                result.write_json(json_path, inputs=[path])
+            return result
     from .io import read_log
 
     log = read_log(path, read)

@@ -294,3 +294,17 @@ def test_equation_residuals_show_parameters_that_do_not_fit(robot_logs):
                                                                         - log["motor_velocity"] / p.r_m)
     assert right["13"].offset == pytest.approx(np.mean(plain), abs=0.05)
     assert equation_residuals(without(log, "rack_force"), TRUTH).keys() == {"13"}
+
+
+def test_validate_reports_the_residuals_and_says_when_parameters_do_not_fit(robot_logs):
+    from epslog.validation import validate_log
+
+    log = robot_logs[1.0]
+    good = validate_log(log, TRUTH)
+    bad = validate_log(log, default_params())
+    assert set(good.residuals) == {"13", "1b"} and good.to_dict()["residuals"]["1b"]["unit"] == "Nm"
+    assert "do not fit" not in good.format_table()
+    assert "residual of eq. (13) with these parameters" in bad.format_table()
+    assert "the parameters do not fit this log" in bad.format_table()
+    # the rack force's regression gain shows the wrong plant too
+    assert abs(bad.metric("rack_force", "gain") - 1) > abs(good.metric("rack_force", "gain") - 1)
