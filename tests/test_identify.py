@@ -308,3 +308,18 @@ def test_validate_reports_the_residuals_and_says_when_parameters_do_not_fit(robo
     assert "the parameters do not fit this log" in bad.format_table()
     # the rack force's regression gain shows the wrong plant too
     assert abs(bad.metric("rack_force", "gain") - 1) > abs(good.metric("rack_force", "gain") - 1)
+
+
+def test_cli_on_a_constant_signal(tmp_path, robot_logs):
+    from epslog.outputs.tables import write_table
+
+    log = robot_logs[1.0]
+    path = tmp_path / "still.parquet"
+    write_table(path, {"time": log.time, "wheel_velocity": np.zeros(len(log)), "motor_velocity": np.zeros(len(log)),
+                       "torsion_bar_torque": log["torsion_bar_torque"], "motor_torque": log["motor_torque"]})
+    out = tmp_path / "t.toml"
+    r = run("identify", path, "-o", out)
+    assert r.exit_code == 3, r.output
+    assert "constant" in r.output and "no excitation" in r.output and "Traceback" not in r.output
+    assert len([line for line in r.output.splitlines() if line.startswith("Error:")]) == 1
+    assert not out.exists()
