@@ -33,7 +33,7 @@ from pathlib import Path
 import numpy as np
 
 from . import model
-from .errors import ChannelError, DataError, EpslogError, OptionError
+from .errors import DataError, EpslogError, OptionError
 from .log import Log
 from .params import Params, load_params, with_plant
 from .settings import HandsOff, IdentifySettings
@@ -208,7 +208,8 @@ class IdentifyResult:
         for table in ("observer", "tyre", "kalman"):
             lines += ["", f"[{table}]"]
             for key, value in self.params.to_dict()[table].items():
-                note = self.notes.get(f"{table}.{key}", "kept from the start parameters")
+                kept = "kept from the start parameters" + (" (the simulator's tyre)" if table == "tyre" else "")
+                note = self.notes.get(f"{table}.{key}", kept)
                 lines.append(f"{key} = {value!r}  # {note}")
         if "kalman.driver_torque_q" not in self.notes:
             lines.append("# driver_torque_q and rack_force_q are left out: they describe the manoeuvre, not the")
@@ -677,7 +678,7 @@ def _calibration(logs: Sequence[Log], names: Sequence[str], params: Params) -> t
         for key, measured in (("L1", b.L1_measured), ("L2", b.L2_measured)):
             notes[f"observer.{key}"] = (f"measured {measured:.6g} on these logs, times the margin {b.margin:g} "
                                         "(as epslog tune --bounds)")  # fmt: skip
-    except (EpslogError, ChannelError) as exc:
+    except EpslogError as exc:
         notes["observer.L1"] = notes["observer.L2"] = f"kept from the start: {exc}"
     levels: dict[str, list[float]] = {}
     probe = with_kalman(params, driver_torque_q=1.0, rack_force_q=1.0)
