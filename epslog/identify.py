@@ -424,6 +424,17 @@ def _torsion_params(sol: _Solution, fixed: Mapping[str, float]) -> dict[str, tup
     return out
 
 
+def _split_fixed(y: np.ndarray, terms: Mapping[str, np.ndarray], fixed: Mapping[str, float]):
+    """Move the terms of fixed parameters to the regressand: ``(y - sum fixed * x, {free name: x})``."""
+    cols = {}
+    for name, x in terms.items():
+        if name in fixed:
+            y = y - fixed[name] * x
+        else:
+            cols[name] = x
+    return y, cols
+
+
 def _shaft_rows(preps: Sequence[_Prepared], fixed: Mapping[str, float], r_m: float, friction: bool) -> _Rows:
     """Eq. (1b) as ``y2 + r_m T_m = J_t a_t + d_m omega_t + r_t F + (r_t F_c) tanh(omega_t / v_c)``."""
     rows = _Rows()
@@ -434,13 +445,7 @@ def _shaft_rows(preps: Sequence[_Prepared], fixed: Mapping[str, float], r_m: flo
         if key not in p.cache:
             # the friction term passes the filter like every other term: smoothed after the sign is taken
             p.cache[key] = p.smooth(np.tanh(p.presmooth(p.log["motor_velocity"]) / r_m / model.FRICTION_VELOCITY))
-        terms = {"J_t": p.d("motor_velocity") / r_m, "d_m": om}
-        cols = {}
-        for name, x in terms.items():
-            if name in fixed:
-                y = y - fixed[name] * x
-            else:
-                cols[name] = x
+        y, cols = _split_fixed(y, {"J_t": p.d("motor_velocity") / r_m, "d_m": om}, fixed)
         F, h = p.s("rack_force"), p.cache[key]
         fit_friction = friction or "F_c" in fixed
         F_c = fixed.get("F_c")
@@ -485,13 +490,7 @@ def _wheel_rows(preps: Sequence[_Prepared], fixed: Mapping[str, float],
             y = -p.s("torsion_bar_torque")[sel]
         else:
             continue
-        terms = {"J_s": p.d("wheel_velocity")[sel], "d_s": p.s("wheel_velocity")[sel]}
-        cols = {}
-        for name, x in terms.items():
-            if name in fixed:
-                y = y - fixed[name] * x
-            else:
-                cols[name] = x
+        y, cols = _split_fixed(y, {"J_s": p.d("wheel_velocity")[sel], "d_s": p.s("wheel_velocity")[sel]}, fixed)
         if cols:
             rows.add(p.name, y, cols, BLOCK_WINDOWS * p.window)
     return rows
