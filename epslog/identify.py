@@ -27,7 +27,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -578,9 +578,14 @@ def identify(
     run("1a", lambda ps: _wheel_rows(ps, fixed, windows), lambda s: _plain_params(s, ("J_s", "d_s")))
     if not equations:
         raise DataError("no plant parameter can be identified: " + "; ".join(sorted(set(reasons.values()))))
-    estimates = _estimates(start, fixed, found, reasons, settings, warnings, n_logs=len(preps))
+    estimates = _estimates(start, fixed, found, reasons, settings, warnings, equations)
     changes = {k: e.value for k, e in estimates.items() if e.status != "kept"}
     plant_params = with_plant(params, **changes) if changes else params
+    kept = estimates["J_t"]
+    if kept.status == "kept" and plant_params.plant.J_t != kept.value:
+        # eq. (2) of the start's I_c, I_m and m, with the identified r_m or r_t
+        estimates["J_t"] = replace(kept, value=plant_params.plant.J_t,
+                                   note=kept.note + "; eq. (2) of the start's I_c, I_m, m with the identified gear")
     tuned, notes = _calibration(logs, names, plant_params)
     return IdentifyResult(params=tuned, parameters=estimates, equations=equations, warnings=warnings, notes=notes,
                           logs=tuple(names), settings=settings)  # fmt: skip
@@ -605,7 +610,7 @@ def _accepted(key: str, found: tuple[float, float, str] | None, settings: Identi
     return se <= settings.max_rel_se * abs(value) or se <= ABSOLUTE_SE.get(key, 0.0)
 
 
-def _estimates(start, fixed, found, reasons, settings, warnings, *, n_logs: int) -> dict[str, ParameterEstimate]:
+def _estimates(start, fixed, found, reasons, settings, warnings, equations) -> dict[str, ParameterEstimate]:
     from .settings import IDENTIFIABLE
 
     out = {}
@@ -618,7 +623,7 @@ def _estimates(start, fixed, found, reasons, settings, warnings, *, n_logs: int)
             value, se, eq = found[key]
             label = EQUATIONS[eq][0]
             if _accepted(key, found[key], settings):
-                lo, hi = value - Z95 * se, value + Z95 * se
+                lo, hi, n_logs = value - Z95 * se, value + Z95 * se, len(equations[eq].logs)
                 note = (f"identified from {label} on {n_logs} log{'s' if n_logs > 1 else ''}: "
                         f"95 % interval [{lo:.6g}, {hi:.6g}]")  # fmt: skip
                 out[key] = ParameterEstimate(key=key, value=value, start=s, status="identified", stderr=se,
@@ -664,7 +669,6 @@ def _release_windows(preps: Sequence[_Prepared], hands_off: Sequence[HandsOff]) 
 
 def _calibration(logs: Sequence[Log], names: Sequence[str], params: Params) -> tuple[Params, dict[str, str]]:
     """The bounds L1, L2 and the sensor noise levels measured on the logs with the identified plant."""
-    from dataclasses import replace
 
     from .observers.kalman import resolve_noise
     from .params import with_kalman

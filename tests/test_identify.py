@@ -127,7 +127,12 @@ def test_what_cannot_be_identified_is_kept_and_said(robot_logs):
     result = identify([log], start)
     for key in ("J_t", "d_m", "r_t", "F_c", "J_s", "d_s"):
         assert result.parameters[key].status == "kept"
-        assert result.parameters[key].value == getattr(start.plant, key)
+        if key != "J_t":
+            assert result.parameters[key].value == getattr(start.plant, key)
+    # J_t follows eq. (2) of the start's I_c, I_m and m with the identified gear ratio
+    s, r_m = start.plant, result.params.plant.r_m
+    assert result.parameters["J_t"].value == pytest.approx(s.I_c + r_m**2 * s.I_m + s.r_t**2 * s.m)
+    assert result.params.plant.J_t == result.parameters["J_t"].value
     assert any("no rack_force" in w and "eq. (1b)" in w for w in result.warnings)
     check_truth(result, ("k_s", "r_m"))
     # J_t not identified: the file keeps I_c, I_m, m and J_t follows eq. (2) with the identified r_m
