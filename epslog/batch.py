@@ -452,14 +452,14 @@ def _run_local(found: Sequence[str], job: _Job, done: dict, progress, *, jobs: i
             if progress is not None:
                 progress(done[path])
         return
-    from concurrent.futures import ProcessPoolExecutor, as_completed
+    from concurrent.futures import as_completed
 
-    from .workers import pool_context
+    from .workers import started_pool, starting
 
-    method = job.settings.method
-    with ProcessPoolExecutor(max_workers=jobs, mp_context=pool_context(method), initializer=_warm_worker,
-                             initargs=(method,)) as pool:  # fmt: skip
-        futures = {pool.submit(_validate_one, path, job): path for path in found}
+    # an interrupt (or any error here) kills and reaps the workers at once, not after their queued tasks
+    with started_pool(jobs, job.settings.method, initializer=_warm_worker, initargs=(job.settings.method,)) as pool:
+        with starting():
+            futures = {pool.submit(_validate_one, path, job): path for path in found}
         for fut in as_completed(futures):
             path = futures[fut]
             try:

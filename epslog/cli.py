@@ -83,7 +83,8 @@ def cli() -> None:
     """Estimate driver torque, shaft velocity and rack force from EPS testbed logs.
 
     Exit codes: 0 success, 1 a --fail-if gate failed, 2 usage error,
-    3 the input cannot be processed, 4 an output cannot be written.
+    3 the input cannot be processed, 4 an output cannot be written,
+    130 interrupted by SIGINT (Ctrl-C), 143 by SIGTERM.
     """
 
 
@@ -109,6 +110,19 @@ def _viewer_target(rrd: Path | None, spawn: bool, log: Path) -> Path | None:
 
 
 FILL_CHOICES = ("interpolate", "hold")
+
+
+def _check_outputs(*paths: Path | None) -> None:
+    """Refuse, before any log is read, an output whose folder is missing or not writable (exit code 4).
+
+    ``None`` (not asked for) and ``-`` (standard output) pass.
+    """
+    from .files import check_output_folder
+
+    with _library_errors():
+        for path in paths:
+            if path is not None and str(path) != "-":
+                check_output_folder(path)
 
 
 @contextlib.contextmanager
@@ -359,7 +373,8 @@ _VALIDATE_HELP = """
     Exit codes: 0 every gate holds, 1 a --fail-if gate failed (the failing
     ones are printed), 2 usage error (including a malformed --fail-if,
     --segment or --tolerance), 3 a log cannot be processed, 4 an output
-    cannot be written.
+    cannot be written (a missing or read-only folder is found before the
+    log is read), 130 interrupted by SIGINT (Ctrl-C), 143 by SIGTERM.
 """
 
 
@@ -384,6 +399,7 @@ def validate(log: Path, json_path: Path | None, settings, gates, params_path: Pa
     from .validation import validate_file
     from .workers import retain_freed_memory
 
+    _check_outputs(json_path, rrd)
     retain_freed_memory()  # the metrics' temporaries reuse freed memory (0.15 s of a 5-minute log)
     if method == "all":
         if rrd is not None or spawn:
@@ -465,7 +481,10 @@ def _progress_wanted() -> bool:
                   ".html (a self-contained page with a plot per log of estimate against reference).\n\n"
                   "    Exit code: that of the worst log (3 a log could not be processed, worse than 1 a gate "
                   "failed, worse than 0), at least 1 when a metric got worse than in --baseline by more than "
-                  "--regression-tol; 2 usage error, 4 a report cannot be written.\n" + _VALIDATE_HELP)  # fmt: skip
+                  "--regression-tol; 2 usage error, 4 a report cannot be written (its folder missing or "
+                  "read-only: refused before any log is read); 130 interrupted by SIGINT (Ctrl-C), 143 by "
+                  "SIGTERM: the workers are stopped, and the reports are written together, every one or none.\n"
+                  + _VALIDATE_HELP)  # fmt: skip
 @click.argument("paths", nargs=-1, required=True)
 @click.option("--report", "reports", multiple=True, required=True, type=click.Path(dir_okay=False, path_type=Path),
               help="Report to write: .json, .md, .xml (JUnit) or .html (repeatable).")
@@ -488,19 +507,33 @@ def _progress_wanted() -> bool:
 @reports_errors
 def batch(paths, reports, jobs: int | None, baseline: Path | None, regression_tol: float, compare_metrics,
           cluster: str | None, settings, gates, params_path: Path | None, method: str, read) -> None:
+    from .errors import Interrupted
+
+    try:
+        _batch(paths, reports, jobs, baseline, regression_tol, compare_metrics, cluster, settings, gates,
+               params_path, method, read)  # fmt: skip
+    except Interrupted as exc:  # stopped before the reports were renamed into place (they are all or none)
+        exc.detail = exc.detail or "no report written"
+        raise
+
+
+def _batch(paths, reports, jobs, baseline, regression_tol, compare_metrics, cluster, settings, gates, params_path,
+           method, read) -> None:  # fmt: skip
+    """The body of ``batch``."""
     from .workers import can_fork, default_jobs, retain_freed_memory, start_server
 
     if cluster is None and (jobs or default_jobs()) > 1 and not can_fork():
         start_server()  # the workers' fork server loads epslog while this process does its own imports
     retain_freed_memory()  # as in the workers, for logs validated in this process (--jobs 1)
     from .batch import run_batch
-    from .outputs.reports import REPORT_SUFFIXES, write_report
+    from .outputs.reports import REPORT_SUFFIXES, write_reports
     from .settings import DEFAULT_COMPARE, BatchSettings
 
     for report in reports:
         if report.suffix.lower() not in REPORT_SUFFIXES:
             raise click.BadParameter(f"{report}: unknown report format '{report.suffix}' "
                                      f"(use {', '.join(REPORT_SUFFIXES)})", param_hint="'--report'")  # fmt: skip
+    _check_outputs(*reports)
     try:
         batch_settings = BatchSettings(method=method, validation=settings, read=read, gates=gates, jobs=jobs,
                                        baseline=baseline, regression_tol=regression_tol,
@@ -523,8 +556,8 @@ def batch(paths, reports, jobs: int | None, baseline: Path | None, regression_to
     with bar if bar is not None else contextlib.nullcontext():
         result = run_batch(paths, params=params_path, settings=batch_settings, progress=progress)
     _print_regressions(result)
+    write_reports(reports, result, inputs=[baseline] if baseline else [])  # every one or none
     for report in reports:
-        write_report(report, result, inputs=[baseline] if baseline else [])
         click.echo(f"wrote {report}", err=True)
     click.echo(result.summary())
     if result.exit_code:
@@ -644,12 +677,19 @@ def main() -> None:
     os.environ.setdefault("ARROW_DEFAULT_MEMORY_POOL", "system")
     for key, value in QUIET_ENV.items():  # no BLAS or jemalloc threads: batch can fork its workers
         os.environ.setdefault(key, value)
-    try:
-        cli(prog_name="epslog")  # click's standalone mode ends in SystemExit with the exit code
-        code = 0
-    except SystemExit as exc:
-        code = exc.code
-    _exit_now(code)
+    from .errors import Interrupted
+    from .interrupts import signals_raise
+
+    with signals_raise():  # SIGINT and SIGTERM unwind the command as Interrupted: one line, 130 or 143
+        try:
+            cli(prog_name="epslog")  # click's standalone mode ends in SystemExit with the exit code
+            code = 0
+        except SystemExit as exc:
+            code = exc.code
+        except Interrupted as exc:  # a second signal meanwhile is ignored: the handler raises once
+            click.echo(f"Error: {exc.message}", err=True)
+            code = exc.exit_code
+        _exit_now(code)
 
 
 def _exit_now(code) -> None:

@@ -14,7 +14,10 @@ code  meaning
       or :class:`OptionError`
 3     the input cannot be processed (file, format, channel, data,
       parameter file)
-4     an output cannot be written
+4     an output cannot be written (also a missing or read-only
+      folder, found before any log is read)
+130   interrupted by SIGINT (Ctrl-C): :class:`Interrupted`
+143   interrupted by SIGTERM (``kill``, a CI runner, ``timeout``)
 ====  ==========================================================
 """
 
@@ -28,6 +31,8 @@ EXIT_GATE_FAILED = 1
 EXIT_USAGE = 2
 EXIT_INPUT = 3
 EXIT_OUTPUT = 4
+#: A process stopped by a signal exits 128 + the signal's number, as a shell reports one killed by it.
+EXIT_SIGNAL_BASE = 128
 
 
 class EpslogError(Exception):
@@ -90,6 +95,46 @@ def did_you_mean(name: str, candidates: Iterable[str]) -> str:
     if not close:
         return ""
     return "; did you mean " + ", ".join(repr(c) for c in close) + "?"
+
+
+class Interrupted(BaseException):
+    """The command was stopped by SIGINT or SIGTERM (see :mod:`epslog.interrupts`).
+
+    A :class:`BaseException`, as :class:`KeyboardInterrupt` is: the code that
+    reports one bad log among many (``except Exception``) lets it through.
+
+    Attributes
+    ----------
+    signum : int
+        The signal.
+    detail : str
+        What was done or left undone when it came (``no report written``),
+        or empty.
+    """
+
+    def __init__(self, signum: int, detail: str = "") -> None:
+        super().__init__(signum)
+        self.signum = int(signum)
+        self.detail = detail
+
+    @property
+    def exit_code(self) -> int:
+        """128 + the signal's number: 130 for SIGINT, 143 for SIGTERM."""
+        return EXIT_SIGNAL_BASE + self.signum
+
+    @property
+    def message(self) -> str:
+        """``interrupted (SIGINT)``, then ``; <detail>`` if any."""
+        import signal
+
+        try:
+            name = signal.Signals(self.signum).name
+        except ValueError:
+            name = f"signal {self.signum}"
+        return f"interrupted ({name})" + (f"; {self.detail}" if self.detail else "")
+
+    def __str__(self) -> str:
+        return self.message
 
 
 class EpslogWarning(UserWarning):

@@ -48,7 +48,6 @@ from __future__ import annotations
 import math
 import time as _time
 from collections.abc import Callable, Mapping, Sequence
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -389,27 +388,25 @@ def _run_search(start, cases, hold_cases, params, *, method, settings: SearchSet
     The pool's size only decides how many of a round's candidates run at
     once: they are drawn in this process and scored in order.
     """
+    import contextlib
+
     from .fit import evolution_strategy
+    from .workers import started_pool, starting  # forked from here where that is safe, as batch's workers
 
     jobs = min(settings.jobs, settings.population)  # more workers than candidates a round would idle
-    pool = None
-    if jobs > 1:
-        from .workers import pool_context  # forked from here where that is safe, as batch's workers
+    # an interrupt kills and reaps the workers at once rather than waiting for the round
+    pooled = started_pool(jobs, method, initializer=_init_worker, initargs=(cases, hold_cases, params, method))
+    with pooled if jobs > 1 else contextlib.nullcontext() as pool:
 
-        pool = ProcessPoolExecutor(max_workers=jobs, mp_context=pool_context(method), initializer=_init_worker,
-                                   initargs=(cases, hold_cases, params, method))  # fmt: skip
+        def run(points):
+            if pool is None:
+                return [evaluate(p, cases, hold_cases, params, method) for p in points]
+            with starting():
+                results = pool.map(_evaluate, points)
+            return list(results)
 
-    def run(points):
-        if pool is None:
-            return [evaluate(p, cases, hold_cases, params, method) for p in points]
-        return list(pool.map(_evaluate, points))
-
-    try:
         return evolution_strategy(run, start, rng=rng, budget=settings.budget, population=settings.population,
                                   sigma=settings.sigma, lower=lower, deadline=deadline, progress=progress)  # fmt: skip
-    finally:
-        if pool is not None:
-            pool.shutdown()
 
 
 # --- files ------------------------------------------------------------------------------------
@@ -487,13 +484,15 @@ def tune_files(
     ``.toml`` path) receives the resulting parameter file, which ``--params``
     takes; the search's generator is seeded with ``search_settings.seed``.
     """
-    from .files import write_text
+    from .files import check_output_folder, write_text
     from .io import read_log
 
     if bounds is None and search_settings is None:
         raise OptionError("say what to tune: --bounds, --search or both")
     if output is not None and Path(output).suffix.lower() != ".toml":
-        raise EpslogError(f"{output}: the tuned parameter file must end in .toml")
+        raise OptionError(f"{output}: the tuned parameter file must end in .toml")
+    if output is not None:
+        check_output_folder(output)  # before the logs are read and the search run
     from .params import load_params
 
     params = params if isinstance(params, Params) else load_params(params)

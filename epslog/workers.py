@@ -15,12 +15,18 @@ once, and start with it done:
   single-threaded process that imports :data:`PRELOAD` and the kernels, and
   forks the workers from there.
 
+Workers ignore SIGINT and die quietly on SIGTERM: a Ctrl-C, which the terminal sends to the whole
+process group, is the parent's to act on (:mod:`epslog.interrupts`); the
+parent then stops them (:func:`stop_pool`) instead of waiting for their
+tasks.
+
 This module imports nothing heavy, so that the command line can decide,
 and start the fork server if it must, before it imports numpy itself.
 """
 
 from __future__ import annotations
 
+import contextlib
 import os
 
 #: Modules the fork server imports once, so that each worker forked from it
@@ -113,19 +119,92 @@ def start_server() -> None:
 
     if "forkserver" not in mp.get_all_start_methods():
         return
-    from multiprocessing import forkserver
+    from multiprocessing import forkserver, resource_tracker
+
+    from .interrupts import signals_blocked
 
     _server_context()  # the preload list, which the server reads when it starts
     saved = {k: os.environ.get(k) for k in WORKER_ENV}
     os.environ.update(WORKER_ENV)  # the server process copies the environment when it starts, here
     try:
-        forkserver.ensure_running()
+        # the resource tracker first: starting it unblocks SIGINT and SIGTERM (they are its to ignore)
+        resource_tracker.ensure_running()
+        with signals_blocked():  # the server, and every worker it forks, start with SIGINT and SIGTERM blocked
+            forkserver.ensure_running()
     finally:
         for k, v in saved.items():
             if v is None:
                 os.environ.pop(k, None)
             else:
                 os.environ[k] = v
+
+
+@contextlib.contextmanager
+def started_pool(jobs: int, method: str, *, initializer, initargs=()):
+    """A ``ProcessPoolExecutor`` of ``jobs`` workers (:func:`pool_context`), stopped however the block ends.
+
+    The workers run ``initializer`` after
+    :func:`~epslog.interrupts.worker_signals`.  If the
+    block ends with an exception (an interrupt, an error in this process)
+    the workers are killed and reaped at once (:func:`stop_pool`) rather
+    than left to finish their tasks; otherwise the pool shuts down as usual.
+    Submit the tasks within :func:`starting`, so that the workers start
+    with the signals blocked.
+    """
+    from concurrent.futures import ProcessPoolExecutor
+
+    pool = ProcessPoolExecutor(max_workers=jobs, mp_context=pool_context(method), initializer=_quiet_initializer,
+                               initargs=(initializer, tuple(initargs)))  # fmt: skip
+    try:
+        yield pool
+        pool.shutdown()  # an interrupt while it waits for the workers to end stops them too
+    except BaseException:
+        stop_pool(pool)
+        raise
+
+
+@contextlib.contextmanager
+def starting():
+    """The block in which a pool's tasks are submitted, and so its workers started.
+
+    SIGINT and SIGTERM are blocked (a worker forked here inherits the block
+    until it ignores SIGINT) and held (a signal, to whichever thread it
+    comes, takes effect once every worker started is known to the pool, so
+    that :func:`stop_pool` finds it).
+    """
+    from .interrupts import held_signals, signals_blocked
+
+    with held_signals(), signals_blocked():
+        yield
+
+
+def _quiet_initializer(initializer, initargs) -> None:
+    from .interrupts import worker_signals
+
+    worker_signals()
+    initializer(*initargs)
+
+
+def stop_pool(pool, *, timeout: float = 1.0) -> None:
+    """Kill the worker processes of a ``ProcessPoolExecutor`` and reap them, without waiting for their tasks.
+
+    ``shutdown`` alone waits for the tasks already queued, which is what an
+    interrupted batch must not do.  Returns within about ``timeout`` [s].
+    """
+    import threading
+
+    processes = list((getattr(pool, "_processes", None) or {}).values())
+    for p in processes:
+        with contextlib.suppress(OSError, ValueError, AttributeError):
+            p.kill()
+    # Its workers dead, the pool's manager thread finds it broken and ends: waiting for that, for a bounded
+    # time, frees the pool's semaphores, which the resource tracker of a fork server would report as leaked.
+    closing = threading.Thread(target=pool.shutdown, kwargs={"wait": True, "cancel_futures": True}, daemon=True)
+    closing.start()
+    closing.join(timeout)
+    for p in processes:
+        with contextlib.suppress(OSError, ValueError, AttributeError, AssertionError):
+            p.join(timeout=0.1)
 
 
 #: glibc ``mallopt`` parameters (``malloc.h``) and the values set by
