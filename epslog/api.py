@@ -12,6 +12,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from .errors import OptionError
+from .files import check_output_folder
 from .log import Log
 from .observers.methods import DEFAULT_METHOD, get_method
 from .observers.run import Estimates
@@ -96,6 +97,9 @@ def estimate_file(
         raise OptionError(f"{output}: unknown output format '{Path(output).suffix}' (use .parquet or .csv)")
     if rrd is not None and Path(rrd).suffix.lower() != ".rrd":
         raise OptionError(f"{rrd}: a Rerun recording must end in .rrd")
+    for out in (output, rrd):  # a folder missing or read-only: said before the log is read
+        if out is not None:
+            check_output_folder(out)
     params = params if isinstance(params, Params) else load_params(params)
     # the estimate needs the required channels only; the recording shows the references too
     from .log import REQUIRED

@@ -1,4 +1,4 @@
-"""Atomic file output that never overwrites an input."""
+"""Atomic file output that never overwrites an input, and outputs written together: every one or none."""
 
 from __future__ import annotations
 
@@ -20,6 +20,42 @@ def check_not_input(out: Path, inputs: Iterable[str | Path]) -> None:
             raise OutputError(f"{out}: refusing to overwrite the input file {path}")
 
 
+def check_output_folder(out: str | Path) -> None:
+    """Raise :class:`OutputError` unless ``out``'s folder exists and this process may create files in it.
+
+    Cheap, and run before the work: an output that cannot be written is
+    found before any log is read, not after.  (The write itself may still
+    fail, on a full disk for one; it is atomic then too.)
+    """
+    out = Path(out)
+    parent = out.parent if str(out.parent) else Path(".")
+    if not parent.exists():
+        raise OutputError(f"{out}: the folder {parent} does not exist")
+    if not parent.is_dir():
+        raise OutputError(f"{out}: {parent} is not a folder")
+    if not os.access(parent, os.W_OK | os.X_OK):
+        raise OutputError(f"{out}: cannot write in {parent}: permission denied")
+    if out.is_dir():
+        raise OutputError(f"{out}: is a folder")
+
+
+def _temp_beside(out: Path) -> Path:
+    """An empty temporary file in ``out``'s folder, with the permissions a plain ``open()`` would give."""
+    parent = out.parent if str(out.parent) else Path(".")
+    if not parent.is_dir():
+        raise OutputError(f"{out}: the folder {parent} does not exist")
+    try:
+        fd, tmp = tempfile.mkstemp(prefix=f".{out.name}.", suffix=".tmp", dir=parent)
+    except OSError as exc:
+        raise OutputError(f"{out}: cannot write in {parent}: {exc.strerror or exc}") from None
+    os.close(fd)
+    # mkstemp creates 0600
+    umask = os.umask(0)
+    os.umask(umask)
+    os.chmod(tmp, 0o666 & ~umask)
+    return Path(tmp)
+
+
 @contextlib.contextmanager
 def atomic_path(out: str | Path, *, inputs: Iterable[str | Path] = ()) -> Iterator[Path]:
     """Yield a temporary path beside ``out``; rename it to ``out`` if the block succeeds.
@@ -29,19 +65,7 @@ def atomic_path(out: str | Path, *, inputs: Iterable[str | Path] = ()) -> Iterat
     """
     out = Path(out)
     check_not_input(out, inputs)
-    parent = out.parent if str(out.parent) else Path(".")
-    if not parent.is_dir():
-        raise OutputError(f"{out}: the folder {parent} does not exist")
-    try:
-        fd, tmp = tempfile.mkstemp(prefix=f".{out.name}.", suffix=".tmp", dir=parent)
-    except OSError as exc:
-        raise OutputError(f"{out}: cannot write in {parent}: {exc.strerror or exc}") from None
-    os.close(fd)
-    tmp_path = Path(tmp)
-    # mkstemp creates 0600; give the output the permissions a plain open() would.
-    umask = os.umask(0)
-    os.umask(umask)
-    os.chmod(tmp_path, 0o666 & ~umask)
+    tmp_path = _temp_beside(out)
     try:
         yield tmp_path
         os.replace(tmp_path, out)
@@ -71,3 +95,45 @@ def json_text(data) -> str:
 def write_json(path: str | Path, data, *, inputs: Iterable[str | Path] = ()) -> Path:
     """Write ``data`` as :func:`json_text` atomically, never over one of ``inputs``."""
     return write_text(path, json_text(data), inputs=inputs)
+
+
+@contextlib.contextmanager
+def atomic_paths(outs: Iterable[str | Path], *, inputs: Iterable[str | Path] = (),
+                 detail: str = "every output written") -> Iterator[list[Path]]:  # fmt: skip
+    """Yield a temporary path beside each of ``outs``; rename them all into place if the block succeeds.
+
+    Every output is written or none: on an exception in the block every
+    temporary file is removed and no output touched; the renames run with
+    SIGINT and SIGTERM held back (:func:`epslog.interrupts.held_signals`),
+    so that a signal arriving then takes effect once all are done (the
+    :class:`~epslog.errors.Interrupted` it raises then carries ``detail``).
+    Should a rename fail (a folder removed meanwhile), the outputs already
+    renamed are removed again.
+    """
+    from .interrupts import held_signals
+
+    outs = [Path(o) for o in outs]
+    inputs = list(inputs)
+    tmps: list[Path] = []
+    try:
+        for out in outs:
+            check_not_input(out, inputs)
+            tmps.append(_temp_beside(out))
+        try:
+            yield list(tmps)
+        except OSError as exc:  # which output failed: the one whose temporary file the error names, if any
+            named = [o for o, t in zip(outs, tmps) if exc.filename is not None and str(t) == str(exc.filename)]
+            raise OutputError(f"{', '.join(map(str, named or outs))}: cannot write: {exc.strerror or exc}") from None
+        with held_signals(detail=detail):
+            done: list[Path] = []
+            try:
+                for tmp, out in zip(tmps, outs):
+                    os.replace(tmp, out)
+                    done.append(out)
+            except OSError as exc:
+                for out in done:
+                    out.unlink(missing_ok=True)
+                raise OutputError(f"{outs[len(done)]}: cannot write: {exc.strerror or exc}") from None
+    finally:
+        for tmp in tmps:
+            tmp.unlink(missing_ok=True)

@@ -498,6 +498,11 @@ def validate_file(
     rrd : str or Path, optional
         Where to write a Rerun recording of the run, with the metrics table.
     """
+    from .files import check_output_folder
+
+    for out in (json_path, rrd):  # a folder missing or read-only: said before the log is read
+        if out is not None:
+            check_output_folder(out)
     params = params if isinstance(params, Params) else load_params(params)
     from .io import read_log
 

@@ -15,7 +15,8 @@
     One page, no network: the summary table, and per log its metrics and a
     plot (inline SVG drawn here) of each estimate against its reference.
 
-Every report is written atomically and never over an input.
+Every report is written atomically and never over an input; the reports of
+one batch are written together, every one or none (:func:`write_reports`).
 """
 
 from __future__ import annotations
@@ -30,8 +31,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import OptionError
-from ..files import atomic_path
+from ..errors import OptionError, OutputError
+from ..files import atomic_paths
 from ..quantities import QUANTITIES, UNITS
 
 REPORT_SUFFIXES = (".json", ".md", ".xml", ".html")
@@ -62,18 +63,33 @@ def write_report(path: str | Path, batch, *, inputs: Iterable[str | Path] = ()) 
     OutputError
         The file cannot be written.
     """
-    path = Path(path)
-    suffix = path.suffix.lower()
+    return write_reports([path], batch, inputs=inputs)[0]
+
+
+def write_reports(paths: Sequence[str | Path], batch, *, inputs: Iterable[str | Path] = ()) -> list[Path]:
+    """Write ``batch`` to every one of ``paths`` (each in the format of its suffix), every one or none.
+
+    Each is rendered and written to a temporary file first; they are renamed
+    into place together once all are (:func:`epslog.files.atomic_paths`), so
+    that an error or an interrupt on the way leaves none of them written.
+    Raises as :func:`write_report` does.
+    """
+    paths = [Path(p) for p in paths]
     renderers = {".json": render_json, ".md": render_markdown, ".xml": render_junit, ".html": render_html}
-    if suffix not in renderers:
-        raise OptionError(f"{path}: unknown report format '{path.suffix}' (use {', '.join(REPORT_SUFFIXES)})")
-    text = renderers[suffix](batch)
+    for path in paths:
+        if path.suffix.lower() not in renderers:
+            raise OptionError(f"{path}: unknown report format '{path.suffix}' (use {', '.join(REPORT_SUFFIXES)})")
     protected = [*inputs, *(o.path for o in batch.outcomes)]
     if batch.baseline is not None:
         protected.append(batch.baseline.baseline)
-    with atomic_path(path, inputs=protected) as tmp:
-        tmp.write_text(text, encoding="utf-8")
-    return path
+    with atomic_paths(paths, inputs=protected, detail="every report written") as tmps:
+        for path, tmp in zip(paths, tmps):
+            text = renderers[path.suffix.lower()](batch)
+            try:
+                tmp.write_text(text, encoding="utf-8")
+            except OSError as exc:
+                raise OutputError(f"{path}: cannot write: {exc.strerror or exc}") from None
+    return paths
 
 
 # ---------------------------------------------------------------------------
