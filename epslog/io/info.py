@@ -11,6 +11,7 @@ channels are there, what :func:`epslog.io.read_log` would make of the file
 from __future__ import annotations
 
 import json
+import re
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -22,11 +23,13 @@ from ..log import CANONICAL, REQUIRED, UNITS
 from ..stats import median
 from .options import ReadOptions, read_options
 from .registry import format_named
+from .source import NoTimeColumn
 
 if TYPE_CHECKING:
     from ..align.series import Clock
     from ..mapping import ChannelMap
     from .source import Source
+    from .table import Table
 
 
 @dataclass(kw_only=True)
@@ -170,10 +173,10 @@ class LogInfo:
             out.append("")
             head = f"{g.kind} {g.name}" if g.kind != "table" else "columns"
             out.append(f"{head} ({g.description})" if g.description else head)
-            if g.clock is None:
-                out.append("  no samples")
-            else:
+            if g.clock is not None:
                 out.append(f"  {_clock_line(g.clock)}")
+            elif g.kind != "table":  # a table without a time column says its rows in its description
+                out.append("  no samples")
             width = max((len(f.name) for f in g.fields), default=0)
             for f in g.fields:
                 unit = f"[{f.unit}]" if f.unit else ""
@@ -221,6 +224,84 @@ class LogInfo:
             if self.alignment is None or w not in self.alignment.get("warnings", []):
                 out.append(f"warning: {w}")
         return "\n".join(out)
+
+
+#: Names a time column goes by (compared without case, unit and punctuation).
+TIME_NAMES = ("time", "t", "timestamp", "times", "zeit", "sec", "seconds", "secs", "elapsed", "elapsed_time",
+              "time_s", "timestamps", "stamp", "ts", "abs_time", "rel_time")  # fmt: skip
+
+
+def _bare_name(name: str) -> tuple[str, str | None]:
+    """``('Time', 's')`` from ``'Time [s]'`` or ``'Time (s)'``; ``(name, None)`` without a unit in it."""
+    m = re.fullmatch(r"\s*(.*?)\s*[\[(]\s*([^\])]*?)\s*[\])]\s*", name)
+    return (m.group(1), m.group(2) or None) if m else (name.strip(), None)
+
+
+def suggest_time_columns(table: Table) -> list[str]:
+    """The columns of ``table`` that may be its time, likeliest first.
+
+    A candidate holds strictly increasing finite numbers (or date-times);
+    one named like a time (:func:`timelike`) comes before one that is only
+    increasing.  A column that is not increasing is no candidate, whatever
+    its name.
+    """
+    named, increasing = [], []
+    for name in table.columns:
+        try:
+            ns = table.datetime_ns(name)
+            if ns is not None:
+                values = ns.astype(np.float64)
+            else:
+                values = table.float_column(name) if table.is_numeric(name) else None
+        except EpslogError:
+            values = None
+        if values is None or values.size < 2 or not np.all(np.isfinite(values)) or not np.all(np.diff(values) > 0):
+            continue
+        (named if timelike(name) else increasing).append(name)
+    return named + increasing
+
+
+def timelike(name: str) -> bool:
+    """Whether a column's name is one a time goes by (:data:`TIME_NAMES`, ``..._time``, ``time_...``, any unit)."""
+    bare = re.sub(r"[^a-z0-9]+", "_", _bare_name(name)[0].lower()).strip("_")
+    return bare in TIME_NAMES or bare.endswith(("_time", "_t", "_sec", "zeit")) or bare.startswith("time_")
+
+
+def _describe_table(path: Path, fmt: str, table: Table, *, problem: str, warnings: list[str]) -> LogInfo:
+    """The report of a table without the time column it is read with: every column, and the likely time."""
+    fields = []
+    for name in table.columns:
+        numeric, empty = table.is_numeric(name), None
+        if numeric:
+            try:
+                empty = int(np.count_nonzero(~np.isfinite(table.float_column(name))))
+            except EpslogError:
+                numeric = False
+        typ = "double" if isinstance(table.columns[name], np.ndarray) else str(table.columns[name].type)
+        fields.append(FieldInfo(name=name, unit=table.units.get(name) or _bare_name(name)[1], type=typ,
+                                numeric=numeric, empty=empty, note=f"{empty} empty" if empty else ""))  # fmt: skip
+    candidates = suggest_time_columns(table)
+    if candidates:
+        best = candidates[0]
+        why = "strictly increasing, named like a time" if timelike(best) else "strictly increasing"
+        hint = f"the time is probably column '{best}' ({why}): name it in a --map file, [channels] time = {json.dumps(best)}"
+        if len(candidates) > 1:
+            hint += f" (also increasing: {', '.join(repr(c) for c in candidates[1:4])})"
+    else:
+        hint = "no column holds strictly increasing numbers, as a time column must"
+    channels = []
+    for name in CANONICAL:
+        found = name in table.columns and name != "time"
+        channels.append(ChannelStatus(channel=name, required=name in REQUIRED or name == "time", found=found,
+                                      source=name if found else None, unit=table.units.get(name) if found else None,
+                                      si_unit=UNITS[name], note=hint if name == "time" else ""))  # fmt: skip
+    rows = table.num_rows
+    group = GroupInfo(name="table", kind="table", description=f"{rows} rows, no time column", clock=None, fields=fields)
+    details = {"rows": rows, "time_column": None, "time_candidates": candidates, **table.details}
+    if table.units:
+        details["units"] = dict(table.units)
+    return LogInfo(path=str(path), format=fmt, details=details, groups=[group], channels=channels,
+                   problem=f"{problem}; {hint}", warnings=list(warnings))  # fmt: skip
 
 
 def _metadata_lines(details: dict) -> list[str]:
@@ -309,7 +390,10 @@ def describe_file(path: str | Path, options: ReadOptions | None = None, **overri
     cmap = as_mapping(options.mapping)
     options = replace(options, mapping=cmap, gap_factor=gap_factor)
     notes: list[str] = []
-    src = open_source(path, options, notes=notes)
+    try:
+        src = open_source(path, options, notes=notes)
+    except NoTimeColumn as exc:  # what one runs info for: to write the map that names the time column
+        return _describe_table(path, exc.format, exc.table, problem=str(exc), warnings=notes)
     try:
         groups = src.groups(gap_factor)
         channels = _channel_status(src, cmap)

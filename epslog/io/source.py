@@ -201,6 +201,15 @@ def missing(
     return ChannelError(f"{path}: no {what} '{name}'{why}{did_you_mean(name, candidates)}")
 
 
+class NoTimeColumn(ChannelError):
+    """A table (CSV, Parquet) has no column of the time name; ``table`` and ``format``: what was read, for ``info``."""
+
+    def __init__(self, message: str, *, table: Table, fmt: str) -> None:
+        super().__init__(message)
+        self.table = table
+        self.format = fmt
+
+
 class TableSource(Source):
     """A CSV or Parquet table: every column on the one time column.
 
@@ -247,11 +256,12 @@ class TableSource(Source):
         name = time.source if time is not None else "time"
         if name not in table.columns:
             if time is None:
-                raise ChannelError(f"{table.source}: missing time column 'time'{did_you_mean('time', table.columns)}")
-            raise ChannelError(
+                raise NoTimeColumn(f"{table.source}: missing time column 'time'{did_you_mean('time', table.columns)}",
+                                   table=table, fmt=fmt)  # fmt: skip
+            raise NoTimeColumn(
                 f"{table.source}: no time column '{name}' (the source of 'time' in {map_path or 'the mapping'})"
-                f"{did_you_mean(name, table.columns)}"
-            )
+                f"{did_you_mean(name, table.columns)}", table=table, fmt=fmt,
+            )  # fmt: skip
         self.time_column = name
         where = f"{table.source}, column '{name}' (time)"
         ns = table.datetime_ns(name)
