@@ -95,18 +95,36 @@ rrd_option = click.option(
     help="Also write a Rerun recording (.rrd) of the run, to open with the Rerun viewer.",
 )
 spawn_option = click.option(
-    "--spawn", is_flag=True, help="Open the run in the Rerun viewer (a temporary .rrd unless --rrd is given)."
+    "--spawn", is_flag=True,
+    help="Open the run in the Rerun viewer (a temporary .rrd unless --rrd is given, removed once the viewer is "
+         "closed); exit code 4 if the viewer cannot start (no display, no viewer).",
 )
 
 
-def _viewer_target(rrd: Path | None, spawn: bool, log: Path) -> Path | None:
-    """Where the recording goes: --rrd, or a temporary file for --spawn alone."""
+@contextlib.contextmanager
+def _viewer_recording(rrd: Path | None, spawn: bool, log: Path):
+    """Where the recording goes, ``(path or None, temporary folder or None)``: --rrd, or a temporary file for
+    --spawn alone, whose folder is removed if the block fails (else once the viewer is closed)."""
     if rrd is not None or not spawn:
-        return rrd
+        yield rrd, None
+        return
+    import shutil
     import tempfile
 
     folder = Path(tempfile.mkdtemp(prefix="epslog-"))
-    return folder / f"{Path(log).stem}.rrd"
+    try:
+        yield folder / f"{Path(log).stem}.rrd", folder
+    except BaseException:
+        shutil.rmtree(folder, ignore_errors=True)
+        raise
+
+
+def _open_viewer(target: Path, folder: Path | None) -> None:
+    """Open ``target`` in the viewer; a failure to start it is one ``Error:`` line and exit code 4."""
+    from .outputs.viewer import open_viewer
+
+    with _library_errors():
+        open_viewer(target, remove=folder)
 
 
 FILL_CHOICES = ("interpolate", "hold")
@@ -212,17 +230,15 @@ def estimate(log: Path, output: Path | None, params_path: Path | None, method: s
 
     if output is None and rrd is None and not spawn:
         raise click.UsageError("give -o/--output, --rrd or --spawn: there is nothing to write")
-    target = _viewer_target(rrd, spawn, log)
-    # without a recording, the table is written block by block: memory holds the log and one block
-    result = estimate_file(log, output=output, params=params_path, method=method, rrd=target, read=read,
-                           keep_estimates=target is not None)
-    log_ = result.log
-    written = ", ".join(str(p) for p in (output, target) if p is not None)
-    click.echo(f"{written}: {len(log_)} samples, {log_.duration:.3f} s, method {method}", err=True)
-    if spawn:
-        from .outputs.rrd import open_viewer
-
-        open_viewer(target)
+    with _viewer_recording(rrd, spawn, log) as (target, folder):
+        # without a recording, the table is written block by block: memory holds the log and one block
+        result = estimate_file(log, output=output, params=params_path, method=method, rrd=target, read=read,
+                               keep_estimates=target is not None)
+        log_ = result.log
+        written = ", ".join(str(p) for p in (output, target) if p is not None)
+        click.echo(f"{written}: {len(log_)} samples, {log_.duration:.3f} s, method {method}", err=True)
+        if spawn:
+            _open_viewer(target, folder)
 
 
 @cli.command(short_help="Run the observers over LOG and open the Rerun viewer.")
@@ -234,16 +250,17 @@ def estimate(log: Path, output: Path | None, params_path: Path | None, method: s
 def view(log: Path, params_path: Path | None, method: str, read) -> None:
     """Run the observers over LOG and open the result in the Rerun viewer (desktop).
 
-    The recording is written to a temporary file, which is kept for the
-    viewer to read; its path is printed.
+    The recording is written to a temporary folder, removed once the viewer
+    is closed; its path is printed.  A viewer that cannot start (no
+    display, the viewer missing, a crash at start) is an error: exit code 4,
+    its reason on one line, and the folder removed.
     """
     from .api import estimate_file
-    from .outputs.rrd import open_viewer
 
-    target = _viewer_target(None, True, log)
-    estimate_file(log, params=params_path, method=method, rrd=target, read=read)
-    click.echo(f"{target}: opening the Rerun viewer", err=True)
-    open_viewer(target)
+    with _viewer_recording(None, True, log) as (target, folder):
+        estimate_file(log, params=params_path, method=method, rrd=target, read=read)
+        click.echo(f"{target}: opening the Rerun viewer", err=True)
+        _open_viewer(target, folder)
 
 
 @cli.command(short_help="Simulate a scenario with known ground truth as a log.")
@@ -406,19 +423,17 @@ def validate(log: Path, json_path: Path | None, settings, gates, params_path: Pa
             raise click.UsageError("--rrd and --spawn need one method, not --method all")
         _validate_all(log, json_path, gates, params=params_path, settings=settings, read=read)
         return
-    target = _viewer_target(rrd, spawn, log)
-    result = validate_file(log, params=params_path, method=method, settings=settings, rrd=target, read=read)
-    if spawn:
-        from .outputs.rrd import open_viewer
-
-        open_viewer(target)
-    results = evaluate_gates(gates, result)
-    text = _text_stream(json_path)
-    click.echo(result.format_table(), err=text)
-    _json_out(json_path, result, log, {"gates": [g.to_dict() for g in results]})
-    for g in results:
-        if not g.failed:
-            click.echo(f"gate ok: {g.message}", err=text)
+    with _viewer_recording(rrd, spawn, log) as (target, folder):
+        result = validate_file(log, params=params_path, method=method, settings=settings, rrd=target, read=read)
+        results = evaluate_gates(gates, result)
+        text = _text_stream(json_path)
+        click.echo(result.format_table(), err=text)
+        _json_out(json_path, result, log, {"gates": [g.to_dict() for g in results]})
+        for g in results:
+            if not g.failed:
+                click.echo(f"gate ok: {g.message}", err=text)
+        if spawn:  # after the metrics: a viewer that cannot start does not hide them
+            _open_viewer(target, folder)
     _fail_on([(None, g) for g in results])
 
 

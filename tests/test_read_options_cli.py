@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import shutil
 
 from click.testing import CliRunner
 from conftest import SAMPLE_LOGS
@@ -28,8 +29,9 @@ def test_validate_batch_tune_view_take_a_map(tmp_path, monkeypatch):
     res = run("tune", *DSPACE, "--bounds")
     assert res.exit_code == 0 and "L1  measured" in res.output, res.output
     opened = []
-    monkeypatch.setattr("epslog.outputs.rrd.open_viewer", opened.append)
+    monkeypatch.setattr("epslog.outputs.viewer.open_viewer", lambda path, remove=None: opened.append((path, remove)))
     assert run("view", *DSPACE).exit_code == 0 and len(opened) == 1
+    shutil.rmtree(opened[0][1])  # the temporary folder, as the viewer removes it once closed
 
 
 def test_without_the_map_the_names_are_missing():

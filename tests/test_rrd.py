@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import shutil
 import subprocess
 import sys
 
@@ -111,14 +112,16 @@ def test_rrd_errors_leave_nothing(tmp_path, sim_log):
 
 def test_spawn_and_view_open_the_viewer(tmp_path, sim_log, monkeypatch):
     opened = []
-    monkeypatch.setattr("epslog.outputs.rrd.open_viewer", lambda path: opened.append(path))
+    monkeypatch.setattr("epslog.outputs.viewer.open_viewer", lambda path, remove=None: opened.append((path, remove)))
     res = CliRunner().invoke(cli, ["view", str(sim_log)])
     assert res.exit_code == 0, res.output
     res = CliRunner().invoke(cli, ["estimate", str(sim_log), "--spawn", "--rrd", str(tmp_path / "s.rrd")])
     assert res.exit_code == 0, res.output
-    assert len(opened) == 2 and opened[1] == tmp_path / "s.rrd"
-    assert all(p.exists() and p.suffix == ".rrd" for p in opened)
-    assert len(read_rrd_series(opened[0])["/rack_force"][0]) == 2501
+    assert len(opened) == 2 and opened[1] == (tmp_path / "s.rrd", None)  # the user's file: not to remove
+    assert all(p.exists() and p.suffix == ".rrd" for p, _ in opened)
+    assert len(read_rrd_series(opened[0][0])["/rack_force"][0]) == 2501
+    assert opened[0][1] == opened[0][0].parent  # the temporary folder, for the viewer to remove once closed
+    shutil.rmtree(opened[0][1])  # as the viewer would
 
 
 def test_validate_rrd_has_references_errors_and_metrics(tmp_path, sim_log, params):

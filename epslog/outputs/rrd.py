@@ -31,7 +31,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from ..errors import OptionError, OutputError
+from ..errors import OptionError
 from ..files import atomic_path
 from ..observers.methods import get_method
 
@@ -428,18 +428,3 @@ def read_rrd_series(path: str | Path) -> dict[str, tuple[np.ndarray, np.ndarray]
         order = np.argsort(t, kind="stable")
         out[entity] = (t[order], v[order])
     return out
-
-
-def open_viewer(path: str | Path) -> None:
-    """Start the Rerun viewer on ``path`` in the background (the ``rerun`` of this environment)."""
-    import subprocess
-    import sys
-
-    try:
-        subprocess.Popen(
-            [sys.executable, "-m", "rerun", str(path)],
-            stdin=subprocess.DEVNULL,
-            start_new_session=True,
-        )
-    except OSError as exc:
-        raise OutputError(f"cannot start the Rerun viewer on {path}: {exc}") from None
