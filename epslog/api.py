@@ -111,10 +111,11 @@ def estimate_file(
     meta = {"epslog.method": method, "epslog.log": str(log_path), "epslog.params": params.to_toml()}
 
     def write_output(est):
-        return None if output is None else write_table(output, est.columns(), inputs=[log_path], metadata=meta)
+        return None if output is None else write_table(output, est.columns(), inputs=[log_path], metadata=meta,
+                                                       units=Estimates.UNITS)  # fmt: skip
 
     if rrd is None and output is not None and not keep_estimates:
-        with open_table(output, Estimates.COLUMNS, inputs=[log_path], metadata=meta) as table:
+        with open_table(output, Estimates.COLUMNS, inputs=[log_path], metadata=meta, units=Estimates.UNITS) as table:
             for block in iter_estimate(log, params, method=method, block=ROW_GROUP_ROWS):
                 table.write(block.columns())
         est, written = None, Path(output)
@@ -238,5 +239,7 @@ def simulate_file(
     log.metadata["seed"] = seed
     cols = {"time": log.time, **{name: log[name] for name in SIM_COLUMNS[1:]}}
     meta = {"epslog.scenario": scenario, "epslog.seed": str(seed), "epslog.params": params.to_toml()}
-    path = write_table(output, cols, metadata=meta)
+    from .log import UNITS
+
+    path = write_table(output, cols, metadata=meta, units={name: UNITS[name] for name in cols if name in UNITS})
     return SimulateResult(log=log, params=params, output=path)

@@ -281,11 +281,23 @@ def simulate(scenario: str, output: Path, seed: int, duration: float | None, par
     click.echo(f"{output}: scenario {scenario}, {len(result.log)} samples, seed {seed}", err=True)
 
 
-@cli.command("params")
+@cli.command("params", short_help="Print the parameter set as a TOML parameter file, with units.")
 @params_option
 @reports_errors
 def show_params(params_path: Path | None) -> None:
-    """Print the effective parameter set as a TOML parameter file."""
+    """Print the effective parameter set as a TOML parameter file, each key's SI unit beside it.
+
+    \b
+    The file's 'preset' key says where the keys a file leaves out come from:
+      "paper"  (the default, when the key is absent) the built-in preset:
+               the paper's Table I (partly inferred, docs/model.md) and
+               tuned observer bounds;
+      "none"   every [plant] key must be given, so that no inferred Table I
+               value is used for a testbed by accident ([observer] and
+               [tyre] keys left out still come from the preset).
+    The file printed gives every key, with preset = "none"; --params FILE
+    reads it back.
+    """
     from .params import load_params
 
     click.echo(load_params(params_path).to_toml(), nl=False)

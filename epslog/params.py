@@ -164,14 +164,71 @@ class Params:
         return out
 
     def to_toml(self) -> str:
-        """The parameters as a TOML parameter file that :func:`load_params` reads back."""
-        lines = [f"# epslog parameters (from {self.source})", 'preset = "none"']
+        """The parameters as a TOML parameter file that :func:`load_params` reads back.
+
+        Each key has its SI unit and meaning beside it as a comment
+        (:data:`PARAM_UNITS`), and the file begins with what ``preset`` is.
+        """
+        lines = [f"# epslog parameters (from {self.source}); SI units, given beside each key.", *PRESET_HELP,
+                 'preset = "none"']  # fmt: skip
         for table, values in self.to_dict().items():
             lines.append(f"\n[{table}]")
             if table == "kalman":
-                lines.append("# keys left out are derived from each log (docs/kalman.md)")
-            lines.extend(f"{key} = {value!r}" for key, value in values.items())
+                lines.append("# keys left out are derived from each log (docs/kalman.md); any of these may be set:")
+                lines.extend(f"# {key} = ...  # {unit}  {what}" for key, (unit, what) in PARAM_UNITS[table].items()
+                             if key not in values)  # fmt: skip
+            pairs = [(f"{key} = {value!r}", PARAM_UNITS[table][key]) for key, value in values.items()]
+            width = max((len(text) for text, _ in pairs), default=0)
+            lines.extend(f"{text:<{width}}  # {unit}  {what}" for text, (unit, what) in pairs)
         return "\n".join(lines) + "\n"
+
+
+#: What the ``preset`` key of a parameter file is, as ``epslog params`` writes it (comment lines).
+PRESET_HELP = (
+    "#",
+    "# preset: where the keys a file leaves out come from.",
+    '#   "paper" (the default, when the key is absent): the built-in preset, the parameters of the paper',
+    "#            (Table I, partly inferred: docs/model.md) and tuned observer bounds (epslog/presets/paper.toml);",
+    '#   "none":  every [plant] key must be given, so that no inferred Table I value is used for a testbed',
+    "#            by accident; [observer] and [tyre] keys left out still come from the paper preset.",
+    "# This file gives every key: edit the values for your testbed, or delete lines to take the preset's",
+    '# (with preset = "paper").',
+)
+
+#: The SI unit and the meaning of each parameter, by table (the comments ``epslog params`` writes).
+PARAM_UNITS: dict[str, dict[str, tuple[str, str]]] = {
+    "plant": {
+        "J_s": ("kg m^2", "inertia of the steering wheel and upper column"),
+        "I_c": ("kg m^2", "inertia of the intermediate shaft"),
+        "I_m": ("kg m^2", "inertia of the motor shaft"),
+        "m": ("kg", "mass of the steering rack"),
+        "d_s": ("Nm s/rad", "viscous damping of the steering column"),
+        "d_m": ("Nm s/rad", "viscous damping of the intermediate shaft and motor"),
+        "k_s": ("Nm/rad", "stiffness of the torsion bar (torque sensor)"),
+        "r_t": ("m", "pinion radius"),
+        "r_m": ("-", "gear ratio from the motor shaft to the intermediate shaft"),
+    },
+    "observer": {
+        "L1": ("Nm/s", "bound on |dT_d/dt|: the gains (12)"),
+        "L2": ("rad/s^2", "bound on |d omega_t/dt|: the gains (17)"),
+        "alpha": ("rad^(1/2)/s^(5/2)", "rate of change of k5 (23a)"),
+        "beta": ("rad/s", "half-width of the band |e3| <= beta (23a)"),
+        "gamma": ("rad^(1/2)/s^(5/2)", "growth rate of k5 while k5 <= delta (23a)"),
+        "delta": ("rad^(1/2)/s^(3/2)", "lower bound (and start) of k5 (23a)"),
+        "epsilon": ("rad^(1/2)/s^(3/2)", "k6 = 2 epsilon k5 (23b)"),
+    },
+    "tyre": {
+        "d": ("N s/m", "damping of the tyre model (25); simulator only"),
+        "k": ("N/m", "stiffness of the tyre model (25); simulator only"),
+    },
+    "kalman": {
+        "wheel_velocity_noise": ("rad/s", "standard deviation of the wheel-velocity sensor's noise"),
+        "torque_noise": ("Nm", "standard deviation of the torque sensor's noise"),
+        "motor_torque_noise": ("Nm", "standard deviation of the logged motor torque's noise"),
+        "driver_torque_q": ("Nm^2/s^3", "spectral density of the noise driving d^2 T_d/dt^2"),
+        "rack_force_q": ("N^2/s^3", "spectral density of the noise driving d^2 F/dt^2"),
+    },
+}
 
 
 _TABLES: dict[str, type] = {

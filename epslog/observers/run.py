@@ -55,6 +55,9 @@ class Estimates:
 
     #: Column names of the estimate output table, in order.
     COLUMNS = ("time", "driver_torque_est", "shaft_velocity_est", "rack_force_est", "kappa5")
+    #: SI unit of each output column (kappa5: the adaptive gain k5 of (23a), the unit of delta).
+    UNITS = {"time": "s", "driver_torque_est": "Nm", "shaft_velocity_est": "rad/s", "rack_force_est": "N",
+             "kappa5": "rad^(1/2)/s^(3/2)"}  # fmt: skip
 
     def columns(self) -> dict[str, np.ndarray]:
         """The output table: ``time`` and the estimates under their output names."""

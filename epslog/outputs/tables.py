@@ -50,6 +50,7 @@ def open_table(
     *,
     inputs: Iterable[str | Path] = (),
     metadata: Mapping[str, str] | None = None,
+    units: Mapping[str, str] | None = None,
 ) -> Iterator[TableWriter]:
     """Open ``path`` for writing a table of float64 columns ``names``, block by block, atomically.
 
@@ -68,6 +69,10 @@ def open_table(
         Files the output must not overwrite.
     metadata : mapping of str to str, optional
         Key-value metadata stored in the Parquet schema (ignored for CSV).
+    units : mapping of str to str, optional
+        The unit of each column named, stored in its Parquet field metadata
+        as ``{"unit": ...}``, where epslog's Parquet reader (and others) find
+        it (ignored for CSV).
 
     Yields
     ------
@@ -80,7 +85,9 @@ def open_table(
     suffix = path.suffix.lower()
     if suffix not in TABLE_SUFFIXES:
         raise OptionError(f"{path}: unknown output format '{path.suffix}' (use .parquet or .csv)")
-    schema = pa.schema([pa.field(str(n), pa.float64()) for n in names])
+    units = units if units and suffix == ".parquet" else {}
+    schema = pa.schema([pa.field(str(n), pa.float64(), metadata={"unit": units[n]} if n in units else None)
+                        for n in names])  # fmt: skip
     if metadata and suffix == ".parquet":
         schema = schema.with_metadata({str(k): str(v) for k, v in metadata.items()})
     with atomic_path(path, inputs=inputs) as tmp:
@@ -107,6 +114,7 @@ def write_table(
     *,
     inputs: Iterable[str | Path] = (),
     metadata: Mapping[str, str] | None = None,
+    units: Mapping[str, str] | None = None,
 ) -> Path:
     """Write ``columns`` (float64 arrays of one length) to ``path``, atomically.
 
@@ -120,7 +128,9 @@ def write_table(
         Files the output must not overwrite.
     metadata : mapping of str to str, optional
         Key-value metadata stored in the Parquet schema (ignored for CSV).
+    units : mapping of str to str, optional
+        Column units, in the Parquet field metadata (see :func:`open_table`).
     """
-    with open_table(path, list(columns), inputs=inputs, metadata=metadata) as table:
+    with open_table(path, list(columns), inputs=inputs, metadata=metadata, units=units) as table:
         table.write(columns)
     return Path(path)
