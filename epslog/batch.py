@@ -165,6 +165,9 @@ class BatchResult:
         Wall time [s].
     baseline : BaselineComparison or None
         The comparison with ``--baseline``, if asked.
+    skipped : list of str
+        Files the folders and globs held that epslog itself wrote
+        (estimates), left out (:func:`written_by_epslog`).
     """
 
     outcomes: list[LogOutcome]
@@ -173,6 +176,7 @@ class BatchResult:
     jobs: int
     seconds: float
     baseline: BaselineComparison | None = None
+    skipped: list[str] = field(default_factory=list)
 
     @property
     def method(self) -> str:
@@ -227,6 +231,7 @@ class BatchResult:
             "counts": self.counts(),
             "exit_code": self.exit_code,
             "logs": [o.to_dict() for o in self.outcomes],
+            "skipped": list(self.skipped),
             "baseline": None if self.baseline is None else self.baseline.to_dict(),
         }
 
@@ -246,11 +251,14 @@ def _log_suffixes() -> tuple[str, ...]:
     return tuple(sorted(suffixes()))
 
 
-def collect_logs(paths: Iterable[str | Path]) -> tuple[list[str], list[LogOutcome]]:
+def collect_logs(paths: Iterable[str | Path], *, skipped: list[str] | None = None) -> tuple[list[str], list[LogOutcome]]:
     """Expand files, folders (searched recursively for log suffixes) and globs.
 
     A folder that is itself one log (a ROS 2 bag directory) is that log, and
-    a search does not look inside it for its storage files.
+    a search does not look inside it for its storage files.  A folder or a
+    glob leaves out the files epslog itself wrote (:func:`written_by_epslog`:
+    estimates), which are no logs; their paths go to ``skipped`` if given.
+    A file named on its own is taken as it is.
 
     Returns
     -------
@@ -263,10 +271,15 @@ def collect_logs(paths: Iterable[str | Path]) -> tuple[list[str], list[LogOutcom
     errors: list[LogOutcome] = []
     seen: set[str] = set()
 
-    def add(p: Path) -> None:
+    def add(p: Path, *, searched: bool = True) -> None:
         key = os.path.realpath(p)
-        if key not in seen:
-            seen.add(key)
+        if key in seen:
+            return
+        seen.add(key)
+        if searched and p.is_file() and written_by_epslog(p) is not None:
+            if skipped is not None:
+                skipped.append(str(p))
+        else:
             found.append(str(p))
 
     for raw in paths:
@@ -279,10 +292,14 @@ def collect_logs(paths: Iterable[str | Path]) -> tuple[list[str], list[LogOutcom
             if not files:
                 errors.append(_error(arg, InputFileError(
                     f"{arg}: no log files in this folder (looked for {', '.join(suffixes)})")))  # fmt: skip
+            before = len(found)
             for f in files:
                 add(f)
+            if files and len(found) == before and all(written_by_epslog(f) for f in files):
+                errors.append(_error(arg, InputFileError(
+                    f"{arg}: no log files in this folder, only {len(files)} written by epslog (estimates)")))  # fmt: skip
         elif p.exists():
-            add(p)
+            add(p, searched=False)
         elif glob.has_magic(arg):
             files = sorted(Path(f) for f in glob.glob(arg, recursive=True)
                            if Path(f).is_file() or _log_directory(Path(f)))  # fmt: skip
@@ -293,6 +310,38 @@ def collect_logs(paths: Iterable[str | Path]) -> tuple[list[str], list[LogOutcom
         else:
             errors.append(_error(arg, InputFileError(f"{arg}: no such file or folder")))
     return found, errors
+
+
+def written_by_epslog(path: str | Path) -> str | None:
+    """What output of epslog's ``path`` is (``'estimate'``), or ``None`` for a file epslog did not write.
+
+    Told by what epslog writes into the file, not by its name: an estimate
+    Parquet file's schema metadata (``epslog.method``), an estimate CSV
+    file's header (exactly :attr:`epslog.observers.run.Estimates.COLUMNS`).
+    A simulated log (``epslog simulate``) is a log, and ``None``.  A file
+    that cannot be read is ``None`` too: the reader reports it.
+    """
+    path = Path(path)
+    suffix = path.suffix.lower()
+    try:
+        if suffix in (".parquet", ".pq"):
+            import pyarrow as pa
+            import pyarrow.parquet as pq
+
+            try:
+                meta = pq.read_schema(path).metadata or {}
+            except (pa.ArrowException, ValueError):
+                return None
+            return "estimate" if b"epslog.method" in meta else None
+        if suffix in (".csv", ".tsv", ".txt"):
+            from .observers.run import Estimates
+
+            with open(path, "rb") as f:
+                head = f.readline(4096).decode("utf-8", "replace").strip().lstrip("\ufeff")
+            return "estimate" if tuple(n.strip() for n in head.split(",")) == Estimates.COLUMNS else None
+    except OSError:
+        return None
+    return None
 
 
 def _log_directory(path: Path) -> bool:
@@ -423,7 +472,8 @@ def run_batch(
     settings = settings if settings is not None else BatchSettings()
     params = params if isinstance(params, Params) else load_params(params)
     old = load_baseline(settings.baseline) if settings.baseline is not None else None
-    found, errors = collect_logs(paths)
+    skipped: list[str] = []
+    found, errors = collect_logs(paths, skipped=skipped)
     job = _Job(params=params, settings=settings)
     for e in errors:
         if progress is not None:
@@ -436,7 +486,8 @@ def run_batch(
         _run_local(found, job, done, progress, jobs=n_jobs)
     # Arguments that named no log keep their place before the logs found.
     outcomes = errors + [done[p] for p in found]
-    result = BatchResult(outcomes=outcomes, settings=settings, params_source=params.source, jobs=n_jobs, seconds=0.0)
+    result = BatchResult(outcomes=outcomes, settings=settings, params_source=params.source, jobs=n_jobs, seconds=0.0,
+                         skipped=skipped)  # fmt: skip
     if old is not None:
         result.baseline = compare_with_baseline(outcomes, old, baseline=str(settings.baseline),
                                                 tolerance=settings.regression_tol, metrics=settings.compare)  # fmt: skip

@@ -502,7 +502,8 @@ def _progress_wanted() -> bool:
 @cli.command(short_help="Validate many logs in parallel and write reports.",
              help="Validate many logs (files, folders, globs) in parallel and write reports.\n\n"
                   "    Each log is validated as by 'epslog validate' and the gates are checked on each; "
-                  "one log that cannot be processed is reported as an error beside the others. "
+                  "one log that cannot be processed is reported as an error beside the others. A folder or a "
+                  "glob leaves out the estimates epslog wrote (told by their content), and says so. "
                   "The report format follows the suffix of --report: .json (all results), .md (a summary "
                   "table for a merge request), .xml (JUnit: a test case per log, and one per gate of each log), "
                   ".html (a self-contained page with a plot per log of estimate against reference).\n\n"
@@ -571,7 +572,7 @@ def _batch(paths, reports, jobs, baseline, regression_tol, compare_metrics, clus
     if _progress_wanted():
         from .batch import collect_logs
 
-        found, unmatched = collect_logs(paths)
+        found, unmatched = collect_logs(paths, skipped=[])
         bar = click.progressbar(length=len(found) + len(unmatched), label="validating",
                                 file=click.get_text_stream("stderr"))  # fmt: skip
 
@@ -582,6 +583,11 @@ def _batch(paths, reports, jobs, baseline, regression_tol, compare_metrics, clus
 
     with bar if bar is not None else contextlib.nullcontext():
         result = run_batch(paths, params=params_path, settings=batch_settings, progress=progress)
+    if result.skipped:
+        names = ", ".join(result.skipped[:5]) + (f" and {len(result.skipped) - 5} more" if len(result.skipped) > 5
+                                                  else "")  # fmt: skip
+        n = len(result.skipped)
+        click.echo(f"skipped {n} file{'' if n == 1 else 's'} written by epslog (estimates, not logs): {names}")
     _print_regressions(result)
     write_reports(reports, result, inputs=[baseline] if baseline else [])  # every one or none
     for report in reports:
