@@ -97,9 +97,8 @@ def estimate_file(
         raise OptionError(f"{output}: unknown output format '{Path(output).suffix}' (use .parquet or .csv)")
     if rrd is not None and Path(rrd).suffix.lower() != ".rrd":
         raise OptionError(f"{rrd}: a Rerun recording must end in .rrd")
-    for out in (output, rrd):  # a folder missing or read-only: said before the log is read
-        if out is not None:
-            check_output_folder(out)
+    for out in [o for o in (output, rrd) if o is not None]:  # a folder missing or read-only: said before the read
+        check_output_folder(out)
     params = params if isinstance(params, Params) else load_params(params)
     # the estimate needs the required channels only; the recording shows the references too
     from .log import REQUIRED

@@ -493,7 +493,7 @@ def test_kalman_table_in_parameter_files(tmp_path):
     again = tmp_path / "again.toml"
     again.write_text(p.to_toml())
     assert load_params(again).kalman == p.kalman
-    assert "driver_torque_q" not in p.to_toml()
+    assert not any(ln.startswith("driver_torque_q") for ln in p.to_toml().splitlines())  # derived: not set
     for text, message in (
         ("[kalman]\ntorque_noise = 0\n", "'kalman.torque_noise' must be positive"),
         ("[kalman]\ntorque_noise = -1e-3\n", "'kalman.torque_noise' must be positive"),
