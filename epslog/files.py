@@ -40,7 +40,11 @@ def check_output_folder(out: str | Path) -> None:
 
 
 def _temp_beside(out: Path) -> Path:
-    """An empty temporary file in ``out``'s folder, with the permissions a plain ``open()`` would give."""
+    """An empty temporary file in ``out``'s folder, with the permissions a plain ``open()`` would give.
+
+    Call it with SIGINT and SIGTERM held (:func:`~epslog.interrupts.held_signals`) and note the file
+    within that block, so that an interrupt comes once the caller knows the file (and removes it).
+    """
     parent = out.parent if str(out.parent) else Path(".")
     if not parent.is_dir():
         raise OutputError(f"{out}: the folder {parent} does not exist")
@@ -63,17 +67,23 @@ def atomic_path(out: str | Path, *, inputs: Iterable[str | Path] = ()) -> Iterat
     On any exception the temporary file is removed and ``out`` is untouched,
     so a reader never sees a half-written file.
     """
+    from .interrupts import held_signals
+
     out = Path(out)
     check_not_input(out, inputs)
-    tmp_path = _temp_beside(out)
+    made: list[Path] = []
     try:
-        yield tmp_path
-        os.replace(tmp_path, out)
+        with held_signals():  # an interrupt comes once the temporary file is noted, to be removed
+            made.append(_temp_beside(out))
+        yield made[0]
+        os.replace(made[0], out)
     except OSError as exc:
-        tmp_path.unlink(missing_ok=True)
+        for tmp in made:
+            tmp.unlink(missing_ok=True)
         raise OutputError(f"{out}: cannot write: {exc.strerror or exc}") from None
     except BaseException:
-        tmp_path.unlink(missing_ok=True)
+        for tmp in made:
+            tmp.unlink(missing_ok=True)
         raise
 
 
@@ -116,9 +126,10 @@ def atomic_paths(outs: Iterable[str | Path], *, inputs: Iterable[str | Path] = (
     inputs = list(inputs)
     tmps: list[Path] = []
     try:
-        for out in outs:
-            check_not_input(out, inputs)
-            tmps.append(_temp_beside(out))
+        with held_signals():  # an interrupt comes once every temporary file made is noted, to be removed
+            for out in outs:
+                check_not_input(out, inputs)
+                tmps.append(_temp_beside(out))
         try:
             yield list(tmps)
         except OSError as exc:  # which output failed: the one whose temporary file the error names, if any

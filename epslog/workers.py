@@ -127,8 +127,11 @@ def start_server() -> None:
     saved = {k: os.environ.get(k) for k in WORKER_ENV}
     os.environ.update(WORKER_ENV)  # the server process copies the environment when it starts, here
     try:
-        # the resource tracker first: starting it unblocks SIGINT and SIGTERM (they are its to ignore)
-        resource_tracker.ensure_running()
+        # The resource tracker first: starting it unblocks SIGINT and SIGTERM (they are its to ignore).  Its
+        # stderr is /dev/null: all it would say is that it removes the semaphores of a pool whose workers were
+        # killed (an interrupted batch), which it does anyway, a line the user has no use for.
+        with _stderr_to_devnull():
+            resource_tracker.ensure_running()
         with signals_blocked():  # the server, and every worker it forks, start with SIGINT and SIGTERM blocked
             forkserver.ensure_running()
     finally:
@@ -137,6 +140,24 @@ def start_server() -> None:
                 os.environ.pop(k, None)
             else:
                 os.environ[k] = v
+
+
+@contextlib.contextmanager
+def _stderr_to_devnull():
+    """File descriptor 2 on /dev/null within the block (a process started meanwhile inherits it)."""
+    import sys
+
+    with contextlib.suppress(AttributeError, ValueError, OSError):
+        sys.stderr.flush()
+    saved = os.dup(2)
+    null = os.open(os.devnull, os.O_WRONLY)
+    try:
+        os.dup2(null, 2)
+        yield
+    finally:
+        os.dup2(saved, 2)
+        os.close(saved)
+        os.close(null)
 
 
 @contextlib.contextmanager
@@ -185,26 +206,27 @@ def _quiet_initializer(initializer, initargs) -> None:
     initializer(*initargs)
 
 
-def stop_pool(pool, *, timeout: float = 1.0) -> None:
+def stop_pool(pool) -> None:
     """Kill the worker processes of a ``ProcessPoolExecutor`` and reap them, without waiting for their tasks.
 
     ``shutdown`` alone waits for the tasks already queued, which is what an
-    interrupted batch must not do.  Returns within about ``timeout`` [s].
+    interrupted batch must not do; nor is the pool's manager thread waited
+    for (it ends by itself once it finds the pool broken).
     """
-    import threading
-
     processes = list((getattr(pool, "_processes", None) or {}).values())
     for p in processes:
         with contextlib.suppress(OSError, ValueError, AttributeError):
             p.kill()
-    # Its workers dead, the pool's manager thread finds it broken and ends: waiting for that, for a bounded
-    # time, frees the pool's semaphores, which the resource tracker of a fork server would report as leaked.
-    closing = threading.Thread(target=pool.shutdown, kwargs={"wait": True, "cancel_futures": True}, daemon=True)
-    closing.start()
-    closing.join(timeout)
     for p in processes:
         with contextlib.suppress(OSError, ValueError, AttributeError, AssertionError):
-            p.join(timeout=0.1)
+            p.join(timeout=0.5)
+    # The workers gone, this process holds the last writing end of the results pipe: closed, a manager
+    # thread waiting for the rest of a result reads its end instead, finds the pool broken and ends, so that
+    # the interpreter's exit (which joins it) does not wait for ever.
+    with contextlib.suppress(Exception):
+        pool._result_queue._writer.close()
+    with contextlib.suppress(Exception):
+        pool.shutdown(wait=False, cancel_futures=True)
 
 
 #: glibc ``mallopt`` parameters (``malloc.h``) and the values set by

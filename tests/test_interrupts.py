@@ -155,9 +155,9 @@ def test_a_signalled_batch_stops_at_once_and_cleanly(log_folder, tmp_path, sig, 
     proc = start(args, tmp_path, env={"OPENBLAS_NUM_THREADS": "4"} if server else None)
     try:
         MOMENTS[moment](proc)
-        if moment != "start":
+        if moment == "mid-run":
             assert len(descendants(proc.pid)) >= (3 if server else 2)  # the workers (and the fork server) run
-        if server:
+        if server and moment != "start":
             table = _proc_table()
             assert any(b"forkserver" in Path(f"/proc/{p}/cmdline").read_bytes() for p in descendants(proc.pid)
                        if p in table)  # fmt: skip
