@@ -23,7 +23,9 @@ before it imports numpy.
 from __future__ import annotations
 
 import contextlib
+import os
 import signal
+import sys
 import threading
 from collections.abc import Iterator
 
@@ -42,7 +44,10 @@ def signals_raise() -> Iterator[None]:
     """Within the block, SIGINT and SIGTERM raise :class:`~epslog.errors.Interrupted` in the main thread.
 
     Only the first signal raises: one arriving while the command unwinds
-    (a second Ctrl-C) would cut its clean-up short, and is ignored.
+    (a second Ctrl-C) would cut its clean-up short, and is ignored.  Where
+    Python ignores the exception, because the handler ran inside a
+    ``__del__`` or a weak reference's callback (the garbage collector's
+    work), the signal is delivered again, to raise in the code that follows.
     """
     if not _main_thread():
         yield
@@ -54,10 +59,23 @@ def signals_raise() -> Iterator[None]:
             fired.append(signum)
             raise Interrupted(signum)
 
+    unraisable = sys.unraisablehook
+
+    def again(info):
+        if isinstance(info.exc_value, Interrupted):  # ignored where it was raised: not stopped yet
+            fired.clear()
+            # sent from another thread a moment later, so that it raises once the ignoring code is left
+            # (sent from here, it would run the handler here, and be ignored again)
+            threading.Timer(0.01, os.kill, (os.getpid(), info.exc_value.signum)).start()
+        else:
+            unraisable(info)
+
     previous = {s: signal.signal(s, handler) for s in STOP_SIGNALS}
+    sys.unraisablehook = again
     try:
         yield
     finally:
+        sys.unraisablehook = unraisable
         for s, h in previous.items():
             signal.signal(s, h)
 

@@ -217,3 +217,24 @@ def test_ctrl_c_in_a_single_process_command_is_one_line_and_exit_130(log_folder,
     assert proc.returncode == 130, stderr
     assert stderr.splitlines() == ["Error: interrupted (SIGINT)"]
     assert list(tmp_path.iterdir()) == []  # nothing half-written
+
+
+class _SignalsInDel:
+    """An object whose ``__del__`` sends SIGTERM and runs on, so that the handler runs inside it."""
+
+    def __del__(self):
+        os.kill(os.getpid(), signal.SIGTERM)
+        for _ in range(10_000):
+            pass
+
+
+def test_an_interrupt_raised_where_python_ignores_it_is_raised_again():
+    from epslog.errors import Interrupted
+    from epslog.interrupts import signals_raise
+
+    with pytest.raises(Interrupted) as info, signals_raise():
+        _SignalsInDel()  # deleted at once: the handler's exception is ignored inside __del__ ...
+        end = time.monotonic() + 5.0
+        while time.monotonic() < end:  # ... and the signal comes again here
+            time.sleep(0.001)
+    assert info.value.exit_code == 143
