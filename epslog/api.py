@@ -14,6 +14,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from .errors import OptionError
+from .files import check_output_folder
 from .log import Log
 from .observers.methods import DEFAULT_METHOD, get_method
 from .observers.run import Estimates
@@ -97,10 +98,7 @@ def estimate_file(
         preload_rerun(panels_for(method), ("/info/run", "/info/parameters"))  # and rerun, for the recording
     from .io import read_log
 
-    if output is not None and Path(output).suffix.lower() not in TABLE_SUFFIXES:
-        raise OptionError(f"{output}: unknown output format '{Path(output).suffix}' (use .parquet or .csv)")
-    if rrd is not None and Path(rrd).suffix.lower() != ".rrd":
-        raise OptionError(f"{rrd}: a Rerun recording must end in .rrd")
+    _check_estimate_outputs(output, rrd, TABLE_SUFFIXES)
     params = params if isinstance(params, Params) else load_params(params)
     # the estimate needs the required channels only; the recording shows the references too
     from .log import REQUIRED
@@ -112,10 +110,11 @@ def estimate_file(
     meta = {"epslog.method": method, "epslog.log": str(log_path), "epslog.params": params.to_toml()}
 
     def write_output(est):
-        return None if output is None else write_table(output, est.columns(), inputs=[log_path], metadata=meta)
+        return None if output is None else write_table(output, est.columns(), inputs=[log_path], metadata=meta,
+                                                       units=Estimates.UNITS)  # fmt: skip
 
     if rrd is None and output is not None and not keep_estimates:
-        with open_table(output, Estimates.COLUMNS, inputs=[log_path], metadata=meta) as table:
+        with open_table(output, Estimates.COLUMNS, inputs=[log_path], metadata=meta, units=Estimates.UNITS) as table:
             for block in iter_estimate(log, params, method=method, block=ROW_GROUP_ROWS):
                 table.write(block.columns())
         est, written = None, Path(output)
@@ -126,6 +125,16 @@ def estimate_file(
         est, written = _estimate_with_rrd(rrd, log=log, params=params, method=method, log_path=log_path,
                                           write_output=write_output, max_samples=rrd_max_samples)  # fmt: skip
     return EstimateResult(log=log, estimates=est, params=params, output=written)
+
+
+def _check_estimate_outputs(output, rrd, suffixes) -> None:
+    """Refuse, before the log is read, an output of an unknown kind or in a missing or read-only folder."""
+    if output is not None and Path(output).suffix.lower() not in suffixes:
+        raise OptionError(f"{output}: unknown output format '{Path(output).suffix}' (use .parquet or .csv)")
+    if rrd is not None and Path(rrd).suffix.lower() != ".rrd":
+        raise OptionError(f"{rrd}: a Rerun recording must end in .rrd")
+    for out in [o for o in (output, rrd) if o is not None]:
+        check_output_folder(out)
 
 
 def _estimate_with_rrd(rrd, *, log, params, method, log_path, write_output, max_samples=None):
@@ -259,5 +268,7 @@ def simulate_file(
     meta = {"epslog.scenario": scenario, "epslog.seed": str(seed), "epslog.params": params.to_toml(),
             "epslog.noise_scale": repr(float(noise_scale)),
             "epslog.hands_off": json.dumps(log.metadata["hands_off_s"])}  # fmt: skip
-    path = write_table(output, cols, metadata=meta)
+    from .log import UNITS
+
+    path = write_table(output, cols, metadata=meta, units={name: UNITS[name] for name in cols if name in UNITS})
     return SimulateResult(log=log, params=params, output=path)

@@ -83,7 +83,8 @@ def cli() -> None:
     """Estimate driver torque, shaft velocity and rack force from EPS testbed logs.
 
     Exit codes: 0 success, 1 a --fail-if gate failed, 2 usage error,
-    3 the input cannot be processed, 4 an output cannot be written.
+    3 the input cannot be processed, 4 an output cannot be written,
+    130 interrupted by SIGINT (Ctrl-C), 143 by SIGTERM.
     """
 
 
@@ -102,21 +103,52 @@ rrd_max_option = click.option(
          "recording's run document and a warning say.",
 )  # fmt: skip
 spawn_option = click.option(
-    "--spawn", is_flag=True, help="Open the run in the Rerun viewer (a temporary .rrd unless --rrd is given)."
+    "--spawn", is_flag=True,
+    help="Open the run in the Rerun viewer (a temporary .rrd unless --rrd is given, removed once the viewer is "
+         "closed); exit code 4 if the viewer cannot start (no display, no viewer).",
 )
 
 
-def _viewer_target(rrd: Path | None, spawn: bool, log: Path) -> Path | None:
-    """Where the recording goes: --rrd, or a temporary file for --spawn alone."""
+@contextlib.contextmanager
+def _viewer_recording(rrd: Path | None, spawn: bool, log: Path):
+    """Where the recording goes, ``(path or None, temporary folder or None)``: --rrd, or a temporary file for
+    --spawn alone, whose folder is removed if the block fails (else once the viewer is closed)."""
     if rrd is not None or not spawn:
-        return rrd
+        yield rrd, None
+        return
+    import shutil
     import tempfile
 
     folder = Path(tempfile.mkdtemp(prefix="epslog-"))
-    return folder / f"{Path(log).stem}.rrd"
+    try:
+        yield folder / f"{Path(log).stem}.rrd", folder
+    except BaseException:
+        shutil.rmtree(folder, ignore_errors=True)
+        raise
+
+
+def _open_viewer(target: Path, folder: Path | None) -> None:
+    """Open ``target`` in the viewer; a failure to start it is one ``Error:`` line and exit code 4."""
+    from .outputs.viewer import open_viewer
+
+    with _library_errors():
+        open_viewer(target, remove=folder)
 
 
 FILL_CHOICES = ("interpolate", "hold")
+
+
+def _check_outputs(*paths: Path | None) -> None:
+    """Refuse, before any log is read, an output whose folder is missing or not writable (exit code 4).
+
+    ``None`` (not asked for) and ``-`` (standard output) pass.
+    """
+    from .files import check_output_folder
+
+    with _library_errors():
+        for path in paths:
+            if path is not None and str(path) != "-":
+                check_output_folder(path)
 
 
 @contextlib.contextmanager
@@ -207,17 +239,15 @@ def estimate(log: Path, output: Path | None, params_path: Path | None, method: s
 
     if output is None and rrd is None and not spawn:
         raise click.UsageError("give -o/--output, --rrd or --spawn: there is nothing to write")
-    target = _viewer_target(rrd, spawn, log)
-    # without a recording, the table is written block by block: memory holds the log and one block
-    result = estimate_file(log, output=output, params=params_path, method=method, rrd=target, read=read,
-                           keep_estimates=target is not None, rrd_max_samples=rrd_max_samples)
-    log_ = result.log
-    written = ", ".join(str(p) for p in (output, target) if p is not None)
-    click.echo(f"{written}: {len(log_)} samples, {log_.duration:.3f} s, method {method}", err=True)
-    if spawn:
-        from .outputs.rrd import open_viewer
-
-        open_viewer(target)
+    with _viewer_recording(rrd, spawn, log) as (target, folder):
+        # without a recording, the table is written block by block: memory holds the log and one block
+        result = estimate_file(log, output=output, params=params_path, method=method, rrd=target, read=read,
+                               keep_estimates=target is not None, rrd_max_samples=rrd_max_samples)
+        log_ = result.log
+        written = ", ".join(str(p) for p in (output, target) if p is not None)
+        click.echo(f"{written}: {len(log_)} samples, {log_.duration:.3f} s, method {method}", err=True)
+        if spawn:
+            _open_viewer(target, folder)
 
 
 @cli.command(short_help="Run the observers over LOG and open the Rerun viewer.")
@@ -229,16 +259,17 @@ def estimate(log: Path, output: Path | None, params_path: Path | None, method: s
 def view(log: Path, params_path: Path | None, method: str, read) -> None:
     """Run the observers over LOG and open the result in the Rerun viewer (desktop).
 
-    The recording is written to a temporary file, which is kept for the
-    viewer to read; its path is printed.
+    The recording is written to a temporary folder, removed once the viewer
+    is closed; its path is printed.  A viewer that cannot start (no
+    display, the viewer missing, a crash at start) is an error: exit code 4,
+    its reason on one line, and the folder removed.
     """
     from .api import estimate_file
-    from .outputs.rrd import open_viewer
 
-    target = _viewer_target(None, True, log)
-    estimate_file(log, params=params_path, method=method, rrd=target, read=read)
-    click.echo(f"{target}: opening the Rerun viewer", err=True)
-    open_viewer(target)
+    with _viewer_recording(None, True, log) as (target, folder):
+        estimate_file(log, params=params_path, method=method, rrd=target, read=read)
+        click.echo(f"{target}: opening the Rerun viewer", err=True)
+        _open_viewer(target, folder)
 
 
 @cli.command(short_help="Simulate a scenario with known ground truth as a log.")
@@ -264,11 +295,23 @@ def simulate(scenario: str, output: Path, seed: int, duration: float | None, noi
     click.echo(f"{output}: scenario {scenario}, {len(result.log)} samples, seed {seed}", err=True)
 
 
-@cli.command("params")
+@cli.command("params", short_help="Print the parameter set as a TOML parameter file, with units.")
 @params_option
 @reports_errors
 def show_params(params_path: Path | None) -> None:
-    """Print the effective parameter set as a TOML parameter file."""
+    """Print the effective parameter set as a TOML parameter file, each key's SI unit beside it.
+
+    \b
+    The file's 'preset' key says where the keys a file leaves out come from:
+      "paper"  (the default, when the key is absent) the built-in preset:
+               the paper's Table I (partly inferred, docs/model.md) and
+               tuned observer bounds;
+      "none"   every [plant] key must be given, so that no inferred Table I
+               value is used for a testbed by accident ([observer] and
+               [tyre] keys left out still come from the preset).
+    The file printed gives every key, with preset = "none"; --params FILE
+    reads it back.
+    """
     from .params import load_params
 
     click.echo(load_params(params_path).to_toml(), nl=False)
@@ -386,7 +429,8 @@ _VALIDATE_HELP = """
     Exit codes: 0 every gate holds, 1 a --fail-if gate failed (the failing
     ones are printed), 2 usage error (including a malformed --fail-if,
     --segment or --tolerance), 3 a log cannot be processed, 4 an output
-    cannot be written.
+    cannot be written (a missing or read-only folder is found before the
+    log is read), 130 interrupted by SIGINT (Ctrl-C), 143 by SIGTERM.
 """
 
 
@@ -412,26 +456,25 @@ def validate(log: Path, json_path: Path | None, settings, gates, params_path: Pa
     from .validation import validate_file
     from .workers import retain_freed_memory
 
+    _check_outputs(json_path, rrd)
     retain_freed_memory()  # the metrics' temporaries reuse freed memory (0.15 s of a 5-minute log)
     if method == "all":
         if rrd is not None or spawn:
             raise click.UsageError("--rrd and --spawn need one method, not --method all")
         _validate_all(log, json_path, gates, params=params_path, settings=settings, read=read)
         return
-    target = _viewer_target(rrd, spawn, log)
-    result = validate_file(log, params=params_path, method=method, settings=settings, rrd=target, read=read,
-                           rrd_max_samples=rrd_max_samples)
-    if spawn:
-        from .outputs.rrd import open_viewer
-
-        open_viewer(target)
-    results = evaluate_gates(gates, result)
-    text = _text_stream(json_path)
-    click.echo(result.format_table(), err=text)
-    _json_out(json_path, result, log, {"gates": [g.to_dict() for g in results]})
-    for g in results:
-        if not g.failed:
-            click.echo(f"gate ok: {g.message}", err=text)
+    with _viewer_recording(rrd, spawn, log) as (target, folder):
+        result = validate_file(log, params=params_path, method=method, settings=settings, rrd=target, read=read,
+                               rrd_max_samples=rrd_max_samples)
+        results = evaluate_gates(gates, result)
+        text = _text_stream(json_path)
+        click.echo(result.format_table(), err=text)
+        _json_out(json_path, result, log, {"gates": [g.to_dict() for g in results]})
+        for g in results:
+            if not g.failed:
+                click.echo(f"gate ok: {g.message}", err=text)
+        if spawn:  # after the metrics: a viewer that cannot start does not hide them
+            _open_viewer(target, folder)
     _fail_on([(None, g) for g in results])
 
 
@@ -488,7 +531,8 @@ def _progress_wanted() -> bool:
 @cli.command(short_help="Validate many logs in parallel and write reports.",
              help="Validate many logs (files, folders, globs) in parallel and write reports.\n\n"
                   "    Each log is validated as by 'epslog validate' and the gates are checked on each; "
-                  "one log that cannot be processed is reported as an error beside the others. "
+                  "one log that cannot be processed is reported as an error beside the others. A folder or a "
+                  "glob leaves out the estimates epslog wrote (told by their content), and says so. "
                   "The report format follows the suffix of --report: .json (all results), .md (a summary "
                   "table for a merge request), .xml (JUnit: a test case per log, and one per gate of each log), "
                   ".html (a self-contained page with a plot per log of estimate against reference, each "
@@ -496,7 +540,10 @@ def _progress_wanted() -> bool:
                   "against: ground truth or the testbed's.\n\n"
                   "    Exit code: that of the worst log (3 a log could not be processed, worse than 1 a gate "
                   "failed, worse than 0), at least 1 when a metric got worse than in --baseline by more than "
-                  "--regression-tol; 2 usage error, 4 a report cannot be written.\n" + _VALIDATE_HELP)  # fmt: skip
+                  "--regression-tol; 2 usage error, 4 a report cannot be written (its folder missing or "
+                  "read-only: refused before any log is read); 130 interrupted by SIGINT (Ctrl-C), 143 by "
+                  "SIGTERM: the workers are stopped, and the reports are written together, every one or none.\n"
+                  + _VALIDATE_HELP)  # fmt: skip
 @click.argument("paths", nargs=-1, required=True)
 @click.option("--report", "reports", multiple=True, required=True, type=click.Path(dir_okay=False, path_type=Path),
               help="Report to write: .json, .md, .xml (JUnit) or .html (repeatable).")
@@ -521,19 +568,33 @@ def _progress_wanted() -> bool:
 @reports_errors
 def batch(paths, reports, jobs: int | None, baseline: Path | None, regression_tol: float, compare_metrics,
           cluster: str | None, settings, gates, params_path: Path | None, method: str, read) -> None:
+    from .errors import Interrupted
+
+    try:
+        _batch(paths, reports, jobs, baseline, regression_tol, compare_metrics, cluster, settings, gates,
+               params_path, method, read)  # fmt: skip
+    except Interrupted as exc:  # stopped before the reports were renamed into place (they are all or none)
+        exc.detail = exc.detail or "no report written"
+        raise
+
+
+def _batch(paths, reports, jobs, baseline, regression_tol, compare_metrics, cluster, settings, gates, params_path,
+           method, read) -> None:  # fmt: skip
+    """The body of ``batch``."""
     from .workers import can_fork, default_jobs, retain_freed_memory, start_server
 
     if cluster is None and (jobs or default_jobs()) > 1 and not can_fork():
         start_server()  # the workers' fork server loads epslog while this process does its own imports
     retain_freed_memory()  # as in the workers, for logs validated in this process (--jobs 1)
     from .batch import run_batch
-    from .outputs.reports import REPORT_SUFFIXES, write_report
+    from .outputs.reports import REPORT_SUFFIXES, write_reports
     from .settings import DEFAULT_COMPARE, BatchSettings
 
     for report in reports:
         if report.suffix.lower() not in REPORT_SUFFIXES:
             raise click.BadParameter(f"{report}: unknown report format '{report.suffix}' "
                                      f"(use {', '.join(REPORT_SUFFIXES)})", param_hint="'--report'")  # fmt: skip
+    _check_outputs(*reports)
     try:
         batch_settings = BatchSettings(method=method, validation=settings, read=read, gates=gates, jobs=jobs,
                                        baseline=baseline, regression_tol=regression_tol,
@@ -544,7 +605,7 @@ def batch(paths, reports, jobs: int | None, baseline: Path | None, regression_to
     if _progress_wanted():
         from .batch import collect_logs
 
-        found, unmatched = collect_logs(paths)
+        found, unmatched = collect_logs(paths, skipped=[])
         bar = click.progressbar(length=len(found) + len(unmatched), label="validating",
                                 file=click.get_text_stream("stderr"))  # fmt: skip
 
@@ -555,9 +616,14 @@ def batch(paths, reports, jobs: int | None, baseline: Path | None, regression_to
 
     with bar if bar is not None else contextlib.nullcontext():
         result = run_batch(paths, params=params_path, settings=batch_settings, progress=progress)
+    if result.skipped:
+        names = ", ".join(result.skipped[:5]) + (f" and {len(result.skipped) - 5} more" if len(result.skipped) > 5
+                                                  else "")  # fmt: skip
+        n = len(result.skipped)
+        click.echo(f"skipped {n} file{'' if n == 1 else 's'} written by epslog (estimates, not logs): {names}")
     _print_regressions(result)
+    write_reports(reports, result, inputs=[baseline] if baseline else [])  # every one or none
     for report in reports:
-        write_report(report, result, inputs=[baseline] if baseline else [])
         click.echo(f"wrote {report}", err=True)
     click.echo(result.summary())
     if result.exit_code:
@@ -695,6 +761,7 @@ def identify(logs, output, hands_off, fix, no_friction, deriv_window, json_path,
     with _library_errors():
         settings = IdentifySettings(hands_off=hands_off, fix=dict(fix), friction=not no_friction, **extra)
     to_stdout = _text_stream(json_path)
+    _check_outputs(output, None if to_stdout else json_path)
     result = identify_files(logs, params=params_path, settings=settings, read=read, output=output,
                             json_path=None if to_stdout else json_path)  # fmt: skip
     for line in result.warnings:
@@ -719,12 +786,19 @@ def main() -> None:
     os.environ.setdefault("ARROW_DEFAULT_MEMORY_POOL", "system")
     for key, value in QUIET_ENV.items():  # no BLAS or jemalloc threads: batch can fork its workers
         os.environ.setdefault(key, value)
-    try:
-        cli(prog_name="epslog")  # click's standalone mode ends in SystemExit with the exit code
-        code = 0
-    except SystemExit as exc:
-        code = exc.code
-    _exit_now(code)
+    from .errors import Interrupted
+    from .interrupts import signals_raise
+
+    with signals_raise():  # SIGINT and SIGTERM unwind the command as Interrupted: one line, 130 or 143
+        try:
+            cli(prog_name="epslog")  # click's standalone mode ends in SystemExit with the exit code
+            code = 0
+        except SystemExit as exc:
+            code = exc.code
+        except Interrupted as exc:  # a second signal meanwhile is ignored: the handler raises once
+            click.echo(f"Error: {exc.message}", err=True)
+            code = exc.exit_code
+        _exit_now(code)
 
 
 def _exit_now(code) -> None:

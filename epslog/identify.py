@@ -35,7 +35,7 @@ import numpy as np
 from . import model
 from .errors import DataError, EpslogError, OptionError
 from .log import Log
-from .params import Params, load_params, with_plant
+from .params import PARAM_UNITS, Params, load_params, with_plant
 from .settings import HandsOff, IdentifySettings
 
 #: Where each equation's parameters come from, and the channels it needs.
@@ -46,8 +46,7 @@ EQUATIONS = {
     "1a": ("eq. (1a)", ("J_s", "d_s"), ("wheel_velocity", "torsion_bar_torque")),
 }  # fmt: skip
 #: Units of the plant keys, for the outputs.
-UNITS = {"k_s": "Nm/rad", "r_m": "-", "J_t": "kg m^2", "d_m": "Nm s/rad", "r_t": "m", "F_c": "N",
-         "J_s": "kg m^2", "d_s": "Nm s/rad"}  # fmt: skip
+UNITS = {key: unit for key, (unit, _) in PARAM_UNITS["plant"].items()}
 #: Units of each equation's residual.
 RESIDUAL_UNITS = {"13": "Nm/s", "1b": "Nm", "1a": "Nm"}
 #: Standard error small enough, whatever the value, to identify the small terms of eq. (1b) [their unit]:
@@ -579,16 +578,21 @@ def identify(
     if not equations:
         raise DataError("no plant parameter can be identified: " + "; ".join(sorted(set(reasons.values()))))
     estimates = _estimates(start, fixed, found, reasons, settings, warnings, equations)
-    changes = {k: e.value for k, e in estimates.items() if e.status != "kept"}
-    plant_params = with_plant(params, **changes) if changes else params
-    kept = estimates["J_t"]
-    if kept.status == "kept" and plant_params.plant.J_t != kept.value:
-        # eq. (2) of the start's I_c, I_m and m, with the identified r_m or r_t
-        estimates["J_t"] = replace(kept, value=plant_params.plant.J_t,
-                                   note=kept.note + "; eq. (2) of the start's I_c, I_m, m with the identified gear")
+    plant_params = _with_estimates(params, estimates)
     tuned, notes = _calibration(logs, names, plant_params)
     return IdentifyResult(params=tuned, parameters=estimates, equations=equations, warnings=warnings, notes=notes,
                           logs=tuple(names), settings=settings)  # fmt: skip
+
+
+def _with_estimates(params: Params, estimates: dict[str, ParameterEstimate]) -> Params:
+    """``params`` with the identified and fixed values; a kept ``J_t`` follows eq. (2) with the new gear, if so."""
+    changes = {k: e.value for k, e in estimates.items() if e.status != "kept"}
+    out = with_plant(params, **changes) if changes else params
+    kept = estimates["J_t"]
+    if kept.status == "kept" and out.plant.J_t != kept.value:
+        estimates["J_t"] = replace(kept, value=out.plant.J_t,
+                                   note=kept.note + "; eq. (2) of the start's I_c, I_m, m with the identified gear")
+    return out
 
 
 def _why_not(eq: str, usable: Sequence[_Prepared], channels: Sequence[str]) -> str:

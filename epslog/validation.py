@@ -567,6 +567,11 @@ def validate_file(
     rrd_max_samples : int, optional
         Longest log recorded sample by sample (see :class:`epslog.outputs.rrd.RrdWriter`).
     """
+    from .files import check_output_folder
+
+    for out in (json_path, rrd):  # a folder missing or read-only: said before the log is read
+        if out is not None:
+            check_output_folder(out)
     params = params if isinstance(params, Params) else load_params(params)
     settings = settings if settings is not None else ValidationSettings()
     if rrd is None:  # a long Parquet log block by block, in bounded memory (epslog.streaming)

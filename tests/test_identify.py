@@ -328,3 +328,10 @@ def test_cli_on_a_constant_signal(tmp_path, robot_logs):
     assert "constant" in r.output and "no excitation" in r.output and "Traceback" not in r.output
     assert len([line for line in r.output.splitlines() if line.startswith("Error:")]) == 1
     assert not out.exists()
+
+
+def test_cli_refuses_a_missing_output_folder_before_reading(tmp_path):
+    out = tmp_path / "missing" / "t.toml"
+    r = run("identify", tmp_path / "no_such_log.parquet", "-o", out)
+    assert r.exit_code == 4, r.output
+    assert "missing" in r.output and "no_such_log" not in r.output
