@@ -19,7 +19,7 @@ The library, from Python::
 
 and one function per command, on files: :func:`estimate_file`,
 :func:`validate_file`, :func:`run_batch`, :func:`describe_file`,
-:func:`tune_files`, :func:`simulate_file`.  Importing ``epslog`` is cheap:
+:func:`tune_files`, :func:`simulate_file`, :func:`identify_files`.  Importing ``epslog`` is cheap:
 each name is imported on first use, with the heavy libraries (numpy,
 pandas, pyarrow, numba, rerun) behind it.
 """
@@ -63,6 +63,9 @@ _EXPORTS = {
     "LogInfo": "epslog.io.info",
     "tune_files": "epslog.tune",
     "TuneReport": "epslog.tune",
+    "identify_files": "epslog.identify",
+    "IdentifyResult": "epslog.identify",
+    "IdentifySettings": "epslog.settings",
     # errors
     "EpslogError": "epslog.errors",
 }
