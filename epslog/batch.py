@@ -383,7 +383,8 @@ def _validate_caught(path: str, job: _Job, start: float) -> LogOutcome:
 
     s = job.settings
     try:
-        result = validate_file(path, params=job.params, method=s.method, settings=s.validation, read=s.read)
+        result = validate_file(path, params=job.params, method=s.method, settings=s.validation, read=s.read,
+                               trace_points=s.trace_points)
     except Exception as exc:  # one bad log must not stop the batch; it is reported
         return _error(path, exc, time.perf_counter() - start)
     gate_results = evaluate_gates(s.gates, result)

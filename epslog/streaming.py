@@ -15,13 +15,16 @@ computes, from consecutive blocks of a log (a Parquet file's batches, see
 - the references of a block are computed with one differentiator window of
   the blocks before and after it around it, so that the Savitzky-Golay
   filter sees what it sees on the whole log;
-- the metrics accumulate: :class:`~epslog.metrics.ErrorSums` (merged),
-  :class:`~epslog.metrics.stream.LagSums` (the lag's cross-spectra), and the
-  error ``e`` of every sample is written to a temporary file (8 bytes a
-  sample and quantity, removed at the end, on an error too) since the
-  tolerance band of ``in_band`` and ``convergence_s`` is a share of the
-  reference's peak, known only at the end; they are counted from that file
-  once the band is known.
+- a first pass over the references alone finds each one's peak over the
+  window, the tolerance band of ``in_band`` and ``convergence_s`` being a
+  share of it (about a fifth of the time: the blocks are read, and the
+  references computed, twice);
+- the metrics accumulate per block and span (window, segments):
+  :class:`~epslog.metrics.ErrorSums` (merged),
+  :class:`~epslog.metrics.sums.ConvergenceScan`, and
+  :class:`~epslog.metrics.stream.LagSums` (the lag's cross-spectra, on the
+  grid points that :class:`~epslog.metrics.stream.LagGridStream` works out
+  once a block for every quantity).
 
 The metrics equal the whole-log ones to round-off (tested to 1e-9).  What a
 block holds is about ``block`` samples of each channel, its estimates and
@@ -31,10 +34,8 @@ references; the reports get no traces (plots) of a log validated this way.
 from __future__ import annotations
 
 import math
-import tempfile
 import warnings
 from collections.abc import Callable, Iterable, Iterator, Sequence
-from contextlib import ExitStack
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -45,11 +46,11 @@ from .errors import DataError, EpslogWarning
 from .log import REQUIRED, Log
 from .metrics import METRICS, ErrorSums, QuantityMetrics
 from .metrics.names import CONVERGENCE_HOLD_S
-from .metrics.stream import LagSums
+from .metrics.stream import LagGridStream, LagSums
 from .metrics.sums import ConvergenceScan
 from .params import Params
 from .quantities import BESIDE, ESTIMATED
-from .settings import Segment, ValidationSettings
+from .settings import DEFAULT_TRACE_POINTS, Segment, ValidationSettings
 
 if TYPE_CHECKING:
     from .io import ReadOptions
@@ -182,14 +183,15 @@ def scan_time(time_blocks: Callable[[], Iterator[np.ndarray]], *, n: int, skip: 
     from .stats import median
 
     stride = max(1, (n - 1) >> 17)  # the aligner's sample of steps for the gap period
-    sampled: list[np.ndarray] = []
+    sampled = np.empty(len(range(0, n - 1, stride)))  # filled in place: no small array left between blocks
+    taken = 0
     spans = {"": _Steps(), "window": _Steps(), **{s.name: _Steps() for s in segments}}
     facts = TimeFacts(n=n, t0=math.nan, t_end=math.nan, restarts=(), step=math.nan, window=Span(),
                       segments={s.name: Span() for s in segments})  # fmt: skip
     limits = {}
     for first_pass in (True, False):
         pos, last = 0, None
-        period = None if first_pass else median(np.concatenate(sampled)) if sampled else math.nan
+        period = None if first_pass else median(sampled[:taken]) if taken else math.nan
         restarts: list[int] = []
         for t in time_blocks():
             t = np.asarray(t, dtype=np.float64)
@@ -204,7 +206,9 @@ def scan_time(time_blocks: Callable[[], Iterator[np.ndarray]], *, n: int, skip: 
             if first_pass:
                 if steps.size and not float(steps.min()) > 0:
                     raise NotStreamable("time does not increase")
-                sampled.append(steps[(-base) % stride :: stride] if base >= 0 else steps[::stride])
+                some = steps[(-base) % stride :: stride] if base >= 0 else steps[::stride]
+                sampled[taken : taken + some.size] = some
+                taken += some.size
                 _span_facts(facts, ext, base, limits)
             else:
                 restarts.extend((base + 1 + np.flatnonzero(steps > gap_factor * period)).tolist())
@@ -276,21 +280,24 @@ def _with_context(blocks: Iterable[Log], context: int) -> Iterator[tuple[Log, Lo
         current, nxt = nxt, (next(it, None) if nxt is not None else None)
 
 
-def _rechunk(blocks: Iterable[Log], size: int) -> Iterator[Log]:
-    """The same samples in blocks of exactly ``size`` (the last one shorter)."""
+def _rechunk(blocks: Iterable[Log], minimum: int) -> Iterator[Log]:
+    """The same samples in blocks of at least ``minimum`` (the last one maybe shorter).
+
+    A block that long is passed on as it is (a view of the batch read, no
+    copy); shorter ones are joined to the next.
+    """
     pending: list[Log] = []
     have = 0
     for log in blocks:
+        if not pending and len(log) >= minimum:
+            yield log
+            continue
         pending.append(log)
         have += len(log)
-        if have >= size:
-            whole = _concat(pending) if len(pending) > 1 else pending[0]
-            cut = have - have % size
-            for a in range(0, cut, size):
-                yield _slice(whole, a, a + size)
-            rest = _slice(whole, cut, have)
-            pending, have = ([rest] if len(rest) else []), len(rest)
-    if have:
+        if have >= minimum:
+            yield _concat(pending) if len(pending) > 1 else pending[0]
+            pending, have = [], 0
+    if pending:
         yield _concat(pending) if len(pending) > 1 else pending[0]
 
 
@@ -309,31 +316,60 @@ def _concat(logs: Sequence[Log]) -> Log:
 
 @dataclass(eq=False)
 class _Track:
-    """The accumulators of one estimate against one reference."""
+    """The accumulators of one estimate against one reference, by span (``"window"`` and the segments)."""
 
     source: str
-    spill: object
-    window: ErrorSums
-    lag: LagSums
-    segments: dict[str, tuple[ErrorSums, LagSums]]
+    band: float
+    sums: dict[str, ErrorSums]
+    lags: dict[str, LagSums]
+    scans: dict[str, ConvergenceScan]
+    trace: _TraceSamples | None = None
 
 
-def _lag_sums(span: Span, settings: ValidationSettings) -> LagSums:
-    return LagSums(t0=span.t0, t_end=span.t1, dt=span.step, uniform=span.uniform, n=span.n, max_lag_s=settings.max_lag)
+class _TraceSamples:
+    """The window's estimate, reference and error decimated as :meth:`epslog.validation.Trace.decimated` does."""
+
+    def __init__(self, n: int, max_points: int):
+        from .outputs.decimate import MinMaxBuckets, buckets_for
+
+        self.whole: list[np.ndarray] | None = [] if n <= max_points else None  # every sample: no decimation
+        self.acc = None if self.whole is not None else MinMaxBuckets(n, buckets=buckets_for(max_points, 3), width=3)
+        self.fed = 0
+
+    def add(self, t: np.ndarray, e: np.ndarray, r: np.ndarray) -> None:
+        rows = np.column_stack((t, e, r, e - r))
+        if self.whole is not None:
+            self.whole.append(rows)
+        else:
+            self.acc.add(self.fed, rows[:, 0], rows[:, 1:])
+        self.fed += t.size
+
+    def result(self):
+        """``(time, estimate, reference)`` of the kept samples."""
+        if self.whole is not None:
+            rows = np.concatenate(self.whole) if self.whole else np.empty((0, 4))
+            return rows[:, 0], rows[:, 1], rows[:, 2]
+        kept = self.acc.result()
+        return kept.time, kept.values[:, 0], kept.values[:, 1]
 
 
-def _feed(sums: ErrorSums, lag: LagSums, span: Span, a: int, t, e, r) -> None:
-    """Add the samples of the block starting at global index ``a`` that lie in ``span``."""
-    lo, hi = max(span.start, a) - a, min(span.stop, a + t.size) - a
-    if hi > lo:
-        sums.add(e[lo:hi], r[lo:hi])
-        lag.add(t[lo:hi], e[lo:hi], r[lo:hi])
+def _track(source: str, band: float, grids: dict[str, LagGridStream], settings: ValidationSettings, *,
+           trace: _TraceSamples | None) -> _Track:  # fmt: skip
+    return _Track(source=source, band=band, sums={k: ErrorSums(band=band) for k in grids},
+                  lags={k: LagSums(g, max_lag_s=settings.max_lag) for k, g in grids.items()},
+                  scans={k: ConvergenceScan(band=band, hold=CONVERGENCE_HOLD_S) for k in grids},
+                  trace=trace)  # fmt: skip
 
 
-def _block_pairs(log: Log, est, params: Params, settings: ValidationSettings, facts: TimeFacts, *, a: int,
-                 before: Log | None, after: Log | None, source: str):  # fmt: skip
-    """The block's (estimate, reference, source) by quantity, the references, and T_d_ref against the channel."""
+def _block_refs(log: Log, params: Params, settings: ValidationSettings, facts: TimeFacts, *, a: int,
+                before: Log | None, after: Log | None, source: str):  # fmt: skip
+    """The block's references by name (values, source, estimated quantity), and the reference set.
+
+    Each reference is computed on the block with its context, so that the
+    differentiator sees what it sees on the whole log, and checked finite.
+    """
     from .references import build_references
+
     parts = [x for x in (before, log, after) if x is not None]
     x = _concat(parts) if len(parts) > 1 else log
     x0 = a - (len(before) if before is not None else 0)
@@ -341,28 +377,77 @@ def _block_pairs(log: Log, est, params: Params, settings: ValidationSettings, fa
     refs = build_references(Log(time=x.time, channels=x.channels, source=source, restarts=restarts), params,
                             window_s=settings.deriv_window, polyorder=settings.deriv_order, step=facts.step)  # fmt: skip
     lo, hi = a - x0, a - x0 + len(log)
-    pairs = {}
-    for q in ESTIMATED:
-        ref = refs.references.get(q)
+    out = {}
+    named = [(q, refs.references.get(q), q) for q in ESTIMATED] + [(n, r, BESIDE[n]) for n, r in refs.beside.items()]
+    for name, ref, quantity in named:
         if ref is not None:
-            check_finite(ref.values[lo:hi], source=source, channel=ref.channel or q, what="channel", offset=a)
-            pairs[q] = (getattr(est, q), ref.values[lo:hi], ref.source)
-    for name, ref in refs.beside.items():
-        check_finite(ref.values[lo:hi], source=source, channel=ref.channel or name, what="channel", offset=a)
-        pairs[name] = (getattr(est, BESIDE[name]), ref.values[lo:hi], ref.source)
-    recon = None
+            check_finite(ref.values[lo:hi], source=source, channel=ref.channel or name, what="channel", offset=a)
+            out[name] = (ref.values[lo:hi], ref.source, quantity)
     if refs.reconstruction is not None:
-        recon = (refs.reconstruction.values[lo:hi], refs.references["driver_torque"].values[lo:hi],
-                 refs.reconstruction.source)  # fmt: skip
-    return pairs, refs, recon
+        out[RECONSTRUCTION] = (refs.references["driver_torque"].values[lo:hi], refs.reconstruction.source,
+                               refs.reconstruction.values[lo:hi])  # fmt: skip
+    return out, refs
+
+
+#: The name under which ``T_d_ref`` against the ``driver_torque`` channel is tracked.
+RECONSTRUCTION = "\0reconstruction"
+
+
+def _contexts(blocks: Callable[[], Iterator[Log]], w: int) -> Iterator[tuple[int, Log, Log | None, Log | None]]:
+    """The blocks (at least ``w`` samples but the last) with their first sample's index and ``w`` of context."""
+    a = 0
+    for log, before, after in _with_context(_rechunk(blocks(), w), w):
+        log.require(*REQUIRED)
+        yield a, log, before, after
+        a += len(log)
+
+
+def _bands(blocks, facts: TimeFacts, params: Params, settings: ValidationSettings, w: int, source: str) -> dict:
+    """The tolerance band of each reference: given, else the share ``settings.band`` of its peak over the window.
+
+    A first pass over the references alone: the band must be known before
+    the errors are counted inside it (``in_band``, ``convergence_s``).
+    """
+    peaks: dict[str, float] = {}
+    span = facts.window
+    for a, log, before, after in _contexts(blocks, w):
+        lo, hi = max(span.start, a) - a, min(span.stop, a + len(log)) - a
+        refs, _ = _block_refs(log, params, settings, facts, a=a, before=before, after=after, source=source)
+        for name, (r, _, _) in refs.items():
+            if name != RECONSTRUCTION and hi > lo:
+                peaks[name] = max(peaks.get(name, 0.0), float(np.max(np.abs(r[lo:hi]))))
+    bands = {}
+    for name, peak in peaks.items():
+        band = settings.tolerance(name)
+        bands[name] = band if band is not None else settings.band * peak if peak > 0 else settings.band
+    if "driver_torque" in bands:
+        bands[RECONSTRUCTION] = bands["driver_torque"]
+    return bands
+
+
+def _feed(tr: _Track, k: str, span: Span, a: int, t, e, r, points) -> None:
+    """Add the samples of the block starting at global index ``a`` that lie in span ``k``."""
+    n = t.size
+    lo, hi = max(span.start, a) - a, min(span.stop, a + n) - a
+    c0 = max(0 if k == "window" else span.start, a) - a  # the window's convergence counts from the first sample
+    if hi > c0:
+        tr.scans[k].add(t[c0:hi], np.abs(e[c0:hi] - r[c0:hi]))
+    if hi > lo:
+        tr.sums[k].add(e[lo:hi], r[lo:hi])
+        tr.lags[k].add(points, e[lo:hi], r[lo:hi])
+        if k == "window" and tr.trace is not None:
+            tr.trace.add(t[lo:hi], e[lo:hi], r[lo:hi])
 
 
 def validate_blocks(blocks: Callable[[], Iterator[Log]], facts: TimeFacts, params: Params, *, method: str,
-                    settings: ValidationSettings, source: str, block: int = BLOCK) -> BlockMetrics:  # fmt: skip
+                    settings: ValidationSettings, source: str, trace_points: int = DEFAULT_TRACE_POINTS,
+                    ) -> BlockMetrics:  # fmt: skip
     """:func:`epslog.validation.validate_log`'s metrics of a log given as consecutive blocks (module docstring).
 
     ``blocks()`` yields the log's blocks in order (each a :class:`Log`);
-    ``facts`` is the :func:`scan_time` of its time column.
+    ``facts`` is the :func:`scan_time` of its time column.  The traces keep
+    at most about ``trace_points`` samples each of the window (min and max
+    per bucket, as :meth:`epslog.validation.Trace.decimated`).
     """
     from .observers.run import ObserverStream
     from .references import window_samples
@@ -370,77 +455,41 @@ def validate_blocks(blocks: Callable[[], Iterator[Log]], facts: TimeFacts, param
     if facts.n < 3:
         raise DataError(f"{source}: {facts.n} samples, too few to validate")
     w, _ = window_samples(np.zeros(2), settings.deriv_window, settings.deriv_order, step=facts.step)
+    bands = _bands(blocks, facts, params, settings, w, source)
+    spans = {"window": facts.window, **facts.segments}
     stream = ObserverStream(params, method=method)
     tracks: dict[str, _Track] = {}
+    grids = {k: LagGridStream(t0=s.t0, t_end=s.t1, dt=s.step, uniform=s.uniform, n=s.n) for k, s in spans.items()}
     first = None
-    with tempfile.TemporaryDirectory(prefix="epslog-validate-") as tmp, ExitStack() as files:
-        spill_time = files.enter_context(open(Path(tmp) / "time", "wb"))
-        a = 0
-        for log, before, after in _with_context(_rechunk(blocks(), max(block, w)), w):
-            log.require(*REQUIRED)
-            local = [r - a for r in facts.restarts if a <= r < a + len(log)]
-            est = stream.run(log.time, log["wheel_velocity"], log["torsion_bar_torque"], log["motor_torque"],
-                             restarts=[0, *local] if a == 0 else local)  # fmt: skip
-            for q in ESTIMATED:
-                check_finite(getattr(est, q), source=source, channel=q, what="estimate", offset=a)
-            pairs, refs, recon = _block_pairs(log, est, params, settings, facts, a=a, before=before, after=after,
-                                              source=source)  # fmt: skip
-            if first is None:
-                first = refs
-            if recon is not None:
-                pairs["\0reconstruction"] = recon
-            for name, (e, r, src) in pairs.items():
-                if name not in tracks:
-                    spill = files.enter_context(open(Path(tmp) / f"e{len(tracks)}", "wb"))
-                    tracks[name] = _Track(source=src, spill=spill,
-                                          window=ErrorSums(), lag=_lag_sums(facts.window, settings),
-                                          segments={k: (ErrorSums(), _lag_sums(s, settings))
-                                                    for k, s in facts.segments.items()})  # fmt: skip
-                tr = tracks[name]
-                (e - r).tofile(tr.spill)
-                _feed(tr.window, tr.lag, facts.window, a, log.time, e, r)
-                for k, (sums, lag) in tr.segments.items():
-                    _feed(sums, lag, facts.segments[k], a, log.time, e, r)
-            log.time.tofile(spill_time)
-            a += len(log)
-        files.close()
-        return _result(tracks, facts, first, tmp, settings=settings)
+    for a, log, before, after in _contexts(blocks, w):
+        local = [r - a for r in facts.restarts if a <= r < a + len(log)]
+        est = stream.run(log.time, log["wheel_velocity"], log["torsion_bar_torque"], log["motor_torque"],
+                         restarts=[0, *local] if a == 0 else local)  # fmt: skip
+        for q in ESTIMATED:
+            check_finite(getattr(est, q), source=source, channel=q, what="estimate", offset=a)
+        refs, first_refs = _block_refs(log, params, settings, facts, a=a, before=before, after=after, source=source)
+        first = first_refs if first is None else first
+        points = {}
+        for k, span in spans.items():
+            lo, hi = max(span.start, a) - a, min(span.stop, a + len(log)) - a
+            points[k] = grids[k].plan(log.time[lo:hi]) if hi > lo else None
+        for name, (r, src, q) in refs.items():
+            recon = name == RECONSTRUCTION
+            if name not in tracks:
+                trace = None if recon else _TraceSamples(facts.window.n, trace_points)
+                tracks[name] = _track(src, bands[name], {"window": grids["window"]} if recon else grids, settings,
+                                      trace=trace)  # fmt: skip
+            e = q if recon else getattr(est, q)
+            for k in tracks[name].sums:
+                _feed(tracks[name], k, spans[k], a, log.time, e, r, points[k])
+    return _result(tracks, facts, first)
 
 
-def _band(tr: _Track, name: str, settings: ValidationSettings) -> float:
-    band = settings.tolerance(name)
-    if band is None:
-        peak = tr.window.peak
-        band = settings.band * peak if peak > 0 else settings.band
-    return band
-
-
-def _band_counts(path: Path, time_path: Path, band: float, spans: dict[str, Span], n: int) -> dict[str, tuple]:
-    """By span: (samples inside the band, convergence time), read back from the error's file a chunk at a time."""
-    scans = {k: ConvergenceScan(band=band, hold=CONVERGENCE_HOLD_S) for k in spans}
-    inside = dict.fromkeys(spans, 0)
-    chunk = 1 << 20
-    with open(path, "rb") as fe, open(time_path, "rb") as ft:
-        for a in range(0, n, chunk):
-            e = np.abs(np.fromfile(fe, dtype=np.float64, count=chunk))
-            t = np.fromfile(ft, dtype=np.float64, count=chunk)
-            b = a + e.size
-            for k, span in spans.items():
-                # the window's convergence is counted from the log's first sample, a segment's from its own
-                c0 = 0 if k == "window" else span.start
-                lo, hi = max(c0, a) - a, min(span.stop, b) - a
-                if hi > lo:
-                    scans[k].add(t[lo:hi], e[lo:hi])
-                lo = max(span.start, a) - a
-                if hi > lo:
-                    inside[k] += int(np.count_nonzero(e[lo:hi] <= band))
-    return {k: (inside[k], scans[k].convergence_s) for k in spans}
-
-
-def _metrics(sums: ErrorSums, lag: LagSums, band: float, counts: tuple[int, float]) -> QuantityMetrics:
-    values = {m: getattr(sums, m) for m in METRICS if hasattr(sums, m) and m not in ("in_band",)}
-    return QuantityMetrics(**values, lag_s=lag.result(), convergence_s=counts[1], in_band=counts[0] / sums.n,
-                           band=float(band), n=sums.n, peak=sums.peak, range=sums.range)  # fmt: skip
+def _metrics(tr: _Track, k: str) -> QuantityMetrics:
+    sums = tr.sums[k]
+    values = {m: getattr(sums, m) for m in METRICS if hasattr(sums, m)}
+    return QuantityMetrics(**values, lag_s=tr.lags[k].result(), convergence_s=tr.scans[k].convergence_s,
+                           band=float(tr.band), n=sums.n, peak=sums.peak, range=sums.range)  # fmt: skip
 
 
 @dataclass(frozen=True, kw_only=True, eq=False)
@@ -463,6 +512,9 @@ class BlockMetrics:
         ``T_d_ref`` against the ``driver_torque`` channel, where there is one.
     samples, window_samples : int
         In the log and in the window.
+    traces : dict of str to (ndarray, ndarray, ndarray)
+        By quantity: time, estimate and reference of the window's samples
+        kept for plots (decimated, see :func:`validate_blocks`).
     """
 
     window: tuple[float, float]
@@ -473,31 +525,24 @@ class BlockMetrics:
     reconstruction: QuantityMetrics | None
     samples: int
     window_samples: int
+    traces: dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]] = field(default_factory=dict)
 
 
-def _result(tracks, facts: TimeFacts, refs, tmp: str, *, settings) -> BlockMetrics:
-    spans = {"window": facts.window, **facts.segments}
-    window_m, segment_m, bands = {}, {k: {} for k in facts.segments}, {}
-    for i, (name, tr) in enumerate(tracks.items()):
-        recon = name == "\0reconstruction"
-        band = bands["driver_torque"] if recon else _band(tr, name, settings)
-        bands[name] = band
-        counts = _band_counts(Path(tmp) / f"e{i}", Path(tmp) / "time", band,
-                              {"window": facts.window} if recon else spans, facts.n)  # fmt: skip
-        window_m[name] = _metrics(tr.window, tr.lag, band, counts["window"])
-        if not recon:
-            for k, (sums, lag) in tr.segments.items():
-                segment_m[k][name] = _metrics(sums, lag, band, counts[k])
-    recon_m = window_m.pop("\0reconstruction", None)
+def _result(tracks: dict[str, _Track], facts: TimeFacts, refs) -> BlockMetrics:
+    window_m = {name: _metrics(tr, "window") for name, tr in tracks.items()}
+    segment_m = {k: {name: _metrics(tr, k) for name, tr in tracks.items() if name != RECONSTRUCTION}
+                 for k in facts.segments}  # fmt: skip
+    recon_m = window_m.pop(RECONSTRUCTION, None)
     return BlockMetrics(
         window=(facts.window.t0, facts.window.t1),
         quantities=window_m,
-        references={q: tr.source for q, tr in tracks.items() if q[0] != "\0"},
+        references={q: tr.source for q, tr in tracks.items() if q != RECONSTRUCTION},
         references_set=refs,
         segments={k: ((facts.segments[k].t0, facts.segments[k].t1), segment_m[k]) for k in facts.segments},
         reconstruction=recon_m,
         samples=facts.n,
         window_samples=facts.window.n,
+        traces={q: tr.trace.result() for q, tr in tracks.items() if tr.trace is not None},
     )
 
 
@@ -523,10 +568,11 @@ def memory_facts(log: Log, settings: ValidationSettings, block: int) -> TimeFact
     return facts
 
 
-#: Logs of fewer rows are validated whole: the block path holds memory flat but takes about 6 times as long
-#: (the lag's grid interpolated per quantity and block, the error written to a file and read back), so it is
-#: kept for the logs whose whole-log validation would need more than about 1 GB (2.3 h at 1 kHz).
-STREAM_ROWS = 1 << 23
+#: Parquet logs of fewer rows are validated whole: on a one-hour log the block path takes about as long as the
+#: whole-log one (the first pass over the references costs what the blocks save in cache misses), on a
+#: five-minute log half as long again (the time column's two passes and the first pass do not pay there),
+#: while the whole-log path's memory grows by about 450 MB an hour at 1 kHz (35 min: about 260 MB).
+STREAM_ROWS = 1 << 21
 
 #: The canonical channels validation reads.
 _CHANNELS = ("wheel_velocity", "torsion_bar_torque", "motor_torque", "rack_force", "motor_velocity", "driver_torque",
@@ -534,16 +580,17 @@ _CHANNELS = ("wheel_velocity", "torsion_bar_torque", "motor_torque", "rack_force
 
 
 def validate_parquet(path: str | Path, params: Params, *, method: str, settings: ValidationSettings,
-                     read: ReadOptions | None = None, block: int | None = None,
-                     min_rows: int | None = None) -> BlockMetrics | None:  # fmt: skip
+                     read: ReadOptions | None = None, block: int | None = None, min_rows: int | None = None,
+                     trace_points: int = DEFAULT_TRACE_POINTS) -> BlockMetrics | None:  # fmt: skip
     """Validate a Parquet log block by block (its record batches), or ``None`` where it must be read whole.
 
-    ``block`` defaults to :data:`BLOCK`, ``min_rows`` to :data:`STREAM_ROWS`.
+    ``block`` defaults to :data:`BLOCK`, ``min_rows`` to :data:`STREAM_ROWS`;
+    ``trace_points`` as for :func:`validate_blocks`.
     Whole: a file of fewer than ``min_rows`` rows, another format, date-time
     stamps, a resampling ``rate``, ``sort`` or ``fill``, or a column with
     empty or non-finite cells (read around or filled over the whole column).
     """
-    from .io import open_source, read_options
+    from .io import read_options
     from .mapping import as_mapping
     from .observers.methods import get_method
 
@@ -553,27 +600,21 @@ def validate_parquet(path: str | Path, params: Params, *, method: str, settings:
     options = replace_mapping(options, as_mapping(options.mapping))
     if options.rate is not None or options.sort or options.fill is not None or not get_method(method).streams:
         return None
-    notes: list[str] = []
-    src = open_source(path, options, notes=notes)
-    try:
-        table = getattr(src, "table", None)
-        if src.format != "parquet" or table is None or table.rows is None or table.rows < min_rows \
-                or src.time_unit == "date-time" or notes:  # fmt: skip
-            return None
-        rows, units = table.rows, dict(table.units)
-        time_column = src.time_column
-    finally:
-        src.close()
-    import pyarrow.parquet as pq
-
+    opened = _open_parquet(Path(path), options, min_rows)
+    if opened is None:
+        return None
+    pf, rows, units, time_column = opened
     from .align.series import DEFAULT_GAP_FACTOR
+    from .workers import release_freed_memory
 
-    pf = pq.ParquetFile(path)
     gap = DEFAULT_GAP_FACTOR if options.gap_factor is None else options.gap_factor
 
     def batches(columns=None):
-        for batch in pf.iter_batches(batch_size=block, columns=columns, use_threads=True):
-            yield _table(batch, str(path), units)
+        # one row group at a time, each read on its own: pyarrow's iter_batches over the whole file keeps
+        # buffers of the row groups it has read (its peak grew by ~50 MB an hour of log, each column read)
+        for i in range(pf.num_row_groups):
+            for batch in pf.read_row_group(i, columns=columns, use_threads=True).to_batches(max_chunksize=block):
+                yield _table(batch, str(path), units)
 
     def times():
         for t in batches([time_column]):
@@ -586,9 +627,40 @@ def validate_parquet(path: str | Path, params: Params, *, method: str, settings:
     try:
         facts = scan_time(times, n=rows, skip=settings.skip, segments=settings.segments, gap_factor=gap,
                           source=str(path))  # fmt: skip
-        return validate_blocks(blocks, facts, params, method=method, settings=settings, source=str(path), block=block)
+        release_freed_memory()  # what the scan left scattered in the heap would add to the blocks' peak
+        return validate_blocks(blocks, facts, params, method=method, settings=settings, source=str(path),
+                               trace_points=trace_points)  # fmt: skip
     except NotStreamable:
         return None
+
+
+def _open_parquet(path: Path, options, min_rows: int):
+    """The ParquetFile, rows, units and time column of a Parquet log to read in blocks, ``None`` to read it whole.
+
+    Only the schema and the first row group are read: the whole-file source
+    would decode the whole time column (170 MB a 6 h log) to say its unit.
+    """
+    import pyarrow.parquet as pq
+
+    from .io import find_format
+    from .io.parquet import read_parquet
+
+    fmt = find_format(path)
+    if fmt.name != "parquet":
+        return None
+    fmt.check_options(path, options, options.mapping)
+    table = read_parquet(path)
+    if table.rows is None or table.rows < min_rows:
+        return None
+    pf = pq.ParquetFile(path)
+    if pf.num_row_groups == 0:
+        return None
+    units = dict(table.units)
+    notes: list[str] = []
+    src = _source(_table(pf.read_row_group(0).slice(0, 2).to_batches()[0], str(path), units), options, notes)
+    if src.time_unit == "date-time" or notes:
+        return None
+    return pf, table.rows, units, src.time_column
 
 
 def replace_mapping(options, mapping):

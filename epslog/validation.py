@@ -446,7 +446,7 @@ def _validate_in_blocks(log: Log, params: Params, *, method: str, settings: Vali
     from .streaming import log_blocks, memory_facts, validate_blocks
 
     blocks = validate_blocks(log_blocks(log, block), memory_facts(log, settings, block), params, method=method,
-                             settings=settings, source=source, block=block)  # fmt: skip
+                             settings=settings, source=source)  # fmt: skip
     return _from_blocks(blocks, params=params, method=method, settings=settings, source=source)
 
 
@@ -463,6 +463,7 @@ def _from_blocks(blocks, *, params: Params, method: str, settings: ValidationSet
             source=refs.reconstruction.source, metrics=recon,
             max_abs_over_peak=recon.max_abs / recon.peak if recon.peak > 0 else math.nan),
         derivative=refs.derivative, samples=blocks.samples, window_samples=blocks.window_samples,
+        traces={q: Trace(time=t, estimate=e, reference=r) for q, (t, e, r) in blocks.traces.items()},
     )  # fmt: skip
 
 
@@ -545,6 +546,7 @@ def validate_file(
     json_path: str | Path | None = None,
     rrd: str | Path | None = None,
     rrd_max_samples: int | None = None,
+    trace_points: int | None = None,
 ) -> ValidationResult:
     """Read a log and validate the estimator on it (see :func:`validate_log`).
 
@@ -566,13 +568,20 @@ def validate_file(
         Where to write a Rerun recording of the run, with the metrics table.
     rrd_max_samples : int, optional
         Longest log recorded sample by sample (see :class:`epslog.outputs.rrd.RrdWriter`).
+    trace_points : int, optional
+        For a log validated block by block (:mod:`epslog.streaming`), the
+        samples its traces keep (decimated as :meth:`ValidationResult.decimated`
+        does; :data:`epslog.settings.DEFAULT_TRACE_POINTS` by default); a log
+        read whole keeps every sample of the window.
     """
     params = params if isinstance(params, Params) else load_params(params)
     settings = settings if settings is not None else ValidationSettings()
     if rrd is None:  # a long Parquet log block by block, in bounded memory (epslog.streaming)
+        from .settings import DEFAULT_TRACE_POINTS
         from .streaming import validate_parquet
 
-        blocks = validate_parquet(path, params, method=method, settings=settings, read=read)
+        blocks = validate_parquet(path, params, method=method, settings=settings, read=read,
+                                  trace_points=DEFAULT_TRACE_POINTS if trace_points is None else trace_points)
         if blocks is not None:
             result = _from_blocks(blocks, params=params, method=method, settings=settings, source=str(path))
             if json_path is not None:

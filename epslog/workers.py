@@ -163,3 +163,27 @@ def retain_freed_memory() -> bool:
         return False
     mallopt.argtypes = (ctypes.c_int, ctypes.c_int)
     return all(mallopt(param, value) == 1 for param, value in MALLOC_OPTIONS.values())
+
+
+def release_freed_memory() -> bool:
+    """Give the memory the C allocator holds free back to the kernel now (glibc's ``malloc_trim``).
+
+    :func:`retain_freed_memory` has the allocator keep what a step frees for
+    the next; between two passes over a long log whose arrays differ (the
+    time column's scan, then the blocks), what the first left scattered in
+    the heap would only add to the second's peak.
+
+    Returns
+    -------
+    bool
+        Whether the C library has ``malloc_trim`` (glibc).
+    """
+    import ctypes
+
+    try:
+        trim = ctypes.CDLL(None).malloc_trim
+    except (OSError, AttributeError):
+        return False
+    trim.argtypes = (ctypes.c_size_t,)
+    trim(0)
+    return True

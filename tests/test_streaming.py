@@ -14,6 +14,7 @@ from epslog.errors import DataError
 from epslog.log import Log
 from epslog.observers.run import ObserverStream, run_observers
 from epslog.outputs.tables import write_table
+from epslog.settings import DEFAULT_TRACE_POINTS
 from epslog.stats import median
 from epslog.streaming import scan_time, validate_parquet
 from epslog.validation import validate_file, validate_log
@@ -61,7 +62,18 @@ def test_blocks_give_the_whole_log_metrics(gappy_log, block):
     blocks = validate_log(gappy_log, params, settings=SETTINGS, block=block)
     assert whole.segments.keys() == blocks.segments.keys() == {"a", "b"}
     _assert_same(whole, blocks)
-    assert blocks.traces == {} and blocks.estimates is None  # nothing of the log's length is kept
+    assert blocks.estimates is None  # nothing of the log's length is kept
+    _assert_same_traces(whole, blocks)
+
+
+def _assert_same_traces(whole, blocks):
+    """The block path's traces are the whole-log traces decimated for a report, sample for sample."""
+    assert blocks.traces.keys() == whole.traces.keys() == whole.quantities.keys()
+    for q, trace in blocks.traces.items():
+        want = whole.traces[q].decimated(DEFAULT_TRACE_POINTS)
+        assert 0 < trace.time.size <= DEFAULT_TRACE_POINTS < whole.traces[q].time.size
+        for field in ("time", "estimate", "reference"):
+            np.testing.assert_array_equal(getattr(trace, field), getattr(want, field))
 
 
 def test_a_parquet_log_read_in_batches_gives_the_whole_log_metrics(tmp_path, gappy_log, monkeypatch):
@@ -69,12 +81,13 @@ def test_a_parquet_log_read_in_batches_gives_the_whole_log_metrics(tmp_path, gap
     write_table(path, {"time": gappy_log.time, **gappy_log.channels})
     params = epslog.load_params()
     whole = validate_file(path, params=params, settings=SETTINGS)
-    assert whole.traces  # read whole: a log of fewer than STREAM_ROWS rows
+    assert whole.estimates is not None  # read whole: a log of fewer than STREAM_ROWS rows
     monkeypatch.setattr(streaming, "STREAM_ROWS", 0)
     monkeypatch.setattr(streaming, "BLOCK", 3000)
     blocks = validate_file(path, params=params, settings=SETTINGS, json_path=tmp_path / "m.json")
-    assert not blocks.traces  # block by block
+    assert blocks.estimates is None  # block by block
     _assert_same(whole, blocks)
+    _assert_same_traces(whole, blocks)
     assert (tmp_path / "m.json").exists()
 
 
@@ -88,7 +101,7 @@ def test_a_column_with_holes_is_read_whole(tmp_path, gappy_log):
                             min_rows=0) is None  # fmt: skip
 
 
-def test_the_temporary_files_are_removed_on_an_error(tmp_path, monkeypatch, gappy_log):
+def test_a_bad_reference_is_one_error_naming_its_row_and_leaves_no_file(tmp_path, monkeypatch, gappy_log):
     monkeypatch.setattr(tempfile, "tempdir", str(tmp_path))
     bad = dict(gappy_log.channels)
     bad["rack_force_true"] = bad["rack_force_true"].copy()

@@ -4,8 +4,10 @@
 onto a uniform grid and takes the peak of their lagged Pearson curve, whose
 cross sums come from FFT blocks whose spectra add up.  :class:`LagSums` does
 the same on samples that arrive in order, a block at a time: the grid points
-of each block are interpolated as they come (the same points, weights and
-operations as :class:`~epslog.metrics.core.LagGrid`), the cross-spectrum of
+of each block and their weights are worked out once for every signal of a
+span (:class:`LagGridStream`) and the signals interpolated as they come (the
+same points, weights and operations as
+:class:`~epslog.metrics.core.LagGrid`), the cross-spectrum of
 each FFT block of the reference is added once the estimate reaches ``max_lag``
 past it, and only the first and last ``max_lag`` grid values are kept for the
 end sums.  The signals' means are not known before the end, so the blocks are
@@ -19,14 +21,39 @@ whole-signal one to round-off.
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 
 from .core import BLOCK_FFT, _end_sums, _fft_size, peak_lag, pearson_curve
 
 
-class LagSums:
-    """Streaming :func:`~epslog.metrics.core.lag` over a span of ``n`` samples.
+@dataclass(frozen=True, eq=False)
+class GridPoints:
+    """The grid points of one block of a span's samples, as :class:`LagGridStream` planned them.
+
+    Attributes
+    ----------
+    head : ndarray, shape (h,)
+        Weights of the points between the last sample before the block and
+        its first one (interpolated between those two samples).
+    index, weight : ndarray, shape (p,)
+        For the points from the block's first sample to before its last:
+        the sample ``j`` of the block with ``t[j] <= grid < t[j + 1]``, and
+        ``(grid - t[j]) / (t[j + 1] - t[j])``.
+    """
+
+    head: np.ndarray
+    index: np.ndarray
+    weight: np.ndarray
+
+
+class LagGridStream:
+    """The uniform grid of :func:`~epslog.metrics.core.lag_grid` over a span fed block by block.
+
+    The points and weights of each block are worked out once (:meth:`plan`)
+    and used for every signal on the span (:meth:`LagSums.add`): the same
+    points, weights and operations as :class:`~epslog.metrics.core.LagGrid`.
 
     Parameters
     ----------
@@ -36,24 +63,73 @@ class LagSums:
         The grid step [s]: the median sample step of the span.
     uniform : bool
         Whether the span's steps are all within ``1e-9 dt`` of ``dt`` (the
-        samples are then used as they are, as :func:`lag_grid` does).
+        samples are then used as they are).
     n : int
         Samples in the span.
+    """
+
+    def __init__(self, *, t0: float, t_end: float, dt: float, uniform: bool, n: int):
+        self.t0, self.t_end, self.dt, self.uniform, self.n = float(t0), float(t_end), float(dt), uniform, n
+        self.m = n if uniform else int(np.floor((t_end - t0) / dt)) + 1
+        self.next_k = 0  # the next grid point to plan
+        self.last = np.empty(0)  # the span's last two times fed
+
+    def plan(self, time: np.ndarray) -> GridPoints | None:
+        """The points of the span's samples that follow (``time``, shape (m,) [s]); ``None`` if uniform."""
+        if self.uniform:
+            return None
+        t = np.asarray(time, dtype=np.float64)
+        empty = np.empty(0)
+        if t.size == 0:
+            return GridPoints(empty, np.empty(0, np.intp), empty)
+        k1 = min(self.m, int(np.floor((t[-1] - self.t0) / self.dt)) + 2)
+        grid = self.t0 + self.dt * np.arange(self.next_k, max(k1, self.next_k))
+        grid = grid[grid < t[-1]]  # a point on the last sample waits: the next samples may come after it
+        self.next_k += grid.size
+        cut = int(np.searchsorted(grid, t[0], "left"))  # the points before the block's first sample
+        head = empty
+        if cut:
+            t_prev = self.last[-1]
+            head = grid[:cut] - t_prev
+            head /= t[0] - t_prev
+        rest = grid[cut:]
+        index = np.searchsorted(t, rest, "right") - 1
+        weight = rest - t[index]
+        weight /= t[1:][index] - t[index]
+        self.last = np.concatenate((self.last, t[-2:]))[-2:]
+        return GridPoints(head, index, weight)
+
+    def finish(self) -> np.ndarray:
+        """The weights of the points left once every sample was fed (on the last one), between the last two."""
+        grid = self.t0 + self.dt * np.arange(self.next_k, self.m)
+        if grid.size == 0 or self.uniform:
+            return np.empty(0)
+        weight = grid - self.last[0]
+        weight /= self.last[1] - self.last[0]
+        return weight
+
+
+class LagSums:
+    """Streaming :func:`~epslog.metrics.core.lag` of one signal pair over a span of ``n`` samples.
+
+    Parameters
+    ----------
+    grid : LagGridStream
+        The span's grid (shared by the signal pairs on it).
     max_lag_s : float
         Half-width of the lag search [s].
     """
 
-    def __init__(self, *, t0: float, t_end: float, dt: float, uniform: bool, n: int, max_lag_s: float):
-        self.t0, self.t_end, self.dt, self.uniform = float(t0), float(t_end), float(dt), uniform
-        self.m = n if uniform else int(np.floor((t_end - t0) / dt)) + 1
-        self.n = n
+    def __init__(self, grid: LagGridStream, *, max_lag_s: float):
+        self.grid = grid
+        self.dt, self.m, self.n = grid.dt, grid.m, grid.n
+        dt = grid.dt
         self.k = int(min((self.m - 1) // 2, max(1, round(max_lag_s / dt)))) if self.m >= 3 else 0
         k = self.k
         self.size = BLOCK_FFT if BLOCK_FFT - 2 * k >= BLOCK_FFT // 2 else _fft_size(4 * k)
         self.block = self.size - 2 * k
         self.spectrum = np.zeros(self.size // 2 + 1, dtype=np.complex128)
-        self.next_k = 0  # the next grid point to interpolate
-        self.last = (np.empty(0), np.empty(0), np.empty(0))  # the samples before the next ones (at most 2)
+        self.last = (np.empty(0), np.empty(0))  # the last two samples of the estimate and the reference fed
         self.buf_a: list[np.ndarray] = []
         self.buf_b: list[np.ndarray] = []
         self.buf_start = 0  # grid index of the buffers' first value
@@ -66,41 +142,34 @@ class LagSums:
         self.head: list[np.ndarray] = []
         self.head_b: list[np.ndarray] = []
         self.tail = (np.empty(0), np.empty(0))
-        self.emitted = 0
 
-    def add(self, time: np.ndarray, estimate: np.ndarray, reference: np.ndarray) -> None:
-        """Feed the span's samples that follow (arrays of one shape (m,))."""
-        if self.uniform:
-            self._grid_values(np.asarray(estimate, dtype=np.float64), np.asarray(reference, dtype=np.float64))
+    def add(self, points: GridPoints | None, estimate: np.ndarray, reference: np.ndarray) -> None:
+        """Feed the span's samples that follow (arrays of one shape (m,)), with their ``points`` (:meth:`~LagGridStream.plan`)."""
+        e = np.asarray(estimate, dtype=np.float64)
+        r = np.asarray(reference, dtype=np.float64)
+        if points is None:
+            self._grid_values(e, r)
             return
-        t = np.concatenate((self.last[0], time))
-        e = np.concatenate((self.last[1], estimate))
-        r = np.concatenate((self.last[2], reference))
-        self.last = (t[-2:], e[-2:], r[-2:])
-        if t.size < 2:
+        if e.size == 0:
             return
-        k1 = min(self.m, int(np.floor((t[-1] - self.t0) / self.dt)) + 2)
-        ks = np.arange(self.next_k, max(k1, self.next_k))
-        grid = self.t0 + self.dt * ks
-        ks = ks[grid < t[-1]]  # a point on the last sample waits: the next samples may come after it
-        self._interpolate(t, e, r, grid[: ks.size])
-
-    def _interpolate(self, t, e, r, grid) -> None:
-        if grid.size == 0:
-            return
-        self.next_k += grid.size
-        index = np.searchsorted(t, grid, "right") - 1
-        np.clip(index, 0, t.size - 2, out=index)
-        weight = grid - t[index]
-        weight /= t[1:][index] - t[index]
         values = []
-        for x in (e, r):
-            lo = x[index]
-            out = x[1:][index]
+        for x, prev in zip((e, r), self.last):
+            parts = []
+            if points.head.size:
+                lo = prev[-1]
+                out = np.full(points.head.size, x[0])
+                out -= lo
+                out *= points.head
+                out += lo
+                parts.append(out)
+            lo = x[points.index]
+            out = x[1:][points.index]  # x[index + 1] without a second index array
             out -= lo
-            out *= weight
+            out *= points.weight
             out += lo
-            values.append(out)
+            parts.append(out)
+            values.append(np.concatenate(parts) if len(parts) > 1 else parts[0])
+        self.last = tuple(np.concatenate((prev, x[-2:]))[-2:] for x, prev in zip((e, r), self.last))
         self._grid_values(*values)
 
     def _grid_values(self, a: np.ndarray, b: np.ndarray) -> None:
@@ -121,9 +190,10 @@ class LagSums:
         if have < self.k:
             self.head.append(a[: self.k - have].copy())
             self.head_b.append(b[: self.k - have].copy())
-        self.tail = (np.concatenate((self.tail[0], a))[-self.k :] if self.k else self.tail[0],
-                     np.concatenate((self.tail[1], b))[-self.k :] if self.k else self.tail[1])  # fmt: skip
-        self.emitted += a.size
+        if self.k:  # the last k values (copies, not views that would hold the block)
+            k = self.k
+            self.tail = (np.concatenate((self.tail[0], a[-k:]))[-k:].copy(),
+                         np.concatenate((self.tail[1], b[-k:]))[-k:].copy())  # fmt: skip
         self.buf_a.append(da)
         self.buf_b.append(db)
         self.buf_len += a.size
@@ -133,13 +203,15 @@ class LagSums:
         k, block = self.k, self.block
         if k < 1:
             return
+        end = self.buf_start + self.buf_len  # grid index after the last value buffered
+        if self.j0 >= self.m or (end < min(self.j0 + block + k, self.m) and not final):
+            return
+        a = np.concatenate(self.buf_a) if len(self.buf_a) > 1 else self.buf_a[0]
+        b = np.concatenate(self.buf_b) if len(self.buf_b) > 1 else self.buf_b[0]
         while self.j0 < self.m:
             j1 = min(self.j0 + block, self.m)
-            end = self.buf_start + self.buf_len  # grid index after the last value buffered
             if end < min(j1 + k, self.m) and not final:
-                return
-            a = np.concatenate(self.buf_a) if len(self.buf_a) > 1 else self.buf_a[0]
-            b = np.concatenate(self.buf_b) if len(self.buf_b) > 1 else self.buf_b[0]
+                break
             # a[j0 - k : j1 + k] (zeros outside the signal) against b[j0 : j1]
             seg = np.zeros(self.size)
             lo, hi = max(self.j0 - k, 0), min(j1 + k, end)
@@ -149,18 +221,22 @@ class LagSums:
             fb *= np.fft.rfft(seg)
             self.spectrum += fb
             self.j0 = j1
-            keep = self.j0 - k - self.buf_start  # values before j0 - k are no longer needed
-            if keep > 0:
-                a, b = a[keep:], b[keep:]
-                self.buf_start += keep
-            self.buf_a, self.buf_b = [a], [b]
-            self.buf_len = a.size
+        keep = max(0, self.j0 - k - self.buf_start)  # values before j0 - k are no longer needed
+        self.buf_a, self.buf_b = [a[keep:].copy()], [b[keep:].copy()]  # copies: views would hold the whole block
+        self.buf_start += keep
+        self.buf_len = self.buf_a[0].size
 
     def result(self) -> float:
         """The lag [s] (as :func:`epslog.metrics.core.lag` gives it), once every sample was fed."""
-        if not self.uniform and self.next_k < self.m:  # a last grid point on the last sample
-            t, e, r = self.last
-            self._interpolate(t, e, r, self.t0 + self.dt * np.arange(self.next_k, self.m))
+        weight = self.grid.finish()
+        if weight.size:  # the last grid points, on the span's last sample
+            values = []
+            for x in self.last:
+                out = np.full(weight.size, x[1] - x[0])
+                out *= weight
+                out += x[0]
+                values.append(out)
+            self._grid_values(*values)
         if self.n < 3 or not (self.hi[0] > self.lo[0] and self.hi[1] > self.lo[1]) or self.k < 1:
             return math.nan
         self._correlate(final=True)
