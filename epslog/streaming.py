@@ -58,6 +58,11 @@ if TYPE_CHECKING:
 #: Samples per block (a Parquet row group of epslog's own tables).
 BLOCK = 131_072
 
+#: Samples between two returns of the allocator's free memory to the kernel (:func:`_contexts`): every block, since the
+#: holes its temporaries leave in the heap add up over a long log (the peak of a 6 h log was 12 % above a 1 h
+#: one's with a return every 16 blocks, 6 % with one every block), for about 5 % of the time in page faults.
+TRIM_EVERY = BLOCK
+
 
 class NotStreamable(Exception):
     """The log needs the whole-log path (a layout or an option that blocks cannot reproduce)."""
@@ -395,11 +400,17 @@ RECONSTRUCTION = "\0reconstruction"
 
 def _contexts(blocks: Callable[[], Iterator[Log]], w: int) -> Iterator[tuple[int, Log, Log | None, Log | None]]:
     """The blocks (at least ``w`` samples but the last) with their first sample's index and ``w`` of context."""
-    a = 0
+    from .workers import release_freed_memory
+
+    a, since = 0, 0
     for log, before, after in _with_context(_rechunk(blocks(), w), w):
         log.require(*REQUIRED)
         yield a, log, before, after
         a += len(log)
+        since += len(log)
+        if since >= TRIM_EVERY:  # the heap's free holes back to the kernel, or they add up over a long log
+            release_freed_memory()
+            since = 0
 
 
 def _bands(blocks, facts: TimeFacts, params: Params, settings: ValidationSettings, w: int, source: str) -> dict:
