@@ -359,9 +359,9 @@ class _TraceSamples:
 
 
 def _track(source: str, band: float, grids: dict[str, LagGridStream], settings: ValidationSettings, *,
-           trace: _TraceSamples | None) -> _Track:  # fmt: skip
+           trace: _TraceSamples | None, offsets: dict[str, float]) -> _Track:  # fmt: skip
     return _Track(source=source, band=band, sums={k: ErrorSums(band=band) for k in grids},
-                  lags={k: LagSums(g, max_lag_s=settings.max_lag) for k, g in grids.items()},
+                  lags={k: LagSums(g, max_lag_s=settings.max_lag, offset=offsets.get(k)) for k, g in grids.items()},
                   scans={k: ConvergenceScan(band=band, hold=CONVERGENCE_HOLD_S) for k in grids},
                   trace=trace)  # fmt: skip
 
@@ -413,27 +413,40 @@ def _contexts(blocks: Callable[[], Iterator[Log]], w: int) -> Iterator[tuple[int
             since = 0
 
 
-def _bands(blocks, facts: TimeFacts, params: Params, settings: ValidationSettings, w: int, source: str) -> dict:
-    """The tolerance band of each reference: given, else the share ``settings.band`` of its peak over the window.
+def _bands(blocks, facts: TimeFacts, params: Params, settings: ValidationSettings, w: int, source: str):
+    """The tolerance band of each reference, and its mean over each span.
 
-    A first pass over the references alone: the band must be known before
-    the errors are counted inside it (``in_band``, ``convergence_s``).
+    The band is given, else the share ``settings.band`` of the reference's
+    peak over the window.  A first pass over the references alone: the band
+    must be known before the errors are counted inside it (``in_band``,
+    ``convergence_s``); the means are the offsets the lag's sums are taken
+    about (:class:`~epslog.metrics.stream.LagSums`), close to both signals'
+    own means, so that their correction to those loses no digits.
     """
     peaks: dict[str, float] = {}
-    span = facts.window
+    sums: dict[tuple[str, str], list[float]] = {}
+    spans = {"window": facts.window, **facts.segments}
     for a, log, before, after in _contexts(blocks, w):
-        lo, hi = max(span.start, a) - a, min(span.stop, a + len(log)) - a
         refs, _ = _block_refs(log, params, settings, facts, a=a, before=before, after=after, source=source)
-        for name, (r, _, _) in refs.items():
-            if name != RECONSTRUCTION and hi > lo:
-                peaks[name] = max(peaks.get(name, 0.0), float(np.max(np.abs(r[lo:hi]))))
+        for k, span in spans.items():
+            lo, hi = max(span.start, a) - a, min(span.stop, a + len(log)) - a
+            if hi <= lo:
+                continue
+            for name, (r, _, _) in refs.items():
+                if name == RECONSTRUCTION:
+                    r = refs[name][2]  # T_d_ref, the "estimate" of the reconstruction's check
+                elif k == "window":
+                    peaks[name] = max(peaks.get(name, 0.0), float(np.max(np.abs(r[lo:hi]))))
+                acc = sums.setdefault((name, k), [0.0, 0])
+                acc[0] += float(r[lo:hi].sum())
+                acc[1] += hi - lo
     bands = {}
     for name, peak in peaks.items():
         band = settings.tolerance(name)
         bands[name] = band if band is not None else settings.band * peak if peak > 0 else settings.band
     if "driver_torque" in bands:
         bands[RECONSTRUCTION] = bands["driver_torque"]
-    return bands
+    return bands, {key: total / count for key, (total, count) in sums.items()}
 
 
 def _feed(tr: _Track, k: str, span: Span, a: int, t, e, r, points) -> None:
@@ -452,13 +465,16 @@ def _feed(tr: _Track, k: str, span: Span, a: int, t, e, r, points) -> None:
 
 def validate_blocks(blocks: Callable[[], Iterator[Log]], facts: TimeFacts, params: Params, *, method: str,
                     settings: ValidationSettings, source: str, trace_points: int = DEFAULT_TRACE_POINTS,
-                    ) -> BlockMetrics:  # fmt: skip
+                    estimator=None) -> BlockMetrics:  # fmt: skip
     """:func:`epslog.validation.validate_log`'s metrics of a log given as consecutive blocks (module docstring).
 
     ``blocks()`` yields the log's blocks in order (each a :class:`Log`);
     ``facts`` is the :func:`scan_time` of its time column.  The traces keep
     at most about ``trace_points`` samples each of the window (min and max
-    per bucket, as :meth:`epslog.validation.Trace.decimated`).
+    per bucket, as :meth:`epslog.validation.Trace.decimated`).  ``estimator``
+    runs the method over the blocks (its ``run`` as
+    :meth:`~epslog.observers.run.ObserverStream.run`); by default the
+    observers' :class:`~epslog.observers.run.ObserverStream`.
     """
     from .observers.run import ObserverStream
     from .references import window_samples
@@ -466,9 +482,9 @@ def validate_blocks(blocks: Callable[[], Iterator[Log]], facts: TimeFacts, param
     if facts.n < 3:
         raise DataError(f"{source}: {facts.n} samples, too few to validate")
     w, _ = window_samples(np.zeros(2), settings.deriv_window, settings.deriv_order, step=facts.step)
-    bands = _bands(blocks, facts, params, settings, w, source)
+    bands, means = _bands(blocks, facts, params, settings, w, source)
     spans = {"window": facts.window, **facts.segments}
-    stream = ObserverStream(params, method=method)
+    stream = ObserverStream(params, method=method) if estimator is None else estimator
     tracks: dict[str, _Track] = {}
     grids = {k: LagGridStream(t0=s.t0, t_end=s.t1, dt=s.step, uniform=s.uniform, n=s.n) for k, s in spans.items()}
     first = None
@@ -489,11 +505,57 @@ def validate_blocks(blocks: Callable[[], Iterator[Log]], facts: TimeFacts, param
             if name not in tracks:
                 trace = None if recon else _TraceSamples(facts.window.n, trace_points)
                 tracks[name] = _track(src, bands[name], {"window": grids["window"]} if recon else grids, settings,
-                                      trace=trace)  # fmt: skip
+                                      trace=trace, offsets={k: means.get((name, k)) for k in spans})  # fmt: skip
             e = q if recon else getattr(est, q)
             for k in tracks[name].sums:
                 _feed(tracks[name], k, spans[k], a, log.time, e, r, points[k])
     return _result(tracks, facts, first)
+
+
+#: The methods :func:`validate_blocks` runs: those that stream, and the Kalman filter on a gap-free log
+#: (:class:`KalmanBlocks`).
+KALMAN = "kalman"
+
+
+def runs_in_blocks(method: str) -> bool:
+    """Whether :func:`validate_blocks` can run ``method``."""
+    from .observers.methods import get_method
+
+    return get_method(method).streams or method == KALMAN
+
+
+@dataclass(frozen=True, eq=False)
+class _BlockEstimates:
+    driver_torque: np.ndarray
+    shaft_velocity: np.ndarray
+    rack_force: np.ndarray
+
+
+class KalmanBlocks:
+    """The Kalman filter as :func:`validate_blocks`' estimator (:class:`~epslog.observers.kalman.KalmanStream`).
+
+    Its noise levels are those of the whole log, derived from the excerpts
+    that :func:`~epslog.observers.kalman.resolve_noise` reads
+    (``read(a, b)``: the rows ``a:b`` of the time and the three signals).
+    A log with gaps is left to the whole-log path (:class:`NotStreamable`):
+    there each segment has a nominal step of its own.
+    """
+
+    def __init__(self, params: Params, facts: TimeFacts, read, *, source: str):
+        from .observers.kalman import KalmanStream, noise_from_excerpts
+
+        if facts.restarts:
+            raise NotStreamable("the Kalman filter restarts at gaps")
+        noise = noise_from_excerpts(read, facts.n, params, source=source)
+        self.stream = KalmanStream(params, noise, facts.step)
+
+    def run(self, time, wheel_velocity, torsion_bar_torque, motor_torque, *, restarts=()) -> _BlockEstimates:
+        out = self.stream.run(time, wheel_velocity, torsion_bar_torque, motor_torque)
+        return _BlockEstimates(driver_torque=out[0], shaft_velocity=out[1], rack_force=out[2])
+
+
+def _estimator(method: str, params: Params, facts: TimeFacts, read, *, source: str):
+    return KalmanBlocks(params, facts, read, source=source) if method == KALMAN else None
 
 
 def _metrics(tr: _Track, k: str) -> QuantityMetrics:
@@ -571,6 +633,31 @@ def log_blocks(log: Log, block: int) -> Callable[[], Iterator[Log]]:
     return blocks
 
 
+def log_rows(log: Log):
+    """``read(a, b)`` of a log in memory: the rows ``a:b`` of its time and the observers' three signals."""
+
+    def read(a: int, b: int):
+        return tuple(np.ascontiguousarray(x[a:b], dtype=np.float64) for x in
+                     (log.time, log["wheel_velocity"], log["torsion_bar_torque"], log["motor_torque"]))  # fmt: skip
+
+    return read
+
+
+def validate_memory(log: Log, params: Params, *, method: str, settings: ValidationSettings, source: str,
+                    block: int) -> BlockMetrics:  # fmt: skip
+    """:func:`validate_blocks` of a log in memory, cut into blocks of ``block`` samples (what the tests compare).
+
+    Raises
+    ------
+    NotStreamable
+        The method does not run on this log in blocks (the Kalman filter on a log with gaps).
+    """
+    facts = memory_facts(log, settings, block)
+    estimator = _estimator(method, params, facts, log_rows(log), source=source)
+    return validate_blocks(log_blocks(log, block), facts, params, method=method, settings=settings, source=source,
+                           estimator=estimator)  # fmt: skip
+
+
 def memory_facts(log: Log, settings: ValidationSettings, block: int) -> TimeFacts:
     """The :func:`scan_time` of a log in memory, with its own restarts."""
     facts = scan_time(lambda: (log.time[a : a + block] for a in range(0, len(log), block)), n=len(log),
@@ -603,13 +690,12 @@ def validate_parquet(path: str | Path, params: Params, *, method: str, settings:
     """
     from .io import read_options
     from .mapping import as_mapping
-    from .observers.methods import get_method
 
     block = BLOCK if block is None else block
     min_rows = STREAM_ROWS if min_rows is None else min_rows
     options = read_options(read, {}, caller="validate")
     options = replace_mapping(options, as_mapping(options.mapping))
-    if options.rate is not None or options.sort or options.fill is not None or not get_method(method).streams:
+    if options.rate is not None or options.sort or options.fill is not None or not runs_in_blocks(method):
         return None
     opened = _open_parquet(Path(path), options, min_rows)
     if opened is None:
@@ -620,10 +706,10 @@ def validate_parquet(path: str | Path, params: Params, *, method: str, settings:
 
     gap = DEFAULT_GAP_FACTOR if options.gap_factor is None else options.gap_factor
 
-    def batches(columns=None):
+    def batches(columns=None, groups=None):
         # one row group at a time, each read on its own: pyarrow's iter_batches over the whole file keeps
         # buffers of the row groups it has read (its peak grew by ~50 MB an hour of log, each column read)
-        for i in range(pf.num_row_groups):
+        for i in range(pf.num_row_groups) if groups is None else groups:
             for batch in pf.read_row_group(i, columns=columns, use_threads=True).to_batches(max_chunksize=block):
                 yield _table(batch, str(path), units)
 
@@ -639,10 +725,32 @@ def validate_parquet(path: str | Path, params: Params, *, method: str, settings:
         facts = scan_time(times, n=rows, skip=settings.skip, segments=settings.segments, gap_factor=gap,
                           source=str(path))  # fmt: skip
         release_freed_memory()  # what the scan left scattered in the heap would add to the blocks' peak
+        group = lambda i: [_block_log(t, options) for t in batches(groups=[i])]  # noqa: E731
+        estimator = _estimator(method, params, facts, _parquet_rows(pf, group), source=str(path))
         return validate_blocks(blocks, facts, params, method=method, settings=settings, source=str(path),
-                               trace_points=trace_points)  # fmt: skip
+                               trace_points=trace_points, estimator=estimator)  # fmt: skip
     except NotStreamable:
         return None
+
+
+def _parquet_rows(pf, group):
+    """``read(a, b)`` of a Parquet log: its rows ``a:b`` (time and the observers' signals), read by row group.
+
+    ``group(i)`` gives the logs of row group ``i``.
+    """
+    starts = np.cumsum([0] + [pf.metadata.row_group(i).num_rows for i in range(pf.num_row_groups)])
+
+    def read(a: int, b: int):
+        first = int(np.searchsorted(starts, a, "right")) - 1
+        last = int(np.searchsorted(starts, b, "left"))
+        parts = []
+        for i in range(first, last):
+            parts.extend(group(i))
+        log = _concat(parts) if len(parts) > 1 else parts[0]
+        lo = a - int(starts[first])
+        return log_rows(log)(lo, lo + b - a)
+
+    return read
 
 
 def _open_parquet(path: Path, options, min_rows: int):

@@ -49,6 +49,7 @@ from .params import Params, load_params
 from .quantities import BESIDE, ESTIMATED, UNITS
 from .references import DerivativeSettings, References
 from .settings import Segment, ValidationSettings
+from .streaming import NotStreamable, runs_in_blocks
 from .streaming import check_finite as _check_finite
 
 if TYPE_CHECKING:
@@ -385,13 +386,14 @@ def validate_log(
     """
     from .observers.run import estimate
     from .references import build_references
-    entry = get_method(method)
     settings = settings if settings is not None else ValidationSettings()
     source = name or log.source
     if len(log) < 3:
         raise DataError(f"{source}: {len(log)} samples, too few to validate")
-    if block is not None and entry.streams:
-        return _validate_in_blocks(log, params, method=method, settings=settings, source=source, block=block)
+    if block is not None and runs_in_blocks(method):
+        result = _validate_in_blocks(log, params, method=method, settings=settings, source=source, block=block)
+        if result is not None:  # else the whole-log path
+            return result
     est = estimate(log, params, method=method)
     estimates = _checked_estimates(est, source)
     refs = build_references(log, params, window_s=settings.deriv_window, polyorder=settings.deriv_order)
@@ -441,12 +443,17 @@ def _residuals(log: Log, params: Params, first: int, settings: ValidationSetting
 
 
 def _validate_in_blocks(log: Log, params: Params, *, method: str, settings: ValidationSettings, source: str,
-                        block: int) -> ValidationResult:  # fmt: skip
-    """:func:`validate_log` of a log in memory, computed block by block (:mod:`epslog.streaming`)."""
-    from .streaming import log_blocks, memory_facts, validate_blocks
+                        block: int) -> ValidationResult | None:  # fmt: skip
+    """:func:`validate_log` of a log in memory, computed block by block (:mod:`epslog.streaming`).
 
-    blocks = validate_blocks(log_blocks(log, block), memory_facts(log, settings, block), params, method=method,
-                             settings=settings, source=source)  # fmt: skip
+    ``None`` where the method does not run on this log in blocks (the Kalman filter on a log with gaps).
+    """
+    from .streaming import validate_memory
+
+    try:
+        blocks = validate_memory(log, params, method=method, settings=settings, source=source, block=block)
+    except NotStreamable:
+        return None
     return _from_blocks(blocks, params=params, method=method, settings=settings, source=source)
 
 

@@ -50,7 +50,10 @@ def _assert_same(whole, blocks, rel=1e-9):
                 if va is None:
                     assert vb is None, (q, field)
                 else:
-                    assert vb == pytest.approx(va, rel=rel, abs=1e-300), (q, field)
+                    # the lag: a sub-sample peak of a correlation curve, whose round-off scale is the 1 ms
+                    # step, not the lag (the Kalman filter's rack force lags by 0.05 of a step)
+                    tol = 1e-9 * 1e-3 if field == "lag_s" else 1e-300
+                    assert vb == pytest.approx(va, rel=rel, abs=tol), (q, field)
                     checked += 1
     assert checked > 100
 
@@ -138,3 +141,49 @@ def test_observer_stream_is_bit_for_bit_the_whole_run(gappy_log):
         local = [r - a for r in gappy_log.restarts if a <= r < a + 777]
         parts.append(stream.run(*(x[a : a + 777] for x in args), restarts=local).rack_force)
     np.testing.assert_array_equal(np.concatenate(parts), whole.rack_force)
+
+
+@pytest.fixture(scope="module")
+def paper_log() -> Log:
+    return epslog.read_log("sample_logs/paper.parquet")
+
+
+@pytest.mark.parametrize("block", [1000, 4097])
+def test_kalman_in_blocks_gives_the_whole_log_metrics(paper_log, block):
+    params = epslog.load_params()
+    whole = validate_log(paper_log, params, method="kalman", settings=SETTINGS)
+    blocks = validate_log(paper_log, params, method="kalman", settings=SETTINGS, block=block)
+    assert whole.estimates is not None and blocks.estimates is None
+    _assert_same(whole, blocks)
+
+
+def test_kalman_of_a_parquet_log_read_in_batches_gives_the_whole_log_metrics(tmp_path, paper_log, monkeypatch):
+    path = tmp_path / "paper.parquet"
+    write_table(path, {"time": paper_log.time, **paper_log.channels})
+    params = epslog.load_params()
+    whole = validate_file(path, params=params, method="kalman", settings=SETTINGS)
+    monkeypatch.setattr(streaming, "STREAM_ROWS", 0)
+    monkeypatch.setattr(streaming, "BLOCK", 3000)
+    blocks = validate_file(path, params=params, method="kalman", settings=SETTINGS)
+    assert whole.estimates is not None and blocks.estimates is None
+    _assert_same(whole, blocks)
+
+
+def test_kalman_stream_is_bit_for_bit_the_whole_run(paper_log):
+    from epslog.observers.kalman import KalmanStream, run_kalman
+
+    params = epslog.load_params()
+    args = (paper_log.time, paper_log["wheel_velocity"], paper_log["torsion_bar_torque"], paper_log["motor_torque"])
+    whole = run_kalman(*args, params)
+    stream = KalmanStream(params, whole.noise, median(np.diff(paper_log.time)))
+    out = np.concatenate([stream.run(*(x[a : a + 777] for x in args)) for a in range(0, len(paper_log), 777)], axis=1)
+    for i, q in enumerate(("driver_torque", "shaft_velocity", "rack_force")):
+        ref = getattr(whole, q)
+        np.testing.assert_array_equal(out[i], ref)
+
+
+def test_the_kalman_filter_on_a_log_with_gaps_is_run_whole(gappy_log):
+    """Each gap-free segment has a nominal step of its own: the block path declines, the metrics are the whole run's."""
+    params = epslog.load_params()
+    result = validate_log(gappy_log, params, method="kalman", settings=SETTINGS, block=1000)
+    assert result.estimates is not None

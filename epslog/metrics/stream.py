@@ -118,9 +118,14 @@ class LagSums:
         The span's grid (shared by the signal pairs on it).
     max_lag_s : float
         Half-width of the lag search [s].
+    offset : float, optional
+        What both signals' sums are taken about, close to their means (the
+        reference's mean over the span, say) [unit]; by default the means of
+        the first grid values, which on a long signal may lie far from the
+        whole one's means, and the correction to those then loses digits.
     """
 
-    def __init__(self, grid: LagGridStream, *, max_lag_s: float):
+    def __init__(self, grid: LagGridStream, *, max_lag_s: float, offset: float | None = None):
         self.grid = grid
         self.dt, self.m, self.n = grid.dt, grid.m, grid.n
         dt = grid.dt
@@ -135,7 +140,7 @@ class LagSums:
         self.buf_start = 0  # grid index of the buffers' first value
         self.buf_len = 0
         self.j0 = 0  # the next FFT block of b starts here
-        self.off: tuple[float, float] | None = None
+        self.off: tuple[float, float] | None = None if offset is None else (float(offset), float(offset))
         self.s = [0.0, 0.0, 0.0, 0.0]  # sum(a - a0), sum((a - a0)^2), the same of b
         self.lo = [math.inf, math.inf]
         self.hi = [-math.inf, -math.inf]

@@ -430,20 +430,33 @@ def fit_process_noise(
     fit = tuple(fit)
     if not fit:
         return noise
-    t = np.ascontiguousarray(time, dtype=np.float64)
-    bounds = _segment_bounds(t.shape[0], restarts)
+    return _fit_noise(_slicer(time, wheel_velocity, torsion_bar_torque, motor_torque), int(np.shape(time)[0]), plant,
+                      noise, fit=fit, restarts=restarts)  # fmt: skip
+
+
+def _slicer(*arrays):
+    """``read(a, b)``: the rows ``a:b`` of ``arrays`` as contiguous float64 arrays (what the noise excerpts read)."""
+    arrays = [np.asarray(x) for x in arrays]
+    return lambda a, b: tuple(np.ascontiguousarray(x[a:b], dtype=np.float64) for x in arrays)
+
+
+def _fit_noise(read, n: int, plant: PlantParams, noise: KalmanNoise, *, fit: tuple[str, ...],
+               restarts: Sequence[int]) -> KalmanNoise:  # fmt: skip
+    """:func:`fit_process_noise` of a log of ``n`` samples whose rows ``a:b`` ``read(a, b)`` gives (t, y1, y2, T_m)."""
+    bounds = _segment_bounds(n, restarts)
     pieces = [(a, b) for a, b in _excerpts(bounds, FIT_SAMPLES, FIT_EXCERPTS) if b - a >= 16]
     if not pieces:
         raise DataError(f"too few samples between gaps to fit kalman.{fit[0]}; set it in the parameter file")
-    h = median(np.concatenate([np.diff(t[a:b]) for a, b in pieces]), overwrite_input=True)
+    data = [read(a, b) for a, b in pieces]
+    h = median(np.concatenate([np.diff(x[0]) for x in data]), overwrite_input=True)
     # the start-up transient of each piece (the filter's, from the quasi-static state) does not count
-    burn_in = [max(1, min(int(np.searchsorted(t[a:b], t[a] + FIT_BURN_IN)), (b - a) // 4)) for a, b in pieces]
+    burn_in = [max(1, min(int(np.searchsorted(x[0], x[0][0] + FIT_BURN_IN)), (b - a) // 4))
+               for x, (a, b) in zip(data, pieces)]  # fmt: skip
     scale = {
         "driver_torque_q": noise.torque_noise**2 / h**3,
         "rack_force_q": (noise.torque_noise / plant.r_t) ** 2 / h**3,
     }
     model = continuous_model(plant)
-    signals = [np.ascontiguousarray(s, dtype=np.float64) for s in (wheel_velocity, torsion_bar_torque, motor_torque)]
 
     def with_values(theta):
         return replace(noise, **{k: float(scale[k] * 10.0**v) for k, v in zip(fit, theta)})
@@ -456,9 +469,8 @@ def fit_process_noise(
         except ParameterError:
             return np.inf
         total = 0.0
-        for (a, b), skip in zip(pieces, burn_in):
-            _, stats, _ = _forward(t[a:b], *(s[a:b] for s in signals), model=model, ss=ss, noise=trial,
-                                   plant=plant, smooth=False, lik_start=skip)  # fmt: skip
+        for x, skip in zip(data, burn_in):
+            _, stats, _ = _forward(*x, model=model, ss=ss, noise=trial, plant=plant, smooth=False, lik_start=skip)
             total += stats[2] + stats[3]
         return total if np.isfinite(total) else np.inf
 
@@ -499,23 +511,33 @@ def resolve_noise(
         A noise level cannot be derived (a constant channel, too few
         samples); the message names the ``[kalman]`` key to set instead.
     """
+    return noise_from_excerpts(_slicer(time, wheel_velocity, torsion_bar_torque, motor_torque),
+                               int(np.shape(time)[0]), params, restarts=restarts, source=source)  # fmt: skip
+
+
+def noise_from_excerpts(read, n: int, params: Params, *, restarts: Sequence[int] = (),
+                        source: str = "<memory>") -> KalmanNoise:  # fmt: skip
+    """:func:`resolve_noise` of a log of ``n`` samples read in excerpts, as a long log in blocks is.
+
+    ``read(a, b)`` gives the rows ``a:b`` of the time [s] and the three
+    signals (contiguous float64 arrays); only the excerpts the derivation
+    uses are read (:data:`NOISE_EXCERPTS` and :data:`FIT_EXCERPTS` pieces
+    on a long log), so the result is the same as on the whole arrays.
+    """
     k = params.kalman
-    n = int(np.shape(time)[0])
     bounds = _segment_bounds(n, restarts)
     # a long log is sampled: NOISE_EXCERPTS pieces of it, never across a gap
     pieces = _excerpts(bounds, NOISE_SAMPLES, NOISE_EXCERPTS)
     piece_bounds = np.concatenate([[0], np.cumsum([b - a for a, b in pieces])]).astype(int).tolist()
     derived = []
     values = {}
-    for key, channel, x in (
-        ("wheel_velocity_noise", "wheel_velocity", wheel_velocity),
-        ("torque_noise", "torsion_bar_torque", torsion_bar_torque),
-        ("motor_torque_noise", "motor_torque", motor_torque),
-    ):
+    wanted = [(1, "wheel_velocity_noise", "wheel_velocity"), (2, "torque_noise", "torsion_bar_torque"),
+              (3, "motor_torque_noise", "motor_torque")]  # (the column of read's rows, key, channel)
+    data = [read(a, b) for a, b in pieces] if any(getattr(k, key) is None for _, key, _ in wanted) else []
+    for i, key, channel in wanted:
         given = getattr(k, key)
         if given is None:
-            x = np.asarray(x, dtype=np.float64)
-            part = np.concatenate([x[a:b] for a, b in pieces]) if pieces else x[:0]
+            part = np.concatenate([x[i] for x in data]) if data else np.empty(0)
             values[key] = sensor_noise(part, bounds=piece_bounds, name=channel, source=source)
             derived.append(key)
         else:
@@ -532,8 +554,7 @@ def resolve_noise(
         if n < 16:
             raise DataError(f"{source}: too few samples ({n}) to fit kalman.{fit[0]}; set it in the parameter file")
         try:
-            noise = fit_process_noise(time, wheel_velocity, torsion_bar_torque, motor_torque, params.plant, noise,
-                                      fit=fit, restarts=restarts)  # fmt: skip
+            noise = _fit_noise(read, n, params.plant, noise, fit=tuple(fit), restarts=restarts)
         except DataError as exc:
             raise DataError(f"{source}: {exc}") from None
     return noise
@@ -564,18 +585,22 @@ def _raise_on_breakdown(count: int, t: np.ndarray, stats: np.ndarray) -> None:
         )
 
 
-def _forward(t, y1, y2, tm, *, model, ss, noise, plant, smooth, step_tolerance=STEP_TOLERANCE,
-             conv_tol=CONVERGENCE_TOLERANCE, lik_start=1):
-    """Run the compiled passes over one gap-free segment.
+@dataclass(frozen=True, eq=False)
+class _Scaled:
+    """The filter's matrices in the scaled coordinates ``x = D xs`` of the compiled passes (see :func:`_forward`)."""
 
-    Returns ``(out, stats, p_last)``: ``out`` of shape (3, m) holds the
-    filtered (or, with ``smooth``, smoothed) T_d, omega_t and F; ``stats`` as
-    :data:`~epslog.observers.kalman_kernels.STATS`; ``p_last`` the filtered
-    covariance at the last sample (unscaled).
-    """
-    from .kalman_kernels import kalman_forward, rts_backward, taylor_terms
+    d: np.ndarray
+    args: tuple  # kalman_forward's arguments from ``a`` to ``sss``
+    p0: np.ndarray
+    sel: np.ndarray
+    scale: np.ndarray
+    g_t: np.ndarray
+    tt0: np.ndarray
 
-    m = t.shape[0]
+
+def _scaled(model, ss, noise, step_tolerance) -> _Scaled:
+    from .kalman_kernels import taylor_terms
+
     # scaled coordinates x = D xs, D the steady-state prediction standard deviations
     d = np.sqrt(np.diag(ss.P_prior))
     di = 1.0 / d
@@ -597,9 +622,26 @@ def _forward(t, y1, y2, tm, *, model, ss, noise, plant, smooth, step_tolerance=S
     tt0 = np.empty((4, NX + 1, NX))
     taylor_terms(phi_s, np.ascontiguousarray(di * ss.Gam), mm, tt0)
     sel = np.array([I_TD, I_WT, I_F], dtype=np.int64)
-    scale = d[sel].copy()
-    x0 = _initial_state(y1[0], y2[0], tm[0], plant) * di
-    p0 = np.diag(INITIAL_VARIANCE_FACTOR * np.diag(cov(ss.P_prior)))
+    args = (a_s, b_s, gqg_s, noise.motor_torque_noise**2, h_s, ss.R, ss.h, step_tolerance,
+            tt0, phi_s, cov(ss.Qd), np.ascontiguousarray(di[:, None] * ss.K), cov(ss.P_post), ss.S)  # fmt: skip
+    return _Scaled(d=d, args=args, p0=np.diag(INITIAL_VARIANCE_FACTOR * np.diag(cov(ss.P_prior))), sel=sel,
+                   scale=d[sel].copy(), g_t=np.ascontiguousarray(sim(ss.G).T), tt0=tt0)  # fmt: skip
+
+
+def _forward(t, y1, y2, tm, *, model, ss, noise, plant, smooth, step_tolerance=STEP_TOLERANCE,
+             conv_tol=CONVERGENCE_TOLERANCE, lik_start=1):
+    """Run the compiled passes over one gap-free segment.
+
+    Returns ``(out, stats, p_last)``: ``out`` of shape (3, m) holds the
+    filtered (or, with ``smooth``, smoothed) T_d, omega_t and F; ``stats`` as
+    :data:`~epslog.observers.kalman_kernels.STATS`; ``p_last`` the filtered
+    covariance at the last sample (unscaled).
+    """
+    from .kalman_kernels import kalman_forward, rts_backward
+
+    m = t.shape[0]
+    sc = _scaled(model, ss, noise, step_tolerance)
+    x0 = _initial_state(y1[0], y2[0], tm[0], plant) * (1.0 / sc.d)
     out = np.empty((3, m))
     xf = np.empty((m if smooth else 0, NX))
     flags = np.zeros(m if smooth else 0, dtype=np.int8)
@@ -607,16 +649,69 @@ def _forward(t, y1, y2, tm, *, model, ss, noise, plant, smooth, step_tolerance=S
     gbuf, xpbuf = np.empty((cap, NX, NX)), np.empty((cap, NX))
     stats = np.zeros(5)
     p_last = np.empty((NX, NX))
-    gbuf, xpbuf, count = kalman_forward(
-        t, y1, y2, tm, a_s, b_s, gqg_s, noise.motor_torque_noise**2, h_s, ss.R, ss.h, step_tolerance,
-        tt0, phi_s, cov(ss.Qd), np.ascontiguousarray(di[:, None] * ss.K), cov(ss.P_post), ss.S,
-        x0, p0, conv_tol, sel, scale, smooth, out, xf, flags, gbuf, xpbuf, stats, p_last, lik_start,
-    )  # fmt: skip
+    gbuf, xpbuf, count = kalman_forward(t, y1, y2, tm, *sc.args, x0, sc.p0, conv_tol, sc.sel, sc.scale, smooth, out,
+                                        xf, flags, gbuf, xpbuf, stats, p_last, lik_start, np.empty(NX),
+                                        False)  # fmt: skip
     _raise_on_breakdown(count, t, stats)
     if smooth:
-        g_t = np.ascontiguousarray(sim(ss.G).T)
-        rts_backward(t, tm, ss.h, tt0, xf, flags, gbuf, xpbuf, count, g_t, sel, scale, out)
+        rts_backward(t, tm, ss.h, sc.tt0, xf, flags, gbuf, xpbuf, count, sc.g_t, sc.sel, sc.scale, out)
+    d = sc.d
     return out, stats, d[:, None] * p_last * d[None, :]
+
+
+class KalmanStream:
+    """The Kalman filter over the consecutive blocks of a gap-free log, its state carried from one to the next.
+
+    What :func:`run_kalman` (``smoother=False``) computes over a log
+    without restarts, for blocks that arrive one at a time: the filter's
+    state and covariance at a block's last sample start the next block
+    (whose first step the compiled pass takes from that sample), on the
+    steady-state gain if the block before ended on it.  The estimates are
+    then those of the whole run, bit for bit; where a block starts off the
+    steady state (after off-nominal steps) they agree to round-off (the
+    pass's cached discretization of an off-nominal step starts afresh).
+
+    Parameters
+    ----------
+    params : Params
+        Plant parameters.
+    noise : KalmanNoise
+        The noise levels (of the whole log: :func:`resolve_noise`).
+    step : float
+        The log's median step [s] (its nominal step).
+    """
+
+    def __init__(self, params: Params, noise: KalmanNoise, step: float, *, step_tolerance: float = STEP_TOLERANCE):
+        self.plant = params.plant
+        self.noise = noise
+        self.scaled = _scaled(continuous_model(params.plant), solve_steady_state(continuous_model(params.plant),
+                              noise, step), noise, step_tolerance)  # fmt: skip
+        self.x = np.empty(NX)
+        self.p = np.empty((NX, NX))
+        self.last: tuple[float, float, float, float] | None = None
+
+    def run(self, time, wheel_velocity, torsion_bar_torque, motor_torque) -> np.ndarray:
+        """The filtered T_d, omega_t and F of the block's samples, shape (3, m)."""
+        from .kalman_kernels import kalman_forward
+
+        t, signals = _checked_signals(time, wheel_velocity, torsion_bar_torque, motor_torque, source="<block>")
+        sc = self.scaled
+        if self.last is None:
+            x0, p0, skip = _initial_state(signals[0][0], signals[1][0], signals[2][0], self.plant) * (1.0 / sc.d), sc.p0, 0
+        else:  # the pass starts at the last sample before the block
+            t, signals = np.concatenate(([self.last[0]], t)), [np.concatenate(([v], x)) for v, x in
+                                                                zip(self.last[1:], signals)]  # fmt: skip
+            x0, p0, skip = self.x.copy(), self.p.copy(), 1
+        m = t.shape[0]
+        out, stats = np.empty((3, m)), np.zeros(5)
+        empty = np.empty((0, NX, NX)), np.empty((0, NX))
+        steady = skip == 1 and np.array_equal(p0, sc.args[12])  # the pass before ended on the steady-state gain
+        _, _, count = kalman_forward(t, *signals, *sc.args, x0, p0, CONVERGENCE_TOLERANCE, sc.sel, sc.scale, False,
+                                     out, np.empty((0, NX)), np.zeros(0, np.int8), *empty, stats, self.p, 1,
+                                     self.x, steady)  # fmt: skip
+        _raise_on_breakdown(count, t, stats)
+        self.last = (float(t[-1]), *(float(x[-1]) for x in signals))
+        return out[:, skip:]
 
 
 def run_kalman(

@@ -375,7 +375,8 @@ def dare_doubling(phi, hm, qd, r, p_out):
 # noise fit) ran twice as slowly, and the fit of the process noise 1.5 times as slowly.
 @numba.njit(cache=True, nogil=True, error_model="numpy")
 def kalman_forward(t, y1, y2, tm, a, b, gqg, sig_tm2, hm, r, h0, tol, tt0, phi0, qd0, kss, pss_post, sss,
-                   x0, p0, conv_tol, sel, scale, smooth, out, xf, flags, gbuf, xpbuf, stats, p_last, lik_start):
+                   x0, p0, conv_tol, sel, scale, smooth, out, xf, flags, gbuf, xpbuf, stats, p_last, lik_start,
+                   x_last, steady0):
     """One forward pass of the Kalman filter over a segment (no restarts inside).
 
     Parameters
@@ -425,6 +426,13 @@ def kalman_forward(t, y1, y2, tm, a, b, gqg, sig_tm2, hm, r, h0, tol, tt0, phi0,
     lik_start : int
         First sample whose innovation counts in the likelihood sums of
         ``stats`` (to leave out the start-up transient).
+    x_last : ndarray, shape (nx,)
+        Output: the filtered state at the last sample (scaled), with
+        ``p_last`` what a pass over the samples that follow starts from.
+    steady0 : bool
+        Start on the steady-state gain (``p0`` must then be ``pss_post``):
+        a pass that continues one that ended on it (``p_last`` equal to
+        ``pss_post``), so that the two give what one pass over both would.
 
     Returns
     -------
@@ -473,7 +481,7 @@ def kalman_forward(t, y1, y2, tm, a, b, gqg, sig_tm2, hm, r, h0, tol, tt0, phi0,
     lwork = np.zeros((n, n))
     xpred = np.empty(n)
     count = 0
-    steady = False
+    steady = steady0
     det_ss = sss[0, 0] * sss[1, 1] - sss[0, 1] * sss[1, 0]
     si00 = sss[1, 1] / det_ss
     si01 = -sss[0, 1] / det_ss
@@ -630,6 +638,7 @@ def kalman_forward(t, y1, y2, tm, a, b, gqg, sig_tm2, hm, r, h0, tol, tt0, phi0,
     stats[3] = logdet + nsteady * logdet_ss
     stats[4] = mlen - max(lik_start, 1)
     for i in range(n):
+        x_last[i] = x[i]
         for j in range(n):
             p_last[i, j] = ppost[i, j]
     return gbuf, xpbuf, count
