@@ -28,7 +28,9 @@ computes, from consecutive blocks of a log (a Parquet file's batches, see
 
 The metrics equal the whole-log ones to round-off (tested to 1e-9).  What a
 block holds is about ``block`` samples of each channel, its estimates and
-references; the reports get no traces (plots) of a log validated this way.
+references; the traces for the reports' plots are decimated as they come
+(min and max per bucket).  The Kalman filter and smoother run this way on a
+log without gaps (:class:`KalmanBlocks`, :class:`SmootherBlocks`).
 """
 
 from __future__ import annotations
@@ -332,30 +334,61 @@ class _Track:
 
 
 class _TraceSamples:
-    """The window's estimate, reference and error decimated as :meth:`epslog.validation.Trace.decimated` does."""
+    """The window's estimate, reference and error decimated as :meth:`epslog.validation.Trace.decimated` does.
+
+    The samples :class:`~epslog.outputs.decimate.MinMaxBuckets` keeps (each
+    bucket's first smallest and first largest value of each series, and the
+    window's first and last samples), found a block at a time by one
+    ``argmin`` and one ``argmax`` per series and bucket of the block rather
+    than by its general bookkeeping, which took a fifth of a validation.
+    """
 
     def __init__(self, n: int, max_points: int):
-        from .outputs.decimate import MinMaxBuckets, buckets_for
+        from .outputs.decimate import buckets_for
 
+        self.n = n
         self.whole: list[np.ndarray] | None = [] if n <= max_points else None  # every sample: no decimation
-        self.acc = None if self.whole is not None else MinMaxBuckets(n, buckets=buckets_for(max_points, 3), width=3)
+        self.size = max(1, -(-n // buckets_for(max_points, 3)))  # samples per bucket
+        count = -(-n // self.size)
+        self.best = np.empty((count, 3, 2))  # bucket x series x (min, max)
+        self.row = np.empty((count, 3, 2, 3))  # the estimate, reference and error at that sample
+        self.time = np.empty((count, 3, 2))
+        self.index = np.full((count, 3, 2), -1, dtype=np.int64)
+        self.ends: dict[int, tuple[float, np.ndarray]] = {}
         self.fed = 0
 
     def add(self, t: np.ndarray, e: np.ndarray, r: np.ndarray) -> None:
-        rows = np.column_stack((t, e, r, e - r))
+        m, a = t.size, self.fed
+        self.fed += m
         if self.whole is not None:
-            self.whole.append(rows)
-        else:
-            self.acc.add(self.fed, rows[:, 0], rows[:, 1:])
-        self.fed += t.size
+            self.whole.append(np.column_stack((t, e, r)))
+            return
+        series = (e, r, e - r)
+        for i in (0, m - 1):
+            if a + i in (0, self.n - 1):
+                self.ends[a + i] = (float(t[i]), np.array([x[i] for x in series]))
+        for k in range(a // self.size, (a + m - 1) // self.size + 1):
+            lo, hi = max(k * self.size - a, 0), min((k + 1) * self.size - a, m)
+            for j, x in enumerate(series):
+                for side, pick in enumerate((np.argmin, np.argmax)):
+                    i = lo + int(pick(x[lo:hi]))
+                    v = x[i]
+                    if self.index[k, j, side] < 0 or (v < self.best[k, j, side] if side == 0 else
+                                                      v > self.best[k, j, side]):  # fmt: skip
+                        self.best[k, j, side], self.index[k, j, side], self.time[k, j, side] = v, a + i, t[i]
+                        self.row[k, j, side] = (e[i], r[i], series[2][i])
 
     def result(self):
-        """``(time, estimate, reference)`` of the kept samples."""
+        """``(time, estimate, reference)`` of the kept samples, in time order."""
         if self.whole is not None:
-            rows = np.concatenate(self.whole) if self.whole else np.empty((0, 4))
+            rows = np.concatenate(self.whole) if self.whole else np.empty((0, 3))
             return rows[:, 0], rows[:, 1], rows[:, 2]
-        kept = self.acc.result()
-        return kept.time, kept.values[:, 0], kept.values[:, 1]
+        ok = self.index >= 0
+        index = np.concatenate([self.index[ok], np.fromiter(self.ends, dtype=np.int64, count=len(self.ends))])
+        time = np.concatenate([self.time[ok], [v[0] for v in self.ends.values()]])
+        rows = np.concatenate([self.row[ok].reshape(-1, 3), np.array([v[1] for v in self.ends.values()]).reshape(-1, 3)])
+        index, first = np.unique(index, return_index=True)
+        return time[first], rows[first, 0], rows[first, 1]
 
 
 def _track(source: str, band: float, grids: dict[str, LagGridStream], settings: ValidationSettings, *,
@@ -512,8 +545,8 @@ def validate_blocks(blocks: Callable[[], Iterator[Log]], facts: TimeFacts, param
     return _result(tracks, facts, first)
 
 
-#: The methods :func:`validate_blocks` runs: those that stream, and the Kalman filter on a gap-free log
-#: (:class:`KalmanBlocks`).
+#: The methods :func:`validate_blocks` runs: those that stream, and the Kalman filter and smoother on a gap-free
+#: log (:class:`KalmanBlocks`, :class:`SmootherBlocks`).
 KALMAN = "kalman"
 
 
@@ -521,7 +554,7 @@ def runs_in_blocks(method: str) -> bool:
     """Whether :func:`validate_blocks` can run ``method``."""
     from .observers.methods import get_method
 
-    return get_method(method).streams or method == KALMAN
+    return get_method(method).streams or method in (KALMAN, SMOOTHER)
 
 
 @dataclass(frozen=True, eq=False)
@@ -554,8 +587,85 @@ class KalmanBlocks:
         return _BlockEstimates(driver_torque=out[0], shaft_velocity=out[1], rack_force=out[2])
 
 
-def _estimator(method: str, params: Params, facts: TimeFacts, read, *, source: str):
-    return KalmanBlocks(params, facts, read, source=source) if method == KALMAN else None
+class SmootherBlocks:
+    """The RTS smoother as :func:`validate_blocks`' estimator, in bounded memory.
+
+    Before the validation's passes, the smoother's own
+    (:class:`~epslog.observers.kalman.SmootherStream`): the filter forward
+    over the log's units (its row groups), then each unit from the last
+    smoothed; the smoothed estimates go to an unnamed temporary file (24
+    bytes a sample: 520 MB for 6 h at 1 kHz, on the disk, not in memory;
+    gone when closed or when the process ends, on an error too), from which
+    :meth:`run` gives them back in time order.  The noise levels and gaps as
+    for :class:`KalmanBlocks`.
+
+    Parameters
+    ----------
+    unit : callable
+        ``unit(i)``: the :class:`Log` of the ``i``-th of ``units`` consecutive pieces of the log.
+    """
+
+    def __init__(self, params: Params, facts: TimeFacts, read, *, source: str, unit: Callable[[int], Log],
+                 units: int):  # fmt: skip
+        import tempfile
+
+        from .observers.kalman import SmootherStream, noise_from_excerpts
+
+        if facts.restarts:
+            raise NotStreamable("the smoother does not smooth across gaps")
+        stream = SmootherStream(params, noise_from_excerpts(read, facts.n, params, source=source), facts.step)
+        self.file = tempfile.TemporaryFile(prefix="epslog-smoother-")
+        self.pos = 0
+        try:
+            starts = []
+            for i in range(units):
+                log = unit(i)
+                stream.forward(*_signals(log))
+                starts.append(self.pos)
+                self.pos += len(log)
+            for i in reversed(range(units)):
+                out = stream.backward(i, *_signals(unit(i)))
+                self.file.seek(8 * 3 * starts[i])
+                np.ascontiguousarray(out.T).tofile(self.file)
+        except BaseException:
+            self.close()
+            raise
+        self.pos = 0
+
+    def run(self, time, wheel_velocity, torsion_bar_torque, motor_torque, *, restarts=()) -> _BlockEstimates:
+        m = len(time)
+        self.file.seek(8 * 3 * self.pos)
+        out = np.fromfile(self.file, dtype=np.float64, count=3 * m).reshape(m, 3).T
+        self.pos += m
+        return _BlockEstimates(driver_torque=out[0], shaft_velocity=out[1], rack_force=out[2])
+
+    def close(self) -> None:
+        self.file.close()
+
+
+def _signals(log: Log):
+    return log.time, log["wheel_velocity"], log["torsion_bar_torque"], log["motor_torque"]
+
+
+#: The Kalman smoother's method name.
+SMOOTHER = "smoother"
+
+
+def _estimator(method: str, params: Params, facts: TimeFacts, read, *, source: str, unit, units: int):
+    if method == KALMAN:
+        return KalmanBlocks(params, facts, read, source=source)
+    if method == SMOOTHER:
+        return SmootherBlocks(params, facts, read, source=source, unit=unit, units=units)
+    return None
+
+
+def _validate_with(estimator, blocks, facts: TimeFacts, params: Params, **kwargs) -> BlockMetrics:
+    """:func:`validate_blocks` with ``estimator``, closed at the end (on an error too)."""
+    try:
+        return validate_blocks(blocks, facts, params, estimator=estimator, **kwargs)
+    finally:
+        if hasattr(estimator, "close"):
+            estimator.close()
 
 
 def _metrics(tr: _Track, k: str) -> QuantityMetrics:
@@ -653,9 +763,10 @@ def validate_memory(log: Log, params: Params, *, method: str, settings: Validati
         The method does not run on this log in blocks (the Kalman filter on a log with gaps).
     """
     facts = memory_facts(log, settings, block)
-    estimator = _estimator(method, params, facts, log_rows(log), source=source)
-    return validate_blocks(log_blocks(log, block), facts, params, method=method, settings=settings, source=source,
-                           estimator=estimator)  # fmt: skip
+    estimator = _estimator(method, params, facts, log_rows(log), source=source,
+                           unit=lambda i: _slice(log, i * block, (i + 1) * block), units=-(-len(log) // block))
+    return _validate_with(estimator, log_blocks(log, block), facts, params, method=method, settings=settings,
+                          source=source)  # fmt: skip
 
 
 def memory_facts(log: Log, settings: ValidationSettings, block: int) -> TimeFacts:
@@ -685,8 +796,9 @@ def validate_parquet(path: str | Path, params: Params, *, method: str, settings:
     ``block`` defaults to :data:`BLOCK`, ``min_rows`` to :data:`STREAM_ROWS`;
     ``trace_points`` as for :func:`validate_blocks`.
     Whole: a file of fewer than ``min_rows`` rows, another format, date-time
-    stamps, a resampling ``rate``, ``sort`` or ``fill``, or a column with
-    empty or non-finite cells (read around or filled over the whole column).
+    stamps, a resampling ``rate``, ``sort`` or ``fill``, a column with
+    empty or non-finite cells (read around or filled over the whole column),
+    or the Kalman methods on a log with gaps.
     """
     from .io import read_options
     from .mapping import as_mapping
@@ -725,10 +837,13 @@ def validate_parquet(path: str | Path, params: Params, *, method: str, settings:
         facts = scan_time(times, n=rows, skip=settings.skip, segments=settings.segments, gap_factor=gap,
                           source=str(path))  # fmt: skip
         release_freed_memory()  # what the scan left scattered in the heap would add to the blocks' peak
-        group = lambda i: [_block_log(t, options) for t in batches(groups=[i])]  # noqa: E731
-        estimator = _estimator(method, params, facts, _parquet_rows(pf, group), source=str(path))
-        return validate_blocks(blocks, facts, params, method=method, settings=settings, source=str(path),
-                               trace_points=trace_points, estimator=estimator)  # fmt: skip
+        def group(i):
+            return [_block_log(t, options) for t in batches(groups=[i])]
+
+        estimator = _estimator(method, params, facts, _parquet_rows(pf, group), source=str(path),
+                               unit=lambda i: _concat(group(i)), units=pf.num_row_groups)  # fmt: skip
+        return _validate_with(estimator, blocks, facts, params, method=method, settings=settings, source=str(path),
+                              trace_points=trace_points)  # fmt: skip
     except NotStreamable:
         return None
 

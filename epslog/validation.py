@@ -371,8 +371,8 @@ def validate_log(
         How the log is named in the result (its ``source`` by default).
     block : int, optional
         Compute it ``block`` samples at a time, as for a long file
-        (:mod:`epslog.streaming`: the metrics to round-off, no traces kept);
-        the methods that do not run block by block ignore it.
+        (:mod:`epslog.streaming`: the metrics to round-off, decimated traces,
+        no estimates); ignored where the method cannot run so on this log.
 
     Returns
     -------

@@ -148,23 +148,32 @@ def paper_log() -> Log:
     return epslog.read_log("sample_logs/paper.parquet")
 
 
+@pytest.mark.parametrize("method", ["kalman", "smoother"])
 @pytest.mark.parametrize("block", [1000, 4097])
-def test_kalman_in_blocks_gives_the_whole_log_metrics(paper_log, block):
+def test_kalman_in_blocks_gives_the_whole_log_metrics(paper_log, block, method):
     params = epslog.load_params()
-    whole = validate_log(paper_log, params, method="kalman", settings=SETTINGS)
-    blocks = validate_log(paper_log, params, method="kalman", settings=SETTINGS, block=block)
+    whole = validate_log(paper_log, params, method=method, settings=SETTINGS)
+    blocks = validate_log(paper_log, params, method=method, settings=SETTINGS, block=block)
     assert whole.estimates is not None and blocks.estimates is None
     _assert_same(whole, blocks)
 
 
-def test_kalman_of_a_parquet_log_read_in_batches_gives_the_whole_log_metrics(tmp_path, paper_log, monkeypatch):
+@pytest.mark.parametrize("method", ["kalman", "smoother"])
+def test_kalman_of_a_parquet_log_read_in_batches_gives_the_whole_log_metrics(tmp_path, paper_log, monkeypatch,
+                                                                              method):  # fmt: skip
     path = tmp_path / "paper.parquet"
-    write_table(path, {"time": paper_log.time, **paper_log.channels})
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    pq.write_table(pa.table({"time": paper_log.time, **paper_log.channels}), path, row_group_size=2500)
     params = epslog.load_params()
-    whole = validate_file(path, params=params, method="kalman", settings=SETTINGS)
+    whole = validate_file(path, params=params, method=method, settings=SETTINGS)
     monkeypatch.setattr(streaming, "STREAM_ROWS", 0)
-    monkeypatch.setattr(streaming, "BLOCK", 3000)
-    blocks = validate_file(path, params=params, method="kalman", settings=SETTINGS)
+    monkeypatch.setattr(streaming, "BLOCK", 1000)
+    monkeypatch.setattr(tempfile, "tempdir", str(tmp_path / "tmp"))
+    (tmp_path / "tmp").mkdir()
+    blocks = validate_file(path, params=params, method=method, settings=SETTINGS)
+    assert list((tmp_path / "tmp").iterdir()) == []  # the smoother's file is gone
     assert whole.estimates is not None and blocks.estimates is None
     _assert_same(whole, blocks)
 
@@ -182,8 +191,26 @@ def test_kalman_stream_is_bit_for_bit_the_whole_run(paper_log):
         np.testing.assert_array_equal(out[i], ref)
 
 
-def test_the_kalman_filter_on_a_log_with_gaps_is_run_whole(gappy_log):
+def test_smoother_stream_is_bit_for_bit_the_whole_smoother(paper_log):
+    """Checkpoints of the filter at each block's start, then each block again from the last, smoothed."""
+    from epslog.observers.kalman import SmootherStream, run_kalman
+
+    params = epslog.load_params()
+    args = (paper_log.time, paper_log["wheel_velocity"], paper_log["torsion_bar_torque"], paper_log["motor_torque"])
+    whole = run_kalman(*args, params, smoother=True)
+    stream = SmootherStream(params, whole.noise, median(np.diff(paper_log.time)))
+    starts = range(0, len(paper_log), 1234)
+    for a in starts:
+        stream.forward(*(x[a : a + 1234] for x in args))
+    parts = {i: stream.backward(i, *(x[a : a + 1234] for x in args)) for i, a in reversed(list(enumerate(starts)))}
+    out = np.concatenate([parts[i] for i in range(len(starts))], axis=1)
+    for i, q in enumerate(("driver_torque", "shaft_velocity", "rack_force")):
+        np.testing.assert_array_equal(out[i], getattr(whole, q))
+
+
+@pytest.mark.parametrize("method", ["kalman", "smoother"])
+def test_the_kalman_methods_on_a_log_with_gaps_are_run_whole(gappy_log, method):
     """Each gap-free segment has a nominal step of its own: the block path declines, the metrics are the whole run's."""
     params = epslog.load_params()
-    result = validate_log(gappy_log, params, method="kalman", settings=SETTINGS, block=1000)
+    result = validate_log(gappy_log, params, method=method, settings=SETTINGS, block=1000)
     assert result.estimates is not None

@@ -654,7 +654,7 @@ def _forward(t, y1, y2, tm, *, model, ss, noise, plant, smooth, step_tolerance=S
                                         False)  # fmt: skip
     _raise_on_breakdown(count, t, stats)
     if smooth:
-        rts_backward(t, tm, ss.h, sc.tt0, xf, flags, gbuf, xpbuf, count, sc.g_t, sc.sel, sc.scale, out)
+        rts_backward(t, tm, ss.h, sc.tt0, xf, flags, gbuf, xpbuf, count, sc.g_t, sc.sel, sc.scale, out, np.empty(NX))
     d = sc.d
     return out, stats, d[:, None] * p_last * d[None, :]
 
@@ -711,6 +711,68 @@ class KalmanStream:
                                      self.x, steady)  # fmt: skip
         _raise_on_breakdown(count, t, stats)
         self.last = (float(t[-1]), *(float(x[-1]) for x in signals))
+        return out[:, skip:]
+
+
+class SmootherStream:
+    """The RTS smoother of a gap-free log over its blocks, in memory that does not grow with the log's length.
+
+    The smoother needs the whole forward pass.  Rather than keeping it (7
+    filtered states a sample), the forward pass keeps the filter's state,
+    covariance and last sample at each block's start (:meth:`forward`, a few
+    hundred bytes a block); the backward pass (:meth:`backward`, the blocks
+    from the last to the first) runs the filter again over each block from
+    there, keeping what the smoother needs for that block only, and smooths
+    it from the smoothed state at its last sample, which the block after
+    gave.  The cost is a second forward pass (about a third of the
+    smoother's time); the estimates are those of :func:`run_kalman`
+    (``smoother=True``) on a log without restarts, bit for bit where each
+    block starts on the steady-state gain (as :class:`KalmanStream`).
+
+    Parameters
+    ----------
+    params, noise, step
+        As for :class:`KalmanStream`.
+    """
+
+    def __init__(self, params: Params, noise: KalmanNoise, step: float, *, step_tolerance: float = STEP_TOLERANCE):
+        self.filter = KalmanStream(params, noise, step, step_tolerance=step_tolerance)
+        self.checkpoints: list[tuple[np.ndarray, np.ndarray, tuple] | None] = []
+        self.xs_next: np.ndarray | None = None  # the smoothed state at the last sample of the block to smooth
+
+    def forward(self, time, wheel_velocity, torsion_bar_torque, motor_torque) -> None:
+        """The forward pass over the next block (in time order)."""
+        f = self.filter
+        self.checkpoints.append(None if f.last is None else (f.x.copy(), f.p.copy(), f.last))
+        f.run(time, wheel_velocity, torsion_bar_torque, motor_torque)
+
+    def backward(self, index: int, time, wheel_velocity, torsion_bar_torque, motor_torque) -> np.ndarray:
+        """The smoothed T_d, omega_t and F of block ``index`` (shape (3, m)); the blocks from the last to the first."""
+        from .kalman_kernels import kalman_forward, rts_backward
+
+        t, signals = _checked_signals(time, wheel_velocity, torsion_bar_torque, motor_torque, source="<block>")
+        sc = self.filter.scaled
+        checkpoint = self.checkpoints[index]
+        if checkpoint is None:
+            x0, p0, skip = _initial_state(*(x[0] for x in signals), self.filter.plant) * (1.0 / sc.d), sc.p0, 0
+        else:  # from the filter's state at the last sample before the block
+            x0, p0, last = checkpoint
+            t, signals = np.concatenate(([last[0]], t)), [np.concatenate(([v], x)) for v, x in zip(last[1:], signals)]
+            skip = 1
+        m = t.shape[0]
+        out, xf, flags = np.empty((3, m)), np.empty((m, NX)), np.zeros(m, dtype=np.int8)
+        gbuf, xpbuf, stats = np.empty((256, NX, NX)), np.empty((256, NX)), np.zeros(5)
+        steady = skip == 1 and np.array_equal(p0, sc.args[12])
+        gbuf, xpbuf, count = kalman_forward(t, *signals, *sc.args, x0.copy(), p0.copy(), CONVERGENCE_TOLERANCE, sc.sel,
+                                            sc.scale, True, out, xf, flags, gbuf, xpbuf, stats, np.empty((NX, NX)), 1,
+                                            np.empty(NX), steady)  # fmt: skip
+        _raise_on_breakdown(count, t, stats)
+        if self.xs_next is not None:
+            xf[-1] = self.xs_next
+        xs_first = np.empty(NX)
+        rts_backward(t, signals[2], sc.args[6], sc.tt0, xf, flags, gbuf, xpbuf, count, sc.g_t, sc.sel, sc.scale, out,
+                     xs_first)  # fmt: skip
+        self.xs_next = xs_first if skip else None
         return out[:, skip:]
 
 

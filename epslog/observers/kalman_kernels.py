@@ -645,7 +645,7 @@ def kalman_forward(t, y1, y2, tm, a, b, gqg, sig_tm2, hm, r, h0, tol, tt0, phi0,
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy")
-def rts_backward(t, tm, h0, tt0, xf, flags, gbuf, xpbuf, count, gss_t, sel, scale, out):
+def rts_backward(t, tm, h0, tt0, xf, flags, gbuf, xpbuf, count, gss_t, sel, scale, out, xs_first):
     """Rauch-Tung-Striebel pass over a segment: writes the smoothed states ``sel`` to ``out``.
 
     ``x_s[k] = x_f[k] + G_k (x_s[k+1] - x_p[k+1])``.  Where ``flags[k+1]`` is 0
@@ -653,7 +653,9 @@ def rts_backward(t, tm, h0, tt0, xf, flags, gbuf, xpbuf, count, gss_t, sel, scal
     transposed, ``gss_t``) and the prediction ``x_p[k+1]`` is recomputed from ``x_f[k]`` as the
     forward pass made it; where it is 1 both are the next entries of
     ``gbuf`` and ``xpbuf``, taken from the end.  ``out`` as in
-    :func:`kalman_forward` (unscaled).
+    :func:`kalman_forward` (unscaled); ``xs_first`` (nx,), output: the
+    smoothed state at the first sample (scaled), with which a pass over the
+    samples before it starts (in place of their last filtered state).
     """
     mlen = xf.shape[0]
     n = NX
@@ -697,3 +699,5 @@ def rts_backward(t, tm, h0, tt0, xf, flags, gbuf, xpbuf, count, gss_t, sel, scal
             xs[i] = nxt[i]
         for c in range(3):
             out[c, k] = xs[sel[c]] * scale[c]
+    for i in range(n):
+        xs_first[i] = xs[i]
