@@ -777,10 +777,9 @@ def memory_facts(log: Log, settings: ValidationSettings, block: int) -> TimeFact
     return facts
 
 
-#: Parquet logs of fewer rows are validated whole: on a one-hour log the block path takes about as long as the
-#: whole-log one (the first pass over the references costs what the blocks save in cache misses), on a
-#: five-minute log half as long again (the time column's two passes and the first pass do not pay there),
-#: while the whole-log path's memory grows by about 450 MB an hour at 1 kHz (35 min: about 260 MB).
+#: Parquet logs of fewer rows are validated whole: the block path takes about 1.2 times as long on a one-hour log
+#: (the time column's two passes and the references' first pass read and filter the log again) and more on a
+#: five-minute one, while the whole-log path's memory grows by about 450 MB an hour at 1 kHz (35 min: 260 MB).
 STREAM_ROWS = 1 << 21
 
 #: The canonical channels validation reads.
