@@ -49,6 +49,7 @@ from .params import Params, load_params
 from .quantities import BESIDE, ESTIMATED, UNITS
 from .references import DerivativeSettings, References
 from .settings import Segment, ValidationSettings
+from .streaming import NotStreamable, runs_in_blocks
 from .streaming import check_finite as _check_finite
 
 if TYPE_CHECKING:
@@ -370,8 +371,8 @@ def validate_log(
         How the log is named in the result (its ``source`` by default).
     block : int, optional
         Compute it ``block`` samples at a time, as for a long file
-        (:mod:`epslog.streaming`: the metrics to round-off, no traces kept);
-        the methods that do not run block by block ignore it.
+        (:mod:`epslog.streaming`: the metrics to round-off, decimated traces,
+        no estimates); ignored where the method cannot run so on this log.
 
     Returns
     -------
@@ -385,13 +386,14 @@ def validate_log(
     """
     from .observers.run import estimate
     from .references import build_references
-    entry = get_method(method)
     settings = settings if settings is not None else ValidationSettings()
     source = name or log.source
     if len(log) < 3:
         raise DataError(f"{source}: {len(log)} samples, too few to validate")
-    if block is not None and entry.streams:
-        return _validate_in_blocks(log, params, method=method, settings=settings, source=source, block=block)
+    if block is not None and runs_in_blocks(method):
+        result = _validate_in_blocks(log, params, method=method, settings=settings, source=source, block=block)
+        if result is not None:  # else the whole-log path
+            return result
     est = estimate(log, params, method=method)
     estimates = _checked_estimates(est, source)
     refs = build_references(log, params, window_s=settings.deriv_window, polyorder=settings.deriv_order)
@@ -441,12 +443,17 @@ def _residuals(log: Log, params: Params, first: int, settings: ValidationSetting
 
 
 def _validate_in_blocks(log: Log, params: Params, *, method: str, settings: ValidationSettings, source: str,
-                        block: int) -> ValidationResult:  # fmt: skip
-    """:func:`validate_log` of a log in memory, computed block by block (:mod:`epslog.streaming`)."""
-    from .streaming import log_blocks, memory_facts, validate_blocks
+                        block: int) -> ValidationResult | None:  # fmt: skip
+    """:func:`validate_log` of a log in memory, computed block by block (:mod:`epslog.streaming`).
 
-    blocks = validate_blocks(log_blocks(log, block), memory_facts(log, settings, block), params, method=method,
-                             settings=settings, source=source, block=block)  # fmt: skip
+    ``None`` where the method does not run on this log in blocks (the Kalman filter on a log with gaps).
+    """
+    from .streaming import validate_memory
+
+    try:
+        blocks = validate_memory(log, params, method=method, settings=settings, source=source, block=block)
+    except NotStreamable:
+        return None
     return _from_blocks(blocks, params=params, method=method, settings=settings, source=source)
 
 
@@ -463,6 +470,7 @@ def _from_blocks(blocks, *, params: Params, method: str, settings: ValidationSet
             source=refs.reconstruction.source, metrics=recon,
             max_abs_over_peak=recon.max_abs / recon.peak if recon.peak > 0 else math.nan),
         derivative=refs.derivative, samples=blocks.samples, window_samples=blocks.window_samples,
+        traces={q: Trace(time=t, estimate=e, reference=r) for q, (t, e, r) in blocks.traces.items()},
     )  # fmt: skip
 
 
@@ -545,6 +553,7 @@ def validate_file(
     json_path: str | Path | None = None,
     rrd: str | Path | None = None,
     rrd_max_samples: int | None = None,
+    trace_points: int | None = None,
 ) -> ValidationResult:
     """Read a log and validate the estimator on it (see :func:`validate_log`).
 
@@ -566,6 +575,11 @@ def validate_file(
         Where to write a Rerun recording of the run, with the metrics table.
     rrd_max_samples : int, optional
         Longest log recorded sample by sample (see :class:`epslog.outputs.rrd.RrdWriter`).
+    trace_points : int, optional
+        For a log validated block by block (:mod:`epslog.streaming`), the
+        samples its traces keep (decimated as :meth:`ValidationResult.decimated`
+        does; :data:`epslog.settings.DEFAULT_TRACE_POINTS` by default); a log
+        read whole keeps every sample of the window.
     """
     from .files import check_output_folder
 
@@ -575,9 +589,11 @@ def validate_file(
     params = params if isinstance(params, Params) else load_params(params)
     settings = settings if settings is not None else ValidationSettings()
     if rrd is None:  # a long Parquet log block by block, in bounded memory (epslog.streaming)
+        from .settings import DEFAULT_TRACE_POINTS
         from .streaming import validate_parquet
 
-        blocks = validate_parquet(path, params, method=method, settings=settings, read=read)
+        blocks = validate_parquet(path, params, method=method, settings=settings, read=read,
+                                  trace_points=DEFAULT_TRACE_POINTS if trace_points is None else trace_points)
         if blocks is not None:
             result = _from_blocks(blocks, params=params, method=method, settings=settings, source=str(path))
             if json_path is not None:

@@ -14,6 +14,7 @@ from epslog.errors import DataError
 from epslog.log import Log
 from epslog.observers.run import ObserverStream, run_observers
 from epslog.outputs.tables import write_table
+from epslog.settings import DEFAULT_TRACE_POINTS
 from epslog.stats import median
 from epslog.streaming import scan_time, validate_parquet
 from epslog.validation import validate_file, validate_log
@@ -49,7 +50,10 @@ def _assert_same(whole, blocks, rel=1e-9):
                 if va is None:
                     assert vb is None, (q, field)
                 else:
-                    assert vb == pytest.approx(va, rel=rel, abs=1e-300), (q, field)
+                    # the lag: a sub-sample peak of a correlation curve, whose round-off scale is the 1 ms
+                    # step, not the lag (the Kalman filter's rack force lags by 0.05 of a step)
+                    tol = 1e-9 * 1e-3 if field == "lag_s" else 1e-300
+                    assert vb == pytest.approx(va, rel=rel, abs=tol), (q, field)
                     checked += 1
     assert checked > 100
 
@@ -61,7 +65,18 @@ def test_blocks_give_the_whole_log_metrics(gappy_log, block):
     blocks = validate_log(gappy_log, params, settings=SETTINGS, block=block)
     assert whole.segments.keys() == blocks.segments.keys() == {"a", "b"}
     _assert_same(whole, blocks)
-    assert blocks.traces == {} and blocks.estimates is None  # nothing of the log's length is kept
+    assert blocks.estimates is None  # nothing of the log's length is kept
+    _assert_same_traces(whole, blocks)
+
+
+def _assert_same_traces(whole, blocks):
+    """The block path's traces are the whole-log traces decimated for a report, sample for sample."""
+    assert blocks.traces.keys() == whole.traces.keys() == whole.quantities.keys()
+    for q, trace in blocks.traces.items():
+        want = whole.traces[q].decimated(DEFAULT_TRACE_POINTS)
+        assert 0 < trace.time.size <= DEFAULT_TRACE_POINTS < whole.traces[q].time.size
+        for field in ("time", "estimate", "reference"):
+            np.testing.assert_array_equal(getattr(trace, field), getattr(want, field))
 
 
 def test_a_parquet_log_read_in_batches_gives_the_whole_log_metrics(tmp_path, gappy_log, monkeypatch):
@@ -69,12 +84,13 @@ def test_a_parquet_log_read_in_batches_gives_the_whole_log_metrics(tmp_path, gap
     write_table(path, {"time": gappy_log.time, **gappy_log.channels})
     params = epslog.load_params()
     whole = validate_file(path, params=params, settings=SETTINGS)
-    assert whole.traces  # read whole: a log of fewer than STREAM_ROWS rows
+    assert whole.estimates is not None  # read whole: a log of fewer than STREAM_ROWS rows
     monkeypatch.setattr(streaming, "STREAM_ROWS", 0)
     monkeypatch.setattr(streaming, "BLOCK", 3000)
     blocks = validate_file(path, params=params, settings=SETTINGS, json_path=tmp_path / "m.json")
-    assert not blocks.traces  # block by block
+    assert blocks.estimates is None  # block by block
     _assert_same(whole, blocks)
+    _assert_same_traces(whole, blocks)
     assert (tmp_path / "m.json").exists()
 
 
@@ -88,7 +104,7 @@ def test_a_column_with_holes_is_read_whole(tmp_path, gappy_log):
                             min_rows=0) is None  # fmt: skip
 
 
-def test_the_temporary_files_are_removed_on_an_error(tmp_path, monkeypatch, gappy_log):
+def test_a_bad_reference_is_one_error_naming_its_row_and_leaves_no_file(tmp_path, monkeypatch, gappy_log):
     monkeypatch.setattr(tempfile, "tempdir", str(tmp_path))
     bad = dict(gappy_log.channels)
     bad["rack_force_true"] = bad["rack_force_true"].copy()
@@ -125,3 +141,76 @@ def test_observer_stream_is_bit_for_bit_the_whole_run(gappy_log):
         local = [r - a for r in gappy_log.restarts if a <= r < a + 777]
         parts.append(stream.run(*(x[a : a + 777] for x in args), restarts=local).rack_force)
     np.testing.assert_array_equal(np.concatenate(parts), whole.rack_force)
+
+
+@pytest.fixture(scope="module")
+def paper_log() -> Log:
+    return epslog.read_log("sample_logs/paper.parquet")
+
+
+@pytest.mark.parametrize("method", ["kalman", "smoother"])
+@pytest.mark.parametrize("block", [1000, 4097])
+def test_kalman_in_blocks_gives_the_whole_log_metrics(paper_log, block, method):
+    params = epslog.load_params()
+    whole = validate_log(paper_log, params, method=method, settings=SETTINGS)
+    blocks = validate_log(paper_log, params, method=method, settings=SETTINGS, block=block)
+    assert whole.estimates is not None and blocks.estimates is None
+    _assert_same(whole, blocks)
+
+
+@pytest.mark.parametrize("method", ["kalman", "smoother"])
+def test_kalman_of_a_parquet_log_read_in_batches_gives_the_whole_log_metrics(tmp_path, paper_log, monkeypatch,
+                                                                              method):  # fmt: skip
+    path = tmp_path / "paper.parquet"
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    pq.write_table(pa.table({"time": paper_log.time, **paper_log.channels}), path, row_group_size=2500)
+    params = epslog.load_params()
+    whole = validate_file(path, params=params, method=method, settings=SETTINGS)
+    monkeypatch.setattr(streaming, "STREAM_ROWS", 0)
+    monkeypatch.setattr(streaming, "BLOCK", 1000)
+    monkeypatch.setattr(tempfile, "tempdir", str(tmp_path / "tmp"))
+    (tmp_path / "tmp").mkdir()
+    blocks = validate_file(path, params=params, method=method, settings=SETTINGS)
+    assert list((tmp_path / "tmp").iterdir()) == []  # the smoother's file is gone
+    assert whole.estimates is not None and blocks.estimates is None
+    _assert_same(whole, blocks)
+
+
+def test_kalman_stream_is_bit_for_bit_the_whole_run(paper_log):
+    from epslog.observers.kalman import KalmanStream, run_kalman
+
+    params = epslog.load_params()
+    args = (paper_log.time, paper_log["wheel_velocity"], paper_log["torsion_bar_torque"], paper_log["motor_torque"])
+    whole = run_kalman(*args, params)
+    stream = KalmanStream(params, whole.noise, median(np.diff(paper_log.time)))
+    out = np.concatenate([stream.run(*(x[a : a + 777] for x in args)) for a in range(0, len(paper_log), 777)], axis=1)
+    for i, q in enumerate(("driver_torque", "shaft_velocity", "rack_force")):
+        ref = getattr(whole, q)
+        np.testing.assert_array_equal(out[i], ref)
+
+
+def test_smoother_stream_is_bit_for_bit_the_whole_smoother(paper_log):
+    """Checkpoints of the filter at each block's start, then each block again from the last, smoothed."""
+    from epslog.observers.kalman import SmootherStream, run_kalman
+
+    params = epslog.load_params()
+    args = (paper_log.time, paper_log["wheel_velocity"], paper_log["torsion_bar_torque"], paper_log["motor_torque"])
+    whole = run_kalman(*args, params, smoother=True)
+    stream = SmootherStream(params, whole.noise, median(np.diff(paper_log.time)))
+    starts = range(0, len(paper_log), 1234)
+    for a in starts:
+        stream.forward(*(x[a : a + 1234] for x in args))
+    parts = {i: stream.backward(i, *(x[a : a + 1234] for x in args)) for i, a in reversed(list(enumerate(starts)))}
+    out = np.concatenate([parts[i] for i in range(len(starts))], axis=1)
+    for i, q in enumerate(("driver_torque", "shaft_velocity", "rack_force")):
+        np.testing.assert_array_equal(out[i], getattr(whole, q))
+
+
+@pytest.mark.parametrize("method", ["kalman", "smoother"])
+def test_the_kalman_methods_on_a_log_with_gaps_are_run_whole(gappy_log, method):
+    """Each gap-free segment has a nominal step of its own: the block path declines, the metrics are the whole run's."""
+    params = epslog.load_params()
+    result = validate_log(gappy_log, params, method=method, settings=SETTINGS, block=1000)
+    assert result.estimates is not None
