@@ -262,6 +262,14 @@ class _Prepared:
             self.cache[key] = self.derive(self.log[channel])
         return self.cache[key]
 
+    def friction_sign(self, r_m: float) -> np.ndarray:
+        """``tanh(omega_t / v_c)``, the shape of the rack's friction in eq. (1b), unfiltered.
+
+        The sign of the shaft velocity (``motor_velocity / r_m``) is taken
+        after the short filter :attr:`presmooth`.
+        """
+        return np.tanh(self.presmooth(self.log["motor_velocity"]) / r_m / model.FRICTION_VELOCITY)
+
 
 def _prepare(log: Log, name: str, settings: IdentifySettings) -> _Prepared:
     from .references import savgol_smooth, window_samples
@@ -440,12 +448,10 @@ def _shaft_rows(preps: Sequence[_Prepared], fixed: Mapping[str, float], r_m: flo
     for p in preps:
         y = p.s("torsion_bar_torque") + r_m * p.s("motor_torque")
         om = p.s("motor_velocity") / r_m
-        key = ("tanh", r_m)
-        if key not in p.cache:
-            # the friction term passes the filter like every other term: smoothed after the sign is taken
-            p.cache[key] = p.smooth(np.tanh(p.presmooth(p.log["motor_velocity"]) / r_m / model.FRICTION_VELOCITY))
+        # the friction term passes the filter like every other term: smoothed after the sign is taken
+        h = p.smooth(p.friction_sign(r_m))
         y, cols = _split_fixed(y, {"J_t": p.d("motor_velocity") / r_m, "d_m": om}, fixed)
-        F, h = p.s("rack_force"), p.cache[key]
+        F = p.s("rack_force")
         fit_friction = friction or "F_c" in fixed
         F_c = fixed.get("F_c")
         if "r_t" in fixed:
@@ -808,7 +814,6 @@ def equation_residuals(
     settings = settings if settings is not None else IdentifySettings()
     p = params.plant
     prep = _prepare(log, log.source, settings)
-    time, restarts = log.time, log.restarts
     out = {}
     # the filter is linear: each residual is filtered once, as a whole, rather than term by term
     if all(c in log for c in EQUATIONS["13"][2]):
@@ -820,9 +825,9 @@ def equation_residuals(
         raw = log["torsion_bar_torque"] + p.r_m * log["motor_torque"]
         terms = raw - p.d_m * omega_m / p.r_m - p.r_t * log["rack_force"]
         if p.F_c > 0:
-            terms = terms - p.r_t * p.F_c * np.tanh(prep.presmooth(omega_m) / p.r_m / model.FRICTION_VELOCITY)
+            terms = terms - p.r_t * p.F_c * prep.friction_sign(p.r_m)
         lhs = prep.smooth(raw)
-        acc = _central_derivative(time, prep.smooth(omega_m), restarts) / p.r_m
+        acc = prep.d("motor_velocity") / p.r_m
         out["1b"] = _residual("1b", lhs[window], (lhs - prep.smooth(terms) + p.J_t * acc)[window])
     return out
 
