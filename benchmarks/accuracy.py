@@ -56,9 +56,9 @@ def calibration() -> list[dict]:
     """Identify vehicle B, then compare the methods with its true, identified and preset plants."""
     from dataclasses import replace
 
-    from epslog.identify import identify
+    from epslog.identify.plant import identify
+    from epslog.identify.settings import HandsOff, IdentifySettings
     from epslog.params import default_params
-    from epslog.settings import HandsOff, IdentifySettings
     from epslog.sim import simulate
 
     folder = ROOT / "sample_logs" / "vehicle_b"

@@ -32,7 +32,7 @@ SCENARIOS = ("paper", "parking", "lane_change")
 
 def make_logs(count: int, duration: float) -> Path:
     """``count`` simulated logs of ``duration`` seconds in a cache folder (made once)."""
-    from epslog.api import simulate_file
+    from epslog.sim.files import simulate_file
 
     folder = CACHE / f"batch_{count}x{duration:g}s"
     folder.mkdir(parents=True, exist_ok=True)

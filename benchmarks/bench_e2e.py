@@ -51,7 +51,7 @@ def median(values):
 def tiny_log() -> Path:
     path = CACHE / "tiny_paper.parquet"
     if not path.exists():
-        from epslog.api import simulate_file
+        from epslog.sim.files import simulate_file
 
         simulate_file(path, scenario="paper", seed=1, duration=0.099)
     return path

@@ -2,7 +2,7 @@
 
 The recording (the lane-change scenario repeated for an hour, 1 kHz with
 jittered sample times) is written once in every format by
-:func:`epslog.io.writers.write_examples` and cached in
+:func:`epslog.testing.writers.write_examples` and cached in
 ``benchmarks/.cache/load_3600s/``: CSV in both dialects, Parquet, MCAP in
 JSON, protobuf and ROS 2 encodings (three topics at 1 kHz, one message a
 sample each: 10.8 million messages) and MF4.  The ROS bags (a ROS 2 bag
@@ -56,9 +56,9 @@ FORMATS = ("canonical_csv", "semicolon_csv", "comma_csv", "parquet", "mcap_json"
 
 def recording(duration: float, *, bags: bool = False) -> dict[str, tuple[Path, Path | None]]:
     """The cached files (written on first use): every format but the bags and the CAN traces, or the bags only."""
-    from epslog.io.writers import MEASURED, quantized_time, write_examples
     from epslog.params import default_params
     from epslog.sim import simulate
+    from epslog.testing.writers import MEASURED, quantized_time, write_examples
 
     folder = CACHE / (f"load_bags_{duration:g}s" if bags else f"load_{duration:g}s")
     stamp = folder / "files.json"
@@ -79,9 +79,9 @@ def recording(duration: float, *, bags: bool = False) -> dict[str, tuple[Path, P
 
 def can_recording(duration: float) -> dict[str, tuple[Path, Path | None]]:
     """The cached CAN traces of the recording (written on first use: python-can's writers, minutes for an hour)."""
-    from epslog.io.writers import MEASURED, quantized_time, write_examples
     from epslog.params import default_params
     from epslog.sim import simulate
+    from epslog.testing.writers import MEASURED, quantized_time, write_examples
 
     folder = CACHE / f"load_{duration:g}s_can"
     stamp = folder / "files.json"

@@ -40,7 +40,7 @@ def hour_log(*, seed: int = 1) -> Path:
     CACHE.mkdir(parents=True, exist_ok=True)
     path = CACHE / f"hour_paper_seed{seed}.parquet"
     if not path.exists():
-        from epslog.api import simulate_file
+        from epslog.sim.files import simulate_file
 
         simulate_file(path, scenario="paper", seed=seed, duration=HOUR)
     return path

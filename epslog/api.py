@@ -1,274 +1,42 @@
-"""The library functions behind the commands; usable from Python without the CLI.
+"""The library face of the commands: one function per command, on files, each returning a result object.
 
-Each takes paths and keyword-only options and returns a result object.
+=====================  ======================  ===============================================
+function               result                  command
+=====================  ======================  ===============================================
+:func:`estimate_file`  :class:`EstimateResult`  ``epslog estimate``, ``epslog view``
+:func:`validate_file`  :class:`ValidationResult` ``epslog validate``
+:func:`compare_file`   :class:`MethodComparison` ``epslog validate --method all``
+:func:`run_batch`      :class:`BatchResult`     ``epslog batch``
+:func:`describe_file`  :class:`LogInfo`         ``epslog info``
+:func:`tune_files`     :class:`TuneReport`      ``epslog tune``
+:func:`identify_files` :class:`IdentifyResult`  ``epslog identify``
+:func:`simulate_file`  :class:`SimulateResult`  ``epslog simulate``
+=====================  ======================  ===============================================
+
+Each takes paths and keyword-only options (the frozen settings objects of
+its stage: :class:`~epslog.validation.settings.ValidationSettings`,
+:class:`~epslog.batch.settings.BatchSettings`, ...) and lives in its stage's
+package; this module hands them on, as ``xarray.backends.api`` does, and
+imports each on first use.
 """
 
 from __future__ import annotations
 
-import json
-import math
-from dataclasses import dataclass
-from pathlib import Path
-from typing import TYPE_CHECKING
+from .runtime.lazy import exports
 
-import numpy as np
+#: Each function and result type, by the module that defines it.
+_EXPORTS = {
+    "estimate_file": "epslog.estimation.estimate", "EstimateResult": "epslog.estimation.estimate",
+    "validate_file": "epslog.validation.validate", "ValidationResult": "epslog.validation.result",
+    "compare_file": "epslog.validation.compare", "MethodComparison": "epslog.validation.compare",
+    "run_batch": "epslog.batch.run", "BatchResult": "epslog.batch.run",
+    "describe_file": "epslog.io.info", "LogInfo": "epslog.io.info",
+    "tune_files": "epslog.tune.files", "TuneReport": "epslog.tune.files",
+    "identify_files": "epslog.identify.plant", "IdentifyResult": "epslog.identify.plant",
+    "simulate_file": "epslog.sim.files", "SimulateResult": "epslog.sim.files",
+}  # fmt: skip
 
-from .errors import OptionError
-from .files import check_output_folder
-from .log import Log
-from .observers.methods import DEFAULT_METHOD, get_method
-from .observers.run import Estimates
-from .params import Params, load_params
-
-if TYPE_CHECKING:
-    from .io import ReadOptions
+__all__ = sorted(_EXPORTS)
 
 
-@dataclass(eq=False, kw_only=True)
-class EstimateResult:
-    """What :func:`estimate_file` did.
-
-    Attributes
-    ----------
-    log : Log
-        The log that was read.
-    estimates : Estimates or None
-        The observer outputs; ``None`` when they were written block by block
-        and not kept (``keep_estimates=False``).
-    params : Params
-        The parameters used.
-    output : Path or None
-        The table written, if any.
-    """
-
-    log: Log
-    estimates: Estimates | None
-    params: Params
-    output: Path | None
-
-
-def estimate_file(
-    log_path: str | Path,
-    *,
-    output: str | Path | None = None,
-    params: Params | str | Path | None = None,
-    method: str = DEFAULT_METHOD,
-    rrd: str | Path | None = None,
-    read: ReadOptions | None = None,
-    keep_estimates: bool = True,
-    rrd_max_samples: int | None = None,
-) -> EstimateResult:
-    """Read a log, run the observers, and write the estimates.
-
-    Parameters
-    ----------
-    log_path : str or Path
-        The log, in any format :func:`epslog.io.read_log` reads.
-    output : str or Path, optional
-        Where to write the estimate table (``.parquet`` or ``.csv``); the
-        columns are ``time``, ``driver_torque_est`` [Nm],
-        ``shaft_velocity_est`` [rad/s], ``rack_force_est`` [N], ``kappa5``.
-    params : Params or path, optional
-        A parameter set, or a parameter file over the built-in preset.
-    method : str
-        The estimator (see :data:`epslog.observers.methods.METHODS`).
-    rrd : str or Path, optional
-        Also write a Rerun recording of the run (see :mod:`epslog.outputs.rrd`).
-    read : ReadOptions, optional
-        How to read a log that is not canonical: channel map, resampling,
-        time source, sorting, filling (see :class:`epslog.io.ReadOptions`).
-    keep_estimates : bool
-        Keep the estimates in the result.  With ``False``, an ``output`` and
-        no ``rrd``, they are computed and written one row group at a time,
-        and only the current block is held beside the log (the result's
-        ``estimates`` is then ``None``): the lean way for long logs, and the
-        CLI's.  The table is the same either way, bit for bit.
-    rrd_max_samples : int, optional
-        Longest log recorded sample by sample, else a min/max-per-bucket overview (:mod:`epslog.outputs.rrd`).
-    """
-    from .observers.run import estimate, iter_estimate, preload
-    from .outputs.tables import ROW_GROUP_ROWS, TABLE_SUFFIXES, open_table, write_table
-
-    get_method(method)
-    loading = preload(method)  # the compiled kernel loads while the log is read
-    if rrd is not None:
-        from .outputs.rrd import panels_for
-        from .outputs.rrd import preload as preload_rerun
-
-        preload_rerun(panels_for(method), ("/info/run", "/info/parameters"))  # and rerun, for the recording
-    from .io import read_log
-
-    _check_estimate_outputs(output, rrd, TABLE_SUFFIXES)
-    params = params if isinstance(params, Params) else load_params(params)
-    # the estimate needs the required channels only; the recording shows the references too
-    from .log import REQUIRED
-
-    shown = ("rack_force", "motor_velocity", "driver_torque", "shaft_velocity", "rack_force_true")
-    channels = REQUIRED if rrd is None else (*REQUIRED, *shown)
-    log = read_log(log_path, read, channels=channels)
-    loading.join()
-    meta = {"epslog.method": method, "epslog.log": str(log_path), "epslog.params": params.to_toml()}
-
-    def write_output(est):
-        return None if output is None else write_table(output, est.columns(), inputs=[log_path], metadata=meta,
-                                                       units=Estimates.UNITS)  # fmt: skip
-
-    if rrd is None and output is not None and not keep_estimates:
-        with open_table(output, Estimates.COLUMNS, inputs=[log_path], metadata=meta, units=Estimates.UNITS) as table:
-            for block in iter_estimate(log, params, method=method, block=ROW_GROUP_ROWS):
-                table.write(block.columns())
-        est, written = None, Path(output)
-    elif rrd is None:
-        est = estimate(log, params, method=method)
-        written = write_output(est)
-    else:
-        est, written = _estimate_with_rrd(rrd, log=log, params=params, method=method, log_path=log_path,
-                                          write_output=write_output, max_samples=rrd_max_samples)  # fmt: skip
-    return EstimateResult(log=log, estimates=est, params=params, output=written)
-
-
-def _check_estimate_outputs(output, rrd, suffixes) -> None:
-    """Refuse, before the log is read, an output of an unknown kind or in a missing or read-only folder."""
-    if output is not None and Path(output).suffix.lower() not in suffixes:
-        raise OptionError(f"{output}: unknown output format '{Path(output).suffix}' (use .parquet or .csv)")
-    if rrd is not None and Path(rrd).suffix.lower() != ".rrd":
-        raise OptionError(f"{rrd}: a Rerun recording must end in .rrd")
-    for out in [o for o in (output, rrd) if o is not None]:
-        check_output_folder(out)
-
-
-def _estimate_with_rrd(rrd, *, log, params, method, log_path, write_output, max_samples=None):
-    """Estimate and write the recording, sending each part as soon as it exists.
-
-    Rerun encodes what it has been sent in background threads, so the
-    measured channels are encoded while the observers run, the estimates
-    while the references are computed, and everything while the table is
-    written.
-    """
-    from .observers.run import estimate
-    from .outputs.rrd import (
-        DEFAULT_MAX_SAMPLES,
-        RrdWriter,
-        gain_group,
-        measured_group,
-        panels_for,
-        quantity_groups,
-        recording_id_for,
-        run_documents,
-    )
-    from .references import build_references
-
-    with RrdWriter(rrd, time=log.time, recording_id=recording_id_for(log_path), panels=panels_for(method),
-                   documents=("/info/run", "/info/parameters"), inputs=[log_path],
-                   max_samples=max_samples or DEFAULT_MAX_SAMPLES) as writer:  # fmt: skip
-        writer.send(measured_group(log))
-        est = estimate(log, params, method=method)
-        gain = gain_group(est)
-        if gain is not None:
-            writer.send(gain)
-        references = build_references(log, params)
-        for group in quantity_groups(log, est, references):
-            writer.send(group)
-        docs = run_documents(log=log, params=params, method=method, log_path=log_path, references=references)
-        for entity, text in docs.items():
-            writer.document(entity, text)
-        written = write_output(est)
-    return est, written
-
-
-def write_run_rrd(path, *, log, estimates, params, method, log_path, references=None, metrics_markdown=None,
-                  max_samples=None):  # fmt: skip
-    """Write the Rerun recording of one run (see :func:`epslog.outputs.rrd.build_recording`).
-
-    ``references`` defaults to :func:`epslog.references.build_references` of the log; ``max_samples``
-    to :data:`epslog.outputs.rrd.DEFAULT_MAX_SAMPLES`.
-    """
-    from .outputs.rrd import DEFAULT_MAX_SAMPLES, build_recording, write_rrd
-
-    if references is None:
-        from .references import build_references
-
-        references = build_references(log, params)
-    recording = build_recording(
-        log=log,
-        estimates=estimates,
-        params=params,
-        method=method,
-        log_path=log_path,
-        references=references,
-        metrics_markdown=metrics_markdown,
-    )
-    return write_rrd(path, recording, inputs=[log_path], max_samples=max_samples or DEFAULT_MAX_SAMPLES)
-
-
-@dataclass(eq=False, kw_only=True)
-class SimulateResult:
-    """What :func:`simulate_file` did: the simulated log and where it went."""
-
-    log: Log
-    params: Params
-    output: Path
-
-
-#: Column order of a simulated log file.
-SIM_COLUMNS = (
-    "time", "wheel_velocity", "torsion_bar_torque", "motor_torque", "rack_force",
-    "motor_velocity", "steering_angle", "driver_torque", "shaft_velocity", "rack_force_true",
-)  # fmt: skip
-
-
-def simulate_file(
-    output: str | Path,
-    *,
-    scenario: str = "paper",
-    seed: int = 0,
-    params: Params | str | Path | None = None,
-    duration: float | None = None,
-    noise_scale: float = 1.0,
-) -> SimulateResult:
-    """Simulate a scenario and write the log (measured channels and ground truth).
-
-    Parameters
-    ----------
-    output : str or Path
-        ``.parquet`` or ``.csv``.
-    scenario : str
-        A name of :data:`epslog.sim.SCENARIOS` (``paper``, ``parking``,
-        ``lane_change``, ``release``).
-    seed : int
-        Seed of the ``numpy.random.Generator`` behind the sensor noise.
-    params : Params or path, optional
-        Plant and tyre parameters.
-    duration : float, optional
-        Length [s], the scenario's own by default.
-    noise_scale : float
-        Factor on every sensor's noise standard deviation
-        (:meth:`epslog.sim.SensorModel.scaled`), >= 0.
-
-    The file's metadata holds the scenario, the seed, the parameters and the
-    windows where the hands are off the wheel (``epslog.hands_off``, JSON
-    ``[[start, end], ...]`` in seconds).
-    """
-    from .outputs.tables import TABLE_SUFFIXES, write_table
-    from .sim import simulate
-
-    if Path(output).suffix.lower() not in TABLE_SUFFIXES:
-        raise OptionError(f"{output}: unknown output format '{Path(output).suffix}' (use .parquet or .csv)")
-    if duration is not None and not duration > 0:
-        raise OptionError(f"duration must be positive, got {duration}")
-    if not (noise_scale >= 0 and math.isfinite(noise_scale)):
-        raise OptionError(f"noise scale must be finite and >= 0, got {noise_scale}")
-    from .sim import SensorModel, SimulationSettings
-
-    params = params if isinstance(params, Params) else load_params(params)
-    settings = SimulationSettings(sensors=SensorModel().scaled(noise_scale))
-    log = simulate(scenario, params, rng=np.random.default_rng(seed), duration=duration, settings=settings)
-    log.metadata["seed"] = seed
-    cols = {"time": log.time, **{name: log[name] for name in SIM_COLUMNS[1:]}}
-    meta = {"epslog.scenario": scenario, "epslog.seed": str(seed), "epslog.params": params.to_toml(),
-            "epslog.noise_scale": repr(float(noise_scale)),
-            "epslog.hands_off": json.dumps(log.metadata["hands_off_s"])}  # fmt: skip
-    from .log import UNITS
-
-    path = write_table(output, cols, metadata=meta, units={name: UNITS[name] for name in cols if name in UNITS})
-    return SimulateResult(log=log, params=params, output=path)
+__getattr__, __dir__ = exports(__name__, _EXPORTS)

@@ -1,6 +1,8 @@
-"""The ``epslog`` command line: thin click commands over :mod:`epslog.api`.
+"""The ``epslog`` command line: thin click commands over the library.
 
-Each command parses its options, calls one library function, and turns an
+Each command parses its options into its stage's frozen settings (the
+registries give the choices: methods, scenarios), calls one function of
+:mod:`epslog.api`, prints what it returns, and turns an
 :class:`~epslog.errors.EpslogError` into ``Error: <message>`` on stderr with
 the error's exit code (see :mod:`epslog.errors`).  Heavy libraries are
 imported inside the commands, so ``epslog --help`` starts fast.
@@ -15,11 +17,10 @@ from pathlib import Path
 
 import click
 
-from . import __version__
 from .errors import EpslogError
 from .observers.methods import DEFAULT_METHOD, METHODS
-
-SCENARIO_CHOICES = ("paper", "parking", "lane_change", "release")
+from .sim.scenarios import SCENARIOS
+from .version import __version__
 
 
 class CLIError(click.ClickException):
@@ -273,7 +274,7 @@ def view(log: Path, params_path: Path | None, method: str, read) -> None:
 
 
 @cli.command(short_help="Simulate a scenario with known ground truth as a log.")
-@click.option("--scenario", type=click.Choice(SCENARIO_CHOICES), default="paper", show_default=True,
+@click.option("--scenario", type=click.Choice(tuple(SCENARIOS)), default="paper", show_default=True,
               help="paper: section IV of the paper; parking: lock to lock at standstill; "
                    "lane_change: double lane change at 100 km/h; release: release tests (hands off the wheel "
                    "at 3-5, 7.5-9.5 and 13-15 s).")
@@ -323,11 +324,12 @@ def _parse_with(parser_name: str):
     def callback(ctx, param, values):
         if not values:
             return ()  # nothing to parse: no need to import the parsers (numpy, for batch's early start)
-        from . import gates, settings
+        from .identify.settings import parse_fix, parse_hands_off
+        from .validation.gates import parse_gate
+        from .validation.settings import parse_segment, parse_tolerance
 
-        parse = {"gate": gates.parse_gate, "segment": settings.parse_segment,
-                 "tolerance": settings.parse_tolerance, "hands_off": settings.parse_hands_off,
-                 "fix": settings.parse_fix}[parser_name]  # fmt: skip
+        parse = {"gate": parse_gate, "segment": parse_segment, "tolerance": parse_tolerance,
+                 "hands_off": parse_hands_off, "fix": parse_fix}[parser_name]  # fmt: skip
         try:
             return tuple(parse(v) for v in values)
         except EpslogError as exc:
@@ -347,8 +349,8 @@ def _validation_options(func):
 
     @functools.wraps(func)
     def wrapper(*args, skip, segments, tolerances, band, deriv_window, deriv_order, gates, **kwargs):
-        from .gates import check_gate_segments
-        from .settings import ValidationSettings
+        from .validation.gates import check_gate_segments
+        from .validation.settings import ValidationSettings
 
         with _library_errors():
             settings = ValidationSettings(skip=skip, segments=segments, tolerances=tolerances, band=band,
@@ -452,9 +454,9 @@ _VALIDATE_HELP = """
 @reports_errors
 def validate(log: Path, json_path: Path | None, settings, gates, params_path: Path | None, method: str,
              rrd: Path | None, rrd_max_samples: int, spawn: bool, read) -> None:
-    from .gates import evaluate_gates
-    from .validation import validate_file
-    from .workers import retain_freed_memory
+    from .api import validate_file
+    from .runtime.workers import retain_freed_memory
+    from .validation.gates import evaluate_gates
 
     _check_outputs(json_path, rrd)
     retain_freed_memory()  # the metrics' temporaries reuse freed memory (0.15 s of a 5-minute log)
@@ -506,8 +508,8 @@ def _fail_on(checked) -> None:
 
 def _validate_all(log: Path, json_path: Path | None, gates, **options) -> None:
     """``validate --method all``: every method, one table, gates on each method."""
-    from .gates import evaluate_gates
-    from .validation import compare_file
+    from .api import compare_file
+    from .validation.gates import evaluate_gates
 
     comparison = compare_file(log, **options)
     text = _text_stream(json_path)
@@ -581,14 +583,15 @@ def batch(paths, reports, jobs: int | None, baseline: Path | None, regression_to
 def _batch(paths, reports, jobs, baseline, regression_tol, compare_metrics, cluster, settings, gates, params_path,
            method, read) -> None:  # fmt: skip
     """The body of ``batch``."""
-    from .workers import can_fork, default_jobs, retain_freed_memory, start_server
+    from .batch.workers import start_server
+    from .runtime.workers import can_fork, default_jobs, retain_freed_memory
 
     if cluster is None and (jobs or default_jobs()) > 1 and not can_fork():
         start_server()  # the workers' fork server loads epslog while this process does its own imports
     retain_freed_memory()  # as in the workers, for logs validated in this process (--jobs 1)
-    from .batch import run_batch
-    from .outputs.reports import REPORT_SUFFIXES, write_reports
-    from .settings import DEFAULT_COMPARE, BatchSettings
+    from .api import run_batch
+    from .batch.reports import REPORT_SUFFIXES, write_reports
+    from .batch.settings import DEFAULT_COMPARE, BatchSettings
 
     for report in reports:
         if report.suffix.lower() not in REPORT_SUFFIXES:
@@ -603,7 +606,7 @@ def _batch(paths, reports, jobs, baseline, regression_tol, compare_metrics, clus
         raise click.BadParameter(str(exc), param_hint="'--compare'" if "metric" in str(exc) else None) from None
     bar = None
     if _progress_wanted():
-        from .batch import collect_logs
+        from .batch.logs import collect_logs
 
         found, unmatched = collect_logs(paths, skipped=[])
         bar = click.progressbar(length=len(found) + len(unmatched), label="validating",
@@ -658,7 +661,7 @@ def info(log: Path, as_json: bool, read) -> None:
     """Describe LOG: its channels (or topics and fields), units, rates, spans, gaps,
     and which canonical channels are found or missing (with --map, through the mapping).
     """
-    from .io.info import describe_file
+    from .api import describe_file
 
     report = describe_file(log, read)
     click.echo(report.to_json() if as_json else report.to_text())
@@ -707,9 +710,10 @@ def tune(logs, bounds, search_, margin, percentile, vary, budget, time_limit, ho
          population, jobs, seed, below_bounds, output, params_path, method, read) -> None:
     """Choose the observer parameters from LOGS: --bounds, --search, or both (the search then starts from
     the measured bounds times the margin, and keeps L1 and L2 at or above the measured ones)."""
-    from .settings import BoundsSettings, SearchSettings
-    from .tune import tune_files
-    from .workers import default_jobs
+    from .api import tune_files
+    from .references.settings import BoundsSettings
+    from .runtime.workers import default_jobs
+    from .tune.settings import SearchSettings
 
     keys = None if vary is None else tuple(k.strip() for k in vary.split(",") if k.strip())
     bounds_settings = BoundsSettings(margin=margin, percentile=percentile) if bounds else None
@@ -754,8 +758,8 @@ def identify(logs, output, hands_off, fix, no_friction, deriv_window, json_path,
     (13), (1b) and (1a), and write them with the observer bounds and sensor noise levels measured on the
     same logs as a parameter file; what the logs cannot identify is kept from --params (or the preset),
     and the file says why beside each value (README: "Calibrating epslog to a testbed")."""
-    from .identify import identify_files
-    from .settings import IdentifySettings
+    from .api import identify_files
+    from .identify.settings import IdentifySettings
 
     extra = {} if deriv_window is None else {"deriv_window": deriv_window}
     with _library_errors():
@@ -778,7 +782,7 @@ def main() -> None:
     """Console-script entry point."""
     import os
 
-    from .workers import QUIET_ENV
+    from .runtime.workers import QUIET_ENV
 
     # The system allocator returns freed Arrow buffers to the OS and keeps the
     # peak memory of a run about 35 MB lower than pyarrow's default (mimalloc)
@@ -787,7 +791,7 @@ def main() -> None:
     for key, value in QUIET_ENV.items():  # no BLAS or jemalloc threads: batch can fork its workers
         os.environ.setdefault(key, value)
     from .errors import Interrupted
-    from .interrupts import signals_raise
+    from .runtime.interrupts import signals_raise
 
     with signals_raise():  # SIGINT and SIGTERM unwind the command as Interrupted: one line, 130 or 143
         try:

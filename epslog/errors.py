@@ -98,7 +98,7 @@ def did_you_mean(name: str, candidates: Iterable[str]) -> str:
 
 
 class Interrupted(BaseException):
-    """The command was stopped by SIGINT or SIGTERM (see :mod:`epslog.interrupts`).
+    """The command was stopped by SIGINT or SIGTERM (see :mod:`epslog.runtime.interrupts`).
 
     A :class:`BaseException`, as :class:`KeyboardInterrupt` is: the code that
     reports one bad log among many (``except Exception``) lets it through.

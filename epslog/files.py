@@ -42,7 +42,7 @@ def check_output_folder(out: str | Path) -> None:
 def _temp_beside(out: Path) -> Path:
     """An empty temporary file in ``out``'s folder, with the permissions a plain ``open()`` would give.
 
-    Call it with SIGINT and SIGTERM held (:func:`~epslog.interrupts.held_signals`) and note the file
+    Call it with SIGINT and SIGTERM held (:func:`~epslog.runtime.interrupts.held_signals`) and note the file
     within that block, so that an interrupt comes once the caller knows the file (and removes it).
     """
     parent = out.parent if str(out.parent) else Path(".")
@@ -67,7 +67,7 @@ def atomic_path(out: str | Path, *, inputs: Iterable[str | Path] = ()) -> Iterat
     On any exception the temporary file is removed and ``out`` is untouched,
     so a reader never sees a half-written file.
     """
-    from .interrupts import held_signals
+    from .runtime.interrupts import held_signals
 
     out = Path(out)
     check_not_input(out, inputs)
@@ -114,13 +114,13 @@ def atomic_paths(outs: Iterable[str | Path], *, inputs: Iterable[str | Path] = (
 
     Every output is written or none: on an exception in the block every
     temporary file is removed and no output touched; the renames run with
-    SIGINT and SIGTERM held back (:func:`epslog.interrupts.held_signals`),
+    SIGINT and SIGTERM held back (:func:`epslog.runtime.interrupts.held_signals`),
     so that a signal arriving then takes effect once all are done (the
     :class:`~epslog.errors.Interrupted` it raises then carries ``detail``).
     Should a rename fail (a folder removed meanwhile), the outputs already
     renamed are removed again.
     """
-    from .interrupts import held_signals
+    from .runtime.interrupts import held_signals
 
     outs = [Path(o) for o in outs]
     inputs = list(inputs)

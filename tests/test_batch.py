@@ -9,16 +9,18 @@ import pytest
 from click.testing import CliRunner
 from conftest import SAMPLE_LOGS
 
-from epslog.batch import collect_logs, compare_with_baseline, load_baseline, run_batch
+from epslog.batch.baseline import compare_with_baseline, load_baseline
+from epslog.batch.logs import collect_logs
+from epslog.batch.run import run_batch
+from epslog.batch.settings import BatchSettings
 from epslog.cli import cli
 from epslog.errors import InputFileError, OptionError
-from epslog.gates import parse_gate
-from epslog.settings import BatchSettings
+from epslog.validation.gates import parse_gate
 
 
 @pytest.fixture(scope="module")
 def logs(tmp_path_factory):
-    from epslog.api import simulate_file
+    from epslog.sim.files import simulate_file
 
     d = tmp_path_factory.mktemp("batch")
     (d / "sub").mkdir()
@@ -183,7 +185,7 @@ def test_progress_bar_only_on_a_terminal_outside_ci(monkeypatch):
 def test_warnings_of_a_log_are_kept_with_it(logs, monkeypatch):
     import warnings
 
-    import epslog.validation as V
+    import epslog.validation.validate as V
 
     original = V.validate_file
 
@@ -204,13 +206,14 @@ def test_workers_run_one_thread_each_for_blas_and_arrow():
 
     import pyarrow as pa
 
-    from epslog.batch import _warm_worker
-    from epslog.workers import WORKER_ENV, _server_context, start_server
+    from epslog.batch.run import _warm_worker
+    from epslog.batch.workers import PRELOAD, start_server
+    from epslog.runtime.workers import WORKER_ENV, _server_context
 
     before = dict(os.environ)
     start_server()
     assert dict(os.environ) == before  # the caller's environment is left as it was
-    with ProcessPoolExecutor(max_workers=1, mp_context=_server_context(), initializer=_warm_worker,
+    with ProcessPoolExecutor(max_workers=1, mp_context=_server_context(PRELOAD), initializer=_warm_worker,
                              initargs=("implicit",)) as pool:  # fmt: skip
         env = {k: pool.submit(os.getenv, k).result() for k in WORKER_ENV}
         arrow_threads = pool.submit(pa.cpu_count).result()
@@ -219,14 +222,15 @@ def test_workers_run_one_thread_each_for_blas_and_arrow():
 
 _FORKED = """
 import json, os, sys, threading
-from epslog.workers import QUIET_ENV
+from epslog.runtime.workers import QUIET_ENV
 os.environ.update(QUIET_ENV)  # as the command line does, before numpy and pyarrow load
-from epslog import workers
+from epslog.runtime import workers
 from epslog.batch import run_batch
-from epslog.settings import BatchSettings
+from epslog.batch.settings import BatchSettings
+from epslog.batch.workers import PRELOAD
 if sys.argv[1] == "threaded":  # a caller with a thread of its own: fork is not safe there
     threading.Thread(target=threading.Event().wait, daemon=True).start()
-method = workers.pool_context("implicit").get_start_method()
+method = workers.pool_context(PRELOAD).get_start_method()
 outcomes = run_batch(sys.argv[2:], settings=BatchSettings(jobs=2)).outcomes
 print(json.dumps({"method": method, "threads": workers.thread_count(),
                   "results": [o.result.to_dict()["quantities"] for o in outcomes]}))
@@ -253,7 +257,7 @@ def test_workers_fork_from_a_single_threaded_caller_and_give_the_same_results(lo
 _FAULTS = """
 import resource, sys
 import numpy as np
-from epslog.workers import retain_freed_memory
+from epslog.runtime.workers import retain_freed_memory
 took = retain_freed_memory() if sys.argv[1] == "retain" else None
 before = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
 for _ in range(40):  # a log's arrays, freed and allocated again for the next log
@@ -287,8 +291,8 @@ def test_a_batch_keeps_no_whole_log_arrays(tmp_path):
     """Thousands of logs: each outcome holds its metrics and short traces, not every sample of its log."""
     import pickle
 
-    from epslog.api import simulate_file
-    from epslog.batch import run_batch
+    from epslog.batch.run import run_batch
+    from epslog.sim.files import simulate_file
 
     log = simulate_file(tmp_path / "a.parquet", duration=6.0, seed=2).output
     (outcome,) = run_batch([log], settings=BatchSettings(jobs=1)).outcomes
@@ -349,7 +353,7 @@ def test_baseline_messages_say_what_is_compared_and_are_grouped_by_log_and_quant
 
 
 def test_default_comparison_leaves_out_the_threshold_metrics_and_help_lists_it():
-    from epslog.settings import DEFAULT_COMPARE
+    from epslog.batch.settings import DEFAULT_COMPARE
 
     assert "convergence_s" not in DEFAULT_COMPARE and "in_band" not in DEFAULT_COMPARE
     text = " ".join(CliRunner().invoke(cli, ["batch", "--help"]).output.split())

@@ -8,7 +8,7 @@ import shutil
 import pytest
 from click.testing import CliRunner
 
-from epslog.batch import collect_logs, written_by_epslog
+from epslog.batch.logs import collect_logs, written_by_epslog
 from epslog.cli import cli
 
 
@@ -19,7 +19,7 @@ def run(*args):
 @pytest.fixture(scope="module")
 def folder(tmp_path_factory):
     """A log, its estimates (Parquet and CSV), and reports beside them, as a run leaves them."""
-    from epslog.api import simulate_file
+    from epslog.sim.files import simulate_file
 
     d = tmp_path_factory.mktemp("skips")
     log = simulate_file(d / "run.parquet", seed=3, duration=2.0).output

@@ -11,7 +11,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from epslog.api import estimate_file
+from epslog.estimation.estimate import estimate_file
 from epslog.observers import iter_observers, run_observers
 from epslog.observers.kernels import STATE, new_state
 from epslog.outputs.tables import open_table, write_table
@@ -139,7 +139,7 @@ def test_estimate_and_validate_import_only_what_they_need(tmp_path):
         f"cli(['validate', {log!r}], standalone_mode=False)\n"
         "print('numpy.ma' in sys.modules)\n"
     )
-    from epslog.api import simulate_file
+    from epslog.sim.files import simulate_file
 
     simulate_file(tmp_path / "log.parquet", duration=2.0, seed=1)
     res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=False)

@@ -7,15 +7,16 @@ import json
 import pytest
 from click.testing import CliRunner
 
+from epslog.batch.settings import BatchSettings
 from epslog.cli import cli
 from epslog.errors import OptionError
-from epslog.gates import parse_gate
-from epslog.settings import BatchSettings, ValidationSettings
+from epslog.validation.gates import parse_gate
+from epslog.validation.settings import ValidationSettings
 
 
 @pytest.fixture(scope="module")
 def log(tmp_path_factory):
-    from epslog.api import simulate_file
+    from epslog.sim.files import simulate_file
 
     d = tmp_path_factory.mktemp("usage")
     return simulate_file(d / "short.parquet", scenario="paper", seed=3, duration=2.5).output
@@ -111,9 +112,9 @@ def test_validate_header_counts_the_window_and_the_log(log):
 
 
 def test_batch_prints_each_log_as_it_finishes(log, tmp_path, monkeypatch):
-    import epslog.batch
+    import epslog.api
 
-    real = epslog.batch.run_batch
+    real = epslog.api.run_batch
     printed = []
 
     def finishing_backwards(paths, *, progress, **kwargs):  # the second log finishes first
@@ -123,7 +124,7 @@ def test_batch_prints_each_log_as_it_finishes(log, tmp_path, monkeypatch):
             printed.append(o.path)
         return result
 
-    monkeypatch.setattr(epslog.batch, "run_batch", finishing_backwards)
+    monkeypatch.setattr(epslog.api, "run_batch", finishing_backwards)
     missing = str(tmp_path / "none.parquet")
     r = run("batch", missing, log, "--report", tmp_path / "r.json", "-j", "1")
     lines = r.stdout.splitlines()

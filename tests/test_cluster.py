@@ -49,10 +49,10 @@ def test_cluster_report_equals_local_report(tmp_path, logs):
 
 
 def test_unreachable_scheduler_is_one_error(logs):
-    from epslog.batch import run_batch
+    from epslog.batch.run import run_batch
     from epslog.errors import EpslogError
 
     with pytest.raises(EpslogError, match="^cannot connect to the Dask scheduler at tcp://127.0.0.1:9"):
-        from epslog.settings import BatchSettings
+        from epslog.batch.settings import BatchSettings
 
         run_batch([str(logs)], settings=BatchSettings(cluster="tcp://127.0.0.1:9", cluster_timeout=0.5))

@@ -10,7 +10,8 @@ from conftest import SAMPLE_LOGS
 from epslog.cli import cli
 from epslog.observers.methods import METHODS
 from epslog.params import default_params
-from epslog.validation import compare_file, validate_file
+from epslog.validation.compare import compare_file
+from epslog.validation.validate import validate_file
 
 PAPER = SAMPLE_LOGS / "paper.parquet"
 

@@ -75,10 +75,10 @@ def test_short_signals_are_kept_whole():
 @pytest.fixture(scope="module")
 def long_batch(params):
     """Ten minutes of the paper scenario, validated and decimated as a batch keeps it."""
-    from epslog.batch import BatchResult, LogOutcome
-    from epslog.settings import BatchSettings
+    from epslog.batch.run import BatchResult, LogOutcome
+    from epslog.batch.settings import BatchSettings
     from epslog.sim import simulate
-    from epslog.validation import validate_log
+    from epslog.validation.validate import validate_log
 
     log = simulate("paper", params, rng=np.random.default_rng(4), duration=600.0)
     full = validate_log(log, params, name="long.parquet")
@@ -89,7 +89,7 @@ def long_batch(params):
 
 
 def test_the_html_error_plots_span_the_tables_max_abs_on_a_long_log(long_batch):
-    from epslog.outputs.reports import render_html
+    from epslog.batch.reports import render_html
 
     full, batch = long_batch
     result = batch.outcomes[0].result

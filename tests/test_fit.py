@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from epslog import model
-from epslog.fit import evolution_strategy, linear_least_squares
+from epslog.numerics.fit import evolution_strategy, linear_least_squares
 
 
 def test_recovers_the_wheel_equation_1a(params):

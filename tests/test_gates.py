@@ -9,10 +9,10 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from epslog.errors import EXIT_USAGE
-from epslog.gates import GateError, evaluate_gate, evaluate_gates, parse_gate
 from epslog.metrics import QuantityMetrics
-from epslog.settings import Segment, ValidationSettings
-from epslog.validation import SegmentResult, ValidationResult
+from epslog.validation.gates import GateError, evaluate_gate, evaluate_gates, parse_gate
+from epslog.validation.result import SegmentResult, ValidationResult
+from epslog.validation.settings import Segment, ValidationSettings
 
 
 def _metrics(**changes):

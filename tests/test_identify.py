@@ -11,10 +11,10 @@ from click.testing import CliRunner
 
 from epslog.cli import cli
 from epslog.errors import DataError, ParameterError
-from epslog.identify import identify
+from epslog.identify.plant import identify
+from epslog.identify.settings import HandsOff, IdentifySettings
 from epslog.log import Log
 from epslog.params import default_params, load_params, with_plant
-from epslog.settings import HandsOff, IdentifySettings
 from epslog.sim import SCENARIOS, SensorModel, SimulationSettings, simulate
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -285,7 +285,7 @@ def test_cli_on_a_log_without_the_channels(tmp_path):
 
 
 def test_equation_residuals_show_parameters_that_do_not_fit(robot_logs):
-    from epslog.identify import equation_residuals
+    from epslog.references.residuals import equation_residuals
 
     log = robot_logs[1.0]
     right = equation_residuals(log, TRUTH)
@@ -302,7 +302,7 @@ def test_equation_residuals_show_parameters_that_do_not_fit(robot_logs):
 
 
 def test_validate_reports_the_residuals_and_says_when_parameters_do_not_fit(robot_logs):
-    from epslog.validation import validate_log
+    from epslog.validation.validate import validate_log
 
     log = robot_logs[1.0]
     good = validate_log(log, TRUTH)

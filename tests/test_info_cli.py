@@ -12,7 +12,8 @@ from click.testing import CliRunner
 
 from epslog.cli import FILL_CHOICES, cli
 from epslog.io import read_log
-from epslog.io.writers import (
+from epslog.observers import estimate
+from epslog.testing.writers import (
     MEASURED,
     McapTopic,
     Mf4Group,
@@ -21,7 +22,6 @@ from epslog.io.writers import (
     write_examples,
     write_mf4_log,
 )
-from epslog.observers import estimate
 
 
 def run(*args):
@@ -120,7 +120,7 @@ def test_estimate_at_a_fixed_rate(files, tmp_path):
 
 
 def test_warnings_are_one_line_each_on_stderr(files, tmp_path, short_log):
-    from epslog.io.writers import write_mcap_log
+    from epslog.testing.writers import write_mcap_log
 
     mapping = files["mcap_ros2"][1]
     t = quantized_time(short_log.time)
@@ -233,7 +233,7 @@ BAD = {
 
 
 def empty_topic_case(files, tmp_path):
-    from epslog.io.writers import McapTopic, write_mcap_log
+    from epslog.testing.writers import McapTopic, write_mcap_log
 
     t = np.arange(10) * 1e-3
     topic = McapTopic(topic="/eps/column", type_name="Column", time=t,

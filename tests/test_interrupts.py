@@ -29,7 +29,7 @@ REPORTS = ("r.json", "r.md", "r.xml", "r.html")
 @pytest.fixture(scope="module")
 def log_folder(tmp_path_factory):
     """``N_LOGS`` copies of a 20 s simulated log."""
-    from epslog.api import simulate_file
+    from epslog.sim.files import simulate_file
 
     folder = tmp_path_factory.mktemp("many")
     first = folder / "log00.parquet"
@@ -230,7 +230,7 @@ class _SignalsInDel:
 
 def test_an_interrupt_raised_where_python_ignores_it_is_raised_again():
     from epslog.errors import Interrupted
-    from epslog.interrupts import signals_raise
+    from epslog.runtime.interrupts import signals_raise
 
     with pytest.raises(Interrupted) as info, signals_raise():
         _SignalsInDel()  # deleted at once: the handler's exception is ignored inside __del__ ...

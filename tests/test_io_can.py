@@ -20,7 +20,8 @@ from epslog.io import ReadOptions, open_source, read_log
 from epslog.io.can.decode import decode_frames, encode_signal, layout_of
 from epslog.io.can.frames import read_with_python_can
 from epslog.io.info import describe_file
-from epslog.io.writers import (
+from epslog.observers import estimate
+from epslog.testing.writers import (
     CAN_EXAMPLE_FORMATS,
     MEASURED,
     SAMPLE_DBC,
@@ -32,7 +33,6 @@ from epslog.io.writers import (
     write_examples,
     write_mf4_bus_log,
 )
-from epslog.observers import estimate
 
 CAN_FILES = ("can_blf", "can_asc", "can_candump", "mf4_bus")
 
@@ -365,7 +365,7 @@ def test_can_options_are_refused_by_other_formats(files):
 
 def test_the_map_dbc_is_relative_to_the_map_and_merged_with_dbc(files, tmp_path):
     path, mapping = files["can_blf"]
-    from epslog.mapping import load_mapping
+    from epslog.io.mapping import load_mapping
 
     cmap = load_mapping(mapping)
     assert cmap.dbc == (mapping.parent / "eps.dbc",)

@@ -9,7 +9,7 @@ import pytest
 
 from epslog.errors import ChannelError, DataError, InputFileError, UnitError
 from epslog.io import read_log, read_table
-from epslog.io.writers import write_csv_log
+from epslog.testing.writers import write_csv_log
 
 HEADER = "time,wheel_velocity,torsion_bar_torque,motor_torque"
 

@@ -13,7 +13,9 @@ from epslog.cli import cli
 from epslog.errors import DataError, EpslogError, EpslogWarning, InputFileError
 from epslog.io import ReadOptions, open_source, read_log, read_table
 from epslog.io.info import describe_file
-from epslog.io.writers import (
+from epslog.log import Log
+from epslog.params import default_params
+from epslog.testing.writers import (
     DAQ_PREAMBLE,
     MEASURED,
     TESTBED_NAMES,
@@ -22,9 +24,7 @@ from epslog.io.writers import (
     write_daq_example,
     write_examples,
 )
-from epslog.log import Log
-from epslog.params import default_params
-from epslog.validation import validate_log
+from epslog.validation.validate import validate_log
 
 HEADER = "time,wheel_velocity,torsion_bar_torque,motor_torque"
 ROWS = ["0,1,2,3", "0.001,1.5,2,3", "0.002,2,2,3", "0.003,2.5,2,3"]
@@ -307,7 +307,7 @@ def test_a_required_channel(tmp_path):
 
 
 def test_a_parquet_column_with_nulls_on_a_pattern_too(tmp_path):
-    from epslog.io.writers import write_parquet_log
+    from epslog.testing.writers import write_parquet_log
 
     t, cols = columns()
     cols["rack_force"] = np.where(np.arange(t.size) % 4 == 0, cols["rack_force"], np.nan)

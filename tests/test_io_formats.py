@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from epslog.io import read_log
-from epslog.io.writers import MEASURED, quantized_time, write_examples
 from epslog.observers.run import estimate
+from epslog.testing.writers import MEASURED, quantized_time, write_examples
 
 FORMATS = ("canonical_csv", "comma_csv", "semicolon_csv", "parquet", "mcap_json", "mcap_protobuf", "mcap_ros2", "mf4",
            "rosbag2_db3", "rosbag2_mcap", "rosbag1")  # fmt: skip
@@ -17,7 +17,7 @@ FORMATS = ("canonical_csv", "comma_csv", "semicolon_csv", "parquet", "mcap_json"
 def exact_recording(params):
     """Three seconds at 512 Hz without jitter: every time is exact in s, ms and ns."""
     from epslog.sim import simulate
-    from epslog.sim.simulate import SensorModel, SimulationSettings
+    from epslog.sim.run import SensorModel, SimulationSettings
 
     settings = SimulationSettings(rate=512.0, sensors=SensorModel(time_jitter=0.0))
     return simulate("lane_change", params, rng=np.random.default_rng(8), duration=3.0, settings=settings)

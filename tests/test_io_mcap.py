@@ -11,7 +11,7 @@ import pytest
 from epslog.errors import ChannelError, DataError, EpslogWarning, InputFileError
 from epslog.io import read_log
 from epslog.io.mcap import McapSource
-from epslog.io.writers import DEFAULT_ORIGIN_NS, McapTopic, write_mcap_log
+from epslog.testing.writers import DEFAULT_ORIGIN_NS, McapTopic, write_mcap_log
 
 N = 400
 MAP = {"channels": {

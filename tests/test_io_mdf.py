@@ -9,7 +9,7 @@ import pytest
 
 from epslog.errors import ChannelError, InputFileError, UnitError
 from epslog.io import read_log
-from epslog.io.writers import Mf4Group, write_mf4_log
+from epslog.testing.writers import Mf4Group, write_mf4_log
 
 MAP = {"channels": {"wheel_velocity": "SWA_Speed", "torsion_bar_torque": "TBT", "motor_torque": "MotTrq",
                     "rack_force": "RackForce"}}  # fmt: skip

@@ -9,7 +9,7 @@ import pytest
 
 from epslog.errors import InputFileError
 from epslog.io import read_log
-from epslog.io.writers import write_parquet_log
+from epslog.testing.writers import write_parquet_log
 
 MAP = {"channels": {"time": "t", "wheel_velocity": "SWA", "torsion_bar_torque": "TBT", "motor_torque": "MT"}}
 

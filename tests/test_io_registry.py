@@ -12,12 +12,13 @@ from dataclasses import FrozenInstanceError
 import numpy as np
 import pytest
 
-from epslog.batch import collect_logs
+from epslog.batch.logs import collect_logs
 from epslog.errors import EpslogError, InputFileError, MappingError
 from epslog.io import SUFFIXES, ReadOptions, detect_format, open_source, read_log, read_table, suffixes
 from epslog.io.info import describe_file
 from epslog.io.registry import FORMATS, SPECIFIC_OPTIONS, Format, format_named, resolve
-from epslog.io.writers import (
+from epslog.log import REQUIRED
+from epslog.testing.writers import (
     McapTopic,
     Mf4Group,
     write_can_log,
@@ -28,7 +29,6 @@ from epslog.io.writers import (
     write_rosbag1_log,
     write_rosbag2_log,
 )
-from epslog.log import REQUIRED
 
 N = 200
 TIME = np.arange(N) / 100.0

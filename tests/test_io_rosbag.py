@@ -13,7 +13,8 @@ from click.testing import CliRunner
 from epslog.cli import cli
 from epslog.errors import ChannelError, DataError, InputFileError
 from epslog.io import detect_format, open_source, read_log
-from epslog.io.writers import (
+from epslog.observers import estimate
+from epslog.testing.writers import (
     MEASURED,
     McapTopic,
     quantized_time,
@@ -21,7 +22,6 @@ from epslog.io.writers import (
     write_rosbag1_log,
     write_rosbag2_log,
 )
-from epslog.observers import estimate
 
 BAGS = ("rosbag2_db3", "rosbag2_mcap", "rosbag1")
 

@@ -9,8 +9,8 @@ import pytest
 
 from epslog.errors import ChannelError, MappingError, UnitError
 from epslog.io import read_log
-from epslog.io.writers import write_csv_log
-from epslog.mapping import ChannelMap, as_mapping, load_mapping, parse_mapping
+from epslog.io.mapping import ChannelMap, as_mapping, load_mapping, parse_mapping
+from epslog.testing.writers import write_csv_log
 
 README_EXAMPLE = """
 [channels]

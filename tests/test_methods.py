@@ -18,9 +18,9 @@ from epslog.observers.methods import DEFAULT_METHOD, METHODS, OUTPUTS, get_metho
 from epslog.observers.run import estimate
 from epslog.outputs.rrd import panels_for
 from epslog.params import with_kalman
-from epslog.settings import SearchSettings
-from epslog.tune import search
-from epslog.validation import compare_methods
+from epslog.tune.run import search
+from epslog.tune.settings import SearchSettings
+from epslog.validation.compare import compare_methods
 
 NAMES = tuple(METHODS)
 
@@ -88,7 +88,7 @@ def test_unknown_method_says_what_there_is():
 
 
 def test_the_fork_server_preloads_what_the_registry_says():
-    code = ("import sys; import epslog._forkserver_preload; "
+    code = ("import sys; import epslog.observers.preload; "
             "print('numba' in sys.modules)")  # fmt: skip
     wanted = [m for m in METHODS.values() if m.fork_preload]
     assert wanted and all(m.options for m in wanted)

@@ -17,7 +17,7 @@ as_root = pytest.mark.skipif(os.geteuid() == 0, reason="root writes into read-on
 @pytest.fixture(scope="module")
 def logs(tmp_path_factory):
     """A good log and a file that is no log: reading it would print an ERROR line or exit 3."""
-    from epslog.api import simulate_file
+    from epslog.sim.files import simulate_file
 
     d = tmp_path_factory.mktemp("outs")
     good = simulate_file(d / "good.parquet", seed=3, duration=2.5).output

@@ -7,10 +7,10 @@ import json
 import pytest
 from click.testing import CliRunner
 
-from epslog.batch import run_batch
+from epslog.batch.reports import render_html, render_markdown
+from epslog.batch.run import run_batch
+from epslog.batch.settings import BatchSettings
 from epslog.cli import cli
-from epslog.outputs.reports import render_html, render_markdown
-from epslog.settings import BatchSettings
 
 TRUTH = {"rack_force": "rack_force_true channel (ground truth)",
          "driver_torque": "driver_torque channel (ground truth)",
@@ -20,8 +20,8 @@ TRUTH = {"rack_force": "rack_force_true channel (ground truth)",
 @pytest.fixture(scope="module")
 def logs(tmp_path_factory):
     """A simulated log with its ground truth, and the same samples as a testbed has them (sensors only)."""
-    from epslog.api import simulate_file
     from epslog.outputs.tables import write_table
+    from epslog.sim.files import simulate_file
 
     d = tmp_path_factory.mktemp("refs")
     sim = simulate_file(d / "sim.parquet", scenario="parking", seed=3, duration=3.0)
@@ -57,8 +57,8 @@ def test_validate_text_and_json_name_the_ground_truth_or_the_testbeds_references
 def test_a_measured_driver_torque_is_named_measured(logs, tmp_path):
     import pyarrow.csv as pacsv
 
-    from epslog.api import simulate_file
     from epslog.outputs.tables import write_table
+    from epslog.sim.files import simulate_file
 
     sim, testbed = logs
     log = simulate_file(tmp_path / "s.parquet", scenario="parking", seed=3, duration=3.0).log

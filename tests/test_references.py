@@ -17,7 +17,7 @@ from epslog.references import (
     savgol_smooth,
     window_samples,
 )
-from epslog.settings import DEFAULT_DERIV_WINDOW
+from epslog.references.settings import DEFAULT_DERIV_WINDOW
 from epslog.sim import simulate
 
 SAMPLES = Path(__file__).resolve().parents[1] / "sample_logs"

@@ -11,18 +11,18 @@ import numpy as np
 import pytest
 from junitparser import Error, Failure, JUnitXml, Skipped
 
-from epslog.batch import run_batch
+from epslog.batch.reports import _nice_ticks, _x, render_html, render_markdown, svg_plot, write_report
+from epslog.batch.run import run_batch
+from epslog.batch.settings import BatchSettings
 from epslog.errors import OptionError, OutputError
-from epslog.gates import parse_gate
-from epslog.outputs.reports import _nice_ticks, _x, render_html, render_markdown, svg_plot, write_report
-from epslog.settings import BatchSettings
+from epslog.validation.gates import parse_gate
 
 GATES = ["rack_force.nrmse > 0.5", "driver_torque.rmse > 0.001"]
 
 
 @pytest.fixture(scope="module")
 def batch(tmp_path_factory):
-    from epslog.api import simulate_file
+    from epslog.sim.files import simulate_file
 
     d = tmp_path_factory.mktemp("reports")
     simulate_file(d / "a.parquet", scenario="paper", seed=1, duration=3.0)

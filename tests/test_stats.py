@@ -1,4 +1,4 @@
-"""epslog.stats.median against numpy.median, bit for bit."""
+"""epslog.numerics.stats.median against numpy.median, bit for bit."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import array_shapes, arrays
 
-from epslog.stats import median
+from epslog.numerics.stats import median
 
 
 @given(arrays(np.float64, array_shapes(min_dims=1, max_dims=2, max_side=40),

@@ -9,15 +9,15 @@ import numpy as np
 import pytest
 
 import epslog
-from epslog import streaming
 from epslog.errors import DataError
 from epslog.log import Log
+from epslog.numerics.stats import median
 from epslog.observers.run import ObserverStream, run_observers
 from epslog.outputs.tables import write_table
-from epslog.settings import DEFAULT_TRACE_POINTS
-from epslog.stats import median
-from epslog.streaming import scan_time, validate_parquet
-from epslog.validation import validate_file, validate_log
+from epslog.validation import blocks as streaming
+from epslog.validation.blocks import scan_time, validate_parquet
+from epslog.validation.settings import DEFAULT_TRACE_POINTS
+from epslog.validation.validate import validate_file, validate_log
 
 SETTINGS = epslog.ValidationSettings(skip=1.0, segments=["a=3.2:9.7", "b=12:20.5"])
 

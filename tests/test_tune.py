@@ -10,9 +10,11 @@ from epslog.cli import cli
 from epslog.errors import EpslogError
 from epslog.log import Log
 from epslog.params import load_params
-from epslog.settings import BoundsSettings, SearchSettings
+from epslog.references.bounds import BoundsSettings, estimate_bounds
 from epslog.sim import simulate
-from epslog.tune import estimate_bounds, evaluate, prepare_cases, search, tune_files
+from epslog.tune.files import tune_files
+from epslog.tune.run import evaluate, prepare_cases, search
+from epslog.tune.settings import SearchSettings
 
 
 @pytest.fixture(scope="module")

@@ -22,7 +22,7 @@ def run(*args):
 
 @pytest.fixture(scope="module")
 def sim(tmp_path_factory):
-    from epslog.api import simulate_file
+    from epslog.sim.files import simulate_file
 
     return simulate_file(tmp_path_factory.mktemp("units") / "sim.parquet", seed=3, duration=2.0).output
 

@@ -12,9 +12,9 @@ from epslog.errors import DataError, EpslogError, OptionError, OutputError
 from epslog.log import Log
 from epslog.observers.run import estimate
 from epslog.params import default_params
-from epslog.settings import ValidationSettings, parse_segment, parse_tolerance
 from epslog.sim import simulate
-from epslog.validation import validate_file, validate_log
+from epslog.validation.settings import ValidationSettings, parse_segment, parse_tolerance
+from epslog.validation.validate import validate_file, validate_log
 
 SAMPLES = Path(__file__).resolve().parents[1] / "sample_logs"
 PARAMS = default_params()

@@ -13,7 +13,7 @@ from epslog.cli import cli
 
 @pytest.fixture(scope="module")
 def logs(tmp_path_factory):
-    from epslog.api import simulate_file
+    from epslog.sim.files import simulate_file
 
     d = tmp_path_factory.mktemp("logs")
     full = simulate_file(d / "short.parquet", scenario="paper", seed=3, duration=3.0)

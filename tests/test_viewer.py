@@ -30,7 +30,7 @@ FAKES = {
 
 @pytest.fixture(scope="module")
 def log(tmp_path_factory):
-    from epslog.api import simulate_file
+    from epslog.sim.files import simulate_file
 
     return simulate_file(tmp_path_factory.mktemp("view") / "short.parquet", seed=3, duration=2.5).output
 

@@ -36,7 +36,7 @@ import numpy as np
 
 from ..errors import DataError, EpslogError, EpslogWarning
 from ..log import Log
-from ..stats import median
+from ..numerics.stats import median
 
 #: Fill policies for NaN or infinite values (``fill=``).
 FILL_POLICIES = ("interpolate", "hold")

@@ -36,7 +36,7 @@ from ..errors import ChannelError, DataError, EpslogError, InputFileError
 from .source import Signal, Source, missing
 
 if TYPE_CHECKING:
-    from .info import GroupInfo
+    from .described import GroupInfo
     from .options import ReadOptions
 
 MDF_MAGIC = b"MDF     "
@@ -306,7 +306,7 @@ class MdfSource(Source):
         return "each data group's master channel", "s"
 
     def groups(self, gap_factor: float) -> list[GroupInfo]:
-        from .info import FieldInfo, GroupInfo, clock_info
+        from .described import FieldInfo, GroupInfo, clock_info
 
         units = self.units()
         by_group: dict[int, list[str]] = {}
@@ -323,7 +323,7 @@ class MdfSource(Source):
 
     def _bus_infos(self, gap_factor: float) -> list[GroupInfo]:
         """The bus-logging groups as what they are; with a DBC, the messages decoded from them."""
-        from .info import ClockInfo, GroupInfo
+        from .described import ClockInfo, GroupInfo
 
         out = []
         for g, kind in sorted(self.bus_groups.items()):

@@ -15,7 +15,7 @@ from typing import TYPE_CHECKING
 from ..errors import EpslogError
 
 if TYPE_CHECKING:
-    from ..mapping import ChannelMap
+    from .mapping import ChannelMap
 
 #: The comment marker of CSV files by default (:attr:`ReadOptions.comment`).
 DEFAULT_COMMENT = "#"
@@ -29,7 +29,7 @@ class ReadOptions:
     ----------
     mapping : ChannelMap, dict, str, Path or None
         The channel mapping (``--map FILE``): which of the file's signals is
-        which canonical channel, in which unit (see :mod:`epslog.mapping`).
+        which canonical channel, in which unit (see :mod:`epslog.io.mapping`).
         Without one, the canonical names are looked up in the file directly,
         and for tables every other numeric column is kept under its own name.
     rate : float or None

@@ -27,7 +27,7 @@ from ..errors import EpslogError, InputFileError, MappingError
 from .options import DEFAULT_COMMENT
 
 if TYPE_CHECKING:
-    from ..mapping import ChannelMap
+    from .mapping import ChannelMap
     from .options import ReadOptions
     from .source import Source
     from .table import Table

@@ -23,13 +23,13 @@ import numpy as np
 from ..align.series import DEFAULT_GAP_FACTOR, Clock
 from ..errors import ChannelError, EpslogError, UnitError, did_you_mean
 from ..log import CANONICAL, REQUIRED
-from ..mapping import ChannelSource
 from ..units import is_blank, to_si, unit_for_channel
+from .mapping import ChannelSource
 from .sparse import Sparsity, sparsity, table_period
 from .table import Table
 
 if TYPE_CHECKING:
-    from .info import GroupInfo
+    from .described import GroupInfo
     from .options import ReadOptions
 
 
@@ -113,6 +113,12 @@ class Source(ABC):
 
     def close(self) -> None:  # noqa: B027  (most sources hold nothing to release; those that do override it)
         """Release the file."""
+
+    def __enter__(self) -> Source:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
 
 
 class TopicSource(Source):
@@ -332,7 +338,7 @@ class TableSource(Source):
     def groups(self, gap_factor: float) -> list[GroupInfo]:
         import pyarrow as pa
 
-        from .info import FieldInfo, GroupInfo, clock_info
+        from .described import FieldInfo, GroupInfo, clock_info
 
         table = self.table
         fields = []

@@ -29,7 +29,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..stats import median
+from ..numerics.stats import median
 
 #: The finite samples of a regular column are at least this many table periods apart [-].
 MIN_SLOWDOWN = 1.5

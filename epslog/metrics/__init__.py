@@ -11,7 +11,7 @@ against) loads no numpy.
 
 from __future__ import annotations
 
-from ..lazy import exports
+from ..runtime.lazy import exports
 
 _EXPORTS = {
     "ErrorSums": "sums",

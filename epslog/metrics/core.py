@@ -38,7 +38,7 @@ from dataclasses import asdict, dataclass, fields
 
 import numpy as np
 
-from ..stats import median
+from ..numerics.stats import median
 from .names import CONVERGENCE_HOLD_S, DEFAULT_MAX_LAG
 from .sums import CHUNK, ConvergenceScan, ErrorSums
 

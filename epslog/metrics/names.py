@@ -26,5 +26,8 @@ HIGHER_IS_BETTER = frozenset({"r2", "pearson", "in_band"})
 #: How long the error must stay inside the band for ``convergence_s`` to count it as converged [s].
 CONVERGENCE_HOLD_S = 1.0
 
+#: Default start-up transient left out before the evaluation window of the metrics (``--skip``) [s].
+DEFAULT_SKIP = 1.0
+
 #: Default half-width of the cross-correlation search of ``lag_s`` [s].
 DEFAULT_MAX_LAG = 0.5

@@ -8,7 +8,7 @@ options) loads no numpy.
 
 from __future__ import annotations
 
-from ..lazy import exports
+from ..runtime.lazy import exports
 
 _EXPORTS = {
     "DEFAULT_METHOD": "methods", "METHODS": "methods", "Method": "methods", "get_method": "methods",

@@ -53,10 +53,10 @@ from dataclasses import dataclass, fields, replace
 import numpy as np
 
 from ..errors import DataError, ParameterError
-from ..fit import nelder_mead
 from ..model import StateSpace, quasi_static_inputs
+from ..numerics.fit import nelder_mead
+from ..numerics.stats import median
 from ..params import KalmanParams, Params, PlantParams
-from ..stats import median
 
 #: The states of the augmented model, in order (SI units: rad/s, rad/s, Nm, Nm, Nm/s, N, N/s).
 STATES = (

@@ -209,40 +209,6 @@ def run_documents(*, log: Log, params: Params, method: str, log_path: str | Path
     return documents
 
 
-def metrics_markdown(result) -> str:
-    """The metrics document of a validation: Markdown tables, a row per metric and a column per quantity.
-
-    ``result`` is a :class:`~epslog.validation.ValidationResult`.  The estimated quantities come in one
-    table and the testbed references reported beside ground truth in a second one (four columns each: narrow
-    enough for the document panel); the reference each quantity was validated against follows.
-    """
-    from ..metrics import METRICS
-    from ..quantities import QUANTITIES, UNITS
-
-    def cell(v) -> str:
-        return "-" if v is None else f"{v:.4g}"
-
-    lines = [f"# Metrics: method `{result.method}`", "",
-             f"Window {result.window[0]:.3f} to {result.window[1]:.3f} s (first {result.skip:g} s skipped): "
-             f"{result.window_samples} of the log's {result.samples} samples; {result.references_line()}."]  # fmt: skip
-    estimated = [q for q in result.quantities if not QUANTITIES[q].beside]
-    beside = [q for q in result.quantities if QUANTITIES[q].beside]
-    for title, qs in (("", estimated), ("## Against the testbed's references", beside)):
-        if not qs:
-            continue
-        lines += ["", title, ""] if title else [""]
-        lines += ["| metric | " + " | ".join(f"{QUANTITIES[q].label} [{UNITS[q]}]" for q in qs) + " |",
-                  "|---|" + "---:|" * len(qs)]  # fmt: skip
-        lines += [f"| {m} | " + " | ".join(cell(result.quantities[q].value(m)) for q in qs) + " |"
-                  for m in (*METRICS, "band", "peak")]  # fmt: skip
-    lines += ["", "## References", ""]
-    lines += [f"- **{QUANTITIES[q].label}** ({q}): {src}" for q, src in result.references.items()]
-    lines += [f"- **{q}**: missing, {why}" for q, why in result.missing.items()]
-    lines += ["", "nrmse = RMSE / peak-to-peak range of the reference; nrmse_peak = RMSE / max |reference|; "
-              "lag_s > 0: the estimate lags behind."]  # fmt: skip
-    return "\n".join(lines) + "\n"
-
-
 def panels_for(method: str) -> tuple[str, ...]:
     """The time-series panels of the default blueprint (the adaptive gain for the methods that have one).
 
@@ -577,3 +543,28 @@ def read_rrd_series(path: str | Path) -> dict[str, tuple[np.ndarray, np.ndarray]
         order = np.argsort(t, kind="stable")
         out[entity] = (t[order], v[order])
     return out
+
+
+def write_run_rrd(path, *, log, estimates, params, method, log_path, references=None, metrics_markdown=None,
+                  max_samples=None):  # fmt: skip
+    """Write the Rerun recording of one run (see :func:`epslog.outputs.rrd.build_recording`).
+
+    ``references`` defaults to :func:`epslog.references.build_references` of the log; ``max_samples``
+    to :data:`epslog.outputs.rrd.DEFAULT_MAX_SAMPLES`.
+    """
+    from ..outputs.rrd import DEFAULT_MAX_SAMPLES, build_recording, write_rrd
+
+    if references is None:
+        from ..references import build_references
+
+        references = build_references(log, params)
+    recording = build_recording(
+        log=log,
+        estimates=estimates,
+        params=params,
+        method=method,
+        log_path=log_path,
+        references=references,
+        metrics_markdown=metrics_markdown,
+    )
+    return write_rrd(path, recording, inputs=[log_path], max_samples=max_samples or DEFAULT_MAX_SAMPLES)

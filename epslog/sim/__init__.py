@@ -1,6 +1,23 @@
-"""Closed-loop simulation of the paper's scenarios, with known ground truth."""
+"""The simulate stage: closed-loop simulation of the scenarios, with known ground truth.
 
-from .scenarios import SCENARIOS, Scenario
-from .simulate import SensorModel, SimulationSettings, simulate
+:mod:`.scenarios` declares the scenarios (their profiles in :mod:`.profiles`),
+:mod:`.simulate` runs the plant with a driver, a boost curve and sensors,
+:mod:`.files` writes a simulated log (``epslog simulate``).  The names
+below are imported on first use, so that the scenario registry loads no
+numpy.
+"""
 
-__all__ = ["SCENARIOS", "Scenario", "SensorModel", "SimulationSettings", "simulate"]
+from __future__ import annotations
+
+from ..runtime.lazy import exports
+
+_EXPORTS = {
+    "SCENARIOS": "scenarios", "Scenario": "scenarios", "Profile": "scenarios",
+    "SensorModel": "run", "SimulationSettings": "run", "simulate": "run",
+    "SimulateResult": "files", "simulate_file": "files", "SIM_COLUMNS": "files",
+}  # fmt: skip
+
+__all__ = sorted(_EXPORTS)
+
+
+__getattr__, __dir__ = exports(__name__, {name: f".{module}" for name, module in _EXPORTS.items()})

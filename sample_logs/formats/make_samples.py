@@ -42,7 +42,9 @@ from pathlib import Path
 
 import numpy as np
 
-from epslog.io.writers import (
+from epslog.params import default_params
+from epslog.sim import simulate
+from epslog.testing.writers import (
     CAN_EXAMPLE_FORMATS,
     EXAMPLE_FORMATS,
     MEASURED,
@@ -50,8 +52,6 @@ from epslog.io.writers import (
     write_daq_example,
     write_examples,
 )
-from epslog.params import default_params
-from epslog.sim import simulate
 
 HERE = Path(__file__).resolve().parent
 

@@ -33,7 +33,7 @@ from .bus import DecodedBus, describe_frames
 from .dbc import Dbc, load_dbc
 
 if TYPE_CHECKING:
-    from ..info import GroupInfo
+    from ..described import GroupInfo
     from ..options import ReadOptions
     from .frames import Frames
 

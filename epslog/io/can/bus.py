@@ -25,7 +25,7 @@ from .decode import decode_frames, layout_of
 if TYPE_CHECKING:
     from cantools.database.can import Message
 
-    from ..info import GroupInfo
+    from ..described import GroupInfo
     from .frames import Frames
 
 #: More distinct frame keys than this: the frames are sorted by key once instead of scanned per key.
@@ -225,7 +225,7 @@ class DecodedBus:
 
     def groups(self, gap_factor: float) -> list[GroupInfo]:
         """One group per message (and bus) with its signals, then one per ID the DBC does not know."""
-        from ..info import FieldInfo, GroupInfo, clock_info
+        from ..described import FieldInfo, GroupInfo, clock_info
 
         several = len({g.bus for g in self.groups_}) > 1
         out = []

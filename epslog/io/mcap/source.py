@@ -20,7 +20,7 @@ from .layout import loss_warning, read_layout
 from .topics import ENCODINGS, Topic, TopicData
 
 if TYPE_CHECKING:
-    from ..info import GroupInfo
+    from ..described import GroupInfo
 
 _STAMP_CANDIDATES = ("header.stamp", "timestamp", "header.timestamp", "stamp")
 _SEC = ("sec", "secs", "seconds")
@@ -323,7 +323,7 @@ class McapSource(TopicSource):
         return f"MCAP {self.time_source} time of each topic", "s"
 
     def groups(self, gap_factor: float) -> list[GroupInfo]:
-        from ..info import FieldInfo, GroupInfo, clock_info, strip_path
+        from ..described import FieldInfo, GroupInfo, clock_info, strip_path
 
         self.load()
         with_data = [t for t in self.topics if self.message_count(t)]

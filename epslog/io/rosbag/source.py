@@ -18,7 +18,7 @@ from .bags import KINDS, Bag, library_message
 from .types import NUMBER_TYPES, FieldPath, field_path, is_number, leaves, stamp_fields
 
 if TYPE_CHECKING:
-    from ..info import GroupInfo
+    from ..described import GroupInfo
 
 _STAMP_CANDIDATES = ("header.stamp", "stamp")
 #: Messages of a topic deserialised before their fields are collected into arrays: few enough that
@@ -254,7 +254,7 @@ class RosbagSource(TopicSource):
         return f"{KINDS[self.format]} {what} time of each topic", "s"
 
     def groups(self, gap_factor: float) -> list[GroupInfo]:
-        from ..info import FieldInfo, GroupInfo, clock_info, strip_path
+        from ..described import FieldInfo, GroupInfo, clock_info, strip_path
 
         self.load()
         with_data = [t for t in self._values if self._log_ns[t].size]

@@ -44,18 +44,18 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from .errors import DataError, EpslogWarning
-from .log import REQUIRED, Log
-from .metrics import METRICS, ErrorSums, QuantityMetrics
-from .metrics.names import CONVERGENCE_HOLD_S
-from .metrics.stream import LagGridStream, LagSums
-from .metrics.sums import ConvergenceScan
-from .params import Params
-from .quantities import BESIDE, ESTIMATED
+from ..errors import DataError, EpslogWarning
+from ..log import REQUIRED, Log
+from ..metrics import METRICS, ErrorSums, QuantityMetrics
+from ..metrics.names import CONVERGENCE_HOLD_S
+from ..metrics.stream import LagGridStream, LagSums
+from ..metrics.sums import ConvergenceScan
+from ..params import Params
+from ..quantities import BESIDE, ESTIMATED
 from .settings import DEFAULT_TRACE_POINTS, Segment, ValidationSettings
 
 if TYPE_CHECKING:
-    from .io import ReadOptions
+    from ..io import ReadOptions
 
 #: Samples per block (a Parquet row group of epslog's own tables).
 BLOCK = 131_072
@@ -187,7 +187,7 @@ def scan_time(time_blocks: Callable[[], Iterator[np.ndarray]], *, n: int, skip: 
     NotStreamable
         The time does not increase (the whole-log path names the rows).
     """
-    from .stats import median
+    from ..numerics.stats import median
 
     stride = max(1, (n - 1) >> 17)  # the aligner's sample of steps for the gap period
     sampled = np.empty(len(range(0, n - 1, stride)))  # filled in place: no small array left between blocks
@@ -344,7 +344,7 @@ class _TraceSamples:
     """
 
     def __init__(self, n: int, max_points: int):
-        from .outputs.decimate import buckets_for
+        from ..outputs.decimate import buckets_for
 
         self.n = n
         self.whole: list[np.ndarray] | None = [] if n <= max_points else None  # every sample: no decimation
@@ -406,7 +406,7 @@ def _block_refs(log: Log, params: Params, settings: ValidationSettings, facts: T
     Each reference is computed on the block with its context, so that the
     differentiator sees what it sees on the whole log, and checked finite.
     """
-    from .references import build_references
+    from ..references import build_references
 
     parts = [x for x in (before, log, after) if x is not None]
     x = _concat(parts) if len(parts) > 1 else log
@@ -433,7 +433,7 @@ RECONSTRUCTION = "\0reconstruction"
 
 def _contexts(blocks: Callable[[], Iterator[Log]], w: int) -> Iterator[tuple[int, Log, Log | None, Log | None]]:
     """The blocks (at least ``w`` samples but the last) with their first sample's index and ``w`` of context."""
-    from .workers import release_freed_memory
+    from ..runtime.workers import release_freed_memory
 
     a, since = 0, 0
     for log, before, after in _with_context(_rechunk(blocks(), w), w):
@@ -509,8 +509,8 @@ def validate_blocks(blocks: Callable[[], Iterator[Log]], facts: TimeFacts, param
     :meth:`~epslog.observers.run.ObserverStream.run`); by default the
     observers' :class:`~epslog.observers.run.ObserverStream`.
     """
-    from .observers.run import ObserverStream
-    from .references import window_samples
+    from ..observers.run import ObserverStream
+    from ..references import window_samples
 
     if facts.n < 3:
         raise DataError(f"{source}: {facts.n} samples, too few to validate")
@@ -552,7 +552,7 @@ KALMAN = "kalman"
 
 def runs_in_blocks(method: str) -> bool:
     """Whether :func:`validate_blocks` can run ``method``."""
-    from .observers.methods import get_method
+    from ..observers.methods import get_method
 
     return get_method(method).streams or method in (KALMAN, SMOOTHER)
 
@@ -575,7 +575,7 @@ class KalmanBlocks:
     """
 
     def __init__(self, params: Params, facts: TimeFacts, read, *, source: str):
-        from .observers.kalman import KalmanStream, noise_from_excerpts
+        from ..observers.kalman import KalmanStream, noise_from_excerpts
 
         if facts.restarts:
             raise NotStreamable("the Kalman filter restarts at gaps")
@@ -609,7 +609,7 @@ class SmootherBlocks:
                  units: int):  # fmt: skip
         import tempfile
 
-        from .observers.kalman import SmootherStream, noise_from_excerpts
+        from ..observers.kalman import SmootherStream, noise_from_excerpts
 
         if facts.restarts:
             raise NotStreamable("the smoother does not smooth across gaps")
@@ -799,8 +799,8 @@ def validate_parquet(path: str | Path, params: Params, *, method: str, settings:
     empty or non-finite cells (read around or filled over the whole column),
     or the Kalman methods on a log with gaps.
     """
-    from .io import read_options
-    from .mapping import as_mapping
+    from ..io import read_options
+    from ..io.mapping import as_mapping
 
     block = BLOCK if block is None else block
     min_rows = STREAM_ROWS if min_rows is None else min_rows
@@ -812,8 +812,8 @@ def validate_parquet(path: str | Path, params: Params, *, method: str, settings:
     if opened is None:
         return None
     pf, rows, units, time_column = opened
-    from .align.series import DEFAULT_GAP_FACTOR
-    from .workers import release_freed_memory
+    from ..align.series import DEFAULT_GAP_FACTOR
+    from ..runtime.workers import release_freed_memory
 
     gap = DEFAULT_GAP_FACTOR if options.gap_factor is None else options.gap_factor
 
@@ -875,8 +875,8 @@ def _open_parquet(path: Path, options, min_rows: int):
     """
     import pyarrow.parquet as pq
 
-    from .io import find_format
-    from .io.parquet import read_parquet
+    from ..io import find_format
+    from ..io.parquet import read_parquet
 
     fmt = find_format(path)
     if fmt.name != "parquet":
@@ -903,21 +903,21 @@ def replace_mapping(options, mapping):
 
 
 def _table(batch, source: str, units: dict):
-    from .io.table import Table
+    from ..io.table import Table
 
     return Table(columns={name: batch.column(i) for i, name in enumerate(batch.schema.names)}, source=source,
                  units=units, rows=batch.num_rows)  # fmt: skip
 
 
 def _source(table, options, notes):
-    from .io.source import TableSource
+    from ..io.source import TableSource
 
     return TableSource.of(table, options, fmt="parquet", notes=notes)
 
 
 def _block_log(table, options) -> Log:
     """One batch as a :class:`Log`, read as the whole file is; :class:`NotStreamable` where a column has holes."""
-    from .io import log_from_source
+    from ..io import log_from_source
 
     for col in table.columns.values():
         if col.null_count:

@@ -32,29 +32,23 @@ from pathlib import Path
 
 import numpy as np
 
-from . import model
-from .errors import DataError, EpslogError, OptionError
-from .log import Log
-from .params import PARAM_UNITS, Params, load_params, with_plant
+from ..errors import DataError, EpslogError, OptionError
+from ..log import Log
+from ..params import PARAM_UNITS, Params, load_params, with_plant
+from ..references.residuals import CHANNELS, RESIDUAL_UNITS, Prepared, prepare
 from .settings import HandsOff, IdentifySettings
 
 #: Where each equation's parameters come from, and the channels it needs.
 EQUATIONS = {
-    "13": ("eq. (13)", ("k_s", "r_m"), ("wheel_velocity", "torsion_bar_torque", "motor_velocity")),
-    "1b": ("eq. (1b)", ("J_t", "d_m", "r_t", "F_c"),
-           ("torsion_bar_torque", "motor_torque", "motor_velocity", "rack_force")),
-    "1a": ("eq. (1a)", ("J_s", "d_s"), ("wheel_velocity", "torsion_bar_torque")),
-}  # fmt: skip
+    "13": ("eq. (13)", ("k_s", "r_m"), CHANNELS["13"]),
+    "1b": ("eq. (1b)", ("J_t", "d_m", "r_t", "F_c"), CHANNELS["1b"]),
+    "1a": ("eq. (1a)", ("J_s", "d_s"), CHANNELS["1a"]),
+}
 #: Units of the plant keys, for the outputs.
 UNITS = {key: unit for key, (unit, _) in PARAM_UNITS["plant"].items()}
-#: Units of each equation's residual.
-RESIDUAL_UNITS = {"13": "Nm/s", "1b": "Nm", "1a": "Nm"}
 #: Standard error small enough, whatever the value, to identify the small terms of eq. (1b) [their unit]:
 #: a damping of 0.01 Nm s/rad or a friction of 5 N changes the shaft's torque balance by a few mNm.
 ABSOLUTE_SE = {"d_m": 0.01, "F_c": 5.0}
-#: Residual of an equation, as a share of its terms, above which validate says the parameters do not fit the log
-#: (with the right plant: 5 to 10 % for (13), whose torque-sensor rate is noisy, and below 1 % for (1b)).
-RESIDUAL_LIMITS = {"13": 0.25, "1b": 0.05}
 #: Blocks of this many filter windows carry the scores of the standard errors.
 BLOCK_WINDOWS = 10
 #: The 95 % two-sided quantile of the normal distribution.
@@ -204,9 +198,11 @@ class IdentifyResult:
         else:
             lines.append(self._plant_line("J_t", plant.J_t))
         lines.append(self._plant_line("F_c", plant.F_c))
-        for table in ("observer", "tyre", "kalman"):
+        for table, values in self.params.to_dict().items():
+            if table == "plant":
+                continue  # written above, with where each value comes from
             lines += ["", f"[{table}]"]
-            for key, value in self.params.to_dict()[table].items():
+            for key, value in values.items():
                 kept = "kept from the start parameters" + (" (the simulator's tyre)" if table == "tyre" else "")
                 note = self.notes.get(f"{table}.{key}", kept)
                 lines.append(f"{key} = {value!r}  # {note}")
@@ -233,74 +229,6 @@ class IdentifyResult:
             out.append(f"eq. ({e.equation})".ljust(10) + f" {e.r2:>10.6f} {e.residual_rms:>10.4g} "
                        f"{RESIDUAL_UNITS[e.equation]:<5} {e.samples:>9d} {e.condition:>10.3g}")  # fmt: skip
         return "\n".join(out)
-
-
-# --- the signals, filtered once per log ------------------------------------------------------
-
-
-@dataclass(frozen=True, kw_only=True, eq=False)
-class _Prepared:
-    """One log's channels, smoothed (``s_``) and differentiated (``d_``) by the same filter."""
-
-    name: str
-    log: Log
-    window: int
-    smooth: Callable[[np.ndarray], np.ndarray]
-    derive: Callable[[np.ndarray], np.ndarray]
-    presmooth: Callable[[np.ndarray], np.ndarray]
-    cache: dict = field(default_factory=dict)
-
-    def s(self, channel: str) -> np.ndarray:
-        key = ("s", channel)
-        if key not in self.cache:
-            self.cache[key] = self.smooth(self.log[channel])
-        return self.cache[key]
-
-    def d(self, channel: str) -> np.ndarray:
-        key = ("d", channel)
-        if key not in self.cache:
-            self.cache[key] = self.derive(self.log[channel])
-        return self.cache[key]
-
-    def friction_sign(self, r_m: float) -> np.ndarray:
-        """``tanh(omega_t / v_c)``, the shape of the rack's friction in eq. (1b), unfiltered.
-
-        The sign of the shaft velocity (``motor_velocity / r_m``) is taken
-        after the short filter :attr:`presmooth`.
-        """
-        return np.tanh(self.presmooth(self.log["motor_velocity"]) / r_m / model.FRICTION_VELOCITY)
-
-
-def _prepare(log: Log, name: str, settings: IdentifySettings) -> _Prepared:
-    from .references import savgol_smooth, window_samples
-
-    window, _ = window_samples(log.time, settings.deriv_window, settings.deriv_order)
-    order = settings.deriv_order
-
-    def smooth(x):
-        return savgol_smooth(x, window=window, polyorder=order, restarts=log.restarts)
-
-    def derive(x):
-        # the derivative of the smoothed signal, so that regressand and regressors pass the same filter
-        return _central_derivative(log.time, smooth(x), log.restarts)
-
-    short = max(5, (window // 4) | 1)
-
-    def presmooth(x):
-        # the sign of a velocity is taken after a short filter, which takes the sensor noise out of the
-        # friction term's regressor and leaves the reversals sharp
-        return savgol_smooth(x, window=short, polyorder=2, restarts=log.restarts)
-
-    return _Prepared(name=name, log=log, window=window, smooth=smooth, derive=derive, presmooth=presmooth)
-
-
-def _central_derivative(t: np.ndarray, x: np.ndarray, restarts: Sequence[int]) -> np.ndarray:
-    """``dx/dt`` by central differences (second order at the ends), piecewise between gaps."""
-    out = np.empty_like(x)
-    bounds = [0, *sorted(r for r in restarts if 0 < r < x.size), x.size]
-    for a, b in zip(bounds[:-1], bounds[1:]):
-        out[a:b] = np.gradient(x[a:b], t[a:b], edge_order=2) if b - a > 2 else 0.0
-    return out
 
 
 # --- one linear equation ---------------------------------------------------------------------
@@ -335,7 +263,7 @@ class _Solution:
 
 def _solve(equation: str, rows: _Rows, settings: IdentifySettings) -> _Solution:
     """Least squares of the rows, with block-sum (autocorrelation-robust) covariance."""
-    from .fit import linear_least_squares
+    from ..numerics.fit import linear_least_squares
 
     names = tuple(rows.columns)
     y = np.concatenate(rows.y)
@@ -392,7 +320,7 @@ def _block_covariance(X: np.ndarray, resid: np.ndarray, starts: np.ndarray, bloc
 # --- the three equations ---------------------------------------------------------------------
 
 
-def _torsion_rows(preps: Sequence[_Prepared], fixed: Mapping[str, float]) -> _Rows:
+def _torsion_rows(preps: Sequence[Prepared], fixed: Mapping[str, float]) -> _Rows:
     """Eq. (13): ``dy2/dt = k_s omega_s - (k_s / r_m) omega_m``, with what is fixed moved to the left."""
     rows = _Rows()
     for p in preps:
@@ -442,7 +370,7 @@ def _split_fixed(y: np.ndarray, terms: Mapping[str, np.ndarray], fixed: Mapping[
     return y, cols
 
 
-def _shaft_rows(preps: Sequence[_Prepared], fixed: Mapping[str, float], r_m: float, friction: bool) -> _Rows:
+def _shaft_rows(preps: Sequence[Prepared], fixed: Mapping[str, float], r_m: float, friction: bool) -> _Rows:
     """Eq. (1b) as ``y2 + r_m T_m = J_t a_t + d_m omega_t + r_t F + (r_t F_c) tanh(omega_t / v_c)``."""
     rows = _Rows()
     for p in preps:
@@ -482,7 +410,7 @@ def _shaft_params(sol: _Solution, fixed: Mapping[str, float]) -> dict[str, tuple
     return out
 
 
-def _wheel_rows(preps: Sequence[_Prepared], fixed: Mapping[str, float],
+def _wheel_rows(preps: Sequence[Prepared], fixed: Mapping[str, float],
                 windows: Mapping[str, Sequence[tuple[int, int]]]) -> _Rows:
     """Eq. (1a) as ``T_d - y2 = J_s a_s + d_s omega_s``: the whole log with a driver torque, else the windows."""
     rows = _Rows()
@@ -543,7 +471,8 @@ def identify(
     if not logs:
         raise EpslogError("no log to identify the plant from")
     names = [log.source for log in logs] if names is None else list(names)
-    preps = [_prepare(log, name, settings) for log, name in zip(logs, names)]
+    preps = [prepare(log, name, window_s=settings.deriv_window, polyorder=settings.deriv_order)
+             for log, name in zip(logs, names)]
     windows = _release_windows(preps, settings.hands_off)
     start = params.plant
     fixed = dict(settings.fix)
@@ -552,7 +481,7 @@ def identify(
     warnings: list[str] = []
     reasons: dict[str, str] = {}
 
-    def run(eq: str, build: Callable[[Sequence[_Prepared]], _Rows], extract) -> None:
+    def run(eq: str, build: Callable[[Sequence[Prepared]], _Rows], extract) -> None:
         label, keys, channels = EQUATIONS[eq]
         free = [k for k in keys if k not in fixed and (k != "F_c" or settings.friction)]
         if not free:
@@ -601,7 +530,7 @@ def _with_estimates(params: Params, estimates: dict[str, ParameterEstimate]) -> 
     return out
 
 
-def _why_not(eq: str, usable: Sequence[_Prepared], channels: Sequence[str]) -> str:
+def _why_not(eq: str, usable: Sequence[Prepared], channels: Sequence[str]) -> str:
     label = EQUATIONS[eq][0]
     if not usable:
         return f"{label} needs {', '.join(channels)}"
@@ -649,7 +578,7 @@ def _estimates(start, fixed, found, reasons, settings, warnings, equations) -> d
     return out
 
 
-def _release_windows(preps: Sequence[_Prepared], hands_off: Sequence[HandsOff]) -> dict[str, list[tuple[int, int]]]:
+def _release_windows(preps: Sequence[Prepared], hands_off: Sequence[HandsOff]) -> dict[str, list[tuple[int, int]]]:
     """Per log, the sample ranges of its release windows, shortened by half a filter window at each end.
 
     Raises
@@ -680,9 +609,9 @@ def _release_windows(preps: Sequence[_Prepared], hands_off: Sequence[HandsOff]) 
 def _calibration(logs: Sequence[Log], names: Sequence[str], params: Params) -> tuple[Params, dict[str, str]]:
     """The bounds L1, L2 and the sensor noise levels measured on the logs with the identified plant."""
 
-    from .observers.kalman import resolve_noise
-    from .params import with_kalman
-    from .tune import estimate_bounds
+    from ..observers.kalman import resolve_noise
+    from ..params import with_kalman
+    from ..references.bounds import estimate_bounds
 
     notes: dict[str, str] = {}
     try:
@@ -737,8 +666,8 @@ def identify_files(
     json_path : str or Path, optional
         The result in JSON form (``-`` for standard output is the caller's).
     """
-    from .files import write_json, write_text
-    from .io import read_log
+    from ..files import write_json, write_text
+    from ..io import read_log
 
     params = params if isinstance(params, Params) else load_params(params)
     names = [str(p) for p in paths]
@@ -749,93 +678,3 @@ def identify_files(
     if json_path is not None:
         write_json(json_path, result.to_dict(), inputs=paths)
     return result
-
-
-# --- does a log fit its parameters? ---------------------------------------------------------
-
-
-@dataclass(frozen=True, kw_only=True)
-class EquationResidual:
-    """The residual of one plant equation on a log, with the parameters in use.
-
-    Attributes
-    ----------
-    equation : str
-        ``13`` or ``1b``.
-    rms : float
-        RMS of the residual about its mean [:data:`RESIDUAL_UNITS`].
-    offset : float
-        Mean of the residual (sensor offsets) [same unit].
-    relative : float
-        ``rms`` over the RMS of the equation's left-hand side (its
-        regressand) [-]: a few percent where the parameters fit the log.
-    samples : int
-        Samples used.
-    """
-
-    equation: str
-    rms: float
-    offset: float
-    relative: float
-    samples: int
-
-    @property
-    def unit(self) -> str:
-        """The residual's unit."""
-        return RESIDUAL_UNITS[self.equation]
-
-    def to_dict(self) -> dict:
-        """JSON-ready form."""
-        return {"equation": self.equation, "rms": self.rms, "offset": self.offset, "relative": self.relative,
-                "unit": self.unit, "samples": self.samples}  # fmt: skip
-
-
-def equation_residuals(
-    log: Log, params: Params, *, window: slice = slice(None), settings: IdentifySettings | None = None
-) -> dict[str, EquationResidual]:
-    """The residuals of eqs. (13) and (1b) with ``params``, where the log has their channels.
-
-    They say whether the parameters fit the log before any estimate is
-    trusted: with the right plant the residual is a few percent of the
-    equation's terms, with a wrong ``k_s``, ``r_m``, ``J_t`` or ``r_t`` many
-    times more.  The signals are filtered as :func:`identify` filters them.
-
-    Parameters
-    ----------
-    log : Log
-        The log.
-    params : Params
-        The parameters in use.
-    window : slice
-        The samples to evaluate (the validation window).
-    settings : IdentifySettings, optional
-        The filter (its ``deriv_window``, ``deriv_order``).
-    """
-    settings = settings if settings is not None else IdentifySettings()
-    p = params.plant
-    prep = _prepare(log, log.source, settings)
-    out = {}
-    # the filter is linear: each residual is filtered once, as a whole, rather than term by term
-    if all(c in log for c in EQUATIONS["13"][2]):
-        lhs = prep.d("torsion_bar_torque")
-        rhs = p.k_s * prep.smooth(log["wheel_velocity"] - log["motor_velocity"] / p.r_m)
-        out["13"] = _residual("13", lhs[window], rhs[window])
-    if all(c in log for c in EQUATIONS["1b"][2]):
-        omega_m = log["motor_velocity"]
-        raw = log["torsion_bar_torque"] + p.r_m * log["motor_torque"]
-        terms = raw - p.d_m * omega_m / p.r_m - p.r_t * log["rack_force"]
-        if p.F_c > 0:
-            terms = terms - p.r_t * p.F_c * prep.friction_sign(p.r_m)
-        lhs = prep.smooth(raw)
-        acc = prep.d("motor_velocity") / p.r_m
-        out["1b"] = _residual("1b", lhs[window], (lhs - prep.smooth(terms) + p.J_t * acc)[window])
-    return out
-
-
-def _residual(eq: str, lhs: np.ndarray, rhs: np.ndarray) -> EquationResidual:
-    r = lhs - rhs
-    offset = float(np.mean(r)) if r.size else math.nan
-    rms = float(np.sqrt(np.mean((r - offset) ** 2))) if r.size else math.nan
-    scale = float(np.sqrt(np.mean((lhs - np.mean(lhs)) ** 2))) if r.size else math.nan
-    return EquationResidual(equation=eq, rms=rms, offset=offset, relative=rms / scale if scale > 0 else math.nan,
-                            samples=int(r.size))  # fmt: skip

@@ -36,9 +36,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from .errors import MappingError, UnitError, did_you_mean
-from .log import CANONICAL
-from .units import is_blank, unit_for_channel
+from ..errors import MappingError, UnitError, did_you_mean
+from ..log import CANONICAL
+from ..units import is_blank, unit_for_channel
 
 _ENTRY_KEYS = ("source", "unit", "scale", "offset")
 

@@ -1,4 +1,4 @@
-"""The worker processes of ``epslog batch``: forked with epslog and its kernels loaded.
+"""The worker processes of ``epslog batch`` and ``epslog tune``: forked with epslog and its kernels loaded.
 
 Starting a worker that then imports numpy, pyarrow and epslog and loads the
 observer kernels costs about 0.25 s (0.8 s where the kernels run on numba's
@@ -12,11 +12,16 @@ once, and start with it done:
   starting theirs: :data:`QUIET_ENV`): forking a process with other threads
   running may copy a lock that one of them holds, and deadlock the child;
 - otherwise from a fork server (:func:`start_server`): a clean
-  single-threaded process that imports :data:`PRELOAD` and the kernels, and
-  forks the workers from there.
+  single-threaded process that imports the caller's ``preload`` modules
+  (the last of which may load the kernels), and forks the workers from
+  there.
+
+What to import and which kernels to load is the caller's to say (the batch
+and the search name their modules and pass a ``warm`` function): this
+module knows nothing of the stages above it.
 
 Workers ignore SIGINT and die quietly on SIGTERM: a Ctrl-C, which the terminal sends to the whole
-process group, is the parent's to act on (:mod:`epslog.interrupts`); the
+process group, is the parent's to act on (:mod:`epslog.runtime.interrupts`); the
 parent then stops them (:func:`stop_pool`) instead of waiting for their
 tasks.
 
@@ -28,14 +33,7 @@ from __future__ import annotations
 
 import contextlib
 import os
-
-#: Modules the fork server imports once, so that each worker forked from it
-#: starts with them loaded instead of importing them itself; the last one
-#: also loads the compiled observer kernels there, which the forked workers
-#: then inherit.
-PRELOAD = ["numpy", "pyarrow.parquet", "epslog.io", "epslog.validation", "epslog.gates", "epslog.batch",
-           "epslog._forkserver_preload"]  # fmt: skip
-
+from collections.abc import Callable, Sequence
 
 #: Environment the fork server starts with, and so every worker: one thread
 #: for OpenBLAS and for Arrow's CPU pool (which follows ``OMP_NUM_THREADS``),
@@ -74,46 +72,49 @@ def can_fork() -> bool:
     return "fork" in mp.get_all_start_methods() and thread_count() == 1
 
 
-def pool_context(method: str):
-    """The multiprocessing context of the batch's worker pool, ready to start workers.
+def pool_context(preload: Sequence[str] = (), warm: Callable[[], None] | None = None):
+    """The multiprocessing context of a worker pool, ready to start workers.
 
-    fork, from this process, once it has imported what the workers need and
-    loaded the kernel of ``method`` (about 0.25 s), where it runs a single
-    thread before and after that; otherwise the fork server
-    (:func:`start_server`, started here if it is not running); spawn where
-    there is neither.
+    fork, from this process, once it has imported ``preload`` but its last
+    module (what the fork server would import) and run ``warm`` (the
+    caller's kernels loaded, about 0.25 s), where it runs a single thread
+    before and after that; otherwise the fork server (:func:`start_server`,
+    started here with ``preload`` if it is not running); spawn where there
+    is neither.
     """
     import multiprocessing as mp
 
     if can_fork():
         import importlib
 
-        from .observers.run import load_kernels
-
-        for name in PRELOAD[:-1]:  # what the fork server would import, and the one kernel the batch runs
+        for name in preload[:-1]:
             importlib.import_module(name)
-        load_kernels(method)
+        if warm is not None:
+            warm()
         if can_fork():
             return mp.get_context("fork")
     if "forkserver" in mp.get_all_start_methods():
-        start_server()
-        return _server_context()
+        start_server(preload)
+        return _server_context(preload)
     return mp.get_context("spawn")
 
 
-def _server_context():
+def _server_context(preload: Sequence[str]):
     import multiprocessing as mp
 
     ctx = mp.get_context("forkserver")
-    ctx.set_forkserver_preload(PRELOAD)  # takes effect when the server starts (once per process)
+    ctx.set_forkserver_preload(list(preload))  # takes effect when the server starts (once per process)
     return ctx
 
 
-def start_server() -> None:
+def start_server(preload: Sequence[str] = ()) -> None:
     """Start the fork server now, without waiting for it; a no-op where there is none or it runs already.
 
-    The first worker of a pool would start it anyway; started early, its
-    imports run while the caller does its own.
+    ``preload``: the modules it imports once, so that each worker forked
+    from it starts with them loaded instead of importing them itself (the
+    last one may load the compiled observer kernels there, which the forked
+    workers then inherit).  The first worker of a pool would start it
+    anyway; started early, its imports run while the caller does its own.
     """
     import multiprocessing as mp
 
@@ -123,7 +124,7 @@ def start_server() -> None:
 
     from .interrupts import signals_blocked
 
-    _server_context()  # the preload list, which the server reads when it starts
+    _server_context(preload)  # the preload list, which the server reads when it starts
     saved = {k: os.environ.get(k) for k in WORKER_ENV}
     os.environ.update(WORKER_ENV)  # the server process copies the environment when it starts, here
     try:
@@ -161,11 +162,13 @@ def _stderr_to_devnull():
 
 
 @contextlib.contextmanager
-def started_pool(jobs: int, method: str, *, initializer, initargs=()):
-    """A ``ProcessPoolExecutor`` of ``jobs`` workers (:func:`pool_context`), stopped however the block ends.
+def started_pool(jobs: int, *, initializer, initargs=(), preload: Sequence[str] = (),
+                 warm: Callable[[], None] | None = None):  # fmt: skip
+    """A ``ProcessPoolExecutor`` of ``jobs`` workers (:func:`pool_context` of ``preload`` and ``warm``), stopped
+    however the block ends.
 
     The workers run ``initializer`` after
-    :func:`~epslog.interrupts.worker_signals`.  If the
+    :func:`~epslog.runtime.interrupts.worker_signals`.  If the
     block ends with an exception (an interrupt, an error in this process)
     the workers are killed and reaped at once (:func:`stop_pool`) rather
     than left to finish their tasks; otherwise the pool shuts down as usual.
@@ -174,7 +177,7 @@ def started_pool(jobs: int, method: str, *, initializer, initargs=()):
     """
     from concurrent.futures import ProcessPoolExecutor
 
-    pool = ProcessPoolExecutor(max_workers=jobs, mp_context=pool_context(method), initializer=_quiet_initializer,
+    pool = ProcessPoolExecutor(max_workers=jobs, mp_context=pool_context(preload, warm), initializer=_quiet_initializer,
                                initargs=(initializer, tuple(initargs)))  # fmt: skip
     try:
         yield pool

@@ -2,7 +2,7 @@
 
 The command line turns either signal into :class:`~epslog.errors.Interrupted`
 (:func:`signals_raise`), which unwinds the command: a batch kills and reaps
-its workers (:func:`epslog.workers.stop_pool`), temporary files are removed,
+its workers (:func:`epslog.runtime.workers.stop_pool`), temporary files are removed,
 and ``epslog`` prints ``Error: interrupted (SIGINT)`` and exits 130 (143 for
 SIGTERM), as a shell does for a process killed by the signal.
 
@@ -29,7 +29,7 @@ import sys
 import threading
 from collections.abc import Iterator
 
-from .errors import Interrupted
+from ..errors import Interrupted
 
 #: The signals that stop a command.
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)

@@ -35,7 +35,7 @@ import numpy as np
 
 from ..errors import EpslogError
 from ..files import atomic_path
-from .arrow import float64_array
+from ..io.arrow import float64_array
 
 #: The MCAP message encodings :func:`write_mcap_log` writes.
 MCAP_ENCODINGS = ("json", "protobuf", "ros2")
@@ -991,9 +991,9 @@ def encode_recording(channels: Mapping[str, np.ndarray], *, time: np.ndarray, ra
     epslog.io.can.frames.Frames
         On bus ``bus``, ``time_ns`` from ``origin_ns``.
     """
+    from ..io.can.decode import encode_signal
+    from ..io.can.frames import Frames
     from ..units import from_si
-    from .can.decode import encode_signal
-    from .can.frames import Frames
 
     db = sample_dbc()
     time = np.asarray(time, dtype=np.float64)

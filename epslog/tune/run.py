@@ -1,19 +1,8 @@
-"""Choosing the observer parameters from logs: ``epslog tune``.
+"""The search of ``epslog tune --search``: the free parameters of a method fitted to logs (:func:`search`).
 
-Two ways:
-
-:func:`estimate_bounds` (``--bounds``), the paper's way
-    ``L1`` bounds ``|dT_d/dt|`` and ``L2`` bounds ``|d omega_t/dt|``.  Both
-    derivatives are taken from the log with the zero-phase Savitzky-Golay
-    differentiator of :mod:`epslog.references` (window ``window``, 20 ms by
-    default, which averages the sensor noise the derivative amplifies), of
-    ``T_d_ref`` of eq. (1a) for ``L1`` and of the shaft velocity for ``L2``:
-    ``motor_velocity / r_m`` where the log has it, else the reconstruction
-    ``omega_t = y1 - (dy2/dt) / k_s`` of eq. (13).  The *measured* bound is a
-    high percentile (99.9 % by default) of the absolute derivative, robust to
-    noise spikes where the raw maximum is not; the *recommended* bound
-    multiplies it by a margin (1.5 by default), because (11) and (16) must
-    hold everywhere, also in manoeuvres the log did not contain.
+The bounds of ``tune --bounds`` are measured by
+:func:`epslog.references.bounds.estimate_bounds`; :func:`epslog.tune.files.tune_files`
+runs either or both on log files.
 
 :func:`search` (``--search``)
     Minimises a validation objective over some free parameters of the
@@ -24,7 +13,7 @@ Two ways:
     the values they derive from the logs), the mean over logs of
     ``nrmse(rack_force) + nrmse(driver_torque)`` against the references of
     ``epslog validate`` (a log without a rack force sensor counts its driver
-    torque only), by the evolution strategy of :func:`epslog.fit.evolution_strategy`
+    torque only), by the evolution strategy of :func:`epslog.numerics.fit.evolution_strategy`
     with ``population`` candidates a round, ``jobs`` of them evaluated at
     once: the draws, and so the result, depend on the seed and the
     population, never on the number of jobs (the time limit aside).  After
@@ -45,127 +34,24 @@ Two ways:
 
 from __future__ import annotations
 
+import functools
 import math
 import time as _time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field, replace
-from pathlib import Path
-from typing import TYPE_CHECKING
 
 import numpy as np
 
-from .errors import EpslogError, OptionError
-from .log import Log
-from .observers.gains import Gains, observer_gains
-from .observers.methods import DEFAULT_METHOD, get_method
-from .params import Params
-from .settings import BoundsSettings, SearchSettings
+from ..errors import EpslogError, OptionError
+from ..log import Log
+from ..observers.methods import DEFAULT_METHOD, get_method
+from ..params import Params
+from .settings import SearchSettings
 
-if TYPE_CHECKING:
-    from .io import ReadOptions
-
+#: What the search's workers import before their first candidate (the last one loads the kernels).
+WORKER_PRELOAD = ("numpy", "epslog.tune.run", "epslog.observers.preload")
 #: Length of the blocks of which one in ``round(1 / holdout)`` is held out [s].
 HOLDOUT_BLOCK_S = 2.0
-
-
-# --- bounds -----------------------------------------------------------------------------------
-
-
-@dataclass(frozen=True, kw_only=True)
-class BoundsEstimate:
-    """Bounds (11) and (16) measured on logs, and the gains they give.
-
-    Attributes
-    ----------
-    L1_measured : float
-        ``percentile`` of ``|dT_d_ref/dt|`` [Nm/s], the largest over the logs.
-    L2_measured : float
-        ``percentile`` of ``|d omega_t/dt|`` [rad/s^2], the largest over the logs.
-    L1, L2 : float
-        The measured bounds times ``margin``: the values to use.
-    margin, percentile, window : float
-        How they were obtained (:class:`~epslog.settings.BoundsSettings`).
-    L2_sources : tuple of str
-        Per log, where omega_t came from.
-    gains : Gains
-        The gains (12), (17) of ``L1`` and ``L2`` (with the other parameters).
-    params : Params
-        The parameter set with ``L1`` and ``L2`` replaced.
-    """
-
-    L1_measured: float
-    L2_measured: float
-    L1: float
-    L2: float
-    margin: float
-    percentile: float
-    window: float
-    L2_sources: tuple[str, ...]
-    gains: Gains
-    params: Params
-
-
-def _robust_peak(time: np.ndarray, values: np.ndarray, *, window_s: float, percentile: float, restarts) -> float:
-    from .references import savgol_derivative, window_samples
-
-    w, _ = window_samples(time, window_s, 3)
-    d = savgol_derivative(time, values, window=w, polyorder=3, restarts=restarts)
-    return float(np.percentile(np.abs(d), percentile))
-
-
-def shaft_velocity_for_bounds(log: Log, params: Params, *, window_s: float) -> tuple[np.ndarray, str]:
-    """omega_t from the motor velocity, else from eq. (13): ``y1 - (dy2/dt) / k_s``."""
-    if "motor_velocity" in log:
-        return log["motor_velocity"] / params.plant.r_m, "motor_velocity / r_m"
-    from .references import savgol_derivative, window_samples
-
-    w, _ = window_samples(log.time, window_s, 3)
-    dy2 = savgol_derivative(log.time, log["torsion_bar_torque"], window=w, polyorder=3, restarts=log.restarts)
-    return log["wheel_velocity"] - dy2 / params.plant.k_s, "eq. (13): y1 - (dy2/dt) / k_s"
-
-
-def estimate_bounds(logs: Sequence[Log], params: Params, *, settings: BoundsSettings | None = None) -> BoundsEstimate:
-    """Measure the bounds L1 and L2 on ``logs`` (see the module docstring).
-
-    Parameters
-    ----------
-    logs : sequence of Log
-        The logs to measure on.
-    params : Params
-        The plant parameters of the references, and the rest of the set.
-    settings : BoundsSettings, optional
-        Margin, percentile and differentiator window (the defaults if not given).
-
-    Raises
-    ------
-    EpslogError
-        No log, or logs without motion.
-    """
-    from .references import driver_torque_1a
-
-    settings = settings if settings is not None else BoundsSettings()
-    margin, percentile, window_s = settings.margin, settings.percentile, settings.window
-    if not logs:
-        raise EpslogError("no log to measure the bounds on")
-    l1, l2, sources = 0.0, 0.0, []
-    for log in logs:
-        td, _ = driver_torque_1a(log, params)
-        l1 = max(l1, _robust_peak(log.time, td.values, window_s=window_s, percentile=percentile,
-                                  restarts=log.restarts))  # fmt: skip
-        om, source = shaft_velocity_for_bounds(log, params, window_s=window_s)
-        l2 = max(l2, _robust_peak(log.time, om, window_s=window_s, percentile=percentile, restarts=log.restarts))
-        sources.append(source)
-    if not (l1 > 0 and l2 > 0):
-        raise EpslogError("the logs hold no motion: the measured bounds are zero")
-    tuned = replace(params, observer=replace(params.observer, L1=margin * l1, L2=margin * l2),
-                    source=f"{params.source}, L1 and L2 from epslog tune --bounds")  # fmt: skip
-    return BoundsEstimate(
-        L1_measured=l1, L2_measured=l2, L1=margin * l1, L2=margin * l2, margin=margin, percentile=percentile,
-        window=window_s, L2_sources=tuple(sources), gains=observer_gains(tuned), params=tuned,
-    )  # fmt: skip
-
-
-# --- search -----------------------------------------------------------------------------------
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -181,7 +67,7 @@ class _Case:
 
 def objective_terms(estimates, references: dict[str, np.ndarray], mask: np.ndarray) -> dict[str, float]:
     """NRMSE of rack force and driver torque over ``mask`` (those with a reference)."""
-    from .metrics import nrmse
+    from ..metrics import nrmse
 
     est = {"rack_force": estimates.rack_force, "driver_torque": estimates.driver_torque}
     out = {}
@@ -250,7 +136,7 @@ def prepare_cases(
     logs: Sequence[Log], params: Params, *, skip: float, holdout: float, whole: bool = False
 ) -> list[_Case]:
     """References and windows of each log; ``whole`` keeps the whole window for tuning."""
-    from .references import build_references
+    from ..references import build_references
 
     cases = []
     for log in logs:
@@ -280,6 +166,12 @@ def prepare_cases(
 _WORKER: dict = {}
 
 
+def _load_kernels(method: str) -> None:
+    from ..observers.run import load_kernels
+
+    load_kernels(method)
+
+
 def _init_worker(cases, holdout_cases, params, method):
     _WORKER.update(cases=cases, holdout_cases=holdout_cases, params=params, method=method)
 
@@ -290,7 +182,7 @@ def _evaluate(point: dict[str, float]) -> tuple[float, float | None]:
 
 def evaluate(point, cases, holdout_cases, params, method) -> tuple[float, float | None]:
     """The objective at ``point`` (values of the method's tuning table) on the tuning windows and held-out data."""
-    from .observers.run import estimate
+    from ..observers.run import estimate
 
     p = get_method(method).with_values(params, point)
     tune_terms, hold_terms = [], []
@@ -390,12 +282,13 @@ def _run_search(start, cases, hold_cases, params, *, method, settings: SearchSet
     """
     import contextlib
 
-    from .fit import evolution_strategy
-    from .workers import started_pool, starting  # forked from here where that is safe, as batch's workers
+    from ..numerics.fit import evolution_strategy
+    from ..runtime.workers import started_pool, starting  # forked from here where that is safe, as batch's workers
 
     jobs = min(settings.jobs, settings.population)  # more workers than candidates a round would idle
     # an interrupt kills and reaps the workers at once rather than waiting for the round
-    pooled = started_pool(jobs, method, initializer=_init_worker, initargs=(cases, hold_cases, params, method))
+    pooled = started_pool(jobs, initializer=_init_worker, initargs=(cases, hold_cases, params, method),
+                          preload=WORKER_PRELOAD, warm=functools.partial(_load_kernels, method))
     with pooled if jobs > 1 else contextlib.nullcontext() as pool:
 
         def run(points):
@@ -407,108 +300,3 @@ def _run_search(start, cases, hold_cases, params, *, method, settings: SearchSet
 
         return evolution_strategy(run, start, rng=rng, budget=settings.budget, population=settings.population,
                                   sigma=settings.sigma, lower=lower, deadline=deadline, progress=progress)  # fmt: skip
-
-
-# --- files ------------------------------------------------------------------------------------
-
-
-@dataclass(frozen=True, kw_only=True)
-class TuneReport:
-    """What :func:`tune_files` did: the bounds and/or the search, and the file written."""
-
-    bounds: BoundsEstimate | None
-    search: TuneResult | None
-    params: Params
-    output: object | None
-
-    def format(self) -> str:
-        """A readable summary."""
-        lines = []
-        b = self.bounds
-        if b is not None:
-            lines += [
-                f"bounds ({b.percentile:g}th percentile of a {1000 * b.window:g} ms Savitzky-Golay derivative, "
-                f"margin {b.margin:g}):",
-                f"  L1  measured {b.L1_measured:10.4g} Nm/s     -> L1 = {b.L1:.4g} Nm/s    (from T_d_ref of eq. 1a)",
-                f"  L2  measured {b.L2_measured:10.4g} rad/s^2  -> L2 = {b.L2:.4g} rad/s^2 "
-                f"(from {', '.join(sorted(set(b.L2_sources)))})",
-                f"  gains (12): k1 = {b.gains.k1:.4g}, k2 = {b.gains.k2:.4g};  "
-                f"(17): k3 = {b.gains.k3:.4g}, k4 = {b.gains.k4:.4g}",
-            ]
-        r = self.search
-        if r is not None:
-            def fmt(v):
-                return "n/a" if v is None else f"{v:.5g}"
-
-            lines += [
-                f"search ({r.method}, {r.evaluations} evaluations, {r.population} a round, in {r.seconds:.1f} s, "
-                f"stopped by {r.stopped_by}; held out: {r.holdout}):",
-                "  objective = mean over logs of nrmse(rack_force) + nrmse(driver_torque)",
-                f"  {'':10} {'start':>12} {'tuned':>12}",
-                f"  {'tuning':10} {fmt(r.objective_start):>12} {fmt(r.objective_best):>12}",
-                f"  {'held-out':10} {fmt(r.holdout_start):>12} {fmt(r.holdout_best):>12}",
-            ]
-            if r.holdout_start is not None and r.holdout_best is not None and r.holdout_best > r.holdout_start:
-                lines.append("  the tuned values do worse on the held-out data than the start: they fit the tuning "
-                             "data, do not use them")  # fmt: skip
-            if not r.objective_best < r.objective_start:
-                lines.append(f"  no candidate did better than the start on the tuning data: [{r.table}] is kept as it was")
-            lines += [f"  {k:8} {r.start[k]:12.5g} -> {r.best[k]:.5g}" for k in r.best]
-            if r.lower:
-                lines.append("  floor: " + ", ".join(f"{k} >= {v:.4g}" for k, v in r.lower.items())
-                             + " (the measured bounds: the search kept them; --below-bounds lifts the floor)")
-            elif b is not None and {"L1", "L2"} & set(r.best):
-                lines.append("  no floor: L1 and L2 were free to go below the measured bounds (--below-bounds)")
-        if self.output is not None:
-            lines.append(f"wrote {self.output}")
-        return "\n".join(lines)
-
-
-def tune_files(
-    paths: Sequence[str | Path],
-    *,
-    bounds: BoundsSettings | None = None,
-    search_settings: SearchSettings | None = None,
-    params: Params | str | Path | None = None,
-    method: str = DEFAULT_METHOD,
-    holdout_paths: Sequence[str | Path] = (),
-    read: ReadOptions | None = None,
-    output: str | Path | None = None,
-    progress: Callable[[int, float], None] | None = None,
-) -> TuneReport:
-    """Read logs and run :func:`estimate_bounds` (``bounds``) and/or :func:`search` (``search_settings``).
-
-    With both, the search starts from the measured bounds (times the
-    margin) and keeps ``L1`` and ``L2`` at or above the measured ones,
-    unless ``search_settings.below_bounds``.  ``output`` (a
-    ``.toml`` path) receives the resulting parameter file, which ``--params``
-    takes; the search's generator is seeded with ``search_settings.seed``.
-    """
-    from .files import check_output_folder, write_text
-    from .io import read_log
-
-    if bounds is None and search_settings is None:
-        raise OptionError("say what to tune: --bounds, --search or both")
-    if output is not None and Path(output).suffix.lower() != ".toml":
-        raise OptionError(f"{output}: the tuned parameter file must end in .toml")
-    if output is not None:
-        check_output_folder(output)  # before the logs are read and the search run
-    from .params import load_params
-
-    params = params if isinstance(params, Params) else load_params(params)
-    if search_settings is not None:
-        search_settings.keys_for(method)  # a key the method cannot vary: say so before reading the logs
-    logs = [read_log(p, read) for p in paths]
-    hold = [read_log(p, read) for p in holdout_paths]
-    b = estimate_bounds(logs, params, settings=bounds) if bounds is not None else None
-    current = b.params if b is not None else params
-    r = None
-    if search_settings is not None:
-        floor = None if b is None or search_settings.below_bounds else {"L1": b.L1_measured, "L2": b.L2_measured}
-        r = search(logs, current, method=method, settings=search_settings, holdout_logs=hold,
-                   rng=np.random.default_rng(search_settings.seed), lower=floor, progress=progress)  # fmt: skip
-        current = r.params
-    written = None
-    if output is not None:
-        written = write_text(output, current.to_toml(), inputs=[*paths, *holdout_paths])
-    return TuneReport(bounds=b, search=r, params=current, output=written)

@@ -130,7 +130,7 @@ def simulate(
     duration = sc.duration if duration is None else float(duration)
     t = _sample_times(duration, s, rng)
     n = t.shape[0]
-    prof = sc.profile(np.mod(t, sc.duration) if duration > sc.duration else t)
+    prof = sc.profile_at(np.mod(t, sc.duration) if duration > sc.duration else t)
     dref = np.gradient(prof.ref, t)
     gain = s.boost_standstill / (1.0 + prof.speed / s.boost_speed)
     # the draws keep one order (jitter, the ECU's noise, then the logged sensors'), so that a seed reproduces

@@ -21,12 +21,12 @@ from collections.abc import Sequence
 from dataclasses import dataclass, fields
 from typing import TYPE_CHECKING
 
-from .errors import OptionError, did_you_mean
-from .metrics import QuantityMetrics
-from .quantities import BESIDE, QUANTITIES
+from ..errors import OptionError, did_you_mean
+from ..metrics import QuantityMetrics
+from ..quantities import BESIDE, QUANTITIES
 
 if TYPE_CHECKING:
-    from .validation import ValidationResult
+    from .result import ValidationResult
 
 _OPS = {
     "<=": operator.le,

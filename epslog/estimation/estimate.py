@@ -1,0 +1,176 @@
+"""``epslog estimate``: a log read, the estimator run, the estimates written (:func:`estimate_file`).
+
+The table is written one row group at a time where the estimator runs block
+by block, so that memory holds the log and one block; a Rerun recording is
+sent part by part as each exists.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+from ..errors import OptionError
+from ..files import check_output_folder
+from ..log import Log
+from ..observers.methods import DEFAULT_METHOD, get_method
+from ..observers.run import Estimates
+from ..params import Params, load_params
+
+if TYPE_CHECKING:
+    from ..io import ReadOptions
+
+
+@dataclass(eq=False, kw_only=True)
+class EstimateResult:
+    """What :func:`estimate_file` did.
+
+    Attributes
+    ----------
+    log : Log
+        The log that was read.
+    estimates : Estimates or None
+        The observer outputs; ``None`` when they were written block by block
+        and not kept (``keep_estimates=False``).
+    params : Params
+        The parameters used.
+    output : Path or None
+        The table written, if any.
+    """
+
+    log: Log
+    estimates: Estimates | None
+    params: Params
+    output: Path | None
+
+
+def estimate_file(
+    log_path: str | Path,
+    *,
+    output: str | Path | None = None,
+    params: Params | str | Path | None = None,
+    method: str = DEFAULT_METHOD,
+    rrd: str | Path | None = None,
+    read: ReadOptions | None = None,
+    keep_estimates: bool = True,
+    rrd_max_samples: int | None = None,
+) -> EstimateResult:
+    """Read a log, run the observers, and write the estimates.
+
+    Parameters
+    ----------
+    log_path : str or Path
+        The log, in any format :func:`epslog.io.read_log` reads.
+    output : str or Path, optional
+        Where to write the estimate table (``.parquet`` or ``.csv``); the
+        columns are ``time``, ``driver_torque_est`` [Nm],
+        ``shaft_velocity_est`` [rad/s], ``rack_force_est`` [N], ``kappa5``.
+    params : Params or path, optional
+        A parameter set, or a parameter file over the built-in preset.
+    method : str
+        The estimator (see :data:`epslog.observers.methods.METHODS`).
+    rrd : str or Path, optional
+        Also write a Rerun recording of the run (see :mod:`epslog.outputs.rrd`).
+    read : ReadOptions, optional
+        How to read a log that is not canonical: channel map, resampling,
+        time source, sorting, filling (see :class:`epslog.io.ReadOptions`).
+    keep_estimates : bool
+        Keep the estimates in the result.  With ``False``, an ``output`` and
+        no ``rrd``, they are computed and written one row group at a time,
+        and only the current block is held beside the log (the result's
+        ``estimates`` is then ``None``): the lean way for long logs, and the
+        CLI's.  The table is the same either way, bit for bit.
+    rrd_max_samples : int, optional
+        Longest log recorded sample by sample, else a min/max-per-bucket overview (:mod:`epslog.outputs.rrd`).
+    """
+    from ..observers.run import estimate, iter_estimate, preload
+    from ..outputs.tables import ROW_GROUP_ROWS, TABLE_SUFFIXES, open_table, write_table
+
+    get_method(method)
+    loading = preload(method)  # the compiled kernel loads while the log is read
+    if rrd is not None:
+        from ..outputs.rrd import panels_for
+        from ..outputs.rrd import preload as preload_rerun
+
+        preload_rerun(panels_for(method), ("/info/run", "/info/parameters"))  # and rerun, for the recording
+    from ..io import read_log
+
+    _check_estimate_outputs(output, rrd, TABLE_SUFFIXES)
+    params = params if isinstance(params, Params) else load_params(params)
+    # the estimate needs the required channels only; the recording shows the references too
+    from ..log import REQUIRED
+
+    shown = ("rack_force", "motor_velocity", "driver_torque", "shaft_velocity", "rack_force_true")
+    channels = REQUIRED if rrd is None else (*REQUIRED, *shown)
+    log = read_log(log_path, read, channels=channels)
+    loading.join()
+    meta = {"epslog.method": method, "epslog.log": str(log_path), "epslog.params": params.to_toml()}
+
+    def write_output(est):
+        return None if output is None else write_table(output, est.columns(), inputs=[log_path], metadata=meta,
+                                                       units=Estimates.UNITS)  # fmt: skip
+
+    if rrd is None and output is not None and not keep_estimates:
+        with open_table(output, Estimates.COLUMNS, inputs=[log_path], metadata=meta, units=Estimates.UNITS) as table:
+            for block in iter_estimate(log, params, method=method, block=ROW_GROUP_ROWS):
+                table.write(block.columns())
+        est, written = None, Path(output)
+    elif rrd is None:
+        est = estimate(log, params, method=method)
+        written = write_output(est)
+    else:
+        est, written = _estimate_with_rrd(rrd, log=log, params=params, method=method, log_path=log_path,
+                                          write_output=write_output, max_samples=rrd_max_samples)  # fmt: skip
+    return EstimateResult(log=log, estimates=est, params=params, output=written)
+
+
+def _check_estimate_outputs(output, rrd, suffixes) -> None:
+    """Refuse, before the log is read, an output of an unknown kind or in a missing or read-only folder."""
+    if output is not None and Path(output).suffix.lower() not in suffixes:
+        raise OptionError(f"{output}: unknown output format '{Path(output).suffix}' (use .parquet or .csv)")
+    if rrd is not None and Path(rrd).suffix.lower() != ".rrd":
+        raise OptionError(f"{rrd}: a Rerun recording must end in .rrd")
+    for out in [o for o in (output, rrd) if o is not None]:
+        check_output_folder(out)
+
+
+def _estimate_with_rrd(rrd, *, log, params, method, log_path, write_output, max_samples=None):
+    """Estimate and write the recording, sending each part as soon as it exists.
+
+    Rerun encodes what it has been sent in background threads, so the
+    measured channels are encoded while the observers run, the estimates
+    while the references are computed, and everything while the table is
+    written.
+    """
+    from ..observers.run import estimate
+    from ..outputs.rrd import (
+        DEFAULT_MAX_SAMPLES,
+        RrdWriter,
+        gain_group,
+        measured_group,
+        panels_for,
+        quantity_groups,
+        recording_id_for,
+        run_documents,
+    )
+    from ..references import build_references
+
+    with RrdWriter(rrd, time=log.time, recording_id=recording_id_for(log_path), panels=panels_for(method),
+                   documents=("/info/run", "/info/parameters"), inputs=[log_path],
+                   max_samples=max_samples or DEFAULT_MAX_SAMPLES) as writer:  # fmt: skip
+        writer.send(measured_group(log))
+        est = estimate(log, params, method=method)
+        gain = gain_group(est)
+        if gain is not None:
+            writer.send(gain)
+        references = build_references(log, params)
+        for group in quantity_groups(log, est, references):
+            writer.send(group)
+        docs = run_documents(log=log, params=params, method=method, log_path=log_path, references=references)
+        for entity, text in docs.items():
+            writer.document(entity, text)
+        written = write_output(est)
+    return est, written
+
+

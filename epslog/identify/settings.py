@@ -1,0 +1,137 @@
+"""How ``epslog identify`` fits the plant: :class:`IdentifySettings`, its release-test windows and fixed keys.
+
+Standard library only: the command line parses ``--hands-off`` and ``--fix``
+with these before it loads numpy.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+
+from ..errors import OptionError, did_you_mean
+from ..references.settings import DEFAULT_DERIV_ORDER, DEFAULT_DERIV_WINDOW
+
+#: Largest relative standard error of an identified parameter; above it the start value is kept.
+DEFAULT_MAX_REL_SE = 0.05
+
+
+#: Largest condition number of an equation's (column-scaled) regressors; above it the equation is refused.
+DEFAULT_MAX_CONDITION = 1e6
+
+
+#: The plant keys ``epslog identify`` fits, and so may hold with ``--fix``.
+IDENTIFIABLE = ("k_s", "r_m", "J_t", "d_m", "r_t", "F_c", "J_s", "d_s")
+
+
+@dataclass(frozen=True, kw_only=True)
+class HandsOff:
+    """A window of a log where the driver's hands are off the wheel (``T_d = 0``).
+
+    Attributes
+    ----------
+    start, end : float
+        The window, in the log's time [s].
+    log : str or None
+        The log it belongs to (a path as given or its file name); ``None``: every log.
+    """
+
+    start: float
+    end: float
+    log: str | None = None
+
+    @property
+    def label(self) -> str:
+        """The window as the command line writes it."""
+        return (f"{self.log}:" if self.log else "") + f"{self.start:g}:{self.end:g}"
+
+
+def parse_hands_off(text: str) -> HandsOff:
+    """``START:END`` or ``LOG:START:END`` (seconds) into a :class:`HandsOff`.
+
+    Raises
+    ------
+    OptionError
+        Not of that form, or ``END <= START``.
+    """
+    parts = text.rsplit(":", 2)
+    if len(parts) < 2:
+        raise OptionError(f"--hands-off '{text}': expected START:END or LOG:START:END in seconds")
+    log = parts[0] if len(parts) == 3 else None
+    try:
+        start, end = float(parts[-2]), float(parts[-1])
+    except ValueError:
+        raise OptionError(f"--hands-off '{text}': expected START:END or LOG:START:END in seconds") from None
+    if not (math.isfinite(start) and math.isfinite(end) and end > start):
+        raise OptionError(f"--hands-off '{text}': END must be after START")
+    return HandsOff(start=start, end=end, log=log or None)
+
+
+def parse_fix(text: str) -> tuple[str, float]:
+    """``KEY=VALUE`` of ``--fix`` into a pair; the key one of :data:`IDENTIFIABLE`.
+
+    Raises
+    ------
+    OptionError
+        Not ``KEY=VALUE``, an unknown key (with the nearest names), or a value
+        that is not a finite number (``F_c`` may be 0, the others must be positive).
+    """
+    key, sep, value = text.partition("=")
+    key = key.strip()
+    if not sep:
+        raise OptionError(f"--fix '{text}': expected KEY=VALUE, e.g. r_m=18")
+    if key not in IDENTIFIABLE:
+        raise OptionError(f"--fix: unknown key '{key}'{did_you_mean(key, IDENTIFIABLE)} "
+                          f"(identify fits {', '.join(IDENTIFIABLE)})")  # fmt: skip
+    try:
+        number = float(value)
+    except ValueError:
+        raise OptionError(f"--fix {key}: '{value}' is not a number") from None
+    if not math.isfinite(number) or number < 0 or (number == 0 and key != "F_c"):
+        raise OptionError(f"--fix {key}: must be a positive finite number, got {value}")
+    return key, number
+
+
+@dataclass(frozen=True, kw_only=True)
+class IdentifySettings:
+    """How ``epslog identify`` fits the plant.
+
+    Attributes
+    ----------
+    hands_off : tuple of HandsOff
+        Release-test windows, where eq. (1a) holds with ``T_d = 0``.
+    fix : mapping of str to float
+        Plant keys held at a known value (``--fix r_m=18``).
+    deriv_window : float
+        Savitzky-Golay window of every derivative and every smoothed regressor [s].
+    deriv_order : int
+        Its polynomial degree.
+    friction : bool
+        Fit the rack's Coulomb friction ``F_c`` in eq. (1b).
+    max_rel_se : float
+        Largest relative standard error of an identified value; above it the
+        start value is kept, with a warning.
+    max_condition : float
+        Largest condition number of an equation's scaled regressors; above
+        it the equation is not fitted (its parameters cannot be separated).
+    """
+
+    hands_off: tuple[HandsOff, ...] = ()
+    fix: Mapping[str, float] = field(default_factory=dict)
+    deriv_window: float = DEFAULT_DERIV_WINDOW
+    deriv_order: int = DEFAULT_DERIV_ORDER
+    friction: bool = True
+    max_rel_se: float = DEFAULT_MAX_REL_SE
+    max_condition: float = DEFAULT_MAX_CONDITION
+
+    def __post_init__(self) -> None:
+        for key in self.fix:
+            if key not in IDENTIFIABLE:
+                raise OptionError(f"--fix: unknown key '{key}'{did_you_mean(key, IDENTIFIABLE)}")
+        if not (self.deriv_window > 0 and math.isfinite(self.deriv_window)):
+            raise OptionError(f"the derivative window must be a positive number of seconds, got {self.deriv_window}")
+        if self.deriv_order < 1:
+            raise OptionError(f"the derivative's polynomial degree must be at least 1, got {self.deriv_order}")
+        if not self.max_rel_se > 0:
+            raise OptionError(f"the largest relative standard error must be positive, got {self.max_rel_se}")

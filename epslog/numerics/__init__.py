@@ -1,0 +1,1 @@
+"""Numerical helpers shared by the stages: order statistics (:mod:`.stats`) and the fitters (:mod:`.fit`)."""
