@@ -455,7 +455,7 @@ _VALIDATE_HELP = """
 def validate(log: Path, json_path: Path | None, settings, gates, params_path: Path | None, method: str,
              rrd: Path | None, rrd_max_samples: int, spawn: bool, read) -> None:
     from .api import validate_file
-    from .runtime.workers import retain_freed_memory
+    from .runtime.memory import retain_freed_memory
     from .validation.gates import evaluate_gates
 
     _check_outputs(json_path, rrd)
@@ -584,7 +584,8 @@ def _batch(paths, reports, jobs, baseline, regression_tol, compare_metrics, clus
            method, read) -> None:  # fmt: skip
     """The body of ``batch``."""
     from .batch.workers import start_server
-    from .runtime.workers import can_fork, default_jobs, retain_freed_memory
+    from .runtime.memory import retain_freed_memory
+    from .runtime.workers import can_fork, default_jobs
 
     if cluster is None and (jobs or default_jobs()) > 1 and not can_fork():
         start_server()  # the workers' fork server loads epslog while this process does its own imports

@@ -257,7 +257,7 @@ def test_workers_fork_from_a_single_threaded_caller_and_give_the_same_results(lo
 _FAULTS = """
 import resource, sys
 import numpy as np
-from epslog.runtime.workers import retain_freed_memory
+from epslog.runtime.memory import retain_freed_memory
 took = retain_freed_memory() if sys.argv[1] == "retain" else None
 before = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
 for _ in range(40):  # a log's arrays, freed and allocated again for the next log

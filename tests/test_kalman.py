@@ -427,12 +427,12 @@ def test_noise_levels_derive_from_the_log_only(params):
 
     log = simulate("lane_change", params, rng=np.random.default_rng(2), duration=3.0)
     est = estimate(log, params, method="kalman")
-    assert est.noise.derived == tuple(f for f in KNOWN)
+    assert est.diagnostics["noise"].derived == tuple(f for f in KNOWN)
     sens = log.metadata["sensors"]
-    assert est.noise.wheel_velocity_noise == pytest.approx(
+    assert est.diagnostics["noise"].wheel_velocity_noise == pytest.approx(
         math.hypot(sens["wheel_velocity_noise"], sens["wheel_velocity_step"] / math.sqrt(12)), rel=0.1
     )
-    assert est.noise.torque_noise == pytest.approx(
+    assert est.diagnostics["noise"].torque_noise == pytest.approx(
         math.hypot(sens["torque_noise"], sens["torque_step"] / math.sqrt(12)), rel=0.1
     )
     # reference and ground-truth channels play no part
@@ -442,8 +442,8 @@ def test_noise_levels_derive_from_the_log_only(params):
     np.testing.assert_array_equal(again.rack_force, est.rack_force)
     # values given in [kalman] are used as they are
     given = estimate(log, with_kalman(params, torque_noise=0.02, rack_force_q=1e7), method="kalman")
-    assert given.noise.torque_noise == 0.02 and given.noise.rack_force_q == 1e7
-    assert "torque_noise" not in given.noise.derived and "driver_torque_q" in given.noise.derived
+    assert given.diagnostics["noise"].torque_noise == 0.02 and given.diagnostics["noise"].rack_force_q == 1e7
+    assert "torque_noise" not in given.diagnostics["noise"].derived and "driver_torque_q" in given.diagnostics["noise"].derived
 
 
 def test_derived_noise_frozen_in_a_parameter_file_gives_the_same_run(tmp_path, params, short_log):
@@ -451,9 +451,9 @@ def test_derived_noise_frozen_in_a_parameter_file_gives_the_same_run(tmp_path, p
 
     est = estimate(short_log, params, method="kalman")
     path = tmp_path / "frozen.toml"
-    path.write_text(replace(params, kalman=est.noise.to_params()).to_toml())
+    path.write_text(replace(params, kalman=est.diagnostics["noise"].to_params()).to_toml())
     again = estimate(short_log, load_params(path), method="kalman")
-    assert again.noise.derived == ()  # nothing left to derive: the run no longer looks at the whole log
+    assert again.diagnostics["noise"].derived == ()  # nothing left to derive: the run no longer looks at the whole log
     np.testing.assert_array_equal(again.rack_force, est.rack_force)
     np.testing.assert_array_equal(again.driver_torque, est.driver_torque)
 
@@ -473,7 +473,7 @@ def test_paper_scenario_smoother_beats_every_causal_method(params, paper_log):
         e = estimate(log, params, method=method)
         errs[method] = (rel(e.driver_torque, log["driver_torque"]), rel(e.rack_force, log["rack_force_true"]))
         if method in ("kalman", "smoother"):
-            assert np.all(np.isnan(e.kappa5)) and e.gains is None
+            assert np.all(np.isnan(e.kappa5)) and "gains" not in e.diagnostics
     for q in (0, 1):
         best_causal = min(errs[m][q] for m in ("implicit", "euler", "kalman"))
         assert errs["smoother"][q] <= 0.5 * best_causal

@@ -1,4 +1,4 @@
-"""Validation block by block (epslog.streaming) against the whole-log computation."""
+"""Validation block by block (the one path, a log fed as many blocks) against the same log as one block."""
 
 from __future__ import annotations
 
@@ -10,12 +10,14 @@ import pytest
 
 import epslog
 from epslog.errors import DataError
+from epslog.io.blocks import ReadWhole, open_blocks
 from epslog.log import Log
 from epslog.numerics.stats import median
-from epslog.observers.run import ObserverStream, run_observers
+from epslog.observers.run import run_observers
+from epslog.observers.streams import SlidingModeStream
 from epslog.outputs.tables import write_table
-from epslog.validation import blocks as streaming
-from epslog.validation.blocks import scan_time, validate_parquet
+from epslog.validation import validate as streaming
+from epslog.validation.blocks import CHANNELS, scan_time
 from epslog.validation.settings import DEFAULT_TRACE_POINTS
 from epslog.validation.validate import validate_file, validate_log
 
@@ -100,8 +102,9 @@ def test_a_column_with_holes_is_read_whole(tmp_path, gappy_log):
     rack[7000] = np.nan
     path = tmp_path / "holes.parquet"
     write_table(path, {"time": gappy_log.time, **{**gappy_log.channels, "rack_force": rack}})
-    assert validate_parquet(path, epslog.load_params(), method="implicit", settings=SETTINGS, block=3000,
-                            min_rows=0) is None  # fmt: skip
+    reader = open_blocks(path, min_rows=0, block=3000, channels=CHANNELS)
+    with pytest.raises(ReadWhole, match="non-finite values"):
+        list(reader.blocks())
 
 
 def test_a_bad_reference_is_one_error_naming_its_row_and_leaves_no_file(tmp_path, monkeypatch, gappy_log):
@@ -135,11 +138,11 @@ def test_observer_stream_is_bit_for_bit_the_whole_run(gappy_log):
     params = epslog.load_params()
     args = (gappy_log.time, gappy_log["wheel_velocity"], gappy_log["torsion_bar_torque"], gappy_log["motor_torque"])
     whole = run_observers(*args, params, restarts=gappy_log.restarts)
-    stream = ObserverStream(params, method="implicit")
+    stream = SlidingModeStream(params, method="implicit", kernel="implicit")
     parts = []
     for a in range(0, len(gappy_log), 777):
         local = [r - a for r in gappy_log.restarts if a <= r < a + 777]
-        parts.append(stream.run(*(x[a : a + 777] for x in args), restarts=local).rack_force)
+        parts.append(stream.feed(*(x[a : a + 777] for x in args), restarts=[0, *local] if a == 0 else local).rack_force)
     np.testing.assert_array_equal(np.concatenate(parts), whole.rack_force)
 
 
@@ -209,8 +212,19 @@ def test_smoother_stream_is_bit_for_bit_the_whole_smoother(paper_log):
 
 
 @pytest.mark.parametrize("method", ["kalman", "smoother"])
-def test_the_kalman_methods_on_a_log_with_gaps_are_run_whole(gappy_log, method):
-    """Each gap-free segment has a nominal step of its own: the block path declines, the metrics are the whole run's."""
+def test_the_kalman_methods_on_a_file_with_gaps_are_run_whole(tmp_path, gappy_log, method, monkeypatch):
+    """Each gap-free segment has a nominal step of its own: a file with gaps is read whole for them."""
+    path = tmp_path / "gappy.parquet"
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    pq.write_table(pa.table({"time": gappy_log.time, **gappy_log.channels}), path, row_group_size=2500)
+    monkeypatch.setattr(streaming, "STREAM_ROWS", 0)
+    monkeypatch.setattr(streaming, "BLOCK", 1000)
     params = epslog.load_params()
-    result = validate_log(gappy_log, params, method=method, settings=SETTINGS, block=1000)
-    assert result.estimates is not None
+    result = validate_file(path, params=params, method=method, settings=SETTINGS)
+    assert result.estimates is not None  # read whole
+    # a log in memory runs them in one go and feeds the blocks their slices: the same metrics
+    blocks = validate_log(gappy_log, params, method=method, settings=SETTINGS, block=1000)
+    assert blocks.estimates is None
+    _assert_same(validate_log(gappy_log, params, method=method, settings=SETTINGS), blocks)

@@ -12,7 +12,7 @@ from epslog.cli import cli
 from epslog.errors import UnitError
 from epslog.io import read_log
 from epslog.io.info import describe_file
-from epslog.observers.run import Estimates
+from epslog.observers.estimates import Estimates
 from epslog.params import PARAM_UNITS, load_params, with_kalman
 
 

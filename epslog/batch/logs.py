@@ -100,7 +100,7 @@ def written_by_epslog(path: str | Path) -> str | None:
                 return None
             return "estimate" if b"epslog.method" in meta else None
         if suffix in (".csv", ".tsv", ".txt"):
-            from ..observers.run import Estimates
+            from ..observers.estimates import Estimates
 
             with open(path, "rb") as f:
                 head = f.readline(4096).decode("utf-8", "replace").strip().lstrip("\ufeff")

@@ -169,7 +169,7 @@ def _warm_worker(method: str) -> None:
     """Worker initializer: one Arrow thread, freed memory kept, the kernel of ``method`` loaded once."""
     import pyarrow as pa
 
-    from ..runtime.workers import retain_freed_memory
+    from ..runtime.memory import retain_freed_memory
 
     retain_freed_memory()
     pa.set_cpu_count(1)  # a worker among N on N cores (the fork server's environment says so too)

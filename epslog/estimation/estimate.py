@@ -14,8 +14,8 @@ from typing import TYPE_CHECKING
 from ..errors import OptionError
 from ..files import check_output_folder
 from ..log import Log
+from ..observers.estimates import Estimates
 from ..observers.methods import DEFAULT_METHOD, get_method
-from ..observers.run import Estimates
 from ..params import Params, load_params
 
 if TYPE_CHECKING:

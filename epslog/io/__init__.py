@@ -18,6 +18,7 @@ _EXPORTS = {
     "ReadOptions": "options", "read_options": "options",
     "FORMATS": "registry", "Format": "registry", "suffixes": "registry", "find_format": "registry",
     "describe_file": "info", "LogInfo": "info",
+    "BlockReader": "blocks", "ReadWhole": "blocks", "open_blocks": "blocks",
     "ChannelMap": "mapping", "load_mapping": "mapping",
 }  # fmt: skip
 _ALIASES = {"find_format": "detect_format"}

@@ -12,6 +12,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from ..errors import InputFileError
+from ..log import REQUIRED
 from .table import Table
 
 if TYPE_CHECKING:
@@ -99,3 +100,56 @@ def open_parquet(path: Path, options: ReadOptions, *, notes: list[str]) -> Table
 def describe_parquet(details: dict) -> str:
     """``Parquet, 3001 rows``, from the source's details."""
     return f"Parquet, {details.get('rows')} rows"
+
+
+def open_blocks(path: Path, options: ReadOptions, *, min_rows: int, block: int, channels: Sequence[str]):
+    """The :class:`~epslog.io.blocks.TableBlocks` of a Parquet file, its row groups cut into batches of at most
+    ``block`` rows; ``None`` for a file of fewer than ``min_rows`` rows or with date-time stamps (its format
+    entry's block reader).  A file written as one row group is read in one piece: its blocks bound nothing.
+
+    Only the schema and the first row group are read here: the whole-file
+    source would decode the whole time column (170 MB of a 6 h log) to say
+    its unit.  Each row group is read on its own, as pyarrow's
+    ``iter_batches`` over the whole file keeps the buffers of the row groups
+    it has read (its peak grew by about 50 MB an hour of log, each column
+    read).
+    """
+    import pyarrow.parquet as pq
+
+    from .blocks import TableBlocks
+    from .source import TableSource
+
+    table = read_parquet(path)
+    if table.rows is None or table.rows < min_rows:
+        return None
+    pf = pq.ParquetFile(path)
+    if pf.num_row_groups == 0:
+        return None
+    units = dict(table.units)
+    probe = _batch_table(pf.read_row_group(0).slice(0, 2).to_batches()[0], str(path), units)
+    src = TableSource.of(probe, options, fmt="parquet", notes=[])
+    if src.time_unit == "date-time":
+        return None
+    cmap = options.mapping
+    wanted = {src.time_column}
+    for name in (*REQUIRED, *channels):
+        entry = cmap.get(name) if cmap is not None else None
+        own = entry.source if entry is not None else (name if cmap is None else None)
+        if own is not None and own in table.columns:
+            wanted.add(own)
+    columns = [n for n in pf.schema_arrow.names if n in wanted]
+
+    def batches(only=None, groups=None):
+        for i in range(pf.num_row_groups) if groups is None else groups:
+            for batch in pf.read_row_group(i, columns=only or columns, use_threads=True).to_batches(max_chunksize=block):
+                yield _batch_table(batch, str(path), units)
+
+    pieces = [pf.metadata.row_group(i).num_rows for i in range(pf.num_row_groups)]
+    return TableBlocks(path=path, n=table.rows, pieces=pieces, batches=batches, fmt="parquet",
+                       time_column=src.time_column, options=options, channels=channels)  # fmt: skip
+
+
+def _batch_table(batch, source: str, units: dict) -> Table:
+    """One record batch as a :class:`Table` of its columns."""
+    return Table(columns={name: batch.column(i) for i, name in enumerate(batch.schema.names)}, source=source,
+                 units=units, rows=batch.num_rows)  # fmt: skip

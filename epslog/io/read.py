@@ -131,6 +131,7 @@ def _series(
     label = sig.label if sig.name != canonical else ""
     return Series(canonical, values, sig.clock, label=label, required=canonical in REQUIRED), {
         "source": sig.label,
+        "name": sig.name,
         "unit": unit.name,
         "si_unit": UNITS[canonical],
         "scale": entry.scale if entry is not None else 1.0,

@@ -66,6 +66,11 @@ class Format:
     table_reader : str or None
         ``"module:function"`` of ``(path) -> Table`` for table formats (their
         raw columns, :func:`epslog.io.read_table`); ``None`` otherwise.
+    block_reader : str or None
+        ``"module:function"`` of ``(path, options, *, min_rows, block,
+        channels) -> BlockReader or None``: the file read a block of rows at a
+        time (:mod:`epslog.io.blocks`), so that a long log is validated in
+        bounded memory; ``None`` for formats read whole.
     directory_marker : str or None
         For a format whose log is a directory (a ROS 2 bag): the file every
         such directory holds (``metadata.yaml``); ``None`` for file formats.
@@ -84,6 +89,7 @@ class Format:
     opener: str
     describer: str
     table_reader: str | None = None
+    block_reader: str | None = None
     directory_marker: str | None = None
     takes: frozenset[str] = frozenset()
     refusals: Mapping[str, str] = field(default_factory=dict)
@@ -113,6 +119,12 @@ class Format:
         if self.table_reader is None:
             raise InputFileError(f"{path}: an {self.display} file is not a table; use read_log")
         return resolve(self.table_reader)(path)
+
+    def open_blocks(self, path: Path, options: ReadOptions, *, min_rows: int, block: int, channels):
+        """The block reader of ``path`` (:attr:`block_reader`), or ``None`` where it is to be read whole."""
+        if self.block_reader is None:
+            return None
+        return resolve(self.block_reader)(path, options, min_rows=min_rows, block=block, channels=channels)
 
     def describe(self, details: dict) -> str:
         """The one-line description of a file of this format (``epslog info``'s first line)."""
@@ -206,6 +218,7 @@ FORMATS: tuple[Format, ...] = (
         opener="epslog.io.parquet:open_parquet",
         describer="epslog.io.parquet:describe_parquet",
         table_reader="epslog.io.parquet:read_parquet",
+        block_reader="epslog.io.parquet:open_blocks",
         takes=frozenset({"time"}),
         refusals={"time_source": _TABLE_TIME, **_no_frames("Parquet")},
     ),

@@ -2,20 +2,25 @@
 
 :func:`epslog.metrics.core.lag` resamples the estimate and the reference
 onto a uniform grid and takes the peak of their lagged Pearson curve, whose
-cross sums come from FFT blocks whose spectra add up.  :class:`LagSums` does
-the same on samples that arrive in order, a block at a time: the grid points
-of each block and their weights are worked out once for every signal of a
-span (:class:`LagGridStream`) and the signals interpolated as they come (the
-same points, weights and operations as
-:class:`~epslog.metrics.core.LagGrid`), the cross-spectrum of
-each FFT block of the reference is added once the estimate reaches ``max_lag``
-past it, and only the first and last ``max_lag`` grid values are kept for the
-end sums.  The signals' means are not known before the end, so the blocks are
-correlated about provisional offsets (the first values' means) and the sums
-corrected to the means at the end, by the bilinear identity
-``sum((a - ma)(b - mb)) = sum((a - a0)(b - b0)) - db sum(a - a0) - da sum(b - b0)
-+ m da db`` with ``da = ma - a0``, ``db = mb - b0``.  The result equals the
-whole-signal one to round-off.
+cross sums come from FFT blocks whose spectra add up.  :class:`LagGroup` does
+the same for several pairs of signals on one span (an estimate against each
+of its references) on samples that arrive in order, a block at a time: the
+grid points of each block and their weights are worked out once for every
+signal of the span (:class:`LagGridStream`); each signal is interpolated as
+it comes (the same points, weights and operations as
+:class:`~epslog.metrics.core.LagGrid`) and transformed once per FFT block,
+whichever pairs it is in; each pair's cross-spectrum adds up once the
+estimate reaches ``max_lag`` past the block; only the first and last
+``max_lag`` grid values are kept for the end sums.
+
+The signals' means are not known before the end, so the sums are kept about
+provisional offsets (the first values' means) and corrected to the means at
+the end, by the bilinear identity ``sum((a - ma)(b - mb)) = sum((a - a0)(b -
+b0)) - db sum(a - a0) - da sum(b - b0) + m da db`` with ``da = ma - a0``,
+``db = mb - b0``; and each FFT block is transformed about its own means,
+what they add to each lag's sum being added directly, so that the
+transforms' round-off is that of the signals' local variation.  The result
+equals the whole-signal one to round-off (tested to 1e-9 of a sample step).
 """
 
 from __future__ import annotations
@@ -82,22 +87,20 @@ class LagGridStream:
         empty = np.empty(0)
         if t.size == 0:
             return GridPoints(empty, np.empty(0, np.intp), empty)
-        k1 = min(self.m, int(np.floor((t[-1] - self.t0) / self.dt)) + 2)
-        grid = self.t0 + self.dt * np.arange(self.next_k, max(k1, self.next_k))
-        grid = grid[grid < t[-1]]  # a point on the last sample waits: the next samples may come after it
-        self.next_k += grid.size
-        cut = int(np.searchsorted(grid, t[0], "left"))  # the points before the block's first sample
-        head = empty
-        if cut:
-            t_prev = self.last[-1]
-            head = grid[:cut] - t_prev
-            head /= t[0] - t_prev
-        rest = grid[cut:]
-        index = np.searchsorted(t, rest, "right") - 1
-        weight = rest - t[index]
-        weight /= t[1:][index] - t[index]
+        from .aot import kernel
+
+        k1 = max(min(self.m, int(np.floor((t[-1] - self.t0) / self.dt)) + 2), self.next_k)
+        # a point on the last sample waits: the next samples may come after it
+        size = k1 - self.next_k
+        head, index, weight = np.empty(size), np.empty(size, dtype=np.int64), np.empty(size)
+        counts = np.zeros(2, dtype=np.int64)
+        t_prev = float(self.last[-1]) if self.last.size else float("nan")
+        kernel("plan_grid")(np.ascontiguousarray(t), self.t0, self.dt, self.next_k, k1, t_prev, head, index, weight,
+                            counts)  # fmt: skip
+        cut, rest = int(counts[0]), int(counts[1])
+        self.next_k += cut + rest
         self.last = np.concatenate((self.last, t[-2:]))[-2:]
-        return GridPoints(head, index, weight)
+        return GridPoints(head[:cut], index[:rest], weight[:rest])
 
     def finish(self) -> np.ndarray:
         """The weights of the points left once every sample was fed (on the last one), between the last two."""
@@ -109,159 +112,247 @@ class LagGridStream:
         return weight
 
 
-class LagSums:
-    """Streaming :func:`~epslog.metrics.core.lag` of one signal pair over a span of ``n`` samples.
+class _Series:
+    """One signal's grid values on a span: its sums about a provisional offset, its first and last ``k`` values,
+    and the values its FFT blocks still need."""
+
+    def __init__(self, k: int):
+        self.k = k
+        self.off: float | None = None
+        self.s = 0.0  # sum(x - x0)
+        self.ss = 0.0  # sum((x - x0)^2)
+        self.lo, self.hi = math.inf, -math.inf
+        self.head: list[np.ndarray] = []
+        self.tail = np.empty(0)
+        self.last = np.empty(0)  # the last two samples fed (for the points between blocks)
+        self.buf: list[tuple[int, np.ndarray]] = []  # (grid index of the first value, the values), in order
+        self.fed = 0  # grid values taken
+
+    def interpolate(self, points: GridPoints | None, x: np.ndarray) -> np.ndarray:
+        """The grid values of the samples ``x`` that follow (as :class:`~epslog.metrics.core.LagGrid` resamples)."""
+        if points is None:
+            return x
+        parts = []
+        if points.head.size:
+            lo = self.last[-1]
+            out = np.full(points.head.size, x[0])
+            out -= lo
+            out *= points.head
+            out += lo
+            parts.append(out)
+        from .aot import kernel
+
+        out = np.empty(points.index.size)
+        kernel("interpolate")(np.ascontiguousarray(x), points.index, points.weight, out)
+        parts.append(out)
+        self.last = np.concatenate((self.last, x[-2:]))[-2:]
+        return np.concatenate(parts) if len(parts) > 1 else parts[0]
+
+    def take(self, g: np.ndarray) -> None:
+        """Take grid values that follow."""
+        if self.off is None:
+            self.off = float(g.mean())
+        d = g - self.off
+        self.s += float(d.sum())
+        self.ss += float(np.dot(d, d))
+        self.lo, self.hi = min(self.lo, float(g.min())), max(self.hi, float(g.max()))
+        k = self.k
+        have = sum(h.size for h in self.head)
+        if have < k:
+            self.head.append(g[: k - have].copy())
+        if k:  # the last k values (a copy, not a view that would hold the block)
+            self.tail = np.concatenate((self.tail, g[-k:]))[-k:].copy()
+        self.buf.append((self.fed, g))  # as they are: each FFT block takes them about its own mean
+        self.fed += g.size
+
+    def ends(self) -> np.ndarray:
+        """The first and last ``k`` grid values, one after the other."""
+        return np.concatenate((*self.head, self.tail))
+
+    def copy_to(self, out: np.ndarray, start: int) -> None:
+        """Copy the grid values from index ``start`` on into ``out`` (as many as it holds), from the buffer."""
+        stop = start + out.size
+        for first, g in self.buf:
+            lo, hi = max(start, first), min(stop, first + g.size)
+            if hi > lo:
+                out[lo - start : hi - start] = g[lo - first : hi - first]
+
+    def drop_before(self, index: int) -> None:
+        """Forget the buffered values before grid index ``index`` (whole pieces: no copy)."""
+        self.buf = [(first, g) for first, g in self.buf if first + g.size > index]
+
+
+class LagGroup:
+    """Streaming :func:`~epslog.metrics.core.lag` of several signal pairs over one span of ``n`` samples.
 
     Parameters
     ----------
     grid : LagGridStream
-        The span's grid (shared by the signal pairs on it).
+        The span's grid.
     max_lag_s : float
         Half-width of the lag search [s].
-    offset : float, optional
-        What both signals' sums are taken about, close to their means (the
-        reference's mean over the span, say) [unit]; by default the means of
-        the first grid values, which on a long signal may lie far from the
-        whole one's means, and the correction to those then loses digits.
+    pairs : mapping of str to (str, str)
+        Each pair's name and the keys of its estimate and its reference
+        among the signals :meth:`add` is given.
     """
 
-    def __init__(self, grid: LagGridStream, *, max_lag_s: float, offset: float | None = None):
+    def __init__(self, grid: LagGridStream, *, max_lag_s: float, pairs: dict[str, tuple[str, str]]):
         self.grid = grid
         self.dt, self.m, self.n = grid.dt, grid.m, grid.n
-        dt = grid.dt
-        self.k = int(min((self.m - 1) // 2, max(1, round(max_lag_s / dt)))) if self.m >= 3 else 0
+        self.k = int(min((self.m - 1) // 2, max(1, round(max_lag_s / grid.dt)))) if self.m >= 3 else 0
         k = self.k
         self.size = BLOCK_FFT if BLOCK_FFT - 2 * k >= BLOCK_FFT // 2 else _fft_size(4 * k)
         self.block = self.size - 2 * k
-        self.spectrum = np.zeros(self.size // 2 + 1, dtype=np.complex128)
-        self.last = (np.empty(0), np.empty(0))  # the last two samples of the estimate and the reference fed
-        self.buf_a: list[np.ndarray] = []
-        self.buf_b: list[np.ndarray] = []
-        self.buf_start = 0  # grid index of the buffers' first value
-        self.buf_len = 0
-        self.j0 = 0  # the next FFT block of b starts here
-        self.off: tuple[float, float] | None = None if offset is None else (float(offset), float(offset))
-        self.s = [0.0, 0.0, 0.0, 0.0]  # sum(a - a0), sum((a - a0)^2), the same of b
-        self.lo = [math.inf, math.inf]
-        self.hi = [-math.inf, -math.inf]
-        self.head: list[np.ndarray] = []
-        self.head_b: list[np.ndarray] = []
-        self.tail = (np.empty(0), np.empty(0))
+        self.pairs = dict(pairs)
+        self.estimates = sorted({a for a, _ in self.pairs.values()})
+        self.references = sorted({b for _, b in self.pairs.values()})
+        self.series = {key: _Series(k) for key in dict.fromkeys((*self.estimates, *self.references))}
+        self.spectrum = {name: np.zeros(self.size // 2 + 1, dtype=np.complex128) for name in self.pairs}
+        # what the blocks' own means add, by lag (the first and last blocks), alike for every lag, and varying with
+        # the lag but small; the first two kept in extended precision (see _result)
+        self.direct = {name: np.zeros(2 * k + 1, dtype=np.longdouble) for name in self.pairs}
+        self.constant = {name: np.longdouble(0.0) for name in self.pairs}
+        self.varying = {name: np.zeros(2 * k + 1) for name in self.pairs}
+        self.end = 0  # grid index after the last value taken
+        self.j0 = 0  # the next FFT block of the references starts here
 
-    def add(self, points: GridPoints | None, estimate: np.ndarray, reference: np.ndarray) -> None:
-        """Feed the span's samples that follow (arrays of one shape (m,)), with their ``points`` (:meth:`~LagGridStream.plan`)."""
-        e = np.asarray(estimate, dtype=np.float64)
-        r = np.asarray(reference, dtype=np.float64)
-        if points is None:
-            self._grid_values(e, r)
+    def add(self, points: GridPoints | None, signals: dict[str, np.ndarray]) -> None:
+        """Feed the span's samples that follow, every signal of the pairs by key (arrays of one shape (m,)),
+        with their ``points`` (:meth:`LagGridStream.plan`)."""
+        first = next(iter(signals.values()))
+        if points is not None and first.size == 0:
             return
-        if e.size == 0:
-            return
-        values = []
-        for x, prev in zip((e, r), self.last):
-            parts = []
-            if points.head.size:
-                lo = prev[-1]
-                out = np.full(points.head.size, x[0])
-                out -= lo
-                out *= points.head
-                out += lo
-                parts.append(out)
-            lo = x[points.index]
-            out = x[1:][points.index]  # x[index + 1] without a second index array
-            out -= lo
-            out *= points.weight
-            out += lo
-            parts.append(out)
-            values.append(np.concatenate(parts) if len(parts) > 1 else parts[0])
-        self.last = tuple(np.concatenate((prev, x[-2:]))[-2:] for x, prev in zip((e, r), self.last))
-        self._grid_values(*values)
+        grid_values = {key: self.series[key].interpolate(points, np.asarray(signals[key], dtype=np.float64))
+                       for key in self.series}  # fmt: skip
+        self._take(grid_values)
 
-    def _grid_values(self, a: np.ndarray, b: np.ndarray) -> None:
-        """Take grid values that follow; correlate every FFT block whose lags are all there."""
-        if a.size == 0:
+    def _take(self, values: dict[str, np.ndarray]) -> None:
+        count = next(iter(values.values())).size
+        if count == 0:
             return
-        if self.off is None:
-            self.off = (float(a.mean()), float(b.mean()))
-        a0, b0 = self.off
-        da, db = a - a0, b - b0
-        self.s[0] += float(da.sum())
-        self.s[1] += float((da * da).sum())
-        self.s[2] += float(db.sum())
-        self.s[3] += float((db * db).sum())
-        self.lo = [min(self.lo[0], float(a.min())), min(self.lo[1], float(b.min()))]
-        self.hi = [max(self.hi[0], float(a.max())), max(self.hi[1], float(b.max()))]
-        have = sum(h.size for h in self.head)
-        if have < self.k:
-            self.head.append(a[: self.k - have].copy())
-            self.head_b.append(b[: self.k - have].copy())
-        if self.k:  # the last k values (copies, not views that would hold the block)
-            k = self.k
-            self.tail = (np.concatenate((self.tail[0], a[-k:]))[-k:].copy(),
-                         np.concatenate((self.tail[1], b[-k:]))[-k:].copy())  # fmt: skip
-        self.buf_a.append(da)
-        self.buf_b.append(db)
-        self.buf_len += a.size
+        for key, g in values.items():
+            self.series[key].take(g)
+        self.end += count
         self._correlate(final=False)
 
     def _correlate(self, *, final: bool) -> None:
         k, block = self.k, self.block
         if k < 1:
             return
-        end = self.buf_start + self.buf_len  # grid index after the last value buffered
+        end = self.end
         if self.j0 >= self.m or (end < min(self.j0 + block + k, self.m) and not final):
             return
-        a = np.concatenate(self.buf_a) if len(self.buf_a) > 1 else self.buf_a[0]
-        b = np.concatenate(self.buf_b) if len(self.buf_b) > 1 else self.buf_b[0]
         while self.j0 < self.m:
             j1 = min(self.j0 + block, self.m)
             if end < min(j1 + k, self.m) and not final:
                 break
-            # a[j0 - k : j1 + k] (zeros outside the signal) against b[j0 : j1]
-            seg = np.zeros(self.size)
-            lo, hi = max(self.j0 - k, 0), min(j1 + k, end)
-            seg[lo - (self.j0 - k) : hi - (self.j0 - k)] = a[lo - self.buf_start : hi - self.buf_start]
-            fb = np.fft.rfft(b[self.j0 - self.buf_start : j1 - self.buf_start], self.size)
-            np.conjugate(fb, out=fb)
-            fb *= np.fft.rfft(seg)
-            self.spectrum += fb
+            self._correlate_block(max(self.j0 - k, 0), min(j1 + k, end), j1)
             self.j0 = j1
-        keep = max(0, self.j0 - k - self.buf_start)  # values before j0 - k are no longer needed
-        self.buf_a, self.buf_b = [a[keep:].copy()], [b[keep:].copy()]  # copies: views would hold the whole block
-        self.buf_start += keep
-        self.buf_len = self.buf_a[0].size
+        for s in self.series.values():  # values before j0 - k are no longer needed
+            s.drop_before(self.j0 - k)
 
-    def result(self) -> float:
-        """The lag [s] (as :func:`epslog.metrics.core.lag` gives it), once every sample was fed."""
+    def _correlate_block(self, lo: int, hi: int, j1: int) -> None:
+        """Add each pair's cross sums of the references' block ``[j0, j1)`` with the estimates over ``[lo, hi)``.
+
+        Each signal is taken about its own mean over the block (``c``), so
+        that the transforms' round-off is that of its local variation; the
+        rest of ``sum (u + ca)(v + cb)`` over each lag's overlap (``ca``,
+        ``cb`` the block means less the signals' offsets), ``ca sum v + cb sum
+        u + n ca cb``, is added directly from prefix sums.
+        """
+        k, j0 = self.k, self.j0
+        lags = np.arange(-k, k + 1)
+        n0 = np.maximum(j0, lo - lags)  # lag L: n over [j0, j1) with n + L in [lo, hi)
+        n1 = np.maximum(np.minimum(j1, hi - lags), n0)
+        ne = len(self.estimates)
+        segs = np.zeros((ne + len(self.references), self.size))
+        ua = segs[:ne, lo - (j0 - k) : hi - (j0 - k)]  # the estimates over [lo, hi), the references over [j0, j1)
+        vb = segs[ne:, : j1 - j0]
+        for row, key in enumerate(self.estimates):
+            self.series[key].copy_to(ua[row], lo)
+        for row, key in enumerate(self.references):
+            self.series[key].copy_to(vb[row], j0)
+        ca, cb = ua.mean(axis=1), vb.mean(axis=1)
+        ua -= ca[:, None]
+        vb -= cb[:, None]
+        su = _window_sums(ua, n0 + lags - lo, n1 + lags - lo)
+        sv = _window_sums(vb, n0 - j0, n1 - j0)
+        offsets = np.array([self.series[key].off for key in (*self.estimates, *self.references)], dtype=np.longdouble)
+        means = np.concatenate((ca, cb)).astype(np.longdouble) - offsets  # about the signals' offsets
+        spectra = np.fft.rfft(segs, axis=1)
+        row_a = {key: i for i, key in enumerate(self.estimates)}
+        row_b = {key: i for i, key in enumerate(self.references)}
+        inner = lo == j0 - k and hi == j1 + k  # every lag's overlap the whole block: n and sum v alike for all
+        count = (n1 - n0).astype(np.longdouble)
+        for name, (ka, kb) in self.pairs.items():
+            ia, ib = row_a[ka], row_b[kb]
+            fb = np.conjugate(spectra[ne + ib])
+            fb *= spectra[ia]
+            self.spectrum[name] += fb
+            ma, mb = means[ia], means[ne + ib]
+            if inner:  # the large terms, alike for every lag, apart: a rounding of them would differ by lag
+                self.constant[name] += ma * np.longdouble(sv[ib, 0]) + count[0] * (ma * mb)
+                self.varying[name] += float(mb) * su[ia]
+            else:
+                self.direct[name] += ma * sv[ib].astype(np.longdouble) + mb * su[ia].astype(np.longdouble) + count * (
+                    ma * mb)
+
+    def results(self) -> dict[str, float]:
+        """Each pair's lag [s] (as :func:`epslog.metrics.core.lag` gives it), once every sample was fed."""
         weight = self.grid.finish()
         if weight.size:  # the last grid points, on the span's last sample
-            values = []
-            for x in self.last:
-                out = np.full(weight.size, x[1] - x[0])
+            last = {}
+            for key, s in self.series.items():
+                out = np.full(weight.size, s.last[1] - s.last[0])
                 out *= weight
-                out += x[0]
-                values.append(out)
-            self._grid_values(*values)
-        if self.n < 3 or not (self.hi[0] > self.lo[0] and self.hi[1] > self.lo[1]) or self.k < 1:
+                out += s.last[0]
+                last[key] = out
+            self._take(last)
+        if self.k >= 1 and self.n >= 3:
+            self._correlate(final=True)
+        return {name: self._result(name, ka, kb) for name, (ka, kb) in self.pairs.items()}
+
+    def _result(self, name: str, ka: str, kb: str) -> float:
+        a, b = self.series[ka], self.series[kb]
+        if self.n < 3 or not (a.hi > a.lo and b.hi > b.lo) or self.k < 1:
             return math.nan
-        self._correlate(final=True)
         m, k = self.m, self.k
-        a0, b0 = self.off
-        sa1, saa1, sb1, sbb1 = self.s
-        ma, mb = a0 + sa1 / m, b0 + sb1 / m
-        da, db = ma - a0, mb - b0
-        s0 = np.fft.irfft(self.spectrum, self.size)[: 2 * k + 1]  # sum (a - a0)(b - b0) over each overlap
+        ma, mb = a.off + a.s / m, b.off + b.s / m
+        da, db = ma - a.off, mb - b.off
+        # sum (a - a0)(b - b0) over each overlap
+        s0 = (np.fft.irfft(self.spectrum[name], self.size)[: 2 * k + 1] + self.varying[name]).astype(np.longdouble)
+        s0 += self.direct[name] + self.constant[name]
         # sums of a - a0 and b - b0 over each overlap: the whole less the |lag| values left out at one end
-        a_ends = _end_sums(np.concatenate((*self.head, self.tail[0])), a0, k)
-        b_ends = _end_sums(np.concatenate((*self.head_b, self.tail[1])), b0, k)
-        ks = np.arange(-k, k + 1)
-        j = np.abs(ks)
-        later = ks >= 0
-        sa_lag = sa1 - np.where(later, a_ends[0][j], a_ends[2][j])
-        sb_lag = sb1 - np.where(later, b_ends[2][j], b_ends[0][j])
-        sab = s0 - db * sa_lag - da * sb_lag + (m - j) * da * db
-        a_sums = (sa1 - m * da, saa1 - 2 * da * sa1 + m * da * da,
-                  *_end_sums(np.concatenate((*self.head, self.tail[0])), ma, k))  # fmt: skip
-        b_sums = (sb1 - m * db, sbb1 - 2 * db * sb1 + m * db * db,
-                  *_end_sums(np.concatenate((*self.head_b, self.tail[1])), mb, k))  # fmt: skip
+        a_ends = _end_sums(a.ends(), a.off, k)
+        b_ends = _end_sums(b.ends(), b.off, k)
+        j = np.abs(np.arange(-k, k + 1))
+        later = np.arange(-k, k + 1) >= 0
+        sa_lag = a.s - np.where(later, a_ends[0][j], a_ends[2][j])
+        sb_lag = b.s - np.where(later, b_ends[2][j], b_ends[0][j])
+        # about the means: terms of the size m da db cancel here, each lag's rounding of them would be noise from
+        # lag to lag on the flat top of the curve, which moves its peak: extended precision for these few values
+        lda, ldb = np.longdouble(da), np.longdouble(db)
+        sab = (s0 - ldb * sa_lag.astype(np.longdouble) - lda * sb_lag.astype(np.longdouble)
+               + (m - j).astype(np.longdouble) * lda * ldb).astype(np.float64)  # fmt: skip
+        a_sums = (a.s - m * da, a.ss - 2 * da * a.s + m * da * da, *_end_sums(a.ends(), ma, k))
+        b_sums = (b.s - m * db, b.ss - 2 * db * b.s + m * db * db, *_end_sums(b.ends(), mb, k))
         return peak_lag(pearson_curve(sab, m, k, a_sums, b_sums), k, self.dt)
+
+
+def _window_sums(x: np.ndarray, start: np.ndarray, stop: np.ndarray) -> np.ndarray:
+    """``sum(x[r, start[i]:stop[i]])`` for each row ``r`` of ``x`` and each ``i``, shape (rows, windows).
+
+    The windows of a block's lags all start near the rows' start and end
+    near their end: their sums need the prefix sums of those two ends only,
+    the last ones as the total less the suffix sums.
+    """
+    size = x.shape[1]
+    head_n = int(start.max()) + 1
+    tail_n = int(size - stop.min()) + 1
+    zero = np.zeros((x.shape[0], 1))
+    if head_n + tail_n >= size:
+        prefix = np.concatenate((zero, np.cumsum(x, axis=1)), axis=1)
+        return prefix[:, stop] - prefix[:, start]
+    head = np.concatenate((zero, np.cumsum(x[:, :head_n], axis=1)), axis=1)
+    tail = np.concatenate((zero, np.cumsum(x[:, ::-1][:, :tail_n], axis=1)), axis=1)  # the sums of the last j
+    return (x.sum(axis=1)[:, None] - tail[:, size - stop]) - head[:, start]

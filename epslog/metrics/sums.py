@@ -81,32 +81,40 @@ class ErrorSums:
         """The sums of two arrays of shape (n,) (float64, one unit)."""
         return cls(band=float(band)).add(estimate, reference)
 
-    def add(self, estimate: np.ndarray, reference: np.ndarray) -> ErrorSums:
+    def add(self, estimate: np.ndarray, reference: np.ndarray, *, error: np.ndarray | None = None,
+            abs_error: np.ndarray | None = None) -> ErrorSums:  # fmt: skip
         """Add the samples that follow, arrays of one shape (m,); returns ``self``.
 
         The samples are taken :data:`CHUNK` at a time; within a chunk the
         moments are taken about the chunk's own means, then merged.
+        ``error`` and ``abs_error``, ``estimate - reference`` and its
+        magnitude where the caller has them already.
         """
         est = np.asarray(estimate, dtype=np.float64)
         ref = np.asarray(reference, dtype=np.float64)
         if est.ndim != 1 or est.shape != ref.shape:
             raise ValueError(f"estimate and reference must have one shape (n,), got {est.shape} and {ref.shape}")
+        if error is None or abs_error is None:
+            error = est - ref
+            abs_error = np.abs(error)
         for c in range(0, est.size, CHUNK):
-            self._add_chunk(est[c : c + CHUNK], ref[c : c + CHUNK])
+            d = slice(c, c + CHUNK)
+            self._add_chunk(est[d], ref[d], error[d], abs_error[d])
         return self
 
-    def _add_chunk(self, ec: np.ndarray, rc: np.ndarray) -> None:
+    def _add_chunk(self, ec: np.ndarray, rc: np.ndarray, e: np.ndarray, a: np.ndarray) -> None:
         m = ec.size
-        e = ec - rc
-        a = np.abs(e)
         self.sum_e += float(e.sum())
         self.sum_e2 += float((e * e).sum())
         self.sum_abs += float(a.sum())
         self.max_abs = _larger(self.max_abs, float(a.max()))
-        self.inside += int(np.count_nonzero(a <= self.band))
-        out = np.flatnonzero(a > self.band)
-        if out.size:
-            self.last_outside = self.n + int(out[-1])
+        if self.band == math.inf and math.isfinite(self.sum_abs):  # every error is finite, and so inside
+            self.inside += m
+        else:
+            self.inside += int(np.count_nonzero(a <= self.band))
+            out = np.flatnonzero(a > self.band)
+            if out.size:
+                self.last_outside = self.n + int(out[-1])
         self.ref_min = _smaller(self.ref_min, float(rc.min()))
         self.ref_max = _larger(self.ref_max, float(rc.max()))
         m_est, m_ref = float(ec.sum()) / m, float(rc.sum()) / m

@@ -45,3 +45,42 @@ def median(values: np.ndarray, *, overwrite_input: bool = False) -> float:
     if math.isnan(part[-1]):
         return math.nan
     return float(part[k]) if odd else float((part[k - 1] + part[k]) / 2.0)
+
+
+class Moments:
+    """Count, mean and sum of squared deviations of values fed block by block, merged exactly.
+
+    A block's mean and squared deviations are those numpy gives over the
+    block (``numpy.mean``, and the sum of squares about it); blocks are
+    merged by the pairwise formulas of Chan, Golub and LeVeque, so that one
+    block (a whole signal) gives numpy's figures bit for bit and many give
+    them to round-off, however large the mean is against the spread.
+    """
+
+    def __init__(self) -> None:
+        self.n = 0
+        self.mean = 0.0
+        self.m2 = 0.0
+
+    def add(self, values: np.ndarray) -> Moments:
+        """Add the values that follow (shape (m,)); returns ``self``."""
+        x = np.asarray(values, dtype=np.float64)
+        m = x.size
+        if m == 0:
+            return self
+        mean = float(np.mean(x))
+        m2 = float(np.sum((x - mean) ** 2))
+        if self.n == 0:
+            self.n, self.mean, self.m2 = m, mean, m2
+            return self
+        n = self.n + m
+        d = mean - self.mean
+        self.m2 += m2 + d * d * self.n * m / n
+        self.mean += d * m / n
+        self.n = n
+        return self
+
+    @property
+    def std(self) -> float:
+        """The population standard deviation, ``sqrt(m2 / n)``; ``nan`` while empty."""
+        return float(np.sqrt(self.m2 / self.n)) if self.n else math.nan

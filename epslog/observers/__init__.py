@@ -1,6 +1,8 @@
 """The estimators: the paper's three super-twisting observers (gains, compiled kernels) and the Kalman methods.
 
-:mod:`.methods` declares every method; :mod:`.run` runs one over a log.
+:mod:`.methods` declares every method; :mod:`.run` runs one over a log, whole
+or block by block through the stream its entry opens (:mod:`.streams`);
+:mod:`.estimates` is what every method returns.
 The names below are imported on first use, so that importing
 :mod:`epslog.observers.methods` (which the command line does to build its
 options) loads no numpy.
@@ -12,7 +14,9 @@ from ..runtime.lazy import exports
 
 _EXPORTS = {
     "DEFAULT_METHOD": "methods", "METHODS": "methods", "Method": "methods", "get_method": "methods",
-    "Estimates": "run", "estimate": "run", "iter_estimate": "run", "iter_observers": "run", "run_observers": "run",
+    "Estimates": "estimates", "without_friction": "estimates",
+    "estimate": "run", "iter_estimate": "run", "iter_observers": "run", "run_observers": "run",
+    "BlockAccess": "streams", "EstimatorStream": "streams", "NotStreamable": "streams",
     "Gains": "gains", "observer_gains": "gains",
 }  # fmt: skip
 

@@ -20,8 +20,8 @@ carries the digest of :data:`SOURCES` as it was built), :func:`load` gives
 from __future__ import annotations
 
 import functools
-import hashlib
-from pathlib import Path
+
+from ..runtime.aot import AotModule
 
 #: Name of the extension module, in this package.
 MODULE = "_kernels_aot"
@@ -29,79 +29,34 @@ MODULE = "_kernels_aot"
 SOURCES = ("kernels.py", "layout.py", "aot.py")
 #: Signature of every kernel: ``t, y1, y2, tm, c, s`` and the four outputs, C-contiguous float64.
 SIGNATURE = "void(" + ", ".join(["float64[::1]"] * 10) + ")"
+#: The discretizations that have a compiled loop (as :data:`.layout.KERNEL_METHODS`, without importing numpy).
+METHODS = ("euler", "implicit")
 
 
-@functools.cache  # the installed files do not change under a running process; every estimate asks
+@functools.cache
+def module() -> AotModule:
+    """The extension module's declaration: ``run_<method>`` of :data:`METHODS` (what ``epslog/_build.py`` builds)."""
+    return AotModule(package="epslog.observers", name=MODULE, kernels="epslog.observers.kernels",
+                     exports={f"run_{m}": (f"run_{m}", SIGNATURE) for m in METHODS}, sources=SOURCES)  # fmt: skip
+
+
 def source_digest() -> int | None:
     """A 63-bit digest of :data:`SOURCES` as they are installed; ``None`` where they are not (bytecode only)."""
-    h = hashlib.sha256()
-    here = Path(__file__).parent
-    try:
-        for name in SOURCES:
-            h.update((here / name).read_bytes())
-    except OSError:
-        return None
-    return int.from_bytes(h.digest()[:8], "little") >> 1
+    return module().source_digest()
 
 
-def build(path: str | Path) -> Path:
+def build(path):
     """Compile the kernels into the extension module file ``path`` (``.../_kernels_aot.<EXT_SUFFIX>``).
 
     Needs numba and a C compiler; takes about 15 s.  The module exports
-    ``run_<method>`` for each of :data:`~.layout.KERNEL_METHODS` and
-    ``source_digest()``.
+    ``run_<method>`` for each of :data:`METHODS` and ``source_digest()``.
     """
-    import warnings
-
-    from numba.core.errors import NumbaDeprecationWarning, NumbaPendingDeprecationWarning
-
-    with warnings.catch_warnings():
-        # numba.pycc is marked as pending deprecation; it is what numba has for ahead-of-time builds
-        warnings.simplefilter("ignore", NumbaPendingDeprecationWarning)
-        warnings.simplefilter("ignore", NumbaDeprecationWarning)
-        from numba.pycc import CC
-
-    from . import kernels
-    from .layout import KERNEL_METHODS
-
-    path = Path(path)
-    cc = CC(MODULE)
-    cc.output_dir = str(path.parent)
-    cc.output_file = path.name
-    cc.verbose = False
-    for method in KERNEL_METHODS:
-        cc.export(f"run_{method}", SIGNATURE)(kernels.KERNELS[method].py_func)
-    digest = source_digest()
-    if digest is None:
-        raise FileNotFoundError(f"the sources {', '.join(SOURCES)} are not all in {Path(__file__).parent}")
-
-    def built_from() -> int:
-        return digest
-
-    cc.export("source_digest", "int64()")(built_from)
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", NumbaPendingDeprecationWarning)
-        warnings.simplefilter("ignore", NumbaDeprecationWarning)
-        cc.compile()
-    return path
+    return module().build(path)
 
 
 def load(method: str):
     """The ahead-of-time kernel of ``method``, or ``None`` where there is none or it is stale (then a warning)."""
-    try:
-        from . import _kernels_aot as compiled
-    except ImportError:
-        return None
-    installed = source_digest()
-    if installed is not None and compiled.source_digest() != installed:  # no source beside it: nothing to differ
-        import warnings
-
-        warnings.warn(
-            "the observer kernels compiled at install come from another version of "
-            f"epslog/observers/ ({', '.join(SOURCES)}); numba's JIT runs them instead "
-            "(rebuild: python -m pip install -e .)",
-            RuntimeWarning,
-            stacklevel=2,
-        )
-        return None
-    return getattr(compiled, f"run_{method}", None)
+    return module().load(f"run_{method}", digest=source_digest(), stale_message=(
+        "the observer kernels compiled at install come from another version of "
+        f"epslog/observers/ ({', '.join(SOURCES)}); numba's JIT runs them instead "
+        "(rebuild: python -m pip install -e .)"))  # fmt: skip

@@ -57,6 +57,7 @@ from ..model import StateSpace, quasi_static_inputs
 from ..numerics.fit import nelder_mead
 from ..numerics.stats import median
 from ..params import KalmanParams, Params, PlantParams
+from .estimates import Estimates
 
 #: The states of the augmented model, in order (SI units: rad/s, rad/s, Nm, Nm, Nm/s, N, N/s).
 STATES = (
@@ -941,3 +942,19 @@ def warm_up() -> None:
     with blas_probe_answered_no():  # the compiled loops use no BLAS: numba need not import scipy.linalg
         for smoother in (False, True):
             run_kalman(t, z, z, z, default_params(), noise=noise, smoother=smoother)
+
+
+def run_kalman_method(time, wheel_velocity, torsion_bar_torque, motor_torque, params, *, method: str, smoother: bool,
+                      restarts: Sequence[int] = (), source: str = "<memory>") -> Estimates:  # fmt: skip
+    """:func:`run_observers` for the Kalman filter or the RTS smoother (:mod:`epslog.observers.kalman`)."""
+    res = run_kalman(time, wheel_velocity, torsion_bar_torque, motor_torque, params,
+                     smoother=smoother, restarts=restarts, source=source)  # fmt: skip
+    return Estimates(
+        time=res.time,
+        driver_torque=res.driver_torque,
+        shaft_velocity=res.shaft_velocity,
+        rack_force=res.rack_force,
+        kappa5=np.full(res.time.shape, np.nan),
+        method=method,
+        diagnostics={"noise": res.noise},
+    )

@@ -1,11 +1,9 @@
 """The estimators epslog runs, declared once: one :class:`Method` entry per method.
 
-Everything that depends on the method reads its entry here: the command
-line's ``--method`` choices, the dispatch of :func:`epslog.observers.run_observers`,
-which methods ``validate --method all`` marks as causal, whether a recording
-gets a panel for the adaptive gain, what the batch's fork server loads, and
-what ``tune --search`` may vary.  A new estimator is its kernel module and
-one entry in :data:`METHODS`.
+Everything that depends on the method reads its entry here (see
+:class:`Method`): no module outside :mod:`epslog.observers` names a method.
+A new estimator is its module (a runner over whole arrays, a stream opener
+for blocks) and one entry in :data:`METHODS`.
 
 This module imports nothing but the standard library, so that the command
 line can build its options from it without loading numpy (``epslog --help``
@@ -52,12 +50,14 @@ class Method:
     runner : str
         ``"module:function"`` that runs it over a whole log:
         ``function(time, y1, y2, tm, params, *, method, restarts, source, **options)``
-        returning :class:`~epslog.observers.Estimates`.
-    block_runner : str or None
-        ``"module:function"`` that runs it block by block, carrying its
-        state across blocks (same arguments and ``block``; yields
-        ``Estimates``); ``None`` where the method needs the whole log at once
-        (then the whole-log estimates are handed out in slices).
+        returning :class:`~epslog.observers.estimates.Estimates`.
+    stream : str
+        ``"module:function"`` that opens it on a log fed block by block,
+        carrying its state across blocks:
+        ``function(params, access, *, method, **options)`` returning an
+        :class:`~epslog.observers.streams.EstimatorStream`, or raising
+        :class:`~epslog.observers.streams.NotStreamable` where it cannot run
+        on that log in blocks (see :mod:`epslog.observers.streams`).
     loader : str
         ``"module:function"`` that loads its compiled loops into this
         process (``function(**options)``).
@@ -70,6 +70,13 @@ class Method:
     options : tuple of (str, object)
         Keyword arguments passed to ``runner``, ``block_runner`` and
         ``loader``: what tells methods that share a runner apart.
+
+    Everything that depends on the method reads these: the command line's
+    ``--method`` choices, the dispatch of :func:`epslog.observers.run.run_observers`
+    and of the streams that ``validate`` and ``estimate -o`` feed block by
+    block, which methods ``validate --method all`` marks as causal, whether
+    a recording gets a panel for the adaptive gain, what the batch's fork
+    server loads, and what ``tune --search`` may vary.
     """
 
     name: str
@@ -81,7 +88,7 @@ class Method:
     tunable: tuple[str, ...]
     default_vary: tuple[str, ...]
     runner: str
-    block_runner: str | None
+    stream: str
     loader: str
     tune_start: str
     fork_preload: bool = False
@@ -92,10 +99,6 @@ class Method:
         """Whether it computes the adaptive gain k5 of observer C."""
         return "kappa5" in self.outputs
 
-    @property
-    def streams(self) -> bool:
-        """Whether it can run block by block with bounded memory."""
-        return self.block_runner is not None
 
     def run(self, time, wheel_velocity, torsion_bar_torque, motor_torque, params, *, restarts=(), source="<memory>"):
         """Run it over sampled signals (see :func:`epslog.observers.run_observers`)."""
@@ -103,14 +106,21 @@ class Method:
                                      method=self.name, restarts=restarts, source=source,
                                      **dict(self.options))  # fmt: skip
 
-    def run_blocks(self, time, wheel_velocity, torsion_bar_torque, motor_torque, params, *, restarts=(), block,
-                   source="<memory>"):  # fmt: skip
-        """Run it block by block (see :func:`epslog.observers.iter_observers`); needs :attr:`streams`."""
-        if self.block_runner is None:
-            raise ValueError(f"method '{self.name}' does not run block by block")
-        return _resolve(self.block_runner)(time, wheel_velocity, torsion_bar_torque, motor_torque, params,
-                                           method=self.name, restarts=restarts, block=block, source=source,
-                                           **dict(self.options))  # fmt: skip
+    def open_stream(self, params, access):
+        """Open it on a log fed block by block (:class:`~epslog.observers.streams.BlockAccess`).
+
+        Returns an :class:`~epslog.observers.streams.EstimatorStream` whose
+        rack force has the rack friction taken out, as :func:`run` does.
+
+        Raises
+        ------
+        epslog.observers.streams.NotStreamable
+            The method cannot run on this log block by block.
+        """
+        from .streams import FrictionFree
+
+        inner = _resolve(self.stream)(params, access, method=self.name, **dict(self.options))
+        return FrictionFree(inner, params) if params.plant.F_c > 0 else inner
 
     def load(self) -> None:
         """Load its compiled loops into this process (what its first run would do)."""
@@ -142,7 +152,7 @@ _SLIDING_MODE = dict(
     tunable=_OBSERVER_KEYS,
     default_vary=("L1", "L2", "alpha", "beta", "epsilon"),
     runner="epslog.observers.run:run_sliding_mode",
-    block_runner="epslog.observers.run:iter_sliding_mode",
+    stream="epslog.observers.streams:open_sliding_mode",
     loader="epslog.observers.run:load_sliding_mode",
     tune_start="epslog.observers.run:observer_start",
     fork_preload=True,
@@ -153,8 +163,8 @@ _KALMAN = dict(
     tune_table="kalman",
     tunable=_KALMAN_KEYS,
     default_vary=("driver_torque_q", "rack_force_q"),
-    runner="epslog.observers.run:run_kalman_method",
-    block_runner=None,
+    runner="epslog.observers.kalman:run_kalman_method",
+    stream="epslog.observers.streams:open_kalman",
     loader="epslog.observers.run:load_kalman",
     tune_start="epslog.observers.run:kalman_start",
 )
@@ -186,11 +196,6 @@ METHODS: dict[str, Method] = {
     ),
 }  # fmt: skip
 DEFAULT_METHOD = "implicit"
-
-
-def method_names() -> tuple[str, ...]:
-    """The names of :data:`METHODS`, in order."""
-    return tuple(METHODS)
 
 
 def get_method(name: str | Method) -> Method:

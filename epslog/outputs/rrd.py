@@ -48,7 +48,7 @@ from ..observers.methods import get_method
 
 if TYPE_CHECKING:
     from ..log import Log
-    from ..observers.run import Estimates
+    from ..observers.estimates import Estimates
     from ..params import Params
     from ..references import References
 

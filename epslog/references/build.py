@@ -42,6 +42,7 @@ restarts (gaps), never across one.
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -145,6 +146,7 @@ def driver_torque_1a(
     window_s: float = DEFAULT_DERIV_WINDOW,
     polyorder: int = DEFAULT_DERIV_ORDER,
     step: float | None = None,
+    smoothed: Mapping[str, np.ndarray] | None = None,
 ) -> tuple[Reference, DerivativeSettings]:
     """``T_d_ref = J_s d(omega_s)/dt + d_s omega_s + y2`` from eq. (1a) [Nm].
 
@@ -167,6 +169,10 @@ def driver_torque_1a(
     step : float, optional
         The median sample step [s] of the whole log, where ``log`` is one
         block of it (see :func:`window_samples`).
+    smoothed : mapping of str to ndarray, optional
+        ``wheel_velocity`` and ``torsion_bar_torque`` through this very
+        filter already (:func:`epslog.references.residuals.prepare` of the
+        same window), so that they are not filtered twice.
 
     Returns
     -------
@@ -176,8 +182,13 @@ def driver_torque_1a(
     w, rate = window_samples(log.time, window_s, polyorder, step=step)
     y1 = log["wheel_velocity"]
     dy1 = savgol_derivative(log.time, y1, window=w, polyorder=polyorder, restarts=log.restarts)
-    y1s = savgol_smooth(y1, window=w, polyorder=polyorder, restarts=log.restarts)
-    y2s = savgol_smooth(log["torsion_bar_torque"], window=w, polyorder=polyorder, restarts=log.restarts)
+    smoothed = smoothed or {}
+    y1s = smoothed.get("wheel_velocity")
+    if y1s is None:
+        y1s = savgol_smooth(y1, window=w, polyorder=polyorder, restarts=log.restarts)
+    y2s = smoothed.get("torsion_bar_torque")
+    if y2s is None:
+        y2s = savgol_smooth(log["torsion_bar_torque"], window=w, polyorder=polyorder, restarts=log.restarts)
     p = params.plant
     values = p.J_s * dy1 + p.d_s * y1s + y2s
     ref = Reference(
@@ -198,16 +209,21 @@ def build_references(
     window_s: float = DEFAULT_DERIV_WINDOW,
     polyorder: int = DEFAULT_DERIV_ORDER,
     step: float | None = None,
+    t_d_ref: tuple[Reference, DerivativeSettings] | None = None,
 ) -> References:
     """All references ``log`` provides, and why the others are missing.
 
     See the module docstring for where each comes from; ``step`` as for
-    :func:`driver_torque_1a`.
+    :func:`driver_torque_1a`; ``t_d_ref``, the :func:`driver_torque_1a` of
+    the log's samples where the caller has it (of a block filtered with its
+    context around it).
     """
     refs: dict[str, Reference] = {}
     missing: dict[str, str] = {}
     beside: dict[str, Reference] = {}
-    recon, settings = driver_torque_1a(log, params, window_s=window_s, polyorder=polyorder, step=step)
+    if t_d_ref is None:
+        t_d_ref = driver_torque_1a(log, params, window_s=window_s, polyorder=polyorder, step=step)
+    recon, settings = t_d_ref
     r_m = params.plant.r_m
     # The testbed's own reference of each quantity (None where the log lacks its sensor) ...
     testbed = {

@@ -48,7 +48,7 @@ class Prepared:
     log: Log
     window: int
     smooth: Callable[[np.ndarray], np.ndarray]
-    derive: Callable[[np.ndarray], np.ndarray]
+    differences: Callable[[np.ndarray], np.ndarray]
     presmooth: Callable[[np.ndarray], np.ndarray]
     cache: dict = field(default_factory=dict)
 
@@ -61,7 +61,7 @@ class Prepared:
     def d(self, channel: str) -> np.ndarray:
         key = ("d", channel)
         if key not in self.cache:
-            self.cache[key] = self.derive(self.log[channel])
+            self.cache[key] = self.differences(self.s(channel))
         return self.cache[key]
 
     def friction_sign(self, r_m: float) -> np.ndarray:
@@ -88,9 +88,8 @@ def prepare(log: Log, name: str, *, window_s: float = DEFAULT_DERIV_WINDOW, poly
     def smooth(x):
         return savgol_smooth(x, window=window, polyorder=order, restarts=log.restarts)
 
-    def derive(x):
-        # the derivative of the smoothed signal, so that regressand and regressors pass the same filter
-        return _central_derivative(log.time, smooth(x), log.restarts)
+    # a derivative is of the smoothed signal, so that regressand and regressors pass the same filter
+    differences = CentralDifferences(log.time, log.restarts)
 
     short = max(5, (window // 4) | 1)
 
@@ -99,16 +98,56 @@ def prepare(log: Log, name: str, *, window_s: float = DEFAULT_DERIV_WINDOW, poly
         # friction term's regressor and leaves the reversals sharp
         return savgol_smooth(x, window=short, polyorder=2, restarts=log.restarts)
 
-    return Prepared(name=name, log=log, window=window, smooth=smooth, derive=derive, presmooth=presmooth)
+    return Prepared(name=name, log=log, window=window, smooth=smooth, differences=differences, presmooth=presmooth)
 
 
-def _central_derivative(t: np.ndarray, x: np.ndarray, restarts: Sequence[int]) -> np.ndarray:
-    """``dx/dt`` by central differences (second order at the ends), piecewise between gaps."""
-    out = np.empty_like(x)
-    bounds = [0, *sorted(r for r in restarts if 0 < r < x.size), x.size]
-    for a, b in zip(bounds[:-1], bounds[1:]):
-        out[a:b] = np.gradient(x[a:b], t[a:b], edge_order=2) if b - a > 2 else 0.0
-    return out
+class CentralDifferences:
+    """``dx/dt`` by central differences on the times ``t`` (second order at the ends), piecewise between gaps.
+
+    ``numpy.gradient(x, t, edge_order=2)`` of each piece, to the bit, with
+    its coefficients worked out once for every signal on the same times.
+    """
+
+    def __init__(self, t: np.ndarray, restarts: Sequence[int]):
+        bounds = [0, *sorted(r for r in restarts if 0 < r < t.size), t.size]
+        self.n = t.size
+        self.pieces = []
+        for a, b in zip(bounds[:-1], bounds[1:]):
+            self.pieces.append((a, b, _coefficients(t[a:b]) if b - a > 2 else None))
+
+    def __call__(self, x: np.ndarray) -> np.ndarray:
+        out = np.empty(self.n)
+        for a, b, coef in self.pieces:
+            if coef is None:
+                out[a:b] = 0.0
+                continue
+            f = x[a:b]
+            o = out[a:b]
+            if coef[0] == "uniform":
+                h = coef[1]
+                o[1:-1] = (f[2:] - f[:-2]) / (2.0 * h)
+                o[0] = (-1.5 / h) * f[0] + (2.0 / h) * f[1] + (-0.5 / h) * f[2]
+                o[-1] = (0.5 / h) * f[-3] + (-2.0 / h) * f[-2] + (1.5 / h) * f[-1]
+            else:
+                _, (ia, ib, ic), first, last = coef
+                o[1:-1] = ia * f[:-2] + ib * f[1:-1] + ic * f[2:]
+                o[0] = first[0] * f[0] + first[1] * f[1] + first[2] * f[2]
+                o[-1] = last[0] * f[-3] + last[1] * f[-2] + last[2] * f[-1]
+        return out
+
+
+def _coefficients(t: np.ndarray):
+    """The weights ``numpy.gradient`` gives the samples on the times ``t`` (its formulas, in its order)."""
+    dx = np.diff(t)
+    if (dx == dx[0]).all():
+        return ("uniform", dx[0])
+    dx1, dx2 = dx[0:-1], dx[1:]
+    interior = (-(dx2) / (dx1 * (dx1 + dx2)), (dx2 - dx1) / (dx1 * dx2), dx1 / (dx2 * (dx1 + dx2)))
+    d1, d2 = dx[0], dx[1]
+    first = (-(2.0 * d1 + d2) / (d1 * (d1 + d2)), (d1 + d2) / (d1 * d2), -d1 / (d2 * (d1 + d2)))
+    d1, d2 = dx[-2], dx[-1]
+    last = (d2 / (d1 * (d1 + d2)), -(d2 + d1) / (d1 * d2), (2.0 * d2 + d1) / (d2 * (d1 + d2)))
+    return ("spaced", interior, first, last)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -147,6 +186,39 @@ class EquationResidual:
                 "unit": self.unit, "samples": self.samples}  # fmt: skip
 
 
+def residual_terms(log: Log, params: Params, *, window_s: float = DEFAULT_DERIV_WINDOW,
+                   polyorder: int = DEFAULT_DERIV_ORDER, step: float | None = None,
+                   prepared: Prepared | None = None) -> dict[str, tuple[np.ndarray, np.ndarray]]:  # fmt: skip
+    """The two sides of eqs. (13) and (1b) with ``params`` on the log's samples, where it has their channels.
+
+    Each is ``(lhs, rhs)``, shapes (n,), the equation's regressand (what
+    ``identify`` fits) and what the plant with ``params`` makes of the other
+    terms; their difference is the residual.  The signals pass the filter
+    of :func:`prepare` (``step``: the whole log's median step where ``log``
+    is one block of it; ``prepared``: the log's filter where the caller has
+    it).  The filter is linear: each residual is filtered once, as a whole,
+    rather than term by term.
+    """
+    p = params.plant
+    prep = prepared if prepared is not None else prepare(log, log.source, window_s=window_s, polyorder=polyorder,
+                                                         step=step)  # fmt: skip
+    out = {}
+    if all(c in log for c in CHANNELS["13"]):
+        lhs = prep.d("torsion_bar_torque")
+        rhs = p.k_s * prep.smooth(log["wheel_velocity"] - log["motor_velocity"] / p.r_m)
+        out["13"] = (lhs, rhs)
+    if all(c in log for c in CHANNELS["1b"]):
+        omega_m = log["motor_velocity"]
+        raw = log["torsion_bar_torque"] + p.r_m * log["motor_torque"]
+        terms = raw - p.d_m * omega_m / p.r_m - p.r_t * log["rack_force"]
+        if p.F_c > 0:
+            terms = terms - p.r_t * p.F_c * prep.friction_sign(p.r_m)
+        lhs = prep.smooth(raw)
+        acc = prep.d("motor_velocity") / p.r_m
+        out["1b"] = (lhs, lhs - prep.smooth(terms) + p.J_t * acc)
+    return out
+
+
 def equation_residuals(
     log: Log, params: Params, *, window: slice = slice(None), window_s: float = DEFAULT_DERIV_WINDOW,
     polyorder: int = DEFAULT_DERIV_ORDER,
@@ -169,30 +241,32 @@ def equation_residuals(
     window_s, polyorder : float, int
         The filter's window [s] and degree (:func:`prepare`).
     """
-    p = params.plant
-    prep = prepare(log, log.source, window_s=window_s, polyorder=polyorder)
-    out = {}
-    # the filter is linear: each residual is filtered once, as a whole, rather than term by term
-    if all(c in log for c in CHANNELS["13"]):
-        lhs = prep.d("torsion_bar_torque")
-        rhs = p.k_s * prep.smooth(log["wheel_velocity"] - log["motor_velocity"] / p.r_m)
-        out["13"] = _residual("13", lhs[window], rhs[window])
-    if all(c in log for c in CHANNELS["1b"]):
-        omega_m = log["motor_velocity"]
-        raw = log["torsion_bar_torque"] + p.r_m * log["motor_torque"]
-        terms = raw - p.d_m * omega_m / p.r_m - p.r_t * log["rack_force"]
-        if p.F_c > 0:
-            terms = terms - p.r_t * p.F_c * prep.friction_sign(p.r_m)
-        lhs = prep.smooth(raw)
-        acc = prep.d("motor_velocity") / p.r_m
-        out["1b"] = _residual("1b", lhs[window], (lhs - prep.smooth(terms) + p.J_t * acc)[window])
-    return out
+    terms = residual_terms(log, params, window_s=window_s, polyorder=polyorder)
+    return {eq: ResidualSums(eq).add(lhs[window], rhs[window]).result() for eq, (lhs, rhs) in terms.items()}
 
 
-def _residual(eq: str, lhs: np.ndarray, rhs: np.ndarray) -> EquationResidual:
-    r = lhs - rhs
-    offset = float(np.mean(r)) if r.size else math.nan
-    rms = float(np.sqrt(np.mean((r - offset) ** 2))) if r.size else math.nan
-    scale = float(np.sqrt(np.mean((lhs - np.mean(lhs)) ** 2))) if r.size else math.nan
-    return EquationResidual(equation=eq, rms=rms, offset=offset, relative=rms / scale if scale > 0 else math.nan,
-                            samples=int(r.size))  # fmt: skip
+class ResidualSums:
+    """The :class:`EquationResidual` of one equation over samples fed block by block (mergeable moments)."""
+
+    def __init__(self, equation: str):
+        from ..numerics.stats import Moments
+
+        self.equation = equation
+        self.residual = Moments()
+        self.lhs = Moments()
+
+    def add(self, lhs: np.ndarray, rhs: np.ndarray) -> ResidualSums:
+        """Add the samples that follow: the equation's two sides, shape (m,); returns ``self``."""
+        self.residual.add(lhs - rhs)
+        self.lhs.add(lhs)
+        return self
+
+    def result(self) -> EquationResidual:
+        """The residual's RMS about its mean, its mean and its share of the equation's terms."""
+        r = self.residual
+        if r.n == 0:
+            nan = math.nan
+            return EquationResidual(equation=self.equation, rms=nan, offset=nan, relative=nan, samples=0)
+        rms, scale = r.std, self.lhs.std
+        return EquationResidual(equation=self.equation, rms=rms, offset=float(r.mean),
+                                relative=rms / scale if scale > 0 else math.nan, samples=int(r.n))  # fmt: skip

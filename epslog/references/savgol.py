@@ -13,6 +13,7 @@ windows.  The tests check it against scipy.
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Sequence
 
@@ -23,11 +24,14 @@ from ..numerics.stats import median
 from .settings import DEFAULT_DERIV_ORDER
 
 
+@functools.cache  # one window and degree for every block and signal of a log: the pseudo-inverse once
 def _design(window: int, polyorder: int) -> tuple[np.ndarray, np.ndarray]:
     half = window // 2
     x = np.arange(-half, half + 1, dtype=np.float64)
     vander = np.vander(x, polyorder + 1, increasing=True)  # (window, polyorder + 1)
-    return x, np.linalg.pinv(vander)  # (polyorder + 1, window): y -> polynomial coefficients
+    pinv = np.linalg.pinv(vander)  # (polyorder + 1, window): y -> polynomial coefficients
+    x.flags.writeable = pinv.flags.writeable = False  # shared by every call: read only
+    return x, pinv
 
 
 def savgol_filter(y: np.ndarray, window: int, polyorder: int, *, deriv: int = 0) -> np.ndarray:

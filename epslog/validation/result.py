@@ -16,7 +16,7 @@ from .settings import Segment, ValidationSettings
 
 if TYPE_CHECKING:
     from ..metrics.core import QuantityMetrics
-    from ..observers.run import Estimates
+    from ..observers.estimates import Estimates
     from ..references.build import DerivativeSettings, References
     from ..references.residuals import EquationResidual
 

@@ -1,6 +1,6 @@
-"""Validation of the observers against a log's references: what ``epslog validate`` does.
+"""Validation of the estimators against a log's references: what ``epslog validate`` does.
 
-:func:`validate_log` runs the observers over a log, builds the references
+:func:`validate_log` runs an estimator over a log, builds the references
 (:mod:`epslog.references`), and computes the error metrics
 (:mod:`epslog.metrics`) of each estimated quantity that has a reference:
 
@@ -21,39 +21,53 @@
     reconstruction's own error against the driver torque channel is
     reported in :attr:`ValidationResult.reconstruction`.
 
+It also reports the residuals of eqs. (13) and (1b) with the parameters in
+use (:mod:`epslog.references.residuals`): whether they fit the log at all.
+
 The metrics are computed over the evaluation window from ``skip`` seconds
 after the first sample to the last (the start-up transient is skipped;
 the convergence time is measured from the first sample), and over named
 segments of the log's time when asked.  The tolerance band of ``in_band``
 and ``convergence_s`` is ``band`` (default 5 %) of the reference's largest
-magnitude over the window unless given in SI units per quantity.  How a log
-is validated travels as one :class:`~epslog.settings.ValidationSettings`.
+magnitude over the window unless given in SI units per quantity.
+
+There is one path: the log's blocks (:mod:`.blocks`) into one accumulator
+(:mod:`.accumulate`).  A log in memory is one block, and its result holds
+the estimates and references; a long file whose format reads in blocks
+(:func:`epslog.io.blocks.open_blocks`, Parquet from :data:`STREAM_ROWS` rows)
+is validated a row group at a time, with the estimator's own stream
+(:meth:`Method.open_stream <epslog.observers.methods.Method.open_stream>`),
+in memory that does not grow with the log's length, and gives the same
+sections and numbers to round-off, with traces decimated for the reports.
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
+from dataclasses import replace
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-import numpy as np
-
 from ..errors import DataError
-from ..log import Log
-from ..metrics import compute_metrics, lag_grid
-from ..observers.methods import DEFAULT_METHOD
-from ..observers.run import Estimates
+from ..log import REQUIRED, Log
+from ..observers.methods import DEFAULT_METHOD, get_method
+from ..observers.streams import NotStreamable
 from ..params import Params, load_params
 from ..quantities import BESIDE, ESTIMATED
-from ..references import References
-from .blocks import NotStreamable, runs_in_blocks
-from .blocks import check_finite as _check_finite
+from ..runtime.prefetch import prefetched
+from .accumulate import Accumulator, BandsNeeded, Findings
+from .blocks import CHANNELS, FILTERED, LogBlocks, check_finite, contexts, file_blocks, memory_blocks, with_context
 from .result import ReconstructionCheck, SegmentResult, Trace, ValidationResult
-from .settings import Segment, ValidationSettings
+from .settings import DEFAULT_TRACE_POINTS, ValidationSettings
 
 if TYPE_CHECKING:
     from ..io import ReadOptions
+    from ..references.build import References
+
+#: Samples per block of a long file (a Parquet row group of epslog's own tables).
+BLOCK = 131_072
+#: Parquet logs of fewer rows are read whole: their blocks would bound little (35 min at 1 kHz: 260 MB).
+STREAM_ROWS = 1 << 21
 
 
 def validate_log(
@@ -78,13 +92,13 @@ def validate_log(
         The estimator (:data:`epslog.observers.methods.METHODS`).
     settings : ValidationSettings, optional
         Window, segments, tolerance bands, the differentiator of ``T_d_ref``;
-        the defaults of :class:`~epslog.settings.ValidationSettings` if not given.
+        the defaults of :class:`~epslog.validation.settings.ValidationSettings` if not given.
     name : str, optional
         How the log is named in the result (its ``source`` by default).
     block : int, optional
-        Compute it ``block`` samples at a time, as for a long file
-        (:mod:`epslog.streaming`: the metrics to round-off, decimated traces,
-        no estimates); ignored where the method cannot run so on this log.
+        Feed it ``block`` samples at a time, as a long file is fed (the
+        metrics to round-off, decimated traces, no estimates kept); by
+        default the log is one block.
 
     Returns
     -------
@@ -96,162 +110,127 @@ def validate_log(
         Unknown method, a channel missing, non-finite reference values, a
         window or segment without samples.
     """
-    from ..observers.run import estimate
-    from ..references import build_references
+    get_method(method)
     settings = settings if settings is not None else ValidationSettings()
     source = name or log.source
     if len(log) < 3:
         raise DataError(f"{source}: {len(log)} samples, too few to validate")
-    if block is not None and runs_in_blocks(method):
-        result = _validate_in_blocks(log, params, method=method, settings=settings, source=source, block=block)
-        if result is not None:  # else the whole-log path
-            return result
-    est = estimate(log, params, method=method)
-    estimates = _checked_estimates(est, source)
-    refs = build_references(log, params, window_s=settings.deriv_window, polyorder=settings.deriv_order)
-    first, t = _window_start(log, settings.skip, source), log.time
-    window = (float(t[first]), float(t[-1]))
-    pairs = _pairs(estimates, refs, source)
-    bands = {q: _band(r[first:], q, settings) for q, (_, r, _) in pairs.items()}
-    grid = lag_grid(t[first:])  # the lag's resampling, shared by every quantity over the window
-    quantities = {q: compute_metrics(t, e, r, band=bands[q], window=window, max_lag_s=settings.max_lag, grid=grid)
-                  for q, (e, r, _) in pairs.items()}  # fmt: skip
-    return ValidationResult(
-        log=source,
-        method=method,
-        params_source=params.source,
-        settings=settings,
-        window=window,
-        quantities=quantities,
-        references={q: src for q, (_, _, src) in pairs.items()},
-        ground_truth=tuple(q for q in pairs if q in refs.references and refs.references[q].truth),
-        missing=dict(refs.missing),
-        segments={seg.name: _segment_result(seg, t, pairs, bands, settings, source) for seg in settings.segments},
-        reconstruction=_reconstruction_check(refs, t, window, bands, settings, grid),
-        derivative=refs.derivative,
-        traces={q: Trace(time=t[first:], estimate=e[first:], reference=r[first:]) for q, (e, r, _) in pairs.items()},
-        samples=len(log),
-        window_samples=len(log) - first,
-        estimates=est,
-        reference_set=refs,
-        residuals=_residuals(log, params, first, settings),
-    )
+    blocks = memory_blocks(log, settings, block=block, source=source)
+    points = None if block is None or block >= len(log) else DEFAULT_TRACE_POINTS
+    return run_validation(blocks, params, method=method, settings=settings, source=source, trace_points=points)
 
 
-def _checked_estimates(est: Estimates, source: str) -> dict[str, np.ndarray]:
-    """The estimated quantities by name; a non-finite estimate is an error naming its first bad sample."""
-    estimates = {q: getattr(est, q) for q in ESTIMATED}
-    for q, values in estimates.items():
-        _check_finite(values, source=source, channel=q, what="estimate")
-    return estimates
+def run_validation(blocks: LogBlocks, params: Params, *, method: str, settings: ValidationSettings, source: str,
+                   trace_points: int | None) -> ValidationResult:  # fmt: skip
+    """The validation of a log given as blocks (:mod:`.blocks`), every section of the result.
 
-
-def _residuals(log: Log, params: Params, first: int, settings: ValidationSettings) -> dict:
-    from ..references.residuals import equation_residuals
-
-    return equation_residuals(log, params, window=slice(first, None), window_s=settings.deriv_window,
-                              polyorder=settings.deriv_order)
-
-
-def _validate_in_blocks(log: Log, params: Params, *, method: str, settings: ValidationSettings, source: str,
-                        block: int) -> ValidationResult | None:  # fmt: skip
-    """:func:`validate_log` of a log in memory, computed block by block (:mod:`epslog.streaming`).
-
-    ``None`` where the method does not run on this log in blocks (the Kalman filter on a log with gaps).
+    Raises
+    ------
+    NotStreamable
+        The method cannot run on these blocks (the Kalman methods on a file with gaps).
     """
-    from .blocks import validate_memory
-
+    if blocks.facts.n < 3:
+        raise DataError(f"{source}: {blocks.facts.n} samples, too few to validate")
     try:
-        blocks = validate_memory(log, params, method=method, settings=settings, source=source, block=block)
-    except NotStreamable:
-        return None
-    return _from_blocks(blocks, params=params, method=method, settings=settings, source=source)
+        found, kept = _fed(blocks, params, method=method, settings=settings, source=source,
+                           trace_points=trace_points, bands=None)  # fmt: skip
+    except BandsNeeded as exc:  # an estimate far off left too many samples to decide: again, the bands known
+        found, kept = _fed(blocks, params, method=method, settings=settings, source=source,
+                           trace_points=trace_points, bands=exc.bands)  # fmt: skip
+    return _result(found, kept, blocks, params=params, method=method, settings=settings, source=source)
 
 
-def _from_blocks(blocks, *, params: Params, method: str, settings: ValidationSettings, source: str) -> ValidationResult:
-    """The :class:`ValidationResult` of :func:`epslog.streaming.validate_blocks`' metrics."""
-    refs = blocks.references_set
-    recon = blocks.reconstruction
+def _fed(blocks: LogBlocks, params: Params, *, method: str, settings: ValidationSettings, source: str,
+         trace_points: int | None, bands) -> tuple[Findings, dict]:  # fmt: skip
+    """The accumulator fed every block: its findings, and the first block's reference set (with a log of one
+    block, its estimates too)."""
+    import numpy as np
+
+    from ..references.savgol import window_samples
+
+    facts = blocks.facts
+    whole = blocks.whole is not None
+    acc = Accumulator(facts, settings, bands=bands, trace_points=trace_points, one_block=whole)
+    w, _ = window_samples(np.zeros(2), settings.deriv_window, settings.deriv_order, step=facts.step)
+    kept: dict = {}
+
+    def prepared(stream):  # each block read, estimated, its references filtered (ahead of the metrics, on a long log)
+        for a, log, before, after in contexts(blocks.blocks, w):
+            local = [r - a for r in facts.restarts if a <= r < a + len(log)]
+            est = stream.feed(log.time, log["wheel_velocity"], log["torsion_bar_torque"], log["motor_torque"],
+                              restarts=[0, *local] if a == 0 else local)  # fmt: skip
+            estimates = {q: getattr(est, q) for q in ESTIMATED}
+            for q, values in estimates.items():
+                check_finite(values, source=source, channel=q, what="estimate", offset=a)
+            yield a, log, est, estimates, _block_references(log, before, after, a, params, settings, facts, source)
+
+    with get_method(method).open_stream(params, blocks.access) as stream:
+        work = prepared(stream)
+        for a, log, est, estimates, (refs, recon, terms, ref_set) in (work if whole else prefetched(work)):
+            acc.feed(a, log.time, estimates, refs, reconstruction=recon, residuals=terms)
+            if not kept:
+                kept["references"] = ref_set
+                if whole:
+                    kept["estimates"] = est
+    return acc.result(), kept
+
+
+def _block_references(log: Log, before: Log | None, after: Log | None, a: int, params: Params,
+                      settings: ValidationSettings, facts, source: str):  # fmt: skip
+    """The block's references, what makes ``T_d_ref``'s check, the residuals' two sides, and the reference set
+    they come from.
+
+    The filtered ones (``T_d_ref``, the residuals) are computed on the
+    block with its context around it, so that the zero-phase filters see
+    what they see on the whole log, and through one filter (each channel
+    smoothed once); each reference is checked finite (its first bad row
+    named).
+    """
+    from ..references.build import build_references, driver_torque_1a
+    from ..references.residuals import prepare, residual_terms
+
+    x, lo = with_context(log, before, after, a=a, restarts=facts.restarts, channels=FILTERED)
+    hi = lo + len(log)
+    filt = {"window_s": settings.deriv_window, "polyorder": settings.deriv_order, "step": facts.step}
+    prep = prepare(x, source, **filt)
+    t_d_ref, derivative = driver_torque_1a(x, params, **filt, smoothed={c: prep.s(c) for c in REQUIRED[:2]})
+    t_d_ref = replace(t_d_ref, values=t_d_ref.values[lo:hi])
+    ref_set = build_references(log, params, **filt, t_d_ref=(t_d_ref, derivative))
+    refs = {}
+    named = [(q, ref_set.references.get(q), q) for q in ESTIMATED] + [(n, r, BESIDE[n]) for n, r in ref_set.beside.items()]
+    for name, ref, quantity in named:
+        if ref is not None:
+            check_finite(ref.values, source=source, channel=ref.channel or name, what="channel", offset=a)
+            refs[name] = (ref.values, ref.source, quantity)
+    recon = None
+    if ref_set.reconstruction is not None:  # T_d_ref, reported beside the channel, against the channel
+        recon = (next(n for n, r in ref_set.beside.items() if r is ref_set.reconstruction), "driver_torque",
+                 ref_set.reconstruction.source)  # fmt: skip
+    terms = {eq: (lhs[lo:hi], rhs[lo:hi]) for eq, (lhs, rhs) in residual_terms(x, params, prepared=prep).items()}
+    return refs, recon, terms, ref_set
+
+
+def _result(found: Findings, kept: dict, blocks: LogBlocks, *, params: Params, method: str,
+            settings: ValidationSettings, source: str) -> ValidationResult:  # fmt: skip
+    """The :class:`ValidationResult` of what the accumulator found."""
+    facts = blocks.facts
+    refs: References = kept["references"]
+    recon = found.reconstruction
     return ValidationResult(
-        log=source, method=method, params_source=params.source, settings=settings, window=blocks.window,
-        quantities=blocks.quantities, references=blocks.references, missing=dict(refs.missing),
-        segments={seg.name: SegmentResult(segment=seg, window=blocks.segments[seg.name][0],
-                                          quantities=blocks.segments[seg.name][1]) for seg in settings.segments},
+        log=source, method=method, params_source=params.source, settings=settings,
+        window=(facts.window.t0, facts.window.t1), quantities=found.quantities, references=dict(found.sources),
+        ground_truth=tuple(q for q in found.quantities if q in refs.references and refs.references[q].truth),
+        missing=dict(refs.missing),
+        segments={seg.name: SegmentResult(segment=seg, window=(facts.segments[seg.name].t0, facts.segments[seg.name].t1),
+                                          quantities=found.segments[seg.name]) for seg in settings.segments},
         reconstruction=None if recon is None else ReconstructionCheck(
             source=refs.reconstruction.source, metrics=recon,
             max_abs_over_peak=recon.max_abs / recon.peak if recon.peak > 0 else math.nan),
-        derivative=refs.derivative, samples=blocks.samples, window_samples=blocks.window_samples,
-        traces={q: Trace(time=t, estimate=e, reference=r) for q, (t, e, r) in blocks.traces.items()},
+        derivative=refs.derivative, samples=facts.n, window_samples=facts.window.n,
+        traces={q: Trace(time=t, estimate=e, reference=r) for q, (t, e, r) in found.traces.items()},
+        estimates=kept.get("estimates"), reference_set=refs if blocks.whole is not None else None,
+        residuals=found.residuals,
     )  # fmt: skip
-
-
-def _window_start(log: Log, skip: float, source: str) -> int:
-    """The first sample of the evaluation window, ``skip`` seconds after the first."""
-    t = log.time
-    first = int(np.searchsorted(t, float(t[0]) + skip, "left"))  # the window: t[first:] (time increases)
-    if t.size - first < 3:
-        raise DataError(
-            f"{source}: skipping the first {skip:g} s leaves {t.size - first} samples "
-            f"(the log lasts {log.duration:.3f} s); use a shorter --skip"
-        )
-    return first
-
-
-def _pairs(estimates: Mapping[str, np.ndarray], refs: References,
-           source: str) -> dict[str, tuple[np.ndarray, np.ndarray, str]]:  # fmt: skip
-    """Each validated quantity's (estimate, reference, where the reference comes from), in output order."""
-    pairs: dict[str, tuple[np.ndarray, np.ndarray, str]] = {}
-    for q in ESTIMATED:
-        ref = refs.references.get(q)
-        if ref is None:
-            continue
-        _check_finite(ref.values, source=source, channel=ref.channel or q, what="channel")
-        pairs[q] = (estimates[q], ref.values, ref.source)
-    for name, ref in refs.beside.items():
-        _check_finite(ref.values, source=source, channel=ref.channel or name, what="channel")
-        pairs[name] = (estimates[BESIDE[name]], ref.values, ref.source)
-    return pairs
-
-
-def _band(reference: np.ndarray, quantity: str, settings: ValidationSettings) -> float:
-    """The tolerance band of ``quantity``: given, else a share of the reference's peak over the window."""
-    band = settings.tolerance(quantity)
-    if band is None:
-        peak = float(np.max(np.abs(reference)))
-        band = settings.band * peak if peak > 0 else settings.band
-    return band
-
-
-def _segment_result(seg: Segment, t: np.ndarray, pairs, bands: Mapping[str, float], settings: ValidationSettings,
-                    source: str) -> SegmentResult:  # fmt: skip
-    """The metrics over one segment of the log's time."""
-    sel = (t >= seg.start) & (t <= seg.end)
-    count = int(np.count_nonzero(sel))
-    if count < 3:
-        raise DataError(
-            f"{source}: segment '{seg.name}' holds {count} sample{'s' if count != 1 else ''} "
-            f"(the log spans {t[0]:.3f} to {t[-1]:.3f} s)"
-        )
-    ts = t[sel]
-    grid = lag_grid(ts)
-    return SegmentResult(
-        segment=seg,
-        window=(float(ts[0]), float(ts[-1])),
-        quantities={q: compute_metrics(ts, e[sel], r[sel], band=bands[q], max_lag_s=settings.max_lag, grid=grid)
-                    for q, (e, r, _) in pairs.items()},  # fmt: skip
-    )
-
-
-def _reconstruction_check(refs: References, t: np.ndarray, window, bands, settings: ValidationSettings,
-                          grid) -> ReconstructionCheck | None:  # fmt: skip
-    """``T_d_ref`` of eq. (1a) against the log's ``driver_torque`` channel, where it has one."""
-    if refs.reconstruction is None:
-        return None
-    truth = refs.references["driver_torque"].values
-    m = compute_metrics(t, refs.reconstruction.values, truth, band=bands["driver_torque"], window=window,
-                        max_lag_s=settings.max_lag, grid=grid)  # fmt: skip
-    return ReconstructionCheck(source=refs.reconstruction.source, metrics=m,
-                               max_abs_over_peak=m.max_abs / m.peak if m.peak > 0 else math.nan)  # fmt: skip
 
 
 def validate_file(
@@ -287,33 +266,29 @@ def validate_file(
     rrd_max_samples : int, optional
         Longest log recorded sample by sample (see :class:`epslog.outputs.rrd.RrdWriter`).
     trace_points : int, optional
-        For a log validated block by block (:mod:`epslog.streaming`), the
-        samples its traces keep (decimated as :meth:`ValidationResult.decimated`
-        does; :data:`epslog.settings.DEFAULT_TRACE_POINTS` by default); a log
-        read whole keeps every sample of the window.
+        For a log validated block by block, the samples its traces keep
+        (decimated as :meth:`ValidationResult.decimated` does;
+        :data:`~epslog.validation.settings.DEFAULT_TRACE_POINTS` by default);
+        a log read whole keeps every sample of the window.
     """
     from ..files import check_output_folder
 
     for out in (json_path, rrd):  # a folder missing or read-only: said before the log is read
         if out is not None:
             check_output_folder(out)
+    get_method(method)
     params = params if isinstance(params, Params) else load_params(params)
     settings = settings if settings is not None else ValidationSettings()
-    if rrd is None:  # a long Parquet log block by block, in bounded memory (epslog.streaming)
-        from .blocks import validate_parquet
-        from .settings import DEFAULT_TRACE_POINTS
+    result = None
+    if rrd is None:  # a long log block by block, in bounded memory
+        result = _validate_in_blocks(path, params, method=method, settings=settings, read=read,
+                                     trace_points=DEFAULT_TRACE_POINTS if trace_points is None else trace_points)
+    log = None
+    if result is None:
+        from ..io import read_log
 
-        blocks = validate_parquet(path, params, method=method, settings=settings, read=read,
-                                  trace_points=DEFAULT_TRACE_POINTS if trace_points is None else trace_points)
-        if blocks is not None:
-            result = _from_blocks(blocks, params=params, method=method, settings=settings, source=str(path))
-            if json_path is not None:
-                result.write_json(json_path, inputs=[path])
-            return result
-    from ..io import read_log
-
-    log = read_log(path, read)
-    result = validate_log(log, params, method=method, settings=settings, name=str(path))
+        log = read_log(path, read)
+        result = validate_log(log, params, method=method, settings=settings, name=str(path))
     if json_path is not None:
         result.write_json(json_path, inputs=[path])
     if rrd is not None:
@@ -325,3 +300,23 @@ def validate_file(
             references=result.reference_set, metrics_markdown=metrics_markdown(result), max_samples=rrd_max_samples,
         )  # fmt: skip
     return result
+
+
+def _validate_in_blocks(path, params: Params, *, method: str, settings: ValidationSettings,
+                        read: ReadOptions | None, trace_points: int) -> ValidationResult | None:  # fmt: skip
+    """The validation of a long file block by block, or ``None`` where it is to be read whole."""
+    from ..align.series import DEFAULT_GAP_FACTOR
+    from ..io.blocks import ReadWhole, open_blocks
+    from ..runtime.memory import release_freed_memory
+
+    reader = open_blocks(path, read, min_rows=STREAM_ROWS, block=BLOCK, channels=CHANNELS)
+    if reader is None:
+        return None
+    gap = DEFAULT_GAP_FACTOR if read is None or read.gap_factor is None else read.gap_factor
+    try:
+        blocks = file_blocks(reader, settings, gap_factor=gap, source=str(path))
+        release_freed_memory()  # what the scan left scattered in the heap would add to the blocks' peak
+        return run_validation(blocks, params, method=method, settings=settings, source=str(path),
+                              trace_points=trace_points)  # fmt: skip
+    except (ReadWhole, NotStreamable):
+        return None
