@@ -16,7 +16,8 @@ from epslog.batch.logs import collect_logs
 from epslog.errors import EpslogError, InputFileError, MappingError
 from epslog.io import SUFFIXES, ReadOptions, detect_format, open_source, read_log, read_table, suffixes
 from epslog.io.info import describe_file
-from epslog.io.registry import FORMATS, SPECIFIC_OPTIONS, Format, format_named, resolve
+from epslog.io.options import FORMAT_OPTIONS
+from epslog.io.registry import FORMATS, Format, format_named, resolve
 from epslog.log import REQUIRED
 from epslog.testing.writers import (
     McapTopic,
@@ -216,7 +217,7 @@ def test_an_unknown_suffix_lists_the_known_ones(tmp_path):
         detect_format(bad)
 
 
-REFUSALS = [(fmt, option) for fmt in FORMATS for option in SPECIFIC_OPTIONS if option not in fmt.takes]
+REFUSALS = [(fmt, o.name) for fmt in FORMATS for o in FORMAT_OPTIONS if o.name not in fmt.takes]
 
 
 @pytest.mark.parametrize(("fmt", "option"), REFUSALS, ids=[f"{f.name}-{o}" for f, o in REFUSALS])

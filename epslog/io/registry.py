@@ -9,6 +9,11 @@ the suffixes ``epslog batch`` looks for in a folder (:func:`suffixes`).
 What the file holds, group by group, is the opened source's own
 (:meth:`epslog.io.source.Source.groups`).
 
+The options only some formats take (a time source, a comment marker, DBC
+files, a CAN channel) are declared in :data:`epslog.io.options.FORMAT_OPTIONS`,
+beside the :class:`~epslog.io.options.ReadOptions` built from them; an entry
+here names those it takes and why it refuses the others.
+
 Adding a format is its reader module and one entry here.  An entry names its
 functions as ``"module:function"`` strings, imported on first use: the
 readers pull in pyarrow, asammdf, mcap or rerun, which ``epslog --help`` and
@@ -24,21 +29,13 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from ..errors import EpslogError, InputFileError, MappingError
-from .options import DEFAULT_COMMENT
+from .options import FORMAT_OPTIONS
 
 if TYPE_CHECKING:
     from .mapping import ChannelMap
     from .options import ReadOptions
     from .source import Source
     from .table import Table
-
-#: The reading options only some formats take: the mapping's ``time`` entry,
-#: :attr:`ReadOptions.time_source`, :attr:`ReadOptions.comment` (another
-#: marker than the default), the DBC files (:attr:`ReadOptions.dbc` and the
-#: mapping's ``dbc``) and :attr:`ReadOptions.can_channel`, checked in this order.
-SPECIFIC_OPTIONS = ("time", "time_source", "comment", "dbc", "can_channel")
-#: How messages name the options of :data:`SPECIFIC_OPTIONS` given as values of ReadOptions.
-_OPTION_TEXT = {"time_source": "a time source", "dbc": "a DBC", "can_channel": "a CAN channel"}
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -70,10 +67,12 @@ class Format:
         For a format whose log is a directory (a ROS 2 bag): the file every
         such directory holds (``metadata.yaml``); ``None`` for file formats.
     takes : frozenset of str
-        Which of :data:`SPECIFIC_OPTIONS` apply to the format.
+        The names of the format-specific options that apply to the format
+        (:data:`epslog.io.options.FORMAT_OPTIONS`).
     refusals : mapping of str to str
-        For the options of :data:`SPECIFIC_OPTIONS` it does not take, how its
-        samples are timed instead: the end of the message that refuses them.
+        For options it does not take, why (how its samples are timed
+        instead): the end of the message that refuses them; the option's
+        own reason for the others.
     """
 
     name: str
@@ -94,9 +93,12 @@ class Format:
             raise ValueError(f"format '{self.name}': suffix '{bad[0]}' is not lower case with a leading dot")
         if self.magic is not None and not self.no_magic:
             raise ValueError(f"format '{self.name}': magic bytes need the message for a file without them")
-        unknown = sorted((set(self.takes) | set(self.refusals)) - set(SPECIFIC_OPTIONS))
+        unknown = sorted((set(self.takes) | set(self.refusals)) - {o.name for o in FORMAT_OPTIONS})
         if unknown:
             raise ValueError(f"format '{self.name}': unknown reading option '{unknown[0]}'")
+        both = sorted(set(self.takes) & set(self.refusals))
+        if both:
+            raise ValueError(f"format '{self.name}': option '{both[0]}' is both taken and refused")
 
     def open(self, path: Path, options: ReadOptions, *, notes: list[str]) -> Source:
         """Open ``path`` (of this format) with ``options`` (its mapping parsed); warnings go to ``notes``."""
@@ -119,36 +121,33 @@ class Format:
         return resolve(self.describer)(details)
 
     def check_options(self, path: Path, options: ReadOptions, cmap: ChannelMap | None) -> None:
-        """Refuse an option of :data:`SPECIFIC_OPTIONS` the format does not take.
+        """Refuse a format-specific option the format does not take, given by ``options`` or the mapping.
+
+        The options are those of :data:`epslog.io.options.FORMAT_OPTIONS`, checked in their order.
 
         Raises
         ------
         MappingError
-            The mapping has a ``time`` entry and the format does not take one.
+            The mapping has a ``time`` entry or a ``dbc`` list and the format
+            does not take it.
         EpslogError
             A time source, another comment marker than the default, a DBC
             or a CAN channel is given and the format does not take it.
         """
-        for option in SPECIFIC_OPTIONS:
-            if option in self.takes:
+        for option in FORMAT_OPTIONS:
+            if option.name in self.takes:
                 continue
-            default = f"{self.display} files have no comment lines" if option == "comment" else None
-            why = self.refusals.get(option, default or f"{self.display} files do not take it")
-            if option == "time" and cmap is not None and cmap.get("time") is not None:
-                raise MappingError(
-                    f"{cmap.path}: a 'time' entry does not apply to {self.display} files, whose time is {why}"
-                )
-            if option == "dbc" and cmap is not None and getattr(cmap, "dbc", ()):
-                raise MappingError(f"{cmap.path}: a 'dbc' list does not apply to {self.display} files; {why}")
-            if option == "comment" and options.comment != DEFAULT_COMMENT:
-                takers = " and ".join(f.display for f in FORMATS if option in f.takes)
-                raise EpslogError(f"{path}: a comment marker applies to {takers} files; {why}")
-            given = {"time_source": options.time_source, "dbc": options.dbc or None,
-                     "can_channel": options.can_channel}  # fmt: skip
-            if option in given and given[option] is not None:
-                takers = [f.display for f in FORMATS if option in f.takes]
-                takers = ", ".join(takers[:-1]) + " and " + takers[-1] if len(takers) > 1 else takers[0]
-                raise EpslogError(f"{path}: {_OPTION_TEXT[option]} applies to {takers} files; {why}")
+            why = self.refusals.get(option.name, option.refused.format(display=self.display))
+            if cmap is not None and option.in_mapping is not None and option.in_mapping(cmap):
+                raise MappingError(f"{cmap.path}: " + option.mapping_text.format(display=self.display, why=why))
+            if option.field and option.given(getattr(options, option.name)):
+                raise EpslogError(f"{path}: {option.text} applies to {_takers(option.name)} files; {why}")
+
+
+def _takers(option: str) -> str:
+    """The formats that take ``option``, for messages: ``"MCAP, ROS 2 bag and ROS 1 bag"``."""
+    names = [f.display for f in FORMATS if option in f.takes]
+    return ", ".join(names[:-1]) + " and " + names[-1] if len(names) > 1 else "".join(names)
 
 
 def resolve(target: str) -> Callable:
@@ -249,6 +248,9 @@ _BY_NAME = {f.name: f for f in FORMATS}
 _BY_SUFFIX = {s: f for f in FORMATS for s in f.suffixes}
 if len(_BY_NAME) != len(FORMATS) or len(_BY_SUFFIX) != sum(len(f.suffixes) for f in FORMATS):
     raise ValueError("two log formats share a name or a suffix")
+_UNTAKEN = [o.name for o in FORMAT_OPTIONS if not any(o.name in f.takes for f in FORMATS)]
+if _UNTAKEN:
+    raise ValueError(f"no log format takes the reading option '{_UNTAKEN[0]}'")
 _HEAD = max(len(f.magic) for f in FORMATS if f.magic is not None)
 
 
@@ -303,6 +305,4 @@ def detect_format(path: Path) -> Format:
     return fmt
 
 
-__all__ = [
-    "FORMATS", "SPECIFIC_OPTIONS", "Format", "detect_format", "directory_format", "format_named", "resolve", "suffixes",
-]  # fmt: skip
+__all__ = ["FORMATS", "Format", "detect_format", "directory_format", "format_named", "resolve", "suffixes"]
