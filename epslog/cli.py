@@ -18,6 +18,7 @@ from pathlib import Path
 import click
 
 from .errors import EpslogError
+from .io.options import FORMAT_OPTIONS, ReadOptions
 from .observers.methods import DEFAULT_METHOD, METHODS
 from .sim.scenarios import SCENARIOS
 from .version import __version__
@@ -174,24 +175,27 @@ def _warnings_to_stderr():
 def log_read_options(func):
     """Add the options that say how to read a log, and pass them on as ``read``.
 
-    The options are ``--map FILE``, ``--rate HZ``, ``--time-source``,
-    ``--sort``, ``--fill``, ``--comment``, ``--dbc FILE`` and
-    ``--can-channel N``; the command gets them as one keyword argument
-    ``read``, the reading options of :func:`epslog.io.read_log`.  Warnings
-    about the input (a truncated MCAP file read up to the damage, samples
-    sorted on request) are printed as ``Warning:`` lines on stderr while the
-    command runs.
+    The options are ``--map FILE``, ``--rate HZ``, ``--sort`` and ``--fill``,
+    which every format takes, and a flag for each format-specific option of
+    :data:`epslog.io.options.FORMAT_OPTIONS` (``--time-source``,
+    ``--comment``, ``--dbc FILE``, ``--can-channel N``), built from its
+    declaration; the command gets them as one keyword argument ``read``, the
+    reading options of :func:`epslog.io.read_log`.  A flag left out leaves
+    its option's default.  Warnings about the input (a truncated MCAP file
+    read up to the damage, samples sorted on request) are printed as
+    ``Warning:`` lines on stderr while the command runs.
     """
+    flagged = [o for o in FORMAT_OPTIONS if o.flag is not None]
 
     @functools.wraps(func)
-    def wrapper(*args, map_path, rate, time_source, sort, fill, comment, dbc, can_channel, **kwargs):
-        from .io.options import ReadOptions
-
-        # not given: the default marker; given empty: no comment lines
-        marked = {} if comment is None else {"comment": comment or None}
+    def wrapper(*args, map_path, rate, sort, fill, **kwargs):
+        given = {}
+        for option in flagged:
+            value = kwargs.pop(option.name)
+            if value is not None and value != ():
+                given[option.name] = option.field_value(value)
         with _library_errors():
-            read = ReadOptions(mapping=map_path, rate=rate, time_source=time_source, sort=sort, fill=fill,
-                               dbc=tuple(dbc), can_channel=can_channel, **marked)
+            read = ReadOptions(mapping=map_path, rate=rate, sort=sort, fill=fill, **given)
         with _warnings_to_stderr():
             return func(*args, read=read, **kwargs)
 
@@ -200,22 +204,15 @@ def log_read_options(func):
                      help="Channel mapping (TOML): the file's name, unit, scale and offset of each canonical channel."),
         click.option("--rate", type=click.FloatRange(min=0, min_open=True), metavar="HZ",
                      help="Resample all channels onto a regular grid at HZ (default: the samples of wheel_velocity)."),
-        click.option("--time-source", metavar="SOURCE",
-                     help="MCAP and ROS bags: log (default), publish (MCAP), header (the header stamp), or a field path "
-                          "such as header.stamp."),
         click.option("--sort", is_flag=True,
                      help="Sort samples out of time order and drop duplicate timestamps (with a warning) instead of failing."),
         click.option("--fill", type=click.Choice(FILL_CHOICES),
                      help="Fill NaN or infinite values in required channels instead of failing: "
                           "interpolate linearly, or hold the last value."),
-        click.option("--comment", metavar="CHAR",
-                     help="CSV: lines starting with CHAR are comments (default '#'; '' for none); "
-                          "those above the header are the file's metadata."),
-        click.option("--dbc", type=click.Path(dir_okay=False, path_type=Path), metavar="FILE", multiple=True,
-                     help="CAN traces (BLF, ASC, candump, TRC) and MF4 bus logging: a DBC file decoding the frames "
-                          "(repeatable; besides the map's dbc list)."),
-        click.option("--can-channel", metavar="N",
-                     help="CAN traces and MF4 bus logging: read the frames of this bus only (1, 2, ... or can0)."),
+    ) + tuple(
+        click.option(o.flag, o.name, type=click.Path(dir_okay=False, path_type=Path) if o.file else None,
+                     metavar=o.metavar, multiple=o.multiple, help=o.help)
+        for o in flagged
     )  # fmt: skip
     for option in reversed(options):
         wrapper = option(wrapper)
