@@ -17,6 +17,7 @@ from pathlib import Path
 
 import click
 
+from .align.policies import FILL_POLICIES
 from .errors import EpslogError
 from .io.options import FORMAT_OPTIONS, ReadOptions
 from .observers.methods import DEFAULT_METHOD, METHODS
@@ -137,9 +138,6 @@ def _open_viewer(target: Path, folder: Path | None) -> None:
         open_viewer(target, remove=folder)
 
 
-FILL_CHOICES = ("interpolate", "hold")
-
-
 def _check_outputs(*paths: Path | None) -> None:
     """Refuse, before any log is read, an output whose folder is missing or not writable (exit code 4).
 
@@ -206,7 +204,7 @@ def log_read_options(func):
                      help="Resample all channels onto a regular grid at HZ (default: the samples of wheel_velocity)."),
         click.option("--sort", is_flag=True,
                      help="Sort samples out of time order and drop duplicate timestamps (with a warning) instead of failing."),
-        click.option("--fill", type=click.Choice(FILL_CHOICES),
+        click.option("--fill", type=click.Choice(FILL_POLICIES),
                      help="Fill NaN or infinite values in required channels instead of failing: "
                           "interpolate linearly, or hold the last value."),
     ) + tuple(
@@ -272,9 +270,9 @@ def view(log: Path, params_path: Path | None, method: str, read) -> None:
 
 @cli.command(short_help="Simulate a scenario with known ground truth as a log.")
 @click.option("--scenario", type=click.Choice(tuple(SCENARIOS)), default="paper", show_default=True,
-              help="paper: section IV of the paper; parking: lock to lock at standstill; "
-                   "lane_change: double lane change at 100 km/h; release: release tests (hands off the wheel "
-                   "at 3-5, 7.5-9.5 and 13-15 s).")
+              help="; ".join(f"{s.name}: {s.description}" + (" (hands off the wheel at " + ", ".join(
+                  f"{a:g}-{b:g}" for a, b in s.hands_off) + " s)" if s.hands_off else "")
+                  for s in SCENARIOS.values()) + ".")  # fmt: skip
 @click.option("-o", "--output", type=click.Path(dir_okay=False, path_type=Path), required=True,
               help="Log to write: .parquet or .csv.")
 @click.option("--seed", type=int, default=0, show_default=True, help="Seed of the sensor noise.")
@@ -338,7 +336,7 @@ def _parse_with(parser_name: str):
 def _validation_options(func):
     """The options ``validate`` and ``batch`` share; the command gets them as ``settings`` and ``gates``.
 
-    ``settings`` is the :class:`~epslog.settings.ValidationSettings` of
+    ``settings`` is the :class:`~epslog.validation.settings.ValidationSettings` of
     ``--skip``, ``--segment``, ``--tolerance``, ``--band``,
     ``--deriv-window`` and ``--deriv-order``; ``gates`` the parsed
     ``--fail-if`` conditions; ``--params`` passes through as ``params_path``.

@@ -110,3 +110,18 @@ class Log:
     def duration(self) -> float:
         """Time from the first to the last sample [s]."""
         return float(self.time[-1] - self.time[0]) if len(self) else 0.0
+
+    def to_pandas(self):
+        """The log as a ``pandas.DataFrame`` indexed by ``time`` [s], a column per channel.
+
+        Units (SI, those of :data:`UNITS` for the canonical channels) are in
+        ``DataFrame.attrs["units"]``; the restarts (the rows after gaps) in
+        ``DataFrame.attrs["restarts"]``.
+        """
+        import pandas as pd
+
+        frame = pd.DataFrame(dict(self.channels), index=pd.Index(self.time, name="time"))
+        frame.attrs["units"] = {"time": "s", **{k: UNITS[k] for k in self.channels if k in UNITS}}
+        frame.attrs["restarts"] = list(self.restarts)
+        frame.attrs["source"] = self.source
+        return frame

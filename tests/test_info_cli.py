@@ -10,7 +10,7 @@ import pyarrow.parquet as pq
 import pytest
 from click.testing import CliRunner
 
-from epslog.cli import FILL_CHOICES, cli
+from epslog.cli import cli
 from epslog.io import read_log
 from epslog.observers import estimate
 from epslog.testing.writers import (
@@ -155,10 +155,10 @@ def test_sort_and_fill_options(tmp_path):
     assert res.exit_code == 0, res.output
     assert res.stderr.startswith(f"Warning: {path}: column 'time': 2 samples out of time order (first at row 3 (line 4)) sorted")
     assert pq.read_table(out).num_rows == 4
-    assert FILL_CHOICES == ("interpolate", "hold")
     from epslog.align import FILL_POLICIES
 
-    assert FILL_CHOICES == FILL_POLICIES
+    assert FILL_POLICIES == ("interpolate", "hold")
+    assert all(f"--fill [{'|'.join(FILL_POLICIES)}]" in run(c, "--help").output for c in ("estimate", "info"))
 
 
 def truncated(path, tmp_path, fraction=0.5):

@@ -2,9 +2,18 @@
 
 :func:`align` takes channels on their own clocks (one clock for a table,
 one per topic or data group for MCAP and MDF4), checks the timestamps and
-values, and returns one :class:`~epslog.log.Log`.
+values, and returns one :class:`~epslog.log.Log`.  The names below are
+imported on first use, so that :mod:`.policies` loads no numpy.
 """
 
-from .series import DEFAULT_GAP_FACTOR, FILL_POLICIES, Clock, Series, align
+from __future__ import annotations
 
-__all__ = ["DEFAULT_GAP_FACTOR", "FILL_POLICIES", "Clock", "Series", "align"]
+from ..runtime.lazy import exports
+
+_EXPORTS = {"DEFAULT_GAP_FACTOR": "series", "Clock": "series", "Series": "series", "align": "series",
+            "FILL_POLICIES": "policies"}  # fmt: skip
+
+__all__ = sorted(_EXPORTS)
+
+
+__getattr__, __dir__ = exports(__name__, {name: f".{module}" for name, module in _EXPORTS.items()})

@@ -37,9 +37,8 @@ import numpy as np
 from ..errors import DataError, EpslogError, EpslogWarning
 from ..log import Log
 from ..numerics.stats import median
+from .policies import FILL_POLICIES
 
-#: Fill policies for NaN or infinite values (``fill=``).
-FILL_POLICIES = ("interpolate", "hold")
 #: A step longer than this many median sample periods is a gap.
 DEFAULT_GAP_FACTOR = 5.0
 

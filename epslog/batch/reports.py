@@ -2,7 +2,7 @@
 
 ``.json``
     Everything: options, every log's metrics, gates, errors, the baseline
-    comparison (:meth:`epslog.batch.BatchResult.to_dict`).
+    comparison (:meth:`epslog.batch.run.BatchResult.to_dict`).
 ``.md``
     A summary table to paste into a merge request, then the failed gates,
     the errors and the regressions.
@@ -44,7 +44,7 @@ _STATUS = {"passed": "pass", "failed": "FAIL", "error": "ERROR"}
 
 
 def write_report(path: str | Path, batch, *, inputs: Iterable[str | Path] = ()) -> Path:
-    """Write ``batch`` (a :class:`~epslog.batch.BatchResult`) in the format of ``path``'s suffix.
+    """Write ``batch`` (a :class:`~epslog.batch.run.BatchResult`) in the format of ``path``'s suffix.
 
     Parameters
     ----------
@@ -360,7 +360,7 @@ def svg_plot(
 def _html_plots(q: str, tr, r) -> tuple[str, str]:
     """The two plots of one quantity: estimate and reference, and the error with its band, over the window.
 
-    ``tr`` is the quantity's :class:`~epslog.validation.Trace`, decimated min/max per bucket of the estimate, the
+    ``tr`` is the quantity's :class:`~epslog.validation.result.Trace`, decimated min/max per bucket of the estimate, the
     reference and the error, so that the error plot spans exactly the ``max_abs`` of the table.
     """
     source = r.references.get(q, "reference")

@@ -200,7 +200,7 @@ def run_batch(
     settings : BatchSettings, optional
         The method, how each log is read and validated, the gates, the
         workers and the baseline to compare with (the defaults of
-        :class:`~epslog.settings.BatchSettings` if not given).  A metric of a
+        :class:`~epslog.batch.settings.BatchSettings` if not given).  A metric of a
         log that got worse than in the baseline by more than
         ``regression_tol`` (relative) is a regression.
     progress : callable, optional

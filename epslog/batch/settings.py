@@ -43,7 +43,7 @@ class BatchSettings:
     read : ReadOptions or None
         How each log is read (:class:`epslog.io.ReadOptions`).
     gates : tuple of Gate
-        Checked on each log (:func:`epslog.gates.parse_gate`).
+        Checked on each log (:func:`epslog.validation.gates.parse_gate`).
     jobs : int or None
         Worker processes; the number of cores by default; 1 runs in this process.
     baseline : Path or None

@@ -148,7 +148,7 @@ class IdentifyResult:
         The start parameters with the identified plant values, the bounds
         ``L1``, ``L2`` measured with them, and the sensor noise levels.
     parameters : dict of str to ParameterEstimate
-        Per plant key of :data:`~epslog.settings.IDENTIFIABLE`.
+        Per plant key of :data:`~epslog.identify.settings.IDENTIFIABLE`.
     equations : dict of str to EquationFit
         Per equation fitted.
     warnings : list of str

@@ -263,7 +263,7 @@ class CommonOptions:
 
     def __post_init__(self) -> None:
         # the messages are those of epslog.align.align, which checks the same values
-        from ..align.series import FILL_POLICIES
+        from ..align.policies import FILL_POLICIES
 
         if self.fill is not None and self.fill not in FILL_POLICIES:
             raise EpslogError(f"unknown fill policy '{self.fill}' (choose from {', '.join(FILL_POLICIES)})")

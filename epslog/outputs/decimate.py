@@ -15,7 +15,7 @@ series has an extreme, the others are kept at that sample too.  So:
 
 :class:`MinMaxBuckets` accumulates block by block (a long log is read in
 pieces; its length is known before), :func:`decimate` does it in one call.
-The HTML report's plots and traces (:meth:`epslog.validation.Trace.decimated`)
+The HTML report's plots and traces (:meth:`epslog.validation.result.Trace.decimated`)
 and the overview of a long Rerun recording (:mod:`epslog.outputs.rrd`) use it.
 """
 

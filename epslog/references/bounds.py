@@ -40,7 +40,7 @@ class BoundsEstimate:
     L1, L2 : float
         The measured bounds times ``margin``: the values to use.
     margin, percentile, window : float
-        How they were obtained (:class:`~epslog.settings.BoundsSettings`).
+        How they were obtained (:class:`~epslog.references.settings.BoundsSettings`).
     L2_sources : tuple of str
         Per log, where omega_t came from.
     gains : Gains

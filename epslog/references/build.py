@@ -25,7 +25,7 @@ testbed without the truth would see stay visible:
 
 The Savitzky-Golay differentiator fits a polynomial of degree ``polyorder``
 (default 3) by least squares over a centred window of
-:data:`~epslog.settings.DEFAULT_DERIV_WINDOW` = 40 ms (41 samples at 1 kHz; the odd number of samples nearest to the
+:data:`~epslog.references.settings.DEFAULT_DERIV_WINDOW` = 40 ms (41 samples at 1 kHz; the odd number of samples nearest to the
 window at the log's median sample rate, at least ``polyorder + 2``) and
 takes its slope at the centre: symmetric, so no phase lag.  The wheel
 velocity and the torque-sensor signal in the other two terms pass through

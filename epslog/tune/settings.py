@@ -15,7 +15,7 @@ from ..observers.methods import get_method
 
 @dataclass(frozen=True, kw_only=True)
 class SearchSettings:
-    """How ``tune --search`` searches (:func:`epslog.tune.run`).
+    """How ``tune --search`` searches (:func:`epslog.tune.run.search`).
 
     Attributes
     ----------

@@ -24,7 +24,7 @@ if TYPE_CHECKING:
 def metrics_markdown(result) -> str:
     """The metrics document of a validation: Markdown tables, a row per metric and a column per quantity.
 
-    ``result`` is a :class:`~epslog.validation.ValidationResult`.  The estimated quantities come in one
+    ``result`` is a :class:`~epslog.validation.result.ValidationResult`.  The estimated quantities come in one
     table and the testbed references reported beside ground truth in a second one (four columns each: narrow
     enough for the document panel); the reference each quantity was validated against follows.
     """
@@ -175,7 +175,7 @@ class ValidationResult:
     residuals : dict of str to EquationResidual
         The residuals of eqs. (13) and (1b) over the window with the
         parameters in use, where the log has their channels
-        (:func:`epslog.identify.equation_residuals`): whether the parameters
+        (:func:`epslog.references.residuals.equation_residuals`): whether the parameters
         fit the log at all.
     """
 
@@ -213,6 +213,26 @@ class ValidationResult:
         """
         table = self.quantities if segment is None else self.segments[segment].quantities
         return table[quantity].value(metric)
+
+    def to_pandas(self):
+        """The metrics as a ``pandas.DataFrame``: a row per span and quantity, a column per metric.
+
+        The index is ``(span, quantity)``, the span ``"window"`` (the
+        evaluation window) or a segment's name; beside the metrics of
+        :data:`~epslog.metrics.names.METRICS` (and ``band``, ``peak``, ``n``)
+        the columns ``unit`` and ``reference`` (where the reference comes from).
+        """
+        import pandas as pd
+
+        rows, index = [], []
+        spans = [("window", self.quantities), *((name, s.quantities) for name, s in self.segments.items())]
+        for span, table in spans:
+            for q, m in table.items():
+                index.append((span, q))
+                rows.append({**m.to_dict(), "unit": UNITS[q], "reference": self.references.get(q)})
+        frame = pd.DataFrame(rows, index=pd.MultiIndex.from_tuples(index, names=["span", "quantity"]))
+        frame.attrs["log"], frame.attrs["method"] = self.log, self.method
+        return frame
 
     def to_dict(self) -> dict:
         """The JSON form: ``{"log", "method", "window", "quantities": {...}, ...}``."""
