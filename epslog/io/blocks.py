@@ -3,7 +3,7 @@
 A format whose files come in pieces (a Parquet file's row groups) may
 declare a block reader in its registry entry
 (:attr:`~epslog.io.registry.Format.block_reader`):
-``open_blocks(path, options, *, min_rows, block)`` returns a
+``open_blocks(path, options, *, min_rows, block, channels)`` returns a
 :class:`BlockReader`, or ``None`` where the file is better read whole (it is
 short, or one piece).  :func:`open_blocks` picks it by the file's format.
 The validation of a long log then holds about one block of it in memory.

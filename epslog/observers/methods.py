@@ -68,7 +68,7 @@ class Method:
         Whether the batch's fork server loads it before forking workers
         (cheap: the loops built at install, no numba import).
     options : tuple of (str, object)
-        Keyword arguments passed to ``runner``, ``block_runner`` and
+        Keyword arguments passed to ``runner``, ``stream`` and
         ``loader``: what tells methods that share a runner apart.
 
     Everything that depends on the method reads these: the command line's

@@ -211,7 +211,7 @@ class BandScan:
         if self.first_index is None:
             self.first_index, self.t_first = a + c0, float(t[c0])
         if self.pending_next:
-            self.kept[-1][0, 3] = t[c0]
+            self.kept[-1][-1, 3] = t[c0]
             self.pending_next = False
         tracking = self.band is None and math.isnan(self.sure.converged_at) and not self.overflow
         if self.band is None:

@@ -72,7 +72,7 @@ STREAM_ROWS = 1 << 21
 
 def validate_log(
     log: Log,
-    params: Params,
+    params: Params | None = None,
     *,
     method: str = DEFAULT_METHOD,
     settings: ValidationSettings | None = None,
@@ -86,8 +86,10 @@ def validate_log(
     log : Log
         Needs the observers' channels; ``rack_force``, ``motor_velocity``
         and ``driver_torque`` add references.
-    params : Params
-        Plant parameters, observer bounds, ``[kalman]`` noise levels.
+    params : Params, optional
+        Plant parameters, observer bounds, ``[kalman]`` noise levels; the
+        built-in preset (:func:`epslog.params.load_params`) if not given, as
+        for :func:`epslog.api.validate_file`.
     method : str
         The estimator (:data:`epslog.observers.methods.METHODS`).
     settings : ValidationSettings, optional
@@ -111,6 +113,7 @@ def validate_log(
         window or segment without samples.
     """
     get_method(method)
+    params = params if params is not None else load_params()
     settings = settings if settings is not None else ValidationSettings()
     source = name or log.source
     if len(log) < 3:
