@@ -49,3 +49,36 @@ def test_a_stale_build_is_not_used(monkeypatch, params):
     with pytest.warns(RuntimeWarning):
         stale = run_observers(t, y1, y2, tm, params)
     np.testing.assert_array_equal(stale.driver_torque, fresh.driver_torque)
+
+
+def test_the_compiled_kernels_release_the_gil(params):
+    """While a long log's block is estimated in one thread, Python runs in another (the metrics of the block
+    before): the kernel built at install lets go of the GIL as the JIT's nogil kernels do."""
+    import sys
+    import threading
+
+    kernel = aot.load("implicit")
+    n = 2_000_000
+    t = np.arange(n) * 1e-3
+    y = np.sin(t)
+    c = pack_constants(params, observer_gains(params))
+    out = np.empty((4, n))
+    started, count = threading.Event(), [0]
+
+    def run():
+        started.set()
+        kernel(t, y, y, y, c, new_state(), out[0], out[1], out[2], out[3])
+
+    # a long switch interval: a thread that holds the GIL keeps it until it is done
+    interval = sys.getswitchinterval()
+    sys.setswitchinterval(2.0)
+    try:
+        worker = threading.Thread(target=run)
+        worker.start()
+        started.wait()
+        while worker.is_alive():
+            count[0] += 1
+        worker.join()
+    finally:
+        sys.setswitchinterval(interval)
+    assert count[0] > 1000  # counted while the kernel ran (about 0 with the GIL held throughout)

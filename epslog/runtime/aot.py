@@ -22,6 +22,7 @@ value; numba is imported only to build or by the JIT fallback.
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import hashlib
 import importlib
@@ -71,7 +72,10 @@ class AotModule:
         """Compile the kernels into the extension module file ``path`` (``.../<name>.<EXT_SUFFIX>``).
 
         Needs numba and a C compiler.  The module exports every name of
-        :attr:`exports` and ``source_digest()``.
+        :attr:`exports` and ``source_digest()``.  Its functions release the
+        GIL while they run, as the JIT's ``nogil=True`` kernels do, so that a
+        kernel in one thread (a long log's next block estimated) and Python
+        in another (the metrics of the block before) run at once.
         """
         from numba.core.errors import NumbaDeprecationWarning, NumbaPendingDeprecationWarning
 
@@ -97,7 +101,7 @@ class AotModule:
             return digest
 
         cc.export("source_digest", "int64()")(built_from)
-        with warnings.catch_warnings():
+        with warnings.catch_warnings(), _releasing_the_gil():
             warnings.simplefilter("ignore", NumbaPendingDeprecationWarning)
             warnings.simplefilter("ignore", NumbaDeprecationWarning)
             cc.compile()
@@ -121,6 +125,26 @@ class AotModule:
                 RuntimeWarning, stacklevel=3)  # fmt: skip
             return None
         return getattr(compiled, exported, None)
+
+
+@contextlib.contextmanager
+def _releasing_the_gil():
+    """``numba.pycc`` builds its Python wrappers with the GIL held throughout (it compiles with default flags,
+    and offers no option): for the build, its flags are those of ``nogil=True``."""
+    from numba.pycc import compiler
+
+    plain = compiler.Flags
+
+    class NoGil(plain):
+        def __init__(self, *args, **kwargs):
+            super().__init__(*args, **kwargs)
+            self.release_gil = True
+
+    compiler.Flags = NoGil
+    try:
+        yield
+    finally:
+        compiler.Flags = plain
 
 
 @functools.cache  # the installed files do not change under a running process; every kernel asks
