@@ -18,7 +18,7 @@ import sys
 from benchmarks.common import ROOT, machine
 
 RESULTS = ROOT / "benchmarks" / "results"
-BENCHMARKS = ("observers", "kalman", "load", "e2e", "rrd", "batch", "startup")
+BENCHMARKS = ("observers", "kalman", "load", "e2e", "rrd", "batch", "memory", "startup")
 #: Extra runs of a benchmark with other arguments: the batch on one-minute
 #: logs (where the fixed start-up weighs most), on five-minute logs (a
 #: typical testbed manoeuvre recording) and on ten-minute ones.
@@ -68,10 +68,34 @@ def _rows(name: str, r: dict) -> list[tuple[str, str, str]]:
     if name == "batch":
         return [(f"batch --jobs 2 over --jobs 1, {r.get('logs', 20)} logs of {r.get('duration_s', 60):g} s",
                  f"{r['speedup_wall']:.2f} x wall, {r['speedup_marginal']:.2f} x per log", ">= 1.7 x")]  # fmt: skip
+    if name == "memory":
+        return _memory_rows(r)
     if name == "startup":
         return [(k, f"+{v:.3f} s over python -c pass", "<= +0.3 s") for k, v in r["over_bare_s"].items()
                 if k != "python -c pass"]  # fmt: skip
     return []
+
+
+def _memory_rows(r: dict) -> list[tuple[str, str, str]]:
+    """A row per command: the hour's time against ``estimate``'s, and the longest log's against the hour's."""
+    by = {}
+    for x in r["rows"]:
+        by.setdefault(x["command"], {})[x["hours"]] = x
+    rows = []
+    for command, runs in by.items():
+        if command == "estimate":
+            continue
+        hour = runs[1]
+        figure = (f"{hour['wall_s']:.2f} s = {hour['ratio_to_estimate']:.2f} x estimate, "
+                  f"peak {hour['peak_bytes'] / 1e6:.0f} MB")  # fmt: skip
+        longest = max(runs)
+        if longest > 1:
+            x = runs[longest]
+            figure += (f" / {longest} h: {x['wall_s'] / hour['wall_s']:.1f} x the hour, peak "
+                       f"{x['peak_bytes'] / 1e6:.0f} MB = {x['peak_bytes'] / hour['peak_bytes']:.2f} x")  # fmt: skip
+        target = "<= 2 x estimate, peak within 10 %" if command == "validate --method implicit" else "peak within 10 %"
+        rows.append((f"{command}, 1 h / 6 h Parquet (block by block)", figure, target))
+    return rows
 
 
 def main(argv=None) -> None:

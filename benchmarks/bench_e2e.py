@@ -13,11 +13,9 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import subprocess
 import sys
 import tempfile
-import time
 from pathlib import Path
 
 from benchmarks.common import CACHE, epslog_argv, hour_log, machine
@@ -31,16 +29,26 @@ pq.write_table(pa.table({{n: t[n] for n in {COLUMNS!r}}}), sys.argv[2])
 """
 
 
+#: Runs the command given as its arguments and prints its wall time [s] and peak resident memory [KiB].  Linux
+#: records in a process's peak the peak of the process it was forked from (the address space it had until its
+#: exec), so that a command started straight from this one would report this process's size where its own is
+#: smaller (the interpreter alone); started from this small launcher, it reports its own.
+LAUNCHER = """
+import resource, subprocess, sys, time
+t0 = time.perf_counter()
+code = subprocess.run(sys.argv[1:], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL).returncode
+print(time.perf_counter() - t0, resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss)
+sys.exit(code)
+"""
+
+
 def run_measured(argv: list[str]) -> tuple[float, float]:
     """Wall time [s] and peak resident memory [bytes] of one run of ``argv``."""
-    t0 = time.perf_counter()
-    proc = subprocess.Popen(argv, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    _, status, usage = os.wait4(proc.pid, 0)
-    wall = time.perf_counter() - t0
-    proc.returncode = os.waitstatus_to_exitcode(status)
+    proc = subprocess.run([sys.executable, "-S", "-c", LAUNCHER, *argv], capture_output=True, text=True)
     if proc.returncode != 0:
         raise RuntimeError(f"{argv} failed with exit code {proc.returncode}")
-    return wall, usage.ru_maxrss * 1024.0  # ru_maxrss is in KiB on Linux
+    wall, peak_kib = proc.stdout.split()
+    return float(wall), float(peak_kib) * 1024.0  # ru_maxrss is in KiB on Linux
 
 
 def median(values):

@@ -1,9 +1,16 @@
 """Peak memory and time of ``epslog validate`` (each method) and of a batch worker on 1 h and 6 h logs at 1 kHz.
 
+The baseline is ``epslog estimate -o`` of the same log (the observers
+alone, their estimates written to Parquet), run in the same rounds: each round runs every command
+once, one after the other, so that load on the machine hits all alike;
+``validate`` of a long log reads the log, runs the observers, builds the
+references and computes every metric, and its ratio to ``estimate`` is what
+the references and metrics cost.
+
 The 6 h log is the cached one-hour log (the paper scenario repeated) tiled
 six times, its time shifted, written in row groups of 131,072 rows and
 cached beside it (about 1 GB; not in CI).  Each run is a fresh process whose
-peak resident memory comes from ``wait4``'s ``ru_maxrss``; figures are
+peak resident memory is its ``ru_maxrss`` (:func:`benchmarks.bench_e2e.run_measured`); figures are
 medians of ``--repeat`` runs.  Run from the repository root::
 
     python -m benchmarks.bench_memory [--repeat R] [--methods implicit,kalman,smoother] [--json FILE]
@@ -44,30 +51,38 @@ def tiled_log(hours: int) -> Path:
     return path
 
 
-def measure(argv: list[str], repeat: int) -> tuple[float, float]:
-    runs = [run_measured(argv) for _ in range(repeat)]
-    return statistics.median(w for w, _ in runs), statistics.median(m for _, m in runs)
+def measure_rounds(commands: dict[str, list[str]], repeat: int) -> dict[str, tuple[float, float]]:
+    """Median wall time [s] and peak memory [bytes] of each command, over ``repeat`` rounds of all of them."""
+    runs: dict[str, list[tuple[float, float]]] = {name: [] for name in commands}
+    for _ in range(repeat):
+        for name, argv in commands.items():
+            runs[name].append(run_measured(argv))
+    return {name: (statistics.median(w for w, _ in r), statistics.median(m for _, m in r)) for name, r in runs.items()}
 
 
 def main(argv=None) -> dict:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--repeat", type=int, default=1)
+    ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--methods", default="implicit,kalman,smoother")
     ap.add_argument("--hours", default="1,6")
     ap.add_argument("--json", type=Path)
     args = ap.parse_args(argv)
     rows = []
     for hours in [int(h) for h in args.hours.split(",")]:
-        log = tiled_log(hours)
-        for method in args.methods.split(","):
-            wall, peak = measure(epslog_argv("validate", str(log), "--method", method), args.repeat)
-            rows.append({"command": f"validate --method {method}", "hours": hours, "wall_s": wall, "peak_bytes": peak})
-            print(f"{hours} h validate --method {method}: {wall:.2f} s, peak {peak / 1e6:.0f} MB", flush=True)
+        log = str(tiled_log(hours))
         with tempfile.TemporaryDirectory() as tmp:
-            report = str(Path(tmp) / "r.json")
-            wall, peak = measure(epslog_argv("batch", str(log), "--jobs", "1", "--report", report), args.repeat)
-        rows.append({"command": "batch --jobs 1 (one worker)", "hours": hours, "wall_s": wall, "peak_bytes": peak})
-        print(f"{hours} h batch --jobs 1: {wall:.2f} s, peak {peak / 1e6:.0f} MB", flush=True)
+            commands = {"estimate": epslog_argv("estimate", log, "-o", str(Path(tmp) / "e.parquet"))}
+            commands |= {f"validate --method {m}": epslog_argv("validate", log, "--method", m)
+                         for m in args.methods.split(",")}  # fmt: skip
+            commands["batch --jobs 1 (one worker)"] = epslog_argv("batch", log, "--jobs", "1", "--report",
+                                                                  str(Path(tmp) / "r.json"))  # fmt: skip
+            measured = measure_rounds(commands, args.repeat)
+        base = measured["estimate"][0]
+        for name, (wall, peak) in measured.items():
+            rows.append({"command": name, "hours": hours, "wall_s": wall, "peak_bytes": peak,
+                         "ratio_to_estimate": wall / base})  # fmt: skip
+            print(f"{hours} h {name}: {wall:.2f} s = {wall / base:.2f} x estimate, peak {peak / 1e6:.0f} MB",
+                  flush=True)  # fmt: skip
     out = {"machine": machine(), "rows": rows}
     if args.json:
         args.json.write_text(json.dumps(out, indent=2))

@@ -454,7 +454,7 @@ def validate(log: Path, json_path: Path | None, settings, gates, params_path: Pa
     from .validation.gates import evaluate_gates
 
     _check_outputs(json_path, rrd)
-    retain_freed_memory()  # the metrics' temporaries reuse freed memory (0.15 s of a 5-minute log)
+    retain_freed_memory()  # the metrics' temporaries reuse freed memory rather than fault in fresh pages
     if method == "all":
         if rrd is not None or spawn:
             raise click.UsageError("--rrd and --spawn need one method, not --method all")
@@ -781,8 +781,8 @@ def main() -> None:
     from .runtime.workers import QUIET_ENV
 
     # The system allocator returns freed Arrow buffers to the OS and keeps the
-    # peak memory of a run about 35 MB lower than pyarrow's default (mimalloc)
-    # on a one-hour log; a pool the user chose is kept.
+    # peak memory of a long log's run lower than pyarrow's default (mimalloc);
+    # a pool the user chose is kept.
     os.environ.setdefault("ARROW_DEFAULT_MEMORY_POOL", "system")
     for key, value in QUIET_ENV.items():  # no BLAS or jemalloc threads: batch can fork its workers
         os.environ.setdefault(key, value)
@@ -807,7 +807,7 @@ def _exit_now(code) -> None:
     Every output is complete and closed by the time a command returns (they
     are written atomically); what finalization would still do is tear down
     numba's and pyarrow's machinery and collect every module's objects,
-    about 0.2 s of each run's wall time on a one-hour log (the workers of
+    a noticeable share of a run's wall time (the workers of
     ``epslog batch`` end this way already, as multiprocessing's children
     do).  So the standard streams are flushed and the
     process exits at once, with the code :class:`SystemExit` carried

@@ -205,7 +205,7 @@ def _regression_text(regs) -> str:
 # JUnit XML
 
 #: What XML 1.0 cannot hold: the complement of its ``Char`` production, spelled out (compiling the
-#: complement as a negated class took 10 ms, on every start of the command line).
+#: complement as a negated class was slow, and ran on every start of the command line).
 _XML_BAD = re.compile("[\x00-\x08\x0b\x0c\x0e-\x1f\ud800-\udfff\ufffe\uffff]")
 
 

@@ -108,11 +108,10 @@ def open_blocks(path: Path, options: ReadOptions, *, min_rows: int, block: int, 
     entry's block reader).  A file written as one row group is read in one piece: its blocks bound nothing.
 
     Only the schema and the first row group are read here: the whole-file
-    source would decode the whole time column (170 MB of a 6 h log) to say
-    its unit.  Each row group is read on its own, as pyarrow's
-    ``iter_batches`` over the whole file keeps the buffers of the row groups
-    it has read (its peak grew by about 50 MB an hour of log, each column
-    read).
+    source would decode the whole time column to say its unit.  Each row
+    group is read on its own, as pyarrow's ``iter_batches`` over the whole
+    file keeps the buffers of the row groups it has read (its peak grew with
+    the log's length, by each column read).
     """
     import pyarrow.parquet as pq
 

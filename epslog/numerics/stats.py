@@ -1,8 +1,8 @@
 """Order statistics shared by the pipeline steps, in plain numpy.
 
 ``numpy.median`` imports ``numpy.ma`` the first time it runs (its check for
-NaN asks whether the data is a masked array), about 15 ms that every command
-reading a log paid, since the aligner takes the median sample step.  The
+NaN asks whether the data is a masked array), a start-up cost that every
+command reading a log paid, since the aligner takes the median sample step.  The
 function here gives the same value for the float arrays epslog uses.
 """
 

@@ -92,7 +92,7 @@ class HeapWatch:
     resident memory, it gives it back after every block.
     """
 
-    def __init__(self, *, settle: int = 8, growth: float = 1.25):
+    def __init__(self, *, settle: int = 8, growth: float = 1.12):
         self.settle, self.growth = settle, growth
         self.seen = 0
         self.baseline = 0

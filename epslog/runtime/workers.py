@@ -1,10 +1,9 @@
 """The worker processes of ``epslog batch`` and ``epslog tune``: forked with epslog and its kernels loaded.
 
 Starting a worker that then imports numpy, pyarrow and epslog and loads the
-observer kernels costs about 0.25 s (0.8 s where the kernels run on numba's
-JIT rather than the module built at install, see
-:mod:`epslog.observers.aot`); a batch of a few minutes' logs takes a few
-seconds.  So the workers are forked from a process that has done all that
+observer kernels costs a good part of a second (more where the kernels run
+on numba's JIT rather than the module built at install, see
+:mod:`epslog.observers.aot`), as much as the work of several short logs.  So the workers are forked from a process that has done all that
 once, and start with it done:
 
 - from this process itself (:func:`pool_context`) when it runs a single
@@ -77,7 +76,7 @@ def pool_context(preload: Sequence[str] = (), warm: Callable[[], None] | None = 
 
     fork, from this process, once it has imported ``preload`` but its last
     module (what the fork server would import) and run ``warm`` (the
-    caller's kernels loaded, about 0.25 s), where it runs a single thread
+    caller's kernels loaded), where it runs a single thread
     before and after that; otherwise the fork server (:func:`start_server`,
     started here with ``preload`` if it is not running); spawn where there
     is neither.

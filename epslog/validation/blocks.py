@@ -340,12 +340,6 @@ def _concat(logs: Sequence[Log]) -> Log:
                source=logs[0].source)  # fmt: skip
 
 
-#: Parquet logs of fewer rows are validated whole: the block path takes about 1.2 times as long on a one-hour log
-#: (the time column's two passes and the references' first pass read and filter the log again) and more on a
-#: five-minute one, while the whole-log path's memory grows by about 450 MB an hour at 1 kHz (35 min: 260 MB).
-STREAM_ROWS = 1 << 21
-
-
 #: The optional canonical channels validation reads (the references, the residuals' channels).
 CHANNELS = ("rack_force", "motor_velocity", "driver_torque", "shaft_velocity", "rack_force_true")
 

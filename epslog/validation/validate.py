@@ -66,7 +66,9 @@ if TYPE_CHECKING:
 
 #: Samples per block of a long file (a Parquet row group of epslog's own tables).
 BLOCK = 131_072
-#: Parquet logs of fewer rows are read whole: their blocks would bound little (35 min at 1 kHz: 260 MB).
+#: Parquet logs of fewer rows (35 min at 1 kHz) are read whole, so that their result holds the estimates and
+#: the references sample by sample (and its metrics are the whole-array formulas', bit for bit); the memory
+#: of a longer log's whole read would grow with its length.
 STREAM_ROWS = 1 << 21
 
 
