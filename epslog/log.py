@@ -62,6 +62,14 @@ class Log:
     restarts : tuple of int
         Sample indices after a gap in the recording, where the observers
         restart from their initial state instead of integrating across.
+    recorded : dict of str to (ndarray, ndarray)
+        The channels that came on clocks of their own, as they were
+        recorded: name to ``(time, values)`` (times [s] on the axis of
+        ``time``, values in SI units, each shape (m,)), for every channel
+        that was resampled onto ``time`` from samples of its own (a CAN
+        message's); empty where every channel was sampled at ``time``
+        itself.  An estimator that takes each sample at its own instant
+        reads them rather than the resampled values.
     """
 
     time: np.ndarray
@@ -69,6 +77,7 @@ class Log:
     source: str = "<memory>"
     metadata: dict = field(default_factory=dict)
     restarts: tuple[int, ...] = ()
+    recorded: dict[str, tuple[np.ndarray, np.ndarray]] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         self.time = np.ascontiguousarray(self.time, dtype=np.float64)

@@ -1,17 +1,19 @@
 """Parameter sets: the plant of eq. (1)-(2), the observer bounds, the tyre model.
 
 Parameters carry the paper's symbols.  A parameter file is TOML with the
-tables ``[plant]``, ``[observer]``, (for the simulator) ``[tyre]`` and (for
-the Kalman methods, all keys optional) ``[kalman]``; it overrides any subset of
-the built-in preset (:func:`default_params`), whose Table I values are partly
-inferred from a damaged extraction of the paper (see ``docs/model.md``).  All
-values are SI.
+tables ``[plant]``, ``[observer]``, (for the simulator) ``[tyre]``, (for
+the Kalman methods, all keys optional) ``[kalman]`` and (all optional) one
+``[sensors.<channel>]`` table per logged channel whose sensor is known; it
+overrides any subset of the built-in preset (:func:`default_params`), whose
+Table I values are partly inferred from a damaged extraction of the paper
+(see ``docs/model.md``).  All values are SI.
 """
 
 from __future__ import annotations
 
 import math
 import tomllib
+from collections.abc import Mapping
 from dataclasses import asdict, dataclass, field, fields, replace
 from importlib import resources
 from pathlib import Path
@@ -164,14 +166,82 @@ class KalmanParams:
 
 
 @dataclass(frozen=True, kw_only=True)
+class SensorParams:
+    """What is known of the sensor behind one logged channel (a ``[sensors.<channel>]`` table).
+
+    The same description serves the two sides of a rig: the simulator
+    records a channel through it (``epslog simulate``), and the estimators
+    undo what can be undone (the offset, the delay) and take the rest
+    (resolution, noise) as what the channel's noise cannot be below.  Values
+    are in the channel's SI unit (:data:`epslog.log.UNITS`) or in seconds.
+
+    Attributes
+    ----------
+    offset : float
+        What the sensor adds to the true value [channel unit]: the logged
+        value is ``true + offset``.
+    delay : float
+        How late the logged value is [s]: the value logged at ``t`` is the
+        true one at ``t - delay``.
+    resolution : float or None
+        Quantisation step [channel unit]; ``None``: not known (found from
+        the log where needed).
+    noise : float or None
+        Standard deviation of the sensor's noise [channel unit]; ``None``:
+        not known.
+    rate : float or None
+        The channel's own sample rate [Hz] (a CAN message's); ``None``: the
+        log's.
+    phase : float
+        Time of the channel's first sample after the log's start [s] (its
+        place in a bus schedule).
+    jitter : float
+        Standard deviation of the channel's sample instants [s].
+    angle_resolution : float or None
+        For a velocity computed from an angle sensor (``wheel_velocity``
+        from the steering-angle sensor, ``motor_velocity`` from the motor's
+        encoder): the angle's quantisation step [rad]; ``None``: a velocity
+        sensor of its own.
+    window : float or None
+        For such a velocity: the time over which the angle is differenced [s]
+        (the sample step where ``None``).
+    """
+
+    offset: float = 0.0
+    delay: float = 0.0
+    resolution: float | None = None
+    noise: float | None = None
+    rate: float | None = None
+    phase: float = 0.0
+    jitter: float = 0.0
+    angle_resolution: float | None = None
+    window: float | None = None
+
+    def to_dict(self) -> dict[str, float]:
+        """The keys a parameter file gives for it: those set (``None`` and zero offsets, delays left out)."""
+        defaults = SensorParams()
+        return {k: v for k, v in asdict(self).items() if v is not None and v != getattr(defaults, k)}
+
+
+@dataclass(frozen=True, kw_only=True)
 class Params:
-    """A complete parameter set."""
+    """A complete parameter set.
+
+    ``sensors`` maps a canonical channel name (:data:`epslog.log.CANONICAL`)
+    to its :class:`SensorParams`, for the channels whose sensor is known; a
+    channel absent from it is taken as recorded (no offset, no delay).
+    """
 
     plant: PlantParams
     observer: ObserverParams
     tyre: TyreParams
     kalman: KalmanParams = field(default_factory=KalmanParams)
+    sensors: Mapping[str, SensorParams] = field(default_factory=dict)
     source: str = "built-in preset 'paper'"
+
+    def sensor(self, channel: str) -> SensorParams:
+        """The sensor of ``channel``: its ``[sensors.<channel>]`` table, else one without offset or delay."""
+        return self.sensors.get(channel, _NO_SENSOR)
 
     def to_dict(self) -> dict[str, dict[str, float]]:
         """The parameters as nested dicts, in the parameter file's layout.
@@ -182,6 +252,9 @@ class Params:
         out = {name: asdict(getattr(self, name)) for name in _TABLES}
         out["plant"] = {k: v for k, v in out["plant"].items() if v is not None}
         out["kalman"] = {k: v for k, v in out["kalman"].items() if v is not None}
+        sensors = {name: sensor.to_dict() for name, sensor in self.sensors.items()}
+        if any(sensors.values()):
+            out["sensors"] = {name: values for name, values in sensors.items() if values}
         return out
 
     def to_toml(self) -> str:
@@ -192,7 +265,9 @@ class Params:
         """
         lines = [f"# epslog parameters (from {self.source}); SI units, given beside each key.", *PRESET_HELP,
                  'preset = "none"']  # fmt: skip
-        for table, values in self.to_dict().items():
+        tables = self.to_dict()
+        sensors = tables.pop("sensors", {})
+        for table, values in tables.items():
             lines.append(f"\n[{table}]")
             if table == "kalman":
                 lines.append("# keys left out are derived from each log (docs/kalman.md); any of these may be set:")
@@ -204,6 +279,11 @@ class Params:
                 lines.append(f"# J_t = {self.plant.J_t!r} by eq. (2) of I_c, I_m and m (or give J_t instead)")
             pairs = [(f"{key} = {value!r}", PARAM_UNITS[table][key]) for key, value in values.items()]
             width = max((len(text) for text, _ in pairs), default=0)
+            lines.extend(f"{text:<{width}}  # {unit}  {what}" for text, (unit, what) in pairs)
+        for channel, values in sensors.items():
+            lines.append(f"\n[sensors.{channel}]")
+            pairs = [(f"{key} = {value!r}", _sensor_unit(key, channel)) for key, value in values.items()]
+            width = max(len(text) for text, _ in pairs)
             lines.extend(f"{text:<{width}}  # {unit}  {what}" for text, (unit, what) in pairs)
         return "\n".join(lines) + "\n"
 
@@ -259,6 +339,30 @@ PARAM_UNITS: dict[str, dict[str, tuple[str, str]]] = {
 }
 
 
+#: The meaning of each ``[sensors.<channel>]`` key; its unit is the channel's (``unit``) or seconds.
+SENSOR_KEYS: dict[str, tuple[str, str]] = {
+    "offset": ("unit", "what the sensor adds to the true value"),
+    "delay": ("s", "how late the logged value is"),
+    "resolution": ("unit", "quantisation step"),
+    "noise": ("unit", "standard deviation of the sensor's noise"),
+    "rate": ("Hz", "the channel's own sample rate"),
+    "phase": ("s", "time of the channel's first sample after the log's start"),
+    "jitter": ("s", "standard deviation of the sample instants"),
+    "angle_resolution": ("rad", "quantisation step of the angle the velocity is computed from"),
+    "window": ("s", "time over which that angle is differenced"),
+}
+_SENSOR_CHECKS = {"resolution": "positive", "noise": "non-negative", "rate": "positive", "phase": "non-negative",
+                  "jitter": "non-negative", "angle_resolution": "positive", "window": "positive"}  # fmt: skip
+_NO_SENSOR = SensorParams()
+
+
+def _sensor_unit(key: str, channel: str) -> tuple[str, str]:
+    from .log import UNITS
+
+    unit, what = SENSOR_KEYS[key]
+    return (UNITS.get(channel, "-") if unit == "unit" else unit), what
+
+
 _TABLES: dict[str, type] = {
     "plant": PlantParams, "observer": ObserverParams, "tyre": TyreParams, "kalman": KalmanParams,
 }  # fmt: skip
@@ -286,7 +390,7 @@ def load_params(path: str | Path | None = None) -> Params:
     ----------
     path : str or Path or None
         A TOML file with any of the tables ``[plant]``, ``[observer]``,
-        ``[tyre]``, ``[kalman]``.  Keys it sets override the preset; the rest
+        ``[tyre]``, ``[kalman]``, ``[sensors.<channel>]``.  Keys it sets override the preset; the rest
         keep the preset's values (``[kalman]`` keys left out are derived from
         each log).  A top-level ``preset = "none"`` makes every
         ``[plant]`` value required, so that no inferred Table I value is used
@@ -321,10 +425,11 @@ def _build(data: dict[str, Any], *, base: Params | None, source: str) -> Params:
     preset = data.pop("preset", "paper")
     if preset not in ("paper", "none"):
         raise ParameterError(f"{source}: 'preset' must be \"paper\" or \"none\", got {preset!r}")
+    sensors = _sensors(data.pop("sensors", {}), base.sensors if base is not None else {}, source)
     for table in data:
         if table not in _TABLES:
             raise ParameterError(
-                f"{source}: unknown table [{table}]{did_you_mean(table, _TABLES)}"
+                f"{source}: unknown table [{table}]{did_you_mean(table, (*_TABLES, 'sensors'))}"
             )
     parts = {}
     for table, cls in _TABLES.items():
@@ -353,7 +458,37 @@ def _build(data: dict[str, Any], *, base: Params | None, source: str) -> Params:
             else:
                 raise ParameterError(f"{source}: missing key '{key}' in [{table}]")
         parts[table] = cls(**values)
-    return Params(**parts, source=source)
+    return Params(**parts, sensors=sensors, source=source)
+
+
+def _sensors(given: Any, base: Mapping[str, SensorParams], source: str) -> dict[str, SensorParams]:
+    """The ``[sensors.<channel>]`` tables over those of ``base`` (a channel's keys given replace its keys)."""
+    from .log import CANONICAL
+
+    if not isinstance(given, dict):
+        raise ParameterError(f"{source}: 'sensors' must be tables [sensors.<channel>]")
+    out = dict(base)
+    names = [f.name for f in fields(SensorParams)]
+    for channel, table in given.items():
+        if channel not in CANONICAL or channel == "time":
+            raise ParameterError(f"{source}: unknown channel [sensors.{channel}]"
+                                 f"{did_you_mean(channel, CANONICAL[1:])}")  # fmt: skip
+        if not isinstance(table, dict):
+            raise ParameterError(f"{source}: 'sensors.{channel}' must be a table [sensors.{channel}]")
+        values = {}
+        for key, value in table.items():
+            if key not in names:
+                raise ParameterError(f"{source}: unknown key '{key}' in [sensors.{channel}]{did_you_mean(key, names)}")
+            where = f"sensors.{channel}.{key}"
+            number = _number(value, where, source)
+            check = _SENSOR_CHECKS.get(key)
+            if check == "positive" and not number > 0:
+                raise ParameterError(f"{source}: '{where}' must be positive, got {number!r}")
+            if check == "non-negative" and number < 0:
+                raise ParameterError(f"{source}: '{where}' must not be negative, got {number!r}")
+            values[key] = number
+        out[channel] = replace(out.get(channel, _NO_SENSOR), **values)
+    return out
 
 
 def _plant(given: dict[str, float], base: PlantParams | None, source: str) -> PlantParams:

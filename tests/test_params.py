@@ -46,7 +46,13 @@ def test_round_trip_through_toml(tmp_path):
     "text, message",
     [
         ("[plant]\nk_z = 1.0\n", "unknown key 'k_z' in [plant]; did you mean 'k_s'?"),
-        ("[observr]\nL1 = 1.0\n", "unknown table [observr]; did you mean 'observer'?"),
+        ("[observr]\nL1 = 1.0\n", "unknown table [observr]; did you mean 'observer'"),
+        ("[sensors.torsion_bar_torqe]\noffset = 0.1\n",
+         "unknown channel [sensors.torsion_bar_torqe]; did you mean 'torsion_bar_torque'"),
+        ("[sensors.motor_torque]\ndelai = 0.002\n", "unknown key 'delai' in [sensors.motor_torque]; did you mean 'delay'"),
+        ("[sensors.motor_torque]\nresolution = 0\n", "'sensors.motor_torque.resolution' must be positive, got 0.0"),
+        ("[sensors.motor_torque]\njitter = -1e-6\n", "'sensors.motor_torque.jitter' must not be negative"),
+        ("[sensors]\nmotor_torque = 3\n", "'sensors.motor_torque' must be a table [sensors.motor_torque]"),
         ("[plant]\nJ_s = \"heavy\"\n", "'plant.J_s' must be a number, got 'heavy'"),
         ("[plant]\nJ_s = true\n", "'plant.J_s' must be a number, got True"),
         ("[plant]\nk_s = -200\n", "'plant.k_s' must be positive, got -200.0"),
@@ -77,3 +83,27 @@ def test_preset_none_with_complete_plant(tmp_path):
     lines = [f"{k} = {v}" for k, v in default_params().to_dict()["plant"].items()]
     p = load_params(write(tmp_path, 'preset = "none"\n[plant]\n' + "\n".join(lines) + "\n"))
     assert p.plant == plant
+
+
+def test_sensor_tables_round_trip_and_default_to_a_plain_recording(tmp_path):
+    path = write(tmp_path, "[sensors.torsion_bar_torque]\noffset = -0.08\nresolution = 0.01\n"
+                           "[sensors.motor_torque]\ndelay = 0.002\n")  # fmt: skip
+    params = load_params(path)
+    assert params.sensor("torsion_bar_torque").offset == -0.08
+    assert params.sensor("torsion_bar_torque").resolution == 0.01
+    assert params.sensor("motor_torque").delay == 0.002
+    plain = params.sensor("wheel_velocity")
+    assert (plain.offset, plain.delay, plain.resolution) == (0.0, 0.0, None)
+    text = params.to_toml()
+    assert "[sensors.torsion_bar_torque]" in text and "# Nm  what the sensor adds to the true value" in text
+    again = load_params(write(tmp_path, text, name="again.toml"))
+    assert again.sensors == params.sensors
+    assert "[sensors" not in load_params(None).to_toml()  # the preset knows no sensor
+
+
+def test_a_file_over_another_changes_only_the_sensor_keys_it_gives(tmp_path):
+    from epslog.params import _build
+
+    base = load_params(write(tmp_path, "[sensors.motor_torque]\ndelay = 0.002\nresolution = 0.001\n"))
+    over = _build({"sensors": {"motor_torque": {"delay": 0.004}}}, base=base, source="x")
+    assert over.sensor("motor_torque").delay == 0.004 and over.sensor("motor_torque").resolution == 0.001
