@@ -144,3 +144,35 @@ class EpslogWarning(UserWarning):
     sorted on request.  The command line prints each as one ``Warning: ...``
     line on stderr.
     """
+
+
+class PlausibilityWarning(EpslogWarning):
+    """A channel's values do not look like what its name and unit say: most likely a unit or a parameter mistake.
+
+    The message says what looks wrong and what to put in the channel map
+    (or the parameter file) to fix it.
+
+    Attributes
+    ----------
+    channel : str
+        The canonical channel that looks wrong.
+    advice : str
+        The line to write: a ``[channels]`` entry of the map, or a ``[plant]`` key.
+    """
+
+    def __init__(self, message: str, *, channel: str = "", advice: str = ""):
+        super().__init__(message)
+        self.channel = channel
+        self.advice = advice
+
+
+class TimeUnitWarning(PlausibilityWarning):
+    """The time steps are far from an EPS log's 0.1 to 10 ms: a time in ms read as seconds, or the reverse."""
+
+
+class WheelVelocityWarning(PlausibilityWarning):
+    """``wheel_velocity`` is not the derivative of ``steering_angle``: deg/s read as rad/s, or the reverse."""
+
+
+class MotorVelocityWarning(PlausibilityWarning):
+    """``motor_velocity`` is not ``r_m`` times the shaft velocity of eq. (13): rpm read as rad/s, or a wrong ``r_m``."""

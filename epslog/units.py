@@ -242,3 +242,19 @@ def from_si(values: np.ndarray, unit: Unit | str) -> np.ndarray:
     if unit.divisor:
         return values * unit.divisor
     return values if unit.scale == 1.0 else values / unit.scale
+
+
+def unit_of_size(dimension: str, scale: float, *, tolerance: float) -> Unit | None:
+    """The unit of ``dimension`` whose size in SI units is ``scale`` within ``tolerance`` (relative), or ``None``.
+
+    What a unit mistake is told by: values ``g`` times too large in the unit
+    they are read in are in the unit of size ``read.scale / g``
+    (``unit_of_size("angular velocity", 1 / 57.3, ...)`` is ``deg/s``).
+    """
+    if not (scale > 0 and math.isfinite(scale)):
+        return None
+    best = min((u for u in UNITS.values() if u.dimension == dimension),
+               key=lambda u: abs(math.log(u.scale / scale)), default=None)  # fmt: skip
+    if best is None or abs(math.log(best.scale / scale)) > math.log1p(tolerance):
+        return None
+    return best

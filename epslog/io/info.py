@@ -26,6 +26,7 @@ from .registry import format_named
 from .source import NoTimeColumn
 
 if TYPE_CHECKING:
+    from ..align.facts import ChannelFacts
     from .mapping import ChannelMap
     from .source import Source
     from .table import Table
@@ -83,6 +84,11 @@ class LogInfo:
         gives, when the required channels are found and readable.
     problem : str or None
         Why the file could not be read as a log, if it cannot.
+    warnings : list of str
+        What reading it warned about.
+    channel_facts : dict of str to ChannelFacts
+        What was measured of each canonical channel read (rate, jitter,
+        quantisation step: :mod:`epslog.align.facts`), when it reads as a log.
     """
 
     path: str
@@ -93,10 +99,13 @@ class LogInfo:
     alignment: dict | None = None
     problem: str | None = None
     warnings: list[str] = field(default_factory=list)
+    channel_facts: dict[str, ChannelFacts] = field(default_factory=dict)
 
     def to_dict(self) -> dict:
         """JSON-serialisable form."""
-        return asdict(self)
+        out = asdict(replace(self, channel_facts={}))
+        out["channel_facts"] = {c: f.to_dict() for c, f in self.channel_facts.items()}
+        return out
 
     def to_json(self) -> str:
         """The report as indented JSON."""
@@ -156,6 +165,7 @@ class LogInfo:
                 out.append("  no gaps")
             for w in a.get("warnings", []):
                 out.append(f"  warning: {w}")
+            out.extend(_facts_lines(self.channel_facts))
         else:
             out.append(f"cannot be read as a log: {self.problem}")
         for w in self.warnings:
@@ -242,6 +252,15 @@ def _describe_table(path: Path, fmt: str, table: Table, *, problem: str, warning
                    problem=f"{problem}; {hint}", warnings=list(warnings))  # fmt: skip
 
 
+def _facts_lines(facts: dict[str, ChannelFacts]) -> list[str]:
+    """The section of what was measured of each channel read."""
+    if not facts:
+        return []
+    width = max(len(c) for c in facts)
+    return ["", "measured (rate and jitter of each channel's own samples, quantisation step of its values)",
+            *(f"  {c + ':':<{width + 1}}  {f.describe()}" for c, f in facts.items())]  # fmt: skip
+
+
 def _metadata_lines(details: dict) -> list[str]:
     """The file's own metadata (a CSV preamble): its ``key: value`` pairs, then its other lines."""
     pairs, others = details.get("metadata") or {}, details.get("notes") or []
@@ -288,6 +307,7 @@ def describe_file(path: str | Path, options: ReadOptions | None = None, **overri
     TypeError
         A keyword that is not a field of :class:`ReadOptions`.
     """
+    from ..align.facts import measure_channels
     from ..align.series import DEFAULT_GAP_FACTOR
     from .mapping import as_mapping
     from .read import log_from_source, open_source
@@ -306,7 +326,7 @@ def describe_file(path: str | Path, options: ReadOptions | None = None, **overri
         groups = src.groups(gap_factor)
         channels = _channel_status(src, cmap)
         _note_empty_cells(channels, groups)
-        alignment, problem = None, None
+        alignment, problem, facts = None, None, {}
         try:
             log = log_from_source(src, options, notes=notes)
         except EpslogError as exc:
@@ -314,6 +334,7 @@ def describe_file(path: str | Path, options: ReadOptions | None = None, **overri
         else:
             keys = ("time_base", "span", "gaps", "restarts", "sample_rates", "filled", "sorted", "warnings")
             alignment = {k: log.metadata[k] for k in keys}
+            facts = measure_channels(log)
             for c in channels:
                 info = log.metadata["channels"].get(c.channel)
                 if info is not None:
@@ -322,7 +343,7 @@ def describe_file(path: str | Path, options: ReadOptions | None = None, **overri
     finally:
         src.close()
     return LogInfo(path=str(path), format=src.format, details=details, groups=groups, channels=channels,
-                   alignment=alignment, problem=problem, warnings=list(notes))  # fmt: skip
+                   alignment=alignment, problem=problem, warnings=list(notes), channel_facts=facts)  # fmt: skip
 
 
 def _channel_status(src: Source, cmap: ChannelMap | None) -> list[ChannelStatus]:

@@ -245,6 +245,9 @@ def read_log(
     EpslogWarning
         A truncated MCAP file read up to the damage, samples sorted on
         request, a mapping unit that overrides the file's own.
+    PlausibilityWarning
+        Values that look like another unit than the one they are read in
+        (:mod:`epslog.io.plausible`), with the map entry that fixes it.
     """
     from .mapping import as_mapping
 
@@ -293,12 +296,24 @@ def log_from_source(
         gap_factor=DEFAULT_GAP_FACTOR if options.gap_factor is None else options.gap_factor,
         notes=notes,
     )
-    meta = {"format": src.format, "reader": details, "channels": sources}
+    meta = {"format": src.format, "reader": details, "channels": sources, "time": _time_source(src, cmap)}
     if cmap is not None:
         meta["mapping"] = cmap.path
     meta.update(log.metadata)
     log.metadata = meta
+    from .plausible import check_log, issue
+
+    issue(check_log(log), log)
     return log
+
+
+def _time_source(src: Source, cmap: ChannelMap | None) -> dict:
+    """Where the log's time comes from: ``label``, the table's ``column`` (``None`` for formats that time their
+    samples themselves), the ``unit`` it is read in and the mapping's ``scale`` and ``offset``."""
+    label, unit = src.time_channel()
+    entry = cmap.get("time") if cmap is not None else None
+    return {"label": label, "column": src.time_column, "unit": unit,
+            "scale": entry.scale if entry is not None else 1.0, "offset": entry.offset if entry is not None else 0.0}
 
 
 def _read_signals(

@@ -71,6 +71,8 @@ class Source(ABC):
 
     path: Path
     format: str = ""
+    #: The table column the time is read from; ``None`` for a format that times its samples itself.
+    time_column: str | None = None
 
     @abstractmethod
     def names(self) -> list[str]:

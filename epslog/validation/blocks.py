@@ -395,12 +395,17 @@ class LogBlocks:
         What an estimator stream may read of the log (rows, pieces; the arrays where it is in memory).
     whole : Log or None
         The log itself where it is in memory (then its one block).
+    checked : bool
+        Whether the plausibility checks of the log alone
+        (:mod:`epslog.io.plausible`) ran where it was read; a file's block
+        reader reads its first block without them.
     """
 
     facts: TimeFacts
     blocks: Callable[[], Iterator[Log]]
     access: BlockAccess
     whole: Log | None = None
+    checked: bool = True
 
 
 def memory_blocks(log: Log, settings: ValidationSettings, *, block: int | None = None, source: str) -> LogBlocks:
@@ -434,7 +439,7 @@ def file_blocks(reader, settings: ValidationSettings, *, gap_factor: float, sour
 
     access = BlockAccess(n=facts.n, step=facts.step, restarts=facts.restarts, rows=reader.rows, units=reader.units,
                          unit=unit, source=source)  # fmt: skip
-    return LogBlocks(facts=facts, blocks=reader.blocks, access=access)
+    return LogBlocks(facts=facts, blocks=reader.blocks, access=access, checked=False)
 
 
 def memory_facts(log: Log, settings: ValidationSettings, *, source: str, spans: bool = True) -> TimeFacts:

@@ -86,6 +86,9 @@ class MethodComparison:
             lines.append("  " + " ".join(cells))
         lines.append("")
         lines.append("references: " + "; ".join(f"{q}: {src}" for q, src in first.references.items()))
+        for m, r in self.results.items():
+            if r.diagnosis is not None and r.diagnosis.message:
+                lines.append(f"verdict ({m}): {r.diagnosis.message}")
         offline = [m for m in self.results if not get_method(m).causal]
         if offline:
             lines.append(f"{', '.join(offline)}: offline only (it sees the future); the causal methods are those "
@@ -116,6 +119,10 @@ def compare_file(path: str | Path, *, params: Params | str | Path | None = None,
                  methods: Sequence[str] = tuple(METHODS)) -> MethodComparison:  # fmt: skip
     """Read a log once and run :func:`compare_methods` on it."""
     from ..io import read_log
+    from ..io.plausible import issue
+    from ..references.plausible import check_plant
 
     params = params if isinstance(params, Params) else load_params(params)
-    return compare_methods(read_log(path, read), params, methods=methods, settings=settings, name=str(path))
+    log = read_log(path, read)
+    issue(check_plant(log, params), log)
+    return compare_methods(log, params, methods=methods, settings=settings, name=str(path))

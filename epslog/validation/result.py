@@ -15,10 +15,12 @@ from ..quantities import UNITS
 from .settings import Segment, ValidationSettings
 
 if TYPE_CHECKING:
+    from ..align.facts import ChannelFacts
     from ..metrics.core import QuantityMetrics
     from ..observers.estimates import Estimates
     from ..references.build import DerivativeSettings, References
     from ..references.residuals import EquationResidual
+    from .diagnosis import Diagnosis
 
 
 def metrics_markdown(result) -> str:
@@ -177,6 +179,13 @@ class ValidationResult:
         parameters in use, where the log has their channels
         (:func:`epslog.references.residuals.equation_residuals`): whether the parameters
         fit the log at all.
+    channels : dict of str to ChannelFacts
+        What was measured of each input channel (rate, jitter, quantisation
+        step: :mod:`epslog.align.facts`), by canonical name.
+    diagnosis : Diagnosis or None
+        What the residuals, the metrics and the channels say is at fault:
+        the parameters, a sensor, or the estimator
+        (:mod:`epslog.validation.diagnosis`).
     """
 
     log: str
@@ -197,6 +206,8 @@ class ValidationResult:
     estimates: Estimates | None = field(default=None, repr=False)
     reference_set: References | None = field(default=None, repr=False)
     residuals: dict[str, EquationResidual] = field(default_factory=dict)
+    channels: dict[str, ChannelFacts] = field(default_factory=dict)
+    diagnosis: Diagnosis | None = None
 
     @property
     def skip(self) -> float:
@@ -258,6 +269,8 @@ class ValidationResult:
             "reconstruction": None if self.reconstruction is None else self.reconstruction.to_dict(),
             "derivative": None if self.derivative is None else self.derivative.to_dict(),
             "residuals": {eq: r.to_dict() for eq, r in self.residuals.items()},
+            "channel_facts": {c: f.to_dict() for c, f in self.channels.items()},
+            "diagnosis": None if self.diagnosis is None else self.diagnosis.to_dict(),
             "definitions": {
                 **METRICS,
                 "window": "evaluation window [t0, t1] in the log's time [s]; starts settings.skip after the first sample",
@@ -320,14 +333,13 @@ class ValidationResult:
                 f"max |error| {rc.metrics.max_abs:.4g} Nm = {100 * rc.max_abs_over_peak:.2f} % of the peak "
                 f"{rc.metrics.peak:.4g} Nm"
             )
-        from ..references.residuals import RESIDUAL_LIMITS
-
-        for eq, r in self.residuals.items():
-            lines.append(
-                f"  residual of eq. ({eq}) with these parameters: RMS {r.rms:.4g} {r.unit} = "
-                f"{100 * r.relative:.2f} % of its terms (offset {r.offset:.4g} {r.unit})"
-                + (": the parameters do not fit this log" if r.relative > RESIDUAL_LIMITS[eq] else "")
-            )
+        lines.extend(self._residual_lines())
+        if self.channels:
+            lines.append("channels (rate and jitter of each one's own samples, quantisation step of its values):")
+            width = max(len(c) for c in self.channels)
+            lines.extend(f"  {c + ':':<{width + 1}}  {f.describe()}" for c, f in self.channels.items())
+        if self.diagnosis is not None and self.diagnosis.message:
+            lines.append(f"verdict: {self.diagnosis.message}")
         lines.append(
             "nrmse = RMSE / peak-to-peak range of the reference; nrmse_peak = RMSE / max |reference|; "
             "lag_s > 0: the estimate lags behind;"
@@ -337,6 +349,22 @@ class ValidationResult:
             "(- if never); in_band: share of samples inside it; estimate ~ gain * reference + offset."
         )
         return "\n".join(lines)
+
+
+    def _residual_lines(self) -> list[str]:
+        """A line per residual of eqs. (13) and (1b), with what the diagnosis makes of it."""
+        from ..references.residuals import RESIDUAL_LIMITS
+
+        lines = []
+        for eq, r in self.residuals.items():
+            finding = self.diagnosis.equations.get(eq) if self.diagnosis is not None else None
+            if finding is not None:
+                note = finding.note()
+            else:
+                note = ": the parameters do not fit this log" if r.relative > RESIDUAL_LIMITS[eq] else ""
+            lines.append(f"  residual of eq. ({eq}) with these parameters: RMS {r.rms:.4g} {r.unit} = "
+                         f"{100 * r.relative:.2f} % of its terms (offset {r.offset:.4g} {r.unit}){note}")  # fmt: skip
+        return lines
 
 
 def _finite(v: float) -> float | None:

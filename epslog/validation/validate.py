@@ -80,6 +80,7 @@ def validate_log(
     settings: ValidationSettings | None = None,
     name: str | None = None,
     block: int | None = None,
+    plausibility: bool = False,
 ) -> ValidationResult:
     """Run the estimator over ``log`` and compute its error metrics against the log's references.
 
@@ -103,6 +104,10 @@ def validate_log(
         Feed it ``block`` samples at a time, as a long file is fed (the
         metrics to round-off, decimated traces, no estimates kept); by
         default the log is one block.
+    plausibility : bool
+        Also warn where the log's values look unlike what the plant makes
+        of them (:mod:`epslog.references.plausible`: a motor velocity in
+        rpm, a wrong ``r_m``), as :func:`validate_file` does.
 
     Returns
     -------
@@ -122,12 +127,19 @@ def validate_log(
         raise DataError(f"{source}: {len(log)} samples, too few to validate")
     blocks = memory_blocks(log, settings, block=block, source=source)
     points = None if block is None or block >= len(log) else DEFAULT_TRACE_POINTS
-    return run_validation(blocks, params, method=method, settings=settings, source=source, trace_points=points)
+    return run_validation(blocks, params, method=method, settings=settings, source=source, trace_points=points,
+                          plausibility=plausibility)  # fmt: skip
 
 
 def run_validation(blocks: LogBlocks, params: Params, *, method: str, settings: ValidationSettings, source: str,
-                   trace_points: int | None) -> ValidationResult:  # fmt: skip
+                   trace_points: int | None, plausibility: bool = False) -> ValidationResult:  # fmt: skip
     """The validation of a log given as blocks (:mod:`.blocks`), every section of the result.
+
+    ``plausibility``: also issue the plausibility warnings of the plant
+    (:mod:`epslog.references.plausible`), and, for blocks of a file (whose
+    reader read its first block silently), those of the log alone
+    (:mod:`epslog.io.plausible`), on the sample the channels' facts are
+    measured on.
 
     Raises
     ------
@@ -142,7 +154,19 @@ def run_validation(blocks: LogBlocks, params: Params, *, method: str, settings: 
     except BandsNeeded as exc:  # an estimate far off left too many samples to decide: again, the bands known
         found, kept = _fed(blocks, params, method=method, settings=settings, source=source,
                            trace_points=trace_points, bands=exc.bands)  # fmt: skip
+    if plausibility:
+        _plausibility(kept["sample"], params, blocks=blocks, source=source)
     return _result(found, kept, blocks, params=params, method=method, settings=settings, source=source)
+
+
+def _plausibility(sample, params: Params, *, blocks: LogBlocks, source: str) -> None:
+    """Issue the plausibility warnings of ``sample`` (pieces of the log, the first carrying its metadata)."""
+    from ..io.plausible import issue, log_warnings
+    from ..references.plausible import plant_warnings
+
+    meta = sample.metadata
+    found = [] if blocks.checked else log_warnings(sample.pieces, meta, source=source)
+    issue(found + plant_warnings(sample.pieces, params, meta, source=source), blocks.whole)
 
 
 def _fed(blocks: LogBlocks, params: Params, *, method: str, settings: ValidationSettings, source: str,
@@ -151,11 +175,13 @@ def _fed(blocks: LogBlocks, params: Params, *, method: str, settings: Validation
     block, its estimates too)."""
     import numpy as np
 
+    from ..align.facts import ChunkSampler, LogSample
     from ..references.savgol import window_samples
 
     facts = blocks.facts
     whole = blocks.whole is not None
     acc = Accumulator(facts, settings, bands=bands, trace_points=trace_points, one_block=whole)
+    sampler = ChunkSampler(facts.n) if not whole else None
     w, _ = window_samples(np.zeros(2), settings.deriv_window, settings.deriv_order, step=facts.step)
     kept: dict = {}
 
@@ -173,10 +199,13 @@ def _fed(blocks: LogBlocks, params: Params, *, method: str, settings: Validation
         work = prepared(stream)
         for a, log, est, estimates, (refs, recon, terms, ref_set) in (work if whole else prefetched(work)):
             acc.feed(a, log.time, estimates, refs, reconstruction=recon, residuals=terms)
+            if sampler is not None:
+                sampler.add(a, log)
             if not kept:
                 kept["references"] = ref_set
                 if whole:
                     kept["estimates"] = est
+    kept["sample"] = LogSample.of(blocks.whole) if whole else sampler.sample()
     return acc.result(), kept
 
 
@@ -218,9 +247,18 @@ def _block_references(log: Log, before: Log | None, after: Log | None, a: int, p
 def _result(found: Findings, kept: dict, blocks: LogBlocks, *, params: Params, method: str,
             settings: ValidationSettings, source: str) -> ValidationResult:  # fmt: skip
     """The :class:`ValidationResult` of what the accumulator found."""
+    from ..references.floors import quantisation_floors
+    from .diagnosis import diagnose
+
     facts = blocks.facts
     refs: References = kept["references"]
     recon = found.reconstruction
+    channels = kept["sample"].channels
+    floors = quantisation_floors({c: f.resolution for c, f in channels.items()}, params, step=facts.step,
+                                 window_s=settings.deriv_window, polyorder=settings.deriv_order)  # fmt: skip
+    diagnosis = diagnose(quantities={q: m for q, m in found.quantities.items() if q in ESTIMATED},
+                         residuals=found.residuals, channels=channels, params=params, floors=floors,
+                         method=method)  # fmt: skip
     return ValidationResult(
         log=source, method=method, params_source=params.source, settings=settings,
         window=(facts.window.t0, facts.window.t1), quantities=found.quantities, references=dict(found.sources),
@@ -234,7 +272,7 @@ def _result(found: Findings, kept: dict, blocks: LogBlocks, *, params: Params, m
         derivative=refs.derivative, samples=facts.n, window_samples=facts.window.n,
         traces={q: Trace(time=t, estimate=e, reference=r) for q, (t, e, r) in found.traces.items()},
         estimates=kept.get("estimates"), reference_set=refs if blocks.whole is not None else None,
-        residuals=found.residuals,
+        residuals=found.residuals, channels=channels, diagnosis=diagnosis,
     )  # fmt: skip
 
 
@@ -293,7 +331,7 @@ def validate_file(
         from ..io import read_log
 
         log = read_log(path, read)
-        result = validate_log(log, params, method=method, settings=settings, name=str(path))
+        result = validate_log(log, params, method=method, settings=settings, name=str(path), plausibility=True)
     if json_path is not None:
         result.write_json(json_path, inputs=[path])
     if rrd is not None:
@@ -322,6 +360,6 @@ def _validate_in_blocks(path, params: Params, *, method: str, settings: Validati
         blocks = file_blocks(reader, settings, gap_factor=gap, source=str(path))
         release_freed_memory()  # what the scan left scattered in the heap would add to the blocks' peak
         return run_validation(blocks, params, method=method, settings=settings, source=str(path),
-                              trace_points=trace_points)  # fmt: skip
+                              trace_points=trace_points, plausibility=True)  # fmt: skip
     except (ReadWhole, NotStreamable):
         return None
