@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from epslog.errors import ChannelError, DataError, InputFileError, UnitError
+from epslog.errors import ChannelError, DataError, InputFileError, UnitError, WheelVelocityWarning
 from epslog.io import read_log, read_table
 from epslog.testing.writers import write_csv_log
 
@@ -60,7 +60,8 @@ def test_both_writer_dialects_round_trip_exactly(tmp_path):
             "torsion_bar_torque": rng.normal(size=50) * 1e-7, "motor_torque": rng.normal(size=50)}  # fmt: skip
     for dialect in ("comma", "semicolon"):
         path = write_csv_log(tmp_path / f"{dialect}.csv", cols, dialect=dialect, units={"time": "s"})
-        log = read_log(path)
+        with pytest.warns(WheelVelocityWarning, match="no steering wheel turns faster"):  # 1000 rad/s: no wheel's
+            log = read_log(path)
         for name, values in cols.items():
             np.testing.assert_array_equal(log.time if name == "time" else log[name], values)
 

@@ -18,9 +18,9 @@ so the same facts.
   samples left out): for sample instants that jitter independently, the
   steps spread :math:`\\sqrt 2` times as much as the instants;
 - quantisation step (``resolution``): the spacing of the channel's distinct
-  values, where every spacing is a whole multiple of the smallest regular
-  one (:func:`resolution_of`); ``None`` for a channel whose values are not
-  on a grid (a simulated truth, a value resampled between samples).
+  values, where nearly all its samples lie on the grid of that spacing
+  (:func:`resolution_of`); ``None`` for a channel whose values are not on
+  a grid (a simulated truth, a value resampled between samples).
 """
 
 from __future__ import annotations
@@ -38,9 +38,9 @@ from ..numerics.stats import median
 CHUNK = 1024
 #: Pieces of the sample, spread evenly over the log.
 CHUNKS = 16
-#: Share of the spacings of the distinct values that must be whole multiples of the step found.
+#: Share of the samples that must lie on the grid of the step found.
 ON_GRID = 0.9
-#: How far from a whole multiple of the step a spacing may be, in steps.
+#: How far from the grid a value may be, in steps.
 GRID_TOLERANCE = 0.02
 
 
@@ -109,7 +109,7 @@ class ChannelFacts:
         """One line for a terminal: ``1000 Hz (jitter 14 us), step 0.001 rad/s, ...``."""
         parts = []
         if self.rate_hz is not None:
-            jitter = f" (jitter {_seconds(self.jitter_s)})" if self.jitter_s is not None else ""
+            jitter = f" (jitter {format_seconds(self.jitter_s)})" if self.jitter_s is not None else ""
             clock = ", own clock" if self.own_clock else ""
             parts.append(f"{self.rate_hz:.6g} Hz{jitter}{clock}")
         if self.resolution is None:
@@ -120,7 +120,7 @@ class ChannelFacts:
         if self.offset is not None:
             parts.append(f"offset {self.offset:.4g} {self.unit}")
         if self.delay_s is not None:
-            parts.append(f"delay {_seconds(self.delay_s)}")
+            parts.append(f"delay {format_seconds(self.delay_s)}")
         return ", ".join(parts)
 
     def _in_source_unit(self, value: float) -> str:
@@ -132,12 +132,12 @@ class ChannelFacts:
         return f" ({value / unit.scale:.4g} {unit.name})"
 
 
-def _seconds(s: float) -> str:
+def format_seconds(s: float) -> str:
     """``14 us``, ``1.2 ms``, ``0.5 s``."""
     if s == 0:
         return "0 s"
     for scale, name in ((1.0, "s"), (1e-3, "ms"), (1e-6, "us")):
-        if abs(s) >= scale:
+        if abs(s) >= 0.9995 * scale:  # what prints as 1 (to three digits) of a unit is in that unit
             return f"{s / scale:.3g} {name}"
     return f"{s / 1e-9:.3g} ns"
 
@@ -174,29 +174,33 @@ def resolution_of(values: np.ndarray) -> float | None:
     """The quantisation step of ``values`` (any shape, non-finite ones ignored), or ``None`` where there is none.
 
     The distinct values are sorted and their spacings taken (spacings below
-    1e-9 of the largest magnitude are one level spelt twice, left out).  A
+    1e-9 of the largest magnitude are one level spelt twice, merged).  A
     candidate step is the smallest spacing, or a low quantile of them (a
-    stray value off the grid makes a spacing smaller than the step); the
-    first candidate of which at least :data:`ON_GRID` of the spacings are
-    whole multiples (within :data:`GRID_TOLERANCE` of a step) is the grid,
-    and the step is the median of the spacings of one step.  A channel of
-    fewer than four distinct values has no step measured.  (Sorted by
-    ``numpy.sort``, not ``numpy.unique``, which imports ``numpy.ma``: 15 ms
-    at the start of every command.)
+    stray value off the grid makes spacings smaller than the step); the
+    first candidate on whose grid through the commonest value at least
+    :data:`ON_GRID` of the samples lie (within :data:`GRID_TOLERANCE` of a
+    step) is the grid, and the step is the median of the spacings of one
+    step.  A channel of fewer than four distinct values has no step
+    measured.  (Sorted by ``numpy.sort``, not ``numpy.unique``, which
+    imports ``numpy.ma``: 15 ms at the start of every command.)
     """
-    v = np.asarray(values, dtype=np.float64).ravel()
-    u = np.sort(v[np.isfinite(v)])
-    if u.size < 4:
+    v = np.sort(np.asarray(values, dtype=np.float64).ravel())
+    v = v[np.isfinite(v)]
+    if v.size < 4:
         return None
-    d = np.diff(u)  # the spacings of the distinct values, and zeros between repeats of one (left out below)
-    d = np.sort(d[d > 1e-9 * max(abs(float(u[0])), abs(float(u[-1])))])
-    if d.size < 3:
+    tiny = 1e-9 * max(abs(float(v[0])), abs(float(v[-1])))
+    first = np.flatnonzero(np.concatenate(([True], np.diff(v) > tiny)))  # where each distinct level begins
+    if first.size < 4:
         return None
-    for q in dict.fromkeys(float(d[int(share * (d.size - 1))]) for share in (0.0, 0.01, 0.05, 0.2)):
-        k = d / q
-        whole = (np.abs(k - np.round(k)) <= GRID_TOLERANCE) & (k >= 0.5)
-        if np.count_nonzero(whole) >= ON_GRID * d.size:
-            one = d[np.abs(k - 1.0) <= GRID_TOLERANCE]
+    levels, counts = v[first], np.diff(np.append(first, v.size))
+    d = np.diff(levels)
+    ordered = np.sort(d)
+    common = levels[int(np.argmax(counts))]
+    for q in dict.fromkeys(float(ordered[int(share * (d.size - 1))]) for share in (0.0, 0.01, 0.05, 0.2, 0.35, 0.5)):
+        k = (levels - common) / q
+        on = np.abs(k - np.round(k)) <= GRID_TOLERANCE
+        if counts[on].sum() >= ON_GRID * v.size:
+            one = d[np.abs(d / q - 1.0) <= GRID_TOLERANCE]
             return median(one) if one.size else q
     return None
 
@@ -268,9 +272,9 @@ class ChunkSampler:
         b = a + len(block)
         for piece, parts in zip(self.pieces, self.parts):
             lo, hi = max(piece.start, a), min(piece.stop, b)
-            if lo < hi:
-                parts.append(Log(time=block.time[lo - a:hi - a],
-                                 channels={k: v[lo - a:hi - a] for k, v in block.channels.items()},
+            if lo < hi:  # copies: a view would keep the whole block alive
+                parts.append(Log(time=block.time[lo - a:hi - a].copy(),
+                                 channels={k: v[lo - a:hi - a].copy() for k, v in block.channels.items()},
                                  source=block.source))  # fmt: skip
 
     def chunks(self) -> list[Log]:

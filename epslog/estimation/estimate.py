@@ -21,11 +21,6 @@ from ..params import Params, load_params
 if TYPE_CHECKING:
     from ..io import ReadOptions
 
-#: The optional channels read for the plausibility checks alone (:mod:`epslog.io.plausible`,
-#: :mod:`epslog.references.plausible`), where the log has them: a wheel velocity is told by the steering angle's
-#: rate, a motor velocity's unit by the shaft velocity.
-CHECKED = ("steering_angle", "motor_velocity")
-
 
 @dataclass(eq=False, kw_only=True)
 class EstimateResult:
@@ -108,8 +103,8 @@ def estimate_file(
 
     shown = ("rack_force", "motor_velocity", "driver_torque", "shaft_velocity", "rack_force_true")
     channels = REQUIRED if rrd is None else (*REQUIRED, *shown)
-    log = read_log(log_path, read, channels=(*channels, *CHECKED))
-    _check_plausibility(log, params, keep=channels)
+    log = read_log(log_path, read, channels=channels)
+    _check_plant(log, params)
     loading.join()
     meta = {"epslog.method": method, "epslog.log": str(log_path), "epslog.params": params.to_toml()}
 
@@ -131,16 +126,13 @@ def estimate_file(
     return EstimateResult(log=log, estimates=est, params=params, output=written)
 
 
-def _check_plausibility(log: Log, params: Params, *, keep) -> None:
-    """Warn where the log's values look unlike the plant's, then drop the channels read only for that."""
+def _check_plant(log: Log, params: Params) -> None:
+    """The plausibility warnings of the plant (:mod:`epslog.references.plausible`): of the motor velocity, where
+    the recording reads it (the estimate needs it not)."""
     from ..io.plausible import issue
     from ..references.plausible import check_plant
 
     issue(check_plant(log, params), log)
-    for name in CHECKED:
-        if name not in keep:
-            log.channels.pop(name, None)
-            log.recorded.pop(name, None)
 
 
 def _check_estimate_outputs(output, rrd, suffixes) -> None:

@@ -12,7 +12,9 @@ the ``[channels]`` entry of the map that fixes it:
 - the wheel velocity (:class:`~epslog.errors.WheelVelocityWarning`), where
   the log has ``steering_angle``: its integral over short windows is the
   angle's change over them; 57.3 times it is deg/s read as rad/s, 1/57.3
-  rad/s read as deg/s (or an angle in deg read as rad), 9.55 rpm.
+  rad/s read as deg/s (or an angle in deg read as rad), 9.55 rpm.  Without
+  the angle (``epslog estimate`` reads only the estimator's channels): a
+  wheel velocity faster than any steering wheel turns (:data:`WHEEL_MAX`).
 
 The checks that need the plant (the motor velocity against ``r_m`` times
 the shaft velocity) are in :mod:`epslog.references.plausible`.  Every check
@@ -50,8 +52,8 @@ MIN_WINDOWS = 50
 AGREE = 1.25
 #: How near a ratio must come to a unit's factor (relative) to be told as that unit.
 UNIT_TOLERANCE = 0.15
-#: A steering wheel turns slower than this [rad/s] (2300 deg/s) and less than this far from centre [rad].
-WHEEL_MAX, ANGLE_MAX = 40.0, 25.0
+#: A steering wheel turns slower than this [rad/s] (2900 deg/s) and less than this far from centre [rad].
+WHEEL_MAX, ANGLE_MAX = 50.0, 25.0
 
 
 def check_log(log: Log, sample: Sequence[Log] | None = None) -> list[PlausibilityWarning]:
@@ -105,6 +107,8 @@ def check_time(sample: Sequence[Log], metadata: Mapping, *, source: str = "") ->
     the other formats time their samples themselves.  The unit suggested is
     the one that makes the step nearest 1 ms inside :data:`EPS_STEP`.
     """
+    from ..align.facts import format_seconds
+
     time = metadata.get("time") or {}
     column, read = time.get("column"), UNIT_TABLE.get(time.get("unit") or "")
     if column is None or read is None or (metadata.get("time_base") or {}).get("mode") == "rate":
@@ -115,8 +119,8 @@ def check_time(sample: Sequence[Log], metadata: Mapping, *, source: str = "") ->
     candidates = [u for u in UNIT_TABLE.values() if u.dimension == "time" and u is not read
                   and EPS_STEP[0] <= step * u.scale / read.scale <= EPS_STEP[1]]  # fmt: skip
     head = (f"{source}: " if source else "") + (
-        f"the time (column '{column}', read in {read.name}) steps {step:.4g} s ({1 / step:.4g} Hz) where an EPS log "
-        "steps 0.1 to 10 ms")  # fmt: skip
+        f"the time (column '{column}', read in {read.name}) steps {format_seconds(step)} ({1 / step:.4g} Hz) where "
+        "an EPS log steps 0.1 to 10 ms")  # fmt: skip
     if not candidates:
         return TimeUnitWarning(f"{head}: check the time column's unit", channel="time")
     best = min(candidates, key=lambda u: abs(math.log(step * u.scale / read.scale / 1e-3)))
@@ -184,8 +188,10 @@ def check_wheel_velocity(sample: Sequence[Log], metadata: Mapping, *, source: st
     angle, whichever leaves both within a steering wheel's
     :data:`WHEEL_MAX` and :data:`ANGLE_MAX`), or as a scale to check.
     """
-    if not sample or not all(c in sample[0] for c in ("wheel_velocity", "steering_angle")):
+    if not sample or "wheel_velocity" not in sample[0]:
         return None
+    if "steering_angle" not in sample[0]:
+        return check_wheel_speed(sample, metadata, source=source)
     g, r, _ = compared(sample, lambda p, h: window_integrals(p, "wheel_velocity", h),
                        lambda p, h: window_changes(p, "steering_angle", h))  # fmt: skip
     if not (abs(r) >= MIN_CORRELATION and math.isfinite(g)) or 1 / AGREE <= abs(g) <= AGREE:
@@ -220,6 +226,37 @@ def check_wheel_velocity(sample: Sequence[Log], metadata: Mapping, *, source: st
     entry = map_entry("wheel_velocity", w_info, scale=float(w_info.get("scale", 1.0)) / g)
     return WheelVelocityWarning(f"{head}: no unit explains it; check its unit and scale (a scale of {1 / g:.4g} "
                                 f"makes them agree: {entry})", channel="wheel_velocity", advice=entry)  # fmt: skip
+
+
+def check_wheel_speed(sample: Sequence[Log], metadata: Mapping, *, source: str = "") -> WheelVelocityWarning | None:
+    """Without ``steering_angle``: a wheel velocity whose 99.9th percentile of magnitude is beyond :data:`WHEEL_MAX`.
+
+    No steering wheel turns that fast; the unit suggested is deg/s where it
+    brings the velocity within a steering wheel's, else rpm.  A wheel
+    velocity too slow for its unit cannot be told from a slow manoeuvre.
+    """
+    values = np.abs(np.concatenate([p["wheel_velocity"] for p in sample]))
+    values = values[np.isfinite(values)]
+    if values.size == 0:
+        return None
+    k = int(0.999 * (values.size - 1))
+    fast = float(np.partition(values, k)[k])
+    if fast <= WHEEL_MAX:
+        return None
+    info = (metadata.get("channels") or {}).get("wheel_velocity") or {}
+    read = UNIT_TABLE.get(info.get("unit") or "rad/s")
+    fixes = [u for u in (UNIT_TABLE["deg/s"], UNIT_TABLE["rpm"]) if u.scale < read.scale
+             and fast * u.scale / read.scale <= WHEEL_MAX]  # fmt: skip
+    head = (f"{source}: " if source else "") + (
+        f"wheel_velocity ({_where(info, read.name)}) reaches {fast:.4g} rad/s, "
+        f"where no steering wheel turns faster than {WHEEL_MAX:g} rad/s")  # fmt: skip
+    if not fixes:
+        return WheelVelocityWarning(f"{head}: check its unit and scale", channel="wheel_velocity")
+    fix = fixes[0]
+    entry = map_entry("wheel_velocity", info, unit=fix.name)
+    return WheelVelocityWarning(f"{head}: it looks like {fix.name} read as {read.name} (then it reaches "
+                                f"{fast * fix.scale / read.scale:.3g} rad/s); {put(entry, metadata, 'wheel_velocity')}",
+                                channel="wheel_velocity", advice=entry)  # fmt: skip
 
 
 def _where(info: Mapping, unit: str) -> str:

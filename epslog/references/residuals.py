@@ -167,6 +167,13 @@ class EquationResidual:
         regressand) [-]: a few percent where the parameters fit the log.
     samples : int
         Samples used.
+    fitted : float
+        ``relative`` with the equation's coefficients fitted to these
+        samples instead (:func:`equation_regressors`: least squares, with
+        an intercept) [-]: the least any parameters could leave; near
+        ``relative`` where other parameters would fit no better (the
+        residual is the sensors', not the parameters'); ``nan`` where not
+        computed.
     """
 
     equation: str
@@ -174,6 +181,7 @@ class EquationResidual:
     offset: float
     relative: float
     samples: int
+    fitted: float = math.nan
 
     @property
     def unit(self) -> str:
@@ -183,7 +191,8 @@ class EquationResidual:
     def to_dict(self) -> dict:
         """JSON-ready form."""
         return {"equation": self.equation, "rms": self.rms, "offset": self.offset, "relative": self.relative,
-                "unit": self.unit, "samples": self.samples}  # fmt: skip
+                "unit": self.unit, "samples": self.samples,
+                "fitted_relative": self.fitted if math.isfinite(self.fitted) else None}  # fmt: skip
 
 
 def residual_terms(log: Log, params: Params, *, window_s: float = DEFAULT_DERIV_WINDOW,
@@ -219,6 +228,34 @@ def residual_terms(log: Log, params: Params, *, window_s: float = DEFAULT_DERIV_
     return out
 
 
+def equation_regressors(log: Log, params: Params, *,
+                        prepared: Prepared) -> dict[str, tuple[np.ndarray, tuple[np.ndarray, ...]]]:  # fmt: skip
+    """Each of eqs. (13) and (1b) as a regression ``y ~ X c``, where the log has its channels.
+
+    ``(y, X)``: ``y`` shape (n,), ``X`` the k columns, each shape (n,).
+
+    With the coefficients ``c`` that ``params`` give, ``y - X c`` is the
+    residual of :func:`residual_terms`; fitted freely (with an intercept:
+    the sensors' offsets), it is the least that any parameters could leave.
+    Every column passes the filter of ``prepared``, as in :func:`residual_terms`.
+
+    - (13): ``y = d(y2)/dt``, ``X = [omega_s, omega_m]``, ``c = [k_s, -k_s / r_m]``;
+    - (1b): ``y = y2``, ``X = [T_m, omega_m, F, tanh(omega_t / v_c), d(omega_m)/dt]``,
+      ``c = [-r_m, d_m / r_m, r_t, r_t F_c, J_t / r_m]``.
+    """
+    prep = prepared
+    out = {}
+    if all(c in log for c in CHANNELS["13"]):
+        out["13"] = (prep.d("torsion_bar_torque"), (prep.s("wheel_velocity"), prep.s("motor_velocity")))
+    if all(c in log for c in CHANNELS["1b"]):
+        key = ("friction", params.plant.r_m)
+        if key not in prep.cache:
+            prep.cache[key] = prep.smooth(prep.friction_sign(params.plant.r_m))
+        out["1b"] = (prep.s("torsion_bar_torque"), (prep.s("motor_torque"), prep.s("motor_velocity"),
+                                                    prep.s("rack_force"), prep.cache[key], prep.d("motor_velocity")))
+    return out
+
+
 def equation_residuals(
     log: Log, params: Params, *, window: slice = slice(None), window_s: float = DEFAULT_DERIV_WINDOW,
     polyorder: int = DEFAULT_DERIV_ORDER,
@@ -241,12 +278,17 @@ def equation_residuals(
     window_s, polyorder : float, int
         The filter's window [s] and degree (:func:`prepare`).
     """
-    terms = residual_terms(log, params, window_s=window_s, polyorder=polyorder)
-    return {eq: ResidualSums(eq).add(lhs[window], rhs[window]).result() for eq, (lhs, rhs) in terms.items()}
+    prep = prepare(log, log.source, window_s=window_s, polyorder=polyorder)
+    terms = residual_terms(log, params, prepared=prep)
+    fits = equation_regressors(log, params, prepared=prep)
+    return {eq: ResidualSums(eq).add(lhs[window], rhs[window],
+                                     fit=(fits[eq][0][window], [x[window] for x in fits[eq][1]])).result()
+            for eq, (lhs, rhs) in terms.items()}  # fmt: skip
 
 
 class ResidualSums:
-    """The :class:`EquationResidual` of one equation over samples fed block by block (mergeable moments)."""
+    """The :class:`EquationResidual` of one equation over samples fed block by block (mergeable moments, and the
+    normal equations of its free fit)."""
 
     def __init__(self, equation: str):
         from ..numerics.stats import Moments
@@ -254,19 +296,49 @@ class ResidualSums:
         self.equation = equation
         self.residual = Moments()
         self.lhs = Moments()
+        self.gram: np.ndarray | None = None  # [X 1]' [X 1], [X 1]' y, y' y of the free fit
+        self.cross: np.ndarray | None = None
+        self.yy = 0.0
 
-    def add(self, lhs: np.ndarray, rhs: np.ndarray) -> ResidualSums:
-        """Add the samples that follow: the equation's two sides, shape (m,); returns ``self``."""
+    def add(self, lhs: np.ndarray, rhs: np.ndarray, *,
+            fit: tuple[np.ndarray, Sequence[np.ndarray]] | None = None) -> ResidualSums:  # fmt: skip
+        """Add the samples that follow: the equation's two sides, shape (m,), and its regression ``(y, X)``
+        (:func:`equation_regressors`: ``X`` its columns, each shape (m,)) where known; returns ``self``."""
         self.residual.add(lhs - rhs)
         self.lhs.add(lhs)
+        if fit is not None and fit[0].size:
+            y, columns = fit
+            k = len(columns)
+            gram, cross = np.empty((k + 1, k + 1)), np.empty(k + 1)
+            for i, a in enumerate(columns):  # the normal equations of [X 1], column by column (no (m, k) copy)
+                for j in range(i, k):
+                    gram[i, j] = gram[j, i] = float(a @ columns[j])
+                gram[i, k] = gram[k, i] = float(a.sum())
+                cross[i] = float(a @ y)
+            gram[k, k], cross[k] = y.size, float(y.sum())
+            self.gram = gram if self.gram is None else self.gram + gram
+            self.cross = cross if self.cross is None else self.cross + cross
+            self.yy += float(y @ y)
         return self
 
+    def fitted_rms(self) -> float:
+        """The RMS residual of the free fit (``nan`` without one)."""
+        if self.gram is None or self.residual.n == 0:
+            return math.nan
+        scale = np.sqrt(np.diag(self.gram))
+        scale[scale == 0] = 1.0
+        g, c = self.gram / np.outer(scale, scale), self.cross / scale
+        u = np.linalg.lstsq(g, c, rcond=None)[0]
+        ss = self.yy - 2.0 * float(u @ c) + float(u @ g @ u)
+        return math.sqrt(max(ss, 0.0) / self.residual.n)
+
     def result(self) -> EquationResidual:
-        """The residual's RMS about its mean, its mean and its share of the equation's terms."""
+        """The residual's RMS about its mean, its mean and its share of the equation's terms (and the free fit's)."""
         r = self.residual
         if r.n == 0:
             nan = math.nan
             return EquationResidual(equation=self.equation, rms=nan, offset=nan, relative=nan, samples=0)
         rms, scale = r.std, self.lhs.std
         return EquationResidual(equation=self.equation, rms=rms, offset=float(r.mean),
-                                relative=rms / scale if scale > 0 else math.nan, samples=int(r.n))  # fmt: skip
+                                relative=rms / scale if scale > 0 else math.nan, samples=int(r.n),
+                                fitted=self.fitted_rms() / scale if scale > 0 else math.nan)  # fmt: skip

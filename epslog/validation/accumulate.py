@@ -32,7 +32,7 @@ give it to round-off (tested to 1e-9).
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -349,15 +349,17 @@ class Accumulator:
     def feed(self, a: int, t: np.ndarray, estimates: Mapping[str, np.ndarray],
              references: Mapping[str, tuple[np.ndarray, str, str]], *,
              reconstruction: tuple[str, str, str] | None = None,
-             residuals: Mapping[str, tuple[np.ndarray, np.ndarray]] | None = None) -> None:  # fmt: skip
+             residuals: Mapping[str, tuple[np.ndarray, np.ndarray]] | None = None,
+             fits: Mapping[str, tuple[np.ndarray, Sequence[np.ndarray]]] | None = None) -> None:  # fmt: skip
         """Add the block of samples ``a : a + len(t)``.
 
         ``estimates`` maps each estimated quantity to its values;
         ``references`` each reference's name to ``(values, source, estimated
         quantity)``; ``reconstruction`` names the two references that make
         ``T_d_ref``'s check (``T_d_ref``, the driver-torque channel) and its
-        source; ``residuals`` gives each equation's two sides.  All arrays are
-        the block's, shape (m,).
+        source; ``residuals`` gives each equation's two sides, ``fits`` its
+        regression ``(y, X)`` (:func:`~epslog.references.residuals.equation_regressors`).
+        All arrays are the block's, shape (m,) (``X``: its columns).
         """
         w = self.spans["window"]
         wlo, whi = max(w.start, a) - a, min(w.stop, a + t.size) - a
@@ -386,7 +388,10 @@ class Accumulator:
         if residuals:
             for eq, (lhs, rhs) in residuals.items():
                 if whi > wlo:
-                    self.residuals.setdefault(eq, ResidualSums(eq)).add(lhs[wlo:whi], rhs[wlo:whi])
+                    fit = (fits or {}).get(eq)
+                    self.residuals.setdefault(eq, ResidualSums(eq)).add(
+                        lhs[wlo:whi], rhs[wlo:whi],
+                        fit=None if fit is None else (fit[0][wlo:whi], [c[wlo:whi] for c in fit[1]]))
 
     def _track(self, name: str, source: str, quantity: str, band_of: str) -> Track:
         spans = {"window": self.spans["window"]} if name == RECONSTRUCTION else self.spans

@@ -4,10 +4,14 @@ Three findings make the verdict (:func:`diagnose`):
 
 - each residual of eqs. (13) and (1b) against its limit
   (:data:`~epslog.references.residuals.RESIDUAL_LIMITS`): within it, the
-  plant fits the log; beyond it, the parameters do not, unless the
-  quantisation of the equation's channels alone makes :data:`EXPLAINED` of
-  it (:func:`~epslog.references.floors.quantisation_floors`): then a
-  sensor does, and the channel whose step makes most of it is named;
+  plant fits the log; beyond it, the parameters do not fit it where the
+  equation's coefficients fitted freely to the log would bring it to
+  :data:`REFIT` of it (``EquationResidual.fitted``); where they would not,
+  no parameters fit the log much better and the sensors make the residual (a delay between the velocities, a slow rate, a coarse step:
+  eq. (13) balances the small torsion rate against the difference of two
+  large velocities); the channel whose quantisation makes most of it
+  (:func:`~epslog.references.floors.quantisation_floors`) is named where it
+  makes :data:`EXPLAINED` of it;
 - each estimate's RMSE against its reference: far off where it reaches
   :data:`FAR_OFF` of the reference's peak and :data:`BEYOND` times the
   error the residuals explain (an estimator on this plant with these
@@ -36,7 +40,12 @@ from ..params import Params
 from ..quantities import UNITS as QUANTITY_UNITS
 from ..references.residuals import RESIDUAL_LIMITS, RESIDUAL_UNITS
 
-#: A residual beyond its limit is the sensors' doing where their quantisation alone makes this share of its RMS.
+#: A residual beyond its limit is the parameters' doing where the equation's coefficients fitted to the log bring
+#: it to this share of it or less (a wrong k_s or r_m leaves a residual 6 to 100 times what the right ones leave;
+#: a velocity 3 ms late against the other, or one held at a bus's 100 Hz, one that refitted coefficients only
+#: bring to a third or a half) ...
+REFIT = 0.25
+#: ... and, where no fit is known, the sensors' where their quantisation alone makes this share of its RMS.
 EXPLAINED = 0.5
 #: An estimate is far off where its RMSE reaches this share of its reference's peak (a working estimator's is
 #: a few percent) ...
@@ -73,6 +82,8 @@ class EquationFinding:
         The residual's RMS [its unit].
     step : float or None
         That channel's quantisation step [its SI unit].
+    fitted : float
+        The residual's share of the terms with the equation's coefficients fitted to the log [-] (``nan``: not known).
     """
 
     equation: str
@@ -83,6 +94,7 @@ class EquationFinding:
     channel: str | None
     rms: float
     step: float | None = None
+    fitted: float = math.nan
 
     @property
     def unit(self) -> str:
@@ -92,15 +104,27 @@ class EquationFinding:
         """What the residual's line adds after it: empty where it fits."""
         if self.cause == "parameters":
             return f": the parameters do not fit this log (those of eq. ({self.equation}): {EQUATION_PARAMS[self.equation]})"
-        if self.cause == "sensors":
+        if self.cause != "sensors":
+            return ""
+        parts = []
+        if math.isfinite(self.fitted):
+            parts.append(f"no other values of {EQUATION_PARAMS[self.equation]} fit this log much better "
+                         f"(fitted freely: {100 * self.fitted:.3g} %)")  # fmt: skip
+        if self.channel is not None and self.floor >= EXPLAINED * self.rms:
             step = f" (step {self.step:.4g} {UNITS.get(self.channel, '')})" if self.step else ""
-            return (f": the quantisation of {self.channel}{step} makes up to {self.floor:.4g} {self.unit} of it, "
-                    "a sensor's doing, not the parameters'")  # fmt: skip
-        return ""
+            parts.append(f"the quantisation of {self.channel}{step} makes up to {self.floor:.4g} {self.unit} of it")
+        what = "a sensor's" if self.named else "the sensors' (their delays, rates, noise or steps)"
+        return f": {'; '.join(parts)}: {what} doing, not the parameters'"
+
+    @property
+    def named(self) -> str | None:
+        """The channel whose quantisation makes the residual, where it does."""
+        return self.channel if self.channel is not None and self.floor >= EXPLAINED * self.rms else None
 
     def to_dict(self) -> dict:
-        return {"equation": self.equation, "relative": _finite(self.relative), "limit": self.limit, "cause": self.cause,
-                "quantisation_floor": _finite(self.floor), "channel": self.channel, "rms": _finite(self.rms)}  # fmt: skip
+        return {"equation": self.equation, "relative": _finite(self.relative), "fitted": _finite(self.fitted),
+                "limit": self.limit, "cause": self.cause, "quantisation_floor": _finite(self.floor),
+                "channel": self.named, "rms": _finite(self.rms)}  # fmt: skip
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -169,16 +193,17 @@ def equation_findings(residuals: Mapping, floors: Mapping[str, Mapping[str, floa
         floor = math.sqrt(sum(v * v for v in parts.values()))
         channel = max(parts, key=parts.get) if parts else None
         limit = RESIDUAL_LIMITS[eq]
+        fitted = getattr(r, "fitted", math.nan)
         if not r.relative > limit:
             cause = "fits"
-        elif floor >= EXPLAINED * r.rms:
-            cause = "sensors"
+        elif math.isfinite(fitted):
+            cause = "parameters" if fitted <= REFIT * r.relative else "sensors"
         else:
-            cause = "parameters"
+            cause = "sensors" if floor >= EXPLAINED * r.rms else "parameters"
         channel = channel if floor > 0 else None
         step = channels[channel].resolution if channel in channels else None
         out[eq] = EquationFinding(equation=eq, relative=r.relative, limit=limit, cause=cause, floor=floor,
-                                  channel=channel, rms=r.rms, step=step)  # fmt: skip
+                                  channel=channel, rms=r.rms, step=step, fitted=fitted)  # fmt: skip
     return out
 
 
@@ -195,8 +220,8 @@ def explained_errors(residuals: Mapping, params: Params) -> dict[str, float]:
 def suspect_input(channels: Mapping[str, ChannelFacts], findings: Mapping[str, EquationFinding]) -> str | None:
     """The estimator's input that looks suspect: one whose quantisation makes a residual, else the coarsest."""
     for f in findings.values():
-        if f.cause == "sensors" and f.channel in REQUIRED:
-            return f.channel
+        if f.cause == "sensors" and f.named in REQUIRED:
+            return f.named
     shares = {c: channels[c].resolution_share for c in REQUIRED if c in channels}
     shares = {c: s for c, s in shares.items() if s is not None and s >= COARSE}
     return max(shares, key=shares.get) if shares else None
@@ -250,8 +275,9 @@ def _message(verdict: str, findings: Mapping[str, EquationFinding], far: tuple[F
                 + (f", and the estimates are far off ({off})" if far else "")
                 + f"; fit {keys} to the testbed's logs (epslog identify) or correct them in --params")
     if verdict == "estimator":
-        why = "the plant fits this log" if all(f.cause == "fits" for f in findings.values()) else \
-            "the plant fits this log but for the sensors' quantisation"  # fmt: skip
+        made = [f"({f.equation})" for f in findings.values() if f.cause == "sensors"]
+        why = "the plant fits this log" if not made else \
+            f"the plant fits this log (the residual of eq. {' and '.join(made)} is the sensors' doing)"  # fmt: skip
         who = f"the estimator ({method})" if method else "the estimator"
         text = f"{who} is at fault, not the plant: {off}, where {why}"
         explained = [f"{f.explained:.3g} {f.unit} in {f.quantity}" for f in far if f.explained is not None]
@@ -260,8 +286,11 @@ def _message(verdict: str, findings: Mapping[str, EquationFinding], far: tuple[F
         return text + "; " + _suspect_advice(suspect, channels)
     if verdict == "sensors":
         f = next(f for f in findings.values() if f.cause == "sensors")
-        return (f"the residual of eq. ({f.equation}) is what the quantisation of {f.channel} makes of it "
-                f"(step {_step(channels.get(f.channel))}), not the parameters; no estimate is far off its reference")
+        what = (f"what the quantisation of {f.named} makes of it (step {_step(channels.get(f.named))})" if f.named
+                else "the sensors' doing (their delays, rates, noise or steps): no other parameters fit the log "
+                     "much better")  # fmt: skip
+        return (f"the residual of eq. ({f.equation}) is {what}, not the parameters'; no estimate is far off its "
+                "reference")
     return ""
 
 

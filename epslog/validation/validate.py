@@ -197,8 +197,8 @@ def _fed(blocks: LogBlocks, params: Params, *, method: str, settings: Validation
 
     with get_method(method).open_stream(params, blocks.access) as stream:
         work = prepared(stream)
-        for a, log, est, estimates, (refs, recon, terms, ref_set) in (work if whole else prefetched(work)):
-            acc.feed(a, log.time, estimates, refs, reconstruction=recon, residuals=terms)
+        for a, log, est, estimates, (refs, recon, terms, fits, ref_set) in (work if whole else prefetched(work)):
+            acc.feed(a, log.time, estimates, refs, reconstruction=recon, residuals=terms, fits=fits)
             if sampler is not None:
                 sampler.add(a, log)
             if not kept:
@@ -211,8 +211,8 @@ def _fed(blocks: LogBlocks, params: Params, *, method: str, settings: Validation
 
 def _block_references(log: Log, before: Log | None, after: Log | None, a: int, params: Params,
                       settings: ValidationSettings, facts, source: str):  # fmt: skip
-    """The block's references, what makes ``T_d_ref``'s check, the residuals' two sides, and the reference set
-    they come from.
+    """The block's references, what makes ``T_d_ref``'s check, the residuals' two sides and regressions, and the
+    reference set they come from.
 
     The filtered ones (``T_d_ref``, the residuals) are computed on the
     block with its context around it, so that the zero-phase filters see
@@ -221,7 +221,7 @@ def _block_references(log: Log, before: Log | None, after: Log | None, a: int, p
     named).
     """
     from ..references.build import build_references, driver_torque_1a
-    from ..references.residuals import prepare, residual_terms
+    from ..references.residuals import equation_regressors, prepare, residual_terms
 
     x, lo = with_context(log, before, after, a=a, restarts=facts.restarts, channels=FILTERED)
     hi = lo + len(log)
@@ -241,7 +241,8 @@ def _block_references(log: Log, before: Log | None, after: Log | None, a: int, p
         recon = (next(n for n, r in ref_set.beside.items() if r is ref_set.reconstruction), "driver_torque",
                  ref_set.reconstruction.source)  # fmt: skip
     terms = {eq: (lhs[lo:hi], rhs[lo:hi]) for eq, (lhs, rhs) in residual_terms(x, params, prepared=prep).items()}
-    return refs, recon, terms, ref_set
+    fits = {eq: (y[lo:hi], [c[lo:hi] for c in X]) for eq, (y, X) in equation_regressors(x, params, prepared=prep).items()}
+    return refs, recon, terms, fits, ref_set
 
 
 def _result(found: Findings, kept: dict, blocks: LogBlocks, *, params: Params, method: str,
