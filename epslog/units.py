@@ -23,6 +23,7 @@ surrounding white space.
 from __future__ import annotations
 
 import math
+import re
 from dataclasses import dataclass
 
 import numpy as np
@@ -223,6 +224,35 @@ def to_si(values: np.ndarray, unit: Unit, *, scale: float = 1.0, offset: float =
     elif unit.scale != 1.0:
         out *= unit.scale
     return out
+
+
+def parse_duration(value: object, *, where: str = "") -> float:
+    """A time span in seconds: a number (seconds) or a string of a number and a time unit (``"2 ms"``, ``"-0.5ms"``).
+
+    Raises
+    ------
+    UnitError
+        Not a finite number, no number at the start of the string, or a
+        unit that is unknown or not a unit of time.
+    """
+    prefix = f"{where}: " if where else ""
+    if isinstance(value, bool) or not isinstance(value, (int, float, str)):
+        raise UnitError(f"{prefix}expected a number of seconds or a string such as \"2 ms\", got {value!r}")
+    if isinstance(value, str):
+        match = re.match(r"^\s*([+-]?(?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d+)?)\s*(.*?)\s*$", value)
+        if match is None:
+            raise UnitError(f"{prefix}'{value}' is not a number with a time unit, such as \"2 ms\"")
+        number, text = float(match.group(1)), match.group(2)
+        if text:
+            unit = parse_unit(text, where=where)
+            if unit.dimension != "time":
+                raise UnitError(f"{prefix}unit '{text}' measures {unit.dimension}, not time (s, ms, us)")
+            number = number / unit.divisor if unit.divisor else number * unit.scale
+    else:
+        number = float(value)
+    if not math.isfinite(number):
+        raise UnitError(f"{prefix}a time span must be finite, got {value!r}")
+    return number
 
 
 def same_unit(a: str | None, b: str | None) -> bool:

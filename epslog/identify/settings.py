@@ -11,7 +11,10 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 
 from ..errors import OptionError, did_you_mean
-from ..references.settings import DEFAULT_DERIV_ORDER, DEFAULT_DERIV_WINDOW
+from ..references.settings import DEFAULT_DERIV_ORDER, DEFAULT_DERIV_WINDOW, HandsOff, parse_hands_off
+
+__all__ = ["DEFAULT_MAX_CONDITION", "DEFAULT_MAX_REL_SE", "IDENTIFIABLE", "HandsOff", "IdentifySettings", "parse_fix",
+           "parse_hands_off"]  # fmt: skip
 
 #: Largest relative standard error of an identified parameter; above it the start value is kept.
 DEFAULT_MAX_REL_SE = 0.05
@@ -23,49 +26,6 @@ DEFAULT_MAX_CONDITION = 1e6
 
 #: The plant keys ``epslog identify`` fits, and so may hold with ``--fix``.
 IDENTIFIABLE = ("k_s", "r_m", "J_t", "d_m", "r_t", "F_c", "J_s", "d_s")
-
-
-@dataclass(frozen=True, kw_only=True)
-class HandsOff:
-    """A window of a log where the driver's hands are off the wheel (``T_d = 0``).
-
-    Attributes
-    ----------
-    start, end : float
-        The window, in the log's time [s].
-    log : str or None
-        The log it belongs to (a path as given or its file name); ``None``: every log.
-    """
-
-    start: float
-    end: float
-    log: str | None = None
-
-    @property
-    def label(self) -> str:
-        """The window as the command line writes it."""
-        return (f"{self.log}:" if self.log else "") + f"{self.start:g}:{self.end:g}"
-
-
-def parse_hands_off(text: str) -> HandsOff:
-    """``START:END`` or ``LOG:START:END`` (seconds) into a :class:`HandsOff`.
-
-    Raises
-    ------
-    OptionError
-        Not of that form, or ``END <= START``.
-    """
-    parts = text.rsplit(":", 2)
-    if len(parts) < 2:
-        raise OptionError(f"--hands-off '{text}': expected START:END or LOG:START:END in seconds")
-    log = parts[0] if len(parts) == 3 else None
-    try:
-        start, end = float(parts[-2]), float(parts[-1])
-    except ValueError:
-        raise OptionError(f"--hands-off '{text}': expected START:END or LOG:START:END in seconds") from None
-    if not (math.isfinite(start) and math.isfinite(end) and end > start):
-        raise OptionError(f"--hands-off '{text}': END must be after START")
-    return HandsOff(start=start, end=end, log=log or None)
 
 
 def parse_fix(text: str) -> tuple[str, float]:

@@ -210,7 +210,9 @@ def open_blocks(path: str | Path, options: ReadOptions | None = None, *, min_row
 
     Whole: a format without a block reader, a file of fewer than
     ``min_rows`` rows (or one piece), or options that change the time base
-    or the values over the whole log (``rate``, ``sort``, ``fill``).  The
+    or the values over the whole log (``rate``, ``sort``, ``fill``, a
+    channel's ``delay``, whose samples are interpolated onto the others'
+    time stamps across the file's pieces).  The
     blocks are of at most ``block`` rows; ``channels``: the optional
     canonical channels to read besides the required ones.
     """
@@ -223,6 +225,8 @@ def open_blocks(path: str | Path, options: ReadOptions | None = None, *, min_row
     options = read_options(options, {}, caller="open_blocks")
     options = replace(options, mapping=as_mapping(options.mapping))
     if options.rate is not None or options.sort or options.fill is not None:
+        return None
+    if options.delays or (options.mapping is not None and options.mapping.delays()):
         return None
     path = Path(path)
     fmt = format_of(path)

@@ -11,6 +11,7 @@ in the unit the file itself states) or a table::
     torsion_bar_torque = "TBT_Nm"                      # shorthand: source only
     motor_torque = { source = "/eps/motor.torque", unit = "mNm" }
     rack_force = { source = "RackForce", unit = "kN", scale = 1.0, offset = 0.0 }
+    motor_torque = { source = "MotTrq", unit = "Nm", delay = "2 ms" }  # logged 2 ms late
 
 For CAN traces and MF4 bus logging, a top-level ``dbc`` list names the DBC
 files that decode the frames, paths relative to the mapping file (merged with
@@ -26,6 +27,15 @@ channel of that name) or a message path ``/topic.field.subfield`` (MCAP, where
 ``[i]`` indexes an array field).  The value used is
 ``(raw * scale + offset)`` in ``unit``, converted to SI.  Canonical channels
 the mapping leaves out are looked up in the file under their own names.
+
+``delay`` says how late a channel is logged (its sensor's or its bus's
+latency): a number of seconds or a string with a time unit (``"2 ms"``,
+:func:`epslog.units.parse_duration`).  The channel's time stamps are moved
+back by it before the channels are aligned, so that each sample sits at the
+instant it describes (the value logged at ``t`` is the one of ``t - delay``).
+A ``[sensors.<channel>] delay`` of the parameter file says the same; where
+both are given the map's is applied, with a warning where they differ
+(:func:`epslog.io.read.read_log`).
 """
 
 from __future__ import annotations
@@ -38,9 +48,9 @@ from typing import Any
 
 from ..errors import MappingError, UnitError, did_you_mean
 from ..log import CANONICAL
-from ..units import is_blank, unit_for_channel
+from ..units import is_blank, parse_duration, unit_for_channel
 
-_ENTRY_KEYS = ("source", "unit", "scale", "offset")
+_ENTRY_KEYS = ("source", "unit", "scale", "offset", "delay")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -58,6 +68,10 @@ class ChannelSource:
         file states, or the channel's SI unit if it states none.
     scale, offset : float
         Linear calibration of the raw values, applied before the unit.
+    delay : float or None
+        How late the channel is logged [s]: its time stamps are moved back by
+        it before alignment; ``None``: not given (the parameter file's
+        ``[sensors.<channel>] delay`` applies, if any).
     """
 
     channel: str
@@ -65,10 +79,12 @@ class ChannelSource:
     unit: str | None = None
     scale: float = 1.0
     offset: float = 0.0
+    delay: float | None = None
 
     def to_dict(self) -> dict:
         """JSON-serialisable form."""
-        return {"source": self.source, "unit": self.unit, "scale": self.scale, "offset": self.offset}
+        return {"source": self.source, "unit": self.unit, "scale": self.scale, "offset": self.offset,
+                "delay": self.delay}  # fmt: skip
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -93,6 +109,10 @@ class ChannelMap:
     def get(self, channel: str) -> ChannelSource | None:
         """The source of ``channel``, or ``None`` if the mapping leaves it out."""
         return self.channels.get(channel)
+
+    def delays(self) -> dict[str, float]:
+        """The ``delay`` given for each channel [s], by channel (those given only)."""
+        return {name: c.delay for name, c in self.channels.items() if c.delay is not None}
 
     def to_dict(self) -> dict:
         """JSON-serialisable form."""
@@ -161,7 +181,16 @@ def parse_mapping(data: dict, *, path: str = "<mapping>") -> ChannelMap:
         if scale == 0.0:
             raise MappingError(f"{where}: 'scale' must not be zero")
         offset = _number(value.get("offset", 0.0), where=where, key="offset")
-        channels[name] = ChannelSource(channel=name, source=source.strip(), unit=unit, scale=scale, offset=offset)
+        delay = None
+        if "delay" in value:
+            if name == "time":
+                raise MappingError(f"{where}: the time column has no 'delay' (give it to the channels that are late)")
+            try:
+                delay = parse_duration(value["delay"], where=f"{where}, key 'delay'")
+            except UnitError as exc:
+                raise MappingError(str(exc)) from None
+        channels[name] = ChannelSource(channel=name, source=source.strip(), unit=unit, scale=scale, offset=offset,
+                                       delay=delay)  # fmt: skip
     return ChannelMap(channels=channels, path=path, dbc=dbc)
 
 

@@ -241,12 +241,19 @@ class CommonOptions:
     gap_factor : float or None
         A step longer than this many median sample periods [-] is a gap
         (default :data:`epslog.align.DEFAULT_GAP_FACTOR`); greater than 1.
+    delays : tuple of (str, float)
+        How late each of these channels is logged [s], from the parameter
+        file's ``[sensors.<channel>] delay`` (:func:`with_sensor_delays`; a
+        mapping is accepted): its time stamps are moved back by it before
+        alignment.  A ``delay`` in the channel map wins over it (with a
+        warning where they differ).
 
     Raises
     ------
     EpslogError
         An unknown fill policy, a rate that is not a positive number of Hz,
-        a gap factor not greater than 1, or a value the check of its
+        a gap factor not greater than 1, a delay of an unknown channel or not
+        a finite number of seconds, or a value the check of its
         :class:`FormatOption` refuses (a comment marker that is empty, spans
         lines, has blanks at its ends or starts like a number, a DBC that is
         not a path, an empty CAN channel).
@@ -260,6 +267,7 @@ class CommonOptions:
     sort: bool = False
     fill: str | None = None
     gap_factor: float | None = None
+    delays: tuple[tuple[str, float], ...] = ()
 
     def __post_init__(self) -> None:
         # the messages are those of epslog.align.align, which checks the same values
@@ -271,9 +279,33 @@ class CommonOptions:
             raise EpslogError(f"the rate must be a positive number of Hz, got {self.rate}")
         if self.gap_factor is not None and not _above(self.gap_factor, 1.0, finite=False):
             raise EpslogError(f"the gap factor must be greater than 1, got {self.gap_factor}")
+        object.__setattr__(self, "delays", _delays(self.delays))
         for option in self.format_options:
             if option.field and option.check is not None:  # frozen: normalised once, here
                 object.__setattr__(self, option.name, option.check(getattr(self, option.name)))
+
+
+def _delays(value) -> tuple[tuple[str, float], ...]:
+    """The channels' delays as sorted ``(channel, seconds)`` pairs, each checked."""
+    from ..log import CANONICAL
+
+    pairs = value.items() if isinstance(value, dict) else value
+    out = {}
+    for channel, delay in pairs:
+        if channel not in CANONICAL[1:]:
+            raise EpslogError(f"a delay for an unknown channel '{channel}' (channels: {', '.join(CANONICAL[1:])})")
+        if isinstance(delay, bool) or not isinstance(delay, (int, float)) or not math.isfinite(delay):
+            raise EpslogError(f"the delay of {channel} must be a finite number of seconds, got {delay!r}")
+        if delay != 0.0:
+            out[channel] = float(delay)
+    return tuple(sorted(out.items()))
+
+
+def with_sensor_delays(options: ReadOptions | None, params) -> ReadOptions:
+    """``options`` with the delays of the parameter set's ``[sensors.<channel>]`` tables (``params``: a Params)."""
+    options = options if options is not None else ReadOptions()
+    delays = {name: s.delay for name, s in params.sensors.items() if s.delay != 0.0}
+    return options if dict(options.delays) == delays else replace(options, delays=delays)
 
 
 def _above(value, bound: float, *, finite: bool) -> bool:
@@ -365,5 +397,5 @@ def read_options(options: ReadOptions | None = None, overrides: dict | None = No
 
 __all__ = [
     "DEFAULT_COMMENT", "FORMAT_OPTIONS", "OPTION_NAMES", "CommonOptions", "FormatOption", "ReadOptions", "options_class",
-    "read_options",
+    "read_options", "with_sensor_delays",
 ]  # fmt: skip

@@ -106,10 +106,16 @@ def open_source(
 
 
 def _series(
-    canonical: str, sig: Signal, entry: ChannelSource | None, *, source: str, map_path: str | None, notes: list[str]
+    canonical: str, sig: Signal, entry: ChannelSource | None, *, source: str, map_path: str | None, notes: list[str],
+    delay: tuple[float, str] = (0.0, ""),
 ):
-    """The :class:`~epslog.align.Series` of ``canonical`` from the file's signal, in SI units."""
-    from ..align.series import Series
+    """The :class:`~epslog.align.Series` of ``canonical`` from the file's signal, in SI units.
+
+    ``delay``: how late the signal is logged [s], and where that is said;
+    its time stamps are moved back by it (on a clock of its own), so that the
+    aligner puts each value at the instant it describes.
+    """
+    from ..align.series import Clock, Series
     from ..units import UNITS as UNIT_TABLE
     from ..units import is_blank, same_unit, to_si, unit_for_channel
 
@@ -129,7 +135,14 @@ def _series(
         offset=entry.offset if entry is not None else 0.0,
     )
     label = sig.label if sig.name != canonical else ""
-    return Series(canonical, values, sig.clock, label=label, required=canonical in REQUIRED), {
+    clock = sig.clock
+    delay, delay_from = delay
+    if delay:
+        import numpy as np
+
+        clock = Clock(time=np.asarray(clock.time, dtype=np.float64) - delay, where=clock.where,
+                      label=f"{clock.label} moved back by the delay {delay:g} s of '{canonical}'")  # fmt: skip
+    info = {
         "source": sig.label,
         "name": sig.name,
         "unit": unit.name,
@@ -137,6 +150,27 @@ def _series(
         "scale": entry.scale if entry is not None else 1.0,
         "offset": entry.offset if entry is not None else 0.0,
     }
+    if delay:
+        info["delay"], info["delay_from"] = delay, delay_from
+    return Series(canonical, values, clock, label=label, required=canonical in REQUIRED), info
+
+
+def _channel_delay(name: str, entry: ChannelSource | None, given: dict[str, float], *, map_path: str | None,
+                   source: str, notes: list[str]) -> tuple[float, str]:  # fmt: skip
+    """The delay of channel ``name`` [s] and where it is said: the map's where it gives one, else the parameter
+    file's (``given``).
+
+    The map describes the files read with it (their logger's timing), so its
+    delay wins; where the parameter file gives another, a note says which
+    one is applied.
+    """
+    mapped = entry.delay if entry is not None else None
+    if mapped is None:
+        return (given[name], f"[sensors.{name}] of the parameter file") if name in given else (0.0, "")
+    if name in given and given[name] != mapped:
+        notes.append(f"{source}: channel '{name}': the delay {mapped:g} s of the mapping {map_path} is applied, "
+                     f"not the parameter file's [sensors.{name}] delay {given[name]:g} s")  # fmt: skip
+    return mapped, f"the channel map {map_path}"
 
 
 def _plan_channels(
@@ -205,8 +239,10 @@ def read_log(
     options : ReadOptions, optional
         How to read it (all defaults without it): the channel ``mapping``,
         a resampling ``rate`` [Hz], the MCAP ``time_source``, ``sort``,
-        ``fill``, the ``gap_factor`` and the CSV ``comment`` marker; see
-        :class:`ReadOptions`.
+        ``fill``, the ``gap_factor``, the channels' ``delays`` (the parameter
+        file's) and the CSV ``comment`` marker; see :class:`ReadOptions`.  A
+        channel with a delay (the map's ``delay``, else the one of
+        ``delays``) has its time stamps moved back by it before alignment.
     **overrides
         Fields of :class:`ReadOptions` replacing those of ``options``
         (``read_log(path, mapping="map.toml")``).
@@ -244,7 +280,8 @@ def read_log(
     -----
     EpslogWarning
         A truncated MCAP file read up to the damage, samples sorted on
-        request, a mapping unit that overrides the file's own.
+        request, a mapping unit that overrides the file's own, a mapping
+        delay that overrides another one of the parameter file.
     """
     from .mapping import as_mapping
 
@@ -273,9 +310,13 @@ def log_from_source(
     found, signals, extras = _read_signals(src, cmap, channels, notes=notes)
     series = []
     sources = {}
+    given = dict(options.delays)
+    map_path = cmap.path if cmap else None
     for name, own in found.items():
-        s, info = _series(name, signals[own], cmap.get(name) if cmap else None, source=str(src.path),
-                          map_path=cmap.path if cmap else None, notes=notes)  # fmt: skip
+        entry = cmap.get(name) if cmap else None
+        delay = _channel_delay(name, entry, given, map_path=map_path, source=str(src.path), notes=notes)
+        s, info = _series(name, signals[own], entry, source=str(src.path), map_path=map_path, notes=notes,
+                          delay=delay)  # fmt: skip
         series.append(s)
         sources[name] = info
     for name in extras:
