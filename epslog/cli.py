@@ -217,6 +217,43 @@ def log_read_options(func):
     return wrapper
 
 
+def _parse_with(parser_name: str):
+    """A click callback parsing each value of a multiple option with an epslog parser."""
+
+    def callback(ctx, param, values):
+        if not values:
+            return ()  # nothing to parse: no need to import the parsers (numpy, for batch's early start)
+        from .identify.settings import parse_fix
+        from .references.settings import parse_hands_off
+        from .validation.gates import parse_gate
+        from .validation.settings import parse_segment, parse_tolerance
+
+        parse = {"gate": parse_gate, "segment": parse_segment, "tolerance": parse_tolerance,
+                 "hands_off": parse_hands_off, "fix": parse_fix}[parser_name]  # fmt: skip
+        try:
+            return tuple(parse(v) for v in values)
+        except EpslogError as exc:
+            raise click.BadParameter(str(exc)) from None
+
+    return callback
+
+
+def _hands_off_option(what: str = "the torque sensor's offset is measured there (eq. (1a) with T_d = 0) and "
+                                   "subtracted, over the parameter file's [sensors.torsion_bar_torque] offset"):
+    """``--hands-off [LOG:]START:END`` (repeatable), parsed into :class:`~epslog.references.settings.HandsOff`."""
+    return click.option("--hands-off", "hands_off", multiple=True, callback=_parse_with("hands_off"),
+                        metavar="[LOG:]START:END",
+                        help=f"A window [s] where the hands are off the wheel (T_d = 0): {what}; for every log, or "
+                             "for the log named (repeatable).")  # fmt: skip
+
+
+def _sensor_settings(hands_off):
+    """The :class:`~epslog.references.settings.SensorSettings` of ``--hands-off``."""
+    from .references.settings import SensorSettings
+
+    return SensorSettings(hands_off=hands_off)
+
+
 @cli.command(short_help="Run the observers over LOG and write the estimates.")
 @click.argument("log", type=click.Path(path_type=Path))
 @click.option("-o", "--output", type=click.Path(dir_okay=False, path_type=Path), default=None,
@@ -226,10 +263,11 @@ def log_read_options(func):
 @rrd_option
 @rrd_max_option
 @spawn_option
+@_hands_off_option()
 @log_read_options
 @reports_errors
 def estimate(log: Path, output: Path | None, params_path: Path | None, method: str, rrd: Path | None,
-             rrd_max_samples: int, spawn: bool, read) -> None:
+             rrd_max_samples: int, spawn: bool, hands_off, read) -> None:
     """Run the observers over LOG and write the estimates to OUTPUT (and/or a Rerun recording)."""
     from .api import estimate_file
 
@@ -238,7 +276,10 @@ def estimate(log: Path, output: Path | None, params_path: Path | None, method: s
     with _viewer_recording(rrd, spawn, log) as (target, folder):
         # without a recording, the table is written block by block: memory holds the log and one block
         result = estimate_file(log, output=output, params=params_path, method=method, rrd=target, read=read,
-                               keep_estimates=target is not None, rrd_max_samples=rrd_max_samples)
+                               keep_estimates=target is not None, rrd_max_samples=rrd_max_samples,
+                               sensors=_sensor_settings(hands_off))  # fmt: skip
+        for line in result.corrections.lines():
+            click.echo(line, err=True)
         log_ = result.log
         written = ", ".join(str(p) for p in (output, target) if p is not None)
         click.echo(f"{written}: {len(log_)} samples, {log_.duration:.3f} s, method {method}", err=True)
@@ -313,26 +354,6 @@ def show_params(params_path: Path | None) -> None:
     click.echo(load_params(params_path).to_toml(), nl=False)
 
 
-def _parse_with(parser_name: str):
-    """A click callback parsing each value of a multiple option with an epslog parser."""
-
-    def callback(ctx, param, values):
-        if not values:
-            return ()  # nothing to parse: no need to import the parsers (numpy, for batch's early start)
-        from .identify.settings import parse_fix, parse_hands_off
-        from .validation.gates import parse_gate
-        from .validation.settings import parse_segment, parse_tolerance
-
-        parse = {"gate": parse_gate, "segment": parse_segment, "tolerance": parse_tolerance,
-                 "hands_off": parse_hands_off, "fix": parse_fix}[parser_name]  # fmt: skip
-        try:
-            return tuple(parse(v) for v in values)
-        except EpslogError as exc:
-            raise click.BadParameter(str(exc)) from None
-
-    return callback
-
-
 def _validation_options(func):
     """The options ``validate`` and ``batch`` share; the command gets them as ``settings`` and ``gates``.
 
@@ -343,13 +364,14 @@ def _validation_options(func):
     """
 
     @functools.wraps(func)
-    def wrapper(*args, skip, segments, tolerances, band, deriv_window, deriv_order, gates, **kwargs):
+    def wrapper(*args, skip, segments, tolerances, band, deriv_window, deriv_order, gates, hands_off, **kwargs):
         from .validation.gates import check_gate_segments
         from .validation.settings import ValidationSettings
 
         with _library_errors():
             settings = ValidationSettings(skip=skip, segments=segments, tolerances=tolerances, band=band,
-                                          deriv_window=deriv_window, deriv_order=deriv_order)  # fmt: skip
+                                          deriv_window=deriv_window, deriv_order=deriv_order,
+                                          sensors=_sensor_settings(hands_off))  # fmt: skip
         try:  # before any log is read: such a gate could never be checked
             check_gate_segments(gates, [s.name for s in settings.segments])
         except EpslogError as exc:
@@ -380,6 +402,7 @@ def _validation_options(func):
                           "(41 samples at 1 kHz)."),
         click.option("--deriv-order", type=click.IntRange(min=1), default=3, show_default=True,
                      help="Polynomial degree of that filter."),
+        _hands_off_option(),
         params_option,
     ]
     for option in reversed(options):
@@ -698,12 +721,13 @@ def info(log: Path, as_json: bool, read) -> None:
               help="--bounds --search: let L1 and L2 go below the measured bounds (kept at or above them by default).")
 @click.option("-o", "--output", type=click.Path(dir_okay=False, path_type=Path), default=None,
               help="Write the tuned parameter file (.toml) here, for --params.")
+@_hands_off_option()
 @params_option
 @method_option
 @log_read_options
 @reports_errors
 def tune(logs, bounds, search_, margin, percentile, vary, budget, time_limit, holdout, holdout_logs, skip,
-         population, jobs, seed, below_bounds, output, params_path, method, read) -> None:
+         population, jobs, seed, below_bounds, output, hands_off, params_path, method, read) -> None:
     """Choose the observer parameters from LOGS: --bounds, --search, or both (the search then starts from
     the measured bounds times the margin, and keeps L1 and L2 at or above the measured ones)."""
     from .api import tune_files
@@ -727,7 +751,7 @@ def tune(logs, bounds, search_, margin, percentile, vary, budget, time_limit, ho
     with bar if bar is not None else contextlib.nullcontext():
         report = tune_files(logs, bounds=bounds_settings, search_settings=search_settings, params=params_path,
                             method=method, holdout_paths=holdout_logs, read=read, output=output,
-                            progress=progress)  # fmt: skip
+                            progress=progress, sensors=_sensor_settings(hands_off))  # fmt: skip
     click.echo(report.format())
 
 
@@ -735,13 +759,14 @@ def tune(logs, bounds, search_, margin, percentile, vary, budget, time_limit, ho
 @click.argument("logs", nargs=-1, required=True, type=click.Path(path_type=Path))
 @click.option("-o", "--output", type=click.Path(dir_okay=False, path_type=Path), required=True,
               help="Parameter file to write (TOML), for --params of every other command.")
-@click.option("--hands-off", "hands_off", multiple=True, callback=_parse_with("hands_off"),
-              metavar="[LOG:]START:END",
-              help="A release-test window [s] where the hands are off the wheel (T_d = 0): eq. (1a) gives J_s and "
-                   "d_s there; for every log, or for the log named (repeatable).")
+@_hands_off_option("eq. (1a) gives J_s, d_s and the torque sensor's offset there")
 @click.option("--fix", multiple=True, callback=_parse_with("fix"), metavar="KEY=VALUE",
               help="Hold a known plant value (a gear ratio from the drawing: r_m=18); repeatable.")
 @click.option("--no-friction", is_flag=True, help="Do not fit the rack's Coulomb friction F_c in eq. (1b).")
+@click.option("--bounds", "write_bounds", is_flag=True,
+              help="Also write the observer bounds L1 and L2 measured on these logs into [observer] (by default "
+                   "they are comments: they describe the manoeuvres, not the testbed; tune --bounds sets them "
+                   "for a log).")
 @click.option("--deriv-window", type=float, default=None, metavar="SECONDS",
               help="Savitzky-Golay window of every derivative and smoothed signal [default: 0.04].")
 @click.option("--json", "json_path", type=click.Path(dir_okay=False, path_type=Path),
@@ -749,7 +774,8 @@ def tune(logs, bounds, search_, margin, percentile, vary, budget, time_limit, ho
 @params_option
 @log_read_options
 @reports_errors
-def identify(logs, output, hands_off, fix, no_friction, deriv_window, json_path, params_path, read) -> None:
+def identify(logs, output, hands_off, fix, no_friction, write_bounds, deriv_window, json_path, params_path,
+             read) -> None:
     """Fit the plant parameters that LOGS make identifiable, by least squares on the model's equations
     (13), (1b) and (1a), and write them with the observer bounds and sensor noise levels measured on the
     same logs as a parameter file; what the logs cannot identify is kept from --params (or the preset),
@@ -759,7 +785,8 @@ def identify(logs, output, hands_off, fix, no_friction, deriv_window, json_path,
 
     extra = {} if deriv_window is None else {"deriv_window": deriv_window}
     with _library_errors():
-        settings = IdentifySettings(hands_off=hands_off, fix=dict(fix), friction=not no_friction, **extra)
+        settings = IdentifySettings(hands_off=hands_off, fix=dict(fix), friction=not no_friction,
+                                    write_bounds=write_bounds, **extra)  # fmt: skip
     to_stdout = _text_stream(json_path)
     _check_outputs(output, None if to_stdout else json_path)
     result = identify_files(logs, params=params_path, settings=settings, read=read, output=output,

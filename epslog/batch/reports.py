@@ -179,6 +179,10 @@ def render_markdown(batch) -> str:
     if warned:
         lines += ["", "### Warnings", ""]
         lines += [f"- {_md(w)}" for w in warned]
+    sensors = [(o, line) for o in batch.outcomes if o.result for line in o.result.sensor_lines()]
+    if sensors:
+        lines += ["", "### Sensors (offsets and delays)", ""]
+        lines += [f"- `{_md(o.path)}`: {_md(line)}" for o, line in sensors]
     missing = [(o, q, why) for o in batch.outcomes if o.result for q, why in o.result.missing.items()]
     if missing:
         lines += ["", "### Missing references", ""]

@@ -223,6 +223,10 @@ def run_batch(
     old = load_baseline(settings.baseline) if settings.baseline is not None else None
     skipped: list[str] = []
     found, errors = collect_logs(paths, skipped=skipped)
+    from ..references.sensors import check_windows
+
+    if found:
+        check_windows(settings.validation.sensors, found)  # a window naming none of the logs: before any is run
     job = _Job(params=params, settings=settings)
     for e in errors:
         if progress is not None:

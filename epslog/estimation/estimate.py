@@ -20,6 +20,8 @@ from ..params import Params, load_params
 
 if TYPE_CHECKING:
     from ..io import ReadOptions
+    from ..references.sensors import SensorCorrections
+    from ..references.settings import SensorSettings
 
 
 @dataclass(eq=False, kw_only=True)
@@ -37,12 +39,16 @@ class EstimateResult:
         The parameters used.
     output : Path or None
         The table written, if any.
+    corrections : SensorCorrections or None
+        The offsets subtracted from the inputs and the delays applied when
+        the log was read (:mod:`epslog.references.sensors`).
     """
 
     log: Log
     estimates: Estimates | None
     params: Params
     output: Path | None
+    corrections: SensorCorrections | None = None
 
 
 def estimate_file(
@@ -55,6 +61,7 @@ def estimate_file(
     read: ReadOptions | None = None,
     keep_estimates: bool = True,
     rrd_max_samples: int | None = None,
+    sensors: SensorSettings | None = None,
 ) -> EstimateResult:
     """Read a log, run the observers, and write the estimates.
 
@@ -83,6 +90,11 @@ def estimate_file(
         CLI's.  The table is the same either way, bit for bit.
     rrd_max_samples : int, optional
         Longest log recorded sample by sample, else a min/max-per-bucket overview (:mod:`epslog.outputs.rrd`).
+    sensors : SensorSettings, optional
+        The log's hands-off windows, where the torque sensor's offset is
+        measured; the parameter file's ``[sensors.<channel>]`` offsets and
+        delays are applied either way (a measured offset wins over the
+        file's, the channel map's delay over the file's).
     """
     from ..observers.run import estimate, iter_estimate, preload
     from ..outputs.tables import ROW_GROUP_ROWS, TABLE_SUFFIXES, open_table, write_table
@@ -95,15 +107,21 @@ def estimate_file(
 
         preload_rerun(panels_for(method), ("/info/run", "/info/parameters"))  # and rerun, for the recording
     from ..io import read_log
+    from ..io.options import with_sensor_delays
+    from ..references.sensors import check_windows, correct_log
+    from ..references.settings import SensorSettings
 
     _check_estimate_outputs(output, rrd, TABLE_SUFFIXES)
+    sensors = sensors if sensors is not None else SensorSettings()
+    check_windows(sensors, [str(log_path)])
     params = params if isinstance(params, Params) else load_params(params)
     # the estimate needs the required channels only; the recording shows the references too
     from ..log import REQUIRED
 
     shown = ("rack_force", "motor_velocity", "driver_torque", "shaft_velocity", "rack_force_true")
     channels = REQUIRED if rrd is None else (*REQUIRED, *shown)
-    log = read_log(log_path, read, channels=channels)
+    log = read_log(log_path, with_sensor_delays(read, params), channels=channels)
+    log, corrections = correct_log(log, params, sensors, name=str(log_path))
     loading.join()
     meta = {"epslog.method": method, "epslog.log": str(log_path), "epslog.params": params.to_toml()}
 
@@ -122,7 +140,7 @@ def estimate_file(
     else:
         est, written = _estimate_with_rrd(rrd, log=log, params=params, method=method, log_path=log_path,
                                           write_output=write_output, max_samples=rrd_max_samples)  # fmt: skip
-    return EstimateResult(log=log, estimates=est, params=params, output=written)
+    return EstimateResult(log=log, estimates=est, params=params, output=written, corrections=corrections)
 
 
 def _check_estimate_outputs(output, rrd, suffixes) -> None:

@@ -33,7 +33,8 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import DataError, EpslogError, OptionError
-from ..log import Log
+from ..log import REQUIRED, Log
+from ..log import UNITS as UNITS_LOG
 from ..params import PARAM_UNITS, Params, load_params, with_plant
 from ..references.residuals import CHANNELS, RESIDUAL_UNITS, Prepared, prepare
 from .settings import HandsOff, IdentifySettings
@@ -121,6 +122,8 @@ class EquationFit:
     offsets : dict of str to float
         Each log's intercept [residual unit]: the sensors' offsets as the
         equation sees them.
+    offset_stderr : dict of str to float
+        The standard error of each log's intercept [residual unit].
     """
 
     equation: str
@@ -130,12 +133,13 @@ class EquationFit:
     residual_rms: float
     condition: float
     offsets: dict[str, float] = field(default_factory=dict)
+    offset_stderr: dict[str, float] = field(default_factory=dict)
 
     def to_dict(self) -> dict:
         """JSON-ready form."""
         return {"equation": self.equation, "samples": self.samples, "logs": list(self.logs), "r2": self.r2,
                 "residual_rms": self.residual_rms, "unit": RESIDUAL_UNITS[self.equation],
-                "condition": self.condition, "offsets": self.offsets}  # fmt: skip
+                "condition": self.condition, "offsets": self.offsets, "offset_stderr": self.offset_stderr}  # fmt: skip
 
 
 @dataclass(frozen=True, kw_only=True, eq=False)
@@ -145,8 +149,9 @@ class IdentifyResult:
     Attributes
     ----------
     params : Params
-        The start parameters with the identified plant values, the bounds
-        ``L1``, ``L2`` measured with them, and the sensor noise levels.
+        The start parameters with the identified plant values, the inputs'
+        offsets and delays (``[sensors.<channel>]``), the sensor noise levels,
+        and (``write_bounds`` only) the bounds ``L1``, ``L2`` measured with them.
     parameters : dict of str to ParameterEstimate
         Per plant key of :data:`~epslog.identify.settings.IDENTIFIABLE`.
     equations : dict of str to EquationFit
@@ -154,7 +159,8 @@ class IdentifyResult:
     warnings : list of str
         One line each: what could not be identified and why.
     notes : dict of str to str
-        Comment per ``[observer]`` and ``[kalman]`` key written.
+        Comment per ``[observer]``, ``[kalman]`` and ``[sensors.<channel>]``
+        key written (``table.key``, ``sensors.<channel>.key``).
     logs : tuple of str
         The logs.
     settings : IdentifySettings
@@ -180,7 +186,9 @@ class IdentifyResult:
             "settings": {"hands_off": [w.label for w in self.settings.hands_off], "fix": dict(self.settings.fix),
                          "deriv_window": self.settings.deriv_window, "deriv_order": self.settings.deriv_order,
                          "friction": self.settings.friction, "max_rel_se": self.settings.max_rel_se,
-                         "max_condition": self.settings.max_condition},
+                         "max_condition": self.settings.max_condition, "write_bounds": self.settings.write_bounds,
+                         "max_delay": self.settings.max_delay},
+            "sensors": {c: s.to_dict() for c, s in self.params.sensors.items()},
         }  # fmt: skip
 
     def to_toml(self) -> str:
@@ -201,6 +209,9 @@ class IdentifyResult:
         for table, values in self.params.to_dict().items():
             if table == "plant":
                 continue  # written above, with where each value comes from
+            if table == "sensors":
+                lines += self._sensor_lines(values)
+                continue
             lines += ["", f"[{table}]"]
             for key, value in values.items():
                 kept = "kept from the start parameters" + (" (the simulator's tyre)" if table == "tyre" else "")
@@ -211,12 +222,34 @@ class IdentifyResult:
             lines.append("# testbed, and are fitted on each log (docs/kalman.md)")
         return "\n".join(lines) + "\n"
 
+    def _sensor_lines(self, tables: Mapping[str, Mapping[str, float]]) -> list[str]:
+        """The ``[sensors.<channel>]`` tables, each key with where its value comes from."""
+        lines = []
+        for channel, values in tables.items():
+            lines += ["", f"[sensors.{channel}]"]
+            for key, value in values.items():
+                note = self.notes.get(f"sensors.{channel}.{key}", "kept from the start parameters")
+                lines.append(f"{key} = {value!r}  # {note}")
+        return lines
+
     def _plant_line(self, key: str, value: float) -> str:
         p = self.parameters[key]
         return f"{key} = {value!r}  # [{UNITS[key]}] {p.note}"
 
+    def sensor_lines(self) -> list[str]:
+        """One line per input whose offset or delay was found: the value and where it comes from."""
+        out = []
+        for channel, sensor in self.params.sensors.items():
+            for key in ("offset", "delay"):
+                note = self.notes.get(f"sensors.{channel}.{key}")
+                if note is not None:
+                    value = getattr(sensor, key)
+                    shown = f"{1e3 * value:.3g} ms" if key == "delay" else f"{value:.4g} {UNITS_LOG[channel]}"
+                    out.append(f"{channel}: {key} {shown} ({note.split('] ', 1)[-1]})")
+        return out
+
     def format(self) -> str:
-        """The text summary the command line prints: each parameter, then each equation."""
+        """The text summary the command line prints: each parameter, then each equation, then the sensors."""
         out = [f"{'parameter':<10} {'value':>12} {'95 % interval':>27} {'start':>12}  status"]
         for p in self.parameters.values():
             iv = p.interval
@@ -228,6 +261,9 @@ class IdentifyResult:
         for e in self.equations.values():
             out.append(f"eq. ({e.equation})".ljust(10) + f" {e.r2:>10.6f} {e.residual_rms:>10.4g} "
                        f"{RESIDUAL_UNITS[e.equation]:<5} {e.samples:>9d} {e.condition:>10.3g}")  # fmt: skip
+        lines = self.sensor_lines()
+        if lines:
+            out += ["", "sensors:", *(f"  {line}" for line in lines)]
         return "\n".join(out)
 
 
@@ -290,9 +326,10 @@ def _solve(equation: str, rows: _Rows, settings: IdentifySettings) -> _Solution:
     ss_tot = float(np.sum((y - y.mean()) ** 2))
     r2 = 1.0 - float(resid @ resid) / ss_tot if ss_tot > 0 else math.nan
     offsets = {log: float(fit.coef[len(names) + i]) for i, log in enumerate(rows.logs)}
+    stderr = {log: float(np.sqrt(max(cov[len(names) + i, len(names) + i], 0.0))) for i, log in enumerate(rows.logs)}
     result = EquationFit(equation=equation, samples=n, logs=tuple(rows.logs), r2=r2,
                          residual_rms=float(np.sqrt(np.mean(resid**2))), condition=float(fit.condition),
-                         offsets=offsets)  # fmt: skip
+                         offsets=offsets, offset_stderr=stderr)  # fmt: skip
     coef = {key: float(fit.coef[j]) for j, key in enumerate(names)}
     return _Solution(coef=coef, cov=cov[: len(names), : len(names)], names=names, fit=result)
 
@@ -315,6 +352,67 @@ def _block_covariance(X: np.ndarray, resid: np.ndarray, starts: np.ndarray, bloc
             S += np.outer(g, g)
     inv = np.linalg.pinv(X.T @ X)
     return inv @ S @ inv
+
+
+# --- the inputs' delays ------------------------------------------------------------------------
+
+#: The input whose delay each equation tells, with the other terms as its clock (docs/sensors.md).
+DELAYED = {"13": "wheel_velocity", "1b": "motor_torque"}
+
+
+def _shifted(p: Prepared, channel: str, shift: float) -> Prepared:
+    """``p`` with ``channel``'s filtered signal and derivative read ``shift`` samples later (``x[i + shift]``,
+    linearly between samples, held at the ends): the channel taken as that many samples late.
+
+    The filter is linear and shift-invariant, so that is the filtered signal of the channel moved.
+    """
+    n = len(p.log)
+    at = np.arange(n) + shift
+    cache = dict(p.cache)
+    for kind in ("s", "d"):
+        x = p.s(channel) if kind == "s" else p.d(channel)
+        cache[(kind, channel)] = x[np.clip(at.astype(np.int64), 0, n - 1)] if float(shift).is_integer() else \
+            np.interp(at, np.arange(n), x)  # fmt: skip
+    return replace(p, cache=cache)
+
+
+def _trimmed(rows: _Rows, k: int) -> _Rows:
+    """``rows`` without the ``k`` first and last samples of each log (where a shift read past the ends)."""
+    out = _Rows(logs=list(rows.logs), blocks=list(rows.blocks))
+    out.y = [y[k:-k] for y in rows.y]
+    out.columns = {key: [x[k:-k] for x in xs] for key, xs in rows.columns.items()}
+    out.sizes = [y.size for y in out.y]
+    return out
+
+
+def _delay_search(eq: str, preps: Sequence[Prepared], build, settings: IdentifySettings) -> tuple[float, str]:
+    """The shift [samples] of the input of ``eq`` (:data:`DELAYED`) that fits it best, or ``(nan, why)``.
+
+    Each candidate, ``-K .. K`` samples, is a fit of the equation with the
+    input shifted (the same samples, ``K`` trimmed at each log's ends); the
+    least residual sum of squares, refined by the parabola through it and its
+    neighbours, gives the shift (as :mod:`epslog.references.sensors` does with
+    a plant given).
+    """
+    from ..references.sensors import delay_shifts
+
+    channel = DELAYED[eq]
+    step = float(np.median([np.median(np.diff(p.log.time)) for p in preps]))
+    K = delay_shifts(step, min(p.window for p in preps), settings.max_delay)
+    rss = []
+    for k in range(-K, K + 1):
+        rows = _trimmed(build([_shifted(p, channel, k) for p in preps]), K)
+        try:
+            sol = _solve(eq, rows, settings)
+        except DataError as exc:
+            return math.nan, str(exc)
+        rss.append(sol.fit.residual_rms**2 * sol.fit.samples)
+    j = int(np.argmin(rss))
+    if j in (0, 2 * K):
+        return math.nan, f"beyond the {1e3 * K * step:g} ms searched ({EQUATIONS[eq][0]} fits best at its edge)"
+    a, b, c = rss[j - 1], rss[j], rss[j + 1]
+    curve = a - 2.0 * b + c
+    return j - K + (0.5 * (a - c) / curve if curve > 0 else 0.0), ""
 
 
 # --- the three equations ---------------------------------------------------------------------
@@ -480,6 +578,7 @@ def identify(
     equations: dict[str, EquationFit] = {}
     warnings: list[str] = []
     reasons: dict[str, str] = {}
+    shifts: dict[str, tuple[float, str]] = {}
 
     def run(eq: str, build: Callable[[Sequence[Prepared]], _Rows], extract) -> None:
         label, keys, channels = EQUATIONS[eq]
@@ -496,6 +595,13 @@ def identify(
             why = _why_not(eq, usable, channels)
             reasons.update({k: why for k in free})
             return
+        if eq in DELAYED:  # the input's delay first: the plant is fitted with the input where it fits best
+            shifts[eq] = _delay_search(eq, usable, build, settings)
+            if math.isfinite(shifts[eq][0]):
+                moved = {id(p): _shifted(p, DELAYED[eq], shifts[eq][0]) for p in usable}
+                usable = [moved[id(p)] for p in usable]
+                preps[:] = [moved.get(id(p), p) for p in preps]
+                rows = build(usable)
         try:
             sol = _solve(eq, rows, settings)
         except DataError as exc:
@@ -514,9 +620,10 @@ def identify(
         raise DataError("no plant parameter can be identified: " + "; ".join(sorted(set(reasons.values()))))
     estimates = _estimates(start, fixed, found, reasons, settings, warnings, equations)
     plant_params = _with_estimates(params, estimates)
-    tuned, notes = _calibration(logs, names, plant_params)
-    return IdentifyResult(params=tuned, parameters=estimates, equations=equations, warnings=warnings, notes=notes,
-                          logs=tuple(names), settings=settings)  # fmt: skip
+    tuned, notes = _calibration(logs, names, plant_params, write_bounds=settings.write_bounds)
+    tuned, sensor_notes = _sensors(tuned, logs, preps, equations, shifts, warnings)
+    return IdentifyResult(params=tuned, parameters=estimates, equations=equations, warnings=warnings,
+                          notes={**notes, **sensor_notes}, logs=tuple(names), settings=settings)  # fmt: skip
 
 
 def _with_estimates(params: Params, estimates: dict[str, ParameterEstimate]) -> Params:
@@ -606,8 +713,77 @@ def _release_windows(preps: Sequence[Prepared], hands_off: Sequence[HandsOff]) -
     return out
 
 
-def _calibration(logs: Sequence[Log], names: Sequence[str], params: Params) -> tuple[Params, dict[str, str]]:
-    """The bounds L1, L2 and the sensor noise levels measured on the logs with the identified plant."""
+#: An intercept smaller than this many standard errors is no measured offset (for the wheel velocity, whose
+#: sensor, an angle differenced, rarely has one).
+OFFSET_SIGNIFICANCE = 3.0
+
+
+def _log_offsets(equations: Mapping[str, EquationFit], plant) -> dict[str, dict[str, float]]:
+    """Each input's offset on each log, from the equations' per-log intercepts (``docs/sensors.md``).
+
+    With the motor velocity and the rack force sensor as the references
+    (their offsets zero): eq. (13)'s intercept is ``-k_s`` times the wheel
+    velocity's offset; eq. (1a)'s (hands off, or a measured driver torque)
+    ``-(o_y2 + d_s o_s)``; eq. (1b)'s ``o_y2 + r_m o_Tm``.
+    """
+    out: dict[str, dict[str, float]] = {c: {} for c in REQUIRED}
+    e13, e1a, e1b = (equations.get(k) for k in ("13", "1a", "1b"))
+    if e13 is not None:
+        for log, c in e13.offsets.items():
+            out["wheel_velocity"][log] = -c / plant.k_s if abs(c) > OFFSET_SIGNIFICANCE * e13.offset_stderr[log] else 0.0
+    if e1a is not None:
+        for log, c in e1a.offsets.items():
+            out["torsion_bar_torque"][log] = -c - plant.d_s * out["wheel_velocity"].get(log, 0.0)
+    if e1b is not None:
+        for log, c in e1b.offsets.items():
+            if log in out["torsion_bar_torque"]:
+                out["motor_torque"][log] = (c - out["torsion_bar_torque"][log]) / plant.r_m
+    return out
+
+
+def _sensors(params: Params, logs: Sequence[Log], preps: Sequence[Prepared], equations, shifts,
+             warnings: list[str]) -> tuple[Params, dict[str, str]]:  # fmt: skip
+    """The parameter set with the inputs' offsets and delays found on the logs, and the comment of each."""
+    from ..params import SensorParams
+    from ..references.sensors import HELD, ON_TIME, applied_delays
+
+    notes: dict[str, str] = {}
+    sensors = dict(params.sensors)
+    step = float(np.median([np.median(np.diff(p.log.time)) for p in preps]))
+    for channel, per_log in _log_offsets(equations, params.plant).items():
+        if not any(per_log.values()):
+            continue
+        value = float(np.mean(list(per_log.values())))
+        each = ", ".join(f"{Path(k).name} {v:.4g}" for k, v in per_log.items())
+        eq = {"wheel_velocity": "(13)", "torsion_bar_torque": "(1a)", "motor_torque": "(1b) and (1a)"}[channel]
+        notes[f"sensors.{channel}.offset"] = (f"[{UNITS_LOG[channel]}] from the intercepts of eq. {eq}: "
+                                              + (f"mean of the logs' {each}" if len(per_log) > 1 else each)
+                                              + ("; --hands-off windows measure a log's own"
+                                                 if channel == "torsion_bar_torque" else ""))  # fmt: skip
+        sensors[channel] = replace(sensors.get(channel, SensorParams()), offset=value)
+    for eq, (shift, why) in shifts.items():
+        channel = DELAYED[eq]
+        if not math.isfinite(shift):
+            warnings.append(f"{channel}: delay not estimated: {why}")
+            continue
+        read = float(np.mean([applied_delays(log).get(channel, 0.0) for log in logs]))
+        found = shift * step + (0.5 * step if channel in HELD else 0.0)
+        total = read + found
+        if abs(found) < ON_TIME * step:
+            warnings.append(f"{channel}: on time against the other inputs (within {1e3 * abs(found):.2g} ms, "
+                            f"{EQUATIONS[eq][0]}): no delay written")  # fmt: skip
+            continue
+        notes[f"sensors.{channel}.delay"] = (f"[s] {channel} lags the other inputs by {1e3 * found:.3g} ms on these "
+                                             f"logs ({EQUATIONS[eq][0]})" + (f", beyond the {1e3 * read:.3g} ms "
+                                             "applied as they were read" if read else ""))  # fmt: skip
+        sensors[channel] = replace(sensors.get(channel, SensorParams()), delay=total)
+    return replace(params, sensors=sensors), notes
+
+
+def _calibration(logs: Sequence[Log], names: Sequence[str], params: Params, *,
+                 write_bounds: bool = False) -> tuple[Params, dict[str, str]]:  # fmt: skip
+    """The sensor noise levels measured on the logs with the identified plant, and the bounds L1, L2: written
+    with ``write_bounds``, else comments beside the start's (they describe the manoeuvres, not the testbed)."""
 
     from ..observers.kalman import resolve_noise
     from ..params import with_kalman
@@ -616,10 +792,16 @@ def _calibration(logs: Sequence[Log], names: Sequence[str], params: Params) -> t
     notes: dict[str, str] = {}
     try:
         b = estimate_bounds(logs, params)
-        params = b.params
         for key, measured in (("L1", b.L1_measured), ("L2", b.L2_measured)):
-            notes[f"observer.{key}"] = (f"measured {measured:.6g} on these logs, times the margin {b.margin:g} "
-                                        "(as epslog tune --bounds)")  # fmt: skip
+            if write_bounds:
+                notes[f"observer.{key}"] = (f"measured {measured:.6g} on these logs, times the margin {b.margin:g} "
+                                            "(--bounds, as epslog tune --bounds)")  # fmt: skip
+            else:
+                notes[f"observer.{key}"] = (f"kept from the start; these logs' manoeuvres measure {measured:.6g}, "
+                                            f"{margin_text(b, key)} (identify --bounds writes it; epslog tune "
+                                            "--bounds sets it for a log)")  # fmt: skip
+        if write_bounds:
+            params = b.params
     except EpslogError as exc:
         notes["observer.L1"] = notes["observer.L2"] = f"kept from the start: {exc}"
     levels: dict[str, list[float]] = {}
@@ -638,6 +820,11 @@ def _calibration(logs: Sequence[Log], names: Sequence[str], params: Params) -> t
         for key in measured:
             notes[f"kalman.{key}"] = f"measured on these logs (median of {len(levels[key])})"
     return params, notes
+
+
+def margin_text(b, key: str) -> str:
+    """``x margin 1.5 = 75`` of a bound of a :class:`~epslog.references.bounds.BoundsEstimate`."""
+    return f"x margin {b.margin:g} = {getattr(b, key):.6g}"
 
 
 def identify_files(

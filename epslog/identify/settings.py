@@ -11,7 +11,13 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 
 from ..errors import OptionError, did_you_mean
-from ..references.settings import DEFAULT_DERIV_ORDER, DEFAULT_DERIV_WINDOW, HandsOff, parse_hands_off
+from ..references.settings import (
+    DEFAULT_DERIV_ORDER,
+    DEFAULT_DERIV_WINDOW,
+    DEFAULT_MAX_DELAY,
+    HandsOff,
+    parse_hands_off,
+)
 
 __all__ = ["DEFAULT_MAX_CONDITION", "DEFAULT_MAX_REL_SE", "IDENTIFIABLE", "HandsOff", "IdentifySettings", "parse_fix",
            "parse_hands_off"]  # fmt: skip
@@ -75,6 +81,12 @@ class IdentifySettings:
     max_condition : float
         Largest condition number of an equation's scaled regressors; above
         it the equation is not fitted (its parameters cannot be separated).
+    write_bounds : bool
+        Write the observer bounds ``L1``, ``L2`` measured on the logs into
+        ``[observer]`` (``--bounds``); by default they are comments beside
+        the start's: they describe the manoeuvres, not the testbed.
+    max_delay : float
+        Widest delay of an input searched either way [s].
     """
 
     hands_off: tuple[HandsOff, ...] = ()
@@ -84,6 +96,8 @@ class IdentifySettings:
     friction: bool = True
     max_rel_se: float = DEFAULT_MAX_REL_SE
     max_condition: float = DEFAULT_MAX_CONDITION
+    write_bounds: bool = False
+    max_delay: float = DEFAULT_MAX_DELAY
 
     def __post_init__(self) -> None:
         for key in self.fix:
@@ -93,5 +107,7 @@ class IdentifySettings:
             raise OptionError(f"the derivative window must be a positive number of seconds, got {self.deriv_window}")
         if self.deriv_order < 1:
             raise OptionError(f"the derivative's polynomial degree must be at least 1, got {self.deriv_order}")
+        if not (self.max_delay > 0 and math.isfinite(self.max_delay)):
+            raise OptionError(f"the widest delay searched must be a positive number of seconds, got {self.max_delay}")
         if not self.max_rel_se > 0:
             raise OptionError(f"the largest relative standard error must be positive, got {self.max_rel_se}")

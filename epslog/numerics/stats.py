@@ -80,6 +80,20 @@ class Moments:
         self.n = n
         return self
 
+    def merge(self, other: Moments) -> Moments:
+        """Add the values ``other`` was fed (as if they followed); returns ``self``."""
+        if other.n == 0:
+            return self
+        if self.n == 0:
+            self.n, self.mean, self.m2 = other.n, other.mean, other.m2
+            return self
+        n = self.n + other.n
+        d = other.mean - self.mean
+        self.m2 += other.m2 + d * d * self.n * other.n / n
+        self.mean += d * other.n / n
+        self.n = n
+        return self
+
     @property
     def std(self) -> float:
         """The population standard deviation, ``sqrt(m2 / n)``; ``nan`` while empty."""

@@ -84,6 +84,34 @@ def window_ranges(time: np.ndarray, windows: Sequence[HandsOff], *, window: int,
     return out
 
 
+def window_ranges_in_blocks(time_blocks, windows: Sequence[HandsOff], *, window: int, name: str,
+                            t0: float, t_end: float) -> list[tuple[int, int]]:  # fmt: skip
+    """:func:`window_ranges` of a time column read block by block (``time_blocks()``, as a long file's).
+
+    Raises
+    ------
+    DataError
+        As :func:`window_ranges`.
+    """
+    for w in windows:
+        if w.start < t0 or w.end > t_end:
+            raise DataError(f"--hands-off {w.label} lies outside {name}, which spans {t0:g} to {t_end:g} s")
+    first = [0] * len(windows)
+    last = [0] * len(windows)
+    for t in time_blocks():  # the samples before each bound, counted block by block: its global index
+        t = np.asarray(t, dtype=np.float64)
+        for i, w in enumerate(windows):
+            first[i] += int(np.searchsorted(t, w.start, side="left"))
+            last[i] += int(np.searchsorted(t, w.end, side="right"))
+    out = []
+    for w, a, b in zip(windows, first, last):
+        a, b = a + window // 2, b - window // 2
+        if b - a < 2 * window:
+            raise DataError(f"--hands-off {w.label}: too short in {name} for the {window}-sample filter")
+        out.append((a, b))
+    return out
+
+
 def _mask(n: int, ranges: Sequence[tuple[int, int]]) -> np.ndarray:
     inside = np.zeros(n, dtype=bool)
     for a, b in ranges:
@@ -193,44 +221,50 @@ def torque_offset(log: Log, params: Params, windows: Sequence[HandsOff], *, name
     return float(np.mean(ref.values[inside])), int(np.count_nonzero(inside))
 
 
-def sensor_corrections(log: Log, params: Params, settings: SensorSettings | None = None, *, name: str | None = None,
+def sensor_corrections(params: Params, settings: SensorSettings | None = None, *, name: str, log: Log | None = None,
                        window_s: float = DEFAULT_DERIV_WINDOW, polyorder: int = DEFAULT_DERIV_ORDER,
                        measured: Mapping[str, tuple[float, int]] | None = None) -> SensorCorrections:  # fmt: skip
-    """What is to be undone of the inputs of ``log``: the parameter file's offsets, the one measured in its
-    hands-off windows (which wins), and the delays applied when it was read (``Log.metadata``).
+    """What is to be undone of the inputs of the log ``name``: the parameter file's offsets, the torque
+    sensor's measured in the log's hands-off windows (which wins), and the delays applied when it was read.
 
-    ``measured``: the torque sensor's offset measured already (``{channel:
-    (offset, samples)}``, as :func:`torque_offset` gives it), where the
-    caller has the windows' samples rather than the whole log.
+    ``log``: the log in memory, where the offset is measured and whose
+    metadata says the delays applied; ``measured``: the torque sensor's
+    offset measured already (``{channel: (offset, samples)}``, as
+    :func:`torque_offset` gives it), where the caller read the windows'
+    samples rather than the whole log.
     """
     settings = settings if settings is not None else SensorSettings()
-    name = name or log.source
+    windows = settings.for_log(name)
     if measured is None:
         measured = {}
-        windows = settings.for_log(name)
-        if windows:
-            wheel = params.sensor("wheel_velocity").offset
-            base = log if not wheel else SensorCorrections(channels={"wheel_velocity": ChannelCorrection(
-                channel="wheel_velocity", offset=wheel, offset_from="parameter file")}).apply(log)  # fmt: skip
+        if windows and log is not None:
+            base = offset_corrections(params, ("wheel_velocity",)).apply(log)
             measured["torsion_bar_torque"] = torque_offset(base, params, windows, name=name, window_s=window_s,
                                                            polyorder=polyorder)  # fmt: skip
-    info = log.metadata.get("channels", {}) if isinstance(log.metadata, dict) else {}
+    info = log.metadata.get("channels", {}) if log is not None and isinstance(log.metadata, dict) else {}
     out = {}
     for channel in REQUIRED:
         given = params.sensor(channel).offset
-        delay = float(info.get(channel, {}).get("delay", 0.0))
-        delay_from = info.get(channel, {}).get("delay_from", "") if delay else ""
+        own = info.get(channel) if isinstance(info.get(channel), dict) else {}
+        delay = float(own.get("delay", 0.0))
+        delay_from = str(own.get("delay_from", "")) if delay else ""
         if channel in measured:
             value, n = measured[channel]
-            n_windows = len(settings.for_log(name))
             out[channel] = ChannelCorrection(
                 channel=channel, offset=value, samples=n, delay=delay, delay_from=delay_from,
-                offset_from=f"measured in {n_windows} hands-off window{'s' if n_windows > 1 else ''}, {n} samples",
-                unused_offset=given if given else None)  # fmt: skip
+                offset_from=f"measured in {len(windows)} hands-off window{'s' if len(windows) > 1 else ''}, "
+                            f"{n} samples", unused_offset=given if given else None)  # fmt: skip
         else:
             out[channel] = ChannelCorrection(channel=channel, offset=given, delay=delay, delay_from=delay_from,
                                              offset_from=f"[sensors.{channel}] of the parameter file" if given else "")
     return SensorCorrections(channels=out)
+
+
+def offset_corrections(params: Params, channels: Sequence[str] = REQUIRED) -> SensorCorrections:
+    """The parameter file's offsets of ``channels`` alone."""
+    return SensorCorrections(channels={c: ChannelCorrection(channel=c, offset=params.sensor(c).offset,
+                                                            offset_from="parameter file")
+                                       for c in channels if params.sensor(c).offset})  # fmt: skip
 
 
 def correct_log(log: Log, params: Params, settings: SensorSettings | None = None, *, name: str | None = None,
@@ -243,8 +277,34 @@ def correct_log(log: Log, params: Params, settings: SensorSettings | None = None
     DataError
         A hands-off window outside the log, or too short for the filter.
     """
-    corrections = sensor_corrections(log, params, settings, name=name, window_s=window_s, polyorder=polyorder)
+    corrections = sensor_corrections(params, settings, name=name or log.source, log=log, window_s=window_s,
+                                     polyorder=polyorder)  # fmt: skip
     return corrections.apply(log), corrections
+
+
+def torque_offset_in_rows(rows, params: Params, windows: Sequence[HandsOff], ranges: Sequence[tuple[int, int]], *,
+                         n: int, step: float, restarts: Sequence[int], name: str, window_s: float = DEFAULT_DERIV_WINDOW,
+                         polyorder: int = DEFAULT_DERIV_ORDER) -> tuple[float, int]:  # fmt: skip
+    """:func:`torque_offset` of a log read in excerpts: ``rows(a, b)`` gives the time and the inputs of rows
+    ``a:b`` (of ``n``), ``ranges`` the windows' samples (:func:`window_ranges_in_blocks`).
+
+    Each window is read with a filter window and a half of context either
+    side, so that the filter gives there what it gives on the whole log.
+    """
+    from .savgol import window_samples
+
+    w, _ = window_samples(np.zeros(2), window_s, polyorder, step=step)
+    wheel = params.sensor("wheel_velocity").offset
+    total, count = 0.0, 0
+    for win, (a, b) in zip(windows, ranges):
+        lo, hi = max(0, a - w // 2 - w), min(n, b + w // 2 + w)
+        t, y1, y2, _ = rows(lo, hi)
+        excerpt = Log(time=t, channels={"wheel_velocity": y1 - wheel, "torsion_bar_torque": y2}, source=name,
+                      restarts=tuple(r - lo for r in restarts if lo < r < hi))  # fmt: skip
+        value, k = torque_offset(excerpt, params, [win], name=name, window_s=window_s, polyorder=polyorder, step=step)
+        total += value * k
+        count += k
+    return total / count, count
 
 
 def _ms(seconds: float) -> str:
@@ -303,7 +363,8 @@ class DelayEstimate:
         eq = f"eq. ({self.equation}) residual {self.rms_zero:.4g} -> {self.rms_best:.4g}"
         done = f" with the {_ms(self.applied)} applied" if self.applied else ""
         if self.on_time:
-            return f"{self.channel}: on time against the other inputs{done} (within {_ms(abs(self.delay))}; {eq})"
+            return (f"{self.channel}: on time against the other inputs{done} (within {1e3 * abs(self.delay):.2g} ms; "
+                    f"{eq})")
         verb = "lags" if self.delay > 0 else "leads"
         more = f" more than the {_ms(self.applied)} applied" if self.applied else ""
         return (f"{self.channel} {verb} the other inputs by {_ms(abs(self.delay))}{more}: give it "
@@ -359,6 +420,14 @@ class DelaySums:
             sums = self.moments.setdefault(channel, (eq, self._new()))[1]
             for j, k in enumerate(range(-K, K + 1)):
                 sums[j].add(base[rows] + gain * moving[rows + k])
+
+    def merge(self, other: DelaySums) -> DelaySums:
+        """Add what ``other`` (of the same candidates) was fed; returns ``self``."""
+        for channel, (eq, sums) in other.moments.items():
+            mine = self.moments.setdefault(channel, (eq, self._new()))[1]
+            for m, o in zip(mine, sums):
+                m.merge(o)
+        return self
 
     def result(self, *, step: float, applied: Mapping[str, float] | None = None,
                missing: Mapping[str, str] | None = None) -> dict[str, DelayEstimate]:  # fmt: skip

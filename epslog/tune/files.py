@@ -13,7 +13,7 @@ from ..errors import OptionError
 from ..observers.methods import DEFAULT_METHOD
 from ..params import Params
 from ..references.bounds import BoundsEstimate, estimate_bounds
-from ..references.settings import BoundsSettings
+from ..references.settings import BoundsSettings, SensorSettings
 from .run import TuneResult, search
 from .settings import SearchSettings
 
@@ -29,10 +29,11 @@ class TuneReport:
     search: TuneResult | None
     params: Params
     output: object | None
+    corrections: dict = None  # type: ignore[assignment]  # by log: its SensorCorrections
 
     def format(self) -> str:
-        """A readable summary."""
-        lines = []
+        """A readable summary (first a line per log and input whose offset or delay was undone)."""
+        lines = [f"{name}: {line}" for name, c in (self.corrections or {}).items() for line in c.lines()]
         b = self.bounds
         if b is not None:
             lines += [
@@ -84,6 +85,7 @@ def tune_files(
     read: ReadOptions | None = None,
     output: str | Path | None = None,
     progress: Callable[[int, float], None] | None = None,
+    sensors: SensorSettings | None = None,
 ) -> TuneReport:
     """Read logs and run :func:`estimate_bounds` (``bounds``) and/or :func:`search` (``search_settings``).
 
@@ -92,6 +94,9 @@ def tune_files(
     unless ``search_settings.below_bounds``.  ``output`` (a
     ``.toml`` path) receives the resulting parameter file, which ``--params``
     takes; the search's generator is seeded with ``search_settings.seed``.
+    Each log's inputs are corrected first, as ``estimate`` corrects them
+    (``sensors``: the hands-off windows where the torque sensor's offset is
+    measured; the parameter file's offsets and delays otherwise).
     """
     from ..files import check_output_folder, write_text
     from ..io import read_log
@@ -107,8 +112,15 @@ def tune_files(
     params = params if isinstance(params, Params) else load_params(params)
     if search_settings is not None:
         search_settings.keys_for(method)  # a key the method cannot vary: say so before reading the logs
-    logs = [read_log(p, read) for p in paths]
-    hold = [read_log(p, read) for p in holdout_paths]
+    from ..io.options import with_sensor_delays
+    from ..references.sensors import check_windows, correct_log
+
+    sensors = sensors if sensors is not None else SensorSettings()
+    check_windows(sensors, [str(p) for p in [*paths, *holdout_paths]])
+    read = with_sensor_delays(read, params)
+    corrected = {str(p): correct_log(read_log(p, read), params, sensors, name=str(p)) for p in [*paths, *holdout_paths]}
+    logs = [corrected[str(p)][0] for p in paths]
+    hold = [corrected[str(p)][0] for p in holdout_paths]
     b = estimate_bounds(logs, params, settings=bounds) if bounds is not None else None
     current = b.params if b is not None else params
     r = None
@@ -120,4 +132,5 @@ def tune_files(
     written = None
     if output is not None:
         written = write_text(output, current.to_toml(), inputs=[*paths, *holdout_paths])
-    return TuneReport(bounds=b, search=r, params=current, output=written)
+    return TuneReport(bounds=b, search=r, params=current, output=written,
+                      corrections={name: c for name, (_, c) in corrected.items()})

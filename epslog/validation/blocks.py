@@ -401,6 +401,32 @@ class LogBlocks:
     blocks: Callable[[], Iterator[Log]]
     access: BlockAccess
     whole: Log | None = None
+    time_blocks: Callable[[], Iterator[np.ndarray]] | None = None
+
+
+def corrected_blocks(blocks: LogBlocks, corrections) -> LogBlocks:
+    """``blocks`` with the inputs' offsets of ``corrections`` (a :class:`~epslog.references.sensors.SensorCorrections`)
+    subtracted from every block and every row the estimator reads."""
+    from dataclasses import replace
+
+    offsets = corrections.offsets
+    if not any(offsets.values()):
+        return blocks
+    o1, o2, o3 = (offsets.get(c, 0.0) for c in REQUIRED)
+
+    def fix(rows):
+        t, y1, y2, tm = rows
+        return t, y1 - o1, y2 - o2, tm - o3
+
+    def each():
+        for log in blocks.blocks():
+            yield corrections.apply(log)
+
+    a = blocks.access
+    access = replace(a, rows=lambda i, j: fix(a.rows(i, j)), unit=None if a.unit is None else (lambda i: fix(a.unit(i))),
+                     arrays=None if a.arrays is None else fix(a.arrays))  # fmt: skip
+    whole = None if blocks.whole is None else corrections.apply(blocks.whole)
+    return LogBlocks(facts=blocks.facts, blocks=each, access=access, whole=whole, time_blocks=blocks.time_blocks)
 
 
 def memory_blocks(log: Log, settings: ValidationSettings, *, block: int | None = None, source: str) -> LogBlocks:
@@ -420,7 +446,8 @@ def memory_blocks(log: Log, settings: ValidationSettings, *, block: int | None =
     access = BlockAccess.of_arrays(log.time, log["wheel_velocity"], log["torsion_bar_torque"], log["motor_torque"],
                                    step=facts.step, restarts=log.restarts, source=source,
                                    unit_size=max(size, 1))  # fmt: skip
-    return LogBlocks(facts=facts, blocks=blocks, access=access, whole=log if size >= n else None)
+    return LogBlocks(facts=facts, blocks=blocks, access=access, whole=log if size >= n else None,
+                     time_blocks=lambda: iter((log.time,)))
 
 
 def file_blocks(reader, settings: ValidationSettings, *, gap_factor: float, source: str) -> LogBlocks:
@@ -434,7 +461,7 @@ def file_blocks(reader, settings: ValidationSettings, *, gap_factor: float, sour
 
     access = BlockAccess(n=facts.n, step=facts.step, restarts=facts.restarts, rows=reader.rows, units=reader.units,
                          unit=unit, source=source)  # fmt: skip
-    return LogBlocks(facts=facts, blocks=reader.blocks, access=access)
+    return LogBlocks(facts=facts, blocks=reader.blocks, access=access, time_blocks=reader.time_blocks)
 
 
 def memory_facts(log: Log, settings: ValidationSettings, *, source: str, spans: bool = True) -> TimeFacts:

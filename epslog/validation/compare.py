@@ -116,6 +116,11 @@ def compare_file(path: str | Path, *, params: Params | str | Path | None = None,
                  methods: Sequence[str] = tuple(METHODS)) -> MethodComparison:  # fmt: skip
     """Read a log once and run :func:`compare_methods` on it."""
     from ..io import read_log
+    from ..io.options import with_sensor_delays
+    from ..references.sensors import check_windows
 
+    if settings is not None:
+        check_windows(settings.sensors, [str(path)])
     params = params if isinstance(params, Params) else load_params(params)
-    return compare_methods(read_log(path, read), params, methods=methods, settings=settings, name=str(path))
+    log = read_log(path, with_sensor_delays(read, params))  # the parameter file's delays, applied as it is read
+    return compare_methods(log, params, methods=methods, settings=settings, name=str(path))

@@ -19,6 +19,7 @@ if TYPE_CHECKING:
     from ..observers.estimates import Estimates
     from ..references.build import DerivativeSettings, References
     from ..references.residuals import EquationResidual
+    from ..references.sensors import DelayEstimate, SensorCorrections
 
 
 def metrics_markdown(result) -> str:
@@ -177,6 +178,12 @@ class ValidationResult:
         parameters in use, where the log has their channels
         (:func:`epslog.references.residuals.equation_residuals`): whether the parameters
         fit the log at all.
+    sensors : SensorCorrections or None
+        The offsets subtracted from the inputs and the delays applied when
+        the log was read (:mod:`epslog.references.sensors`).
+    delays : dict of str to DelayEstimate
+        What is left of each input's delay against the others, as the
+        residuals tell it.
     """
 
     log: str
@@ -197,6 +204,8 @@ class ValidationResult:
     estimates: Estimates | None = field(default=None, repr=False)
     reference_set: References | None = field(default=None, repr=False)
     residuals: dict[str, EquationResidual] = field(default_factory=dict)
+    sensors: SensorCorrections | None = None
+    delays: dict[str, DelayEstimate] = field(default_factory=dict)
 
     @property
     def skip(self) -> float:
@@ -258,6 +267,7 @@ class ValidationResult:
             "reconstruction": None if self.reconstruction is None else self.reconstruction.to_dict(),
             "derivative": None if self.derivative is None else self.derivative.to_dict(),
             "residuals": {eq: r.to_dict() for eq, r in self.residuals.items()},
+            "sensors": self.sensors_dict(),
             "definitions": {
                 **METRICS,
                 "window": "evaluation window [t0, t1] in the log's time [s]; starts settings.skip after the first sample",
@@ -265,6 +275,16 @@ class ValidationResult:
                 "band": "tolerance band half-width [unit] of in_band and convergence_s",
             },
         }
+
+    def sensors_dict(self) -> dict:
+        """The JSON form of the inputs' offsets and delays: ``{"channels": {...}, "delays": {...}}``."""
+        return {"channels": {} if self.sensors is None else self.sensors.to_dict(),
+                "delays": {c: d.to_dict() for c, d in self.delays.items()}}  # fmt: skip
+
+    def sensor_lines(self) -> list[str]:
+        """One line per input corrected, and one per input whose delay was estimated."""
+        lines = [] if self.sensors is None else self.sensors.lines()
+        return lines + [d.line() for d in self.delays.values()]
 
     def write_json(
         self, path: str | Path, *, inputs: Iterable[str | Path] = (), extra: Mapping[str, object] | None = None
@@ -328,6 +348,10 @@ class ValidationResult:
                 f"{100 * r.relative:.2f} % of its terms (offset {r.offset:.4g} {r.unit})"
                 + (": the parameters do not fit this log" if r.relative > RESIDUAL_LIMITS[eq] else "")
             )
+        sensor_lines = self.sensor_lines()
+        if sensor_lines:
+            lines.append("sensors:")
+            lines.extend(f"  {line}" for line in sensor_lines)
         lines.append(
             "nrmse = RMSE / peak-to-peak range of the reference; nrmse_peak = RMSE / max |reference|; "
             "lag_s > 0: the estimate lags behind;"

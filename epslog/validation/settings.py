@@ -19,6 +19,7 @@ option             field                meaning
 ``--band``         ``band``             default band, share of max abs reference
 ``--deriv-window`` ``deriv_window``     Savitzky-Golay window of T_d_ref [s]
 ``--deriv-order``  ``deriv_order``      its polynomial degree
+``--hands-off``    ``sensors``          windows of the torque sensor's offset
 =================  ===================  =========================================
 """
 
@@ -27,12 +28,12 @@ from __future__ import annotations
 import math
 import re
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 from ..errors import OptionError, did_you_mean
 from ..metrics.names import DEFAULT_MAX_LAG, DEFAULT_SKIP
 from ..quantities import BESIDE, QUANTITIES
-from ..references.settings import DEFAULT_DERIV_ORDER, DEFAULT_DERIV_WINDOW
+from ..references.settings import DEFAULT_DERIV_ORDER, DEFAULT_DERIV_WINDOW, SensorSettings
 
 #: Default half-width of the tolerance band, as a share of max |reference|.
 DEFAULT_BAND = 0.05
@@ -159,6 +160,9 @@ class ValidationSettings:
         Degree of its polynomial.
     max_lag : float
         Half-width of the lag search of ``lag_s`` [s].
+    sensors : SensorSettings
+        The hands-off windows where the torque sensor's offset is measured,
+        and the widest delay searched (:mod:`epslog.references.sensors`).
 
     Raises
     ------
@@ -173,8 +177,11 @@ class ValidationSettings:
     deriv_window: float = DEFAULT_DERIV_WINDOW
     deriv_order: int = DEFAULT_DERIV_ORDER
     max_lag: float = DEFAULT_MAX_LAG
+    sensors: SensorSettings = field(default_factory=SensorSettings)
 
     def __post_init__(self) -> None:
+        if not isinstance(self.sensors, SensorSettings):
+            raise OptionError(f"sensors must be a SensorSettings, got {type(self.sensors).__name__}")
         if not (isinstance(self.skip, (int, float)) and math.isfinite(self.skip) and self.skip >= 0):
             raise OptionError(f"skip must be a non-negative number of seconds, got {self.skip}")
         if not (isinstance(self.band, (int, float)) and self.band > 0 and math.isfinite(self.band)):
@@ -217,6 +224,7 @@ class ValidationSettings:
             "deriv_window": self.deriv_window,
             "deriv_order": self.deriv_order,
             "max_lag": self.max_lag,
+            "sensors": self.sensors.to_dict(),
         }
 
 

@@ -44,7 +44,8 @@ sections and numbers to round-off, with traces decimated for the reports.
 from __future__ import annotations
 
 import math
-from dataclasses import replace
+from collections.abc import Mapping
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -54,9 +55,20 @@ from ..observers.methods import DEFAULT_METHOD, get_method
 from ..observers.streams import NotStreamable
 from ..params import Params, load_params
 from ..quantities import BESIDE, ESTIMATED
+from ..references.sensors import SensorCorrections, applied_delays, correct_log
 from ..runtime.prefetch import prefetched
 from .accumulate import Accumulator, BandsNeeded, Findings
-from .blocks import CHANNELS, FILTERED, LogBlocks, check_finite, contexts, file_blocks, memory_blocks, with_context
+from .blocks import (
+    CHANNELS,
+    FILTERED,
+    LogBlocks,
+    check_finite,
+    contexts,
+    corrected_blocks,
+    file_blocks,
+    memory_blocks,
+    with_context,
+)
 from .result import ReconstructionCheck, SegmentResult, Trace, ValidationResult
 from .settings import DEFAULT_TRACE_POINTS, ValidationSettings
 
@@ -120,14 +132,23 @@ def validate_log(
     source = name or log.source
     if len(log) < 3:
         raise DataError(f"{source}: {len(log)} samples, too few to validate")
+    log, corrections = correct_log(log, params, settings.sensors, name=source, window_s=settings.deriv_window,
+                                   polyorder=settings.deriv_order)  # fmt: skip
     blocks = memory_blocks(log, settings, block=block, source=source)
     points = None if block is None or block >= len(log) else DEFAULT_TRACE_POINTS
-    return run_validation(blocks, params, method=method, settings=settings, source=source, trace_points=points)
+    return run_validation(blocks, params, method=method, settings=settings, source=source, trace_points=points,
+                          corrections=corrections, applied=applied_delays(log))  # fmt: skip
 
 
 def run_validation(blocks: LogBlocks, params: Params, *, method: str, settings: ValidationSettings, source: str,
-                   trace_points: int | None) -> ValidationResult:  # fmt: skip
+                   trace_points: int | None, corrections: SensorCorrections | None = None,
+                   applied: Mapping[str, float] | None = None) -> ValidationResult:  # fmt: skip
     """The validation of a log given as blocks (:mod:`.blocks`), every section of the result.
+
+    ``corrections``: the inputs' offsets already subtracted from the blocks;
+    without, they are measured on the blocks (the torque sensor's in the
+    hands-off windows) and subtracted here.  ``applied``: the delays applied
+    when the log was read, by channel [s].
 
     Raises
     ------
@@ -136,28 +157,71 @@ def run_validation(blocks: LogBlocks, params: Params, *, method: str, settings: 
     """
     if blocks.facts.n < 3:
         raise DataError(f"{source}: {blocks.facts.n} samples, too few to validate")
+    hands = _hands_off_ranges(blocks, settings, source)
+    if corrections is None:
+        corrections = _block_corrections(blocks, params, settings, source, hands)
+        blocks = corrected_blocks(blocks, corrections)
     try:
         found, kept = _fed(blocks, params, method=method, settings=settings, source=source,
-                           trace_points=trace_points, bands=None)  # fmt: skip
+                           trace_points=trace_points, bands=None, hands=hands)  # fmt: skip
     except BandsNeeded as exc:  # an estimate far off left too many samples to decide: again, the bands known
         found, kept = _fed(blocks, params, method=method, settings=settings, source=source,
-                           trace_points=trace_points, bands=exc.bands)  # fmt: skip
-    return _result(found, kept, blocks, params=params, method=method, settings=settings, source=source)
+                           trace_points=trace_points, bands=exc.bands, hands=hands)  # fmt: skip
+    delays = kept["delays"].result(step=blocks.facts.step, applied=applied)
+    return _result(found, kept, blocks, params=params, method=method, settings=settings, source=source,
+                   sensors=(corrections, delays))  # fmt: skip
 
 
-def _fed(blocks: LogBlocks, params: Params, *, method: str, settings: ValidationSettings, source: str,
-         trace_points: int | None, bands) -> tuple[Findings, dict]:  # fmt: skip
-    """The accumulator fed every block: its findings, and the first block's reference set (with a log of one
-    block, its estimates too)."""
+def _filter_window(settings: ValidationSettings, step: float) -> int:
+    """The samples of the Savitzky-Golay window behind ``T_d_ref`` at the sample step ``step``."""
     import numpy as np
 
     from ..references.savgol import window_samples
 
+    return window_samples(np.zeros(2), settings.deriv_window, settings.deriv_order, step=step)[0]
+
+
+def _hands_off_ranges(blocks: LogBlocks, settings: ValidationSettings, source: str) -> list[tuple[int, int]]:
+    """The samples of the log's hands-off windows, each shortened by half a filter window (whole-log indices)."""
+    from ..references.sensors import window_ranges_in_blocks
+
+    windows = settings.sensors.for_log(source)
+    if not windows:
+        return []
+    facts = blocks.facts
+    return window_ranges_in_blocks(blocks.time_blocks, windows, window=_filter_window(settings, facts.step),
+                                   name=source, t0=facts.t0, t_end=facts.t_end)  # fmt: skip
+
+
+def _block_corrections(blocks: LogBlocks, params: Params, settings: ValidationSettings, source: str,
+                       hands: list[tuple[int, int]]) -> SensorCorrections:  # fmt: skip
+    """The corrections of a log read in blocks: the torque sensor's offset measured on excerpts of its windows."""
+    from ..references.sensors import sensor_corrections, torque_offset_in_rows
+
+    windows = settings.sensors.for_log(source)
+    facts = blocks.facts
+    measured = None
+    if windows:
+        measured = {"torsion_bar_torque": torque_offset_in_rows(
+            blocks.access.rows, params, windows, hands, n=facts.n, step=facts.step, restarts=facts.restarts,
+            name=source, window_s=settings.deriv_window, polyorder=settings.deriv_order)}  # fmt: skip
+    return sensor_corrections(params, settings.sensors, name=source, measured=measured)
+
+
+def _fed(blocks: LogBlocks, params: Params, *, method: str, settings: ValidationSettings, source: str,
+         trace_points: int | None, bands, hands: list[tuple[int, int]]) -> tuple[Findings, dict]:  # fmt: skip
+    """The accumulator fed every block: its findings, and the first block's reference set (with a log of one
+    block, its estimates too) and the sums of the inputs' candidate delays."""
+    from ..references.sensors import DelaySums, delay_shifts
+
     facts = blocks.facts
     whole = blocks.whole is not None
     acc = Accumulator(facts, settings, bands=bands, trace_points=trace_points, one_block=whole)
-    w, _ = window_samples(np.zeros(2), settings.deriv_window, settings.deriv_order, step=facts.step)
-    kept: dict = {}
+    w = _filter_window(settings, facts.step)
+    delays = DelaySums(params, shifts=delay_shifts(facts.step, w, settings.sensors.max_delay))
+    kept: dict = {"delays": delays}
+    ctx = _BlockContext(params=params, settings=settings, facts=facts, source=source, hands=hands,
+                        shifts=delays.shifts)  # fmt: skip
 
     def prepared(stream):  # each block read, estimated, its references filtered (ahead of the metrics, on a long log)
         for a, log, before, after in contexts(blocks.blocks, w):
@@ -167,21 +231,53 @@ def _fed(blocks: LogBlocks, params: Params, *, method: str, settings: Validation
             estimates = {q: getattr(est, q) for q in ESTIMATED}
             for q, values in estimates.items():
                 check_finite(values, source=source, channel=q, what="estimate", offset=a)
-            yield a, log, est, estimates, _block_references(log, before, after, a, params, settings, facts, source)
+            yield a, log, est, estimates, _block_references(log, before, after, a, ctx)
 
     with get_method(method).open_stream(params, blocks.access) as stream:
         work = prepared(stream)
-        for a, log, est, estimates, (refs, recon, terms, ref_set) in (work if whole else prefetched(work)):
+        for a, log, est, estimates, (refs, recon, terms, ref_set, part) in (work if whole else prefetched(work)):
             acc.feed(a, log.time, estimates, refs, reconstruction=recon, residuals=terms)
-            if not kept:
+            delays.merge(part)
+            if "references" not in kept:
                 kept["references"] = ref_set
                 if whole:
                     kept["estimates"] = est
     return acc.result(), kept
 
 
-def _block_references(log: Log, before: Log | None, after: Log | None, a: int, params: Params,
-                      settings: ValidationSettings, facts, source: str):  # fmt: skip
+@dataclass(frozen=True, kw_only=True, eq=False)
+class _BlockContext:
+    """What every block's references need: the plant, the settings, the log's facts and hands-off windows."""
+
+    params: Params
+    settings: ValidationSettings
+    facts: object
+    source: str
+    hands: list
+    shifts: int
+
+
+def _block_delays(x: Log, prep, lo: int, hi: int, a: int, ctx: _BlockContext):
+    """The block's sums of the inputs' candidate delays (its samples ``lo:hi`` of ``x``, the first ``a`` of the log)."""
+    import numpy as np
+
+    from ..references.sensors import DelaySums, valid_shifts
+
+    facts = ctx.facts
+    part = DelaySums(ctx.params, shifts=ctx.shifts)
+    valid = valid_shifts(hi - lo, start=a, n=facts.n, restarts=facts.restarts, shifts=ctx.shifts)
+    index = np.arange(a, a + hi - lo)
+    valid &= index >= facts.window.start
+    hands = None
+    if ctx.hands:
+        hands = np.zeros(hi - lo, dtype=bool)
+        for h0, h1 in ctx.hands:
+            hands |= (index >= h0) & (index < h1)
+    part.add(prep, lo, hi, valid, hands)
+    return part
+
+
+def _block_references(log: Log, before: Log | None, after: Log | None, a: int, ctx: _BlockContext):
     """The block's references, what makes ``T_d_ref``'s check, the residuals' two sides, and the reference set
     they come from.
 
@@ -194,6 +290,7 @@ def _block_references(log: Log, before: Log | None, after: Log | None, a: int, p
     from ..references.build import build_references, driver_torque_1a
     from ..references.residuals import prepare, residual_terms
 
+    params, settings, facts, source = ctx.params, ctx.settings, ctx.facts, ctx.source
     x, lo = with_context(log, before, after, a=a, restarts=facts.restarts, channels=FILTERED)
     hi = lo + len(log)
     filt = {"window_s": settings.deriv_window, "polyorder": settings.deriv_order, "step": facts.step}
@@ -212,12 +309,12 @@ def _block_references(log: Log, before: Log | None, after: Log | None, a: int, p
         recon = (next(n for n, r in ref_set.beside.items() if r is ref_set.reconstruction), "driver_torque",
                  ref_set.reconstruction.source)  # fmt: skip
     terms = {eq: (lhs[lo:hi], rhs[lo:hi]) for eq, (lhs, rhs) in residual_terms(x, params, prepared=prep).items()}
-    return refs, recon, terms, ref_set
+    return refs, recon, terms, ref_set, _block_delays(x, prep, lo, hi, a, ctx)
 
 
 def _result(found: Findings, kept: dict, blocks: LogBlocks, *, params: Params, method: str,
-            settings: ValidationSettings, source: str) -> ValidationResult:  # fmt: skip
-    """The :class:`ValidationResult` of what the accumulator found."""
+            settings: ValidationSettings, source: str, sensors) -> ValidationResult:  # fmt: skip
+    """The :class:`ValidationResult` of what the accumulator found (``sensors``: the corrections and delays)."""
     facts = blocks.facts
     refs: References = kept["references"]
     recon = found.reconstruction
@@ -234,7 +331,7 @@ def _result(found: Findings, kept: dict, blocks: LogBlocks, *, params: Params, m
         derivative=refs.derivative, samples=facts.n, window_samples=facts.window.n,
         traces={q: Trace(time=t, estimate=e, reference=r) for q, (t, e, r) in found.traces.items()},
         estimates=kept.get("estimates"), reference_set=refs if blocks.whole is not None else None,
-        residuals=found.residuals,
+        residuals=found.residuals, sensors=sensors[0], delays=sensors[1],
     )  # fmt: skip
 
 
@@ -284,6 +381,11 @@ def validate_file(
     get_method(method)
     params = params if isinstance(params, Params) else load_params(params)
     settings = settings if settings is not None else ValidationSettings()
+    from ..io.options import with_sensor_delays
+    from ..references.sensors import check_windows
+
+    check_windows(settings.sensors, [str(path)])
+    read = with_sensor_delays(read, params)  # the parameter file's delays, applied as the log is read
     result = None
     if rrd is None:  # a long log block by block, in bounded memory
         result = _validate_in_blocks(path, params, method=method, settings=settings, read=read,
@@ -318,7 +420,7 @@ def _validate_in_blocks(path, params: Params, *, method: str, settings: Validati
     if reader is None:
         return None
     gap = DEFAULT_GAP_FACTOR if read is None or read.gap_factor is None else read.gap_factor
-    try:
+    try:  # the offsets are measured on excerpts of the hands-off windows and subtracted there (run_validation)
         blocks = file_blocks(reader, settings, gap_factor=gap, source=str(path))
         release_freed_memory()  # what the scan left scattered in the heap would add to the blocks' peak
         return run_validation(blocks, params, method=method, settings=settings, source=str(path),
