@@ -149,7 +149,9 @@ def test_the_written_file_is_a_parameter_file_with_its_reasons(robot_logs, tmp_p
     assert loaded.observer == result.params.observer and loaded.kalman == result.params.kalman
     text = path.read_text()
     assert "identified from eq. (13) on 1 log: 95 % interval" in text
-    assert "measured" in text.split("[observer]")[1].split("\n")[1]
+    # the bounds describe the manoeuvre: kept from the start, what the logs measure only as a comment
+    assert loaded.observer.L1 == default_params().observer.L1
+    assert "kept from the start; these logs' manoeuvres measure" in text.split("[observer]")[1].split("\n")[1]
     assert loaded.kalman.wheel_velocity_noise == pytest.approx(0.002, rel=0.2)
     assert loaded.kalman.driver_torque_q is None
 

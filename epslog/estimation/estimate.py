@@ -84,17 +84,15 @@ def estimate_file(
         time source, sorting, filling (see :class:`epslog.io.ReadOptions`).
     keep_estimates : bool
         Keep the estimates in the result.  With ``False``, an ``output`` and
-        no ``rrd``, they are computed and written one row group at a time,
-        and only the current block is held beside the log (the result's
-        ``estimates`` is then ``None``): the lean way for long logs, and the
-        CLI's.  The table is the same either way, bit for bit.
+        no ``rrd``, they are computed and written a row group at a time, only
+        the current block held beside the log (the result's ``estimates`` is
+        then ``None``): the CLI's way.  The table is the same, bit for bit.
     rrd_max_samples : int, optional
         Longest log recorded sample by sample, else a min/max-per-bucket overview (:mod:`epslog.outputs.rrd`).
     sensors : SensorSettings, optional
         The log's hands-off windows, where the torque sensor's offset is
-        measured; the parameter file's ``[sensors.<channel>]`` offsets and
-        delays are applied either way (a measured offset wins over the
-        file's, the channel map's delay over the file's).
+        measured (it wins over the parameter file's); the parameter file's
+        ``[sensors.<channel>]`` offsets and delays are applied either way.
     """
     from ..observers.run import estimate, iter_estimate, preload
     from ..outputs.tables import ROW_GROUP_ROWS, TABLE_SUFFIXES, open_table, write_table
@@ -106,22 +104,14 @@ def estimate_file(
         from ..outputs.rrd import preload as preload_rerun
 
         preload_rerun(panels_for(method), ("/info/run", "/info/parameters"))  # and rerun, for the recording
-    from ..io import read_log
-    from ..io.options import with_sensor_delays
-    from ..references.sensors import check_windows, correct_log
-    from ..references.settings import SensorSettings
-
     _check_estimate_outputs(output, rrd, TABLE_SUFFIXES)
-    sensors = sensors if sensors is not None else SensorSettings()
-    check_windows(sensors, [str(log_path)])
     params = params if isinstance(params, Params) else load_params(params)
     # the estimate needs the required channels only; the recording shows the references too
     from ..log import REQUIRED
 
     shown = ("rack_force", "motor_velocity", "driver_torque", "shaft_velocity", "rack_force_true")
     channels = REQUIRED if rrd is None else (*REQUIRED, *shown)
-    log = read_log(log_path, with_sensor_delays(read, params), channels=channels)
-    log, corrections = correct_log(log, params, sensors, name=str(log_path))
+    log, corrections = _read_corrected(log_path, read, params, sensors, channels)
     loading.join()
     meta = {"epslog.method": method, "epslog.log": str(log_path), "epslog.params": params.to_toml()}
 
@@ -141,6 +131,19 @@ def estimate_file(
         est, written = _estimate_with_rrd(rrd, log=log, params=params, method=method, log_path=log_path,
                                           write_output=write_output, max_samples=rrd_max_samples)  # fmt: skip
     return EstimateResult(log=log, estimates=est, params=params, output=written, corrections=corrections)
+
+
+def _read_corrected(log_path, read, params: Params, sensors, channels):
+    """The log read with the parameter file's delays, its inputs' offsets subtracted, and what was done."""
+    from ..io import read_log
+    from ..io.options import with_sensor_delays
+    from ..references.sensors import check_windows, correct_log
+    from ..references.settings import SensorSettings
+
+    sensors = sensors if sensors is not None else SensorSettings()
+    check_windows(sensors, [str(log_path)])
+    log = read_log(log_path, with_sensor_delays(read, params), channels=channels)
+    return correct_log(log, params, sensors, name=str(log_path))
 
 
 def _check_estimate_outputs(output, rrd, suffixes) -> None:

@@ -415,6 +415,24 @@ def _delay_search(eq: str, preps: Sequence[Prepared], build, settings: IdentifyS
     return j - K + (0.5 * (a - c) / curve if curve > 0 else 0.0), ""
 
 
+def _with_delay(eq: str, usable: list[Prepared], preps: list[Prepared], build, settings: IdentifySettings,
+                shifts: dict, rows: _Rows) -> tuple[list[Prepared], _Rows]:  # fmt: skip
+    """The logs of ``eq`` with its input moved by the shift that fits best (``preps`` too, in place, so that the
+    equations after it see it moved), and their rows; the shift, or why there is none, in ``shifts[eq]``."""
+    from ..references.sensors import HELD, ON_TIME
+
+    shifts[eq] = _delay_search(eq, usable, build, settings)
+    shift = shifts[eq][0]
+    # within a quarter sample of none, the logs are taken as on time: a spurious shift of the wheel velocity
+    # against the motor velocity in eq. (13) would move k_s (a sample moves it by a tenth)
+    if not math.isfinite(shift) or abs(shift + (0.5 if DELAYED[eq] in HELD else 0.0)) < ON_TIME:
+        return usable, rows
+    moved = {id(p): _shifted(p, DELAYED[eq], shifts[eq][0]) for p in usable}
+    preps[:] = [moved.get(id(p), p) for p in preps]
+    usable = [moved[id(p)] for p in usable]
+    return usable, build(usable)
+
+
 # --- the three equations ---------------------------------------------------------------------
 
 
@@ -585,23 +603,14 @@ def identify(
         free = [k for k in keys if k not in fixed and (k != "F_c" or settings.friction)]
         if not free:
             return
-        usable = [p for p in preps if all(c in p.log for c in channels)]
-        for p in preps:
-            if p not in usable:
-                lacking = [c for c in channels if c not in p.log]
-                warnings.append(f"{p.name}: no {', '.join(lacking)}: {label} ({', '.join(free)}) left out for it")
+        usable = _usable(preps, label, channels, free, warnings)
         rows = build(usable) if usable else _Rows()
         if not rows.y:
             why = _why_not(eq, usable, channels)
             reasons.update({k: why for k in free})
             return
         if eq in DELAYED:  # the input's delay first: the plant is fitted with the input where it fits best
-            shifts[eq] = _delay_search(eq, usable, build, settings)
-            if math.isfinite(shifts[eq][0]):
-                moved = {id(p): _shifted(p, DELAYED[eq], shifts[eq][0]) for p in usable}
-                usable = [moved[id(p)] for p in usable]
-                preps[:] = [moved.get(id(p), p) for p in preps]
-                rows = build(usable)
+            usable, rows = _with_delay(eq, usable, preps, build, settings, shifts, rows)
         try:
             sol = _solve(eq, rows, settings)
         except DataError as exc:
@@ -619,11 +628,20 @@ def identify(
     if not equations:
         raise DataError("no plant parameter can be identified: " + "; ".join(sorted(set(reasons.values()))))
     estimates = _estimates(start, fixed, found, reasons, settings, warnings, equations)
-    plant_params = _with_estimates(params, estimates)
-    tuned, notes = _calibration(logs, names, plant_params, write_bounds=settings.write_bounds)
+    tuned, notes = _calibration(logs, names, _with_estimates(params, estimates), write_bounds=settings.write_bounds)
     tuned, sensor_notes = _sensors(tuned, logs, preps, equations, shifts, warnings)
     return IdentifyResult(params=tuned, parameters=estimates, equations=equations, warnings=warnings,
                           notes={**notes, **sensor_notes}, logs=tuple(names), settings=settings)  # fmt: skip
+
+
+def _usable(preps: Sequence[Prepared], label: str, channels: Sequence[str], free: Sequence[str],
+            warnings: list[str]) -> list[Prepared]:  # fmt: skip
+    """The logs that have the equation's channels (a warning for each of the others)."""
+    for p in preps:
+        lacking = [c for c in channels if c not in p.log]
+        if lacking:
+            warnings.append(f"{p.name}: no {', '.join(lacking)}: {label} ({', '.join(free)}) left out for it")
+    return [p for p in preps if all(c in p.log for c in channels)]
 
 
 def _with_estimates(params: Params, estimates: dict[str, ParameterEstimate]) -> Params:

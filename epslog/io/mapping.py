@@ -83,8 +83,10 @@ class ChannelSource:
 
     def to_dict(self) -> dict:
         """JSON-serialisable form."""
-        return {"source": self.source, "unit": self.unit, "scale": self.scale, "offset": self.offset,
-                "delay": self.delay}  # fmt: skip
+        out = {"source": self.source, "unit": self.unit, "scale": self.scale, "offset": self.offset}
+        if self.delay is not None:
+            out["delay"] = self.delay
+        return out
 
 
 @dataclass(frozen=True, kw_only=True)
