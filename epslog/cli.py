@@ -22,6 +22,7 @@ from .errors import EpslogError
 from .io.options import FORMAT_OPTIONS, ReadOptions
 from .observers.methods import DEFAULT_METHOD, METHODS
 from .sim.scenarios import SCENARIOS
+from .sim.sensors import profiles_help
 from .version import __version__
 
 
@@ -274,21 +275,35 @@ def view(log: Path, params_path: Path | None, method: str, read) -> None:
                   f"{a:g}-{b:g}" for a, b in s.hands_off) + " s)" if s.hands_off else "")
                   for s in SCENARIOS.values()) + ".")  # fmt: skip
 @click.option("-o", "--output", type=click.Path(dir_okay=False, path_type=Path), required=True,
-              help="Log to write: .parquet or .csv.")
+              help="Log to write: .parquet or .csv (one time column), or .mcap or .mf4 (each channel on its own "
+                   "clock, as --sensors may give them).")
 @click.option("--seed", type=int, default=0, show_default=True, help="Seed of the sensor noise.")
 @click.option("--duration", type=float, default=None, help="Length in seconds (default: the scenario's).")
 @click.option("--noise-scale", type=float, default=1.0, show_default=True,
               help="Multiply the standard deviation of every sensor's noise (quantisation steps kept; README).")
+@click.option("--sensors", "sensors", metavar="NAME|FILE", default=None,
+              help="The sensors the log is recorded through: a profile, or a TOML file of [sensors.<channel>] "
+                   "tables (a table describes its channel's sensor whole; a channel without one keeps its ideal "
+                   "sensor), over the [sensors.*] tables of --params. Profiles: " + profiles_help() + ".")
+@click.option("--resample", type=float, default=None, metavar="HZ",
+              help="Export the recording onto one raster of HZ by linear interpolation, as export tools do "
+                   "(default: the profile's own export, if any).")
 @params_option
 @reports_errors
 def simulate(scenario: str, output: Path, seed: int, duration: float | None, noise_scale: float,
-             params_path: Path | None) -> None:
-    """Simulate a scenario with known ground truth and write it as a log."""
+             sensors: str | None, resample: float | None, params_path: Path | None) -> None:
+    """Simulate a scenario with known ground truth and write it as a log.
+
+    The ground truth (driver_torque, shaft_velocity, rack_force_true) is
+    written exact, on the simulation's 1 kHz raster (with the rest, on the
+    export's raster, after --resample).
+    """
     from .api import simulate_file
 
     result = simulate_file(output, scenario=scenario, seed=seed, params=params_path, duration=duration,
-                           noise_scale=noise_scale)  # fmt: skip
-    click.echo(f"{output}: scenario {scenario}, {len(result.log)} samples, seed {seed}", err=True)
+                           noise_scale=noise_scale, sensors=sensors, resample=resample)  # fmt: skip
+    clocks = f" on {result.clocks} clocks (read back onto the wheel velocity's)" if result.clocks > 1 else ""
+    click.echo(f"{output}: scenario {scenario}, {len(result.log)} samples{clocks}, seed {seed}", err=True)
 
 
 @cli.command("params", short_help="Print the parameter set as a TOML parameter file, with units.")

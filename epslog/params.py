@@ -403,9 +403,8 @@ def load_params(path: str | Path | None = None) -> Params:
         The file is missing or not TOML, or has an unknown table or key, a
         non-numeric or non-finite value, or a value that is not positive.
     """
-    base = default_params()
     if path is None:
-        return base
+        return default_params()
     path = Path(path)
     try:
         text = path.read_text(encoding="utf-8")
@@ -413,11 +412,16 @@ def load_params(path: str | Path | None = None) -> Params:
         raise ParameterError(f"parameter file not found: {path}") from None
     except (OSError, UnicodeDecodeError) as exc:
         raise ParameterError(f"cannot read parameter file {path}: {exc}") from None
+    return loads_params(text, source=str(path))
+
+
+def loads_params(text: str, *, source: str = "<text>") -> Params:
+    """:func:`load_params` of a parameter file's text (``source`` names it in messages)."""
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
-        raise ParameterError(f"{path}: not valid TOML: {exc}") from None
-    return _build(data, base=base, source=str(path))
+        raise ParameterError(f"{source}: not valid TOML: {exc}") from None
+    return _build(data, base=default_params(), source=source)
 
 
 def _build(data: dict[str, Any], *, base: Params | None, source: str) -> Params:

@@ -14,8 +14,9 @@ from epslog.errors import DataError, ParameterError
 from epslog.identify.plant import identify
 from epslog.identify.settings import HandsOff, IdentifySettings
 from epslog.log import Log
-from epslog.params import default_params, load_params, with_plant
-from epslog.sim import SCENARIOS, SensorModel, SimulationSettings, simulate
+from epslog.params import SensorParams, default_params, load_params, with_plant
+from epslog.sim import SCENARIOS, SimulationSettings, recording_sensors, scaled_noise, simulate
+from epslog.sim.sensors import MEASURED
 
 ROOT = Path(__file__).resolve().parent.parent
 TRUTH = load_params(ROOT / "sample_logs" / "vehicle_b" / "truth.toml")
@@ -25,9 +26,9 @@ SMALL = {"d_m": 0.02, "F_c": 10.0}
 
 
 def sim(scenario: str, noise: float, seed: int, *, clean: bool = False) -> Log:
-    sensors = SensorModel().scaled(noise)
-    if clean:
-        sensors = replace(SensorModel(**{k: 0.0 for k in SensorModel.__dataclass_fields__}), torque_step=1e-9)
+    sensors = scaled_noise(recording_sensors(), noise)
+    if clean:  # exact sensors: no noise, no steps, no jitter
+        sensors = {channel: SensorParams() for channel in MEASURED}
     return simulate(scenario, TRUTH, rng=np.random.default_rng(seed), settings=SimulationSettings(sensors=sensors))
 
 
@@ -214,9 +215,11 @@ def test_a_known_friction_is_taken_out_of_the_rack_force(robot_logs):
 
 
 def test_noise_scale_multiplies_every_noise_and_keeps_the_steps():
-    s = SensorModel().scaled(3.0)
-    assert s.wheel_velocity_noise == pytest.approx(0.006) and s.torque_noise == pytest.approx(0.015)
-    assert s.torque_step == SensorModel().torque_step and s.time_jitter == SensorModel().time_jitter
+    ideal = recording_sensors()
+    s = scaled_noise(ideal, 3.0)
+    assert s["wheel_velocity"].noise == pytest.approx(0.006) and s["torsion_bar_torque"].noise == pytest.approx(0.015)
+    assert s["steering_angle"].noise is None
+    assert all(replace(s[c], noise=ideal[c].noise) == ideal[c] for c in MEASURED)
 
 
 def test_release_scenario_lets_go_of_the_wheel():

@@ -16,10 +16,12 @@ FORMATS = ("canonical_csv", "comma_csv", "semicolon_csv", "parquet", "mcap_json"
 @pytest.fixture(scope="module")
 def exact_recording(params):
     """Three seconds at 512 Hz without jitter: every time is exact in s, ms and ns."""
-    from epslog.sim import simulate
-    from epslog.sim.run import SensorModel, SimulationSettings
+    from dataclasses import replace
 
-    settings = SimulationSettings(rate=512.0, sensors=SensorModel(time_jitter=0.0))
+    from epslog.sim import SimulationSettings, recording_sensors, simulate
+
+    sensors = {channel: replace(sensor, jitter=0.0) for channel, sensor in recording_sensors().items()}
+    settings = SimulationSettings(rate=512.0, sensors=sensors)
     return simulate("lane_change", params, rng=np.random.default_rng(8), duration=3.0, settings=settings)
 
 

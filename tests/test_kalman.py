@@ -430,10 +430,11 @@ def test_noise_levels_derive_from_the_log_only(params):
     assert est.diagnostics["noise"].derived == tuple(f for f in KNOWN)
     sens = log.metadata["sensors"]
     assert est.diagnostics["noise"].wheel_velocity_noise == pytest.approx(
-        math.hypot(sens["wheel_velocity_noise"], sens["wheel_velocity_step"] / math.sqrt(12)), rel=0.1
+        math.hypot(sens["wheel_velocity"]["noise"], sens["wheel_velocity"]["resolution"] / math.sqrt(12)), rel=0.1
     )
     assert est.diagnostics["noise"].torque_noise == pytest.approx(
-        math.hypot(sens["torque_noise"], sens["torque_step"] / math.sqrt(12)), rel=0.1
+        math.hypot(sens["torsion_bar_torque"]["noise"], sens["torsion_bar_torque"]["resolution"] / math.sqrt(12)),
+        rel=0.1,
     )
     # reference and ground-truth channels play no part
     stripped = type(log)(time=log.time, channels={k: log[k] for k in ("wheel_velocity", "torsion_bar_torque",

@@ -6,13 +6,12 @@ import numpy as np
 import pytest
 
 from epslog.errors import EpslogError
-from epslog.sim import SCENARIOS, SensorModel, SimulationSettings, simulate
+from epslog.params import SensorParams
+from epslog.sim import SCENARIOS, SimulationSettings, simulate
+from epslog.sim.sensors import MEASURED
 
-NO_NOISE = SensorModel(
-    wheel_velocity_noise=0.0, wheel_velocity_step=0.0, torque_noise=0.0, torque_step=1e-12,
-    motor_torque_noise=0.0, motor_torque_step=0.0, rack_force_noise=0.0, rack_force_step=0.0,
-    motor_velocity_noise=0.0, motor_velocity_step=0.0, steering_angle_step=0.0, time_jitter=0.0,
-)  # fmt: skip
+#: Exact sensors: no noise, no quantisation, no jitter.
+NO_NOISE = {channel: SensorParams() for channel in MEASURED}
 
 
 def test_seed_reproduces_and_differs(params):

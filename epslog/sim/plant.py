@@ -15,7 +15,11 @@ The plant (1a)-(1b) is integrated with classical Runge-Kutta (RK4) at
   as a production EPS does.
 
 Random sensor noise is drawn outside (from a seeded ``numpy.random.Generator``)
-and passed in, so this kernel is deterministic.
+and passed in, so this kernel is deterministic.  What the ECU reads of the
+torque sensor (its offset, noise and step) is the sensor of the logged
+``torsion_bar_torque`` channel; how that channel reaches the log (its rate,
+delay, clock) is the logger's and does not enter the loop
+(:mod:`epslog.sim.recording`).
 """
 
 from __future__ import annotations
@@ -30,7 +34,7 @@ from .. import model
 #: Order of the constants in the packed array ``c`` of :func:`simulate_closed_loop`.
 SIM_CONSTANTS = (
     "J_s", "d_s", "k_s", "J_t", "d_m", "r_t", "r_m", "d_tyre",
-    "Kp", "Ki", "Kd", "tau_d", "Td_max", "tau0", "c_damp", "Tm_max", "q_y2", "F_c", "tau_release",
+    "Kp", "Ki", "Kd", "tau_d", "Td_max", "tau0", "c_damp", "Tm_max", "q_y2", "F_c", "tau_release", "y2_offset",
 )  # fmt: skip
 
 # The plant's equations are those of epslog.model, compiled into the loop.  numba's cache keys a kernel on its
@@ -88,15 +92,18 @@ def _driver(x, ref, dref, c):
 def _ecu(x, n_y2, n_om, gain, c):
     """The ECU at a sample: ``(T_m, y2, omega_t)``, the motor torque it holds and what it measured.
 
-    From the measured (noisy, quantized) torque-sensor signal a boost curve
-    gives little assist on centre and ``gain`` times the torque above
-    ``tau0``; the measured shaft velocity gives active damping; the sum is
-    limited to ``Tm_max`` at the motor.
+    The torque sensor's signal is what the ECU reads: the torsion-bar torque
+    with the sensor's offset and noise, quantized to its step ``q_y2`` (none
+    where ``q_y2`` is 0).  From it a boost curve gives little assist on
+    centre and ``gain`` times the torque above ``tau0``; the measured shaft
+    velocity gives active damping; the sum is limited to ``Tm_max`` at the
+    motor.
     """
     k_s, r_m = c[2], c[6]
-    tau0, c_damp, Tm_max, q_y2 = c[13], c[14], c[15], c[16]
-    y2m = _torsion_torque(x[0], x[2], k_s=k_s) + n_y2
-    y2m = q_y2 * math.floor(y2m / q_y2 + 0.5)
+    tau0, c_damp, Tm_max, q_y2, y2_offset = c[13], c[14], c[15], c[16], c[19]
+    y2m = _torsion_torque(x[0], x[2], k_s=k_s) + n_y2 + y2_offset
+    if q_y2 > 0.0:
+        y2m = q_y2 * math.floor(y2m / q_y2 + 0.5)
     omm = x[3] + n_om
     boost = gain * y2m * y2m * y2m / (y2m * y2m + tau0 * tau0)
     Tm = (boost - c_damp * omm) / r_m
@@ -177,7 +184,8 @@ def simulate_closed_loop(t, ref, dref, k_tyre, hands, gain, c, n_y2, n_om, nsub,
         RK4 substeps per sample interval.
     out : ndarray, shape (9, n)
         Rows: phi_s, omega_s, phi_t, omega_t, T_d, F, T_m (applied, at the
-        motor), y2 as measured (with noise, quantized), omega_t as measured.
+        motor), y2 as the ECU read it (offset, noise, quantized), omega_t as
+        the ECU measured it.
     """
     r_t, d_tyre = c[5], c[7]
     n = t.shape[0]

@@ -16,7 +16,7 @@ import numpy as np
 
 from epslog.outputs.tables import write_table
 from epslog.params import load_params
-from epslog.sim import SensorModel, SimulationSettings, simulate
+from epslog.sim import SimulationSettings, recording_sensors, scaled_noise, simulate
 
 HERE = Path(__file__).resolve().parent
 MEASURED = ("wheel_velocity", "torsion_bar_torque", "motor_torque", "motor_velocity")
@@ -30,7 +30,7 @@ LOGS = {
 def main() -> None:
     params = load_params(HERE / "truth.toml")
     for name, (scenario, seed, noise, duration, columns) in LOGS.items():
-        settings = SimulationSettings(sensors=SensorModel().scaled(noise))
+        settings = SimulationSettings(sensors=scaled_noise(recording_sensors(), noise))
         log = simulate(scenario, params, rng=np.random.default_rng(seed), settings=settings, duration=duration)
         cols = {"time": log.time, **{c: log[c].astype(np.float32) for c in columns}}
         write_table(HERE / name, cols, metadata={"epslog.scenario": scenario, "epslog.seed": str(seed),
