@@ -1,8 +1,12 @@
 """Accuracy of every method on the shipped simulated sample logs, against their ground truth.
 
 RMSE after the first second: driver torque and rack force relative to the
-peak of the truth, shaft velocity in rad/s.  Then the calibration of the
-second vehicle (``sample_logs/vehicle_b``): the plant identified from its
+peak of the truth, shaft velocity in rad/s.  Then the same runs (scenario,
+seed 1, the sample logs' parameters, which the methods are given) recorded
+through each sensor profile of :data:`epslog.sim.SENSOR_PROFILES`, as
+``epslog simulate --sensors NAME`` writes them and a reader reads them back
+(channels on clocks of their own on the wheel velocity's clock).  Then the
+calibration of the second vehicle (``sample_logs/vehicle_b``): the plant identified from its
 robot and release logs, and every method on two other logs of the vehicle
 with the true plant, the identified one and the preset's, side by side.
 Run from the repository root::
@@ -45,6 +49,49 @@ def main() -> list[dict]:
     for r in rows:
         print(f"| {r['log']} | {r['method']} | {r['driver_torque_pct']:.2f} % of {r['max_T_d']:.2f} Nm "
               f"| {r['rack_force_pct']:.2f} % of {r['max_F']:.0f} N | {r['shaft_velocity']:.4f} |")  # fmt: skip
+    return rows
+
+
+SCENARIOS = ("paper", "parking", "lane_change")
+METHODS = ("implicit", "euler", "kalman", "smoother")
+
+
+def sensor_profiles(seed: int = 1) -> list[dict]:
+    """Every method on the sample logs' runs recorded through each sensor profile: T_d and F RMSE, % of the peak."""
+    import warnings
+
+    from epslog.sim import SENSOR_PROFILES, SimulationSettings, export_raster, simulate
+
+    params = load_params(ROOT / "sample_logs" / "params.toml")
+    rows, notes = [], {}
+    for profile in SENSOR_PROFILES.values():
+        logs = {}
+        for scenario in SCENARIOS:
+            log = simulate(scenario, params, rng=np.random.default_rng(seed),
+                           settings=SimulationSettings(sensors=profile.sensors()))  # fmt: skip
+            logs[scenario] = export_raster(log, profile.resample) if profile.resample else log
+        for method in METHODS:
+            row = {"profile": profile.name, "method": method}
+            for scenario, log in logs.items():
+                sel = log.time >= 1.0
+                T_d, F = log["driver_torque"][sel], log["rack_force_true"][sel]
+                with warnings.catch_warnings(record=True) as caught:
+                    warnings.simplefilter("always")
+                    est = estimate(log, params, method=method)
+                for w in caught:
+                    notes.setdefault(str(w.message).split(":")[-1].strip()[:160], set()).add(
+                        f"{profile.name}/{scenario}/{method}")
+                row[scenario] = (100 * _rmse(est.driver_torque[sel], T_d) / np.max(np.abs(T_d)),
+                                 100 * _rmse(est.rack_force[sel], F) / np.max(np.abs(F)))  # fmt: skip
+            rows.append(row)
+    print("\n| sensors | method | " + " | ".join(f"{s}: T_d / F [%]" for s in SCENARIOS) + " |")
+    print("|---|---|" + "---|" * len(SCENARIOS))
+    for r in rows:
+        cells = " | ".join(f"{r[s][0]:.3g} / {r[s][1]:.3g}" for s in SCENARIOS)
+        print(f"| {r['profile']} | {r['method']} | {cells} |")
+    for message, where in notes.items():
+        print(f"warning in {len(where)} runs ({', '.join(sorted(where)[:3])}{', ...' if len(where) > 3 else ''}): "
+              f"{message}")  # fmt: skip
     return rows
 
 
@@ -93,4 +140,5 @@ def calibration() -> list[dict]:
 
 if __name__ == "__main__":
     main()
+    sensor_profiles()
     calibration()

@@ -17,6 +17,7 @@ from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from datetime import UTC, datetime
 from pathlib import Path
+from xml.sax.saxutils import escape, quoteattr
 
 import numpy as np
 
@@ -68,8 +69,8 @@ def write_recording(
         Each channel's unit (stored in MF4; an MCAP message has no units, its
         readers take the canonical channels as SI).
     metadata : mapping of str to str, optional
-        Stored as the MCAP metadata record ``epslog``, as JSON in the MF4
-        header's comment.
+        Stored as the MCAP metadata record ``epslog``; in MF4 as the
+        ``common_properties`` of the header's comment (``<e name="...">``).
     """
     path = Path(path)
     suffix = path.suffix.lower()
@@ -123,8 +124,9 @@ def _write_mf4(tmp: Path, groups: Sequence[ClockGroup], units: Mapping[str, str]
             mdf.append([Signal(np.asarray(v, dtype=np.float64), time, name=name, unit=units.get(name, ""))
                         for name, v in g.channels.items()], comment=g.name)  # fmt: skip
         mdf.header.start_time = datetime.fromtimestamp(0, tz=UTC)  # the recording's time 0, as in the MCAP file
-        if metadata:
-            mdf.header.comment = json.dumps(metadata)
+        props = "".join(f"<e name={quoteattr(k)}>{escape(v)}</e>" for k, v in metadata.items())
+        mdf.header.comment = (f"<HDcomment><TX>recorded by epslog, one data group per clock</TX>"
+                              f"<common_properties>{props}</common_properties></HDcomment>")  # fmt: skip
         with open(tmp, "r+b") as fh:
             mdf.save(fh, overwrite=True)
     finally:

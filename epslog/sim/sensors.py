@@ -16,14 +16,24 @@ log's rate, from its start).  The ground truth (``driver_torque``,
 ``shaft_velocity``, ``rack_force_true``) is written exact, at the
 simulation's rate; a table for it is an error.
 
-Which effects are the sensor's and which the logger's: the offset, noise and
-step of ``torsion_bar_torque`` are the torque sensor's, and the ECU reads that
-same sensor, so they enter the closed loop (the assist reacts to an offset as
-a car's does); every channel's delay, rate, phase and jitter are how its value
-reaches the log (a CAN message sent a cycle late, a bus schedule), and do not.
-A profile's ``resample`` is an export tool's step after the recording (the
-channels resampled onto one raster by linear interpolation,
-:func:`epslog.sim.recording.export_raster`), also the logger's.
+Clocks: the channels at the log's rate from its start (no ``rate``, ``phase``
+0) are logged at the simulation's raster, the ECU's instants, which jitter by
+the largest ``jitter`` among them (one raster, one set of instants); a channel
+with a rate or a phase of its own has a clock of its own, shared by the
+channels of one ``(rate, phase, jitter)`` (the signals of one CAN message).
+
+Which effects are the sensor's (in the loop) and which the logger's: the
+offset, noise and step of ``torsion_bar_torque`` are the torque sensor's, and
+the ECU reads that same sensor, so they enter the closed loop (the assist
+reacts to an offset as a car's does); the raster's jitter is the ECU's own and
+enters it too; the ECU's active damping reads the motor velocity with the
+noise of the ``motor_velocity`` sensor (a draw of its own).  Every channel's
+delay, and the rate, phase and jitter of a clock of its own, are how its value
+reaches the log (a motor torque reported a cycle after it is applied, a bus
+schedule), and leave the loop as it is.  A profile's ``resample`` is an export
+tool's step after the recording (every channel resampled onto one raster by
+linear interpolation, :func:`epslog.sim.recording.export_raster`), the
+logger's too.
 
 Standard library only, so that the command line builds its help from the
 registry without loading numpy.
@@ -31,6 +41,7 @@ registry without loading numpy.
 
 from __future__ import annotations
 
+import functools
 import tomllib
 from collections.abc import Mapping
 from dataclasses import dataclass
@@ -73,7 +84,12 @@ class SensorProfile:
 
     def sensors(self) -> dict[str, SensorParams]:
         """The profile's tables, parsed (only the channels it names)."""
-        return parse_sensor_tables(self.tables, source=f"sensor profile '{self.name}'")
+        return dict(_parsed(self.tables, self.name))
+
+
+@functools.cache
+def _parsed(tables: str, name: str) -> tuple[tuple[str, SensorParams], ...]:
+    return tuple(parse_sensor_tables(tables, source=f"sensor profile '{name}'").items())
 
 
 _IDEAL = """\
@@ -246,11 +262,10 @@ def choose_sensors(spec: str | Path) -> SensorChoice:
     if not path.is_file():
         if path.exists():
             raise OptionError(f"--sensors {text}: not a file")
-        if path.suffix or len(path.parts) > 1:
+        if path.suffix.lower() == ".toml" or len(path.parts) > 1:
             raise OptionError(f"--sensors {text}: no such file")
-        raise OptionError(f"--sensors: unknown sensor profile '{text}'{did_you_mean(text, SENSOR_PROFILES)} "
-                          f"(profiles: {', '.join(SENSOR_PROFILES)}; or a TOML file of [sensors.<channel>] "
-                          "tables)")  # fmt: skip
+        raise OptionError(f"--sensors {text}: no sensor profile or file of that name{did_you_mean(text, SENSOR_PROFILES)}"
+                          f" (profiles: {', '.join(SENSOR_PROFILES)}; or a TOML file of [sensors.<channel>] tables)")
     try:
         body = path.read_text(encoding="utf-8")
     except (OSError, UnicodeDecodeError) as exc:
