@@ -23,10 +23,11 @@ from epslog.identify.plant import identify
 from epslog.identify.settings import IdentifySettings
 from epslog.log import Log
 from epslog.observers import estimate
-from epslog.params import default_params, load_params
+from epslog.params import SensorParams, default_params, load_params
 from epslog.references.sensors import correct_log
 from epslog.references.settings import HandsOff, SensorSettings
-from epslog.sim import SensorModel, SimulationSettings, simulate
+from epslog.sim import SimulationSettings, simulate
+from epslog.sim.sensors import MEASURED
 
 ROOT = Path(__file__).resolve().parent.parent
 TRUTH = load_params(ROOT / "sample_logs" / "vehicle_b" / "truth.toml")
@@ -87,8 +88,7 @@ def workflow() -> None:
 
 def ecu_log(scenario: str, seed: int) -> tuple[Log, Log]:
     """An ideal-sensor log and its ECU-style twin (see the module docstring)."""
-    ideal = SensorModel(**{k: 0.0 for k in SensorModel.__dataclass_fields__})
-    sens = replace(ideal, time_jitter=20e-6, torque_step=1e-9)
+    sens = {c: SensorParams(jitter=20e-6) for c in MEASURED}  # exact sensors on the ECU's jittered raster
     log = simulate(scenario, TRUTH, rng=np.random.default_rng(seed), settings=SimulationSettings(sensors=sens))
     t = log.time
     angle = 0.01 * np.pi / 180 * np.round(log["steering_angle"] / (0.01 * np.pi / 180))
