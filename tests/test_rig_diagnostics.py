@@ -529,4 +529,11 @@ def test_a_long_file_validated_in_blocks_reports_what_the_whole_read_does(tmp_pa
     monkeypatch.setattr(v, "BLOCK", 4096)
     blocks = v.validate_file(path)
     assert blocks.estimates is None  # it did go block by block
-    assert blocks.channels == whole.channels and blocks.diagnosis.verdict == whole.diagnosis.verdict == "fits"
+    from dataclasses import replace
+
+    measured = {c: replace(f, delay_s=None) for c, f in whole.channels.items()}
+    assert {c: replace(f, delay_s=None) for c, f in blocks.channels.items()} == measured
+    for c, f in whole.channels.items():  # the delays estimated (the other inputs' against each other), to round-off
+        assert (f.delay_s is None) == (blocks.channels[c].delay_s is None)
+        assert f.delay_s is None or blocks.channels[c].delay_s == pytest.approx(f.delay_s, rel=1e-6, abs=1e-12)
+    assert blocks.diagnosis.verdict == whole.diagnosis.verdict == "fits"

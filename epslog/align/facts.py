@@ -106,7 +106,8 @@ class ChannelFacts:
         return {k: (None if isinstance(v, float) and not math.isfinite(v) else v) for k, v in asdict(self).items()}
 
     def describe(self) -> str:
-        """One line for a terminal: ``1000 Hz (jitter 14 us), step 0.001 rad/s, ...``."""
+        """One line for a terminal: ``1000 Hz (jitter 14 us), step 0.001 rad/s, ...`` (a zero offset or delay left
+        out)."""
         parts = []
         if self.rate_hz is not None:
             jitter = f" (jitter {format_seconds(self.jitter_s)})" if self.jitter_s is not None else ""
@@ -117,9 +118,9 @@ class ChannelFacts:
         else:
             parts.append(f"step {self.resolution:.4g} {self.unit}{self._in_source_unit(self.resolution)}"
                          + (f" = {100 * self.resolution_share:.3g} % of its spread" if self.resolution_share else ""))
-        if self.offset is not None:
+        if self.offset:
             parts.append(f"offset {self.offset:.4g} {self.unit}")
-        if self.delay_s is not None:
+        if self.delay_s:
             parts.append(f"delay {format_seconds(self.delay_s)}")
         return ", ".join(parts)
 

@@ -269,7 +269,7 @@ def map_entry(channel: str, info: Mapping, *, unit: str | None = None, scale: fl
     """The ``[channels]`` line of ``channel``: ``wheel_velocity = { source = "SWA_Speed", unit = "deg/s" }``.
 
     ``info`` is what the read recorded of the channel (``Log.metadata["channels"][channel]``:
-    its file name, unit, scale, offset); ``unit`` and ``scale`` replace its own.
+    its file name, unit, scale, offset, and the map's delay); ``unit`` and ``scale`` replace its own.
     """
     name = info.get("name") or channel
     unit = unit if unit is not None else info.get("unit")
@@ -282,6 +282,8 @@ def map_entry(channel: str, info: Mapping, *, unit: str | None = None, scale: fl
         parts.append(f"scale = {scale:.6g}")
     if offset != 0.0:
         parts.append(f"offset = {offset:.6g}")
+    if info.get("delay") and str(info.get("delay_from", "")).startswith("the channel map"):
+        parts.append(f"delay = {float(info['delay']):.6g}")  # the map's own, kept [s]
     return f"{channel} = {{ {', '.join(parts)} }}"
 
 

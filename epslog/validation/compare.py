@@ -119,10 +119,14 @@ def compare_file(path: str | Path, *, params: Params | str | Path | None = None,
                  methods: Sequence[str] = tuple(METHODS)) -> MethodComparison:  # fmt: skip
     """Read a log once and run :func:`compare_methods` on it."""
     from ..io import read_log
+    from ..io.options import with_sensor_delays
     from ..io.plausible import issue
     from ..references.plausible import check_plant
+    from ..references.sensors import check_windows
 
+    if settings is not None:
+        check_windows(settings.sensors, [str(path)])
     params = params if isinstance(params, Params) else load_params(params)
-    log = read_log(path, read)
+    log = read_log(path, with_sensor_delays(read, params))  # the parameter file's delays, applied as it is read
     issue(check_plant(log, params), log)
     return compare_methods(log, params, methods=methods, settings=settings, name=str(path))

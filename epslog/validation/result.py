@@ -20,6 +20,7 @@ if TYPE_CHECKING:
     from ..observers.estimates import Estimates
     from ..references.build import DerivativeSettings, References
     from ..references.residuals import EquationResidual
+    from ..references.sensors import DelayEstimate, SensorCorrections
     from .diagnosis import Diagnosis
 
 
@@ -186,6 +187,12 @@ class ValidationResult:
         What the residuals, the metrics and the channels say is at fault:
         the parameters, a sensor, or the estimator
         (:mod:`epslog.validation.diagnosis`).
+    sensors : SensorCorrections or None
+        The offsets subtracted from the inputs and the delays applied when
+        the log was read (:mod:`epslog.references.sensors`).
+    delays : dict of str to DelayEstimate
+        What is left of each input's delay against the others, as the
+        residuals tell it.
     """
 
     log: str
@@ -208,6 +215,8 @@ class ValidationResult:
     residuals: dict[str, EquationResidual] = field(default_factory=dict)
     channels: dict[str, ChannelFacts] = field(default_factory=dict)
     diagnosis: Diagnosis | None = None
+    sensors: SensorCorrections | None = None
+    delays: dict[str, DelayEstimate] = field(default_factory=dict)
 
     @property
     def skip(self) -> float:
@@ -271,6 +280,7 @@ class ValidationResult:
             "residuals": {eq: r.to_dict() for eq, r in self.residuals.items()},
             "channel_facts": {c: f.to_dict() for c, f in self.channels.items()},
             "diagnosis": None if self.diagnosis is None else self.diagnosis.to_dict(),
+            "sensors": self.sensors_dict(),
             "definitions": {
                 **METRICS,
                 "window": "evaluation window [t0, t1] in the log's time [s]; starts settings.skip after the first sample",
@@ -278,6 +288,16 @@ class ValidationResult:
                 "band": "tolerance band half-width [unit] of in_band and convergence_s",
             },
         }
+
+    def sensors_dict(self) -> dict:
+        """The JSON form of the inputs' offsets and delays: ``{"channels": {...}, "delays": {...}}``."""
+        return {"channels": {} if self.sensors is None else self.sensors.to_dict(),
+                "delays": {c: d.to_dict() for c, d in self.delays.items()}}  # fmt: skip
+
+    def sensor_lines(self) -> list[str]:
+        """One line per input corrected, and one per input whose delay was estimated."""
+        lines = [] if self.sensors is None else self.sensors.lines()
+        return lines + [d.line() for d in self.delays.values()]
 
     def write_json(
         self, path: str | Path, *, inputs: Iterable[str | Path] = (), extra: Mapping[str, object] | None = None
@@ -338,6 +358,10 @@ class ValidationResult:
             lines.append("channels (rate and jitter of each one's own samples, quantisation step of its values):")
             width = max(len(c) for c in self.channels)
             lines.extend(f"  {c + ':':<{width + 1}}  {f.describe()}" for c, f in self.channels.items())
+        sensor_lines = self.sensor_lines()
+        if sensor_lines:
+            lines.append("sensors:")
+            lines.extend(f"  {line}" for line in sensor_lines)
         if self.diagnosis is not None and self.diagnosis.message:
             lines.append(f"verdict: {self.diagnosis.message}")
         lines.append(
