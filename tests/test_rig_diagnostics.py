@@ -7,6 +7,7 @@ from __future__ import annotations
 import json
 import math
 import warnings
+from dataclasses import replace
 from pathlib import Path
 from types import SimpleNamespace
 
@@ -17,7 +18,13 @@ from conftest import SAMPLE_LOGS
 
 from epslog.align.facts import CHUNK, CHUNKS, ChannelFacts, ChunkSampler, clock_facts, measure_channels, resolution_of
 from epslog.cli import cli
-from epslog.errors import MotorVelocityWarning, PlausibilityWarning, TimeUnitWarning, WheelVelocityWarning
+from epslog.errors import (
+    EpslogWarning,
+    MotorVelocityWarning,
+    PlausibilityWarning,
+    TimeUnitWarning,
+    WheelVelocityWarning,
+)
 from epslog.io import read_log
 from epslog.io.plausible import check_log
 from epslog.log import REQUIRED, Log
@@ -104,7 +111,9 @@ def test_values_on_no_grid_have_no_quantisation_step():
     assert resolution_of(rng.normal(0.0, 1.0, 20_000)) is None
     assert resolution_of(np.sin(np.linspace(0, 10, 5000))) is None
     assert resolution_of(np.full(100, 2.5)) is None  # constant: no spacing
-    assert resolution_of(np.array([0.0, 1.0, 0.0, 1.0])) is None  # two levels: too few to tell a grid
+    q = 0.1 * DEG / 1e-3  # a differenced 0.1 deg angle of a slow wheel: -1, 0, 1 steps, spelt with round-off
+    levels = np.array([-1.0, 0.0, 1.0, 0.0, 1.0, 0.0]) * q * (1 + np.array([1e-15, 0, -2e-16, 0, 3e-16, 0]))
+    assert resolution_of(levels) == pytest.approx(q)
 
 
 def test_a_channel_on_its_own_clock_is_measured_on_its_own_samples():
@@ -136,8 +145,6 @@ def test_a_log_fed_in_blocks_gives_the_facts_of_the_whole(paper_log):
 
 
 def test_channel_facts_slot_in_an_offset_and_a_delay():
-    from dataclasses import replace
-
     f = ChannelFacts(channel="torsion_bar_torque", unit="Nm", samples=10, rate_hz=1000.0, step_s=1e-3,
                      jitter_s=1e-5, resolution=1 / 256, spread=1.0)  # fmt: skip
     assert "offset" not in f.describe() and f.to_dict()["offset"] is None and f.to_dict()["delay_s"] is None
@@ -201,6 +208,42 @@ def test_simulated_logs_with_realistic_sensors_stay_quiet(scenario, params):
     result = validate_log(log, params)
     assert result.diagnosis.verdict in ("fits", "sensors"), result.diagnosis.message
     assert "do not fit" not in result.format_table()
+
+
+@pytest.mark.parametrize("profile", ["ideal", "ecu-1ms", "can-10ms", "can-10ms-1ms-export", "angle-0.1deg"])
+def test_the_simulators_sensor_profiles_are_measured_as_declared_and_stay_quiet(profile, tmp_path):
+    """Each profile's sensors (their [sensors] tables: rate, step, jitter) as the facts measure them on its
+    recording; no plausibility warning; the right parameters never blamed."""
+    from epslog.sim import SENSOR_PROFILES
+    from epslog.sim.files import simulate_file
+    from epslog.validation.validate import validate_file
+
+    spec = SENSOR_PROFILES[profile]
+    path = tmp_path / ("log.mcap" if profile == "can-10ms" else "log.parquet")
+    simulate_file(path, scenario="paper", seed=2, duration=8.0, sensors=profile)
+    log, found = read_quietly(path)
+    assert found == [] and check_plant(log, load_params()) == []
+    facts = measure_channels(log)
+    for channel in (*REQUIRED, "rack_force", "motor_velocity"):
+        sensor = spec.sensors().get(channel) or SENSOR_PROFILES["ideal"].sensors()[channel]
+        f = facts[channel]
+        rate = sensor.rate or 1000.0
+        assert f.rate_hz == pytest.approx(rate if spec.resample is None else spec.resample, rel=2e-3), channel
+        step = sensor.angle_resolution / (sensor.window or 1e-3) if sensor.angle_resolution else sensor.resolution
+        if f.resampled:
+            assert f.resolution is None and f.jitter_s is None
+        elif spec.resample is None:
+            assert f.resolution == pytest.approx(step, rel=1e-6), channel
+            if log.metadata["time_base"]["mode"] == "shared":  # one clock: the raster's jitter, of its instants
+                assert f.jitter_s == pytest.approx(math.sqrt(2) * sensor.jitter, rel=0.1, abs=1e-9), channel
+            elif channel == "wheel_velocity":  # the time base: a bus message's exact schedule
+                assert f.jitter_s == pytest.approx(0.0, abs=1e-9)
+        else:  # linear interpolation onto the export's raster puts the values on a finer grid of the step
+            assert f.resolution is None or round(step / f.resolution) == pytest.approx(step / f.resolution, abs=1e-6)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", EpslogWarning)  # the corrections' notes, not this test's concern
+        result = validate_file(path)
+    assert result.diagnosis.verdict != "parameters", result.diagnosis.message
 
 
 @pytest.mark.parametrize("name", ["robot", "drive", "release"])
@@ -349,7 +392,12 @@ def test_the_estimator_is_at_fault_where_the_plant_fits_and_an_estimate_is_far_o
     assert "[sensors.wheel_velocity] resolution = 1.745" in d.message and "do not fit" not in d.message
     plain = diagnose(quantities=metrics(rack_force=(2111.0, 540.0)), residuals=GOOD_RESIDUALS, channels=FINE,
                      params=params, floors={})  # fmt: skip
-    assert plain.verdict == "estimator" and plain.suspect is None and "no input looks suspect" in plain.message
+    assert plain.verdict == "estimator" and plain.suspect is None
+    assert "no input's quantisation looks coarse (the coarsest: wheel_velocity, step 0.001 rad/s" in plain.message
+    slow = {c: replace(f, rate_hz=100.0) for c, f in FINE.items()}
+    d = diagnose(quantities=metrics(rack_force=(2111.0, 540.0)), residuals=GOOD_RESIDUALS, channels=slow,
+                 params=params, floors={})  # fmt: skip
+    assert "the inputs come at 100 Hz" in d.message
 
 
 def test_an_error_the_residuals_explain_is_no_estimators_fault(params):
@@ -471,8 +519,8 @@ def test_a_diverging_estimator_is_blamed_not_the_parameters(differenced):
 
 # --- the reports -------------------------------------------------------------------------------------------------
 
-FACT_KEYS = {"channel", "unit", "source_unit", "samples", "own_clock", "rate_hz", "step_s", "jitter_s", "resolution",
-             "spread", "offset", "delay_s"}  # fmt: skip
+FACT_KEYS = {"channel", "unit", "source_unit", "samples", "own_clock", "resampled", "rate_hz", "step_s", "jitter_s",
+             "resolution", "spread", "offset", "delay_s"}  # fmt: skip
 
 
 def test_info_reports_each_channel_measured(tmp_path):
@@ -529,8 +577,6 @@ def test_a_long_file_validated_in_blocks_reports_what_the_whole_read_does(tmp_pa
     monkeypatch.setattr(v, "BLOCK", 4096)
     blocks = v.validate_file(path)
     assert blocks.estimates is None  # it did go block by block
-    from dataclasses import replace
-
     measured = {c: replace(f, delay_s=None) for c, f in whole.channels.items()}
     assert {c: replace(f, delay_s=None) for c, f in blocks.channels.items()} == measured
     for c, f in whole.channels.items():  # the delays estimated (the other inputs' against each other), to round-off

@@ -27,7 +27,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping, Sequence
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 
 import numpy as np
 
@@ -57,10 +57,15 @@ class ChannelFacts:
     source_unit : str or None
         The unit the file's values were read in (``deg/s``), where known.
     samples : int
-        Its own samples (those of its own clock, where it came on one).
+        Its own samples (those of its own clock where the log keeps them;
+        the log's where it was resampled onto the time base).
     own_clock : bool
-        Whether it came on a clock of its own (``Log.recorded``), not on the
-        log's time base.
+        Whether it came on a clock of its own, not on the log's time base.
+    resampled : bool
+        Whether its values were interpolated onto the log's time base from
+        samples the log does not keep (not in ``Log.recorded``): its rate is
+        its own clock's (what the aligner measured), its jitter and step
+        are not measured (interpolated values lie between its steps).
     rate_hz : float or None
         ``1 / step_s`` [Hz].
     step_s : float or None
@@ -86,6 +91,7 @@ class ChannelFacts:
     source_unit: str | None = None
     samples: int
     own_clock: bool = False
+    resampled: bool = False
     rate_hz: float | None = None
     step_s: float | None = None
     jitter_s: float | None = None
@@ -113,7 +119,9 @@ class ChannelFacts:
             jitter = f" (jitter {format_seconds(self.jitter_s)})" if self.jitter_s is not None else ""
             clock = ", own clock" if self.own_clock else ""
             parts.append(f"{self.rate_hz:.6g} Hz{jitter}{clock}")
-        if self.resolution is None:
+        if self.resampled:
+            parts.append("resampled onto the time base (its own samples not kept: no step measured)")
+        elif self.resolution is None:
             parts.append("no quantisation step")
         else:
             parts.append(f"step {self.resolution:.4g} {self.unit}{self._in_source_unit(self.resolution)}"
@@ -134,8 +142,8 @@ class ChannelFacts:
 
 
 def format_seconds(s: float) -> str:
-    """``14 us``, ``1.2 ms``, ``0.5 s``."""
-    if s == 0:
+    """``14 us``, ``1.2 ms``, ``0.5 s``; ``0 s`` below half a nanosecond (round-off of a regular clock)."""
+    if abs(s) < 5e-10:
         return "0 s"
     for scale, name in ((1.0, "s"), (1e-3, "ms"), (1e-6, "us")):
         if abs(s) >= 0.9995 * scale:  # what prints as 1 (to three digits) of a unit is in that unit
@@ -181,8 +189,9 @@ def resolution_of(values: np.ndarray) -> float | None:
     first candidate on whose grid through the commonest value at least
     :data:`ON_GRID` of the samples lie (within :data:`GRID_TOLERANCE` of a
     step) is the grid, and the step is the median of the spacings of one
-    step.  A channel of fewer than four distinct values has no step
-    measured.  (Sorted by ``numpy.sort``, not ``numpy.unique``, which
+    step.  A constant channel has no step; one of two levels, their
+    spacing (a differenced angle of a slowly turning wheel dithers between
+    -1, 0 and 1 steps).  (Sorted by ``numpy.sort``, not ``numpy.unique``, which
     imports ``numpy.ma``: 15 ms at the start of every command.)
     """
     v = np.sort(np.asarray(values, dtype=np.float64).ravel())
@@ -191,7 +200,7 @@ def resolution_of(values: np.ndarray) -> float | None:
         return None
     tiny = 1e-9 * max(abs(float(v[0])), abs(float(v[-1])))
     first = np.flatnonzero(np.concatenate(([True], np.diff(v) > tiny)))  # where each distinct level begins
-    if first.size < 4:
+    if first.size < 2:
         return None
     levels, counts = v[first], np.diff(np.append(first, v.size))
     d = np.diff(levels)
@@ -230,10 +239,19 @@ def input_channels(log_channels) -> list[str]:
 def measure_channels(log: Log, names: Sequence[str] | None = None) -> dict[str, ChannelFacts]:
     """The :class:`ChannelFacts` of each canonical channel of ``log`` (of ``names`` only, where given).
 
-    A channel of ``Log.recorded`` is measured on its own samples, the others
-    on the log's time base.
+    A channel of ``Log.recorded`` is measured on its own samples.  In a log
+    aligned from several clocks (``Log.metadata["time_base"]`` not
+    ``shared``), every other channel has its own clock's rate, as the
+    aligner measured it (``sample_rates``), and the jitter of the time base
+    where its rate is the base's; one the aligner resampled without keeping
+    its samples (``resampled``) has no step measured.  The others are
+    measured on the log's time base.
     """
-    units = _source_units(log.metadata)
+    meta = log.metadata
+    units = _source_units(meta)
+    resampled = set(meta.get("resampled") or ())
+    rates = meta.get("sample_rates") or {}
+    several = (meta.get("time_base") or {}).get("mode") in ("channel", "rate")
     names = input_channels(log.channels) if names is None else [c for c in names if c in log.channels]
     pieces = chunks_of(len(log))
     base = clock_facts([log.time[p] for p in pieces])
@@ -244,10 +262,16 @@ def measure_channels(log: Log, names: Sequence[str] | None = None) -> dict[str, 
             own = chunks_of(len(t))
             out[name] = _facts(name, [t[p] for p in own], [v[p] for p in own], samples=len(t), own=True,
                                source_unit=units.get(name))  # fmt: skip
-        else:
-            x = log.channels[name]
-            out[name] = _facts(name, [], [x[p] for p in pieces], samples=len(log), own=False,
-                               source_unit=units.get(name), clock=base)  # fmt: skip
+            continue
+        x = log.channels[name]
+        rate = rates.get(name) if several else None
+        clock = base
+        if rate:
+            same = base[0] is not None and abs(rate * base[0] - 1.0) < 0.01
+            clock = (1.0 / rate, base[1] if same else None)
+        facts = _facts(name, [], [x[p] for p in pieces], samples=len(log), own=bool(rate),
+                       source_unit=units.get(name), clock=clock)  # fmt: skip
+        out[name] = replace(facts, resampled=True, resolution=None, jitter_s=None) if name in resampled else facts
     return out
 
 

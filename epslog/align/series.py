@@ -22,8 +22,9 @@ MCAP topics and MDF data groups each have their own, at their own rates.
    across.
 
 What was done is recorded in ``Log.metadata`` (JSON-serialisable):
-``time_base``, ``span``, ``gaps``, ``sample_rates``, ``filled``, ``sorted``
-and ``warnings``.
+``time_base``, ``span``, ``gaps``, ``sample_rates`` (each channel's own),
+``resampled`` (the channels interpolated onto the time base), ``filled``,
+``sorted`` and ``warnings``.
 """
 
 from __future__ import annotations
@@ -293,6 +294,7 @@ def align(
         "gaps": b.gaps,
         "gap_factor": float(gap_factor),
         "sample_rates": {t.series.name: t.rate for t in tracks},
+        "resampled": list(b.resampled),
         "restarts": list(restarts),
         "filled": filled,
         "sorted": sorted_info,
@@ -351,6 +353,7 @@ class _Base:
     time_base: dict
     trimmed: dict
     gaps: list[dict]
+    resampled: list[str] = field(default_factory=list)
 
 
 def _shared_base(tracks: Sequence[_Track]) -> _Base:
@@ -394,12 +397,15 @@ def _common_base(tracks: Sequence[_Track], *, source: str, rate: float | None, b
     t_base = t_base[~inside]
     if t_base.size == 0:
         raise DataError(f"{source}: no sample of the time base lies in the span all channels cover")
-    channels = {}
+    channels, resampled = {}, []
     for t in tracks:
         if t.time.size == t_base.size and np.array_equal(t.time, t_base):
             channels[t.series.name] = t.values
         else:
             channels[t.series.name] = np.interp(t_base, t.time, t.values)
+            at = np.minimum(np.searchsorted(t.time, t_base), t.time.size - 1)
+            if not np.array_equal(t.time[at], t_base):  # not a subset of its own samples (the base channel's are)
+                resampled.append(t.series.name)
     time_base["samples"] = int(t_base.size)
     trimmed = {
         t.series.name: [int(np.count_nonzero(t.time < start)), int(np.count_nonzero(t.time > end))] for t in tracks
@@ -413,6 +419,7 @@ def _common_base(tracks: Sequence[_Track], *, source: str, rate: float | None, b
         time_base=time_base,
         trimmed={k: v for k, v in trimmed.items() if v != [0, 0]},
         gaps=merged,
+        resampled=resampled,
     )
 
 

@@ -4,14 +4,15 @@ Three findings make the verdict (:func:`diagnose`):
 
 - each residual of eqs. (13) and (1b) against its limit
   (:data:`~epslog.references.residuals.RESIDUAL_LIMITS`): within it, the
-  plant fits the log; beyond it, the parameters do not fit it where the
-  equation's coefficients fitted freely to the log would bring it to
+  plant fits the log; beyond it, a sensor makes it where the quantisation
+  of the equation's channels alone makes :data:`EXPLAINED` of it
+  (:func:`~epslog.references.floors.quantisation_floors`; that channel is
+  named), else the parameters do not fit the log where the equation's
+  coefficients fitted freely to it would bring the residual to
   :data:`REFIT` of it (``EquationResidual.fitted``); where they would not,
-  no parameters fit the log much better and the sensors make the residual (a delay between the velocities, a slow rate, a coarse step:
-  eq. (13) balances the small torsion rate against the difference of two
-  large velocities); the channel whose quantisation makes most of it
-  (:func:`~epslog.references.floors.quantisation_floors`) is named where it
-  makes :data:`EXPLAINED` of it;
+  no parameters fit the log much better, and the sensors make the residual
+  (a delay between the velocities, a slow rate: eq. (13) balances the
+  small torsion rate against the difference of two large velocities);
 - each estimate's RMSE against its reference: far off where it reaches
   :data:`FAR_OFF` of the reference's peak and :data:`BEYOND` times the
   error the residuals explain (an estimator on this plant with these
@@ -54,6 +55,8 @@ FAR_OFF = 0.5
 BEYOND = 10.0
 #: An input whose quantisation step is this share of its spread is a coarse sensor.
 COARSE = 0.05
+#: Inputs slower than this [Hz] are named where an estimator fails (the observers are tuned at 1 kHz).
+SLOW_RATE = 500.0
 #: The verdicts, from the worst news for the parameters down.
 VERDICTS = ("parameters", "estimator", "sensors", "fits")
 #: The parameters each equation holds, for the advice.
@@ -196,10 +199,10 @@ def equation_findings(residuals: Mapping, floors: Mapping[str, Mapping[str, floa
         fitted = getattr(r, "fitted", math.nan)
         if not r.relative > limit:
             cause = "fits"
-        elif math.isfinite(fitted):
-            cause = "parameters" if fitted <= REFIT * r.relative else "sensors"
+        elif floor >= EXPLAINED * r.rms:  # a coarse regressor's noise also shrinks its fitted coefficient
+            cause = "sensors"
         else:
-            cause = "sensors" if floor >= EXPLAINED * r.rms else "parameters"
+            cause = "parameters" if not fitted > REFIT * r.relative else "sensors"
         channel = channel if floor > 0 else None
         step = channels[channel].resolution if channel in channels else None
         out[eq] = EquationFinding(equation=eq, relative=r.relative, limit=limit, cause=cause, floor=floor,
@@ -276,14 +279,12 @@ def _message(verdict: str, findings: Mapping[str, EquationFinding], far: tuple[F
                 + f"; fit {keys} to the testbed's logs (epslog identify) or correct them in --params")
     if verdict == "estimator":
         made = [f"({f.equation})" for f in findings.values() if f.cause == "sensors"]
-        why = "the plant fits this log" if not made else \
-            f"the plant fits this log (the residual of eq. {' and '.join(made)} is the sensors' doing)"  # fmt: skip
-        who = f"the estimator ({method})" if method else "the estimator"
-        text = f"{who} is at fault, not the plant: {off}, where {why}"
+        notes = [f"the residual of eq. {' and '.join(made)} is the sensors' doing"] if made else []
         explained = [f"{f.explained:.3g} {f.unit} in {f.quantity}" for f in far if f.explained is not None]
-        if explained:
-            text += f" (the residuals explain errors of {', '.join(explained)})"
-        return text + "; " + _suspect_advice(suspect, channels)
+        notes += [f"the residuals explain errors of {', '.join(explained)}"] if explained else []
+        who = f"the estimator ({method})" if method else "the estimator"
+        why = "the plant fits this log" + (f" ({'; '.join(notes)})" if notes else "")
+        return f"{who} is at fault, not the plant: {off}, where {why}; {_suspect_advice(suspect, channels)}"
     if verdict == "sensors":
         f = next(f for f in findings.values() if f.cause == "sensors")
         what = (f"what the quantisation of {f.named} makes of it (step {_step(channels.get(f.named))})" if f.named
@@ -303,10 +304,17 @@ def _step(facts: ChannelFacts | None) -> str:
 
 def _suspect_advice(suspect: str | None, channels: Mapping[str, ChannelFacts]) -> str:
     """Which input looks suspect and what to do about it."""
+    inputs = [channels[c] for c in REQUIRED if c in channels]
+    rates = [f.rate_hz for f in inputs if f.rate_hz]
+    slow = f"the inputs come at {min(rates):.4g} Hz, a step the estimator may not cope with; " if rates and \
+        min(rates) < SLOW_RATE else ""  # fmt: skip
     if suspect is None:
-        return "no input looks suspect; try another --method, or its settings in --params"
+        shares = [(f.resolution_share, f) for f in inputs if f.resolution_share is not None]
+        coarsest = max(shares, key=lambda x: x[0], default=None)
+        which = f" (the coarsest: {coarsest[1].channel}, step {_step(coarsest[1])})" if coarsest else ""
+        return f"{slow}no input's quantisation looks coarse{which}; try another --method, or its settings in --params"
     facts = channels.get(suspect)
     step = facts.resolution if facts is not None else None
     tell = f"[sensors.{suspect}] resolution = {step:.6g}" if step else f"[sensors.{suspect}]"
-    return (f"{suspect} looks suspect (quantisation step {_step(facts)}): an estimator that takes its samples as "
-            f"exact follows its steps; tell it the sensor's step ({tell} in --params) or try another --method")
+    return (f"{slow}{suspect} looks suspect (quantisation step {_step(facts)}): an estimator that takes its samples "
+            f"as exact follows its steps; tell it the sensor's step ({tell} in --params) or try another --method")
