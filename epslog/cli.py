@@ -693,7 +693,9 @@ def _print_regressions(result) -> None:
 @reports_errors
 def info(log: Path, as_json: bool, read) -> None:
     """Describe LOG: its channels (or topics and fields), units, rates, spans, gaps,
-    and which canonical channels are found or missing (with --map, through the mapping).
+    and which canonical channels are found or missing (with --map, through the mapping);
+    of each channel read, its rate, jitter and quantisation step; a warning, with the map
+    entry to write, where values look like another unit than the one they are read in.
     """
     from .api import describe_file
 
