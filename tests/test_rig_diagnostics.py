@@ -465,6 +465,16 @@ def test_the_free_fit_of_an_equation_is_least_squares_block_by_block_as_whole():
     assert whole.relative > 3 * whole.fitted
 
 
+def test_the_free_fit_takes_every_fourth_row_of_the_log_whatever_the_blocks():
+    from epslog.references.residuals import FIT_STRIDE, fit_rows
+
+    index = np.arange(100.0)
+    whole = fit_rows((index, [index]), 3, 97)[0]
+    assert np.all(whole % FIT_STRIDE == 0) and whole[0] == 4 and whole[-1] == 96
+    parts = [fit_rows((index[a:a + 13], [index[a:a + 13]]), 0, min(13, 97 - a), first=a)[0] for a in range(3, 97, 13)]
+    assert np.array_equal(np.concatenate(parts), whole)
+
+
 def test_the_quantisation_floors_are_the_filters_white_noise_gains(params):
     """Through the residuals' filter, white noise of unit variance comes out with the gains' variance."""
     from epslog.references.residuals import prepare
@@ -583,3 +593,6 @@ def test_a_long_file_validated_in_blocks_reports_what_the_whole_read_does(tmp_pa
         assert (f.delay_s is None) == (blocks.channels[c].delay_s is None)
         assert f.delay_s is None or blocks.channels[c].delay_s == pytest.approx(f.delay_s, rel=1e-6, abs=1e-12)
     assert blocks.diagnosis.verdict == whole.diagnosis.verdict == "fits"
+    for eq, r in whole.residuals.items():  # the free fit takes the same rows of the log either way
+        assert blocks.residuals[eq].fitted == pytest.approx(r.fitted, rel=1e-7)  # to round-off
+        assert r.fitted == pytest.approx(r.relative, rel=0.05)  # the right plant: no fit does much better

@@ -231,9 +231,14 @@ def _source_units(metadata: Mapping) -> dict[str, str]:
     return {k: v.get("unit") for k, v in (metadata.get("channels") or {}).items() if isinstance(v, Mapping)}
 
 
+#: The simulation's ground truth: no rig's sensor, not measured.
+TRUTH = ("shaft_velocity", "rack_force_true")
+
+
 def input_channels(log_channels) -> list[str]:
-    """The canonical channels among ``log_channels`` (time and the file's other columns left out)."""
-    return [c for c in CANONICAL[1:] if c in log_channels]
+    """The canonical channels among ``log_channels`` that a rig records (time, the file's other columns and the
+    simulation's truth, :data:`TRUTH`, left out; ``driver_torque`` stays: a steering robot measures it)."""
+    return [c for c in CANONICAL[1:] if c in log_channels and c not in TRUTH]
 
 
 def measure_channels(log: Log, names: Sequence[str] | None = None) -> dict[str, ChannelFacts]:

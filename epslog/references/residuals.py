@@ -35,6 +35,10 @@ CHANNELS = {
 RESIDUAL_UNITS = {"13": "Nm/s", "1b": "Nm", "1a": "Nm"}
 
 
+#: The free fit of an equation's coefficients (:class:`ResidualSums`) takes every this many samples of the log
+#: (counted from its first): its columns are filtered over 41 samples, so that the ones between add little.
+FIT_STRIDE = 4
+
 #: Residual of an equation, as a share of its terms, above which validate says the parameters do not fit the log
 #: (with the right plant: 5 to 10 % for (13), whose torque-sensor rate is noisy, and below 1 % for (1b)).
 RESIDUAL_LIMITS = {"13": 0.25, "1b": 0.05}
@@ -170,10 +174,10 @@ class EquationResidual:
     fitted : float
         ``relative`` with the equation's coefficients fitted to these
         samples instead (:func:`equation_regressors`: least squares, with
-        an intercept) [-]: the least any parameters could leave; near
-        ``relative`` where other parameters would fit no better (the
-        residual is the sensors', not the parameters'); ``nan`` where not
-        computed.
+        an intercept, on every :data:`FIT_STRIDE`-th sample) [-]: about
+        the least any parameters could leave; near ``relative`` where
+        other parameters would fit no better (the residual is the
+        sensors', not the parameters'); ``nan`` where not computed.
     """
 
     equation: str
@@ -281,9 +285,17 @@ def equation_residuals(
     prep = prepare(log, log.source, window_s=window_s, polyorder=polyorder)
     terms = residual_terms(log, params, prepared=prep)
     fits = equation_regressors(log, params, prepared=prep)
-    return {eq: ResidualSums(eq).add(lhs[window], rhs[window],
-                                     fit=(fits[eq][0][window], [x[window] for x in fits[eq][1]])).result()
+    a, b, _ = window.indices(len(log))
+    return {eq: ResidualSums(eq).add(lhs[a:b], rhs[a:b], fit=fit_rows(fits[eq], a, b)).result()
             for eq, (lhs, rhs) in terms.items()}  # fmt: skip
+
+
+def fit_rows(fit: tuple[np.ndarray, Sequence[np.ndarray]], lo: int, hi: int, *, first: int = 0):
+    """The rows ``lo:hi`` of a regression ``(y, X)`` that the free fit takes: those whose index in the log
+    (``first`` + their index here) is a multiple of :data:`FIT_STRIDE`."""
+    start = lo + (-(first + lo)) % FIT_STRIDE
+    y, columns = fit
+    return y[start:hi:FIT_STRIDE], [c[start:hi:FIT_STRIDE] for c in columns]
 
 
 class ResidualSums:
@@ -308,14 +320,11 @@ class ResidualSums:
         self.lhs.add(lhs)
         if fit is not None and fit[0].size:
             y, columns = fit
-            k = len(columns)
-            gram, cross = np.empty((k + 1, k + 1)), np.empty(k + 1)
-            for i, a in enumerate(columns):  # the normal equations of [X 1], column by column (no (m, k) copy)
-                for j in range(i, k):
-                    gram[i, j] = gram[j, i] = float(a @ columns[j])
-                gram[i, k] = gram[k, i] = float(a.sum())
-                cross[i] = float(a @ y)
-            gram[k, k], cross[k] = y.size, float(y.sum())
+            z = np.empty((len(columns) + 1, y.size))  # [X 1]', one row per column: one pass of BLAS for its Gram
+            for i, c in enumerate(columns):
+                z[i] = c
+            z[-1] = 1.0
+            gram, cross = z @ z.T, z @ y
             self.gram = gram if self.gram is None else self.gram + gram
             self.cross = cross if self.cross is None else self.cross + cross
             self.yy += float(y @ y)
@@ -323,14 +332,14 @@ class ResidualSums:
 
     def fitted_rms(self) -> float:
         """The RMS residual of the free fit (``nan`` without one)."""
-        if self.gram is None or self.residual.n == 0:
+        if self.gram is None or not self.gram[-1, -1] > 0:
             return math.nan
         scale = np.sqrt(np.diag(self.gram))
         scale[scale == 0] = 1.0
         g, c = self.gram / np.outer(scale, scale), self.cross / scale
         u = np.linalg.lstsq(g, c, rcond=None)[0]
         ss = self.yy - 2.0 * float(u @ c) + float(u @ g @ u)
-        return math.sqrt(max(ss, 0.0) / self.residual.n)
+        return math.sqrt(max(ss, 0.0) / self.gram[-1, -1])  # over the rows fitted (the intercept's column sums them)
 
     def result(self) -> EquationResidual:
         """The residual's RMS about its mean, its mean and its share of the equation's terms (and the free fit's)."""

@@ -41,7 +41,7 @@ from ..metrics.core import LagGrid, QuantityMetrics, lag, lag_grid
 from ..metrics.names import CONVERGENCE_HOLD_S, METRICS
 from ..metrics.stream import LagGridStream, LagGroup
 from ..metrics.sums import ConvergenceScan, ErrorSums
-from ..references.residuals import ResidualSums
+from ..references.residuals import ResidualSums, fit_rows
 from .blocks import Span, TimeFacts
 from .settings import ValidationSettings
 
@@ -390,8 +390,7 @@ class Accumulator:
                 if whi > wlo:
                     fit = (fits or {}).get(eq)
                     self.residuals.setdefault(eq, ResidualSums(eq)).add(
-                        lhs[wlo:whi], rhs[wlo:whi],
-                        fit=None if fit is None else (fit[0][wlo:whi], [c[wlo:whi] for c in fit[1]]))
+                        lhs[wlo:whi], rhs[wlo:whi], fit=None if fit is None else fit_rows(fit, wlo, whi, first=a))
 
     def _track(self, name: str, source: str, quantity: str, band_of: str) -> Track:
         spans = {"window": self.spans["window"]} if name == RECONSTRUCTION else self.spans
