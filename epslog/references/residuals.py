@@ -209,8 +209,9 @@ def residual_terms(log: Log, params: Params, *, window_s: float = DEFAULT_DERIV_
     terms; their difference is the residual.  The signals pass the filter
     of :func:`prepare` (``step``: the whole log's median step where ``log``
     is one block of it; ``prepared``: the log's filter where the caller has
-    it).  The filter is linear: each residual is filtered once, as a whole,
-    rather than term by term.
+    it).  The filter is linear: each side is made of the channels each
+    filtered once (and kept in ``prepared``, whose free fit,
+    :func:`equation_regressors`, and ``T_d_ref`` take the same ones).
     """
     p = params.plant
     prep = prepared if prepared is not None else prepare(log, log.source, window_s=window_s, polyorder=polyorder,
@@ -218,18 +219,24 @@ def residual_terms(log: Log, params: Params, *, window_s: float = DEFAULT_DERIV_
     out = {}
     if all(c in log for c in CHANNELS["13"]):
         lhs = prep.d("torsion_bar_torque")
-        rhs = p.k_s * prep.smooth(log["wheel_velocity"] - log["motor_velocity"] / p.r_m)
+        rhs = p.k_s * (prep.s("wheel_velocity") - prep.s("motor_velocity") / p.r_m)
         out["13"] = (lhs, rhs)
     if all(c in log for c in CHANNELS["1b"]):
-        omega_m = log["motor_velocity"]
-        raw = log["torsion_bar_torque"] + p.r_m * log["motor_torque"]
-        terms = raw - p.d_m * omega_m / p.r_m - p.r_t * log["rack_force"]
+        lhs = prep.s("torsion_bar_torque") + p.r_m * prep.s("motor_torque")
+        terms = lhs - p.d_m / p.r_m * prep.s("motor_velocity") - p.r_t * prep.s("rack_force")
         if p.F_c > 0:
-            terms = terms - p.r_t * p.F_c * prep.friction_sign(p.r_m)
-        lhs = prep.smooth(raw)
+            terms = terms - p.r_t * p.F_c * smoothed_friction(prep, p.r_m)
         acc = prep.d("motor_velocity") / p.r_m
-        out["1b"] = (lhs, lhs - prep.smooth(terms) + p.J_t * acc)
+        out["1b"] = (lhs, lhs - terms + p.J_t * acc)
     return out
+
+
+def smoothed_friction(prep: Prepared, r_m: float) -> np.ndarray:
+    """The filtered shape of the rack's friction, :meth:`Prepared.friction_sign` through the smoother (kept)."""
+    key = ("friction", r_m)
+    if key not in prep.cache:
+        prep.cache[key] = prep.smooth(prep.friction_sign(r_m))
+    return prep.cache[key]
 
 
 def equation_regressors(log: Log, params: Params, *,
@@ -252,11 +259,9 @@ def equation_regressors(log: Log, params: Params, *,
     if all(c in log for c in CHANNELS["13"]):
         out["13"] = (prep.d("torsion_bar_torque"), (prep.s("wheel_velocity"), prep.s("motor_velocity")))
     if all(c in log for c in CHANNELS["1b"]):
-        key = ("friction", params.plant.r_m)
-        if key not in prep.cache:
-            prep.cache[key] = prep.smooth(prep.friction_sign(params.plant.r_m))
         out["1b"] = (prep.s("torsion_bar_torque"), (prep.s("motor_torque"), prep.s("motor_velocity"),
-                                                    prep.s("rack_force"), prep.cache[key], prep.d("motor_velocity")))
+                                                    prep.s("rack_force"), smoothed_friction(prep, params.plant.r_m),
+                                                    prep.d("motor_velocity")))  # fmt: skip
     return out
 
 
