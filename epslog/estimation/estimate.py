@@ -134,7 +134,8 @@ def estimate_file(
 
 
 def _read_corrected(log_path, read, params: Params, sensors, channels):
-    """The log read with the parameter file's delays, its inputs' offsets subtracted, and what was done."""
+    """The log read with the parameter file's delays, its inputs' offsets subtracted, and what was done; the
+    plausibility warnings of the plant given (:func:`_check_plant`)."""
     from ..io import read_log
     from ..io.options import with_sensor_delays
     from ..references.sensors import check_windows, correct_log
@@ -143,7 +144,17 @@ def _read_corrected(log_path, read, params: Params, sensors, channels):
     sensors = sensors if sensors is not None else SensorSettings()
     check_windows(sensors, [str(log_path)])
     log = read_log(log_path, with_sensor_delays(read, params), channels=channels)
+    _check_plant(log, params)
     return correct_log(log, params, sensors, name=str(log_path))
+
+
+def _check_plant(log: Log, params: Params) -> None:
+    """The plausibility warnings of the plant (:mod:`epslog.references.plausible`): of the motor velocity, where
+    the recording reads it (the estimate needs it not)."""
+    from ..io.plausible import issue
+    from ..references.plausible import check_plant
+
+    issue(check_plant(log, params), log)
 
 
 def _check_estimate_outputs(output, rrd, suffixes) -> None:

@@ -35,6 +35,10 @@ CHANNELS = {
 RESIDUAL_UNITS = {"13": "Nm/s", "1b": "Nm", "1a": "Nm"}
 
 
+#: The free fit of an equation's coefficients (:class:`ResidualSums`) takes every this many samples of the log
+#: (counted from its first): its columns are filtered over 41 samples, so that the ones between add little.
+FIT_STRIDE = 4
+
 #: Residual of an equation, as a share of its terms, above which validate says the parameters do not fit the log
 #: (with the right plant: 5 to 10 % for (13), whose torque-sensor rate is noisy, and below 1 % for (1b)).
 RESIDUAL_LIMITS = {"13": 0.25, "1b": 0.05}
@@ -167,6 +171,13 @@ class EquationResidual:
         regressand) [-]: a few percent where the parameters fit the log.
     samples : int
         Samples used.
+    fitted : float
+        ``relative`` with the equation's coefficients fitted to these
+        samples instead (:func:`equation_regressors`: least squares, with
+        an intercept, on every :data:`FIT_STRIDE`-th sample) [-]: about
+        the least any parameters could leave; near ``relative`` where
+        other parameters would fit no better (the residual is the
+        sensors', not the parameters'); ``nan`` where not computed.
     """
 
     equation: str
@@ -174,6 +185,7 @@ class EquationResidual:
     offset: float
     relative: float
     samples: int
+    fitted: float = math.nan
 
     @property
     def unit(self) -> str:
@@ -183,7 +195,8 @@ class EquationResidual:
     def to_dict(self) -> dict:
         """JSON-ready form."""
         return {"equation": self.equation, "rms": self.rms, "offset": self.offset, "relative": self.relative,
-                "unit": self.unit, "samples": self.samples}  # fmt: skip
+                "unit": self.unit, "samples": self.samples,
+                "fitted_relative": self.fitted if math.isfinite(self.fitted) else None}  # fmt: skip
 
 
 def residual_terms(log: Log, params: Params, *, window_s: float = DEFAULT_DERIV_WINDOW,
@@ -196,8 +209,9 @@ def residual_terms(log: Log, params: Params, *, window_s: float = DEFAULT_DERIV_
     terms; their difference is the residual.  The signals pass the filter
     of :func:`prepare` (``step``: the whole log's median step where ``log``
     is one block of it; ``prepared``: the log's filter where the caller has
-    it).  The filter is linear: each residual is filtered once, as a whole,
-    rather than term by term.
+    it).  The filter is linear: each side is made of the channels each
+    filtered once (and kept in ``prepared``, whose free fit,
+    :func:`equation_regressors`, and ``T_d_ref`` take the same ones).
     """
     p = params.plant
     prep = prepared if prepared is not None else prepare(log, log.source, window_s=window_s, polyorder=polyorder,
@@ -205,17 +219,49 @@ def residual_terms(log: Log, params: Params, *, window_s: float = DEFAULT_DERIV_
     out = {}
     if all(c in log for c in CHANNELS["13"]):
         lhs = prep.d("torsion_bar_torque")
-        rhs = p.k_s * prep.smooth(log["wheel_velocity"] - log["motor_velocity"] / p.r_m)
+        rhs = p.k_s * (prep.s("wheel_velocity") - prep.s("motor_velocity") / p.r_m)
         out["13"] = (lhs, rhs)
     if all(c in log for c in CHANNELS["1b"]):
-        omega_m = log["motor_velocity"]
-        raw = log["torsion_bar_torque"] + p.r_m * log["motor_torque"]
-        terms = raw - p.d_m * omega_m / p.r_m - p.r_t * log["rack_force"]
+        lhs = prep.s("torsion_bar_torque") + p.r_m * prep.s("motor_torque")
+        terms = lhs - p.d_m / p.r_m * prep.s("motor_velocity") - p.r_t * prep.s("rack_force")
         if p.F_c > 0:
-            terms = terms - p.r_t * p.F_c * prep.friction_sign(p.r_m)
-        lhs = prep.smooth(raw)
+            terms = terms - p.r_t * p.F_c * smoothed_friction(prep, p.r_m)
         acc = prep.d("motor_velocity") / p.r_m
-        out["1b"] = (lhs, lhs - prep.smooth(terms) + p.J_t * acc)
+        out["1b"] = (lhs, lhs - terms + p.J_t * acc)
+    return out
+
+
+def smoothed_friction(prep: Prepared, r_m: float) -> np.ndarray:
+    """The filtered shape of the rack's friction, :meth:`Prepared.friction_sign` through the smoother (kept)."""
+    key = ("friction", r_m)
+    if key not in prep.cache:
+        prep.cache[key] = prep.smooth(prep.friction_sign(r_m))
+    return prep.cache[key]
+
+
+def equation_regressors(log: Log, params: Params, *,
+                        prepared: Prepared) -> dict[str, tuple[np.ndarray, tuple[np.ndarray, ...]]]:  # fmt: skip
+    """Each of eqs. (13) and (1b) as a regression ``y ~ X c``, where the log has its channels.
+
+    ``(y, X)``: ``y`` shape (n,), ``X`` the k columns, each shape (n,).
+
+    With the coefficients ``c`` that ``params`` give, ``y - X c`` is the
+    residual of :func:`residual_terms`; fitted freely (with an intercept:
+    the sensors' offsets), it is the least that any parameters could leave.
+    Every column passes the filter of ``prepared``, as in :func:`residual_terms`.
+
+    - (13): ``y = d(y2)/dt``, ``X = [omega_s, omega_m]``, ``c = [k_s, -k_s / r_m]``;
+    - (1b): ``y = y2``, ``X = [T_m, omega_m, F, tanh(omega_t / v_c), d(omega_m)/dt]``,
+      ``c = [-r_m, d_m / r_m, r_t, r_t F_c, J_t / r_m]``.
+    """
+    prep = prepared
+    out = {}
+    if all(c in log for c in CHANNELS["13"]):
+        out["13"] = (prep.d("torsion_bar_torque"), (prep.s("wheel_velocity"), prep.s("motor_velocity")))
+    if all(c in log for c in CHANNELS["1b"]):
+        out["1b"] = (prep.s("torsion_bar_torque"), (prep.s("motor_torque"), prep.s("motor_velocity"),
+                                                    prep.s("rack_force"), smoothed_friction(prep, params.plant.r_m),
+                                                    prep.d("motor_velocity")))  # fmt: skip
     return out
 
 
@@ -241,12 +287,25 @@ def equation_residuals(
     window_s, polyorder : float, int
         The filter's window [s] and degree (:func:`prepare`).
     """
-    terms = residual_terms(log, params, window_s=window_s, polyorder=polyorder)
-    return {eq: ResidualSums(eq).add(lhs[window], rhs[window]).result() for eq, (lhs, rhs) in terms.items()}
+    prep = prepare(log, log.source, window_s=window_s, polyorder=polyorder)
+    terms = residual_terms(log, params, prepared=prep)
+    fits = equation_regressors(log, params, prepared=prep)
+    a, b, _ = window.indices(len(log))
+    return {eq: ResidualSums(eq).add(lhs[a:b], rhs[a:b], fit=fit_rows(fits[eq], a, b)).result()
+            for eq, (lhs, rhs) in terms.items()}  # fmt: skip
+
+
+def fit_rows(fit: tuple[np.ndarray, Sequence[np.ndarray]], lo: int, hi: int, *, first: int = 0):
+    """The rows ``lo:hi`` of a regression ``(y, X)`` that the free fit takes: those whose index in the log
+    (``first`` + their index here) is a multiple of :data:`FIT_STRIDE`."""
+    start = lo + (-(first + lo)) % FIT_STRIDE
+    y, columns = fit
+    return y[start:hi:FIT_STRIDE], [c[start:hi:FIT_STRIDE] for c in columns]
 
 
 class ResidualSums:
-    """The :class:`EquationResidual` of one equation over samples fed block by block (mergeable moments)."""
+    """The :class:`EquationResidual` of one equation over samples fed block by block (mergeable moments, and the
+    normal equations of its free fit)."""
 
     def __init__(self, equation: str):
         from ..numerics.stats import Moments
@@ -254,19 +313,46 @@ class ResidualSums:
         self.equation = equation
         self.residual = Moments()
         self.lhs = Moments()
+        self.gram: np.ndarray | None = None  # [X 1]' [X 1], [X 1]' y, y' y of the free fit
+        self.cross: np.ndarray | None = None
+        self.yy = 0.0
 
-    def add(self, lhs: np.ndarray, rhs: np.ndarray) -> ResidualSums:
-        """Add the samples that follow: the equation's two sides, shape (m,); returns ``self``."""
+    def add(self, lhs: np.ndarray, rhs: np.ndarray, *,
+            fit: tuple[np.ndarray, Sequence[np.ndarray]] | None = None) -> ResidualSums:  # fmt: skip
+        """Add the samples that follow: the equation's two sides, shape (m,), and its regression ``(y, X)``
+        (:func:`equation_regressors`: ``X`` its columns, each shape (m,)) where known; returns ``self``."""
         self.residual.add(lhs - rhs)
         self.lhs.add(lhs)
+        if fit is not None and fit[0].size:
+            y, columns = fit
+            z = np.empty((len(columns) + 1, y.size))  # [X 1]', one row per column: one pass of BLAS for its Gram
+            for i, c in enumerate(columns):
+                z[i] = c
+            z[-1] = 1.0
+            gram, cross = z @ z.T, z @ y
+            self.gram = gram if self.gram is None else self.gram + gram
+            self.cross = cross if self.cross is None else self.cross + cross
+            self.yy += float(y @ y)
         return self
 
+    def fitted_rms(self) -> float:
+        """The RMS residual of the free fit (``nan`` without one)."""
+        if self.gram is None or not self.gram[-1, -1] > 0:
+            return math.nan
+        scale = np.sqrt(np.diag(self.gram))
+        scale[scale == 0] = 1.0
+        g, c = self.gram / np.outer(scale, scale), self.cross / scale
+        u = np.linalg.lstsq(g, c, rcond=None)[0]
+        ss = self.yy - 2.0 * float(u @ c) + float(u @ g @ u)
+        return math.sqrt(max(ss, 0.0) / self.gram[-1, -1])  # over the rows fitted (the intercept's column sums them)
+
     def result(self) -> EquationResidual:
-        """The residual's RMS about its mean, its mean and its share of the equation's terms."""
+        """The residual's RMS about its mean, its mean and its share of the equation's terms (and the free fit's)."""
         r = self.residual
         if r.n == 0:
             nan = math.nan
             return EquationResidual(equation=self.equation, rms=nan, offset=nan, relative=nan, samples=0)
         rms, scale = r.std, self.lhs.std
         return EquationResidual(equation=self.equation, rms=rms, offset=float(r.mean),
-                                relative=rms / scale if scale > 0 else math.nan, samples=int(r.n))  # fmt: skip
+                                relative=rms / scale if scale > 0 else math.nan, samples=int(r.n),
+                                fitted=self.fitted_rms() / scale if scale > 0 else math.nan)  # fmt: skip

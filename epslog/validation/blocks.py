@@ -395,6 +395,10 @@ class LogBlocks:
         What an estimator stream may read of the log (rows, pieces; the arrays where it is in memory).
     whole : Log or None
         The log itself where it is in memory (then its one block).
+    checked : bool
+        Whether the plausibility checks of the log alone
+        (:mod:`epslog.io.plausible`) ran where it was read; a file's block
+        reader reads its first block without them.
     """
 
     facts: TimeFacts
@@ -402,6 +406,7 @@ class LogBlocks:
     access: BlockAccess
     whole: Log | None = None
     time_blocks: Callable[[], Iterator[np.ndarray]] | None = None
+    checked: bool = True
 
 
 def corrected_blocks(blocks: LogBlocks, corrections) -> LogBlocks:
@@ -426,7 +431,8 @@ def corrected_blocks(blocks: LogBlocks, corrections) -> LogBlocks:
     access = replace(a, rows=lambda i, j: fix(a.rows(i, j)), unit=None if a.unit is None else (lambda i: fix(a.unit(i))),
                      arrays=None if a.arrays is None else fix(a.arrays))  # fmt: skip
     whole = None if blocks.whole is None else corrections.apply(blocks.whole)
-    return LogBlocks(facts=blocks.facts, blocks=each, access=access, whole=whole, time_blocks=blocks.time_blocks)
+    return LogBlocks(facts=blocks.facts, blocks=each, access=access, whole=whole, time_blocks=blocks.time_blocks,
+                     checked=blocks.checked)
 
 
 def memory_blocks(log: Log, settings: ValidationSettings, *, block: int | None = None, source: str) -> LogBlocks:
@@ -461,7 +467,7 @@ def file_blocks(reader, settings: ValidationSettings, *, gap_factor: float, sour
 
     access = BlockAccess(n=facts.n, step=facts.step, restarts=facts.restarts, rows=reader.rows, units=reader.units,
                          unit=unit, source=source)  # fmt: skip
-    return LogBlocks(facts=facts, blocks=reader.blocks, access=access, time_blocks=reader.time_blocks)
+    return LogBlocks(facts=facts, blocks=reader.blocks, access=access, time_blocks=reader.time_blocks, checked=False)
 
 
 def memory_facts(log: Log, settings: ValidationSettings, *, source: str, spans: bool = True) -> TimeFacts:

@@ -15,11 +15,13 @@ from ..quantities import UNITS
 from .settings import Segment, ValidationSettings
 
 if TYPE_CHECKING:
+    from ..align.facts import ChannelFacts
     from ..metrics.core import QuantityMetrics
     from ..observers.estimates import Estimates
     from ..references.build import DerivativeSettings, References
     from ..references.residuals import EquationResidual
     from ..references.sensors import DelayEstimate, SensorCorrections
+    from .diagnosis import Diagnosis
 
 
 def metrics_markdown(result) -> str:
@@ -178,6 +180,13 @@ class ValidationResult:
         parameters in use, where the log has their channels
         (:func:`epslog.references.residuals.equation_residuals`): whether the parameters
         fit the log at all.
+    channels : dict of str to ChannelFacts
+        What was measured of each input channel (rate, jitter, quantisation
+        step: :mod:`epslog.align.facts`), by canonical name.
+    diagnosis : Diagnosis or None
+        What the residuals, the metrics and the channels say is at fault:
+        the parameters, a sensor, or the estimator
+        (:mod:`epslog.validation.diagnosis`).
     sensors : SensorCorrections or None
         The offsets subtracted from the inputs and the delays applied when
         the log was read (:mod:`epslog.references.sensors`).
@@ -204,6 +213,8 @@ class ValidationResult:
     estimates: Estimates | None = field(default=None, repr=False)
     reference_set: References | None = field(default=None, repr=False)
     residuals: dict[str, EquationResidual] = field(default_factory=dict)
+    channels: dict[str, ChannelFacts] = field(default_factory=dict)
+    diagnosis: Diagnosis | None = None
     sensors: SensorCorrections | None = None
     delays: dict[str, DelayEstimate] = field(default_factory=dict)
 
@@ -267,6 +278,8 @@ class ValidationResult:
             "reconstruction": None if self.reconstruction is None else self.reconstruction.to_dict(),
             "derivative": None if self.derivative is None else self.derivative.to_dict(),
             "residuals": {eq: r.to_dict() for eq, r in self.residuals.items()},
+            "channel_facts": {c: f.to_dict() for c, f in self.channels.items()},
+            "diagnosis": None if self.diagnosis is None else self.diagnosis.to_dict(),
             "sensors": self.sensors_dict(),
             "definitions": {
                 **METRICS,
@@ -340,18 +353,17 @@ class ValidationResult:
                 f"max |error| {rc.metrics.max_abs:.4g} Nm = {100 * rc.max_abs_over_peak:.2f} % of the peak "
                 f"{rc.metrics.peak:.4g} Nm"
             )
-        from ..references.residuals import RESIDUAL_LIMITS
-
-        for eq, r in self.residuals.items():
-            lines.append(
-                f"  residual of eq. ({eq}) with these parameters: RMS {r.rms:.4g} {r.unit} = "
-                f"{100 * r.relative:.2f} % of its terms (offset {r.offset:.4g} {r.unit})"
-                + (": the parameters do not fit this log" if r.relative > RESIDUAL_LIMITS[eq] else "")
-            )
+        lines.extend(self._residual_lines())
+        if self.channels:
+            lines.append("channels (rate and jitter of each one's own samples, quantisation step of its values):")
+            width = max(len(c) for c in self.channels)
+            lines.extend(f"  {c + ':':<{width + 1}}  {f.describe()}" for c, f in self.channels.items())
         sensor_lines = self.sensor_lines()
         if sensor_lines:
             lines.append("sensors:")
             lines.extend(f"  {line}" for line in sensor_lines)
+        if self.diagnosis is not None and self.diagnosis.message:
+            lines.append(f"verdict: {self.diagnosis.message}")
         lines.append(
             "nrmse = RMSE / peak-to-peak range of the reference; nrmse_peak = RMSE / max |reference|; "
             "lag_s > 0: the estimate lags behind;"
@@ -361,6 +373,22 @@ class ValidationResult:
             "(- if never); in_band: share of samples inside it; estimate ~ gain * reference + offset."
         )
         return "\n".join(lines)
+
+
+    def _residual_lines(self) -> list[str]:
+        """A line per residual of eqs. (13) and (1b), with what the diagnosis makes of it."""
+        from ..references.residuals import RESIDUAL_LIMITS
+
+        lines = []
+        for eq, r in self.residuals.items():
+            finding = self.diagnosis.equations.get(eq) if self.diagnosis is not None else None
+            if finding is not None:
+                note = finding.note()
+            else:
+                note = ": the parameters do not fit this log" if r.relative > RESIDUAL_LIMITS[eq] else ""
+            lines.append(f"  residual of eq. ({eq}) with these parameters: RMS {r.rms:.4g} {r.unit} = "
+                         f"{100 * r.relative:.2f} % of its terms (offset {r.offset:.4g} {r.unit}){note}")  # fmt: skip
+        return lines
 
 
 def _finite(v: float) -> float | None:

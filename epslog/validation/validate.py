@@ -92,6 +92,7 @@ def validate_log(
     settings: ValidationSettings | None = None,
     name: str | None = None,
     block: int | None = None,
+    plausibility: bool = False,
 ) -> ValidationResult:
     """Run the estimator over ``log`` and compute its error metrics against the log's references.
 
@@ -115,6 +116,10 @@ def validate_log(
         Feed it ``block`` samples at a time, as a long file is fed (the
         metrics to round-off, decimated traces, no estimates kept); by
         default the log is one block.
+    plausibility : bool
+        Also warn where the log's values look unlike what the plant makes
+        of them (:mod:`epslog.references.plausible`: a motor velocity in
+        rpm, a wrong ``r_m``), as :func:`validate_file` does.
 
     Returns
     -------
@@ -137,18 +142,22 @@ def validate_log(
     blocks = memory_blocks(log, settings, block=block, source=source)
     points = None if block is None or block >= len(log) else DEFAULT_TRACE_POINTS
     return run_validation(blocks, params, method=method, settings=settings, source=source, trace_points=points,
-                          corrections=corrections, applied=applied_delays(log))  # fmt: skip
+                          corrections=corrections, applied=applied_delays(log), plausibility=plausibility)  # fmt: skip
 
 
 def run_validation(blocks: LogBlocks, params: Params, *, method: str, settings: ValidationSettings, source: str,
                    trace_points: int | None, corrections: SensorCorrections | None = None,
-                   applied: Mapping[str, float] | None = None) -> ValidationResult:  # fmt: skip
+                   applied: Mapping[str, float] | None = None, plausibility: bool = False) -> ValidationResult:  # fmt: skip
     """The validation of a log given as blocks (:mod:`.blocks`), every section of the result.
 
     ``corrections``: the inputs' offsets already subtracted from the blocks;
     without, they are measured on the blocks (the torque sensor's in the
     hands-off windows) and subtracted here.  ``applied``: the delays applied
-    when the log was read, by channel [s].
+    when the log was read, by channel [s].  ``plausibility``: also issue the
+    plausibility warnings of the plant (:mod:`epslog.references.plausible`),
+    and, for blocks of a file (whose reader read its first block silently),
+    those of the log alone (:mod:`epslog.io.plausible`), on the sample the
+    channels' facts are measured on.
 
     Raises
     ------
@@ -168,8 +177,20 @@ def run_validation(blocks: LogBlocks, params: Params, *, method: str, settings: 
         found, kept = _fed(blocks, params, method=method, settings=settings, source=source,
                            trace_points=trace_points, bands=exc.bands, hands=hands)  # fmt: skip
     delays = kept["delays"].result(step=blocks.facts.step, applied=applied)
+    if plausibility:
+        _plausibility(kept["sample"], params, blocks=blocks, source=source)
     return _result(found, kept, blocks, params=params, method=method, settings=settings, source=source,
                    sensors=(corrections, delays))  # fmt: skip
+
+
+def _plausibility(sample, params: Params, *, blocks: LogBlocks, source: str) -> None:
+    """Issue the plausibility warnings of ``sample`` (a :class:`~epslog.align.facts.LogSample` of the log)."""
+    from ..io.plausible import issue, log_warnings
+    from ..references.plausible import plant_warnings
+
+    meta = sample.metadata
+    found = [] if blocks.checked else log_warnings(sample.pieces, meta, source=source)
+    issue(found + plant_warnings(sample.pieces, params, meta, source=source), blocks.whole)
 
 
 def _filter_window(settings: ValidationSettings, step: float) -> int:
@@ -212,11 +233,13 @@ def _fed(blocks: LogBlocks, params: Params, *, method: str, settings: Validation
          trace_points: int | None, bands, hands: list[tuple[int, int]]) -> tuple[Findings, dict]:  # fmt: skip
     """The accumulator fed every block: its findings, and the first block's reference set (with a log of one
     block, its estimates too) and the sums of the inputs' candidate delays."""
+    from ..align.facts import ChunkSampler, LogSample
     from ..references.sensors import DelaySums, delay_shifts
 
     facts = blocks.facts
     whole = blocks.whole is not None
     acc = Accumulator(facts, settings, bands=bands, trace_points=trace_points, one_block=whole)
+    sampler = ChunkSampler(facts.n) if not whole else None
     w = _filter_window(settings, facts.step)
     delays = DelaySums(params, shifts=delay_shifts(facts.step, w, settings.sensors.max_delay))
     kept: dict = {"delays": delays}
@@ -235,13 +258,16 @@ def _fed(blocks: LogBlocks, params: Params, *, method: str, settings: Validation
 
     with get_method(method).open_stream(params, blocks.access) as stream:
         work = prepared(stream)
-        for a, log, est, estimates, (refs, recon, terms, ref_set, part) in (work if whole else prefetched(work)):
-            acc.feed(a, log.time, estimates, refs, reconstruction=recon, residuals=terms)
+        for a, log, est, estimates, (refs, recon, terms, fits, ref_set, part) in (work if whole else prefetched(work)):
+            acc.feed(a, log.time, estimates, refs, reconstruction=recon, residuals=terms, fits=fits)
             delays.merge(part)
+            if sampler is not None:
+                sampler.add(a, log)
             if "references" not in kept:
                 kept["references"] = ref_set
                 if whole:
                     kept["estimates"] = est
+    kept["sample"] = LogSample.of(blocks.whole) if whole else sampler.sample()
     return acc.result(), kept
 
 
@@ -278,8 +304,8 @@ def _block_delays(x: Log, prep, lo: int, hi: int, a: int, ctx: _BlockContext):
 
 
 def _block_references(log: Log, before: Log | None, after: Log | None, a: int, ctx: _BlockContext):
-    """The block's references, what makes ``T_d_ref``'s check, the residuals' two sides, and the reference set
-    they come from.
+    """The block's references, what makes ``T_d_ref``'s check, the residuals' two sides and regressions, the
+    reference set they come from, and the sums of the inputs' candidate delays.
 
     The filtered ones (``T_d_ref``, the residuals) are computed on the
     block with its context around it, so that the zero-phase filters see
@@ -288,7 +314,7 @@ def _block_references(log: Log, before: Log | None, after: Log | None, a: int, c
     named).
     """
     from ..references.build import build_references, driver_torque_1a
-    from ..references.residuals import prepare, residual_terms
+    from ..references.residuals import equation_regressors, prepare, residual_terms
 
     params, settings, facts, source = ctx.params, ctx.settings, ctx.facts, ctx.source
     x, lo = with_context(log, before, after, a=a, restarts=facts.restarts, channels=FILTERED)
@@ -309,7 +335,8 @@ def _block_references(log: Log, before: Log | None, after: Log | None, a: int, c
         recon = (next(n for n, r in ref_set.beside.items() if r is ref_set.reconstruction), "driver_torque",
                  ref_set.reconstruction.source)  # fmt: skip
     terms = {eq: (lhs[lo:hi], rhs[lo:hi]) for eq, (lhs, rhs) in residual_terms(x, params, prepared=prep).items()}
-    return refs, recon, terms, ref_set, _block_delays(x, prep, lo, hi, a, ctx)
+    fits = {eq: (y[lo:hi], [c[lo:hi] for c in X]) for eq, (y, X) in equation_regressors(x, params, prepared=prep).items()}
+    return refs, recon, terms, fits, ref_set, _block_delays(x, prep, lo, hi, a, ctx)
 
 
 def _result(found: Findings, kept: dict, blocks: LogBlocks, *, params: Params, method: str,
@@ -318,6 +345,8 @@ def _result(found: Findings, kept: dict, blocks: LogBlocks, *, params: Params, m
     facts = blocks.facts
     refs: References = kept["references"]
     recon = found.reconstruction
+    channels = _channel_facts(kept["sample"].channels, *sensors)
+    diagnosis = _diagnosis(found, channels, params=params, settings=settings, step=facts.step, method=method)
     return ValidationResult(
         log=source, method=method, params_source=params.source, settings=settings,
         window=(facts.window.t0, facts.window.t1), quantities=found.quantities, references=dict(found.sources),
@@ -331,8 +360,32 @@ def _result(found: Findings, kept: dict, blocks: LogBlocks, *, params: Params, m
         derivative=refs.derivative, samples=facts.n, window_samples=facts.window.n,
         traces={q: Trace(time=t, estimate=e, reference=r) for q, (t, e, r) in found.traces.items()},
         estimates=kept.get("estimates"), reference_set=refs if blocks.whole is not None else None,
-        residuals=found.residuals, sensors=sensors[0], delays=sensors[1],
+        residuals=found.residuals, sensors=sensors[0], delays=sensors[1], channels=channels, diagnosis=diagnosis,
     )  # fmt: skip
+
+
+def _channel_facts(measured: dict, corrections: SensorCorrections | None, delays: Mapping) -> dict:
+    """The facts measured of each channel, with the offset subtracted from it and its estimated delay slotted in
+    (its whole delay, applied and left; what was applied where the rest is within a quarter sample)."""
+    offsets = corrections.offsets if corrections is not None else {}
+    out = {}
+    for c, f in measured.items():
+        d = delays.get(c)
+        delay = f.delay_s if d is None or d.delay is None else d.applied if d.on_time else d.total
+        out[c] = replace(f, offset=offsets.get(c, f.offset), delay_s=delay)
+    return out
+
+
+def _diagnosis(found: Findings, channels: dict, *, params: Params, settings: ValidationSettings, step: float,
+               method: str):  # fmt: skip
+    """What the residuals, the metrics and the channels say is at fault (:mod:`.diagnosis`)."""
+    from ..references.floors import quantisation_floors
+    from .diagnosis import diagnose
+
+    floors = quantisation_floors({c: f.resolution for c, f in channels.items()}, params, step=step,
+                                 window_s=settings.deriv_window, polyorder=settings.deriv_order)  # fmt: skip
+    return diagnose(quantities={q: m for q, m in found.quantities.items() if q in ESTIMATED}, residuals=found.residuals,
+                    channels=channels, params=params, floors=floors, method=method)  # fmt: skip
 
 
 def validate_file(
@@ -395,7 +448,7 @@ def validate_file(
         from ..io import read_log
 
         log = read_log(path, read)
-        result = validate_log(log, params, method=method, settings=settings, name=str(path))
+        result = validate_log(log, params, method=method, settings=settings, name=str(path), plausibility=True)
     if json_path is not None:
         result.write_json(json_path, inputs=[path])
     if rrd is not None:
@@ -424,6 +477,6 @@ def _validate_in_blocks(path, params: Params, *, method: str, settings: Validati
         blocks = file_blocks(reader, settings, gap_factor=gap, source=str(path))
         release_freed_memory()  # what the scan left scattered in the heap would add to the blocks' peak
         return run_validation(blocks, params, method=method, settings=settings, source=str(path),
-                              trace_points=trace_points)  # fmt: skip
+                              trace_points=trace_points, plausibility=True)  # fmt: skip
     except (ReadWhole, NotStreamable):
         return None
