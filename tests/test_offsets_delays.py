@@ -16,6 +16,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 from click.testing import CliRunner
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from epslog.cli import cli
 from epslog.errors import MappingError
@@ -288,3 +290,29 @@ def test_identify_on_the_command_line_writes_the_sensors(tmp_path):
     loaded = load_params(out)
     assert loaded.sensor("motor_torque").delay == pytest.approx(DELAY, abs=0.1e-3)
     assert loaded.sensor("torsion_bar_torque").offset == pytest.approx(OFFSET, abs=0.003)  # its driver_torque
+
+
+@settings(max_examples=40, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), shifts=st.integers(1, 15), gain=st.floats(-50, 50).filter(lambda g: abs(g) > 1e-3))
+def test_the_candidates_moments_equal_those_of_the_shifted_sums(seed, shifts, gain):
+    """Each candidate delay's residual moments, from cumulative sums and one correlation, against the
+    candidate formed and summed as it is (plain numpy), on rows with gaps."""
+    from epslog.numerics.stats import Moments
+    from epslog.references.sensors import shifted_moments
+
+    rng = np.random.default_rng(seed)
+    n = int(rng.integers(200, 3000))
+    base = rng.normal(5.0, 1.0, n)
+    moving = 40.0 + np.cumsum(rng.normal(size=n)) * 0.1
+    keep = np.ones(n, bool)
+    keep[: shifts] = keep[n - shifts :] = False
+    for _ in range(int(rng.integers(0, 4))):
+        a = int(rng.integers(0, n))
+        keep[a : a + int(rng.integers(1, 80))] = False
+    rows = np.flatnonzero(keep)
+    got = shifted_moments(base, moving, gain, rows, shifts)
+    for j, k in enumerate(range(-shifts, shifts + 1)):
+        want = Moments().add(base[rows] + gain * moving[rows + k])
+        assert got[j].n == want.n
+        assert got[j].mean == pytest.approx(want.mean, rel=1e-12, abs=1e-12)
+        assert got[j].m2 == pytest.approx(want.m2, rel=1e-9)

@@ -418,8 +418,8 @@ class DelaySums:
                 continue
             base, moving, gain = _delay_terms(eq, prep, p)
             sums = self.moments.setdefault(channel, (eq, self._new()))[1]
-            for j, k in enumerate(range(-K, K + 1)):
-                sums[j].add(base[rows] + gain * moving[rows + k])
+            for m, part in zip(sums, shifted_moments(base, moving, gain, rows, K)):
+                m.merge(part)
 
     def merge(self, other: DelaySums) -> DelaySums:
         """Add what ``other`` (of the same candidates) was fed; returns ``self``."""
@@ -446,6 +446,44 @@ class DelaySums:
             var = np.array([m.m2 / m.n if m.n else math.nan for m in sums])
             out[channel] = _vertex(channel, eq, var, step=step, shifts=self.shifts, applied=done)
         return out
+
+
+def shifted_moments(base: np.ndarray, moving: np.ndarray, gain: float, rows: np.ndarray, shifts: int) -> list:
+    """The :class:`~epslog.numerics.stats.Moments` of ``base[rows] + gain * moving[rows + k]`` for each ``k``
+    of ``-shifts .. shifts``, without forming the ``2 shifts + 1`` sums.
+
+    With ``b`` and ``m`` about their means over the rows (and over the rows
+    reach), the sum of squares of each candidate is ``sum b^2 + 2 gain sum
+    b m_k + gain^2 sum m_k^2`` less the square of its sum over ``n``: the
+    sums of ``m_k`` and ``m_k^2`` are differences of cumulative sums, and the
+    cross sums one correlation, over each run of consecutive rows.
+    """
+    from ..numerics.stats import Moments
+
+    K, n = int(shifts), int(rows.size)
+    out = [Moments() for _ in range(2 * K + 1)]
+    if n == 0:
+        return out
+    cuts = np.flatnonzero(np.diff(rows) != 1) + 1
+    runs = [(int(r[0]), int(r[-1]) + 1) for r in np.split(rows, cuts)]
+    b_mean = float(np.mean(base[rows]))
+    m_mean = float(np.mean(moving[rows[0] - K : rows[-1] + K + 1]))
+    s1, s2, cross, bb = np.zeros(2 * K + 1), np.zeros(2 * K + 1), np.zeros(2 * K + 1), 0.0
+    j = np.arange(2 * K + 1)
+    for a, e in runs:
+        bc = base[a:e] - b_mean
+        mc = moving[a - K : e + K] - m_mean
+        c1 = np.concatenate(([0.0], np.cumsum(mc)))
+        c2 = np.concatenate(([0.0], np.cumsum(mc * mc)))
+        s1 += c1[j + (e - a)] - c1[j]
+        s2 += c2[j + (e - a)] - c2[j]
+        cross += np.correlate(mc, bc, mode="valid")
+        bb += float(np.dot(bc, bc))
+    total = gain * s1
+    m2 = bb + 2.0 * gain * cross + gain * gain * s2 - total * total / n
+    for k, moments in enumerate(out):
+        moments.n, moments.mean, moments.m2 = n, b_mean + gain * m_mean + total[k] / n, max(float(m2[k]), 0.0)
+    return out
 
 
 def _delay_terms(eq: str, prep, p) -> tuple[np.ndarray, np.ndarray, float]:
