@@ -144,3 +144,12 @@ class EpslogWarning(UserWarning):
     sorted on request.  The command line prints each as one ``Warning: ...``
     line on stderr.
     """
+
+
+class InconsistentNoiseWarning(EpslogWarning):
+    """The Kalman filter's innovations of a channel were larger than its noise model allows.
+
+    The noise of that channel was raised to what the innovations showed and
+    the filter run again; the message names the channel, by how much, and
+    where to describe its sensor instead (``docs/kalman.md``).
+    """

@@ -19,11 +19,16 @@ MCAP topics and MDF data groups each have their own, at their own rates.
 5. interpolates every channel linearly onto it, and sets
    :attr:`Log.restarts <epslog.log.Log.restarts>` to the first sample after
    each gap, so that the observers restart there instead of integrating
-   across.
+   across;
+6. keeps, for every channel it resampled, the samples as they came in
+   :attr:`Log.recorded <epslog.log.Log.recorded>` (the arrays it read, not
+   copies: channels of one clock share its time array), for the estimators
+   that take each sample at its own instant.  A log whose channels share
+   one clock has none.
 
 What was done is recorded in ``Log.metadata`` (JSON-serialisable):
-``time_base``, ``span``, ``gaps``, ``sample_rates``, ``filled``, ``sorted``
-and ``warnings``.
+``time_base``, ``span``, ``gaps``, ``sample_rates``, ``filled``, ``sorted``,
+``recorded`` (the channels resampled) and ``warnings``.
 """
 
 from __future__ import annotations
@@ -296,9 +301,11 @@ def align(
         "restarts": list(restarts),
         "filled": filled,
         "sorted": sorted_info,
+        "recorded": list(b.recorded),
         "warnings": notes,
     }
-    return Log(time=b.time, channels=b.channels, source=source, metadata=meta, restarts=tuple(restarts))
+    return Log(time=b.time, channels=b.channels, source=source, metadata=meta, restarts=tuple(restarts),
+               recorded=b.recorded)  # fmt: skip
 
 
 def _check_options(series: Sequence[Series], *, source: str, rate: float | None, fill: str | None,
@@ -351,6 +358,7 @@ class _Base:
     time_base: dict
     trimmed: dict
     gaps: list[dict]
+    recorded: dict = field(default_factory=dict)
 
 
 def _shared_base(tracks: Sequence[_Track]) -> _Base:
@@ -394,12 +402,13 @@ def _common_base(tracks: Sequence[_Track], *, source: str, rate: float | None, b
     t_base = t_base[~inside]
     if t_base.size == 0:
         raise DataError(f"{source}: no sample of the time base lies in the span all channels cover")
-    channels = {}
+    channels, recorded = {}, {}
     for t in tracks:
         if t.time.size == t_base.size and np.array_equal(t.time, t_base):
             channels[t.series.name] = t.values
         else:
             channels[t.series.name] = np.interp(t_base, t.time, t.values)
+            recorded[t.series.name] = (t.time, t.values)
     time_base["samples"] = int(t_base.size)
     trimmed = {
         t.series.name: [int(np.count_nonzero(t.time < start)), int(np.count_nonzero(t.time > end))] for t in tracks
@@ -413,6 +422,7 @@ def _common_base(tracks: Sequence[_Track], *, source: str, rate: float | None, b
         time_base=time_base,
         trimmed={k: v for k, v in trimmed.items() if v != [0, 0]},
         gaps=merged,
+        recorded=recorded,
     )
 
 

@@ -37,12 +37,17 @@ class EstimateResult:
         The parameters used.
     output : Path or None
         The table written, if any.
+    clocks : str or None
+        How the method took inputs that came on clocks of their own, in one
+        line (:func:`epslog.observers.clocks.clock_note`); ``None`` for a
+        log on one clock.
     """
 
     log: Log
     estimates: Estimates | None
     params: Params
     output: Path | None
+    clocks: str | None = None
 
 
 def estimate_file(
@@ -122,7 +127,14 @@ def estimate_file(
     else:
         est, written = _estimate_with_rrd(rrd, log=log, params=params, method=method, log_path=log_path,
                                           write_output=write_output, max_samples=rrd_max_samples)  # fmt: skip
-    return EstimateResult(log=log, estimates=est, params=params, output=written)
+    return EstimateResult(log=log, estimates=est, params=params, output=written, clocks=_clocks(log, method))
+
+
+def _clocks(log: Log, method: str) -> str | None:
+    """How ``method`` took the inputs ``log`` recorded on clocks of their own, in one line (or ``None``)."""
+    from ..observers.clocks import clock_note
+
+    return clock_note(log.time, log.recorded, method=method, own_clocks=get_method(method).own_clocks)
 
 
 def _check_estimate_outputs(output, rrd, suffixes) -> None:

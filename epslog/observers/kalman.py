@@ -47,8 +47,9 @@ Steady state
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
-from dataclasses import dataclass, fields, replace
+from dataclasses import dataclass, field, fields, replace
 
 import numpy as np
 
@@ -57,7 +58,6 @@ from ..model import StateSpace, quasi_static_inputs
 from ..numerics.fit import nelder_mead
 from ..numerics.stats import median
 from ..params import KalmanParams, Params, PlantParams
-from .estimates import Estimates
 
 #: The states of the augmented model, in order (SI units: rad/s, rad/s, Nm, Nm, Nm/s, N, N/s).
 STATES = (
@@ -84,6 +84,28 @@ NOISE_EXCERPTS = 8
 #: Start of each piece of the fit whose innovations are left out (the filter's start-up transient) [s];
 #: at most a quarter of the piece.
 FIT_BURN_IN = 0.5
+#: Rounds of the consistency check (raise the noise of the channels out of bounds, fit again, check again).
+CHECK_ROUNDS = 3
+
+
+@dataclass(frozen=True)
+class Raised:
+    """A sensor noise level raised because the filter's innovations showed more (:func:`consistent_noise`).
+
+    Attributes
+    ----------
+    key : str
+        The ``[kalman]`` key: ``wheel_velocity_noise`` or ``torque_noise``.
+    before, after : float
+        The level first derived (or given) and the one used [channel unit].
+    fraction : float
+        Fraction of the windows of updates whose NIS was out of bounds.
+    """
+
+    key: str
+    before: float
+    after: float
+    fraction: float
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -105,6 +127,8 @@ class KalmanNoise:
     derived : tuple of str
         The names of the values derived from the log (the others came from
         the parameter file).
+    raised : tuple of Raised
+        The sensor noise levels raised by the consistency check, and from what.
     """
 
     wheel_velocity_noise: float
@@ -113,6 +137,7 @@ class KalmanNoise:
     driver_torque_q: float
     rack_force_q: float
     derived: tuple[str, ...] = ()
+    raised: tuple[Raised, ...] = ()
 
     def to_params(self) -> KalmanParams:
         """These values as a ``[kalman]`` table (every key set)."""
@@ -134,12 +159,17 @@ class KalmanStats:
         Off-nominal steps whose discretization was computed anew.
     log_likelihood : float
         Log-likelihood of the innovations (Gaussian, constant terms included).
+    nis : ndarray, shape (2, w)
+        The mean normalised innovation squared of y1 and y2 over each window
+        of updates that the consistency check looked at (w = 0 where it
+        did not run: noise levels passed in).
     """
 
     nominal_steps: tuple[float, ...]
     full_steps: int
     exact_discretizations: int
     log_likelihood: float
+    nis: np.ndarray = field(default_factory=lambda: np.zeros((2, 0)))
 
 
 @dataclass(eq=False, kw_only=True)
@@ -243,7 +273,8 @@ def discretize(model: ContinuousModel, noise: KalmanNoise, h: float) -> tuple[np
     """
     from .kalman_kernels import discretize_exact
 
-    phi, gam, qd = np.empty((NX, NX)), np.empty(NX), np.empty((NX, NX))
+    nx = model.A.shape[0]
+    phi, gam, qd = np.empty((nx, nx)), np.empty(nx), np.empty((nx, nx))
     discretize_exact(model.A, model.B, _gqg(model, noise), noise.motor_torque_noise**2, float(h), phi, gam, qd)
     return phi, gam, qd
 
@@ -307,15 +338,16 @@ def solve_steady_state(model: ContinuousModel, noise: KalmanNoise, h: float) -> 
 
     Phi, Gam, Qd = discretize(model, noise, h)
     H = model.H
+    nx = Phi.shape[0]
     R = np.diag([noise.wheel_velocity_noise**2, noise.torque_noise**2])
-    P = np.empty((NX, NX))
+    P = np.empty((nx, nx))
     if dare_doubling(Phi, H, Qd, R, P) < 0 or not (np.all(np.isfinite(P)) and np.all(np.diag(P) > 0)):
         raise ParameterError(
             f"the Kalman model has no steady state at a step of {h:g} s with these parameters and noise levels"
         )
     S = H @ P @ H.T + R
     K = np.linalg.solve(S, H @ P).T
-    IKH = np.eye(NX) - K @ H
+    IKH = np.eye(nx) - K @ H
     P_post = IKH @ P @ IKH.T + K @ R @ K.T
     P_post = 0.5 * (P_post + P_post.T)
     G = np.linalg.solve(P, Phi @ P_post).T
@@ -325,7 +357,8 @@ def solve_steady_state(model: ContinuousModel, noise: KalmanNoise, h: float) -> 
 # --- noise levels from the log ----------------------------------------------
 
 
-def sensor_noise(values: np.ndarray, *, bounds: Sequence[int], name: str, source: str) -> float:
+def sensor_noise(values: np.ndarray, *, bounds: Sequence[int], name: str, source: str,
+                 floor: float | None = None) -> float:  # fmt: skip
     """Standard deviation of the white noise on a channel, from its high-frequency residual.
 
     The third difference of a sampled signal removes any smooth content (a
@@ -334,9 +367,11 @@ def sensor_noise(values: np.ndarray, *, bounds: Sequence[int], name: str, source
     ``C(6, 3) = 20``.  The estimate is the standard deviation of the third
     differences within each gap-free segment, over those within four robust
     (MAD) standard deviations of their median (so that fast transients do
-    not count as noise), divided by ``sqrt(20)``.  It is floored at the
-    quantization noise ``q / sqrt(12)``, ``q`` the smallest nonzero change of
-    the channel, for a signal whose noise is below its resolution.
+    not count as noise), divided by ``sqrt(20)``.  It is never below
+    ``floor``, what the channel's quantisation and differencing imply
+    (:func:`~epslog.observers.kalman_noise.noise_floor`): a signal quieter
+    than its resolution shows (almost) no residual, yet carries the noise
+    of its rounding.
 
     Parameters
     ----------
@@ -346,26 +381,35 @@ def sensor_noise(values: np.ndarray, *, bounds: Sequence[int], name: str, source
         Segment boundaries ``[0, ..., n]`` (differences never span a gap).
     name, source : str
         Channel name and log, for the error message.
+    floor : float, optional
+        The least noise [channel unit]; by default that of the channel's
+        quantisation step as measured from its values,
+        ``q / sqrt(12)`` (:func:`~epslog.observers.kalman_noise.quantisation_step`).
 
     Raises
     ------
     DataError
         Fewer than 16 third differences, or a constant channel.
     """
+    from .kalman_noise import quantisation_step
+
     pieces = [np.diff(values[a:b], 3) for a, b in zip(bounds[:-1], bounds[1:]) if b - a >= 4]
     d3 = np.concatenate(pieces) if pieces else np.empty(0)
     hint = f"; set kalman.{_NOISE_KEY[name]} in the parameter file"
     if d3.size < 16:
         raise DataError(f"{source}: too few samples to measure the noise of channel '{name}'{hint}")
-    steps = np.abs(np.concatenate([np.diff(values[a:b]) for a, b in zip(bounds[:-1], bounds[1:]) if b - a >= 2]))
-    positive = steps[steps > 0]
-    if positive.size == 0:
+    if not np.any(values != values[0]):
         raise DataError(f"{source}: channel '{name}' is constant, its noise cannot be measured{hint}")
     med = median(d3)
     mad = 1.4826 * median(np.abs(d3 - med))
     kept = d3[np.abs(d3 - med) <= 4.0 * mad] if mad > 0 else d3[d3 == med]
     sigma = float(np.sqrt(np.mean((kept - med) ** 2) / 20.0)) if kept.size else 0.0
-    return max(sigma, float(np.min(positive)) / np.sqrt(12.0))
+    if floor is None:
+        floor = quantisation_step(values) / np.sqrt(12.0)
+    if not max(sigma, floor) > 0:  # a quiet, unquantised channel: the least step it shows
+        steps = np.abs(np.diff(values))
+        floor = float(np.min(steps[steps > 0])) / np.sqrt(12.0)
+    return max(sigma, float(floor))
 
 
 _NOISE_KEY = {
@@ -373,6 +417,7 @@ _NOISE_KEY = {
     "torsion_bar_torque": "torque_noise",
     "motor_torque": "motor_torque_noise",
 }
+_SENSOR_KEYS = tuple(_NOISE_KEY.values())
 
 
 def _segment_bounds(n: int, restarts: Sequence[int]) -> list[int]:
@@ -441,18 +486,74 @@ def _slicer(*arrays):
     return lambda a, b: tuple(np.ascontiguousarray(x[a:b], dtype=np.float64) for x in arrays)
 
 
+@dataclass(eq=False)
+class FitPieces:
+    """The excerpts of a log that the noise fit and the consistency check filter, each from the initial state.
+
+    Attributes
+    ----------
+    data : list of tuple of ndarray
+        Each piece's time [s] and three signals.
+    burn_in : list of int
+        Each piece's first sample whose innovation counts (its start-up
+        transient, from the quasi-static state, does not).
+    h : float
+        The pieces' median step [s]: the nominal step of their passes.
+    """
+
+    data: list
+    burn_in: list
+    h: float
+
+    @classmethod
+    def read(cls, read, n: int, restarts: Sequence[int]) -> FitPieces | None:
+        """The pieces of a log of ``n`` samples whose rows ``a:b`` ``read(a, b)`` gives; ``None`` if none is long enough."""
+        bounds = _segment_bounds(n, restarts)
+        pieces = [(a, b) for a, b in _excerpts(bounds, FIT_SAMPLES, FIT_EXCERPTS) if b - a >= 16]
+        if not pieces:
+            return None
+        data = [read(a, b) for a, b in pieces]
+        h = median(np.concatenate([np.diff(x[0]) for x in data]), overwrite_input=True)
+        burn_in = [max(1, min(int(np.searchsorted(x[0], x[0][0] + FIT_BURN_IN)), (b - a) // 4))
+                   for x, (a, b) in zip(data, pieces)]  # fmt: skip
+        return cls(data=data, burn_in=burn_in, h=h)
+
+    def evaluate(self, model: ContinuousModel, plant: PlantParams, noise: KalmanNoise, *,
+                 check: bool = False) -> tuple[float, np.ndarray]:  # fmt: skip
+        """``(-2 log-likelihood, windows)``: the pieces' innovations under ``noise``, and (with ``check``) the mean
+        NIS of each channel over each window of updates, shape (2, w) (see :mod:`.kalman_noise`).
+
+        Raises
+        ------
+        ParameterError
+            No steady state at the pieces' step.
+        """
+        from .kalman_noise import nis_window
+
+        ss = solve_steady_state(model, noise, self.h)
+        window = nis_window(min(len(x[0]) - skip for x, skip in zip(self.data, self.burn_in))) if check else 0
+        total, windows = 0.0, []
+        for x, skip in zip(self.data, self.burn_in):
+            _, stats, _, nis = _forward(*x, model=model, ss=ss, noise=noise, plant=plant, smooth=False,
+                                        lik_start=skip, nis_window=window)  # fmt: skip
+            total += stats[2] + stats[3]
+            windows.append(nis)
+        return total, (np.concatenate(windows, axis=1) if check else np.empty((2, 0)))
+
+
 def _fit_noise(read, n: int, plant: PlantParams, noise: KalmanNoise, *, fit: tuple[str, ...],
                restarts: Sequence[int]) -> KalmanNoise:  # fmt: skip
     """:func:`fit_process_noise` of a log of ``n`` samples whose rows ``a:b`` ``read(a, b)`` gives (t, y1, y2, T_m)."""
-    bounds = _segment_bounds(n, restarts)
-    pieces = [(a, b) for a, b in _excerpts(bounds, FIT_SAMPLES, FIT_EXCERPTS) if b - a >= 16]
-    if not pieces:
+    pieces = FitPieces.read(read, n, restarts)
+    if pieces is None:
         raise DataError(f"too few samples between gaps to fit kalman.{fit[0]}; set it in the parameter file")
-    data = [read(a, b) for a, b in pieces]
-    h = median(np.concatenate([np.diff(x[0]) for x in data]), overwrite_input=True)
-    # the start-up transient of each piece (the filter's, from the quasi-static state) does not count
-    burn_in = [max(1, min(int(np.searchsorted(x[0], x[0][0] + FIT_BURN_IN)), (b - a) // 4))
-               for x, (a, b) in zip(data, pieces)]  # fmt: skip
+    return fit_on_pieces(pieces, plant, noise, fit=fit)
+
+
+def fit_on_pieces(pieces, plant: PlantParams, noise: KalmanNoise, *, fit: tuple[str, ...]) -> KalmanNoise:
+    """The maximum-likelihood densities ``fit`` on ``pieces`` (:class:`FitPieces`, or the multi-rate pieces of
+    :mod:`.kalman_events`: anything with ``h`` and ``evaluate``), the rest of ``noise`` kept."""
+    h = pieces.h
     scale = {
         "driver_torque_q": noise.torque_noise**2 / h**3,
         "rack_force_q": (noise.torque_noise / plant.r_t) ** 2 / h**3,
@@ -463,16 +564,10 @@ def _fit_noise(read, n: int, plant: PlantParams, noise: KalmanNoise, *, fit: tup
         return replace(noise, **{k: float(scale[k] * 10.0**v) for k, v in zip(fit, theta)})
 
     def objective(theta):
-        theta = np.clip(theta, -12.0, 4.0)
-        trial = with_values(theta)
         try:
-            ss = solve_steady_state(model, trial, h)
+            total, _ = pieces.evaluate(model, plant, with_values(np.clip(theta, -12.0, 4.0)))
         except ParameterError:
             return np.inf
-        total = 0.0
-        for x, skip in zip(data, burn_in):
-            _, stats, _ = _forward(*x, model=model, ss=ss, noise=trial, plant=plant, smooth=False, lik_start=skip)
-            total += stats[2] + stats[3]
         return total if np.isfinite(total) else np.inf
 
     grid = np.arange(-9.0, 0.1, 3.0)
@@ -487,6 +582,66 @@ def _fit_noise(read, n: int, plant: PlantParams, noise: KalmanNoise, *, fit: tup
         theta = best
     fitted = with_values(np.clip(theta, -12.0, 4.0))
     return replace(fitted, derived=tuple(dict.fromkeys((*noise.derived, *fit))))
+
+
+def consistent_noise(pieces, plant: PlantParams, noise: KalmanNoise, *, fit: tuple[str, ...],
+                     rounds: int = CHECK_ROUNDS) -> KalmanNoise:  # fmt: skip
+    """``noise``, its sensor noise raised where the filter's innovations on ``pieces`` show more.
+
+    Each round filters the pieces and tests each measured channel's
+    windowed NIS (:func:`~epslog.observers.kalman_noise.inconsistent_channels`);
+    a channel out of bounds has its noise variance multiplied by what its
+    windows show, the densities ``fit`` are fitted again for the new sensor
+    noise, and the next round checks the result; what was raised is in
+    :attr:`KalmanNoise.raised`.
+
+    Only where both densities are fitted (:func:`checked`): given densities
+    may be what is off, and a sensor noise that was given is left as it is.
+    """
+    if not checked(noise):
+        return noise
+    model = continuous_model(plant)
+    for _ in range(rounds):
+        try:
+            _, windows = pieces.evaluate(model, plant, noise, check=True)
+        except ParameterError:
+            return noise
+        found = _inconsistent(windows, noise)
+        if not found:
+            break
+        noise = raised_noise(noise, found)
+        if fit:
+            noise = fit_on_pieces(pieces, plant, noise, fit=fit)
+    return noise
+
+
+def checked(noise: KalmanNoise) -> bool:
+    """Whether the consistency check applies: both densities fitted (the model then the likelihood's best, so
+    that innovations out of bounds point at a sensor's noise)."""
+    return "driver_torque_q" in noise.derived and "rack_force_q" in noise.derived
+
+
+def _inconsistent(windows, noise: KalmanNoise):
+    """The channel at fault (:func:`~epslog.observers.kalman_noise.inconsistent_channels`), if its noise was derived."""
+    from .kalman_noise import inconsistent_channels
+
+    return [f for f in inconsistent_channels(windows) if _SENSOR_KEYS[f.channel] in noise.derived]
+
+
+def raised_noise(noise: KalmanNoise, found) -> KalmanNoise:
+    """``noise`` with the sensor noise of each channel of ``found`` (:class:`~.kalman_noise.Inconsistency`) raised
+    by its factor (in variance), and the raise recorded (the first level, the last, the worst fraction)."""
+    changes = {}
+    record = {r.key: r for r in noise.raised}
+    for f in found:
+        key = ("wheel_velocity_noise", "torque_noise")[f.channel]
+        before = getattr(noise, key)
+        after = before * math.sqrt(f.factor)
+        changes[key] = after
+        old = record.get(key)
+        record[key] = Raised(key=key, before=old.before if old else before, after=after,
+                             fraction=max(f.fraction, old.fraction if old else 0.0))  # fmt: skip
+    return replace(noise, **changes, raised=tuple(record.values()))
 
 
 def resolve_noise(
@@ -504,7 +659,8 @@ def resolve_noise(
     See :func:`sensor_noise` and :func:`fit_process_noise` for the derivation
     (it reads the measured channels only, never a reference).  On a long
     log the sensor noise is measured on :data:`NOISE_SAMPLES` samples in
-    :data:`NOISE_EXCERPTS` excerpts spread over it.
+    :data:`NOISE_EXCERPTS` excerpts spread over it.  The result is then
+    checked against the filter's innovations (:func:`consistent_noise`).
 
     Raises
     ------
@@ -530,35 +686,52 @@ def noise_from_excerpts(read, n: int, params: Params, *, restarts: Sequence[int]
     # a long log is sampled: NOISE_EXCERPTS pieces of it, never across a gap
     pieces = _excerpts(bounds, NOISE_SAMPLES, NOISE_EXCERPTS)
     piece_bounds = np.concatenate([[0], np.cumsum([b - a for a, b in pieces])]).astype(int).tolist()
-    derived = []
-    values = {}
-    wanted = [(1, "wheel_velocity_noise", "wheel_velocity"), (2, "torque_noise", "torsion_bar_torque"),
-              (3, "motor_torque_noise", "motor_torque")]  # (the column of read's rows, key, channel)
-    data = [read(a, b) for a, b in pieces] if any(getattr(k, key) is None for _, key, _ in wanted) else []
-    for i, key, channel in wanted:
+    data = [read(a, b) for a, b in pieces] if any(getattr(k, key) is None for key in _SENSOR_KEYS) else []
+    step = median(np.concatenate([np.diff(x[0]) for x in data]), overwrite_input=True) if data else math.nan
+    columns = {channel: (np.concatenate([x[i] for x in data]) if data else np.empty(0), piece_bounds, step)
+               for i, channel in enumerate(_NOISE_KEY, start=1)}  # fmt: skip
+    noise = measured_noise(columns, params, source=source)
+    fit = tuple(key for key in ("driver_torque_q", "rack_force_q") if getattr(k, key) is None)
+    fit_pieces = FitPieces.read(read, n, restarts) if n >= 16 else None
+    if fit:
+        if fit_pieces is None:
+            raise DataError(f"{source}: too few samples between gaps to fit kalman.{fit[0]}; "
+                            "set it in the parameter file")  # fmt: skip
+        noise = fit_on_pieces(fit_pieces, params.plant, noise, fit=fit)
+    return consistent_noise(fit_pieces, params.plant, noise, fit=fit) if fit_pieces is not None else noise
+
+
+def measured_noise(columns: dict, params: Params, *, source: str) -> KalmanNoise:
+    """The sensor noise of the three channels: the ``[kalman]`` value given, else measured from ``columns``.
+
+    ``columns`` maps each channel to ``(values, bounds, step)``: its samples
+    (excerpts, joined; ``bounds`` their boundaries) and their sample step
+    [s] (the window of a differenced angle whose ``[sensors]`` table gives
+    none).  Each measured level is floored at what the channel's
+    quantisation and differencing imply
+    (:func:`~epslog.observers.kalman_noise.noise_floor`).  The two
+    densities get placeholders (1), for the fit to replace.
+    """
+    from .kalman_noise import noise_floor, quantisation_step
+
+    k = params.kalman
+    derived, values = [], {}
+    for key, channel in zip(_SENSOR_KEYS, _NOISE_KEY):
         given = getattr(k, key)
-        if given is None:
-            part = np.concatenate([x[i] for x in data]) if data else np.empty(0)
-            values[key] = sensor_noise(part, bounds=piece_bounds, name=channel, source=source)
-            derived.append(key)
-        else:
+        if given is not None:
             values[key] = float(given)
-    fit = [key for key in ("driver_torque_q", "rack_force_q") if getattr(k, key) is None]
-    # placeholders for the densities being fitted are replaced by the fit
-    noise = KalmanNoise(
+            continue
+        x, bounds, step = columns[channel]
+        floor = noise_floor(params.sensor(channel), measured_step=quantisation_step(x) if x.size else 0.0,
+                            sample_step=step)  # fmt: skip
+        values[key] = sensor_noise(x, bounds=bounds, name=channel, source=source, floor=floor)
+        derived.append(key)
+    return KalmanNoise(
         **values,
         driver_torque_q=1.0 if k.driver_torque_q is None else float(k.driver_torque_q),
         rack_force_q=1.0 if k.rack_force_q is None else float(k.rack_force_q),
         derived=tuple(derived),
     )
-    if fit:
-        if n < 16:
-            raise DataError(f"{source}: too few samples ({n}) to fit kalman.{fit[0]}; set it in the parameter file")
-        try:
-            noise = _fit_noise(read, n, params.plant, noise, fit=tuple(fit), restarts=restarts)
-        except DataError as exc:
-            raise DataError(f"{source}: {exc}") from None
-    return noise
 
 
 # --- the passes ---------------------------------------------------------------
@@ -630,13 +803,15 @@ def _scaled(model, ss, noise, step_tolerance) -> _Scaled:
 
 
 def _forward(t, y1, y2, tm, *, model, ss, noise, plant, smooth, step_tolerance=STEP_TOLERANCE,
-             conv_tol=CONVERGENCE_TOLERANCE, lik_start=1):
+             conv_tol=CONVERGENCE_TOLERANCE, lik_start=1, nis_window=0):
     """Run the compiled passes over one gap-free segment.
 
-    Returns ``(out, stats, p_last)``: ``out`` of shape (3, m) holds the
+    Returns ``(out, stats, p_last, nis)``: ``out`` of shape (3, m) holds the
     filtered (or, with ``smooth``, smoothed) T_d, omega_t and F; ``stats`` as
     :data:`~epslog.observers.kalman_kernels.STATS`; ``p_last`` the filtered
-    covariance at the last sample (unscaled).
+    covariance at the last sample (unscaled); ``nis`` the mean NIS of each
+    channel over each full window of ``nis_window`` updates from
+    ``lik_start`` on, shape (2, w) (w = 0 without ``nis_window``).
     """
     from .kalman_kernels import kalman_forward, rts_backward
 
@@ -650,14 +825,18 @@ def _forward(t, y1, y2, tm, *, model, ss, noise, plant, smooth, step_tolerance=S
     gbuf, xpbuf = np.empty((cap, NX, NX)), np.empty((cap, NX))
     stats = np.zeros(5)
     p_last = np.empty((NX, NX))
+    nis = np.zeros((2, (m - max(lik_start, 1)) // nis_window if nis_window > 0 else 0))
     gbuf, xpbuf, count = kalman_forward(t, y1, y2, tm, *sc.args, x0, sc.p0, conv_tol, sc.sel, sc.scale, smooth, out,
                                         xf, flags, gbuf, xpbuf, stats, p_last, lik_start, np.empty(NX),
-                                        False)  # fmt: skip
+                                        False, nis, max(nis_window, 1))  # fmt: skip
     _raise_on_breakdown(count, t, stats)
     if smooth:
         rts_backward(t, tm, ss.h, sc.tt0, xf, flags, gbuf, xpbuf, count, sc.g_t, sc.sel, sc.scale, out, np.empty(NX))
     d = sc.d
-    return out, stats, d[:, None] * p_last * d[None, :]
+    return out, stats, d[:, None] * p_last * d[None, :], nis / max(nis_window, 1)
+
+
+_NO_NIS = np.zeros((2, 0))
 
 
 class KalmanStream:
@@ -709,7 +888,7 @@ class KalmanStream:
         steady = skip == 1 and np.array_equal(p0, sc.args[12])  # the pass before ended on the steady-state gain
         _, _, count = kalman_forward(t, *signals, *sc.args, x0, p0, CONVERGENCE_TOLERANCE, sc.sel, sc.scale, False,
                                      out, np.empty((0, NX)), np.zeros(0, np.int8), *empty, stats, self.p, 1,
-                                     self.x, steady)  # fmt: skip
+                                     self.x, steady, _NO_NIS, 1)  # fmt: skip
         _raise_on_breakdown(count, t, stats)
         self.last = (float(t[-1]), *(float(x[-1]) for x in signals))
         return out[:, skip:]
@@ -766,7 +945,7 @@ class SmootherStream:
         steady = skip == 1 and np.array_equal(p0, sc.args[12])
         gbuf, xpbuf, count = kalman_forward(t, *signals, *sc.args, x0.copy(), p0.copy(), CONVERGENCE_TOLERANCE, sc.sel,
                                             sc.scale, True, out, xf, flags, gbuf, xpbuf, stats, np.empty((NX, NX)), 1,
-                                            np.empty(NX), steady)  # fmt: skip
+                                            np.empty(NX), steady, _NO_NIS, 1)  # fmt: skip
         _raise_on_breakdown(count, t, stats)
         if self.xs_next is not None:
             xf[-1] = self.xs_next
@@ -840,44 +1019,106 @@ def run_kalman(
     t, (y1, y2, tm) = _checked_signals(time, wheel_velocity, torsion_bar_torque, motor_torque, source=source)
     n = t.shape[0]
     bounds = _segment_bounds(n, restarts)
+    monitor = noise is None
     if noise is None:
         noise = resolve_noise(t, y1, y2, tm, params, restarts=restarts, source=source)
-    model = continuous_model(params.plant)
-    est, stats, p_last = _run_segments(t, y1, y2, tm, bounds, model=model, noise=noise, plant=params.plant,
-                                       h_all=_log_step(t, bounds, source=source), smoother=smoother,
-                                       step_tolerance=step_tolerance, steady_state=steady_state)  # fmt: skip
+    monitor = monitor and checked(noise)
+    model, h_all, window = continuous_model(params.plant), _log_step(t, bounds, source=source), _window(n) * monitor
+    (est, stats, p_last), noise = monitored(
+        lambda noise: _run_segments(t, y1, y2, tm, bounds, model=model, noise=noise, plant=params.plant, h_all=h_all,
+                                    smoother=smoother, step_tolerance=step_tolerance, steady_state=steady_state,
+                                    nis_window=window),
+        noise, lambda raised: _refit(raised, _slicer(t, y1, y2, tm), n, params.plant, restarts), monitor=monitor,
+    )  # fmt: skip
+    if monitor:
+        warn_raised(noise, source)
     return KalmanResult(time=t, driver_torque=est[0], shaft_velocity=est[1], rack_force=est[2],
                         method="smoother" if smoother else "kalman", noise=noise, stats=stats,
                         covariance=p_last)  # fmt: skip
 
 
-def _run_segments(t, y1, y2, tm, bounds, *, model, noise, plant, h_all, smoother, step_tolerance, steady_state):
+def monitored(run, noise: KalmanNoise, refit, *, monitor: bool):
+    """``(run(noise), noise)``, the run checked for consistency and run again where it was not.
+
+    ``run(noise)`` gives ``(est, stats, p_last)``, ``stats.nis`` the windowed
+    NIS of each channel; a channel out of bounds
+    (:func:`~epslog.observers.kalman_noise.inconsistent_channels`) has its
+    noise raised, ``refit(noise)`` fits the densities again for it, and the
+    run is repeated, up to :data:`CHECK_ROUNDS` times.  Without ``monitor``
+    (noise levels passed in, to be used as they are), one run.  As for
+    :func:`consistent_noise`, only a derived sensor noise is raised.
+    """
+    for round_ in range(CHECK_ROUNDS + 1):
+        result = run(noise)
+        found = _inconsistent(result[1].nis, noise) if monitor else []
+        if not found or round_ == CHECK_ROUNDS:
+            break
+        # the excerpts the noise came from did not show it: raise it, fit again, run again
+        noise = refit(raised_noise(noise, found))
+    return result, noise
+
+
+def _window(updates: int) -> int:
+    from .kalman_noise import nis_window
+
+    return nis_window(updates)
+
+
+def _refit(noise: KalmanNoise, read, n: int, plant: PlantParams, restarts) -> KalmanNoise:
+    """``noise`` with the densities it derived fitted again (after its sensor noise was raised)."""
+    fit = tuple(k for k in ("driver_torque_q", "rack_force_q") if k in noise.derived)
+    return _fit_noise(read, n, plant, noise, fit=fit, restarts=restarts) if fit else noise
+
+
+def warn_raised(noise: KalmanNoise, source: str) -> None:
+    """One :class:`~epslog.errors.InconsistentNoiseWarning` naming the channels whose noise was raised, if any."""
+    if not noise.raised:
+        return
+    import warnings
+
+    from ..errors import InconsistentNoiseWarning
+
+    channel = {v: k for k, v in _NOISE_KEY.items()}
+    unit = {"wheel_velocity_noise": "rad/s", "torque_noise": "Nm"}
+    parts = [f"channel '{channel[r.key]}': its innovations ran above the noise model's bounds in "
+             f"{100 * r.fraction:.0f} % of the windows, so its noise was raised from {r.before:.3g} to "
+             f"{r.after:.3g} {unit[r.key]} and the filter run again" for r in noise.raised]  # fmt: skip
+    keys = ", ".join(f"[sensors.{channel[r.key]}] or kalman.{r.key}" for r in noise.raised)
+    warnings.warn(f"{source}: Kalman filter: {'; '.join(parts)} (describe the sensor in {keys} "
+                  "to set its noise; docs/kalman.md)", InconsistentNoiseWarning, stacklevel=3)  # fmt: skip
+
+
+def _run_segments(t, y1, y2, tm, bounds, *, model, noise, plant, h_all, smoother, step_tolerance, steady_state,
+                  nis_window=0):  # fmt: skip
     """The compiled passes over each gap-free segment ``bounds[i]:bounds[i + 1]``.
 
     Segments with one nominal step share its steady state.  Returns
     ``(est, stats, p_last)``: the estimates T_d, omega_t, F, shape (3, n);
-    the :class:`KalmanStats` of the run; the filtered covariance at the last
+    the :class:`KalmanStats` of the run (with the windowed NIS of every
+    segment, if ``nis_window``); the filtered covariance at the last
     sample, shape (7, 7).
     """
     cache: dict[float, SteadyState] = {}
     est = np.empty((3, t.shape[0]))
-    nominal, full, exact, quad, logdet, updates = [], 0, 0, 0.0, 0.0, 0
+    nominal, full, exact, quad, logdet, updates, windows = [], 0, 0, 0.0, 0.0, 0, []
     for a, b in zip(bounds[:-1], bounds[1:]):
         h0 = _nominal_step(t[a:b], h_all, step_tolerance=step_tolerance)
         if h0 not in cache:
             cache[h0] = solve_steady_state(model, noise, h0)
-        est[:, a:b], st, p_last = _forward(t[a:b], y1[a:b], y2[a:b], tm[a:b], model=model, ss=cache[h0], noise=noise,
-                          plant=plant, smooth=smoother, step_tolerance=step_tolerance,
-                          conv_tol=CONVERGENCE_TOLERANCE if steady_state else -1.0)  # fmt: skip
+        est[:, a:b], st, p_last, nis = _forward(t[a:b], y1[a:b], y2[a:b], tm[a:b], model=model, ss=cache[h0],
+                                                noise=noise, plant=plant, smooth=smoother,
+                                                step_tolerance=step_tolerance, nis_window=nis_window,
+                                                conv_tol=CONVERGENCE_TOLERANCE if steady_state else -1.0)  # fmt: skip
         nominal.append(h0)
         full += int(st[0])
         exact += int(st[1])
         quad += st[2]
         logdet += st[3]
         updates += int(st[4])
+        windows.append(nis)
     loglik = -0.5 * (quad + logdet + updates * 2 * np.log(2 * np.pi))
     stats = KalmanStats(nominal_steps=tuple(nominal), full_steps=full, exact_discretizations=exact,
-                        log_likelihood=float(loglik))  # fmt: skip
+                        log_likelihood=float(loglik), nis=np.concatenate(windows, axis=1))  # fmt: skip
     return est, stats, p_last
 
 
@@ -942,19 +1183,3 @@ def warm_up() -> None:
     with blas_probe_answered_no():  # the compiled loops use no BLAS: numba need not import scipy.linalg
         for smoother in (False, True):
             run_kalman(t, z, z, z, default_params(), noise=noise, smoother=smoother)
-
-
-def run_kalman_method(time, wheel_velocity, torsion_bar_torque, motor_torque, params, *, method: str, smoother: bool,
-                      restarts: Sequence[int] = (), source: str = "<memory>") -> Estimates:  # fmt: skip
-    """:func:`run_observers` for the Kalman filter or the RTS smoother (:mod:`epslog.observers.kalman`)."""
-    res = run_kalman(time, wheel_velocity, torsion_bar_torque, motor_torque, params,
-                     smoother=smoother, restarts=restarts, source=source)  # fmt: skip
-    return Estimates(
-        time=res.time,
-        driver_torque=res.driver_torque,
-        shaft_velocity=res.shaft_velocity,
-        rack_force=res.rack_force,
-        kappa5=np.full(res.time.shape, np.nan),
-        method=method,
-        diagnostics={"noise": res.noise},
-    )

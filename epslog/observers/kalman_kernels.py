@@ -376,7 +376,7 @@ def dare_doubling(phi, hm, qd, r, p_out):
 @numba.njit(cache=True, nogil=True, error_model="numpy")
 def kalman_forward(t, y1, y2, tm, a, b, gqg, sig_tm2, hm, r, h0, tol, tt0, phi0, qd0, kss, pss_post, sss,
                    x0, p0, conv_tol, sel, scale, smooth, out, xf, flags, gbuf, xpbuf, stats, p_last, lik_start,
-                   x_last, steady0):
+                   x_last, steady0, nis, nis_window):
     """One forward pass of the Kalman filter over a segment (no restarts inside).
 
     Parameters
@@ -433,6 +433,14 @@ def kalman_forward(t, y1, y2, tm, a, b, gqg, sig_tm2, hm, r, h0, tol, tt0, phi0,
         Start on the steady-state gain (``p0`` must then be ``pss_post``):
         a pass that continues one that ended on it (``p_last`` equal to
         ``pss_post``), so that the two give what one pass over both would.
+    nis : ndarray, shape (2, w)
+        Output (added to): the normalised innovation squared of each
+        channel, ``e_i^2 / S_ii``, summed over consecutive windows of
+        ``nis_window`` updates (window ``j`` holds the updates
+        ``1 + j nis_window ..``); updates past the last window are not
+        counted.  Shape (2, 0) to leave it out.
+    nis_window : int
+        Updates per window of ``nis`` (positive).
 
     Returns
     -------
@@ -495,6 +503,11 @@ def kalman_forward(t, y1, y2, tm, a, b, gqg, sig_tm2, hm, r, h0, tol, tt0, phi0,
     quad = 0.0
     logdet = 0.0
     nsteady = 0
+    inv0_ss = 1.0 / sss[0, 0]
+    inv1_ss = 1.0 / sss[1, 1]
+    nwin = nis.shape[1]
+    win = 0
+    in_win = 0
     for c in range(3):
         out[c, 0] = x[sel[c]] * scale[c]
     if smooth:
@@ -518,6 +531,13 @@ def kalman_forward(t, y1, y2, tm, a, b, gqg, sig_tm2, hm, r, h0, tol, tt0, phi0,
             if k >= lik_start:
                 quad += e0 * (si00 * e0 + si01 * e1) + e1 * (si01 * e0 + si11 * e1)
                 nsteady += 1
+            if win < nwin:
+                nis[0, win] += e0 * e0 * inv0_ss
+                nis[1, win] += e1 * e1 * inv1_ss
+                in_win += 1
+                if in_win == nis_window:
+                    win += 1
+                    in_win = 0
             if smooth:
                 flags[k] = 0
         else:
@@ -600,6 +620,13 @@ def kalman_forward(t, y1, y2, tm, a, b, gqg, sig_tm2, hm, r, h0, tol, tt0, phi0,
             if k >= lik_start:
                 quad += e0 * (si[0, 0] * e0 + si[0, 1] * e1) + e1 * (si[1, 0] * e0 + si[1, 1] * e1)
                 logdet += math.log(det)
+            if win < nwin:
+                nis[0, win] += e0 * e0 / s[0, 0]
+                nis[1, win] += e1 * e1 / s[1, 1]
+                in_win += 1
+                if in_win == nis_window:
+                    win += 1
+                    in_win = 0
             # Joseph form: P+ = (I - K H) P- (I - K H)' + K R K'
             for i in range(n):
                 for j in range(n):

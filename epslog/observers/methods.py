@@ -49,8 +49,11 @@ class Method:
         Those varied when ``--vary`` is not given.
     runner : str
         ``"module:function"`` that runs it over a whole log:
-        ``function(time, y1, y2, tm, params, *, method, restarts, source, **options)``
-        returning :class:`~epslog.observers.estimates.Estimates`.
+        ``function(time, y1, y2, tm, params, *, method, restarts, source, recorded, **options)``
+        returning :class:`~epslog.observers.estimates.Estimates` (``recorded``:
+        the inputs' own samples, :attr:`Log.recorded <epslog.log.Log.recorded>`;
+        a runner whose method does not take them gets them held on ``time``
+        instead, and an empty mapping).
     stream : str
         ``"module:function"`` that opens it on a log fed block by block,
         carrying its state across blocks:
@@ -67,6 +70,12 @@ class Method:
     fork_preload : bool
         Whether the batch's fork server loads it before forking workers
         (cheap: the loops built at install, no numba import).
+    own_clocks : bool
+        Whether it takes each input sample at its own instant where the
+        inputs came on clocks of their own (:attr:`Log.recorded
+        <epslog.log.Log.recorded>`); the others run on the log's time base
+        with those inputs held between their samples
+        (:mod:`epslog.observers.clocks`).
     options : tuple of (str, object)
         Keyword arguments passed to ``runner``, ``stream`` and
         ``loader``: what tells methods that share a runner apart.
@@ -92,6 +101,7 @@ class Method:
     loader: str
     tune_start: str
     fork_preload: bool = False
+    own_clocks: bool = False
     options: tuple[tuple[str, Any], ...] = field(default=())
 
     @property
@@ -100,11 +110,21 @@ class Method:
         return "kappa5" in self.outputs
 
 
-    def run(self, time, wheel_velocity, torsion_bar_torque, motor_torque, params, *, restarts=(), source="<memory>"):
-        """Run it over sampled signals (see :func:`epslog.observers.run_observers`)."""
-        return _resolve(self.runner)(time, wheel_velocity, torsion_bar_torque, motor_torque, params,
-                                     method=self.name, restarts=restarts, source=source,
-                                     **dict(self.options))  # fmt: skip
+    def run(self, time, wheel_velocity, torsion_bar_torque, motor_torque, params, *, restarts=(), source="<memory>",
+            recorded=None):  # fmt: skip
+        """Run it over sampled signals (see :func:`epslog.observers.run_observers`).
+
+        ``recorded``: the inputs' own samples where they came on clocks of
+        their own; a method that does not take them (:attr:`own_clocks`)
+        runs on ``time`` with them held between their samples.
+        """
+        signals = (wheel_velocity, torsion_bar_torque, motor_torque)
+        if recorded and not self.own_clocks:
+            from .clocks import held_inputs
+
+            signals, recorded = held_inputs(time, *signals, recorded), {}
+        return _resolve(self.runner)(time, *signals, params, method=self.name, restarts=restarts, source=source,
+                                     recorded=dict(recorded or {}), **dict(self.options))  # fmt: skip
 
     def open_stream(self, params, access):
         """Open it on a log fed block by block (:class:`~epslog.observers.streams.BlockAccess`).
@@ -163,7 +183,8 @@ _KALMAN = dict(
     tune_table="kalman",
     tunable=_KALMAN_KEYS,
     default_vary=("driver_torque_q", "rack_force_q"),
-    runner="epslog.observers.kalman:run_kalman_method",
+    own_clocks=True,
+    runner="epslog.observers.kalman_events:run_kalman_method",
     stream="epslog.observers.streams:open_kalman",
     loader="epslog.observers.run:load_kalman",
     tune_start="epslog.observers.run:kalman_start",

@@ -31,6 +31,7 @@ def run_observers(
     method: str = DEFAULT_METHOD,
     restarts: Sequence[int] = (),
     source: str = "<memory>",
+    recorded=None,
 ) -> Estimates:
     """Run the three observers (or a Kalman method) over sampled signals.
 
@@ -59,6 +60,12 @@ def run_observers(
     source : str
         Name of the log, for error messages of the Kalman methods (which
         derive their noise levels from the signals).
+    recorded : mapping, optional
+        The inputs that came on clocks of their own, as recorded
+        (:attr:`Log.recorded <epslog.log.Log.recorded>`): the Kalman methods
+        take each of their samples at its own instant, the paper's
+        observers run on ``time`` with them held between their samples
+        (:mod:`epslog.observers.clocks`).
 
     Returns
     -------
@@ -68,13 +75,18 @@ def run_observers(
         (:func:`~epslog.observers.estimates.without_friction`).
     """
     est = get_method(method).run(time, wheel_velocity, torsion_bar_torque, motor_torque, params,
-                                 restarts=restarts, source=source)  # fmt: skip
+                                 restarts=restarts, source=source, recorded=recorded)  # fmt: skip
     return without_friction(est, params)
 
 
 def run_sliding_mode(time, wheel_velocity, torsion_bar_torque, motor_torque, params, *, method: str, kernel: str,
-                     restarts: Sequence[int] = (), source: str = "<memory>") -> Estimates:  # fmt: skip
-    """:func:`run_observers` for the paper's observers with the compiled loop ``kernel``: one stream, one block."""
+                     restarts: Sequence[int] = (), source: str = "<memory>", recorded=None) -> Estimates:  # fmt: skip
+    """:func:`run_observers` for the paper's observers with the compiled loop ``kernel``: one stream, one block.
+
+    ``recorded`` is empty: their entry does not take the inputs' own
+    samples, and :meth:`Method.run <epslog.observers.methods.Method.run>`
+    has held them onto ``time`` already.
+    """
     t = np.ascontiguousarray(time, dtype=np.float64)
     n = t.shape[0]
     if not (np.shape(wheel_velocity) == np.shape(torsion_bar_torque) == np.shape(motor_torque) == (n,)):
@@ -94,6 +106,7 @@ def iter_observers(
     restarts: Sequence[int] = (),
     block: int = 131_072,
     source: str = "<memory>",
+    recorded=None,
 ) -> Iterator[Estimates]:
     """Run the estimator block by block: yields the estimates of consecutive blocks of samples.
 
@@ -118,7 +131,7 @@ def iter_observers(
     t = np.ascontiguousarray(time, dtype=np.float64)
     n = t.shape[0]
     access = BlockAccess.of_arrays(t, wheel_velocity, torsion_bar_torque, motor_torque, step=math.nan,
-                                   restarts=restarts, source=source)  # fmt: skip
+                                   restarts=restarts, source=source, recorded=recorded)  # fmt: skip
     _, y1, y2, tm = access.arrays
     edges = [0, *sorted({int(r) for r in restarts if 0 < int(r) < n}), n]
     with get_method(method).open_stream(params, access) as stream:
@@ -140,11 +153,13 @@ def estimate(
     See :func:`run_observers` for the parameters; ``params`` defaults to the
     built-in preset (:func:`epslog.params.load_params`), as for
     :func:`epslog.api.estimate_file`, and ``restarts`` to the log's own (the
-    samples after its gaps).
+    samples after its gaps).  The inputs the log recorded on clocks of their
+    own (:attr:`Log.recorded <epslog.log.Log.recorded>`) are taken as
+    :func:`run_observers` takes ``recorded``.
     """
     params = params if params is not None else load_params()
-    return run_observers(*_signals(log), params, method=method,
-                         restarts=log.restarts if restarts is None else restarts, source=log.source)  # fmt: skip
+    return run_observers(*_signals(log), params, method=method, restarts=log.restarts if restarts is None else restarts,
+                         source=log.source, recorded=log.recorded)  # fmt: skip
 
 
 def iter_estimate(
@@ -156,7 +171,7 @@ def iter_estimate(
 ) -> Iterator[Estimates]:
     """:func:`iter_observers` over a :class:`~epslog.log.Log`: its estimates block by block, restarting after its gaps."""
     return iter_observers(*_signals(log), params, method=method, restarts=log.restarts, block=block,
-                          source=log.source)  # fmt: skip
+                          source=log.source, recorded=log.recorded)  # fmt: skip
 
 
 def _signals(log: Log) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -208,14 +223,25 @@ def kalman_start(logs, params: Params, keys) -> dict[str, float]:
     as the methods derive it (:func:`epslog.observers.kalman.resolve_noise`),
     and the search starts from its median over the logs.
     """
-    from .kalman import resolve_noise
-
     given = {k: getattr(params.kalman, k) for k in keys}
     if all(v is not None for v in given.values()):
         return {k: float(v) for k, v in given.items()}
-    derived = [resolve_noise(*_signals(log), params, restarts=log.restarts, source=log.source) for log in logs]
+    derived = [_noise_of(log, params) for log in logs]
     return {k: float(v) if v is not None else float(np.median([getattr(n, k) for n in derived]))
             for k, v in given.items()}  # fmt: skip
+
+
+def _noise_of(log: Log, params: Params):
+    """The Kalman noise levels derived from ``log`` (on its inputs' own clocks where it recorded them)."""
+    from .clocks import recorded_inputs
+
+    if recorded_inputs(log.recorded):
+        from .kalman_events import clock_noise
+
+        return clock_noise(*_signals(log), params, recorded=log.recorded, restarts=log.restarts, source=log.source)
+    from .kalman import resolve_noise
+
+    return resolve_noise(*_signals(log), params, restarts=log.restarts, source=log.source)
 
 
 def preload(method: str = DEFAULT_METHOD):

@@ -23,7 +23,7 @@ whole-log run.
 from __future__ import annotations
 
 import tempfile
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -64,6 +64,10 @@ class BlockAccess:
         The whole log's time and signals where it is in memory.
     source : str
         The log's name, for messages.
+    recorded : mapping
+        The inputs that came on clocks of their own, as recorded
+        (:attr:`Log.recorded <epslog.log.Log.recorded>`); empty for a log on
+        one clock.  Such a log is in memory (a multi-rate file is read whole).
     """
 
     n: int
@@ -74,11 +78,14 @@ class BlockAccess:
     unit: Callable[[int], tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]] | None = None
     arrays: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None = None
     source: str = "<memory>"
+    recorded: Mapping = field(default_factory=dict)
 
     @classmethod
     def of_arrays(cls, time, wheel_velocity, torsion_bar_torque, motor_torque, *, step: float,
-                  restarts: Sequence[int] = (), source: str = "<memory>", unit_size: int = 131_072) -> BlockAccess:  # fmt: skip
-        """The access to a log held in memory, its pieces ``unit_size`` samples long."""
+                  restarts: Sequence[int] = (), source: str = "<memory>", unit_size: int = 131_072,
+                  recorded: Mapping | None = None) -> BlockAccess:  # fmt: skip
+        """The access to a log held in memory, its pieces ``unit_size`` samples long (``recorded``: its inputs'
+        own samples, where they came on clocks of their own)."""
         arrays = tuple(np.ascontiguousarray(x, dtype=np.float64)
                        for x in (time, wheel_velocity, torsion_bar_torque, motor_torque))  # fmt: skip
         n = arrays[0].shape[0]
@@ -89,8 +96,11 @@ class BlockAccess:
         def unit(i: int):
             return rows(i * unit_size, (i + 1) * unit_size)
 
+        from .clocks import recorded_inputs
+
         return cls(n=n, step=float(step), restarts=tuple(int(r) for r in restarts), rows=rows,
-                   units=-(-n // unit_size), unit=unit, arrays=arrays, source=source)  # fmt: skip
+                   units=-(-n // unit_size), unit=unit, arrays=arrays, source=source,
+                   recorded=recorded_inputs(recorded))  # fmt: skip
 
 
 class EstimatorStream:
@@ -148,9 +158,38 @@ class SlidingModeStream(EstimatorStream):
                          method=self.method, diagnostics={"gains": self.gains})  # fmt: skip
 
 
-def open_sliding_mode(params: Params, access: BlockAccess, *, method: str, kernel: str) -> SlidingModeStream:
-    """The stream of the paper's observers with the compiled loop ``kernel``: they run on any log."""
-    return SlidingModeStream(params, method=method, kernel=kernel)
+def open_sliding_mode(params: Params, access: BlockAccess, *, method: str, kernel: str) -> EstimatorStream:
+    """The stream of the paper's observers with the compiled loop ``kernel``: they run on any log.
+
+    Inputs that came on clocks of their own are held between their samples
+    (:func:`~epslog.observers.clocks.held_inputs`), whatever the blocks hold.
+    """
+    stream = SlidingModeStream(params, method=method, kernel=kernel)
+    if not access.recorded:
+        return stream
+    if access.arrays is None:
+        raise NotStreamable("inputs on clocks of their own are held from their samples, which a log in memory has")
+    from .clocks import held_inputs
+
+    return HeldStream(stream, held_inputs(*access.arrays, access.recorded))
+
+
+class HeldStream(EstimatorStream):
+    """A stream fed, in place of each block's inputs, those held from their own samples (the same rows)."""
+
+    def __init__(self, inner: EstimatorStream, held: tuple[np.ndarray, np.ndarray, np.ndarray]):
+        self.inner = inner
+        self.held = held
+        self.method = inner.method
+        self.pos = 0
+
+    def feed(self, time, wheel_velocity, torsion_bar_torque, motor_torque, *, restarts: Sequence[int] = ()) -> Estimates:
+        a, b = self.pos, self.pos + np.shape(time)[0]
+        self.pos = b
+        return self.inner.feed(time, *(x[a:b] for x in self.held), restarts=restarts)
+
+    def close(self) -> None:
+        self.inner.close()
 
 
 class SlicedStream(EstimatorStream):
@@ -175,10 +214,11 @@ class KalmanFilterStream(EstimatorStream):
     """
 
     def __init__(self, params: Params, access: BlockAccess, *, method: str):
-        from .kalman import KalmanStream, noise_from_excerpts
+        from .kalman import KalmanStream, noise_from_excerpts, warn_raised
 
         self.method = method
         self.noise = noise_from_excerpts(access.rows, access.n, params, source=access.source)
+        warn_raised(self.noise, access.source)
         self.stream = KalmanStream(params, self.noise, access.step)
 
     def feed(self, time, wheel_velocity, torsion_bar_torque, motor_torque, *, restarts: Sequence[int] = ()) -> Estimates:
@@ -201,12 +241,13 @@ class SmootherStream(EstimatorStream):
 
     def __init__(self, params: Params, access: BlockAccess, *, method: str):
         from .kalman import SmootherStream as Passes
-        from .kalman import noise_from_excerpts
+        from .kalman import noise_from_excerpts, warn_raised
 
         if access.unit is None or access.units < 1:
             raise NotStreamable("the smoother needs the log's pieces for its backward pass")
         self.method = method
         self.noise = noise_from_excerpts(access.rows, access.n, params, source=access.source)
+        warn_raised(self.noise, access.source)
         passes = Passes(params, self.noise, access.step)
         self.file = tempfile.TemporaryFile(prefix="epslog-smoother-")
         try:
@@ -243,13 +284,17 @@ def open_kalman(params: Params, access: BlockAccess, *, method: str, smoother: b
     ------
     NotStreamable
         A log with gaps, which is not in memory: each gap-free segment has a
-        nominal step of its own, which the whole-log run gives it.
+        nominal step of its own, which the whole-log run gives it.  Inputs
+        on clocks of their own, which are not in memory.
     """
     if access.arrays is not None:
-        from .kalman import run_kalman_method
+        from .kalman_events import run_kalman_method
 
         return SlicedStream(run_kalman_method(*access.arrays, params, method=method, smoother=smoother,
-                                              restarts=access.restarts, source=access.source))  # fmt: skip
+                                              restarts=access.restarts, source=access.source,
+                                              recorded=access.recorded))  # fmt: skip
+    if access.recorded:
+        raise NotStreamable("the Kalman methods take inputs on clocks of their own from a log in memory")
     if access.restarts:
         raise NotStreamable("the Kalman methods restart at gaps with a nominal step of their own")
     if smoother:

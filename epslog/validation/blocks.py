@@ -419,7 +419,7 @@ def memory_blocks(log: Log, settings: ValidationSettings, *, block: int | None =
     log.require(*REQUIRED)
     access = BlockAccess.of_arrays(log.time, log["wheel_velocity"], log["torsion_bar_torque"], log["motor_torque"],
                                    step=facts.step, restarts=log.restarts, source=source,
-                                   unit_size=max(size, 1))  # fmt: skip
+                                   unit_size=max(size, 1), recorded=log.recorded)  # fmt: skip
     return LogBlocks(facts=facts, blocks=blocks, access=access, whole=log if size >= n else None)
 
 

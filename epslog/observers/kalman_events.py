@@ -1,0 +1,611 @@
+"""The Kalman filter and smoother over inputs on clocks of their own: each sample taken at its own instant.
+
+A CAN recording carries ``y1``, ``y2`` and ``T_m`` in messages of their own,
+each on its own clock (10 ms apart, in phases of their own); a reader's
+alignment (:func:`epslog.align.series.align`) resamples them onto one time
+base and keeps the samples as they came in :attr:`Log.recorded
+<epslog.log.Log.recorded>`.  Interpolated values are not measurements
+(between two samples they carry no noise of their own, and an interpolated
+value mixes in the sample after it), so these methods do not read them:
+the filter walks the samples of the three channels in time order
+(:func:`~epslog.observers.kalman_event_kernels.kalman_events`), updating
+with ``y1`` and ``y2`` at their own instants, holding ``T_m`` from each of
+its samples to the next as the ECU holds it, and writing its estimates at
+the log's own time base.  ``docs/kalman.md`` ("Inputs on their own
+clocks") has the model; the noise levels are derived as for one clock
+(:mod:`epslog.observers.kalman`), from each channel's own samples.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from ..errors import DataError, ParameterError
+from ..numerics.stats import median
+from ..params import Params
+from .estimates import Estimates
+from .kalman import (
+    CONVERGENCE_TOLERANCE,
+    FIT_BURN_IN,
+    FIT_EXCERPTS,
+    FIT_SAMPLES,
+    I_F,
+    I_TD,
+    I_WT,
+    INITIAL_VARIANCE_FACTOR,
+    STEP_TOLERANCE,
+    KalmanNoise,
+    KalmanResult,
+    KalmanStats,
+    checked,
+    consistent_noise,
+    continuous_model,
+    fit_on_pieces,
+    measured_noise,
+    monitored,
+    solve_steady_state,
+    warn_raised,
+)
+
+#: The three inputs, in the order the passes take them.
+INPUTS = ("wheel_velocity", "torsion_bar_torque", "motor_torque")
+#: Ratio of consecutive rungs of the ladder of reference steps (a step is within 4 % of its rung).
+LADDER_RATIO = 0.92
+#: Rungs of the ladder: from the longest step of the segment down to 6e-8 of it.
+LADDER_RUNGS = 200
+#: Longest cycle of measurement slots looked for.
+MAX_SLOTS = 64
+#: Measurement instants the schedule is read from (in the middle of the log).
+SCHEDULE_INSTANTS = 4096
+#: Fraction of the instants that must repeat the cycle for it to be one.
+SCHEDULE_MATCH = 0.95
+#: Gain change per cycle at which the periodic Riccati recursion is taken as converged (relative).
+PERIODIC_TOLERANCE = 1e-11
+#: Most slot updates spent on the periodic steady state.
+PERIODIC_UPDATES = 400_000
+
+
+@dataclass(frozen=True, eq=False)
+class OwnClocks:
+    """The three inputs as they were sampled.
+
+    Attributes
+    ----------
+    samples : dict of str to (ndarray, ndarray)
+        For each of :data:`INPUTS`: its sample times [s] (on the log's time
+        axis) and values (SI), each shape (m,).
+    own : tuple of str
+        The inputs that came on clocks of their own (the rest are sampled at
+        the log's time base).
+    """
+
+    samples: dict
+    own: tuple[str, ...]
+
+    def steps(self) -> dict[str, float]:
+        """Each input's median sample step [s]."""
+        return {k: float(median(np.diff(t))) if t.size > 1 else math.nan for k, (t, _) in self.samples.items()}
+
+    def describe(self) -> str:
+        """``10 ms, 10 ms, 10 ms``: the inputs' own steps, in the order of :data:`INPUTS`."""
+        return ", ".join(f"{1e3 * h:.3g} ms" for h in self.steps().values())
+
+
+def own_clocks(time: np.ndarray, wheel_velocity, torsion_bar_torque, motor_torque,
+               recorded: Mapping[str, tuple[np.ndarray, np.ndarray]] | None) -> OwnClocks | None:  # fmt: skip
+    """The inputs on their own clocks where ``recorded`` (:attr:`Log.recorded <epslog.log.Log.recorded>`) holds any
+    of them, the others at ``time``; ``None`` where it holds none (a log on one clock)."""
+    recorded = recorded or {}
+    own = tuple(k for k in INPUTS if k in recorded)
+    if not own:
+        return None
+    samples = {}
+    for name, values in zip(INPUTS, (wheel_velocity, torsion_bar_torque, motor_torque)):
+        t, v = recorded[name] if name in recorded else (time, values)
+        samples[name] = (np.ascontiguousarray(t, dtype=np.float64), np.ascontiguousarray(v, dtype=np.float64))
+    return OwnClocks(samples=samples, own=own)
+
+
+# --- the schedule of the measurements ------------------------------------------------
+
+
+@dataclass(frozen=True, eq=False)
+class Schedule:
+    """The cycle of measurement slots (see :mod:`.kalman_event_kernels`): ``L`` of them, or none.
+
+    Attributes
+    ----------
+    mask : ndarray of int64, shape (L,)
+        The channels measured at each slot (bit 0: y1, bit 1: y2).
+    prev : ndarray of int64, shape (L,)
+        Those of the slot before.
+    dt : ndarray, shape (L,)
+        The step from the measurement before [s].
+    """
+
+    mask: np.ndarray
+    prev: np.ndarray
+    dt: np.ndarray
+
+
+def measurement_instants(t1: np.ndarray, t2: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The instants at which y1, y2 or both are measured (sorted), and which (bit 0: y1, bit 1: y2)."""
+    times = np.union1d(t1, t2)
+    mask = np.zeros(times.size, dtype=np.int64)
+    for bit, t in ((1, t1), (2, t2)):
+        idx = np.searchsorted(times, t)
+        mask[idx] |= bit
+    return times, mask
+
+
+def find_schedule(t1: np.ndarray, t2: np.ndarray, *, tol: float = STEP_TOLERANCE) -> Schedule:
+    """The shortest cycle that :data:`SCHEDULE_MATCH` of the measurement instants repeat (their channels, and
+    their step within ``tol``), read from :data:`SCHEDULE_INSTANTS` in the middle of the log; none (L = 0) if
+    no cycle of up to :data:`MAX_SLOTS` slots does."""
+    times, mask = measurement_instants(t1, t2)
+    none = Schedule(mask=np.zeros(0, np.int64), prev=np.zeros(0, np.int64), dt=np.zeros(0))
+    if times.size < 8:
+        return none
+    mid = times.size // 2
+    lo = max(1, mid - SCHEDULE_INSTANTS // 2)
+    hi = min(times.size, lo + SCHEDULE_INSTANTS)
+    steps = times[lo:hi] - times[lo - 1 : hi - 1]
+    masks = mask[lo:hi]
+    for length in range(1, min(MAX_SLOTS, steps.size // 4) + 1):
+        same = (masks[length:] == masks[:-length]) & (np.abs(steps[length:] - steps[:-length])
+                                                      <= tol * steps[:-length])  # fmt: skip
+        if np.mean(same) < SCHEDULE_MATCH:
+            continue
+        slot_mask = np.empty(length, np.int64)
+        slot_dt = np.empty(length)
+        for j in range(length):
+            m = masks[j::length]
+            values, counts = np.unique(m, return_counts=True)
+            slot_mask[j] = values[np.argmax(counts)]
+            slot_dt[j] = median(steps[j::length][m == slot_mask[j]])
+        return Schedule(mask=slot_mask, prev=np.roll(slot_mask, 1), dt=slot_dt)
+    return none
+
+
+# --- the model in the passes' coordinates ----------------------------------------------
+
+
+@dataclass(eq=False)
+class EventModel:
+    """What a pass needs of the model and the noise: scaled matrices, the ladder of steps, the periodic steady state.
+
+    Coordinates ``x = D xs`` as the single-rate passes use them, ``D`` the
+    steady-state prediction standard deviations at the nominal measurement
+    step.  The ladder's rungs are filled as the passes meet their steps,
+    and shared by every pass of one model (and noise).
+    """
+
+    d: np.ndarray
+    a: np.ndarray
+    b: np.ndarray
+    gqg: np.ndarray
+    sig_u2: float
+    hm: np.ndarray
+    r: np.ndarray
+    p0: np.ndarray
+    sel: np.ndarray
+    scale: np.ndarray
+    tab_h: np.ndarray
+    log_top: float
+    log_ratio: float
+    tab_tt: np.ndarray
+    tab_phi: np.ndarray
+    tab_qd: np.ndarray
+    tab_have: np.ndarray
+    slots: tuple = field(default=())
+    periodic_cycles: int = -1
+    slot_pinv: np.ndarray = field(default_factory=lambda: np.zeros((0, 1, 1)))
+
+    @classmethod
+    def build(cls, params: Params, noise: KalmanNoise, *, h: float, top: float, schedule: Schedule) -> EventModel:
+        """The model at nominal measurement step ``h`` [s], a ladder from ``top`` [s] down, the slots of ``schedule``.
+
+        Raises
+        ------
+        ParameterError
+            No steady state at ``h``.
+        """
+        model = continuous_model(params.plant)
+        ss = solve_steady_state(model, noise, h)
+        d = np.sqrt(np.diag(ss.P_prior))
+        di = 1.0 / d
+        n = d.size
+        gqg = model.G @ np.diag([noise.driver_torque_q, noise.rack_force_q]) @ model.G.T
+        sel = np.array([I_TD, I_WT, I_F], dtype=np.int64)
+        tab_h = top * LADDER_RATIO ** np.arange(LADDER_RUNGS)
+        em = cls(d=d, a=np.ascontiguousarray(di[:, None] * model.A * d[None, :]), b=np.ascontiguousarray(di * model.B),
+                 gqg=np.ascontiguousarray(di[:, None] * gqg * di[None, :]), sig_u2=noise.motor_torque_noise**2,
+                 hm=np.ascontiguousarray(model.H * d[None, :]), r=ss.R,
+                 p0=np.diag(INITIAL_VARIANCE_FACTOR * np.diag(ss.P_prior) * di * di), sel=sel, scale=d[sel].copy(),
+                 tab_h=tab_h, log_top=math.log(top), log_ratio=math.log(LADDER_RATIO),
+                 tab_tt=np.zeros((LADDER_RUNGS, 4, n + 1, n)), tab_phi=np.zeros((LADDER_RUNGS, n, n)),
+                 tab_qd=np.zeros((LADDER_RUNGS, n, n)), tab_have=np.zeros(LADDER_RUNGS, np.int8))  # fmt: skip
+        em.slots, em.periodic_cycles = em._periodic(schedule, di[:, None] * ss.P_post * di[None, :])
+        return em
+
+    def _periodic(self, schedule: Schedule, p_init: np.ndarray):
+        """The slots' arrays for the pass, with their periodic steady state; no slots where it does not converge."""
+        from .kalman_event_kernels import periodic_steady_state
+        from .kalman_kernels import discretize_exact
+
+        nslots, n = schedule.mask.size, self.d.size
+        empty = (np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(0), *(np.zeros((0, n, n)),) * 2,
+                 np.zeros((0, n, 2)), np.zeros((0, n, n)), np.zeros((0, 2, 2)))  # fmt: skip
+        if nslots == 0:
+            return empty, -1
+        phi, qd = np.empty((nslots, n, n)), np.empty((nslots, n, n))
+        for j, h in enumerate(schedule.dt):
+            discretize_exact(self.a, self.b, self.gqg, self.sig_u2, float(h), phi[j], np.empty(n), qd[j])
+        k, ppost, pprior, s = (np.zeros((nslots, n, 2)), np.zeros((nslots, n, n)), np.zeros((nslots, n, n)),
+                               np.zeros((nslots, 2, 2)))  # fmt: skip
+        cycles = periodic_steady_state(schedule.mask, phi, qd, self.hm, self.r, np.ascontiguousarray(p_init),
+                                       PERIODIC_TOLERANCE, max(8, PERIODIC_UPDATES // nslots), k, ppost, pprior, s)
+        if cycles < 0:
+            return empty, -1
+        self.slot_pinv = np.ascontiguousarray(np.linalg.inv(pprior))
+        return (schedule.mask, schedule.prev, schedule.dt, phi, qd, k, ppost, s), cycles
+
+
+# --- the passes ------------------------------------------------------------------------
+
+
+@dataclass(eq=False)
+class Segment:
+    """One gap-free stretch of the log for a pass: its output instants and the inputs' samples after its start.
+
+    Attributes
+    ----------
+    t_out : ndarray, shape (m,)
+        Output instants [s] (its first is the pass's start).
+    t1, v1, t2, v2, tu, vu : ndarray
+        The samples of y1, y2 and T_m after ``t_out[0]`` up to ``t_out[-1]``.
+    start : tuple of float
+        y1, y2 and T_m in effect at ``t_out[0]`` (each channel's last sample
+        at or before it), which the initial state is made of.
+    """
+
+    t_out: np.ndarray
+    t1: np.ndarray
+    v1: np.ndarray
+    t2: np.ndarray
+    v2: np.ndarray
+    tu: np.ndarray
+    vu: np.ndarray
+    start: tuple[float, float, float]
+
+    @classmethod
+    def of(cls, clocks: OwnClocks, t_out: np.ndarray) -> Segment:
+        """The segment of ``clocks`` over the output instants ``t_out``."""
+        t0, t1_ = float(t_out[0]), float(t_out[-1])
+        parts, start = [], []
+        for name in INPUTS:
+            t, v = clocks.samples[name]
+            i = int(np.searchsorted(t, t0, side="right"))
+            j = int(np.searchsorted(t, t1_, side="right"))
+            parts += [t[i:j], v[i:j]]
+            start.append(float(v[i - 1] if i > 0 else v[0]))
+        return cls(t_out, *parts, start=tuple(start))
+
+
+def _pass(seg: Segment, em: EventModel, plant, *, lik_t: float, nis_window: int,
+          conv_tol: float = CONVERGENCE_TOLERANCE, smooth: bool = False):  # fmt: skip
+    """The filter (``smooth``: the smoother) over ``seg``: ``(out (3, m), stats, windows, p_last)``, windows the
+    mean NIS of each channel per full window of ``nis_window`` of its updates at or after ``lik_t`` (none
+    without ``nis_window``), ``p_last`` the filtered covariance at the last measurement (unscaled)."""
+    from .kalman import _initial_state
+    from .kalman_event_kernels import kalman_events
+
+    x0 = _initial_state(*seg.start, plant) * (1.0 / em.d)
+    m = seg.t_out.shape[0]
+    out, stats = np.empty((3, m)), np.zeros(6)
+    counts = [int(np.count_nonzero(t >= lik_t)) for t in (seg.t1, seg.t2)]
+    nwin = [c // nis_window if nis_window > 0 else 0 for c in counts]
+    nis = np.zeros((2, max(nwin)))
+    n = em.d.size
+    j = seg.t1.size + seg.t2.size + 1 if smooth else 0
+    store = (np.zeros(j), np.zeros((j, n)), np.zeros((j, n)), *(np.zeros(j, np.int64) for _ in range(4)),
+             np.zeros((256 if smooth else 0, n, n)), np.zeros((256 if smooth else 0, n, n)))  # fmt: skip
+    p_last = np.empty((n, n))
+    fb_pinv, fb_ppost, count = kalman_events(seg.t_out, seg.t1, seg.v1, seg.t2, seg.v2, seg.tu, seg.vu, seg.start[2],
+                                             em.a, em.b, em.gqg, em.sig_u2, em.hm, em.r, em.tab_h, em.log_top,
+                                             em.log_ratio, em.tab_tt, em.tab_phi, em.tab_qd, em.tab_have, *em.slots,
+                                             STEP_TOLERANCE, conv_tol, x0, em.p0, em.sel, em.scale, out, stats, nis,
+                                             max(nis_window, 1), lik_t, smooth, *store, p_last)  # fmt: skip
+    if count < 0:
+        raise ParameterError(f"the Kalman recursion broke down near t = {stats[5]:.6g} s: a covariance is no longer "
+                             "positive definite (check the [plant] and [kalman] values)")  # fmt: skip
+    if smooth:
+        from .kalman_event_kernels import rts_events
+
+        slots = em.slots
+        rts_events(seg.t_out, seg.tu, seg.vu, seg.start[2], em.a, em.b, em.gqg, em.sig_u2, em.tab_h, em.log_top,
+                   em.log_ratio, em.tab_tt, em.tab_phi, em.tab_qd, em.tab_have, slots[3], slots[6], em.slot_pinv,
+                   count, *store[:7], fb_pinv, fb_ppost, em.sel, em.scale, out)  # fmt: skip
+    windows = [nis[c, : nwin[c]] / max(nis_window, 1) for c in range(2)]
+    return out, stats, windows, em.d[:, None] * p_last * em.d[None, :]
+
+
+@dataclass(eq=False)
+class EventPieces:
+    """The excerpts the noise fit and the consistency check filter (:func:`~epslog.observers.kalman.fit_on_pieces`),
+    as :class:`~epslog.observers.kalman.FitPieces` for one clock: each from the initial state, its first
+    :data:`~epslog.observers.kalman.FIT_BURN_IN` seconds left out."""
+
+    segments: list
+    params: Params
+    h: float
+    top: float
+    schedule: Schedule
+
+    def evaluate(self, model, plant, noise: KalmanNoise, *, check: bool = False):
+        """``(-2 log-likelihood, windows)`` of the pieces under ``noise`` (see ``FitPieces.evaluate``)."""
+        from .kalman_noise import nis_window
+
+        em = EventModel.build(self.params, noise, h=self.h, top=self.top, schedule=self.schedule)
+        total, windows = 0.0, [[], []]
+        for seg in self.segments:
+            lik_t = float(seg.t_out[0]) + min(FIT_BURN_IN, 0.25 * float(seg.t_out[-1] - seg.t_out[0]))
+            window = nis_window(min(seg.t1.size, seg.t2.size) // 2) if check else 0
+            _, stats, w, _ = _pass(seg, em, plant, lik_t=lik_t, nis_window=window)
+            total += stats[2] + stats[3]
+            for c in range(2):
+                windows[c].append(w[c])
+        return total, [np.concatenate(w) for w in windows]
+
+
+def _pieces(clocks: OwnClocks, time: np.ndarray, bounds: list[int], params: Params, *, h: float, top: float,
+            schedule: Schedule) -> EventPieces:  # fmt: skip
+    """The fit's excerpts of the log: as for one clock (up to :data:`FIT_SAMPLES` outputs in :data:`FIT_EXCERPTS`
+    pieces), each with only its first and last output instant (the fit needs no estimates)."""
+    from .kalman import _excerpts
+
+    segments = []
+    for a, b in _excerpts(bounds, FIT_SAMPLES, FIT_EXCERPTS):
+        if b - a >= 16:
+            segments.append(Segment.of(clocks, np.array([time[a], time[b - 1]])))
+    if not segments:
+        raise DataError("too few samples between gaps to fit the Kalman filter's process noise; "
+                        "set kalman.driver_torque_q and kalman.rack_force_q in the parameter file")  # fmt: skip
+    return EventPieces(segments=segments, params=params, h=h, top=top, schedule=schedule)
+
+
+# --- the run ---------------------------------------------------------------------------
+
+
+@dataclass(eq=False)
+class Clocks:
+    """A log's inputs on their clocks, cut into its gap-free segments, and what the passes derive from them.
+
+    Attributes
+    ----------
+    clocks : OwnClocks
+    time : ndarray, shape (n,)
+        The log's time base (the output instants).
+    bounds : list of int
+        Its segments' boundaries ``[0, ..., n]``.
+    h : float
+        The nominal measurement step: the median step of y2's samples [s].
+    top : float
+        The longest step a pass can meet [s] (the ladder's top rung).
+    schedule : Schedule
+        The cycle of measurement slots.
+    """
+
+    clocks: OwnClocks
+    time: np.ndarray
+    bounds: list
+    h: float = field(init=False)
+    top: float = field(init=False)
+    schedule: Schedule = field(init=False)
+
+    def __post_init__(self) -> None:
+        (t1, _), (t2, _) = self.clocks.samples[INPUTS[0]], self.clocks.samples[INPUTS[1]]
+        self.h = float(median(np.diff(t2))) if t2.size > 1 else float(median(np.diff(self.time)))
+        longest = 0.0
+        for a, b in zip(self.bounds[:-1], self.bounds[1:]):
+            if b - a < 2:
+                continue
+            t0, t_end = self.time[a], self.time[b - 1]
+            longest = max(longest, float(np.max(np.diff(self.time[a:b]))))
+            for t, _ in self.clocks.samples.values():
+                inside = t[(t >= t0) & (t <= t_end)]
+                edges = np.concatenate(([t0], inside, [t_end]))
+                longest = max(longest, float(np.max(np.diff(edges))))
+        self.top = 1.05 * max(longest, self.h)
+        self.schedule = find_schedule(t1, t2)
+
+    def segments(self):
+        """The :class:`Segment` of each gap-free stretch, with its bounds ``(a, b)``."""
+        for a, b in zip(self.bounds[:-1], self.bounds[1:]):
+            yield (a, b), Segment.of(self.clocks, self.time[a:b])
+
+    def model(self, params: Params, noise: KalmanNoise) -> EventModel:
+        return EventModel.build(params, noise, h=self.h, top=self.top, schedule=self.schedule)
+
+
+def resolve_clock_noise(c: Clocks, params: Params, *, source: str) -> KalmanNoise:
+    """The noise levels of a run over inputs on their own clocks: as :func:`~epslog.observers.kalman.resolve_noise`,
+    each sensor's noise measured on the channel's own samples (its quantisation step and third differences at
+    its own rate), the densities fitted and the result checked on the fit's excerpts (:class:`EventPieces`)."""
+    from .kalman import NOISE_EXCERPTS, NOISE_SAMPLES, _excerpts
+
+    k = params.kalman
+    columns = {}
+    for name in INPUTS:
+        t, v = c.clocks.samples[name]
+        own = [0, *(int(np.searchsorted(t, c.time[r])) for r in c.bounds[1:-1]), t.size]
+        parts = _excerpts(own, NOISE_SAMPLES, NOISE_EXCERPTS)
+        values = np.concatenate([v[a:b] for a, b in parts]) if parts else np.empty(0)
+        bounds = np.concatenate([[0], np.cumsum([b - a for a, b in parts])]).astype(int).tolist()
+        step = float(median(np.diff(t))) if t.size > 1 else math.nan
+        columns[name] = (values, bounds, step)
+
+    noise = measured_noise(columns, params, source=source)
+    if k.motor_torque_noise is None and INPUTS[2] in c.clocks.own:
+        noise = replace(noise, motor_torque_noise=held_input_noise(*columns[INPUTS[2]][:2], noise.motor_torque_noise))
+    fit = tuple(key for key in ("driver_torque_q", "rack_force_q") if getattr(k, key) is None)
+    try:
+        pieces = _pieces(c.clocks, c.time, c.bounds, params, h=c.h, top=c.top, schedule=c.schedule)
+    except DataError as exc:
+        if fit:
+            raise DataError(f"{source}: {exc}") from None
+        return noise
+    if fit:
+        noise = fit_on_pieces(pieces, params.plant, noise, fit=fit)
+    return consistent_noise(pieces, params.plant, noise, fit=fit)
+
+
+def held_input_noise(values: np.ndarray, bounds: Sequence[int], sensor: float) -> float:
+    """The noise of an input held between samples of its own [unit]: its sensor's, and how far it moves meanwhile.
+
+    Between two samples ``dt`` apart the input held at the first moves
+    on; a ramp over the hold is off by ``Delta^2 / 3`` in the mean square
+    over it, ``Delta`` its change from one sample to the next, whose mean
+    square (less the ``2 sensor^2`` of the two samples' own noise) the
+    samples give.  The input's process noise is the two together.
+    """
+    steps = [np.diff(values[a:b]) for a, b in zip(bounds[:-1], bounds[1:]) if b - a >= 2]
+    if not steps:
+        return sensor
+    d = np.concatenate(steps)
+    drift = max(0.0, float(np.mean(d * d)) - 2.0 * sensor * sensor) / 3.0
+    return math.sqrt(sensor * sensor + drift)
+
+
+def run_on_clocks(c: Clocks, params: Params, noise: KalmanNoise, *, smoother: bool, nis_window: int = 0):
+    """The filter (or smoother) over every segment: ``(est (3, n), stats, p_last)``."""
+    est = np.empty((3, c.time.size))
+    em = c.model(params, noise)
+    full = rungs = 0
+    quad = logdet = comps = 0.0
+    windows: list[list[np.ndarray]] = [[], []]
+    for (a, b), seg in c.segments():
+        est[:, a:b], st, w, p_last = _pass(seg, em, params.plant, lik_t=float(seg.t_out[0]), nis_window=nis_window,
+                                           smooth=smoother)  # fmt: skip
+        full += int(st[0])
+        rungs += int(st[1])
+        quad += st[2]
+        logdet += st[3]
+        comps += st[4]
+        for ch in range(2):
+            windows[ch].append(w[ch])
+    loglik = -0.5 * (quad + logdet + comps * math.log(2 * math.pi))
+    stats = KalmanStats(nominal_steps=tuple(float(h) for h in c.schedule.dt), full_steps=full,
+                        exact_discretizations=rungs, log_likelihood=float(loglik),
+                        nis=[np.concatenate(w) for w in windows])  # fmt: skip
+    return est, stats, p_last
+
+
+def run_kalman_clocks(time, wheel_velocity, torsion_bar_torque, motor_torque, params: Params, *,
+                      recorded: Mapping[str, tuple[np.ndarray, np.ndarray]], smoother: bool = False,
+                      restarts: Sequence[int] = (), noise: KalmanNoise | None = None,
+                      source: str = "<memory>") -> KalmanResult:  # fmt: skip
+    """:func:`~epslog.observers.kalman.run_kalman` over inputs that came on clocks of their own.
+
+    Parameters
+    ----------
+    time : ndarray, shape (n,)
+        The log's time base [s]: where the estimates are written.
+    wheel_velocity, torsion_bar_torque, motor_torque : ndarray, shape (n,)
+        The inputs on ``time`` (those not in ``recorded`` are taken as
+        sampled there; the others are not read, but the start of each
+        segment takes its first values from their samples).
+    recorded : mapping
+        :attr:`Log.recorded <epslog.log.Log.recorded>`: each input's own
+        ``(time, values)``.
+    smoother, restarts, noise, source
+        As for :func:`~epslog.observers.kalman.run_kalman`; derived noise
+        levels are checked against the filter's innovations and raised,
+        with one warning, where they understate them.
+
+    Returns
+    -------
+    KalmanResult
+        The estimates at ``time``.
+    """
+    from .kalman import _checked_signals, _segment_bounds
+
+    t, signals = _checked_signals(time, wheel_velocity, torsion_bar_torque, motor_torque, source=source)
+    clocks = own_clocks(t, *signals, recorded)
+    if clocks is None:
+        from .kalman import run_kalman
+
+        return run_kalman(t, *signals, params, smoother=smoother, restarts=restarts, noise=noise, source=source)
+    _check_own(clocks, source)
+    c = Clocks(clocks=clocks, time=t, bounds=_segment_bounds(t.size, restarts))
+    monitor = noise is None
+    if noise is None:
+        noise = resolve_clock_noise(c, params, source=source)
+    monitor = monitor and checked(noise)
+    window = _window(c) if monitor else 0
+
+    def refit(noise):
+        fit = tuple(k for k in ("driver_torque_q", "rack_force_q") if k in noise.derived)
+        if not fit:
+            return noise
+        return fit_on_pieces(_pieces(clocks, t, c.bounds, params, h=c.h, top=c.top, schedule=c.schedule),
+                             params.plant, noise, fit=fit)  # fmt: skip
+
+    (est, stats, p_last), noise = monitored(lambda noise: run_on_clocks(c, params, noise, smoother=smoother,
+                                                                        nis_window=window),
+                                            noise, refit, monitor=monitor)  # fmt: skip
+    if monitor:
+        warn_raised(noise, source)
+    return KalmanResult(time=t, driver_torque=est[0], shaft_velocity=est[1], rack_force=est[2],
+                        method="smoother" if smoother else "kalman", noise=noise, stats=stats,
+                        covariance=p_last)  # fmt: skip
+
+
+def _window(c: Clocks) -> int:
+    from .kalman_noise import nis_window
+
+    return nis_window(min(c.clocks.samples[INPUTS[0]][0].size, c.clocks.samples[INPUTS[1]][0].size))
+
+
+def _check_own(clocks: OwnClocks, source: str) -> None:
+    """Each recorded input's samples: finite, strictly increasing in time, at least two."""
+    for name in clocks.own:
+        t, v = clocks.samples[name]
+        if t.shape != v.shape or t.size < 2:
+            raise DataError(f"{source}: the recorded samples of channel '{name}' are fewer than two or of "
+                            "mismatched shapes")  # fmt: skip
+        bad = np.flatnonzero(~(np.isfinite(v) & np.isfinite(t)))
+        if bad.size:
+            raise DataError(f"{source}: channel '{name}' has a non-finite recorded sample at its sample "
+                            f"{int(bad[0])}")  # fmt: skip
+        if not np.all(np.diff(t) > 0):
+            raise DataError(f"{source}: the recorded samples of channel '{name}' are not in increasing time order")
+
+
+def run_kalman_method(time, wheel_velocity, torsion_bar_torque, motor_torque, params, *, method: str, smoother: bool,
+                      restarts: Sequence[int] = (), source: str = "<memory>", recorded=None) -> Estimates:  # fmt: skip
+    """The runner of the Kalman methods (:data:`~epslog.observers.methods.METHODS`): over the inputs' own samples
+    where they came on clocks of their own (``recorded``), else over the log as it is."""
+    res = run_kalman_clocks(time, wheel_velocity, torsion_bar_torque, motor_torque, params, recorded=recorded or {},
+                            smoother=smoother, restarts=restarts, source=source)  # fmt: skip
+    return Estimates(time=res.time, driver_torque=res.driver_torque, shaft_velocity=res.shaft_velocity,
+                     rack_force=res.rack_force, kappa5=np.full(res.time.shape, np.nan), method=method,
+                     diagnostics={"noise": res.noise})  # fmt: skip
+
+
+def clock_noise(time, wheel_velocity, torsion_bar_torque, motor_torque, params: Params, *,
+                recorded: Mapping, restarts: Sequence[int] = (), source: str = "<memory>") -> KalmanNoise:  # fmt: skip
+    """:func:`~epslog.observers.kalman.resolve_noise` of a log whose inputs came on clocks of their own."""
+    from .kalman import _checked_signals, _segment_bounds, resolve_noise
+
+    t, signals = _checked_signals(time, wheel_velocity, torsion_bar_torque, motor_torque, source=source)
+    clocks = own_clocks(t, *signals, recorded)
+    if clocks is None:
+        return resolve_noise(t, *signals, params, restarts=restarts, source=source)
+    _check_own(clocks, source)
+    return resolve_clock_noise(Clocks(clocks=clocks, time=t, bounds=_segment_bounds(t.size, restarts)), params,
+                               source=source)  # fmt: skip
