@@ -131,10 +131,18 @@ def estimate_file(
 
 
 def _clocks(log: Log, method: str) -> str | None:
-    """How ``method`` took the inputs ``log`` recorded on clocks of their own, in one line (or ``None``)."""
-    from ..observers.clocks import clock_note
+    """How ``method`` took inputs that came on clocks of their own, in one line (or ``None``): those ``log``
+    recorded, or, for a method that takes each sample at its own instant, those the file resampled."""
+    from ..observers.clocks import clock_note, recorded_inputs
 
-    return clock_note(log.time, log.recorded, method=method, own_clocks=get_method(method).own_clocks)
+    own_clocks = get_method(method).own_clocks
+    if recorded_inputs(log.recorded) or not own_clocks:
+        return clock_note(log.time, log.recorded, method=method, own_clocks=own_clocks)
+    from ..observers.kalman_events import input_samples
+
+    samples, how = input_samples(log.time, log["wheel_velocity"], log["torsion_bar_torque"], log["motor_torque"],
+                                 restarts=log.restarts)  # fmt: skip
+    return clock_note(log.time, samples, method=method, own_clocks=True, resampled=how == "resampled")
 
 
 def _check_estimate_outputs(output, rrd, suffixes) -> None:

@@ -52,19 +52,26 @@ def _ms(step: float) -> str:
     return f"{1e3 * step:.3g} ms"
 
 
-def clock_note(time: np.ndarray, recorded: Mapping | None, *, method: str, own_clocks: bool) -> str | None:
+def clock_note(time: np.ndarray, samples: Mapping | None, *, method: str, own_clocks: bool,
+               resampled: bool = False) -> str | None:  # fmt: skip
     """One line on how ``method`` takes inputs that came on clocks of their own; ``None`` for a log on one clock.
 
-    ``inputs on their own clocks (10 ms, 10 ms, 1 ms): kalman takes each
-    sample at its own instant`` (the inputs' median steps, in the order of
-    :data:`INPUTS`, those on the log's time base at its step), or
-    ``observers on the 1 ms grid, inputs held``.
+    ``samples``: the inputs' own samples (:attr:`Log.recorded
+    <epslog.log.Log.recorded>`, or, with ``resampled``, those rebuilt from
+    the rasters of a file that resampled them,
+    :func:`epslog.observers.rasters.resampled_inputs`).  ``inputs on their
+    own clocks (10 ms, 10 ms, 1 ms): kalman takes each sample at its own
+    instant`` (the inputs' median steps, in the order of :data:`INPUTS`,
+    those on the log's time base at its step), ``inputs resampled by the
+    file from rasters of their own (...): ...``, or ``observers on the 1 ms
+    grid, inputs held``.
     """
-    own = recorded_inputs(recorded)
+    own = recorded_inputs(samples)
     if not own:
         return None
     grid = median(np.diff(time)) if np.size(time) > 1 else float("nan")
     if not own_clocks:
         return f"observers on the {_ms(grid)} grid, inputs held"
     steps = [median(np.diff(own[k][0])) if k in own and own[k][0].size > 1 else grid for k in INPUTS]
-    return f"inputs on their own clocks ({', '.join(_ms(h) for h in steps)}): {method} takes each sample at its own instant"
+    where = "resampled by the file from rasters of their own" if resampled else "on their own clocks"
+    return f"inputs {where} ({', '.join(_ms(h) for h in steps)}): {method} takes each sample at its own instant"

@@ -66,6 +66,10 @@ STATES = (
 )  # fmt: skip
 I_WS, I_WT, I_TAU, I_TD, I_DTD, I_F, I_DF = range(len(STATES))
 NX = len(STATES)
+#: The states of the model where ``y1`` is the steering-wheel angle (a velocity differenced from a quantised
+#: angle, :mod:`epslog.observers.kalman_events`): :data:`STATES` and the angle [rad].
+ANGLE_STATES = (*STATES, "wheel_angle")
+I_PHI = NX
 
 #: Relative deviation of a step from the segment's nominal step up to which the
 #: nominal (steady-state) covariance and gains are used.
@@ -129,6 +133,12 @@ class KalmanNoise:
         the parameter file).
     raised : tuple of Raised
         The sensor noise levels raised by the consistency check, and from what.
+    wheel_angle_noise : float or None
+        Where ``y1`` is a velocity differenced from a quantised angle and the
+        model takes the angle it was made from (:data:`ANGLE_STATES`): the
+        standard deviation of that angle's noise [rad], which is then y1's
+        measurement noise in place of ``wheel_velocity_noise``; ``None``
+        otherwise.
     """
 
     wheel_velocity_noise: float
@@ -138,6 +148,17 @@ class KalmanNoise:
     rack_force_q: float
     derived: tuple[str, ...] = ()
     raised: tuple[Raised, ...] = ()
+    wheel_angle_noise: float | None = None
+
+    @property
+    def y1_noise(self) -> float:
+        """The standard deviation of y1's measurement noise: the angle's where y1 is measured as one."""
+        return self.wheel_velocity_noise if self.wheel_angle_noise is None else self.wheel_angle_noise
+
+    @property
+    def y1_key(self) -> str:
+        """The name of the field :attr:`y1_noise` is."""
+        return "wheel_velocity_noise" if self.wheel_angle_noise is None else "wheel_angle_noise"
 
     def to_params(self) -> KalmanParams:
         """These values as a ``[kalman]`` table (every key set)."""
@@ -228,27 +249,34 @@ class ContinuousModel:
     H: np.ndarray
 
 
-def continuous_model(plant: PlantParams) -> ContinuousModel:
+def continuous_model(plant: PlantParams, *, angle: bool = False) -> ContinuousModel:
     """The plant (3) in the states of :data:`STATES`, with T_d and F as integrated random walks.
 
     The plant's rows and the input and measurement columns are the entries of
     :class:`epslog.model.StateSpace`; the rows of the two random walks are
-    this filter's own.
+    this filter's own.  With ``angle``, the states of :data:`ANGLE_STATES`:
+    the wheel's angle ``d phi_s/dt = omega_s`` as an eighth, which ``y1``
+    measures in place of ``omega_s``.
     """
     plant_ss = StateSpace.from_plant(plant)
     plant_states = [I_WS, I_WT, I_TAU]
-    A = np.zeros((NX, NX))
+    nx = NX + 1 if angle else NX
+    A = np.zeros((nx, nx))
     A[np.ix_(plant_states, plant_states)] = plant_ss.A
     A[np.ix_(plant_states, [I_TD, I_F])] = plant_ss.D
     A[I_TD, I_DTD] = 1.0
     A[I_F, I_DF] = 1.0
-    B = np.zeros(NX)
+    B = np.zeros(nx)
     B[plant_states] = plant_ss.b
-    G = np.zeros((NX, 2))
+    G = np.zeros((nx, 2))
     G[I_DTD, 0] = 1.0
     G[I_DF, 1] = 1.0
-    H = np.zeros((2, NX))
+    H = np.zeros((2, nx))
     H[:, plant_states] = plant_ss.C
+    if angle:
+        A[I_PHI, I_WS] = 1.0
+        H[0, :] = 0.0
+        H[0, I_PHI] = 1.0
     return ContinuousModel(A=A, B=B, G=G, H=H)
 
 
@@ -339,7 +367,7 @@ def solve_steady_state(model: ContinuousModel, noise: KalmanNoise, h: float) -> 
     Phi, Gam, Qd = discretize(model, noise, h)
     H = model.H
     nx = Phi.shape[0]
-    R = np.diag([noise.wheel_velocity_noise**2, noise.torque_noise**2])
+    R = np.diag([noise.y1_noise**2, noise.torque_noise**2])
     P = np.empty((nx, nx))
     if dare_doubling(Phi, H, Qd, R, P) < 0 or not (np.all(np.isfinite(P)) and np.all(np.diag(P) > 0)):
         raise ParameterError(
@@ -625,7 +653,7 @@ def _inconsistent(windows, noise: KalmanNoise):
     """The channel at fault (:func:`~epslog.observers.kalman_noise.inconsistent_channels`), if its noise was derived."""
     from .kalman_noise import inconsistent_channels
 
-    return [f for f in inconsistent_channels(windows) if _SENSOR_KEYS[f.channel] in noise.derived]
+    return [f for f in inconsistent_channels(windows) if (noise.y1_key, "torque_noise")[f.channel] in noise.derived]
 
 
 def raised_noise(noise: KalmanNoise, found) -> KalmanNoise:
@@ -634,7 +662,7 @@ def raised_noise(noise: KalmanNoise, found) -> KalmanNoise:
     changes = {}
     record = {r.key: r for r in noise.raised}
     for f in found:
-        key = ("wheel_velocity_noise", "torque_noise")[f.channel]
+        key = (noise.y1_key, "torque_noise")[f.channel]
         before = getattr(noise, key)
         after = before * math.sqrt(f.factor)
         changes[key] = after
@@ -1017,11 +1045,23 @@ def run_kalman(
         No steady state exists for the parameters and noise levels.
     """
     t, (y1, y2, tm) = _checked_signals(time, wheel_velocity, torsion_bar_torque, motor_torque, source=source)
+    if noise is not None:
+        return run_resolved(t, y1, y2, tm, params, noise=noise, smoother=smoother, restarts=restarts,
+                            step_tolerance=step_tolerance, steady_state=steady_state, monitor=False, source=source)
+    noise = resolve_noise(t, y1, y2, tm, params, restarts=restarts, source=source)
+    res = run_resolved(t, y1, y2, tm, params, noise=noise, smoother=smoother, restarts=restarts,
+                       step_tolerance=step_tolerance, steady_state=steady_state, source=source)  # fmt: skip
+    warn_raised(res.noise, source)
+    return res
+
+
+def run_resolved(t, y1, y2, tm, params: Params, *, noise: KalmanNoise, smoother: bool = False,
+                 restarts: Sequence[int] = (), step_tolerance: float = STEP_TOLERANCE, steady_state: bool = True,
+                 monitor: bool = True, source: str = "<memory>") -> KalmanResult:  # fmt: skip
+    """:func:`run_kalman` with noise levels resolved (:func:`resolve_noise`), checked by the consistency monitor
+    where ``monitor`` (and :func:`checked`), without a warning (the caller gives it: :func:`warn_raised`)."""
     n = t.shape[0]
     bounds = _segment_bounds(n, restarts)
-    monitor = noise is None
-    if noise is None:
-        noise = resolve_noise(t, y1, y2, tm, params, restarts=restarts, source=source)
     monitor = monitor and checked(noise)
     model, h_all, window = continuous_model(params.plant), _log_step(t, bounds, source=source), _window(n) * monitor
     (est, stats, p_last), noise = monitored(
@@ -1030,8 +1070,6 @@ def run_kalman(
                                     nis_window=window),
         noise, lambda raised: _refit(raised, _slicer(t, y1, y2, tm), n, params.plant, restarts), monitor=monitor,
     )  # fmt: skip
-    if monitor:
-        warn_raised(noise, source)
     return KalmanResult(time=t, driver_torque=est[0], shaft_velocity=est[1], rack_force=est[2],
                         method="smoother" if smoother else "kalman", noise=noise, stats=stats,
                         covariance=p_last)  # fmt: skip
@@ -1070,22 +1108,26 @@ def _refit(noise: KalmanNoise, read, n: int, plant: PlantParams, restarts) -> Ka
     return _fit_noise(read, n, plant, noise, fit=fit, restarts=restarts) if fit else noise
 
 
-def warn_raised(noise: KalmanNoise, source: str) -> None:
-    """One :class:`~epslog.errors.InconsistentNoiseWarning` naming the channels whose noise was raised, if any."""
-    if not noise.raised:
+def warn_raised(noise: KalmanNoise, source: str, *, angle: str | None = None) -> None:
+    """One :class:`~epslog.errors.InconsistentNoiseWarning` naming the channels whose noise was raised, if any
+    (``angle``: what was done where y1 turned out a velocity differenced from an angle, said first)."""
+    if not noise.raised and angle is None:
         return
     import warnings
 
     from ..errors import InconsistentNoiseWarning
 
-    channel = {v: k for k, v in _NOISE_KEY.items()}
-    unit = {"wheel_velocity_noise": "rad/s", "torque_noise": "Nm"}
+    channel = {**{v: k for k, v in _NOISE_KEY.items()}, "wheel_angle_noise": "wheel_velocity"}
+    unit = {"wheel_velocity_noise": "rad/s", "torque_noise": "Nm", "wheel_angle_noise": "rad (of the angle it was "
+            "differenced from)"}  # fmt: skip
     parts = [f"channel '{channel[r.key]}': its innovations ran above the noise model's bounds in "
              f"{100 * r.fraction:.0f} % of the windows, so its noise was raised from {r.before:.3g} to "
              f"{r.after:.3g} {unit[r.key]} and the filter run again" for r in noise.raised]  # fmt: skip
-    keys = ", ".join(f"[sensors.{channel[r.key]}] or kalman.{r.key}" for r in noise.raised)
-    warnings.warn(f"{source}: Kalman filter: {'; '.join(parts)} (describe the sensor in {keys} "
-                  "to set its noise; docs/kalman.md)", InconsistentNoiseWarning, stacklevel=3)  # fmt: skip
+    keys = ", ".join(f"[sensors.{channel[r.key]}]" + ("" if r.key == "wheel_angle_noise" else f" or kalman.{r.key}")
+                     for r in noise.raised)  # fmt: skip
+    hint = f" (describe the sensor in {keys} to set its noise; docs/kalman.md)" if keys else " (docs/kalman.md)"
+    warnings.warn(f"{source}: Kalman filter: {'; '.join(([angle] if angle else []) + parts)}{hint}",
+                  InconsistentNoiseWarning, stacklevel=3)  # fmt: skip
 
 
 def _run_segments(t, y1, y2, tm, bounds, *, model, noise, plant, h_all, smoother, step_tolerance, steady_state,

@@ -81,10 +81,26 @@ class OwnClocks:
     own : tuple of str
         The inputs that came on clocks of their own (the rest are sampled at
         the log's time base).
+    angle : tuple of float or None
+        Where ``wheel_velocity`` is a velocity differenced from a quantised
+        angle over one sample: the angle's step [rad] and the window [s]
+        (:func:`~epslog.observers.kalman_noise.differenced_angle`); the
+        passes then measure the angle, :attr:`wheel_angle`.
     """
 
     samples: dict
     own: tuple[str, ...]
+    angle: tuple[float, float] | None = None
+
+    @property
+    def wheel_angle(self) -> tuple[np.ndarray, np.ndarray]:
+        """The angle the wheel velocity was differenced from, rebuilt: ``w`` times its running sum [rad] (up to a
+        constant, which each segment's initial state takes up), at the velocity's instants."""
+        t, v = self.samples[INPUTS[0]]
+        return t, self.angle[1] * np.cumsum(v)
+
+    def with_angle(self, angle: tuple[float, float] | None) -> OwnClocks:
+        return OwnClocks(samples=self.samples, own=self.own, angle=angle)
 
     def steps(self) -> dict[str, float]:
         """Each input's median sample step [s]."""
@@ -103,6 +119,11 @@ def own_clocks(time: np.ndarray, wheel_velocity, torsion_bar_torque, motor_torqu
     own = tuple(k for k in INPUTS if k in recorded)
     if not own:
         return None
+    return _clocks_of(time, (wheel_velocity, torsion_bar_torque, motor_torque), recorded, own)
+
+
+def _clocks_of(time, values, recorded, own) -> OwnClocks:
+    wheel_velocity, torsion_bar_torque, motor_torque = values
     samples = {}
     for name, values in zip(INPUTS, (wheel_velocity, torsion_bar_torque, motor_torque)):
         t, v = recorded[name] if name in recorded else (time, values)
@@ -214,7 +235,7 @@ class EventModel:
         ParameterError
             No steady state at ``h``.
         """
-        model = continuous_model(params.plant)
+        model = continuous_model(params.plant, angle=noise.wheel_angle_noise is not None)
         ss = solve_steady_state(model, noise, h)
         d = np.sqrt(np.diag(ss.P_prior))
         di = 1.0 / d
@@ -271,6 +292,10 @@ class Segment:
     start : tuple of float
         y1, y2 and T_m in effect at ``t_out[0]`` (each channel's last sample
         at or before it), which the initial state is made of.
+    angle0 : float
+        Where y1 is measured as an angle (:attr:`OwnClocks.angle`; ``v1``
+        then holds it): the angle at ``t_out[0]``, the initial state's;
+        NaN otherwise.
     """
 
     t_out: np.ndarray
@@ -281,10 +306,12 @@ class Segment:
     tu: np.ndarray
     vu: np.ndarray
     start: tuple[float, float, float]
+    angle0: float = math.nan
 
     @classmethod
-    def of(cls, clocks: OwnClocks, t_out: np.ndarray) -> Segment:
-        """The segment of ``clocks`` over the output instants ``t_out``."""
+    def of(cls, clocks: OwnClocks, t_out: np.ndarray, angle: tuple | None = None) -> Segment:
+        """The segment of ``clocks`` over the output instants ``t_out`` (``angle``: :attr:`OwnClocks.wheel_angle`,
+        where y1 is measured as one)."""
         t0, t1_ = float(t_out[0]), float(t_out[-1])
         parts, start = [], []
         for name in INPUTS:
@@ -293,7 +320,10 @@ class Segment:
             j = int(np.searchsorted(t, t1_, side="right"))
             parts += [t[i:j], v[i:j]]
             start.append(float(v[i - 1] if i > 0 else v[0]))
-        return cls(t_out, *parts, start=tuple(start))
+            if name == INPUTS[0] and angle is not None:
+                parts[-1] = angle[1][i:j]
+                angle0 = float(angle[1][i - 1] if i > 0 else angle[1][0])
+        return cls(t_out, *parts, start=tuple(start), angle0=angle0 if angle is not None else math.nan)
 
 
 def _pass(seg: Segment, em: EventModel, plant, *, lik_t: float, nis_window: int,
@@ -304,7 +334,10 @@ def _pass(seg: Segment, em: EventModel, plant, *, lik_t: float, nis_window: int,
     from .kalman import _initial_state
     from .kalman_event_kernels import kalman_events
 
-    x0 = _initial_state(*seg.start, plant) * (1.0 / em.d)
+    x0 = _initial_state(*seg.start, plant)
+    if em.d.size > x0.size:  # y1 measured as the angle: its state starts at the angle
+        x0 = np.append(x0, seg.angle0)
+    x0 = x0 * (1.0 / em.d)
     m = seg.t_out.shape[0]
     out, stats = np.empty((3, m)), np.zeros(6)
     counts = [int(np.count_nonzero(t >= lik_t)) for t in (seg.t1, seg.t2)]
@@ -369,9 +402,10 @@ def _pieces(clocks: OwnClocks, time: np.ndarray, bounds: list[int], params: Para
     from .kalman import _excerpts
 
     segments = []
+    angle = clocks.wheel_angle if clocks.angle is not None else None
     for a, b in _excerpts(bounds, FIT_SAMPLES, FIT_EXCERPTS):
         if b - a >= 16:
-            segments.append(Segment.of(clocks, np.array([time[a], time[b - 1]])))
+            segments.append(Segment.of(clocks, np.array([time[a], time[b - 1]]), angle))
     if not segments:
         raise DataError("too few samples between gaps to fit the Kalman filter's process noise; "
                         "set kalman.driver_torque_q and kalman.rack_force_q in the parameter file")  # fmt: skip
@@ -425,8 +459,9 @@ class Clocks:
 
     def segments(self):
         """The :class:`Segment` of each gap-free stretch, with its bounds ``(a, b)``."""
+        angle = self.clocks.wheel_angle if self.clocks.angle is not None else None
         for a, b in zip(self.bounds[:-1], self.bounds[1:]):
-            yield (a, b), Segment.of(self.clocks, self.time[a:b])
+            yield (a, b), Segment.of(self.clocks, self.time[a:b], angle)
 
     def model(self, params: Params, noise: KalmanNoise) -> EventModel:
         return EventModel.build(params, noise, h=self.h, top=self.top, schedule=self.schedule)
@@ -435,23 +470,20 @@ class Clocks:
 def resolve_clock_noise(c: Clocks, params: Params, *, source: str) -> KalmanNoise:
     """The noise levels of a run over inputs on their own clocks: as :func:`~epslog.observers.kalman.resolve_noise`,
     each sensor's noise measured on the channel's own samples (its quantisation step and third differences at
-    its own rate), the densities fitted and the result checked on the fit's excerpts (:class:`EventPieces`)."""
-    from .kalman import NOISE_EXCERPTS, NOISE_SAMPLES, _excerpts
-
+    its own rate), the densities fitted and the result checked on the fit's excerpts (:class:`EventPieces`).
+    Where y1 is measured as an angle (:attr:`OwnClocks.angle`), that angle's noise too (at least its
+    rounding's, ``a / sqrt(12)``)."""
     k = params.kalman
-    columns = {}
-    for name in INPUTS:
-        t, v = c.clocks.samples[name]
-        own = [0, *(int(np.searchsorted(t, c.time[r])) for r in c.bounds[1:-1]), t.size]
-        parts = _excerpts(own, NOISE_SAMPLES, NOISE_EXCERPTS)
-        values = np.concatenate([v[a:b] for a, b in parts]) if parts else np.empty(0)
-        bounds = np.concatenate([[0], np.cumsum([b - a for a, b in parts])]).astype(int).tolist()
-        step = float(median(np.diff(t))) if t.size > 1 else math.nan
-        columns[name] = (values, bounds, step)
-
+    columns = {name: _own_excerpts(c, *c.clocks.samples[name]) for name in INPUTS}
     noise = measured_noise(columns, params, source=source)
     if k.motor_torque_noise is None and INPUTS[2] in c.clocks.own:
         noise = replace(noise, motor_torque_noise=held_input_noise(*columns[INPUTS[2]][:2], noise.motor_torque_noise))
+    if c.clocks.angle is not None:
+        from .kalman import sensor_noise
+
+        z, bounds, _ = _own_excerpts(c, *c.clocks.wheel_angle)
+        level = sensor_noise(z, bounds=bounds, name=INPUTS[0], source=source, floor=c.clocks.angle[0] / math.sqrt(12))
+        noise = replace(noise, wheel_angle_noise=level, derived=(*noise.derived, "wheel_angle_noise"))
     fit = tuple(key for key in ("driver_torque_q", "rack_force_q") if getattr(k, key) is None)
     try:
         pieces = _pieces(c.clocks, c.time, c.bounds, params, h=c.h, top=c.top, schedule=c.schedule)
@@ -462,6 +494,18 @@ def resolve_clock_noise(c: Clocks, params: Params, *, source: str) -> KalmanNois
     if fit:
         noise = fit_on_pieces(pieces, params.plant, noise, fit=fit)
     return consistent_noise(pieces, params.plant, noise, fit=fit)
+
+
+def _own_excerpts(c: Clocks, t: np.ndarray, v: np.ndarray):
+    """``(values, bounds, step)`` of a channel's own samples for the noise measurement: up to
+    :data:`~epslog.observers.kalman.NOISE_SAMPLES` in excerpts, never across the log's gaps."""
+    from .kalman import NOISE_EXCERPTS, NOISE_SAMPLES, _excerpts
+
+    own = [0, *(int(np.searchsorted(t, c.time[r])) for r in c.bounds[1:-1]), t.size]
+    parts = _excerpts(own, NOISE_SAMPLES, NOISE_EXCERPTS)
+    values = np.concatenate([v[a:b] for a, b in parts]) if parts else np.empty(0)
+    bounds = np.concatenate([[0], np.cumsum([b - a for a, b in parts])]).astype(int).tolist()
+    return values, bounds, float(median(np.diff(t))) if t.size > 1 else math.nan
 
 
 def held_input_noise(values: np.ndarray, bounds: Sequence[int], sensor: float) -> float:
@@ -532,37 +576,93 @@ def run_kalman_clocks(time, wheel_velocity, torsion_bar_torque, motor_torque, pa
     KalmanResult
         The estimates at ``time``.
     """
-    from .kalman import _checked_signals, _segment_bounds
+    from .kalman import _checked_signals, _segment_bounds, run_kalman
 
     t, signals = _checked_signals(time, wheel_velocity, torsion_bar_torque, motor_torque, source=source)
-    clocks = own_clocks(t, *signals, recorded)
-    if clocks is None:
-        from .kalman import run_kalman
-
-        return run_kalman(t, *signals, params, smoother=smoother, restarts=restarts, noise=noise, source=source)
+    clocks = own_clocks(t, *signals, recorded) or _clocks_of(t, signals, {}, ())
     _check_own(clocks, source)
-    c = Clocks(clocks=clocks, time=t, bounds=_segment_bounds(t.size, restarts))
+    bounds = _segment_bounds(t.size, restarts)
+    clocks = clocks.with_angle(_declared_angle(clocks, params))
+    if not clocks.own and clocks.angle is None:  # one clock: the single-rate passes, unless y1 turns out an angle
+        if noise is not None:
+            return run_kalman(t, *signals, params, smoother=smoother, restarts=restarts, noise=noise, source=source)
+        from .kalman import resolve_noise, run_resolved
+
+        noise = resolve_noise(t, *signals, params, restarts=restarts, source=source)
+        clocks = clocks.with_angle(_found_angle(clocks, params, noise))
+        if clocks.angle is None:
+            res = run_resolved(t, *signals, params, noise=noise, smoother=smoother, restarts=restarts, source=source)
+            warn_raised(res.noise, source)
+            return res
+        noise = None
+    c = Clocks(clocks=clocks, time=t, bounds=bounds)
     monitor = noise is None
     if noise is None:
         noise = resolve_clock_noise(c, params, source=source)
+        if clocks.angle is None and (angle := _found_angle(clocks, params, noise)) is not None:
+            c = Clocks(clocks=clocks.with_angle(angle), time=t, bounds=bounds)
+            noise = resolve_clock_noise(c, params, source=source)
     monitor = monitor and checked(noise)
+    (est, stats, p_last), noise = _monitored_run(c, params, noise, smoother=smoother, monitor=monitor)
+    if monitor:
+        warn_raised(noise, source, angle=_found_note(c.clocks, params))
+    return KalmanResult(time=t, driver_torque=est[0], shaft_velocity=est[1], rack_force=est[2],
+                        method="smoother" if smoother else "kalman", noise=noise, stats=stats,
+                        covariance=p_last)  # fmt: skip
+
+
+def _monitored_run(c: Clocks, params: Params, noise: KalmanNoise, *, smoother: bool, monitor: bool):
+    """:func:`~epslog.observers.kalman.monitored` over :func:`run_on_clocks`."""
     window = _window(c) if monitor else 0
 
     def refit(noise):
         fit = tuple(k for k in ("driver_torque_q", "rack_force_q") if k in noise.derived)
         if not fit:
             return noise
-        return fit_on_pieces(_pieces(clocks, t, c.bounds, params, h=c.h, top=c.top, schedule=c.schedule),
+        return fit_on_pieces(_pieces(c.clocks, c.time, c.bounds, params, h=c.h, top=c.top, schedule=c.schedule),
                              params.plant, noise, fit=fit)  # fmt: skip
 
-    (est, stats, p_last), noise = monitored(lambda noise: run_on_clocks(c, params, noise, smoother=smoother,
-                                                                        nis_window=window),
-                                            noise, refit, monitor=monitor)  # fmt: skip
-    if monitor:
-        warn_raised(noise, source)
-    return KalmanResult(time=t, driver_torque=est[0], shaft_velocity=est[1], rack_force=est[2],
-                        method="smoother" if smoother else "kalman", noise=noise, stats=stats,
-                        covariance=p_last)  # fmt: skip
+    return monitored(lambda noise: run_on_clocks(c, params, noise, smoother=smoother, nis_window=window), noise,
+                     refit, monitor=monitor)  # fmt: skip
+
+
+def _declared_angle(clocks: OwnClocks, params: Params) -> tuple[float, float] | None:
+    """The angle y1 is differenced from, where its ``[sensors]`` table declares one over one sample."""
+    sensor = params.sensor(INPUTS[0])
+    if sensor.angle_resolution is None:
+        return None
+    from .kalman_noise import differenced_angle
+
+    t, v = clocks.samples[INPUTS[0]]
+    return differenced_angle(v, sensor, sample_step=float(median(np.diff(t))))
+
+
+def _found_angle(clocks: OwnClocks, params: Params, noise: KalmanNoise) -> tuple[float, float] | None:
+    """The angle y1 is differenced from, found in its values, where its noise had to be raised (innovations out of
+    bounds) and its table declares no sensor: the values quantised and their noise that of two rounded angles'
+    difference (:func:`~epslog.observers.kalman_noise.differenced_angle`)."""
+    if not any(r.key == "wheel_velocity_noise" for r in noise.raised):
+        return None
+    if params.sensor(INPUTS[0]).angle_resolution is not None:
+        return None
+    from ..params import SensorParams
+    from .kalman_noise import differenced_angle
+
+    t, v = clocks.samples[INPUTS[0]]
+    step = float(median(np.diff(t)))
+    a, b = (v.size // 2 - 100_000, v.size // 2 + 100_000) if v.size > 200_000 else (0, v.size)
+    return differenced_angle(v[a:b], SensorParams(), sample_step=step)
+
+
+def _found_note(clocks: OwnClocks, params: Params) -> str | None:
+    """What the warning says of an angle found in y1's values (none where its table declared it)."""
+    if clocks.angle is None or params.sensor(INPUTS[0]).angle_resolution is not None:
+        return None
+    a, w = clocks.angle
+    return (f"channel '{INPUTS[0]}' moves in steps of {a / w:.3g} rad/s, as a velocity differenced from a "
+            f"{math.degrees(a):.3g} deg angle every {1e3 * w:.3g} ms does, whose noise (two rounded angles' "
+            "difference) no white noise describes: the filter took the angle it was made from and ran again "
+            f"(declare it in [sensors.{INPUTS[0]}] angle_resolution = {a:.6g}, window = {w:.6g})")
 
 
 def _window(c: Clocks) -> int:
@@ -589,8 +689,10 @@ def _check_own(clocks: OwnClocks, source: str) -> None:
 def run_kalman_method(time, wheel_velocity, torsion_bar_torque, motor_torque, params, *, method: str, smoother: bool,
                       restarts: Sequence[int] = (), source: str = "<memory>", recorded=None) -> Estimates:  # fmt: skip
     """The runner of the Kalman methods (:data:`~epslog.observers.methods.METHODS`): over the inputs' own samples
-    where they came on clocks of their own (``recorded``), else over the log as it is."""
-    res = run_kalman_clocks(time, wheel_velocity, torsion_bar_torque, motor_torque, params, recorded=recorded or {},
+    where they came on clocks of their own (``recorded``), or where the file resampled them from rasters of their
+    own (:func:`~epslog.observers.rasters.resampled_inputs`), else over the log as it is."""
+    own = input_samples(time, wheel_velocity, torsion_bar_torque, motor_torque, recorded, restarts)[0]
+    res = run_kalman_clocks(time, wheel_velocity, torsion_bar_torque, motor_torque, params, recorded=own,
                             smoother=smoother, restarts=restarts, source=source)  # fmt: skip
     return Estimates(time=res.time, driver_torque=res.driver_torque, shaft_velocity=res.shaft_velocity,
                      rack_force=res.rack_force, kappa5=np.full(res.time.shape, np.nan), method=method,
@@ -609,3 +711,18 @@ def clock_noise(time, wheel_velocity, torsion_bar_torque, motor_torque, params: 
     _check_own(clocks, source)
     return resolve_clock_noise(Clocks(clocks=clocks, time=t, bounds=_segment_bounds(t.size, restarts)), params,
                                source=source)  # fmt: skip
+
+
+def input_samples(time, wheel_velocity, torsion_bar_torque, motor_torque, recorded=None, restarts=()):
+    """``(samples, how)``: the inputs' own samples and where they came from, ``"recorded"`` (the log's
+    :attr:`~epslog.log.Log.recorded`), ``"resampled"`` (rebuilt from the file's rasters) or ``None`` (a log on
+    one clock: no samples)."""
+    from .clocks import recorded_inputs
+    from .rasters import resampled_inputs
+
+    own = recorded_inputs(recorded)
+    if own:
+        return own, "recorded"
+    t = np.ascontiguousarray(time, dtype=np.float64)
+    found = resampled_inputs(t, wheel_velocity, torsion_bar_torque, motor_torque, restarts)
+    return (found, "resampled") if found else ({}, None)

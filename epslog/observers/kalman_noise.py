@@ -50,8 +50,10 @@ NIS_MIN_WINDOW = 50
 #: windows stay below it (their mean is 1, a window of 500 white innovations has a spread of 0.06, and the
 #: model's own misfit in fast transients adds a little).
 NIS_BOUND = 2.0
-#: Fraction of the windows out of bounds that makes a channel inconsistent.
+#: Fraction of the windows out of bounds that makes a channel inconsistent ...
 NIS_FRACTION = 0.10
+#: ... and the fewest windows out of bounds that do (one window of a short log is a transient, not a sensor).
+NIS_MIN_WINDOWS = 2
 #: The quantile of the windows' NIS that the noise variance is raised by.
 NIS_QUANTILE = 0.9
 
@@ -154,7 +156,8 @@ class Inconsistency:
 
 def inconsistent_channels(windows) -> list[Inconsistency]:
     """The channel at fault: of those whose windowed NIS runs above :data:`NIS_BOUND` in more than
-    :data:`NIS_FRACTION` of the windows, the one that runs highest (an empty list if none does).
+    :data:`NIS_FRACTION` of the windows (and in :data:`NIS_MIN_WINDOWS` at least), the one that runs highest
+    (an empty list if none does).
 
     One at a time, because a channel whose noise is understated drags the
     other's innovations out too (the filter follows its noise, and
@@ -173,9 +176,62 @@ def inconsistent_channels(windows) -> list[Inconsistency]:
         if w.size == 0:
             continue
         w = np.where(np.isfinite(w), w, np.inf)
-        out = float(np.count_nonzero(w > NIS_BOUND)) / w.size
-        if out > NIS_FRACTION:
+        above = int(np.count_nonzero(w > NIS_BOUND))
+        out = above / w.size
+        if out > NIS_FRACTION and above >= NIS_MIN_WINDOWS:
             factor = float(np.quantile(w, NIS_QUANTILE))
             factor = factor if math.isfinite(factor) else float(np.max(w[np.isfinite(w)], initial=1e6))
             found.append(Inconsistency(channel=channel, fraction=out, factor=max(factor, NIS_BOUND)))
     return [max(found, key=lambda f: f.factor)] if found else []
+
+
+#: Below this, the ratio of a channel's third differences over 2 (and 4) samples to those over 1 sample
+#: (in variance) marks the noise of a velocity differenced from a quantised angle over one sample: white
+#: noise keeps the ratio at 1, the difference of two rounded angles ``e_k - e_(k-1)`` brings it to 4/7.
+DIFFERENCED_RATIO = 0.75
+#: Relative deviation of a declared differencing window from the sample step up to which they are one.
+WINDOW_TOLERANCE = 0.1
+
+
+def differencing_ratios(values: np.ndarray) -> tuple[float, float]:
+    """The variance of the third differences of ``values`` over lags 2 and 4, each relative to that over lag 1.
+
+    For white noise both are 1 (the third difference of independent samples
+    is the same whatever the lag); for the noise of a velocity differenced
+    from a rounded angle over one sample, ``(e_k - e_(k-1)) / w``, whose
+    neighbours share a rounding error, they are ``40 / 70 = 4/7``.  A smooth
+    signal adds ``lag^6`` times its own share, so a channel whose noise is
+    small against its signal shows ratios above 1.  The thousandth of the
+    differences at either end (glitches) is left out.
+    """
+
+    def var(lag: int) -> float:
+        d = values[3 * lag :] - 3 * values[2 * lag : -lag] + 3 * values[lag : -2 * lag] - values[: -3 * lag]
+        lo, hi = np.quantile(d, [0.001, 0.999])
+        return float(np.var(d[(d >= lo) & (d <= hi)]))
+
+    if values.size < 64:
+        return math.inf, math.inf
+    v1 = var(1)
+    if not v1 > 0:
+        return math.inf, math.inf
+    return var(2) / v1, var(4) / v1
+
+
+def differenced_angle(values: np.ndarray, sensor: SensorParams, *, sample_step: float) -> tuple[float, float] | None:
+    """``(a, w)`` where ``values`` is a velocity differenced from an angle of step ``a`` [rad] over one sample,
+    ``w`` [s]; ``None`` where it is not (or not over one sample).
+
+    The channel's ``[sensors]`` table says so where it gives an
+    ``angle_resolution`` (and a ``window`` of one sample step, or none);
+    else the values do: quantised in steps ``q`` (so ``a = q w``), with both
+    :func:`differencing_ratios` below :data:`DIFFERENCED_RATIO`.
+    """
+    if sensor.angle_resolution is not None:
+        w = sensor.window if sensor.window is not None else sample_step
+        return (float(sensor.angle_resolution), float(w)) if abs(w - sample_step) <= WINDOW_TOLERANCE * sample_step else None
+    q = quantisation_step(values)
+    if not q > 0:
+        return None
+    r2, r4 = differencing_ratios(values)
+    return (q * sample_step, float(sample_step)) if max(r2, r4) < DIFFERENCED_RATIO else None

@@ -1,0 +1,208 @@
+"""Samples that a file resampled: the raster a channel's values really came on, found in the values themselves.
+
+An export tool writes a CAN recording on one fine raster (1 ms) by
+interpolating each message's samples linearly, or by holding each until
+the next.  Either way the file's values between two of the channel's own
+samples are not measurements: a linearly interpolated stretch is a
+straight line, a held one a constant, and neither carries noise of its
+own.  A noise fit that reads them as samples sees a perfect sensor, and a
+filter that takes them as independent measurements trusts ten copies of
+one.  So the Kalman methods look for the raster first
+(:func:`resampled_inputs`) and, where a channel's values lie on one coarser
+than the file's, take the samples it was made from, rebuilt:
+
+* **held**: the values change only at instants a whole number of periods
+  apart; each change is a sample, taken at the middle of the step it
+  appeared in (it came somewhere within it), and a period without a change
+  is a sample that repeated the value before;
+* **linear**: the slope is constant but at the kinks, a whole
+  number of periods apart; the sample behind a kink between two instants
+  of the file is where the straight lines on either side meet (within that
+  step), its value on those lines; a period without a kink is a sample on
+  the line.
+
+A channel is taken as resampled only when its changes or kinks keep to one
+raster of at least :data:`MIN_PERIOD` steps of the file and the samples
+rebuilt, resampled again the same way, give back the file's values.  A
+channel sampled at the file's rate, quantised or not, has changes and
+kinks at no raster, and is left as it is.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+
+from .clocks import INPUTS
+
+#: The fewest steps of the file a raster spans (a coarser raster than that is looked for).
+MIN_PERIOD = 4
+#: Steps of the file the screen reads (from the middle of the log) before looking further.
+SCREEN_SAMPLES = 20_000
+#: Fraction of the file's steps that must be flat (held: no change; linear: no kink) to look for a raster.
+FLAT_FRACTION = 0.5
+#: Fraction of the spacings between changes (or kinks) that must be whole numbers of periods.
+RASTER_FRACTION = 0.9
+#: Fewest changes (or kinks) a raster is found from.
+MIN_KNOTS = 20
+#: Most periods without a change (or kink) filled with samples: a longer stretch may be a message lost (the
+#: export drew its line across), and is left as it is.
+MAX_FILL = 50
+#: Fraction of the file's values that the rebuilt samples must give back.
+REBUILT_FRACTION = 0.99
+#: Relative tolerance of "given back" (of the channel's largest magnitude, times 1000).
+RELATIVE_TOLERANCE = 1e-9
+#: A change of slope below this fraction of the largest slope is rounding (of a 6 h log's times: 5e-9), not a kink.
+SLOPE_TOLERANCE = 1e-6
+
+
+def resampled_inputs(time: np.ndarray, wheel_velocity, torsion_bar_torque, motor_torque,
+                     restarts: Sequence[int] = ()) -> dict[str, tuple[np.ndarray, np.ndarray]]:  # fmt: skip
+    """The inputs whose values the file resampled from a coarser raster: name to the rebuilt ``(time, values)``.
+
+    Empty for a log whose inputs were sampled at its own rate (the screen
+    on :data:`SCREEN_SAMPLES` steps settles that without reading further).
+    """
+    out = {}
+    for name, values in zip(INPUTS, (wheel_velocity, torsion_bar_torque, motor_torque)):
+        found = rebuilt_samples(time, np.asarray(values, dtype=np.float64), restarts=restarts)
+        if found is not None:
+            out[name] = found
+    return out
+
+
+def screen(time: np.ndarray, values: np.ndarray) -> tuple[str, ...]:
+    """How the middle of ``values`` may have been resampled: ``"hold"`` where most steps are flat, ``"linear"``
+    where most second differences are; empty where neither (a channel sampled at the file's rate)."""
+    n = values.shape[0]
+    if n < 4 * MIN_KNOTS:
+        return ()
+    a = max(0, n // 2 - SCREEN_SAMPLES // 2)
+    x, t = values[a : a + SCREEN_SAMPLES], time[a : a + SCREEN_SAMPLES]
+    kinds = ("hold",) if np.mean(np.diff(x) == 0.0) >= FLAT_FRACTION else ()
+    return kinds + (("linear",) if np.mean(~_kinked(t, x)) >= FLAT_FRACTION else ())
+
+
+def rebuilt_samples(time: np.ndarray, values: np.ndarray, *, restarts: Sequence[int] = ()):
+    """The samples a resampled channel was made from, ``(time, values)``, or ``None`` where it was not resampled."""
+    kinds = screen(time, values)
+    if not kinds:
+        return None
+    tol = RELATIVE_TOLERANCE * max(float(np.max(np.abs(values))), 1e-300)
+    for kind in kinds:
+        hold = kind == "hold"
+        kinked = None if hold else _kinked(time, values)
+        knots = np.flatnonzero(np.diff(values) != 0.0) + 1 if hold else _kink_clusters(kinked)
+        period = _raster(knots)
+        if period is None:
+            continue
+        t_k, v_k = _held_knots(time, values, knots) if hold else _linear_knots(time, values, knots, kinked)
+        t_s, v_s = _filled(t_k, v_k, knots, period, restarts, hold=hold)
+        again = _resample(time, t_s, v_s, hold=hold)
+        inside = (time >= t_s[0]) & (time <= t_s[-1])
+        if np.mean(np.abs(again[inside] - values[inside]) <= 1e3 * tol) >= REBUILT_FRACTION:
+            return t_s, v_s
+    return None
+
+
+def _kinked(time: np.ndarray, values: np.ndarray) -> np.ndarray:
+    """Where the slope changes, shape (n - 2,): entry ``i`` for the slopes into and out of instant ``i + 1``.
+
+    A change below :data:`SLOPE_TOLERANCE` of the largest slope is the
+    rounding of the file's times and values, not a kink.
+    """
+    slope = np.diff(values) / np.diff(time)
+    change = np.abs(np.diff(slope))
+    return change > SLOPE_TOLERANCE * max(float(np.max(np.abs(slope))), 1e-300)
+
+
+def _kink_clusters(kinked: np.ndarray) -> np.ndarray:
+    """The first index of each run of kinks (a kink shows in one or two neighbouring slope changes)."""
+    kink = np.flatnonzero(kinked)
+    if kink.size == 0:
+        return kink
+    starts = np.concatenate(([True], np.diff(kink) > 1))
+    return kink[starts]
+
+
+def _raster(knots: np.ndarray) -> int | None:
+    """The period (in steps of the file) that the spacings of ``knots`` keep to, or ``None``.
+
+    The longest period of which :data:`RASTER_FRACTION` of the spacings are
+    whole multiples (within one step, for periods of 8 steps or more: the
+    jitter of a sample's instant), tried from the shortest common spacing
+    down: a quantised channel repeats its value often, so that most
+    spacings span several periods.
+    """
+    if knots.size < MIN_KNOTS:
+        return None
+    gaps = np.diff(knots)
+    longest = int(np.quantile(gaps, 0.05))
+    for period in range(longest, MIN_PERIOD - 1, -1):
+        slack = 1 if period >= 8 else 0
+        off = np.abs(gaps - period * np.maximum(np.round(gaps / period), 1))
+        if np.mean(off <= slack) >= RASTER_FRACTION:
+            return period
+    return None
+
+
+def _held_knots(time, values, knots):
+    """Each change of a held channel: a sample at the middle of the step it appeared in."""
+    return 0.5 * (time[knots - 1] + time[knots]), values[knots]
+
+
+def _linear_knots(time, values, clusters, kinked):
+    """Each kink of an interpolated channel: where the lines on either side meet, within the step it lies in.
+
+    A kink that shows in one second difference lies on an instant of the
+    file (``c + 1``); one that shows in two lies between ``c + 1`` and
+    ``c + 2``, where the line through ``c, c + 1`` meets the line through
+    ``c + 2, c + 3``.
+    """
+    n = values.shape[0]
+    c = clusters
+    between = np.zeros(c.size, dtype=bool)
+    ok = c + 3 < n
+    between[ok] = kinked[c[ok] + 1]
+    t_k, v_k = time[c + 1].copy(), values[c + 1].copy()
+    b = c[between]
+    ta, tb, tc, td = time[b], time[b + 1], time[b + 2], time[b + 3]
+    sa = (values[b + 1] - values[b]) / (tb - ta)
+    sb = (values[b + 3] - values[b + 2]) / (td - tc)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        tau = (values[b + 2] - values[b + 1] - sb * tc + sa * tb) / (sa - sb)
+    tau = np.where(np.isfinite(tau), np.clip(tau, tb, tc), 0.5 * (tb + tc))
+    t_k[between], v_k[between] = tau, values[b + 1] + sa * (tau - tb)
+    return t_k, v_k
+
+
+def _filled(t_k, v_k, knots, period, restarts, *, hold: bool):
+    """The knots with the samples of the periods between them that showed none (up to :data:`MAX_FILL`), never
+    across a restart."""
+    gaps = np.diff(knots)
+    missing = np.rint(gaps / period).astype(np.int64) - 1
+    r = np.asarray(sorted(restarts), dtype=np.int64)
+    across = np.searchsorted(r, knots[1:], side="right") > np.searchsorted(r, knots[:-1], side="right")
+    missing[(missing > MAX_FILL) | across] = 0
+    missing = np.maximum(missing, 0)
+    if not np.any(missing):
+        return t_k, v_k
+    t_out, v_out = [t_k[:1]], [v_k[:1]]
+    for j in range(t_k.size - 1):
+        m = int(missing[j])
+        if m:
+            frac = np.arange(1, m + 1) / (m + 1)
+            t_out.append(t_k[j] + frac * (t_k[j + 1] - t_k[j]))
+            v_out.append(np.full(m, v_k[j]) if hold else v_k[j] + frac * (v_k[j + 1] - v_k[j]))
+        t_out.append(t_k[j + 1 : j + 2])
+        v_out.append(v_k[j + 1 : j + 2])
+    return np.concatenate(t_out), np.concatenate(v_out)
+
+
+def _resample(time, t_s, v_s, *, hold: bool):
+    """The samples resampled onto ``time`` the way the file was (held, or linearly interpolated)."""
+    if hold:
+        i = np.searchsorted(t_s, time, side="right") - 1
+        return v_s[np.maximum(i, 0)]
+    return np.interp(time, t_s, v_s)
