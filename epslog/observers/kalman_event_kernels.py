@@ -48,10 +48,9 @@ from .kalman_kernels import _chol_solve, _matmul, _matmul_bt, discretize_exact, 
 EVENT_STATS = ("full_steps", "rungs", "quad", "logdet", "components", "breakdown_at")
 
 
-@numba.njit(cache=True, error_model="numpy")
-def _predict_n(v, dh, tt, tiny, out):
-    """``out = sum_j dh^j tt[j]' v`` with ``v = [x; u]``, for ``n = out.shape[0]`` states."""
-    n = out.shape[0]
+@numba.njit(cache=True, error_model="numpy", inline="always")
+def _predict_fixed(v, dh, tt, tiny, out, n):
+    """``out = sum_j dh^j tt[j]' v`` with ``v = [x; u]`` for ``n`` states (a constant where inlined: its loops unroll)."""
     for i in range(n):
         out[i] = 0.0
     if abs(dh) > tiny:
@@ -68,6 +67,18 @@ def _predict_n(v, dh, tt, tiny, out):
                 out[i] += tt[0, j, i] * vj
 
 
+@numba.njit(cache=True, error_model="numpy", inline="always")
+def _predict_n(v, dh, tt, tiny, out):
+    """:func:`_predict_fixed` for ``out.shape[0]`` states, the seven and eight of the two models with constant bounds."""
+    n = out.shape[0]
+    if n == 7:
+        _predict_fixed(v, dh, tt, tiny, out, 7)
+    elif n == 8:
+        _predict_fixed(v, dh, tt, tiny, out, 8)
+    else:
+        _predict_fixed(v, dh, tt, tiny, out, n)
+
+
 @numba.njit(cache=True, error_model="numpy")
 def _rung(h, tab_h, log_top, log_ratio):
     """The rung of the ladder nearest to the step ``h`` (clamped to the ladder)."""
@@ -79,6 +90,21 @@ def _rung(h, tab_h, log_top, log_ratio):
         return 0
     if b >= nb:
         return nb - 1
+    return b
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _lookup_rung(dt, state, cache_b, cache_h, tol_rung, a, bm, gqg, sig_u2, mm, tab_h, log_top, log_ratio,
+                 tab_tt, tab_phi, tab_qd, tab_have):
+    """The rung of a step ``dt`` that is none of the few cached: the ladder's (computed on first use), cached in
+    place of the oldest.  ``state`` holds the next cache slot to replace and the rungs computed."""
+    b = _rung(dt, tab_h, log_top, log_ratio)
+    if _ensure_rung(b, a, bm, gqg, sig_u2, mm, tab_h, tab_tt, tab_phi, tab_qd, tab_have):
+        state[1] += 1
+    q = state[0]
+    cache_b[q] = b
+    cache_h[q] = tab_h[b]
+    state[0] = (q + 1) % cache_b.shape[0]
     return b
 
 
@@ -343,7 +369,11 @@ def kalman_events(t_out, t1, v1, t2, v2, tu, vu, u0, a, bm, gqg, sig_u2, hm, r,
             for c in range(2):
                 slot_kmax[j] = max(slot_kmax[j], abs(slot_k[j, i, c]))
     tiny = 1e-12 * tab_h[tab_h.shape[0] - 1]
-    rung_last = -1
+    # the last few rungs met (a schedule's steps take few values): looked up before the ladder
+    cache_b = np.full(4, -1, dtype=np.int64)
+    cache_h = np.full(4, -1.0)
+    rstate = np.zeros(2, dtype=np.int64)  # next cache slot, rungs computed
+    rung_last = 0
     h_last = -1.0
     tol_rung = 0.5 * (1.0 - math.exp(log_ratio)) * 1.0001
     nwin = nis.shape[1]
@@ -387,18 +417,48 @@ def kalman_events(t_out, t1, v1, t2, v2, tu, vu, u0, a, bm, gqg, sig_u2, hm, r,
     iu = 0
     inf = np.inf
     while io < m:
-        ta = t_out[io]
         tb = t1[i1] if i1 < n1 else inf
         tc = t2[i2] if i2 < n2 else inf
         td = tu[iu] if iu < nu else inf
-        te = min(min(ta, tb), min(tc, td))
+        t_next = min(min(tb, tc), td)
+        # the output instants before the next sample of an input: predictions only
+        while io < m and t_out[io] < t_next:
+            te = t_out[io]
+            dt = te - t_prev
+            if dt > 0.0:
+                if not abs(dt - h_last) <= tol_rung * h_last:
+                    rung_last = -1
+                    for q in range(4):
+                        if abs(dt - cache_h[q]) <= tol_rung * cache_h[q]:
+                            rung_last = cache_b[q]
+                            break
+                    if rung_last < 0:
+                        rung_last = _lookup_rung(dt, rstate, cache_b, cache_h, tol_rung, a, bm, gqg, sig_u2, mm, tab_h,
+                                                 log_top, log_ratio, tab_tt, tab_phi, tab_qd, tab_have)
+                    h_last = tab_h[rung_last]
+                _predict_n(x, dt - h_last, tab_tt[rung_last], tiny, xpred)
+                for i in range(n):
+                    x[i] = xpred[i]
+            for c in range(3):
+                out[c, io] = x[sel[c]] * scale[c]
+            io += 1
+            t_prev = te
+        if io >= m:
+            break
+        ta = t_out[io]
+        te = min(ta, t_next)
         dt = te - t_prev
         if dt > 0.0:
-            if not (h_last > 0.0 and abs(dt - h_last) <= tol_rung * h_last):
-                rung_last = _rung(dt, tab_h, log_top, log_ratio)
+            if not abs(dt - h_last) <= tol_rung * h_last:
+                rung_last = -1
+                for q in range(4):
+                    if abs(dt - cache_h[q]) <= tol_rung * cache_h[q]:
+                        rung_last = cache_b[q]
+                        break
+                if rung_last < 0:
+                    rung_last = _lookup_rung(dt, rstate, cache_b, cache_h, tol_rung, a, bm, gqg, sig_u2, mm, tab_h,
+                                             log_top, log_ratio, tab_tt, tab_phi, tab_qd, tab_have)
                 h_last = tab_h[rung_last]
-                if _ensure_rung(rung_last, a, bm, gqg, sig_u2, mm, tab_h, tab_tt, tab_phi, tab_qd, tab_have):
-                    rungs += 1
             _predict_n(x, dt - h_last, tab_tt[rung_last], tiny, xpred)
             for i in range(n):
                 x[i] = xpred[i]
@@ -426,12 +486,15 @@ def kalman_events(t_out, t1, v1, t2, v2, tu, vu, u0, a, bm, gqg, sig_u2, hm, r,
                         synced = True
                         jslot = found
                         nominal = True
-            e0 = v1[i1] if (mask & 1) else 0.0
-            e1 = v2[i2] if (mask & 2) else 0.0
-            for i in range(n):
-                if mask & 1:
+            e0 = 0.0
+            e1 = 0.0
+            if mask & 1:
+                e0 = v1[i1]
+                for i in range(n):
                     e0 -= hm[0, i] * x[i]
-                if mask & 2:
+            if mask & 2:
+                e1 = v2[i2]
+                for i in range(n):
                     e1 -= hm[1, i] * x[i]
             if smooth:
                 for i in range(n):
@@ -503,7 +566,7 @@ def kalman_events(t_out, t1, v1, t2, v2, tu, vu, u0, a, bm, gqg, sig_u2, hm, r,
                 for c in range(2):
                     if (mask >> c) & 1:
                         comps += 1
-                        if win[c] < nwin:
+                        if nwin > 0 and win[c] < nwin:
                             ec = e0 if c == 0 else e1
                             nis[c, win[c]] += ec * ec / (s00 if c == 0 else s11)
                             in_win[c] += 1
@@ -538,7 +601,7 @@ def kalman_events(t_out, t1, v1, t2, v2, tu, vu, u0, a, bm, gqg, sig_u2, hm, r,
             iu += 1
         t_prev = te
     stats[0] = full
-    stats[1] = rungs
+    stats[1] = rungs + rstate[1]
     stats[2] = quad
     stats[3] = logdet
     stats[4] = comps
