@@ -108,6 +108,19 @@ def _lookup_rung(dt, state, cache_b, cache_h, tol_rung, a, bm, gqg, sig_u2, mm, 
     return b
 
 
+@numba.njit(cache=True, error_model="numpy", inline="always")
+def _near_rung(h, last, k, tol_rung, a, bm, gqg, sig_u2, mm, tab_h, log_top, log_ratio, tab_tt, tab_phi, tab_qd,
+               tab_have):
+    """The rung of the step ``h``: ``last[k]`` if ``h`` is within its tolerance, else the ladder's (kept in ``last[k]``)."""
+    b = last[k]
+    if b >= 0 and abs(h - tab_h[b]) <= tol_rung * tab_h[b]:
+        return b
+    b = _rung(h, tab_h, log_top, log_ratio)
+    _ensure_rung(b, a, bm, gqg, sig_u2, mm, tab_h, tab_tt, tab_phi, tab_qd, tab_have)
+    last[k] = b
+    return b
+
+
 @numba.njit(cache=True, error_model="numpy")
 def _ensure_rung(b, a, bm, gqg, sig_u2, mm, tab_h, tab_tt, tab_phi, tab_qd, tab_have):
     """Compute the discretization and Taylor terms of rung ``b`` if not done yet; True if it was computed now."""
@@ -612,6 +625,44 @@ def kalman_events(t_out, t1, v1, t2, v2, tu, vu, u0, a, bm, gqg, sig_u2, hm, r,
 
 
 @numba.njit(cache=True, error_model="numpy")
+def _transition(w, dh, tt, out, transpose):
+    """``out = Phi(h + dh) w`` (or ``Phi(h + dh)' w``), ``Phi`` from the Taylor terms ``tt`` of the rung ``h``: the
+    same series the state prediction uses, without the input."""
+    n = out.shape[0]
+    d1 = dh
+    d2 = dh * dh
+    d3 = d2 * dh
+    for i in range(n):
+        out[i] = 0.0
+    if transpose:
+        for c in range(n):
+            acc = 0.0
+            for i in range(n):
+                acc += (tt[0, c, i] + d1 * tt[1, c, i] + d2 * tt[2, c, i] + d3 * tt[3, c, i]) * w[i]
+            out[c] = acc
+    else:
+        for c in range(n):
+            wc = w[c]
+            for i in range(n):
+                out[i] += (tt[0, c, i] + d1 * tt[1, c, i] + d2 * tt[2, c, i] + d3 * tt[3, c, i]) * wc
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _noise_rate(qd, phi, tt, a, bm, gqg, sig_u2, out):
+    """``out = dQd/dh`` at the rung of ``qd``, ``phi`` and Taylor terms ``tt``:
+    ``A Qd + Qd A' + GQG' + sig_u2 (Phi B Gam' + Gam (Phi B)')`` (the first-order term of ``Qd`` off the rung)."""
+    n = out.shape[0]
+    pb = np.empty(n)
+    _matvec(phi, bm, pb)
+    for i in range(n):
+        for j in range(n):
+            acc = gqg[i, j] + sig_u2 * (pb[i] * tt[0, n, j] + tt[0, n, i] * pb[j])
+            for k in range(n):
+                acc += a[i, k] * qd[k, j] + qd[i, k] * a[j, k]
+            out[i, j] = acc
+
+
+@numba.njit(cache=True, error_model="numpy")
 def _matvec_t(mat, v, out):
     """``out = mat' v``."""
     n = mat.shape[0]
@@ -646,8 +697,10 @@ def rts_events(t_out, tu, vu, u0, a, bm, gqg, sig_u2, tab_h, log_top, log_ratio,
     between the measurements ``j`` and ``j + 1`` gets
     ``x_f(tau) + P(tau) Phi(t[j+1] - tau)' lam``, ``x_f(tau)`` the forward
     prediction from ``x_f[j]`` (recomputed, the input held as forward) and
-    ``P(tau) = Phi(d) P_j Phi(d)' + Qd(d)``, ``d = tau - t[j]`` (the rungs'
-    transitions: the smoother's gain to within a rung's 4 %).  Outputs
+    ``P(tau) = Phi(d) P_j Phi(d)' + Qd(d)``, ``d = tau - t[j]`` (the
+    transitions from the rungs' Taylor terms, as the prediction's; ``Qd``
+    from the rung's to first order in the step's distance from it,
+    :func:`_noise_rate`).  Outputs
     after the last measurement keep their filtered values.  Overwrites
     ``out`` (3, m) from the first output on.
     """
@@ -680,6 +733,11 @@ def rts_events(t_out, tu, vu, u0, a, bm, gqg, sig_u2, tab_h, log_top, log_ratio,
     w3 = np.empty(n)
     v = np.zeros(n + 1)
     xp = np.empty(n)
+    work = np.empty(n)
+    tab_dqd = np.empty(tab_qd.shape)  # each rung's dQd/dh, computed on first use
+    dhave = np.zeros(tab_qd.shape[0], dtype=np.int8)
+    last = np.full(3, -1, dtype=np.int64)  # the last rung of each of the three kinds of step
+    tol_rung = 0.5 * (1.0 - math.exp(log_ratio)) * 1.0001
     for j in range(count - 2, -1, -1):
         # lam from the measurement after
         k = j + 1
@@ -720,8 +778,8 @@ def rts_events(t_out, tu, vu, u0, a, bm, gqg, sig_u2, tab_h, log_top, log_ratio,
             te = min(tau, tin)
             dt = te - t_prev
             if dt > 0.0:
-                b = _rung(dt, tab_h, log_top, log_ratio)
-                _ensure_rung(b, a, bm, gqg, sig_u2, mm, tab_h, tab_tt, tab_phi, tab_qd, tab_have)
+                b = _near_rung(dt, last, 0, tol_rung, a, bm, gqg, sig_u2, mm, tab_h, log_top, log_ratio, tab_tt,
+                               tab_phi, tab_qd, tab_have)
                 _predict_n(v, dt - tab_h[b], tab_tt[b], tiny, xp)
                 for i in range(n):
                     v[i] = xp[i]
@@ -734,16 +792,24 @@ def rts_events(t_out, tu, vu, u0, a, bm, gqg, sig_u2, tab_h, log_top, log_ratio,
                     for c in range(3):
                         out[c, io] = xs[sel[c]] * scale[c]
                 else:
-                    # P(tau) Phi(t_k - tau)' lam
-                    bf = _rung(t_k - tau, tab_h, log_top, log_ratio)
-                    _ensure_rung(bf, a, bm, gqg, sig_u2, mm, tab_h, tab_tt, tab_phi, tab_qd, tab_have)
-                    _matvec_t(tab_phi[bf], lam, w)
-                    bd = _rung(dl, tab_h, log_top, log_ratio)
-                    _ensure_rung(bd, a, bm, gqg, sig_u2, mm, tab_h, tab_tt, tab_phi, tab_qd, tab_have)
-                    _matvec_t(tab_phi[bd], w, w2)
+                    # P(tau) Phi(t_k - tau)' lam, P(tau) = Phi(dl) P_j Phi(dl)' + Qd(dl)
+                    rest = t_k - tau
+                    bf = _near_rung(rest, last, 1, tol_rung, a, bm, gqg, sig_u2, mm, tab_h, log_top, log_ratio,
+                                    tab_tt, tab_phi, tab_qd, tab_have)
+                    _transition(lam, rest - tab_h[bf], tab_tt[bf], w, True)
+                    bd = _near_rung(dl, last, 2, tol_rung, a, bm, gqg, sig_u2, mm, tab_h, log_top, log_ratio,
+                                    tab_tt, tab_phi, tab_qd, tab_have)
+                    _transition(w, dl - tab_h[bd], tab_tt[bd], w2, True)
                     _matvec(pj, w2, w3)
-                    _matvec(tab_phi[bd], w3, w2)
+                    _transition(w3, dl - tab_h[bd], tab_tt[bd], w2, False)
+                    if dhave[bd] == 0:
+                        _noise_rate(tab_qd[bd], tab_phi[bd], tab_tt[bd], a, bm, gqg, sig_u2, tab_dqd[bd])
+                        dhave[bd] = 1
                     _matvec(tab_qd[bd], w, w3)
+                    _matvec(tab_dqd[bd], w, work)
+                    ddl = dl - tab_h[bd]
+                    for i in range(n):
+                        w3[i] += ddl * work[i]
                     for c in range(3):
                         q = sel[c]
                         out[c, io] = (v[q] + w2[q] + w3[q]) * scale[c]
