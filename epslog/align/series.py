@@ -381,6 +381,7 @@ def _shared_base(tracks: Sequence[_Track]) -> _Base:
 def _common_base(tracks: Sequence[_Track], *, source: str, rate: float | None, base: str) -> _Base:
     """Steps 4 and 5 for channels on several clocks (or a rate): the span all cover, without the gaps."""
     start, end = _common_span(tracks, source=source)
+    base_time = None
     if rate is None:
         by_name = {t.series.name: t for t in tracks}
         if base not in by_name:
@@ -402,10 +403,14 @@ def _common_base(tracks: Sequence[_Track], *, source: str, rate: float | None, b
     t_base = t_base[~inside]
     if t_base.size == 0:
         raise DataError(f"{source}: no sample of the time base lies in the span all channels cover")
+    # the base's own clock: its channels' samples at the instants kept (taken, not resampled)
+    on_base = np.searchsorted(base_time, t_base) if base_time is not None else None
     channels, recorded = {}, {}
     for t in tracks:
         if t.time.size == t_base.size and np.array_equal(t.time, t_base):
             channels[t.series.name] = t.values
+        elif on_base is not None and t.time is base_time:
+            channels[t.series.name] = t.values[on_base]
         else:
             channels[t.series.name] = np.interp(t_base, t.time, t.values)
             recorded[t.series.name] = (t.time, t.values)
