@@ -410,3 +410,18 @@ def test_multirate_logs_are_estimated_whole_and_validated(params, can):
     rmse = float(np.sqrt(np.mean((direct.rack_force[sel] - can["rack_force_true"][sel]) ** 2)))
     assert result.quantities["rack_force"].rmse == pytest.approx(rmse, rel=1e-6)
     assert rmse < 0.03 * np.max(np.abs(can["rack_force_true"]))
+
+
+def test_a_long_export_or_angle_log_is_read_whole(params, sim, can):
+    from epslog.observers.streams import BlockAccess, KalmanFilterStream, NotStreamable, open_kalman
+
+    def access(log):
+        arrays = BlockAccess.of_arrays(log.time, *(log[k] for k in INPUTS), step=1e-3).arrays
+        return BlockAccess(n=len(log), step=1e-3, rows=lambda a, b: tuple(x[a:b] for x in arrays))
+
+    for log, why in ((exported(can, hold=False), "resampled"), (exported(can, hold=True), "resampled"),
+                     (angle_velocity(sim), "differenced from an angle")):  # fmt: skip
+        with pytest.raises(NotStreamable, match=why):
+            open_kalman(params, access(log), method="kalman", smoother=False)
+    with open_kalman(params, access(sim), method="kalman", smoother=False) as stream:  # one clock: streamed
+        assert isinstance(stream, KalmanFilterStream)

@@ -31,10 +31,21 @@ Discretization
 Noise levels
     From the parameter file's ``[kalman]`` table; each key left out is
     derived from the log: the three sensor noises from the high-frequency
-    residual of the channel (:func:`sensor_noise`), then the two process
-    noise densities by maximising the likelihood of the filter's innovations
-    on the log (:func:`fit_process_noise`).  Nothing is taken from reference
-    or ground-truth channels.
+    residual of the channel, never below what its quantisation and
+    differencing imply (:func:`sensor_noise`,
+    :mod:`epslog.observers.kalman_noise`), then the two process noise
+    densities by maximising the likelihood of the filter's innovations on
+    the log (:func:`fit_process_noise`).  The result is checked against the
+    innovations, channel by channel (:func:`consistent_noise`,
+    :func:`monitored`): a sensor whose noise the model understates has it
+    raised, with one warning.  Nothing is taken from reference or
+    ground-truth channels.
+
+Inputs on their own clocks
+    Where the inputs came on clocks of their own (``Log.recorded``), or a
+    file resampled them, or the wheel velocity is differenced from an
+    angle, :mod:`epslog.observers.kalman_events` runs the same model over
+    each sample at its own instant; this module is the single-clock case.
 
 Steady state
     Where the step is within ``step_tolerance`` (10 %) of the segment's median

@@ -285,7 +285,10 @@ def open_kalman(params: Params, access: BlockAccess, *, method: str, smoother: b
     NotStreamable
         A log with gaps, which is not in memory: each gap-free segment has a
         nominal step of its own, which the whole-log run gives it.  Inputs
-        on clocks of their own, which are not in memory.
+        on clocks of their own, which are not in memory; inputs a file
+        resampled from rasters of their own, or a wheel velocity differenced
+        from an angle (the rows in the middle of the log tell, see
+        :func:`_check_one_clock`).
     """
     if access.arrays is not None:
         from .kalman_events import run_kalman_method
@@ -297,9 +300,34 @@ def open_kalman(params: Params, access: BlockAccess, *, method: str, smoother: b
         raise NotStreamable("the Kalman methods take inputs on clocks of their own from a log in memory")
     if access.restarts:
         raise NotStreamable("the Kalman methods restart at gaps with a nominal step of their own")
+    _check_one_clock(params, access)
     if smoother:
         return SmootherStream(params, access, method=method)
     return KalmanFilterStream(params, access, method=method)
+
+
+#: Rows from the middle of a long log that tell whether its inputs need the passes over their own samples.
+SCREEN_ROWS = 20_000
+
+
+def _check_one_clock(params: Params, access: BlockAccess) -> None:
+    """Refuse a long log whose inputs the file resampled from rasters of their own, or whose wheel velocity is
+    differenced from an angle: the passes over their own samples (:mod:`.kalman_events`) need it whole.
+
+    Raises
+    ------
+    NotStreamable
+        The rows from the middle of the log say so.
+    """
+    from .kalman_noise import differenced_angle
+    from .rasters import resampled_inputs
+
+    mid = access.n // 2
+    t, y1, y2, tm = access.rows(max(0, mid - SCREEN_ROWS // 2), min(access.n, mid + SCREEN_ROWS // 2))
+    if resampled_inputs(t, y1, y2, tm):
+        raise NotStreamable("the file resampled the Kalman methods' inputs from rasters of their own")
+    if t.size > 1 and differenced_angle(y1, params.sensor("wheel_velocity"), sample_step=float(np.median(np.diff(t)))):
+        raise NotStreamable("the wheel velocity is differenced from an angle, which the Kalman methods measure")
 
 
 def _kalman_estimates(time, out: np.ndarray, method: str, noise) -> Estimates:
