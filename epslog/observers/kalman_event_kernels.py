@@ -44,6 +44,9 @@ import numpy as np
 
 from .kalman_kernels import _chol_solve, _matmul, _matmul_bt, discretize_exact, taylor_terms
 
+#: Rungs of the ladder the pass keeps at hand: a schedule's few steps, each on one rung or (jittered across the
+#: middle between two) on two.
+RUNG_CACHE = 8
 #: Entries of the ``stats`` array written by :func:`kalman_events`.
 EVENT_STATS = ("full_steps", "rungs", "quad", "logdet", "components", "breakdown_at")
 
@@ -109,16 +112,15 @@ def _lookup_rung(dt, state, cache_b, cache_h, tol_rung, a, bm, gqg, sig_u2, mm, 
 
 
 @numba.njit(cache=True, error_model="numpy", inline="always")
-def _near_rung(h, last, k, tol_rung, a, bm, gqg, sig_u2, mm, tab_h, log_top, log_ratio, tab_tt, tab_phi, tab_qd,
-               tab_have):
-    """The rung of the step ``h``: ``last[k]`` if ``h`` is within its tolerance, else the ladder's (kept in ``last[k]``)."""
-    b = last[k]
-    if b >= 0 and abs(h - tab_h[b]) <= tol_rung * tab_h[b]:
-        return b
-    b = _rung(h, tab_h, log_top, log_ratio)
-    _ensure_rung(b, a, bm, gqg, sig_u2, mm, tab_h, tab_tt, tab_phi, tab_qd, tab_have)
-    last[k] = b
-    return b
+def _near_rung(h, cache_b, cache_h, state, tol_rung, a, bm, gqg, sig_u2, mm, tab_h, log_top, log_ratio, tab_tt,
+               tab_phi, tab_qd, tab_have):
+    """The rung of the step ``h``: one of the cached (:data:`RUNG_CACHE`) if ``h`` is within its tolerance, else
+    the ladder's (:func:`_lookup_rung`, which caches it)."""
+    for q in range(cache_b.shape[0]):
+        if abs(h - cache_h[q]) <= tol_rung * cache_h[q]:
+            return cache_b[q]
+    return _lookup_rung(h, state, cache_b, cache_h, tol_rung, a, bm, gqg, sig_u2, mm, tab_h, log_top, log_ratio,
+                        tab_tt, tab_phi, tab_qd, tab_have)
 
 
 @numba.njit(cache=True, error_model="numpy")
@@ -383,8 +385,8 @@ def kalman_events(t_out, t1, v1, t2, v2, tu, vu, u0, a, bm, gqg, sig_u2, hm, r,
                 slot_kmax[j] = max(slot_kmax[j], abs(slot_k[j, i, c]))
     tiny = 1e-12 * tab_h[tab_h.shape[0] - 1]
     # the last few rungs met (a schedule's steps take few values): looked up before the ladder
-    cache_b = np.full(4, -1, dtype=np.int64)
-    cache_h = np.full(4, -1.0)
+    cache_b = np.full(RUNG_CACHE, -1, dtype=np.int64)
+    cache_h = np.full(RUNG_CACHE, -1.0)
     rstate = np.zeros(2, dtype=np.int64)  # next cache slot, rungs computed
     rung_last = 0
     h_last = -1.0
@@ -441,7 +443,7 @@ def kalman_events(t_out, t1, v1, t2, v2, tu, vu, u0, a, bm, gqg, sig_u2, hm, r,
             if dt > 0.0:
                 if not abs(dt - h_last) <= tol_rung * h_last:
                     rung_last = -1
-                    for q in range(4):
+                    for q in range(RUNG_CACHE):
                         if abs(dt - cache_h[q]) <= tol_rung * cache_h[q]:
                             rung_last = cache_b[q]
                             break
@@ -464,7 +466,7 @@ def kalman_events(t_out, t1, v1, t2, v2, tu, vu, u0, a, bm, gqg, sig_u2, hm, r,
         if dt > 0.0:
             if not abs(dt - h_last) <= tol_rung * h_last:
                 rung_last = -1
-                for q in range(4):
+                for q in range(RUNG_CACHE):
                     if abs(dt - cache_h[q]) <= tol_rung * cache_h[q]:
                         rung_last = cache_b[q]
                         break
@@ -736,7 +738,10 @@ def rts_events(t_out, tu, vu, u0, a, bm, gqg, sig_u2, tab_h, log_top, log_ratio,
     work = np.empty(n)
     tab_dqd = np.empty(tab_qd.shape)  # each rung's dQd/dh, computed on first use
     dhave = np.zeros(tab_qd.shape[0], dtype=np.int8)
-    last = np.full(3, -1, dtype=np.int64)  # the last rung of each of the three kinds of step
+    # the rungs met: the walk's steps and the distances to the measurements on either side take a few values
+    cache_b = np.full(4 * RUNG_CACHE, -1, dtype=np.int64)
+    cache_h = np.full(4 * RUNG_CACHE, -1.0)
+    cstate = np.zeros(2, dtype=np.int64)
     tol_rung = 0.5 * (1.0 - math.exp(log_ratio)) * 1.0001
     for j in range(count - 2, -1, -1):
         # lam from the measurement after
@@ -778,8 +783,8 @@ def rts_events(t_out, tu, vu, u0, a, bm, gqg, sig_u2, tab_h, log_top, log_ratio,
             te = min(tau, tin)
             dt = te - t_prev
             if dt > 0.0:
-                b = _near_rung(dt, last, 0, tol_rung, a, bm, gqg, sig_u2, mm, tab_h, log_top, log_ratio, tab_tt,
-                               tab_phi, tab_qd, tab_have)
+                b = _near_rung(dt, cache_b, cache_h, cstate, tol_rung, a, bm, gqg, sig_u2, mm, tab_h, log_top,
+                               log_ratio, tab_tt, tab_phi, tab_qd, tab_have)
                 _predict_n(v, dt - tab_h[b], tab_tt[b], tiny, xp)
                 for i in range(n):
                     v[i] = xp[i]
@@ -794,11 +799,11 @@ def rts_events(t_out, tu, vu, u0, a, bm, gqg, sig_u2, tab_h, log_top, log_ratio,
                 else:
                     # P(tau) Phi(t_k - tau)' lam, P(tau) = Phi(dl) P_j Phi(dl)' + Qd(dl)
                     rest = t_k - tau
-                    bf = _near_rung(rest, last, 1, tol_rung, a, bm, gqg, sig_u2, mm, tab_h, log_top, log_ratio,
-                                    tab_tt, tab_phi, tab_qd, tab_have)
+                    bf = _near_rung(rest, cache_b, cache_h, cstate, tol_rung, a, bm, gqg, sig_u2, mm, tab_h,
+                                    log_top, log_ratio, tab_tt, tab_phi, tab_qd, tab_have)
                     _transition(lam, rest - tab_h[bf], tab_tt[bf], w, True)
-                    bd = _near_rung(dl, last, 2, tol_rung, a, bm, gqg, sig_u2, mm, tab_h, log_top, log_ratio,
-                                    tab_tt, tab_phi, tab_qd, tab_have)
+                    bd = _near_rung(dl, cache_b, cache_h, cstate, tol_rung, a, bm, gqg, sig_u2, mm, tab_h,
+                                    log_top, log_ratio, tab_tt, tab_phi, tab_qd, tab_have)
                     _transition(w, dl - tab_h[bd], tab_tt[bd], w2, True)
                     _matvec(pj, w2, w3)
                     _transition(w3, dl - tab_h[bd], tab_tt[bd], w2, False)
