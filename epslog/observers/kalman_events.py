@@ -661,8 +661,8 @@ def _found_note(clocks: OwnClocks, params: Params) -> str | None:
     a, w = clocks.angle
     return (f"channel '{INPUTS[0]}' moves in steps of {a / w:.3g} rad/s, as a velocity differenced from a "
             f"{math.degrees(a):.3g} deg angle every {1e3 * w:.3g} ms does, whose noise (two rounded angles' "
-            "difference) no white noise describes: the filter took the angle it was made from and ran again "
-            f"(declare it in [sensors.{INPUTS[0]}] angle_resolution = {a:.6g}, window = {w:.6g})")
+            "difference) no white noise describes: the filter took the angle it was made from and ran again; "
+            f"[sensors.{INPUTS[0]}] angle_resolution = {a:.6g} and window = {w:.6g} say so")
 
 
 def _window(c: Clocks) -> int:
