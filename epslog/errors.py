@@ -176,3 +176,12 @@ class WheelVelocityWarning(PlausibilityWarning):
 
 class MotorVelocityWarning(PlausibilityWarning):
     """``motor_velocity`` is not ``r_m`` times the shaft velocity of eq. (13): rpm read as rad/s, or a wrong ``r_m``."""
+
+
+class InconsistentNoiseWarning(EpslogWarning):
+    """The Kalman filter's innovations of a channel were larger than its noise model allows.
+
+    The noise of that channel was raised to what the innovations showed and
+    the filter run again; the message names the channel, by how much, and
+    where to describe its sensor instead (``docs/kalman.md``).
+    """

@@ -19,12 +19,18 @@ MCAP topics and MDF data groups each have their own, at their own rates.
 5. interpolates every channel linearly onto it, and sets
    :attr:`Log.restarts <epslog.log.Log.restarts>` to the first sample after
    each gap, so that the observers restart there instead of integrating
-   across.
+   across;
+6. keeps, for every channel it resampled, the samples as they came in
+   :attr:`Log.recorded <epslog.log.Log.recorded>` (the arrays it read, not
+   copies: channels of one clock share its time array), for the estimators
+   that take each sample at its own instant.  A log whose channels share
+   one clock has none.
 
 What was done is recorded in ``Log.metadata`` (JSON-serialisable):
 ``time_base``, ``span``, ``gaps``, ``sample_rates`` (each channel's own),
-``resampled`` (the channels interpolated onto the time base), ``filled``,
-``sorted`` and ``warnings``.
+``resampled`` (the channels interpolated onto the time base), ``recorded``
+(those whose own samples :attr:`Log.recorded <epslog.log.Log.recorded>`
+keeps), ``filled``, ``sorted`` and ``warnings``.
 """
 
 from __future__ import annotations
@@ -298,9 +304,11 @@ def align(
         "restarts": list(restarts),
         "filled": filled,
         "sorted": sorted_info,
+        "recorded": list(b.recorded),
         "warnings": notes,
     }
-    return Log(time=b.time, channels=b.channels, source=source, metadata=meta, restarts=tuple(restarts))
+    return Log(time=b.time, channels=b.channels, source=source, metadata=meta, restarts=tuple(restarts),
+               recorded=b.recorded)  # fmt: skip
 
 
 def _check_options(series: Sequence[Series], *, source: str, rate: float | None, fill: str | None,
@@ -354,6 +362,7 @@ class _Base:
     trimmed: dict
     gaps: list[dict]
     resampled: list[str] = field(default_factory=list)
+    recorded: dict = field(default_factory=dict)
 
 
 def _shared_base(tracks: Sequence[_Track]) -> _Base:
@@ -376,6 +385,7 @@ def _shared_base(tracks: Sequence[_Track]) -> _Base:
 def _common_base(tracks: Sequence[_Track], *, source: str, rate: float | None, base: str) -> _Base:
     """Steps 4 and 5 for channels on several clocks (or a rate): the span all cover, without the gaps."""
     start, end = _common_span(tracks, source=source)
+    base_time = None
     if rate is None:
         by_name = {t.series.name: t for t in tracks}
         if base not in by_name:
@@ -397,12 +407,17 @@ def _common_base(tracks: Sequence[_Track], *, source: str, rate: float | None, b
     t_base = t_base[~inside]
     if t_base.size == 0:
         raise DataError(f"{source}: no sample of the time base lies in the span all channels cover")
-    channels, resampled = {}, []
+    # the base's own clock: its channels' samples at the instants kept (taken, not resampled)
+    on_base = np.searchsorted(base_time, t_base) if base_time is not None else None
+    channels, resampled, recorded = {}, [], {}
     for t in tracks:
         if t.time.size == t_base.size and np.array_equal(t.time, t_base):
             channels[t.series.name] = t.values
+        elif on_base is not None and t.time is base_time:
+            channels[t.series.name] = t.values[on_base]
         else:
             channels[t.series.name] = np.interp(t_base, t.time, t.values)
+            recorded[t.series.name] = (t.time, t.values)
             at = np.minimum(np.searchsorted(t.time, t_base), t.time.size - 1)
             if not np.array_equal(t.time[at], t_base):  # not a subset of its own samples (the base channel's are)
                 resampled.append(t.series.name)
@@ -420,6 +435,7 @@ def _common_base(tracks: Sequence[_Track], *, source: str, rate: float | None, b
         trimmed={k: v for k, v in trimmed.items() if v != [0, 0]},
         gaps=merged,
         resampled=resampled,
+        recorded=recorded,
     )
 
 

@@ -13,7 +13,7 @@ from typing import TYPE_CHECKING
 
 from ..errors import OptionError
 from ..files import check_output_folder
-from ..log import Log
+from ..log import REQUIRED, Log
 from ..observers.estimates import Estimates
 from ..observers.methods import DEFAULT_METHOD, get_method
 from ..params import Params, load_params
@@ -42,6 +42,10 @@ class EstimateResult:
     corrections : SensorCorrections or None
         The offsets subtracted from the inputs and the delays applied when
         the log was read (:mod:`epslog.references.sensors`).
+    clocks : str or None
+        How the method took inputs that came on clocks of their own, in one
+        line (:func:`epslog.observers.clocks.clock_note`); ``None`` for a
+        log on one clock.
     """
 
     log: Log
@@ -49,6 +53,7 @@ class EstimateResult:
     params: Params
     output: Path | None
     corrections: SensorCorrections | None = None
+    clocks: str | None = None
 
 
 def estimate_file(
@@ -107,8 +112,6 @@ def estimate_file(
     _check_estimate_outputs(output, rrd, TABLE_SUFFIXES)
     params = params if isinstance(params, Params) else load_params(params)
     # the estimate needs the required channels only; the recording shows the references too
-    from ..log import REQUIRED
-
     shown = ("rack_force", "motor_velocity", "driver_torque", "shaft_velocity", "rack_force_true")
     channels = REQUIRED if rrd is None else (*REQUIRED, *shown)
     log, corrections = _read_corrected(log_path, read, params, sensors, channels)
@@ -130,7 +133,8 @@ def estimate_file(
     else:
         est, written = _estimate_with_rrd(rrd, log=log, params=params, method=method, log_path=log_path,
                                           write_output=write_output, max_samples=rrd_max_samples)  # fmt: skip
-    return EstimateResult(log=log, estimates=est, params=params, output=written, corrections=corrections)
+    return EstimateResult(log=log, estimates=est, params=params, output=written, corrections=corrections,
+                          clocks=_clocks(log, method))
 
 
 def _read_corrected(log_path, read, params: Params, sensors, channels):
@@ -155,6 +159,21 @@ def _check_plant(log: Log, params: Params) -> None:
     from ..references.plausible import check_plant
 
     issue(check_plant(log, params), log)
+
+
+def _clocks(log: Log, method: str) -> str | None:
+    """How ``method`` took inputs that came on clocks of their own, in one line (or ``None``): those ``log``
+    recorded, or, for a method that takes each sample at its own instant, those the file resampled."""
+    from ..observers.clocks import clock_note, recorded_inputs
+
+    own_clocks = get_method(method).own_clocks
+    if recorded_inputs(log.recorded) or not own_clocks:
+        return clock_note(log.time, log.recorded, method=method, own_clocks=own_clocks)
+    from ..observers.kalman_events import input_samples
+
+    samples, how = input_samples(log.time, log["wheel_velocity"], log["torsion_bar_torque"], log["motor_torque"],
+                                 restarts=log.restarts)  # fmt: skip
+    return clock_note(log.time, samples, method=method, own_clocks=True, resampled=how == "resampled")
 
 
 def _check_estimate_outputs(output, rrd, suffixes) -> None:
