@@ -138,7 +138,52 @@ def calibration() -> list[dict]:
     return rows
 
 
+def declared_profiles(seed: int = 1) -> list[dict]:
+    """The Kalman methods on each profile's recording as a file, told of its sensors: the profile's tables of
+    the three inputs (offset, delay, resolution, angle) in the parameter file, as ``identify`` and ``validate``
+    report them, applied as ``epslog estimate`` applies them (the delays when the file is read)."""
+    import tempfile
+    import warnings
+    from dataclasses import replace
+
+    from epslog.estimation.estimate import estimate_file
+    from epslog.sim import SENSOR_PROFILES
+    from epslog.sim.files import simulate_file
+
+    params = load_params(ROOT / "sample_logs" / "params.toml")
+    rows = []
+    with tempfile.TemporaryDirectory() as tmp:
+        for profile in SENSOR_PROFILES.values():
+            inputs = {c: s for c, s in profile.sensors().items() if c in ("wheel_velocity", "torsion_bar_torque",
+                                                                         "motor_torque")}  # fmt: skip
+            told = replace(params, sensors=inputs)
+            for method in ("kalman", "smoother"):
+                row = {"profile": profile.name, "method": method}
+                for scenario in SCENARIOS:
+                    path = Path(tmp) / f"{profile.name}-{scenario}.mcap"
+                    if not path.exists():
+                        simulate_file(path, scenario=scenario, seed=seed, params=params, sensors=profile.name)
+                    truth = read_log(path)
+                    with warnings.catch_warnings():
+                        warnings.simplefilter("ignore")
+                        est = estimate_file(path, params=told, method=method).estimates
+                    sel = est.time >= 1.0
+                    cells = []
+                    for e, name in ((est.driver_torque, "driver_torque"), (est.rack_force, "rack_force_true")):
+                        ref = np.interp(est.time, truth.time, truth[name])[sel]
+                        cells.append(100 * _rmse(e[sel], ref) / np.max(np.abs(ref)))
+                    row[scenario] = tuple(cells)
+                rows.append(row)
+    print("\n| sensors (declared) | method | " + " | ".join(f"{s}: T_d / F [%]" for s in SCENARIOS) + " |")
+    print("|---|---|" + "---|" * len(SCENARIOS))
+    for r in rows:
+        cells = " | ".join(f"{r[s][0]:.3g} / {r[s][1]:.3g}" for s in SCENARIOS)
+        print(f"| {r['profile']} | {r['method']} | {cells} |")
+    return rows
+
+
 if __name__ == "__main__":
     main()
     sensor_profiles()
+    declared_profiles()
     calibration()

@@ -187,6 +187,45 @@ def test_velocity_differenced_from_an_angle(params, sim):
     assert rel(declared, log)[0] <= implicit[0] and rel(declared, log)[1] <= implicit[1]
 
 
+def test_velocity_differenced_over_several_samples(params):
+    # an encoder's 0.01 deg angle differenced over 4 ms, as ECUs compute the wheel velocity
+    from dataclasses import replace
+
+    from epslog.sim import SimulationSettings, recording_sensors, simulate
+
+    sensors = recording_sensors()
+    sensors["steering_angle"] = replace(sensors["steering_angle"], resolution=None, jitter=0.0)
+    sim = simulate("paper", params, rng=np.random.default_rng(22), settings=SimulationSettings(sensors=sensors))
+    a, m = 0.01 * DEG, 4
+    phi = quantised(sim["steering_angle"], a)
+    v = np.concatenate([np.full(m, (phi[m] - phi[0]) / (m * 1e-3)), (phi[m:] - phi[:-m]) / (m * 1e-3)])
+    log = Log(time=sim.time, channels={**sim.channels, "wheel_velocity": v}, source="encoder.csv")
+    sensor = SensorParams(angle_resolution=a, window=m * 1e-3)
+    clocks = KE.own_clocks(log.time, *(log[k] for k in INPUTS), {}) or KE._clocks_of(
+        log.time, [log[k] for k in INPUTS], {}, ())
+    clocks = clocks.with_angle((a, m * 1e-3))
+    # the angle rebuilt is the mean of the window's angles (up to a constant), half the window less a step late
+    _, rebuilt = clocks.wheel_angle
+    mean = np.convolve(phi, np.ones(m) / m, mode="valid")  # of phi[k - m + 1 : k + 1], k from m - 1 on
+    assert np.ptp(rebuilt[m - 1 :] - mean) < 1e-9
+    assert clocks.angle_lag == pytest.approx(1.5e-3)
+    # declared, the smoother measures that angle and gains; the filter keeps the velocity and loses nothing
+    told = Params(plant=params.plant, observer=params.observer, tyre=params.tyre, sensors={"wheel_velocity": sensor})
+    for method, gain in (("smoother", 1.5), ("kalman", 0.97)):
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", InconsistentNoiseWarning)
+            blind = rel(estimate(log, params, method=method), log)
+        with warnings.catch_warnings():
+            warnings.simplefilter("error")
+            declared = estimate(log, told, method=method)
+        got = rel(declared, log)
+        assert got[0] * gain <= blind[0] and got[1] * gain <= blind[1], (method, got, blind)
+        noise = declared.diagnostics["noise"]
+        assert (noise.wheel_angle_noise is not None) == (method == "smoother")
+        if method == "smoother":
+            assert noise.wheel_angle_lag == pytest.approx(1.5e-3)
+
+
 # --- inputs on their own clocks ---------------------------------------------------------------
 
 

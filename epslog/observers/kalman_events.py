@@ -94,10 +94,25 @@ class OwnClocks:
 
     @property
     def wheel_angle(self) -> tuple[np.ndarray, np.ndarray]:
-        """The angle the wheel velocity was differenced from, rebuilt: ``w`` times its running sum [rad] (up to a
-        constant, which each segment's initial state takes up), at the velocity's instants."""
+        """The angle the wheel velocity was differenced from, rebuilt at the velocity's instants [rad]: the sample
+        step times its running sum (up to a constant, which each segment's initial state takes up).
+
+        Over a window of ``m`` samples, ``v_k = (phi_k - phi_(k-m)) / w``, so
+        that running sum is the mean of the last ``m`` angles: the angle
+        :attr:`angle_lag` late, its rounding averaged.
+        """
         t, v = self.samples[INPUTS[0]]
-        return t, self.angle[1] * np.cumsum(v)
+        return t, self._angle_step() * np.cumsum(v)
+
+    @property
+    def angle_lag(self) -> float:
+        """How late the rebuilt :attr:`wheel_angle` is [s]: half its window less one sample step (0 over one)."""
+        return 0.5 * (self.angle[1] - self._angle_step()) if self.angle is not None else 0.0
+
+    def _angle_step(self) -> float:
+        t = self.samples[INPUTS[0]][0]
+        w = self.angle[1]
+        return w / max(1, round(w / float(median(np.diff(t))))) if t.size > 1 else w
 
     def with_angle(self, angle: tuple[float, float] | None) -> OwnClocks:
         return OwnClocks(samples=self.samples, own=self.own, angle=angle)
@@ -235,7 +250,8 @@ class EventModel:
         ParameterError
             No steady state at ``h``.
         """
-        model = continuous_model(params.plant, angle=noise.wheel_angle_noise is not None)
+        model = continuous_model(params.plant, angle=noise.wheel_angle_noise is not None,
+                                 angle_lag=noise.wheel_angle_lag)
         ss = solve_steady_state(model, noise, h)
         d = np.sqrt(np.diag(ss.P_prior))
         di = 1.0 / d
@@ -483,7 +499,8 @@ def resolve_clock_noise(c: Clocks, params: Params, *, source: str) -> KalmanNois
 
         z, bounds, _ = _own_excerpts(c, *c.clocks.wheel_angle)
         level = sensor_noise(z, bounds=bounds, name=INPUTS[0], source=source, floor=c.clocks.angle[0] / math.sqrt(12))
-        noise = replace(noise, wheel_angle_noise=level, derived=(*noise.derived, "wheel_angle_noise"))
+        noise = replace(noise, wheel_angle_noise=level, wheel_angle_lag=c.clocks.angle_lag,
+                        derived=(*noise.derived, "wheel_angle_noise"))
     fit = tuple(key for key in ("driver_torque_q", "rack_force_q") if getattr(k, key) is None)
     try:
         pieces = _pieces(c.clocks, c.time, c.bounds, params, h=c.h, top=c.top, schedule=c.schedule)
@@ -582,7 +599,7 @@ def run_kalman_clocks(time, wheel_velocity, torsion_bar_torque, motor_torque, pa
     clocks = own_clocks(t, *signals, recorded) or _clocks_of(t, signals, {}, ())
     _check_own(clocks, source)
     bounds = _segment_bounds(t.size, restarts)
-    clocks = clocks.with_angle(_declared_angle(clocks, params))
+    clocks = clocks.with_angle(_declared_angle(clocks, params, smoother=smoother))
     if not clocks.own and clocks.angle is None:  # one clock: the single-rate passes, unless y1 turns out an angle
         if noise is not None:
             return run_kalman(t, *signals, params, smoother=smoother, restarts=restarts, noise=noise, source=source)
@@ -626,15 +643,26 @@ def _monitored_run(c: Clocks, params: Params, noise: KalmanNoise, *, smoother: b
                      refit, monitor=monitor)  # fmt: skip
 
 
-def _declared_angle(clocks: OwnClocks, params: Params) -> tuple[float, float] | None:
-    """The angle y1 is differenced from, where its ``[sensors]`` table declares one over one sample."""
+def _declared_angle(clocks: OwnClocks, params: Params, *, smoother: bool) -> tuple[float, float] | None:
+    """The angle y1 is differenced from, where its ``[sensors]`` table declares one.
+
+    Over a window of several samples only the smoother measures the angle:
+    the filter does better with the velocity and its differencing floor
+    (:func:`~epslog.observers.kalman_noise.noise_floor`), the rebuilt angle
+    being the mean of the window's angles, late and with its roundings
+    correlated over the window (``docs/kalman.md`` has the figures).
+    """
     sensor = params.sensor(INPUTS[0])
     if sensor.angle_resolution is None:
         return None
-    from .kalman_noise import differenced_angle
+    from .kalman_noise import WINDOW_TOLERANCE, differenced_angle
 
     t, v = clocks.samples[INPUTS[0]]
-    return differenced_angle(v, sensor, sample_step=float(median(np.diff(t))))
+    step = float(median(np.diff(t)))
+    angle = differenced_angle(v, sensor, sample_step=step)
+    if angle is not None and not smoother and angle[1] > (1 + WINDOW_TOLERANCE) * step:
+        return None
+    return angle
 
 
 def _found_angle(clocks: OwnClocks, params: Params, noise: KalmanNoise) -> tuple[float, float] | None:

@@ -219,17 +219,18 @@ def differencing_ratios(values: np.ndarray) -> tuple[float, float]:
 
 
 def differenced_angle(values: np.ndarray, sensor: SensorParams, *, sample_step: float) -> tuple[float, float] | None:
-    """``(a, w)`` where ``values`` is a velocity differenced from an angle of step ``a`` [rad] over one sample,
-    ``w`` [s]; ``None`` where it is not (or not over one sample).
+    """``(a, w)`` where ``values`` is a velocity differenced from an angle of step ``a`` [rad] over ``w`` [s], a
+    whole number of sample steps; ``None`` where it is not.
 
     The channel's ``[sensors]`` table says so where it gives an
-    ``angle_resolution`` (and a ``window`` of one sample step, or none);
-    else the values do: quantised in steps ``q`` (so ``a = q w``), with both
+    ``angle_resolution`` (and a ``window`` of whole sample steps, or none:
+    one); else the values do, for a difference over one sample: quantised in steps ``q`` (so ``a = q w``), with both
     :func:`differencing_ratios` below :data:`DIFFERENCED_RATIO`.
     """
     if sensor.angle_resolution is not None:
         w = sensor.window if sensor.window is not None else sample_step
-        return (float(sensor.angle_resolution), float(w)) if abs(w - sample_step) <= WINDOW_TOLERANCE * sample_step else None
+        m = round(w / sample_step)
+        return (float(sensor.angle_resolution), float(w)) if m >= 1 and abs(w - m * sample_step) <= WINDOW_TOLERANCE * sample_step else None
     q = quantisation_step(values)
     if not q > 0:
         return None
