@@ -464,3 +464,36 @@ def test_a_long_export_or_angle_log_is_read_whole(params, sim, can):
             open_kalman(params, access(log), method="kalman", smoother=False)
     with open_kalman(params, access(sim), method="kalman", smoother=False) as stream:  # one clock: streamed
         assert isinstance(stream, KalmanFilterStream)
+
+
+# --- the fit's excerpts of a long log ----------------------------------------------------------
+
+
+def test_fit_excerpts_are_the_active_ones():
+    bounds = [0, 1_000_000]
+    busy = (700_000, 720_000)
+
+    def score(a, b):
+        return float(max(0, min(b, busy[1]) - max(a, busy[0])))
+
+    pieces = K.active_excerpts(bounds, score)
+    assert len(pieces) == K.FIT_EXCERPTS and sum(b - a for a, b in pieces) <= K.FIT_SAMPLES
+    assert any(a < busy[1] and b > busy[0] for a, b in pieces)
+    assert all(0 <= a < b <= 1_000_000 for a, b in pieces) and pieces == sorted(pieces)
+    # a short log is fitted whole, as before
+    assert K.active_excerpts([0, 20_000], score) == [(0, 20_000)]
+
+
+def test_a_long_log_repeating_a_manoeuvre_is_fitted_on_its_manoeuvres(params, sim):
+    # the paper scenario 40 times over (restarts at the joins): four excerpts spread evenly over it all fall
+    # on one quiet phase of the manoeuvre and fit a density far too low for the rest
+    reps = 40
+    n = sim.time.size
+    time = np.concatenate([sim.time + i * (sim.time[-1] + 1e-3) for i in range(reps)])
+    tiled = Log(time=time, channels={k: np.tile(v, reps) for k, v in sim.channels.items()}, source="tiled",
+                restarts=tuple(i * n for i in range(1, reps)))  # fmt: skip
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # consistent: no noise raised
+        est = estimate(tiled, params, method="kalman")
+    got, once = rel(est, tiled), rel(estimate(sim, params, method="kalman"), sim)
+    assert got[0] < 1.25 * once[0] and got[1] < 1.25 * once[1], (got, once)

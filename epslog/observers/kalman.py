@@ -91,8 +91,10 @@ CONVERGENCE_TOLERANCE = 1e-6
 INITIAL_VARIANCE_FACTOR = 100.0
 #: Samples of the log the maximum-likelihood fit of the process noise uses at most.
 FIT_SAMPLES = 20_000
-#: Number of excerpts the fit takes from a log longer than ``FIT_SAMPLES`` (spread evenly).
+#: Number of excerpts the fit takes from a log longer than ``FIT_SAMPLES`` ...
 FIT_EXCERPTS = 4
+#: ... the most active of this many candidates (spread evenly), as the torsion-bar torque's changes tell.
+FIT_CANDIDATES = 16
 #: Samples the sensor-noise estimate uses at most (in ``NOISE_EXCERPTS`` excerpts spread evenly).
 NOISE_SAMPLES = 200_000
 NOISE_EXCERPTS = 8
@@ -489,6 +491,36 @@ def _excerpts(bounds: list[int], budget: int, count: int) -> list[tuple[int, int
     return out
 
 
+def active_excerpts(bounds: list[int], score) -> list[tuple[int, int]]:
+    """The fit's excerpts of a log (:data:`FIT_SAMPLES` at most): everything if it fits, else the
+    :data:`FIT_EXCERPTS` of :data:`FIT_CANDIDATES` evenly spread candidates that ``score(a, b)`` rates highest.
+
+    The densities are fitted where the driver and the road move the wheel:
+    excerpts taken blindly from a long log can all fall where the car
+    stands or cruises (or, in a log that repeats a manoeuvre, on one quiet
+    phase of it), and a density fitted there is far too low for the
+    manoeuvres, whose innovations the filter then cannot follow.
+    """
+    if sum(b - a for a, b in zip(bounds[:-1], bounds[1:]) if b - a >= 3) <= 1.5 * FIT_SAMPLES:
+        return _excerpts(bounds, FIT_SAMPLES, FIT_EXCERPTS)  # the whole log
+    pieces = _excerpts(bounds, FIT_SAMPLES, FIT_CANDIDATES)
+    size = FIT_SAMPLES // FIT_EXCERPTS
+    candidates = []
+    for a, b in pieces:  # each candidate widened to an excerpt's size, inside its segment
+        j = int(np.searchsorted(bounds, a, side="right"))
+        lo, hi = bounds[j - 1], bounds[j]
+        start = max(lo, min((a + b) // 2 - size // 2, hi - size))
+        candidates.append((start, min(hi, start + size)))
+    ranked = sorted(range(len(candidates)), key=lambda i: -score(*candidates[i]))
+    return sorted(candidates[i] for i in ranked[:FIT_EXCERPTS])
+
+
+def torque_activity(y2: np.ndarray) -> float:
+    """How much an excerpt's torsion-bar torque moves: the RMS of its changes over 10 samples [Nm]."""
+    d = y2[10:] - y2[:-10]
+    return float(np.sqrt(np.mean(d * d))) if d.size else 0.0
+
+
 def fit_process_noise(
     time: np.ndarray,
     wheel_velocity: np.ndarray,
@@ -508,8 +540,8 @@ def fit_process_noise(
     ``sigma_y2^2 / h^3`` [Nm^2/s^3] and ``(sigma_y2 / r_t)^2 / h^3`` [N^2/s^3],
     then Nelder-Mead from its best point to a twentieth of a decade.  The
     likelihood is evaluated on the whole log up to :data:`FIT_SAMPLES`
-    samples, else on :data:`FIT_EXCERPTS` excerpts spread evenly over it,
-    each filtered from the initial state, with the innovations of its first
+    samples, else on :data:`FIT_EXCERPTS` excerpts where the wheel moves
+    most (:func:`active_excerpts`), each filtered from the initial state, with the innovations of its first
     :data:`FIT_BURN_IN` seconds (the start-up transient, which the
     quasi-static initial state does not describe) left out.  This uses the
     measured channels only.
@@ -555,7 +587,8 @@ class FitPieces:
     def read(cls, read, n: int, restarts: Sequence[int]) -> FitPieces | None:
         """The pieces of a log of ``n`` samples whose rows ``a:b`` ``read(a, b)`` gives; ``None`` if none is long enough."""
         bounds = _segment_bounds(n, restarts)
-        pieces = [(a, b) for a, b in _excerpts(bounds, FIT_SAMPLES, FIT_EXCERPTS) if b - a >= 16]
+        pieces = [(a, b) for a, b in active_excerpts(bounds, lambda a, b: torque_activity(read(a, b)[2]))
+                  if b - a >= 16]  # fmt: skip
         if not pieces:
             return None
         data = [read(a, b) for a, b in pieces]

@@ -31,8 +31,6 @@ from .estimates import Estimates
 from .kalman import (
     CONVERGENCE_TOLERANCE,
     FIT_BURN_IN,
-    FIT_EXCERPTS,
-    FIT_SAMPLES,
     I_F,
     I_TD,
     I_WT,
@@ -415,11 +413,16 @@ def _pieces(clocks: OwnClocks, time: np.ndarray, bounds: list[int], params: Para
             schedule: Schedule) -> EventPieces:  # fmt: skip
     """The fit's excerpts of the log: as for one clock (up to :data:`FIT_SAMPLES` outputs in :data:`FIT_EXCERPTS`
     pieces), each with only its first and last output instant (the fit needs no estimates)."""
-    from .kalman import _excerpts
+    from .kalman import active_excerpts, torque_activity
+
+    t2, y2 = clocks.samples[INPUTS[1]]
+
+    def score(a, b):
+        return torque_activity(y2[np.searchsorted(t2, time[a]) : np.searchsorted(t2, time[b - 1], side="right")])
 
     segments = []
     angle = clocks.wheel_angle if clocks.angle is not None else None
-    for a, b in _excerpts(bounds, FIT_SAMPLES, FIT_EXCERPTS):
+    for a, b in active_excerpts(bounds, score):
         if b - a >= 16:
             segments.append(Segment.of(clocks, np.array([time[a], time[b - 1]]), angle))
     if not segments:
