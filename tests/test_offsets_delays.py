@@ -132,6 +132,18 @@ def test_validation_reports_the_delay_the_same_block_by_block(lane_change):
     assert any(line.startswith("motor_torque lags") for line in whole.sensor_lines())
 
 
+def test_a_long_log_sums_its_delays_over_blocks_spread_over_it(lane_change, monkeypatch):
+    from epslog.validation import validate as v
+
+    log = spoiled(lane_change, offset=0.0)
+    every = validate_log(log, TRUTH, method="implicit", block=3000)
+    monkeypatch.setattr(v, "SENSOR_SAMPLES", log.time.size // 2)  # every other block of 3000 samples
+    sampled = validate_log(log, TRUTH, method="implicit", block=3000)
+    assert sampled.delays["motor_torque"].delay == pytest.approx(DELAY, abs=0.15e-3)
+    assert sampled.delays["motor_torque"].delay != every.delays["motor_torque"].delay  # half the blocks summed
+    assert sampled.to_dict()["quantities"] == every.to_dict()["quantities"]  # the metrics are the whole log's
+
+
 def write_log(log: Log, path: Path) -> Path:
     return write_table(path, {"time": log.time, **log.channels})
 

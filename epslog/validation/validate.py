@@ -82,6 +82,11 @@ BLOCK = 131_072
 #: the references sample by sample (and its metrics are the whole-array formulas', bit for bit); the memory
 #: of a longer log's whole read would grow with its length.
 STREAM_ROWS = 1 << 21
+#: Samples of a log read in blocks that the inputs' delays and the free fit of eqs. (13) and (1b) sum at most
+#: (17 min at 1 kHz): every k-th block of a longer one, spread over it.  A sensor's delay and the plant's fit
+#: are settled within minutes; summing hours of them would make ``validate`` of a long log cost more than
+#: twice its estimate.
+SENSOR_SAMPLES = 1 << 20
 
 
 def validate_log(
@@ -245,16 +250,17 @@ def _fed(blocks: LogBlocks, params: Params, *, method: str, settings: Validation
     kept: dict = {"delays": delays}
     ctx = _BlockContext(params=params, settings=settings, facts=facts, source=source, hands=hands,
                         shifts=delays.shifts)  # fmt: skip
+    stride = 1 if whole else max(1, -(-facts.n // SENSOR_SAMPLES))
 
     def prepared(stream):  # each block read, estimated, its references filtered (ahead of the metrics, on a long log)
-        for a, log, before, after in contexts(blocks.blocks, w):
+        for i, (a, log, before, after) in enumerate(contexts(blocks.blocks, w)):
             local = [r - a for r in facts.restarts if a <= r < a + len(log)]
             est = stream.feed(log.time, log["wheel_velocity"], log["torsion_bar_torque"], log["motor_torque"],
                               restarts=[0, *local] if a == 0 else local)  # fmt: skip
             estimates = {q: getattr(est, q) for q in ESTIMATED}
             for q, values in estimates.items():
                 check_finite(values, source=source, channel=q, what="estimate", offset=a)
-            yield a, log, est, estimates, _block_references(log, before, after, a, ctx)
+            yield a, log, est, estimates, _block_references(log, before, after, a, ctx, sensed=i % stride == 0)
 
     with get_method(method).open_stream(params, blocks.access) as stream:
         work = prepared(stream)
@@ -303,9 +309,11 @@ def _block_delays(x: Log, prep, lo: int, hi: int, a: int, ctx: _BlockContext):
     return part
 
 
-def _block_references(log: Log, before: Log | None, after: Log | None, a: int, ctx: _BlockContext):
+def _block_references(log: Log, before: Log | None, after: Log | None, a: int, ctx: _BlockContext, *,
+                      sensed: bool = True):  # fmt: skip
     """The block's references, what makes ``T_d_ref``'s check, the residuals' two sides and regressions, the
-    reference set they come from, and the sums of the inputs' candidate delays.
+    reference set they come from, and the sums of the inputs' candidate delays (the last two only where
+    ``sensed``: see :data:`SENSOR_SAMPLES`).
 
     The filtered ones (``T_d_ref``, the residuals) are computed on the
     block with its context around it, so that the zero-phase filters see
@@ -335,6 +343,10 @@ def _block_references(log: Log, before: Log | None, after: Log | None, a: int, c
         recon = (next(n for n, r in ref_set.beside.items() if r is ref_set.reconstruction), "driver_torque",
                  ref_set.reconstruction.source)  # fmt: skip
     terms = {eq: (lhs[lo:hi], rhs[lo:hi]) for eq, (lhs, rhs) in residual_terms(x, params, prepared=prep).items()}
+    if not sensed:
+        from ..references.sensors import DelaySums
+
+        return refs, recon, terms, {}, ref_set, DelaySums(params, shifts=ctx.shifts)
     fits = {eq: (y[lo:hi], [c[lo:hi] for c in X]) for eq, (y, X) in equation_regressors(x, params, prepared=prep).items()}
     return refs, recon, terms, fits, ref_set, _block_delays(x, prep, lo, hi, a, ctx)
 
