@@ -84,15 +84,20 @@ def sensor_profiles(seed: int = 1) -> list[dict]:
                 row[scenario] = (100 * _rmse(est.driver_torque[sel], T_d) / np.max(np.abs(T_d)),
                                  100 * _rmse(est.rack_force[sel], F) / np.max(np.abs(F)))  # fmt: skip
             rows.append(row)
-    print("\n| sensors | method | " + " | ".join(f"{s}: T_d / F [%]" for s in SCENARIOS) + " |")
-    print("|---|---|" + "---|" * len(SCENARIOS))
-    for r in rows:
-        cells = " | ".join(f"{r[s][0]:.3g} / {r[s][1]:.3g}" for s in SCENARIOS)
-        print(f"| {r['profile']} | {r['method']} | {cells} |")
+    _print_profiles(rows, "sensors")
     for message, where in notes.items():
         print(f"warning in {len(where)} runs ({', '.join(sorted(where)[:3])}{', ...' if len(where) > 3 else ''}): "
               f"{message}")  # fmt: skip
     return rows
+
+
+def _print_profiles(rows: list[dict], title: str) -> None:
+    """One Markdown row per profile and method: T_d / F of each scenario."""
+    print(f"\n| {title} | method | " + " | ".join(f"{s}: T_d / F [%]" for s in SCENARIOS) + " |")
+    print("|---|---|" + "---|" * len(SCENARIOS))
+    for r in rows:
+        cells = " | ".join(f"{r[s][0]:.3g} / {r[s][1]:.3g}" for s in SCENARIOS)
+        print(f"| {r['profile']} | {r['method']} | {cells} |")
 
 
 def _rmse(a: np.ndarray, b: np.ndarray) -> float:
@@ -174,11 +179,7 @@ def declared_profiles(seed: int = 1) -> list[dict]:
                         cells.append(100 * _rmse(e[sel], ref) / np.max(np.abs(ref)))
                     row[scenario] = tuple(cells)
                 rows.append(row)
-    print("\n| sensors (declared) | method | " + " | ".join(f"{s}: T_d / F [%]" for s in SCENARIOS) + " |")
-    print("|---|---|" + "---|" * len(SCENARIOS))
-    for r in rows:
-        cells = " | ".join(f"{r[s][0]:.3g} / {r[s][1]:.3g}" for s in SCENARIOS)
-        print(f"| {r['profile']} | {r['method']} | {cells} |")
+    _print_profiles(rows, "sensors (declared)")
     return rows
 
 
