@@ -95,11 +95,46 @@ def write_text(path: str | Path, text: str, *, inputs: Iterable[str | Path] = ()
     return path
 
 
-def json_text(data) -> str:
-    """``data`` as indented JSON text ending in a newline (no NaN: they are ``null`` upstream)."""
+#: Most places :func:`json_text` lists where it wrote ``null`` for a number that was not finite.
+NON_FINITE_LISTED = 20
+
+
+def json_text(data, *, default=None) -> str:
+    """``data`` as indented JSON text ending in a newline: valid JSON whatever numbers it holds.
+
+    A NaN or infinite number (a metric of a run whose values overflowed,
+    say) is written as ``null``, and a mapping at the top gains the key
+    ``non_finite``: where they were (their key paths, the first
+    :data:`NON_FINITE_LISTED`), how many, and why they are ``null``, so
+    that a reader of the JSON learns it from the file itself.
+    """
     import json
 
-    return json.dumps(data, indent=2, allow_nan=False) + "\n"
+    found: list[str] = []
+    clean = _finite_only(data, "", found)
+    if found and isinstance(clean, dict):
+        clean["non_finite"] = {"count": len(found), "paths": found[:NON_FINITE_LISTED],
+                               "reason": "not finite numbers (an overflow, or no samples to compute them from), "
+                                         "written as null"}  # fmt: skip
+    return json.dumps(clean, indent=2, allow_nan=False, default=default) + "\n"
+
+
+def _finite_only(value, path: str, found: list[str]):
+    """``value`` with every non-finite float replaced by ``None`` (their paths appended to ``found``)."""
+    import math
+
+    if isinstance(value, float):
+        if math.isfinite(value):
+            return value
+        found.append(path or "(top)")
+        return None
+    if isinstance(value, dict):
+        return {k: _finite_only(v, f"{path}.{k}" if path else str(k), found) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_finite_only(v, f"{path}[{i}]", found) for i, v in enumerate(value)]
+    if type(value).__module__ == "numpy" and hasattr(value, "item"):  # a numpy scalar or array
+        return _finite_only(value.tolist() if hasattr(value, "tolist") else value.item(), path, found)
+    return value
 
 
 def write_json(path: str | Path, data, *, inputs: Iterable[str | Path] = ()) -> Path:

@@ -25,7 +25,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .errors import ChannelError, did_you_mean
+from .errors import ChannelError, DataError, did_you_mean
 
 REQUIRED = ("wheel_velocity", "torsion_bar_torque", "motor_torque")
 OPTIONAL = ("rack_force", "motor_velocity", "steering_angle", "driver_torque", "shaft_velocity", "rack_force_true")
@@ -134,3 +134,31 @@ class Log:
         frame.attrs["restarts"] = list(self.restarts)
         frame.attrs["source"] = self.source
         return frame
+
+
+#: Largest magnitude of a measured signal [SI]: far beyond any sensor of a steering system (forces of 1e5 N,
+#: velocities of 1e3 rad/s), and small enough that squares and sums of such values stay finite.
+MAX_SIGNAL = 1e15
+
+
+def check_finite(values: np.ndarray, *, source: str, channel: str, what: str, offset: int = 0,
+                 hint: str = "", limit: float | None = None) -> None:  # fmt: skip
+    """A :class:`DataError` naming the first non-finite value (``offset``: the row of ``values[0]``, 0-based).
+
+    ``hint``, if given, follows the message after a semicolon (what to check).
+    ``limit``: values beyond it in magnitude are refused too (a corrupt
+    sample such as ``1e308``, whose square would overflow every metric).
+    """
+    bad = np.flatnonzero(~np.isfinite(values))
+    if bad.size:
+        raise DataError(
+            f"{source}: {what} '{channel}', row {int(bad[0]) + 1 + offset}: "
+            f"{'missing value' if np.isnan(values[bad[0]]) else repr(float(values[bad[0]]))} "
+            f"({bad.size} non-finite value{'s' if bad.size > 1 else ''} in all)" + (f"; {hint}" if hint else "")
+        )
+    if limit is not None:
+        big = np.flatnonzero(np.abs(values) > limit)
+        if big.size:
+            raise DataError(f"{source}: {what} '{channel}', row {int(big[0]) + 1 + offset}: {float(values[big[0]])!r} "
+                            f"is beyond any sensor's range (|value| up to {limit:g} in SI units; {big.size} such "
+                            f"value{'s' if big.size > 1 else ''} in all)")  # fmt: skip

@@ -529,12 +529,21 @@ def _plant(given: dict[str, float], base: PlantParams | None, source: str) -> Pl
     return PlantParams(**values)
 
 
+#: Largest magnitude of any parameter [SI]: a steering system's stiffness, force or gain is orders of magnitude
+#: below it, and products of values up to it and of signals stay far inside the floating-point range (a value
+#: near 1e308 would overflow the estimates and every metric of them).
+MAX_MAGNITUDE = 1e12
+
+
 def _number(value: Any, key: str, source: str) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         raise ParameterError(f"{source}: '{key}' must be a number, got {value!r}")
     value = float(value)
     if not math.isfinite(value):
         raise ParameterError(f"{source}: '{key}' must be finite, got {value!r}")
+    if abs(value) > MAX_MAGNITUDE:
+        raise ParameterError(f"{source}: '{key}' = {value!r} is beyond what a steering system has "
+                             f"(|value| up to {MAX_MAGNITUDE:g} in SI units)")  # fmt: skip
     if key in _NON_NEGATIVE:
         if value < 0.0:
             raise ParameterError(f"{source}: '{key}' must not be negative, got {value!r}")

@@ -41,8 +41,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..errors import DataError, EpslogError, EpslogWarning
-from ..log import Log
+from ..errors import DataError, EpslogError, EpslogWarning, OptionError
+from ..log import MAX_SIGNAL, Log
 from ..numerics.stats import median
 from .policies import FILL_POLICIES
 
@@ -183,6 +183,8 @@ def _check_values(
         values = values[prep.rows]
     time = prep.time
     finite = np.isfinite(values)
+    if s.required and finite.any():
+        _check_range(values, finite, s, prep, source)
     if finite.all():
         return time, values
     if fill is None:
@@ -209,6 +211,21 @@ def _check_values(
     idx = np.maximum.accumulate(np.where(finite, np.arange(values.size), -1))
     start = int(good[0])
     return time[start:], values[idx[start:]]
+
+
+def _check_range(values: np.ndarray, finite: np.ndarray, s: Series, prep, source: str) -> None:
+    """A :class:`DataError` for a required channel's finite sample beyond :data:`~epslog.log.MAX_SIGNAL`.
+
+    Such a value (``1e308``: a corrupt sample) would overflow the observers
+    and every metric of them; NaN and infinite values have their own message.
+    """
+    some = values if finite.all() else values[finite]
+    if not (float(some.max()) > MAX_SIGNAL or float(some.min()) < -MAX_SIGNAL):
+        return
+    at = int(np.flatnonzero(finite & (np.abs(values) > MAX_SIGNAL))[0])
+    label = f" ({s.label})" if s.label else ""
+    raise DataError(f"{source}: channel '{s.name}'{label}, {prep.where(at)}: {float(values[at])!r} is beyond any "
+                    f"sensor's range (|value| up to {MAX_SIGNAL:g} in SI units)")  # fmt: skip
 
 
 def _find_gaps(time: np.ndarray, gap_factor: float) -> tuple[list[tuple[float, float]], float | None]:
@@ -382,6 +399,44 @@ def _shared_base(tracks: Sequence[_Track]) -> _Base:
     )
 
 
+#: What a run needs per sample of the time base besides the channels [bytes]: the estimates, references, errors
+#: and temporaries of the observers and the metrics (a log in memory; a validation peaks near 64 doubles a sample).
+RUN_BYTES_PER_SAMPLE = 8 * 64
+
+
+def _rate_instants(start: float, end: float, rate: float, gaps: Sequence[dict], *, channels: int,
+                   source: str) -> np.ndarray:  # fmt: skip
+    """The instants ``start + k / rate`` up to ``end`` [s] but those inside ``gaps``, made piece by piece.
+
+    Sized by the pieces between the gaps, never by the whole span (a clock
+    that jumped a day ahead would make a grid of the whole day), and checked
+    against the memory the resampled channels would take before any is
+    made.
+    """
+    from ..runtime.memory import format_bytes, memory_budget
+
+    edges = [start, *[x for g in gaps for x in (g["start"], g["end"])], end]
+    pieces = []
+    for lo, hi in zip(edges[::2], edges[1::2]):  # each run between gaps, its instants lo <= t <= hi
+        k0 = max(0, int(np.floor((lo - start) * rate)) - 1)
+        k1 = int(np.floor((hi - start) * rate * (1 + 1e-12))) + 1
+        if k1 >= k0:
+            pieces.append((lo, hi, k0, k1))
+    count = sum(k1 - k0 + 1 for _, _, k0, k1 in pieces)
+    need, budget = float(count) * (8 * (channels + 2) + RUN_BYTES_PER_SAMPLE), memory_budget()
+    if need > budget:
+        span = sum(max(0.0, hi - lo) for lo, hi, _, _ in pieces)
+        raise OptionError(f"{source}: a rate of {rate:g} Hz makes {count:.3g} samples of {channels} channels over "
+                          f"the {span:.6g} s recorded ({format_bytes(need)}), more than the {format_bytes(budget)} "
+                          f"this run may use; at most {rate * budget / need:.3g} Hz fits")  # fmt: skip
+    parts = []
+    for lo, hi, k0, k1 in pieces:
+        t = start + np.arange(k0, k1 + 1) / rate
+        parts.append(t[(t >= lo) & (t <= hi)])
+    t_base = np.concatenate(parts) if parts else np.empty(0)
+    return t_base[t_base <= end]
+
+
 def _common_base(tracks: Sequence[_Track], *, source: str, rate: float | None, base: str) -> _Base:
     """Steps 4 and 5 for channels on several clocks (or a rate): the span all cover, without the gaps."""
     start, end = _common_span(tracks, source=source)
@@ -393,18 +448,17 @@ def _common_base(tracks: Sequence[_Track], *, source: str, rate: float | None, b
         base_time = by_name[base].prepared.time
         t_base = base_time[(base_time >= start) & (base_time <= end)]
         time_base = {"mode": "channel", "channel": base}
-    else:
-        n = int(np.floor((end - start) * rate * (1 + 1e-12))) + 1
-        t_base = start + np.arange(n) / rate
-        t_base = t_base[t_base <= end]
-        time_base = {"mode": "rate", "rate_hz": float(rate)}
     merged = _merge_gaps(tracks)
-    inside = np.zeros(t_base.size, dtype=bool)
-    for g in merged:
-        lo = int(np.searchsorted(t_base, g["start"], side="right"))  # first instant after the gap opens
-        hi = int(np.searchsorted(t_base, g["end"], side="left"))  # first instant at or after it closes
-        inside[lo:hi] = True
-    t_base = t_base[~inside]
+    if rate is not None:
+        t_base = _rate_instants(start, end, rate, merged, channels=len(tracks), source=source)
+        time_base = {"mode": "rate", "rate_hz": float(rate)}
+    else:
+        inside = np.zeros(t_base.size, dtype=bool)
+        for g in merged:
+            lo = int(np.searchsorted(t_base, g["start"], side="right"))  # first instant after the gap opens
+            hi = int(np.searchsorted(t_base, g["end"], side="left"))  # first instant at or after it closes
+            inside[lo:hi] = True
+        t_base = t_base[~inside]
     if t_base.size == 0:
         raise DataError(f"{source}: no sample of the time base lies in the span all channels cover")
     # the base's own clock: its channels' samples at the instants kept (taken, not resampled)

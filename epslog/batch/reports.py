@@ -22,7 +22,6 @@ one batch are written together, every one or none (:func:`write_reports`).
 from __future__ import annotations
 
 import html
-import json
 import math
 import re
 from collections.abc import Iterable, Sequence
@@ -32,7 +31,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import OptionError, OutputError
-from ..files import atomic_paths
+from ..files import atomic_paths, json_text
 from ..quantities import QUANTITIES, UNITS
 
 REPORT_SUFFIXES = (".json", ".md", ".xml", ".html")
@@ -98,7 +97,7 @@ def write_reports(paths: Sequence[str | Path], batch, *, inputs: Iterable[str | 
 
 def render_json(batch) -> str:
     """The JSON report (strict JSON: undefined metrics are ``null``)."""
-    return json.dumps(batch.to_dict(), indent=2, allow_nan=False) + "\n"
+    return json_text(batch.to_dict())
 
 
 # ---------------------------------------------------------------------------

@@ -99,8 +99,8 @@ def estimate_file(
         measured (it wins over the parameter file's); the parameter file's
         ``[sensors.<channel>]`` offsets and delays are applied either way.
     """
-    from ..observers.run import estimate, iter_estimate, preload
-    from ..outputs.tables import ROW_GROUP_ROWS, TABLE_SUFFIXES, open_table, write_table
+    from ..observers.run import estimate, preload
+    from ..outputs.tables import TABLE_SUFFIXES, write_table
 
     get_method(method)
     loading = preload(method)  # the compiled kernel loads while the log is read
@@ -123,18 +123,30 @@ def estimate_file(
                                                        units=Estimates.UNITS)  # fmt: skip
 
     if rrd is None and output is not None and not keep_estimates:
-        with open_table(output, Estimates.COLUMNS, inputs=[log_path], metadata=meta, units=Estimates.UNITS) as table:
-            for block in iter_estimate(log, params, method=method, block=ROW_GROUP_ROWS):
-                table.write(block.columns())
-        est, written = None, Path(output)
+        est, written = None, _stream_table(output, log, params, method=method, meta=meta, log_path=log_path)
     elif rrd is None:
         est = estimate(log, params, method=method)
+        est.check_finite(source=str(log_path))
         written = write_output(est)
     else:
         est, written = _estimate_with_rrd(rrd, log=log, params=params, method=method, log_path=log_path,
                                           write_output=write_output, max_samples=rrd_max_samples)  # fmt: skip
     return EstimateResult(log=log, estimates=est, params=params, output=written, corrections=corrections,
                           clocks=_clocks(log, method))
+
+
+def _stream_table(output, log: Log, params: Params, *, method: str, meta: dict, log_path) -> Path:
+    """Estimate ``log`` a row group at a time, each written as it is made; a block that diverged writes nothing."""
+    from ..observers.run import iter_estimate
+    from ..outputs.tables import ROW_GROUP_ROWS, open_table
+
+    with open_table(output, Estimates.COLUMNS, inputs=[log_path], metadata=meta, units=Estimates.UNITS) as table:
+        row = 0
+        for block in iter_estimate(log, params, method=method, block=ROW_GROUP_ROWS):
+            block.check_finite(source=str(log_path), offset=row)
+            table.write(block.columns())
+            row += block.time.size
+    return Path(output)
 
 
 def _read_corrected(log_path, read, params: Params, sensors, channels):
@@ -212,6 +224,7 @@ def _estimate_with_rrd(rrd, *, log, params, method, log_path, write_output, max_
                    max_samples=max_samples or DEFAULT_MAX_SAMPLES) as writer:  # fmt: skip
         writer.send(measured_group(log))
         est = estimate(log, params, method=method)
+        est.check_finite(source=str(log_path))
         gain = gain_group(est)
         if gain is not None:
             writer.send(gain)

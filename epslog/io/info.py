@@ -19,6 +19,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from ..errors import EpslogError
+from ..files import json_text
 from ..log import CANONICAL, REQUIRED, UNITS
 from .described import ClockInfo, FieldInfo, GroupInfo, strip_path
 from .options import ReadOptions, read_options
@@ -109,7 +110,7 @@ class LogInfo:
 
     def to_json(self) -> str:
         """The report as indented JSON."""
-        return json.dumps(self.to_dict(), indent=2, allow_nan=False, default=str)
+        return json_text(self.to_dict(), default=str).rstrip("\n")
 
     def to_text(self) -> str:
         """The report as text for a terminal."""

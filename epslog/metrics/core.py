@@ -191,14 +191,22 @@ class LagGrid:
         return out
 
 
-def lag_grid(time: np.ndarray) -> LagGrid:
-    """The :class:`LagGrid` of ``time`` (shape ``(n,)``, increasing, ``n >= 2``) [s]."""
+def lag_grid(time: np.ndarray, *, closed: np.ndarray | None = None) -> LagGrid:
+    """The :class:`LagGrid` of ``time`` (shape ``(n,)``, increasing, ``n >= 2``) [s].
+
+    ``closed``: the same samples' times with the log's gaps closed (shape
+    ``(n,)``), which the grid then spans: its step is still the median of
+    ``time``'s, its points bounded by the samples rather than by the time
+    the clock jumped over.
+    """
     t = np.asarray(time, dtype=np.float64)
     steps = np.diff(t)
     lo, hi = float(steps.min()), float(steps.max())
     dt = median(steps, overwrite_input=True)
     if hi - dt <= 1e-9 * dt and dt - lo <= 1e-9 * dt:
         return LagGrid(dt=dt, n=t.size)
+    if closed is not None:
+        t = np.asarray(closed, dtype=np.float64)
     grid = t[0] + dt * np.arange(int(np.floor((t[-1] - t[0]) / dt)) + 1)
     index = np.searchsorted(t, grid, "right") - 1
     np.clip(index, 0, t.size - 2, out=index)  # the last grid point may sit on time[-1]

@@ -7,7 +7,12 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from ..log import check_finite
 from ..params import Params
+from ..quantities import ESTIMATED
+
+#: What a NaN or infinite estimate says, and where to look.
+DIVERGED = "the estimator diverged: check the parameter file's plant and gains, and the map's offsets and units"
 
 
 @dataclass(eq=False, kw_only=True)
@@ -75,6 +80,14 @@ class Estimates:
         frame.attrs["units"] = dict(self.UNITS)
         frame.attrs["method"] = self.method
         return frame
+
+    def check_finite(self, *, source: str, offset: int = 0) -> None:
+        """Raise :class:`~epslog.errors.DataError` naming the first NaN or infinite estimate (a diverged run).
+
+        ``offset``: the log's row of the first sample (0-based), for estimates of a block.
+        """
+        for q in ESTIMATED:
+            check_finite(getattr(self, q), source=source, channel=q, what="estimate", offset=offset, hint=DIVERGED)
 
     def slice(self, a: int, b: int) -> Estimates:
         """The estimates of samples ``a:b`` (views)."""

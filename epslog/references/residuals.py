@@ -342,7 +342,10 @@ class ResidualSums:
         scale = np.sqrt(np.diag(self.gram))
         scale[scale == 0] = 1.0
         g, c = self.gram / np.outer(scale, scale), self.cross / scale
-        u = np.linalg.lstsq(g, c, rcond=None)[0]
+        try:
+            u = np.linalg.lstsq(g, c, rcond=None)[0]
+        except np.linalg.LinAlgError:  # sums that overflowed: no fit to report
+            return math.nan
         ss = self.yy - 2.0 * float(u @ c) + float(u @ g @ u)
         return math.sqrt(max(ss, 0.0) / self.gram[-1, -1])  # over the rows fitted (the intercept's column sums them)
 

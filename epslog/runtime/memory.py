@@ -109,3 +109,49 @@ class HeapWatch:
             release_freed_memory()
         elif now > self.growth * self.baseline:
             release_freed_memory()
+
+
+def memory_budget() -> int:
+    """The bytes one array of a run may take [bytes]: half of what this process may still allocate.
+
+    That is the smaller of the machine's physical memory and the address
+    space left under the process's limit (``ulimit -v``, ``RLIMIT_AS``): a
+    grid that would not fit is refused with one error before it is made,
+    rather than killed by the kernel or failed deep inside numpy.
+    """
+    import os
+
+    limits = []
+    try:
+        limits.append(os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE"))
+    except (OSError, ValueError, AttributeError):
+        pass
+    try:
+        import resource
+
+        soft, _ = resource.getrlimit(resource.RLIMIT_AS)
+        if soft != resource.RLIM_INFINITY:
+            limits.append(max(0, soft - _virtual_bytes()))
+    except (ImportError, OSError, ValueError):
+        pass
+    return max(1 << 20, min(limits) // 2) if limits else 1 << 34
+
+
+def _virtual_bytes() -> int:
+    """This process's address space in use now [bytes] (``/proc/self/statm``; 0 where the system does not tell)."""
+    import os
+
+    try:
+        with open("/proc/self/statm", "rb") as f:
+            return int(f.read().split()[0]) * os.sysconf("SC_PAGE_SIZE")
+    except (OSError, ValueError, IndexError):
+        return 0
+
+
+def format_bytes(n: float) -> str:
+    """``n`` bytes as a short text (``1.5 GB``)."""
+    for unit in ("bytes", "kB", "MB", "GB", "TB"):
+        if abs(n) < 1000 or unit == "TB":
+            return f"{n:.0f} {unit}" if unit == "bytes" else f"{n:.3g} {unit}"
+        n /= 1000
+    return f"{n:.3g} TB"

@@ -332,6 +332,15 @@ class Accumulator:
         self.grids: dict[str, LagGridStream] = {}
         self.groups: dict[str, LagGroup] = {}
         self.residuals: dict[str, ResidualSums] = {}
+        self.closing = {k: _gap_shifts(span, facts) for k, span in self.spans.items()}
+
+    def _gap_free(self, k: str, a: int, t: np.ndarray) -> np.ndarray:
+        """The block's times (its first sample ``a``) on span ``k``'s clock with its gaps closed (see :func:`_gap_shifts`)."""
+        starts, shifts = self.closing[k]
+        if starts.size == 0:
+            return t
+        at = np.searchsorted(starts, np.arange(a, a + t.size), "right") - 1
+        return t - np.where(at >= 0, shifts[np.maximum(at, 0)], 0.0)
 
     def _band_now(self, name: str) -> float:
         if name in self.known:
@@ -409,17 +418,21 @@ class Accumulator:
             lo, hi = max(span.start, a) - a, min(span.stop, a + t.size) - a
             if hi <= lo:
                 out[k] = (lo, hi, None)
-            elif lo == span.start - a and hi == span.stop - a and k not in self.grids:  # the whole span at once
-                out[k] = (lo, hi, lag_grid(t[lo:hi]))
+                continue
+            closed = self._gap_free(k, a, t)
+            if lo == span.start - a and hi == span.stop - a and k not in self.grids:  # the whole span at once
+                out[k] = (lo, hi, lag_grid(t[lo:hi], closed=None if closed is t else closed[lo:hi]))
             else:
                 grid = self.grids.get(k)
                 if grid is None:
-                    grid = self.grids[k] = LagGridStream(t0=span.t0, t_end=span.t1, dt=span.step,
-                                                         uniform=span.uniform, n=span.n)  # fmt: skip
+                    starts, shifts = self.closing[k]
+                    t_end = span.t1 - (float(shifts[-1]) if starts.size else 0.0)
+                    grid = self.grids[k] = LagGridStream(t0=span.t0, t_end=t_end, dt=span.step,
+                                                         uniform=span.uniform and not starts.size, n=span.n)  # fmt: skip
                     on_span = {name: (ka, kb) for name, (ka, kb, _, _) in pairs.items()
                                if k == "window" or name != RECONSTRUCTION}  # fmt: skip
                     self.groups[k] = LagGroup(grid, max_lag_s=self.settings.max_lag, pairs=on_span)
-                out[k] = (lo, hi, grid.plan(t[lo:hi]))
+                out[k] = (lo, hi, grid.plan(closed[lo:hi]))
         return out
 
     def _feed(self, track: Track, a: int, t, e, r, points, band_now: float) -> None:
@@ -472,3 +485,22 @@ class Accumulator:
         scan = tr.scans[k]
         return QuantityMetrics(**values, lag_s=lag_s, convergence_s=scan.convergence_s(band), in_band=scan.in_band(band),
                                band=float(band), n=sums.n, peak=sums.peak, range=sums.range)  # fmt: skip
+
+
+def _gap_shifts(span: Span, facts: TimeFacts) -> tuple[np.ndarray, np.ndarray]:
+    """Where the gaps inside ``span`` end, and by how much the time from each on is moved back to close them.
+
+    The lag between an estimate and its reference is searched on a uniform
+    grid of the span's median step; over a gap such a grid would hold
+    points for all the time no sample was taken (a clock that jumped a day
+    ahead makes billions).  Each gap is closed to one median step instead,
+    so the grid's points are bounded by the samples, as a gap-free span's
+    are.  Returns ``(starts, shifts)``: the restarts ``start < r < stop``
+    (sample indices) and the cumulative time moved back from each [s].
+    """
+    dt = facts.step
+    pairs = [(r, g) for r, g in zip(facts.restarts, facts.gap_steps) if span.start < r < span.stop]
+    if not pairs or not math.isfinite(dt):
+        return np.empty(0, dtype=np.intp), np.empty(0)
+    starts = np.array([r for r, _ in pairs], dtype=np.intp)
+    return starts, np.cumsum([max(g - dt, 0.0) for _, g in pairs])

@@ -34,17 +34,6 @@ from ..observers.streams import BlockAccess
 from .settings import Segment, ValidationSettings
 
 
-def check_finite(values: np.ndarray, *, source: str, channel: str, what: str, offset: int = 0) -> None:
-    """A :class:`DataError` naming the first non-finite value (``offset``: the row of ``values[0]``, 0-based)."""
-    bad = np.flatnonzero(~np.isfinite(values))
-    if bad.size:
-        raise DataError(
-            f"{source}: {what} '{channel}', row {int(bad[0]) + 1 + offset}: "
-            f"{'missing value' if np.isnan(values[bad[0]]) else repr(float(values[bad[0]]))} "
-            f"({bad.size} non-finite value{'s' if bad.size > 1 else ''} in all)"
-        )
-
-
 @dataclass(kw_only=True)
 class Span:
     """A run of samples ``[start, stop)`` and the facts of its steps that the lag's grid needs."""
@@ -72,6 +61,8 @@ class TimeFacts:
     step: float
     window: Span
     segments: dict[str, Span] = field(default_factory=dict)
+    #: The step before each restart [s] (the gap's length), in the order of ``restarts``.
+    gap_steps: tuple[float, ...] = ()
 
 
 class _Steps:
@@ -215,10 +206,11 @@ def scan_time(time_blocks: Callable[[], Iterator[np.ndarray]], *, n: int, skip: 
     settled = [acc.plan() for acc in spans.values()]
     period = median(sampled[:taken]) if taken else math.nan
     if candidates is not None and (floor is None or not period < floor) and all(settled):
-        gaps = [i[s > gap_factor * period] for i, s in candidates]
-        facts.restarts = tuple(np.concatenate(gaps).tolist()) if gaps else ()
+        gaps = [(i[s > gap_factor * period], s[s > gap_factor * period]) for i, s in candidates]
+        facts.restarts = tuple(np.concatenate([i for i, _ in gaps]).tolist()) if gaps else ()
+        facts.gap_steps = tuple(np.concatenate([s for _, s in gaps]).tolist()) if gaps else ()
     else:
-        facts.restarts = _second_pass(scan, time_blocks, skip, segments, gap_factor * period)
+        facts.restarts, facts.gap_steps = _second_pass(scan, time_blocks, skip, segments, gap_factor * period)
     facts.step = spans[""].median()
     for name, span in [("window", facts.window), *facts.segments.items()]:
         acc = spans[name]
@@ -256,15 +248,19 @@ class _Scan:
 
 
 def _second_pass(scan: _Scan, time_blocks, skip: float, segments: Sequence[Segment], threshold: float) -> tuple:
-    """The gaps (the samples after steps longer than ``threshold``), and the medians' bins' values, read again."""
+    """The gaps (the samples after steps longer than ``threshold``, and those steps), and the medians' bins' values,
+    read again."""
     restarts: list[int] = []
+    gap_steps: list[float] = []
     unsettled = {name: acc for name, acc in scan.spans.items() if acc.count and not acc.values}
     for base, ext, steps in scan.blocks(time_blocks, skip, segments):
-        restarts.extend((base + 1 + np.flatnonzero(steps > threshold)).tolist())
+        big = np.flatnonzero(steps > threshold)
+        restarts.extend((base + 1 + big).tolist())
+        gap_steps.extend(steps[big].tolist())
         for name, acc in unsettled.items():
             lo, hi = scan.limits.get(name, (-math.inf, math.inf))
             acc.second(steps[(ext[:-1] >= lo) & (ext[1:] <= hi)])
-    return tuple(restarts)
+    return tuple(restarts), tuple(gap_steps)
 
 
 def _span_facts(facts: TimeFacts, ext: np.ndarray, base: int, limits) -> None:
@@ -479,9 +475,11 @@ def memory_facts(log: Log, settings: ValidationSettings, *, source: str, spans: 
     t = log.time
     n = t.size
     steps = np.diff(t)
-    facts = TimeFacts(n=n, t0=float(t[0]), t_end=float(t[-1]), restarts=tuple(log.restarts),
+    restarts = tuple(log.restarts)
+    facts = TimeFacts(n=n, t0=float(t[0]), t_end=float(t[-1]), restarts=restarts,
                       step=median(steps) if steps.size else math.nan, window=Span(),
-                      segments={s.name: Span() for s in settings.segments})  # fmt: skip
+                      segments={s.name: Span() for s in settings.segments},
+                      gap_steps=tuple(float(steps[r - 1]) if 0 < r < n else 0.0 for r in restarts))  # fmt: skip
     first = int(np.searchsorted(t, float(t[0]) + settings.skip, "left"))
     facts.window = _span_of(t, first, n, spans)
     for seg in settings.segments:

@@ -50,7 +50,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from ..errors import DataError
-from ..log import REQUIRED, Log
+from ..log import MAX_SIGNAL, REQUIRED, Log, check_finite
 from ..observers.methods import DEFAULT_METHOD, get_method
 from ..observers.streams import NotStreamable
 from ..params import Params, load_params
@@ -62,7 +62,6 @@ from .blocks import (
     CHANNELS,
     FILTERED,
     LogBlocks,
-    check_finite,
     contexts,
     corrected_blocks,
     file_blocks,
@@ -258,8 +257,7 @@ def _fed(blocks: LogBlocks, params: Params, *, method: str, settings: Validation
             est = stream.feed(log.time, log["wheel_velocity"], log["torsion_bar_torque"], log["motor_torque"],
                               restarts=[0, *local] if a == 0 else local)  # fmt: skip
             estimates = {q: getattr(est, q) for q in ESTIMATED}
-            for q, values in estimates.items():
-                check_finite(values, source=source, channel=q, what="estimate", offset=a)
+            est.check_finite(source=source, offset=a)
             yield a, log, est, estimates, _block_references(log, before, after, a, ctx, sensed=i % stride == 0)
 
     with get_method(method).open_stream(params, blocks.access) as stream:
@@ -336,7 +334,8 @@ def _block_references(log: Log, before: Log | None, after: Log | None, a: int, c
     named = [(q, ref_set.references.get(q), q) for q in ESTIMATED] + [(n, r, BESIDE[n]) for n, r in ref_set.beside.items()]
     for name, ref, quantity in named:
         if ref is not None:
-            check_finite(ref.values, source=source, channel=ref.channel or name, what="channel", offset=a)
+            check_finite(ref.values, source=source, channel=ref.channel or name, what="channel", offset=a,
+                         limit=MAX_SIGNAL)  # fmt: skip
             refs[name] = (ref.values, ref.source, quantity)
     recon = None
     if ref_set.reconstruction is not None:  # T_d_ref, reported beside the channel, against the channel
