@@ -193,3 +193,23 @@ def test_report_errors_leave_nothing_behind(batch, tmp_path, monkeypatch):
     monkeypatch.undo()
     assert target.read_text() == "previous"
     assert sorted(p.name for p in tmp_path.iterdir()) == ["a.md", "keep.md"]
+
+
+HOSTILE = ["a`![pixel](https:evil.example)`.csv", "<img src=x onerror=alert(1)>.csv", "``x``|[l](http:e.x).csv"]
+
+
+def test_markdown_renders_names_and_messages_as_the_text_they_are(tmp_path):
+    from markdown_it import MarkdownIt
+
+    from epslog.sim.files import simulate_file
+
+    simulate_file(tmp_path / HOSTILE[0], scenario="parking", seed=2, duration=2.0)
+    (tmp_path / HOSTILE[1]).write_text("time,wheel_velocity\n0.0,1.0\n")  # an error: its message names the file
+    (tmp_path / HOSTILE[2]).write_text("time,wheel_velocity\n0.0,1.0\n")
+    result = run_batch([tmp_path / name for name in HOSTILE], settings=BatchSettings(jobs=1))
+    html = MarkdownIt("commonmark").enable("table").render(render_markdown(result))
+    assert "<img" not in html and "<a " not in html  # no image, no link, no raw HTML made of a name
+    text = html.replace("&lt;", "<").replace("&gt;", ">").replace("&amp;", "&").replace("&quot;", '"')
+    for name in HOSTILE:  # each shown as itself in a code span of the table, and in the errors' text
+        assert f"<code>{tmp_path / name}</code>" in text, name
+    assert text.count("<tr>") == 1 + len(HOSTILE)  # no row split by a pipe in a name

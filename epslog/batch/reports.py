@@ -104,8 +104,37 @@ def render_json(batch) -> str:
 # Markdown
 
 
-def _md(text: str) -> str:
-    return str(text).replace("\\", "\\\\").replace("|", "\\|").replace("\n", " ").replace("\r", " ")
+#: The characters of a name or message that Markdown would read as markup (emphasis, links, images, raw
+#: HTML, entities, code, table cells), each written with a backslash: CommonMark takes any ASCII punctuation
+#: escaped so as itself.
+_MD_SPECIAL = re.compile(r"([\\`*_{}\[\]<>()#!|~&])")
+
+
+def _one_line(text) -> str:
+    return " ".join(str(text).splitlines())
+
+
+def _md(text) -> str:
+    """``text`` (a log's name, a message) as Markdown text that renders as the characters it holds, on one line."""
+    out = _MD_SPECIAL.sub(r"\\\1", _one_line(text))
+    # a list or heading marker at the start of a line (``- ``, ``+ ``, ``=``, ``1.``)
+    out = re.sub(r"^(\d+)([.)])", r"\1\\\2", out)
+    return "\\" + out if out[:1] in ("-", "+", "=") else out
+
+
+def _code(text, *, cell: bool = False) -> str:
+    """``text`` as a Markdown code span, whatever backticks it holds: its fence one longer than their longest run.
+
+    In a table ``cell`` its pipes are escaped (GitHub's tables split cells
+    on them before the code span is read, and take ``\\|`` as a pipe there).
+    """
+    body = _one_line(text)
+    fence = "`" * (max((len(run) for run in re.findall(r"`+", body)), default=0) + 1)
+    if body[:1] == "`" or body[-1:] == "`" or (body[:1] == " " and body[-1:] == " " and body.strip()):
+        body = f" {body} "  # CommonMark strips one space from each end of such a span
+    if cell:
+        body = body.replace("|", "\\|")
+    return f"{fence}{body}{fence}"
 
 
 def _g(v) -> str:
@@ -156,24 +185,24 @@ def render_markdown(batch) -> str:
         f"exit code {batch.exit_code}.",
     ]
     if batch.gates:
-        lines.append("Gates (`--fail-if`): " + ", ".join(f"`{_md(g.text)}`" for g in batch.gates) + ".")
+        lines.append("Gates (`--fail-if`): " + ", ".join(_code(g.text) for g in batch.gates) + ".")
     lines += ["", "| log | result | " + " | ".join(
         f"{LABELS[q]} RMSE [{UNITS[q]}] (% of peak)" for q in _SUMMARY_QUANTITIES) + " | gates |"]  # fmt: skip
     lines.append("|" + "---|" * (3 + len(_SUMMARY_QUANTITIES)))
     for o in batch.outcomes:
         gates = f"{len(o.gates) - len(o.failed_gates)}/{len(o.gates)} ok" if o.gates else "-"
-        cells = [f"`{_md(o.path)}`", _STATUS[o.status], *(_summary_cell(o, q) for q in _SUMMARY_QUANTITIES), gates]
+        cells = [_code(o.path, cell=True), _STATUS[o.status], *(_summary_cell(o, q) for q in _SUMMARY_QUANTITIES), gates]
         lines.append("| " + " | ".join(cells) + " |")
     lines += ["", "RMSE after the skipped start; % of peak = RMSE / max |reference|. References used: "
               + "; ".join(f"{LABELS[q]}: {_md(used)}" for q, used in _references_used(batch).items()) + "."]  # fmt: skip
     failed = [(o, g) for o in batch.outcomes for g in o.failed_gates]
     if failed:
         lines += ["", "### Failed gates", ""]
-        lines += [f"- `{_md(o.path)}`: {_md(g.message)}" for o, g in failed]
+        lines += [f"- {_code(o.path)}: {_md(g.message)}" for o, g in failed]
     errors = [o for o in batch.outcomes if o.status == "error"]
     if errors:
         lines += ["", "### Errors", ""]
-        lines += [f"- `{_md(o.path)}` (exit code {o.exit_code}): {_md(o.error)}" for o in errors]
+        lines += [f"- {_code(o.path)} (exit code {o.exit_code}): {_md(o.error)}" for o in errors]
     warned = [w for o in batch.outcomes for w in o.warnings]
     if warned:
         lines += ["", "### Warnings", ""]
@@ -181,19 +210,19 @@ def render_markdown(batch) -> str:
     sensors = [(o, line) for o in batch.outcomes if o.result for line in o.result.sensor_lines()]
     if sensors:
         lines += ["", "### Sensors (offsets and delays)", ""]
-        lines += [f"- `{_md(o.path)}`: {_md(line)}" for o, line in sensors]
+        lines += [f"- {_code(o.path)}: {_md(line)}" for o, line in sensors]
     missing = [(o, q, why) for o in batch.outcomes if o.result for q, why in o.result.missing.items()]
     if missing:
         lines += ["", "### Missing references", ""]
-        lines += [f"- `{_md(o.path)}`: {q}: {_md(why)}" for o, q, why in missing]
+        lines += [f"- {_code(o.path)}: {q}: {_md(why)}" for o, q, why in missing]
     if batch.baseline is not None:
         b = batch.baseline
-        lines += ["", f"### Baseline `{_md(b.baseline)}`", "",
+        lines += ["", f"### Baseline {_code(b.baseline)}", "",
                   f"{b.compared} values compared, tolerance {100 * b.tolerance:g} %: "
                   f"**{len(b.regressions)} regressions**."]  # fmt: skip
         if b.regressions:
             lines += ["", "| log | quantity | what got worse |", "|---|---|---|"]
-            lines += [f"| `{_md(log)}` | {_md(q)} | {_md(_regression_text(regs))} |" for log, q, regs in b.grouped()]
+            lines += [f"| {_code(log, cell=True)} | {_md(q)} | {_md(_regression_text(regs))} |" for log, q, regs in b.grouped()]
         if b.notes:
             lines += [""] + [f"- {_md(n)}" for n in b.notes]
     return "\n".join(lines) + "\n"
