@@ -501,12 +501,14 @@ def validate(log: Path, json_path: Path | None, settings, gates, params_path: Pa
         _validate_all(log, json_path, gates, params=params_path, settings=settings, read=read)
         return
     with _viewer_recording(rrd, spawn, log) as (target, folder):
-        result = validate_file(log, params=params_path, method=method, settings=settings, rrd=target, read=read,
-                               rrd_max_samples=rrd_max_samples)
-        results = evaluate_gates(gates, result)
         text = _text_stream(json_path)
+        result = validate_file(log, params=params_path, method=method, settings=settings, rrd=target, read=read,
+                               rrd_max_samples=rrd_max_samples, json_path=None if text else json_path,
+                               gates=gates)  # fmt: skip
+        results = evaluate_gates(gates, result)
         click.echo(result.format_table(), err=text)
-        _json_out(json_path, result, log, {"gates": [g.to_dict() for g in results]})
+        if text:
+            _json_out(json_path, result, log, {"gates": [g.to_dict() for g in results]})
         for g in results:
             if not g.failed:
                 click.echo(f"gate ok: {g.message}", err=text)
@@ -830,6 +832,9 @@ def main() -> None:
     # peak memory of a long log's run lower than pyarrow's default (mimalloc);
     # a pool the user chose is kept.
     os.environ.setdefault("ARROW_DEFAULT_MEMORY_POOL", "system")
+    # rerun's compiled code logs its own warnings and errors to the terminal (a full disk: two coloured lines
+    # of its file writer), beside the one line epslog prints of the same failure; RUST_LOG=warn shows them
+    os.environ.setdefault("RUST_LOG", "off")
     for key, value in QUIET_ENV.items():  # no BLAS or jemalloc threads: batch can fork its workers
         os.environ.setdefault(key, value)
     from .errors import Interrupted

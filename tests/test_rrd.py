@@ -6,6 +6,7 @@ import os
 import shutil
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -251,3 +252,23 @@ def test_screenshot_shows_estimate_reference_truth_and_error(tmp_path, sim_log):
 
     for role in ("estimate", "reference", "truth", "error"):
         assert share(COLORS[role]) > 1e-4, role  # each colour is on screen, none hidden under another
+
+
+def _small_files():  # each file the child writes ends at 3 MB: a disk that fills while the recording is written
+    import resource
+    import signal
+
+    signal.signal(signal.SIGXFSZ, signal.SIG_IGN)  # a write past the limit fails (EFBIG) instead of killing
+    resource.setrlimit(resource.RLIMIT_FSIZE, (3 << 20, 3 << 20))
+
+
+@pytest.mark.parametrize("command", [["estimate", "-o", "e.parquet", "--rrd", "e.rrd"],
+                                     ["validate", "--json", "v.json", "--rrd", "v.rrd"]])  # fmt: skip
+def test_a_recording_that_cannot_be_written_leaves_no_output_at_all(tmp_path, command):
+    log = Path(__file__).resolve().parents[1] / "sample_logs" / "paper.parquet"
+    proc = subprocess.run([sys.executable, "-m", "epslog", command[0], str(log), *command[1:]], cwd=tmp_path,
+                          capture_output=True, text=True, timeout=120, preexec_fn=_small_files)  # fmt: skip
+    assert proc.returncode == 4, proc.stderr
+    assert proc.stderr.strip().splitlines() == [proc.stderr.strip()]  # one line
+    assert proc.stderr.startswith(f"Error: {command[-1]}: cannot write the recording")
+    assert list(tmp_path.iterdir()) == []  # neither the recording nor the table or JSON beside it

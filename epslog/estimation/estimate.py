@@ -118,9 +118,9 @@ def estimate_file(
     loading.join()
     meta = {"epslog.method": method, "epslog.log": str(log_path), "epslog.params": params.to_toml()}
 
-    def write_output(est):
+    def write_output(est, into=None):
         return None if output is None else write_table(output, est.columns(), inputs=[log_path], metadata=meta,
-                                                       units=Estimates.UNITS)  # fmt: skip
+                                                       units=Estimates.UNITS, into=into)  # fmt: skip
 
     if rrd is None and output is not None and not keep_estimates:
         est, written = None, _stream_table(output, log, params, method=method, meta=meta, log_path=log_path)
@@ -130,7 +130,8 @@ def estimate_file(
         written = write_output(est)
     else:
         est, written = _estimate_with_rrd(rrd, log=log, params=params, method=method, log_path=log_path,
-                                          write_output=write_output, max_samples=rrd_max_samples)  # fmt: skip
+                                          output=output, write_output=write_output,
+                                          max_samples=rrd_max_samples)  # fmt: skip
     return EstimateResult(log=log, estimates=est, params=params, output=written, corrections=corrections,
                           clocks=_clocks(log, method))
 
@@ -198,14 +199,16 @@ def _check_estimate_outputs(output, rrd, suffixes) -> None:
         check_output_folder(out)
 
 
-def _estimate_with_rrd(rrd, *, log, params, method, log_path, write_output, max_samples=None):
-    """Estimate and write the recording, sending each part as soon as it exists.
+def _estimate_with_rrd(rrd, *, log, params, method, log_path, output, write_output, max_samples=None):
+    """Estimate and write the recording, sending each part as soon as it exists; the recording and the table
+    ``output`` (if any) are renamed into place together, or neither is.
 
     Rerun encodes what it has been sent in background threads, so the
     measured channels are encoded while the observers run, the estimates
     while the references are computed, and everything while the table is
     written.
     """
+    from ..files import atomic_paths
     from ..observers.run import estimate
     from ..outputs.rrd import (
         DEFAULT_MAX_SAMPLES,
@@ -219,9 +222,11 @@ def _estimate_with_rrd(rrd, *, log, params, method, log_path, write_output, max_
     )
     from ..references import build_references
 
-    with RrdWriter(rrd, time=log.time, recording_id=recording_id_for(log_path), panels=panels_for(method),
-                   documents=("/info/run", "/info/parameters"), inputs=[log_path],
-                   max_samples=max_samples or DEFAULT_MAX_SAMPLES) as writer:  # fmt: skip
+    outs = [rrd] if output is None else [rrd, output]
+    with atomic_paths(outs, inputs=[log_path]) as tmps, \
+            RrdWriter(rrd, time=log.time, recording_id=recording_id_for(log_path), panels=panels_for(method),
+                      documents=("/info/run", "/info/parameters"), inputs=[log_path],
+                      max_samples=max_samples or DEFAULT_MAX_SAMPLES, into=tmps[0]) as writer:  # fmt: skip
         writer.send(measured_group(log))
         est = estimate(log, params, method=method)
         est.check_finite(source=str(log_path))
@@ -234,7 +239,7 @@ def _estimate_with_rrd(rrd, *, log, params, method, log_path, write_output, max_
         docs = run_documents(log=log, params=params, method=method, log_path=log_path, references=references)
         for entity, text in docs.items():
             writer.document(entity, text)
-        written = write_output(est)
+        written = write_output(est, into=tmps[1] if output is not None else None)
     return est, written
 
 

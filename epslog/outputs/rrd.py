@@ -34,6 +34,8 @@ run document and a warning say so, with the bucket's length.
 
 from __future__ import annotations
 
+import contextlib
+import os
 import uuid
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
@@ -42,7 +44,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from ..errors import OptionError
+from ..errors import OptionError, OutputError
 from ..files import atomic_path
 from ..observers.methods import get_method
 
@@ -65,6 +67,13 @@ MEASURED_COLORS = (0x7F7F7FFF, 0x8C564BFF, 0x17BECFFF)
 WIDTHS = {"reference": 5.0, "truth": 3.0, "estimate": 1.25, "error": 1.25, "gain": 1.25, "measured": 1.25}
 #: Longest log recorded sample by sample; a longer one is recorded as a min/max-per-bucket overview.
 DEFAULT_MAX_SAMPLES = 4_000_000
+#: How long the end of a recording may go without its file growing [s]: rerun's file writer that failed to
+#: write (a full disk) either says so or, at times, leaves the flush waiting for ever; one still writing the
+#: last chunks grows the file every fraction of a second.
+FLUSH_STALL_S = 10.0
+#: Recordings whose file writer stopped: kept referenced until the process ends, since rerun would wait for
+#: ever to let them go.
+_ABANDONED: list = []
 #: Series of the widest entity: the overview's buckets are sized so that it keeps at most max_samples rows.
 WIDEST = 3
 #: Rows per ``send_columns`` call.
@@ -324,10 +333,21 @@ class RrdWriter:
         Longest log recorded sample by sample; a longer one is recorded as
         a min/max-per-bucket overview of at most this many rows an entity
         (:attr:`overview`), with an :class:`~epslog.errors.EpslogWarning`.
+    into : path, optional
+        A temporary file to write instead, which the caller renames to
+        ``path`` with its other outputs (:func:`epslog.files.atomic_paths`):
+        every output of a command is written, or none.  Without it the
+        recording is written to ``path`` atomically on its own.
+
+    Raises
+    ------
+    OutputError
+        The recording cannot be written (a full disk: found when it is
+        flushed, at the end of the block, within :data:`FLUSH_STALL_S`).
     """
 
     def __init__(self, path, *, time, recording_id: str, panels, documents, inputs=(),
-                 max_samples: int = DEFAULT_MAX_SAMPLES):  # fmt: skip
+                 max_samples: int = DEFAULT_MAX_SAMPLES, into: str | Path | None = None):  # fmt: skip
         path = Path(path)
         if path.suffix.lower() != ".rrd":
             raise OptionError(f"{path}: a Rerun recording must end in .rrd")
@@ -345,13 +365,13 @@ class RrdWriter:
         self._ns = time_ns(time).astype("timedelta64[ns]")
         self._id = recording_id
         self._blueprint = (tuple(panels), tuple(documents))
-        self._atomic = atomic_path(path, inputs=inputs)
+        self._atomic = atomic_path(path, inputs=inputs) if into is None else contextlib.nullcontext(Path(into))
         self._rec = None
 
     def __enter__(self) -> RrdWriter:
         import rerun as rr
 
-        tmp = self._atomic.__enter__()
+        tmp = self._tmp = self._atomic.__enter__()
         try:
             # Our chunks are already 100k rows each: the batcher would only re-buffer them.
             self._rec = rr.RecordingStream("epslog", recording_id=self._id or None, send_properties=True,
@@ -386,10 +406,33 @@ class RrdWriter:
             self._rec.disconnect()
             self._rec = None
 
+    def _flush(self) -> None:
+        """Wait for the recording to reach its file; ``RuntimeError`` once it stops growing for :data:`FLUSH_STALL_S`."""
+        step, size, stalled = 0.5, -1, 0.0
+        while True:
+            try:
+                self._rec.flush(timeout_sec=step)
+                return
+            except RuntimeError as exc:
+                if "timed out" not in str(exc).lower():
+                    raise
+            now = os.path.getsize(self._tmp) if os.path.exists(self._tmp) else 0
+            stalled = stalled + step if now == size else 0.0
+            size = now
+            if stalled >= FLUSH_STALL_S:
+                raise RuntimeError(f"the file stopped growing at {size} bytes")
+
     def __exit__(self, kind, exc, tb):
         try:
             if kind is None:
-                self._rec.flush()
+                self._flush()
+        except RuntimeError as failed:  # the file writer stopped: a full disk, a file system gone
+            # rerun waits for ever to disconnect from a file writer that stopped, so the recording is left open
+            _ABANDONED.append(self._rec)
+            self._rec = None
+            error = OutputError(f"{self.path}: cannot write the recording ({failed}; is the disk full?)")
+            self._atomic.__exit__(OutputError, error, None)
+            raise error from None
         finally:
             self._close()
         return self._atomic.__exit__(kind, exc, tb)
@@ -451,10 +494,16 @@ def overview_plan(time: np.ndarray, max_samples: int) -> Overview | None:
 
 
 def write_rrd(path: str | Path, recording: Recording, *, inputs: Iterable[str | Path] = (),
-              max_samples: int = DEFAULT_MAX_SAMPLES) -> Path:  # fmt: skip
-    """Write ``recording`` to ``path`` atomically, with its default blueprint (see :class:`RrdWriter`)."""
+              max_samples: int = DEFAULT_MAX_SAMPLES, into: str | Path | None = None) -> Path:  # fmt: skip
+    """Write ``recording`` to ``path`` atomically, with its default blueprint (see :class:`RrdWriter`).
+
+    ``into``: a temporary file the caller renames to ``path`` together with
+    its other outputs (:func:`epslog.files.atomic_paths`): the recording is
+    written there.
+    """
     with RrdWriter(path, time=recording.time, recording_id=recording.recording_id, panels=recording.panels,
-                   documents=tuple(recording.documents), inputs=inputs, max_samples=max_samples) as writer:  # fmt: skip
+                   documents=tuple(recording.documents), inputs=inputs, max_samples=max_samples,
+                   into=into) as writer:  # fmt: skip
         for group in recording.groups:
             writer.send(group)
         for entity, text in recording.documents.items():
@@ -546,7 +595,7 @@ def read_rrd_series(path: str | Path) -> dict[str, tuple[np.ndarray, np.ndarray]
 
 
 def write_run_rrd(path, *, log, estimates, params, method, log_path, references=None, metrics_markdown=None,
-                  max_samples=None):  # fmt: skip
+                  max_samples=None, into=None):  # fmt: skip
     """Write the Rerun recording of one run (see :func:`epslog.outputs.rrd.build_recording`).
 
     ``references`` defaults to :func:`epslog.references.build_references` of the log; ``max_samples``
@@ -567,4 +616,4 @@ def write_run_rrd(path, *, log, estimates, params, method, log_path, references=
         references=references,
         metrics_markdown=metrics_markdown,
     )
-    return write_rrd(path, recording, inputs=[log_path], max_samples=max_samples or DEFAULT_MAX_SAMPLES)
+    return write_rrd(path, recording, inputs=[log_path], max_samples=max_samples or DEFAULT_MAX_SAMPLES, into=into)

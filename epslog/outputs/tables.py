@@ -51,6 +51,7 @@ def open_table(
     inputs: Iterable[str | Path] = (),
     metadata: Mapping[str, str] | None = None,
     units: Mapping[str, str] | None = None,
+    into: str | Path | None = None,
 ) -> Iterator[TableWriter]:
     """Open ``path`` for writing a table of float64 columns ``names``, block by block, atomically.
 
@@ -74,6 +75,11 @@ def open_table(
         as ``{"unit": ...}``, where epslog's Parquet reader (and others) find
         it (ignored for CSV).
 
+    into : path, optional
+        A temporary file to write instead (the format still that of
+        ``path``'s suffix), which the caller renames to ``path`` with its
+        other outputs (:func:`epslog.files.atomic_paths`).
+
     Yields
     ------
     TableWriter
@@ -90,7 +96,7 @@ def open_table(
                         for n in names])  # fmt: skip
     if metadata and suffix == ".parquet":
         schema = schema.with_metadata({str(k): str(v) for k, v in metadata.items()})
-    with atomic_path(path, inputs=inputs) as tmp:
+    with atomic_path(path, inputs=inputs) if into is None else contextlib.nullcontext(Path(into)) as tmp:
         if suffix == ".parquet":
             import pyarrow.parquet as pq
 
@@ -115,6 +121,7 @@ def write_table(
     inputs: Iterable[str | Path] = (),
     metadata: Mapping[str, str] | None = None,
     units: Mapping[str, str] | None = None,
+    into: str | Path | None = None,
 ) -> Path:
     """Write ``columns`` (float64 arrays of one length) to ``path``, atomically.
 
@@ -130,7 +137,9 @@ def write_table(
         Key-value metadata stored in the Parquet schema (ignored for CSV).
     units : mapping of str to str, optional
         Column units, in the Parquet field metadata (see :func:`open_table`).
+    into : path, optional
+        A temporary file to write instead, renamed by the caller (see :func:`open_table`).
     """
-    with open_table(path, list(columns), inputs=inputs, metadata=metadata, units=units) as table:
+    with open_table(path, list(columns), inputs=inputs, metadata=metadata, units=units, into=into) as table:
         table.write(columns)
     return Path(path)

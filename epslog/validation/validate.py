@@ -44,7 +44,7 @@ sections and numbers to round-off, with traces decimated for the reports.
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -68,6 +68,7 @@ from .blocks import (
     memory_blocks,
     with_context,
 )
+from .gates import Gate, evaluate_gates
 from .result import ReconstructionCheck, SegmentResult, Trace, ValidationResult
 from .settings import DEFAULT_TRACE_POINTS, ValidationSettings
 
@@ -410,6 +411,7 @@ def validate_file(
     rrd: str | Path | None = None,
     rrd_max_samples: int | None = None,
     trace_points: int | None = None,
+    gates: Sequence[Gate] | None = None,
 ) -> ValidationResult:
     """Read a log and validate the estimator on it (see :func:`validate_log`).
 
@@ -428,7 +430,8 @@ def validate_file(
     json_path : str or Path, optional
         Where to write the result's JSON form (atomically, never over the log).
     rrd : str or Path, optional
-        Where to write a Rerun recording of the run, with the metrics table.
+        Where to write a Rerun recording of the run, with the metrics table
+        (renamed into place with the JSON: both are written, or neither).
     rrd_max_samples : int, optional
         Longest log recorded sample by sample (see :class:`epslog.outputs.rrd.RrdWriter`).
     trace_points : int, optional
@@ -436,6 +439,10 @@ def validate_file(
         (decimated as :meth:`ValidationResult.decimated` does;
         :data:`~epslog.validation.settings.DEFAULT_TRACE_POINTS` by default);
         a log read whole keeps every sample of the window.
+    gates : sequence of Gate, optional
+        Gates (``--fail-if``) whose outcomes the JSON lists under ``gates``
+        (:func:`~epslog.validation.gates.evaluate_gates`); the key is left
+        out where none are given.
     """
     from ..files import check_output_folder
 
@@ -460,16 +467,23 @@ def validate_file(
 
         log = read_log(path, read)
         result = validate_log(log, params, method=method, settings=settings, name=str(path), plausibility=True)
-    if json_path is not None:
-        result.write_json(json_path, inputs=[path])
-    if rrd is not None:
-        from ..outputs.rrd import write_run_rrd
-        from .result import metrics_markdown
+    extra = {} if gates is None else {"gates": [g.to_dict() for g in evaluate_gates(gates, result)]}
+    if rrd is None:
+        if json_path is not None:
+            result.write_json(json_path, inputs=[path], extra=extra)
+        return result
+    from ..files import atomic_paths, json_text
+    from ..outputs.rrd import write_run_rrd
+    from .result import metrics_markdown
 
+    with atomic_paths([rrd] if json_path is None else [rrd, json_path], inputs=[path]) as tmps:  # both, or neither
         write_run_rrd(
             rrd, log=log, estimates=result.estimates, params=params, method=method, log_path=path,
             references=result.reference_set, metrics_markdown=metrics_markdown(result), max_samples=rrd_max_samples,
+            into=tmps[0],
         )  # fmt: skip
+        if json_path is not None:
+            tmps[1].write_text(json_text({**result.to_dict(), **extra}), encoding="utf-8")
     return result
 
 
