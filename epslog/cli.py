@@ -565,6 +565,23 @@ def _progress_wanted() -> bool:
     return sys.stderr.isatty() and not os.environ.get("CI")
 
 
+def _log_timeout(ctx, param, value: str | None) -> float | None:
+    """``--log-timeout``: seconds (0 or ``none``: no limit), ``None`` where not given (derived from each log's size)."""
+    import math
+
+    if value is None:
+        return None
+    if value.strip().lower() == "none":
+        return 0.0
+    try:
+        seconds = float(value)
+    except ValueError:
+        seconds = math.nan
+    if not seconds >= 0:
+        raise click.BadParameter(f"'{value}' is not a non-negative number of seconds (0 or 'none' for no limit)")
+    return seconds
+
+
 @cli.command(short_help="Validate many logs in parallel and write reports.",
              help="Validate many logs (files, folders, globs) in parallel and write reports.\n\n"
                   "    Each log is validated as by 'epslog validate' and the gates are checked on each; "
@@ -585,7 +602,11 @@ def _progress_wanted() -> bool:
 @click.option("--report", "reports", multiple=True, required=True, type=click.Path(dir_okay=False, path_type=Path),
               help="Report to write: .json, .md, .xml (JUnit) or .html (repeatable).")
 @click.option("-j", "--jobs", type=click.IntRange(min=1), default=None,
-              help="Worker processes [default: the number of cores].")
+              help="Worker processes [default: the number of cores]. Each log runs in one, even with --jobs 1: "
+                   "a log whose reader crashes the process or hangs is that log's error, and the batch goes on.")
+@click.option("--log-timeout", metavar="SECONDS", default=None, callback=_log_timeout,
+              help="The longest one log may take; its worker is then stopped and the log is an error [default: "
+                   "60 s plus 10 s per MB of the file]. 0 or 'none' for no limit.")
 @click.option("--baseline", type=click.Path(dir_okay=False, path_type=Path),
               help="An earlier JSON report (batch, or validate --json) to compare with.")
 @click.option("--regression-tol", type=click.FloatRange(min=0), default=0.05, show_default=True,
@@ -603,28 +624,27 @@ def _progress_wanted() -> bool:
 @_validation_options
 @log_read_options
 @reports_errors
-def batch(paths, reports, jobs: int | None, baseline: Path | None, regression_tol: float, compare_metrics,
-          cluster: str | None, settings, gates, params_path: Path | None, method: str, read) -> None:
+def batch(paths, reports, jobs: int | None, log_timeout: float | None, baseline: Path | None, regression_tol: float,
+          compare_metrics, cluster: str | None, settings, gates, params_path: Path | None, method: str, read) -> None:
     from .errors import Interrupted
 
     try:
-        _batch(paths, reports, jobs, baseline, regression_tol, compare_metrics, cluster, settings, gates,
-               params_path, method, read)  # fmt: skip
+        _batch(paths, reports, (jobs, log_timeout), baseline, regression_tol, compare_metrics, cluster, settings,
+               gates, params_path, method, read)  # fmt: skip
     except Interrupted as exc:  # stopped before the reports were renamed into place (they are all or none)
         exc.detail = exc.detail or "no report written"
         raise
 
 
-def _batch(paths, reports, jobs, baseline, regression_tol, compare_metrics, cluster, settings, gates, params_path,
-           method, read) -> None:  # fmt: skip
+def _batch(paths, reports, jobs_and_timeout, baseline, regression_tol, compare_metrics, cluster, settings, gates,
+           params_path, method, read) -> None:  # fmt: skip
     """The body of ``batch``."""
     from .batch.workers import start_server
-    from .runtime.memory import retain_freed_memory
-    from .runtime.workers import can_fork, default_jobs
+    from .runtime.workers import can_fork
 
-    if cluster is None and (jobs or default_jobs()) > 1 and not can_fork():
+    jobs, log_timeout = jobs_and_timeout
+    if cluster is None and not can_fork():
         start_server()  # the workers' fork server loads epslog while this process does its own imports
-    retain_freed_memory()  # as in the workers, for logs validated in this process (--jobs 1)
     from .api import run_batch
     from .batch.reports import REPORT_SUFFIXES, write_reports
     from .batch.settings import DEFAULT_COMPARE, BatchSettings
@@ -637,7 +657,8 @@ def _batch(paths, reports, jobs, baseline, regression_tol, compare_metrics, clus
     try:
         batch_settings = BatchSettings(method=method, validation=settings, read=read, gates=gates, jobs=jobs,
                                        baseline=baseline, regression_tol=regression_tol,
-                                       compare=tuple(compare_metrics) or DEFAULT_COMPARE, cluster=cluster)  # fmt: skip
+                                       compare=tuple(compare_metrics) or DEFAULT_COMPARE, cluster=cluster,
+                                       log_timeout=log_timeout)  # fmt: skip
     except EpslogError as exc:
         raise click.BadParameter(str(exc), param_hint="'--compare'" if "metric" in str(exc) else None) from None
     bar = None

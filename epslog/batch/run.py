@@ -249,30 +249,44 @@ def run_batch(
 
 
 def _run_local(found: Sequence[str], job: _Job, done: dict, progress, *, jobs: int) -> None:
-    """Validate ``found`` in this process (``jobs == 1``) or in a pool of ``jobs`` worker processes."""
-    if jobs == 1:
-        for path in found:
-            done[path] = _validate_one(path, job)
-            if progress is not None:
-                progress(done[path])
-        return
-    from concurrent.futures import as_completed
+    """Validate ``found`` in a pool of ``jobs`` worker processes, each log one task.
 
-    from ..runtime.workers import starting
+    Even one job runs in a worker: a reader that aborts the process or spins
+    in compiled code, or a log over its time limit (:meth:`BatchSettings.limit_for`), is then that
+    log's error, and the batch goes on (the pool replaces the worker).
+    """
+    from ..runtime.workers import WorkerLost
     from .workers import started_pool
 
+    if not found:
+        return
+    limits = [job.settings.limit_for(path) for path in found]
     # an interrupt (or any error here) kills and reaps the workers at once, not after their queued tasks
     with started_pool(jobs, job.settings.method, initializer=_warm_worker, initargs=(job.settings.method,)) as pool:
-        with starting():
-            futures = {pool.submit(_validate_one, path, job): path for path in found}
-        for fut in as_completed(futures):
-            path = futures[fut]
-            try:
-                done[path] = fut.result()
-            except Exception as exc:  # a worker that died (killed, out of memory)
-                done[path] = error_outcome(path, EpslogError(f"{path}: the worker process failed: {exc}"))
+        for i, ok, value in pool.run(_validate_one, [(path, job) for path in found], limits=limits):
+            path = found[i]
+            if ok:
+                done[path] = value
+            elif isinstance(value, WorkerLost):
+                done[path] = error_outcome(path, EpslogError(_lost_message(path, value)), value.seconds)
+            else:  # _validate_one reports a bad log itself: this is epslog's own failure in the worker
+                done[path] = error_outcome(path, value)
             if progress is not None:
                 progress(done[path])
+
+
+def _lost_message(path: str, lost) -> str:
+    """The error of a log whose worker died or was stopped (:class:`~epslog.runtime.workers.WorkerLost`)."""
+    if lost.limit is not None:
+        return (f"{path}: took longer than {lost.limit:g} s (the limit for a log of its size, --log-timeout); "
+                "its worker was stopped")  # fmt: skip
+    import signal
+
+    if lost.signum == signal.SIGABRT:
+        how = "the reader aborted the process (SIGABRT), as a compiled reader does on a corrupt file"
+    else:
+        how = f"the worker process validating it {lost.how}"
+    return f"{path}: {how}"
 
 
 def _run_on_cluster(address: str, found: Sequence[str], job: _Job, done: dict, progress, *, timeout: float) -> int:

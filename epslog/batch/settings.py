@@ -29,6 +29,12 @@ DEFAULT_COMPARE = ("rmse", "mae", "max_abs", "nrmse", "nrmse_peak", "r2", "pears
 #: Default relative worsening of a metric that counts as a regression.
 DEFAULT_REGRESSION_TOL = 0.05
 
+#: The default time limit of a log [s]: a floor, for the reader's and the kernels' first use in a worker on a
+#: loaded machine, and a share per MB of the file, several times the slowest format's (a CSV's parsing) on a
+#: loaded machine, so that only a log whose reader hangs or spins reaches it.
+LOG_TIMEOUT_FLOOR = 60.0
+LOG_TIMEOUT_PER_MB = 10.0
+
 
 @dataclass(frozen=True, kw_only=True)
 class BatchSettings:
@@ -45,7 +51,8 @@ class BatchSettings:
     gates : tuple of Gate
         Checked on each log (:func:`epslog.validation.gates.parse_gate`).
     jobs : int or None
-        Worker processes; the number of cores by default; 1 runs in this process.
+        Worker processes; the number of cores by default (1 runs the logs
+        one after the other, in one worker process).
     baseline : Path or None
         An earlier JSON report (``batch``, or ``validate --json``) to compare with.
     regression_tol : float
@@ -60,6 +67,10 @@ class BatchSettings:
         the logs on instead of local processes.
     cluster_timeout : float
         How long to try to reach the scheduler [s].
+    log_timeout : float or None
+        The longest a log may take [s] before its worker is stopped and the
+        log is an error; ``None`` (the default) derives it from the file's
+        size (:meth:`limit_for`), 0 sets none.  Not applied on a cluster.
 
     Raises
     ------
@@ -79,6 +90,7 @@ class BatchSettings:
     trace_points: int = DEFAULT_TRACE_POINTS
     cluster: str | None = None
     cluster_timeout: float = 10.0
+    log_timeout: float | None = None
 
     def __post_init__(self) -> None:
         get_method(self.method)
@@ -86,6 +98,11 @@ class BatchSettings:
             raise OptionError(f"jobs must be at least 1, got {self.jobs}")
         if not (self.regression_tol >= 0 and math.isfinite(self.regression_tol)):
             raise OptionError(f"the regression tolerance must be a non-negative number, got {self.regression_tol}")
+        if self.log_timeout is not None and not (isinstance(self.log_timeout, (int, float))
+                                                  and not isinstance(self.log_timeout, bool)
+                                                  and self.log_timeout >= 0 and not math.isnan(self.log_timeout)):
+            raise OptionError(f"the log timeout must be a non-negative number of seconds (0 for none), "
+                              f"got {self.log_timeout!r}")  # fmt: skip
         if not self.trace_points >= 10:
             raise OptionError(f"trace_points must be at least 10, got {self.trace_points}")
         unknown = [m for m in self.compare if m not in METRICS]
@@ -99,3 +116,17 @@ class BatchSettings:
         object.__setattr__(self, "compare", tuple(self.compare))
         if self.baseline is not None:
             object.__setattr__(self, "baseline", Path(self.baseline))
+
+    def limit_for(self, path: str | Path) -> float | None:
+        """The time limit of the log at ``path`` [s], ``None`` for none.
+
+        :attr:`log_timeout` if set (0: none); otherwise :data:`LOG_TIMEOUT_FLOOR`
+        plus :data:`LOG_TIMEOUT_PER_MB` per MB (10^6 bytes) of the file.
+        """
+        if self.log_timeout is not None:
+            return None if self.log_timeout == 0 or math.isinf(self.log_timeout) else float(self.log_timeout)
+        try:
+            size = Path(path).stat().st_size
+        except OSError:  # the reader will say what is wrong with it
+            size = 0
+        return LOG_TIMEOUT_FLOOR + LOG_TIMEOUT_PER_MB * size / 1e6

@@ -32,7 +32,7 @@ from __future__ import annotations
 
 import contextlib
 import os
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 
 #: Environment the fork server starts with, and so every worker: one thread
 #: for OpenBLAS and for Arrow's CPU pool (which follows ``OMP_NUM_THREADS``),
@@ -160,74 +160,251 @@ def _stderr_to_devnull():
         os.close(null)
 
 
+class WorkerLost(Exception):
+    """A task whose worker process ended before it answered: it died, or was stopped at its time limit.
+
+    Attributes
+    ----------
+    how : str
+        How the worker ended, for a message: ``was aborted (SIGABRT)``,
+        ``was killed by SIGKILL (out of memory?)``, ``took longer than 12 s``.
+    seconds : float
+        Time the task ran [s].
+    signum : int or None
+        The signal that ended the worker, if one did.
+    limit : float or None
+        The task's time limit [s], when it was stopped for overrunning it.
+    """
+
+    def __init__(self, how: str, *, seconds: float, signum: int | None = None, limit: float | None = None):
+        super().__init__(how)
+        self.how, self.seconds, self.signum, self.limit = how, seconds, signum, limit
+
+
+def describe_end(exitcode: int | None) -> tuple[str, int | None]:
+    """How a process that ended with ``exitcode`` (``Process.exitcode``: minus the signal) ended, and the signal."""
+    import signal
+
+    if exitcode is None or exitcode >= 0:
+        return f"exited with code {exitcode}", None
+    signum = -exitcode
+    try:
+        name = signal.Signals(signum).name
+    except ValueError:
+        name = f"signal {signum}"
+    if signum == signal.SIGABRT:
+        return f"was aborted ({name})", signum
+    if signum == getattr(signal, "SIGKILL", None):
+        return f"was killed by {name} (out of memory?)", signum
+    if signum in (getattr(signal, "SIGSEGV", None), getattr(signal, "SIGBUS", None), getattr(signal, "SIGILL", None),
+                  getattr(signal, "SIGFPE", None)):  # fmt: skip
+        return f"crashed ({name})", signum
+    return f"was killed by {name}", signum
+
+
+class _Worker:
+    """One worker process, the parent's end of its pipe, and the task it runs (its index, its start, its deadline)."""
+
+    def __init__(self, process, conn):
+        self.process, self.conn = process, conn
+        self.task: int | None = None
+        self.started = 0.0
+        self.deadline: float | None = None
+
+    def end(self) -> None:
+        """Kill the process if it runs, reap it, close the pipe."""
+        with contextlib.suppress(OSError, ValueError, AttributeError):
+            self.process.kill()
+        with contextlib.suppress(OSError, ValueError, AttributeError, AssertionError):
+            self.process.join(timeout=2.0)
+        with contextlib.suppress(OSError):
+            self.conn.close()
+
+
+class WorkerPool:
+    """Worker processes that each run one task at a time; a worker that dies or overruns loses only its task.
+
+    The pool knows which task each worker runs.  A worker that dies (a
+    native library aborts the process, the kernel kills it for its memory)
+    or runs a task past the task's time limit (it is killed then) makes that
+    task a :class:`WorkerLost`, and is replaced by a fresh one, forked as
+    warm as the first, for the tasks still to run.  Make it with
+    :func:`started_pool`.
+    """
+
+    def __init__(self, jobs: int, ctx, initializer: Callable, initargs: tuple):
+        self.jobs = jobs
+        self._ctx = ctx
+        self._init = (initializer, tuple(initargs))
+        self._workers: list[_Worker] = []
+
+    def _start_worker(self) -> _Worker:
+        parent, child = self._ctx.Pipe(duplex=True)
+        process = self._ctx.Process(target=_worker_main, args=(child, *self._init), daemon=True)
+        with starting():  # the worker starts with SIGINT and SIGTERM blocked; a signal meanwhile waits until it is known
+            process.start()
+            worker = _Worker(process, parent)
+            self._workers.append(worker)
+        child.close()
+        return worker
+
+    def _drop(self, worker: _Worker) -> None:
+        worker.end()
+        self._workers.remove(worker)
+
+    def start(self) -> None:
+        """Start the workers now (the first tasks would start them anyway)."""
+        while len(self._workers) < self.jobs:
+            self._start_worker()
+
+    def run(self, fn: Callable, items: Sequence, *, limits: Sequence[float | None] | None = None):
+        """``fn(*items[i])`` for each ``i`` in the workers: yields ``(i, ok, value)`` as each one ends.
+
+        ``ok`` and the value returned, or ``ok`` false and the exception the
+        task raised or a :class:`WorkerLost`.  ``limits[i]``: the seconds
+        task ``i`` may run (``None``: no limit).  A generator: the tasks
+        run as it is iterated.  ``fn``, the items and what ``fn`` returns
+        must be picklable.
+        """
+        import time
+        from collections import deque
+        from multiprocessing.connection import wait
+
+        pending = deque(range(len(items)))
+        while pending or any(w.task is not None for w in self._workers):
+            while pending and len(self._workers) < min(self.jobs, len(pending) + self._busy()):
+                self._start_worker()
+            for w in self._workers:
+                if w.task is None and pending:
+                    i = pending.popleft()
+                    w.conn.send((fn, tuple(items[i])))
+                    limit = None if limits is None else limits[i]
+                    w.task, w.started = i, time.monotonic()
+                    w.deadline = None if limit is None else w.started + limit
+            busy = [w for w in self._workers if w.task is not None]
+            deadlines = [w.deadline for w in busy if w.deadline is not None]
+            timeout = None if not deadlines else max(0.0, min(deadlines) - time.monotonic())
+            ready = set(wait([w.conn for w in busy] + [w.process.sentinel for w in busy], timeout))
+            for w in busy:
+                yield from self._check(w, ready, limits)
+
+    def _busy(self) -> int:
+        return sum(w.task is not None for w in self._workers)
+
+    def _check(self, w: _Worker, ready: set, limits):
+        """The outcome of ``w``'s task if it has one now: its answer, its death, or its overrun."""
+        import time
+
+        i, now = w.task, time.monotonic()
+        if w.conn in ready:
+            try:
+                ok, value = w.conn.recv()
+            except (EOFError, OSError):  # died while answering, or before
+                pass
+            else:
+                w.task = None
+                yield i, ok, value
+                return
+        elif w.process.sentinel not in ready:
+            if w.deadline is None or now < w.deadline:
+                return
+            self._drop(w)
+            limit = limits[i]
+            yield i, False, WorkerLost(f"took longer than {limit:g} s", seconds=now - w.started, limit=limit)
+            return
+        with contextlib.suppress(OSError, ValueError, AssertionError):
+            w.process.join(timeout=2.0)  # its pipe closed as it died: its exit code, before any kill
+        self._drop(w)
+        how, signum = describe_end(w.process.exitcode)
+        yield i, False, WorkerLost(how, seconds=now - w.started, signum=signum)
+
+    def map(self, fn: Callable, items: Iterable):
+        """``fn(item)`` for each item, in order (a generator); a task's exception, or :class:`WorkerLost`, raises."""
+        items = [(item,) for item in items]
+        done: dict[int, object] = {}
+        following = 0
+        for i, ok, value in self.run(fn, items):
+            if not ok:
+                raise value
+            done[i] = value
+            while following in done:
+                yield done.pop(following)
+                following += 1
+
+    def close(self) -> None:
+        """Let the workers end (their pipe closed, each returns), then reap them; kill any that lingers."""
+        for w in self._workers:
+            with contextlib.suppress(OSError):
+                w.conn.close()
+        for w in self._workers:
+            with contextlib.suppress(OSError, ValueError, AssertionError):
+                w.process.join(timeout=1.0)
+        self.kill()
+
+    def kill(self) -> None:
+        """Kill every worker and reap it, without waiting for its task."""
+        for w in self._workers:
+            with contextlib.suppress(OSError, ValueError, AttributeError):
+                w.process.kill()
+        for w in list(self._workers):
+            w.end()
+        self._workers.clear()
+
+
+def _worker_main(conn, initializer, initargs) -> None:
+    """A worker: :func:`~epslog.runtime.interrupts.worker_signals`, ``initializer``, then tasks until the pipe closes."""
+    from .interrupts import worker_signals
+
+    worker_signals()
+    initializer(*initargs)
+    while True:
+        try:
+            task = conn.recv()
+        except (EOFError, OSError):
+            return
+        fn, args = task
+        try:
+            reply = (True, fn(*args))
+        except Exception as exc:  # the task's error, for the parent to report
+            reply = (False, exc)
+        try:
+            conn.send(reply)
+        except Exception as exc:  # what the task returned or raised does not pickle
+            conn.send((False, RuntimeError(f"cannot send the task's result back: {type(exc).__name__}: {exc}")))
+
+
 @contextlib.contextmanager
 def started_pool(jobs: int, *, initializer, initargs=(), preload: Sequence[str] = (),
                  warm: Callable[[], None] | None = None):  # fmt: skip
-    """A ``ProcessPoolExecutor`` of ``jobs`` workers (:func:`pool_context` of ``preload`` and ``warm``), stopped
-    however the block ends.
+    """A :class:`WorkerPool` of ``jobs`` workers (:func:`pool_context` of ``preload`` and ``warm``), started,
+    and stopped however the block ends.
 
     The workers run ``initializer`` after
-    :func:`~epslog.runtime.interrupts.worker_signals`.  If the
-    block ends with an exception (an interrupt, an error in this process)
-    the workers are killed and reaped at once (:func:`stop_pool`) rather
-    than left to finish their tasks; otherwise the pool shuts down as usual.
-    Submit the tasks within :func:`starting`, so that the workers start
-    with the signals blocked.
+    :func:`~epslog.runtime.interrupts.worker_signals`.  If the block ends
+    with an exception (an interrupt, an error in this process) the workers
+    are killed and reaped at once rather than left to finish their tasks;
+    otherwise they end once their pipe is closed.
     """
-    from concurrent.futures import ProcessPoolExecutor
-
-    pool = ProcessPoolExecutor(max_workers=jobs, mp_context=pool_context(preload, warm), initializer=_quiet_initializer,
-                               initargs=(initializer, tuple(initargs)))  # fmt: skip
+    pool = WorkerPool(jobs, pool_context(preload, warm), initializer, initargs)
     try:
+        pool.start()
         yield pool
-        pool.shutdown()  # an interrupt while it waits for the workers to end stops them too
     except BaseException:
-        stop_pool(pool)
+        pool.kill()
         raise
+    pool.close()
 
 
 @contextlib.contextmanager
 def starting():
-    """The block in which a pool's tasks are submitted, and so its workers started.
+    """The block in which workers are started (:class:`WorkerPool` starts its own in one).
 
     SIGINT and SIGTERM are blocked (a worker forked here inherits the block
     until it ignores SIGINT) and held (a signal, to whichever thread it
-    comes, takes effect once every worker started is known to the pool, so
-    that :func:`stop_pool` finds it).
+    comes, takes effect once the worker started is known to the pool, so
+    that the pool's clean-up finds it).
     """
     from .interrupts import held_signals, signals_blocked
 
     with held_signals(), signals_blocked():
         yield
-
-
-def _quiet_initializer(initializer, initargs) -> None:
-    from .interrupts import worker_signals
-
-    worker_signals()
-    initializer(*initargs)
-
-
-def stop_pool(pool) -> None:
-    """Kill the worker processes of a ``ProcessPoolExecutor`` and reap them, without waiting for their tasks.
-
-    ``shutdown`` alone waits for the tasks already queued, which is what an
-    interrupted batch must not do; nor is the pool's manager thread waited
-    for (it ends by itself once it finds the pool broken).
-    """
-    processes = list((getattr(pool, "_processes", None) or {}).values())
-    for p in processes:
-        with contextlib.suppress(OSError, ValueError, AttributeError):
-            p.kill()
-    for p in processes:
-        with contextlib.suppress(OSError, ValueError, AttributeError, AssertionError):
-            p.join(timeout=0.5)
-    # The workers gone, this process holds the last writing end of the results pipe: closed, a manager
-    # thread waiting for the rest of a result reads its end instead, finds the pool broken and ends, so that
-    # the interpreter's exit (which joins it) does not wait for ever.
-    with contextlib.suppress(Exception):
-        pool._result_queue._writer.close()
-    with contextlib.suppress(Exception):
-        pool.shutdown(wait=False, cancel_futures=True)
-
-
