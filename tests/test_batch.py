@@ -182,20 +182,15 @@ def test_progress_bar_only_on_a_terminal_outside_ci(monkeypatch):
     assert not _progress_wanted()
 
 
-def test_warnings_of_a_log_are_kept_with_it(logs, monkeypatch):
-    import warnings
+def test_warnings_of_a_log_are_kept_with_it(tmp_path):
+    import shutil
 
-    import epslog.validation.validate as V
-
-    original = V.validate_file
-
-    def warn_then_validate(path, **kw):
-        warnings.warn(f"{path}: 3 timestamps sorted", UserWarning, stacklevel=1)
-        return original(path, **kw)
-
-    monkeypatch.setattr(V, "validate_file", warn_then_validate)
-    res = run_batch([logs / "a.parquet"], settings=BatchSettings(jobs=1))
-    assert res.outcomes[0].warnings == [f"{logs / 'a.parquet'}: 3 timestamps sorted"]
+    # the reader's warning on this log (its motor velocity against r_m), raised in the worker, named once
+    log = tmp_path / "drive.parquet"
+    shutil.copy(SAMPLE_LOGS / "vehicle_b" / "drive.parquet", log)
+    res = run_batch([log], settings=BatchSettings(jobs=1))
+    (warning,) = res.outcomes[0].warnings
+    assert warning.startswith(f"{log}: motor_velocity") and warning.count(str(log)) == 1
     assert res.to_dict()["logs"][0]["warnings"] == res.outcomes[0].warnings
 
 

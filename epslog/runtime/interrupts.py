@@ -6,6 +6,10 @@ its workers (:func:`epslog.runtime.workers.stop_pool`), temporary files are remo
 and ``epslog`` prints ``Error: interrupted (SIGINT)`` and exits 130 (143 for
 SIGTERM), as a shell does for a process killed by the signal.
 
+A compiled library's call that may not return is the exception
+(:func:`native_call`): there the signals end the process at once, killed by
+the signal (a shell reports 130 or 143 all the same), with no line printed.
+
 Two helpers keep the stop clean:
 
 - :func:`held_signals` holds the signals back while a set of outputs is
@@ -137,6 +141,41 @@ def signals_blocked() -> Iterator[None]:
         yield
     finally:
         signal.pthread_sigmask(signal.SIG_SETMASK, old)
+
+
+@contextlib.contextmanager
+def native_call() -> Iterator[None]:
+    """Within the block, SIGINT and SIGTERM end the process at once (their default action), where Python handles them.
+
+    Python runs a signal's handler in the main thread between two bytecodes:
+    a main thread inside a compiled library's call runs none until the call
+    returns.  A reader whose own threads spin on a corrupt file, the main
+    thread waiting for them with the GIL held (rerun's MCAP reader does),
+    would leave the command deaf to both signals, for ever.  So within the
+    block the kernel acts on them as a process with no handler: it ends,
+    killed by the signal, which a shell or a CI runner reports as 130 or
+    143, as for :class:`~epslog.errors.Interrupted`; no ``Error:`` line is
+    printed and nothing is unwound.  Call it only where no output is open
+    (every command reads its logs before it makes its outputs' temporary
+    files), so that no temporary file is left behind.  A signal the process
+    ignores (a worker's SIGINT, :func:`worker_signals`) stays ignored; a
+    signal caught before the block raises as usual.  A no-op outside the
+    main thread, where the handlers are the main thread's to set.
+    """
+    if not _main_thread():
+        yield
+        return
+    with signals_blocked():  # a signal meanwhile waits, and is delivered with the default action (or the handler)
+        previous = {s: signal.getsignal(s) for s in STOP_SIGNALS}
+        handled = {s: h for s, h in previous.items() if callable(h)}
+        for s in handled:
+            signal.signal(s, signal.SIG_DFL)
+    try:
+        yield
+    finally:
+        with signals_blocked():  # one arriving now is delivered to the handler restored
+            for s, h in handled.items():
+                signal.signal(s, h)
 
 
 def worker_signals() -> None:

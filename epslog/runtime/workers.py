@@ -240,7 +240,11 @@ class WorkerPool:
 
     def _start_worker(self) -> _Worker:
         parent, child = self._ctx.Pipe(duplex=True)
-        process = self._ctx.Process(target=_worker_main, args=(child, *self._init), daemon=True)
+        # a forked worker holds a copy of this process's end of each pipe, its own among them: closed there, so
+        # that it sees its pipe end when this process closes its end or dies
+        inherited = [parent.fileno(), *(w.conn.fileno() for w in self._workers)] \
+            if self._ctx.get_start_method() == "fork" else []  # fmt: skip
+        process = self._ctx.Process(target=_worker_main, args=(child, inherited, *self._init), daemon=True)
         with starting():  # the worker starts with SIGINT and SIGTERM blocked; a signal meanwhile waits until it is known
             process.start()
             worker = _Worker(process, parent)
@@ -333,13 +337,15 @@ class WorkerPool:
 
     def close(self) -> None:
         """Let the workers end (their pipe closed, each returns), then reap them; kill any that lingers."""
-        for w in self._workers:
-            with contextlib.suppress(OSError):
-                w.conn.close()
-        for w in self._workers:
-            with contextlib.suppress(OSError, ValueError, AssertionError):
-                w.process.join(timeout=1.0)
-        self.kill()
+        from multiprocessing.connection import wait
+
+        try:
+            for w in self._workers:
+                with contextlib.suppress(OSError):
+                    w.conn.close()
+            wait([w.process.sentinel for w in self._workers], timeout=1.0)
+        finally:  # an interrupt meanwhile too
+            self.kill()
 
     def kill(self) -> None:
         """Kill every worker and reap it, without waiting for its task."""
@@ -351,11 +357,18 @@ class WorkerPool:
         self._workers.clear()
 
 
-def _worker_main(conn, initializer, initargs) -> None:
-    """A worker: :func:`~epslog.runtime.interrupts.worker_signals`, ``initializer``, then tasks until the pipe closes."""
+def _worker_main(conn, inherited: list[int], initializer, initargs) -> None:
+    """A worker: :func:`~epslog.runtime.interrupts.worker_signals`, ``initializer``, then tasks until the pipe closes.
+
+    ``inherited``: the file descriptors of the parent's ends of the pipes,
+    which a forked worker closes.
+    """
     from .interrupts import worker_signals
 
     worker_signals()
+    for fd in inherited:
+        with contextlib.suppress(OSError):
+            os.close(fd)
     initializer(*initargs)
     while True:
         try:

@@ -17,6 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from ...errors import InputFileError
+from ...runtime.interrupts import native_call
 from .json_messages import parse_json
 from .topics import ENCODINGS, Topic, TopicData, in_log_time_order
 
@@ -70,7 +71,7 @@ def read_topics(path: Path, *, recover: bool, counts: dict[int, int] | None) -> 
     from rerun.chunk import McapReader
 
     try:
-        with stderr_to_void() if recover else contextlib.nullcontext():
+        with native_call(), stderr_to_void() if recover else contextlib.nullcontext():
             info = McapReader(str(path), timeline_type="duration_ns", recover=recover).info()
     except ValueError as exc:
         raise InputFileError(f"{path}: corrupt MCAP file (the reader says: {str(exc).splitlines()[0]})") from None
@@ -96,7 +97,8 @@ def read_rerun(
     :func:`parse_json`); all are parsed for topics it leaves out.
     """
     out: dict[str, TopicData] = {}
-    with stderr_to_void() if recover else contextlib.nullcontext():
+    # the signals end the process even while the main thread waits, GIL held, on the reader's spinning threads
+    with native_call(), stderr_to_void() if recover else contextlib.nullcontext():
         for names in _passes(topics):
             heavy = sum(topics[n].count or 0 for n in names)
             if heavy > PARALLEL_MESSAGES and not recover:
