@@ -270,11 +270,19 @@ class WorkerPool:
         run as it is iterated.  ``fn``, the items and what ``fn`` returns
         must be picklable.
         """
-        import time
         from collections import deque
-        from multiprocessing.connection import wait
 
         pending = deque(range(len(items)))
+        try:
+            yield from self._run(fn, items, limits, pending)
+        finally:  # left before the end (an exception, the caller's): a task still running would answer the next run
+            for w in [w for w in self._workers if w.task is not None]:
+                self._drop(w)
+
+    def _run(self, fn: Callable, items: Sequence, limits, pending):
+        import time
+        from multiprocessing.connection import wait
+
         while pending or any(w.task is not None for w in self._workers):
             while pending and len(self._workers) < min(self.jobs, len(pending) + self._busy()):
                 self._start_worker()
