@@ -278,7 +278,7 @@ def _run_local(found: Sequence[str], job: _Job, done: dict, progress, *, jobs: i
 def _lost_message(path: str, lost) -> str:
     """The error of a log whose worker died or was stopped (:class:`~epslog.runtime.workers.WorkerLost`)."""
     if lost.limit is not None:
-        return (f"{path}: took longer than {lost.limit:g} s (the limit for a log of its size, --log-timeout); "
+        return (f"{path}: took longer than {lost.limit:.4g} s (the limit for a log of its size, --log-timeout); "
                 "its worker was stopped")  # fmt: skip
     import signal
 

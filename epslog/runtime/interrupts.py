@@ -2,7 +2,7 @@
 
 The command line turns either signal into :class:`~epslog.errors.Interrupted`
 (:func:`signals_raise`), which unwinds the command: a batch kills and reaps
-its workers (:func:`epslog.runtime.workers.stop_pool`), temporary files are removed,
+its workers (:meth:`epslog.runtime.workers.WorkerPool.kill`), temporary files are removed,
 and ``epslog`` prints ``Error: interrupted (SIGINT)`` and exits 130 (143 for
 SIGTERM), as a shell does for a process killed by the signal.
 

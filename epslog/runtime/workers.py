@@ -19,9 +19,17 @@ What to import and which kernels to load is the caller's to say (the batch
 and the search name their modules and pass a ``warm`` function): this
 module knows nothing of the stages above it.
 
+The pool (:class:`WorkerPool`) hands each worker one task at a time over a
+pipe of its own, so it knows which task each one runs: a worker that dies
+(a compiled library aborts the process, the kernel kills it for its memory)
+or overruns its task's time limit costs that task alone, and is replaced.
+That is what a batch needs of a reader that can crash or spin on a corrupt
+file; ``concurrent.futures``' pool, once one worker dies, fails every task
+still queued or running.
+
 Workers ignore SIGINT and die quietly on SIGTERM: a Ctrl-C, which the terminal sends to the whole
 process group, is the parent's to act on (:mod:`epslog.runtime.interrupts`); the
-parent then stops them (:func:`stop_pool`) instead of waiting for their
+parent then kills and reaps them (:meth:`WorkerPool.kill`) instead of waiting for their
 tasks.
 
 This module imports nothing heavy, so that the command line can decide,
@@ -208,6 +216,7 @@ class _Worker:
     def __init__(self, process, conn):
         self.process, self.conn = process, conn
         self.task: int | None = None
+        self.answered = 0
         self.started = 0.0
         self.deadline: float | None = None
 
@@ -286,14 +295,21 @@ class WorkerPool:
         while pending or any(w.task is not None for w in self._workers):
             while pending and len(self._workers) < min(self.jobs, len(pending) + self._busy()):
                 self._start_worker()
-            for w in self._workers:
-                if w.task is None and pending:
-                    i = pending.popleft()
+            for w in list(self._workers):
+                if w.task is not None or not pending:
+                    continue
+                if w.answered and not w.process.is_alive():  # died after its last answer: replaced, no task lost
+                    self._drop(w)
+                    continue
+                i = pending.popleft()
+                limit = None if limits is None else limits[i]
+                w.task, w.started = i, time.monotonic()
+                w.deadline = None if limit is None else w.started + limit
+                with contextlib.suppress(OSError):  # died meanwhile: its task is lost, as the next wait finds
                     w.conn.send((fn, tuple(items[i])))
-                    limit = None if limits is None else limits[i]
-                    w.task, w.started = i, time.monotonic()
-                    w.deadline = None if limit is None else w.started + limit
             busy = [w for w in self._workers if w.task is not None]
+            if not busy:  # idle workers found dead: their replacements first
+                continue
             deadlines = [w.deadline for w in busy if w.deadline is not None]
             timeout = None if not deadlines else max(0.0, min(deadlines) - time.monotonic())
             ready = set(wait([w.conn for w in busy] + [w.process.sentinel for w in busy], timeout))
@@ -315,6 +331,7 @@ class WorkerPool:
                 pass
             else:
                 w.task = None
+                w.answered += 1
                 yield i, ok, value
                 return
         elif w.process.sentinel not in ready:
@@ -322,7 +339,7 @@ class WorkerPool:
                 return
             self._drop(w)
             limit = limits[i]
-            yield i, False, WorkerLost(f"took longer than {limit:g} s", seconds=now - w.started, limit=limit)
+            yield i, False, WorkerLost(f"took longer than {limit:.4g} s", seconds=now - w.started, limit=limit)
             return
         with contextlib.suppress(OSError, ValueError, AssertionError):
             w.process.join(timeout=2.0)  # its pipe closed as it died: its exit code, before any kill
