@@ -243,3 +243,20 @@ def test_a_signal_ends_a_command_while_the_mcap_reader_hangs_in_compiled_code(tm
     assert proc.returncode == -sig  # killed by the signal: what a shell reports as 128 + the signal, 143 or 130
     assert seconds < 2.0
     assert list(out.iterdir()) == []  # no output, no temporary file: the log is read before any output is made
+
+
+def answer_then_abort(value):
+    """Return ``value``, and abort the process a moment later, as a reader's leftover thread might."""
+    import threading
+
+    threading.Timer(0.1, os.abort).start()
+    return value
+
+
+def test_a_worker_that_dies_after_its_answer_costs_no_task():
+    with started_pool(1, initializer=int) as pool:
+        first = next(pool.run(answer_then_abort, [(1,)]))
+        time.sleep(1.0)  # the worker is dead by now, idle
+        assert pool._workers and not pool._workers[0].process.is_alive()
+        assert first == (0, True, 1)
+        assert list(pool.map(abs, [-2, -3])) == [2, 3]  # run by its replacement

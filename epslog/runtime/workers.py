@@ -216,6 +216,7 @@ class _Worker:
     def __init__(self, process, conn):
         self.process, self.conn = process, conn
         self.task: int | None = None
+        self.run: object | None = None
         self.answered = 0
         self.started = 0.0
         self.deadline: float | None = None
@@ -276,19 +277,24 @@ class WorkerPool:
         ``ok`` and the value returned, or ``ok`` false and the exception the
         task raised or a :class:`WorkerLost`.  ``limits[i]``: the seconds
         task ``i`` may run (``None``: no limit).  A generator: the tasks
-        run as it is iterated.  ``fn``, the items and what ``fn`` returns
-        must be picklable.
+        run as it is iterated, one run at a time (the tasks still running
+        of a run left unfinished are given up, their workers replaced, when
+        it is closed or the next one starts).  ``fn``, the items and what
+        ``fn`` returns must be picklable.
         """
         from collections import deque
 
+        for w in [w for w in self._workers if w.task is not None]:  # of a run left unfinished: given up
+            self._drop(w)
         pending = deque(range(len(items)))
+        run = object()
         try:
-            yield from self._run(fn, items, limits, pending)
+            yield from self._run(fn, items, limits, pending, run)
         finally:  # left before the end (an exception, the caller's): a task still running would answer the next run
-            for w in [w for w in self._workers if w.task is not None]:
+            for w in [w for w in self._workers if w.task is not None and w.run is run]:
                 self._drop(w)
 
-    def _run(self, fn: Callable, items: Sequence, limits, pending):
+    def _run(self, fn: Callable, items: Sequence, limits, pending, run):
         import time
         from multiprocessing.connection import wait
 
@@ -303,7 +309,7 @@ class WorkerPool:
                     continue
                 i = pending.popleft()
                 limit = None if limits is None else limits[i]
-                w.task, w.started = i, time.monotonic()
+                w.task, w.run, w.started = i, run, time.monotonic()
                 w.deadline = None if limit is None else w.started + limit
                 with contextlib.suppress(OSError):  # died meanwhile: its task is lost, as the next wait finds
                     w.conn.send((fn, tuple(items[i])))
