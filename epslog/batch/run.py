@@ -165,14 +165,16 @@ def _validate_caught(path: str, job: _Job, start: float) -> LogOutcome:
     )
 
 
-def _warm_worker(method: str) -> None:
-    """Worker initializer: one Arrow thread, freed memory kept, the kernel of ``method`` loaded once."""
+def _warm_worker(method: str, alone: bool = False) -> None:
+    """Worker initializer: one Arrow thread (unless the worker runs ``alone``), freed memory kept, the kernel of
+    ``method`` loaded once."""
     import pyarrow as pa
 
     from ..runtime.memory import retain_freed_memory
 
     retain_freed_memory()
-    pa.set_cpu_count(1)  # a worker among N on N cores (the fork server's environment says so too)
+    if not alone:
+        pa.set_cpu_count(1)  # a worker among N on N cores (the fork server's environment says so too)
 
     from ..io import read_log  # noqa: F401
     from ..observers.run import load_kernels
@@ -262,7 +264,8 @@ def _run_local(found: Sequence[str], job: _Job, done: dict, progress, *, jobs: i
         return
     limits = [job.settings.limit_for(path) for path in found]
     # an interrupt (or any error here) kills and reaps the workers at once, not after their queued tasks
-    with started_pool(jobs, job.settings.method, initializer=_warm_worker, initargs=(job.settings.method,)) as pool:
+    with started_pool(jobs, job.settings.method, initializer=_warm_worker,
+                      initargs=(job.settings.method, jobs == 1)) as pool:
         for i, ok, value in pool.run(_validate_one, [(path, job) for path in found], limits=limits):
             path = found[i]
             if ok:

@@ -42,6 +42,8 @@ import contextlib
 import os
 from collections.abc import Callable, Iterable, Sequence
 
+from ..errors import EpslogError
+
 #: Environment the fork server starts with, and so every worker: one thread
 #: for OpenBLAS and for Arrow's CPU pool (which follows ``OMP_NUM_THREADS``),
 #: so that N workers on N cores run N threads, not N times the cores.
@@ -168,8 +170,10 @@ def _stderr_to_devnull():
         os.close(null)
 
 
-class WorkerLost(Exception):
+class WorkerLost(EpslogError):
     """A task whose worker process ended before it answered: it died, or was stopped at its time limit.
+
+    Its message: ``a worker process`` and :attr:`how`.
 
     Attributes
     ----------
@@ -185,7 +189,7 @@ class WorkerLost(Exception):
     """
 
     def __init__(self, how: str, *, seconds: float, signum: int | None = None, limit: float | None = None):
-        super().__init__(how)
+        super().__init__(f"a worker process {how}")
         self.how, self.seconds, self.signum, self.limit = how, seconds, signum, limit
 
 
