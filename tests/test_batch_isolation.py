@@ -122,7 +122,8 @@ def test_a_log_whose_reader_aborts_hangs_or_is_killed_is_that_logs_error(logs, t
     assert all(by_name[n]["exit_code"] == 3 for n in errors)
     assert errors["abort.parquet"] == f"{logs / 'abort.parquet'}: the reader aborted the process (SIGABRT), as a " \
                                       "compiled reader does on a corrupt file"  # fmt: skip
-    assert errors["hang.parquet"].startswith(f"{logs / 'hang.parquet'}: took longer than 5 s (")
+    assert errors["hang.parquet"] == f"{logs / 'hang.parquet'}: took longer than 5 s (--log-timeout); its worker was " \
+                                     "stopped"  # fmt: skip
     assert errors["killed.parquet"] == f"{logs / 'killed.parquet'}: the worker process validating it was killed by " \
                                        "SIGKILL (out of memory?)"  # fmt: skip
     assert by_name["hang.parquet"]["seconds"] >= 5.0
@@ -157,6 +158,15 @@ def test_how_a_worker_ended():
     assert describe_end(-signal.SIGSEGV) == ("crashed (SIGSEGV)", signal.SIGSEGV)
     assert describe_end(-signal.SIGTERM) == ("was killed by SIGTERM", signal.SIGTERM)
     assert describe_end(1) == ("exited with code 1", None)
+
+
+def test_the_message_of_a_log_over_the_limit_derived_from_its_size():
+    from epslog.batch.run import _lost_message
+
+    lost = WorkerLost("took longer than 62.25 s", seconds=62.3, limit=62.25)
+    assert _lost_message("b.mcap", lost, BatchSettings()) == (
+        "b.mcap: took longer than 62.25 s (the limit of a log of its size: 60 s and 10 s per MB, --log-timeout); "
+        "its worker was stopped")
 
 
 def test_the_time_limit_of_a_log(tmp_path):

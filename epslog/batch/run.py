@@ -271,18 +271,21 @@ def _run_local(found: Sequence[str], job: _Job, done: dict, progress, *, jobs: i
             if ok:
                 done[path] = value
             elif isinstance(value, WorkerLost):
-                done[path] = error_outcome(path, EpslogError(_lost_message(path, value)), value.seconds)
+                done[path] = error_outcome(path, EpslogError(_lost_message(path, value, job.settings)), value.seconds)
             else:  # _validate_one reports a bad log itself: this is epslog's own failure in the worker
                 done[path] = error_outcome(path, value)
             if progress is not None:
                 progress(done[path])
 
 
-def _lost_message(path: str, lost) -> str:
+def _lost_message(path: str, lost, settings: BatchSettings) -> str:
     """The error of a log whose worker died or was stopped (:class:`~epslog.runtime.workers.WorkerLost`)."""
     if lost.limit is not None:
-        return (f"{path}: took longer than {lost.limit:.4g} s (the limit for a log of its size, --log-timeout); "
-                "its worker was stopped")  # fmt: skip
+        from .settings import LOG_TIMEOUT_FLOOR, LOG_TIMEOUT_PER_MB
+
+        rule = "--log-timeout" if settings.log_timeout is not None else \
+            f"the limit of a log of its size: {LOG_TIMEOUT_FLOOR:g} s and {LOG_TIMEOUT_PER_MB:g} s per MB, --log-timeout"  # fmt: skip
+        return f"{path}: took longer than {lost.limit:.4g} s ({rule}); its worker was stopped"
     import signal
 
     if lost.signum == signal.SIGABRT:
