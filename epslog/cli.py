@@ -139,17 +139,17 @@ def _open_viewer(target: Path, folder: Path | None) -> None:
         open_viewer(target, remove=folder)
 
 
-def _check_outputs(*paths: Path | None) -> None:
-    """Refuse, before any log is read, an output whose folder is missing or not writable (exit code 4).
+def _check_outputs(outputs, **inputs) -> None:
+    """Refuse, before any log is read, an output whose folder is missing or not writable, or that is one of the
+    command's inputs (exit code 4): :func:`epslog.io.inputs.check_command_outputs` of ``inputs`` (the logs, the
+    parameter file, the reading options, other files).
 
     ``None`` (not asked for) and ``-`` (standard output) pass.
     """
-    from .files import check_output_folder
+    from .io.inputs import check_command_outputs
 
     with _library_errors():
-        for path in paths:
-            if path is not None and str(path) != "-":
-                check_output_folder(path)
+        check_command_outputs(outputs, **inputs)
 
 
 @contextlib.contextmanager
@@ -493,7 +493,7 @@ def validate(log: Path, json_path: Path | None, settings, gates, params_path: Pa
     from .runtime.memory import retain_freed_memory
     from .validation.gates import evaluate_gates
 
-    _check_outputs(json_path, rrd)
+    _check_outputs((json_path, rrd), logs=[log], params=params_path, read=read)
     retain_freed_memory()  # the metrics' temporaries reuse freed memory rather than fault in fresh pages
     if method == "all":
         if rrd is not None or spawn:
@@ -633,7 +633,11 @@ def _batch(paths, reports, jobs, baseline, regression_tol, compare_metrics, clus
         if report.suffix.lower() not in REPORT_SUFFIXES:
             raise click.BadParameter(f"{report}: unknown report format '{report.suffix}' "
                                      f"(use {', '.join(REPORT_SUFFIXES)})", param_hint="'--report'")  # fmt: skip
-    _check_outputs(*reports)
+    from .io.inputs import BASELINE
+
+    # a log named on its own (a folder's or a glob's have log suffixes, never a report's)
+    _check_outputs(reports, logs=[p for p in paths if Path(p).is_file()], params=params_path, read=read,
+                   others=[(BASELINE, baseline)])  # fmt: skip
     try:
         batch_settings = BatchSettings(method=method, validation=settings, read=read, gates=gates, jobs=jobs,
                                        baseline=baseline, regression_tol=regression_tol,
@@ -807,7 +811,6 @@ def identify(logs, output, hands_off, fix, no_friction, write_bounds, deriv_wind
         settings = IdentifySettings(hands_off=hands_off, fix=dict(fix), friction=not no_friction,
                                     write_bounds=write_bounds, **extra)  # fmt: skip
     to_stdout = _text_stream(json_path)
-    _check_outputs(output, None if to_stdout else json_path)
     result = identify_files(logs, params=params_path, settings=settings, read=read, output=output,
                             json_path=None if to_stdout else json_path)  # fmt: skip
     for line in result.warnings:

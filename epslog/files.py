@@ -1,23 +1,219 @@
-"""Atomic file output that never overwrites an input, and outputs written together: every one or none."""
+"""Files in and out: inputs read as what they claim to be, outputs written atomically and never over an input.
+
+Reading: :func:`read_bounded` reads a file that names things (a mapping
+file, a parameter file, a sensors file, a DBC file, a baseline report) only
+if it is a regular file of at most its kind's size (:data:`SIZE_LIMITS`), so
+that ``--map /dev/zero``, a FIFO, a folder or a file of ``/proc`` is one
+error line, and never a read without end; :func:`excerpt` and
+:func:`toml_error` are what an error may show of a file's text (a line
+number and a few printable characters, never more).
+
+Writing: :func:`check_outputs` refuses, before any work, an output into a
+missing or read-only folder and an output that is one of the command's
+inputs (by real path and by inode: a symbolic or hard link to an input is
+the input); :func:`atomic_path` and :func:`atomic_paths` write through a
+temporary file beside the output, every output or none.
+"""
 
 from __future__ import annotations
 
 import contextlib
 import os
+import re
+import stat
 import tempfile
 from collections.abc import Iterable, Iterator
 from pathlib import Path
 
-from .errors import OutputError
+from .errors import EpslogError, OutputError
+
+_MiB = 1 << 20
+
+#: The largest file of each kind that names things [bytes]: a channel map, a
+#: parameter file and a sensors file are a few kB (4 MiB leaves room for
+#: comments); a DBC of a whole vehicle a few MB (32 MiB); a baseline is a
+#: batch's JSON report (256 MiB: some tens of thousands of logs).
+SIZE_LIMITS = {"mapping file": 4 * _MiB, "parameter file": 4 * _MiB, "sensors file": 4 * _MiB,
+               "DBC file": 32 * _MiB, "baseline": 256 * _MiB}  # fmt: skip
+
+#: The longest excerpt of a file's text an error message shows [characters].
+EXCERPT_CHARS = 40
+
+
+def _pseudo_devices() -> frozenset[int]:
+    """The devices of the kernel's pseudo file systems (``/proc``, ``/sys``, ``/dev``), whose files are no inputs."""
+    devices = set()
+    for folder in ("/proc", "/sys", "/dev"):
+        with contextlib.suppress(OSError):
+            devices.add(os.stat(folder).st_dev)
+    return frozenset(devices)
+
+
+def _size(n: int) -> str:
+    return f"{n / _MiB:.3g} MiB" if n >= _MiB else f"{n} bytes"
+
+
+def read_bounded(path: str | Path, *, kind: str, error: type[EpslogError] = EpslogError,
+                 limit: int | None = None, label: str | None = None) -> bytes:  # fmt: skip
+    """The bytes of the regular file ``path``, refused unless it is one of at most ``limit`` bytes.
+
+    Parameters
+    ----------
+    path : str or Path
+        The file (a symbolic link is followed).
+    kind : str
+        What the file is to be, for messages (``"mapping file"``); its limit is
+        ``SIZE_LIMITS[kind]`` unless ``limit`` is given.
+    error : type
+        The :class:`~epslog.errors.EpslogError` subclass raised.
+    limit : int, optional
+        The largest size accepted [bytes].
+    label : str, optional
+        How messages name the file (default: ``path``).
+
+    Raises
+    ------
+    EpslogError
+        (``error``) Missing or unreadable; a folder, a device, a FIFO, a
+        socket or a file of ``/proc``, ``/sys`` or ``/dev`` (no regular
+        file, or one whose size is not what it reads); larger than the
+        limit.  The message names the file and why, never its contents.
+    """
+    label = str(path) if label is None else label
+    limit = SIZE_LIMITS[kind] if limit is None else limit
+    try:  # O_NONBLOCK: opening a FIFO does not wait for a writer
+        fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK | getattr(os, "O_CLOEXEC", 0))
+    except FileNotFoundError:
+        raise error(f"{label}: no such {kind}") from None
+    except IsADirectoryError:
+        raise error(f"{label}: is a folder, not a {kind}") from None
+    except OSError as exc:
+        raise error(f"{label}: cannot read the {kind}: {exc.strerror or type(exc).__name__}") from None
+    try:
+        st = os.fstat(fd)
+        if stat.S_ISDIR(st.st_mode):
+            raise error(f"{label}: is a folder, not a {kind}")
+        if not stat.S_ISREG(st.st_mode) or st.st_dev in _pseudo_devices():
+            raise error(f"{label}: is not a regular file (a device, a FIFO, a socket or a system file), "
+                        f"not a {kind}")  # fmt: skip
+        if st.st_size > limit:
+            raise error(f"{label}: is {_size(st.st_size)}, more than a {kind} may be ({_size(limit)})")
+        chunks, got = [], 0
+        while got <= limit:
+            chunk = os.read(fd, min(limit + 1 - got, _MiB))
+            if not chunk:
+                break
+            chunks.append(chunk)
+            got += len(chunk)
+    except OSError as exc:
+        raise error(f"{label}: cannot read the {kind}: {exc.strerror or type(exc).__name__}") from None
+    finally:
+        os.close(fd)
+    if got != st.st_size:  # a system file that says 0 bytes and reads more, or one being written
+        raise error(f"{label}: its size changed while it was read ({_size(st.st_size)} stated, "
+                    f"{'more' if got > st.st_size else _size(got)} read): not a {kind} to read")  # fmt: skip
+    return b"".join(chunks)
+
+
+def read_bounded_text(path: str | Path, *, kind: str, error: type[EpslogError] = EpslogError,
+                      encoding: str = "utf-8", label: str | None = None) -> str:  # fmt: skip
+    """:func:`read_bounded` decoded; a byte that is not ``encoding`` is an error naming its line, not the text."""
+    data = read_bounded(path, kind=kind, error=error, label=label)
+    try:
+        return data.decode(encoding)
+    except UnicodeDecodeError as exc:
+        line = data.count(b"\n", 0, exc.start) + 1
+        raise error(f"{str(path) if label is None else label}: not a text file, not a {kind} "
+                    f"(byte {exc.start}, on line {line}, is not {encoding.upper()})") from None  # fmt: skip
+
+
+def excerpt(value, *, width: int = EXCERPT_CHARS) -> str:
+    """``value`` as an error may show it: at most ``width`` characters, every unprintable one as ``?``.
+
+    A string is quoted (``'abc'``), anything else is its ``repr`` (``True``,
+    ``[1, 2]``); either is cut at ``width`` with an ellipsis.
+    """
+    text = value.strip() if isinstance(value, str) else repr(value)
+    text = "".join(c if c.isprintable() else "?" for c in text[: 4 * width])
+    text = text if len(text) <= width else text[: width - 1] + "\u2026"
+    return repr(text) if isinstance(value, str) else text
+
+
+_TOML_AT = re.compile(r"^(.*?)\s*\(at line (\d+), column (\d+)\)\s*$", re.S)
+_TOML_AT_END = re.compile(r"^(.*?)\s*\(at end of document\)\s*$", re.S)
+
+
+def toml_error(exc: Exception) -> str:
+    """Where and why a TOML text does not parse, without its text: ``line 3, column 9: Invalid value``.
+
+    tomllib's reasons are short, but some quote a key or a character of the
+    file: the reason is cut to :data:`EXCERPT_CHARS` printable characters.
+    """
+    message = str(exc)
+    m = _TOML_AT.match(message)
+    if m is not None:
+        where, reason = f"line {m.group(2)}, column {m.group(3)}", m.group(1)
+    else:
+        m = _TOML_AT_END.match(message)
+        where, reason = ("the end of the file", m.group(1)) if m is not None else ("", message)
+    reason = "".join(c if c.isprintable() else "?" for c in reason.strip())
+    if len(reason) > EXCERPT_CHARS:
+        reason = reason[: EXCERPT_CHARS - 1] + "\u2026"
+    return f"{where}: {reason}" if where else reason
+
+
+def same_file(a: str | Path, b: str | Path) -> bool:
+    """Whether ``a`` and ``b`` are one file: the same real path, or (both existing) the same device and inode."""
+    if os.path.realpath(a) == os.path.realpath(b):
+        return True
+    try:
+        return os.path.samefile(a, b)
+    except OSError:
+        return False
 
 
 def check_not_input(out: Path, inputs: Iterable[str | Path]) -> None:
     """Raise :class:`OutputError` if ``out`` is (a link to) one of ``inputs``."""
-    target = Path(out).resolve()
     for path in inputs:
-        path = Path(path)
-        if path.exists() and (path.resolve() == target or (target.exists() and os.path.samefile(path, target))):
+        if Path(path).exists() and same_file(out, path):
             raise OutputError(f"{out}: refusing to overwrite the input file {path}")
+
+
+def check_outputs(outputs: Iterable[str | Path | None], inputs: Iterable[tuple[str, str | Path | None]]) -> None:
+    """Refuse, before any work, an output that cannot be written or that is one of a command's inputs.
+
+    Parameters
+    ----------
+    outputs : iterable of path or None
+        The files the command writes; ``None`` (not asked for) and ``-``
+        (standard output) pass.
+    inputs : iterable of (str, path or None)
+        Every file the command reads, each with what it is for messages
+        (``("mapping file", "m.toml")``); ``None`` passes.
+
+    Raises
+    ------
+    OutputError
+        (exit code 4) An output's folder is missing or read-only, an output
+        is a folder (:func:`check_output_folder`), an output is one of the
+        inputs (:func:`same_file`: a symbolic or hard link to an input is
+        the input), or two outputs are one file.  One line naming the output
+        and the input it is.
+    """
+    named = [(what, Path(p)) for what, p in inputs if p is not None and str(p) != "-"]
+    seen: list[Path] = []
+    for out in outputs:
+        if out is None or str(out) == "-":
+            continue
+        out = Path(out)
+        for what, path in named:
+            if same_file(out, path):
+                raise OutputError(f"{out}: refusing to overwrite the input file {path} (the {what})")
+        for other in seen:
+            if same_file(out, other):
+                raise OutputError(f"{out}: named as two outputs ({other} too)")
+        check_output_folder(out)
+        seen.append(out)
 
 
 def check_output_folder(out: str | Path) -> None:

@@ -20,6 +20,7 @@ from pathlib import Path
 from typing import Any
 
 from .errors import ParameterError, did_you_mean
+from .files import excerpt, read_bounded_text, toml_error
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -400,18 +401,18 @@ def load_params(path: str | Path | None = None) -> Params:
     Raises
     ------
     ParameterError
-        The file is missing or not TOML, or has an unknown table or key, a
+        The file is missing, no regular file (a device, a FIFO, a folder),
+        larger than ``SIZE_LIMITS["parameter file"]``
+        (:data:`epslog.files.SIZE_LIMITS`), or not TOML (the line and column
+        named, none of its text), or has an unknown table or key, a
         non-numeric or non-finite value, or a value that is not positive.
     """
     if path is None:
         return default_params()
     path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise ParameterError(f"parameter file not found: {path}") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ParameterError(f"cannot read parameter file {path}: {exc}") from None
+    if not path.exists() and not path.is_symlink():
+        raise ParameterError(f"parameter file not found: {path}")
+    text = read_bounded_text(path, kind="parameter file", error=ParameterError)
     return loads_params(text, source=str(path))
 
 
@@ -420,7 +421,7 @@ def loads_params(text: str, *, source: str = "<text>") -> Params:
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
-        raise ParameterError(f"{source}: not valid TOML: {exc}") from None
+        raise ParameterError(f"{source}: not valid TOML: {toml_error(exc)}") from None
     return _build(data, base=default_params(), source=source)
 
 
@@ -428,12 +429,12 @@ def _build(data: dict[str, Any], *, base: Params | None, source: str) -> Params:
     data = dict(data)
     preset = data.pop("preset", "paper")
     if preset not in ("paper", "none"):
-        raise ParameterError(f"{source}: 'preset' must be \"paper\" or \"none\", got {preset!r}")
+        raise ParameterError(f"{source}: 'preset' must be \"paper\" or \"none\", got {excerpt(preset)}")
     sensors = _sensors(data.pop("sensors", {}), base.sensors if base is not None else {}, source)
     for table in data:
         if table not in _TABLES:
             raise ParameterError(
-                f"{source}: unknown table [{table}]{did_you_mean(table, (*_TABLES, 'sensors'))}"
+                f"{source}: unknown table [{excerpt(table)[1:-1]}]{did_you_mean(table[:64], (*_TABLES, 'sensors'))}"
             )
     parts = {}
     for table, cls in _TABLES.items():
@@ -444,7 +445,7 @@ def _build(data: dict[str, Any], *, base: Params | None, source: str) -> Params:
         for key in given:
             if key not in names:
                 raise ParameterError(
-                    f"{source}: unknown key '{key}' in [{table}]{did_you_mean(key, names)}"
+                    f"{source}: unknown key {excerpt(key)} in [{table}]{did_you_mean(key[:64], names)}"
                 )
         given = {key: _number(value, f"{table}.{key}", source) for key, value in given.items()}
         inherit = base is not None and not (preset == "none" and table == "plant")
@@ -475,14 +476,15 @@ def _sensors(given: Any, base: Mapping[str, SensorParams], source: str) -> dict[
     names = [f.name for f in fields(SensorParams)]
     for channel, table in given.items():
         if channel not in CANONICAL or channel == "time":
-            raise ParameterError(f"{source}: unknown channel [sensors.{channel}]"
-                                 f"{did_you_mean(channel, CANONICAL[1:])}")  # fmt: skip
+            raise ParameterError(f"{source}: unknown channel [sensors.{excerpt(channel)[1:-1]}]"
+                                 f"{did_you_mean(channel[:64], CANONICAL[1:])}")  # fmt: skip
         if not isinstance(table, dict):
             raise ParameterError(f"{source}: 'sensors.{channel}' must be a table [sensors.{channel}]")
         values = {}
         for key, value in table.items():
             if key not in names:
-                raise ParameterError(f"{source}: unknown key '{key}' in [sensors.{channel}]{did_you_mean(key, names)}")
+                raise ParameterError(f"{source}: unknown key {excerpt(key)} in [sensors.{channel}]"
+                                     f"{did_you_mean(key[:64], names)}")  # fmt: skip
             where = f"sensors.{channel}.{key}"
             number = _number(value, where, source)
             check = _SENSOR_CHECKS.get(key)
@@ -531,7 +533,7 @@ def _plant(given: dict[str, float], base: PlantParams | None, source: str) -> Pl
 
 def _number(value: Any, key: str, source: str) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise ParameterError(f"{source}: '{key}' must be a number, got {value!r}")
+        raise ParameterError(f"{source}: '{key}' must be a number, got {excerpt(value)}")
     value = float(value)
     if not math.isfinite(value):
         raise ParameterError(f"{source}: '{key}' must be finite, got {value!r}")

@@ -86,7 +86,7 @@ def test_units_are_checked_when_the_mapping_is_read(tmp_path):
 def test_missing_and_unreadable_files(tmp_path):
     with pytest.raises(MappingError, match="no such mapping file"):
         load_mapping(tmp_path / "nope.toml")
-    with pytest.raises(MappingError, match="is a directory"):
+    with pytest.raises(MappingError, match="is a folder, not a mapping file"):
         load_mapping(tmp_path)
     bad = tmp_path / "bin.toml"
     bad.write_bytes(b"\xff\xfe\x00")

@@ -330,7 +330,7 @@ def test_an_input_is_never_overwritten(tmp_path):
     tables = tmp_path / "s.mf4"  # a sensors file, whatever its name
     tables.write_text("[sensors.rack_force]\noffset = 1.0\n")
     res = run("simulate", "--duration", "0.2", "--sensors", tables, "-o", tables)
-    assert res.exit_code == 4 and "refusing to overwrite the input file" in res.output
+    assert res.exit_code == 4 and "refusing to overwrite the input file" in res.output and "(the sensors file)" in res.output
     assert tables.read_text() == "[sensors.rack_force]\noffset = 1.0\n"
 
 

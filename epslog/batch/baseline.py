@@ -14,6 +14,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from ..errors import InputFileError
+from ..files import read_bounded
 from ..metrics.names import HIGHER_IS_BETTER
 from .outcome import LogOutcome
 from .settings import DEFAULT_COMPARE, DEFAULT_REGRESSION_TOL
@@ -123,17 +124,19 @@ def load_baseline(path: str | Path) -> dict[str, dict]:
     Raises
     ------
     InputFileError
-        Missing, not JSON, or not an epslog report.
+        Missing, no regular file, larger than ``SIZE_LIMITS["baseline"]``
+        (:data:`epslog.files.SIZE_LIMITS`), not JSON (a log given by mistake
+        is named by its format), or not an epslog report.
     """
     path = Path(path)
+    data = read_bounded(path, kind="baseline", error=InputFileError, label=f"baseline {path}")
     try:
-        data = json.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise InputFileError(f"baseline {path}: no such file") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise InputFileError(f"baseline {path}: cannot read: {exc}") from None
+        data = json.loads(data.decode("utf-8"))
+    except UnicodeDecodeError:
+        raise InputFileError(f"baseline {path}: {_what_it_is(data)}, not a JSON report; {BASELINE_IS}") from None
     except json.JSONDecodeError as exc:
-        raise InputFileError(f"baseline {path}: not valid JSON: {exc.msg} at line {exc.lineno}") from None
+        raise InputFileError(f"baseline {path}: not valid JSON ({exc.msg} at line {exc.lineno}); "
+                             f"{BASELINE_IS}") from None  # fmt: skip
     if isinstance(data, dict) and isinstance(data.get("logs"), list):
         out = {}
         for i, entry in enumerate(data["logs"]):
@@ -143,7 +146,22 @@ def load_baseline(path: str | Path) -> dict[str, dict]:
         return out
     if isinstance(data, dict) and isinstance(data.get("quantities"), dict) and isinstance(data.get("log"), str):
         return {data["log"]: {"status": "passed", "result": data}}
-    raise InputFileError(f"baseline {path}: not an epslog report (no 'logs' list, nor a validate result)")
+    raise InputFileError(f"baseline {path}: not an epslog report (no 'logs' list, nor a validate result); "
+                         f"{BASELINE_IS}")  # fmt: skip
+
+
+#: What ``--baseline`` takes, for the messages refusing a file.
+BASELINE_IS = "a baseline is an earlier JSON report: batch --report FILE.json, or validate --json FILE"
+
+
+def _what_it_is(data: bytes) -> str:
+    """What a file that is not UTF-8 text is, by its magic bytes: ``"a Parquet file"``, else ``"a binary file"``."""
+    from ..io.registry import FORMATS
+
+    for fmt in FORMATS:
+        if fmt.magic is not None and data.startswith(fmt.magic):
+            return f"an {fmt.display} file" if fmt.display[0] in "AEIMO" else f"a {fmt.display} file"
+    return "a binary file (not UTF-8 text)"
 
 
 def _badness(metric: str, value) -> float | None:

@@ -12,7 +12,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from ..errors import OptionError
-from ..files import check_output_folder
+from ..io.inputs import check_command_outputs
 from ..log import REQUIRED, Log
 from ..observers.estimates import Estimates
 from ..observers.methods import DEFAULT_METHOD, get_method
@@ -109,7 +109,7 @@ def estimate_file(
         from ..outputs.rrd import preload as preload_rerun
 
         preload_rerun(panels_for(method), ("/info/run", "/info/parameters"))  # and rerun, for the recording
-    _check_estimate_outputs(output, rrd, TABLE_SUFFIXES)
+    _check_estimate_outputs(output, rrd, TABLE_SUFFIXES, log_path=log_path, params=params, read=read)
     params = params if isinstance(params, Params) else load_params(params)
     # the estimate needs the required channels only; the recording shows the references too
     shown = ("rack_force", "motor_velocity", "driver_torque", "shaft_velocity", "rack_force_true")
@@ -176,14 +176,14 @@ def _clocks(log: Log, method: str) -> str | None:
     return clock_note(log.time, samples, method=method, own_clocks=True, resampled=how == "resampled")
 
 
-def _check_estimate_outputs(output, rrd, suffixes) -> None:
-    """Refuse, before the log is read, an output of an unknown kind or in a missing or read-only folder."""
+def _check_estimate_outputs(output, rrd, suffixes, *, log_path, params, read) -> None:
+    """Refuse, before the log is read, an output of an unknown kind, in a missing or read-only folder, or over
+    one of the command's inputs (the log, the parameter file, the map and its DBC files)."""
     if output is not None and Path(output).suffix.lower() not in suffixes:
         raise OptionError(f"{output}: unknown output format '{Path(output).suffix}' (use .parquet or .csv)")
     if rrd is not None and Path(rrd).suffix.lower() != ".rrd":
         raise OptionError(f"{rrd}: a Rerun recording must end in .rrd")
-    for out in [o for o in (output, rrd) if o is not None]:
-        check_output_folder(out)
+    check_command_outputs((output, rrd), logs=[log_path], params=params, read=read)
 
 
 def _estimate_with_rrd(rrd, *, log, params, method, log_path, write_output, max_samples=None):

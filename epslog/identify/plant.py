@@ -873,7 +873,9 @@ def identify_files(
     """
     from ..files import write_json, write_text
     from ..io import read_log
+    from ..io.inputs import check_command_outputs
 
+    check_command_outputs((output, json_path), logs=paths, params=params, read=read)  # before any log is read
     params = params if isinstance(params, Params) else load_params(params)
     names = [str(p) for p in paths]
     logs = [read_log(p, read) for p in paths]

@@ -14,12 +14,29 @@ in the unit the file itself states) or a table::
     motor_torque = { source = "MotTrq", unit = "Nm", delay = "2 ms" }  # logged 2 ms late
 
 For CAN traces and MF4 bus logging, a top-level ``dbc`` list names the DBC
-files that decode the frames, paths relative to the mapping file (merged with
-``--dbc``), and a source is a decoded signal, ``MESSAGE.SIGNAL``::
+files that decode the frames (merged with ``--dbc``), and a source is a
+decoded signal, ``MESSAGE.SIGNAL``::
 
     dbc = ["eps.dbc"]
     [channels]
     wheel_velocity = { source = "EPS_1.SteerWhlVel", unit = "deg/s" }
+
+A relative DBC path is relative to the folder the mapping file really is in
+(its symbolic links resolved), not to the working folder.  A map may name a
+DBC outside its folder (``../shared/eps.dbc``, an absolute path): in a CI
+checkout the maps often live in a configuration folder and the DBC files in a
+shared one.  What a map names is read only as a DBC file
+(:func:`epslog.io.can.dbc.load_dbc`): a regular file of at most
+:data:`epslog.files.SIZE_LIMITS` ``["DBC file"]`` bytes that begins like a
+DBC, and no error shows more of it than a line number and a short excerpt of
+a line of a file that does; so naming ``/proc/self/environ`` or
+``/etc/passwd`` is one error line that shows none of the file.
+
+The mapping file itself is read the same way (:func:`epslog.files.read_bounded`:
+a regular file of at most ``SIZE_LIMITS["mapping file"]`` bytes); a file that is
+not TOML is named with the line and column where it stops parsing, and a
+value a message quotes is cut to a few printable characters
+(:func:`epslog.files.excerpt`).
 
 ``source`` is a column name (CSV, Parquet), a channel name (MDF4, where
 ``Name@G`` picks the channel of data group ``G`` when several groups hold a
@@ -47,6 +64,7 @@ from pathlib import Path
 from typing import Any
 
 from ..errors import MappingError, UnitError, did_you_mean
+from ..files import excerpt, read_bounded_text, toml_error
 from ..log import CANONICAL
 from ..units import is_blank, parse_duration, unit_for_channel
 
@@ -101,7 +119,7 @@ class ChannelMap:
         The file it was read from, for messages.
     dbc : tuple of Path
         The DBC files of its ``dbc`` list, relative paths resolved against
-        the mapping file's folder.
+        the real folder of the mapping file (symbolic links resolved).
     """
 
     channels: dict[str, ChannelSource] = field(default_factory=dict)
@@ -126,7 +144,7 @@ class ChannelMap:
 
 def _number(value: Any, *, where: str, key: str) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-        raise MappingError(f"{where}: '{key}' must be a finite number, got {value!r}")
+        raise MappingError(f"{where}: '{key}' must be a finite number, got {excerpt(value)}")
     return float(value)
 
 
@@ -145,7 +163,7 @@ def parse_mapping(data: dict, *, path: str = "<mapping>") -> ChannelMap:
         raise MappingError(f"{path}: a mapping is a table with a [channels] table")
     unknown = [k for k in data if k not in ("channels", "dbc")]
     if unknown:
-        raise MappingError(f"{path}: unknown table '{unknown[0]}' (a mapping has one table, [channels], "
+        raise MappingError(f"{path}: unknown table {excerpt(unknown[0])} (a mapping has one table, [channels], "
                            "and optionally a dbc list)")  # fmt: skip
     dbc = _dbc_list(data.get("dbc", []), path=path)
     table = data.get("channels")
@@ -158,23 +176,23 @@ def parse_mapping(data: dict, *, path: str = "<mapping>") -> ChannelMap:
         where = f"{path}, channel '{name}'"
         if name not in CANONICAL:
             raise MappingError(
-                f"{path}: '{name}' is not a canonical channel{did_you_mean(name, CANONICAL)} "
+                f"{path}: {excerpt(name)} is not a canonical channel{did_you_mean(name[:64], CANONICAL)} "
                 f"(canonical: {', '.join(CANONICAL)})"
             )
         if isinstance(value, str):
             value = {"source": value}
         if not isinstance(value, dict):
-            raise MappingError(f"{where}: expected a source name or a table with 'source', got {value!r}")
+            raise MappingError(f"{where}: expected a source name or a table with 'source', got {excerpt(value)}")
         bad = [k for k in value if k not in _ENTRY_KEYS]
         if bad:
-            raise MappingError(f"{where}: unknown key '{bad[0]}'{did_you_mean(bad[0], _ENTRY_KEYS)}")
+            raise MappingError(f"{where}: unknown key {excerpt(bad[0])}{did_you_mean(bad[0], _ENTRY_KEYS)}")
         source = value.get("source")
         if not isinstance(source, str) or not source.strip():
-            raise MappingError(f"{where}: 'source' must be a non-empty string, got {source!r}")
+            raise MappingError(f"{where}: 'source' must be a non-empty string, got {excerpt(source)}")
         unit = value.get("unit")
         if unit is not None:
             if not isinstance(unit, str):
-                raise MappingError(f"{where}: 'unit' must be a string, got {unit!r}")
+                raise MappingError(f"{where}: 'unit' must be a string, got {excerpt(unit)}")
             if is_blank(unit):
                 unit = None
             else:
@@ -197,12 +215,13 @@ def parse_mapping(data: dict, *, path: str = "<mapping>") -> ChannelMap:
 
 
 def _dbc_list(value: Any, *, path: str) -> tuple[Path, ...]:
-    """The mapping's ``dbc`` list: paths relative to the mapping file's folder (the working folder for a dict)."""
+    """The mapping's ``dbc`` list: relative paths against the mapping file's real folder (the working folder for
+    a dict)."""
     if isinstance(value, str):
         value = [value]
     if not isinstance(value, list) or not all(isinstance(v, str) and v.strip() for v in value):
-        raise MappingError(f"{path}: 'dbc' must be a list of DBC file paths, got {value!r}")
-    base = Path(path).parent if path != "<mapping>" else None
+        raise MappingError(f"{path}: 'dbc' must be a list of DBC file paths, got {excerpt(value)}")
+    base = Path(path).resolve().parent if path != "<mapping>" else None
     return tuple(Path(v) if base is None or Path(v).is_absolute() else base / v for v in value)
 
 
@@ -212,27 +231,35 @@ def load_mapping(path: str | Path) -> ChannelMap:
     Raises
     ------
     MappingError
-        The file is missing, not TOML, or not a valid mapping (the message
-        names the file and the key).
+        The file is missing, no regular file, larger than
+        ``SIZE_LIMITS["mapping file"]`` (:data:`epslog.files.SIZE_LIMITS`),
+        not TOML (the line and column named), or not a valid mapping (the
+        message names the file and the key).
     UnitError
         A unit is unknown or of the wrong dimension.
     """
     path = Path(path)
-    try:
-        text = path.read_bytes().decode("utf-8")
-    except FileNotFoundError:
-        raise MappingError(f"{path}: no such mapping file") from None
-    except IsADirectoryError:
-        raise MappingError(f"{path}: is a directory, not a mapping file") from None
-    except UnicodeDecodeError as exc:
-        raise MappingError(f"{path}: not a text file (byte {exc.start} is not UTF-8)") from None
-    except OSError as exc:
-        raise MappingError(f"{path}: cannot read: {exc.strerror or exc}") from None
+    text = read_bounded_text(path, kind="mapping file", error=MappingError)
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
-        raise MappingError(f"{path}: not a valid TOML file: {exc}") from None
+        raise MappingError(f"{path}: not a valid TOML file: {toml_error(exc)}") from None
     return parse_mapping(data, path=str(path))
+
+
+def mapping_inputs(mapping: ChannelMap | dict | str | Path | None, dbc=()) -> list[tuple[str, Path]]:
+    """The files a mapping and ``--dbc`` have a command read, each with what it is: ``("mapping file", path)``,
+    ``("DBC file", path)``, for :func:`epslog.files.check_outputs`.
+
+    A mapping given as a path is loaded (and checked: a bad one raises as
+    :func:`load_mapping` does), for the DBC files its ``dbc`` list names.
+    """
+    cmap = as_mapping(mapping)
+    out: list[tuple[str, Path]] = []
+    if cmap is not None and cmap.path not in (None, "<mapping>"):
+        out.append(("mapping file", Path(cmap.path)))
+    out += [("DBC file", Path(p)) for p in (*(cmap.dbc if cmap is not None else ()), *dbc)]
+    return out
 
 
 def as_mapping(mapping: ChannelMap | dict | str | Path | None) -> ChannelMap | None:
@@ -246,4 +273,4 @@ def as_mapping(mapping: ChannelMap | dict | str | Path | None) -> ChannelMap | N
     raise TypeError(f"mapping must be a ChannelMap, a dict or a path, not {type(mapping).__name__}")
 
 
-__all__ = ["ChannelMap", "ChannelSource", "UnitError", "as_mapping", "load_mapping", "parse_mapping"]
+__all__ = ["ChannelMap", "ChannelSource", "UnitError", "as_mapping", "load_mapping", "mapping_inputs", "parse_mapping"]

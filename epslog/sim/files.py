@@ -121,10 +121,17 @@ def _check(output, *, duration, noise_scale, sensors, resample,
            params: Params) -> tuple[Path, dict, SensorChoice, float | None]:  # fmt: skip
     """The options of :func:`simulate_file`, checked before anything is simulated.
 
-    Returns the output path, the sensors of every measured channel (before
+    Raises :class:`~epslog.errors.OutputError` for an output over the
+    parameter file or the sensors file, or into a missing or read-only
+    folder.  Returns the output path, the sensors of every measured channel (before
     the noise scale), what ``sensors`` named, and the export rate (``None``:
     no export).
     """
+    from ..io.inputs import SENSORS_FILE, check_command_outputs
+    from .sensors import SENSOR_PROFILES
+
+    named = [] if sensors is None or str(sensors) in SENSOR_PROFILES else [(SENSORS_FILE, sensors)]
+    check_command_outputs([output], params=params, others=named)  # not over the parameter or sensors file
     out = Path(output)
     suffix = out.suffix.lower()
     if suffix not in TABLE_SUFFIXES + RECORDING_SUFFIXES:

@@ -48,6 +48,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from ..errors import OptionError, ParameterError, did_you_mean
+from ..files import excerpt, read_bounded_text, toml_error
 from ..params import SENSOR_KEYS, SensorParams, loads_params
 
 #: The channels the simulator measures, in the order their noise is drawn.
@@ -227,10 +228,10 @@ def parse_sensor_tables(text: str, *, source: str) -> dict[str, SensorParams]:
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
-        raise ParameterError(f"{source}: not valid TOML: {exc}") from None
+        raise ParameterError(f"{source}: not valid TOML: {toml_error(exc)}") from None
     other = [key for key in data if key != "sensors"]
     if other:
-        raise ParameterError(f"{source}: a sensors file holds [sensors.<channel>] tables only, not '{other[0]}' "
+        raise ParameterError(f"{source}: a sensors file holds [sensors.<channel>] tables only, not {excerpt(other[0])} "
                              "(parameters go in --params)")  # fmt: skip
     return dict(loads_params(text, source=source).sensors)
 
@@ -251,8 +252,9 @@ def choose_sensors(spec: str | Path) -> SensorChoice:
     ------
     OptionError
         An unknown profile (the nearest names suggested), a file that does
-        not exist or cannot be read, or one whose tables are bad: all usage
-        errors of the option.
+        not exist or cannot be read, no regular file or one larger than
+        ``SIZE_LIMITS["sensors file"]`` (:data:`epslog.files.SIZE_LIMITS`), or
+        one whose tables are bad: all usage errors of the option.
     """
     text = str(spec)
     if text in SENSOR_PROFILES:
@@ -266,10 +268,7 @@ def choose_sensors(spec: str | Path) -> SensorChoice:
             raise OptionError(f"--sensors {text}: no such file")
         raise OptionError(f"--sensors {text}: no sensor profile or file of that name{did_you_mean(text, SENSOR_PROFILES)}"
                           f" (profiles: {', '.join(SENSOR_PROFILES)}; or a TOML file of [sensors.<channel>] tables)")
-    try:
-        body = path.read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError) as exc:
-        raise OptionError(f"--sensors {text}: cannot read: {getattr(exc, 'strerror', None) or exc}") from None
+    body = read_bounded_text(path, kind="sensors file", error=OptionError, label=f"--sensors {text}")
     try:
         tables = parse_sensor_tables(body, source=text)
         recording_sensors((text, tables))

@@ -98,15 +98,17 @@ def tune_files(
     (``sensors``: the hands-off windows where the torque sensor's offset is
     measured; the parameter file's offsets and delays otherwise).
     """
-    from ..files import check_output_folder, write_text
+    from ..files import write_text
     from ..io import read_log
+    from ..io.inputs import HOLDOUT_LOG, check_command_outputs
 
     if bounds is None and search_settings is None:
         raise OptionError("say what to tune: --bounds, --search or both")
     if output is not None and Path(output).suffix.lower() != ".toml":
         raise OptionError(f"{output}: the tuned parameter file must end in .toml")
-    if output is not None:
-        check_output_folder(output)  # before the logs are read and the search run
+    # before the logs are read and the search run
+    check_command_outputs([output], logs=paths, params=params, read=read,
+                          others=[(HOLDOUT_LOG, p) for p in holdout_paths])  # fmt: skip
     from ..params import load_params
 
     params = params if isinstance(params, Params) else load_params(params)

@@ -438,11 +438,10 @@ def validate_file(
         :data:`~epslog.validation.settings.DEFAULT_TRACE_POINTS` by default);
         a log read whole keeps every sample of the window.
     """
-    from ..files import check_output_folder
+    from ..io.inputs import check_command_outputs
 
-    for out in (json_path, rrd):  # a folder missing or read-only: said before the log is read
-        if out is not None:
-            check_output_folder(out)
+    # a folder missing or read-only, an output over an input: said before the log is read
+    check_command_outputs((json_path, rrd), logs=[path], params=params, read=read)
     get_method(method)
     params = params if isinstance(params, Params) else load_params(params)
     settings = settings if settings is not None else ValidationSettings()
