@@ -84,7 +84,7 @@ def read_bounded(path: str | Path, *, kind: str, error: type[EpslogError] = Epsl
     try:  # O_NONBLOCK: opening a FIFO does not wait for a writer
         fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK | getattr(os, "O_CLOEXEC", 0))
     except FileNotFoundError:
-        raise error(f"{label}: no such {kind}") from None
+        raise error(f"{label}: no such {kind if kind.endswith('file') else 'file'}") from None
     except IsADirectoryError:
         raise error(f"{label}: is a folder, not a {kind}") from None
     except OSError as exc:
@@ -162,7 +162,7 @@ def toml_error(exc: Exception) -> str:
     return f"{where}: {reason}" if where else reason
 
 
-def same_file(a: str | Path, b: str | Path) -> bool:
+def one_and_the_same(a: str | Path, b: str | Path) -> bool:
     """Whether ``a`` and ``b`` are one file: the same real path, or (both existing) the same device and inode."""
     if os.path.realpath(a) == os.path.realpath(b):
         return True
@@ -175,7 +175,7 @@ def same_file(a: str | Path, b: str | Path) -> bool:
 def check_not_input(out: Path, inputs: Iterable[str | Path]) -> None:
     """Raise :class:`OutputError` if ``out`` is (a link to) one of ``inputs``."""
     for path in inputs:
-        if Path(path).exists() and same_file(out, path):
+        if Path(path).exists() and one_and_the_same(out, path):
             raise OutputError(f"{out}: refusing to overwrite the input file {path}")
 
 
@@ -196,7 +196,7 @@ def check_outputs(outputs: Iterable[str | Path | None], inputs: Iterable[tuple[s
     OutputError
         (exit code 4) An output's folder is missing or read-only, an output
         is a folder (:func:`check_output_folder`), an output is one of the
-        inputs (:func:`same_file`: a symbolic or hard link to an input is
+        inputs (:func:`one_and_the_same`: a symbolic or hard link to an input is
         the input), or two outputs are one file.  One line naming the output
         and the input it is.
     """
@@ -207,10 +207,10 @@ def check_outputs(outputs: Iterable[str | Path | None], inputs: Iterable[tuple[s
             continue
         out = Path(out)
         for what, path in named:
-            if same_file(out, path):
+            if one_and_the_same(out, path):
                 raise OutputError(f"{out}: refusing to overwrite the input file {path} (the {what})")
         for other in seen:
-            if same_file(out, other):
+            if one_and_the_same(out, other):
                 raise OutputError(f"{out}: named as two outputs ({other} too)")
         check_output_folder(out)
         seen.append(out)

@@ -6,7 +6,7 @@ parameter file, the reading options (the channel map and the DBC files its
 ``dbc`` list and ``--dbc`` name: the map is loaded to find them) and any
 other file it reads (a sensors file, a baseline report, hold-out logs).  An
 output that is one of these (by real path or by inode:
-:func:`epslog.files.same_file`) is refused with exit code 4 and one line
+:func:`epslog.files.one_and_the_same`) is refused with exit code 4 and one line
 naming the output and the input it is; an output into a missing or
 read-only folder is refused as well (:func:`epslog.files.check_outputs`).
 """
