@@ -29,12 +29,13 @@ from .errors import EpslogError, OutputError
 
 _MiB = 1 << 20
 
-#: The largest file of each kind that names things [bytes]: a channel map, a
+#: The largest file of each kind that names things [bytes]: a mapping file, a
 #: parameter file and a sensors file are a few kB (4 MiB leaves room for
-#: comments); a DBC of a whole vehicle a few MB (32 MiB); a baseline is a
-#: batch's JSON report (256 MiB: some tens of thousands of logs).
+#: comments); the DBC of a whole vehicle a few MB (16 MiB: cantools' load
+#: takes minutes and a few GB of memory beyond that); a baseline is a batch's
+#: JSON report (256 MiB: tens of thousands of logs).
 SIZE_LIMITS = {"mapping file": 4 * _MiB, "parameter file": 4 * _MiB, "sensors file": 4 * _MiB,
-               "DBC file": 32 * _MiB, "baseline": 256 * _MiB}  # fmt: skip
+               "DBC file": 16 * _MiB, "baseline": 256 * _MiB}  # fmt: skip
 
 #: The longest excerpt of a file's text an error message shows [characters].
 EXCERPT_CHARS = 40

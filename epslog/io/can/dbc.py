@@ -136,11 +136,11 @@ def load_dbc(paths: Sequence[str | Path]) -> Dbc:
             other = dbc.messages.get(key)
             if other is not None:
                 raise InputFileError(
-                    f"{path}: message '{msg.name}' has the frame ID {frame_label(*key)} of message "
-                    f"'{other.name}' in {dbc.origin[other.name]}"
+                    f"{path}: message {excerpt(msg.name)} has the frame ID {frame_label(*key)} of message "
+                    f"{excerpt(other.name)} in {dbc.origin[other.name]}"
                 )
             if msg.name in dbc.origin:
-                raise InputFileError(f"{path}: message '{msg.name}' is defined in {dbc.origin[msg.name]} too")
+                raise InputFileError(f"{path}: message {excerpt(msg.name)} is defined in {dbc.origin[msg.name]} too")
             dbc.messages[key] = msg
             dbc.origin[msg.name] = path
     return dbc
