@@ -190,3 +190,21 @@ def test_two_outputs_on_one_file_are_refused(tmp_path):
     with pytest.raises(OutputError, match="named as two outputs"):
         check_outputs([tmp_path / "a.json", tmp_path / "a.json"], [])
     check_outputs([tmp_path / "a.json", None, "-", tmp_path / "b.json"], [("log", None)])
+
+
+def test_a_batch_report_written_through_the_api_spares_the_map_and_the_parameter_file(tmp_path):
+    from epslog.api import run_batch
+    from epslog.batch.reports import write_report
+    from epslog.batch.settings import BatchSettings
+    from epslog.io.options import ReadOptions
+
+    m = tmp_path / "m.md"
+    m.write_text(MAP_TEXT)
+    p = tmp_path / "p.json"
+    p.write_bytes(PARAMS.read_bytes())
+    result = run_batch([tmp_path / "none.parquet"], params=p,
+                       settings=BatchSettings(read=ReadOptions(mapping=m), jobs=1))  # fmt: skip
+    for report in (m, p):
+        with pytest.raises(OutputError, match="refusing to overwrite the input file"):
+            write_report(report, result)
+    assert m.read_text() == MAP_TEXT and p.read_bytes() == PARAMS.read_bytes()

@@ -53,8 +53,8 @@ def write_report(path: str | Path, batch, *, inputs: Iterable[str | Path] = ()) 
     batch : BatchResult
         The batch.
     inputs : iterable of paths
-        Files the report must not overwrite (the logs and the baseline are
-        added to them).
+        Files the report must not overwrite (the logs, the baseline, the
+        parameter file, the map and its DBC files are added to them).
 
     Raises
     ------
@@ -79,7 +79,11 @@ def write_reports(paths: Sequence[str | Path], batch, *, inputs: Iterable[str | 
     for path in paths:
         if path.suffix.lower() not in renderers:
             raise OptionError(f"{path}: unknown report format '{path.suffix}' (use {', '.join(REPORT_SUFFIXES)})")
-    protected = [*inputs, *(o.path for o in batch.outcomes)]
+    from ..io.inputs import command_inputs
+
+    read = batch.settings.read  # the map, its DBC files and the parameter file too
+    protected = [*inputs, *(o.path for o in batch.outcomes),
+                 *(p for _, p in command_inputs(params=batch.params_source, read=read))]  # fmt: skip
     if batch.baseline is not None:
         protected.append(batch.baseline.baseline)
     with atomic_paths(paths, inputs=protected, detail="every report written") as tmps:
