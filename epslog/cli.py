@@ -87,7 +87,8 @@ def cli() -> None:
     """Estimate driver torque, shaft velocity and rack force from EPS testbed logs.
 
     Exit codes: 0 success, 1 a --fail-if gate failed, 2 usage error,
-    3 the input cannot be processed, 4 an output cannot be written,
+    3 the input cannot be processed, 4 an output cannot be written (or is
+    one of the files the command reads: refused before any work),
     130 interrupted by SIGINT (Ctrl-C), 143 by SIGTERM.
     """
 
