@@ -42,11 +42,18 @@ EXCERPT_CHARS = 40
 
 
 def _pseudo_devices() -> frozenset[int]:
-    """The devices of the kernel's pseudo file systems (``/proc``, ``/sys``, ``/dev``), whose files are no inputs."""
+    """The devices of the kernel's pseudo file systems (``/proc``, ``/sys``, ``/dev``), whose files are no inputs.
+
+    Only those mounted on their own: in a chroot where ``/dev`` is a plain
+    folder of the root file system, that device holds every other file too.
+    """
     devices = set()
-    for folder in ("/proc", "/sys", "/dev"):
-        with contextlib.suppress(OSError):
-            devices.add(os.stat(folder).st_dev)
+    with contextlib.suppress(OSError):
+        root = os.stat("/").st_dev
+        for folder in ("/proc", "/sys", "/dev"):
+            with contextlib.suppress(OSError):
+                devices.add(os.stat(folder).st_dev)
+        devices.discard(root)
     return frozenset(devices)
 
 
@@ -83,7 +90,7 @@ def read_bounded(path: str | Path, *, kind: str, error: type[EpslogError] = Epsl
     label = str(path) if label is None else label
     limit = SIZE_LIMITS[kind] if limit is None else limit
     try:  # O_NONBLOCK: opening a FIFO does not wait for a writer
-        fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK | getattr(os, "O_CLOEXEC", 0))
+        fd = os.open(path, os.O_RDONLY | getattr(os, "O_NONBLOCK", 0) | getattr(os, "O_CLOEXEC", 0))
     except FileNotFoundError:
         raise error(f"{label}: no such {kind if kind.endswith('file') else 'file'}") from None
     except IsADirectoryError:
