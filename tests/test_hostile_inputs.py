@@ -216,7 +216,7 @@ def test_a_message_longer_than_a_can_fd_frame_is_refused_before_cantools(tmp_pat
     assert len(str(caught.value)) < len(str(dbc)) + 120
 
 
-def test_the_map_command_line_100000_byte_message_ends_at_once(tmp_path):
+def test_info_over_a_map_naming_a_100000_byte_message_ends_at_once(tmp_path):
     dbc = tmp_path / "long.dbc"
     dbc.write_text('VERSION ""\n\nBU_: ECU\n\nBO_ 256 Col: 100000 ECU\n SG_ A : 0|16@1+ (1,0) [0|65535] "" ECU\n')
     (tmp_path / "m.toml").write_text('dbc = ["long.dbc"]\n' + CHANNELS)

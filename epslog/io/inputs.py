@@ -20,9 +20,12 @@ from ..files import check_outputs
 from ..params import Params
 from .mapping import mapping_inputs
 
-#: What a path a command reads is, by the role it is given under (the words of the refusal).
-LOG, PARAMETER_FILE, SENSORS_FILE, BASELINE, HOLDOUT_LOG = "log", "parameter file", "sensors file", "baseline", \
-    "hold-out log"  # fmt: skip
+# What a file a command reads is, in the words of the refusal (the map's and the DBC's: epslog.io.mapping).
+LOG = "log"
+PARAMETER_FILE = "parameter file"
+SENSORS_FILE = "sensors file"
+BASELINE = "baseline"
+HOLDOUT_LOG = "hold-out log"
 
 
 def command_inputs(*, logs: Iterable[str | Path] = (), params: Params | str | Path | None = None, read=None,
