@@ -237,11 +237,17 @@ def read_blf(path: Path, notes: list[str]) -> Frames:
     """
     try:
         with open(path, "rb") as fh, mmap.mmap(fh.fileno(), 0, access=mmap.ACCESS_READ) as mm:
-            return _read(path, memoryview(mm), notes)
+            try:
+                return _read(path, memoryview(mm), notes)
+            except InputFileError as exc:
+                # the traceback's frames hold views of the map, which then cannot close: raise a copy
+                # without it once they are gone
+                error = InputFileError(str(exc))
     except ValueError:  # mmap of an empty file
         raise InputFileError(f"{path}: empty file, not a BLF file") from None
     except OSError as exc:
         raise InputFileError(f"{path}: cannot read: {exc.strerror or exc}") from None
+    raise error
 
 
 def _read(path: Path, mm: memoryview, notes: list[str]) -> Frames:
@@ -260,6 +266,9 @@ def _read(path: Path, mm: memoryview, notes: list[str]) -> Frames:
             raise InputFileError(f"{path}: corrupt BLF file: no valid object at byte {pos} of {size}")
         end = pos + obj_size
         if obj_type == LOG_CONTAINER:
+            if pos + _OBJ_BASE.size + _CONTAINER.size > size:
+                damage = f"the log container at byte {pos} is cut short in its header"
+                break
             method, _ = _CONTAINER.unpack_from(mm, pos + _OBJ_BASE.size)
             body = mm[pos + _OBJ_BASE.size + _CONTAINER.size : min(end, size)]
             try:

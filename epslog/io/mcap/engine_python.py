@@ -7,6 +7,7 @@ check when the fast engine returns fewer messages than the file declares.
 
 from __future__ import annotations
 
+import io
 import json
 from pathlib import Path
 
@@ -15,6 +16,24 @@ import numpy as np
 from ...errors import DataError, EpslogError, InputFileError
 from .layout import Layout
 from .topics import Topic, TopicData, in_log_time_order
+
+
+class _Bounded(io.RawIOBase):
+    """The first ``limit`` bytes of a file: what :func:`~.layout.verify` checked (the data section), nothing after."""
+
+    def __init__(self, raw, limit: int):
+        self._raw, self._left = raw, limit
+
+    def readable(self) -> bool:
+        return True
+
+    def readinto(self, buf) -> int:
+        n = min(len(buf), self._left)
+        if n <= 0:
+            return 0
+        got = self._raw.readinto(memoryview(buf)[:n])
+        self._left -= got
+        return got
 
 
 def _proto_to_dict(msg) -> dict:
@@ -49,7 +68,7 @@ def read_python(
     "last_ns": t}``.
     """
     import pyarrow as pa
-    from mcap.records import Channel, Message, Schema
+    from mcap.records import Channel, DataEnd, Message, Schema
     from mcap.stream_reader import StreamReader
     from mcap_protobuf.decoder import DecoderFactory as ProtobufDecoders
     from mcap_ros2.decoder import DecoderFactory as Ros2Decoders
@@ -63,9 +82,12 @@ def read_python(
     damage: dict = {}
     read = 0
     last_ns = None
-    with open(path, "rb") as fh:
+    with open(path, "rb") as raw:
+        fh = io.BufferedReader(_Bounded(raw, lay.data_end or lay.size))
         try:
-            for record in StreamReader(fh, skip_magic=False).records:
+            for record in StreamReader(fh, skip_magic=False, record_size_limit=lay.size).records:
+                if isinstance(record, DataEnd):
+                    break
                 if isinstance(record, Schema):
                     schemas[record.id] = record
                 elif isinstance(record, Channel):

@@ -11,9 +11,12 @@ its message indexes, which record the file ends inside of).
 from __future__ import annotations
 
 import struct
+import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING
+
+import numpy as np
 
 from ...errors import InputFileError
 
@@ -65,6 +68,15 @@ class Layout:
         of its messages [ns].
     last_time_ns : int or None
         Log time of the last message in a complete chunk (scanned files).
+    summary_start : int
+        Where the footer says the summary section starts [byte] (0: none).
+    data_end : int
+        End of the data section: of its data end record, or of the last
+        complete record of a truncated file [byte].
+    corrupt : Corrupt or None
+        What :func:`verify` found wrong in the data section.
+    summary_damage : Corrupt or None
+        What it found wrong in the summary section (then not used).
     """
 
     size: int
@@ -80,10 +92,14 @@ class Layout:
     partial: dict | None = None
     last_time_ns: int | None = None
     compression: set[str] = field(default_factory=set)
+    summary_start: int = 0
+    data_end: int = 0
+    corrupt: Corrupt | None = None
+    summary_damage: Corrupt | None = None
 
 
 def read_layout(path: Path, data: Buffer) -> Layout:
-    """The :class:`Layout` of the MCAP file ``path`` whose bytes are ``data`` (a memory map)."""
+    """The :class:`Layout` of the MCAP file ``path`` whose bytes are ``data`` (a memory map), checked by :func:`verify`."""
     size = len(data)
     lay = Layout(size=size)
     if size < len(MAGIC) or bytes(data[: len(MAGIC)]) != MAGIC:
@@ -94,10 +110,23 @@ def read_layout(path: Path, data: Buffer) -> Layout:
         if length == 20:
             lay.complete = True
             summary_start, _ = struct.unpack_from("<QQ", data, footer_at + 9)
-            if 0 < summary_start < footer_at:
+            if summary_start:
                 lay.summary = True
-                _read_summary(data, summary_start, footer_at, lay)
-    if not (lay.complete and lay.summary and lay.chunk_indexes):
+                lay.summary_start = summary_start
+    if not lay.complete:
+        _scan(data, lay)
+        if lay.partial and lay.partial.get("corrupt"):
+            return lay
+    try:
+        verify(data, lay)
+    except Corrupt as exc:
+        lay.corrupt = Corrupt(exc.what, exc.offset)  # without the traceback: its frames hold views of ``data``
+        return lay
+    if lay.summary_damage is not None:
+        lay.summary = False
+    elif lay.summary:
+        _read_summary(data, lay.summary_start, footer_at, lay)
+    if lay.complete and not (lay.summary and lay.chunk_indexes):
         _scan(data, lay)
     return lay
 
@@ -127,6 +156,10 @@ def _read_summary(data: Buffer, start: int, end: int, lay: Layout) -> None:
         at = body + length
 
 
+#: The shortest body of the records whose fields the scan reads [bytes].
+_SHORTEST = {0x05: 22, 0x06: 40, 0x07: 6}
+
+
 def _scan(data: Buffer, lay: Layout) -> None:
     """Walk the data section record by record (skipping their bodies)."""
     lay.scanned = True
@@ -149,6 +182,10 @@ def _scan(data: Buffer, lay: Layout) -> None:
             lay.partial = {"kind": OPCODES[op], "offset": at, "length": length, "present": size - body}
             if op == 0x06 and size - body >= 16:
                 lay.partial["start_ns"], lay.partial["end_ns"] = struct.unpack_from("<QQ", data, body)
+            break
+        if length < _SHORTEST.get(op, 0):
+            lay.partial = {"kind": f"{OPCODES[op]} record of {length} bytes", "offset": at, "length": length,
+                           "present": size - body, "corrupt": True}  # fmt: skip
             break
         if op == 0x06:
             lay.chunks += 1
@@ -178,6 +215,288 @@ def _scan(data: Buffer, lay: Layout) -> None:
             break
     if lay.indexed_chunks == lay.chunks or lay.loose_messages:
         lay.channel_counts = counts
+
+
+# the check -----------------------------------------------------------------------------------
+
+#: Most bytes a chunk may declare it decompresses to [bytes] (writers use a few MB).
+MAX_CHUNK = 1 << 31
+#: The fields of each record kind, in order: fixed-size integers (``B H I Q``), ``s`` a string and ``m`` a
+#: map (a uint32 byte count, then the bytes), ``b`` bytes with a uint32 count, ``B8`` with a uint64 count,
+#: ``*`` the rest of the record.
+_FIELDS = {
+    0x01: "s s", 0x02: "Q Q I", 0x03: "H s s b", 0x04: "H H s s m", 0x05: "H I Q Q *", 0x06: "Q Q Q I s B8",
+    0x07: "H b", 0x08: "Q Q Q Q m Q s Q Q", 0x09: "Q Q s s B8 I", 0x0A: "Q Q Q Q Q s s",
+    0x0B: "Q H I I I I Q Q m", 0x0C: "s m", 0x0D: "Q Q s", 0x0E: "B Q Q", 0x0F: "I",
+}  # fmt: skip
+_SIZES = {"B": 1, "H": 2, "I": 4, "Q": 8}
+
+
+class Corrupt(Exception):
+    """A record of an MCAP file that cannot be what it says: what is wrong, and the byte it starts at."""
+
+    def __init__(self, what: str, offset: int):
+        super().__init__(what)
+        self.what, self.offset = what, offset
+
+
+def _fields(data: Buffer, op: int, body: int, end: int, at: int) -> list[int]:
+    """The fixed-size fields and the offsets of the variable ones of the record at ``at``; raises :class:`Corrupt`."""
+    out = []
+    p = body
+    for f in _FIELDS[op].split():
+        if f == "*":
+            out.append(p)
+            p = end
+            continue
+        if f in _SIZES:
+            n = _SIZES[f]
+            if p + n > end:
+                raise Corrupt(f"a {OPCODES[op]} record too short for its fields", at)
+            out.append(int.from_bytes(data[p : p + n], "little"))
+            p += n
+            continue
+        width = 8 if f == "B8" else 4
+        if p + width > end:
+            raise Corrupt(f"a {OPCODES[op]} record too short for its fields", at)
+        n = int.from_bytes(data[p : p + width], "little")
+        if p + width + n > end:
+            raise Corrupt(f"a {OPCODES[op]} record whose field of {n} bytes runs past its end", at)
+        if f == "m":
+            _map(data, p + width, p + width + n, at, op)
+        out.append(p + width)
+        out.append(n)
+        p += width + n
+    if p > end:
+        raise Corrupt(f"a {OPCODES[op]} record too short for its fields", at)
+    return out
+
+
+def _map(data: Buffer, start: int, end: int, at: int, op: int) -> None:
+    """Check the entries of a map field: ``uint16 -> uint64`` (10 bytes each) or ``string -> string``."""
+    if op in (0x08, 0x0B):
+        if (end - start) % 10:
+            raise Corrupt(f"a {OPCODES[op]} record whose map is not of 10-byte entries", at)
+        return
+    p = start
+    while p < end:
+        for _ in range(2):
+            if p + 4 > end:
+                raise Corrupt(f"a {OPCODES[op]} record whose map is cut short", at)
+            n = int.from_bytes(data[p : p + 4], "little")
+            p += 4 + n
+            if p > end:
+                raise Corrupt(f"a {OPCODES[op]} record whose map entry runs past the map", at)
+
+
+def _walk(
+    data: Buffer, start: int, stop: int, ops: tuple[int, ...], where: str, until: int | None = None
+) -> list[tuple[int, int, int, list]]:
+    """The records tiling ``data[start:stop]`` exactly (or up to one of kind ``until``), each ``(offset, opcode,
+    end, fields)``; only ``ops`` allowed."""
+    out = []
+    at = start
+    while at < stop and not (out and out[-1][1] == until):
+        if at + 9 > stop:
+            raise Corrupt(f"a record header cut short {where}", at)
+        op, length = struct.unpack_from("<BQ", data, at)
+        if op not in ops:
+            name = OPCODES.get(op, f"opcode 0x{op:02x}")
+            raise Corrupt(f"a record of kind '{name}' where none can be {where}", at)
+        end = at + 9 + length
+        if end > stop:
+            raise Corrupt(f"a {OPCODES[op]} record of {length} bytes that runs past its end {where}", at)
+        out.append((at, op, end, _fields(data, op, at + 9, end, at)))
+        at = end
+    return out
+
+
+def verify(data: Buffer, lay: Layout) -> None:
+    """Check what the compiled reader trusts before it sees the file; fills ``lay.data_end``, ``lay.summary_damage``.
+
+    Every record of the data section must fit its fields and the file;
+    every chunk must decompress to the size it declares, match its CRC
+    (where the writer set one) and hold records that tile it exactly, with
+    its message indexes pointing at messages of their channel and time;
+    the summary's records must fit the summary, and its chunk indexes and
+    offsets point at the records they name.
+
+    Raises
+    ------
+    Corrupt
+        Bytes of the data section that are there but wrong.
+    """
+    footer_at = lay.size - len(MAGIC) - _FOOTER_LEN
+    stop = footer_at if lay.complete else lay.valid_end
+    records = _walk(data, len(MAGIC), stop, tuple(op for op in OPCODES if op != 0x02), "in the data section", 0x0F)
+    if not records or records[0][1] != 0x01:
+        raise Corrupt("no header record at the start", len(MAGIC))
+    if lay.complete and records[-1][1] != 0x0F:
+        raise Corrupt("a data section without its data end record", records[-1][0])
+    chunks: dict[int, tuple] = {}
+    indexes: dict[int, list] = {}
+    last_chunk = None
+    lay.data_end = stop
+    for at, op, end, f in records:
+        lay.data_end = end
+        if op == 0x06:
+            chunks[at] = (end, f)
+            indexes[at] = []
+            last_chunk = at
+        elif op == 0x07:
+            if f[2] % 16:
+                raise Corrupt("a message index whose entries are not of 16 bytes", at)
+            entries = np.frombuffer(data, "<u8", count=f[2] // 8, offset=f[1]).reshape(-1, 2)
+            if last_chunk is None:
+                raise Corrupt("a message index before any chunk", at)
+            indexes[last_chunk].append((at, f[0], entries))
+        else:
+            last_chunk = None
+    _check_chunks(data, chunks, indexes)
+    if lay.complete and lay.summary:
+        if lay.summary_start != lay.data_end:
+            lay.summary_damage = Corrupt(f"a footer whose summary start (byte {lay.summary_start}) is not where "
+                                         "the data section ends", footer_at)  # fmt: skip
+            return
+        try:
+            _check_summary(data, lay, footer_at, chunks, indexes, {at: (op, end) for at, op, end, _ in records})
+        except Corrupt as exc:
+            lay.summary_damage = Corrupt(exc.what, exc.offset)
+
+
+def _check_chunks(data: Buffer, chunks: dict[int, tuple], indexes: dict[int, list]) -> None:
+    """:func:`_check_chunk` of every chunk, two at a time (the decompressors release the GIL); the first failure."""
+    if not chunks:
+        return
+    from concurrent.futures import ThreadPoolExecutor
+
+    def one(at: int) -> Corrupt | None:
+        try:
+            _check_chunk(data, at, chunks[at][1], indexes[at])
+        except Corrupt as exc:
+            return Corrupt(exc.what, exc.offset)
+        return None
+
+    if len(chunks) == 1:
+        bad = [one(at) for at in chunks]
+    else:
+        with ThreadPoolExecutor(2) as pool:
+            bad = list(pool.map(one, chunks))
+    first = next((exc for exc in bad if exc is not None), None)
+    if first is not None:
+        raise Corrupt(first.what, first.offset)  # a new one: raising ``first`` would tie it to this frame
+
+
+def _decompress(data: Buffer, at: int, f: list) -> Buffer:
+    """The records of the chunk at ``at`` (fields ``f``), decompressed and checked against its size and CRC."""
+    _, _, usize, crc, c_at, c_n, r_at, r_n = f
+    comp = bytes(data[c_at : c_at + c_n])
+    raw = data[r_at : r_at + r_n]
+    if usize > MAX_CHUNK:
+        raise Corrupt(f"a chunk that declares {usize} uncompressed bytes", at)
+    try:
+        if comp == b"":
+            out = raw
+        elif comp == b"zstd":
+            import zstandard
+
+            out = zstandard.ZstdDecompressor().decompress(raw, max_output_size=usize)
+        elif comp == b"lz4":
+            import lz4.frame
+
+            out = lz4.frame.LZ4FrameDecompressor().decompress(raw, max_length=usize + 1)
+        else:
+            shown = comp[:16].decode("ascii", "replace").encode("unicode_escape").decode("ascii")
+            raise Corrupt(f"a chunk compressed with unknown '{shown}'", at)
+    except Corrupt:
+        raise
+    except Exception as exc:  # the decompressors raise their own kinds (zstd.ZstdError, RuntimeError)
+        raise Corrupt(f"a {comp.decode()} chunk that does not decompress ({str(exc)[:80]})", at) from None
+    if len(out) != usize:
+        raise Corrupt(f"a chunk of {len(out)} uncompressed bytes that declares {usize}", at)
+    if crc and zlib.crc32(out) != crc:
+        raise Corrupt("a chunk whose records do not match its CRC", at)
+    return out
+
+
+def _u(buf: np.ndarray, pos: np.ndarray, width: int) -> np.ndarray:
+    """The little-endian unsigned integers of ``width`` bytes at ``pos`` in ``buf``."""
+    return np.ascontiguousarray(buf[pos[:, None] + np.arange(width)]).view(f"<u{width}")[:, 0]
+
+
+def _check_chunk(data: Buffer, at: int, f: list, indexes: list) -> None:
+    """A chunk's records: they tile it; its message indexes point at messages of their channel and time span."""
+    out = _decompress(data, at, f)
+    buf = np.frombuffer(out, dtype=np.uint8)
+    n = buf.size
+    where = f"in the chunk at byte {at}"
+    if not indexes or not sum(len(e) for _, _, e in indexes):
+        _walk(out, 0, n, (0x03, 0x04, 0x05), where)
+        return
+    offs = np.concatenate([e[:, 1] for _, _, e in indexes])
+    times = np.concatenate([e[:, 0] for _, _, e in indexes])
+    chans = np.concatenate([np.full(len(e), cid, dtype=np.uint64) for _, cid, e in indexes])
+    if int(offs.max()) > n - 31:
+        raise Corrupt(f"a message index pointing past the end of the chunk at byte {at}", indexes[0][0])
+    order = np.argsort(offs, kind="stable")
+    offs, times, chans = offs[order].astype(np.int64), times[order], chans[order]
+    lengths = _u(buf, offs + 1, 8)
+    bad = (buf[offs] != 0x05) | (lengths < 22) | (lengths > np.uint64(n)) | (_u(buf, offs + 9, 2) != chans)
+    bad |= _u(buf, offs + 15, 8) != times
+    if bad.any() or (len(offs) > 1 and not np.all(np.diff(offs) > 0)):
+        raise Corrupt(f"a message index that does not match the messages of the chunk at byte {at}", indexes[0][0])
+    ends = offs + 9 + lengths.astype(np.int64)
+    if int(ends[-1]) > n or np.any(ends[:-1] > offs[1:]):
+        raise Corrupt(f"a message record that runs past its end {where}", at)
+    if int(times.min()) < f[0] or int(times.max()) > f[1]:
+        raise Corrupt(f"messages outside the time span of the chunk at byte {at}", at)
+    gaps = np.flatnonzero(ends[:-1] < offs[1:])
+    spans = [(0, int(offs[0]))] + [(int(ends[i]), int(offs[i + 1])) for i in gaps] + [(int(ends[-1]), n)]
+    for a, b in spans:
+        if a < b:
+            _walk(out, a, b, (0x03, 0x04, 0x05), where)
+
+
+#: The record kinds a summary section may hold.
+_SUMMARY_OPS = (0x03, 0x04, 0x08, 0x0A, 0x0B, 0x0D, 0x0E)
+
+
+def _check_summary(data: Buffer, lay: Layout, footer_at: int, chunks: dict, indexes: dict, data_records: dict) -> None:
+    """The summary's records fit it (and its CRC, where set); its indexes and offsets name the records they point at."""
+    start = lay.summary_start
+    summary_offsets, crc = struct.unpack_from("<QI", data, footer_at + 17)
+    if crc and zlib.crc32(data[start : footer_at + 25]) != crc:
+        raise Corrupt("a summary section that does not match its CRC", start)
+    records = _walk(data, start, footer_at, _SUMMARY_OPS, "in the summary section")
+    starts = {at: op for at, op, _, _ in records}
+    if summary_offsets and starts.get(summary_offsets) != 0x0E:
+        raise Corrupt(f"a footer whose summary offsets (byte {summary_offsets}) are no summary offset record", footer_at)
+    for at, op, _, f in records:
+        if op == 0x08:
+            _check_chunk_index(data, at, f, chunks, indexes)
+        elif op in (0x0A, 0x0D):
+            target = data_records.get(f[0])
+            if target is None or target[0] != (0x09 if op == 0x0A else 0x0C) or target[1] - f[0] != f[1]:
+                raise Corrupt(f"an {OPCODES[op]} that points at no {OPCODES[op - 1]} record", at)
+        elif op == 0x0E:
+            group, g_start, g_len = f
+            if (g_len and starts.get(g_start) != group) or g_start + g_len > footer_at:
+                raise Corrupt("a summary offset that points at no group of its records", at)
+
+
+def _check_chunk_index(data: Buffer, at: int, f: list, chunks: dict, indexes: dict) -> None:
+    """A chunk index names a chunk of the data section: its offset, length, sizes, compression, message indexes."""
+    _, _, c_start, c_len, m_at, m_n, _, c_at, c_n, comp_size, usize = f
+    chunk = chunks.get(c_start)
+    if chunk is None:
+        raise Corrupt(f"a chunk index that points at no chunk (byte {c_start})", at)
+    end, cf = chunk
+    same = (end - c_start == c_len and cf[2] == usize and cf[7] == comp_size
+            and bytes(data[c_at : c_at + c_n]) == bytes(data[cf[4] : cf[4] + cf[5]]))  # fmt: skip
+    named = {int(o): int(cid) for cid, o in (struct.unpack_from("<HQ", data, m_at + 10 * k) for k in range(m_n // 10))}
+    have = {mi_at: cid for mi_at, cid, _ in indexes[c_start]}
+    if not same or any(have.get(o) != cid for o, cid in named.items()):
+        raise Corrupt(f"a chunk index that does not match the chunk at byte {c_start}", at)
 
 
 def loss_warning(path: Path, lay: Layout, read: int, last_ns: int | None, origin_ns: int | None) -> str:

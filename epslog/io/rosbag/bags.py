@@ -47,18 +47,29 @@ class BagTopic:
 
 
 def _library_errors() -> tuple[type[BaseException], ...]:
-    """The exceptions rosbags and apsw raise on a file they cannot read."""
+    """The exceptions rosbags and apsw raise on a file they cannot read.
+
+    Besides their own: the decompressors' (lz4 raises ``RuntimeError``),
+    ``struct.error`` and ``IndexError`` of a record cut short, and the
+    ``AssertionError`` of rosbags' checks of a chunk's records against the
+    bag's index.
+    """
+    import struct
+
     import apsw
     from rosbags.rosbag1 import ReaderError as Ros1Error
     from rosbags.rosbag2 import ReaderError as Ros2Error
     from rosbags.serde import SerdeError
 
-    return (Ros1Error, Ros2Error, SerdeError, apsw.Error, OSError, KeyError, ValueError, EOFError)
+    return (Ros1Error, Ros2Error, SerdeError, apsw.Error, OSError, KeyError, ValueError, EOFError, RuntimeError,
+            AssertionError, struct.error, IndexError)  # fmt: skip
 
 
 def library_message(exc: BaseException) -> str:
     """The first line of what a library's exception says."""
     text = str(exc).strip()
+    if not text and isinstance(exc, AssertionError):
+        return "a record does not match the bag's index"
     return text.splitlines()[0] if text else type(exc).__name__
 
 
