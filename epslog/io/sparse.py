@@ -78,6 +78,8 @@ class Sparsity:
         if self.pattern == "regular":
             step = f"every {_ordinal(self.every)} row, " if self.every else ""
             out += f", on a regular pattern ({step}{self.rate_hz:.6g} Hz)"
+        elif self.pattern == "irregular" and self.longest_step is None:
+            out += ", irregular (the times of its finite samples do not increase)"
         elif self.pattern == "irregular":
             out += f", irregular (steps up to {self.longest_step:.6g} s between its finite samples)"
         if self.own_clock:

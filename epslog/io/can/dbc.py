@@ -55,6 +55,14 @@ def _load_one(path: Path):
         raise InputFileError(f"{path}: not a readable DBC file: {says}") from None
 
 
+def _check_floats(path: Path, msg: Message) -> None:
+    """An IEEE float signal (``SIG_VALTYPE_``) is a single or a double: 32 or 64 bits."""
+    for sig in msg.signals:
+        if sig.is_float and sig.length not in (32, 64):
+            raise InputFileError(f"{path}: signal '{msg.name}.{sig.name}' is an IEEE float (SIG_VALTYPE_) of "
+                                 f"{sig.length} bits; a float has 32 or 64")  # fmt: skip
+
+
 def load_dbc(paths: Sequence[str | Path]) -> Dbc:
     """Load and merge the DBC files ``paths``.
 
@@ -68,6 +76,7 @@ def load_dbc(paths: Sequence[str | Path]) -> Dbc:
     for path in dbc.paths:
         db = _load_one(path)
         for msg in db.messages:
+            _check_floats(path, msg)
             key = (int(msg.frame_id), bool(msg.is_extended_frame))
             other = dbc.messages.get(key)
             if other is not None:

@@ -75,8 +75,9 @@ class Layout:
         complete record of a truncated file [byte].
     corrupt : Corrupt or None
         What :func:`verify` found wrong in the data section.
-    summary_damage : Corrupt or None
-        What it found wrong in the summary section (then not used).
+    index_damage : IndexDamage or None
+        What it found wrong in the message indexes or the summary section,
+        whose records are sound (the file is then read without them).
     """
 
     size: int
@@ -95,7 +96,7 @@ class Layout:
     summary_start: int = 0
     data_end: int = 0
     corrupt: Corrupt | None = None
-    summary_damage: Corrupt | None = None
+    index_damage: Corrupt | None = None
 
 
 def read_layout(path: Path, data: Buffer) -> Layout:
@@ -122,7 +123,7 @@ def read_layout(path: Path, data: Buffer) -> Layout:
     except Corrupt as exc:
         lay.corrupt = Corrupt(exc.what, exc.offset)  # without the traceback: its frames hold views of ``data``
         return lay
-    if lay.summary_damage is not None:
+    if lay.index_damage is not None:
         lay.summary = False
     elif lay.summary:
         _read_summary(data, lay.summary_start, footer_at, lay)
@@ -240,6 +241,10 @@ class Corrupt(Exception):
         self.what, self.offset = what, offset
 
 
+class IndexDamage(Corrupt):
+    """A message index or summary record that does not match the records it indexes (which are sound)."""
+
+
 def _fields(data: Buffer, op: int, body: int, end: int, at: int) -> list[int]:
     """The fixed-size fields and the offsets of the variable ones of the record at ``at``; raises :class:`Corrupt`."""
     out = []
@@ -312,7 +317,7 @@ def _walk(
 
 
 def verify(data: Buffer, lay: Layout) -> None:
-    """Check what the compiled reader trusts before it sees the file; fills ``lay.data_end``, ``lay.summary_damage``.
+    """Check what the compiled reader trusts before it sees the file; fills ``lay.data_end``, ``lay.index_damage``.
 
     Every record of the data section must fit its fields and the file;
     every chunk must decompress to the size it declares, match its CRC
@@ -336,7 +341,7 @@ def verify(data: Buffer, lay: Layout) -> None:
     chunks: dict[int, tuple] = {}
     indexes: dict[int, list] = {}
     last_chunk = None
-    lay.data_end = stop
+    damage = None
     for at, op, end, f in records:
         lay.data_end = end
         if op == 0x06:
@@ -344,35 +349,42 @@ def verify(data: Buffer, lay: Layout) -> None:
             indexes[at] = []
             last_chunk = at
         elif op == 0x07:
-            if f[2] % 16:
-                raise Corrupt("a message index whose entries are not of 16 bytes", at)
+            if f[2] % 16 or last_chunk is None:
+                damage = damage or IndexDamage("a message index of entries not of 16 bytes, or of no chunk", at)
+                continue
             entries = np.frombuffer(data, "<u8", count=f[2] // 8, offset=f[1]).reshape(-1, 2)
-            if last_chunk is None:
-                raise Corrupt("a message index before any chunk", at)
             indexes[last_chunk].append((at, f[0], entries))
         else:
             last_chunk = None
-    _check_chunks(data, chunks, indexes)
-    if lay.complete and lay.summary:
-        if lay.summary_start != lay.data_end:
-            lay.summary_damage = Corrupt(f"a footer whose summary start (byte {lay.summary_start}) is not where "
-                                         "the data section ends", footer_at)  # fmt: skip
-            return
+    damage = _check_chunks(data, chunks, indexes) or damage
+    if lay.complete and lay.summary and damage is None and lay.summary_start != lay.data_end:
+        damage = IndexDamage(f"a footer whose summary start (byte {lay.summary_start}) is not where the data "
+                             "section ends", lay.size - len(MAGIC) - _FOOTER_LEN)  # fmt: skip
+    if lay.complete and lay.summary and damage is None:
         try:
             _check_summary(data, lay, footer_at, chunks, indexes, {at: (op, end) for at, op, end, _ in records})
         except Corrupt as exc:
-            lay.summary_damage = Corrupt(exc.what, exc.offset)
+            damage = IndexDamage(exc.what, exc.offset)
+    lay.index_damage = damage
 
 
-def _check_chunks(data: Buffer, chunks: dict[int, tuple], indexes: dict[int, list]) -> None:
-    """:func:`_check_chunk` of every chunk, two at a time (the decompressors release the GIL); the first failure."""
+def _check_chunks(data: Buffer, chunks: dict[int, tuple], indexes: dict[int, list]) -> IndexDamage | None:
+    """:func:`_check_chunk` of every chunk, two at a time (the decompressors release the GIL).
+
+    Raises the first :class:`Corrupt` chunk; returns the first damaged message index of a sound chunk.
+    """
     if not chunks:
-        return
+        return None
     from concurrent.futures import ThreadPoolExecutor
 
     def one(at: int) -> Corrupt | None:
         try:
-            _check_chunk(data, at, chunks[at][1], indexes[at])
+            try:
+                _check_chunk(data, at, chunks[at][1], indexes[at])
+            except IndexDamage as exc:
+                found = IndexDamage(exc.what, exc.offset)
+                _check_chunk(data, at, chunks[at][1], [])  # the chunk itself, record by record
+                return found
         except Corrupt as exc:
             return Corrupt(exc.what, exc.offset)
         return None
@@ -382,9 +394,10 @@ def _check_chunks(data: Buffer, chunks: dict[int, tuple], indexes: dict[int, lis
     else:
         with ThreadPoolExecutor(2) as pool:
             bad = list(pool.map(one, chunks))
-    first = next((exc for exc in bad if exc is not None), None)
+    first = next((exc for exc in bad if exc is not None and not isinstance(exc, IndexDamage)), None)
     if first is not None:
         raise Corrupt(first.what, first.offset)  # a new one: raising ``first`` would tie it to this frame
+    return next((exc for exc in bad if exc is not None), None)
 
 
 def _decompress(data: Buffer, at: int, f: list) -> Buffer:
@@ -437,19 +450,20 @@ def _check_chunk(data: Buffer, at: int, f: list, indexes: list) -> None:
     times = np.concatenate([e[:, 0] for _, _, e in indexes])
     chans = np.concatenate([np.full(len(e), cid, dtype=np.uint64) for _, cid, e in indexes])
     if int(offs.max()) > n - 31:
-        raise Corrupt(f"a message index pointing past the end of the chunk at byte {at}", indexes[0][0])
+        raise IndexDamage(f"a message index pointing past the end of the chunk at byte {at}", indexes[0][0])
     order = np.argsort(offs, kind="stable")
     offs, times, chans = offs[order].astype(np.int64), times[order], chans[order]
     lengths = _u(buf, offs + 1, 8)
     bad = (buf[offs] != 0x05) | (lengths < 22) | (lengths > np.uint64(n)) | (_u(buf, offs + 9, 2) != chans)
     bad |= _u(buf, offs + 15, 8) != times
     if bad.any() or (len(offs) > 1 and not np.all(np.diff(offs) > 0)):
-        raise Corrupt(f"a message index that does not match the messages of the chunk at byte {at}", indexes[0][0])
+        raise IndexDamage(f"a message index that does not match the messages of the chunk at byte {at}",
+                          indexes[0][0])
     ends = offs + 9 + lengths.astype(np.int64)
     if int(ends[-1]) > n or np.any(ends[:-1] > offs[1:]):
         raise Corrupt(f"a message record that runs past its end {where}", at)
     if int(times.min()) < f[0] or int(times.max()) > f[1]:
-        raise Corrupt(f"messages outside the time span of the chunk at byte {at}", at)
+        raise IndexDamage(f"messages outside the time span of the chunk at byte {at}", at)
     gaps = np.flatnonzero(ends[:-1] < offs[1:])
     spans = [(0, int(offs[0]))] + [(int(ends[i]), int(offs[i + 1])) for i in gaps] + [(int(ends[-1]), n)]
     for a, b in spans:

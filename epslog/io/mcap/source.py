@@ -64,16 +64,16 @@ class McapSource(TopicSource):
             )
         if lay.corrupt is not None:
             raise InputFileError(f"{path}: corrupt MCAP file ({lay.corrupt.what}, at byte {lay.corrupt.offset})")
-        if lay.summary_damage is not None:
-            d = lay.summary_damage
-            self.notes.append(f"{path}: corrupt MCAP summary ({d.what}, at byte {d.offset}); its data section is "
-                              "read record by record without it")  # fmt: skip
-        fast = lay.complete and lay.summary and lay.chunk_indexes > 0
+        if lay.index_damage is not None:
+            d = lay.index_damage
+            self.notes.append(f"{path}: corrupt MCAP index ({d.what}, at byte {d.offset}); its records are sound "
+                              "and read one by one without the indexes")  # fmt: skip
+        fast = lay.complete and lay.summary and lay.chunk_indexes > 0 and lay.index_damage is None
         # rerun recovers a file without summary (or cut short) chunk by chunk, but drops a
         # chunk whose message indexes are missing: such files are read the slow, strict way
         recover = not fast and lay.chunks > 0 and not lay.loose_messages and lay.indexed_chunks == lay.chunks
         # the compiled reader reads the footer's summary whatever it is told: not after a corrupt one
-        recover = recover and lay.summary_damage is None
+        recover = recover and lay.index_damage is None
         self.engine = "rerun" if (fast or recover) else "python"
         self.recover = recover
         self._data: dict[str, TopicData] = {}
