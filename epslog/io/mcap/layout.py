@@ -442,9 +442,8 @@ def _check_chunk(data: Buffer, at: int, f: list, indexes: list) -> None:
     out = _decompress(data, at, f)
     buf = np.frombuffer(out, dtype=np.uint8)
     n = buf.size
-    where = f"in the chunk at byte {at}"
     if not indexes or not sum(len(e) for _, _, e in indexes):
-        _walk(out, 0, n, (0x03, 0x04, 0x05), where)
+        _inner(out, 0, n, at)
         return
     offs = np.concatenate([e[:, 1] for _, _, e in indexes])
     times = np.concatenate([e[:, 0] for _, _, e in indexes])
@@ -461,14 +460,25 @@ def _check_chunk(data: Buffer, at: int, f: list, indexes: list) -> None:
                           indexes[0][0])
     ends = offs + 9 + lengths.astype(np.int64)
     if int(ends[-1]) > n or np.any(ends[:-1] > offs[1:]):
-        raise Corrupt(f"a message record that runs past its end {where}", at)
+        raise Corrupt("a message record that runs past its end in the chunk", at)
     if int(times.min()) < f[0] or int(times.max()) > f[1]:
         raise IndexDamage(f"messages outside the time span of the chunk at byte {at}", at)
     gaps = np.flatnonzero(ends[:-1] < offs[1:])
     spans = [(0, int(offs[0]))] + [(int(ends[i]), int(offs[i + 1])) for i in gaps] + [(int(ends[-1]), n)]
     for a, b in spans:
         if a < b:
-            _walk(out, a, b, (0x03, 0x04, 0x05), where)
+            _inner(out, a, b, at)
+
+
+def _inner(out: Buffer, start: int, stop: int, at: int) -> None:
+    """:func:`_walk` of the records ``out[start:stop]`` of the chunk at ``at``: schemas, channels, messages."""
+    try:
+        _walk(out, start, stop, (0x03, 0x04, 0x05), "in the chunk")
+    except Corrupt as exc:
+        what = f"{exc.what} (byte {exc.offset} of its uncompressed records)"
+    else:
+        return
+    raise Corrupt(what, at)
 
 
 #: The record kinds a summary section may hold.

@@ -49,7 +49,8 @@ class BagTopic:
 def _library_errors() -> tuple[type[BaseException], ...]:
     """The exceptions rosbags and apsw raise on a file they cannot read.
 
-    Besides their own: the decompressors' (lz4 raises ``RuntimeError``),
+    Besides their own: the decompressors' (lz4 raises ``RuntimeError``, zstd
+    its ``ZstdError``, either a ``MemoryError`` for a size no file can hold),
     ``struct.error`` and ``IndexError`` of a record cut short, and the
     ``AssertionError`` of rosbags' checks of a chunk's records against the
     bag's index.
@@ -61,8 +62,13 @@ def _library_errors() -> tuple[type[BaseException], ...]:
     from rosbags.rosbag2 import ReaderError as Ros2Error
     from rosbags.serde import SerdeError
 
+    try:
+        from compression.zstd import ZstdError
+    except ImportError:
+        from backports.zstd import ZstdError
+
     return (Ros1Error, Ros2Error, SerdeError, apsw.Error, OSError, KeyError, ValueError, EOFError, RuntimeError,
-            AssertionError, struct.error, IndexError)  # fmt: skip
+            AssertionError, struct.error, IndexError, ZstdError, MemoryError)  # fmt: skip
 
 
 def library_message(exc: BaseException) -> str:
@@ -70,6 +76,8 @@ def library_message(exc: BaseException) -> str:
     text = str(exc).strip()
     if not text and isinstance(exc, AssertionError):
         return "a record does not match the bag's index"
+    if isinstance(exc, MemoryError):
+        return "a record declares more bytes than memory holds"
     return text.splitlines()[0] if text else type(exc).__name__
 
 
