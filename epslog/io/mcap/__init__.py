@@ -27,7 +27,11 @@ Two engines decode the file:
   check when rerun returns fewer messages than the file declares.
 
 A truncated file (no footer) is read up to the damage, with a warning that
-says how many bytes, and which span of messages, were lost.
+says how many bytes, and which span of messages, were lost.  Before either
+engine reads it, every file is checked (:func:`.layout.verify`): a chunk or
+record that is corrupt is one error naming its byte, and a message index or
+summary that does not match the records it indexes is a warning, the file
+then read by the pure-Python engine without them.
 
 The package's parts: :mod:`.layout` (the record scanner, its opcode table,
 truncation), :mod:`.engine_rerun` and :mod:`.json_messages` (the fast

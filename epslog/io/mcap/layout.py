@@ -1,4 +1,4 @@
-"""The record scanner: what a pass over an MCAP file's record headers tells about it.
+"""The record scanner and the check: what a pass over an MCAP file's records tells about it, before a reader sees it.
 
 :func:`read_layout` reads the footer and the summary section when there are
 both (a complete file), and otherwise walks the data section record by
@@ -6,6 +6,37 @@ record, skipping their bodies: so that a file without a summary, or cut
 short, is known before a decoder sees it (how many chunks, whether each has
 its message indexes, which record the file ends inside of).
 :func:`loss_warning` says what a truncated file lost.
+
+:func:`verify` checks, before either engine reads a byte, everything the
+compiled reader trusts: it allocates what a length says and loops on a
+chunk it cannot decompress, so one wrong byte could abort the process or
+spin it for ever.  Every record of the data section must fit its fields and
+the file; every chunk must decompress (to at most its declared size, which
+must be sane) to exactly that size and match its CRC where the writer set
+one; the records of a chunk without a CRC are walked and must tile it; the
+message indexes must point at message records of the chunk, in its time
+span (and, in a chunk without CRC, of their channel and log time); the
+summary must match its CRC and its records name the chunks and records they
+point at.  The cost is one decompression of each chunk, two at a time.
+
+What a damaged file gets, case by case:
+
+* **bytes that are there but wrong** in the data section (an unknown record,
+  a length past its record or the file, a chunk that does not decompress or
+  does not match its CRC, a record inside a chunk that does not fit it):
+  one error, ``corrupt MCAP file (what, at byte N)``: which of its messages
+  are right cannot be told;
+* **an index that does not match its sound records** (a message index, the
+  summary section, the footer's pointer to it): a warning, and the data
+  section read record by record by the pure-Python engine without the
+  indexes (every message is there);
+* **a file cut short** (no footer): read up to the last complete record,
+  with a warning saying what was lost (as :func:`loss_warning`); a length
+  in the record the file ends inside of is never read.
+
+The pure-Python engine reads only what the check walked: the data section
+up to its end (or the last complete record), so no length it reads is
+larger than the file.
 """
 
 from __future__ import annotations
@@ -400,8 +431,9 @@ def _check_chunks(data: Buffer, chunks: dict[int, tuple], indexes: dict[int, lis
     return next((exc for exc in bad if exc is not None), None)
 
 
-def _decompress(data: Buffer, at: int, f: list) -> Buffer:
-    """The records of the chunk at ``at`` (fields ``f``), decompressed and checked against its size and CRC."""
+def _decompress(data: Buffer, at: int, f: list) -> tuple[Buffer, bool]:
+    """The records of the chunk at ``at`` (fields ``f``), decompressed and checked against its size and CRC (and
+    whether there was one)."""
     _, _, usize, crc, c_at, c_n, r_at, r_n = f
     comp = bytes(data[c_at : c_at + c_n])
     raw = data[r_at : r_at + r_n]
@@ -429,7 +461,7 @@ def _decompress(data: Buffer, at: int, f: list) -> Buffer:
         raise Corrupt(f"a chunk of {len(out)} uncompressed bytes that declares {usize}", at)
     if crc and zlib.crc32(out) != crc:
         raise Corrupt("a chunk whose records do not match its CRC", at)
-    return out
+    return out, bool(crc)
 
 
 def _u(buf: np.ndarray, pos: np.ndarray, width: int) -> np.ndarray:
@@ -438,15 +470,28 @@ def _u(buf: np.ndarray, pos: np.ndarray, width: int) -> np.ndarray:
 
 
 def _check_chunk(data: Buffer, at: int, f: list, indexes: list) -> None:
-    """A chunk's records: they tile it; its message indexes point at messages of their channel and time span."""
-    out = _decompress(data, at, f)
+    """A chunk's records: they tile it; its message indexes point at messages of their channel and time span.
+
+    Records that match the chunk's CRC are the writer's: of those only the
+    message indexes are checked, that each points at a message record
+    within the chunk, in its time span.
+    """
+    out, vouched = _decompress(data, at, f)
     buf = np.frombuffer(out, dtype=np.uint8)
     n = buf.size
     if not indexes or not sum(len(e) for _, _, e in indexes):
-        _inner(out, 0, n, at)
+        if not vouched:
+            _inner(out, 0, n, at)
         return
     offs = np.concatenate([e[:, 1] for _, _, e in indexes])
     times = np.concatenate([e[:, 0] for _, _, e in indexes])
+    if int(times.min()) < f[0] or int(times.max()) > f[1]:
+        raise IndexDamage(f"messages outside the time span of the chunk at byte {at}", indexes[0][0])
+    if vouched:
+        if int(offs.max()) > n - 31 or bool((buf[offs.astype(np.int64)] != 0x05).any()):
+            raise IndexDamage(f"a message index that does not match the messages of the chunk at byte {at}",
+                              indexes[0][0])  # fmt: skip
+        return
     chans = np.concatenate([np.full(len(e), cid, dtype=np.uint64) for _, cid, e in indexes])
     if int(offs.max()) > n - 31:
         raise IndexDamage(f"a message index pointing past the end of the chunk at byte {at}", indexes[0][0])
@@ -461,8 +506,6 @@ def _check_chunk(data: Buffer, at: int, f: list, indexes: list) -> None:
     ends = offs + 9 + lengths.astype(np.int64)
     if int(ends[-1]) > n or np.any(ends[:-1] > offs[1:]):
         raise Corrupt("a message record that runs past its end in the chunk", at)
-    if int(times.min()) < f[0] or int(times.max()) > f[1]:
-        raise IndexDamage(f"messages outside the time span of the chunk at byte {at}", at)
     gaps = np.flatnonzero(ends[:-1] < offs[1:])
     spans = [(0, int(offs[0]))] + [(int(ends[i]), int(offs[i + 1])) for i in gaps] + [(int(ends[-1]), n)]
     for a, b in spans:
