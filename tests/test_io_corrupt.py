@@ -127,3 +127,28 @@ def test_mutants_of_the_blf_end_in_an_error_or_frames(tmp_path):
             pass
         except Exception as exc:  # noqa: BLE001  (what the test is for: nothing else escapes)
             pytest.fail(f"b[{at}]={b[at]:#x}: {type(exc).__name__}: {exc}")
+
+
+def test_a_csv_row_that_is_not_utf8_gives_only_the_error_of_its_line(tmp_path):
+    """pyarrow decodes a bad row for its handler and printed the decoding error as "Exception ignored"."""
+    data = bytearray((SAMPLES / "canonical.csv").read_bytes())
+    comma = data.index(b",", 6000)
+    data[comma] = 0xFF  # one field fewer, and a byte that is not UTF-8
+    path = tmp_path / "bad.csv"
+    path.write_bytes(bytes(data))
+    line = data[:comma].count(b"\n") + 1
+    res = run("info", str(path))
+    assert res.returncode == 3
+    (only,) = res.stderr.splitlines()
+    assert only.startswith(f"Error: {path}: line {line} has 6 fields, the header has 7 (truncated or corrupt file")
+
+
+def test_a_number_with_an_underscore_is_not_a_number(tmp_path):
+    """Python's float reads 0.11_5, Arrow's cast does not: the cell is named, not a traceback."""
+    from epslog.errors import DataError
+
+    text = (SAMPLES / "daq_export.csv").read_text().replace("0.057295779513082325", "0.0572957795_13082325", 1)
+    path = tmp_path / "daq.csv"
+    path.write_text(text)
+    with pytest.raises(DataError, match=r"column 'SWA_Speed', row 1 \(line 10\): '0.0572957795_13082325' is not"):
+        read_log(path, mapping=SAMPLES / "daq_export.toml")

@@ -78,12 +78,15 @@ def column_to_float(column, *, name: str, source: str, where: Callable[[int], st
                 if value is None or value == "":
                     continue
                 try:
-                    float(value)
+                    float(value.replace("_", "!"))  # Python's float takes 1_000, Arrow's cast does not
                 except ValueError:
                     raise DataError(
-                        f"{source}: column '{name}', {where(row)}: {value!r} is not a number"
+                        f"{source}: column '{name}', {where(row)}: {value[:40]!r} is not a number"
                     ) from None
-            arr = pc.cast(pc.if_else(pc.equal(text, ""), None, text), pa.float64())
+            try:
+                arr = pc.cast(pc.if_else(pc.equal(text, ""), None, text), pa.float64())
+            except (pa.ArrowInvalid, pa.ArrowNotImplementedError) as exc:
+                raise DataError(f"{source}: column '{name}': {str(exc).splitlines()[0][:120]}") from None
         return np.ascontiguousarray(arrow_to_numpy(arr), dtype=np.float64)
     raise DataError(f"{source}: column '{name}' has type {typ}, not numbers")
 

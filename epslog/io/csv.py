@@ -33,10 +33,12 @@ mapping) or ISO 8601 date-times.
 
 from __future__ import annotations
 
+import contextlib
 import csv as _csv
 import re
+import sys
 from array import array
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -303,13 +305,14 @@ def _parse(path: Path, lay: _Layout, comment: str | None):
         handle = pa.OSFile(str(path))
         handle.seek(lay.header_offset)
     try:
-        table = pacsv.read_csv(
-            handle if handle is not None else path,
-            read_options=pacsv.ReadOptions(skip_rows_after_names=1 if lay.units else 0, encoding=lay.encoding,
-                                           block_size=1 << 22),  # fmt: skip
-            parse_options=pacsv.ParseOptions(delimiter=lay.delimiter, invalid_row_handler=skip_comments),
-            convert_options=pacsv.ConvertOptions(strings_can_be_null=False, decimal_point=lay.decimal),
-        )
+        with _undecodable_rows_unreported():
+            table = pacsv.read_csv(
+                handle if handle is not None else path,
+                read_options=pacsv.ReadOptions(skip_rows_after_names=1 if lay.units else 0, encoding=lay.encoding,
+                                               block_size=1 << 22),  # fmt: skip
+                parse_options=pacsv.ParseOptions(delimiter=lay.delimiter, invalid_row_handler=skip_comments),
+                convert_options=pacsv.ConvertOptions(strings_can_be_null=False, decimal_point=lay.decimal),
+            )
     finally:
         if handle is not None:
             handle.close()
@@ -325,6 +328,27 @@ def _parse(path: Path, lay: _Layout, comment: str | None):
                 table = table.filter(pc.invert(marked))
                 skipped.extend([1] * n)
     return table, len(skipped)
+
+
+@contextlib.contextmanager
+def _undecodable_rows_unreported() -> Iterator[None]:
+    """Keep quiet the ``UnicodeDecodeError`` pyarrow meets decoding an invalid row for its handler.
+
+    pyarrow decodes the row's text before it calls the handler, and prints
+    an error it meets there as "Exception ignored"; the row is refused all
+    the same, and the error that follows names its line.
+    """
+    previous = sys.unraisablehook
+
+    def hook(unraisable) -> None:
+        if not isinstance(unraisable.exc_value, UnicodeDecodeError):
+            previous(unraisable)
+
+    sys.unraisablehook = hook
+    try:
+        yield
+    finally:
+        sys.unraisablehook = previous
 
 
 def _read_arrow(path: Path, lay: _Layout, comment: str | None):
