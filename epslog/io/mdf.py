@@ -180,12 +180,21 @@ class MdfSource(Source):
             if error is not None:
                 raise InputFileError(f"{self.path}: cannot read the CAN bus logging of data group {g}: {error}")
             parts.append((sig.samples, np.asarray(sig.timestamps, dtype=np.float64)))
-        rec = np.concatenate([p[0] for p in parts]) if len(parts) > 1 else parts[0][0]
+        try:
+            rec = np.concatenate([p[0] for p in parts]) if len(parts) > 1 else parts[0][0]
+        except (TypeError, ValueError):  # numpy's words for records of different fields
+            raise InputFileError(f"{self.path}: the CAN bus logging groups have different fields; corrupt?") from None
         t = np.concatenate([p[1] for p in parts]) if len(parts) > 1 else parts[0][1]
         def field(name: str) -> np.ndarray:
             return rec[f"CAN_DataFrame.{name}"]
 
-        names = rec.dtype.names
+        names = rec.dtype.names or ()
+        need = ["DataBytes", "ID"]
+        if "CAN_DataFrame.DataBytes" in names and rec["CAN_DataFrame.DataBytes"].dtype != object:
+            need.append("DataLength" if "CAN_DataFrame.DataLength" in names else "DLC")
+        for n in need:
+            if f"CAN_DataFrame.{n}" not in names:
+                raise InputFileError(f"{self.path}: the CAN bus logging has no field CAN_DataFrame.{n}; corrupt?")
         raw = field("DataBytes")
         if raw.dtype == object:  # variable-length payloads (VLSD)
             data, length = payloads([bytes(b) for b in raw])
