@@ -342,7 +342,12 @@ def _walk(
         end = at + 9 + length
         if end > stop:
             raise Corrupt(f"a {OPCODES[op]} record of {length} bytes that runs past its end {where}", at)
-        out.append((at, op, end, _fields(data, op, at + 9, end, at)))
+        if op == 0x05:  # the commonest record, fixed fields only: its length is all there is to check
+            if length < 22:
+                raise Corrupt("a message record too short for its fields", at)
+            out.append((at, op, end, None))
+        else:
+            out.append((at, op, end, _fields(data, op, at + 9, end, at)))
         at = end
     return out
 
