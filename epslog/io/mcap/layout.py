@@ -370,6 +370,9 @@ def verify(data: Buffer, lay: Layout) -> None:
     footer_at = lay.size - len(MAGIC) - _FOOTER_LEN
     stop = footer_at if lay.complete else lay.valid_end
     records = _walk(data, len(MAGIC), stop, tuple(op for op in OPCODES if op != 0x02), "in the data section", 0x0F)
+    if not records and not lay.complete:
+        lay.data_end = len(MAGIC)
+        return  # cut inside its first record: nothing but the truncation to tell
     if not records or records[0][1] != 0x01:
         raise Corrupt("no header record at the start", len(MAGIC))
     if lay.complete and records[-1][1] != 0x0F:
