@@ -39,7 +39,7 @@ SAMPLES = REPO / "sample_logs" / "formats"
 #: Where the ``epslog`` under test is imported from (put first on the commands' path).
 CODE = Path(importlib.util.find_spec("epslog").origin).resolve().parent.parent
 #: Mutants of each format in the normal test run, and with EPSLOG_FUZZ=N.
-COUNT = int(os.environ.get("EPSLOG_FUZZ", "2"))
+COUNT = int(os.environ.get("EPSLOG_FUZZ", "6"))
 BASE_SEED = int(os.environ.get("EPSLOG_FUZZ_SEED", "25"))
 TIME_LIMIT = 60.0  # [s] of wall time a command may take before it is killed
 MEMORY_LIMIT = 4 << 30  # [bytes] of address space
