@@ -110,8 +110,9 @@ def render_json(batch) -> str:
 
 #: The characters of a name or message that Markdown would read as markup (emphasis, links, images, raw
 #: HTML, entities, code, table cells), each written with a backslash: CommonMark takes any ASCII punctuation
-#: escaped so as itself.
-_MD_SPECIAL = re.compile(r"([\\`*_{}\[\]<>()#!|~&])")
+#: escaped so as itself.  An underscore between two letters or digits cannot emphasise (``rack_force``) and
+#: is left as it is; parentheses make a link only after a bracket, which is escaped.
+_MD_SPECIAL = re.compile(r"([\\`*{}\[\]<>#!|~&]|(?<![A-Za-z0-9])_|_(?![A-Za-z0-9]))")
 
 
 def _one_line(text) -> str:

@@ -467,15 +467,23 @@ def validate_file(
         log = read_log(path, read)
         result = validate_log(log, params, method=method, settings=settings, name=str(path), plausibility=True)
     extra = {} if gates is None else {"gates": [g.to_dict() for g in evaluate_gates(gates, result)]}
+    _write_outputs(result, log, path=path, json_path=json_path, rrd=rrd, extra=extra, params=params, method=method,
+                   rrd_max_samples=rrd_max_samples)  # fmt: skip
+    return result
+
+
+def _write_outputs(result: ValidationResult, log: Log | None, *, path, json_path, rrd, extra: dict, params: Params,
+                   method: str, rrd_max_samples: int | None) -> None:  # fmt: skip
+    """The JSON and the recording of :func:`validate_file`: both renamed into place together, or neither."""
     if rrd is None:
         if json_path is not None:
             result.write_json(json_path, inputs=[path], extra=extra)
-        return result
+        return
     from ..files import atomic_paths, json_text
     from ..outputs.rrd import write_run_rrd
     from .result import metrics_markdown
 
-    with atomic_paths([rrd] if json_path is None else [rrd, json_path], inputs=[path]) as tmps:  # both, or neither
+    with atomic_paths([rrd] if json_path is None else [rrd, json_path], inputs=[path]) as tmps:
         write_run_rrd(
             rrd, log=log, estimates=result.estimates, params=params, method=method, log_path=path,
             references=result.reference_set, metrics_markdown=metrics_markdown(result), max_samples=rrd_max_samples,
@@ -483,7 +491,6 @@ def validate_file(
         )  # fmt: skip
         if json_path is not None:
             tmps[1].write_text(json_text({**result.to_dict(), **extra}), encoding="utf-8")
-    return result
 
 
 def _validate_in_blocks(path, params: Params, *, method: str, settings: ValidationSettings,
