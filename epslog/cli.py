@@ -285,6 +285,10 @@ def estimate(log: Path, output: Path | None, params_path: Path | None, method: s
         log_ = result.log
         written = ", ".join(str(p) for p in (output, target) if p is not None)
         click.echo(f"{written}: {len(log_)} samples, {log_.duration:.3f} s, method {method}", err=True)
+        if log_.restarts:
+            from .log import gaps_line
+
+            click.echo(f"{written}: {gaps_line(log_.gaps())}", err=True)
         if result.clocks:
             click.echo(f"{written}: {result.clocks}", err=True)
         if spawn:

@@ -120,6 +120,11 @@ class Log:
         """Time from the first to the last sample [s]."""
         return float(self.time[-1] - self.time[0]) if len(self) else 0.0
 
+    def gaps(self) -> list[tuple[float, float]]:
+        """The gaps before the log's restarts, ``(start, end)`` [s]: the last sample before each and its own."""
+        n = len(self)
+        return [(float(self.time[r - 1]), float(self.time[r])) for r in self.restarts if 0 < r < n]
+
     def to_pandas(self):
         """The log as a ``pandas.DataFrame`` indexed by ``time`` [s], a column per channel.
 
@@ -162,3 +167,14 @@ def check_finite(values: np.ndarray, *, source: str, channel: str, what: str, of
             raise DataError(f"{source}: {what} '{channel}', row {int(big[0]) + 1 + offset}: {float(values[big[0]])!r} "
                             f"is beyond any sensor's range (|value| up to {limit:g} in SI units; {big.size} such "
                             f"value{'s' if big.size > 1 else ''} in all)")  # fmt: skip
+
+
+def gaps_line(gaps) -> str:
+    """One line on a log's gaps, ``(start, end)`` pairs [s] (empty without any): how many, the longest, and what
+    the estimators do there."""
+    if not gaps:
+        return ""
+    a, b = max(gaps, key=lambda g: g[1] - g[0])
+    n = len(gaps)
+    return (f"{n} gap{'s' if n > 1 else ''} in the log's time (the longest {b - a:.6g} s, from t = {a:.6g} s): "
+            f"the estimators restart after {'each' if n > 1 else 'it'}")

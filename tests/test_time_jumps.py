@@ -94,3 +94,27 @@ def test_a_rate_that_needs_more_memory_than_the_machine_has_is_refused_with_what
     t = np.arange(0, 3.0, 1e-3)
     with pytest.raises(OptionError, match=r"a rate of 1e\+09 Hz makes 3e\+09 samples .* at most .* Hz fits"):
         align(_channels(t), source="log.csv", rate=1e9)
+
+
+def test_validate_and_estimate_say_where_the_log_has_a_gap(tmp_path, run, monkeypatch):
+    from click.testing import CliRunner
+
+    from epslog.cli import cli
+    from epslog.outputs.tables import write_table
+    from epslog.validation import validate as validation
+    from epslog.validation.validate import validate_file
+
+    frame = _jumped(run, 2.0**20)
+    t = frame["time"].to_numpy()
+    path = write_table(tmp_path / "jump.parquet", {c: frame[c].to_numpy() for c in frame.columns})
+    whole = validate_file(path, params=PARAMS)
+    monkeypatch.setattr(validation, "STREAM_ROWS", 0)  # read in blocks of 1000 rows, the gap inside the third
+    monkeypatch.setattr(validation, "BLOCK", 1000)
+    blocks = validate_file(path, params=PARAMS)
+    assert whole.estimates is not None and blocks.estimates is None
+    assert whole.gaps == blocks.gaps == [(t[1999], t[2000])]
+    assert whole.to_dict()["gaps"] == [{"start": t[1999], "end": t[2000], "duration": t[2000] - t[1999]}]
+    line = f"1 gap in the log's time (the longest {t[2000] - t[1999]:.6g} s, from t = {t[1999]:.6g} s)"
+    assert line in whole.format_table()
+    r = CliRunner().invoke(cli, ["estimate", str(path), "-o", str(tmp_path / "e.parquet")])
+    assert r.exit_code == 0 and line in r.output

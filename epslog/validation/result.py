@@ -10,6 +10,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from ..log import gaps_line
 from ..metrics.names import METRICS
 from ..quantities import UNITS
 from .settings import Segment, ValidationSettings
@@ -217,6 +218,7 @@ class ValidationResult:
     diagnosis: Diagnosis | None = None
     sensors: SensorCorrections | None = None
     delays: dict[str, DelayEstimate] = field(default_factory=dict)
+    gaps: list[tuple[float, float]] = field(default_factory=list)
 
     @property
     def skip(self) -> float:
@@ -264,6 +266,7 @@ class ValidationResult:
             "window": [self.window[0], self.window[1]],
             "samples": self.samples,
             "window_samples": self.window_samples,
+            "gaps": [{"start": a, "end": b, "duration": b - a} for a, b in self.gaps],
             "quantities": {q: m.to_dict() for q, m in self.quantities.items()},
             "units": {q: UNITS[q] for q in self.quantities},
             "references": dict(self.references),
@@ -285,6 +288,8 @@ class ValidationResult:
                 **METRICS,
                 "window": "evaluation window [t0, t1] in the log's time [s]; starts settings.skip after the first sample",
                 "window_samples": "samples in the evaluation window (samples: in the log)",
+                "gaps": "steps of the log's time far longer than its sample step [s]: the estimators restart after "
+                        "each, and the lag is searched with each closed to one step",
                 "band": "tolerance band half-width [unit] of in_band and convergence_s",
             },
         }
@@ -328,6 +333,10 @@ class ValidationResult:
             [f"against the testbed's references: {', '.join(testbed)}"] if testbed else [])
         return "; ".join(parts or ["no quantity has a reference"]) + " (the references below)"
 
+    def gaps_line(self) -> str:
+        """One line on the log's gaps (empty without any): :func:`epslog.log.gaps_line`."""
+        return gaps_line(self.gaps)
+
     def format_table(self) -> str:
         """A readable text table: one column per quantity, one row per metric."""
         lines = [
@@ -335,6 +344,8 @@ class ValidationResult:
             f"(first {self.skip:g} s skipped): {self.window_samples} of the log's {self.samples} samples"
         ]
         lines.append("  " + self.references_line())
+        if self.gaps:
+            lines.append("  " + self.gaps_line())
         lines.extend(_metric_table(self.quantities))
         for name, seg in self.segments.items():
             lines.append("")
