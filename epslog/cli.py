@@ -804,6 +804,10 @@ def tune(logs, bounds, search_, margin, percentile, vary, budget, time_limit, ho
                             method=method, holdout_paths=holdout_logs, read=read, output=output,
                             progress=progress, sensors=_sensor_settings(hands_off))  # fmt: skip
     click.echo(report.format())
+    if output is not None and report.held_out_worse:  # the held-out check is the search's gate
+        click.echo(f"Gate failed: the tuned values do worse on the held-out data than the start: {output} not "
+                   "written (keep the start values)", err=True)  # fmt: skip
+        raise click.exceptions.Exit(1)
 
 
 @cli.command(short_help="Identify the testbed's plant parameters from its logs.")

@@ -340,3 +340,13 @@ def test_cli_refuses_a_missing_output_folder_before_reading(tmp_path):
     r = run("identify", tmp_path / "no_such_log.parquet", "-o", out)
     assert r.exit_code == 4, r.output
     assert "missing" in r.output and "no_such_log" not in r.output
+
+
+def test_identify_writes_toml_only_to_a_toml_file_and_its_two_outputs_together(tmp_path):
+    log = Path(__file__).resolve().parents[1] / "sample_logs" / "vehicle_b" / "robot.parquet"
+    res = CliRunner().invoke(cli, ["identify", str(log), "-o", str(tmp_path / "id.json")])
+    assert res.exit_code == 2 and "must end in .toml" in res.output and not list(tmp_path.iterdir())
+    res = CliRunner().invoke(cli, ["identify", str(log), "-o", str(tmp_path / "id.toml"), "--json",
+                                   str(tmp_path / "id.json")])  # fmt: skip
+    assert res.exit_code == 0, res.output
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["id.json", "id.toml"]

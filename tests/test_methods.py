@@ -128,8 +128,10 @@ def test_tune_search_of_the_kalman_filter_from_the_cli(tmp_path, log):
     from epslog.outputs.tables import write_table
 
     path = write_table(tmp_path / "log.parquet", {"time": log.time, **log.channels})
+    # no held-out blocks: four evaluations from the noise levels the log gives move them by noise only, which the
+    # held-out check may find worse (and then writes no file)
     res = CliRunner().invoke(cli, ["tune", str(path), "--search", "--method", "kalman", "--budget", "4", "-j", "1",
-                                   "-o", str(tmp_path / "k.toml")])  # fmt: skip
+                                   "--holdout", "0", "-o", str(tmp_path / "k.toml")])  # fmt: skip
     assert res.exit_code == 0, res.output
     assert "search (kalman" in res.output and "driver_torque_q" in res.output and "L1" not in res.output
     text = (tmp_path / "k.toml").read_text()

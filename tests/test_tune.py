@@ -158,3 +158,25 @@ def test_a_floor_above_the_start_is_refused(short_log, params):
     with pytest.raises(EpslogError, match="cannot tune 'L1': its starting value .* is below its floor"):
         search([short_log], params, settings=SearchSettings(budget=3), rng=np.random.default_rng(0),
                lower={"L1": 2 * params.observer.L1, "rack_force_q": 1.0})  # fmt: skip
+
+
+def test_tuned_values_that_do_worse_on_held_out_data_are_not_written(tmp_path, monkeypatch):
+    import dataclasses
+
+    from epslog.tune import files
+
+    runner = CliRunner()
+    log = tmp_path / "log.parquet"
+    assert runner.invoke(cli, ["simulate", "--scenario", "lane_change", "--duration", "8", "-o", str(log)]).exit_code == 0
+    real = files.search
+
+    def overfit(*args, **kwargs):  # the search as it is, its held-out score made worse than the start's
+        r = real(*args, **kwargs)
+        return dataclasses.replace(r, holdout_best=2.0 * r.holdout_start)
+
+    monkeypatch.setattr(files, "search", overfit)
+    out = tmp_path / "tuned.toml"
+    res = runner.invoke(cli, ["tune", str(log), "--search", "--budget", "4", "-j", "1", "-o", str(out)])
+    assert res.exit_code == 1, res.output
+    assert "do worse on the held-out data" in res.output and f"{out} not written" in res.output
+    assert not out.exists()

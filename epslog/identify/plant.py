@@ -871,17 +871,21 @@ def identify_files(
     json_path : str or Path, optional
         The result in JSON form (``-`` for standard output is the caller's).
     """
-    from ..files import write_json, write_text
+    from ..files import atomic_paths, json_text
     from ..io import read_log
     from ..io.inputs import check_command_outputs
 
+    if output is not None and Path(output).suffix.lower() != ".toml":
+        raise OptionError(f"{output}: the parameter file identify writes is TOML and must end in .toml "
+                          "(--json FILE writes the result as JSON)")  # fmt: skip
     check_command_outputs((output, json_path), logs=paths, params=params, read=read)  # before any log is read
     params = params if isinstance(params, Params) else load_params(params)
     names = [str(p) for p in paths]
     logs = [read_log(p, read) for p in paths]
     result = identify(logs, params, settings=settings, names=names)
-    if output is not None:
-        write_text(output, result.to_toml(), inputs=paths)
-    if json_path is not None:
-        write_json(json_path, result.to_dict(), inputs=paths)
+    texts = [(out, text()) for out, text in ((output, result.to_toml), (json_path, lambda: json_text(result.to_dict())))
+             if out is not None]  # fmt: skip
+    with atomic_paths([out for out, _ in texts], inputs=paths) as tmps:  # both files, or neither
+        for tmp, (_, text) in zip(tmps, texts):
+            tmp.write_text(text, encoding="utf-8")
     return result

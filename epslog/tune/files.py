@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -23,13 +23,26 @@ if TYPE_CHECKING:
 
 @dataclass(frozen=True, kw_only=True)
 class TuneReport:
-    """What :func:`tune_files` did: the bounds and/or the search, and the file written."""
+    """What :func:`tune_files` did: the bounds and/or the search, and the file written.
+
+    ``output`` is ``None`` where no file was asked for, or where the tuned
+    values did worse on the held-out logs or blocks than the start
+    (:attr:`held_out_worse`): values that fit only the tuning data are not
+    written as a parameter file to use.
+    """
 
     bounds: BoundsEstimate | None
     search: TuneResult | None
     params: Params
     output: object | None
     corrections: dict = None  # type: ignore[assignment]  # by log: its SensorCorrections
+
+    @property
+    def held_out_worse(self) -> bool:
+        """Whether the search's tuned values score worse than the start on the held-out data."""
+        r = self.search
+        return bool(r is not None and r.holdout_start is not None and r.holdout_best is not None
+                    and r.holdout_best > r.holdout_start)  # fmt: skip
 
     def format(self) -> str:
         """A readable summary (first a line per log and input whose offset or delay was undone)."""
@@ -58,9 +71,9 @@ class TuneReport:
                 f"  {'tuning':10} {fmt(r.objective_start):>12} {fmt(r.objective_best):>12}",
                 f"  {'held-out':10} {fmt(r.holdout_start):>12} {fmt(r.holdout_best):>12}",
             ]
-            if r.holdout_start is not None and r.holdout_best is not None and r.holdout_best > r.holdout_start:
+            if self.held_out_worse:
                 lines.append("  the tuned values do worse on the held-out data than the start: they fit the tuning "
-                             "data, do not use them")  # fmt: skip
+                             "data, do not use them (no parameter file written)")  # fmt: skip
             if not r.objective_best < r.objective_start:
                 lines.append(f"  no candidate did better than the start on the tuning data: [{r.table}] is kept as it was")
             lines += [f"  {k:8} {r.start[k]:12.5g} -> {r.best[k]:.5g}" for k in r.best]
@@ -131,8 +144,8 @@ def tune_files(
         r = search(logs, current, method=method, settings=search_settings, holdout_logs=hold,
                    rng=np.random.default_rng(search_settings.seed), lower=floor, progress=progress)  # fmt: skip
         current = r.params
-    written = None
-    if output is not None:
-        written = write_text(output, current.to_toml(), inputs=[*paths, *holdout_paths])
-    return TuneReport(bounds=b, search=r, params=current, output=written,
-                      corrections={name: c for name, (_, c) in corrected.items()})
+    report = TuneReport(bounds=b, search=r, params=current, output=None,
+                        corrections={name: c for name, (_, c) in corrected.items()})  # fmt: skip
+    if output is not None and not report.held_out_worse:
+        report = replace(report, output=write_text(output, current.to_toml(), inputs=[*paths, *holdout_paths]))
+    return report
