@@ -499,7 +499,7 @@ def _gap_shifts(span: Span, facts: TimeFacts) -> tuple[np.ndarray, np.ndarray]:
     (sample indices) and the cumulative time moved back from each [s].
     """
     dt = facts.step
-    pairs = [(r, g) for r, g in zip(facts.restarts, facts.gap_steps) if span.start < r < span.stop]
+    pairs = [(r, end - start) for r, (start, end) in zip(facts.restarts, facts.gaps) if span.start < r < span.stop]
     if not pairs or not math.isfinite(dt):
         return np.empty(0, dtype=np.intp), np.empty(0)
     starts = np.array([r for r, _ in pairs], dtype=np.intp)

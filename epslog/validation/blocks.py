@@ -61,14 +61,8 @@ class TimeFacts:
     step: float
     window: Span
     segments: dict[str, Span] = field(default_factory=dict)
-    #: The step before each restart [s] (the gap's length), in the order of ``restarts``.
-    gap_steps: tuple[float, ...] = ()
-    #: The time of each restart's sample [s] (where its gap ends), in the order of ``restarts``.
-    gap_ends: tuple[float, ...] = ()
-
-    def gaps(self) -> list[tuple[float, float]]:
-        """Each gap as ``(start, end)`` [s], in the log's time."""
-        return [(end - step, end) for step, end in zip(self.gap_steps, self.gap_ends)]
+    #: The step before each restart, ``(start, end)`` [s] in the log's time (the gap), in the order of ``restarts``.
+    gaps: tuple[tuple[float, float], ...] = ()
 
 
 class _Steps:
@@ -200,7 +194,7 @@ def scan_time(time_blocks: Callable[[], Iterator[np.ndarray]], *, n: int, skip: 
             floor = 0.5 * median(steps)
         if candidates is not None and floor is not None:
             big = np.flatnonzero(steps > gap_factor * floor)
-            candidates.append((base + 1 + big, steps[big], ext[big + 1]))
+            candidates.append((base + 1 + big, ext[big], ext[big + 1]))
             if sum(c[0].size for c in candidates) > GAP_CANDIDATES:
                 candidates = None  # too many: the second pass finds the gaps
         for name, acc in spans.items():
@@ -212,14 +206,14 @@ def scan_time(time_blocks: Callable[[], Iterator[np.ndarray]], *, n: int, skip: 
     settled = [acc.plan() for acc in spans.values()]
     period = median(sampled[:taken]) if taken else math.nan
     if candidates is not None and (floor is None or not period < floor) and all(settled):
-        gaps = [(i[s > gap_factor * period], s[s > gap_factor * period], e[s > gap_factor * period])
-                for i, s, e in candidates]  # fmt: skip
-        facts.restarts = tuple(np.concatenate([g[0] for g in gaps]).tolist()) if gaps else ()
-        facts.gap_steps = tuple(np.concatenate([g[1] for g in gaps]).tolist()) if gaps else ()
-        facts.gap_ends = tuple(np.concatenate([g[2] for g in gaps]).tolist()) if gaps else ()
+        restarts, gaps = [], []
+        for i, start, end in candidates:
+            big = end - start > gap_factor * period  # the steps, as the scan computed them
+            restarts.extend(i[big].tolist())
+            gaps.extend(zip(start[big].tolist(), end[big].tolist()))
+        facts.restarts, facts.gaps = tuple(restarts), tuple(gaps)
     else:
-        facts.restarts, facts.gap_steps, facts.gap_ends = _second_pass(scan, time_blocks, skip, segments,
-                                                                       gap_factor * period)  # fmt: skip
+        facts.restarts, facts.gaps = _second_pass(scan, time_blocks, skip, segments, gap_factor * period)
     facts.step = spans[""].median()
     for name, span in [("window", facts.window), *facts.segments.items()]:
         acc = spans[name]
@@ -257,21 +251,19 @@ class _Scan:
 
 
 def _second_pass(scan: _Scan, time_blocks, skip: float, segments: Sequence[Segment], threshold: float) -> tuple:
-    """The gaps (the samples after steps longer than ``threshold``, and those steps), and the medians' bins' values,
-    read again."""
+    """The gaps (the samples after steps longer than ``threshold``, and those steps' ``(start, end)``), and the
+    medians' bins' values, read again."""
     restarts: list[int] = []
-    gap_steps: list[float] = []
-    gap_ends: list[float] = []
+    gaps: list[tuple[float, float]] = []
     unsettled = {name: acc for name, acc in scan.spans.items() if acc.count and not acc.values}
     for base, ext, steps in scan.blocks(time_blocks, skip, segments):
         big = np.flatnonzero(steps > threshold)
         restarts.extend((base + 1 + big).tolist())
-        gap_steps.extend(steps[big].tolist())
-        gap_ends.extend(ext[big + 1].tolist())
+        gaps.extend(zip(ext[big].tolist(), ext[big + 1].tolist()))
         for name, acc in unsettled.items():
             lo, hi = scan.limits.get(name, (-math.inf, math.inf))
             acc.second(steps[(ext[:-1] >= lo) & (ext[1:] <= hi)])
-    return tuple(restarts), tuple(gap_steps), tuple(gap_ends)
+    return tuple(restarts), tuple(gaps)
 
 
 def _span_facts(facts: TimeFacts, ext: np.ndarray, base: int, limits) -> None:
@@ -490,8 +482,8 @@ def memory_facts(log: Log, settings: ValidationSettings, *, source: str, spans: 
     facts = TimeFacts(n=n, t0=float(t[0]), t_end=float(t[-1]), restarts=restarts,
                       step=median(steps) if steps.size else math.nan, window=Span(),
                       segments={s.name: Span() for s in settings.segments},
-                      gap_steps=tuple(float(steps[r - 1]) if 0 < r < n else 0.0 for r in restarts),
-                      gap_ends=tuple(float(t[r]) if 0 < r < n else float(t[0]) for r in restarts))  # fmt: skip
+                      gaps=tuple((float(t[r - 1]), float(t[r])) if 0 < r < n else (float(t[0]),) * 2
+                                 for r in restarts))  # fmt: skip
     first = int(np.searchsorted(t, float(t[0]) + settings.skip, "left"))
     facts.window = _span_of(t, first, n, spans)
     for seg in settings.segments:

@@ -373,7 +373,7 @@ def _result(found: Findings, kept: dict, blocks: LogBlocks, *, params: Params, m
         traces={q: Trace(time=t, estimate=e, reference=r) for q, (t, e, r) in found.traces.items()},
         estimates=kept.get("estimates"), reference_set=refs if blocks.whole is not None else None,
         residuals=found.residuals, sensors=sensors[0], delays=sensors[1], channels=channels, diagnosis=diagnosis,
-        gaps=facts.gaps(),
+        gaps=list(facts.gaps),
     )  # fmt: skip
 
 
