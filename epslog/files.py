@@ -141,10 +141,14 @@ def excerpt(value, *, width: int = EXCERPT_CHARS) -> str:
     A string is quoted (``'abc'``), anything else is its ``repr`` (``True``,
     ``[1, 2]``); either is cut at ``width`` with an ellipsis.
     """
-    text = value.strip() if isinstance(value, str) else repr(value)
-    text = "".join(c if c.isprintable() else "?" for c in text[: 4 * width])
-    text = text if len(text) <= width else text[: width - 1] + "\u2026"
+    text = _printable(value.strip() if isinstance(value, str) else repr(value), width)
     return repr(text) if isinstance(value, str) else text
+
+
+def _printable(text: str, width: int) -> str:
+    """``text`` with every unprintable character as ``?``, cut at ``width`` characters with an ellipsis."""
+    text = "".join(c if c.isprintable() else "?" for c in text[: 4 * width])
+    return text if len(text) <= width else text[: width - 1] + "\u2026"
 
 
 _TOML_AT = re.compile(r"^(.*?)\s*\(at line (\d+), column (\d+)\)\s*$", re.S)
@@ -164,9 +168,7 @@ def toml_error(exc: Exception) -> str:
     else:
         m = _TOML_AT_END.match(message)
         where, reason = ("the end of the file", m.group(1)) if m is not None else ("", message)
-    reason = "".join(c if c.isprintable() else "?" for c in reason.strip())
-    if len(reason) > EXCERPT_CHARS:
-        reason = reason[: EXCERPT_CHARS - 1] + "\u2026"
+    reason = _printable(reason.strip(), EXCERPT_CHARS)
     return f"{where}: {reason}" if where else reason
 
 
