@@ -67,12 +67,9 @@ def case_log(case: str, sim):
 
 
 def errors(est, log) -> tuple[float, float]:
-    late = log.time >= log.time[0] + 1.0
-    out = []
-    for q, truth in (("driver_torque", "driver_torque"), ("rack_force", "rack_force_true")):
-        x, y = getattr(est, q)[late], log[truth][late]
-        out.append(100 * float(np.sqrt(np.mean((x - y) ** 2)) / np.max(np.abs(y))))
-    return out[0], out[1]
+    from epslog.testing.truth import truth_errors_pct
+
+    return truth_errors_pct(est, log, after=log.time[0] + 1.0)
 
 
 def main() -> list[dict]:

@@ -28,6 +28,7 @@ from epslog.references.sensors import correct_log
 from epslog.references.settings import HandsOff, SensorSettings
 from epslog.sim import SimulationSettings, simulate
 from epslog.sim.sensors import MEASURED
+from epslog.testing.truth import truth_errors_pct
 
 ROOT = Path(__file__).resolve().parent.parent
 TRUTH = load_params(ROOT / "sample_logs" / "vehicle_b" / "truth.toml")
@@ -35,12 +36,7 @@ METHODS = ("implicit", "euler", "kalman", "smoother")
 
 
 def errors(log: Log, params, method: str) -> tuple[float, float]:
-    est = estimate(log, params, method=method)
-    sel = log.time >= 1.0
-    out = []
-    for e, truth in ((est.driver_torque, log["driver_torque"]), (est.rack_force, log["rack_force_true"])):
-        out.append(100 * float(np.sqrt(np.mean((e[sel] - truth[sel]) ** 2))) / float(np.max(np.abs(truth[sel]))))
-    return out[0], out[1]
+    return truth_errors_pct(estimate(log, params, method=method), log, after=1.0)
 
 
 def late(log: Log, channel: str, delay: float) -> Log:

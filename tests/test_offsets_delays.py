@@ -33,6 +33,7 @@ from epslog.params import default_params, load_params
 from epslog.references.sensors import correct_log, estimate_delays
 from epslog.references.settings import HandsOff, SensorSettings
 from epslog.sim import simulate
+from epslog.testing.truth import truth_errors_pct
 from epslog.validation import validate_log
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -67,12 +68,7 @@ WINDOWS = SensorSettings(hands_off=tuple(HandsOff(start=a, end=b) for a, b in RE
 
 def rmse_pct(log: Log, params, method: str) -> tuple[float, float]:
     """RMSE of the driver torque and rack force after the first second, in % of the truth's peak."""
-    est = estimate(log, params, method=method)
-    sel = log.time >= 1.0
-    out = []
-    for e, truth in ((est.driver_torque, log["driver_torque"]), (est.rack_force, log["rack_force_true"])):
-        out.append(100 * float(np.sqrt(np.mean((e[sel] - truth[sel]) ** 2))) / float(np.max(np.abs(truth[sel]))))
-    return out[0], out[1]
+    return truth_errors_pct(estimate(log, params, method=method), log, after=1.0)
 
 
 def test_the_offset_is_found_in_the_hands_off_windows_and_the_errors_come_back(release):
