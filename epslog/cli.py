@@ -636,20 +636,19 @@ def batch(paths, reports, jobs: int | None, log_timeout: float | None, baseline:
     from .errors import Interrupted
 
     try:
-        _batch(paths, reports, (jobs, log_timeout), baseline, regression_tol, compare_metrics, cluster, settings,
+        _batch(paths, reports, jobs, log_timeout, baseline, regression_tol, compare_metrics, cluster, settings,
                gates, params_path, method, read)  # fmt: skip
     except Interrupted as exc:  # stopped before the reports were renamed into place (they are all or none)
         exc.detail = exc.detail or "no report written"
         raise
 
 
-def _batch(paths, reports, jobs_and_timeout, baseline, regression_tol, compare_metrics, cluster, settings, gates,
+def _batch(paths, reports, jobs, log_timeout, baseline, regression_tol, compare_metrics, cluster, settings, gates,
            params_path, method, read) -> None:  # fmt: skip
     """The body of ``batch``."""
     from .batch.workers import start_server
     from .runtime.workers import can_fork
 
-    jobs, log_timeout = jobs_and_timeout
     if cluster is None and not can_fork():
         start_server()  # the workers' fork server loads epslog while this process does its own imports
     from .api import run_batch
