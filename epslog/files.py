@@ -267,14 +267,19 @@ def _temp_beside(out: Path) -> Path:
 
 
 @contextlib.contextmanager
-def atomic_path(out: str | Path, *, inputs: Iterable[str | Path] = ()) -> Iterator[Path]:
+def atomic_path(out: str | Path, *, inputs: Iterable[str | Path] = (), into: str | Path | None = None) -> Iterator[Path]:
     """Yield a temporary path beside ``out``; rename it to ``out`` if the block succeeds.
 
     On any exception the temporary file is removed and ``out`` is untouched,
-    so a reader never sees a half-written file.
+    so a reader never sees a half-written file.  ``into``: a temporary file
+    that the caller renames to ``out`` together with its other outputs
+    (:func:`atomic_paths`), yielded as it is, its errors left to the caller.
     """
     from .runtime.interrupts import held_signals
 
+    if into is not None:
+        yield Path(into)
+        return
     out = Path(out)
     check_not_input(out, inputs)
     made: list[Path] = []

@@ -34,7 +34,6 @@ run document and a warning say so, with the bucket's length.
 
 from __future__ import annotations
 
-import contextlib
 import os
 import uuid
 from collections.abc import Iterable, Mapping, Sequence
@@ -365,7 +364,7 @@ class RrdWriter:
         self._ns = time_ns(time).astype("timedelta64[ns]")
         self._id = recording_id
         self._blueprint = (tuple(panels), tuple(documents))
-        self._atomic = atomic_path(path, inputs=inputs) if into is None else contextlib.nullcontext(Path(into))
+        self._atomic = atomic_path(path, inputs=inputs, into=into)
         self._rec = None
 
     def __enter__(self) -> RrdWriter:

@@ -96,7 +96,7 @@ def open_table(
                         for n in names])  # fmt: skip
     if metadata and suffix == ".parquet":
         schema = schema.with_metadata({str(k): str(v) for k, v in metadata.items()})
-    with atomic_path(path, inputs=inputs) if into is None else contextlib.nullcontext(Path(into)) as tmp:
+    with atomic_path(path, inputs=inputs, into=into) as tmp:
         if suffix == ".parquet":
             import pyarrow.parquet as pq
 
