@@ -298,10 +298,10 @@ def atomic_path(out: str | Path, *, inputs: Iterable[str | Path] = (), into: str
         raise
 
 
-def write_text(path: str | Path, text: str, *, inputs: Iterable[str | Path] = ()) -> Path:
-    """Write ``text`` (UTF-8) to ``path`` atomically, never over one of ``inputs``."""
+def write_text(path: str | Path, text: str, *, inputs: Iterable[str | Path] = (), into: str | Path | None = None) -> Path:
+    """Write ``text`` (UTF-8) to ``path`` atomically, never over one of ``inputs`` (``into``: see :func:`atomic_path`)."""
     path = Path(path)
-    with atomic_path(path, inputs=inputs) as tmp:
+    with atomic_path(path, inputs=inputs, into=into) as tmp:
         tmp.write_text(text, encoding="utf-8")
     return path
 
@@ -348,9 +348,9 @@ def _finite_only(value, path: str, found: list[str]):
     return value
 
 
-def write_json(path: str | Path, data, *, inputs: Iterable[str | Path] = ()) -> Path:
-    """Write ``data`` as :func:`json_text` atomically, never over one of ``inputs``."""
-    return write_text(path, json_text(data), inputs=inputs)
+def write_json(path: str | Path, data, *, inputs: Iterable[str | Path] = (), into: str | Path | None = None) -> Path:
+    """Write ``data`` as :func:`json_text` atomically, never over one of ``inputs`` (``into``: see :func:`atomic_path`)."""
+    return write_text(path, json_text(data), inputs=inputs, into=into)
 
 
 @contextlib.contextmanager

@@ -871,7 +871,7 @@ def identify_files(
     json_path : str or Path, optional
         The result in JSON form (``-`` for standard output is the caller's).
     """
-    from ..files import atomic_paths, json_text
+    from ..files import atomic_paths, write_json, write_text
     from ..io import read_log
     from ..io.inputs import check_command_outputs
 
@@ -883,9 +883,11 @@ def identify_files(
     names = [str(p) for p in paths]
     logs = [read_log(p, read) for p in paths]
     result = identify(logs, params, settings=settings, names=names)
-    texts = [(out, text()) for out, text in ((output, result.to_toml), (json_path, lambda: json_text(result.to_dict())))
-             if out is not None]  # fmt: skip
-    with atomic_paths([out for out, _ in texts], inputs=paths) as tmps:  # both files, or neither
-        for tmp, (_, text) in zip(tmps, texts):
-            tmp.write_text(text, encoding="utf-8")
+    outs = [out for out in (output, json_path) if out is not None]
+    with atomic_paths(outs, inputs=paths) as tmps:  # both files, or neither
+        into = dict(zip(outs, tmps))
+        if output is not None:
+            write_text(output, result.to_toml(), into=into[output])
+        if json_path is not None:
+            write_json(json_path, result.to_dict(), into=into[json_path])
     return result

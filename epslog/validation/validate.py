@@ -480,7 +480,7 @@ def _write_outputs(result: ValidationResult, log: Log | None, *, path, json_path
         if json_path is not None:
             result.write_json(json_path, inputs=[path], extra=extra)
         return
-    from ..files import atomic_paths, json_text
+    from ..files import atomic_paths, write_json
     from ..outputs.rrd import write_run_rrd
     from .result import metrics_markdown
 
@@ -491,7 +491,7 @@ def _write_outputs(result: ValidationResult, log: Log | None, *, path, json_path
             into=tmps[0],
         )  # fmt: skip
         if json_path is not None:
-            tmps[1].write_text(json_text({**result.to_dict(), **extra}), encoding="utf-8")
+            write_json(json_path, {**result.to_dict(), **extra}, into=tmps[1])
 
 
 def _validate_in_blocks(path, params: Params, *, method: str, settings: ValidationSettings,
