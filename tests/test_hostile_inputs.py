@@ -281,16 +281,16 @@ def test_excerpt_and_toml_error():
 
 def test_a_relative_dbc_is_found_beside_the_real_map_from_any_folder(tmp_path):
     """Maps in a configuration folder, DBC files in a shared one, the map linked from a third: all resolve."""
-    config, shared, work = tmp_path / "config", tmp_path / "shared", tmp_path / "work"
+    config, shared, work = tmp_path / "config", tmp_path / "dbc", tmp_path / "work"
     for folder in (config, shared, work):
         folder.mkdir()
     shutil.copy(FORMATS / "eps.dbc", shared / "eps.dbc")
-    (config / "can.toml").write_text((FORMATS / "can.toml").read_text().replace('"eps.dbc"', '"../shared/eps.dbc"'))
+    (config / "can.toml").write_text((FORMATS / "can.toml").read_text().replace('"eps.dbc"', '"../dbc/eps.dbc"'))
     (work / "can.toml").symlink_to(config / "can.toml")
     res = epslog("info", CAN_LOG, "--map", "can.toml", cwd=work)
     assert res.returncode == 0, res.stderr
     assert "4 messages of the DBC" in res.stdout
-    assert load_mapping(work / "can.toml").dbc == ((config / "../shared/eps.dbc"),)
+    assert load_mapping(work / "can.toml").dbc == ((config / "../dbc/eps.dbc"),)
 
 
 # ---------------------------------------------------------------------------

@@ -23,7 +23,7 @@ decoded signal, ``MESSAGE.SIGNAL``::
 
 A relative DBC path is relative to the folder the mapping file really is in
 (its symbolic links resolved), not to the working folder.  A map may name a
-DBC outside its folder (``../shared/eps.dbc``, an absolute path): in a CI
+DBC outside its folder (``../dbc/eps.dbc``, an absolute path): in a CI
 checkout the maps often live in a configuration folder and the DBC files in a
 shared one.  What a map names is read only as a DBC file
 (:func:`epslog.io.can.dbc.load_dbc`): a regular file of at most
