@@ -18,6 +18,7 @@ from pathlib import Path
 import click
 
 from .align.policies import FILL_POLICIES
+from .console import DETAIL, RESULT, STYLES, WARNING, Console, Progress, color_setting, console
 from .errors import EpslogError
 from .io.options import FORMAT_OPTIONS, ReadOptions
 from .observers.methods import DEFAULT_METHOD, METHODS
@@ -33,14 +34,24 @@ class CLIError(click.ClickException):
         super().__init__(message)
         self.exit_code = exit_code
 
+    def show(self, file=None) -> None:
+        """``Error: <message>`` on stderr, ``Error:`` in red where colour is on."""
+        click.echo(click.style("Error:", **STYLES["error"]) + f" {self.format_message()}", err=True)
+
 
 def reports_errors(func):
     """Turn library errors into one ``Error:`` line and a documented exit code."""
 
     @functools.wraps(func)
     def wrapper(*args, **kwargs):
+        import time
+
+        start = time.perf_counter()
         with _library_errors():
-            return func(*args, **kwargs)
+            value = func(*args, **kwargs)
+        console().echo(f"epslog {click.get_current_context().info_name}: done in {time.perf_counter() - start:.2f} s",
+                       level=DETAIL)  # fmt: skip
+        return value
 
     return wrapper
 
@@ -81,8 +92,35 @@ method_option = click.option(
 )
 
 
+def _count(step: int):
+    """A callback adding ``step`` times the count of ``-v`` or ``-q`` to the run's verbosity."""
+
+    def callback(ctx, param, value: int) -> None:
+        ctx.ensure_object(Console).verbosity += step * value  # the group's Console, which the command inherits
+
+    return callback
+
+
+def console_options(func):
+    """``-v``/``-q`` (repeatable) and ``--color/--no-color``: taken before the command's name and after it."""
+    func = click.option("-v", "--verbose", count=True, expose_value=False, callback=_count(1),
+                        help="Say more: how each log was read, how long it took.")(func)  # fmt: skip
+    func = click.option("-q", "--quiet", count=True, expose_value=False, callback=_count(-1),
+                        help="Say less: -q leaves out notes (what was written, gates that hold), -qq warnings "
+                             "too; results and errors are always printed.")(func)  # fmt: skip
+    return click.option("--color/--no-color", default=None, expose_value=False,
+                        callback=lambda ctx, param, value: _set_color(ctx, value),
+                        help="Colour the output [default: on a terminal, unless NO_COLOR is set].")(func)
+
+
+def _set_color(ctx, flag: bool | None) -> None:
+    if flag is not None or ctx.parent is None:  # a command's own flag overrides the one given before it
+        ctx.color = color_setting(flag)
+
+
 @click.group(context_settings={"help_option_names": ["-h", "--help"]})
 @click.version_option(__version__, prog_name="epslog")
+@console_options
 def cli() -> None:
     """Estimate driver torque, shaft velocity and rack force from EPS testbed logs.
 
@@ -90,6 +128,11 @@ def cli() -> None:
     3 the input cannot be processed, 4 an output cannot be written (or is
     one of the files the command reads: refused before any work),
     130 interrupted by SIGINT (Ctrl-C), 143 by SIGTERM.
+
+    Results go to standard output, everything else (notes, warnings,
+    errors, the progress line on a terminal) to standard error.
+    Shell completion: eval "$(_EPSLOG_COMPLETE=bash_source epslog)" in
+    ~/.bashrc (zsh_source, fish_source for the other shells).
     """
 
 
@@ -164,7 +207,7 @@ def _warnings_to_stderr():
 
         def show(message, category, filename, lineno, file=None, line=None):
             if issubclass(category, EpslogWarning):
-                click.echo(f"Warning: {message}", err=True)
+                console().echo(f"Warning: {message}", level=WARNING, style="warning")
             else:
                 shown(message, category, filename, lineno, file, line)
 
@@ -267,6 +310,7 @@ def _sensor_settings(hands_off):
 @spawn_option
 @_hands_off_option()
 @log_read_options
+@console_options
 @reports_errors
 def estimate(log: Path, output: Path | None, params_path: Path | None, method: str, rrd: Path | None,
              rrd_max_samples: int, spawn: bool, hands_off, read) -> None:
@@ -280,19 +324,35 @@ def estimate(log: Path, output: Path | None, params_path: Path | None, method: s
         result = estimate_file(log, output=output, params=params_path, method=method, rrd=target, read=read,
                                keep_estimates=target is not None, rrd_max_samples=rrd_max_samples,
                                sensors=_sensor_settings(hands_off))  # fmt: skip
+        out = console()
         for line in result.corrections.lines():
-            click.echo(line, err=True)
+            out.echo(line)
         log_ = result.log
+        for line in _read_lines(log_.metadata):
+            out.echo(f"{log}: {line}", level=DETAIL)
         written = ", ".join(str(p) for p in (output, target) if p is not None)
-        click.echo(f"{written}: {len(log_)} samples, {log_.duration:.3f} s, method {method}", err=True)
+        out.echo(f"{written}: {len(log_)} samples, {log_.duration:.3f} s, method {method}")
         if log_.restarts:
             from .log import gaps_line
 
-            click.echo(f"{written}: {gaps_line(log_.gaps())}", err=True)
+            out.echo(f"{written}: {gaps_line(log_.gaps())}")
         if result.clocks:
-            click.echo(f"{written}: {result.clocks}", err=True)
+            out.echo(f"{written}: {result.clocks}")
         if spawn:
             _open_viewer(target, folder)
+
+
+def _read_lines(metadata: dict) -> list[str]:
+    """How a log was read (``-v``): its format, where its time and each channel came from, at what rate."""
+    lines = [f"read as {metadata.get('format', '?')}"]
+    time = metadata.get("time") or {}
+    if time.get("label"):
+        lines.append(f"time: {time['label']} [{time.get('unit') or 's'}]")
+    rates = metadata.get("sample_rates") or {}
+    for name, channel in (metadata.get("channels") or {}).items():
+        rate = f", {rates[name]:.6g} Hz" if isinstance(rates.get(name), float) else ""
+        lines.append(f"{name}: {channel.get('source', '?')} [{channel.get('unit') or channel.get('si_unit')}]{rate}")
+    return lines
 
 
 @cli.command(short_help="Run the observers over LOG and open the Rerun viewer.")
@@ -300,6 +360,7 @@ def estimate(log: Path, output: Path | None, params_path: Path | None, method: s
 @params_option
 @method_option
 @log_read_options
+@console_options
 @reports_errors
 def view(log: Path, params_path: Path | None, method: str, read) -> None:
     """Run the observers over LOG and open the result in the Rerun viewer (desktop).
@@ -313,7 +374,7 @@ def view(log: Path, params_path: Path | None, method: str, read) -> None:
 
     with _viewer_recording(None, True, log) as (target, folder):
         estimate_file(log, params=params_path, method=method, rrd=target, read=read)
-        click.echo(f"{target}: opening the Rerun viewer", err=True)
+        console().echo(f"{target}: opening the Rerun viewer")
         _open_viewer(target, folder)
 
 
@@ -337,6 +398,7 @@ def view(log: Path, params_path: Path | None, method: str, read) -> None:
               help="Export the recording onto one raster of HZ by linear interpolation, as export tools do "
                    "(default: the profile's own export, if any).")
 @params_option
+@console_options
 @reports_errors
 def simulate(scenario: str, output: Path, seed: int, duration: float | None, noise_scale: float,
              sensors: str | None, resample: float | None, params_path: Path | None) -> None:
@@ -351,11 +413,12 @@ def simulate(scenario: str, output: Path, seed: int, duration: float | None, noi
     result = simulate_file(output, scenario=scenario, seed=seed, params=params_path, duration=duration,
                            noise_scale=noise_scale, sensors=sensors, resample=resample)  # fmt: skip
     clocks = f" on {result.clocks} clocks (read back onto the wheel velocity's)" if result.clocks > 1 else ""
-    click.echo(f"{output}: scenario {scenario}, {len(result.log)} samples{clocks}, seed {seed}", err=True)
+    console().echo(f"{output}: scenario {scenario}, {len(result.log)} samples{clocks}, seed {seed}")
 
 
 @cli.command("params", short_help="Print the parameter set as a TOML parameter file, with units.")
 @params_option
+@console_options
 @reports_errors
 def show_params(params_path: Path | None) -> None:
     """Print the effective parameter set as a TOML parameter file, each key's SI unit beside it.
@@ -491,6 +554,7 @@ _VALIDATE_HELP = """
 @rrd_max_option
 @spawn_option
 @log_read_options
+@console_options
 @reports_errors
 def validate(log: Path, json_path: Path | None, settings, gates, params_path: Path | None, method: str,
              rrd: Path | None, rrd_max_samples: int, spawn: bool, read) -> None:
@@ -511,12 +575,12 @@ def validate(log: Path, json_path: Path | None, settings, gates, params_path: Pa
                                rrd_max_samples=rrd_max_samples, json_path=None if text else json_path,
                                gates=gates)  # fmt: skip
         results = evaluate_gates(gates, result)
-        click.echo(result.format_table(), err=text)
+        console().echo(result.format_table(), level=RESULT, err=text)
         if text:
             _json_out(json_path, result, log, {"gates": [g.to_dict() for g in results]})
         for g in results:
             if not g.failed:
-                click.echo(f"gate ok: {g.message}", err=text)
+                console().echo(f"gate ok: {g.message}", err=text)
         if spawn:  # after the metrics: a viewer that cannot start does not hide them
             _open_viewer(target, folder)
     _fail_on([(None, g) for g in results])
@@ -543,7 +607,7 @@ def _fail_on(checked) -> None:
     """Print the gates that failed, ``(method or None, GateResult)`` pairs, and exit 1 if any did."""
     failed = [(m, g) for m, g in checked if g.failed]
     for m, g in failed:
-        click.echo(f"Gate failed{f' ({m})' if m else ''}: {g.message}", err=True)
+        console().echo(f"Gate failed{f' ({m})' if m else ''}: {g.message}", level=RESULT, err=True, style="fail")
     if failed:
         raise click.exceptions.Exit(1)
 
@@ -555,21 +619,14 @@ def _validate_all(log: Path, json_path: Path | None, gates, **options) -> None:
 
     comparison = compare_file(log, **options)
     text = _text_stream(json_path)
-    click.echo(comparison.format_table(), err=text)
+    console().echo(comparison.format_table(), level=RESULT, err=text)
     checked = {m: evaluate_gates(gates, r) for m, r in comparison.results.items()}
     _json_out(json_path, comparison, log, {"gates": {m: [g.to_dict() for g in gs] for m, gs in checked.items()}})
     for m, gs in checked.items():
         for g in gs:
             if not g.failed:
-                click.echo(f"gate ok ({m}): {g.message}", err=text)
+                console().echo(f"gate ok ({m}): {g.message}", err=text)
     _fail_on([(m, g) for m, gs in checked.items() for g in gs])
-
-
-def _progress_wanted() -> bool:
-    import os
-    import sys
-
-    return sys.stderr.isatty() and not os.environ.get("CI")
 
 
 def _log_timeout(ctx, param, value: str | None) -> float | None:
@@ -607,7 +664,10 @@ def _log_timeout(ctx, param, value: str | None) -> float | None:
                   + _VALIDATE_HELP)  # fmt: skip
 @click.argument("paths", nargs=-1, required=True)
 @click.option("--report", "reports", multiple=True, required=True, type=click.Path(dir_okay=False, path_type=Path),
-              help="Report to write: .json, .md, .xml (JUnit) or .html (repeatable).")
+              help="Report to write: .json, .md, .xml (JUnit) or .html (repeatable); '-': print it on stdout "
+                   "(in --report-format), and each log's lines and the summary on stderr.")
+@click.option("--report-format", type=click.Choice(("json", "md", "xml")), default=None,
+              help="The format of the report printed for --report - [default: json].")
 @click.option("-j", "--jobs", type=click.IntRange(min=1), default=None,
               help="Worker processes [default: the number of cores]. Each log runs in one, even with --jobs 1: "
                    "a log whose reader crashes the process or hangs is that log's error, and the batch goes on.")
@@ -630,17 +690,30 @@ def _log_timeout(ctx, param, value: str | None) -> float | None:
                    "absolute paths and have epslog installed). --jobs is then ignored.")
 @_validation_options
 @log_read_options
+@console_options
 @reports_errors
-def batch(paths, reports, jobs: int | None, log_timeout: float | None, baseline: Path | None, regression_tol: float,
-          compare_metrics, cluster: str | None, settings, gates, params_path: Path | None, method: str, read) -> None:
+def batch(paths, reports, report_format: str | None, jobs: int | None, log_timeout: float | None,
+          baseline: Path | None, regression_tol: float, compare_metrics, cluster: str | None, settings, gates,
+          params_path: Path | None, method: str, read) -> None:  # fmt: skip
     from .errors import Interrupted
 
     try:
-        _batch(paths, reports, jobs, log_timeout, baseline, regression_tol, compare_metrics, cluster, settings,
-               gates, params_path, method, read)  # fmt: skip
+        _batch(paths, _report_targets(reports, report_format), jobs, log_timeout, baseline, regression_tol,
+               compare_metrics, cluster, settings, gates, params_path, method, read)  # fmt: skip
     except Interrupted as exc:  # stopped before the reports were renamed into place (they are all or none)
         exc.detail = exc.detail or "no report written"
         raise
+
+
+def _report_targets(reports, report_format: str | None) -> list[tuple[Path, str]]:
+    """``--report`` values as ``(path, suffix)``; ``-`` (at most one) takes ``--report-format``'s suffix."""
+    stdout = [r for r in reports if str(r) == "-"]
+    if len(stdout) > 1:
+        raise click.BadParameter("'-' (standard output) can take one report only", param_hint="'--report'")
+    if report_format is not None and not stdout:
+        raise click.BadParameter("applies to '--report -' only (a file's format is its suffix)",
+                                 param_hint="'--report-format'")  # fmt: skip
+    return [(r, f".{report_format or 'json'}" if str(r) == "-" else r.suffix.lower()) for r in reports]
 
 
 def _batch(paths, reports, jobs, log_timeout, baseline, regression_tol, compare_metrics, cluster, settings, gates,
@@ -655,14 +728,16 @@ def _batch(paths, reports, jobs, log_timeout, baseline, regression_tol, compare_
     from .batch.reports import REPORT_SUFFIXES, write_reports
     from .batch.settings import DEFAULT_COMPARE, BatchSettings
 
-    for report in reports:
-        if report.suffix.lower() not in REPORT_SUFFIXES:
+    for report, suffix in reports:
+        if suffix not in REPORT_SUFFIXES:
             raise click.BadParameter(f"{report}: unknown report format '{report.suffix}' "
                                      f"(use {', '.join(REPORT_SUFFIXES)})", param_hint="'--report'")  # fmt: skip
     from .io.inputs import BASELINE
 
+    stdout = next((suffix for report, suffix in reports if str(report) == "-"), None)
+    files = [report for report, _ in reports if str(report) != "-"]
     # a log named on its own (a folder's or a glob's have log suffixes, never a report's)
-    _check_outputs(reports, logs=[p for p in paths if Path(p).is_file()], params=params_path, read=read,
+    _check_outputs(files, logs=[p for p in paths if Path(p).is_file()], params=params_path, read=read,
                    others=[(BASELINE, baseline)])  # fmt: skip
     try:
         batch_settings = BatchSettings(method=method, validation=settings, read=read, gates=gates, jobs=jobs,
@@ -671,58 +746,72 @@ def _batch(paths, reports, jobs, log_timeout, baseline, regression_tol, compare_
                                        log_timeout=log_timeout)  # fmt: skip
     except EpslogError as exc:
         raise click.BadParameter(str(exc), param_hint="'--compare'" if "metric" in str(exc) else None) from None
-    bar = None
-    if _progress_wanted():
+    out = console()
+    out.results_to_stderr = stdout is not None
+    if out.progress_wanted():
         from .batch.logs import collect_logs
 
         found, unmatched = collect_logs(paths, skipped=[])
-        bar = click.progressbar(length=len(found) + len(unmatched), label="validating",
-                                file=click.get_text_stream("stderr"))  # fmt: skip
+        out.progress = Progress(total=len(found) + len(unmatched), label="validating")
+        out.progress.draw()
 
     def progress(outcome) -> None:  # each log's lines as it finishes: a job cut short shows how far it got
+        if out.progress is not None:
+            out.progress.done += 1  # drawn again below the log's lines
         _print_outcome(outcome)
-        if bar is not None:
-            bar.update(1)
 
-    with bar if bar is not None else contextlib.nullcontext():
+    try:
         result = run_batch(paths, params=params_path, settings=batch_settings, progress=progress)
+    finally:
+        if out.progress is not None:
+            out.progress.clear()
+            out.progress = None
     if result.skipped:
         names = ", ".join(result.skipped[:5]) + (f" and {len(result.skipped) - 5} more" if len(result.skipped) > 5
                                                   else "")  # fmt: skip
         n = len(result.skipped)
-        click.echo(f"skipped {n} file{'' if n == 1 else 's'} written by epslog (estimates, not logs): {names}")
+        out.echo(f"skipped {n} file{'' if n == 1 else 's'} written by epslog (estimates, not logs): {names}")
     _print_regressions(result)
-    write_reports(reports, result, inputs=[baseline] if baseline else [])  # every one or none
-    for report in reports:
-        click.echo(f"wrote {report}", err=True)
-    click.echo(result.summary())
+    write_reports(files, result, inputs=[baseline] if baseline else [])  # every one or none
+    for report in files:
+        out.echo(f"wrote {report}")
+    out.echo(result.summary(), level=RESULT)
+    if stdout is not None:
+        from .batch.reports import render_report
+
+        click.echo(render_report(result, stdout), nl=False)
     if result.exit_code:
         raise click.exceptions.Exit(result.exit_code)
 
 
 def _print_outcome(o) -> None:
     """The lines of one log of a batch (click.echo flushes each)."""
+    out = console()
     for w in o.warnings:
-        click.echo(f"Warning: {w}", err=True)
+        out.echo(f"Warning: {w}", level=WARNING, style="warning")
     if o.status == "error":
-        click.echo(f"ERROR {o.error if o.error.startswith(o.path) else f'{o.path}: {o.error}'}")
+        out.echo(f"ERROR {o.error if o.error.startswith(o.path) else f'{o.path}: {o.error}'}", level=RESULT,
+                 style="error")  # fmt: skip
     else:
-        click.echo(f"{'pass ' if o.status == 'passed' else 'FAIL '} {o.path}")
+        passed = o.status == "passed"
+        out.echo(f"{'pass ' if passed else 'FAIL '} {o.path}", level=RESULT, style="pass" if passed else "fail")
         for g in o.failed_gates:
-            click.echo(f"      gate failed: {g.message}")
+            out.echo(f"      gate failed: {g.message}", level=RESULT)
+    out.echo(f"{o.path}: {o.seconds:.2f} s", level=DETAIL)
 
 
 def _print_regressions(result) -> None:
     """One line per log and quantity that regressed against the baseline, listing its metrics."""
     if result.baseline is not None:
         for line in result.baseline.lines():
-            click.echo(f"REGRESSION {line}")
+            console().echo(f"REGRESSION {line}", level=RESULT, style="regression")
 
 
 @cli.command(short_help="Describe LOG: its channels, units, rates, gaps, mapping.")
 @click.argument("log", type=click.Path(path_type=Path))
 @click.option("--json", "as_json", is_flag=True, help="Print the report as JSON.")
 @log_read_options
+@console_options
 @reports_errors
 def info(log: Path, as_json: bool, read) -> None:
     """Describe LOG: its channels (or topics and fields), units, rates, spans, gaps,
@@ -733,7 +822,7 @@ def info(log: Path, as_json: bool, read) -> None:
     from .api import describe_file
 
     report = describe_file(log, read)
-    click.echo(report.to_json() if as_json else report.to_text())
+    console().echo(report.to_json() if as_json else report.to_text(), level=RESULT)
 
 
 @cli.command(short_help="Choose the observer parameters: --bounds, --search or both.")
@@ -775,6 +864,7 @@ def info(log: Path, as_json: bool, read) -> None:
 @params_option
 @method_option
 @log_read_options
+@console_options
 @reports_errors
 def tune(logs, bounds, search_, margin, percentile, vary, budget, time_limit, holdout, holdout_logs, skip,
          population, jobs, seed, below_bounds, output, hands_off, params_path, method, read) -> None:
@@ -790,22 +880,26 @@ def tune(logs, bounds, search_, margin, percentile, vary, budget, time_limit, ho
     search_settings = SearchSettings(vary=keys, budget=budget, time_limit=time_limit, holdout=holdout, skip=skip,
                                      population=population, jobs=jobs or default_jobs(), seed=seed,
                                      below_bounds=below_bounds) if search_ else None  # fmt: skip
-    bar = None
+    out = console()
     progress = None
-    if search_ and _progress_wanted():
-        bar = click.progressbar(length=budget, label="tuning", file=None)
+    if search_ and out.progress_wanted():
+        out.progress = Progress(total=budget, label="tuning")
 
         def progress(done, best):
-            bar.update(done - bar.pos)
+            out.progress.advance(done - out.progress.done)
 
-    with bar if bar is not None else contextlib.nullcontext():
+    try:
         report = tune_files(logs, bounds=bounds_settings, search_settings=search_settings, params=params_path,
                             method=method, holdout_paths=holdout_logs, read=read, output=output,
                             progress=progress, sensors=_sensor_settings(hands_off))  # fmt: skip
-    click.echo(report.format())
+    finally:
+        if out.progress is not None:
+            out.progress.clear()
+            out.progress = None
+    out.echo(report.format(), level=RESULT)
     if output is not None and report.held_out_worse:  # the held-out check is the search's gate
-        click.echo(f"Gate failed: the tuned values do worse on the held-out data than the start: {output} not "
-                   "written (keep the start values)", err=True)  # fmt: skip
+        out.echo(f"Gate failed: the tuned values do worse on the held-out data than the start: {output} not "
+                 "written (keep the start values)", level=RESULT, err=True, style="fail")  # fmt: skip
         raise click.exceptions.Exit(1)
 
 
@@ -827,6 +921,7 @@ def tune(logs, bounds, search_, margin, percentile, vary, budget, time_limit, ho
               help="Also write the result as JSON ('-' for standard output).")
 @params_option
 @log_read_options
+@console_options
 @reports_errors
 def identify(logs, output, hands_off, fix, no_friction, write_bounds, deriv_window, json_path, params_path,
              read) -> None:
@@ -844,10 +939,11 @@ def identify(logs, output, hands_off, fix, no_friction, write_bounds, deriv_wind
     to_stdout = _text_stream(json_path)
     result = identify_files(logs, params=params_path, settings=settings, read=read, output=output,
                             json_path=None if to_stdout else json_path)  # fmt: skip
+    out = console()
     for line in result.warnings:
-        click.echo(f"Warning: {line}", err=True)
-    click.echo(result.format(), err=to_stdout)
-    click.echo(f"{output}: parameters written", err=True)
+        out.echo(f"Warning: {line}", level=WARNING, style="warning")
+    out.echo(result.format(), level=RESULT, err=to_stdout)
+    out.echo(f"{output}: parameters written")
     if to_stdout:
         from .files import json_text
 

@@ -167,21 +167,6 @@ def test_cli_batch_usage_errors(logs, tmp_path, args, message):
     assert not list(tmp_path.iterdir())
 
 
-def test_progress_bar_only_on_a_terminal_outside_ci(monkeypatch):
-    import sys
-
-    from epslog.cli import _progress_wanted
-
-    monkeypatch.setattr(sys.stderr, "isatty", lambda: True, raising=False)
-    monkeypatch.delenv("CI", raising=False)
-    assert _progress_wanted()
-    monkeypatch.setenv("CI", "true")
-    assert not _progress_wanted()
-    monkeypatch.delenv("CI")
-    monkeypatch.setattr(sys.stderr, "isatty", lambda: False, raising=False)
-    assert not _progress_wanted()
-
-
 def test_warnings_of_a_log_are_kept_with_it(tmp_path):
     import shutil
 

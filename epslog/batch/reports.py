@@ -74,9 +74,8 @@ def write_reports(paths: Sequence[str | Path], batch, *, inputs: Iterable[str | 
     Raises as :func:`write_report` does.
     """
     paths = [Path(p) for p in paths]
-    renderers = {".json": render_json, ".md": render_markdown, ".xml": render_junit, ".html": render_html}
     for path in paths:
-        if path.suffix.lower() not in renderers:
+        if path.suffix.lower() not in REPORT_SUFFIXES:
             raise OptionError(f"{path}: unknown report format '{path.suffix}' (use {', '.join(REPORT_SUFFIXES)})")
     from ..io.inputs import command_inputs
 
@@ -87,12 +86,21 @@ def write_reports(paths: Sequence[str | Path], batch, *, inputs: Iterable[str | 
         protected.append(batch.baseline.baseline)
     with atomic_paths(paths, inputs=protected, detail="every report written") as tmps:
         for path, tmp in zip(paths, tmps):
-            text = renderers[path.suffix.lower()](batch)
+            text = render_report(batch, path.suffix)
             try:
                 tmp.write_text(text, encoding="utf-8")
             except OSError as exc:
                 raise OutputError(f"{path}: cannot write: {exc.strerror or exc}") from None
     return paths
+
+
+def render_report(batch, suffix: str) -> str:
+    """The text of ``batch``'s report in the format of ``suffix`` (one of :data:`REPORT_SUFFIXES`)."""
+    renderers = {".json": render_json, ".md": render_markdown, ".xml": render_junit, ".html": render_html}
+    try:
+        return renderers[suffix.lower()](batch)
+    except KeyError:
+        raise OptionError(f"unknown report format '{suffix}' (use {', '.join(REPORT_SUFFIXES)})") from None
 
 
 # ---------------------------------------------------------------------------
