@@ -22,6 +22,7 @@ from .console import DETAIL, RESULT, STYLES, WARNING, Console, Progress, color_s
 from .errors import EpslogError
 from .io.options import FORMAT_OPTIONS, ReadOptions
 from .observers.methods import DEFAULT_METHOD, METHODS
+from .runtime import limits
 from .sim.scenarios import SCENARIOS
 from .sim.sensors import profiles_help
 from .version import __version__
@@ -145,7 +146,7 @@ rrd_option = click.option(
 #: As epslog.outputs.rrd.DEFAULT_MAX_SAMPLES (a test checks): the CLI does not import numpy to show its help.
 RRD_MAX_SAMPLES = 4_000_000
 rrd_max_option = click.option(
-    "--rrd-max-samples", type=click.IntRange(min=100), default=RRD_MAX_SAMPLES, show_default=True, metavar="N",
+    "--rrd-max-samples", type=click.IntRange(min=100, max=limits.MAX_RRD_SAMPLES), default=RRD_MAX_SAMPLES, show_default=True, metavar="N",
     help="Longest log the recording holds sample by sample; a longer one is recorded as an overview: of each "
          "of N/6 buckets, the samples where each series has its minimum and maximum (every peak kept), as the "
          "recording's run document and a warning say.",
@@ -245,7 +246,7 @@ def log_read_options(func):
     options = (
         click.option("--map", "map_path", type=click.Path(dir_okay=False, path_type=Path), metavar="FILE",
                      help="Channel mapping (TOML): the file's name, unit, scale and offset of each canonical channel."),
-        click.option("--rate", type=click.FloatRange(min=0, min_open=True), metavar="HZ",
+        click.option("--rate", type=click.FloatRange(min=limits.MIN_RATE_HZ, max=limits.MAX_RATE_HZ), metavar="HZ",
                      help="Resample all channels onto a regular grid at HZ (default: the samples of wheel_velocity)."),
         click.option("--sort", is_flag=True,
                      help="Sort samples out of time order and drop duplicate timestamps (with a warning) instead of failing."),
@@ -386,15 +387,18 @@ def view(log: Path, params_path: Path | None, method: str, read) -> None:
 @click.option("-o", "--output", type=click.Path(dir_okay=False, path_type=Path), required=True,
               help="Log to write: .parquet or .csv (one time column), or .mcap or .mf4 (each channel on its own "
                    "clock, as --sensors may give them).")
-@click.option("--seed", type=int, default=0, show_default=True, help="Seed of the sensor noise.")
-@click.option("--duration", type=float, default=None, help="Length in seconds (default: the scenario's).")
-@click.option("--noise-scale", type=float, default=1.0, show_default=True,
+@click.option("--seed", type=click.IntRange(min=0), default=0, show_default=True, help="Seed of the sensor noise.")
+@click.option("--duration", type=click.FloatRange(min=limits.MIN_SIM_DURATION_S), default=None,
+              help="Length in seconds (default: the scenario's; a longer run repeats its profile); at most what fits "
+                   "in memory (about 320 bytes a sample of the 1 kHz raster).")
+@click.option("--noise-scale", type=click.FloatRange(min=0, max=limits.MAX_NOISE_SCALE), default=1.0, show_default=True,
               help="Multiply the standard deviation of every sensor's noise (quantisation steps kept; README).")
 @click.option("--sensors", "sensors", metavar="NAME|FILE", default=None,
               help="The sensors the log is recorded through: a profile, or a TOML file of [sensors.<channel>] "
                    "tables (a table describes its channel's sensor whole; a channel without one keeps its ideal "
                    "sensor), over the [sensors.*] tables of --params. Profiles: " + profiles_help() + ".")
-@click.option("--resample", type=float, default=None, metavar="HZ",
+@click.option("--resample", type=click.FloatRange(min=limits.MIN_RATE_HZ, max=limits.MAX_RATE_HZ), default=None,
+              metavar="HZ",
               help="Export the recording onto one raster of HZ by linear interpolation, as export tools do "
                    "(default: the profile's own export, if any).")
 @params_option
@@ -481,11 +485,13 @@ def _validation_options(func):
         click.option("--band", type=click.FloatRange(min=0, min_open=True), default=0.05,
                      show_default=True,
                      help="Default tolerance band, as a share of the reference's largest magnitude."),
-        click.option("--deriv-window", type=click.FloatRange(min=0, min_open=True), default=0.04,
+        click.option("--deriv-window", type=click.FloatRange(min=0, min_open=True, max=limits.MAX_DERIV_WINDOW_S),
+                     default=0.04,
                      show_default=True,
                      help="Window of the zero-phase Savitzky-Golay filter behind T_d_ref [s] "
                           "(41 samples at 1 kHz)."),
-        click.option("--deriv-order", type=click.IntRange(min=1), default=3, show_default=True,
+        click.option("--deriv-order", type=click.IntRange(min=1, max=limits.MAX_DERIV_ORDER), default=3,
+                     show_default=True,
                      help="Polynomial degree of that filter."),
         _hands_off_option(),
         params_option,
@@ -668,7 +674,7 @@ def _log_timeout(ctx, param, value: str | None) -> float | None:
                    "(in --report-format), and each log's lines and the summary on stderr.")
 @click.option("--report-format", type=click.Choice(("json", "md", "xml")), default=None,
               help="The format of the report printed for --report - [default: json].")
-@click.option("-j", "--jobs", type=click.IntRange(min=1), default=None,
+@click.option("-j", "--jobs", type=click.IntRange(min=1, max=limits.MAX_JOBS), default=None,
               help="Worker processes [default: the number of cores]. Each log runs in one, even with --jobs 1: "
                    "a log whose reader crashes the process or hangs is that log's error, and the batch goes on.")
 @click.option("--log-timeout", metavar="SECONDS", default=None, callback=_log_timeout,
@@ -833,7 +839,7 @@ def info(log: Path, as_json: bool, read) -> None:
 @click.option("--search", "search_", is_flag=True,
               help="Search the free parameters (--vary) minimising nrmse(rack_force) + nrmse(driver_torque) "
                    "against the references, scored on held-out data too.")
-@click.option("--margin", type=click.FloatRange(min=1.0), default=1.5, show_default=True,
+@click.option("--margin", type=click.FloatRange(min=1.0, max=limits.MAX_MARGIN), default=1.5, show_default=True,
               help="--bounds: the bound used is the measured one times this.")
 @click.option("--percentile", type=click.FloatRange(min=0, max=100, min_open=True), default=99.9,
               show_default=True, help="--bounds: percentile of the absolute derivative taken as the measured bound.")
@@ -850,12 +856,13 @@ def info(log: Path, as_json: bool, read) -> None:
               help="--search: hold out this whole log instead (repeatable).")
 @click.option("--skip", type=click.FloatRange(min=0), default=1.0, show_default=True,
               help="Start-up transient left out of the objective [s].")
-@click.option("--population", type=click.IntRange(min=1), default=4, show_default=True,
+@click.option("--population", type=click.IntRange(min=1, max=limits.MAX_POPULATION), default=4, show_default=True,
               help="--search: candidates a round; with --seed, what decides the result.")
-@click.option("-j", "--jobs", type=click.IntRange(min=1), default=None,
+@click.option("-j", "--jobs", type=click.IntRange(min=1, max=limits.MAX_JOBS), default=None,
               help="--search: how many of a round's candidates run at once; changes the time, never the result "
                    "[default: the number of cores, at most --population].")
-@click.option("--seed", type=int, default=0, show_default=True, help="--search: seed of the perturbations.")
+@click.option("--seed", type=click.IntRange(min=0), default=0, show_default=True,
+              help="--search: seed of the perturbations.")
 @click.option("--below-bounds", is_flag=True,
               help="--bounds --search: let L1 and L2 go below the measured bounds (kept at or above them by default).")
 @click.option("-o", "--output", type=click.Path(dir_okay=False, path_type=Path), default=None,

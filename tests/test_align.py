@@ -10,7 +10,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from epslog.align import Clock, Series, align
-from epslog.errors import DataError, EpslogError, EpslogWarning
+from epslog.errors import DataError, EpslogError, EpslogWarning, OptionError
 from epslog.observers.run import estimate
 
 
@@ -188,8 +188,9 @@ def test_bad_options():
     c = clock([0.0, 1.0])
     with pytest.raises(EpslogError, match="unknown fill policy 'zero'"):
         align(three(c), source="x", fill="zero")
-    with pytest.raises(EpslogError, match="rate must be a positive"):
-        align(three(c), source="x", rate=-1.0)
+    for rate in (-1.0, 0.0, 0.5, 2e6, float("nan"), float("inf")):
+        with pytest.raises(OptionError, match="rate must be between 1 Hz and 1e\\+06 Hz"):
+            align(three(c), source="x", rate=rate)
 
 
 @settings(max_examples=40, deadline=None)

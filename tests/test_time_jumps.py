@@ -91,9 +91,9 @@ def test_a_rate_grid_over_a_jump_holds_the_instants_of_the_recorded_pieces():
 
 
 def test_a_rate_that_needs_more_memory_than_the_machine_has_is_refused_with_what_fits():
-    t = np.arange(0, 3.0, 1e-3)
-    with pytest.raises(OptionError, match=r"a rate of 1e\+09 Hz makes 3e\+09 samples .* at most .* Hz fits"):
-        align(_channels(t), source="log.csv", rate=1e9)
+    t = np.arange(0, 3000.0, 1e-2)
+    with pytest.raises(OptionError, match=r"a rate of 1e\+06 Hz makes 3e\+09 samples .* at most .* Hz fits"):
+        align(_channels(t), source="log.csv", rate=1e6)
 
 
 def test_validate_and_estimate_say_where_the_log_has_a_gap(tmp_path, run, monkeypatch):

@@ -44,6 +44,7 @@ import numpy as np
 from ..errors import DataError, EpslogError, EpslogWarning, OptionError
 from ..log import MAX_SIGNAL, Log
 from ..numerics.stats import median
+from ..runtime.limits import rate_problem
 from .policies import FILL_POLICIES
 
 #: A step longer than this many median sample periods is a gap.
@@ -333,8 +334,8 @@ def _check_options(series: Sequence[Series], *, source: str, rate: float | None,
     """The options of :func:`align`, checked before any channel is read."""
     if fill is not None and fill not in FILL_POLICIES:
         raise EpslogError(f"unknown fill policy '{fill}' (choose from {', '.join(FILL_POLICIES)})")
-    if rate is not None and not (np.isfinite(rate) and rate > 0):
-        raise EpslogError(f"the rate must be a positive number of Hz, got {rate}")
+    if rate is not None and rate_problem(rate) is not None:
+        raise OptionError(rate_problem(rate))
     if not gap_factor > 1:
         raise EpslogError(f"the gap factor must be greater than 1, got {gap_factor}")
     if not series:

@@ -13,6 +13,7 @@ from typing import TYPE_CHECKING
 from ..errors import OptionError, did_you_mean
 from ..metrics.names import METRICS
 from ..observers.methods import DEFAULT_METHOD, get_method
+from ..runtime.limits import MAX_JOBS, MAX_LOG_TIMEOUT_S, MIN_LOG_TIMEOUT_S
 from ..validation.settings import DEFAULT_TRACE_POINTS, ValidationSettings
 
 if TYPE_CHECKING:
@@ -94,15 +95,16 @@ class BatchSettings:
 
     def __post_init__(self) -> None:
         get_method(self.method)
-        if self.jobs is not None and not (isinstance(self.jobs, int) and self.jobs >= 1):
-            raise OptionError(f"jobs must be at least 1, got {self.jobs}")
+        if self.jobs is not None and not (isinstance(self.jobs, int) and 1 <= self.jobs <= MAX_JOBS):
+            raise OptionError(f"jobs must be from 1 to {MAX_JOBS}, got {self.jobs}")
         if not (self.regression_tol >= 0 and math.isfinite(self.regression_tol)):
             raise OptionError(f"the regression tolerance must be a non-negative number, got {self.regression_tol}")
         if self.log_timeout is not None and not (isinstance(self.log_timeout, (int, float))
                                                   and not isinstance(self.log_timeout, bool)
-                                                  and self.log_timeout >= 0 and not math.isnan(self.log_timeout)):
-            raise OptionError(f"the log timeout must be a non-negative number of seconds (0 for none), "
-                              f"got {self.log_timeout!r}")  # fmt: skip
+                                                  and (self.log_timeout in (0, math.inf)
+                                                       or MIN_LOG_TIMEOUT_S <= self.log_timeout <= MAX_LOG_TIMEOUT_S)):
+            raise OptionError(f"the log timeout must be from {MIN_LOG_TIMEOUT_S:g} to {MAX_LOG_TIMEOUT_S:g} s "
+                              f"(0 for none), got {self.log_timeout!r}")  # fmt: skip
         if not self.trace_points >= 10:
             raise OptionError(f"trace_points must be at least 10, got {self.trace_points}")
         unknown = [m for m in self.compare if m not in METRICS]

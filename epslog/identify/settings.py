@@ -11,6 +11,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 
 from ..errors import OptionError, did_you_mean
+from ..params import MAX_MAGNITUDE
 from ..references.settings import (
     DEFAULT_DERIV_ORDER,
     DEFAULT_DERIV_WINDOW,
@@ -18,6 +19,7 @@ from ..references.settings import (
     HandsOff,
     parse_hands_off,
 )
+from ..runtime.limits import MAX_DERIV_WINDOW_S
 
 __all__ = ["DEFAULT_MAX_CONDITION", "DEFAULT_MAX_REL_SE", "IDENTIFIABLE", "HandsOff", "IdentifySettings", "parse_fix",
            "parse_hands_off"]  # fmt: skip
@@ -56,6 +58,8 @@ def parse_fix(text: str) -> tuple[str, float]:
         raise OptionError(f"--fix {key}: '{value}' is not a number") from None
     if not math.isfinite(number) or number < 0 or (number == 0 and key != "F_c"):
         raise OptionError(f"--fix {key}: must be a positive finite number, got {value}")
+    if number > MAX_MAGNITUDE:
+        raise OptionError(f"--fix {key}: {value} is beyond {MAX_MAGNITUDE:g}, the largest value a parameter may take")
     return key, number
 
 
@@ -103,8 +107,9 @@ class IdentifySettings:
         for key in self.fix:
             if key not in IDENTIFIABLE:
                 raise OptionError(f"--fix: unknown key '{key}'{did_you_mean(key, IDENTIFIABLE)}")
-        if not (self.deriv_window > 0 and math.isfinite(self.deriv_window)):
-            raise OptionError(f"the derivative window must be a positive number of seconds, got {self.deriv_window}")
+        if not (0 < self.deriv_window <= MAX_DERIV_WINDOW_S):
+            raise OptionError(f"the derivative window must be a positive number of seconds up to "
+                              f"{MAX_DERIV_WINDOW_S:g}, got {self.deriv_window}")  # fmt: skip
         if self.deriv_order < 1:
             raise OptionError(f"the derivative's polynomial degree must be at least 1, got {self.deriv_order}")
         if not (self.max_delay > 0 and math.isfinite(self.max_delay)):

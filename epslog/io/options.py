@@ -26,7 +26,8 @@ from dataclasses import dataclass, field, fields, make_dataclass, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, ClassVar
 
-from ..errors import EpslogError
+from ..errors import EpslogError, OptionError
+from ..runtime.limits import rate_problem
 
 if TYPE_CHECKING:
     from .mapping import ChannelMap
@@ -275,8 +276,8 @@ class CommonOptions:
 
         if self.fill is not None and self.fill not in FILL_POLICIES:
             raise EpslogError(f"unknown fill policy '{self.fill}' (choose from {', '.join(FILL_POLICIES)})")
-        if self.rate is not None and not _above(self.rate, 0.0, finite=True):
-            raise EpslogError(f"the rate must be a positive number of Hz, got {self.rate}")
+        if self.rate is not None and rate_problem(self.rate) is not None:
+            raise OptionError(rate_problem(self.rate))
         if self.gap_factor is not None and not _above(self.gap_factor, 1.0, finite=False):
             raise EpslogError(f"the gap factor must be greater than 1, got {self.gap_factor}")
         object.__setattr__(self, "delays", _delays(self.delays))

@@ -13,6 +13,7 @@ import math
 from dataclasses import dataclass
 
 from ..errors import OptionError
+from ..runtime.limits import MAX_DERIV_WINDOW_S, MAX_MARGIN
 
 #: Default length of the Savitzky-Golay window behind T_d_ref [s] (41 samples at 1 kHz).
 DEFAULT_DERIV_WINDOW = 0.04
@@ -41,12 +42,12 @@ class BoundsSettings:
     window: float = 0.02
 
     def __post_init__(self) -> None:
-        if not self.margin >= 1.0:
-            raise OptionError(f"the margin must be at least 1, got {self.margin}")
+        if not 1.0 <= self.margin <= MAX_MARGIN:
+            raise OptionError(f"the margin must be from 1 to {MAX_MARGIN:g}, got {self.margin}")
         if not 0 < self.percentile <= 100:
             raise OptionError(f"the percentile must be in (0, 100], got {self.percentile}")
-        if not self.window > 0:
-            raise OptionError(f"the derivative window must be positive, got {self.window}")
+        if not 0 < self.window <= MAX_DERIV_WINDOW_S:
+            raise OptionError(f"the derivative window must be positive, up to {MAX_DERIV_WINDOW_S:g} s, got {self.window}")
 
 
 #: Widest delay searched for each input, either way [s] (:class:`SensorSettings`).

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import math
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -14,6 +13,7 @@ from ..log import UNITS, Log
 from ..outputs.recording import RECORDING_SUFFIXES, ClockGroup, write_recording
 from ..outputs.tables import TABLE_SUFFIXES, write_table
 from ..params import Params, load_params
+from ..runtime.limits import MAX_NOISE_SCALE, MIN_SIM_DURATION_S, rate_problem
 from .recording import export_raster, on_raster
 from .sensors import TRUTH, SensorChoice, choose_sensors, recording_sensors, scaled_noise, sensors_toml
 
@@ -92,7 +92,7 @@ def simulate_file(
 
     params = params if isinstance(params, Params) else load_params(params)
     out, tables, choice, resample = _check(output, duration=duration, noise_scale=noise_scale, sensors=sensors,
-                                           resample=resample, params=params)  # fmt: skip
+                                           resample=resample, params=params, seed=seed)  # fmt: skip
     settings = SimulationSettings(sensors=scaled_noise(tables, noise_scale))
     log = simulate(scenario, params, rng=np.random.default_rng(seed), duration=duration, settings=settings)
     if resample is not None:
@@ -117,7 +117,7 @@ def simulate_file(
     return SimulateResult(log=log, params=params, output=path, clocks=clocks)
 
 
-def _check(output, *, duration, noise_scale, sensors, resample,
+def _check(output, *, duration, noise_scale, sensors, resample, seed,
            params: Params) -> tuple[Path, dict, SensorChoice, float | None]:  # fmt: skip
     """The options of :func:`simulate_file`, checked before anything is simulated.
 
@@ -137,14 +137,20 @@ def _check(output, *, duration, noise_scale, sensors, resample,
     if suffix not in TABLE_SUFFIXES + RECORDING_SUFFIXES:
         raise OptionError(f"{output}: unknown output format '{out.suffix}' (use .parquet or .csv, or .mcap or .mf4 "
                           "for channels on clocks of their own)")  # fmt: skip
+    if not (isinstance(seed, int) and seed >= 0):
+        raise OptionError(f"the seed must be a whole number of at least 0, got {seed}")
     if duration is not None and not duration > 0:
         raise OptionError(f"duration must be positive, got {duration}")
-    if not (noise_scale >= 0 and math.isfinite(noise_scale)):
-        raise OptionError(f"noise scale must be finite and >= 0, got {noise_scale}")
-    if resample is not None and not (resample > 0 and math.isfinite(resample)):
-        raise OptionError(f"the resample rate must be a positive number of Hz, got {resample}")
+    if duration is not None and duration < MIN_SIM_DURATION_S:
+        raise OptionError(f"duration must be at least {MIN_SIM_DURATION_S:g} s, got {duration:g}")
+    if not (0 <= noise_scale <= MAX_NOISE_SCALE):
+        raise OptionError(f"noise scale must be finite and from 0 to {MAX_NOISE_SCALE:g}, got {noise_scale}")
+    if resample is not None and rate_problem(resample) is not None:
+        raise OptionError(rate_problem(resample, "the resample rate"))
     choice = choose_sensors(sensors) if sensors is not None else SensorChoice(label="ideal", tables={})
     resample = resample if resample is not None else choice.resample
+    if duration is not None:
+        _check_memory(duration, resample)
     tables = recording_sensors((params.source, params.sensors), (choice.label, choice.tables))
     own = [channel for channel, sensor in tables.items() if not on_raster(sensor)]
     if own and resample is None and suffix in TABLE_SUFFIXES:
@@ -152,6 +158,24 @@ def _check(output, *, duration, noise_scale, sensors, resample,
                           f"{suffix} table has one time column: write .mcap or .mf4, or export onto one raster "
                           "with --resample HZ")  # fmt: skip
     return out, tables, choice, resample
+
+
+#: What one sample of the simulation's raster takes while it runs and is written [bytes]: the states, the
+#: sensors' signals, the truth and the writer's buffers (measured: about 210 bytes; with a margin).
+SIM_BYTES_PER_SAMPLE = 320
+
+
+def _check_memory(duration: float, resample: float | None) -> None:
+    """Refuse a duration (and export rate) whose simulation would not fit in memory, with the longest that fits."""
+    from ..runtime.memory import format_bytes, memory_budget
+    from .run import SimulationSettings
+
+    per_second = SimulationSettings().rate * SIM_BYTES_PER_SAMPLE + (resample or 0.0) * 8 * (len(SIM_COLUMNS) + 2)
+    need, budget = duration * per_second, memory_budget()
+    if need > budget:
+        raise OptionError(f"a simulation of {duration:g} s needs about {format_bytes(need)}, more than the "
+                          f"{format_bytes(budget)} this run may use: at most {budget / per_second:.0f} s "
+                          "(simulate longer runs in parts)")  # fmt: skip
 
 
 def _sensors_comment(choice: SensorChoice, params: Params, noise_scale: float) -> str:

@@ -11,6 +11,7 @@ from dataclasses import dataclass
 from ..errors import OptionError, did_you_mean
 from ..metrics.names import DEFAULT_SKIP
 from ..observers.methods import get_method
+from ..runtime.limits import MAX_JOBS, MAX_POPULATION, MIN_HOLDOUT
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -64,14 +65,17 @@ class SearchSettings:
                 raise OptionError("nothing to tune: --vary is empty")
         if not (isinstance(self.budget, int) and self.budget >= 1):
             raise OptionError(f"the budget must be at least 1 evaluation, got {self.budget}")
-        if not 0 <= self.holdout <= 0.5:
-            raise OptionError(f"the held-out share must be between 0 and 0.5, got {self.holdout}")
+        if not (self.holdout == 0 or MIN_HOLDOUT <= self.holdout <= 0.5):
+            raise OptionError(f"the held-out share must be 0 or between {MIN_HOLDOUT:g} and 0.5, got {self.holdout}")
         if self.time_limit is not None and not self.time_limit > 0:
             raise OptionError(f"the time limit must be positive, got {self.time_limit}")
-        if not (isinstance(self.jobs, int) and self.jobs >= 1):
-            raise OptionError(f"jobs must be at least 1, got {self.jobs}")
-        if not (isinstance(self.population, int) and self.population >= 1):
-            raise OptionError(f"the population must be at least 1 candidate a round, got {self.population}")
+        if not (isinstance(self.jobs, int) and 1 <= self.jobs <= MAX_JOBS):
+            raise OptionError(f"jobs must be from 1 to {MAX_JOBS}, got {self.jobs}")
+        if not (isinstance(self.population, int) and 1 <= self.population <= MAX_POPULATION):
+            raise OptionError(f"the population must be from 1 to {MAX_POPULATION} candidates a round, "
+                              f"got {self.population}")  # fmt: skip
+        if not (isinstance(self.seed, int) and self.seed >= 0):
+            raise OptionError(f"the seed must be a whole number of at least 0, got {self.seed}")
         if not (math.isfinite(self.skip) and self.skip >= 0):
             raise OptionError(f"skip must be a non-negative number of seconds, got {self.skip}")
         if not self.sigma > 0:

@@ -34,6 +34,7 @@ from ..errors import OptionError, did_you_mean
 from ..metrics.names import DEFAULT_MAX_LAG, DEFAULT_SKIP
 from ..quantities import BESIDE, QUANTITIES
 from ..references.settings import DEFAULT_DERIV_ORDER, DEFAULT_DERIV_WINDOW, SensorSettings
+from ..runtime.limits import MAX_DERIV_ORDER, MAX_DERIV_WINDOW_S
 
 #: Default half-width of the tolerance band, as a share of max |reference|.
 DEFAULT_BAND = 0.05
@@ -186,10 +187,12 @@ class ValidationSettings:
             raise OptionError(f"skip must be a non-negative number of seconds, got {self.skip}")
         if not (isinstance(self.band, (int, float)) and self.band > 0 and math.isfinite(self.band)):
             raise OptionError(f"the band fraction must be positive, got {self.band}")
-        if not (self.deriv_window > 0 and math.isfinite(self.deriv_window)):
-            raise OptionError(f"the derivative window must be a positive number of seconds, got {self.deriv_window}")
-        if not (isinstance(self.deriv_order, int) and self.deriv_order >= 1):
-            raise OptionError(f"the derivative order must be a whole number of at least 1, got {self.deriv_order}")
+        if not (0 < self.deriv_window <= MAX_DERIV_WINDOW_S):
+            raise OptionError(f"the derivative window must be a positive number of seconds up to "
+                              f"{MAX_DERIV_WINDOW_S:g}, got {self.deriv_window}")  # fmt: skip
+        if not (isinstance(self.deriv_order, int) and 1 <= self.deriv_order <= MAX_DERIV_ORDER):
+            raise OptionError(f"the derivative order must be a whole number from 1 to {MAX_DERIV_ORDER}, "
+                              f"got {self.deriv_order}")  # fmt: skip
         if not (self.max_lag > 0 and math.isfinite(self.max_lag)):
             raise OptionError(f"the lag search must be a positive number of seconds, got {self.max_lag}")
         segs = tuple(parse_segment(s) if isinstance(s, str) else s for s in self.segments)
