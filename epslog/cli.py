@@ -535,7 +535,8 @@ _VALIDATE_HELP = """
     start, until |error| first stays inside the tolerance band for 1 s;
     undefined if it never does), in_band (share of samples with |error| <=
     band).
-
+"""
+_VALIDATE_EXIT = """
     \b
     Exit codes: 0 every gate holds, 1 a --fail-if gate failed (the failing
     ones are printed), 2 usage error (including a malformed --fail-if,
@@ -547,7 +548,7 @@ _VALIDATE_HELP = """
 
 @cli.command(short_help="Validate the estimates of LOG against its references.",
              help="Validate the observers on LOG against its references and print the error metrics.\n"
-                  + _VALIDATE_HELP)  # fmt: skip
+                  + _VALIDATE_HELP + _VALIDATE_EXIT)  # fmt: skip
 @click.argument("log", type=click.Path(path_type=Path))
 @click.option("--json", "json_path", type=click.Path(dir_okay=False, path_type=Path),
               help="Also write the metrics (and the gates) as JSON to this file; '-': print the JSON alone on "

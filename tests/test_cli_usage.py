@@ -29,8 +29,8 @@ def run(*args):
 @pytest.mark.parametrize(
     "args, message",
     [
-        (["simulate", "--duration", "-1", "-o", "{tmp}/s.parquet"], "duration must be positive, got -1"),
-        (["simulate", "--duration", "0", "-o", "{tmp}/s.parquet"], "duration must be positive, got 0"),
+        (["simulate", "--duration", "-1", "-o", "{tmp}/s.parquet"], "-1.0 is not in the range x>=0.01"),
+        (["simulate", "--duration", "0", "-o", "{tmp}/s.parquet"], "0.0 is not in the range x>=0.01"),
         (["simulate", "--duration", "0.1", "-o", "{tmp}/s.txt"], "unknown output format '.txt'"),
         (["estimate", "{log}", "-o", "{tmp}/x.txt"], "unknown output format '.txt' (use .parquet or .csv)"),
         (["estimate", "{log}", "--rrd", "{tmp}/x.mcap"], "a Rerun recording must end in .rrd"),

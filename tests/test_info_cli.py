@@ -188,8 +188,6 @@ def text(tmp_path, name, body):
 
 
 BAD = {
-    "truncated CSV": (lambda f, d: (truncated(f["canonical_csv"][0], d, 0.5), None),
-                      "(truncated or corrupt file?)"),
     "binary CSV": (lambda f, d: (bytes_file(d, "b.csv", bytes(range(256)) * 8), None), "not a text file (a zero byte at byte 0)"),
     "undecodable CSV": (lambda f, d: (bytes_file(d, "u.csv", b"time,x\n0,\x81\x8d\x8f\n" * 3000 + b"\x90"), None),
                         "not a text file in cp1252"),

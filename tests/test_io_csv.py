@@ -114,7 +114,8 @@ def test_units_row_detection_leaves_numbers_alone(tmp_path):
 @pytest.mark.parametrize(
     "text, error, message",
     [
-        (HEADER + "\n0,1,2,3\n0.001,1,2", InputFileError, "line 3 has 3 fields, the header has 4 (truncated or corrupt file?)"),
+        (HEADER + "\n0,1,2,3\n0.001,1,2\n0.002,1,2,3", InputFileError,
+         "line 3 has 3 fields, the header has 4 (truncated or corrupt file?)"),
         (HEADER + "\n0,1,2,3\n0.001,1,2,3,4,5\n", InputFileError, "line 3 has 6 fields"),
         ("time,a,a\n0,1,2\n", InputFileError, "the header has column 'a' twice"),
         ("Zeit;SWA\nms;deg/s\n", InputFileError, "no data rows below the units row"),

@@ -86,8 +86,8 @@ def test_a_vendor_metadata_block_without_markers(tmp_path):
     assert r["notes"] == ["EPS testbed export"]
     info = describe_file(tmp_path / "log.csv", mapping=m).to_text()
     assert "header on line 8" in info.splitlines()[0]
-    assert "\nmetadata (the lines above the header on line 8)\n  Device: EPS-HIL rack 3\n" in info
-    assert "\n  EPS testbed export\n" in info
+    shown = "\n".join(f"  {line}" for line in block)  # as written, in the file's order
+    assert f"\nmetadata (the lines above the header on line 8)\n{shown}\n" in info
 
 
 def test_another_comment_marker_and_none(tmp_path):
@@ -128,8 +128,8 @@ def test_comment_lines_inside_the_data(tmp_path):
     ("text", "message"),
     [
         # a short last line after a preamble: truncated
-        ("# rig 3\nDevice: x\n" + HEADER + "\n0,1,2,3\n0.001,1,2,3\n0.002,1,2", "line 6 has 3 fields, the header has 4 "
-         "(truncated or corrupt file?)"),
+        ("# rig 3\nDevice: x\n" + HEADER + "\n0,1,2,3\n0.001,1,2,3\n0.002,1,2\n0.003,1,2,3", "line 6 has 3 fields, "
+         "the header has 4 (truncated or corrupt file?)"),
         # a ragged row in the middle
         ("# rig 3\n" + HEADER + "\n0,1,2,3\n0.001,1,2,3,4\n0.002,1,2,3\n0.003,1,2,3\n", "line 4 has 5 fields, "
          "the header has 4 (truncated or corrupt file?)"),

@@ -17,7 +17,8 @@ The dialect is read from the first 64 kB of the file:
 * a decimal comma (only with ``;`` or tab as delimiter), as in German exports;
 * an optional units row under the header (``s;deg/s;Nm``): a second line in
   which no field is a number;
-* the encoding: UTF-8 (with or without BOM), else Windows-1252.
+* the encoding: UTF-8 (with or without BOM), UTF-16 (with a BOM, or ASCII
+  text without one, as some Windows DAQ exports write), else Windows-1252.
 
 pyarrow reads from the header on (a byte offset into the file, so a preamble
 costs nothing); comment lines inside the data are dropped by its handler of
@@ -183,6 +184,20 @@ def preamble_metadata(lines: list[str], delimiter: str, comment: str | None) -> 
     return pairs, others
 
 
+def _utf16(head: bytes) -> str | None:
+    """``"utf-16"`` for a head with a UTF-16 byte-order mark, ``"utf-16-le"``/``"-be"`` for one without whose
+    every other byte is zero (ASCII text in UTF-16), else ``None``."""
+    if head.startswith((b"\xff\xfe", b"\xfe\xff")):
+        return "utf-16"
+    even, odd = head[0::2], head[1::2]
+    if len(head) >= 8 and b"\x00" in head:
+        if odd.count(0) > 0.9 * len(odd) and even.count(0) < 0.1 * len(even):
+            return "utf-16-le"
+        if even.count(0) > 0.9 * len(even) and odd.count(0) < 0.1 * len(odd):
+            return "utf-16-be"
+    return None
+
+
 def _encoding(head: bytes) -> str:
     body = head[3:] if head.startswith(b"\xef\xbb\xbf") else head
     try:
@@ -236,12 +251,16 @@ def _read_layout(path: Path, comment: str | None) -> _Layout:
         raise InputFileError(f"{path}: cannot read: {exc.strerror or exc}") from None
     if not head.strip():
         raise InputFileError(f"{path}: empty file, no header row")
+    complete = len(head) < _HEAD_BYTES
+    wide = _utf16(head)
+    if wide is not None:  # sniffed as UTF-8 text; pyarrow decodes the file itself
+        head = head.decode(wide, errors="replace").lstrip("\ufeff").encode("utf-8")
     zero = head.find(b"\x00")
     if zero >= 0:
         raise InputFileError(f"{path}: not a text file (a zero byte at byte {zero}); corrupt, or not CSV?")
-    encoding = _encoding(head)
-    complete = len(head) < _HEAD_BYTES
-    lines = [ln for ln in _head_lines(head, "utf-8" if encoding == "utf8" else encoding, complete) if ln[2].strip()]
+    encoding = wide or _encoding(head)
+    codec = "utf-8" if encoding == "utf8" or wide else encoding
+    lines = [ln for ln in _head_lines(head, codec, complete) if ln[2].strip()]
     body = [ln for ln in lines if not is_comment(ln[2], comment)]
     if not body:
         raise InputFileError(f"{path}: no header row, only comment lines ('{comment}')")
@@ -280,12 +299,13 @@ def _first_bad_line(path: Path, lay: _Layout, comment: str | None) -> tuple[int,
     return (bad[0], bad[1], True, bad[2]) if bad is not None else None
 
 
-def _parse(path: Path, lay: _Layout, comment: str | None):
+def _parse(path: Path, lay: _Layout, comment: str | None, *, cut: str | None = None):
     """The Arrow table of the data below the header, and how many comment lines in it were left out.
 
     pyarrow reads from the header's byte offset (after a preamble) and hands
     the rows whose field count is not the header's to a handler that drops
-    comment and blank lines; the other rows stay errors.
+    comment and blank lines, and the last line ``cut`` short where it is
+    given; the other rows stay errors.
     """
     import pyarrow as pa
     import pyarrow.csv as pacsv
@@ -294,22 +314,26 @@ def _parse(path: Path, lay: _Layout, comment: str | None):
 
     def skip_comments(row) -> str:
         text = row.text.strip()
+        if cut is not None and text == cut:
+            return "skip"
         if not text or is_comment(text, comment):
             if text:
                 skipped.append(1)
             return "skip"
         return "error"
 
-    handle = None
-    if lay.header_line > 1:
+    handle, skip = None, 0
+    if lay.header_line > 1 and lay.encoding.startswith("utf-16"):
+        skip = lay.header_line - 1  # the header's offset is of the text as UTF-8: count lines instead
+    elif lay.header_line > 1:
         handle = pa.OSFile(str(path))
         handle.seek(lay.header_offset)
     try:
         with _undecodable_rows_unreported():
             table = pacsv.read_csv(
                 handle if handle is not None else path,
-                read_options=pacsv.ReadOptions(skip_rows_after_names=1 if lay.units else 0, encoding=lay.encoding,
-                                               block_size=1 << 22),  # fmt: skip
+                read_options=pacsv.ReadOptions(skip_rows=skip, skip_rows_after_names=1 if lay.units else 0,
+                                               encoding=lay.encoding, block_size=1 << 22),  # fmt: skip
                 parse_options=pacsv.ParseOptions(delimiter=lay.delimiter, invalid_row_handler=skip_comments),
                 convert_options=pacsv.ConvertOptions(strings_can_be_null=False, decimal_point=lay.decimal),
             )
@@ -352,17 +376,27 @@ def _undecodable_rows_unreported() -> Iterator[None]:
 
 
 def _read_arrow(path: Path, lay: _Layout, comment: str | None):
-    """:func:`_parse` with pyarrow's errors as one-line :class:`InputFileError`."""
+    """:func:`_parse` with pyarrow's errors as one-line :class:`InputFileError`.
+
+    Returns the table, the count of comment lines left out, and the note on
+    a last line cut short (a file still being written), read without it, or
+    ``None``.
+    """
     import pyarrow as pa
 
     try:
-        return _parse(path, lay, comment)
+        return (*_parse(path, lay, comment), None)
     except pa.ArrowInvalid as exc:
         msg = str(exc).splitlines()[0]
         if "Empty CSV file" in msg:
             raise InputFileError(f"{path}: empty file, no header row") from None
         if "Expected" in msg and "columns" in msg:
             bad = _first_bad_line(path, lay, comment)
+            if bad is not None and bad[2] and bad[1] < len(lay.names):
+                line, got, _, text = bad
+                note = (f"{path}: line {line}, the last, has {got} field{'s' if got != 1 else ''} of the header's "
+                        f"{len(lay.names)}: cut short (a file still being written?); read without it")  # fmt: skip
+                return (*_parse(path, lay, comment, cut=text.strip()), note)
             if bad is not None:
                 line, got, last, text = bad
                 why = "truncated or corrupt file?"
@@ -424,7 +458,7 @@ def read_csv(path: Path, *, comment: str | None = "#") -> Table:
         (truncated or corrupt), or cannot be parsed.
     """
     lay = _read_layout(path, comment)
-    table, comments = _read_arrow(path, lay, comment)
+    table, comments, cut = _read_arrow(path, lay, comment)
     if table.num_rows == 0:
         raise InputFileError(f"{path}: no data rows below the {'units row' if lay.units else 'header'}")
     out = Table(columns={}, source=str(path), row_offset=lay.header_line + (1 if lay.units else 0))
@@ -433,6 +467,8 @@ def read_csv(path: Path, *, comment: str | None = "#") -> Table:
     if lay.preamble:
         pairs, others = preamble_metadata(lay.preamble, lay.delimiter, comment)
         out.details.update(header_line=lay.header_line, preamble=lay.preamble, metadata=pairs, notes=others)
+    if cut is not None:
+        out.details["cut"] = cut
     if comments:
         out.details["comment_lines"] = comments
         out.line_of = _line_numbers(path, lay, comment)
@@ -455,7 +491,10 @@ def open_csv(path: Path, options: ReadOptions, *, notes: list[str]) -> TableSour
     """The :class:`~epslog.io.source.TableSource` of a CSV file (its format entry's opener)."""
     from .source import TableSource
 
-    return TableSource.of(read_csv(path, comment=options.comment), options, fmt="csv", notes=notes)
+    table = read_csv(path, comment=options.comment)
+    if table.details.get("cut"):
+        notes.append(table.details["cut"])
+    return TableSource.of(table, options, fmt="csv", notes=notes)
 
 
 def describe_csv(details: dict) -> str:

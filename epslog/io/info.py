@@ -11,7 +11,6 @@ channels are there, what :func:`epslog.io.read_log` would make of the file
 from __future__ import annotations
 
 import json
-import re
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -25,6 +24,7 @@ from .described import ClockInfo, FieldInfo, GroupInfo, strip_path
 from .options import ReadOptions, read_options
 from .registry import format_named
 from .source import NoTimeColumn
+from .table import header_unit, timelike
 
 if TYPE_CHECKING:
     from ..align.facts import ChannelFacts
@@ -175,17 +175,6 @@ class LogInfo:
         return "\n".join(out)
 
 
-#: Names a time column goes by (compared without case, unit and punctuation).
-TIME_NAMES = ("time", "t", "timestamp", "times", "zeit", "sec", "seconds", "secs", "elapsed", "elapsed_time",
-              "time_s", "timestamps", "stamp", "ts", "abs_time", "rel_time")  # fmt: skip
-
-
-def _bare_name(name: str) -> tuple[str, str | None]:
-    """``('Time', 's')`` from ``'Time [s]'`` or ``'Time (s)'``; ``(name, None)`` without a unit in it."""
-    m = re.fullmatch(r"\s*(.*?)\s*[\[(]\s*([^\])]*?)\s*[\])]\s*", name)
-    return (m.group(1), m.group(2) or None) if m else (name.strip(), None)
-
-
 def suggest_time_columns(table: Table) -> list[str]:
     """The columns of ``table`` that may be its time, likeliest first.
 
@@ -210,12 +199,6 @@ def suggest_time_columns(table: Table) -> list[str]:
     return named + increasing
 
 
-def timelike(name: str) -> bool:
-    """Whether a column's name is one a time goes by (:data:`TIME_NAMES`, ``..._time``, ``time_...``, any unit)."""
-    bare = re.sub(r"[^a-z0-9]+", "_", _bare_name(name)[0].lower()).strip("_")
-    return bare in TIME_NAMES or bare.endswith(("_time", "_t", "_sec", "zeit")) or bare.startswith("time_")
-
-
 def _describe_table(path: Path, fmt: str, table: Table, *, problem: str, warnings: list[str]) -> LogInfo:
     """The report of a table without the time column it is read with: every column, and the likely time."""
     fields = []
@@ -227,7 +210,7 @@ def _describe_table(path: Path, fmt: str, table: Table, *, problem: str, warning
             except EpslogError:
                 numeric = False
         typ = "double" if isinstance(table.columns[name], np.ndarray) else str(table.columns[name].type)
-        fields.append(FieldInfo(name=name, unit=table.units.get(name) or _bare_name(name)[1], type=typ,
+        fields.append(FieldInfo(name=name, unit=table.units.get(name) or header_unit(name)[1], type=typ,
                                 numeric=numeric, empty=empty, note=f"{empty} empty" if empty else ""))  # fmt: skip
     candidates = suggest_time_columns(table)
     if candidates:
@@ -263,12 +246,16 @@ def _facts_lines(facts: dict[str, ChannelFacts]) -> list[str]:
 
 
 def _metadata_lines(details: dict) -> list[str]:
-    """The file's own metadata (a CSV preamble): its ``key: value`` pairs, then its other lines."""
+    """The file's own metadata (a CSV preamble): its lines as written (the JSON has them as ``key: value`` pairs
+    too), else its pairs and other lines."""
     pairs, others = details.get("metadata") or {}, details.get("notes") or []
-    if not pairs and not others:
+    written = [line.rstrip() for line in details.get("preamble") or [] if line.strip()]
+    if not pairs and not others and not written:
         return []
     out = ["", "metadata" + (f" (the lines above the header on line {details['header_line']})"
                              if details.get("header_line") else "")]  # fmt: skip
+    if written:
+        return out + [f"  {line}" for line in written]
     out.extend(f"  {key}: {value}" for key, value in pairs.items())
     out.extend(f"  {line}" for line in others)
     return out

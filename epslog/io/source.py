@@ -26,7 +26,7 @@ from ..log import CANONICAL, REQUIRED
 from ..units import is_blank, to_si, unit_for_channel
 from .mapping import ChannelSource
 from .sparse import Sparsity, sparsity, table_period
-from .table import Table
+from .table import Table, header_unit, timelike
 
 if TYPE_CHECKING:
     from .described import GroupInfo
@@ -218,6 +218,22 @@ class NoTimeColumn(ChannelError):
         self.format = fmt
 
 
+def _header_units(table: Table) -> dict[str, str]:
+    """The columns whose header holds a unit (``name [unit]``, ``name (unit)``, ``name/unit``), by bare name.
+
+    Their units go into ``table.units`` where the file gives none otherwise
+    (a units row); a bare name two headers share, or that is itself a
+    column, is left to the mapping.
+    """
+    bare: dict[str, list[str]] = {}
+    for column in table.columns:
+        name, unit = header_unit(column)
+        if unit is not None:
+            bare.setdefault(name, []).append(column)
+            table.units.setdefault(column, unit)
+    return {name: cols[0] for name, cols in bare.items() if len(cols) == 1 and name not in table.columns}
+
+
 class TableSource(Source):
     """A CSV or Parquet table: every column on the one time column.
 
@@ -261,10 +277,12 @@ class TableSource(Source):
         self.path = Path(table.source)
         self.format = fmt
         self.time_origin_ns: int | None = None
-        name = time.source if time is not None else "time"
+        self._bare = _header_units(table)
+        name = time.source if time is not None else self._bare.get("time", "time")
         if name not in table.columns:
             if time is None:
-                raise NoTimeColumn(f"{table.source}: missing time column 'time'{did_you_mean('time', table.columns)}",
+                raise NoTimeColumn(f"{table.source}: missing time column 'time'"
+                                   f"{did_you_mean('time', [c for c in table.columns if timelike(c)])}",
                                    table=table, fmt=fmt)  # fmt: skip
             raise NoTimeColumn(
                 f"{table.source}: no time column '{name}' (the source of 'time' in {map_path or 'the mapping'})"
@@ -291,7 +309,9 @@ class TableSource(Source):
         return [n for n in self.table.columns if n != self.time_column]
 
     def lookup(self, channel: str) -> str | None:
-        return channel if channel in self.table.columns and channel != self.time_column else None
+        """The column of ``channel``: of its name, or of its name with a unit (``wheel_velocity [deg/s]``)."""
+        name = channel if channel in self.table.columns else self._bare.get(channel)
+        return name if name is not None and name != self.time_column else None
 
     @classmethod
     def of(cls, table: Table, options: ReadOptions, *, fmt: str, notes: list[str] | None = None) -> TableSource:

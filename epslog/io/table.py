@@ -2,14 +2,50 @@
 
 from __future__ import annotations
 
+import re
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
-from ..errors import DataError
+from ..errors import DataError, UnitError
+from ..units import parse_unit
 from .arrow import arrow_to_numpy
+
+_BRACKETED = re.compile(r"\s*(.*?)\s*[\[(]\s*([^\])]*?)\s*[\])]\s*")
+_SLASHED = re.compile(r"\s*([^/]*?)\s*/\s*([^/\s]+)\s*")
+
+
+def header_unit(name: str) -> tuple[str, str | None]:
+    """A column header's name and the unit written in it: ``('time', 's')`` of ``'time [s]'``, ``'time (s)'``
+    and ``'time/s'``; ``(name, None)`` where it holds none.
+
+    A unit after a slash counts only where it is one epslog knows (``rack_force/kN``, not ``a/b``), since a
+    slash is also a separator within names.
+    """
+    m = _BRACKETED.fullmatch(name)
+    if m and m.group(1):
+        return m.group(1), m.group(2) or None
+    m = _SLASHED.fullmatch(name)
+    if m and m.group(1):
+        try:
+            parse_unit(m.group(2))
+        except UnitError:
+            return name.strip(), None
+        return m.group(1), m.group(2)
+    return name.strip(), None
+
+
+#: Names a time column goes by (compared without case, unit and punctuation).
+TIME_NAMES = ("time", "t", "timestamp", "times", "zeit", "sec", "seconds", "secs", "elapsed", "elapsed_time",
+              "time_s", "timestamps", "stamp", "ts", "abs_time", "rel_time")  # fmt: skip
+
+
+def timelike(name: str) -> bool:
+    """Whether a column's name is one a time goes by (:data:`TIME_NAMES`, ``..._time``, ``time_...``, any unit)."""
+    bare = re.sub(r"[^a-z0-9]+", "_", header_unit(name)[0].lower()).strip("_")
+    return bare in TIME_NAMES or bare.endswith(("_time", "_t", "_sec", "zeit")) or bare.startswith("time_")
 
 
 @dataclass(eq=False)

@@ -82,7 +82,8 @@ def open_viewer(path: str | Path, *, remove: str | Path | None = None, grace: fl
     where = f"cannot open the Rerun viewer on {path}"
     if not has_display():
         _remove(folders)
-        elsewhere = ("write it with --rrd FILE to open it where there is one" if remove is not None
+        elsewhere = ("to keep the recording, run estimate or validate with --rrd FILE and open it where there is "
+                     "one" if remove is not None
                      else f"open it where there is one: rerun {path}")  # fmt: skip
         raise OutputError(f"{where}: no display (DISPLAY and WAYLAND_DISPLAY are not set); {elsewhere}")
     logs = tempfile.mkdtemp(prefix="epslog-viewer-")
