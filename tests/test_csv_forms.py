@@ -80,8 +80,11 @@ def test_a_csv_cut_in_its_last_line_is_read_without_it_with_a_warning(tmp_path):
         log = read_log(cut, mapping=DAQ_MAP)
     said = [str(w.message) for w in caught]
     assert any(re.search(r"line \d+, the last, has \d fields? of the header's 7: cut short", s) for s in said), said
-    assert len(log) == len(whole) - 1
-    np.testing.assert_array_equal(log.time, whole.time[:-1])
+    from epslog.io.csv import read_csv
+
+    assert read_csv(cut).num_rows == read_csv(DAQ).num_rows - 1
+    np.testing.assert_array_equal(log.time, whole.time[: len(log)])  # the same samples, up to the cut
+    assert len(whole) - 6 <= len(log) < len(whole)  # the 200 Hz rack force ends a period earlier
 
 
 def test_a_bad_line_inside_the_file_is_still_an_error(tmp_path):
