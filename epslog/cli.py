@@ -21,6 +21,7 @@ from .align.policies import FILL_POLICIES
 from .errors import EpslogError
 from .io.options import FORMAT_OPTIONS, ReadOptions
 from .observers.methods import DEFAULT_METHOD, METHODS
+from .outputs.formats import formats_help
 from .sim.scenarios import SCENARIOS
 from .sim.sensors import profiles_help
 from .version import __version__
@@ -258,8 +259,12 @@ def _sensor_settings(hands_off):
 
 @cli.command(short_help="Run the observers over LOG and write the estimates.")
 @click.argument("log", type=click.Path(path_type=Path))
-@click.option("-o", "--output", type=click.Path(dir_okay=False, path_type=Path), default=None,
-              help="Estimate table to write: .parquet or .csv.")
+@click.option("-o", "--output", type=click.Path(dir_okay=False, allow_dash=True, path_type=Path), default=None,
+              help="Estimates to write, the format by the suffix: " + formats_help() + ".")
+@click.option("--with-inputs", is_flag=True,
+              help="Also write the log's channels (the inputs as the estimator took them, and the references the "
+                   "log has) beside the estimates in the -o file, on the same time base, so that one file overlays "
+                   "both.")
 @params_option
 @method_option
 @rrd_option
@@ -268,22 +273,25 @@ def _sensor_settings(hands_off):
 @_hands_off_option()
 @log_read_options
 @reports_errors
-def estimate(log: Path, output: Path | None, params_path: Path | None, method: str, rrd: Path | None,
-             rrd_max_samples: int, spawn: bool, hands_off, read) -> None:
-    """Run the observers over LOG and write the estimates to OUTPUT (and/or a Rerun recording)."""
+def estimate(log: Path, output: Path | None, with_inputs: bool, params_path: Path | None, method: str,
+             rrd: Path | None, rrd_max_samples: int, spawn: bool, hands_off, read) -> None:
+    """Run the observers over LOG and write the estimates to OUTPUT (and/or a Rerun recording).
+
+    With -o -, the CSV goes to standard output and every message to standard error.
+    """
     from .api import estimate_file
 
     if output is None and rrd is None and not spawn:
         raise click.UsageError("give -o/--output, --rrd or --spawn: there is nothing to write")
     with _viewer_recording(rrd, spawn, log) as (target, folder):
-        # without a recording, the table is written block by block: memory holds the log and one block
+        # without a recording, the estimates are written block by block: memory holds the log and one block
         result = estimate_file(log, output=output, params=params_path, method=method, rrd=target, read=read,
                                keep_estimates=target is not None, rrd_max_samples=rrd_max_samples,
-                               sensors=_sensor_settings(hands_off))  # fmt: skip
+                               sensors=_sensor_settings(hands_off), with_inputs=with_inputs)  # fmt: skip
         for line in result.corrections.lines():
             click.echo(line, err=True)
         log_ = result.log
-        written = ", ".join(str(p) for p in (output, target) if p is not None)
+        written = ", ".join("standard output" if str(p) == "-" else str(p) for p in (output, target) if p is not None)
         click.echo(f"{written}: {len(log_)} samples, {log_.duration:.3f} s, method {method}", err=True)
         if log_.restarts:
             from .log import gaps_line

@@ -42,6 +42,19 @@ UNITS = {
     "shaft_velocity": "rad/s",
     "rack_force_true": "N",
 }
+#: What each canonical channel is, in a few words (the comments of the files that copy a log's channels).
+DESCRIPTIONS = {
+    "time": "sample time",
+    "wheel_velocity": "steering-wheel angular velocity y1",
+    "torsion_bar_torque": "torsion-bar torque y2 (torque sensor)",
+    "motor_torque": "motor torque T_m at the motor shaft",
+    "rack_force": "rack force sensor",
+    "motor_velocity": "motor shaft velocity",
+    "steering_angle": "steering-wheel angle",
+    "driver_torque": "driver torque T_d, ground truth",
+    "shaft_velocity": "intermediate-shaft velocity omega_t, ground truth",
+    "rack_force_true": "rack force F, ground truth",
+}
 
 
 @dataclass(eq=False)

@@ -1,8 +1,9 @@
 """``epslog estimate``: a log read, the estimator run, the estimates written (:func:`estimate_file`).
 
-The table is written one row group at a time where the estimator runs block
-by block, so that memory holds the log and one block; a Rerun recording is
-sent part by part as each exists.
+The estimates are written one block at a time where the estimator runs
+block by block, so that memory holds the log and one block, in the format
+the output's suffix picks (:mod:`epslog.outputs.formats`); a Rerun
+recording is sent part by part as each exists.
 """
 
 from __future__ import annotations
@@ -13,13 +14,16 @@ from typing import TYPE_CHECKING
 
 from ..errors import OptionError
 from ..io.inputs import check_command_outputs
-from ..log import REQUIRED, Log
+from ..log import OPTIONAL, REQUIRED, Log
 from ..observers.estimates import Estimates
 from ..observers.methods import DEFAULT_METHOD, get_method
 from ..params import Params, load_params
 
 if TYPE_CHECKING:
+    import numpy as np
+
     from ..io import ReadOptions
+    from ..outputs.formats import OutputColumn, OutputFormat
     from ..references.sensors import SensorCorrections
     from ..references.settings import SensorSettings
 
@@ -38,7 +42,7 @@ class EstimateResult:
     params : Params
         The parameters used.
     output : Path or None
-        The table written, if any.
+        The file written (``-``: standard output), if any.
     corrections : SensorCorrections or None
         The offsets subtracted from the inputs and the delays applied when
         the log was read (:mod:`epslog.references.sensors`).
@@ -67,6 +71,7 @@ def estimate_file(
     keep_estimates: bool = True,
     rrd_max_samples: int | None = None,
     sensors: SensorSettings | None = None,
+    with_inputs: bool = False,
 ) -> EstimateResult:
     """Read a log, run the observers, and write the estimates.
 
@@ -75,9 +80,13 @@ def estimate_file(
     log_path : str or Path
         The log, in any format :func:`epslog.io.read_log` reads.
     output : str or Path, optional
-        Where to write the estimate table (``.parquet`` or ``.csv``); the
-        columns are ``time``, ``driver_torque_est`` [Nm],
-        ``shaft_velocity_est`` [rad/s], ``rack_force_est`` [N], ``kappa5``.
+        Where to write the estimates, the format by the suffix
+        (:data:`epslog.outputs.formats.OUTPUT_FORMATS`): ``.parquet``,
+        ``.csv``, ``.mf4`` or ``.mcap``; ``-`` writes CSV to standard output.
+        The columns are ``time`` [s] (the log's, as read),
+        ``driver_torque_est`` [Nm], ``shaft_velocity_est`` [rad/s],
+        ``rack_force_est`` [N], ``kappa5`` (an MCAP file has no ``kappa5``
+        topic for a method without the gain).
     params : Params or path, optional
         A parameter set, or a parameter file over the built-in preset.
     method : str
@@ -89,18 +98,27 @@ def estimate_file(
         time source, sorting, filling (see :class:`epslog.io.ReadOptions`).
     keep_estimates : bool
         Keep the estimates in the result.  With ``False``, an ``output`` and
-        no ``rrd``, they are computed and written a row group at a time, only
+        no ``rrd``, they are computed and written a block at a time, only
         the current block held beside the log (the result's ``estimates`` is
-        then ``None``): the CLI's way.  The table is the same, bit for bit.
+        then ``None``): the CLI's way.  The output is the same, value for value.
     rrd_max_samples : int, optional
         Longest log recorded sample by sample, else a min/max-per-bucket overview (:mod:`epslog.outputs.rrd`).
     sensors : SensorSettings, optional
         The log's hands-off windows, where the torque sensor's offset is
         measured (it wins over the parameter file's); the parameter file's
         ``[sensors.<channel>]`` offsets and delays are applied either way.
+    with_inputs : bool
+        Also write the log's canonical channels beside the estimates, on the
+        same time base and under their canonical names: the inputs (as the
+        estimator took them, the parameter file's offsets and delays
+        applied) and the references the log has.
+
+    Raises
+    ------
+    OptionError
+        An unknown output format; ``with_inputs`` without an ``output``.
     """
     from ..observers.run import estimate, preload
-    from ..outputs.tables import TABLE_SUFFIXES, write_table
 
     get_method(method)
     loading = preload(method)  # the compiled kernel loads while the log is read
@@ -109,45 +127,93 @@ def estimate_file(
         from ..outputs.rrd import preload as preload_rerun
 
         preload_rerun(panels_for(method), ("/info/run", "/info/parameters"))  # and rerun, for the recording
-    _check_estimate_outputs(output, rrd, TABLE_SUFFIXES, log_path=log_path, params=params, read=read)
+    fmt = _check_estimate_outputs(output, rrd, log_path=log_path, params=params, read=read)
+    if with_inputs and output is None:
+        raise OptionError("--with-inputs copies the log's channels beside the estimates: give -o/--output")
     params = params if isinstance(params, Params) else load_params(params)
     # the estimate needs the required channels only; the recording shows the references too
     shown = ("rack_force", "motor_velocity", "driver_torque", "shaft_velocity", "rack_force_true")
     channels = REQUIRED if rrd is None else (*REQUIRED, *shown)
+    if with_inputs:
+        channels = tuple(dict.fromkeys((*channels, *OPTIONAL)))
     log, corrections = _read_corrected(log_path, read, params, sensors, channels)
     loading.join()
     meta = {"epslog.method": method, "epslog.log": str(log_path), "epslog.params": params.to_toml()}
+    out = None if fmt is None else _Output(output, fmt, output_columns(log, method, fmt, with_inputs=with_inputs),
+                                           meta, log, log_path)  # fmt: skip
 
-    def write_output(est, into=None):
-        return None if output is None else write_table(output, est.columns(), inputs=[log_path], metadata=meta,
-                                                       units=Estimates.UNITS, into=into)  # fmt: skip
-
-    if rrd is None and output is not None and not keep_estimates:
-        est, written = None, _stream_table(output, log, params, method=method, meta=meta, log_path=log_path)
+    if rrd is None and out is not None and not keep_estimates:
+        est, written = None, _stream_output(out, log, params, method=method, log_path=log_path)
     elif rrd is None:
         est = estimate(log, params, method=method)
         est.check_finite(source=str(log_path))
-        written = write_output(est)
+        written = None if out is None else out.write_whole(est)
     else:
+        to_file = out if out is not None and not out.to_stdout else None
         est, written = _estimate_with_rrd(rrd, log=log, params=params, method=method, log_path=log_path,
-                                          output=output, write_output=write_output,
-                                          max_samples=rrd_max_samples)  # fmt: skip
+                                          output=to_file, max_samples=rrd_max_samples)  # fmt: skip
+        if out is not None and out.to_stdout:  # once the recording is in place: standard output is no file to undo
+            written = out.write_whole(est)
     return EstimateResult(log=log, estimates=est, params=params, output=written, corrections=corrections,
                           clocks=_clocks(log, method))
 
 
-def _stream_table(output, log: Log, params: Params, *, method: str, meta: dict, log_path) -> Path:
-    """Estimate ``log`` a row group at a time, each written as it is made; a block that diverged writes nothing."""
-    from ..observers.run import iter_estimate
-    from ..outputs.tables import ROW_GROUP_ROWS, open_table
+def output_columns(log: Log, method: str, fmt: OutputFormat, *, with_inputs: bool = False) -> list[OutputColumn]:
+    """The columns ``estimate -o`` writes of ``log``: ``time``, the estimates, and with ``with_inputs`` the log's
+    canonical channels; ``kappa5`` left out of a format without NaN (MCAP's JSON) for a method without the gain."""
+    from ..log import DESCRIPTIONS, UNITS
+    from ..outputs.formats import OutputColumn
 
-    with open_table(output, Estimates.COLUMNS, inputs=[log_path], metadata=meta, units=Estimates.UNITS) as table:
+    names = [n for n in Estimates.COLUMNS if fmt.holds_nan or n != "kappa5" or get_method(method).has_adaptive_gain]
+    cols = [OutputColumn(name=n, unit=Estimates.UNITS[n], comment=Estimates.COMMENTS[n],
+                         group="" if n == "time" else "estimates") for n in names]  # fmt: skip
+    if with_inputs:
+        cols += [OutputColumn(name=n, unit=UNITS[n], comment=f"{DESCRIPTIONS[n]}, as the estimator took it"
+                              if n in REQUIRED else DESCRIPTIONS[n], group="log")
+                 for n in (*REQUIRED, *OPTIONAL) if n in log]  # fmt: skip
+    return cols
+
+
+class _Output:
+    """The output asked for: where, its format, its columns, and the rows of a run to write there."""
+
+    def __init__(self, path, fmt: OutputFormat, columns: list[OutputColumn], meta: dict, log: Log, log_path):
+        from ..outputs.formats import STDOUT, time_origin_ns
+
+        self.path, self.fmt, self.columns, self.meta, self.log = path, fmt, columns, meta, log
+        self.inputs = [log_path]
+        self.to_stdout = str(path) == STDOUT
+        self.origin_ns = time_origin_ns(log.metadata.get("reader") or {})
+
+    def open(self, into=None):
+        """The format's writer of the output (a context manager)."""
+        return self.fmt.open(self.path, self.columns, metadata=self.meta, origin_ns=self.origin_ns,
+                             inputs=self.inputs, into=into)  # fmt: skip
+
+    def rows(self, est: Estimates, start: int) -> dict[str, np.ndarray]:
+        """The rows of ``est`` (the estimates of the log's samples ``start:``) under every column's name."""
+        made = est.columns()
+        stop = start + est.time.size
+        return {c.name: made[c.name] if c.name in made else self.log[c.name][start:stop] for c in self.columns}
+
+    def write_whole(self, est: Estimates, into=None) -> Path:
+        with self.open(into) as writer:
+            writer.write(self.rows(est, 0))
+        return Path(self.path)
+
+
+def _stream_output(out: _Output, log: Log, params: Params, *, method: str, log_path) -> Path:
+    """Estimate ``log`` a block at a time, each written as it is made; a block that diverged writes nothing."""
+    from ..observers.run import iter_estimate
+    from ..outputs.tables import ROW_GROUP_ROWS
+
+    with out.open() as writer:
         row = 0
         for block in iter_estimate(log, params, method=method, block=ROW_GROUP_ROWS):
             block.check_finite(source=str(log_path), offset=row)
-            table.write(block.columns())
+            writer.write(out.rows(block, row))
             row += block.time.size
-    return Path(output)
+    return Path(out.path)
 
 
 def _read_corrected(log_path, read, params: Params, sensors, channels):
@@ -189,18 +255,21 @@ def _clocks(log: Log, method: str) -> str | None:
     return clock_note(log.time, samples, method=method, own_clocks=True, resampled=how == "resampled")
 
 
-def _check_estimate_outputs(output, rrd, suffixes, *, log_path, params, read) -> None:
-    """Refuse, before the log is read, an output of an unknown kind, in a missing or read-only folder, or over
-    one of the command's inputs (the log, the parameter file, the map and its DBC files)."""
-    if output is not None and Path(output).suffix.lower() not in suffixes:
-        raise OptionError(f"{output}: unknown output format '{Path(output).suffix}' (use .parquet or .csv)")
+def _check_estimate_outputs(output, rrd, *, log_path, params, read) -> OutputFormat | None:
+    """The format of ``output`` (``None`` without one); refused, before the log is read, an output of an unknown
+    kind, in a missing or read-only folder, or over one of the command's inputs (the log, the parameter file,
+    the map and its DBC files)."""
+    from ..outputs.formats import output_format
+
+    fmt = None if output is None else output_format(output)
     if rrd is not None and Path(rrd).suffix.lower() != ".rrd":
         raise OptionError(f"{rrd}: a Rerun recording must end in .rrd")
     check_command_outputs((output, rrd), logs=[log_path], params=params, read=read)
+    return fmt
 
 
-def _estimate_with_rrd(rrd, *, log, params, method, log_path, output, write_output, max_samples=None):
-    """Estimate and write the recording, sending each part as soon as it exists; the recording and the table
+def _estimate_with_rrd(rrd, *, log, params, method, log_path, output: _Output | None, max_samples=None):
+    """Estimate and write the recording, sending each part as soon as it exists; the recording and the file
     ``output`` (if any) are renamed into place together, or neither is.
 
     Rerun encodes what it has been sent in background threads, so the
@@ -222,7 +291,7 @@ def _estimate_with_rrd(rrd, *, log, params, method, log_path, output, write_outp
     )
     from ..references import build_references
 
-    outs = [rrd] if output is None else [rrd, output]
+    outs = [rrd] if output is None else [rrd, output.path]
     with atomic_paths(outs, inputs=[log_path]) as tmps, \
             RrdWriter(rrd, time=log.time, recording_id=recording_id_for(log_path), panels=panels_for(method),
                       documents=("/info/run", "/info/parameters"), inputs=[log_path],
@@ -239,7 +308,7 @@ def _estimate_with_rrd(rrd, *, log, params, method, log_path, output, write_outp
         docs = run_documents(log=log, params=params, method=method, log_path=log_path, references=references)
         for entity, text in docs.items():
             writer.document(entity, text)
-        written = write_output(est, into=tmps[1] if output is not None else None)
+        written = None if output is None else output.write_whole(est, into=tmps[1])
     return est, written
 
 

@@ -375,6 +375,8 @@ class TableSource(Source):
 
     def details(self) -> dict:
         d = {"rows": self.table.num_rows, "time_column": self.time_column, "time_unit": self.time_unit}
+        if self.time_origin_ns is not None:  # date-times: the instant of time 0, the first row's
+            d["time_origin_ns"] = self.time_origin_ns
         d.update(self.table.details)
         if self.table.units:
             d["units"] = dict(self.table.units)

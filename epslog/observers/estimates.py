@@ -56,6 +56,12 @@ class Estimates:
     #: SI unit of each output column (kappa5: the adaptive gain k5 of (23a), the unit of delta).
     UNITS = {"time": "s", "driver_torque_est": "Nm", "shaft_velocity_est": "rad/s", "rack_force_est": "N",
              "kappa5": "rad^(1/2)/s^(3/2)"}  # fmt: skip
+    #: What each output column is, in a few words (MF4 channel comments, MCAP schema descriptions).
+    COMMENTS = {"time": "sample time of the log", "driver_torque_est": "estimated driver torque T_d",
+                "shaft_velocity_est": "estimated intermediate-shaft velocity omega_t",
+                "rack_force_est": "estimated rack force F (the rack friction F_c taken out where the parameters "
+                                  "give it)",
+                "kappa5": "adaptive gain k5 of the rack-force observer (NaN for a method without one)"}  # fmt: skip
 
     def columns(self) -> dict[str, np.ndarray]:
         """The output table: ``time`` and the estimates under their output names."""

@@ -1,15 +1,24 @@
-"""Writing column tables as Parquet or CSV, chosen by the output's suffix, whole or block by block."""
+"""Writing column tables as Parquet or CSV, chosen by the output's suffix, whole or block by block.
+
+A CSV table may go to standard output (the path ``-``), written as it is
+made: nothing else is written there then.
+"""
 
 from __future__ import annotations
 
 import contextlib
+import sys
 from collections.abc import Iterable, Iterator, Mapping, Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from ..errors import OptionError
 from ..files import atomic_path
+
+if TYPE_CHECKING:
+    from .formats import OutputColumn
 
 TABLE_SUFFIXES = (".parquet", ".csv")
 #: Rows per Parquet row group: small enough that the writer's buffers stay a
@@ -63,7 +72,9 @@ def open_table(
     ----------
     path : str or Path
         ``.parquet`` (snappy-compressed, row groups of :data:`ROW_GROUP_ROWS`)
-        or ``.csv`` (full float precision, values round-trip exactly).
+        or ``.csv`` (full float precision, values round-trip exactly); ``-``:
+        CSV to standard output, unbuffered by any temporary file (``inputs``
+        and ``into`` do not apply).
     names : sequence of str
         The column names, in output order.
     inputs : iterable of paths
@@ -87,8 +98,9 @@ def open_table(
     """
     import pyarrow as pa
 
+    to_stdout = str(path) == "-"
     path = Path(path)
-    suffix = path.suffix.lower()
+    suffix = ".csv" if to_stdout else path.suffix.lower()
     if suffix not in TABLE_SUFFIXES:
         raise OptionError(f"{path}: unknown output format '{path.suffix}' (use .parquet or .csv)")
     units = units if units and suffix == ".parquet" else {}
@@ -96,22 +108,59 @@ def open_table(
                         for n in names])  # fmt: skip
     if metadata and suffix == ".parquet":
         schema = schema.with_metadata({str(k): str(v) for k, v in metadata.items()})
-    with atomic_path(path, inputs=inputs, into=into) as tmp:
-        if suffix == ".parquet":
-            import pyarrow.parquet as pq
-
-            # no dictionary encoding: it does not pay on float columns and costs half the write time
-            writer = pq.ParquetWriter(tmp, schema, compression="snappy", use_dictionary=False,
-                                      write_statistics=False)  # fmt: skip
-        else:
-            import pyarrow.csv as pacsv
-
-            options = pacsv.WriteOptions(quoting_style="none", quoting_header="none")
-            writer = pacsv.CSVWriter(tmp, schema, write_options=options)
-        try:
+    if to_stdout:
+        sys.stdout.flush()
+        with _opened(sys.stdout.buffer, suffix, schema) as writer:
             yield TableWriter(writer, names, suffix, schema)
-        finally:
-            writer.close()
+        sys.stdout.buffer.flush()
+        return
+    with atomic_path(path, inputs=inputs, into=into) as tmp, _opened(tmp, suffix, schema) as writer:
+        yield TableWriter(writer, names, suffix, schema)
+
+
+@contextlib.contextmanager
+def _opened(sink, suffix: str, schema):
+    """The pyarrow writer of ``suffix`` on ``sink`` (a path or a binary file), closed when the block ends."""
+    if suffix == ".parquet":
+        import pyarrow.parquet as pq
+
+        # no dictionary encoding: it does not pay on float columns and costs half the write time
+        writer = pq.ParquetWriter(sink, schema, compression="snappy", use_dictionary=False,
+                                  write_statistics=False)  # fmt: skip
+    else:
+        import pyarrow.csv as pacsv
+
+        options = pacsv.WriteOptions(quoting_style="none", quoting_header="none")
+        writer = pacsv.CSVWriter(sink, schema, write_options=options)
+    try:
+        yield writer
+    finally:
+        writer.close()
+
+
+@contextlib.contextmanager
+def open_columns(
+    path: str | Path,
+    columns: Sequence[OutputColumn],
+    *,
+    metadata: Mapping[str, str] | None = None,
+    origin_ns: int | None = None,
+    inputs: Iterable[str | Path] = (),
+    into: str | Path | None = None,
+) -> Iterator[TableWriter]:
+    """:func:`open_table` as an output format's opener (:mod:`epslog.outputs.formats`).
+
+    The columns' units go to the Parquet field metadata; ``origin_ns`` (the
+    instant of the log's time 0 [ns since 1970], where the log has one) to
+    the Parquet metadata as ``epslog.time_origin_ns``; the ``time`` column
+    stays the log's time [s].
+    """
+    meta = dict(metadata or {})
+    if origin_ns is not None:
+        meta["epslog.time_origin_ns"] = str(int(origin_ns))
+    with open_table(path, [c.name for c in columns], inputs=inputs, metadata=meta,
+                    units={c.name: c.unit for c in columns}, into=into) as table:  # fmt: skip
+        yield table
 
 
 def write_table(
