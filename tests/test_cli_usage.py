@@ -32,7 +32,7 @@ def run(*args):
         (["simulate", "--duration", "-1", "-o", "{tmp}/s.parquet"], "duration must be positive, got -1"),
         (["simulate", "--duration", "0", "-o", "{tmp}/s.parquet"], "duration must be positive, got 0"),
         (["simulate", "--duration", "0.1", "-o", "{tmp}/s.txt"], "unknown output format '.txt'"),
-        (["estimate", "{log}", "-o", "{tmp}/x.txt"], "unknown output format '.txt' (use .parquet or .csv)"),
+        (["estimate", "{log}", "-o", "{tmp}/x.txt"], "unknown output format '.txt' (use .parquet, .csv, .mf4 or .mcap)"),
         (["estimate", "{log}", "--rrd", "{tmp}/x.mcap"], "a Rerun recording must end in .rrd"),
         (["batch", "{log}", "--report", "{tmp}/r.txt"], "unknown report format '.txt'"),
         (["validate", "{log}", "--fail-if", "rack_force.rmse@hold > 1"], "no segment 'hold'"),

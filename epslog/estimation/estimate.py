@@ -80,13 +80,11 @@ def estimate_file(
     log_path : str or Path
         The log, in any format :func:`epslog.io.read_log` reads.
     output : str or Path, optional
-        Where to write the estimates, the format by the suffix
-        (:data:`epslog.outputs.formats.OUTPUT_FORMATS`): ``.parquet``,
-        ``.csv``, ``.mf4`` or ``.mcap``; ``-`` writes CSV to standard output.
-        The columns are ``time`` [s] (the log's, as read),
+        Where to write the estimates, by suffix (``.parquet``, ``.csv``,
+        ``.mf4``, ``.mcap``: :data:`epslog.outputs.formats.OUTPUT_FORMATS`;
+        ``-``: CSV to standard output): ``time`` [s] (the log's, as read),
         ``driver_torque_est`` [Nm], ``shaft_velocity_est`` [rad/s],
-        ``rack_force_est`` [N], ``kappa5`` (an MCAP file has no ``kappa5``
-        topic for a method without the gain).
+        ``rack_force_est`` [N], ``kappa5`` (in MCAP only for a method with it).
     params : Params or path, optional
         A parameter set, or a parameter file over the built-in preset.
     method : str
@@ -108,17 +106,16 @@ def estimate_file(
         measured (it wins over the parameter file's); the parameter file's
         ``[sensors.<channel>]`` offsets and delays are applied either way.
     with_inputs : bool
-        Also write the log's canonical channels beside the estimates, on the
-        same time base and under their canonical names: the inputs (as the
-        estimator took them, the parameter file's offsets and delays
-        applied) and the references the log has.
+        Also write the log's canonical channels beside the estimates, on its
+        time base: the inputs as the estimator took them (the parameter
+        file's offsets and delays applied), the references the log has.
 
     Raises
     ------
     OptionError
         An unknown output format; ``with_inputs`` without an ``output``.
     """
-    from ..observers.run import estimate, preload
+    from ..observers.run import preload
 
     get_method(method)
     loading = preload(method)  # the compiled kernel loads while the log is read
@@ -131,31 +128,45 @@ def estimate_file(
     if with_inputs and output is None:
         raise OptionError("--with-inputs copies the log's channels beside the estimates: give -o/--output")
     params = params if isinstance(params, Params) else load_params(params)
-    # the estimate needs the required channels only; the recording shows the references too
-    shown = ("rack_force", "motor_velocity", "driver_torque", "shaft_velocity", "rack_force_true")
-    channels = REQUIRED if rrd is None else (*REQUIRED, *shown)
-    if with_inputs:
-        channels = tuple(dict.fromkeys((*channels, *OPTIONAL)))
-    log, corrections = _read_corrected(log_path, read, params, sensors, channels)
+    log, corrections = _read_corrected(log_path, read, params, sensors, _channels(rrd, with_inputs))
     loading.join()
     meta = {"epslog.method": method, "epslog.log": str(log_path), "epslog.params": params.to_toml()}
     out = None if fmt is None else _Output(output, fmt, output_columns(log, method, fmt, with_inputs=with_inputs),
                                            meta, log, log_path)  # fmt: skip
 
-    if rrd is None and out is not None and not keep_estimates:
-        est, written = None, _stream_output(out, log, params, method=method, log_path=log_path)
-    elif rrd is None:
-        est = estimate(log, params, method=method)
-        est.check_finite(source=str(log_path))
-        written = None if out is None else out.write_whole(est)
-    else:
-        to_file = out if out is not None and not out.to_stdout else None
-        est, written = _estimate_with_rrd(rrd, log=log, params=params, method=method, log_path=log_path,
-                                          output=to_file, max_samples=rrd_max_samples)  # fmt: skip
-        if out is not None and out.to_stdout:  # once the recording is in place: standard output is no file to undo
-            written = out.write_whole(est)
+    est, written = _run(out, rrd, log=log, params=params, method=method, log_path=log_path,
+                        keep_estimates=keep_estimates, max_samples=rrd_max_samples)  # fmt: skip
     return EstimateResult(log=log, estimates=est, params=params, output=written, corrections=corrections,
                           clocks=_clocks(log, method))
+
+
+def _channels(rrd, with_inputs: bool) -> tuple[str, ...]:
+    """The channels to read: the estimate needs the required ones only, the recording shows the references too,
+    and ``--with-inputs`` copies every canonical channel the log has."""
+    if with_inputs:
+        return (*REQUIRED, *OPTIONAL)
+    shown = ("rack_force", "motor_velocity", "driver_torque", "shaft_velocity", "rack_force_true")
+    return REQUIRED if rrd is None else (*REQUIRED, *shown)
+
+
+def _run(out: _Output | None, rrd, *, log: Log, params: Params, method: str, log_path, keep_estimates: bool,
+         max_samples: int | None) -> tuple[Estimates | None, Path | None]:
+    """Estimate ``log`` and write ``out`` and the recording ``rrd`` (each if asked for): the estimates (``None``
+    where streamed block by block) and the file written."""
+    from ..observers.run import estimate
+
+    if rrd is None and out is not None and not keep_estimates:
+        return None, _stream_output(out, log, params, method=method, log_path=log_path)
+    if rrd is None:
+        est = estimate(log, params, method=method)
+        est.check_finite(source=str(log_path))
+        return est, None if out is None else out.write_whole(est)
+    to_file = out if out is not None and not out.to_stdout else None
+    est, written = _estimate_with_rrd(rrd, log=log, params=params, method=method, log_path=log_path,
+                                      output=to_file, max_samples=max_samples)  # fmt: skip
+    if out is not None and out.to_stdout:  # once the recording is in place: standard output is no file to undo
+        written = out.write_whole(est)
+    return est, written
 
 
 def output_columns(log: Log, method: str, fmt: OutputFormat, *, with_inputs: bool = False) -> list[OutputColumn]:
