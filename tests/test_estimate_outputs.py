@@ -227,3 +227,25 @@ def test_a_log_before_mcaps_time_zero_is_refused_and_leaves_nothing(tmp_path, sh
     assert sorted(p.name for p in tmp_path.iterdir()) == ["log.csv"]
     estimate(log, tmp_path / "est.mf4", "--with-inputs")  # MF4 takes negative times: the log's time as read
     assert np.array_equal(read_log(tmp_path / "est.mf4").time, short_log.time - 1.0)
+
+
+@pytest.mark.parametrize("suffix", [".mcap", ".mf4"])
+def test_written_whole_or_block_by_block_the_file_holds_the_same(tmp_path, suffix, monkeypatch):
+    from epslog.api import estimate_file
+
+    monkeypatch.setattr("epslog.outputs.mcap.BATCH_ROWS", 1000)  # the whole run sent in batches too
+    whole = tmp_path / f"whole{suffix}"
+    estimate_file(MCAP_LOG, output=whole, read=ReadOptions(mapping=MCAP_MAP), with_inputs=True)
+    streamed = estimate(MCAP_LOG, tmp_path / f"streamed{suffix}", "--with-inputs", monkeypatch=monkeypatch)
+    if suffix == ".mcap":
+        from mcap.reader import make_reader
+
+        def messages(path):
+            with open(path, "rb") as fh:
+                return [(c.topic, m.log_time, m.sequence, m.data) for _, c, m in make_reader(fh).iter_messages()]
+
+        assert messages(whole) == messages(streamed)
+    else:
+        a, b = read_log(whole), read_log(streamed)
+        assert np.array_equal(a.time, b.time) and a.channels.keys() == b.channels.keys()
+        assert all(np.array_equal(a[n], b[n]) for n in a.channels)

@@ -37,6 +37,8 @@ if TYPE_CHECKING:
     from .formats import OutputColumn
 
 _NS = 1_000_000_000
+#: Rows whose messages are made at once: a few MB of message texts.
+BATCH_ROWS = 16_384
 
 
 def topic_of(column: OutputColumn) -> str:
@@ -71,19 +73,28 @@ class McapWriter:
         self.rows = 0
 
     def write(self, block: Mapping[str, np.ndarray]) -> None:
-        """Send rows: float64 arrays of one length under every column's name, ``time`` [s] among them."""
+        """Send rows: float64 arrays of one length under every column's name, ``time`` [s] among them.
+
+        A long block goes out :data:`BATCH_ROWS` rows at a time: the messages
+        of those rows are what memory holds beside the arrays.
+        """
+        if set(block) != set(self.names):
+            raise ValueError(f"columns {sorted(block)} do not match the file's {sorted(self.names)}")
+        n = np.asarray(block["time"]).size
+        for a in range(0, n, BATCH_ROWS):
+            self._send({name: np.asarray(v, dtype=np.float64)[a:a + BATCH_ROWS] for name, v in block.items()})
+
+    def _send(self, block: Mapping[str, np.ndarray]) -> None:
         import pyarrow as pa
         import pyarrow.compute as pc
 
-        if set(block) != set(self.names):
-            raise ValueError(f"columns {sorted(block)} do not match the file's {sorted(self.names)}")
-        time = np.asarray(block["time"], dtype=np.float64)
+        time = block["time"]
         ns = self._instants(time)
         stamps = pc.binary_join_element_wise('{"timestamp":{"sec":', pa.array(ns // _NS).cast(pa.string()),
                                              ',"nsec":', pa.array(ns % _NS).cast(pa.string()), '},"value":', "")
         payloads, kept = [], []
         for c in self._columns:  # the JSON text of every message, made by arrow (shortest round-trip floats)
-            values = np.asarray(block[c.name], dtype=np.float64)
+            values = block[c.name]
             finite = np.isfinite(values)
             text = pc.binary_join_element_wise(stamps, pa.array(np.where(finite, values, 0.0)).cast(pa.string()),
                                                "}", "")  # fmt: skip
