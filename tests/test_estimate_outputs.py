@@ -101,6 +101,7 @@ def test_mf4_reads_back_in_asammdf_as_the_parquet_output(tmp_path, parquet, monk
 def test_mcap_reads_back_with_the_mcap_reader_at_the_logs_own_instants(tmp_path, parquet, monkeypatch):
     out = estimate(MCAP_LOG, tmp_path / "est.mcap", "--with-inputs", monkeypatch=monkeypatch)
     source_ns = mcap_messages(MCAP_LOG, "/eps/column")[0]  # the wheel velocity's topic: the log's time base
+    assert int(parquet.schema.metadata[b"epslog.time_origin_ns"]) == source_ns[0]  # the table keeps it too
     for name in parquet.column_names[1:]:
         topic = f"/estimates/{name}" if name in Estimates.UNITS else f"/log/{name}"
         ns, messages, schema, channel = mcap_messages(out, topic)
