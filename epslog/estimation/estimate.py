@@ -208,6 +208,7 @@ class _Output:
         return {c.name: made[c.name] if c.name in made else self.log[c.name][start:stop] for c in self.columns}
 
     def write_whole(self, est: Estimates, into=None) -> Path:
+        """Write the estimates of the whole log ``est`` (``into``: a temporary file the caller renames)."""
         with self.open(into) as writer:
             writer.write(self.rows(est, 0))
         return Path(self.path)
