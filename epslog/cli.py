@@ -816,10 +816,14 @@ def _print_outcome(o) -> None:
 
 
 def _print_regressions(result) -> None:
-    """One line per log and quantity that regressed against the baseline, listing its metrics."""
+    """One line per log and quantity that regressed against the baseline, naming its metrics (with their values
+    at -v), and the notes of the comparison (logs not in the baseline or gone from it)."""
     if result.baseline is not None:
-        for line in result.baseline.lines():
-            console().echo(f"REGRESSION {line}", level=RESULT, style="regression")
+        out = console()
+        for note in result.baseline.notes:
+            out.echo(f"baseline: {note}")
+        for line in result.baseline.lines(detail=out.shows(DETAIL)):
+            out.echo(f"REGRESSION {line}", level=RESULT, style="regression")
 
 
 @cli.command(short_help="Describe LOG: its channels, units, rates, gaps, mapping.")

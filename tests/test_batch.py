@@ -318,13 +318,17 @@ def test_baseline_messages_say_what_is_compared_and_are_grouped_by_log_and_quant
     path = str(logs / "a.parquet")
     assert [(log, q, len(regs)) for log, q, regs in cmp.grouped()] == [(path, "rack_force", 3),
                                                                         (path, "driver_torque", 1)]  # fmt: skip
-    lines = cmp.lines()
+    lines = cmp.lines(detail=True)
     assert len(lines) == 2  # one line per log and quantity, not one per metric
     assert lines[0].startswith(f"{path}: rack_force: rmse grew 50 % (")
     assert "; mae grew 50 % (" in lines[0] and "; 1 - r2 grew 16 % (" in lines[0]
     assert lines[0].endswith("(tolerance 5 %)")
     assert lines[1].startswith(f"{path}: driver_torque: rmse grew 100 % (")
     assert cmp.lines(str(logs / "c.csv")) == []
+    short = cmp.lines()  # the metrics that grew by one share named together, largest growth first
+    assert short == [f"{path}: rack_force: rmse, mae +50 %; r2 +16 % (tolerance 5 %)",
+                     f"{path}: driver_torque: rmse +100 % (tolerance 5 %)"]  # fmt: skip
+    lines = short
     res = CliRunner().invoke(cli, ["batch", str(logs / "a.parquet"), str(logs / "c.csv"), "--jobs", "1", "--report",
                                    str(tmp_path / "new.json"), "--baseline", str(tmp_path / "old.json")])  # fmt: skip
     assert res.exit_code == 1

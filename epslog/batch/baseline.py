@@ -38,6 +38,9 @@ class Regression:
     change : str
         What was compared and how it changed, e.g. ``1 - r2 grew 16 % (0.01107
         -> 0.01287)``; the whole message for a status or a missing quantity.
+    growth : float or None
+        The relative growth of what was compared (0.16; ``inf`` from 0 or to
+        undefined); ``None`` for a status or a missing quantity.
     """
 
     log: str
@@ -46,6 +49,12 @@ class Regression:
     new: float | None
     message: str
     change: str = ""
+    growth: float | None = None
+
+    @property
+    def metric(self) -> str:
+        """The metric (``rmse``), or the empty string for a status or a missing quantity."""
+        return self.key.partition(".")[2].partition("@")[0]
 
     @property
     def group(self) -> str:
@@ -93,17 +102,24 @@ class BaselineComparison:
             groups.setdefault((r.log, r.group), []).append(r)
         return [(log, q, regs) for (log, q), regs in groups.items()]
 
-    def lines(self, log: str | None = None) -> list[str]:
-        """One line per log and quantity (of ``log`` alone, if given), listing what got worse in its metrics."""
+    def lines(self, log: str | None = None, *, detail: bool = False) -> list[str]:
+        """One line per log and quantity (of ``log`` alone, if given), naming the metrics that got worse.
+
+        Metrics that grew by the same share are named together (``rmse, nrmse,
+        nrmse_peak +37.4 %``: the normalised ones follow the RMSE); with
+        ``detail``, each with what was compared and its values.
+        """
         out = []
         for name, q, regs in self.grouped():
             if log is not None and name != log:
                 continue
-            if regs[0].change and regs[0].key != q:
+            if not (regs[0].change and regs[0].key != q):
+                out += [r.message for r in regs]
+            elif detail:
                 out.append(f"{name}: {q}: " + "; ".join(r.change for r in regs)
                            + f" (tolerance {100 * self.tolerance:g} %)")  # fmt: skip
             else:
-                out += [r.message for r in regs]
+                out.append(f"{name}: {q}: {_growths(regs)} (tolerance {100 * self.tolerance:g} %)")
         return out
 
     def to_dict(self) -> dict:
@@ -248,8 +264,9 @@ def compare_with_baseline(
                     limit = bad_a + tolerance * abs(bad_a) + 1e-12
                     if bad_b > limit:
                         change = _change(metric, a, b, bad_a, bad_b)
+                        growth = math.inf if bad_a == 0 or bad_b == math.inf else (bad_b - bad_a) / abs(bad_a)
                         regressions.append(Regression(
-                            log=o.path, key=f"{q}.{metric}{where}", old=a, new=b, change=change,
+                            log=o.path, key=f"{q}.{metric}{where}", old=a, new=b, change=change, growth=growth,
                             message=f"{o.path}: {q}.{metric}{where} got worse: {change}, "
                                     f"tolerance {100 * tolerance:g} %",
                         ))  # fmt: skip
@@ -258,6 +275,17 @@ def compare_with_baseline(
             notes.append(f"{key}: in the baseline, not in this batch")
     return BaselineComparison(baseline=baseline, tolerance=tolerance, metrics=tuple(metrics),
                               regressions=regressions, notes=notes, compared=compared)  # fmt: skip
+
+
+def _growths(regs: list[Regression]) -> str:
+    """``rmse, nrmse +37.4 %; max_abs +116 %``: the metrics of ``regs`` by their growth, largest first."""
+    by: dict[str, list[str]] = {}
+    for r in regs:
+        g = r.growth
+        label = "now undefined" if g is None or g == math.inf else f"+{100 * g:.3g} %"
+        by.setdefault(label, []).append(r.metric)
+    order = sorted(by, key=lambda label: -max((r.growth or math.inf) for r in regs if r.metric in by[label]))
+    return "; ".join(f"{', '.join(by[label])} {label}" for label in order)
 
 
 def _num(v) -> str:

@@ -293,7 +293,7 @@ def render_junit(batch) -> str:
             if regs:
                 msg = f"{len(regs)} metric{'s' if len(regs) > 1 else ''} got worse than in {batch.baseline.baseline}"
                 ET.SubElement(bcase, "failure", {"message": _x(msg), "type": "regression"}).text = _x(
-                    "\n".join(batch.baseline.lines(o.path)))
+                    "\n".join(batch.baseline.lines(o.path, detail=True)))
             elif o.result is None:
                 ET.SubElement(bcase, "skipped", {"message": "the log could not be processed"})
             cases.append(bcase)
