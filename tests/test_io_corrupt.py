@@ -1,8 +1,9 @@
-"""Damage that raised a library's exception (a traceback, exit 1) in the BLF, ROS 1 bag, DBC, DAQ CSV and CSV
+"""Damage that raised a library's exception (a traceback, exit 1) in the BLF, ROS 1 bag, DBC, DAQ CSV, CSV and TDMS
 readers: each is one error line naming the file (exit 3), or a read with a warning."""
 
 from __future__ import annotations
 
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -152,3 +153,24 @@ def test_a_number_with_an_underscore_is_not_a_number(tmp_path):
     path.write_text(text)
     with pytest.raises(DataError, match=r"column 'SWA_Speed', row 1 \(line 10\): '0.0572957795_13082325' is not"):
         read_log(path, mapping=SAMPLES / "daq_export.toml")
+
+
+@pytest.mark.parametrize(
+    ("field", "value", "says"),
+    [(4, 0x7777, r"its metadata do not parse \(npTDMS: 'Unrecognised data type'\)"),  # the channel's data type
+     (8, 3, r"its metadata do not parse \(npTDMS: 'Data dimension is not 1'\)")],  # its dimension
+)  # fmt: skip
+def test_a_corrupt_tdms_raw_data_index_is_one_error(tmp_path, field, value, says):
+    """npTDMS raises a KeyError or a ValueError of its own from the metadata: one error line, no traceback."""
+    import struct
+
+    data = bytearray((SAMPLES / "daq_waveforms.tdms").read_bytes())
+    at = data.index(b"/'DAQ'/'SWA_Speed'") + len(b"/'DAQ'/'SWA_Speed'") + field
+    data[at : at + 4] = struct.pack("<I", value)
+    path = tmp_path / "daq_waveforms.tdms"
+    path.write_bytes(bytes(data))
+    res = run("estimate", str(path), "--map", str(SAMPLES / "daq_waveforms.toml"), "-o", str(tmp_path / "e.csv"))
+    assert res.returncode == 3
+    (only,) = res.stderr.splitlines()
+    assert re.fullmatch(rf"Error: {re.escape(str(path))}: corrupt TDMS file: {says}", only), only
+    assert not (tmp_path / "e.csv").exists()

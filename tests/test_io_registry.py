@@ -127,6 +127,13 @@ def _write_rosbag1(path):
     return write_rosbag1_log(path.with_suffix(".bag"), _bag_topics())
 
 
+def _write_tdms(path):
+    from epslog.testing.tdms import TdmsGroupData, write_tdms_log
+
+    group = TdmsGroupData(name="EPS", increment=0.01, channels={k: (v, None) for k, v in CHANNELS.items()})
+    return write_tdms_log(path.with_suffix(".tdms"), [group], segments=2)
+
+
 #: For each format entry, the writers of small files of it with the canonical channel names.
 WRITERS = {
     "csv": {"csv": _write_csv},
@@ -136,6 +143,7 @@ WRITERS = {
     "rosbag2": {f"rosbag2_{s}": _rosbag2_writer(s) for s in ("sqlite3", "mcap")},
     "db3": {"db3": _write_db3},
     "rosbag1": {"rosbag1": _write_rosbag1},
+    "tdms": {"tdms": _write_tdms},
     **{k: {k: _can_writer(k)} for k in ("blf", "asc", "candump", "trc")},
 }
 
@@ -312,7 +320,7 @@ def test_importing_the_reader_layer_imports_no_reader_library():
     code = (
         "import sys, epslog.io, epslog.io.registry, epslog.io.options\n"
         "names = ('pyarrow', 'asammdf', 'mcap', 'rerun', 'rerun_bindings', 'rosbags', 'apsw', 'epslog.outputs', 'can',\n"
-        "         'cantools')\n"
+        "         'cantools', 'nptdms')\n"
         "heavy = [m for m in names if m in sys.modules]\n"
         "print(heavy)\n"
     )

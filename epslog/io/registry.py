@@ -246,6 +246,20 @@ FORMATS: tuple[Format, ...] = (
             "time_source": "MDF data groups are timed by their master channels",
         },
     ),
+    Format(
+        name="tdms",
+        display="TDMS",
+        suffixes=(".tdms",),
+        magic=b"TDSm",
+        no_magic="not a TDMS file (no 'TDSm' segment lead-in at the start); empty or corrupt?",
+        opener="epslog.io.tdms:open_tdms",
+        describer="epslog.io.tdms:describe_tdms",
+        takes=frozenset({"time"}),  # the time channel of a group without waveform properties
+        refusals={
+            "time_source": "TDMS channels are timed by their waveform properties or their group's time channel",
+            **_no_frames("TDMS"),
+        },
+    ),
     _rosbag("rosbag2", "ROS 2 bag", (), directory_marker="metadata.yaml"),
     _rosbag("db3", "ROS 2 db3", (".db3",), magic=b"SQLite format 3\x00",
             no_magic="not an SQLite database (no 'SQLite format 3' header); empty or corrupt?"),

@@ -66,9 +66,25 @@ def main() -> None:
         formats=EXAMPLE_FORMATS + CAN_EXAMPLE_FORMATS,
     )
     files["daq_csv"] = write_daq_example(HERE, {name: log[name] for name in MEASURED}, time=quantized_time(log.time))
+    files.update(tdms_examples(log))
     for fmt, (path, mapping) in files.items():
         size = sum(f.stat().st_size for f in path.iterdir()) if path.is_dir() else path.stat().st_size
         print(f"{fmt:14s} {path.name:20s} {size:8d} bytes  {mapping.name if mapping else ''}")
+
+
+def tdms_examples(log):
+    """The TDMS examples: the DAQ's hardware-timed waveforms (no jitter), the logging loop's ``log`` as it is."""
+    from dataclasses import replace
+
+    from epslog.sim import SimulationSettings, recording_sensors
+    from epslog.testing.tdms import write_tdms_examples
+    from epslog.testing.writers import DEFAULT_ORIGIN_NS
+
+    sensors = {channel: replace(sensor, jitter=0.0) for channel, sensor in recording_sensors().items()}
+    daq = simulate("lane_change", default_params(), rng=np.random.default_rng(3), duration=3.0,
+                   settings=SimulationSettings(rate=1000.0, sensors=sensors))  # fmt: skip
+    return write_tdms_examples(HERE, {name: daq[name] for name in MEASURED}, start_ns=DEFAULT_ORIGIN_NS, rate=1000.0,
+                               time=quantized_time(log.time), loop_channels={name: log[name] for name in MEASURED})
 
 
 if __name__ == "__main__":
