@@ -334,3 +334,18 @@ def test_batch_takes_the_tdms_files_of_a_folder(tmp_path):
 
     found, errors = collect_logs([tmp_path])
     assert [Path(f).name for f in found] == ["daq_waveforms.tdms", "loop_segments.tdms"] and not errors
+
+
+def test_a_misspelt_time_channel_in_the_map(tmp_path):
+    n = 300
+    g = TdmsGroupData(name="Log", time=("Time", np.arange(n) * 1e-3, "s"),
+                      channels={"wheel_velocity": (np.zeros(n), None), "torsion_bar_torque": (np.ones(n), None),
+                                "motor_torque": (np.ones(n), None)})  # fmt: skip
+    path = write_tdms_log(tmp_path / "t.tdms", [g])
+    cmap = {"channels": {"time": "Log/Tme", **{c: c for c in ("wheel_velocity", "torsion_bar_torque", "motor_torque")}}}
+    with pytest.raises(ChannelError, match=r"no channel 'Log/Tme' \(the source of 'time' in <mapping>\); did you mean "
+                                           r"'Log/Time'"):  # fmt: skip
+        read_log(path, mapping=cmap)
+    info = describe_file(path, mapping=cmap)  # the file is described all the same
+    assert [f.name for f in info.groups[0].fields][0] == "Log/Time"
+    assert "no channel 'Log/Tme'" in info.problem

@@ -54,7 +54,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from ..align.series import Clock
-from ..errors import ChannelError, DataError, InputFileError, UnitError
+from ..errors import ChannelError, DataError, EpslogError, InputFileError, UnitError
 from ..files import excerpt
 from .source import Signal, Source, missing
 
@@ -155,7 +155,8 @@ class _Window(mmap.mmap):
         view = memoryview(buffer).cast("B")
         at = self.tell()
         n = max(0, min(len(view), len(self) - at))
-        view[:n] = self[at : at + n]
+        with memoryview(self) as whole:  # copied once, and released before the map may be closed
+            view[:n] = whole[at : at + n]
         self.seek(at + n)
         return n
 
@@ -325,8 +326,8 @@ class TdmsSource(Source):
         except Exception:  # noqa: BLE001  (a scaling npTDMS cannot type)
             return False
 
-    def _resolve(self, name: str, context: dict[str, str] | None = None) -> str:
-        """The full ``GROUP/CHANNEL`` name of signal ``name``."""
+    def _resolve(self, name: str, context: dict[str, str] | None = None, *, among: Sequence[str] | None = None) -> str:
+        """The full ``GROUP/CHANNEL`` name of signal ``name``; ``among``: the names a message suggests (the signals)."""
         if name in self._channels:
             return name
         fulls = self._by_name.get(name, [])
@@ -334,7 +335,7 @@ class TdmsSource(Source):
             options = " or ".join(f"'{f}'" for f in fulls)
             raise ChannelError(f"{self.path}: channel '{name}' is in {len(fulls)} groups; write {options}")
         if not fulls:
-            raise missing(self.path, "channel", name, self.names(), context)
+            raise missing(self.path, "channel", name, self.names() if among is None else among, context)
         return fulls[0]
 
     def lookup(self, channel: str) -> str | None:
@@ -350,10 +351,15 @@ class TdmsSource(Source):
         """Group name to its time channel's full name, for the groups timed by a channel of their own."""
         out = {}
         entry = self._time_entry
+        self._time_error: ChannelError | None = None
         if entry is not None:
             context = {entry.source: f"the source of 'time' in {self._map_path or 'the mapping'}"}
-            full = self._resolve(entry.source, context)
-            out[self._channels[full].group_name] = full
+            try:
+                full = self._resolve(entry.source, context, among=list(self._channels))
+            except ChannelError as exc:  # raised when a signal is read: info still lists the file
+                self._time_error = exc
+            else:
+                out[self._channels[full].group_name] = full
         for group in self.tdms.groups():
             if group.name in out or any("wf_increment" in c.properties for c in group.channels()):
                 continue
@@ -431,6 +437,8 @@ class TdmsSource(Source):
             return clock
         wf = self.waveform(ch)
         if wf is None:
+            if self._time_error is not None:
+                raise self._time_error
             hint = f'; name its time channel in the map (time = "{group}/<channel>")'
             raise DataError(f"{self.path}: channel '{full}' has no time: no waveform properties (wf_increment), "
                             f"and its group '{group}' no time channel{hint}")  # fmt: skip
@@ -501,6 +509,8 @@ class TdmsSource(Source):
         return values
 
     def signals(self, names: Sequence[str], *, context: dict[str, str] | None = None) -> list[Signal]:
+        if self._time_error is not None:
+            raise self._time_error
         out = []
         for name in names:
             full = self._resolve(name, context)
@@ -531,7 +541,7 @@ class TdmsSource(Source):
                     continue
                 try:
                     clock, problem = self.clock_of(full), ""
-                except (DataError, UnitError, InputFileError) as exc:
+                except EpslogError as exc:  # said as the group's description: info lists the file all the same
                     clock, problem = None, strip_path(str(exc), self.path)
                 key = id(clock) if clock is not None else problem
                 buckets.setdefault(key, (clock, problem, []))[2].append(ch)

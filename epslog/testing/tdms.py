@@ -149,7 +149,7 @@ SLOW = ("rack_force", "motor_velocity")
 
 def write_tdms_examples(folder: str | Path, channels: Mapping[str, np.ndarray], *, start_ns: int, rate: float,
                         loop_channels: Mapping[str, np.ndarray], time: np.ndarray, every: int = 10, skew: int = 5,
-                        loop_segments: int = 30) -> dict[str, tuple[Path, Path]]:  # fmt: skip
+                        wave_segments: int = 3, loop_segments: int = 30) -> dict[str, tuple[Path, Path]]:  # fmt: skip
     """The TDMS examples: ``daq_waveforms.tdms`` and ``loop_segments.tdms``, with their maps.
 
     Parameters
@@ -173,8 +173,8 @@ def write_tdms_examples(folder: str | Path, channels: Mapping[str, np.ndarray], 
         fast group starts ``skew`` samples later (its own ``wf_start_time``,
         as two DAQ tasks started apart), so that it ends on a slow sample
         when ``n - 1`` is a multiple of ``every`` and ``skew`` less than it.
-    loop_segments : int
-        Segments the logging loop writes.
+    wave_segments, loop_segments : int
+        Segments the DAQ and the logging loop write.
 
     Returns
     -------
@@ -191,7 +191,7 @@ def write_tdms_examples(folder: str | Path, channels: Mapping[str, np.ndarray], 
                          channels={TESTBED_NAMES[c][0]: (testbed[c][skew:], TESTBED_NAMES[c][1]) for c in FAST})
     slow = TdmsGroupData(name="CAN", increment=every / rate, start_ns=start_ns,
                          channels={TESTBED_NAMES[c][0]: (testbed[c][::every], TESTBED_NAMES[c][1]) for c in SLOW})
-    wave = write_tdms_log(folder / "daq_waveforms.tdms", [fast, slow], segments=3, index=True,
+    wave = write_tdms_log(folder / "daq_waveforms.tdms", [fast, slow], segments=wave_segments, index=True,
                           properties={"name": "EPS testbed, lane change"})  # fmt: skip
     wave_map = _write_text(folder / "daq_waveforms.toml", _toml_mapping({
         c: (f"{'DAQ' if c in FAST else 'CAN'}/{TESTBED_NAMES[c][0]}" if c in ("wheel_velocity", "rack_force")
