@@ -25,6 +25,11 @@ file                        mapping                        what it shows
 ``can.asc``                 ``can.toml`` (``eps.dbc``)     Vector ASC CAN trace
 ``can.log``                 ``can.toml`` (``eps.dbc``)     candump log
 ``can_bus.mf4``             ``can.toml`` (``eps.dbc``)     MF4 bus logging (``CAN_DataFrame``)
+``daq_waveforms.tdms``      ``daq_waveforms.toml``         NI TDMS waveforms, 1 kHz and 100 Hz
+                                                           groups started 5 ms apart, 3 segments,
+                                                           its ``.tdms_index`` beside it
+``loop_segments.tdms``      ``loop_segments.toml``         NI TDMS logging loop: a time channel,
+                                                           30 segments
 ==========================  =============================  =====================================
 
 The bags hold the topics and custom message types of ``ros2.mcap``, their
@@ -33,7 +38,10 @@ export the rack force runs at 200 Hz and in the MF4 file the rack force and
 motor speed group at 250 Hz, while the rest is at 1 kHz: the readers align
 them onto the wheel-velocity samples.  In the CAN traces the ``RACK``
 message (rack force, motor speed) runs at 200 Hz and the multiplexed
-``EPS_STAT`` at 250 Hz, its steering angle at 125 Hz.
+``EPS_STAT`` at 250 Hz, its steering angle at 125 Hz.  The TDMS waveforms
+are a DAQ's hardware-timed samples (the same scenario simulated without
+timestamp jitter); the TDMS logging loop holds the samples of
+``testbed.parquet``, its own jittered clock as the ``Time`` channel.
 """
 
 from __future__ import annotations
