@@ -57,7 +57,8 @@ def recording(duration: float) -> dict[str, tuple[Path, Path | None]]:
     time_s = quantized_time(loop.time)
     files = write_tdms_examples(folder, {c: daq[c] for c in MEASURED}, start_ns=DEFAULT_ORIGIN_NS, rate=1000.0,
                                 loop_channels={c: loop[c] for c in MEASURED}, time=time_s,
-                                wave_segments=max(1, round(duration)), loop_segments=max(1, round(duration)))  # fmt: skip
+                                wave_segments=max(1, round(duration)),
+                                loop_segments=max(1, round(duration)))  # fmt: skip
     testbed = {TESTBED_NAMES[c][0]: from_si(loop[c], TESTBED_NAMES[c][1]) for c in MEASURED}
     units = {"t": "s", **{TESTBED_NAMES[c][0]: TESTBED_NAMES[c][1] for c in MEASURED}}
     parquet = write_parquet_log(folder / "loop.parquet", {"t": time_s, **testbed}, units=units)
@@ -99,7 +100,8 @@ def main(argv: list[str] | None = None) -> int:
     warnings.simplefilter("error", EpslogWarning)  # the recording is clean: a warning is a bug
     files = recording(args.duration)
     print(f"\nTDMS load throughput, {args.duration:g} s at 1 kHz, median of {args.repeat}; {machine()}\n")
-    head = f"{'file':22s} {'size MB':>8s} {'rows':>11s} {'median s':>9s} {'rows/s':>12s} {'npTDMS alone s':>15s} {'ratio':>6s}"
+    head = (f"{'file':22s} {'size MB':>8s} {'rows':>11s} {'median s':>9s} {'rows/s':>12s} {'npTDMS alone s':>15s} "
+            f"{'ratio':>6s}")
     print(head)
     print("-" * len(head))
     rows_out = []

@@ -66,7 +66,8 @@ def test_the_waveform_sample_gives_the_estimates_of_its_parquet_original(tmp_pat
     log = read_log(SAMPLES / "daq_waveforms.tdms", mapping=SAMPLES / "daq_waveforms.toml")
     # the original: every channel at 1 kHz from the 1 kHz group's first sample, 5 ms after the 100 Hz group's
     t = 0.005 + np.arange(len(daq_recording.time) - 5) * 1e-3
-    original = write_parquet_log(tmp_path / "original.parquet", {"time": t, **{c: daq_recording[c][5:] for c in MEASURED}})
+    columns = {"time": t, **{c: daq_recording[c][5:] for c in MEASURED}}
+    original = write_parquet_log(tmp_path / "original.parquet", columns)
     ref = read_log(original)
     np.testing.assert_array_equal(log.time, ref.time)
     for name in ("wheel_velocity", "torsion_bar_torque", "motor_torque", "steering_angle"):
@@ -280,7 +281,8 @@ def test_corrupt_files_are_one_error(tmp_path):
     at = data.index(b"/'Fast'/'W'") + len(b"/'Fast'/'W'") + 4 + 8  # path, index length, type and dimension
     assert struct.unpack_from("<Q", data, at)[0] == 1000 // 3 + 1
     bad.write_bytes(data[:at] + struct.pack("<Q", 1 << 40) + data[at + 8 :])
-    with pytest.raises(InputFileError, match=r"corrupt TDMS file: channel 'Fast/W' cannot be read \(npTDMS: 'seek out of range'\)"):
+    with pytest.raises(InputFileError, match=r"corrupt TDMS file: channel 'Fast/W' cannot be read "
+                                             r"\(npTDMS: 'seek out of range'\)"):  # fmt: skip
         read_log(bad, mapping=MAP)
     bad.write_bytes(b"TDSm" + bytes(10))
     with pytest.raises(InputFileError, match=r"truncated TDMS file \(14 bytes, not even a segment lead-in\)"):
@@ -349,3 +351,25 @@ def test_a_misspelt_time_channel_in_the_map(tmp_path):
     info = describe_file(path, mapping=cmap)  # the file is described all the same
     assert [f.name for f in info.groups[0].fields][0] == "Log/Time"
     assert "no channel 'Log/Tme'" in info.problem
+
+
+def test_segments_of_raw_data_only_as_labview_appends_them(tmp_path):
+    """After its first segment LabVIEW writes the next samples as raw data only (the metadata unchanged), also
+    interleaved or big-endian: the segments' channels read on as one."""
+    n, k = 100, 4
+    t = np.arange(n * k) * 1e-3
+    values = {"wheel_velocity": np.sin(t), "torsion_bar_torque": np.cos(t), "motor_torque": t}
+    g = TdmsGroupData(name="G", increment=1e-3, channels={c: (v[:n], "") for c, v in values.items()})
+    path = write_tdms_log(tmp_path / "raw.tdms", [g])
+    raw_data, interleaved, big_endian = 1 << 3, 1 << 5, 1 << 6
+    with open(path, "ab") as fh:
+        for j, toc in enumerate((raw_data, raw_data | interleaved, raw_data | big_endian), start=1):
+            block = np.stack([v[j * n : (j + 1) * n] for v in values.values()])
+            order = ">" if toc & big_endian else "<"
+            data = (block.T if toc & interleaved else block).astype(f"{order}f8").tobytes()
+            fh.write(b"TDSm" + struct.pack("<I", toc) + struct.pack(f"{order}IQQ", 4713, len(data), 0) + data)
+    log = read_log(path)
+    assert log.metadata["reader"]["segments"] == k
+    np.testing.assert_allclose(log.time, t, rtol=0, atol=1e-12)
+    for c, v in values.items():
+        np.testing.assert_array_equal(log[c], v, err_msg=c)

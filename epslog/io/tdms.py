@@ -210,7 +210,8 @@ def _npTDMS_note(message: str) -> str:
 
 def timestamp_ns(ts) -> int:
     """A TDMS time stamp (npTDMS's ``TdmsTimestamp``) as nanoseconds since 1970, rounded."""
-    return (int(ts.seconds) - _EPOCH_1904) * 1_000_000_000 + ((int(ts.second_fractions) * 1_000_000_000 + (1 << 63)) >> 64)
+    fraction_ns = (int(ts.second_fractions) * 1_000_000_000 + (1 << 63)) >> 64
+    return (int(ts.seconds) - _EPOCH_1904) * 1_000_000_000 + fraction_ns
 
 
 def _timestamps_ns(values) -> np.ndarray:
@@ -227,7 +228,8 @@ def _timestamps_ns(values) -> np.ndarray:
 
 @dataclass(frozen=True)
 class Waveform:
-    """The waveform timing of a channel: start [ns since 1970] or ``None``, ``wf_start_offset`` and ``wf_increment`` [s]."""
+    """The waveform timing of a channel: its start [ns since 1970] or ``None``, ``wf_start_offset`` and
+    ``wf_increment`` [s]."""
 
     start_ns: int | None
     offset: float
@@ -363,7 +365,8 @@ class TdmsSource(Source):
         for group in self.tdms.groups():
             if group.name in out or any("wf_increment" in c.properties for c in group.channels()):
                 continue
-            named = [c for c in group.channels() if c.name.lower() in TIME_NAMES and (self._numeric(c) or _is_timestamp(c))]
+            named = [c for c in group.channels()
+                     if c.name.lower() in TIME_NAMES and (self._numeric(c) or _is_timestamp(c))]
             stamps = [c for c in group.channels() if _is_timestamp(c)]
             pick = named if len(named) == 1 else stamps if len(stamps) == 1 else []
             if pick:
@@ -399,7 +402,8 @@ class TdmsSource(Source):
         return Waveform(start_ns=start_ns, offset=offset, increment=inc)
 
     def _origin_ns(self) -> int | None:
-        """The absolute time of ``t = 0`` [ns since 1970]: the earliest start in the file, ``None`` if none is absolute."""
+        """The absolute time of ``t = 0`` [ns since 1970]: the earliest start in the file; ``None`` if none is
+        absolute."""
         starts = []
         for ch in self._channels.values():
             try:
