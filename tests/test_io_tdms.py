@@ -373,3 +373,16 @@ def test_segments_of_raw_data_only_as_labview_appends_them(tmp_path):
     np.testing.assert_allclose(log.time, t, rtol=0, atol=1e-12)
     for c, v in values.items():
         np.testing.assert_array_equal(log[c], v, err_msg=c)
+
+
+def test_info_says_which_group_has_no_time(tmp_path):
+    n = 100
+    log = TdmsGroupData(name="Log", channels={"A": (np.zeros(n), "Nm"), "S": (np.zeros(n), None)})
+    wave = TdmsGroupData(name="W", increment=1e-3, channels={"wheel_velocity": (np.zeros(n), None)})
+    groups = describe_file(write_tdms_log(tmp_path / "untimed.tdms", [log, wave])).groups
+    assert [(g.name, [f.name for f in g.fields]) for g in groups] == [("Log", ["Log/A", "Log/S"]),
+                                                                      ("W", ["W/wheel_velocity"])]  # fmt: skip
+    assert groups[0].clock is None
+    assert groups[0].description == ('no time: no waveform properties (wf_increment) and no time channel; name one '
+                                     'in the map (time = "Log/<channel>")')  # fmt: skip
+    assert groups[1].clock.samples == n

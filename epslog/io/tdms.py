@@ -547,6 +547,9 @@ class TdmsSource(Source):
                     clock, problem = self.clock_of(full), ""
                 except EpslogError as exc:  # said as the group's description: info lists the file all the same
                     clock, problem = None, strip_path(str(exc), self.path)
+                    if self._time_error is None and group.name not in self._time_of and "wf_increment" not in ch.properties:
+                        problem = (f"no time: no waveform properties (wf_increment) and no time channel; name one in "
+                                   f'the map (time = "{group.name}/<channel>")')  # fmt: skip
                 key = id(clock) if clock is not None else problem
                 buckets.setdefault(key, (clock, problem, []))[2].append(ch)
             if not buckets:
