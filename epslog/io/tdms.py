@@ -531,7 +531,7 @@ class TdmsSource(Source):
     # --- info -------------------------------------------------------------------------------------
 
     def groups(self, gap_factor: float) -> list[GroupInfo]:
-        from .described import FieldInfo, GroupInfo, clock_info, strip_path
+        from .described import FieldInfo, GroupInfo, clock_info
 
         times = set(self._time_of.values())
         out = []
@@ -543,13 +543,7 @@ class TdmsSource(Source):
                 if not self._numeric(ch) or full in times:
                     others.append(ch)
                     continue
-                try:
-                    clock, problem = self.clock_of(full), ""
-                except EpslogError as exc:  # said as the group's description: info lists the file all the same
-                    clock, problem = None, strip_path(str(exc), self.path)
-                    if self._time_error is None and group.name not in self._time_of and "wf_increment" not in ch.properties:
-                        problem = (f"no time: no waveform properties (wf_increment) and no time channel; name one in "
-                                   f'the map (time = "{group.name}/<channel>")')  # fmt: skip
+                clock, problem = self._info_clock(full)
                 key = id(clock) if clock is not None else problem
                 buckets.setdefault(key, (clock, problem, []))[2].append(ch)
             if not buckets:
@@ -564,6 +558,20 @@ class TdmsSource(Source):
                                      clock=clock_info(clock, gap_factor=gap_factor) if clock is not None else None,
                                      fields=fields))  # fmt: skip
         return out
+
+    def _info_clock(self, full: str) -> tuple[Clock | None, str]:
+        """The clock of channel ``full`` for ``info``, or ``None`` and why it has none (the group's description)."""
+        from .described import strip_path
+
+        try:
+            return self.clock_of(full), ""
+        except EpslogError as exc:  # said as the group's description: info lists the file all the same
+            ch = self._channels[full]
+            group = ch.group_name
+            if self._time_error is None and group not in self._time_of and "wf_increment" not in ch.properties:
+                return None, (f"no time: no waveform properties (wf_increment) and no time channel; name one in the "
+                              f'map (time = "{group}/<channel>")')  # fmt: skip
+            return None, strip_path(str(exc), self.path)
 
     def _timing(self, group, chans: list) -> str:
         """How the channels ``chans`` of ``group`` are timed, for ``info``."""
