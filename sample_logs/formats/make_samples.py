@@ -25,6 +25,11 @@ file                        mapping                        what it shows
 ``can.asc``                 ``can.toml`` (``eps.dbc``)     Vector ASC CAN trace
 ``can.log``                 ``can.toml`` (``eps.dbc``)     candump log
 ``can_bus.mf4``             ``can.toml`` (``eps.dbc``)     MF4 bus logging (``CAN_DataFrame``)
+``daq_waveforms.tdms``      ``daq_waveforms.toml``         NI TDMS waveforms, 1 kHz and 100 Hz
+                                                           groups started 5 ms apart, 3 segments,
+                                                           its ``.tdms_index`` beside it
+``loop_segments.tdms``      ``loop_segments.toml``         NI TDMS logging loop: a time channel,
+                                                           30 segments
 ==========================  =============================  =====================================
 
 The bags hold the topics and custom message types of ``ros2.mcap``, their
@@ -33,7 +38,10 @@ export the rack force runs at 200 Hz and in the MF4 file the rack force and
 motor speed group at 250 Hz, while the rest is at 1 kHz: the readers align
 them onto the wheel-velocity samples.  In the CAN traces the ``RACK``
 message (rack force, motor speed) runs at 200 Hz and the multiplexed
-``EPS_STAT`` at 250 Hz, its steering angle at 125 Hz.
+``EPS_STAT`` at 250 Hz, its steering angle at 125 Hz.  The TDMS waveforms
+are a DAQ's hardware-timed samples (the same scenario simulated without
+timestamp jitter); the TDMS logging loop holds the samples of
+``testbed.parquet``, its own jittered clock as the ``Time`` channel.
 """
 
 from __future__ import annotations
@@ -66,9 +74,25 @@ def main() -> None:
         formats=EXAMPLE_FORMATS + CAN_EXAMPLE_FORMATS,
     )
     files["daq_csv"] = write_daq_example(HERE, {name: log[name] for name in MEASURED}, time=quantized_time(log.time))
+    files.update(tdms_examples(log))
     for fmt, (path, mapping) in files.items():
         size = sum(f.stat().st_size for f in path.iterdir()) if path.is_dir() else path.stat().st_size
         print(f"{fmt:14s} {path.name:20s} {size:8d} bytes  {mapping.name if mapping else ''}")
+
+
+def tdms_examples(log):
+    """The TDMS examples: the DAQ's hardware-timed waveforms (no jitter), the logging loop's ``log`` as it is."""
+    from dataclasses import replace
+
+    from epslog.sim import SimulationSettings, recording_sensors
+    from epslog.testing.tdms import write_tdms_examples
+    from epslog.testing.writers import DEFAULT_ORIGIN_NS
+
+    sensors = {channel: replace(sensor, jitter=0.0) for channel, sensor in recording_sensors().items()}
+    daq = simulate("lane_change", default_params(), rng=np.random.default_rng(3), duration=3.0,
+                   settings=SimulationSettings(rate=1000.0, sensors=sensors))  # fmt: skip
+    return write_tdms_examples(HERE, {name: daq[name] for name in MEASURED}, start_ns=DEFAULT_ORIGIN_NS, rate=1000.0,
+                               time=quantized_time(log.time), loop_channels={name: log[name] for name in MEASURED})
 
 
 if __name__ == "__main__":
