@@ -291,9 +291,9 @@ def test_read_options_are_frozen_keyword_only_and_picklable():
     ("kwargs", "message"),
     [
         ({"fill": "zero"}, "unknown fill policy 'zero' (choose from interpolate, hold)"),
-        ({"rate": 0.0}, "the rate must be a positive number of Hz, got 0.0"),
-        ({"rate": float("inf")}, "the rate must be a positive number of Hz, got inf"),
-        ({"rate": "fast"}, "the rate must be a positive number of Hz, got fast"),
+        ({"rate": 0.0}, "the rate must be between 1 Hz and 1e+06 Hz, got 0.0"),
+        ({"rate": float("inf")}, "the rate must be between 1 Hz and 1e+06 Hz, got inf"),
+        ({"rate": "fast"}, "the rate must be between 1 Hz and 1e+06 Hz, got fast"),
         ({"gap_factor": 1.0}, "the gap factor must be greater than 1, got 1.0"),
     ],
 )
