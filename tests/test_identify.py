@@ -126,7 +126,8 @@ def test_what_cannot_be_identified_is_kept_and_said(robot_logs):
     log = without(robot_logs[1.0], "rack_force", "driver_torque")
     start = default_params()
     result = identify([log], start)
-    for key in ("J_t", "d_m", "r_t", "F_c", "J_s", "d_s"):
+    assert result.parameters["J_t"].status == "follows eq. (2)"
+    for key in ("d_m", "r_t", "F_c", "J_s", "d_s"):
         assert result.parameters[key].status == "kept"
         if key != "J_t":
             assert result.parameters[key].value == getattr(start.plant, key)
@@ -350,3 +351,26 @@ def test_identify_writes_toml_only_to_a_toml_file_and_its_two_outputs_together(t
                                    str(tmp_path / "id.json")])  # fmt: skip
     assert res.exit_code == 0, res.output
     assert sorted(p.name for p in tmp_path.iterdir()) == ["id.json", "id.toml"]
+
+
+def test_what_identify_leaves_out_is_said(tmp_path):
+    """--hands-off beside a driver_torque channel, an equation that cannot be fitted, and a J_t that follows
+    eq. (2): each said, not silent."""
+    import pandas as pd
+    from click.testing import CliRunner
+
+    from epslog.cli import cli
+
+    lane = Path(__file__).resolve().parent.parent / "sample_logs" / "lane_change.parquet"
+    frame = pd.read_parquet(lane)
+    r = CliRunner().invoke(cli, ["identify", str(lane), "-o", str(tmp_path / "a.toml"), "--hands-off", "0:1"])
+    assert r.exit_code == 0, r.output
+    assert "--hands-off windows not used: eq. (1a) is fitted over the whole log with its driver_torque" in r.stderr
+    frame.drop(columns=["rack_force", "rack_force_true", "driver_torque"]).to_parquet(tmp_path / "bare.parquet")
+    r = CliRunner().invoke(cli, ["identify", str(tmp_path / "bare.parquet"), "-o", str(tmp_path / "b.toml"),
+                                 "--fix", "r_m=17"])  # fmt: skip
+    assert r.exit_code == 0, r.output
+    assert "Warning: eq. (1a) needs a driver_torque channel" in r.stderr and "J_s, d_s kept from the start" in r.stderr
+    assert "Warning: eq. (1b) needs" in r.stderr
+    j_t = next(line for line in r.stdout.splitlines() if line.startswith("J_t "))
+    assert "follows eq. (2)" in j_t  # the gear changed J_t through eq. (2), not "kept"

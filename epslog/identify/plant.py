@@ -68,7 +68,7 @@ class ParameterEstimate:
         The value written (identified, fixed, or kept from the start).
     start : float
         The start value (``--params`` or the preset).
-    status : {'identified', 'fixed', 'kept'}
+    status : {'identified', 'fixed', 'kept', 'follows eq. (2)'}
         What happened to it.
     stderr : float or None
         Standard error of an identified value [its unit].
@@ -590,11 +590,13 @@ def identify(
     preps = [prepare(log, name, window_s=settings.deriv_window, polyorder=settings.deriv_order)
              for log, name in zip(logs, names)]
     windows = _release_windows(preps, settings.hands_off)
+    warnings: list[str] = [f"{p.name}: --hands-off windows not used: eq. (1a) is fitted over the whole log with its "
+                           "driver_torque channel (the measured T_d)" for p in preps
+                           if windows.get(p.name) and "driver_torque" in p.log]  # fmt: skip
     start = params.plant
     fixed = dict(settings.fix)
     found: dict[str, tuple[float, float, str]] = {}
     equations: dict[str, EquationFit] = {}
-    warnings: list[str] = []
     reasons: dict[str, str] = {}
     shifts: dict[str, tuple[float, str]] = {}
 
@@ -608,6 +610,7 @@ def identify(
         if not rows.y:
             why = _why_not(eq, usable, channels)
             reasons.update({k: why for k in free})
+            warnings.append(f"{why}: {', '.join(free)} kept from the start")
             return
         if eq in DELAYED:  # the input's delay first: the plant is fitted with the input where it fits best
             usable, rows = _with_delay(eq, usable, preps, build, settings, shifts, rows)
@@ -650,7 +653,7 @@ def _with_estimates(params: Params, estimates: dict[str, ParameterEstimate]) -> 
     out = with_plant(params, **changes) if changes else params
     kept = estimates["J_t"]
     if kept.status == "kept" and out.plant.J_t != kept.value:
-        estimates["J_t"] = replace(kept, value=out.plant.J_t,
+        estimates["J_t"] = replace(kept, value=out.plant.J_t, status="follows eq. (2)",
                                    note=kept.note + "; eq. (2) of the start's I_c, I_m, m with the identified gear")
     return out
 
