@@ -127,6 +127,20 @@ def _write_rosbag1(path):
     return write_rosbag1_log(path.with_suffix(".bag"), _bag_topics())
 
 
+def _mat_writer(version):
+    """A MAT file of the canonical channels as flat variables, timed by its vector ``time``."""
+
+    def write(path):
+        from epslog.testing.matfiles import write_mat_v5, write_mat_v73
+
+        variables = {"time": TIME, **CHANNELS}
+        if version == "7.3":
+            return write_mat_v73(path.with_suffix(".mat"), variables)
+        return write_mat_v5(path.with_suffix(".mat"), variables, version=version)
+
+    return write
+
+
 #: For each format entry, the writers of small files of it with the canonical channel names.
 WRITERS = {
     "csv": {"csv": _write_csv},
@@ -137,6 +151,7 @@ WRITERS = {
     "db3": {"db3": _write_db3},
     "rosbag1": {"rosbag1": _write_rosbag1},
     **{k: {k: _can_writer(k)} for k in ("blf", "asc", "candump", "trc")},
+    "mat": {"mat_v4": _mat_writer("4"), "mat_v5": _mat_writer("5"), "mat_v73": _mat_writer("7.3")},
 }
 
 

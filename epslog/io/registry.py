@@ -246,6 +246,16 @@ FORMATS: tuple[Format, ...] = (
             "time_source": "MDF data groups are timed by their master channels",
         },
     ),
+    Format(
+        name="mat",
+        display="MAT",
+        suffixes=(".mat",),
+        # no magic: v5 and v7.3 begin with a text header, v4 with nothing; the reader finds the version
+        opener="epslog.io.mat:open_mat",
+        describer="epslog.io.mat:describe_mat",
+        takes=frozenset({"time"}),  # the time vector of plain variables
+        refusals={"time_source": "MAT files are timed by their time vectors", **_no_frames("MAT")},
+    ),
     _rosbag("rosbag2", "ROS 2 bag", (), directory_marker="metadata.yaml"),
     _rosbag("db3", "ROS 2 db3", (".db3",), magic=b"SQLite format 3\x00",
             no_magic="not an SQLite database (no 'SQLite format 3' header); empty or corrupt?"),

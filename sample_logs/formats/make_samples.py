@@ -25,6 +25,16 @@ file                        mapping                        what it shows
 ``can.asc``                 ``can.toml`` (``eps.dbc``)     Vector ASC CAN trace
 ``can.log``                 ``can.toml`` (``eps.dbc``)     candump log
 ``can_bus.mf4``             ``can.toml`` (``eps.dbc``)     MF4 bus logging (``CAN_DataFrame``)
+``mat_v4.mat``              ``mat_flat.toml``              MAT v4 (no header), column vectors
+``mat_v5.mat``              ``mat_flat.toml``              MAT v5, compressed, row vectors
+``mat_v73.mat``             ``mat_flat.toml``              MAT v7.3 (HDF5), MATLAB's layout
+``mat_struct.mat``          ``mat_struct.toml``            MAT v5 nested struct, the rack force
+                                                           in a 200 Hz struct with its own time
+``mat_v73_struct.mat``      ``mat_struct.toml``            the same struct as MAT v7.3
+``mat_simulink.mat``        ``mat_simulink.toml``          Simulink structures with time (a
+                                                           muxed signal; the rack at 200 Hz)
+``mat_dspace.mat``          ``mat_dspace.toml``            dSPACE ControlDesk recording, two
+                                                           rasters, units in the file
 ==========================  =============================  =====================================
 
 The bags hold the topics and custom message types of ``ros2.mcap``, their
@@ -44,6 +54,7 @@ import numpy as np
 
 from epslog.params import default_params
 from epslog.sim import simulate
+from epslog.testing.matfiles import write_mat_examples
 from epslog.testing.writers import (
     CAN_EXAMPLE_FORMATS,
     EXAMPLE_FORMATS,
@@ -66,9 +77,17 @@ def main() -> None:
         formats=EXAMPLE_FORMATS + CAN_EXAMPLE_FORMATS,
     )
     files["daq_csv"] = write_daq_example(HERE, {name: log[name] for name in MEASURED}, time=quantized_time(log.time))
+    files.update(write_mat_samples(log))
     for fmt, (path, mapping) in files.items():
         size = sum(f.stat().st_size for f in path.iterdir()) if path.is_dir() else path.stat().st_size
         print(f"{fmt:14s} {path.name:20s} {size:8d} bytes  {mapping.name if mapping else ''}")
+
+
+def write_mat_samples(log) -> dict:
+    """The MAT examples (scipy.io for v4 and v5, h5py in MATLAB's layout for v7.3), the rack force at 200 Hz
+    in the struct, Simulink and dSPACE layouts."""
+    return write_mat_examples(HERE, {name: log[name] for name in MEASURED}, time=quantized_time(log.time),
+                              slow_every=5)  # fmt: skip
 
 
 if __name__ == "__main__":
