@@ -62,6 +62,9 @@ FORMATS = {
     "daq_export.csv": ("daq_export.toml", None),
     "dspace_export.csv": ("dspace_export.toml", None),
     "can_export.csv": ("can_export.toml", None),
+    "mat_v4.mat": ("mat_flat.toml", None),
+    "mat_simulink.mat": ("mat_simulink.toml", None),
+    "mat_v73_struct.mat": ("mat_struct.toml", None),
 }
 #: Values written over a length-like field: all ones, the sign bit, past any file, zero.
 HOSTILE = (0xFFFFFFFF, 0x7FFFFFFF, 0x80000000, 0xFFFFFFFFFFFFFFFF, 0x7FFFFFFFFFFFFFFF, 1 << 40, 0)

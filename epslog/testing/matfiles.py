@@ -322,7 +322,7 @@ def write_mat_examples(folder: str | Path, channels: Mapping[str, np.ndarray], *
         "mat_v73": lambda p: write_mat_v73(p, {"Time": time, **flat}, oned_as="column"),
         "mat_struct": lambda p: write_mat_v5(p, {"rig": rig}),
         "mat_v73_struct": lambda p: write_mat_v73(p, {"rig": rig}),
-        "mat_simulink": lambda p: write_mat_v5(p, _simulink_example(time, flat, k)),
+        "mat_simulink": lambda p: write_mat_v5(p, _simulink_example(time, flat, k), compress=False),  # save -v6
         "mat_dspace": lambda p: write_mat_v5(p, {"eps_rec": _dspace_example(time, flat, units, k)}),
     }
     maps = _mat_maps(units)

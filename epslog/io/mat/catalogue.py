@@ -46,11 +46,15 @@ EXPORT_HINTS = {
 _LOG_AS = "or log the signals in the 'Structure With Time' format"
 
 
+def object_hint(mclass: str) -> str:
+    """What a MATLAB object of class ``mclass`` is to epslog, and how to export it instead."""
+    hint = EXPORT_HINTS.get(mclass, EXPORT_HINTS[""])
+    return f"a MATLAB {mclass} object, which no Python reader decodes; in MATLAB, {hint} {_LOG_AS}"
+
+
 def object_message(path: Path, var: str, mclass: str) -> str:
     """The one line for a MATLAB object epslog cannot read, with how to export it instead."""
-    hint = EXPORT_HINTS.get(mclass, EXPORT_HINTS[""])
-    return (f"{path}: variable '{var}' is a MATLAB {mclass} object, which no Python reader decodes; in MATLAB, "
-            f"{hint} {_LOG_AS}")  # fmt: skip
+    return f"{path}: variable '{var}' is {object_hint(mclass)}"
 
 _SIMULINK = "structure with time"
 _DSPACE = "raster"
@@ -288,10 +292,10 @@ class Catalogue:
             if e.is_time:
                 e.time = e.group = e.name
         if any(e.time == "(none)" for e in plain):
-            why = ("no vector t, time or Time of as many samples beside them or above them; name the time vector "
+            why = ("no vector t, time or Time with as many samples in its struct or above it; name the time vector "
                    "in the map ([channels] time = \"...\")")  # fmt: skip
             self.times["(none)"] = TimeVector("(none)", None, why=why)
-            self.groups["(none)"] = Group("signals", "without a time", why, "(none)")
+            self.groups["(none)"] = Group("signals", "without a time", why, "(none)")  # fmt: skip
 
     def _nearest_time(self, entry: Entry) -> str | None:
         for scope in entry.scopes:

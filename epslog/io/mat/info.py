@@ -8,7 +8,7 @@ from typing import TYPE_CHECKING
 
 from ...errors import EpslogError
 from ..described import FieldInfo, GroupInfo, clock_info, strip_path
-from .catalogue import Catalogue, object_message
+from .catalogue import Catalogue, object_hint
 
 if TYPE_CHECKING:
     from ...align.series import Clock
@@ -26,10 +26,13 @@ def describe_groups(cat: Catalogue, clock_of: Callable[[str], Clock], *, path: P
         if not members:
             continue
         clock, problem = None, ""
+        missing = cat.times[group.time].vector is None if group.time is not None else True
         try:
-            clock = clock_info(clock_of(group.time), gap_factor=gap_factor) if group.time is not None else None
+            clock = None if missing else clock_info(clock_of(group.time), gap_factor=gap_factor)
         except EpslogError as exc:
             problem = strip_path(str(exc), path)
+        if missing and group.time is not None and cat.times[group.time].why != group.description:
+            problem = cat.times[group.time].why
         fields = []
         for e in members:
             notes = [f"also {', '.join(repr(a) for a in e.aliases)}"] if e.aliases else []
@@ -40,8 +43,7 @@ def describe_groups(cat: Catalogue, clock_of: Callable[[str], Clock], *, path: P
         description = "; ".join(t for t in (group.description, problem) if t)
         out.append(GroupInfo(name=group.name, kind=group.kind, description=description, clock=clock, fields=fields))
     for var, mclass in cat.objects.items():
-        hint = strip_path(object_message(path, var, mclass), path)
-        out.append(GroupInfo(name=var, kind="object", description=hint, clock=None, fields=[]))
+        out.append(GroupInfo(name=var, kind="object", description=object_hint(mclass), clock=None, fields=[]))
     if cat.others:
         fields = [FieldInfo(name=name, unit=None, type=what, numeric=False) for name, what in cat.others]
         out.append(GroupInfo(name="values", kind="other", description="no signals: scalars, text, cells and the like",

@@ -99,7 +99,7 @@ class MatSource(Source):
             raise InputFileError(object_message(self.path, var, mclass))
         entry = self._time_entry
         if entry is not None and cat.times[entry.source].vector is None:
-            vectors = [e.name for e in cat.entries.values()] + list(cat.times)
+            vectors = [e.name for e in cat.entries.values()] + [k for k, tv in cat.times.items() if tv.vector is not None]
             raise ChannelError(f"{self.path}: no time vector '{entry.source}' (the source of 'time' in "
                                f"{self._map_path}){did_you_mean(entry.source, vectors)}")  # fmt: skip
 
@@ -155,6 +155,9 @@ class MatSource(Source):
         out = []
         for name in names:
             entry = self._resolve(name, context)
+            why = self.catalogue.times[entry.time].why
+            if self.catalogue.times[entry.time].vector is None:
+                raise DataError(f"{self.path}: {entry.label} has no time: {why}")
             clock = self.clock(entry.time)
             self.catalogue.check_length(entry, clock.time.size, where=str(self.path))
             out.append(Signal(name, entry.vector.values(), clock, entry.unit, entry.label))

@@ -19,9 +19,10 @@ from ...errors import InputFileError
 from .tree import Cell, Node, Numeric, Opaque, Other, Struct, Text, said
 
 #: What scipy raises on a cut or corrupt file (it checks little before it reads: a length past the end of the
-#: data is an IndexError or a ValueError, a bad zlib stream zlib.error, an absurd size MemoryError).
+#: data is an IndexError or a ValueError, a bad zlib stream zlib.error, an absurd size MemoryError, an array
+#: class it does not know an UnboundLocalError from inside its reader).
 READ_ERRORS = (ValueError, TypeError, KeyError, IndexError, OverflowError, MemoryError, EOFError, OSError,
-               UnicodeDecodeError, zlib.error, NotImplementedError)  # fmt: skip
+               UnicodeDecodeError, zlib.error, NotImplementedError, UnboundLocalError)  # fmt: skip
 #: The deepest nesting of structs and cells followed.
 MAX_DEPTH = 64
 
@@ -45,6 +46,8 @@ def read_v5(path: Path, notes: list[str], *, headed: bool = True) -> dict[str, N
             warnings.simplefilter("always")
             raw = loadmat(fh, struct_as_record=True, squeeze_me=False, chars_as_strings=True, mat_dtype=False)
     except (MatReadError, *READ_ERRORS) as exc:
+        if isinstance(exc, UnboundLocalError):
+            exc = ValueError("an array of a class scipy does not know")
         if not headed:
             raise InputFileError(f"{path}: not a MAT file: no MATLAB 5.0 or 7.3 header, and not readable as a "
                                  f"version 4 file: {said(exc)}") from None  # fmt: skip
