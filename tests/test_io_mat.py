@@ -264,8 +264,10 @@ def test_a_timeseries_object_is_one_line_with_how_to_export_it(tmp_path, version
 
 def test_a_file_of_a_dataset_object_alone_says_so(tmp_path):
     path = write_mat_v5(tmp_path / "out.mat", {"logsout": MatObject("Simulink.SimulationData.Dataset")})
-    one_error(run("estimate", path, "-o", tmp_path / "e.csv"), f"{path}: variable 'logsout' is a MATLAB Simulink.SimulationData.Dataset object",
+    one_error(run("estimate", path, "-o", tmp_path / "e.csv"),
+              f"{path}: variable 'logsout' is a MATLAB Simulink.SimulationData.Dataset object",
               "take each element's timeseries (ts = ds{1}.Values)")  # fmt: skip
+    assert not (tmp_path / "e.csv").exists()
 
 
 # --- what is not a MAT file, and damage -----------------------------------------------------------
