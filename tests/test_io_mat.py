@@ -307,6 +307,24 @@ def test_a_cut_file_is_one_error_naming_it(tmp_path, name, fraction):
     assert any(w in str(err.value) for w in ("cut short", "corrupt", "not a MAT file")), str(err.value)
 
 
+def test_references_shared_or_in_a_cycle_are_read_once(tmp_path):
+    """A corrupt v7.3 file whose cells refer to each other (a chain of cells of two references to the next,
+    the last back to the first) would be 2**depth values followed naively."""
+    import h5py
+
+    path = write_mat_v73(tmp_path / "cells.mat", {"t": T, **W, "c": [0.0] * 2})
+    with h5py.File(path, "r+") as f:
+        chain = [f.create_dataset(f"#refs#/chain{k}", shape=(2, 1), dtype=h5py.ref_dtype) for k in range(40)]
+        for k, ds in enumerate(chain):
+            ds.attrs["MATLAB_class"] = np.bytes_("cell")
+            ds[0, 0] = ds[1, 0] = chain[(k + 1) % len(chain)].ref
+        f["c"][0, 0] = chain[0].ref
+    log = read_log(path)
+    assert set(W) <= set(log.channels)
+    others = {f.name: f.type for g in describe_file(path).groups if g.kind == "other" for f in g.fields}
+    assert others == {"c": "1x2 cell"}
+
+
 def test_scipy_and_h5py_are_imported_only_to_read_a_mat_file():
     code = ("import sys; import epslog.cli, epslog.io.mat, epslog.io.registry; "
             "print(sorted(m for m in ('scipy', 'h5py') if m in sys.modules))")  # fmt: skip

@@ -41,6 +41,8 @@ READ_ERRORS = (OSError, KeyError, ValueError, TypeError, RuntimeError, IndexErro
 MAX_DEPTH = 64
 #: How many times its size a file's compressed data may claim to expand to (deflate's limit is about 1032).
 MAX_EXPANSION = 1100
+#: The most values (arrays, structs, cells and their items) one file may hold.
+MAX_NODES = 1_000_000
 
 
 class Hdf5Mat:
@@ -58,6 +60,8 @@ class Hdf5Mat:
                                  f"{said(exc)}") from None  # fmt: skip
         self._ref = h5py.ref_dtype
         self._group = h5py.Group
+        self._memo: dict[str, Node] = {}  # what a reference points to, by the object's name: each read once
+        self._nodes = 0
 
     @contextlib.contextmanager
     def guard(self, what: str):
@@ -86,6 +90,9 @@ class Hdf5Mat:
         """The node of the HDF5 object ``obj`` (named ``name`` in messages)."""
         if depth > MAX_DEPTH:
             return Other("nested too deep")
+        self._nodes += 1
+        if self._nodes > MAX_NODES:
+            raise InputFileError(f"{self.path}: corrupt MAT file: more than {MAX_NODES} values in its cells and structs")
         cls = _text_attr(obj, "MATLAB_class")
         if isinstance(obj, self._group):
             if "MATLAB_sparse" in obj.attrs:
@@ -97,7 +104,7 @@ class Hdf5Mat:
             return Text(self._chars(obj, name))
         if cls == "cell" or (cls is None and obj.dtype == self._ref):
             refs = self._array(obj, name)
-            items = [self.node(self.file[r], f"{name}{{{k + 1}}}", depth + 1) for k, r in enumerate(refs.ravel())]
+            items = [self._deref(r, f"{name}{{{k + 1}}}", depth + 1) for k, r in enumerate(refs.ravel())]
             return Cell(_shape(obj), items)
         if cls == "function_handle":
             return Other("function handle")
@@ -123,9 +130,20 @@ class Hdf5Mat:
         count = int(np.prod(shape))
         if any(c.size != count for c in columns.values()):
             raise InputFileError(f"{self.path}: corrupt MAT file: the fields of struct array '{name}' differ in size")
-        elements = [{f: self.node(self.file[c[k]], f"{name}({k + 1}).{f}", depth + 1) for f, c in columns.items()}
+        elements = [{f: self._deref(c[k], f"{name}({k + 1}).{f}", depth + 1) for f, c in columns.items()}
                     for k in range(count)]  # fmt: skip
         return Struct(shape, list(members), elements)
+
+    def _deref(self, ref, name: str, depth: int) -> Node:
+        """The node an object reference points to: read once however many references share it, and a
+        reference back to an object being read (a cycle, in a corrupt file) not followed."""
+        target = self.file[ref]
+        key = target.name
+        if key in self._memo:
+            return self._memo[key]
+        self._memo[key] = Other("reference cycle")
+        node = self._memo[key] = self.node(target, name, depth)
+        return node
 
     def _array(self, ds, name: str) -> np.ndarray:
         """The dataset's values as HDF5 stores them (C order), after checking the file can hold them."""

@@ -168,6 +168,8 @@ class MatSource(Source):
         if entry is not None:
             return f"time vector '{entry.source}' (the mapping's time)", entry.unit or "s"
         used = [k for k, tv in self.catalogue.times.items() if tv.vector is not None]
+        if not used:
+            return "no time vector (t, time or Time, or the map's time entry)", None
         if len(used) == 1:
             return f"time vector '{used[0]}'", self.catalogue.times[used[0]].unit or "s"
         listed = ", ".join(f"'{k}'" for k in used[:4]) + (", ..." if len(used) > 4 else "")
