@@ -243,6 +243,23 @@ def test_the_same_variables_in_v5_and_v73_give_the_same_signals(tmp_path):
             s.close()
 
 
+def _scipy_test_data() -> Path:
+    import scipy.io.matlab
+
+    return Path(scipy.io.matlab.__file__).parent / "tests" / "data"
+
+
+@pytest.mark.skipif(not (_scipy_test_data() / "testhdf5_7.4_GLNX86.mat").exists(), reason="scipy without its tests")
+def test_files_matlab_itself_wrote():
+    """The MAT files of scipy's tests that MATLAB wrote: a v7.3 (HDF5) file of MATLAB 7.4, v5 nested structs."""
+    data = _scipy_test_data()
+    with open_source(data / "testhdf5_7.4_GLNX86.mat") as src:
+        assert src.version == "7.3" and src.names() == ["testdouble"]
+        np.testing.assert_allclose(src.catalogue.entry("testdouble").vector.values(), np.linspace(0, 2 * np.pi, 9))
+    with open_source(data / "teststructnest_7.4_GLNX86.mat") as src:
+        assert src.catalogue.others == [("teststructnest.one", "1x1 uint8"), ("teststructnest.two.three", "char")]
+
+
 # --- objects no Python reader decodes -------------------------------------------------------------
 
 

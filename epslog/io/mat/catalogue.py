@@ -260,7 +260,7 @@ class Catalogue:
                 self.times.setdefault(struct, TimeVector(struct, None, why=f"'{struct}' names no raster of '{path}.X'"))
                 entry.time = struct
                 self.groups.setdefault(struct, Group(_DSPACE, struct, "no raster", struct))
-            short = full[i].replace("\\", "/").rstrip("/").rsplit("/", 1)[-1] if full[i] else ""
+            short = _last_component(full[i])
             self._signal(entry, own=(struct,), claims=(short,) if short and short != name else ())
 
     # --- timing the plain signals -------------------------------------------------------------
@@ -315,7 +315,7 @@ class Catalogue:
     def _settle_aliases(self) -> None:
         for alias, owners in self._claims.items():
             owners = list(dict.fromkeys(owners))
-            if alias in self.entries:
+            if alias in self.entries or alias in self.aliases:  # a signal's own name is never another's
                 continue
             if len(owners) == 1:
                 self.aliases[alias] = owners[0]
@@ -359,6 +359,13 @@ class Catalogue:
     def ambiguity(self, name: str, *, path) -> ChannelError:
         owners = self.ambiguous[name]
         return ChannelError(f"{path}: signal '{name}' could be any of {', '.join(owners)}; name one in the map")
+
+
+def _last_component(path: str) -> str:
+    """``TBT`` of the block path ``Model Root/EPS/Sensors/TBT`` (also of ``"TBT"``: ControlDesk may quote it)."""
+    parts = [p.strip().strip('"') for p in path.replace("\\", "/").split("/")]
+    parts = [p for p in parts if p]
+    return parts[-1] if parts else ""
 
 
 def _last(name: str) -> str:
