@@ -152,3 +152,11 @@ def test_a_number_with_an_underscore_is_not_a_number(tmp_path):
     path.write_text(text)
     with pytest.raises(DataError, match=r"column 'SWA_Speed', row 1 \(line 10\): '0.0572957795_13082325' is not"):
         read_log(path, mapping=SAMPLES / "daq_export.toml")
+
+
+def test_a_mat_array_of_a_class_scipy_does_not_know_is_one_error(tmp_path):
+    """An array's flags zeroed: scipy's reader stops with an UnboundLocalError of its own."""
+    path = mutant(tmp_path, "mat_simulink.mat", zero=(145256, 145264))
+    with pytest.raises(InputFileError, match=r"mat_simulink.mat: not a readable MAT file \(cut short or corrupt\?\): "
+                                             r"an array of a class scipy does not know"):  # fmt: skip
+        read_log(path, mapping=SAMPLES / "mat_simulink.toml")
