@@ -40,8 +40,10 @@ value a message quotes is cut to a few printable characters
 
 ``source`` is a column name (CSV, Parquet), a channel name (MDF4, where
 ``Name@G`` picks the channel of data group ``G`` when several groups hold a
-channel of that name) or a message path ``/topic.field.subfield`` (MCAP, where
-``[i]`` indexes an array field).  The value used is
+channel of that name), a message path ``/topic.field.subfield`` (MCAP, where
+``[i]`` indexes an array field) or a MAT file's signal (``VAR.FIELD``, a
+Simulink ``VAR.LABEL``, a dSPACE ``Name``: :mod:`epslog.io.mat`, where the
+``time`` entry names the time vector of plain variables).  The value used is
 ``(raw * scale + offset)`` in ``unit``, converted to SI.  Canonical channels
 the mapping leaves out are looked up in the file under their own names.
 

@@ -235,7 +235,8 @@ def read_log(
         comment lines and a metadata block above the header, see
         :mod:`epslog.io.csv`), Parquet, MCAP (JSON, protobuf or ROS 2
         messages), MDF 4 (bus logging too), a ROS 1 or ROS 2 bag, a CAN trace
-        (BLF, ASC, candump, TRC) with its DBC files.
+        (BLF, ASC, candump, TRC) with its DBC files, a MATLAB MAT file (v4, v5,
+        v7.3: :mod:`epslog.io.mat`).
     options : ReadOptions, optional
         How to read it (all defaults without it): the channel ``mapping``,
         a resampling ``rate`` [Hz], the MCAP ``time_source``, ``sort``,

@@ -136,17 +136,6 @@ def text_of(node: Node | None) -> str | None:
     return node.value if isinstance(node, Text) else None
 
 
-def walk(name: str, node: Node, *, depth: int = 0, limit: int = 64):
-    """``(path, node)`` of ``node`` and every struct field below it (``VAR.A.B``; struct arrays not entered).
-
-    ``limit`` bounds the depth, so that a corrupt file's nesting cannot recurse without end.
-    """
-    yield name, node
-    if isinstance(node, Struct) and len(node.elements) == 1 and depth < limit:
-        for key, child in node.elements[0].items():
-            yield from walk(f"{name}.{key}", child, depth=depth + 1, limit=limit)
-
-
 def said(exc: BaseException) -> str:
     """A library's exception as a message may quote it: its first line, printable, at most 120 characters."""
     text = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
