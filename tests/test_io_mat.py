@@ -304,8 +304,8 @@ def test_an_hdf5_file_that_is_not_a_mat_file(tmp_path):
 def test_a_file_that_is_no_mat_file_of_any_version(tmp_path):
     bad = tmp_path / "notes.mat"
     bad.write_text("these are my notes, not a MAT file\n" * 4)
-    one_error(run("info", bad), f"{bad}: not a MAT file: no MATLAB 5.0 or 7.3 header, and not readable as a "
-                                "version 4 file")  # fmt: skip
+    one_error(run("info", bad), f"{bad}: not a MAT file: no MATLAB 5.0 or 7.3 header, and no version 4 matrix "
+                                "header either")  # fmt: skip
     empty = tmp_path / "empty.mat"
     empty.write_bytes(b"")
     assert run("info", empty).exit_code == 3
@@ -321,7 +321,7 @@ def test_a_cut_file_is_one_error_naming_it(tmp_path, name, fraction):
     with pytest.raises(InputFileError) as err:
         read_log(cut, mapping=mapping)
     assert str(err.value).startswith(f"{cut}: ") and "\n" not in str(err.value)
-    assert any(w in str(err.value) for w in ("cut short", "corrupt", "not a MAT file")), str(err.value)
+    assert "cut short" in str(err.value) or "corrupt" in str(err.value), str(err.value)
 
 
 def test_references_shared_or_in_a_cycle_are_read_once(tmp_path):

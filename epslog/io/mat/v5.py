@@ -39,8 +39,15 @@ def read_v5(path: Path, notes: list[str], *, headed: bool = True) -> dict[str, N
         scipy cannot read the file (cut, corrupt, or no MAT file at all).
     """
     from scipy.io import loadmat
-    from scipy.io.matlab import MatReadError, MatReadWarning
+    from scipy.io.matlab import MatReadError, MatReadWarning, matfile_version
 
+    if not headed:
+        try:
+            with open(path, "rb") as fh:
+                matfile_version(fh)  # a v4 file's first matrix header, checked for plausible values
+        except (MatReadError, *READ_ERRORS) as exc:
+            raise InputFileError(f"{path}: not a MAT file: no MATLAB 5.0 or 7.3 header, and no version 4 matrix "
+                                 f"header either ({said(exc)})") from None  # fmt: skip
     try:
         with warnings.catch_warnings(record=True) as caught, open(path, "rb") as fh:
             warnings.simplefilter("always")
@@ -48,10 +55,8 @@ def read_v5(path: Path, notes: list[str], *, headed: bool = True) -> dict[str, N
     except (MatReadError, *READ_ERRORS) as exc:
         if isinstance(exc, UnboundLocalError):
             exc = ValueError("an array of a class scipy does not know")
-        if not headed:
-            raise InputFileError(f"{path}: not a MAT file: no MATLAB 5.0 or 7.3 header, and not readable as a "
-                                 f"version 4 file: {said(exc)}") from None  # fmt: skip
-        raise InputFileError(f"{path}: not a readable MAT file (cut short or corrupt?): {said(exc)}") from None
+        what = "MAT file" if headed else "version 4 MAT file"
+        raise InputFileError(f"{path}: not a readable {what} (cut short or corrupt?): {said(exc)}") from None
     for w in [w for w in caught if issubclass(w.category, MatReadWarning)][:1]:
         notes.append(f"{path}: scipy.io says: {said(w.message)}")
     out: dict[str, Node] = {}
