@@ -174,3 +174,11 @@ def test_a_corrupt_tdms_raw_data_index_is_one_error(tmp_path, field, value, says
     (only,) = res.stderr.splitlines()
     assert re.fullmatch(rf"Error: {re.escape(str(path))}: corrupt TDMS file: {says}", only), only
     assert not (tmp_path / "e.csv").exists()
+
+
+def test_a_mat_array_of_a_class_scipy_does_not_know_is_one_error(tmp_path):
+    """An array's flags zeroed: scipy's reader stops with an UnboundLocalError of its own."""
+    path = mutant(tmp_path, "mat_simulink.mat", zero=(145256, 145264))
+    with pytest.raises(InputFileError, match=r"mat_simulink.mat: not a readable MAT file \(cut short or corrupt\?\): "
+                                             r"an array of a class scipy does not know"):  # fmt: skip
+        read_log(path, mapping=SAMPLES / "mat_simulink.toml")

@@ -134,6 +134,20 @@ def _write_tdms(path):
     return write_tdms_log(path.with_suffix(".tdms"), [group], segments=2)
 
 
+def _mat_writer(version):
+    """A MAT file of the canonical channels as flat variables, timed by its vector ``time``."""
+
+    def write(path):
+        from epslog.testing.matfiles import write_mat_v5, write_mat_v73
+
+        variables = {"time": TIME, **CHANNELS}
+        if version == "7.3":
+            return write_mat_v73(path.with_suffix(".mat"), variables)
+        return write_mat_v5(path.with_suffix(".mat"), variables, version=version)
+
+    return write
+
+
 #: For each format entry, the writers of small files of it with the canonical channel names.
 WRITERS = {
     "csv": {"csv": _write_csv},
@@ -145,6 +159,7 @@ WRITERS = {
     "rosbag1": {"rosbag1": _write_rosbag1},
     "tdms": {"tdms": _write_tdms},
     **{k: {k: _can_writer(k)} for k in ("blf", "asc", "candump", "trc")},
+    "mat": {"mat_v4": _mat_writer("4"), "mat_v5": _mat_writer("5"), "mat_v73": _mat_writer("7.3")},
 }
 
 
@@ -320,7 +335,7 @@ def test_importing_the_reader_layer_imports_no_reader_library():
     code = (
         "import sys, epslog.io, epslog.io.registry, epslog.io.options\n"
         "names = ('pyarrow', 'asammdf', 'mcap', 'rerun', 'rerun_bindings', 'rosbags', 'apsw', 'epslog.outputs', 'can',\n"
-        "         'cantools', 'nptdms')\n"
+        "         'cantools', 'nptdms', 'scipy', 'h5py')\n"
         "heavy = [m for m in names if m in sys.modules]\n"
         "print(heavy)\n"
     )

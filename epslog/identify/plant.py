@@ -590,9 +590,7 @@ def identify(
     preps = [prepare(log, name, window_s=settings.deriv_window, polyorder=settings.deriv_order)
              for log, name in zip(logs, names)]
     windows = _release_windows(preps, settings.hands_off)
-    warnings: list[str] = [f"{p.name}: --hands-off windows not used: eq. (1a) is fitted over the whole log with its "
-                           "driver_torque channel (the measured T_d)" for p in preps
-                           if windows.get(p.name) and "driver_torque" in p.log]  # fmt: skip
+    warnings = _unused_windows(preps, windows)
     start = params.plant
     fixed = dict(settings.fix)
     found: dict[str, tuple[float, float, str]] = {}
@@ -635,6 +633,12 @@ def identify(
     tuned, sensor_notes = _sensors(tuned, logs, preps, equations, shifts, warnings)
     return IdentifyResult(params=tuned, parameters=estimates, equations=equations, warnings=warnings,
                           notes={**notes, **sensor_notes}, logs=tuple(names), settings=settings)  # fmt: skip
+
+
+def _unused_windows(preps: Sequence[Prepared], windows: Mapping[str, Sequence[tuple[int, int]]]) -> list[str]:
+    """A warning for each log whose --hands-off windows eq. (1a) does not use: it has a measured driver torque."""
+    return [f"{p.name}: --hands-off windows not used: eq. (1a) is fitted over the whole log with its driver_torque "
+            "channel (the measured T_d)" for p in preps if windows.get(p.name) and "driver_torque" in p.log]
 
 
 def _usable(preps: Sequence[Prepared], label: str, channels: Sequence[str], free: Sequence[str],

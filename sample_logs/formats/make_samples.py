@@ -30,6 +30,16 @@ file                        mapping                        what it shows
                                                            its ``.tdms_index`` beside it
 ``loop_segments.tdms``      ``loop_segments.toml``         NI TDMS logging loop: a time channel,
                                                            30 segments
+``mat_v4.mat``              ``mat_flat.toml``              MAT v4 (no header), column vectors
+``mat_v5.mat``              ``mat_flat.toml``              MAT v5, compressed, row vectors
+``mat_v73.mat``             ``mat_flat.toml``              MAT v7.3 (HDF5), MATLAB's layout
+``mat_struct.mat``          ``mat_struct.toml``            MAT v5 nested struct, the rack force
+                                                           in a 200 Hz struct with its own time
+``mat_v73_struct.mat``      ``mat_struct.toml``            the same struct as MAT v7.3
+``mat_simulink.mat``        ``mat_simulink.toml``          Simulink structures with time (a
+                                                           muxed signal; the rack at 200 Hz)
+``mat_dspace.mat``          ``mat_dspace.toml``            dSPACE ControlDesk recording, two
+                                                           rasters, units in the file
 ==========================  =============================  =====================================
 
 The bags hold the topics and custom message types of ``ros2.mcap``, their
@@ -52,6 +62,7 @@ import numpy as np
 
 from epslog.params import default_params
 from epslog.sim import simulate
+from epslog.testing.matfiles import write_mat_examples
 from epslog.testing.writers import (
     CAN_EXAMPLE_FORMATS,
     EXAMPLE_FORMATS,
@@ -75,6 +86,7 @@ def main() -> None:
     )
     files["daq_csv"] = write_daq_example(HERE, {name: log[name] for name in MEASURED}, time=quantized_time(log.time))
     files.update(tdms_examples(log))
+    files.update(write_mat_samples(log))
     for fmt, (path, mapping) in files.items():
         size = sum(f.stat().st_size for f in path.iterdir()) if path.is_dir() else path.stat().st_size
         print(f"{fmt:14s} {path.name:20s} {size:8d} bytes  {mapping.name if mapping else ''}")
@@ -93,6 +105,13 @@ def tdms_examples(log):
                    settings=SimulationSettings(rate=1000.0, sensors=sensors))  # fmt: skip
     return write_tdms_examples(HERE, {name: daq[name] for name in MEASURED}, start_ns=DEFAULT_ORIGIN_NS, rate=1000.0,
                                time=quantized_time(log.time), loop_channels={name: log[name] for name in MEASURED})
+
+
+def write_mat_samples(log) -> dict:
+    """The MAT examples (scipy.io for v4 and v5, h5py in MATLAB's layout for v7.3), the rack force at 200 Hz
+    in the struct, Simulink and dSPACE layouts."""
+    return write_mat_examples(HERE, {name: log[name] for name in MEASURED}, time=quantized_time(log.time),
+                              slow_every=5)  # fmt: skip
 
 
 if __name__ == "__main__":
