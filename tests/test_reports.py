@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 from junitparser import Error, Failure, JUnitXml, Skipped
 
-from epslog.batch.reports import _nice_ticks, _x, render_html, render_markdown, svg_plot, write_report
+from epslog.batch.reports import _x, render_html, render_markdown, write_report
 from epslog.batch.run import run_batch
 from epslog.batch.settings import BatchSettings
 from epslog.errors import OptionError, OutputError
@@ -118,48 +118,141 @@ def test_junit_text_keeps_exactly_the_xml_characters():
     assert _x(every) == "".join(ch for ch in every if is_char(ord(ch)))
 
 
+def _plots(text: str) -> list[dict]:
+    """The data of every plot of an HTML report."""
+    import re
+
+    return [json.loads(m.replace("<\\/", "</")) for m in re.findall(r'<script type="application/json">(.*?)</script>',
+                                                                     text, re.S)]  # fmt: skip
+
+
 def test_html_report_is_self_contained(batch, tmp_path):
     d, result = batch
     text = write_report(tmp_path / "r.html", result).read_text()
     p = _Collector()
     p.feed(text)
     tags = [t for t, _ in p.tags]
-    for banned in ("script", "link", "img", "iframe", "object", "embed"):
+    for banned in ("link", "img", "iframe", "object", "embed"):
         assert banned not in tags
     for tag, attrs in p.tags:
+        assert not (tag == "script" and "src" in attrs), attrs  # every script inline
         for value in attrs.values():
             assert "//" not in (value or ""), (tag, attrs)
             assert not (value or "").startswith("data:")
-    assert "http" not in text and "url(" not in text and "@import" not in text
-    # A plot of estimate against reference (and of the error) per quantity of each processed log.
+    # "http" only in the vendored library's banner, which names where it comes from
+    assert text.count("http") == 1 and "/*! https://github.com/leeoniya/uPlot (v1.6.32) */" in text
+    assert "url(" not in text and "@import" not in text and "fetch(" not in text and "XMLHttpRequest" not in text
+    # Two plots per quantity of each processed log: estimate against reference, and the error with its band.
     n_plots = sum(len(o.result.traces) for o in result.outcomes if o.result is not None)
-    assert tags.count("svg") == 2 * n_plots
-    assert tags.count("polyline") >= 3 * n_plots
+    plots = _plots(text)
+    assert len(plots) == 2 * n_plots == text.count('<div class="plot" data-pending>')
     assert "missing required channel" in text
     assert "we|ird.csv" in text and "<td>FAIL" not in text  # the status cell has a class
     assert text == render_html(result)
 
 
-def test_svg_plot_maps_the_data_into_the_frame():
-    t = np.linspace(0.0, 10.0, 101)
-    svg = svg_plot(t, [("a", np.sin(t), "#000", 1.0)], title="t <&>", ylabel="y [N]", width=400, height=200)
-    assert "t &lt;&amp;&gt;" in svg
-    pts = svg.split('points="')[1].split('"')[0].split()
-    xs = [float(p.split(",")[0]) for p in pts]
-    ys = [float(p.split(",")[1]) for p in pts]
-    assert len(pts) == 101
-    assert xs[0] == pytest.approx(64.0) and xs[-1] == pytest.approx(400 - 14)
-    assert min(ys) > 26 and max(ys) < 200 - 36  # inside the frame, with a margin
-    i = int(np.argmax(np.sin(t)))
-    assert ys[i] == pytest.approx(min(ys))  # larger values higher up
+def test_html_plots_hold_the_traces(batch):
+    d, result = batch
+    plots = _plots(render_html(result))
+    o = result.outcomes[0]
+    q, tr = next(iter(o.result.traces.items()))
+    signals, error = plots[0], plots[1]
+    assert signals["title"].startswith(f"{q}: estimate against")
+    np.testing.assert_allclose(signals["x"], tr.time, rtol=1e-9)
+    np.testing.assert_allclose(signals["series"][0]["values"], tr.reference, rtol=1e-6)
+    np.testing.assert_allclose(signals["series"][1]["values"], tr.estimate, rtol=1e-6)
+    err = np.asarray(error["series"][0]["values"], dtype=float)
+    np.testing.assert_allclose(err, tr.estimate - tr.reference, rtol=1e-6, atol=1e-12)
+    m = o.result.quantities[q]
+    assert np.max(np.abs(err)) == pytest.approx(m.max_abs, rel=1e-6)  # the error plot spans the table's max_abs
+    assert error["bands"] == [{"series": [2, 3], "fill": error["bands"][0]["fill"]}]  # the band shaded
+    assert error["series"][1]["values"][0] == pytest.approx(m.band, rel=1e-6)
+    assert {p["group"] for p in plots[: 2 * len(o.result.traces)]} == {"log0"}  # one log's plots linked
 
 
-def test_nice_ticks():
-    assert _nice_ticks(0.0, 10.0) == [0, 2, 4, 6, 8, 10]
-    ticks = _nice_ticks(-0.37, 1.42)
-    assert all(-0.37 <= v <= 1.42 for v in ticks) and 4 <= len(ticks) <= 10
-    steps = np.diff(ticks)
-    np.testing.assert_allclose(steps, steps[0])
+def test_html_sections_collapse_when_passed_and_shade_segments_and_hands_off(tmp_path):
+    import re
+
+    from epslog.references.settings import HandsOff, SensorSettings
+    from epslog.sim.files import simulate_file
+    from epslog.validation.settings import ValidationSettings
+
+    simulate_file(tmp_path / "a.parquet", scenario="paper", seed=1, duration=3.0)
+    simulate_file(tmp_path / "b.parquet", scenario="paper", seed=2, duration=3.0)
+    settings = BatchSettings(jobs=1, gates=[parse_gate("rack_force.nrmse > 0.5")], validation=ValidationSettings(
+        segments=["hold=1.5:2.5"], sensors=SensorSettings(hands_off=(HandsOff(start=0.2, end=0.8, log="b.parquet"),))))
+    result = run_batch([tmp_path / "a.parquet", tmp_path / "b.parquet"], settings=settings)
+    text = render_html(result)
+    assert re.findall(r'<details class="log" id="log\d"( open)?>', text) == ["", ""]  # both passed: collapsed
+    plots = _plots(text)
+    a = [p for p in plots if p["group"] == "log0"]
+    b = [p for p in plots if p["group"] == "log1"]
+    for p in a:  # the segment (its samples' span)
+        assert len(p["regions"]) == 1 and p["regions"][0][:2] == pytest.approx([1.5, 2.5], abs=2e-3)
+    for p in b:  # and b's hands-off window
+        assert sorted(r[:2] for r in p["regions"]) == [pytest.approx([0.2, 0.8]), pytest.approx([1.5, 2.5], abs=2e-3)]
+    failing = run_batch([tmp_path / "a.parquet"], settings=BatchSettings(jobs=1, gates=[parse_gate("rack_force.nrmse > 0")]))
+    assert '<details class="log" id="log0" open>' in render_html(failing)
+
+
+def test_html_report_of_a_ten_minute_log_is_one_small_file(tmp_path):
+    from epslog.sim.files import simulate_file
+
+    simulate_file(tmp_path / "long.parquet", scenario="lane_change", seed=1, duration=600.0)
+    path = write_report(tmp_path / "r.html", run_batch([tmp_path / "long.parquet"], settings=BatchSettings(jobs=1)))
+    assert path.stat().st_size < 5e6
+    assert len(_plots(path.read_text())) == 12
+
+
+@pytest.mark.skipif(shutil.which("node") is None, reason="node is not installed")
+def test_the_page_script_draws_open_sections_and_links_their_axes(batch, tmp_path):
+    """The page's own script run by node against a stand-in for the browser and uPlot (tests/js/page_harness.js):
+    plots drawn for open sections only, then for a section opened; a zoom in one plot moves the log's others;
+    the wheel zooms about the cursor; a double-click shows the whole window."""
+    import re
+    import subprocess
+    from pathlib import Path
+
+    text = render_html(batch[1])
+    (tmp_path / "page.js").write_text(re.findall(r"<script>(.*?)</script>", text, re.S)[-1])
+    sections = [{"open": bool(m.group(1)), "plots": [p.replace("<\\/", "</") for p in re.findall(
+        r'<script type="application/json">(.*?)</script>', m.group(2), re.S)]}
+        for m in re.finditer(r'<details class="log" id="log\d+"( open)?>(.*?)</details>', text, re.S)]  # fmt: skip
+    harness = Path(__file__).parent / "js" / "page_harness.js"
+    r = subprocess.run(["node", str(harness)], input=json.dumps({"script": str(tmp_path / "page.js"),
+                       "sections": sections}), capture_output=True, text=True, timeout=60)  # fmt: skip
+    assert r.returncode == 0, r.stderr
+    out = json.loads(r.stdout)
+    opened = sum(len(s["plots"]) for s in sections if s["open"])
+    assert out["built"] == opened and out["after_open"] == sum(len(s["plots"]) for s in sections)
+    assert out["linked"] == [2, 3]
+    a_min, a_max, b_min, b_max = out["wheel"]
+    assert (a_min, a_max) == (b_min, b_max) and a_min > 2 and a_max < 3  # zoomed in about the middle
+    assert a_max - a_min == pytest.approx(0.8)
+    x = _plots(text)[0]["x"]
+    assert out["reset"] == [x[0], x[-1], x[0], x[-1]]
+
+
+def test_the_page_in_a_real_browser(batch, tmp_path):
+    """Zoom and pan in a headless browser, where playwright and its browser are installed."""
+    playwright = pytest.importorskip("playwright.sync_api")
+    path = write_report(tmp_path / "r.html", batch[1])
+    with playwright.sync_playwright() as pw:
+        try:
+            browser = pw.chromium.launch()
+        except Exception as exc:  # no browser installed for playwright
+            pytest.skip(f"no headless browser: {exc}")
+        page = browser.new_page(viewport={"width": 1400, "height": 900})
+        page.goto(path.as_uri())
+        page.wait_for_selector(".uplot")
+        width = page.eval_on_selector(".uplot", "e => e.getBoundingClientRect().width")
+        assert width > 1000  # as wide as the window
+        over = page.query_selector(".u-over")
+        box = over.bounding_box()
+        page.mouse.move(box["x"] + box["width"] / 2, box["y"] + box["height"] / 2)
+        page.mouse.wheel(0, -200)
+        page.screenshot(path=str(tmp_path / "report.png"))
+        browser.close()
 
 
 def test_report_errors_leave_nothing_behind(batch, tmp_path, monkeypatch):

@@ -12,8 +12,9 @@
     and one per log for the baseline comparison; GitLab, Jenkins and GitHub
     show them as tests.
 ``.html``
-    One page, no network: the summary table, and per log its metrics and a
-    plot (inline SVG drawn here) of each estimate against its reference.
+    One page, no network: the summary table, and per log its metrics and
+    interactive plots of each estimate against its reference and of its
+    error (:mod:`epslog.batch.page`).
 
 Every report is written atomically and never over an input; the reports of
 one batch are written together, every one or none (:func:`write_reports`).
@@ -27,8 +28,6 @@ import re
 from collections.abc import Iterable, Sequence
 from datetime import UTC, datetime
 from pathlib import Path
-
-import numpy as np
 
 from ..errors import OptionError, OutputError
 from ..files import atomic_paths, json_text
@@ -314,135 +313,18 @@ def render_junit(batch) -> str:
 
 
 # ---------------------------------------------------------------------------
-# HTML with inline SVG plots
-
-
-def _nice_ticks(lo: float, hi: float, n: int = 5) -> list[float]:
-    """Round tick values covering ``[lo, hi]``, about ``n`` of them."""
-    if not (math.isfinite(lo) and math.isfinite(hi)):
-        return []
-    if hi <= lo:
-        return [lo]
-    raw = (hi - lo) / n
-    mag = 10.0 ** math.floor(math.log10(raw))
-    step = max(m * mag for m in (1, 2, 2.5, 5) if m * mag <= raw * (1 + 1e-9))
-    first = math.ceil(lo / step - 1e-9) * step
-    ticks = []
-    v = first
-    while v <= hi + 1e-9 * step:
-        ticks.append(0.0 if abs(v) < 1e-12 * step else v)
-        v += step
-    return ticks
-
-
-def svg_plot(
-    time: np.ndarray,
-    series: Sequence[tuple[str, np.ndarray, str, float]],
-    *,
-    title: str,
-    ylabel: str,
-    width: int = 760,
-    height: int = 230,
-) -> str:
-    """An SVG line plot of ``series`` (label, values, colour, line width) over ``time`` [s].
-
-    ``time`` and each series have shape (m,); non-finite values are left out.
-    The SVG carries no namespace URL and no external reference.
-    """
-    left, right, top, bottom = 64, 14, 26, 36
-    pw, ph = width - left - right, height - top - bottom
-    t = np.asarray(time, dtype=np.float64)
-    ys = [np.asarray(v, dtype=np.float64) for _, v, _, _ in series]
-    finite = np.concatenate([y[np.isfinite(y)] for y in ys]) if ys else np.empty(0)
-    t0, t1 = (float(t[0]), float(t[-1])) if t.size else (0.0, 1.0)
-    if t1 <= t0:
-        t1 = t0 + 1.0
-    y0, y1 = (float(finite.min()), float(finite.max())) if finite.size else (0.0, 1.0)
-    if y1 <= y0:
-        y0, y1 = y0 - 1.0, y1 + 1.0
-    pad = 0.05 * (y1 - y0)
-    y0, y1 = y0 - pad, y1 + pad
-
-    def px(v):
-        return left + (np.asarray(v) - t0) / (t1 - t0) * pw
-
-    def py(v):
-        return top + (y1 - np.asarray(v)) / (y1 - y0) * ph
-
-    out = [f'<svg viewBox="0 0 {width} {height}" width="{width}" '
-           f'height="{height}" role="img" aria-label="{html.escape(title)}" font-family="sans-serif" font-size="11">',
-           f'<rect x="{left}" y="{top}" width="{pw}" height="{ph}" fill="#fff" stroke="#999"/>',
-           f'<text x="{left}" y="16" font-size="12" font-weight="bold">{html.escape(title)}</text>']  # fmt: skip
-    for v in _nice_ticks(y0, y1):
-        y = float(py(v))
-        out.append(f'<line x1="{left}" x2="{left + pw}" y1="{y:.1f}" y2="{y:.1f}" stroke="#eee"/>')
-        out.append(f'<text x="{left - 4}" y="{y + 4:.1f}" text-anchor="end">{v:.4g}</text>')
-    for v in _nice_ticks(t0, t1, 8):
-        x = float(px(v))
-        out.append(f'<line x1="{x:.1f}" x2="{x:.1f}" y1="{top}" y2="{top + ph}" stroke="#eee"/>')
-        out.append(f'<text x="{x:.1f}" y="{top + ph + 14}" text-anchor="middle">{v:.4g}</text>')
-    out.append(f'<text x="{left + pw / 2:.0f}" y="{height - 4}" text-anchor="middle">time [s]</text>')
-    out.append(f'<text transform="translate(12 {top + ph / 2:.0f}) rotate(-90)" text-anchor="middle">'
-               f"{html.escape(ylabel)}</text>")  # fmt: skip
-    for i, ((label, _, colour, lw), y) in enumerate(zip(series, ys)):
-        ok = np.isfinite(y)
-        pts = " ".join(f"{a:.1f},{b:.1f}" for a, b in zip(px(t[ok]), py(y[ok])))
-        # the tooltip gives the plotted extremes: the data's own (min/max-per-bucket decimation keeps them)
-        tip = ""
-        if label and ok.any():
-            tip = f"<title>{html.escape(label)}: min {y[ok].min():.6g}, max {y[ok].max():.6g}</title>"
-        out.append(f'<polyline fill="none" stroke="{colour}" stroke-width="{lw:g}" points="{pts}">{tip}</polyline>')
-        lx = left + pw - max(150, 30 + 6 * max(len(lab) for lab, _, _, _ in series))  # room for the longest label
-        ly = top + 14 + 14 * i
-        if label:
-            out.append(f'<line x1="{lx}" x2="{lx + 18}" y1="{ly - 4}" y2="{ly - 4}" stroke="{colour}" '
-                       'stroke-width="2"/>')
-            out.append(f'<text x="{lx + 22}" y="{ly}">{html.escape(label)}</text>')
-    out.append("</svg>")
-    return "\n".join(out)
-
-
-def _html_plots(q: str, tr, r) -> tuple[str, str]:
-    """The two plots of one quantity: estimate and reference, and the error with its band, over the window.
-
-    ``tr`` is the quantity's :class:`~epslog.validation.result.Trace`, decimated min/max per bucket of the estimate, the
-    reference and the error, so that the error plot spans exactly the ``max_abs`` of the table.
-    """
-    source = r.references.get(q, "reference")
-    m = r.quantities[q]
-    signals = svg_plot(
-        tr.time, [(f"reference: {source}", tr.reference, "#f0a030", 2.4), ("estimate", tr.estimate, "#1f5fbf", 1.0)],
-        title=f"{q}: estimate against {source}", ylabel=f"{q} [{UNITS[q]}]",
-    )  # fmt: skip
-    ones = np.ones_like(tr.time)
-    error = svg_plot(
-        tr.time, [("error", tr.estimate - tr.reference, "#b22", 1.0),
-                  ("band", m.band * ones, "#999", 0.8), ("", -m.band * ones, "#999", 0.8)],
-        title=f"{q}: error, estimate - reference (max |error| {m.max_abs:.4g} {UNITS[q]}, band +-{m.band:.4g})",
-        ylabel=f"error [{UNITS[q]}]", height=170,
-    )  # fmt: skip
-    return signals, error
-
-
-_CSS = """
-body{font-family:sans-serif;margin:1.5em;color:#222}
-table{border-collapse:collapse;margin:.5em 0}
-td,th{border:1px solid #ccc;padding:.25em .5em;text-align:right}
-td:first-child,th:first-child{text-align:left}
-.passed{color:#176317}.failed{color:#b00}.error{color:#b00;font-weight:bold}
-code{background:#f4f4f4;padding:0 .2em}
-section{margin-top:2em;border-top:1px solid #ddd}
-"""
+# HTML: interactive plots on one self-contained page (epslog/batch/page.py)
 
 
 def render_html(batch) -> str:
-    """A self-contained HTML page: inline CSS and SVG, no scripts, nothing fetched."""
+    """A self-contained HTML page (:mod:`epslog.batch.page`): inline CSS, plotting library and data, nothing
+    fetched."""
     from ..metrics import METRICS
+    from .page import head, legend_note, quantity_plots, regions_of, tail
 
     e = html.escape
     c = batch.counts()
-    parts = ["<!DOCTYPE html>", '<html lang="en"><head><meta charset="utf-8">',
-             "<title>epslog validation report</title>", f"<style>{_CSS}</style></head><body>",
+    parts = [head("epslog validation report"),
              "<h1>epslog validation report</h1>",
              f"<p>{len(batch.outcomes)} logs: {c['passed']} passed, {c['failed']} failed a gate, {c['error']} errors; "
              f"method <code>{e(batch.method)}</code>, first {batch.skip:g} s skipped, parameters {e(batch.params_source)}; "
@@ -459,6 +341,7 @@ def render_html(batch) -> str:
                      + f"<td>{gates}</td></tr>")  # fmt: skip
     parts.append("</table><p>% of peak = RMSE / max |reference|; nrmse = RMSE / peak-to-peak range of the "
                  "reference; lag_s &gt; 0: the estimate lags behind the reference.</p>")  # fmt: skip
+    parts.append(legend_note())
     if batch.baseline is not None:
         b = batch.baseline
         parts.append(f"<h2>Baseline {e(b.baseline)}</h2><p>{b.compared} values compared, tolerance "
@@ -471,7 +354,9 @@ def render_html(batch) -> str:
         if b.notes:
             parts.append("<ul>" + "".join(f"<li>{e(n)}</li>" for n in b.notes) + "</ul>")
     for i, o in enumerate(batch.outcomes):
-        parts.append(f'<section id="log{i}"><h2>{e(o.path)} <span class="{o.status}">{_STATUS[o.status]}</span></h2>')
+        opened = "" if o.status == "passed" else " open"  # a log that passed is one line until opened
+        parts.append(f'<details class="log" id="log{i}"{opened}><summary>{e(o.path)} '
+                     f'<span class="{o.status}">{_STATUS[o.status]}</span></summary>')  # fmt: skip
         if o.error:
             parts.append(f'<p class="error">Error (exit code {o.exit_code}): {e(o.error)}</p>')
         for w in o.warnings:
@@ -493,7 +378,8 @@ def render_html(batch) -> str:
                 rc = r.reconstruction
                 parts.append(f"<p>T_d_ref of eq. (1a) against the driver_torque channel: RMSE {rc.metrics.rmse:.4g} "
                              f"Nm, max |error| {100 * rc.max_abs_over_peak:.2f} % of the peak.</p>")  # fmt: skip
-            parts += [plot for q, tr in r.traces.items() for plot in _html_plots(q, tr, r)]
-        parts.append("</section>")
-    parts.append("</body></html>")
+            regions = regions_of(r, o.path)
+            parts += [quantity_plots(q, tr, r, group=f"log{i}", regions=regions) for q, tr in r.traces.items()]
+        parts.append("</details>")
+    parts.append(tail())
     return "\n".join(parts) + "\n"

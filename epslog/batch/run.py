@@ -149,8 +149,8 @@ def _validate_caught(path: str, job: _Job, start: float) -> LogOutcome:
 
     s = job.settings
     try:
-        result = validate_file(path, params=job.params, method=s.method, settings=s.validation, read=s.read,
-                               trace_points=s.trace_points)
+        result = validate_file(path, params=job.params, method=s.method, settings=_own_windows(s.validation, path),
+                               read=s.read, trace_points=s.trace_points)  # fmt: skip
     except Exception as exc:  # one bad log must not stop the batch; it is reported
         return error_outcome(path, exc, time.perf_counter() - start)
     gate_results = evaluate_gates(s.gates, result)
@@ -163,6 +163,16 @@ def _validate_caught(path: str, job: _Job, start: float) -> LogOutcome:
         gates=gate_results,
         seconds=time.perf_counter() - start,
     )
+
+
+def _own_windows(validation, path: str):
+    """``validation`` with the --hands-off windows of the log at ``path`` alone: those naming another log of the
+    batch (checked against them all before any is run) are not this log's."""
+    from dataclasses import replace
+
+    sensors = validation.sensors
+    own = tuple(w for w in sensors.hands_off if w.applies_to(path))
+    return validation if own == sensors.hands_off else replace(validation, sensors=replace(sensors, hands_off=own))
 
 
 def _warm_worker(method: str, alone: bool = False) -> None:
