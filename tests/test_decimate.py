@@ -95,19 +95,23 @@ def test_the_html_error_plots_span_the_tables_max_abs_on_a_long_log(long_batch):
     result = batch.outcomes[0].result
     page = render_html(batch)
     assert len(page) < 2_000_000  # small: never the 600 001 samples
-    tips = {}
-    for svg in page.split("<svg ")[1:]:
-        label = re.search(r'aria-label="(\w+): error, estimate - reference', svg)
+    import json
+
+    plotted = {}  # the error series each plot of the page holds
+    for data in re.findall(r'<script type="application/json">(.*?)</script>', page, re.S):
+        spec = json.loads(data.replace("<\\/", "</"))
+        label = re.match(r"(\w+): error, estimate - reference", spec["title"])
         if label:
-            tips[label.group(1)] = re.search(r"<title>error: (.*?)</title>", svg).group(1)
-    assert set(tips) == set(full.quantities)
+            values = [v for v in spec["series"][0]["values"] if v is not None]
+            plotted[label.group(1)] = (min(values), max(values))
+    assert set(plotted) == set(full.quantities)
     for q, m in full.quantities.items():
         tr = result.traces[q]
         assert tr.time.size <= 1002 and tr.time[0] == full.window[0]
         error = tr.estimate - tr.reference
         assert np.max(np.abs(error)) == m.max_abs  # exactly the table's
-        lo, hi = (float(x) for x in re.fullmatch(r"min (\S+), max (\S+)", tips[q]).groups())
-        assert max(-lo, hi) == pytest.approx(m.max_abs, rel=1e-5)  # and so is the plotted polyline's
+        lo, hi = plotted[q]
+        assert max(-lo, hi) == pytest.approx(m.max_abs, rel=1e-6)  # and so is the plotted series'
         whole = full.traces[q]
         for kept, y in ((tr.estimate, whole.estimate), (tr.reference, whole.reference)):  # the signals' extremes too
             assert (kept.min(), kept.max()) == (y.min(), y.max())
