@@ -15,10 +15,12 @@ and remote frames are skipped.  A trace of several buses is read whole; a
 message seen on more than one bus is then ambiguous, and ``--can-channel N``
 reads one bus.
 
-BLF files are parsed with numpy (:mod:`.blf`), the text formats with
-python-can's readers (:mod:`.frames`); decoding is vectorised over all the
-frames of a message (:mod:`.decode`), the same for MF4 bus logging
-(:mod:`epslog.io.mdf`).
+BLF files are parsed with numpy (:mod:`.blf`), and so are the text formats
+(:mod:`.text`: :mod:`.asc`, :mod:`.candump`, :mod:`.trc`), in chunks of
+lines, not a Python object per frame; python-can's readers
+(:func:`.frames.read_with_python_can`) are the reference the tests compare
+them with.  Decoding is vectorised over all the frames of a message
+(:mod:`.decode`), the same for MF4 bus logging (:mod:`epslog.io.mdf`).
 """
 
 from __future__ import annotations
@@ -100,37 +102,18 @@ def read_frames(path: Path, fmt: str, notes: list[str]) -> Frames:
         from .blf import read_blf
 
         return read_blf(path, notes)
-    from .frames import read_with_python_can
+    from . import text
 
-    frames = read_with_python_can(path, fmt)
-    return _check_text_end(path, frames, fmt, notes)
-
-
-#: The line Vector's loggers end every ASC trace with.
-ASC_END = b"End TriggerBlock"
-
-
-def _check_text_end(path: Path, frames: Frames, fmt: str, notes: list[str]) -> Frames:
-    """A cut text trace: its last frame, which may be cut too, left out with a warning.
-
-    python-can's readers take a line cut inside a data byte (``0A`` cut to
-    ``0``) as a frame with that byte's value changed.  What tells: an ASC
-    trace lacks its closing ``End TriggerBlock`` line; a candump or TRC
-    trace, which have none, ends inside a line (no line break at its end).
-    """
-    import numpy as np
-
-    with open(path, "rb") as fh:
-        fh.seek(max(0, path.stat().st_size - 256))
-        tail = fh.read()
-    if (ASC_END in tail) if fmt == "asc" else (not tail or tail.endswith(b"\n")):
-        return frames
-    kept = frames.take(np.arange(max(0, len(frames) - 1)))
-    why = f"no '{ASC_END.decode()}' line at its end" if fmt == "asc" else "it ends inside a line"
-    end = f" up to t = {(int(kept.time_ns[-1]) - int(kept.time_ns[0])) / 1e9:.6g} s" if len(kept) else ""
-    notes.append(f"{path}: truncated {fmt.upper() if fmt != 'candump' else fmt} file ({why}): read the {len(kept)} "
-                 f"frames before its last line{end}; the last line, which may be cut, left out")  # fmt: skip
-    return kept
+    if fmt == "asc":
+        from .asc import AscParser as parser
+    elif fmt == "candump":
+        from .candump import CandumpParser as parser
+    else:
+        from .trc import TrcParser as parser
+    try:
+        return text.read_text(path, fmt, notes, parser)
+    except OSError as exc:
+        raise InputFileError(f"{path}: cannot read: {exc.strerror or exc}") from None
 
 
 def open_blf(path: Path, options: ReadOptions, *, notes: list[str]) -> CanSource:
