@@ -18,7 +18,7 @@ import sys
 from benchmarks.common import ROOT, machine
 
 RESULTS = ROOT / "benchmarks" / "results"
-BENCHMARKS = ("observers", "kalman", "load", "e2e", "rrd", "batch", "memory", "startup")
+BENCHMARKS = ("observers", "kalman", "load", "can", "e2e", "rrd", "batch", "memory", "startup")
 #: Extra runs of a benchmark with other arguments: the batch on one-minute
 #: logs (where the fixed start-up weighs most), on five-minute logs (a
 #: typical testbed manoeuvre recording) and on ten-minute ones.
@@ -54,6 +54,11 @@ def _rows(name: str, r: dict) -> list[tuple[str, str, str]]:
             rows.append((f"load {x['format']}", f"{x['per_second'] / 1e6:.2f} M {x.get('unit', 'items')}/s",
                          target.get(kind, "")))  # fmt: skip
         return rows
+    if name == "can":
+        return [(f"estimate, {x['trace'].replace('can_', '')} over BLF, {r['frames']:,d} frames ({r['duration_s']:g} s)",
+                 f"{x['ratio_to_blf']:.2f} x ({x['wall_s']:.2f} s), peak {x['memory_over_file']:.1f} x the file",
+                 "<= 2.5 x" if x["trace"] in ("can_asc", "can_candump") else "")
+                for x in r["rows"] if x["trace"] != "can_blf"]  # fmt: skip
     if name == "e2e":
         return [
             ("estimate, 1 h Parquet -> Parquet", f"{r['estimate_s']:.2f} s = {r['time_ratio']:.2f} x read+write",

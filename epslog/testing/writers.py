@@ -676,7 +676,7 @@ BAG_EXAMPLES = {"rosbag2_db3": ("ros2_sqlite3", "sqlite3"), "rosbag2_mcap": ("ro
                 "rosbag1": ("ros1.bag", None)}  # fmt: skip
 #: The CAN examples :func:`write_examples` writes when asked: frames of :data:`SAMPLE_DBC`, which
 #: quantises the channels (they are not the same samples to the last bit as the other formats').
-CAN_EXAMPLE_FORMATS = ("can_blf", "can_asc", "can_candump", "mf4_bus")
+CAN_EXAMPLE_FORMATS = ("can_blf", "can_asc", "can_candump", "can_trc", "mf4_bus")
 
 
 def write_examples(
@@ -707,7 +707,7 @@ def write_examples(
         ``parquet``, ``mcap_json``, ``mcap_protobuf``, ``mcap_ros2``,
         ``mf4``, ``rosbag2_db3``, ``rosbag2_mcap`` (ROS 2 bag directories),
         ``rosbag1`` (all of them by default) and of the CAN examples
-        ``can_blf``, ``can_asc``, ``can_candump``, ``mf4_bus``
+        ``can_blf``, ``can_asc``, ``can_candump``, ``can_trc``, ``mf4_bus``
         (:data:`CAN_EXAMPLE_FORMATS`, written only when asked for: the
         frames of :data:`SAMPLE_DBC`, shipped as ``eps.dbc`` with the mapping
         ``can.toml``).
@@ -762,7 +762,8 @@ def _write_can_examples(
     mapping = _write_text(folder / "can.toml", "# CAN traces and MF4 bus logging: signals MESSAGE.SIGNAL of the DBC\n"
                           f'dbc = ["eps.dbc"]\n[channels]\n{entries}\n')  # fmt: skip
     out: dict[str, tuple[Path, Path | None]] = {}
-    for key, name in (("can_blf", "can.blf"), ("can_asc", "can.asc"), ("can_candump", "can.log")):
+    for key, name in (("can_blf", "can.blf"), ("can_asc", "can.asc"), ("can_candump", "can.log"),
+                      ("can_trc", "can.trc")):
         if key in formats:
             out[key] = (write_can_log(folder / name, frames), mapping)
     if "mf4_bus" in formats:

@@ -43,18 +43,18 @@ class AscParser:
         self.clock = 0  # [ns] the last time stamp, when each counts from the one before
 
     def __call__(self, lines: Lines, out: Collector) -> None:
-        buf, rows = lines.buf, np.arange(len(lines))
-        t, has_t = decimal(buf, *lines.tok(rows, 0), 9)
+        buf = lines.buf
+        t, has_t = decimal(buf, *lines.tok(None, 0), 9)
         if self.delta:
             t = self.clock + np.cumsum(np.where(has_t, t, 0))
             self.clock = int(t[-1]) if t.size else self.clock
-        s1, e1 = lines.tok(rows, 1)
-        s2, e2 = lines.tok(rows, 2)
-        s3, e3 = lines.tok(rows, 3)
+        s1, e1 = lines.tok(None, 1)
+        s2, e2 = lines.tok(None, 2)
+        s3, e3 = lines.tok(None, 3)
         chan, is_chan = integer(buf, s1, e1, 10, 9)
         error2 = is_word(buf, s2, e2, b"errorframe", prefix=True)
         rx_tx = is_word(buf, s3, e3, b"rx", prefix=True) | is_word(buf, s3, e3, b"tx", prefix=True)
-        classic = has_t & is_chan & (error2 | (is_all(buf, s2, e2, WORD, 16) & rx_tx))
+        classic = has_t & is_chan & (error2 | rx_tx)  # and the ID a word: see _classic
         fd = has_t & is_word(buf, s1, e1, b"CANFD", fold=False)
         parts = [self._classic(lines, np.flatnonzero(classic), chan, out), self._fd(lines, np.flatnonzero(fd), out)]
         parts = [p for p in parts if p is not None]
@@ -90,6 +90,9 @@ class AscParser:
         out.skipped["remote frames"] += int(remote.sum())
         rows = rows[~error & ~remote]
         ident, ext, id_ok = self._id(lines, rows, 2)
+        if not id_ok.all():  # python-can's pattern: a line whose ID is not a word is no frame line (a statistic)
+            word = is_all(buf, *lines.tok(rows, 2), WORD, 16)
+            rows, ident, ext, id_ok = rows[word | id_ok], ident[word | id_ok], ext[word | id_ok], id_ok[word | id_ok]
         dlc, dlc_ok = integer(buf, *lines.tok(rows, 5), self.base, 3)
         n = np.minimum(np.minimum(FD_LENGTHS[np.minimum(dlc, 15)], 8), np.maximum(lines.count[rows] - 6, 0))
         data, data_ok = gather_bytes(lines, rows, np.full(rows.size, 6), n, 8, self.base, 2 if self.base == 16 else 3)

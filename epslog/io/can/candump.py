@@ -47,9 +47,7 @@ class CandumpParser:
         paren = (buf[s0] == ord("(")) & (buf[np.maximum(e0 - 1, 0)] == ord(")")) & (e0 - s0 >= 3)
         t, t_ok = decimal(buf, s0 + 1, e0 - 1, 9, dot=False)
         s, e = lines.tok(rows, 2)
-        head = window(buf, s, e, 10)
-        has_hash = np.any(head == _HASH, axis=1)
-        pos = np.argmax(head == _HASH, axis=1)
+        pos, has_hash = _hash_at(buf, s, e)
         ident, id_ok = integer(buf, s, s + pos, 16, 8)
         first_bad(lines, (rows, ~paren | ~t_ok, "no time stamp '(SECONDS)'"),
                   (rows, ~has_hash | ~id_ok, "no CAN ID 'ID#'"))  # fmt: skip
@@ -72,27 +70,53 @@ class CandumpParser:
                 length=chars // 2, data=data)  # fmt: skip
 
 
+def _hash_at(buf: np.ndarray, s: np.ndarray, e: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Where the first ``#`` of each token is (within its first 10 bytes), and which have one."""
+    pos = np.zeros(s.size, np.int64)
+    left = np.arange(s.size)
+    for k in range(10):
+        hit = (buf[s[left] + k] == _HASH) & (k < e[left] - s[left])
+        pos[left[hit]] = k
+        left = left[~hit]
+        if not left.size:
+            break
+    found = np.ones(s.size, bool)
+    found[left] = False
+    return pos, found
+
+
 def _hex_bytes(buf: np.ndarray, p: np.ndarray, chars: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """The payloads written as ``chars`` hex digits from ``p``, ``(n, 8)`` or ``(n, 64)``, and which parse."""
-    width = 64 if chars.size and int(chars.max()) > 16 else 8
-    j = np.arange(2 * width)
-    idx = p[:, None] + j
-    inside = j < chars[:, None]
-    d = np.where(inside, DIGIT[buf[np.clip(idx, 0, buf.size - 1)]], 0)
-    ok = (chars % 2 == 0) & (chars <= 128) & np.all(~inside | (d < 16), axis=1)
-    data = (d[:, 0::2] << 4 | d[:, 1::2]).astype(np.uint8)
+    top = int(chars.max()) // 2 if chars.size else 0
+    width = 64 if top > 8 else 8
+    data = np.zeros((p.size, width), np.uint8)
+    ok = (chars % 2 == 0) & (chars <= 128)
+    for j in range(min(top, 64)):
+        d0, d1 = DIGIT[buf[p + 2 * j]], DIGIT[buf[p + 2 * j + 1]]
+        used = 2 * j < chars
+        ok &= ~used | ((d0 < 16) & (d1 < 16))
+        data[:, j] = np.where(used, (d0 << 4) | d1, 0)
     return data, ok
 
 
 def _interfaces(lines: Lines, rows: np.ndarray) -> tuple[list[str], np.ndarray]:
     """The interface names of ``rows`` (their second token) and each row's index into them."""
     s, e = lines.tok(rows, 1)
-    names = window(lines.buf, s, e, 16)
     first_bad(lines, (rows, e - s > 16, "an interface name longer than 16 characters"))
-    key = np.ascontiguousarray(names).view(np.dtype((np.void, 16))).ravel()
-    uniq, bus = np.unique(key, return_inverse=True)
-    text = [u.tobytes().rstrip(b"\0").decode("latin-1") for u in uniq]
-    return [str(int(n)) if n.isdigit() else n for n in text], bus.ravel()
+    if not rows.size:
+        return [], np.zeros(0, np.int64)
+    one = lines.buf[s[0] : e[0]]
+    same = (e - s) == one.size
+    for k, ch in enumerate(one):
+        same &= lines.buf[s + k] == ch
+    if same.all():  # one interface: the common case, without sorting names
+        names, bus = [one.tobytes()], np.zeros(rows.size, np.int64)
+    else:
+        key = np.ascontiguousarray(window(lines.buf, s, e, 16)).view(np.dtype((np.void, 16))).ravel()
+        uniq, bus = np.unique(key, return_inverse=True)
+        names, bus = [u.tobytes().rstrip(b"\0") for u in uniq], bus.ravel()
+    text = [n.decode("latin-1") for n in names]
+    return [str(int(n)) if n.isdigit() else n for n in text], bus
 
 
 __all__ = ["CandumpParser"]

@@ -38,31 +38,27 @@ NAMES = {"asc": "ASC", "candump": "candump", "trc": "TRC"}
 #: CAN FD data length of each DLC (0 .. 15).
 FD_LENGTHS = np.array([0, 1, 2, 3, 4, 5, 6, 7, 8, 12, 16, 20, 24, 32, 48, 64], dtype=np.int64)
 
-# byte classes: 0 white space, 1 text, 2 line break
-_CLASS = np.ones(256, np.uint8)
-_CLASS[[9, 11, 12, 13, 32]] = 0
-_CLASS[10] = 2
-_CLASS[0] = 0  # a NUL (a zeroed region) separates tokens; the token it leaves is refused by its parser
+#: Spaces after each chunk: reading a few bytes past a token's start never leaves the buffer.
+PAD = 256
 #: The value of each byte as a digit of base 16 (255: not a digit); decimal digits are its values below 10.
 DIGIT = np.full(256, 255, np.uint8)
 DIGIT[np.frombuffer(b"0123456789", np.uint8)] = np.arange(10)
 DIGIT[np.frombuffer(b"abcdef", np.uint8)] = np.arange(10, 16)
 DIGIT[np.frombuffer(b"ABCDEF", np.uint8)] = np.arange(10, 16)
-_POW10 = 10 ** np.arange(19, dtype=np.uint64)
+#: The decimal digits.
+DIGITS = DIGIT < 10
 #: The bytes of a regular expression's ``\\w`` in ASCII: letters, digits, ``_``.
 WORD = np.zeros(256, bool)
 WORD[np.frombuffer(b"_0123456789abcdefghijklmnopqrstuvwxyzABCDEFGHIJKLMNOPQRSTUVWXYZ", np.uint8)] = True
-#: The decimal digits.
-DIGITS = DIGIT < 10
 
 
 class Lines:
-    """The non-empty lines of a chunk of whole lines, as whitespace-separated tokens.
+    """The non-empty lines of a chunk of whole lines, as tokens: runs of bytes above 32 (space).
 
     Attributes
     ----------
     buf : ndarray of uint8
-        The chunk's bytes.
+        The chunk's bytes, :data:`PAD` spaces after them.
     first : ndarray of int64, shape (lines,)
         Index of each line's first token.
     count : ndarray of int64, shape (lines,)
@@ -71,37 +67,43 @@ class Lines:
         Byte range of each token in ``buf``.
     """
 
-    def __init__(self, buf: np.ndarray, *, line: int, path: Path, fmt: str):
+    def __init__(self, data: bytes, *, line: int, path: Path, fmt: str):
+        if not data.endswith(b"\n"):
+            data += b"\n"
+        buf = np.frombuffer(data + b" " * PAD, np.uint8)
         self.buf, self.line, self.path, self.fmt = buf, line, path, fmt
-        cls = _CLASS[buf]
-        change = np.flatnonzero(cls[1:] != cls[:-1]) + 1
-        runs = np.concatenate((np.zeros(1, np.int64), change))
-        kind = cls[runs]
-        text = kind == 1
-        run_end = np.append(change, buf.size)
-        self.start, self.end = runs[text], run_end[text]
-        breaks = np.cumsum(kind == 2)[text]  # line breaks before each token: equal within a line
-        new = np.ones(breaks.size, bool)
-        new[1:] = breaks[1:] != breaks[:-1]
-        self.first = np.flatnonzero(new)
-        self.count = np.diff(np.append(self.first, breaks.size))
+        text = buf > 32
+        edges = np.flatnonzero(text[:-1] != text[1:]) + 1  # token starts and ends, alternating (spaces at the end)
+        if text[0]:
+            edges = np.concatenate((np.zeros(1, np.int64), edges))
+        self.start, self.end = edges[0::2], edges[1::2]
+        begins = np.concatenate((np.zeros(1, np.int64), np.flatnonzero(buf == 10) + 1))
+        at = np.searchsorted(self.start, begins)
+        count = np.diff(at)
+        full = count > 0
+        self.first, self.count = at[:-1][full], count[full]
+        self.blank = buf.size - PAD  # a space: the empty token of a line without token k
 
     def __len__(self) -> int:
         return int(self.first.size)
 
-    def tok(self, rows: np.ndarray, k: int | np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Byte range of token ``k`` (a number, or one per row) of the lines ``rows``; empty where a line has fewer."""
-        k = np.broadcast_to(np.asarray(k, np.int64), rows.shape)
-        has = k < self.count[rows]
-        at = np.where(has, self.first[rows] + k, 0)
-        return np.where(has, self.start[at], 0), np.where(has, self.end[at], 0)
+    def tok(self, rows: np.ndarray | None, k: int | np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Byte range of token ``k`` (a number, or one per row) of the lines ``rows`` (None: all); empty where a
+        line has fewer."""
+        count, first = (self.count, self.first) if rows is None else (self.count[rows], self.first[rows])
+        has = k < count
+        if has.all():
+            at = first + k
+            return self.start[at], self.end[at]
+        at = np.where(has, first + k, 0)
+        return np.where(has, self.start[at], self.blank), np.where(has, self.end[at], self.blank)
 
     def toks(self, rows: np.ndarray, k0: np.ndarray, width: int) -> tuple[np.ndarray, np.ndarray]:
         """Byte ranges ``(len(rows), width)`` of tokens ``k0, k0 + 1, ...`` of each line; empty past its last."""
         k = np.asarray(k0, np.int64).reshape(-1, 1) + np.arange(width)
         has = k < self.count[rows, None]
         at = np.where(has, self.first[rows, None] + k, 0)
-        return np.where(has, self.start[at], 0), np.where(has, self.end[at], 0)
+        return np.where(has, self.start[at], self.blank), np.where(has, self.end[at], self.blank)
 
     def number(self, row: int) -> int:
         """The line number in the file of line ``row``."""
@@ -115,34 +117,67 @@ class Lines:
                               f"frame line: {excerpt(text)}")  # fmt: skip
 
 
-def window(buf: np.ndarray, s: np.ndarray, e: np.ndarray, width: int, *, right: bool = False) -> np.ndarray:
-    """The first (or, ``right``, last) ``width`` bytes of each token, ``(n, width)``; 0 outside the token."""
+def _longest(n: np.ndarray, width: int) -> int:
+    return min(width, int(n.max())) if n.size else 0
+
+
+def window(buf: np.ndarray, s: np.ndarray, e: np.ndarray, width: int) -> np.ndarray:
+    """The first ``width`` bytes of each token, ``(n, width)``; 0 past its end (``width`` at most :data:`PAD`)."""
     j = np.arange(width)
-    idx = (e[:, None] - width + j) if right else (s[:, None] + j)
-    inside = (idx >= s[:, None]) & (idx < e[:, None])
-    return np.where(inside, buf[np.clip(idx, 0, max(buf.size - 1, 0))], 0).astype(np.uint8)
+    return np.where(j < (e - s)[:, None], buf[s[:, None] + j], 0).astype(np.uint8)
 
 
 def is_word(buf: np.ndarray, s: np.ndarray, e: np.ndarray, word: bytes, *, prefix: bool = False,
             fold: bool = True) -> np.ndarray:  # fmt: skip
     """Tokens that are ``word`` (or, ``prefix``, start with it); ``fold``: letters in either case."""
-    w = np.frombuffer(word.lower() if fold else word, np.uint8)
-    got = window(buf, s, e, w.size)
-    if fold:
-        got = np.where(np.frombuffer(word, np.uint8) >= 64, got | 0x20, got)
-    same = np.all(got == w, axis=1)
-    return same & ((e - s >= w.size) if prefix else (e - s == w.size))
+    w = word.lower() if fold else word
+    same = (e - s >= len(w)) if prefix else (e - s == len(w))
+    rows = np.flatnonzero(same)
+    for k, ch in enumerate(w):
+        c = buf[s[rows] + k]
+        if fold and ch >= 64:
+            c = c | 0x20
+        rows = rows[c == ch]
+    out = np.zeros(s.size, bool)
+    out[rows] = True
+    return out
+
+
+def is_all(buf: np.ndarray, s: np.ndarray, e: np.ndarray, table: np.ndarray, width: int) -> np.ndarray:
+    """Tokens of 1 to ``width`` bytes that are all ``table`` bytes (a boolean lookup table of 256)."""
+    n = e - s
+    ok = (n >= 1) & (n <= width)
+    for k in range(_longest(n, width)):
+        ok &= (k >= n) | table[buf[s + k]]
+    return ok
+
+
+def _groups(n: np.ndarray, width: int):
+    """The token lengths 1 .. ``width`` of ``n`` and the indices of the tokens of each length."""
+    order = np.argsort(n, kind="stable")
+    sizes = np.bincount(n.clip(0, width + 1), minlength=width + 2)
+    ends = np.cumsum(sizes)
+    for length in range(1, width + 1):
+        if sizes[length]:
+            yield length, order[ends[length] - sizes[length] : ends[length]]
 
 
 def integer(buf: np.ndarray, s: np.ndarray, e: np.ndarray, base: int, width: int) -> tuple[np.ndarray, np.ndarray]:
-    """Tokens as integers of ``base`` (10 or 16) of 1 to ``width`` digits: values (int64) and which parse."""
-    d = DIGIT[window(buf, s, e, width, right=True)]
+    """Tokens as integers of ``base`` (10 or 16) of 1 to ``width`` digits: values (int64) and which parse.
+
+    Tokens of one length are read at once: their digits as a matrix, times
+    the powers of the base.
+    """
     n = e - s
-    inside = np.arange(width) >= (width - n[:, None])
-    ok = (n >= 1) & (n <= width) & np.all(~inside | (d < base), axis=1)
-    weights = (np.uint64(base) ** np.arange(width - 1, -1, -1, dtype=np.uint64)).astype(np.uint64)
-    value = (np.where(inside & (d < base), d, 0).astype(np.uint64) * weights).sum(axis=1, dtype=np.uint64)
-    return np.where(ok, value, 0).astype(np.int64), ok
+    value = np.zeros(n.size, np.int64)
+    ok = np.zeros(n.size, bool)
+    for length, at in _groups(n, width):
+        d = DIGIT[buf[s[at, None] + np.arange(length)]]
+        good = np.all(d < base, axis=1)
+        powers = np.int64(base) ** np.arange(length - 1, -1, -1, dtype=np.int64)
+        value[at] = np.where(good, np.where(d < base, d, 0).astype(np.int64) @ powers, 0)
+        ok[at] = good
+    return value, ok
 
 
 def decimal(buf: np.ndarray, s: np.ndarray, e: np.ndarray, scale: int, *,
@@ -150,28 +185,38 @@ def decimal(buf: np.ndarray, s: np.ndarray, e: np.ndarray, scale: int, *,
     """Tokens ``123.456`` as integers in units of ``10**-scale``: values (int64) and which parse.
 
     Digits past the ``scale``-th after the point are dropped; ``dot``: the
-    point and digits on both sides are required, else a point is optional.
+    point and digits on both sides are required, else a point is optional
+    (with digits after it).  Tokens of one length and one place of the
+    point are read at once, as :func:`integer` reads them.
     """
-    c = window(buf, s, e, width)
     n = e - s
-    j = np.arange(width)
-    inside = j < n[:, None]
-    is_dot = (c == 46) & inside
+    value = np.zeros(n.size, np.int64)
+    ok = np.zeros(n.size, bool)
+    for length, at in _groups(n, width):
+        c = buf[s[at, None] + np.arange(length)]
+        point = c == 46
+        q = np.where(point.any(axis=1), np.argmax(point, axis=1), length)
+        for where in np.unique(q):
+            sub = at[q == where]
+            value[sub], ok[sub] = _decimal_at(c[q == where], int(where), scale, dot)
+    return value, ok
+
+
+def _decimal_at(c: np.ndarray, q: int, scale: int, dot: bool) -> tuple[np.ndarray, np.ndarray]:
+    """Tokens ``c`` (n, length) with their point at ``q`` (``length``: none) as :func:`decimal` reads them."""
+    length = c.shape[1]
+    j = np.arange(length)
+    digit_at = j != q
     d = DIGIT[c]
-    digit = inside & (d < 10)
-    dots = is_dot.sum(axis=1)
-    q = np.where(dots > 0, np.argmax(is_dot, axis=1), n)  # where the point is (or the end)
-    ok = (n >= 1) & (n <= width) & np.all(~inside | digit | is_dot, axis=1) & (dots <= 1) & (q >= 1)
-    ok &= (q + scale <= 19)  # fits in 64 bits
-    if dot:
-        ok &= (dots == 1) & (q < n - 1)
-    else:
-        ok &= (dots == 0) | (q < n - 1)
-    exp = np.where(j < q[:, None], q[:, None] - 1 - j + scale, scale - (j - q[:, None]))
-    use = digit & (exp >= 0) & (exp <= 18)
-    value = (np.where(use, d, 0).astype(np.uint64) * _POW10[np.clip(exp, 0, 18)]).sum(axis=1, dtype=np.uint64)
-    ok &= value < np.uint64(1 << 63)
-    return np.where(ok, value, 0).astype(np.int64), ok
+    good = np.all((d < 10) | ~digit_at, axis=1)
+    frac = length - q - 1 if q < length else 0
+    if q < 1 or q + scale > 19 or (q < length and frac == 0) or (dot and q == length):
+        return np.zeros(c.shape[0], np.int64), np.zeros(c.shape[0], bool)
+    exp = np.where(j < q, q - 1 - j + scale, scale - (j - q))
+    weights = np.where(digit_at & (exp >= 0), np.uint64(10) ** np.clip(exp, 0, 19).astype(np.uint64), 0)
+    v = np.where(digit_at & (d < 10), d, 0).astype(np.uint64) @ weights.astype(np.uint64)
+    good &= v < np.uint64(1 << 63)
+    return np.where(good, v, 0).astype(np.int64), good
 
 
 def token_bytes(lines: Lines, row: int, k: int) -> bytes:
@@ -202,8 +247,9 @@ class Collector:
         """The :class:`Frames`, buses in order (numbers first, ``1, 2, 10``, then names)."""
         cols = list(zip(*self.parts)) if self.parts else [[np.empty(0, t)] for t in (np.int64, np.uint32, bool,
                                                                                      np.int64, np.uint8)] + [[]]
-        wide = any(d.shape[1] > 8 for d in cols[5])
-        blocks = [np.pad(d, ((0, 0), (0, 64 - d.shape[1]))) if wide and d.shape[1] < 64 else d for d in cols[5]]
+        length = np.concatenate(cols[4])
+        width = 64 if length.size and int(length.max()) > 8 else 8  # classic CAN: (n, 8), as python-can's payloads
+        blocks = [np.pad(d, ((0, 0), (0, 64 - d.shape[1]))) if d.shape[1] < width else d[:, :width] for d in cols[5]]
         data = np.concatenate(blocks) if blocks else np.empty((0, 8), np.uint8)
         names = list(self.buses)
         ordered = sorted(names, key=lambda n: (not n.isdigit(), int(n) if n.isdigit() else 0, n))
@@ -211,7 +257,7 @@ class Collector:
         bus = np.concatenate(cols[3])
         return Frames(time_ns=np.concatenate(cols[0]), ids=np.concatenate(cols[1]), extended=np.concatenate(cols[2]),
                       bus=order[bus] if bus.size else bus.astype(np.int16), buses=ordered,
-                      length=np.concatenate(cols[4]), data=data, origin_ns=origin_ns,
+                      length=length, data=data, origin_ns=origin_ns,
                       skipped={k: v for k, v in self.skipped.items() if v})  # fmt: skip
 
 
@@ -220,14 +266,32 @@ def gather_bytes(lines: Lines, rows: np.ndarray, k0: np.ndarray, n: np.ndarray, 
     """Data bytes, one a token: tokens ``k0 .. k0 + n - 1`` of each line as ``(len(rows), width)`` uint8.
 
     Returns the payloads (zero past ``n``) and the rows whose bytes all parse
-    (numbers of 1 to ``digits`` digits of ``base``, at most 255).
+    (numbers of 1 to ``digits`` digits of ``base``, at most 255).  Hex bytes
+    written as loggers write them, two digits and one space each, are read
+    at their places from the first; the other rows token by token.
     """
-    s, e = lines.toks(rows, k0, width)
-    used = np.arange(width) < n[:, None]
-    v, ok = integer(lines.buf, s.ravel(), e.ravel(), base, digits)
-    v, ok = v.reshape(s.shape), ok.reshape(s.shape)
-    good = np.all(~used | (ok & (v <= 255)), axis=1)
-    return np.where(used, v, 0).astype(np.uint8), good
+    buf = lines.buf
+    out = np.zeros((rows.size, width), np.uint8)
+    good = np.ones(rows.size, bool)
+    slow = np.arange(rows.size)
+    if base == 16 and rows.size:
+        p, _ = lines.tok(rows, k0)
+        fast = np.ones(rows.size, bool)
+        for j in range(_longest(n, width)):
+            q = p + 3 * j
+            d0, d1 = DIGIT[buf[q]], DIGIT[buf[q + 1]]
+            used = j < n
+            fast &= ~used | ((d0 < 16) & (d1 < 16) & (buf[q + 2] <= 32))
+            out[:, j] = np.where(used, (d0 << 4) | d1, 0)
+        slow = np.flatnonzero(~fast)
+    if slow.size:
+        s, e = lines.toks(rows[slow], k0[slow], width)
+        used = np.arange(width) < n[slow, None]
+        v, ok = integer(buf, s.ravel(), e.ravel(), base, digits)
+        v, ok = v.reshape(s.shape), ok.reshape(s.shape)
+        good[slow] = np.all(~used | (ok & (v <= 255)), axis=1)
+        out[slow] = np.where(used, v, 0).astype(np.uint8)
+    return out, good
 
 
 def first_bad(lines: Lines, *checks: tuple[np.ndarray, np.ndarray, str]) -> None:
@@ -236,12 +300,6 @@ def first_bad(lines: Lines, *checks: tuple[np.ndarray, np.ndarray, str]) -> None
     if found:
         raise lines.fail(*min(found))
 
-
-def is_all(buf: np.ndarray, s: np.ndarray, e: np.ndarray, table: np.ndarray, width: int) -> np.ndarray:
-    """Tokens of 1 to ``width`` bytes that are all ``table`` bytes (a boolean lookup table of 256)."""
-    n = e - s
-    inside = np.arange(width) < n[:, None]
-    return (n >= 1) & (n <= width) & np.all(~inside | table[window(buf, s, e, width)], axis=1)
 
 
 def read_text(path: Path, fmt: str, notes: list[str], parser: Callable[[Path, bytes], object]) -> Frames:
@@ -272,10 +330,10 @@ def read_text(path: Path, fmt: str, notes: list[str], parser: Callable[[Path, by
             k = data.rfind(b"\n") + 1
             whole, rest = data[:k], data[k:]
             if whole:
-                parse(Lines(np.frombuffer(whole, np.uint8), line=line, path=path, fmt=fmt), out)
+                parse(Lines(whole, line=line, path=path, fmt=fmt), out)
                 line += whole.count(b"\n")
     if partial.strip() and not cut:  # an ASC trace with its closing line and text after it
-        parse(Lines(np.frombuffer(partial, np.uint8), line=line, path=path, fmt=fmt), out)
+        parse(Lines(partial, line=line, path=path, fmt=fmt), out)
     frames = out.frames(parse.origin_ns)
     if cut:
         _note_cut(path, fmt, frames, notes, partial=bool(partial.strip()))
