@@ -55,6 +55,7 @@ FORMATS = {
     "can.blf": ("can.toml", None),
     "can.asc": ("can.toml", None),
     "can.log": ("can.toml", None),
+    "can.trc": ("can.toml", None),
     "can_bus.mf4": ("can.toml", None),
     "testbed.mf4": ("testbed_mf4.toml", None),
     "testbed.parquet": ("testbed_parquet.toml", None),

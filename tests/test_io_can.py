@@ -34,7 +34,7 @@ from epslog.testing.writers import (
     write_mf4_bus_log,
 )
 
-CAN_FILES = ("can_blf", "can_asc", "can_candump", "mf4_bus")
+CAN_FILES = ("can_blf", "can_asc", "can_candump", "can_trc", "mf4_bus")
 
 
 def run(*args):

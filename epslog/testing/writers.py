@@ -1074,6 +1074,9 @@ def write_can_log(path: str | Path, frames, *, kind: str | None = None) -> Path:
             writer.stop()
         if kind == "asc":
             _asc_date(tmp)
+        if kind == "trc":  # python-can's writer names the file it writes in the header: the temporary one
+            tmp.write_text(tmp.read_text(encoding="utf-8").replace(f";   {tmp}\n", f";   {path.name}\n", 1),
+                           encoding="utf-8")  # fmt: skip
     return path
 
 

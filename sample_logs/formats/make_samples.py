@@ -24,6 +24,7 @@ file                        mapping                        what it shows
 ``can.blf``                 ``can.toml`` (``eps.dbc``)     Vector BLF CAN trace, decoded with the DBC
 ``can.asc``                 ``can.toml`` (``eps.dbc``)     Vector ASC CAN trace
 ``can.log``                 ``can.toml`` (``eps.dbc``)     candump log
+``can.trc``                 ``can.toml`` (``eps.dbc``)     PEAK TRC trace (version 2.1)
 ``can_bus.mf4``             ``can.toml`` (``eps.dbc``)     MF4 bus logging (``CAN_DataFrame``)
 ==========================  =============================  =====================================
 
