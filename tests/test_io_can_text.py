@@ -369,3 +369,11 @@ def test_a_long_trace_takes_about_its_frames_memory_not_the_files(tmp_path, monk
         tracemalloc.stop()
     assert len(frames) == 8 * len(lines)
     assert peak < 2 * big.stat().st_size, (peak, big.stat().st_size)
+
+
+def test_a_file_without_line_breaks_is_refused_not_read_whole(tmp_path, monkeypatch):
+    monkeypatch.setattr(text, "CHUNK", 1 << 16)
+    path = tmp_path / "one.log"
+    path.write_bytes(b"(1.0) can0 1#00 " * ((text.MAX_LINE >> 4) + 10))
+    with pytest.raises(InputFileError, match=r"one.log: line 1: longer than 1 MB, not a line of a candump trace"):
+        read_frames(path, "candump", [])

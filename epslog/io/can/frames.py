@@ -1,4 +1,4 @@
-"""CAN frames as arrays, and reading them with python-can's readers.
+"""CAN frames as arrays, and reading them with python-can's readers (the reference of the numpy parsers).
 
 A trace's data and remote frames become one :class:`Frames` value: time
 stamps, arbitration IDs, the extended-ID flag, the bus, the payload length

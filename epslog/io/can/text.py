@@ -31,6 +31,8 @@ from .frames import Frames
 
 #: Bytes read at a time (whole lines of it parsed at once).
 CHUNK = 4 << 20
+#: The longest line read [bytes]: a trace's lines are a few hundred bytes.
+MAX_LINE = 1 << 20
 #: The line Vector's loggers end every ASC trace with.
 ASC_END = b"End TriggerBlock"
 #: How messages name each format.
@@ -329,6 +331,10 @@ def read_text(path: Path, fmt: str, notes: list[str], parser: Callable[[Path, by
                 break
             k = data.rfind(b"\n") + 1
             whole, rest = data[:k], data[k:]
+            if len(rest) > MAX_LINE:
+                at = line + whole.count(b"\n")
+                raise InputFileError(f"{path}: line {at}: longer than {MAX_LINE >> 20} MB, not a line of a "
+                                     f"{NAMES[fmt]} trace")  # fmt: skip
             if whole:
                 parse(Lines(whole, line=line, path=path, fmt=fmt), out)
                 line += whole.count(b"\n")
