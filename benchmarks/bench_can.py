@@ -55,7 +55,9 @@ def traces(duration: float) -> dict[str, tuple[Path, Path]]:
     folder = CACHE / f"can_{duration:g}s"
     stamp = folder / "files.json"
     if stamp.exists():
-        return {k: (Path(p), Path(m)) for k, (p, m) in json.loads(stamp.read_text()).items()}
+        files = {k: (Path(p), Path(m)) for k, (p, m) in json.loads(stamp.read_text()).items()}
+        if all(p.exists() for p, _ in files.values()):
+            return files
     folder.mkdir(parents=True, exist_ok=True)
     log = simulate("lane_change", default_params(), rng=np.random.default_rng(1), duration=duration)
     files = write_examples(folder, {c: log[c] for c in MEASURED}, time=quantized_time(log.time),

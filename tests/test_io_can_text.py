@@ -291,7 +291,7 @@ def test_trc_1_2_has_a_bus_column(tmp_path):
 
 @pytest.mark.parametrize(("name", "kind", "bad", "why"), [
     ("can.asc", "asc", " 1.000000 1  1G1             Rx   d 8 06 00 FF FC 00 00 00 00", "no CAN ID"),
-    ("can.asc", "asc", " 1.000000 1  101             Rx   d 8 06 00 FF FC 00 0Z 00 00", "a data byte that is not"),
+    ("can.asc", "asc", " 1.000000 1  101             Rx   d 8 06 00 FF FC 00 0Z 00 00", "a data byte that does not parse"),
     ("can.log", "candump", "(1767225601.000000) can0 101 0600FFFC00000000", "not '(TIME) IFACE ID#DATA'"),
     ("can.log", "candump", "(1767225601.000000) can0 101#0600FFFC0000000", "data that are not hex bytes"),
     ("can.log", "candump", "1767225601.000000 can0 101#0600FFFC00000000", "no time stamp"),

@@ -56,7 +56,10 @@ class AscParser:
         rx_tx = is_word(buf, s3, e3, b"rx", prefix=True) | is_word(buf, s3, e3, b"tx", prefix=True)
         classic = has_t & is_chan & (error2 | rx_tx)  # and the ID a word: see _classic
         fd = has_t & is_word(buf, s1, e1, b"CANFD", fold=False)
-        parts = [self._classic(lines, np.flatnonzero(classic), chan, out), self._fd(lines, np.flatnonzero(fd), out)]
+        rows = np.flatnonzero(classic)
+        parts = [self._classic(lines.subset(rows), rows, chan[rows], out)]
+        rows = np.flatnonzero(fd)
+        parts.append(self._fd(lines.subset(rows), rows, out))
         parts = [p for p in parts if p is not None]
         if not parts:
             return
@@ -71,60 +74,65 @@ class AscParser:
                 names=[str(int(n)) for n in names], length=np.concatenate([p[3] for p in parts])[order],
                 data=data)  # fmt: skip
 
-    def _id(self, lines: Lines, rows: np.ndarray, k: int | np.ndarray):
-        """The IDs in token ``k`` of ``rows``: values, extended (an ``x`` at the end), which parse."""
-        s, e = lines.tok(rows, k)
-        last = lines.buf[np.maximum(e - 1, 0)]
+    def _id(self, buf: np.ndarray, s: np.ndarray, e: np.ndarray):
+        """The IDs of the tokens ``s:e``: values, extended (an ``x`` at the end), which parse."""
+        last = buf[np.maximum(e - 1, 0)]
         ext = ((last | 0x20) == ord("x")) & (e > s)
-        value, ok = integer(lines.buf, s, e - ext, self.base, 8 if self.base == 16 else 10)
+        value, ok = integer(buf, s, e - ext, self.base, 8 if self.base == 16 else 10)
         return value, ext, ok & (value <= 0x1FFFFFFF)
 
-    def _classic(self, lines: Lines, rows: np.ndarray, chan: np.ndarray, out: Collector):
-        """CAN frames (``TIME CH ID Rx d DLC BYTES``); remote and error frames counted."""
-        if rows.size == 0:
+    def _classic(self, lines: Lines, at: np.ndarray, chan: np.ndarray, out: Collector):
+        """CAN frames (``TIME CH ID Rx d DLC BYTES``) of ``lines`` (lines ``at`` of the chunk); remote and error
+        frames counted."""
+        if at.size == 0:
             return None
         buf = lines.buf
-        error = is_word(buf, *lines.tok(rows, 2), b"errorframe", prefix=True)
-        remote = ~error & ((buf[lines.tok(rows, 4)[0]] | 0x20) == ord("r")) & (lines.count[rows] >= 5)
+        s2, e2 = lines.tok(None, 2)
+        error = is_word(buf, s2, e2, b"errorframe", prefix=True)
+        remote = ~error & ((buf[lines.tok(None, 4)[0]] | 0x20) == ord("r")) & (lines.count >= 5)
         out.skipped["error frames"] += int(error.sum())
         out.skipped["remote frames"] += int(remote.sum())
-        rows = rows[~error & ~remote]
-        ident, ext, id_ok = self._id(lines, rows, 2)
+        keep = ~error & ~remote
+        ident, ext, id_ok = self._id(buf, s2[keep], e2[keep])
         if not id_ok.all():  # python-can's pattern: a line whose ID is not a word is no frame line (a statistic)
-            word = is_all(buf, *lines.tok(rows, 2), WORD, 16)
-            rows, ident, ext, id_ok = rows[word | id_ok], ident[word | id_ok], ext[word | id_ok], id_ok[word | id_ok]
+            word = is_all(buf, s2[keep], e2[keep], WORD, 16)
+            keep[np.flatnonzero(keep)[~word & ~id_ok]] = False
+            ident, ext, id_ok = ident[word | id_ok], ext[word | id_ok], id_ok[word | id_ok]
+        rows = np.flatnonzero(keep)
+        count = lines.count[rows]
         dlc, dlc_ok = integer(buf, *lines.tok(rows, 5), self.base, 3)
-        n = np.minimum(np.minimum(FD_LENGTHS[np.minimum(dlc, 15)], 8), np.maximum(lines.count[rows] - 6, 0))
+        n = np.minimum(np.minimum(FD_LENGTHS[np.minimum(dlc, 15)], 8), np.maximum(count - 6, 0))
         data, data_ok = gather_bytes(lines, rows, np.full(rows.size, 6), n, 8, self.base, 2 if self.base == 16 else 3)
-        first_bad(lines, (rows, lines.count[rows] < 6, "no DLC"), (rows, ~id_ok, "no CAN ID"),
-                  (rows, ~dlc_ok, "no DLC"), (rows, ~data_ok, "a data byte that is not a byte"))  # fmt: skip
-        return rows, ident, ext, n, chan[rows], data
+        first_bad(lines, (rows, count < 6, "no DLC"), (rows, ~id_ok, "no CAN ID"),
+                  (rows, ~dlc_ok, "no DLC"), (rows, ~data_ok, "a data byte that does not parse"))  # fmt: skip
+        return at[rows], ident, ext, n, chan[rows], data
 
-    def _fd(self, lines: Lines, rows: np.ndarray, out: Collector):
-        """CAN FD frames (``TIME CANFD CH Rx ID [NAME] BRS ESI DLC LENGTH BYTES``); remote and error frames counted."""
-        if rows.size == 0:
+    def _fd(self, lines: Lines, at: np.ndarray, out: Collector):
+        """CAN FD frames (``TIME CANFD CH Rx ID [NAME] BRS ESI DLC LENGTH BYTES``) of ``lines`` (lines ``at`` of the
+        chunk); remote and error frames counted."""
+        if at.size == 0:
             return None
         buf = lines.buf
-        chan, chan_ok = integer(buf, *lines.tok(rows, 2), 10, 9)
-        error = is_word(buf, *lines.tok(rows, 4), b"errorframe", prefix=True)
+        chan, chan_ok = integer(buf, *lines.tok(None, 2), 10, 9)
+        error = is_word(buf, *lines.tok(None, 4), b"errorframe", prefix=True)
         out.skipped["error frames"] += int(error.sum())
-        first_bad(lines, (rows, ~chan_ok, "no channel number"))
-        rows, chan = rows[~error], chan[~error]
+        first_bad(lines, (np.arange(at.size), ~chan_ok, "no channel number"))
+        rows = np.flatnonzero(~error)
         named = ~is_all(buf, *lines.tok(rows, 5), DIGITS, 9)
         k = 7 + named  # the DLC's token
         _, dlc_ok = integer(buf, *lines.tok(rows, k), self.base, 2)
         length, len_ok = integer(buf, *lines.tok(rows, k + 1), 10, 2)
-        ident, ext, id_ok = self._id(lines, rows, 4)
+        ident, ext, id_ok = self._id(buf, *lines.tok(rows, 4))
         first_bad(lines, (rows, ~id_ok, "no CAN ID"), (rows, ~dlc_ok, "no DLC"),
                   (rows, ~len_ok | (length > 64), "no data length (0 to 64)"))  # fmt: skip
         remote = length == 0
         out.skipped["remote frames"] += int(remote.sum())
         keep = ~remote
-        rows, k, length, ident, ext, chan = rows[keep], k[keep], length[keep], ident[keep], ext[keep], chan[keep]
+        rows, k, length, ident, ext = rows[keep], k[keep], length[keep], ident[keep], ext[keep]
         n = np.minimum(length, np.maximum(lines.count[rows] - (k + 2), 0))
         data, data_ok = gather_bytes(lines, rows, k + 2, n, 64, self.base, 2 if self.base == 16 else 3)
-        first_bad(lines, (rows, ~data_ok, "a data byte that is not a byte"))
-        return rows, ident, ext, n, chan, data
+        first_bad(lines, (rows, ~data_ok, "a data byte that does not parse"))
+        return at[rows], ident, ext, n, chan[rows], data
 
 
 __all__ = ["AscParser"]

@@ -23,7 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .text import DIGIT, Collector, Lines, decimal, first_bad, integer, window
+from .text import DIGIT, Collector, Lines, decimal, first_bad, integer, spans, window
 
 _HASH = ord("#")
 
@@ -87,15 +87,14 @@ def _hash_at(buf: np.ndarray, s: np.ndarray, e: np.ndarray) -> tuple[np.ndarray,
 
 def _hex_bytes(buf: np.ndarray, p: np.ndarray, chars: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """The payloads written as ``chars`` hex digits from ``p``, ``(n, 8)`` or ``(n, 64)``, and which parse."""
-    top = int(chars.max()) // 2 if chars.size else 0
-    width = 64 if top > 8 else 8
-    data = np.zeros((p.size, width), np.uint8)
+    top = min(int(chars.max()) // 2 if chars.size else 0, 64)
+    data = np.zeros((p.size, 64 if top > 8 else 8), np.uint8)
     ok = (chars % 2 == 0) & (chars <= 128)
-    for j in range(min(top, 64)):
-        d0, d1 = DIGIT[buf[p + 2 * j]], DIGIT[buf[p + 2 * j + 1]]
-        used = 2 * j < chars
-        ok &= ~used | ((d0 < 16) & (d1 < 16))
-        data[:, j] = np.where(used, (d0 << 4) | d1, 0)
+    if top:
+        d = DIGIT[spans(buf, p, 2 * top)].reshape(-1, top, 2)
+        used = 2 * np.arange(top) < chars[:, None]
+        ok &= np.all(~used | ((d[:, :, 0] < 16) & (d[:, :, 1] < 16)), axis=1)
+        data[:, :top] = np.where(used, (d[:, :, 0] << 4) | d[:, :, 1], 0)
     return data, ok
 
 

@@ -78,7 +78,7 @@ class Lines:
         edges = np.flatnonzero(text[:-1] != text[1:]) + 1  # token starts and ends, alternating (spaces at the end)
         if text[0]:
             edges = np.concatenate((np.zeros(1, np.int64), edges))
-        self.start, self.end = edges[0::2], edges[1::2]
+        self.start, self.end = np.ascontiguousarray(edges[0::2]), np.ascontiguousarray(edges[1::2])
         begins = np.concatenate((np.zeros(1, np.int64), np.flatnonzero(buf == 10) + 1))
         at = np.searchsorted(self.start, begins)
         count = np.diff(at)
@@ -88,6 +88,13 @@ class Lines:
 
     def __len__(self) -> int:
         return int(self.first.size)
+
+    def subset(self, rows: np.ndarray) -> Lines:
+        """The lines ``rows`` of these (the same chunk and tokens, line ``i`` of it line ``rows[i]`` of these)."""
+        sub = object.__new__(Lines)
+        sub.__dict__.update(self.__dict__)
+        sub.first, sub.count = self.first[rows], self.count[rows]
+        return sub
 
     def tok(self, rows: np.ndarray | None, k: int | np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Byte range of token ``k`` (a number, or one per row) of the lines ``rows`` (None: all); empty where a
@@ -119,14 +126,18 @@ class Lines:
                               f"frame line: {excerpt(text)}")  # fmt: skip
 
 
+def spans(buf: np.ndarray, s: np.ndarray, width: int) -> np.ndarray:
+    """The ``width`` bytes from each of ``s``, ``(len(s), width)`` (a row each of a sliding view: no index per byte)."""
+    return np.lib.stride_tricks.sliding_window_view(buf, width)[s]
+
+
 def _longest(n: np.ndarray, width: int) -> int:
     return min(width, int(n.max())) if n.size else 0
 
 
 def window(buf: np.ndarray, s: np.ndarray, e: np.ndarray, width: int) -> np.ndarray:
     """The first ``width`` bytes of each token, ``(n, width)``; 0 past its end (``width`` at most :data:`PAD`)."""
-    j = np.arange(width)
-    return np.where(j < (e - s)[:, None], buf[s[:, None] + j], 0).astype(np.uint8)
+    return np.where(np.arange(width) < (e - s)[:, None], spans(buf, s, width), 0).astype(np.uint8)
 
 
 def is_word(buf: np.ndarray, s: np.ndarray, e: np.ndarray, word: bytes, *, prefix: bool = False,
@@ -174,7 +185,7 @@ def integer(buf: np.ndarray, s: np.ndarray, e: np.ndarray, base: int, width: int
     value = np.zeros(n.size, np.int64)
     ok = np.zeros(n.size, bool)
     for length, at in _groups(n, width):
-        d = DIGIT[buf[s[at, None] + np.arange(length)]]
+        d = DIGIT[spans(buf, s[at], length)]
         good = np.all(d < base, axis=1)
         powers = np.int64(base) ** np.arange(length - 1, -1, -1, dtype=np.int64)
         value[at] = np.where(good, np.where(d < base, d, 0).astype(np.int64) @ powers, 0)
@@ -195,7 +206,7 @@ def decimal(buf: np.ndarray, s: np.ndarray, e: np.ndarray, scale: int, *,
     value = np.zeros(n.size, np.int64)
     ok = np.zeros(n.size, bool)
     for length, at in _groups(n, width):
-        c = buf[s[at, None] + np.arange(length)]
+        c = spans(buf, s[at], length)
         point = c == 46
         q = np.where(point.any(axis=1), np.argmax(point, axis=1), length)
         for where in np.unique(q):
@@ -219,12 +230,6 @@ def _decimal_at(c: np.ndarray, q: int, scale: int, dot: bool) -> tuple[np.ndarra
     v = np.where(digit_at & (d < 10), d, 0).astype(np.uint64) @ weights.astype(np.uint64)
     good &= v < np.uint64(1 << 63)
     return np.where(good, v, 0).astype(np.int64), good
-
-
-def token_bytes(lines: Lines, row: int, k: int) -> bytes:
-    """Token ``k`` of line ``row`` as bytes (for the few names a file has: headers, interfaces)."""
-    s, e = lines.tok(np.array([row]), k)
-    return lines.buf[int(s[0]) : int(e[0])].tobytes()
 
 
 class Collector:
@@ -276,15 +281,14 @@ def gather_bytes(lines: Lines, rows: np.ndarray, k0: np.ndarray, n: np.ndarray, 
     out = np.zeros((rows.size, width), np.uint8)
     good = np.ones(rows.size, bool)
     slow = np.arange(rows.size)
-    if base == 16 and rows.size:
+    top = _longest(n, width)
+    if base == 16 and rows.size and top:
         p, _ = lines.tok(rows, k0)
-        fast = np.ones(rows.size, bool)
-        for j in range(_longest(n, width)):
-            q = p + 3 * j
-            d0, d1 = DIGIT[buf[q]], DIGIT[buf[q + 1]]
-            used = j < n
-            fast &= ~used | ((d0 < 16) & (d1 < 16) & (buf[q + 2] <= 32))
-            out[:, j] = np.where(used, (d0 << 4) | d1, 0)
+        cells = spans(buf, p, 3 * top).reshape(-1, top, 3)
+        hi, lo = DIGIT[cells[:, :, 0]], DIGIT[cells[:, :, 1]]
+        used = np.arange(top) < n[:, None]
+        fast = np.all(~used | ((hi < 16) & (lo < 16) & (cells[:, :, 2] <= 32)), axis=1)
+        out[:, :top] = np.where(used, (hi << 4) | lo, 0)
         slow = np.flatnonzero(~fast)
     if slow.size:
         s, e = lines.toks(rows[slow], k0[slow], width)
@@ -359,4 +363,4 @@ def _note_cut(path: Path, fmt: str, frames: Frames, notes: list[str], *, partial
 
 
 __all__ = ["ASC_END", "CHUNK", "Collector", "DIGITS", "FD_LENGTHS", "Lines", "decimal", "first_bad", "gather_bytes", "integer",
-           "is_all", "is_word", "WORD", "read_text", "token_bytes", "window"]  # fmt: skip
+           "is_all", "is_word", "WORD", "read_text", "spans", "window"]  # fmt: skip
