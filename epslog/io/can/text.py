@@ -248,12 +248,12 @@ class Collector:
         """One chunk's data frames; ``bus`` indexes ``names``."""
         remap = np.asarray([self.buses.setdefault(n, len(self.buses)) for n in names] or [0], dtype=np.int64)
         self.parts.append((time_ns.astype(np.int64), ids.astype(np.uint32), extended.astype(bool),
-                           remap[bus], length.astype(np.uint8), data))  # fmt: skip
+                           remap[bus].astype(np.int16), length.astype(np.uint8), data))  # fmt: skip
 
     def frames(self, origin_ns: int | None) -> Frames:
         """The :class:`Frames`, buses in order (numbers first, ``1, 2, 10``, then names)."""
         cols = list(zip(*self.parts)) if self.parts else [[np.empty(0, t)] for t in (np.int64, np.uint32, bool,
-                                                                                     np.int64, np.uint8)] + [[]]
+                                                                                     np.int16, np.uint8)] + [[]]
         length = np.concatenate(cols[4])
         width = 64 if length.size and int(length.max()) > 8 else 8  # classic CAN: (n, 8), as python-can's payloads
         blocks = [np.pad(d, ((0, 0), (0, 64 - d.shape[1]))) if d.shape[1] < width else d[:, :width] for d in cols[5]]
@@ -263,7 +263,7 @@ class Collector:
         order = np.asarray([ordered.index(n) for n in names] or [0], dtype=np.int16)
         bus = np.concatenate(cols[3])
         return Frames(time_ns=np.concatenate(cols[0]), ids=np.concatenate(cols[1]), extended=np.concatenate(cols[2]),
-                      bus=order[bus] if bus.size else bus.astype(np.int16), buses=ordered,
+                      bus=order[bus] if bus.size else bus, buses=ordered,
                       length=length, data=data, origin_ns=origin_ns,
                       skipped={k: v for k, v in self.skipped.items() if v})  # fmt: skip
 
@@ -282,7 +282,9 @@ def gather_bytes(lines: Lines, rows: np.ndarray, k0: np.ndarray, n: np.ndarray, 
     good = np.ones(rows.size, bool)
     slow = np.arange(rows.size)
     top = _longest(n, width)
-    if base == 16 and rows.size and top:
+    if not top:
+        return out, good
+    if base == 16:
         p, _ = lines.tok(rows, k0)
         cells = spans(buf, p, 3 * top).reshape(-1, top, 3)
         hi, lo = DIGIT[cells[:, :, 0]], DIGIT[cells[:, :, 1]]
