@@ -34,7 +34,7 @@ class CandumpParser:
     origin_ns = 0
 
     def __init__(self, path: Path, head: bytes):
-        pass
+        """A candump log has no header: every line is a frame (``path``, ``head`` as the other parsers take them)."""
 
     def __call__(self, lines: Lines, out: Collector) -> None:
         buf, rows = lines.buf, np.arange(len(lines))
