@@ -315,7 +315,7 @@ def test_a_line_that_does_not_parse_is_one_error_naming_it(tmp_path, name, kind,
 @pytest.mark.parametrize(("name", "kind"), [("can.log", "candump"), ("can.trc", "trc")])
 def test_a_trace_cut_inside_its_last_time_stamp_is_read_without_it(tmp_path, name, kind):
     data = (SAMPLES / name).read_bytes()
-    cut_at = data.index(b"\n", len(data) // 2) + 6  # a few bytes into the next line: python-can fails on it
+    cut_at = data.index(b"\n", len(data) // 2) + 6  # a few bytes into a line (python-can fails on such a candump line)
     path = tmp_path / name
     path.write_bytes(data[:cut_at])
     notes = []
