@@ -89,6 +89,18 @@ def nearest_names(name: str, candidates: Iterable[str], *, n: int = 3) -> list[s
     return [lowered[c] for c in close]
 
 
+def a_or_an(word: str) -> str:
+    """``word`` with its indefinite article, by its sound: ``an ASC``, ``a BLF``, ``an Attachment``, ``a Chunk``.
+
+    An acronym (all capitals) is read letter by letter; another word by its first letter.
+    """
+    if word.isupper() and word.isalpha():
+        vowel_sound = word[0] in "AEFHILMNORSX"
+    else:
+        vowel_sound = word[:1].lower() in "aeiou"
+    return f"{'an' if vowel_sound else 'a'} {word}"
+
+
 def did_you_mean(name: str, candidates: Iterable[str]) -> str:
     """A ``"; did you mean 'a', 'b'?"`` suffix, or an empty string."""
     close = nearest_names(name, candidates)

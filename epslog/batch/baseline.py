@@ -13,7 +13,7 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
-from ..errors import InputFileError
+from ..errors import InputFileError, a_or_an
 from ..files import read_bounded
 from ..metrics.names import HIGHER_IS_BETTER
 from .outcome import LogOutcome
@@ -176,7 +176,7 @@ def _what_it_is(data: bytes) -> str:
 
     for fmt in FORMATS:
         if fmt.magic is not None and data.startswith(fmt.magic):
-            return f"an {fmt.display} file" if fmt.display[0] in "AEIMO" else f"a {fmt.display} file"
+            return f"{a_or_an(fmt.display)} file"
     return "a binary file (not UTF-8 text)"
 
 

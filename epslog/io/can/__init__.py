@@ -29,7 +29,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from ...errors import EpslogError, InputFileError
+from ...errors import EpslogError, InputFileError, a_or_an
 from ..source import Signal, Source
 from .bus import DecodedBus, describe_frames
 from .dbc import Dbc, load_dbc
@@ -90,7 +90,7 @@ class CanSource(Source):
 def _open(path: Path, options: ReadOptions, notes: list[str], fmt: str) -> CanSource:
     dbcs = dbc_files(options)
     if not dbcs:
-        raise needs_dbc(path, f"a {DISPLAY[fmt]} trace")
+        raise needs_dbc(path, f"{a_or_an(DISPLAY[fmt])} trace")
     dbc = load_dbc(dbcs)
     frames = read_frames(path, fmt, notes)
     return CanSource(path, frames, dbc, fmt=fmt, can_channel=options.can_channel, notes=notes)

@@ -49,7 +49,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from ...errors import InputFileError
+from ...errors import InputFileError, a_or_an
 
 if TYPE_CHECKING:
     import mmap
@@ -288,23 +288,23 @@ def _fields(data: Buffer, op: int, body: int, end: int, at: int) -> list[int]:
         if f in _SIZES:
             n = _SIZES[f]
             if p + n > end:
-                raise Corrupt(f"a {OPCODES[op]} record too short for its fields", at)
+                raise Corrupt(f"{a_or_an(OPCODES[op])} record too short for its fields", at)
             out.append(int.from_bytes(data[p : p + n], "little"))
             p += n
             continue
         width = 8 if f == "B8" else 4
         if p + width > end:
-            raise Corrupt(f"a {OPCODES[op]} record too short for its fields", at)
+            raise Corrupt(f"{a_or_an(OPCODES[op])} record too short for its fields", at)
         n = int.from_bytes(data[p : p + width], "little")
         if p + width + n > end:
-            raise Corrupt(f"a {OPCODES[op]} record whose field of {n} bytes runs past its end", at)
+            raise Corrupt(f"{a_or_an(OPCODES[op])} record whose field of {n} bytes runs past its end", at)
         if f == "m":
             _map(data, p + width, p + width + n, at, op)
         out.append(p + width)
         out.append(n)
         p += width + n
     if p > end:
-        raise Corrupt(f"a {OPCODES[op]} record too short for its fields", at)
+        raise Corrupt(f"{a_or_an(OPCODES[op])} record too short for its fields", at)
     return out
 
 
@@ -312,17 +312,17 @@ def _map(data: Buffer, start: int, end: int, at: int, op: int) -> None:
     """Check the entries of a map field: ``uint16 -> uint64`` (10 bytes each) or ``string -> string``."""
     if op in (0x08, 0x0B):
         if (end - start) % 10:
-            raise Corrupt(f"a {OPCODES[op]} record whose map is not of 10-byte entries", at)
+            raise Corrupt(f"{a_or_an(OPCODES[op])} record whose map is not of 10-byte entries", at)
         return
     p = start
     while p < end:
         for _ in range(2):
             if p + 4 > end:
-                raise Corrupt(f"a {OPCODES[op]} record whose map is cut short", at)
+                raise Corrupt(f"{a_or_an(OPCODES[op])} record whose map is cut short", at)
             n = int.from_bytes(data[p : p + 4], "little")
             p += 4 + n
             if p > end:
-                raise Corrupt(f"a {OPCODES[op]} record whose map entry runs past the map", at)
+                raise Corrupt(f"{a_or_an(OPCODES[op])} record whose map entry runs past the map", at)
 
 
 def _walk(
@@ -341,7 +341,7 @@ def _walk(
             raise Corrupt(f"a record of kind '{name}' where none can be {where}", at)
         end = at + 9 + length
         if end > stop:
-            raise Corrupt(f"a {OPCODES[op]} record of {length} bytes that runs past its end {where}", at)
+            raise Corrupt(f"{a_or_an(OPCODES[op])} record of {length} bytes that runs past its end {where}", at)
         if op == 0x05:  # the commonest record, fixed fields only: its length is all there is to check
             if length < 22:
                 raise Corrupt("a message record too short for its fields", at)
