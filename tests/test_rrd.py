@@ -272,3 +272,42 @@ def test_a_recording_that_cannot_be_written_leaves_no_output_at_all(tmp_path, co
     assert proc.stderr.strip().splitlines() == [proc.stderr.strip()]  # one line
     assert proc.stderr.startswith(f"Error: {command[-1]}: cannot write the recording")
     assert list(tmp_path.iterdir()) == []  # neither the recording nor the table or JSON beside it
+
+
+def test_the_layout_has_no_empty_panel_no_legend_on_the_traces_and_k5_from_zero(tmp_path):
+    """A log without a rack force sensor gets no F error panel; legends are off (the colours are in the titles);
+    the adaptive gain's panel opens on 0 to a tenth above its largest value."""
+    import pandas as pd
+    import rerun.blueprint as rrb
+
+    from epslog.observers.run import estimate
+    from epslog.outputs.rrd import axis_ranges, blueprint, panels_for
+
+    log = Path(__file__).resolve().parents[1] / "sample_logs" / "lane_change.parquet"
+    frame = pd.read_parquet(log).drop(columns=["rack_force", "rack_force_true"])
+    assert "/error/rack_force" not in panels_for("implicit", frame.columns)
+    assert "/error/rack_force" in panels_for("implicit", pd.read_parquet(log).columns)
+    assert "/error/shaft_velocity" not in panels_for("implicit", ["wheel_velocity"])
+    from epslog.io import read_log
+    from epslog.params import default_params
+
+    est = estimate(read_log(log), default_params(), method="implicit")
+    lo, hi = axis_ranges(est)["/adaptive_gain"]
+    assert lo == 0.0 and hi == pytest.approx(1.1 * np.nanmax(est.kappa5))
+    bp = blueprint(panels_for("implicit", frame.columns), ["/info/run"], axis_ranges(est))
+    assert isinstance(bp, rrb.Blueprint)
+    rrd = tmp_path / "noforce.rrd"
+    frame.to_parquet(tmp_path / "noforce.parquet")
+    assert CliRunner().invoke(cli, ["estimate", str(tmp_path / "noforce.parquet"), "--rrd", str(rrd)]).exit_code == 0
+    from rerun.chunk import RrdReader
+
+    reader = RrdReader(rrd)
+    (store,) = reader.blueprints()
+    origins, legends = set(), []
+    for chunk in reader.stream(store=store).to_chunks():
+        rb = chunk.to_record_batch()
+        if "ViewBlueprint:space_origin" in rb.schema.names:
+            origins.add(rb.column("ViewBlueprint:space_origin").to_pylist()[0][0])
+        legends += [rb.column(n).to_pylist() for n in rb.schema.names if n.startswith("PlotLegend:visible")]
+    assert "/error/rack_force" not in origins and "/error/driver_torque" in origins
+    assert legends and all(v == [[False]] for v in legends)

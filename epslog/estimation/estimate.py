@@ -294,6 +294,7 @@ def _estimate_with_rrd(rrd, *, log, params, method, log_path, output: _Output | 
     from ..outputs.rrd import (
         DEFAULT_MAX_SAMPLES,
         RrdWriter,
+        axis_ranges,
         gain_group,
         measured_group,
         panels_for,
@@ -304,13 +305,15 @@ def _estimate_with_rrd(rrd, *, log, params, method, log_path, output: _Output | 
     from ..references import build_references
 
     outs = [rrd] if output is None else [rrd, output.path]
+    # the estimates first: the layout saved with the recording shows the adaptive gain on its own range
+    est = estimate(log, params, method=method)
+    est.check_finite(source=str(log_path))
     with atomic_paths(outs, inputs=[log_path]) as tmps, \
-            RrdWriter(rrd, time=log.time, recording_id=recording_id_for(log_path), panels=panels_for(method),
+            RrdWriter(rrd, time=log.time, recording_id=recording_id_for(log_path),
+                      panels=panels_for(method, log.channels), ranges=axis_ranges(est),
                       documents=("/info/run", "/info/parameters"), inputs=[log_path],
                       max_samples=max_samples or DEFAULT_MAX_SAMPLES, into=tmps[0]) as writer:  # fmt: skip
         writer.send(measured_group(log))
-        est = estimate(log, params, method=method)
-        est.check_finite(source=str(log_path))
         gain = gain_group(est)
         if gain is not None:
             writer.send(gain)

@@ -125,6 +125,9 @@ class Recording:
     panels : sequence of str
         Entity paths that get a time-series panel in the default blueprint,
         top to bottom.
+    ranges : mapping of str to (float, float)
+        The y range a panel opens on, where autoscaling would mislead (see
+        :func:`axis_ranges`).
     """
 
     time: np.ndarray
@@ -132,6 +135,7 @@ class Recording:
     documents: Mapping[str, str] = field(default_factory=dict)
     recording_id: str = ""
     panels: tuple[str, ...] = ()
+    ranges: Mapping[str, tuple[float, float]] = field(default_factory=dict)
 
 
 def recording_id_for(log_path: str | Path) -> str:
@@ -177,6 +181,21 @@ def quantity_groups(log: Log, estimates: Estimates, references: References) -> l
     return groups + errors
 
 
+def axis_ranges(estimates: Estimates) -> dict[str, tuple[float, float]]:
+    """The y ranges panels open on: the adaptive gain k5 from 0 to a tenth above its largest value.
+
+    k5 stays near its lower bound most of the time; autoscaled, a drift of a
+    thousandth of it fills the panel and reads as activity.
+    """
+    if not get_method(estimates.method).has_adaptive_gain:
+        return {}
+    k5 = np.asarray(estimates.kappa5, dtype=np.float64)
+    finite = k5[np.isfinite(k5)]
+    if not finite.size or not finite.max() > 0:
+        return {}
+    return {"/adaptive_gain": (0.0, float(1.1 * finite.max()))}
+
+
 def gain_group(estimates: Estimates) -> Group | None:
     """The adaptive gain k5, or ``None`` for a method that has none (the Kalman methods)."""
     if not get_method(estimates.method).has_adaptive_gain:
@@ -217,13 +236,22 @@ def run_documents(*, log: Log, params: Params, method: str, log_path: str | Path
     return documents
 
 
-def panels_for(method: str) -> tuple[str, ...]:
+def panels_for(method: str, channels=None) -> tuple[str, ...]:
     """The time-series panels of the default blueprint (the adaptive gain for the methods that have one).
 
-    Each quantity's panel is followed by its error's (``/error/...``), which the blueprint puts beside it.
+    Each quantity's panel is followed by its error's (``/error/...``), which the blueprint puts beside it;
+    with the log's ``channels`` (names), only where the log gives the quantity a reference, so that no
+    panel stays empty.
     """
+    from ..references.build import has_reference
+
     gain = ("/adaptive_gain",) if get_method(method).has_adaptive_gain else ()
-    return (*(p for q in ("/driver_torque", "/rack_force", "/shaft_velocity") for p in (q, f"/error{q}")), *gain)
+    out = []
+    for q in ("driver_torque", "rack_force", "shaft_velocity"):
+        out.append(f"/{q}")
+        if channels is None or has_reference(channels, q):
+            out.append(f"/error/{q}")
+    return (*out, *gain)
 
 
 def build_recording(
@@ -268,14 +296,17 @@ def build_recording(
         documents=run_documents(log=log, params=params, method=method, log_path=log_path, references=references,
                                 metrics_markdown=metrics_markdown),  # fmt: skip
         recording_id=recording_id_for(log_path),
-        panels=panels_for(method),
+        panels=panels_for(method, log.channels),
+        ranges=axis_ranges(estimates),
     )
 
 
+#: The colours of each quantity's panel, in its title: the legend's place would cover the traces.
+_KEY = " (blue estimate, orange testbed reference, green truth)"
 PANEL_TITLES = {
-    "/driver_torque": "Driver torque [Nm]",
-    "/rack_force": "Rack force [N]",
-    "/shaft_velocity": "Shaft velocity [rad/s]",
+    "/driver_torque": "Driver torque [Nm]" + _KEY,
+    "/rack_force": "Rack force [N]" + _KEY,
+    "/shaft_velocity": "Shaft velocity [rad/s]" + _KEY,
     "/error/driver_torque": "T_d error [Nm]",
     "/error/rack_force": "F error [N]",
     "/error/shaft_velocity": "omega_t error [rad/s]",
@@ -284,16 +315,21 @@ PANEL_TITLES = {
 GAIN_TITLE = PANEL_TITLES["/adaptive_gain"]
 
 
-def blueprint(panels: Sequence[str], documents: Sequence[str]):
-    """Default layout: a row per quantity (its signals, its error beside them), a linked time axis; the documents."""
+def blueprint(panels: Sequence[str], documents: Sequence[str], ranges: Mapping[str, tuple[float, float]] | None = None):
+    """Default layout: a row per quantity (its signals, its error beside them), a linked time axis; the documents.
+
+    No legend covers a trace: each series is named in its tooltip, and a quantity's colours in its panel's
+    title.  ``ranges`` gives the y range a panel opens on (:func:`axis_ranges`).
+    """
     import rerun.blueprint as rrb
 
     axis = rrb.archetypes.TimeAxis(link=rrb.components.LinkAxis.LinkToGlobal)
+    ranges = ranges or {}
 
     def view(p):
-        # the error panel's one series is named in its tooltip; a legend would only hide the curve
-        legend = rrb.PlotLegend(visible=not p.startswith("/error/"), corner=rrb.components.Corner2D.LeftTop)
-        return rrb.TimeSeriesView(origin=p, name=PANEL_TITLES.get(p, p), axis_x=axis, plot_legend=legend)
+        y = rrb.ScalarAxis(range=ranges[p]) if p in ranges else None
+        return rrb.TimeSeriesView(origin=p, name=PANEL_TITLES.get(p, p), axis_x=axis, axis_y=y,
+                                  plot_legend=rrb.PlotLegend(visible=False))  # fmt: skip
 
     rows = []
     for p in panels:
@@ -326,6 +362,8 @@ class RrdWriter:
         See :func:`recording_id_for`.
     panels, documents : sequence of str
         Entity paths of the default blueprint's time-series panels and documents.
+    ranges : mapping of str to (float, float), optional
+        The y range a panel opens on (:func:`axis_ranges`).
     inputs : iterable of paths
         Files the output must not overwrite.
     max_samples : int
@@ -346,7 +384,8 @@ class RrdWriter:
     """
 
     def __init__(self, path, *, time, recording_id: str, panels, documents, inputs=(),
-                 max_samples: int = DEFAULT_MAX_SAMPLES, into: str | Path | None = None):  # fmt: skip
+                 max_samples: int = DEFAULT_MAX_SAMPLES, into: str | Path | None = None,
+                 ranges: Mapping[str, tuple[float, float]] | None = None):  # fmt: skip
         path = Path(path)
         if path.suffix.lower() != ".rrd":
             raise OptionError(f"{path}: a Rerun recording must end in .rrd")
@@ -363,7 +402,7 @@ class RrdWriter:
             warnings.warn(EpslogWarning(f"{path}: {self.overview.text(max_samples)}"), stacklevel=2)
         self._ns = time_ns(time).astype("timedelta64[ns]")
         self._id = recording_id
-        self._blueprint = (tuple(panels), tuple(documents))
+        self._blueprint = (tuple(panels), tuple(documents), dict(ranges or {}))
         self._atomic = atomic_path(path, inputs=inputs, into=into)
         self._rec = None
 
@@ -501,6 +540,7 @@ def write_rrd(path: str | Path, recording: Recording, *, inputs: Iterable[str | 
     written there.
     """
     with RrdWriter(path, time=recording.time, recording_id=recording.recording_id, panels=recording.panels,
+                   ranges=recording.ranges,
                    documents=tuple(recording.documents), inputs=inputs, max_samples=max_samples,
                    into=into) as writer:  # fmt: skip
         for group in recording.groups:

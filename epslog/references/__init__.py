@@ -15,8 +15,8 @@ from __future__ import annotations
 from ..runtime.lazy import exports
 
 _EXPORTS = {
-    **{name: "build" for name in ("DerivativeSettings", "Reference", "References", "build_references",
-                                  "driver_torque_1a")},
+    **{name: "build" for name in ("DerivativeSettings", "REFERENCE_CHANNELS", "Reference", "References",
+                                  "build_references", "driver_torque_1a", "has_reference")},
     **{name: "savgol" for name in ("savgol_derivative", "savgol_filter", "savgol_smooth", "window_samples")},
     **{name: "residuals" for name in ("EquationResidual", "equation_residuals")},
     **{name: "bounds" for name in ("BoundsEstimate", "estimate_bounds")},

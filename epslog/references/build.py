@@ -202,6 +202,18 @@ def driver_torque_1a(
     return ref, DerivativeSettings(window_s=float(window_s), window=w, polyorder=int(polyorder), rate_hz=rate)
 
 
+#: The channels that give each quantity a reference (its ground truth, or the testbed's sensor); the driver
+#: torque always has one (eq. (1a) from the required channels).
+REFERENCE_CHANNELS = {"rack_force": ("rack_force_true", "rack_force"),
+                      "shaft_velocity": ("shaft_velocity", "motor_velocity")}  # fmt: skip
+
+
+def has_reference(channels, quantity: str) -> bool:
+    """Whether a log of ``channels`` (names) gives ``quantity`` a reference, as :func:`build_references` does."""
+    needs = REFERENCE_CHANNELS.get(quantity)
+    return needs is None or any(c in channels for c in needs)
+
+
 def build_references(
     log: Log,
     params: Params,
@@ -243,7 +255,7 @@ def build_references(
         "rack_force": ("rack_force_true", "N", "rack_force_true channel (ground truth)"),
         "shaft_velocity": ("shaft_velocity", "rad/s", "shaft_velocity channel (ground truth)"),
     }
-    why = {"rack_force": "no rack_force channel (rack force sensor)",
+    why = {"rack_force": "no rack_force channel (rack force sensor)",  # the channels of REFERENCE_CHANNELS
            "shaft_velocity": "no motor_velocity channel (nor shaft_velocity)"}  # fmt: skip
     beside_name = {quantity: name for name, quantity in BESIDE.items()}
     for q, (channel, unit, source) in truth.items():
