@@ -289,11 +289,19 @@ def test_the_layout_has_no_empty_panel_no_legend_on_the_traces_and_k5_from_zero(
     assert "/error/rack_force" in panels_for("implicit", pd.read_parquet(log).columns)
     assert "/error/shaft_velocity" not in panels_for("implicit", ["wheel_velocity"])
     from epslog.io import read_log
+    from epslog.outputs.rrd import quantity_groups
     from epslog.params import default_params
+    from epslog.references import build_references
 
-    est = estimate(read_log(log), default_params(), method="implicit")
-    lo, hi = axis_ranges(est)["/adaptive_gain"]
+    whole = read_log(log)
+    est = estimate(whole, default_params(), method="implicit")
+    groups = quantity_groups(whole, est, build_references(whole, default_params()))
+    ranges = axis_ranges(est, groups, whole.time)
+    lo, hi = ranges["/adaptive_gain"]
     assert lo == 0.0 and hi == pytest.approx(1.1 * np.nanmax(est.kappa5))
+    error = next(g for g in groups if g.path == "/error/driver_torque").series[0].values
+    after = np.abs(error[whole.time >= whole.time[0] + 1.0])
+    assert ranges["/error/driver_torque"] == pytest.approx((-1.2 * after.max(), 1.2 * after.max()))
     bp = blueprint(panels_for("implicit", frame.columns), ["/info/run"], axis_ranges(est))
     assert isinstance(bp, rrb.Blueprint)
     rrd = tmp_path / "noforce.rrd"

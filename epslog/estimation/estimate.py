@@ -305,20 +305,21 @@ def _estimate_with_rrd(rrd, *, log, params, method, log_path, output: _Output | 
     from ..references import build_references
 
     outs = [rrd] if output is None else [rrd, output.path]
-    # the estimates first: the layout saved with the recording shows the adaptive gain on its own range
+    # the estimates and their errors first: the layout saved with the recording opens each panel on its range
     est = estimate(log, params, method=method)
     est.check_finite(source=str(log_path))
+    references = build_references(log, params)
+    groups = quantity_groups(log, est, references)
     with atomic_paths(outs, inputs=[log_path]) as tmps, \
             RrdWriter(rrd, time=log.time, recording_id=recording_id_for(log_path),
-                      panels=panels_for(method, log.channels), ranges=axis_ranges(est),
+                      panels=panels_for(method, log.channels), ranges=axis_ranges(est, groups, log.time),
                       documents=("/info/run", "/info/parameters"), inputs=[log_path],
                       max_samples=max_samples or DEFAULT_MAX_SAMPLES, into=tmps[0]) as writer:  # fmt: skip
         writer.send(measured_group(log))
         gain = gain_group(est)
         if gain is not None:
             writer.send(gain)
-        references = build_references(log, params)
-        for group in quantity_groups(log, est, references):
+        for group in groups:
             writer.send(group)
         docs = run_documents(log=log, params=params, method=method, log_path=log_path, references=references)
         for entity, text in docs.items():

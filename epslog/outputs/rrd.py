@@ -181,19 +181,36 @@ def quantity_groups(log: Log, estimates: Estimates, references: References) -> l
     return groups + errors
 
 
-def axis_ranges(estimates: Estimates) -> dict[str, tuple[float, float]]:
-    """The y ranges panels open on: the adaptive gain k5 from 0 to a tenth above its largest value.
+#: The start-up transient the error panels' range leaves out [s], as validate's default --skip does.
+RANGE_SKIP_S = 1.0
 
-    k5 stays near its lower bound most of the time; autoscaled, a drift of a
-    thousandth of it fills the panel and reads as activity.
+
+def axis_ranges(estimates: Estimates, groups: Sequence[Group] = (), time: np.ndarray | None = None,
+                ) -> dict[str, tuple[float, float]]:  # fmt: skip
+    """The y ranges panels open on, where autoscaling misleads.
+
+    The adaptive gain k5 from 0 to a tenth above its largest value: it stays
+    near its lower bound most of the time, and autoscaled, a drift of a
+    thousandth of it fills the panel and reads as activity.  Each error
+    panel of ``groups`` symmetric about 0, a fifth beyond its largest
+    error after the first :data:`RANGE_SKIP_S` of ``time`` [s]: autoscaled,
+    the observers' start-up transient (many times the error after it) leaves
+    the rest a flat line between two ticks.  The viewer zooms out from there.
     """
-    if not get_method(estimates.method).has_adaptive_gain:
-        return {}
-    k5 = np.asarray(estimates.kappa5, dtype=np.float64)
-    finite = k5[np.isfinite(k5)]
-    if not finite.size or not finite.max() > 0:
-        return {}
-    return {"/adaptive_gain": (0.0, float(1.1 * finite.max()))}
+    out: dict[str, tuple[float, float]] = {}
+    if get_method(estimates.method).has_adaptive_gain:
+        k5 = np.asarray(estimates.kappa5, dtype=np.float64)
+        finite = k5[np.isfinite(k5)]
+        if finite.size and finite.max() > 0:
+            out["/adaptive_gain"] = (0.0, float(1.1 * finite.max()))
+    after = slice(None) if time is None or not len(time) else slice(int(np.searchsorted(time, time[0] + RANGE_SKIP_S)), None)
+    for g in groups:
+        if g.path.startswith("/error/") and g.series:
+            e = np.abs(np.asarray(g.series[0].values, dtype=np.float64)[after])
+            e = e[np.isfinite(e)]
+            if e.size and e.max() > 0:
+                out[g.path] = (-1.2 * float(e.max()), 1.2 * float(e.max()))
+    return out
 
 
 def gain_group(estimates: Estimates) -> Group | None:
@@ -297,7 +314,7 @@ def build_recording(
                                 metrics_markdown=metrics_markdown),  # fmt: skip
         recording_id=recording_id_for(log_path),
         panels=panels_for(method, log.channels),
-        ranges=axis_ranges(estimates),
+        ranges=axis_ranges(estimates, groups, log.time),
     )
 
 
