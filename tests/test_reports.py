@@ -145,7 +145,10 @@ def test_html_report_is_self_contained(batch, tmp_path):
     # Two plots per quantity of each processed log: estimate against reference, and the error with its band.
     n_plots = sum(len(o.result.traces) for o in result.outcomes if o.result is not None)
     plots = _plots(text)
-    assert len(plots) == 2 * n_plots == text.count('<div class="plot" data-pending>')
+    fed = [p for p in plots if p["title"].startswith(("inputs:", "adaptive gain"))]
+    n_logs = sum(1 for o in result.outcomes if o.result is not None)
+    assert len(fed) == 3 * n_logs  # y1; y2 and T_m; k5 (the default method has the gain)
+    assert len(plots) - len(fed) == 2 * n_plots and len(plots) == text.count('<div class="plot" data-pending>')
     assert "missing required channel" in text
     assert "we|ird.csv" in text and "<td>FAIL" not in text  # the status cell has a class
     assert text == render_html(result)
@@ -201,7 +204,27 @@ def test_html_report_of_a_ten_minute_log_is_one_small_file(tmp_path):
     simulate_file(tmp_path / "long.parquet", scenario="lane_change", seed=1, duration=600.0)
     path = write_report(tmp_path / "r.html", run_batch([tmp_path / "long.parquet"], settings=BatchSettings(jobs=1)))
     assert path.stat().st_size < 5e6
-    assert len(_plots(path.read_text())) == 12
+    assert len(_plots(path.read_text())) == 12 + 3  # two per quantity, and the inputs' and k5's
+
+
+def test_html_input_plots_keep_the_inputs_extremes(tmp_path):
+    from epslog.io import read_log
+    from epslog.sim.files import simulate_file
+
+    simulate_file(tmp_path / "a.parquet", scenario="lane_change", seed=1, duration=30.0)
+    result = run_batch([tmp_path / "a.parquet"], settings=BatchSettings(jobs=1))
+    r = result.outcomes[0].result
+    log = read_log(tmp_path / "a.parquet")
+    inside = (log.time >= r.window[0]) & (log.time <= r.window[1])
+    plots = {p["title"]: p for p in _plots(render_html(result))}
+    y1 = plots["inputs: y1, the steering-wheel velocity"]["series"][0]["values"]
+    assert len(y1) <= 1002
+    assert (min(y1), max(y1)) == pytest.approx((log["wheel_velocity"][inside].min(), log["wheel_velocity"][inside].max()))
+    torque = plots["inputs: y2, the torsion-bar torque, and T_m, the motor torque"]["series"]
+    assert [s["label"] for s in torque] == ["y2 torsion-bar torque", "T_m motor torque"]
+    assert max(torque[1]["values"]) == pytest.approx(log["motor_torque"][inside].max())
+    k5 = plots["adaptive gain k5 of observer C (from 0)"]
+    assert k5["ymin"] == 0.0 and min(k5["series"][0]["values"]) > 0
 
 
 @pytest.mark.skipif(shutil.which("node") is None, reason="node is not installed")

@@ -73,7 +73,8 @@ _SCRIPT = r"""
     }
     const opts = {
       width: Math.max(320, holder.clientWidth), height: spec.height,
-      scales: {x: {time: false}},
+      scales: {x: {time: false}, y: spec.ymin == null ? {} :
+               {range: (u, lo, hi) => [spec.ymin, hi > spec.ymin ? hi * 1.1 : spec.ymin + 1]}},
       axes: [{label: "time [s]"}, {label: spec.ylabel, size: 70}],
       series: series,
       bands: spec.bands || [],
@@ -203,6 +204,33 @@ def quantity_plots(q: str, trace, result, *, group: str, regions: list[list]) ->
     return _plot(signals) + "\n" + _plot(error)
 
 
+#: The plots of the inputs and the adaptive gain: title, y label, the signals (name, label, colour) in each.
+_SIGNAL_PLOTS = (
+    ("inputs: y1, the steering-wheel velocity", "y1 [rad/s]", (("wheel_velocity", "y1 wheel velocity", "#555"),)),
+    ("inputs: y2, the torsion-bar torque, and T_m, the motor torque", "torque [Nm]",
+     (("torsion_bar_torque", "y2 torsion-bar torque", "#6a3d9a"), ("motor_torque", "T_m motor torque", "#2a9d8f"))),
+    ("adaptive gain k5 of observer C (from 0)", "k5 [rad^(1/2)/s^(3/2)]", (("kappa5", "k5", "#8c564b"),)),
+)  # fmt: skip
+
+
+def signal_plots(result, *, group: str, regions: list[list]) -> str:
+    """The plots of what the observers were fed (y1; y2 and T_m) and of the adaptive gain k5 (from 0, so that its
+    drift near the lower bound does not read as activity), where the result holds them."""
+    out = []
+    for title, ylabel, names in _SIGNAL_PLOTS:
+        present = [(n, label, colour) for n, label, colour in names if n in result.signals]
+        if not present:
+            continue
+        t = result.signals[present[0][0]][0]
+        spec = {"title": title, "ylabel": ylabel, "height": 180, "group": group, "x": _numbers(t, 10),
+                "regions": regions, "series": [{"label": label, "color": colour, "width": 1.0,
+                                                "values": _numbers(result.signals[n][1])} for n, label, colour in present]}
+        if present[0][0] == "kappa5":
+            spec["ymin"] = 0.0
+        out.append(_plot(spec))
+    return "\n".join(out)
+
+
 def regions_of(result, log: str) -> list[list]:
     """The spans shaded in a log's plots: its segments and the hands-off windows that apply to it."""
     out: list[list] = []
@@ -223,4 +251,4 @@ def legend_note() -> str:
             "the error band (grey), segments (blue), hands-off windows (green).</p>")  # fmt: skip
 
 
-__all__ = ["COLOURS", "head", "legend_note", "quantity_plots", "regions_of", "tail"]
+__all__ = ["COLOURS", "head", "legend_note", "quantity_plots", "regions_of", "signal_plots", "tail"]

@@ -320,7 +320,7 @@ def render_html(batch) -> str:
     """A self-contained HTML page (:mod:`epslog.batch.page`): inline CSS, plotting library and data, nothing
     fetched."""
     from ..metrics import METRICS
-    from .page import head, legend_note, quantity_plots, regions_of, tail
+    from .page import head, legend_note, quantity_plots, regions_of, signal_plots, tail
 
     e = html.escape
     c = batch.counts()
@@ -380,6 +380,7 @@ def render_html(batch) -> str:
                              f"Nm, max |error| {100 * rc.max_abs_over_peak:.2f} % of the peak.</p>")  # fmt: skip
             regions = regions_of(r, o.path)
             parts += [quantity_plots(q, tr, r, group=f"log{i}", regions=regions) for q, tr in r.traces.items()]
+            parts.append(signal_plots(r, group=f"log{i}", regions=regions))
         parts.append("</details>")
     parts.append(tail())
     return "\n".join(parts) + "\n"

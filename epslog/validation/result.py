@@ -165,6 +165,11 @@ class ValidationResult:
         ``T_d_ref`` against the ``driver_torque`` channel, where there is one.
     derivative : DerivativeSettings
         The Savitzky-Golay differentiator behind ``T_d_ref``.
+    signals : dict of str to (ndarray, ndarray)
+        The inputs ``wheel_velocity``, ``torsion_bar_torque``, ``motor_torque``
+        and the adaptive gain ``kappa5`` (where the method has one) over the
+        window, as plotted beside the traces: ``(time [s], values [SI])``,
+        decimated min/max per bucket like them.
     traces : dict of str to Trace
         Estimate and reference by quantity over the evaluation window (not
         part of the JSON).
@@ -209,6 +214,7 @@ class ValidationResult:
     reconstruction: ReconstructionCheck | None = None
     derivative: DerivativeSettings | None = None
     traces: dict[str, Trace] = field(default_factory=dict)
+    signals: dict[str, tuple[np.ndarray, np.ndarray]] = field(default_factory=dict)
     samples: int = 0
     window_samples: int = 0
     estimates: Estimates | None = field(default=None, repr=False)

@@ -248,6 +248,7 @@ def _fed(blocks: LogBlocks, params: Params, *, method: str, settings: Validation
     w = _filter_window(settings, facts.step)
     delays = DelaySums(params, shifts=delay_shifts(facts.step, w, settings.sensors.max_delay))
     kept: dict = {"delays": delays}
+    signals = _SignalTraces(facts.window, trace_points)
     ctx = _BlockContext(params=params, settings=settings, facts=facts, source=source, hands=hands,
                         shifts=delays.shifts)  # fmt: skip
     stride = 1 if whole else max(1, -(-facts.n // SENSOR_SAMPLES))
@@ -265,6 +266,7 @@ def _fed(blocks: LogBlocks, params: Params, *, method: str, settings: Validation
         work = prepared(stream)
         for a, log, est, estimates, (refs, recon, terms, fits, ref_set, part) in (work if whole else prefetched(work)):
             acc.feed(a, log.time, estimates, refs, reconstruction=recon, residuals=terms, fits=fits)
+            signals.add(a, log, est)
             delays.merge(part)
             if sampler is not None:
                 sampler.add(a, log)
@@ -273,7 +275,43 @@ def _fed(blocks: LogBlocks, params: Params, *, method: str, settings: Validation
                 if whole:
                     kept["estimates"] = est
     kept["sample"] = LogSample.of(blocks.whole) if whole else sampler.sample()
+    kept["signals"] = signals.result()
     return acc.result(), kept
+
+
+#: The inputs and the adaptive gain the reports plot beside the estimates: name, unit, and where each comes from.
+SIGNALS = (("wheel_velocity", "rad/s"), ("torsion_bar_torque", "Nm"), ("motor_torque", "Nm"), ("kappa5", "rad^(1/2)/s^(3/2)"))
+
+
+class _SignalTraces:
+    """The window's inputs (y1, y2, T_m) and k5, decimated min/max per bucket as the traces are, block by block."""
+
+    def __init__(self, window, trace_points: int | None):
+        from ..outputs.decimate import MinMaxBuckets, buckets_for
+        from .settings import DEFAULT_TRACE_POINTS
+
+        self.window = window
+        points = trace_points if trace_points is not None else DEFAULT_TRACE_POINTS  # for plots only: never the whole
+        self.buckets = MinMaxBuckets(max(window.n, 1), buckets=buckets_for(points, len(SIGNALS)), width=len(SIGNALS))
+
+    def add(self, a: int, log, est) -> None:
+        import numpy as np
+
+        lo, hi = max(self.window.start, a) - a, min(self.window.stop, a + len(log)) - a
+        if hi <= lo:
+            return
+        columns = [log[name][lo:hi] for name, _ in SIGNALS[:3]] + [np.asarray(est.kappa5, dtype=float)[lo:hi]]
+        self.buckets.add(a + lo - self.window.start, log.time[lo:hi], np.column_stack(columns))
+
+    def result(self) -> dict:
+        """By name: ``(time, values)`` of the samples kept [s, the signal's SI unit]; k5 left out where it is NaN."""
+        import numpy as np
+
+        d = self.buckets.result()
+        out = {name: (d.time, d.values[:, j]) for j, (name, _) in enumerate(SIGNALS)}
+        if not np.isfinite(out["kappa5"][1]).any():
+            del out["kappa5"]
+        return out
 
 
 @dataclass(frozen=True, kw_only=True, eq=False)
@@ -371,6 +409,7 @@ def _result(found: Findings, kept: dict, blocks: LogBlocks, *, params: Params, m
             max_abs_over_peak=recon.max_abs / recon.peak if recon.peak > 0 else math.nan),
         derivative=refs.derivative, samples=facts.n, window_samples=facts.window.n,
         traces={q: Trace(time=t, estimate=e, reference=r) for q, (t, e, r) in found.traces.items()},
+        signals=kept["signals"],
         estimates=kept.get("estimates"), reference_set=refs if blocks.whole is not None else None,
         residuals=found.residuals, sensors=sensors[0], delays=sensors[1], channels=channels, diagnosis=diagnosis,
         gaps=list(facts.gaps),
