@@ -6,6 +6,8 @@ import re
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from epslog.outputs.decimate import MinMaxBuckets, buckets_for, decimate
 
@@ -115,3 +117,29 @@ def test_the_html_error_plots_span_the_tables_max_abs_on_a_long_log(long_batch):
         whole = full.traces[q]
         for kept, y in ((tr.estimate, whole.estimate), (tr.reference, whole.reference)):  # the signals' extremes too
             assert (kept.min(), kept.max()) == (y.min(), y.max())
+
+
+@settings(max_examples=40, deadline=None)
+@given(n=st.integers(20, 5000), block=st.integers(1, 700), width=st.integers(1, 5), points=st.integers(10, 400),
+       seed=st.integers(0, 2**32 - 1))
+def test_bucket_extremes_keep_what_min_max_buckets_keep(n, block, width, points, seed):
+    """The validation's fast decimation (argmin/argmax per bucket, fed block by block) keeps exactly the
+    samples of the general min/max-per-bucket one, for any number of series."""
+    from epslog.validation.accumulate import BucketExtremes
+
+    rng = np.random.default_rng(seed)
+    t = np.cumsum(rng.uniform(0.5, 1.5, n))
+    v = rng.standard_normal((n, width)).round(1)  # ties: the first is kept by both
+    fast = BucketExtremes(n, points, width)
+    for a in range(0, n, block):
+        fast.add(t[a : a + block], tuple(v[a : a + block, j] for j in range(width)))
+    time, rows = fast.result()
+    if n <= points:
+        np.testing.assert_array_equal(time, t)
+        np.testing.assert_array_equal(rows, v)
+        return
+    ref = MinMaxBuckets(n, buckets=buckets_for(points, width), width=width)
+    ref.add(0, t, v)
+    d = ref.result()
+    np.testing.assert_array_equal(time, d.time)
+    np.testing.assert_array_equal(rows, d.values)

@@ -59,8 +59,8 @@ class BandsNeeded(Exception):
         self.bands = bands
 
 
-class TraceSamples:
-    """The window's estimate, reference and error, every sample or decimated as :meth:`Trace.decimated
+class BucketExtremes:
+    """``width`` series of the window, every sample or decimated as :meth:`Trace.decimated
     <epslog.validation.result.Trace.decimated>` does.
 
     The samples :class:`~epslog.outputs.decimate.MinMaxBuckets` keeps (each
@@ -71,29 +71,28 @@ class TraceSamples:
     ``max_points`` ``None`` keeps every sample.
     """
 
-    def __init__(self, n: int, max_points: int | None):
+    def __init__(self, n: int, max_points: int | None, width: int):
         from ..outputs.decimate import buckets_for
 
-        self.n = n
+        self.n, self.width = n, width
         self.whole: list[tuple[np.ndarray, ...]] | None = [] if max_points is None or n <= max_points else None
         points = max_points if max_points is not None else n
-        self.size = max(1, -(-n // buckets_for(max(points, 10), 3)))  # samples per bucket
+        self.size = max(1, -(-n // buckets_for(max(points, 10), width)))  # samples per bucket
         count = -(-n // self.size) if self.whole is None else 0
-        self.best = np.empty((count, 3, 2))  # bucket x series x (min, max)
-        self.row = np.empty((count, 3, 2, 3))  # the estimate, reference and error at that sample
-        self.time = np.empty((count, 3, 2))
-        self.index = np.full((count, 3, 2), -1, dtype=np.int64)
+        self.best = np.empty((count, width, 2))  # bucket x series x (min, max)
+        self.row = np.empty((count, width, 2, width))  # every series at that sample
+        self.time = np.empty((count, width, 2))
+        self.index = np.full((count, width, 2), -1, dtype=np.int64)
         self.ends: dict[int, tuple[float, np.ndarray]] = {}
         self.fed = 0
 
-    def add(self, t: np.ndarray, e: np.ndarray, r: np.ndarray, error: np.ndarray | None = None) -> None:
-        """Feed the window's samples that follow (``error``: ``e - r``, where the caller has it)."""
+    def add(self, t: np.ndarray, series: tuple[np.ndarray, ...]) -> None:
+        """Feed the window's samples that follow: their times and the ``width`` series, each shape (m,)."""
         m, a = t.size, self.fed
         self.fed += m
         if self.whole is not None:
-            self.whole.append((t, e, r))
+            self.whole.append((t, *series))
             return
-        series = (e, r, e - r if error is None else error)
         for i in (0, m - 1):
             if a + i in (0, self.n - 1):
                 self.ends[a + i] = (float(t[i]), np.array([x[i] for x in series]))
@@ -118,7 +117,7 @@ class TraceSamples:
                 if self.index[k, j, side] < 0 or (v < self.best[k, j, side] if side == 0 else
                                                   v > self.best[k, j, side]):  # fmt: skip
                     self.best[k, j, side], self.index[k, j, side], self.time[k, j, side] = v, a + i, t[i]
-                    self.row[k, j, side] = (series[0][i], series[1][i], series[2][i])
+                    self.row[k, j, side] = [y[i] for y in series]
 
     def _buckets(self, ks: range, a: int, t, series, lo: int, hi: int) -> None:
         """The extremes of the buckets ``ks``, every sample of each in this block (``lo:hi``), at once."""
@@ -136,22 +135,40 @@ class TraceSamples:
                 self.best[sel, j, side] = x[at]
                 self.index[sel, j, side] = a + at
                 self.time[sel, j, side] = t[at]
-                self.row[sel, j, side] = np.column_stack((series[0][at], series[1][at], series[2][at]))
+                self.row[sel, j, side] = np.column_stack([y[at] for y in series])
 
-    def result(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """``(time, estimate, reference)`` of the kept samples, in time order."""
+    def result(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(time, values)`` of the kept samples in time order: shapes (k,) and (k, width)."""
         if self.whole is not None:
-            if len(self.whole) == 1:
-                return self.whole[0]
             if not self.whole:
-                return np.empty(0), np.empty(0), np.empty(0)
-            return tuple(np.concatenate([part[i] for part in self.whole]) for i in range(3))
+                return np.empty(0), np.empty((0, self.width))
+            parts = [np.concatenate([part[i] for part in self.whole]) for i in range(self.width + 1)]
+            return parts[0], np.column_stack(parts[1:])
         ok = self.index >= 0
         index = np.concatenate([self.index[ok], np.fromiter(self.ends, dtype=np.int64, count=len(self.ends))])
         time = np.concatenate([self.time[ok], [v[0] for v in self.ends.values()]])
-        rows = np.concatenate([self.row[ok].reshape(-1, 3), np.array([v[1] for v in self.ends.values()]).reshape(-1, 3)])
+        rows = np.concatenate([self.row[ok].reshape(-1, self.width),
+                               np.array([v[1] for v in self.ends.values()]).reshape(-1, self.width)])  # fmt: skip
         index, first = np.unique(index, return_index=True)
-        return time[first], rows[first, 0], rows[first, 1]
+        return time[first], rows[first]
+
+
+class TraceSamples(BucketExtremes):
+    """The window's estimate, reference and error (:class:`BucketExtremes` of the three)."""
+
+    def __init__(self, n: int, max_points: int | None):
+        super().__init__(n, max_points, 3)
+
+    def add(self, t: np.ndarray, e: np.ndarray, r: np.ndarray, error: np.ndarray | None = None) -> None:
+        """Feed the window's samples that follow (``error``: ``e - r``, where the caller has it)."""
+        super().add(t, (e, r, e - r if error is None else error))
+
+    def result(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(time, estimate, reference)`` of the kept samples, in time order."""
+        if self.whole is not None and len(self.whole) == 1:
+            return self.whole[0][:3]
+        time, rows = super().result()
+        return time, rows[:, 0], rows[:, 1]
 
 
 class BandScan:

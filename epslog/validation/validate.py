@@ -287,12 +287,13 @@ class _SignalTraces:
     """The window's inputs (y1, y2, T_m) and k5, decimated min/max per bucket as the traces are, block by block."""
 
     def __init__(self, window, trace_points: int | None):
-        from ..outputs.decimate import MinMaxBuckets, buckets_for
+        from .accumulate import BucketExtremes
         from .settings import DEFAULT_TRACE_POINTS
 
         self.window = window
         points = trace_points if trace_points is not None else DEFAULT_TRACE_POINTS  # for plots only: never the whole
-        self.buckets = MinMaxBuckets(max(window.n, 1), buckets=buckets_for(points, len(SIGNALS)), width=len(SIGNALS))
+        self.buckets = BucketExtremes(max(window.n, 1), points, len(SIGNALS))
+        self.has_gain = False  # the Kalman methods have no k5 (NaN throughout): it is plotted as 0 and left out
 
     def add(self, a: int, log, est) -> None:
         import numpy as np
@@ -300,16 +301,16 @@ class _SignalTraces:
         lo, hi = max(self.window.start, a) - a, min(self.window.stop, a + len(log)) - a
         if hi <= lo:
             return
-        columns = [log[name][lo:hi] for name, _ in SIGNALS[:3]] + [np.asarray(est.kappa5, dtype=float)[lo:hi]]
-        self.buckets.add(a + lo - self.window.start, log.time[lo:hi], np.column_stack(columns))
+        k5 = np.asarray(est.kappa5, dtype=float)[lo:hi]
+        self.has_gain = self.has_gain or bool(np.isfinite(k5).any())
+        self.buckets.add(log.time[lo:hi], (*(log[name][lo:hi] for name, _ in SIGNALS[:3]), np.nan_to_num(k5, nan=0.0)))
 
     def result(self) -> dict:
-        """By name: ``(time, values)`` of the samples kept [s, the signal's SI unit]; k5 left out where it is NaN."""
-        import numpy as np
-
-        d = self.buckets.result()
-        out = {name: (d.time, d.values[:, j]) for j, (name, _) in enumerate(SIGNALS)}
-        if not np.isfinite(out["kappa5"][1]).any():
+        """By name: ``(time, values)`` of the samples kept [s, the signal's SI unit]; k5 left out where the method
+        has none (NaN throughout)."""
+        time, rows = self.buckets.result()
+        out = {name: (time, rows[:, j]) for j, (name, _) in enumerate(SIGNALS)}
+        if not self.has_gain:
             del out["kappa5"]
         return out
 
