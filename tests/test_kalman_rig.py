@@ -187,31 +187,39 @@ def test_velocity_differenced_from_an_angle(params, sim):
     assert rel(declared, log)[0] <= implicit[0] and rel(declared, log)[1] <= implicit[1]
 
 
-def test_velocity_differenced_over_several_samples(params):
-    # an encoder's 0.01 deg angle differenced over 4 ms, as ECUs compute the wheel velocity
+def _encoder_log(params, seed=22, scenario="paper"):
+    """``(log, phi)``: a 1 kHz log whose wheel velocity is a 0.01 deg encoder's angle differenced over 4 samples,
+    as an ECU computes it of the angles it read (``phi``, the quantised angle at the log's instants)."""
     from dataclasses import replace
 
     from epslog.sim import SimulationSettings, recording_sensors, simulate
 
     sensors = recording_sensors()
     sensors["steering_angle"] = replace(sensors["steering_angle"], resolution=None, jitter=0.0)
-    sim = simulate("paper", params, rng=np.random.default_rng(22), settings=SimulationSettings(sensors=sensors))
+    sim = simulate(scenario, params, rng=np.random.default_rng(seed), settings=SimulationSettings(sensors=sensors))
     a, m = 0.01 * DEG, 4
     phi = quantised(sim["steering_angle"], a)
     v = np.concatenate([np.full(m, (phi[m] - phi[0]) / (m * 1e-3)), (phi[m:] - phi[:-m]) / (m * 1e-3)])
-    log = Log(time=sim.time, channels={**sim.channels, "wheel_velocity": v}, source="encoder.csv")
+    return Log(time=sim.time, channels={**sim.channels, "wheel_velocity": v}, source="encoder.csv"), phi
+
+
+def test_velocity_differenced_over_several_samples(params):
+    # an encoder's 0.01 deg angle differenced over 4 ms, as ECUs compute the wheel velocity
+    log, phi = _encoder_log(params)
+    a, m = 0.01 * DEG, 4
     sensor = SensorParams(angle_resolution=a, window=m * 1e-3)
     clocks = KE.own_clocks(log.time, *(log[k] for k in INPUTS), {}) or KE._clocks_of(
         log.time, [log[k] for k in INPUTS], {}, ())
     clocks = clocks.with_angle((a, m * 1e-3))
-    # the angle rebuilt is the mean of the window's angles (up to a constant), half the window less a step late
+    # the angle rebuilt is the angle itself, up to one constant: not the window's mean of it, not late
     _, rebuilt = clocks.wheel_angle
-    mean = np.convolve(phi, np.ones(m) / m, mode="valid")  # of phi[k - m + 1 : k + 1], k from m - 1 on
-    assert np.ptp(rebuilt[m - 1 :] - mean) < 1e-9
-    assert clocks.angle_lag == pytest.approx(1.5e-3)
-    # declared, the smoother measures that angle and gains; the filter keeps the velocity and loses nothing
+    assert np.ptp(rebuilt - phi) < 1e-9
+    # the naive rebuild (one running sum) is the mean of the window's angles, which this is not
+    mean = np.convolve(phi, np.ones(m) / m, mode="valid")
+    assert np.ptp(rebuilt[m - 1 :] - mean) > 10 * a
+    # declared, both methods measure that angle (at its rounding, no lag) and gain on the velocity alone
     told = Params(plant=params.plant, observer=params.observer, tyre=params.tyre, sensors={"wheel_velocity": sensor})
-    for method, gain in (("smoother", 1.5), ("kalman", 0.97)):
+    for method, gain in (("smoother", 2.0), ("kalman", 1.04)):
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", InconsistentNoiseWarning)
             blind = rel(estimate(log, params, method=method), log)
@@ -219,11 +227,87 @@ def test_velocity_differenced_over_several_samples(params):
             warnings.simplefilter("error")
             declared = estimate(log, told, method=method)
         got = rel(declared, log)
-        assert got[0] * gain <= blind[0] and got[1] * gain <= blind[1], (method, got, blind)
+        assert got[0] * gain <= blind[0] and got[1] <= blind[1], (method, got, blind)
         noise = declared.diagnostics["noise"]
-        assert (noise.wheel_angle_noise is not None) == (method == "smoother")
-        if method == "smoother":
-            assert noise.wheel_angle_lag == pytest.approx(1.5e-3)
+        assert noise.wheel_angle_noise == pytest.approx(a / math.sqrt(12), rel=0.05)
+
+
+def test_rebuilt_angle_is_the_quantised_angle_of_a_simulated_encoder(params):
+    # the simulator's ECU profile: the wheel velocity from a 0.01 deg encoder over 4 ms, 20 us jitter
+    from epslog.observers.kalman_angle import rebuilt_angle
+    from epslog.sim import SENSOR_PROFILES, SimulationSettings, simulate
+
+    sensors = SENSOR_PROFILES["ecu-1ms"].sensors()
+    a = sensors["wheel_velocity"].angle_resolution
+    for scenario, seed in (("paper", 1), ("lane_change", 2)):
+        log = simulate(scenario, params, rng=np.random.default_rng(seed), settings=SimulationSettings(sensors=sensors),
+                       duration=6.0)  # fmt: skip
+        assert np.std(np.diff(log.time)) > 1e-5  # the instants jitter
+        got = rebuilt_angle(log.time, log["wheel_velocity"], step=a, window=4e-3, tolerance=K.STEP_TOLERANCE)
+        truth = log["steering_angle"]  # the same encoder, logged
+        assert np.ptp(got - truth) < 1e-3 * a, scenario
+        # a lost sample (a step of 2 ms) breaks the interleaving: the sums start again, joined by the velocity
+        keep = np.ones(log.time.size, bool)
+        keep[3000] = False
+        got = rebuilt_angle(log.time[keep], log["wheel_velocity"][keep], step=a, window=4e-3,
+                            tolerance=K.STEP_TOLERANCE)  # fmt: skip
+        d = got - truth[keep]
+        assert np.ptp(d[:2999]) < 1e-3 * a and np.ptp(d[2999:]) < 1e-3 * a
+        assert abs(d[2999] - d[0]) <= 2 * a  # the join: within the angle's change over the lost sample, rounded
+
+
+def test_a_velocity_not_differenced_from_its_own_samples_keeps_the_velocity(params):
+    # the angle taken exactly 4 ms before each jittered instant: no whole-sample difference, no exact angle
+    from epslog.observers.kalman_angle import rebuilt_angle
+
+    log, _ = _encoder_log(params)
+    rng = np.random.default_rng(3)
+    t = log.time + np.clip(rng.normal(0.0, 2e-5, log.time.size), -4e-5, 4e-5)
+    t[0] = log.time[0]
+    a = 0.01 * DEG
+    phi = log["steering_angle"]
+    before = np.interp(t - 4e-3, t, phi)
+    v = (quantised(phi, a) - quantised(before, a)) / 4e-3
+    assert rebuilt_angle(t, v, step=a, window=4e-3, tolerance=K.STEP_TOLERANCE) is None
+    jittered = Log(time=t, channels={**log.channels, "wheel_velocity": v}, source="encoder.csv")
+    told = Params(plant=params.plant, observer=params.observer, tyre=params.tyre,
+                  sensors={"wheel_velocity": SensorParams(angle_resolution=a, window=4e-3)})  # fmt: skip
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        est = estimate(jittered, told, method="kalman")
+    assert est.diagnostics["noise"].wheel_angle_noise is None
+    assert rel(est, jittered)[0] < 0.02
+
+
+def test_filter_on_an_ecu_log_with_its_encoder_declared(params, tmp_path):
+    # the ecu-1ms profile as a file (offset, delay, 0.01 Nm torque step, a 0.01 deg encoder differenced over 4 ms),
+    # its sensors declared as identify and validate report them; against the same run on ideal sensors
+    from dataclasses import replace
+
+    from epslog.estimation.estimate import estimate_file
+    from epslog.io import read_log
+    from epslog.sim import SENSOR_PROFILES
+    from epslog.sim.files import simulate_file
+
+    told = replace(params, sensors={k: s for k, s in SENSOR_PROFILES["ecu-1ms"].sensors().items() if k in INPUTS})
+    errors = {}
+    for profile, p in (("ideal", params), ("ecu-1ms", told)):
+        path = tmp_path / f"{profile}.mcap"
+        simulate_file(path, scenario="parking", seed=2, params=params, sensors=profile)
+        with warnings.catch_warnings():
+            warnings.simplefilter("error")
+            est = estimate_file(path, params=p, method="kalman").estimates
+        assert est.diagnostics["noise"].wheel_angle_noise is not None or profile == "ideal"
+        truth = read_log(path)
+        late = est.time >= 1.0
+        errors[profile] = tuple(
+            float(np.sqrt(np.mean((getattr(est, q)[late] - ref) ** 2)) / np.max(np.abs(ref)))
+            for q, ref in ((q, np.interp(est.time, truth.time, truth[name])[late])
+                           for q, name in (("driver_torque", "driver_torque"), ("rack_force", "rack_force_true"))))
+    # the encoder's angle measured: T_d within 2.6 times the ideal error, F within 1.8 (the window's velocity
+    # measured instead: 3.1 and 1.9)
+    assert errors["ecu-1ms"][0] < 2.6 * errors["ideal"][0], errors
+    assert errors["ecu-1ms"][1] < 1.8 * errors["ideal"][1], errors
 
 
 # --- inputs on their own clocks ---------------------------------------------------------------

@@ -152,10 +152,6 @@ class KalmanNoise:
         standard deviation of that angle's noise [rad], which is then y1's
         measurement noise in place of ``wheel_velocity_noise``; ``None``
         otherwise.
-    wheel_angle_lag : float
-        How late that angle is [s]: rebuilt from a velocity differenced over
-        several samples it is their angles' mean, which y1 then measures as
-        ``phi_s - lag omega_s`` (:func:`continuous_model`).
     """
 
     wheel_velocity_noise: float
@@ -166,7 +162,6 @@ class KalmanNoise:
     derived: tuple[str, ...] = ()
     raised: tuple[Raised, ...] = ()
     wheel_angle_noise: float | None = None
-    wheel_angle_lag: float = 0.0
 
     @property
     def y1_noise(self) -> float:
@@ -267,15 +262,14 @@ class ContinuousModel:
     H: np.ndarray
 
 
-def continuous_model(plant: PlantParams, *, angle: bool = False, angle_lag: float = 0.0) -> ContinuousModel:
+def continuous_model(plant: PlantParams, *, angle: bool = False) -> ContinuousModel:
     """The plant (3) in the states of :data:`STATES`, with T_d and F as integrated random walks.
 
     The plant's rows and the input and measurement columns are the entries of
     :class:`epslog.model.StateSpace`; the rows of the two random walks are
     this filter's own.  With ``angle``, the states of :data:`ANGLE_STATES`:
     the wheel's angle ``d phi_s/dt = omega_s`` as an eighth, which ``y1``
-    measures in place of ``omega_s``: the angle ``angle_lag`` [s] late, to
-    first order ``phi_s - angle_lag omega_s``.
+    measures in place of ``omega_s``.
     """
     plant_ss = StateSpace.from_plant(plant)
     plant_states = [I_WS, I_WT, I_TAU]
@@ -296,7 +290,6 @@ def continuous_model(plant: PlantParams, *, angle: bool = False, angle_lag: floa
         A[I_PHI, I_WS] = 1.0
         H[0, :] = 0.0
         H[0, I_PHI] = 1.0
-        H[0, I_WS] = -angle_lag
     return ContinuousModel(A=A, B=B, G=G, H=H)
 
 

@@ -18,6 +18,7 @@ clocks") has the model; the noise levels are derived as for one clock
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, replace
@@ -81,36 +82,28 @@ class OwnClocks:
         the log's time base).
     angle : tuple of float or None
         Where ``wheel_velocity`` is a velocity differenced from a quantised
-        angle over one sample: the angle's step [rad] and the window [s]
-        (:func:`~epslog.observers.kalman_noise.differenced_angle`); the
-        passes then measure the angle, :attr:`wheel_angle`.
+        angle over a whole number of its samples: the angle's step [rad] and
+        the window [s] (:func:`~epslog.observers.kalman_noise.differenced_angle`);
+        the passes then measure the angle, :attr:`wheel_angle`.
     """
 
     samples: dict
     own: tuple[str, ...]
     angle: tuple[float, float] | None = None
 
-    @property
+    @functools.cached_property
     def wheel_angle(self) -> tuple[np.ndarray, np.ndarray]:
-        """The angle the wheel velocity was differenced from, rebuilt at the velocity's instants [rad]: the sample
-        step times its running sum (up to a constant, which each segment's initial state takes up).
+        """The angle the wheel velocity was differenced from, rebuilt at the velocity's instants [rad], up to a
+        constant (which each segment's initial state takes up).
 
-        Over a window of ``m`` samples, ``v_k = (phi_k - phi_(k-m)) / w``, so
-        that running sum is the mean of the last ``m`` angles: the angle
-        :attr:`angle_lag` late, its rounding averaged.
+        Over a window of ``m`` samples, ``phi_k = phi_(k-m) + w v_k``: the
+        running sums over every ``m``-th sample, their ``m`` constants fitted
+        from the start (:func:`~epslog.observers.kalman_angle.rebuilt_angle`).
         """
+        from .kalman_angle import rebuilt_angle
+
         t, v = self.samples[INPUTS[0]]
-        return t, self._angle_step() * np.cumsum(v)
-
-    @property
-    def angle_lag(self) -> float:
-        """How late the rebuilt :attr:`wheel_angle` is [s]: half its window less one sample step (0 over one)."""
-        return 0.5 * (self.angle[1] - self._angle_step()) if self.angle is not None else 0.0
-
-    def _angle_step(self) -> float:
-        t = self.samples[INPUTS[0]][0]
-        w = self.angle[1]
-        return w / max(1, round(w / float(median(np.diff(t))))) if t.size > 1 else w
+        return t, rebuilt_angle(t, v, step=self.angle[0], window=self.angle[1], tolerance=STEP_TOLERANCE)
 
     def with_angle(self, angle: tuple[float, float] | None) -> OwnClocks:
         return OwnClocks(samples=self.samples, own=self.own, angle=angle)
@@ -248,8 +241,7 @@ class EventModel:
         ParameterError
             No steady state at ``h``.
         """
-        model = continuous_model(params.plant, angle=noise.wheel_angle_noise is not None,
-                                 angle_lag=noise.wheel_angle_lag)
+        model = continuous_model(params.plant, angle=noise.wheel_angle_noise is not None)
         ss = solve_steady_state(model, noise, h)
         d = np.sqrt(np.diag(ss.P_prior))
         di = 1.0 / d
@@ -502,8 +494,7 @@ def resolve_clock_noise(c: Clocks, params: Params, *, source: str) -> KalmanNois
 
         z, bounds, _ = _own_excerpts(c, *c.clocks.wheel_angle)
         level = sensor_noise(z, bounds=bounds, name=INPUTS[0], source=source, floor=c.clocks.angle[0] / math.sqrt(12))
-        noise = replace(noise, wheel_angle_noise=level, wheel_angle_lag=c.clocks.angle_lag,
-                        derived=(*noise.derived, "wheel_angle_noise"))
+        noise = replace(noise, wheel_angle_noise=level, derived=(*noise.derived, "wheel_angle_noise"))
     fit = tuple(key for key in ("driver_torque_q", "rack_force_q") if getattr(k, key) is None)
     try:
         pieces = _pieces(c.clocks, c.time, c.bounds, params, h=c.h, top=c.top, schedule=c.schedule)
@@ -602,7 +593,7 @@ def run_kalman_clocks(time, wheel_velocity, torsion_bar_torque, motor_torque, pa
     clocks = own_clocks(t, *signals, recorded) or _clocks_of(t, signals, {}, ())
     _check_own(clocks, source)
     bounds = _segment_bounds(t.size, restarts)
-    clocks = clocks.with_angle(_declared_angle(clocks, params, smoother=smoother))
+    clocks = clocks.with_angle(_declared_angle(clocks, params))
     if not clocks.own and clocks.angle is None:  # one clock: the single-rate passes, unless y1 turns out an angle
         if noise is not None:
             return run_kalman(t, *signals, params, smoother=smoother, restarts=restarts, noise=noise, source=source)
@@ -646,24 +637,23 @@ def _monitored_run(c: Clocks, params: Params, noise: KalmanNoise, *, smoother: b
                      refit, monitor=monitor)  # fmt: skip
 
 
-def _declared_angle(clocks: OwnClocks, params: Params, *, smoother: bool) -> tuple[float, float] | None:
-    """The angle y1 is differenced from, where its ``[sensors]`` table declares one.
+def _declared_angle(clocks: OwnClocks, params: Params) -> tuple[float, float] | None:
+    """The angle y1 is differenced from, where its ``[sensors]`` table declares one and the angle can be rebuilt
+    from y1 (:func:`~epslog.observers.kalman_angle.rebuilt_angle`: a difference of its own clock's samples).
 
-    Over a window of several samples only the smoother measures the angle:
-    the filter does better with the velocity and its differencing floor
-    (:func:`~epslog.observers.kalman_noise.noise_floor`), the rebuilt angle
-    being the mean of the window's angles, late and with its roundings
-    correlated over the window (``docs/kalman.md`` has the figures).
+    Where it cannot (the velocity differenced over a window of several
+    samples, not of its own samples), the passes keep the velocity, with its
+    differencing floor (:func:`~epslog.observers.kalman_noise.noise_floor`).
     """
     sensor = params.sensor(INPUTS[0])
     if sensor.angle_resolution is None:
         return None
-    from .kalman_noise import WINDOW_TOLERANCE, differenced_angle
+    from .kalman_noise import differenced_angle
 
     t, v = clocks.samples[INPUTS[0]]
     step = float(median(np.diff(t)))
     angle = differenced_angle(v, sensor, sample_step=step)
-    if angle is not None and not smoother and angle[1] > (1 + WINDOW_TOLERANCE) * step:
+    if angle is None or clocks.with_angle(angle).wheel_angle[1] is None:
         return None
     return angle
 

@@ -12,7 +12,9 @@ What a channel logs at its instant ``t`` (:func:`record_channel`) is its true
 signal at ``t - delay`` (the motor torque as the ECU held it, every other
 signal interpolated linearly between the raster's instants, exact where
 ``t - delay`` is one of them), or for a velocity computed from an angle, the
-difference of the quantised angle over the window; then plus the offset,
+difference of the quantised angle over the window (at its instant and at its
+clock's instant as many samples before, as an ECU differences the angles it
+read: :func:`earlier`); then plus the offset,
 plus the noise, quantised to the resolution.  The torque sensor's reading on
 the raster without a delay is the one the ECU took (:mod:`.plant`), offset,
 noise and step included.
@@ -154,6 +156,22 @@ def held_at(time: np.ndarray, values: np.ndarray, at: np.ndarray) -> np.ndarray:
     return values[np.clip(idx, 0, time.size - 1)]
 
 
+def earlier(at: np.ndarray, window: float, rate: float) -> np.ndarray:
+    """The instants a velocity over ``window`` [s] takes its earlier angle at: the clock's own instant ``m`` samples
+    before each of ``at`` where the window is ``m`` of its steps (``rate`` [Hz]), as an ECU differences the angles it
+    read; ``at - window`` for the first ``m``, and for a window of no whole number of steps.
+
+    An ECU differences its own samples, ``phi_k - phi_(k-m)``, not the angle exactly ``window`` before a jittered
+    instant: so the velocity's running sum over every ``m``-th sample is the angle itself (up to a constant),
+    which the Kalman methods rebuild (``docs/kalman.md``).
+    """
+    m = int(round(window * rate))
+    out = at - window
+    if m >= 1 and abs(window * rate - m) <= 1e-6 and at.size > m:
+        out[m:] = at[:-m]
+    return out
+
+
 def record_channel(channel: str, sensor: SensorParams, trace: LoopTrace, instants: np.ndarray, *, rate: float,
                    rng: np.random.Generator) -> np.ndarray:  # fmt: skip
     """What ``channel``'s sensor logs at ``instants`` [s] (see the module docstring); noise drawn from ``rng``.
@@ -168,7 +186,8 @@ def record_channel(channel: str, sensor: SensorParams, trace: LoopTrace, instant
     if sensor.angle_resolution is not None or sensor.window is not None:
         window = sensor.window if sensor.window is not None else 1.0 / (sensor.rate or rate)
         angle = trace.angle(channel)
-        now, before = value_at(trace.time, angle, at), value_at(trace.time, angle, at - window)
+        now, before = value_at(trace.time, angle, at), value_at(trace.time, angle, earlier(at, window,
+                                                                                        sensor.rate or rate))
         if sensor.angle_resolution is not None:
             step = sensor.angle_resolution
             now, before = step * np.round(now / step), step * np.round(before / step)
