@@ -172,6 +172,13 @@ def test_a_velocity_from_an_angle_is_the_difference_of_the_quantised_angle_over_
     # without a window, over one sample step
     one = sim(params, EXACT | {"wheel_velocity": SensorParams(angle_resolution=step)})
     np.testing.assert_array_equal(one["wheel_velocity"][1:], (angle[1:] - angle[:-1]) / DT)
+    # on jittered instants, the angles the ECU read at its own instants, m of them apart (not 4 ms before each)
+    jittery = {c: SensorParams(jitter=2e-5) for c in MEASURED}
+    ecu = sim(params, jittery | {"wheel_velocity": SensorParams(angle_resolution=step, window=0.004, jitter=2e-5),
+                                 "steering_angle": SensorParams(resolution=step, jitter=2e-5)})  # fmt: skip
+    assert np.std(np.diff(ecu.time)) > 1e-5
+    read = ecu["steering_angle"]
+    np.testing.assert_allclose(ecu["wheel_velocity"][4:], (read[4:] - read[:-4]) / 0.004, rtol=0, atol=1e-9)
 
 
 def test_the_ground_truth_stays_exact_on_the_raster(params):
