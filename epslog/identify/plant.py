@@ -362,17 +362,20 @@ DELAYED = {"13": "wheel_velocity", "1b": "motor_torque"}
 
 def _shifted(p: Prepared, channel: str, shift: float) -> Prepared:
     """``p`` with ``channel``'s filtered signal and derivative read ``shift`` samples later (``x[i + shift]``,
-    linearly between samples, held at the ends): the channel taken as that many samples late.
+    by the cubic through the four samples around, held at the ends: :func:`~epslog.references.sensors.read_between`):
+    the channel taken as that many samples late.
 
     The filter is linear and shift-invariant, so that is the filtered signal of the channel moved.
     """
+    from ..references.sensors import read_between
+
     n = len(p.log)
     at = np.arange(n) + shift
     cache = dict(p.cache)
     for kind in ("s", "d"):
         x = p.s(channel) if kind == "s" else p.d(channel)
         cache[(kind, channel)] = x[np.clip(at.astype(np.int64), 0, n - 1)] if float(shift).is_integer() else \
-            np.interp(at, np.arange(n), x)  # fmt: skip
+            read_between(x, at)  # fmt: skip
     return replace(p, cache=cache)
 
 
@@ -394,38 +397,40 @@ def _delay_search(eq: str, preps: Sequence[Prepared], build, settings: IdentifyS
     neighbours, gives the shift (as :mod:`epslog.references.sensors` does with
     a plant given).
     """
-    from ..references.sensors import delay_shifts
+    from ..references.sensors import delay_shifts, delay_substeps
 
     channel = DELAYED[eq]
     step = float(np.median([np.median(np.diff(p.log.time)) for p in preps]))
     K = delay_shifts(step, min(p.window for p in preps), settings.max_delay)
+    sub = delay_substeps(step)  # a coarse log's (a CAN message's) sample interval split into candidates
     rss = []
-    for k in range(-K, K + 1):
-        rows = _trimmed(build([_shifted(p, channel, k) for p in preps]), K)
+    for j in range(-K * sub, K * sub + 1):
+        rows = _trimmed(build([_shifted(p, channel, j / sub) for p in preps]), K + 1)
         try:
             sol = _solve(eq, rows, settings)
         except DataError as exc:
             return math.nan, str(exc)
         rss.append(sol.fit.residual_rms**2 * sol.fit.samples)
     j = int(np.argmin(rss))
-    if j in (0, 2 * K):
+    if j in (0, 2 * K * sub):
         return math.nan, f"beyond the {1e3 * K * step:g} ms searched ({EQUATIONS[eq][0]} fits best at its edge)"
     a, b, c = rss[j - 1], rss[j], rss[j + 1]
     curve = a - 2.0 * b + c
-    return j - K + (0.5 * (a - c) / curve if curve > 0 else 0.0), ""
+    return (j - K * sub + (0.5 * (a - c) / curve if curve > 0 else 0.0)) / sub, ""
 
 
 def _with_delay(eq: str, usable: list[Prepared], preps: list[Prepared], build, settings: IdentifySettings,
                 shifts: dict, rows: _Rows) -> tuple[list[Prepared], _Rows]:  # fmt: skip
     """The logs of ``eq`` with its input moved by the shift that fits best (``preps`` too, in place, so that the
     equations after it see it moved), and their rows; the shift, or why there is none, in ``shifts[eq]``."""
-    from ..references.sensors import HELD, ON_TIME
+    from ..references.sensors import ON_TIME, hold_share
 
     shifts[eq] = _delay_search(eq, usable, build, settings)
     shift = shifts[eq][0]
+    hold = hold_share(DELAYED[eq], own_clock=any(DELAYED[eq] in p.log.recorded for p in usable))
     # within a quarter sample of none, the logs are taken as on time: a spurious shift of the wheel velocity
     # against the motor velocity in eq. (13) would move k_s (a sample moves it by a tenth)
-    if not math.isfinite(shift) or abs(shift + (0.5 if DELAYED[eq] in HELD else 0.0)) < ON_TIME:
+    if not math.isfinite(shift) or abs(shift + hold) < ON_TIME:
         return usable, rows
     moved = {id(p): _shifted(p, DELAYED[eq], shifts[eq][0]) for p in usable}
     preps[:] = [moved.get(id(p), p) for p in preps]
@@ -770,7 +775,7 @@ def _sensors(params: Params, logs: Sequence[Log], preps: Sequence[Prepared], equ
              warnings: list[str]) -> tuple[Params, dict[str, str]]:  # fmt: skip
     """The parameter set with the inputs' offsets and delays found on the logs, and the comment of each."""
     from ..params import SensorParams
-    from ..references.sensors import HELD, ON_TIME, applied_delays
+    from ..references.sensors import ON_TIME, applied_delays, hold_share
 
     notes: dict[str, str] = {}
     sensors = dict(params.sensors)
@@ -792,7 +797,7 @@ def _sensors(params: Params, logs: Sequence[Log], preps: Sequence[Prepared], equ
             warnings.append(f"{channel}: delay not estimated: {why}")
             continue
         read = float(np.mean([applied_delays(log).get(channel, 0.0) for log in logs]))
-        found = shift * step + (0.5 * step if channel in HELD else 0.0)
+        found = (shift + hold_share(channel, own_clock=any(channel in log.recorded for log in logs))) * step
         total = read + found
         if abs(found) < ON_TIME * step:
             warnings.append(f"{channel}: on time against the other inputs (within {1e3 * abs(found):.2g} ms, "

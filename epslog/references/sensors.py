@@ -61,6 +61,21 @@ DELAY_CHANNELS = {"13": ("motor_velocity",), "1b": ("motor_velocity", "rack_forc
 HELD = ("motor_torque",)
 #: A remaining delay shorter than this share of the sample step is reported as none.
 ON_TIME = 0.25
+#: The widest spacing of the candidate delays [s]: a coarser log's sample interval is split into candidates this
+#: close (a CAN message's 10 ms into ten), the shifted channel interpolated between its samples.
+FINE_STEP = 0.001
+
+
+def delay_substeps(step: float) -> int:
+    """Into how many candidates each sample interval of step ``step`` [s] is split (:data:`FINE_STEP`)."""
+    return max(1, int(math.ceil(step / FINE_STEP - 1e-6)))
+
+
+def hold_share(channel: str, *, own_clock: bool = False) -> float:
+    """The share of a sample step by which ``channel``'s samples precede the torque they describe: half a step
+    for a command held over the log's sample interval (:data:`HELD`), none for one on a clock of its own (a
+    message's samples are what its sender read at their instants, not holds over the message's interval)."""
+    return 0.5 if channel in HELD and not own_clock else 0.0
 
 
 def window_ranges(time: np.ndarray, windows: Sequence[HandsOff], *, window: int, name: str) -> list[tuple[int, int]]:
@@ -379,9 +394,10 @@ class DelayEstimate:
 
 
 def delay_shifts(step: float, window: int, max_delay: float) -> int:
-    """How many samples either way the candidates span: ``max_delay`` in samples, within half the filter window
-    (the context a block is filtered with)."""
-    return max(1, min(int(round(max_delay / step)), window // 2))
+    """How many samples either way the candidates span: ``max_delay`` in samples (rounded up, so that a delay of
+    ``max_delay`` lies inside the search, not at its edge), within half the filter window (the context a block is
+    filtered with)."""
+    return max(1, min(int(math.ceil(max_delay / step - 1e-6)) + 1, window // 2))
 
 
 class DelaySums:
@@ -392,15 +408,18 @@ class DelaySums:
     params : Params
         The plant the residuals are taken with.
     shifts : int
-        The candidates are ``-shifts .. shifts`` samples.
+        The candidates span ``-shifts .. shifts`` samples.
+    sub : int
+        Candidates per sample interval (:func:`delay_substeps`): ``j / sub``
+        samples for ``j`` of ``-shifts sub .. shifts sub``.
     """
 
-    def __init__(self, params: Params, *, shifts: int):
+    def __init__(self, params: Params, *, shifts: int, sub: int = 1):
         from ..numerics.stats import Moments
 
-        self.params, self.shifts = params, int(shifts)
+        self.params, self.shifts, self.sub = params, int(shifts), max(1, int(sub))
         self.moments: dict[str, tuple[str, list]] = {}
-        self._new = lambda: [Moments() for _ in range(2 * self.shifts + 1)]
+        self._new = lambda: [Moments() for _ in range(2 * self.shifts * self.sub + 1)]
 
     def add(self, prep, lo: int, hi: int, valid: np.ndarray, hands_off: np.ndarray | None = None) -> None:
         """Add the samples ``lo:hi`` of the filtered log ``prep`` (a :class:`~epslog.references.residuals.Prepared`
@@ -418,7 +437,7 @@ class DelaySums:
                 continue
             base, moving, gain = _delay_terms(eq, prep, p)
             sums = self.moments.setdefault(channel, (eq, self._new()))[1]
-            for m, part in zip(sums, shifted_moments(base, moving, gain, rows, K)):
+            for m, part in zip(sums, substep_moments(base, moving, gain, rows, K, self.sub)):
                 m.merge(part)
 
     def merge(self, other: DelaySums) -> DelaySums:
@@ -430,8 +449,9 @@ class DelaySums:
         return self
 
     def result(self, *, step: float, applied: Mapping[str, float] | None = None,
-               missing: Mapping[str, str] | None = None) -> dict[str, DelayEstimate]:  # fmt: skip
-        """The :class:`DelayEstimate` of each input (``applied``: the delays applied when the log was read)."""
+               missing: Mapping[str, str] | None = None, own_clocks: Sequence[str] = ()) -> dict[str, DelayEstimate]:  # fmt: skip
+        """The :class:`DelayEstimate` of each input (``applied``: the delays applied when the log was read;
+        ``own_clocks``: the channels that came on clocks of their own, :func:`hold_share`)."""
         applied = applied or {}
         out = {}
         for channel, equations in DELAY_EQUATIONS.items():
@@ -444,7 +464,8 @@ class DelaySums:
                 continue
             eq, sums = self.moments[channel]
             var = np.array([m.m2 / m.n if m.n else math.nan for m in sums])
-            out[channel] = _vertex(channel, eq, var, step=step, shifts=self.shifts, applied=done)
+            out[channel] = _vertex(channel, eq, var, step=step, shifts=self.shifts, sub=self.sub, applied=done,
+                                   hold=hold_share(channel, own_clock=channel in own_clocks))  # fmt: skip
         return out
 
 
@@ -486,6 +507,45 @@ def shifted_moments(base: np.ndarray, moving: np.ndarray, gain: float, rows: np.
     return out
 
 
+def substep_moments(base: np.ndarray, moving: np.ndarray, gain: float, rows: np.ndarray, shifts: int,
+                    sub: int) -> list:  # fmt: skip
+    """:func:`shifted_moments` of the candidates ``j / sub`` samples apart, ``j`` of ``-shifts sub .. shifts sub``.
+
+    The candidate ``k + s / sub`` reads ``moving`` between its samples ``k``
+    and ``k + 1`` later by the cubic through the samples ``k - 1 .. k + 2``:
+    a fixed four-tap filter, which commutes with the zero-phase filter
+    ``moving`` went through, so that it is still the filtered channel moved;
+    each fraction ``s / sub`` is one call of :func:`shifted_moments` on the
+    channel so interpolated (its end samples held).  A cubic rather than a
+    straight line: a line between samples damps the channel's noise most
+    half-way, which draws the least residual towards half-sample candidates
+    (a 10 ms delay on a 100 Hz log found 1 to 2 ms short).
+    """
+    if sub == 1:
+        return shifted_moments(base, moving, gain, rows, shifts)
+    out = [None] * (2 * shifts * sub + 1)
+    index = np.arange(moving.size, dtype=np.float64)
+    for s in range(sub):
+        between = moving if s == 0 else read_between(moving, index + s / sub)
+        part = shifted_moments(base, between, gain, rows, shifts)
+        for k, m in enumerate(part):
+            j = (k - shifts) * sub + s + shifts * sub
+            if 0 <= j < len(out):
+                out[j] = m
+    return out
+
+
+def read_between(x: np.ndarray, at: np.ndarray) -> np.ndarray:
+    """``x`` (shape ``(n,)``) read at the fractional sample indices ``at`` by the cubic through the four samples
+    around each (Lagrange, exact at the samples; ``x``'s end samples held beyond its ends)."""
+    n = x.size
+    i = np.floor(at).astype(np.int64)
+    f = at - i
+    w = (-f * (f - 1) * (f - 2) / 6, (f + 1) * (f - 1) * (f - 2) / 2, -(f + 1) * f * (f - 2) / 2,
+         (f + 1) * f * (f - 1) / 6)  # fmt: skip
+    return sum(c * x[np.clip(i + o, 0, n - 1)] for c, o in zip(w, (-1, 0, 1, 2)))
+
+
 def _delay_terms(eq: str, prep, p) -> tuple[np.ndarray, np.ndarray, float]:
     """The residual of ``eq`` as ``base + gain * moving[shifted]``: the terms without the shifted input, the
     shifted input filtered, and its coefficient."""
@@ -503,13 +563,16 @@ def _delay_terms(eq: str, prep, p) -> tuple[np.ndarray, np.ndarray, float]:
     return base, prep.s("motor_torque"), p.r_m
 
 
-def _vertex(channel: str, eq: str, var: np.ndarray, *, step: float, shifts: int, applied: float) -> DelayEstimate:
-    """The delay of least residual variance ``var`` (one per candidate shift), refined by a parabola."""
+def _vertex(channel: str, eq: str, var: np.ndarray, *, step: float, shifts: int, applied: float, sub: int = 1,
+            hold: float = 0.0) -> DelayEstimate:  # fmt: skip
+    """The delay of least residual variance ``var`` (one per candidate, ``1 / sub`` samples apart), refined by a
+    parabola; ``hold``: the share of a step the channel's samples precede what they describe (:func:`hold_share`)."""
     if not np.all(np.isfinite(var)):
         return DelayEstimate(channel=channel, equation=eq, delay=None, applied=applied, step=step,
                              reason=f"eq. ({eq}) has too few samples")  # fmt: skip
     j = int(np.argmin(var))
-    rms = (float(np.sqrt(var[shifts])), float(np.sqrt(var[j])))
+    centre = shifts * sub
+    rms = (float(np.sqrt(var[centre])), float(np.sqrt(var[j])))
     if j in (0, var.size - 1):
         return DelayEstimate(channel=channel, equation=eq, delay=None, applied=applied, step=step,
                              rms_zero=rms[0], rms_best=rms[1],
@@ -517,7 +580,7 @@ def _vertex(channel: str, eq: str, var: np.ndarray, *, step: float, shifts: int,
     a, b, c = var[j - 1], var[j], var[j + 1]
     curve = a - 2.0 * b + c
     frac = 0.5 * (a - c) / curve if curve > 0 else 0.0
-    delay = (j - shifts + frac) * step + (0.5 * step if channel in HELD else 0.0)
+    delay = (j - centre + frac) * step / sub + hold * step
     best = b - 0.25 * (a - c) * frac
     return DelayEstimate(channel=channel, equation=eq, delay=float(delay), applied=applied, step=step,
                          rms_zero=rms[0], rms_best=float(np.sqrt(max(best, 0.0))))
@@ -549,13 +612,13 @@ def estimate_delays(log: Log, params: Params, *, settings: SensorSettings | None
     prep = prepare(log, name, window_s=window_s, polyorder=polyorder)
     step = float(np.median(np.diff(log.time)))
     w, _ = window_samples(log.time, window_s, polyorder)
-    sums = DelaySums(params, shifts=delay_shifts(step, w, settings.max_delay))
+    sums = DelaySums(params, shifts=delay_shifts(step, w, settings.max_delay), sub=delay_substeps(step))
     valid = valid_shifts(len(log), start=0, n=len(log), restarts=log.restarts, shifts=sums.shifts)
     valid[:first] = False
     windows = settings.for_log(name)
     hands = _mask(len(log), window_ranges(log.time, windows, window=w, name=name)) if windows else None
     sums.add(prep, 0, len(log), valid, hands)
-    return sums.result(step=step, applied=applied_delays(log))
+    return sums.result(step=step, applied=applied_delays(log), own_clocks=tuple(log.recorded))
 
 
 def applied_delays(log: Log) -> dict[str, float]:

@@ -181,7 +181,8 @@ def run_validation(blocks: LogBlocks, params: Params, *, method: str, settings: 
     except BandsNeeded as exc:  # an estimate far off left too many samples to decide: again, the bands known
         found, kept = _fed(blocks, params, method=method, settings=settings, source=source,
                            trace_points=trace_points, bands=exc.bands, hands=hands)  # fmt: skip
-    delays = kept["delays"].result(step=blocks.facts.step, applied=applied)
+    own = tuple(c for c, f in kept["sample"].channels.items() if f.own_clock)
+    delays = kept["delays"].result(step=blocks.facts.step, applied=applied, own_clocks=own)
     if plausibility:
         _plausibility(kept["sample"], params, blocks=blocks, source=source)
     return _result(found, kept, blocks, params=params, method=method, settings=settings, source=source,
@@ -239,17 +240,18 @@ def _fed(blocks: LogBlocks, params: Params, *, method: str, settings: Validation
     """The accumulator fed every block: its findings, and the first block's reference set (with a log of one
     block, its estimates too) and the sums of the inputs' candidate delays."""
     from ..align.facts import ChunkSampler, LogSample
-    from ..references.sensors import DelaySums, delay_shifts
+    from ..references.sensors import DelaySums, delay_shifts, delay_substeps
 
     facts = blocks.facts
     whole = blocks.whole is not None
     acc = Accumulator(facts, settings, bands=bands, trace_points=trace_points, one_block=whole)
     sampler = ChunkSampler(facts.n) if not whole else None
     w = _filter_window(settings, facts.step)
-    delays = DelaySums(params, shifts=delay_shifts(facts.step, w, settings.sensors.max_delay))
+    delays = DelaySums(params, shifts=delay_shifts(facts.step, w, settings.sensors.max_delay),
+                       sub=delay_substeps(facts.step))  # fmt: skip
     kept: dict = {"delays": delays}
     ctx = _BlockContext(params=params, settings=settings, facts=facts, source=source, hands=hands,
-                        shifts=delays.shifts)  # fmt: skip
+                        shifts=delays.shifts, sub=delays.sub)  # fmt: skip
     stride = 1 if whole else max(1, -(-facts.n // SENSOR_SAMPLES))
 
     def prepared(stream):  # each block read, estimated, its references filtered (ahead of the metrics, on a long log)
@@ -286,6 +288,7 @@ class _BlockContext:
     source: str
     hands: list
     shifts: int
+    sub: int
 
 
 def _block_delays(x: Log, prep, lo: int, hi: int, a: int, ctx: _BlockContext):
@@ -295,7 +298,7 @@ def _block_delays(x: Log, prep, lo: int, hi: int, a: int, ctx: _BlockContext):
     from ..references.sensors import DelaySums, valid_shifts
 
     facts = ctx.facts
-    part = DelaySums(ctx.params, shifts=ctx.shifts)
+    part = DelaySums(ctx.params, shifts=ctx.shifts, sub=ctx.sub)
     valid = valid_shifts(hi - lo, start=a, n=facts.n, restarts=facts.restarts, shifts=ctx.shifts)
     index = np.arange(a, a + hi - lo)
     valid &= index >= facts.window.start
@@ -346,7 +349,7 @@ def _block_references(log: Log, before: Log | None, after: Log | None, a: int, c
     if not sensed:
         from ..references.sensors import DelaySums
 
-        return refs, recon, terms, {}, ref_set, DelaySums(params, shifts=ctx.shifts)
+        return refs, recon, terms, {}, ref_set, DelaySums(params, shifts=ctx.shifts, sub=ctx.sub)
     fits = {eq: (y[lo:hi], [c[lo:hi] for c in X]) for eq, (y, X) in equation_regressors(x, params, prepared=prep).items()}
     return refs, recon, terms, fits, ref_set, _block_delays(x, prep, lo, hi, a, ctx)
 
