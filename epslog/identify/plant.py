@@ -423,11 +423,12 @@ def _with_delay(eq: str, usable: list[Prepared], preps: list[Prepared], build, s
                 shifts: dict, rows: _Rows) -> tuple[list[Prepared], _Rows]:  # fmt: skip
     """The logs of ``eq`` with its input moved by the shift that fits best (``preps`` too, in place, so that the
     equations after it see it moved), and their rows; the shift, or why there is none, in ``shifts[eq]``."""
-    from ..references.sensors import ON_TIME, hold_share
+    from ..references.sensors import ON_TIME, hold_time
 
     shifts[eq] = _delay_search(eq, usable, build, settings)
     shift = shifts[eq][0]
-    hold = hold_share(DELAYED[eq], own_clock=any(DELAYED[eq] in p.log.recorded for p in usable))
+    step = float(np.median([np.median(np.diff(p.log.time)) for p in usable]))
+    hold = hold_time(DELAYED[eq], step) / step
     # within a quarter sample of none, the logs are taken as on time: a spurious shift of the wheel velocity
     # against the motor velocity in eq. (13) would move k_s (a sample moves it by a tenth)
     if not math.isfinite(shift) or abs(shift + hold) < ON_TIME:
@@ -775,7 +776,7 @@ def _sensors(params: Params, logs: Sequence[Log], preps: Sequence[Prepared], equ
              warnings: list[str]) -> tuple[Params, dict[str, str]]:  # fmt: skip
     """The parameter set with the inputs' offsets and delays found on the logs, and the comment of each."""
     from ..params import SensorParams
-    from ..references.sensors import ON_TIME, applied_delays, hold_share
+    from ..references.sensors import ON_TIME, applied_delays, hold_time
 
     notes: dict[str, str] = {}
     sensors = dict(params.sensors)
@@ -797,7 +798,7 @@ def _sensors(params: Params, logs: Sequence[Log], preps: Sequence[Prepared], equ
             warnings.append(f"{channel}: delay not estimated: {why}")
             continue
         read = float(np.mean([applied_delays(log).get(channel, 0.0) for log in logs]))
-        found = (shift + hold_share(channel, own_clock=any(channel in log.recorded for log in logs))) * step
+        found = shift * step + hold_time(channel, step)
         total = read + found
         if abs(found) < ON_TIME * step:
             warnings.append(f"{channel}: on time against the other inputs (within {1e3 * abs(found):.2g} ms, "

@@ -37,7 +37,12 @@ Delays
     candidate are accumulated block by block (a long log's validation).  The
     motor torque is the command the ECU holds over its sample interval
     (zero-order hold), as the estimators take it: its samples describe the
-    torque half a sample later, and its delay counts from there.
+    torque half a sample later, and its delay counts from there (half the
+    ECU's cycle, :func:`hold_time`, on a log slower than the ECU).  On a log
+    coarser than :data:`FINE_STEP` (a CAN message's 10 ms) the candidates
+    lie between the samples too, the channel read by a cubic between them
+    (:func:`substep_moments`): a cycle's delay is otherwise one candidate,
+    at the search's edge.
 """
 
 from __future__ import annotations
@@ -64,6 +69,8 @@ ON_TIME = 0.25
 #: The widest spacing of the candidate delays [s]: a coarser log's sample interval is split into candidates this
 #: close (a CAN message's 10 ms into ten), the shifted channel interpolated between its samples.
 FINE_STEP = 0.001
+#: The longest cycle over which an ECU holds the command it logs [s]: EPS controllers run at 1 kHz or faster.
+ECU_CYCLE = 0.001
 
 
 def delay_substeps(step: float) -> int:
@@ -71,11 +78,13 @@ def delay_substeps(step: float) -> int:
     return max(1, int(math.ceil(step / FINE_STEP - 1e-6)))
 
 
-def hold_share(channel: str, *, own_clock: bool = False) -> float:
-    """The share of a sample step by which ``channel``'s samples precede the torque they describe: half a step
-    for a command held over the log's sample interval (:data:`HELD`), none for one on a clock of its own (a
-    message's samples are what its sender read at their instants, not holds over the message's interval)."""
-    return 0.5 if channel in HELD and not own_clock else 0.0
+def hold_time(channel: str, step: float) -> float:
+    """How long the samples of ``channel``, on a log of sample step ``step`` [s], precede the torque they describe
+    [s]: half the cycle over which the ECU holds a command (:data:`HELD`), which is the log's step where the log
+    is the ECU's raster, and at most :data:`ECU_CYCLE` where the log samples the held command more slowly (a CAN
+    message every 10 ms carries the command of the ECU's 1 ms cycle current at its instant); none for a channel
+    that is not a command."""
+    return 0.5 * min(step, ECU_CYCLE) if channel in HELD else 0.0
 
 
 def window_ranges(time: np.ndarray, windows: Sequence[HandsOff], *, window: int, name: str) -> list[tuple[int, int]]:
@@ -449,9 +458,8 @@ class DelaySums:
         return self
 
     def result(self, *, step: float, applied: Mapping[str, float] | None = None,
-               missing: Mapping[str, str] | None = None, own_clocks: Sequence[str] = ()) -> dict[str, DelayEstimate]:  # fmt: skip
-        """The :class:`DelayEstimate` of each input (``applied``: the delays applied when the log was read;
-        ``own_clocks``: the channels that came on clocks of their own, :func:`hold_share`)."""
+               missing: Mapping[str, str] | None = None) -> dict[str, DelayEstimate]:  # fmt: skip
+        """The :class:`DelayEstimate` of each input (``applied``: the delays applied when the log was read)."""
         applied = applied or {}
         out = {}
         for channel, equations in DELAY_EQUATIONS.items():
@@ -465,7 +473,7 @@ class DelaySums:
             eq, sums = self.moments[channel]
             var = np.array([m.m2 / m.n if m.n else math.nan for m in sums])
             out[channel] = _vertex(channel, eq, var, step=step, shifts=self.shifts, sub=self.sub, applied=done,
-                                   hold=hold_share(channel, own_clock=channel in own_clocks))  # fmt: skip
+                                   hold=hold_time(channel, step))  # fmt: skip
         return out
 
 
@@ -566,7 +574,7 @@ def _delay_terms(eq: str, prep, p) -> tuple[np.ndarray, np.ndarray, float]:
 def _vertex(channel: str, eq: str, var: np.ndarray, *, step: float, shifts: int, applied: float, sub: int = 1,
             hold: float = 0.0) -> DelayEstimate:  # fmt: skip
     """The delay of least residual variance ``var`` (one per candidate, ``1 / sub`` samples apart), refined by a
-    parabola; ``hold``: the share of a step the channel's samples precede what they describe (:func:`hold_share`)."""
+    parabola; ``hold``: how long the channel's samples precede what they describe [s] (:func:`hold_time`)."""
     if not np.all(np.isfinite(var)):
         return DelayEstimate(channel=channel, equation=eq, delay=None, applied=applied, step=step,
                              reason=f"eq. ({eq}) has too few samples")  # fmt: skip
@@ -580,7 +588,7 @@ def _vertex(channel: str, eq: str, var: np.ndarray, *, step: float, shifts: int,
     a, b, c = var[j - 1], var[j], var[j + 1]
     curve = a - 2.0 * b + c
     frac = 0.5 * (a - c) / curve if curve > 0 else 0.0
-    delay = (j - centre + frac) * step / sub + hold * step
+    delay = (j - centre + frac) * step / sub + hold
     best = b - 0.25 * (a - c) * frac
     return DelayEstimate(channel=channel, equation=eq, delay=float(delay), applied=applied, step=step,
                          rms_zero=rms[0], rms_best=float(np.sqrt(max(best, 0.0))))
@@ -618,7 +626,7 @@ def estimate_delays(log: Log, params: Params, *, settings: SensorSettings | None
     windows = settings.for_log(name)
     hands = _mask(len(log), window_ranges(log.time, windows, window=w, name=name)) if windows else None
     sums.add(prep, 0, len(log), valid, hands)
-    return sums.result(step=step, applied=applied_delays(log), own_clocks=tuple(log.recorded))
+    return sums.result(step=step, applied=applied_delays(log))
 
 
 def applied_delays(log: Log) -> dict[str, float]:

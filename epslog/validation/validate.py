@@ -181,8 +181,7 @@ def run_validation(blocks: LogBlocks, params: Params, *, method: str, settings: 
     except BandsNeeded as exc:  # an estimate far off left too many samples to decide: again, the bands known
         found, kept = _fed(blocks, params, method=method, settings=settings, source=source,
                            trace_points=trace_points, bands=exc.bands, hands=hands)  # fmt: skip
-    own = tuple(c for c, f in kept["sample"].channels.items() if f.own_clock)
-    delays = kept["delays"].result(step=blocks.facts.step, applied=applied, own_clocks=own)
+    delays = kept["delays"].result(step=blocks.facts.step, applied=applied)
     if plausibility:
         _plausibility(kept["sample"], params, blocks=blocks, source=source)
     return _result(found, kept, blocks, params=params, method=method, settings=settings, source=source,

@@ -1,0 +1,96 @@
+"""The motor torque's delay on CAN-rate logs: each input its own 10 ms message, the motor torque a cycle late.
+
+The simulator records the lane change through the ``can-10ms`` profile (the
+motor torque's message carries the command of 10 ms before); written as
+MCAP (each message on its own clock, read back on the wheel velocity's 100 Hz
+clock) and exported onto a 1 ms raster, ``validate`` and ``identify`` must
+find those 10 ms within 2 ms, and the wheel velocity on time.  The
+sub-sample candidates are checked against plain numpy.
+"""
+
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from epslog.identify.plant import identify_files
+from epslog.references.sensors import hold_time, read_between, substep_moments
+from epslog.sim.files import simulate_file
+from epslog.validation import validate_file
+
+CYCLE = 0.01  # s: the can-10ms motor torque's delay, one message cycle
+
+
+@pytest.fixture(scope="module")
+def can_logs(tmp_path_factory):
+    """The lane change through can-10ms as MCAP, and the same recording on a 1 ms raster (Parquet)."""
+    folder = tmp_path_factory.mktemp("can")
+    mcap = folder / "lane_change.mcap"
+    simulate_file(mcap, scenario="lane_change", seed=1, sensors="can-10ms")
+    export = folder / "lane_change_1ms.parquet"
+    simulate_file(export, scenario="lane_change", seed=1, sensors="can-10ms-1ms-export")
+    return {"mcap": mcap, "export": export}
+
+
+def _quiet(call, *args, **kwargs):
+    with warnings.catch_warnings():  # the noise monitor's and plausibility warnings are not what is tested here
+        warnings.simplefilter("ignore")
+        return call(*args, **kwargs)
+
+
+@pytest.mark.parametrize("kind", ["mcap", "export"])
+def test_validate_finds_the_motor_torques_cycle_on_a_can_log(can_logs, kind):
+    result = _quiet(validate_file, can_logs[kind], method="implicit")
+    motor, wheel = result.delays["motor_torque"], result.delays["wheel_velocity"]
+    assert motor.total == pytest.approx(CYCLE, abs=0.002), motor.line()
+    assert 'give it delay = "' in motor.line()
+    assert wheel.on_time or abs(wheel.total) < 0.5e-3, wheel.line()
+
+
+def test_identify_writes_the_motor_torques_cycle_on_a_can_log(can_logs, tmp_path):
+    found = _quiet(identify_files, [can_logs["mcap"]], output=tmp_path / "can.toml")
+    assert found.params.sensor("motor_torque").delay == pytest.approx(CYCLE, abs=0.002)
+    assert found.params.sensor("wheel_velocity").delay == 0.0
+    assert "[sensors.motor_torque]" in (tmp_path / "can.toml").read_text()
+
+
+def test_a_command_is_held_over_the_ecus_cycle_not_over_a_slower_logs_step():
+    assert hold_time("motor_torque", 0.001) == 0.0005
+    assert hold_time("motor_torque", 0.0005) == 0.00025
+    assert hold_time("motor_torque", 0.01) == 0.0005
+    assert hold_time("wheel_velocity", 0.01) == 0.0
+
+
+def test_the_cubic_reads_a_cubic_exactly_between_its_samples():
+    x = np.arange(40.0)
+    poly = lambda u: 0.3 * u**3 - 2.0 * u**2 + u - 7.0  # noqa: E731
+    at = np.linspace(1.0, 37.9, 300)
+    np.testing.assert_allclose(read_between(poly(x), at), poly(at), rtol=1e-12, atol=1e-8)
+    np.testing.assert_array_equal(read_between(poly(x), x), poly(x))
+
+
+@settings(max_examples=25, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), shifts=st.integers(1, 4), sub=st.integers(2, 10))
+def test_the_substep_candidates_moments_equal_those_of_the_shifted_sums(seed, shifts, sub):
+    """Each sub-sample candidate's residual moments against the candidate formed by reading the channel at
+    ``i + j / sub`` (plain numpy: the cubic of :func:`read_between`) and summed as it is."""
+    from epslog.numerics.stats import Moments
+
+    rng = np.random.default_rng(seed)
+    n = int(rng.integers(100, 800))
+    base = rng.normal(5.0, 1.0, n)
+    moving = 40.0 + np.cumsum(rng.normal(size=n)) * 0.1
+    keep = np.ones(n, bool)
+    keep[: shifts + 2] = keep[n - shifts - 2 :] = False
+    rows = np.flatnonzero(keep)
+    got = substep_moments(base, moving, -3.0, rows, shifts, sub)
+    assert len(got) == 2 * shifts * sub + 1
+    for c, j in enumerate(range(-shifts * sub, shifts * sub + 1)):
+        want = Moments().add(base[rows] - 3.0 * read_between(moving, rows + j / sub))
+        assert got[c].n == want.n
+        assert got[c].mean == pytest.approx(want.mean, rel=1e-12)
+        assert got[c].m2 == pytest.approx(want.m2, rel=1e-8)
