@@ -11,6 +11,7 @@ sub-sample candidates are checked against plain numpy.
 from __future__ import annotations
 
 import warnings
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -18,10 +19,13 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from epslog.identify.plant import identify_files
+from epslog.io import read_log
+from epslog.params import load_params
 from epslog.references.sensors import hold_time, read_between, substep_moments
 from epslog.sim.files import simulate_file
 from epslog.validation import validate_file
 
+ROOT = Path(__file__).resolve().parent.parent
 CYCLE = 0.01  # s: the can-10ms motor torque's delay, one message cycle
 
 
@@ -33,7 +37,7 @@ def can_logs(tmp_path_factory):
     simulate_file(mcap, scenario="lane_change", seed=1, sensors="can-10ms")
     export = folder / "lane_change_1ms.parquet"
     simulate_file(export, scenario="lane_change", seed=1, sensors="can-10ms-1ms-export")
-    return {"mcap": mcap, "export": export}
+    return {"mcap": mcap, "export": export, "folder": folder}
 
 
 def _quiet(call, *args, **kwargs):
@@ -94,3 +98,27 @@ def test_the_substep_candidates_moments_equal_those_of_the_shifted_sums(seed, sh
         assert got[c].n == want.n
         assert got[c].mean == pytest.approx(want.mean, rel=1e-12)
         assert got[c].m2 == pytest.approx(want.m2, rel=1e-8)
+
+
+def test_the_motor_torque_ramped_between_its_messages_brings_the_rack_force_in(can_logs):
+    """The lane change's rack force (a 209 N peak) on the CAN recording, told of its sensors: held between its
+    messages, the motor torque lags 5 ms on average and the rack force takes it up (5.5 % of the peak for the
+    filter, 1.8 % for the smoother); ramped, the filter's is below 4.6 % and the smoother's below 1.3 %."""
+    from dataclasses import replace
+
+    from epslog.estimation.estimate import estimate_file
+    from epslog.sim import SENSOR_PROFILES
+
+    params = load_params(ROOT / "sample_logs" / "params.toml")
+    told = replace(params, sensors={c: s for c, s in SENSOR_PROFILES["can-10ms"].sensors().items()
+                                    if c in ("wheel_velocity", "torsion_bar_torque", "motor_torque")})  # fmt: skip
+    path = can_logs["folder"] / "lane_change_params.mcap"
+    simulate_file(path, scenario="lane_change", seed=1, params=params, sensors="can-10ms")
+    truth = read_log(path)
+    for method, bound in (("kalman", 4.6), ("smoother", 1.3)):
+        est = _quiet(estimate_file, path, params=told, method=method).estimates
+        sel = est.time >= 1.0
+        t_d, force = (100 * np.sqrt(np.mean((e[sel] - np.interp(est.time[sel], truth.time, truth[k])) ** 2))
+                      / np.max(np.abs(truth[k])) for e, k in ((est.driver_torque, "driver_torque"),
+                                                              (est.rack_force, "rack_force_true")))  # fmt: skip
+        assert force < bound and t_d < 1.0, (method, t_d, force)

@@ -416,13 +416,43 @@ def test_event_passes_match_a_numpy_reference(params, short_log, smoother):
     got = KE.run_kalman_clocks(t_out, *on_grid, params, recorded=own, noise=noise, smoother=smoother)
     assert sorted(got.stats.nominal_steps) == pytest.approx([3.3e-3, 6.7e-3])  # the two slots of the cycle
     assert got.stats.full_steps < 60  # and their periodic steady state took over
-    want = reference_events(t_out, own, params.plant, noise, h_nominal=0.01, smooth=smoother)
+    # the passes take T_m between its samples on the ramp of ramped_input (tested against numpy below)
+    ramped = {**own, "motor_torque": KE.ramped_input(*own["motor_torque"], causal=not smoother)}
+    want = reference_events(t_out, ramped, params.plant, noise, h_nominal=0.01, smooth=smoother)
     late = t_out > 0.5
     for i, est in enumerate((got.driver_torque, got.shaft_velocity, got.rack_force)):
         peak = np.max(np.abs(want[:, i]))
         err = np.abs(est - want[:, i])
         assert np.max(err) < 1e-4 * peak
         assert np.max(err[late]) < (5e-5 if smoother else 1e-9) * peak
+
+
+def test_the_filter_ramps_a_coarse_input_causally_and_the_smoother_between_its_samples():
+    rng = np.random.default_rng(3)
+    t = np.cumsum(np.full(40, 0.01)) + 0.007
+    t[25:] += 0.02  # a lost message: a 30 ms interval, held
+    v = np.cumsum(rng.normal(size=t.size))
+    tt, causal = KE.ramped_input(t, v, causal=True)
+    _, between = KE.ramped_input(t, v, causal=False)
+    assert np.all(np.diff(tt) > 0) and np.median(np.diff(tt)) == pytest.approx(1e-3)
+    np.testing.assert_array_equal(tt[np.isin(tt, t)], t)  # every sample kept, at its value
+    np.testing.assert_array_equal(causal[np.isin(tt, t)], v)
+    for j, x in enumerate(tt):  # plain numpy: the line through the last two samples at or before each instant
+        k = int(np.searchsorted(t, x, side="right")) - 1
+        held = k == 0 or t[k + 1 if k + 1 < t.size else k] - t[k] > 0.015 or t[k] - t[k - 1] > 0.015
+        want = v[k] if held else v[k] + (v[k] - v[k - 1]) / (t[k] - t[k - 1]) * (x - t[k])
+        assert causal[j] == pytest.approx(want, abs=1e-12)
+    inside = tt < t[24]  # the smoother's: straight lines between the samples (np.interp), held across the lost one
+    np.testing.assert_allclose(between[inside], np.interp(tt[inside], t, v), atol=1e-12)
+    lost = (tt >= t[24]) & (tt < t[25])
+    assert np.all(between[lost] == v[24])
+    # causal: no value before a sample depends on it
+    later = v.copy()
+    later[30] += 5.0
+    assert np.array_equal(KE.ramped_input(t, later, causal=True)[1][tt < t[30]], causal[tt < t[30]])
+    # an input at 1 ms or finer is as it came
+    fine = np.arange(100) * 1e-3
+    assert KE.ramped_input(fine, fine * 2, causal=True)[0] is fine
 
 
 def test_event_filter_on_one_clock_is_the_single_rate_filter(params, short_log):

@@ -57,6 +57,9 @@ LADDER_RATIO = 0.92
 LADDER_RUNGS = 200
 #: Longest cycle of measurement slots looked for.
 MAX_SLOTS = 64
+#: The spacing of the samples an input on a coarser clock of its own is ramped through between its own [s]
+#: (:func:`ramped_input`).
+RAMP_STEP = 0.001
 #: Measurement instants the schedule is read from (in the middle of the log).
 SCHEDULE_INSTANTS = 4096
 #: Fraction of the instants that must repeat the cycle for it to be one.
@@ -323,13 +326,16 @@ class Segment:
     angle0: float = math.nan
 
     @classmethod
-    def of(cls, clocks: OwnClocks, t_out: np.ndarray, angle: tuple | None = None) -> Segment:
+    def of(cls, clocks: OwnClocks, t_out: np.ndarray, angle: tuple | None = None, *, smooth: bool = False) -> Segment:
         """The segment of ``clocks`` over the output instants ``t_out`` (``angle``: :attr:`OwnClocks.wheel_angle`,
-        where y1 is measured as one)."""
+        where y1 is measured as one; ``smooth``: for the smoother, which reads ``T_m`` between its samples
+        from the sample after too, :func:`ramped_input`)."""
         t0, t1_ = float(t_out[0]), float(t_out[-1])
         parts, start = [], []
         for name in INPUTS:
             t, v = clocks.samples[name]
+            if name == INPUTS[2] and name in clocks.own:
+                t, v = ramped_input(t, v, causal=not smooth)
             i = int(np.searchsorted(t, t0, side="right"))
             j = int(np.searchsorted(t, t1_, side="right"))
             parts += [t[i:j], v[i:j]]
@@ -338,6 +344,34 @@ class Segment:
                 parts[-1] = angle[1][i:j]
                 angle0 = float(angle[1][i - 1] if i > 0 else angle[1][0])
         return cls(t_out, *parts, start=tuple(start), angle0=angle0 if angle is not None else math.nan)
+
+
+def ramped_input(t: np.ndarray, v: np.ndarray, *, causal: bool, step: float = RAMP_STEP) -> tuple[np.ndarray, np.ndarray]:
+    """An input's samples ``(t, v)`` (shape ``(k,)``) with samples ``step`` [s] apart put between them, on the
+    ramp that the samples up to each one give (``causal``: the line through it and the one before, extended
+    over the interval to the next), or on the straight line to the next sample (the smoother's).
+
+    The kernels hold ``T_m`` from one of its samples to the next; a CAN
+    message's 10 ms hold is a lag of 5 ms on a torque that moves on, which
+    the rack force takes up (eq. (1b)). An interval longer than 1.5 times
+    the median one (a lost message, a gap) is held, and so is the first;
+    inputs no coarser than ``step`` are returned as they are.
+    """
+    if t.size < 3:
+        return t, v
+    dt = np.diff(t)
+    med = float(median(dt))
+    sub = int(math.ceil(med / step - 1e-6))
+    if sub < 2:
+        return t, v
+    frac = np.arange(sub) / sub
+    tt = np.append((t[:-1, None] + frac[None, :] * dt[:, None]).ravel(), t[-1])
+    long = dt > 1.5 * med
+    slope = np.diff(v) / dt  # over each interval: the line to the next sample
+    if causal:  # the line through the sample and the one before, held after a long interval
+        slope = np.concatenate(([0.0], np.where(long[:-1], 0.0, slope[:-1])))
+    slope[long] = 0.0
+    return tt, np.append((v[:-1, None] + slope[:, None] * frac[None, :] * dt[:, None]).ravel(), v[-1])
 
 
 def _pass(seg: Segment, em: EventModel, plant, *, lik_t: float, nis_window: int,
@@ -476,11 +510,11 @@ class Clocks:
         self.top = 1.05 * max(longest, self.h)
         self.schedule = find_schedule(t1, t2)
 
-    def segments(self):
-        """The :class:`Segment` of each gap-free stretch, with its bounds ``(a, b)``."""
+    def segments(self, *, smooth: bool = False):
+        """The :class:`Segment` of each gap-free stretch, with its bounds ``(a, b)`` (``smooth``: for the smoother)."""
         angle = self.clocks.wheel_angle if self.clocks.angle is not None else None
         for a, b in zip(self.bounds[:-1], self.bounds[1:]):
-            yield (a, b), Segment.of(self.clocks, self.time[a:b], angle)
+            yield (a, b), Segment.of(self.clocks, self.time[a:b], angle, smooth=smooth)
 
     def model(self, params: Params, noise: KalmanNoise) -> EventModel:
         return EventModel.build(params, noise, h=self.h, top=self.top, schedule=self.schedule)
@@ -552,7 +586,7 @@ def run_on_clocks(c: Clocks, params: Params, noise: KalmanNoise, *, smoother: bo
     full = rungs = 0
     quad = logdet = comps = 0.0
     windows: list[list[np.ndarray]] = [[], []]
-    for (a, b), seg in c.segments():
+    for (a, b), seg in c.segments(smooth=smoother):
         est[:, a:b], st, w, p_last = _pass(seg, em, params.plant, lik_t=float(seg.t_out[0]), nis_window=nis_window,
                                            smooth=smoother)  # fmt: skip
         full += int(st[0])
