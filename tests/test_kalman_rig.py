@@ -416,8 +416,9 @@ def test_event_passes_match_a_numpy_reference(params, short_log, smoother):
     got = KE.run_kalman_clocks(t_out, *on_grid, params, recorded=own, noise=noise, smoother=smoother)
     assert sorted(got.stats.nominal_steps) == pytest.approx([3.3e-3, 6.7e-3])  # the two slots of the cycle
     assert got.stats.full_steps < 60  # and their periodic steady state took over
-    # the passes take T_m between its samples on the ramp of ramped_input (tested against numpy below)
-    ramped = {**own, "motor_torque": KE.ramped_input(*own["motor_torque"], causal=not smoother)}
+    # the passes hold T_m at the middle of its ramp, centred_hold (tested against numpy below)
+    tu, vu = own["motor_torque"]
+    ramped = {**own, "motor_torque": (tu, KE.centred_hold(tu, vu, causal=not smoother))}
     want = reference_events(t_out, ramped, params.plant, noise, h_nominal=0.01, smooth=smoother)
     late = t_out > 0.5
     for i, est in enumerate((got.driver_torque, got.shaft_velocity, got.rack_force)):
@@ -427,32 +428,24 @@ def test_event_passes_match_a_numpy_reference(params, short_log, smoother):
         assert np.max(err[late]) < (5e-5 if smoother else 1e-9) * peak
 
 
-def test_the_filter_ramps_a_coarse_input_causally_and_the_smoother_between_its_samples():
+def test_a_coarse_input_is_held_at_its_ramps_middle_causally_for_the_filter():
     rng = np.random.default_rng(3)
     t = np.cumsum(np.full(40, 0.01)) + 0.007
-    t[25:] += 0.02  # a lost message: a 30 ms interval, held
+    t[25:] += 0.02  # a lost message: a 30 ms interval
     v = np.cumsum(rng.normal(size=t.size))
-    tt, causal = KE.ramped_input(t, v, causal=True)
-    _, between = KE.ramped_input(t, v, causal=False)
-    assert np.all(np.diff(tt) > 0) and np.median(np.diff(tt)) == pytest.approx(1e-3)
-    np.testing.assert_array_equal(tt[np.isin(tt, t)], t)  # every sample kept, at its value
-    np.testing.assert_array_equal(causal[np.isin(tt, t)], v)
-    for j, x in enumerate(tt):  # plain numpy: the line through the last two samples at or before each instant
-        k = int(np.searchsorted(t, x, side="right")) - 1
-        held = k == 0 or t[k + 1 if k + 1 < t.size else k] - t[k] > 0.015 or t[k] - t[k - 1] > 0.015
-        want = v[k] if held else v[k] + (v[k] - v[k - 1]) / (t[k] - t[k - 1]) * (x - t[k])
-        assert causal[j] == pytest.approx(want, abs=1e-12)
-    inside = tt < t[24]  # the smoother's: straight lines between the samples (np.interp), held across the lost one
-    np.testing.assert_allclose(between[inside], np.interp(tt[inside], t, v), atol=1e-12)
-    lost = (tt >= t[24]) & (tt < t[25])
-    assert np.all(between[lost] == v[24])
-    # causal: no value before a sample depends on it
-    later = v.copy()
+    causal, between = KE.centred_hold(t, v, causal=True), KE.centred_hold(t, v, causal=False)
+    for k in range(t.size):  # plain numpy: the filter's line through the sample and the one before, 5 ms on
+        late = k == 0 or t[k] - t[k - 1] > 0.015
+        assert causal[k] == pytest.approx(v[k] if late else v[k] + 0.005 * (v[k] - v[k - 1]) / (t[k] - t[k - 1]),
+                                          abs=1e-12)  # fmt: skip
+    mid = np.interp(0.5 * (t[:-1] + t[1:]), t, v)  # the smoother's: the middle of the line to the next
+    np.testing.assert_allclose(between[:24], mid[:24], atol=1e-12)
+    assert between[24] == v[24] and between[-1] == v[-1]  # held before the lost message, and at the end
+    later = v.copy()  # causal: no held value before a sample depends on it
     later[30] += 5.0
-    assert np.array_equal(KE.ramped_input(t, later, causal=True)[1][tt < t[30]], causal[tt < t[30]])
-    # an input at 1 ms or finer is as it came
-    fine = np.arange(100) * 1e-3
-    assert KE.ramped_input(fine, fine * 2, causal=True)[0] is fine
+    np.testing.assert_array_equal(KE.centred_hold(t, later, causal=True)[:30], causal[:30])
+    fine = np.arange(100) * 1e-3  # an input at 1 ms or finer is held as it came
+    np.testing.assert_array_equal(KE.centred_hold(fine, fine * 2, causal=True), fine * 2)
 
 
 def test_event_filter_on_one_clock_is_the_single_rate_filter(params, short_log):

@@ -57,8 +57,7 @@ LADDER_RATIO = 0.92
 LADDER_RUNGS = 200
 #: Longest cycle of measurement slots looked for.
 MAX_SLOTS = 64
-#: The spacing of the samples an input on a coarser clock of its own is ramped through between its own [s]
-#: (:func:`ramped_input`).
+#: An input on a clock of its own coarser than this [s] is held at its ramp's middle (:func:`centred_hold`).
 RAMP_STEP = 0.001
 #: Measurement instants the schedule is read from (in the middle of the log).
 SCHEDULE_INSTANTS = 4096
@@ -329,13 +328,13 @@ class Segment:
     def of(cls, clocks: OwnClocks, t_out: np.ndarray, angle: tuple | None = None, *, smooth: bool = False) -> Segment:
         """The segment of ``clocks`` over the output instants ``t_out`` (``angle``: :attr:`OwnClocks.wheel_angle`,
         where y1 is measured as one; ``smooth``: for the smoother, which reads ``T_m`` between its samples
-        from the sample after too, :func:`ramped_input`)."""
+        from the sample after too, :func:`centred_hold`)."""
         t0, t1_ = float(t_out[0]), float(t_out[-1])
         parts, start = [], []
         for name in INPUTS:
             t, v = clocks.samples[name]
             if name == INPUTS[2] and name in clocks.own:
-                t, v = ramped_input(t, v, causal=not smooth)
+                v = centred_hold(t, v, causal=not smooth)
             i = int(np.searchsorted(t, t0, side="right"))
             j = int(np.searchsorted(t, t1_, side="right"))
             parts += [t[i:j], v[i:j]]
@@ -346,32 +345,35 @@ class Segment:
         return cls(t_out, *parts, start=tuple(start), angle0=angle0 if angle is not None else math.nan)
 
 
-def ramped_input(t: np.ndarray, v: np.ndarray, *, causal: bool, step: float = RAMP_STEP) -> tuple[np.ndarray, np.ndarray]:
-    """An input's samples ``(t, v)`` (shape ``(k,)``) with samples ``step`` [s] apart put between them, on the
-    ramp that the samples up to each one give (``causal``: the line through it and the one before, extended
-    over the interval to the next), or on the straight line to the next sample (the smoother's).
+def centred_hold(t: np.ndarray, v: np.ndarray, *, causal: bool, step: float = RAMP_STEP) -> np.ndarray:
+    """The values (shape ``(k,)``) to hold an input's samples ``(t, v)`` at from each to the next: the ramp's
+    through them at the middle of the interval, where its samples are further apart than ``step`` [s].
 
     The kernels hold ``T_m`` from one of its samples to the next; a CAN
     message's 10 ms hold is a lag of 5 ms on a torque that moves on, which
-    the rack force takes up (eq. (1b)). An interval longer than 1.5 times
-    the median one (a lost message, a gap) is held, and so is the first;
-    inputs no coarser than ``step`` are returned as they are.
+    the rack force takes up (eq. (1b)).  Held instead at the value half an
+    interval on, the lag is gone and what is left is the ramp's swing about
+    its middle.  The filter's ramp is the line through the sample and the one
+    before, half a median interval on (it uses no later sample: causal); the
+    smoother's the straight line to the next sample, at its middle.  After an
+    interval longer than 1.5 times the median one (a lost message, a gap)
+    the sample is held as it is, and so are the filter's first and the
+    smoother's last; inputs no coarser than ``step`` are returned as they are.
     """
     if t.size < 3:
-        return t, v
+        return v
     dt = np.diff(t)
     med = float(median(dt))
-    sub = int(math.ceil(med / step - 1e-6))
-    if sub < 2:
-        return t, v
-    frac = np.arange(sub) / sub
-    tt = np.append((t[:-1, None] + frac[None, :] * dt[:, None]).ravel(), t[-1])
+    if med <= step * (1 + 1e-6):
+        return v
     long = dt > 1.5 * med
-    slope = np.diff(v) / dt  # over each interval: the line to the next sample
-    if causal:  # the line through the sample and the one before, held after a long interval
-        slope = np.concatenate(([0.0], np.where(long[:-1], 0.0, slope[:-1])))
-    slope[long] = 0.0
-    return tt, np.append((v[:-1, None] + slope[:, None] * frac[None, :] * dt[:, None]).ravel(), v[-1])
+    out = v.astype(np.float64, copy=True)
+    if causal:
+        slope = np.where(long, 0.0, np.diff(v) / dt)  # the line from each sample to the next
+        out[1:] += 0.5 * med * slope  # ... is the line through the next sample and the one before it
+    else:
+        out[:-1] = np.where(long, v[:-1], 0.5 * (v[:-1] + v[1:]))
+    return out
 
 
 def _pass(seg: Segment, em: EventModel, plant, *, lik_t: float, nis_window: int,
