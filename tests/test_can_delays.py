@@ -100,10 +100,11 @@ def test_the_substep_candidates_moments_equal_those_of_the_shifted_sums(seed, sh
         assert got[c].m2 == pytest.approx(want.m2, rel=1e-8)
 
 
-def test_the_motor_torque_ramped_between_its_messages_brings_the_rack_force_in(can_logs):
+def test_the_motor_torque_held_at_its_ramps_middle_brings_the_rack_force_in(can_logs):
     """The lane change's rack force (a 209 N peak) on the CAN recording, told of its sensors: held between its
     messages, the motor torque lags 5 ms on average and the rack force takes it up (5.5 % of the peak for the
-    filter, 1.8 % for the smoother); ramped, the filter's is below 4.6 % and the smoother's below 1.3 %."""
+    filter, 1.8 % for the smoother); held at the middle of its ramp between them (4.0 and 1.0 %), the filter's
+    is below 4.6 % and the smoother's below 1.3 %."""
     from dataclasses import replace
 
     from epslog.estimation.estimate import estimate_file
