@@ -58,6 +58,8 @@ LADDER_RATIO = 0.92
 LADDER_RUNGS = 200
 #: Longest cycle of measurement slots looked for.
 MAX_SLOTS = 64
+#: An input on a clock of its own coarser than this [s] is held at its ramp's middle (:func:`centred_hold`).
+RAMP_STEP = 0.001
 #: Measurement instants the schedule is read from (in the middle of the log).
 SCHEDULE_INSTANTS = 4096
 #: Fraction of the instants that must repeat the cycle for it to be one.
@@ -315,13 +317,16 @@ class Segment:
     angle0: float = math.nan
 
     @classmethod
-    def of(cls, clocks: OwnClocks, t_out: np.ndarray, angle: tuple | None = None) -> Segment:
+    def of(cls, clocks: OwnClocks, t_out: np.ndarray, angle: tuple | None = None, *, smooth: bool = False) -> Segment:
         """The segment of ``clocks`` over the output instants ``t_out`` (``angle``: :attr:`OwnClocks.wheel_angle`,
-        where y1 is measured as one)."""
+        where y1 is measured as one; ``smooth``: for the smoother, which reads ``T_m`` between its samples
+        from the sample after too, :func:`centred_hold`)."""
         t0, t1_ = float(t_out[0]), float(t_out[-1])
         parts, start = [], []
         for name in INPUTS:
             t, v = clocks.samples[name]
+            if name == INPUTS[2] and name in clocks.own:
+                v = centred_hold(t, v, causal=not smooth)
             i = int(np.searchsorted(t, t0, side="right"))
             j = int(np.searchsorted(t, t1_, side="right"))
             parts += [t[i:j], v[i:j]]
@@ -330,6 +335,37 @@ class Segment:
                 parts[-1] = angle[1][i:j]
                 angle0 = float(angle[1][i - 1] if i > 0 else angle[1][0])
         return cls(t_out, *parts, start=tuple(start), angle0=angle0 if angle is not None else math.nan)
+
+
+def centred_hold(t: np.ndarray, v: np.ndarray, *, causal: bool, step: float = RAMP_STEP) -> np.ndarray:
+    """The values (shape ``(k,)``) to hold an input's samples ``(t, v)`` at from each to the next: the ramp's
+    through them at the middle of the interval, where its samples are further apart than ``step`` [s].
+
+    The kernels hold ``T_m`` from one of its samples to the next; a CAN
+    message's 10 ms hold is a lag of 5 ms on a torque that moves on, which
+    the rack force takes up (eq. (1b)).  Held instead at the value half an
+    interval on, the lag is gone and what is left is the ramp's swing about
+    its middle.  The filter's ramp is the line through the sample and the one
+    before, half a median interval on (it uses no later sample: causal); the
+    smoother's the straight line to the next sample, at its middle.  After an
+    interval longer than 1.5 times the median one (a lost message, a gap)
+    the sample is held as it is, and so are the filter's first and the
+    smoother's last; inputs no coarser than ``step`` are returned as they are.
+    """
+    if t.size < 3:
+        return v
+    dt = np.diff(t)
+    med = float(median(dt))
+    if med <= step * (1 + 1e-6):
+        return v
+    long = dt > 1.5 * med
+    out = v.astype(np.float64, copy=True)
+    if causal:
+        slope = np.where(long, 0.0, np.diff(v) / dt)  # the line from each sample to the next
+        out[1:] += 0.5 * med * slope  # ... is the line through the next sample and the one before it
+    else:
+        out[:-1] = np.where(long, v[:-1], 0.5 * (v[:-1] + v[1:]))
+    return out
 
 
 def _pass(seg: Segment, em: EventModel, plant, *, lik_t: float, nis_window: int,
@@ -468,11 +504,11 @@ class Clocks:
         self.top = 1.05 * max(longest, self.h)
         self.schedule = find_schedule(t1, t2)
 
-    def segments(self):
-        """The :class:`Segment` of each gap-free stretch, with its bounds ``(a, b)``."""
+    def segments(self, *, smooth: bool = False):
+        """The :class:`Segment` of each gap-free stretch, with its bounds ``(a, b)`` (``smooth``: for the smoother)."""
         angle = self.clocks.wheel_angle if self.clocks.angle is not None else None
         for a, b in zip(self.bounds[:-1], self.bounds[1:]):
-            yield (a, b), Segment.of(self.clocks, self.time[a:b], angle)
+            yield (a, b), Segment.of(self.clocks, self.time[a:b], angle, smooth=smooth)
 
     def model(self, params: Params, noise: KalmanNoise) -> EventModel:
         return EventModel.build(params, noise, h=self.h, top=self.top, schedule=self.schedule)
@@ -543,7 +579,7 @@ def run_on_clocks(c: Clocks, params: Params, noise: KalmanNoise, *, smoother: bo
     full = rungs = 0
     quad = logdet = comps = 0.0
     windows: list[list[np.ndarray]] = [[], []]
-    for (a, b), seg in c.segments():
+    for (a, b), seg in c.segments(smooth=smoother):
         est[:, a:b], st, w, p_last = _pass(seg, em, params.plant, lik_t=float(seg.t_out[0]), nis_window=nis_window,
                                            smooth=smoother)  # fmt: skip
         full += int(st[0])
