@@ -324,3 +324,18 @@ def test_the_candidates_moments_equal_those_of_the_shifted_sums(seed, shifts, ga
         assert got[j].n == want.n
         assert got[j].mean == pytest.approx(want.mean, rel=1e-12, abs=1e-12)
         assert got[j].m2 == pytest.approx(want.m2, rel=1e-9)
+
+
+def test_the_half_window_of_a_declared_differencing_is_not_advised_as_a_delay_for_the_kalman_methods():
+    """A velocity differenced over a declared 4 ms window lags by 2 ms: the line says so, and that the Kalman
+    methods (which measure the angle) want no delay, where a plain delay would shift their rebuilt angle."""
+    from epslog.references.sensors import DelayEstimate
+
+    half = DelayEstimate(channel="wheel_velocity", equation="13", delay=0.00201, step=0.001, rms_zero=2.6,
+                         rms_best=0.55, window=0.004)  # fmt: skip
+    assert half.of_window
+    assert "half its declared 4 ms differencing window" in half.line() and "no delay for them" in half.line()
+    other = DelayEstimate(channel="wheel_velocity", equation="13", delay=0.006, step=0.001, window=0.004)
+    assert not other.of_window and 'give it delay = "6 ms"' in other.line()
+    undeclared = DelayEstimate(channel="wheel_velocity", equation="13", delay=0.002, step=0.001)
+    assert not undeclared.of_window and 'give it delay = "2 ms"' in undeclared.line()

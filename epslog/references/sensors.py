@@ -359,6 +359,10 @@ class DelayEstimate:
         The log's median sample step [s].
     reason : str
         Why there is no estimate, or empty.
+    window : float
+        The differencing window its ``[sensors]`` table declares for a
+        velocity differenced from an angle [s] (0: none): such a velocity lags
+        the angle's rate by half of it.
     """
 
     channel: str
@@ -369,6 +373,14 @@ class DelayEstimate:
     rms_best: float = math.nan
     step: float = math.nan
     reason: str = ""
+    window: float = 0.0
+
+    @property
+    def of_window(self) -> bool:
+        """Whether the delay found is the half window a declared differencing implies (within half a sample,
+        at least 0.5 ms)."""
+        return (self.delay is not None and self.window > 0
+                and abs(self.total - 0.5 * self.window) <= max(0.5e-3, 0.5 * self.step))  # fmt: skip
 
     @property
     def total(self) -> float | None:
@@ -391,6 +403,11 @@ class DelayEstimate:
                     f"{eq})")
         verb = "lags" if self.delay > 0 else "leads"
         more = f" more than the {_ms(self.applied)} applied" if self.applied else ""
+        if self.of_window:  # the Kalman methods measure the angle itself: a delay in the map would shift it
+            return (f"{self.channel} lags the other inputs by {_ms(abs(self.delay))}: half its declared "
+                    f"{_ms(self.window)} differencing window, which the Kalman methods undo (they measure the angle "
+                    f"it was differenced from: give it no delay for them); the paper's observers gain from "
+                    f"delay = \"{_ms(self.total)}\" in the map ({eq})")  # fmt: skip
         return (f"{self.channel} {verb} the other inputs by {_ms(abs(self.delay))}{more}: give it "
                 f"delay = \"{_ms(self.total)}\" in the map ({eq})")  # fmt: skip
 
@@ -472,8 +489,12 @@ class DelaySums:
                 continue
             eq, sums = self.moments[channel]
             var = np.array([m.m2 / m.n if m.n else math.nan for m in sums])
-            out[channel] = _vertex(channel, eq, var, step=step, shifts=self.shifts, sub=self.sub, applied=done,
-                                   hold=hold_time(channel, step))  # fmt: skip
+            found = _vertex(channel, eq, var, step=step, shifts=self.shifts, sub=self.sub, applied=done,
+                            hold=hold_time(channel, step))  # fmt: skip
+            sensor = self.params.sensor(channel)
+            if sensor.angle_resolution is not None and sensor.window:
+                found = replace(found, window=float(sensor.window))
+            out[channel] = found
         return out
 
 
