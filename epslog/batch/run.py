@@ -150,7 +150,7 @@ def _validate_caught(path: str, job: _Job, start: float) -> LogOutcome:
     s = job.settings
     try:
         result = validate_file(path, params=job.params, method=s.method, settings=_own_windows(s.validation, path),
-                               read=s.read, trace_points=s.trace_points)  # fmt: skip
+                               read=s.read, trace_points=s.trace_points, signals=True)  # fmt: skip
     except Exception as exc:  # one bad log must not stop the batch; it is reported
         return error_outcome(path, exc, time.perf_counter() - start)
     gate_results = evaluate_gates(s.gates, result)

@@ -98,6 +98,7 @@ def validate_log(
     name: str | None = None,
     block: int | None = None,
     plausibility: bool = False,
+    signals: bool = False,
 ) -> ValidationResult:
     """Run the estimator over ``log`` and compute its error metrics against the log's references.
 
@@ -125,6 +126,9 @@ def validate_log(
         Also warn where the log's values look unlike what the plant makes
         of them (:mod:`epslog.references.plausible`: a motor velocity in
         rpm, a wrong ``r_m``), as :func:`validate_file` does.
+    signals : bool
+        Also keep the inputs and the adaptive gain over the window, decimated
+        for the reports' plots (:attr:`ValidationResult.signals`).
 
     Returns
     -------
@@ -147,12 +151,14 @@ def validate_log(
     blocks = memory_blocks(log, settings, block=block, source=source)
     points = None if block is None or block >= len(log) else DEFAULT_TRACE_POINTS
     return run_validation(blocks, params, method=method, settings=settings, source=source, trace_points=points,
-                          corrections=corrections, applied=applied_delays(log), plausibility=plausibility)  # fmt: skip
+                          corrections=corrections, applied=applied_delays(log), plausibility=plausibility,
+                          signals=signals)  # fmt: skip
 
 
 def run_validation(blocks: LogBlocks, params: Params, *, method: str, settings: ValidationSettings, source: str,
                    trace_points: int | None, corrections: SensorCorrections | None = None,
-                   applied: Mapping[str, float] | None = None, plausibility: bool = False) -> ValidationResult:  # fmt: skip
+                   applied: Mapping[str, float] | None = None, plausibility: bool = False,
+                   signals: bool = False) -> ValidationResult:  # fmt: skip
     """The validation of a log given as blocks (:mod:`.blocks`), every section of the result.
 
     ``corrections``: the inputs' offsets already subtracted from the blocks;
@@ -177,10 +183,10 @@ def run_validation(blocks: LogBlocks, params: Params, *, method: str, settings: 
         blocks = corrected_blocks(blocks, corrections)
     try:
         found, kept = _fed(blocks, params, method=method, settings=settings, source=source,
-                           trace_points=trace_points, bands=None, hands=hands)  # fmt: skip
+                           trace_points=trace_points, bands=None, hands=hands, signals=signals)  # fmt: skip
     except BandsNeeded as exc:  # an estimate far off left too many samples to decide: again, the bands known
         found, kept = _fed(blocks, params, method=method, settings=settings, source=source,
-                           trace_points=trace_points, bands=exc.bands, hands=hands)  # fmt: skip
+                           trace_points=trace_points, bands=exc.bands, hands=hands, signals=signals)  # fmt: skip
     delays = kept["delays"].result(step=blocks.facts.step, applied=applied)
     if plausibility:
         _plausibility(kept["sample"], params, blocks=blocks, source=source)
@@ -235,9 +241,11 @@ def _block_corrections(blocks: LogBlocks, params: Params, settings: ValidationSe
 
 
 def _fed(blocks: LogBlocks, params: Params, *, method: str, settings: ValidationSettings, source: str,
-         trace_points: int | None, bands, hands: list[tuple[int, int]]) -> tuple[Findings, dict]:  # fmt: skip
+         trace_points: int | None, bands, hands: list[tuple[int, int]], signals: bool = False,
+         ) -> tuple[Findings, dict]:  # fmt: skip
     """The accumulator fed every block: its findings, and the first block's reference set (with a log of one
-    block, its estimates too) and the sums of the inputs' candidate delays."""
+    block, its estimates too), the sums of the inputs' candidate delays and, with ``signals``, the inputs and k5
+    decimated for the reports."""
     from ..align.facts import ChunkSampler, LogSample
     from ..references.sensors import DelaySums, delay_shifts, delay_substeps
 
@@ -249,7 +257,7 @@ def _fed(blocks: LogBlocks, params: Params, *, method: str, settings: Validation
     delays = DelaySums(params, shifts=delay_shifts(facts.step, w, settings.sensors.max_delay),
                        sub=delay_substeps(facts.step))  # fmt: skip
     kept: dict = {"delays": delays}
-    signals = _SignalTraces(facts.window, trace_points)
+    fed = _SignalTraces(facts.window, trace_points) if signals else None
     ctx = _BlockContext(params=params, settings=settings, facts=facts, source=source, hands=hands,
                         shifts=delays.shifts, sub=delays.sub)  # fmt: skip
     stride = 1 if whole else max(1, -(-facts.n // SENSOR_SAMPLES))
@@ -267,7 +275,8 @@ def _fed(blocks: LogBlocks, params: Params, *, method: str, settings: Validation
         work = prepared(stream)
         for a, log, est, estimates, (refs, recon, terms, fits, ref_set, part) in (work if whole else prefetched(work)):
             acc.feed(a, log.time, estimates, refs, reconstruction=recon, residuals=terms, fits=fits)
-            signals.add(a, log, est)
+            if fed is not None:
+                fed.add(a, log, est)
             delays.merge(part)
             if sampler is not None:
                 sampler.add(a, log)
@@ -276,7 +285,7 @@ def _fed(blocks: LogBlocks, params: Params, *, method: str, settings: Validation
                 if whole:
                     kept["estimates"] = est
     kept["sample"] = LogSample.of(blocks.whole) if whole else sampler.sample()
-    kept["signals"] = signals.result()
+    kept["signals"] = fed.result() if fed is not None else {}
     return acc.result(), kept
 
 
@@ -455,6 +464,7 @@ def validate_file(
     rrd_max_samples: int | None = None,
     trace_points: int | None = None,
     gates: Sequence[Gate] | None = None,
+    signals: bool = False,
 ) -> ValidationResult:
     """Read a log and validate the estimator on it (see :func:`validate_log`).
 
@@ -486,6 +496,8 @@ def validate_file(
         Gates (``--fail-if``) whose outcomes the JSON lists under ``gates``
         (:func:`~epslog.validation.gates.evaluate_gates`); the key is left
         out where none are given.
+    signals : bool
+        Also keep the inputs and k5 for the reports' plots (see :func:`validate_log`).
     """
     from ..io.inputs import check_command_outputs
 
@@ -502,13 +514,15 @@ def validate_file(
     result = None
     if rrd is None:  # a long log block by block, in bounded memory
         result = _validate_in_blocks(path, params, method=method, settings=settings, read=read,
-                                     trace_points=DEFAULT_TRACE_POINTS if trace_points is None else trace_points)
+                                     trace_points=DEFAULT_TRACE_POINTS if trace_points is None else trace_points,
+                                     signals=signals)  # fmt: skip
     log = None
     if result is None:
         from ..io import read_log
 
         log = read_log(path, read)
-        result = validate_log(log, params, method=method, settings=settings, name=str(path), plausibility=True)
+        result = validate_log(log, params, method=method, settings=settings, name=str(path), plausibility=True,
+                              signals=signals)  # fmt: skip
     extra = {} if gates is None else {"gates": [g.to_dict() for g in evaluate_gates(gates, result)]}
     _write_outputs(result, log, path=path, json_path=json_path, rrd=rrd, extra=extra, params=params, method=method,
                    rrd_max_samples=rrd_max_samples)  # fmt: skip
@@ -537,7 +551,7 @@ def _write_outputs(result: ValidationResult, log: Log | None, *, path, json_path
 
 
 def _validate_in_blocks(path, params: Params, *, method: str, settings: ValidationSettings,
-                        read: ReadOptions | None, trace_points: int) -> ValidationResult | None:  # fmt: skip
+                        read: ReadOptions | None, trace_points: int, signals: bool) -> ValidationResult | None:  # fmt: skip
     """The validation of a long file block by block, or ``None`` where it is to be read whole."""
     from ..align.series import DEFAULT_GAP_FACTOR
     from ..io.blocks import ReadWhole, open_blocks
@@ -551,6 +565,6 @@ def _validate_in_blocks(path, params: Params, *, method: str, settings: Validati
         blocks = file_blocks(reader, settings, gap_factor=gap, source=str(path))
         release_freed_memory()  # what the scan left scattered in the heap would add to the blocks' peak
         return run_validation(blocks, params, method=method, settings=settings, source=str(path),
-                              trace_points=trace_points, plausibility=True)  # fmt: skip
+                              trace_points=trace_points, plausibility=True, signals=signals)  # fmt: skip
     except (ReadWhole, NotStreamable):
         return None
