@@ -135,7 +135,7 @@ _SCRIPT = r"""
 
 @cache
 def _vendored(name: str) -> str:
-    return files("epslog.batch").joinpath("vendor", name).read_text(encoding="utf-8")
+    return files("epslog.batch").joinpath("vendor").joinpath(name).read_text(encoding="utf-8")
 
 
 def head(title: str, extra_css: str = "") -> str:

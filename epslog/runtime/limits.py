@@ -4,9 +4,11 @@ Each settings object checks its values against these before any work (an
 :class:`~epslog.errors.OptionError`, exit code 2, that states the range),
 and the command line shows them in its help; what depends on the log (a
 window longer than the log, a grid that would not fit in memory) is
-checked once the log's length is known.  No imports: the command line reads
-them at start-up.
+checked once the log's length is known.  Standard library only: the command
+line reads them at start-up.
 """
+
+from numbers import Real
 
 #: Rates of a resampling grid or an export raster [Hz]: no EPS signal is
 #: sampled slower than a CAN message's 1 Hz or faster than a DAQ's 1 MHz.
@@ -37,7 +39,7 @@ MAX_RRD_SAMPLES = 100_000_000
 
 def rate_problem(rate: float, what: str = "the rate") -> str | None:
     """Why ``rate`` [Hz] is out of range (a message), or ``None``."""
-    if not (isinstance(rate, (int, float)) and not isinstance(rate, bool) and MIN_RATE_HZ <= rate <= MAX_RATE_HZ):
+    if not (isinstance(rate, Real) and not isinstance(rate, bool) and MIN_RATE_HZ <= rate <= MAX_RATE_HZ):
         return f"{what} must be between {MIN_RATE_HZ:g} Hz and {MAX_RATE_HZ:g} Hz, got {rate}"
     return None
 
