@@ -30,7 +30,7 @@ import numpy as np
 
 from benchmarks.bench_e2e import run_measured
 from benchmarks.bench_memory import measure_rounds
-from benchmarks.common import CACHE, ROOT, epslog_argv, machine
+from benchmarks.common import CACHE, ROOT, cached_files, epslog_argv, machine
 
 TARGET = 2.5
 TEXT = ("can_asc", "can_candump", "can_trc")
@@ -52,18 +52,12 @@ def traces(duration: float) -> dict[str, tuple[Path, Path]]:
     from epslog.sim import simulate
     from epslog.testing.writers import MEASURED, quantized_time, write_examples
 
-    folder = CACHE / f"can_{duration:g}s"
-    stamp = folder / "files.json"
-    if stamp.exists():
-        files = {k: (Path(p), Path(m)) for k, (p, m) in json.loads(stamp.read_text()).items()}
-        if all(p.exists() for p, _ in files.values()):
-            return files
-    folder.mkdir(parents=True, exist_ok=True)
-    log = simulate("lane_change", default_params(), rng=np.random.default_rng(1), duration=duration)
-    files = write_examples(folder, {c: log[c] for c in MEASURED}, time=quantized_time(log.time),
-                           formats=("can_blf", *TEXT))  # fmt: skip
-    stamp.write_text(json.dumps({k: [str(p), str(m)] for k, (p, m) in files.items()}))
-    return files
+    def write(folder: Path) -> dict:
+        log = simulate("lane_change", default_params(), rng=np.random.default_rng(1), duration=duration)
+        return write_examples(folder, {c: log[c] for c in MEASURED}, time=quantized_time(log.time),
+                              formats=("can_blf", *TEXT))  # fmt: skip
+
+    return cached_files(CACHE / f"can_{duration:g}s", write)
 
 
 def main(argv: list[str] | None = None) -> int:

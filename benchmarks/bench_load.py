@@ -42,7 +42,7 @@ from pathlib import Path
 
 import numpy as np
 
-from benchmarks.common import CACHE, ROOT, machine
+from benchmarks.common import CACHE, ROOT, cached_files, machine
 
 TARGETS = {"csv": 1e6, "parquet": 5e6, "mcap": 5e5, "can_blf": 1e6}
 #: The ROS bags, read message by message with rosbags: a shorter recording (``--bag-duration``).
@@ -60,21 +60,18 @@ def recording(duration: float, *, bags: bool = False) -> dict[str, tuple[Path, P
     from epslog.sim import simulate
     from epslog.testing.writers import MEASURED, quantized_time, write_examples
 
-    folder = CACHE / (f"load_bags_{duration:g}s" if bags else f"load_{duration:g}s")
-    stamp = folder / "files.json"
-    if stamp.exists():
-        files = json.loads(stamp.read_text())
-        return {k: (Path(p), Path(m) if m else None) for k, (p, m) in files.items()}
-    folder.mkdir(parents=True, exist_ok=True)
-    t0 = time.perf_counter()
-    log = simulate("lane_change", default_params(), rng=np.random.default_rng(1), duration=duration)
-    print(f"simulated {duration:g} s in {time.perf_counter() - t0:.1f} s; writing every format (once) ...", flush=True)
-    t0 = time.perf_counter()
-    formats = BAG_FORMATS if bags else [f for f in FORMATS if f not in BAG_FORMATS and f not in CAN_FORMATS]
-    files = write_examples(folder, {c: log[c] for c in MEASURED}, time=quantized_time(log.time), formats=formats)
-    print(f"written in {time.perf_counter() - t0:.1f} s", flush=True)
-    stamp.write_text(json.dumps({k: [str(p), str(m) if m else None] for k, (p, m) in files.items()}))
-    return files
+    def write(folder: Path) -> dict:
+        t0 = time.perf_counter()
+        log = simulate("lane_change", default_params(), rng=np.random.default_rng(1), duration=duration)
+        print(f"simulated {duration:g} s in {time.perf_counter() - t0:.1f} s; writing every format (once) ...",
+              flush=True)  # fmt: skip
+        t0 = time.perf_counter()
+        formats = BAG_FORMATS if bags else [f for f in FORMATS if f not in BAG_FORMATS and f not in CAN_FORMATS]
+        files = write_examples(folder, {c: log[c] for c in MEASURED}, time=quantized_time(log.time), formats=formats)
+        print(f"written in {time.perf_counter() - t0:.1f} s", flush=True)
+        return files
+
+    return cached_files(CACHE / (f"load_bags_{duration:g}s" if bags else f"load_{duration:g}s"), write)
 
 
 def can_recording(duration: float) -> dict[str, tuple[Path, Path | None]]:
@@ -83,19 +80,15 @@ def can_recording(duration: float) -> dict[str, tuple[Path, Path | None]]:
     from epslog.sim import simulate
     from epslog.testing.writers import MEASURED, quantized_time, write_examples
 
-    folder = CACHE / f"load_{duration:g}s_can"
-    stamp = folder / "files.json"
-    if stamp.exists():
-        files = json.loads(stamp.read_text())
-        return {k: (Path(p), Path(m) if m else None) for k, (p, m) in files.items()}
-    folder.mkdir(parents=True, exist_ok=True)
-    log = simulate("lane_change", default_params(), rng=np.random.default_rng(1), duration=duration)
-    t0 = time.perf_counter()
-    files = write_examples(folder, {c: log[c] for c in MEASURED}, time=quantized_time(log.time),
-                           formats=tuple(CAN_FORMATS.values()))  # fmt: skip
-    print(f"CAN traces written in {time.perf_counter() - t0:.1f} s", flush=True)
-    stamp.write_text(json.dumps({k: [str(p), str(m) if m else None] for k, (p, m) in files.items()}))
-    return files
+    def write(folder: Path) -> dict:
+        log = simulate("lane_change", default_params(), rng=np.random.default_rng(1), duration=duration)
+        t0 = time.perf_counter()
+        files = write_examples(folder, {c: log[c] for c in MEASURED}, time=quantized_time(log.time),
+                               formats=tuple(CAN_FORMATS.values()))  # fmt: skip
+        print(f"CAN traces written in {time.perf_counter() - t0:.1f} s", flush=True)
+        return files
+
+    return cached_files(CACHE / f"load_{duration:g}s_can", write)
 
 
 def can_baseline(path: Path, kind: str, seconds: float = 60.0) -> tuple[int, float]:

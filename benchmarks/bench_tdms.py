@@ -28,7 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
-from benchmarks.common import CACHE, ROOT, machine
+from benchmarks.common import CACHE, ROOT, cached_files, machine, median_time
 
 
 def recording(duration: float) -> dict[str, tuple[Path, Path | None]]:
@@ -41,42 +41,29 @@ def recording(duration: float) -> dict[str, tuple[Path, Path | None]]:
     from epslog.testing.writers import DEFAULT_ORIGIN_NS, MEASURED, TESTBED_NAMES, quantized_time, write_parquet_log
     from epslog.units import from_si
 
-    folder = CACHE / f"tdms_{duration:g}s"
-    stamp = folder / "files.json"
-    if stamp.exists():
-        files = json.loads(stamp.read_text())
-        return {k: (Path(p), Path(m) if m else None) for k, (p, m) in files.items()}
-    folder.mkdir(parents=True, exist_ok=True)
-    t0 = time.perf_counter()
-    loop = simulate("lane_change", default_params(), rng=np.random.default_rng(1), duration=duration)
-    sensors = {channel: replace(sensor, jitter=0.0) for channel, sensor in recording_sensors().items()}
-    daq = simulate("lane_change", default_params(), rng=np.random.default_rng(1), duration=duration,
-                   settings=SimulationSettings(rate=1000.0, sensors=sensors))  # fmt: skip
-    print(f"simulated {duration:g} s twice in {time.perf_counter() - t0:.1f} s; writing ...", flush=True)
-    t0 = time.perf_counter()
-    time_s = quantized_time(loop.time)
-    files = write_tdms_examples(folder, {c: daq[c] for c in MEASURED}, start_ns=DEFAULT_ORIGIN_NS, rate=1000.0,
-                                loop_channels={c: loop[c] for c in MEASURED}, time=time_s,
-                                wave_segments=max(1, round(duration)),
-                                loop_segments=max(1, round(duration)))  # fmt: skip
-    testbed = {TESTBED_NAMES[c][0]: from_si(loop[c], TESTBED_NAMES[c][1]) for c in MEASURED}
-    units = {"t": "s", **{TESTBED_NAMES[c][0]: TESTBED_NAMES[c][1] for c in MEASURED}}
-    parquet = write_parquet_log(folder / "loop.parquet", {"t": time_s, **testbed}, units=units)
-    mapping = folder / "loop_parquet.toml"
-    mapping.write_text('[channels]\ntime = "t"\n' + "".join(f'{c} = "{TESTBED_NAMES[c][0]}"\n' for c in MEASURED))
-    files["parquet"] = (parquet, mapping)
-    print(f"written in {time.perf_counter() - t0:.1f} s", flush=True)
-    stamp.write_text(json.dumps({k: [str(p), str(m) if m else None] for k, (p, m) in files.items()}))
-    return files
-
-
-def median(fn, repeat: int) -> float:
-    times = []
-    for _ in range(repeat):
+    def write(folder: Path) -> dict:
         t0 = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t0)
-    return float(np.median(times))
+        loop = simulate("lane_change", default_params(), rng=np.random.default_rng(1), duration=duration)
+        sensors = {channel: replace(sensor, jitter=0.0) for channel, sensor in recording_sensors().items()}
+        daq = simulate("lane_change", default_params(), rng=np.random.default_rng(1), duration=duration,
+                       settings=SimulationSettings(rate=1000.0, sensors=sensors))  # fmt: skip
+        print(f"simulated {duration:g} s twice in {time.perf_counter() - t0:.1f} s; writing ...", flush=True)
+        t0 = time.perf_counter()
+        time_s = quantized_time(loop.time)
+        files = write_tdms_examples(folder, {c: daq[c] for c in MEASURED}, start_ns=DEFAULT_ORIGIN_NS, rate=1000.0,
+                                    loop_channels={c: loop[c] for c in MEASURED}, time=time_s,
+                                    wave_segments=max(1, round(duration)),
+                                    loop_segments=max(1, round(duration)))  # fmt: skip
+        testbed = {TESTBED_NAMES[c][0]: from_si(loop[c], TESTBED_NAMES[c][1]) for c in MEASURED}
+        units = {"t": "s", **{TESTBED_NAMES[c][0]: TESTBED_NAMES[c][1] for c in MEASURED}}
+        parquet = write_parquet_log(folder / "loop.parquet", {"t": time_s, **testbed}, units=units)
+        mapping = folder / "loop_parquet.toml"
+        mapping.write_text('[channels]\ntime = "t"\n' + "".join(f'{c} = "{TESTBED_NAMES[c][0]}"\n' for c in MEASURED))
+        files["parquet"] = (parquet, mapping)
+        print(f"written in {time.perf_counter() - t0:.1f} s", flush=True)
+        return files
+
+    return cached_files(CACHE / f"tdms_{duration:g}s", write)
 
 
 def nptdms_alone(path: Path) -> int:
@@ -108,8 +95,8 @@ def main(argv: list[str] | None = None) -> int:
     for key in ("tdms_waveforms", "tdms_loop", "parquet"):
         path, mapping = files[key]
         log = read_log(path, mapping=mapping)  # warm-up: imports and first-call costs are not throughput
-        wall = median(lambda: read_log(path, mapping=mapping), args.repeat)
-        base = median(lambda: nptdms_alone(path), args.repeat) if key != "parquet" else None
+        wall = median_time(lambda: read_log(path, mapping=mapping), args.repeat)
+        base = median_time(lambda: nptdms_alone(path), args.repeat) if key != "parquet" else None
         rate = len(log) / wall
         ratio = f"{wall / base:6.2f}" if base else "     -"
         size = path.stat().st_size / 1e6

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import functools
+import json
 import os
 import platform
 import statistics
@@ -15,6 +16,20 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 CACHE = ROOT / "benchmarks" / ".cache"
 HOUR = 3600.0
+
+
+def cached_files(folder: Path, write: Callable[[Path], dict]) -> dict[str, tuple[Path, Path | None]]:
+    """The files a benchmark writes once into ``folder`` (``name -> (file, its map or None)``): read from the
+    folder's ``files.json``, or written by ``write(folder)`` where it is missing or names a file that is gone."""
+    stamp = folder / "files.json"
+    if stamp.exists():
+        files = {k: (Path(p), Path(m) if m else None) for k, (p, m) in json.loads(stamp.read_text()).items()}
+        if all(p.exists() for p, _ in files.values()):
+            return files
+    folder.mkdir(parents=True, exist_ok=True)
+    files = write(folder)
+    stamp.write_text(json.dumps({k: [str(p), str(m) if m else None] for k, (p, m) in files.items()}))
+    return files
 
 
 def median_time(fn: Callable[[], object], repeat: int) -> float:
