@@ -289,8 +289,8 @@ def _fed(blocks: LogBlocks, params: Params, *, method: str, settings: Validation
     return acc.result(), kept
 
 
-#: The inputs and the adaptive gain the reports plot beside the estimates: name, unit, and where each comes from.
-SIGNALS = (("wheel_velocity", "rad/s"), ("torsion_bar_torque", "Nm"), ("motor_torque", "Nm"), ("kappa5", "rad^(1/2)/s^(3/2)"))
+#: What the reports plot beside the estimates: the three inputs (the log's) and the adaptive gain (the estimates').
+SIGNALS = (*REQUIRED, "kappa5")
 
 
 class _SignalTraces:
@@ -313,13 +313,13 @@ class _SignalTraces:
             return
         k5 = np.asarray(est.kappa5, dtype=float)[lo:hi]
         self.has_gain = self.has_gain or bool(np.isfinite(k5).any())
-        self.buckets.add(log.time[lo:hi], (*(log[name][lo:hi] for name, _ in SIGNALS[:3]), np.nan_to_num(k5, nan=0.0)))
+        self.buckets.add(log.time[lo:hi], (*(log[name][lo:hi] for name in REQUIRED), np.nan_to_num(k5, nan=0.0)))
 
     def result(self) -> dict:
         """By name: ``(time, values)`` of the samples kept [s, the signal's SI unit]; k5 left out where the method
         has none (NaN throughout)."""
         time, rows = self.buckets.result()
-        out = {name: (time, rows[:, j]) for j, (name, _) in enumerate(SIGNALS)}
+        out = {name: (time, rows[:, j]) for j, name in enumerate(SIGNALS)}
         if not self.has_gain:
             del out["kappa5"]
         return out
