@@ -263,8 +263,8 @@ def compare_with_baseline(
                         continue
                     limit = bad_a + tolerance * abs(bad_a) + 1e-12
                     if bad_b > limit:
-                        change = _change(metric, a, b, bad_a, bad_b)
                         growth = math.inf if bad_a == 0 or bad_b == math.inf else (bad_b - bad_a) / abs(bad_a)
+                        change = _change(metric, a, b, bad_a, bad_b, growth)
                         regressions.append(Regression(
                             log=o.path, key=f"{q}.{metric}{where}", old=a, new=b, change=change, growth=growth,
                             message=f"{o.path}: {q}.{metric}{where} got worse: {change}, "
@@ -301,8 +301,8 @@ def _compared(metric: str) -> str:
     return metric
 
 
-def _change(metric: str, a, b, bad_a: float, bad_b: float) -> str:
-    """``1 - r2 grew 16 % (0.01107 -> 0.01287)``: the compared quantity, its relative growth and its values."""
+def _change(metric: str, a, b, bad_a: float, bad_b: float, growth: float) -> str:
+    """``1 - r2 grew 16 % (0.01107 -> 0.01287)``: the compared quantity, its relative ``growth`` and its values."""
     what = _compared(metric)
     if bad_b == math.inf:
         return f"{what} undefined now (never reached), {_num(bad_a)} in the baseline"
@@ -311,4 +311,4 @@ def _change(metric: str, a, b, bad_a: float, bad_b: float) -> str:
         values = f"({bad_a:.4g} -> {bad_b:.4g}; {metric} {_num(a)} -> {_num(b)})"
     if bad_a == 0:
         return f"{what} grew from 0 {values}"
-    return f"{what} grew {100 * (bad_b - bad_a) / abs(bad_a):.3g} % {values}"
+    return f"{what} grew {100 * growth:.3g} % {values}"
