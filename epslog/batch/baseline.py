@@ -280,12 +280,13 @@ def compare_with_baseline(
 def _growths(regs: list[Regression]) -> str:
     """``rmse, nrmse +37.4 %; max_abs +116 %``: the metrics of ``regs`` by their growth, largest first."""
     by: dict[str, list[str]] = {}
+    size: dict[str, float] = {}  # each label's growth, to order them by
     for r in regs:
-        g = r.growth
-        label = "now undefined" if g is None or g == math.inf else f"+{100 * g:.3g} %"
+        g = math.inf if r.growth is None else r.growth
+        label = "now undefined" if g == math.inf else f"+{100 * g:.3g} %"
         by.setdefault(label, []).append(r.metric)
-    order = sorted(by, key=lambda label: -max((r.growth or math.inf) for r in regs if r.metric in by[label]))
-    return "; ".join(f"{', '.join(by[label])} {label}" for label in order)
+        size[label] = max(size.get(label, g), g)
+    return "; ".join(f"{', '.join(by[label])} {label}" for label in sorted(by, key=lambda label: -size[label]))
 
 
 def _num(v) -> str:
