@@ -256,26 +256,105 @@ def test_the_page_script_draws_open_sections_and_links_their_axes(batch, tmp_pat
     assert out["reset"] == [x[0], x[-1], x[0], x[-1]]
 
 
-def test_the_page_in_a_real_browser(batch, tmp_path):
-    """Zoom and pan in a headless browser, where playwright and its browser are installed."""
-    playwright = pytest.importorskip("playwright.sync_api")
+#: Headless Chromium as a root user on a machine with no network starts only with these (no sandbox, nothing
+#: fetched in the background).
+BROWSER_ARGS = ["--no-sandbox", "--disable-gpu", "--disable-background-networking", "--disable-component-update",
+                "--disable-sync", "--no-first-run"]  # fmt: skip
+
+#: Keeps every plot the page makes in ``window.__plots`` (the vendored uPlot is a global ``var``, whose
+#: assignment the setter sees), so that the test can read the plots' scales.
+RECORD_PLOTS = """
+Object.defineProperty(window, "uPlot", {configurable: true, get() { return undefined; }, set(U) {
+  const made = window.__plots = [];
+  const Recorded = function (opts, data, holder) { const u = new U(opts, data, holder); made.push(u); return u; };
+  Object.assign(Recorded, U);
+  Object.defineProperty(window, "uPlot", {value: Recorded, writable: true, configurable: true});
+}});
+"""
+
+
+@pytest.fixture(scope="module")
+def browser():
+    """Headless Chromium through playwright: its own download, else the system's; skipped where neither is."""
+    sync_api = pytest.importorskip("playwright.sync_api")
+    with sync_api.sync_playwright() as pw:
+        tried = []
+        for path in (None, shutil.which("chromium"), shutil.which("chromium-browser"), shutil.which("google-chrome")):
+            if path is None and tried:
+                continue
+            try:
+                launched = pw.chromium.launch(executable_path=path, args=BROWSER_ARGS)
+                break
+            except Exception as exc:  # this browser is not installed or does not start
+                tried.append(f"{path or 'playwright'}: {str(exc).splitlines()[0]}")
+        else:
+            pytest.skip("no headless browser: " + "; ".join(tried))
+        yield launched
+        launched.close()
+
+
+def test_the_page_in_a_real_browser_zooms_pans_and_resets_one_logs_plots_together(batch, tmp_path, browser):
+    """The report in headless Chromium: plots as wide as the window; wheel zoom about the cursor, drag-select
+    zoom, shift-drag pan and double-click reset, each moving every plot of the log; live legend values; a
+    collapsed section drawn when opened."""
     path = write_report(tmp_path / "r.html", batch[1])
-    with playwright.sync_playwright() as pw:
-        try:
-            browser = pw.chromium.launch()
-        except Exception as exc:  # no browser installed for playwright
-            pytest.skip(f"no headless browser: {exc}")
-        page = browser.new_page(viewport={"width": 1400, "height": 900})
-        page.goto(path.as_uri())
-        page.wait_for_selector(".uplot")
-        width = page.eval_on_selector(".uplot", "e => e.getBoundingClientRect().width")
-        assert width > 1000  # as wide as the window
-        over = page.query_selector(".u-over")
-        box = over.bounding_box()
-        page.mouse.move(box["x"] + box["width"] / 2, box["y"] + box["height"] / 2)
-        page.mouse.wheel(0, -200)
-        page.screenshot(path=str(tmp_path / "report.png"))
-        browser.close()
+    page = browser.new_page(viewport={"width": 1400, "height": 900})
+    page.add_init_script(RECORD_PLOTS)
+    errors = []
+    page.on("pageerror", lambda exc: errors.append(str(exc)))
+    page.goto(path.as_uri())
+    page.wait_for_function("window.__plots && window.__plots.length > 0")
+    assert page.eval_on_selector(".uplot", "e => e.getBoundingClientRect().width") > 1000  # as wide as the window
+    ranges = """() => { const a = window.__plots[0];
+        return window.__plots.filter(u => u.cursor.sync.key === a.cursor.sync.key)
+                             .map(u => [u.scales.x.min, u.scales.x.max]); }"""  # the first log's plots
+    full = page.evaluate(ranges)
+    assert len(full) >= 4 and all(r == full[0] for r in full)
+    over = page.query_selector(".u-over")
+    over.scroll_into_view_if_needed()
+    box = over.bounding_box()
+    mid_x, mid_y = box["x"] + box["width"] / 2, box["y"] + box["height"] / 2
+
+    def span(r):
+        return r[1] - r[0]
+
+    page.mouse.move(mid_x, mid_y)
+    page.mouse.wheel(0, -100)
+    page.wait_for_timeout(100)
+    wheel = page.evaluate(ranges)
+    assert all(r == wheel[0] for r in wheel)  # the log's other plots follow
+    assert span(wheel[0]) == pytest.approx(0.8 * span(full[0]), rel=1e-6)
+    assert full[0][0] < wheel[0][0] and wheel[0][1] < full[0][1]  # about the cursor, in the middle
+    legend = page.eval_on_selector(".u-legend .u-series:nth-child(2) .u-value", "e => e.textContent")
+    assert legend not in ("", "-") and np.isfinite(float(legend))  # the value under the cursor
+    page.keyboard.down("Shift")
+    page.mouse.down()
+    page.mouse.move(mid_x + 200, mid_y, steps=5)
+    page.mouse.up()
+    page.keyboard.up("Shift")
+    pan = page.evaluate(ranges)
+    assert all(r == pan[0] for r in pan)
+    assert span(pan[0]) == pytest.approx(span(wheel[0]), rel=1e-9) and pan[0][0] < wheel[0][0]  # earlier times
+    page.mouse.dblclick(mid_x, mid_y)
+    page.wait_for_timeout(100)
+    assert page.evaluate(ranges) == full
+    page.mouse.move(box["x"] + 0.25 * box["width"], mid_y)
+    page.mouse.down()
+    page.mouse.move(box["x"] + 0.5 * box["width"], mid_y, steps=5)
+    page.mouse.up()
+    page.wait_for_timeout(100)
+    select = page.evaluate(ranges)
+    assert all(r == select[0] for r in select)
+    assert span(select[0]) == pytest.approx(0.25 * span(full[0]), rel=0.05)  # the quarter dragged over
+    page.screenshot(path=str(tmp_path / "report.png"), full_page=False)
+    passed = write_report(tmp_path / "passed.html", run_batch([batch[0] / "a.parquet"], settings=BatchSettings(jobs=1)))
+    page.goto(passed.as_uri())
+    page.wait_for_selector("details.log:not([open])")  # a passed log's section, collapsed and not drawn
+    assert page.evaluate("window.__plots.length") == 0
+    page.click("details.log > summary")
+    page.wait_for_function("window.__plots.length > 0")
+    assert errors == []
+    page.close()
 
 
 def test_report_errors_leave_nothing_behind(batch, tmp_path, monkeypatch):

@@ -222,15 +222,11 @@ def test_rrd_max_samples_on_the_command_line(tmp_path, sim_log):
 
 
 def test_screenshot_shows_estimate_reference_truth_and_error(tmp_path, sim_log):
-    """The recording as a user sees it: the Rerun viewer under Xvfb.
-
-    The software renderer takes 5 to 20 s, so this runs only with EPSLOG_SCREENSHOT=1 (and is skipped where
-    Xvfb, Pillow or a Vulkan driver is missing).
-    """
+    """The recording as a user sees it: the Rerun viewer under Xvfb, every trace's colour on screen (none
+    hidden under another, no panel left empty).  Skipped where Xvfb, Pillow or a Vulkan driver is missing
+    (Debian's xvfb and mesa-vulkan-drivers; the software renderer takes 5 to 20 s)."""
     import shutil
 
-    if not os.environ.get("EPSLOG_SCREENSHOT"):
-        pytest.skip("set EPSLOG_SCREENSHOT=1 to run the viewer under Xvfb (5 to 20 s)")
     image = pytest.importorskip("PIL.Image")
     if shutil.which("xvfb-run") is None:
         pytest.skip("no xvfb-run (Debian's xvfb)")
@@ -301,7 +297,10 @@ def test_the_layout_has_no_empty_panel_no_legend_on_the_traces_and_k5_from_zero(
     assert lo == 0.0 and hi == pytest.approx(1.1 * np.nanmax(est.kappa5))
     error = next(g for g in groups if g.path == "/error/driver_torque").series[0].values
     after = np.abs(error[whole.time >= whole.time[0] + 1.0])
-    assert ranges["/error/driver_torque"] == pytest.approx((-1.2 * after.max(), 1.2 * after.max()))
+    lo, hi = ranges["/error/driver_torque"]
+    assert lo == -hi and 1.1 * after.max() <= hi <= 5.5 * after.max()  # symmetric, the data a fifth of it or more
+    mantissa = hi / 10 ** np.floor(np.log10(hi))
+    assert mantissa == pytest.approx(1) or mantissa == pytest.approx(2)  # labelled at powers of ten
     bp = blueprint(panels_for("implicit", frame.columns), ["/info/run"], axis_ranges(est))
     assert isinstance(bp, rrb.Blueprint)
     rrd = tmp_path / "noforce.rrd"
@@ -319,3 +318,11 @@ def test_the_layout_has_no_empty_panel_no_legend_on_the_traces_and_k5_from_zero(
         legends += [rb.column(n).to_pylist() for n in rb.schema.names if n.startswith("PlotLegend:visible")]
     assert "/error/rack_force" not in origins and "/error/driver_torque" in origins
     assert legends and all(v == [[False]] for v in legends)
+
+
+@pytest.mark.parametrize(("largest", "bound"), [(45.0, 100.0), (0.1667, 0.2), (0.09, 0.1), (0.0910, 0.2),
+                                                (1.5, 2.0), (18.0, 20.0), (19.0, 100.0), (1e-7, 2e-7)])  # fmt: skip
+def test_an_error_panel_opens_on_a_range_the_viewer_labels(largest, bound):
+    from epslog.outputs.rrd import tick_bound
+
+    assert tick_bound(largest) == pytest.approx(bound)

@@ -78,7 +78,8 @@ _SCRIPT = r"""
       axes: [{label: "time [s]"}, {label: spec.ylabel, size: 70}],
       series: series,
       bands: spec.bands || [],
-      cursor: {sync: {key: spec.group}, drag: {x: true, y: false}},
+      cursor: {sync: {key: spec.group}, drag: {x: true, y: false}, y: false},  // no horizontal line: the
+      // other plots of the log would draw it at the same height, which is no value of theirs
       legend: {live: true},
       hooks: {
         drawClear: [shade(spec.regions)],

@@ -34,6 +34,7 @@ run document and a warning say so, with the bucket's length.
 
 from __future__ import annotations
 
+import math
 import os
 import uuid
 from collections.abc import Iterable, Mapping, Sequence
@@ -209,8 +210,24 @@ def axis_ranges(estimates: Estimates, groups: Sequence[Group] = (), time: np.nda
             e = np.abs(np.asarray(g.series[0].values, dtype=np.float64)[after])
             e = e[np.isfinite(e)]
             if e.size and e.max() > 0:
-                out[g.path] = (-1.2 * float(e.max()), 1.2 * float(e.max()))
+                bound = tick_bound(float(e.max()))
+                out[g.path] = (-bound, bound)
     return out
+
+
+def tick_bound(largest: float) -> float:
+    """The half range, 1 or 2 times a power of ten and at least a tenth above ``largest`` (> 0), that an
+    error panel opens on.
+
+    The viewer labels a y axis only at multiples of a power of ten that lie
+    some 40 pixels apart or more.  A panel of the layout is under 200
+    pixels high: at +-54 N it would label only the 0 (tens too dense,
+    hundreds outside), at +-100 N it labels +-100 and 0, and at +-0.2 Nm
+    every tenth.  The errors fill a fifth of the panel or more.
+    """
+    target = 1.1 * largest
+    power = 10.0 ** math.floor(math.log10(target))
+    return next(f * power for f in (1.0, 2.0, 10.0) if f * power >= target)  # power <= target < 10 power
 
 
 def gain_group(estimates: Estimates) -> Group | None:
