@@ -880,6 +880,9 @@ def info(log: Path, as_json: bool, read) -> None:
               help="--bounds --search: let L1 and L2 go below the measured bounds (kept at or above them by default).")
 @click.option("-o", "--output", type=click.Path(dir_okay=False, path_type=Path), default=None,
               help="Write the tuned parameter file (.toml) here, for --params.")
+@click.option("--force", is_flag=True,
+              help="--search -o: write the tuned values even where they do worse on the held-out data than the "
+                   "start (by default: not written, exit 1).")
 @_hands_off_option()
 @params_option
 @method_option
@@ -887,7 +890,7 @@ def info(log: Path, as_json: bool, read) -> None:
 @console_options
 @reports_errors
 def tune(logs, bounds, search_, margin, percentile, vary, budget, time_limit, holdout, holdout_logs, skip,
-         population, jobs, seed, below_bounds, output, hands_off, params_path, method, read) -> None:
+         population, jobs, seed, below_bounds, output, force, hands_off, params_path, method, read) -> None:
     """Choose the observer parameters from LOGS: --bounds, --search, or both (the search then starts from
     the measured bounds times the margin, and keeps L1 and L2 at or above the measured ones)."""
     from .api import tune_files
@@ -899,7 +902,7 @@ def tune(logs, bounds, search_, margin, percentile, vary, budget, time_limit, ho
     bounds_settings = BoundsSettings(margin=margin, percentile=percentile) if bounds else None
     search_settings = SearchSettings(vary=keys, budget=budget, time_limit=time_limit, holdout=holdout, skip=skip,
                                      population=population, jobs=jobs or default_jobs(), seed=seed,
-                                     below_bounds=below_bounds) if search_ else None  # fmt: skip
+                                     below_bounds=below_bounds, force=force) if search_ else None  # fmt: skip
     out = console()
     progress = None
     if search_ and out.progress_wanted():
@@ -917,7 +920,7 @@ def tune(logs, bounds, search_, margin, percentile, vary, budget, time_limit, ho
             out.progress.clear()
             out.progress = None
     out.echo(report.format(), level=RESULT)
-    if output is not None and report.held_out_worse:  # the held-out check is the search's gate
+    if output is not None and report.held_out_worse and not force:  # the held-out check is the search's gate
         out.echo(f"Gate failed: the tuned values do worse on the held-out data than the start: {output} not "
                  "written (keep the start values)", level=RESULT, err=True, style="fail")  # fmt: skip
         raise click.exceptions.Exit(1)

@@ -180,3 +180,11 @@ def test_tuned_values_that_do_worse_on_held_out_data_are_not_written(tmp_path, m
     assert res.exit_code == 1, res.output
     assert "do worse on the held-out data" in res.output and f"{out} not written" in res.output
     assert not out.exists()
+    res = runner.invoke(cli, ["tune", str(log), "--search", "--budget", "4", "-j", "1", "-o", str(out), "--force"])
+    assert res.exit_code == 0, res.output  # asked for: written, and said so
+    assert "written all the same: --force" in res.output and out.exists()
+    import re
+
+    tuned = load_params(out)
+    shown = re.findall(r"^  (\w+) +\S+ -> (\S+)$", res.output, re.M)
+    assert shown and all(float(getattr(tuned.observer, k)) == pytest.approx(float(v), rel=1e-4) for k, v in shown)

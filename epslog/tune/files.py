@@ -73,7 +73,8 @@ class TuneReport:
             ]
             if self.held_out_worse:
                 lines.append("  the tuned values do worse on the held-out data than the start: they fit the tuning "
-                             "data, do not use them (no parameter file written)")  # fmt: skip
+                             "data, do not use them" + (" (written all the same: --force)" if self.output is not None
+                                                        else " (no parameter file written)"))  # fmt: skip
             if not r.objective_best < r.objective_start:
                 lines.append(f"  no candidate did better than the start on the tuning data: [{r.table}] is kept as it was")
             lines += [f"  {k:8} {r.start[k]:12.5g} -> {r.best[k]:.5g}" for k in r.best]
@@ -146,6 +147,6 @@ def tune_files(
         current = r.params
     report = TuneReport(bounds=b, search=r, params=current, output=None,
                         corrections={name: c for name, (_, c) in corrected.items()})  # fmt: skip
-    if output is not None and not report.held_out_worse:
+    if output is not None and (not report.held_out_worse or search_settings.force):
         report = replace(report, output=write_text(output, current.to_toml(), inputs=[*paths, *holdout_paths]))
     return report

@@ -45,6 +45,10 @@ class SearchSettings:
     below_bounds : bool
         After ``tune --bounds``, let ``L1`` and ``L2`` go below the measured
         bounds (by default they are kept at or above them).
+    force : bool
+        Write the tuned values even where they do worse on the held-out data
+        than the start (by default such values, fitted to the tuning data
+        only, are not written).
     """
 
     vary: tuple[str, ...] | None = None
@@ -57,6 +61,7 @@ class SearchSettings:
     seed: int = 0
     sigma: float = 0.5
     below_bounds: bool = False
+    force: bool = False
 
     def __post_init__(self) -> None:
         if self.vary is not None:
