@@ -64,6 +64,14 @@ def _library_errors():
         yield
     except EpslogError as exc:
         raise CLIError(str(exc), exc.exit_code) from None
+    except BrokenPipeError:  # the reader of standard output went away: stop writing, quietly, as cat does
+        import os
+        import sys
+
+        from .errors import EXIT_PIPE_CLOSED
+
+        sys.stdout = open(os.devnull, "w")  # noqa: SIM115 - the interpreter's own flush at exit goes here
+        raise click.exceptions.Exit(EXIT_PIPE_CLOSED) from None
 
 
 def _method_help() -> str:
@@ -129,7 +137,8 @@ def cli() -> None:
     Exit codes: 0 success, 1 a --fail-if gate failed, 2 usage error,
     3 the input cannot be processed, 4 an output cannot be written (or is
     one of the files the command reads: refused before any work),
-    130 interrupted by SIGINT (Ctrl-C), 143 by SIGTERM.
+    130 interrupted by SIGINT (Ctrl-C), 143 by SIGTERM, 141 standard
+    output closed by its reader (| head).
 
     Results go to standard output, everything else (notes, warnings,
     errors, the progress line on a terminal) to standard error.

@@ -33,6 +33,9 @@ EXIT_INPUT = 3
 EXIT_OUTPUT = 4
 #: A process stopped by a signal exits 128 + the signal's number, as a shell reports one killed by it.
 EXIT_SIGNAL_BASE = 128
+#: Standard output closed by its reader (``| head``): the code of a process that SIGPIPE ended, as a shell
+#: reports it, and not 1, which says a gate failed.
+EXIT_PIPE_CLOSED = EXIT_SIGNAL_BASE + 13
 
 
 class EpslogError(Exception):

@@ -171,6 +171,21 @@ def test_dash_writes_the_csv_to_stdout_and_nothing_else(tmp_path, canonical_csv)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["est.csv", "log.csv"]
 
 
+def test_a_reader_that_stops_reading_ends_the_command_quietly_with_141(tmp_path):
+    """``estimate -o - | head -1``: once the reader has gone, nothing more is written, no traceback, and the
+    exit code is SIGPIPE's (141), not 1, which says a gate failed."""
+    log = Path(__file__).resolve().parents[1] / "sample_logs" / "paper.parquet"
+    proc = subprocess.Popen([sys.executable, "-m", "epslog", "estimate", str(log), "-o", "-"], cwd=tmp_path,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE)  # fmt: skip
+    assert proc.stdout.readline().startswith(b"time,driver_torque_est")
+    proc.stdout.close()  # as head does after its line
+    with proc.stderr:
+        err = proc.stderr.read().decode()
+    assert proc.wait(timeout=120) == 141
+    assert "Traceback" not in err and "Error" not in err
+    assert list(tmp_path.iterdir()) == []
+
+
 def test_an_unknown_suffix_is_one_error_line_naming_the_formats(tmp_path, canonical_csv):
     res = run("estimate", canonical_csv, "-o", tmp_path / "est.mf3")
     assert res.exit_code == 2
