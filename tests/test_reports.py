@@ -223,7 +223,7 @@ def test_html_input_plots_keep_the_inputs_extremes(tmp_path):
     torque = plots["inputs: y2, the torsion-bar torque, and T_m, the motor torque"]["series"]
     assert [s["label"] for s in torque] == ["y2 torsion-bar torque", "T_m motor torque"]
     assert max(torque[1]["values"]) == pytest.approx(log["motor_torque"][inside].max())
-    k5 = plots["adaptive gain k5 of observer C (from 0)"]
+    k5 = plots["adaptive gain k5 of observer C [rad^(1/2)/s^(3/2)] (from 0)"]
     assert k5["ymin"] == 0.0 and min(k5["series"][0]["values"]) > 0
 
 

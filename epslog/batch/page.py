@@ -75,7 +75,7 @@ _SCRIPT = r"""
       width: Math.max(320, holder.clientWidth), height: spec.height,
       scales: {x: {time: false}, y: spec.ymin == null ? {} :
                {range: (u, lo, hi) => [spec.ymin, hi > spec.ymin ? hi * 1.1 : spec.ymin + 1]}},
-      axes: [{label: "time [s]"}, {label: spec.ylabel, size: 70}],
+      axes: [{label: "time [s]"}, {label: spec.ylabel, size: 70, space: 20}],  // a tick every 20 px or more
       series: series,
       bands: spec.bands || [],
       cursor: {sync: {key: spec.group}, drag: {x: true, y: false}, y: false},  // no horizontal line: the
@@ -210,7 +210,7 @@ _SIGNAL_PLOTS = (
     ("inputs: y1, the steering-wheel velocity", "y1 [rad/s]", (("wheel_velocity", "y1 wheel velocity", "#555"),)),
     ("inputs: y2, the torsion-bar torque, and T_m, the motor torque", "torque [Nm]",
      (("torsion_bar_torque", "y2 torsion-bar torque", "#6a3d9a"), ("motor_torque", "T_m motor torque", "#2a9d8f"))),
-    ("adaptive gain k5 of observer C (from 0)", "k5 [rad^(1/2)/s^(3/2)]", (("kappa5", "k5", "#8c564b"),)),
+    ("adaptive gain k5 of observer C [rad^(1/2)/s^(3/2)] (from 0)", "k5", (("kappa5", "k5", "#8c564b"),)),
 )  # fmt: skip
 
 
@@ -223,7 +223,7 @@ def signal_plots(result, *, group: str, regions: list[list]) -> str:
         if not present:
             continue
         t = result.signals[present[0][0]][0]
-        spec = {"title": title, "ylabel": ylabel, "height": 180, "group": group, "x": _numbers(t, 10),
+        spec = {"title": title, "ylabel": ylabel, "height": 220, "group": group, "x": _numbers(t, 10),
                 "regions": regions, "series": [{"label": label, "color": colour, "width": 1.0,
                                                 "values": _numbers(result.signals[n][1])} for n, label, colour in present]}
         if present[0][0] == "kappa5":
