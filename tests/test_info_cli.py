@@ -97,6 +97,30 @@ def test_info_reports_gaps_and_missing_channels(tmp_path):
     assert "missing required channel 'wheel_velocity'; did you mean 'wheel_velocty'?" in report["problem"]
 
 
+def test_a_missing_input_is_shown_the_signals_in_a_unit_of_its_kind(tmp_path):
+    """A rig's own names say nothing epslog can match, but their units say which could be which: info lists,
+    under each missing input and the rack force, the signals whose unit measures what it measures, those a
+    channel already took left out, whether the file has a time column or not."""
+    units_row = "Zeit;SWA_Speed;TBT;MotTrq;RackForce;SWA;Note\nms;deg/s;Nm;mNm;kN;deg;furlong\n"
+    rows = "".join(f"{i};{i * 0.5};{i * 0.01};{i * 3};{i * 0.2};{i};{i}\n" for i in range(50))
+    path = tmp_path / "rig.csv"
+    path.write_text(units_row + rows)
+    status = {c["channel"]: c for c in json.loads(run("info", path, "--json").stdout)["channels"]}
+    assert status["wheel_velocity"]["candidates"] == [["SWA_Speed", "deg/s"]]
+    assert status["torsion_bar_torque"]["candidates"] == status["motor_torque"]["candidates"] == [
+        ["TBT", "Nm"], ["MotTrq", "mNm"]]  # fmt: skip
+    assert status["rack_force"]["candidates"] == [["RackForce", "kN"]]
+    assert status["steering_angle"]["candidates"] == []  # listed for the inputs and the rack force only
+    text = run("info", path).stdout
+    assert "in a unit of its kind: SWA_Speed [deg/s]" in text
+    # once a map names one, it is no one else's candidate
+    (tmp_path / "map.toml").write_text('[channels]\ntime = { source = "Zeit", unit = "ms" }\n'
+                                       'torsion_bar_torque = "TBT"\n')  # fmt: skip
+    status = {c["channel"]: c for c in json.loads(run("info", path, "--map", tmp_path / "map.toml", "--json").stdout)[
+        "channels"]}  # fmt: skip
+    assert status["torsion_bar_torque"]["found"] and status["motor_torque"]["candidates"] == [["MotTrq", "mNm"]]
+
+
 def test_estimate_with_a_mapping_writes_what_the_library_computes(files, tmp_path, params):
     path, mapping = files["semicolon_csv"]
     out = tmp_path / "est.parquet"

@@ -53,6 +53,11 @@ class ChannelStatus:
         The channel's SI unit.
     note : str
         Why it is missing, or how it was found.
+    candidates : list of (str, str)
+        For a missing channel of :data:`CANDIDATE_CHANNELS`, the file's
+        signals (name, unit) whose unit measures what it measures (``deg/s``
+        for ``wheel_velocity``), those not taken by another channel: what a
+        map might name.
     """
 
     channel: str
@@ -62,6 +67,7 @@ class ChannelStatus:
     unit: str | None
     si_unit: str
     note: str = ""
+    candidates: list[tuple[str, str]] = field(default_factory=list)
 
 
 @dataclass(kw_only=True)
@@ -143,6 +149,9 @@ class LogInfo:
             else:
                 need = "required" if c.required else "optional"
                 out.append(f"  {c.channel:<{width}}  missing ({need})" + (f": {c.note}" if c.note else ""))
+                if c.candidates:
+                    out.append(f"  {'':<{width}}  in a unit of its kind: "
+                               + ", ".join(f"{n} [{u}]" for n, u in c.candidates))  # fmt: skip
         out.append("")
         if self.alignment is not None:
             a = self.alignment
@@ -229,11 +238,37 @@ def _describe_table(path: Path, fmt: str, table: Table, *, problem: str, warning
                                       si_unit=UNITS[name], note=hint if name == "time" else ""))  # fmt: skip
     rows = table.num_rows
     group = GroupInfo(name="table", kind="table", description=f"{rows} rows, no time column", clock=None, fields=fields)
+    note_unit_candidates(channels, [group])
     details = {"rows": rows, "time_column": None, "time_candidates": candidates, **table.details}
     if table.units:
         details["units"] = dict(table.units)
     return LogInfo(path=str(path), format=fmt, details=details, groups=[group], channels=channels,
                    problem=f"{problem}; {hint}", warnings=list(warnings))  # fmt: skip
+
+
+#: The channels whose candidates ``info`` lists when they are missing: the observers' inputs, and the rack
+#: force sensor that ``validate`` compares with.
+CANDIDATE_CHANNELS = (*REQUIRED, "rack_force")
+
+
+def note_unit_candidates(channels: list[ChannelStatus], groups: list[GroupInfo]) -> None:
+    """Give each missing channel the signals whose unit measures what it measures (see
+    :attr:`ChannelStatus.candidates`): a file of the rig's own names says its units, not which is which."""
+    from ..units import CHANNEL_DIMENSIONS, UnitError, parse_unit
+
+    taken = {c.source for c in channels if c.found}
+    kinds: dict[str, list[tuple[str, str]]] = {}
+    for g in groups:
+        for f in g.fields:
+            if not f.unit or not f.numeric or f.name in taken:
+                continue
+            try:
+                kinds.setdefault(parse_unit(f.unit).dimension, []).append((f.name, f.unit))
+            except UnitError:
+                continue  # a unit epslog does not know measures nothing it reads
+    for c in channels:
+        if not c.found and c.channel in CANDIDATE_CHANNELS:
+            c.candidates = list(dict.fromkeys(kinds.get(CHANNEL_DIMENSIONS[c.channel], [])))
 
 
 def _facts_lines(facts: dict[str, ChannelFacts]) -> list[str]:
@@ -314,6 +349,7 @@ def describe_file(path: str | Path, options: ReadOptions | None = None, **overri
         groups = src.groups(gap_factor)
         channels = _channel_status(src, cmap)
         _note_empty_cells(channels, groups)
+        note_unit_candidates(channels, groups)
         alignment, problem, facts = None, None, {}
         try:
             log = log_from_source(src, options, notes=notes)
