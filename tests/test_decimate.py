@@ -121,25 +121,34 @@ def test_the_html_error_plots_span_the_tables_max_abs_on_a_long_log(long_batch):
 
 @settings(max_examples=40, deadline=None)
 @given(n=st.integers(20, 5000), block=st.integers(1, 700), width=st.integers(1, 5), points=st.integers(10, 400),
-       seed=st.integers(0, 2**32 - 1))
-def test_bucket_extremes_keep_what_min_max_buckets_keep(n, block, width, points, seed):
-    """The validation's fast decimation (argmin/argmax per bucket, fed block by block) keeps exactly the
-    samples of the general min/max-per-bucket one, for any number of series."""
+       nans=st.integers(0, 3), seed=st.integers(0, 2**32 - 1))
+def test_block_by_block_keeps_each_buckets_first_extremes(n, block, width, points, nans, seed):
+    """Fed block by block (the validation's traces, a long recording's overview), the kept samples are, per
+    bucket and series, the first smallest and the first largest value with NaN passed over (plain numpy over
+    the whole signal), the first and last samples, and nothing else; every series at each."""
     from epslog.validation.accumulate import BucketExtremes
 
     rng = np.random.default_rng(seed)
     t = np.cumsum(rng.uniform(0.5, 1.5, n))
-    v = rng.standard_normal((n, width)).round(1)  # ties: the first is kept by both
-    fast = BucketExtremes(n, points, width)
+    v = rng.standard_normal((n, width)).round(1)  # ties: the first is kept
+    for _ in range(nans):  # a stretch of NaN in one series, a bucket NaN throughout among them
+        a = int(rng.integers(0, n))
+        v[a : a + int(rng.integers(1, n // 4 + 2)), int(rng.integers(0, width))] = np.nan
+    acc = BucketExtremes(n, points, width)
     for a in range(0, n, block):
-        fast.add(t[a : a + block], tuple(v[a : a + block, j] for j in range(width)))
-    time, rows = fast.result()
+        acc.add(t[a : a + block], tuple(v[a : a + block, j] for j in range(width)))
+    time, rows = acc.result()
     if n <= points:
         np.testing.assert_array_equal(time, t)
         np.testing.assert_array_equal(rows, v)
         return
-    ref = MinMaxBuckets(n, buckets=buckets_for(points, width), width=width)
-    ref.add(0, t, v)
-    d = ref.result()
-    np.testing.assert_array_equal(time, d.time)
-    np.testing.assert_array_equal(rows, d.values)
+    size = -(-n // buckets_for(max(points, 10), width))
+    want = {0, n - 1}
+    for k in range(0, n, size):
+        for j in range(width):
+            part = v[k : k + size, j]
+            if np.isfinite(part).any():
+                want |= {k + int(np.nanargmin(part)), k + int(np.nanargmax(part))}
+    index = np.array(sorted(want))
+    np.testing.assert_array_equal(time, t[index])
+    np.testing.assert_array_equal(rows, v[index])

@@ -92,29 +92,89 @@ class MinMaxBuckets:
         """Take the samples ``start .. start + len(time) - 1``: ``time`` (b,), ``values`` (b, width)."""
         t = np.asarray(time, dtype=np.float64)
         v = np.asarray(values, dtype=np.float64).reshape(t.size, self.width)
-        if t.size == 0:
+        self.add_columns(start, t, [v[:, j] for j in range(self.width)])
+
+    def add_columns(self, start: int, time: np.ndarray, columns: Sequence[np.ndarray]) -> None:
+        """:meth:`add` with the series as ``width`` arrays of shape (b,), not stacked into one.
+
+        Each series goes through the buckets whole in the block with one
+        ``argmin`` and one ``argmax`` over a (buckets, size) view, and the
+        one or two it shares with its neighbours by a comparison with what
+        they hold; a series with a NaN in the block (which ``argmin``
+        returns) takes the NaN-aware path instead.
+        """
+        t = np.asarray(time, dtype=np.float64)
+        cols = [np.asarray(c, dtype=np.float64) for c in columns]
+        m = t.size
+        if m == 0:
             return
-        for i in (0, t.size - 1):
+        for i in (0, m - 1):
             if start + i in (0, self.n - 1):
-                self._ends[start + i] = (float(t[i]), v[i].copy())
+                self._ends[start + i] = (float(t[i]), np.array([c[i] for c in cols]))
+        size = self.size
+        k0, k1 = start // size, (start + m - 1) // size
+        first = k0 if start % size == 0 else k0 + 1  # the buckets whole in this block: first .. last
+        last = k1 if (start + m) % size == 0 or start + m == self.n else k1 - 1
+        inner = range(first, max(last + 1, first))
+        edges = [k for k in sorted({k0, k1}) if k not in inner]
+        for j, col in enumerate(cols):
+            picks = [(k, *self._pick(col, max(k * size - start, 0), min((k + 1) * size - start, m))) for k in edges]
+            whole = self._pick_inner(col, inner, inner.start * size - start, m) if len(inner) else None
+            if any(np.isnan(col[i]) for _, lo, hi in picks for i in (lo, hi)) or (
+                    whole is not None and np.isnan(col[whole]).any()):  # fmt: skip
+                self._add_with_nan(start, t, cols, j)
+                continue
+            for k, *at in picks:
+                for side, i in enumerate(at):
+                    if self._index[side, k, j] < 0 or (col[i] < self._best[side, k, j] if side == 0
+                                                        else col[i] > self._best[side, k, j]):  # fmt: skip
+                        self._keep(side, np.array([k]), j, np.array([i]), start, t, cols)
+            if whole is not None:
+                ks = np.arange(inner.start, inner.stop)
+                for side in (0, 1):
+                    self._keep(side, ks, j, whole[side], start, t, cols)
+
+    @staticmethod
+    def _pick(col: np.ndarray, lo: int, hi: int) -> tuple[int, int]:
+        """The first smallest and the first largest sample of ``col[lo:hi]``, as indices into ``col``."""
+        part = col[lo:hi]
+        return lo + int(np.argmin(part)), lo + int(np.argmax(part))
+
+    def _pick_inner(self, col: np.ndarray, ks: range, lo: int, m: int) -> np.ndarray:
+        """The first smallest and largest sample of each bucket of ``ks`` (whole in the block, from ``lo``),
+        shape (2, len(ks)), as indices into ``col``."""
+        size, count = self.size, len(ks)
+        if lo + count * size <= m:
+            part = col[lo : lo + count * size].reshape(count, size)
+            base = lo + np.arange(count) * size
+            return np.stack([base + np.argmin(part, axis=1), base + np.argmax(part, axis=1)])
+        # the last bucket is the signal's short one
+        return np.array([self._pick(col, lo + q * size, min(lo + (q + 1) * size, m)) for q in range(count)]).T
+
+    def _keep(self, side: int, ks: np.ndarray, j: int, at: np.ndarray, start: int, t: np.ndarray, cols) -> None:
+        """Series ``j``'s extreme (``side`` 0 the smallest, 1 the largest) of the buckets ``ks`` is at the
+        block's samples ``at``: keep them, with every series there."""
+        self._best[side, ks, j] = cols[j][at]
+        self._index[side, ks, j] = start + at
+        self._time[side, ks, j] = t[at]
+        self._rows[side, ks, j] = np.column_stack([c[at] for c in cols])
+
+    def _add_with_nan(self, start: int, t: np.ndarray, cols, j: int) -> None:
+        """Series ``j`` of a block where it has a NaN: its extremes over the other samples (a bucket NaN
+        throughout keeps none)."""
         ids = (start + np.arange(t.size)) // self.size
         seg = np.flatnonzero(np.r_[True, ids[1:] != ids[:-1]])  # first sample of each bucket in the block
         seg_of = np.repeat(np.arange(seg.size), np.diff(np.r_[seg, t.size]))
-        for j in range(self.width):
-            col = v[:, j]
-            for side, reduce, better in ((0, np.fmin, np.less), (1, np.fmax, np.greater)):
-                ext = reduce.reduceat(col, seg)
-                hit = np.flatnonzero(col == ext[seg_of])  # NaN never equals: an all-NaN bucket has no hit
-                if hit.size == 0:
-                    continue
-                first = hit[np.r_[True, seg_of[hit[1:]] != seg_of[hit[:-1]]]]
-                k = ids[first]
-                take = better(col[first], self._best[side, k, j])
-                first, k = first[take], k[take]
-                self._best[side, k, j] = col[first]
-                self._index[side, k, j] = start + first
-                self._time[side, k, j] = t[first]
-                self._rows[side, k, j] = v[first]
+        col = cols[j]
+        for side, reduce, better in ((0, np.fmin, np.less), (1, np.fmax, np.greater)):
+            ext = reduce.reduceat(col, seg)
+            hit = np.flatnonzero(col == ext[seg_of])  # NaN never equals: an all-NaN bucket has no hit
+            if hit.size == 0:
+                continue
+            first = hit[np.r_[True, seg_of[hit[1:]] != seg_of[hit[:-1]]]]
+            k = ids[first]
+            take = better(col[first], self._best[side, k, j])
+            self._keep(side, k[take], j, first[take], start, t, cols)
 
     def result(self) -> Decimated:
         """The kept samples, in time order (each once)."""
@@ -142,5 +202,5 @@ def decimate(time: np.ndarray, series: Sequence[np.ndarray], *, max_points: int,
     acc = MinMaxBuckets(n, buckets=buckets_for(max_points, width), width=width)
     for a in range(0, n, block):
         b = min(a + block, n)
-        acc.add(a, t[a:b], np.column_stack([np.asarray(s[a:b], dtype=np.float64) for s in series]))
+        acc.add_columns(a, t[a:b], [s[a:b] for s in series])
     return acc.result()

@@ -546,7 +546,7 @@ class Overview:
         acc = MinMaxBuckets(self.samples, buckets=self.buckets, width=len(group.series))
         for a in range(0, self.samples, 1 << 20):
             b = min(a + (1 << 20), self.samples)
-            acc.add(a, time[a:b], np.column_stack([s.values[a:b] for s in group.series]))
+            acc.add_columns(a, time[a:b], [s.values[a:b] for s in group.series])
         kept = acc.result()
         series = tuple(Series(name=s.name, role=s.role, values=kept.values[:, j]) for j, s in enumerate(group.series))
         return Group(path=group.path, title=group.title, series=series), ns[kept.index]

@@ -61,81 +61,27 @@ class BandsNeeded(Exception):
 
 class BucketExtremes:
     """``width`` series of the window, every sample or decimated as :meth:`Trace.decimated
-    <epslog.validation.result.Trace.decimated>` does.
-
-    The samples :class:`~epslog.outputs.decimate.MinMaxBuckets` keeps (each
-    bucket's first smallest and first largest value of each series, and the
-    window's first and last samples), found a block at a time by one
-    ``argmin`` and one ``argmax`` per series and bucket of the block rather
-    than by its general bookkeeping, which took a fifth of a validation.
-    ``max_points`` ``None`` keeps every sample.
+    <epslog.validation.result.Trace.decimated>` does (:class:`~epslog.outputs.decimate.MinMaxBuckets`, fed
+    the series as they come, block by block).  ``max_points`` ``None`` keeps every sample.
     """
 
     def __init__(self, n: int, max_points: int | None, width: int):
-        from ..outputs.decimate import buckets_for
+        from ..outputs.decimate import MinMaxBuckets, buckets_for
 
         self.n, self.width = n, width
         self.whole: list[tuple[np.ndarray, ...]] | None = [] if max_points is None or n <= max_points else None
         points = max_points if max_points is not None else n
-        self.size = max(1, -(-n // buckets_for(max(points, 10), width)))  # samples per bucket
-        count = -(-n // self.size) if self.whole is None else 0
-        self.best = np.empty((count, width, 2))  # bucket x series x (min, max)
-        self.row = np.empty((count, width, 2, width))  # every series at that sample
-        self.time = np.empty((count, width, 2))
-        self.index = np.full((count, width, 2), -1, dtype=np.int64)
-        self.ends: dict[int, tuple[float, np.ndarray]] = {}
+        self.buckets = None if self.whole is not None else MinMaxBuckets(
+            n, buckets=buckets_for(max(points, 10), width), width=width)  # fmt: skip
         self.fed = 0
 
     def add(self, t: np.ndarray, series: tuple[np.ndarray, ...]) -> None:
         """Feed the window's samples that follow: their times and the ``width`` series, each shape (m,)."""
-        m, a = t.size, self.fed
-        self.fed += m
         if self.whole is not None:
             self.whole.append((t, *series))
-            return
-        for i in (0, m - 1):
-            if a + i in (0, self.n - 1):
-                self.ends[a + i] = (float(t[i]), np.array([x[i] for x in series]))
-        size = self.size
-        k0, k1 = a // size, (a + m - 1) // size
-        first = k0 if a % size == 0 else k0 + 1  # the buckets whole in this block: first .. last
-        last = k1 if (a + m) % size == 0 or a + m == self.n else k1 - 1
-        inner = range(first, max(last + 1, first))
-        for k in sorted({k0, k1}):
-            if k not in inner:
-                self._bucket(k, a, t, series, max(k * size - a, 0), min((k + 1) * size - a, m))
-        if len(inner):
-            lo, hi = inner.start * size - a, min(inner.stop * size - a, m)
-            self._buckets(inner, a, t, series, lo, hi)
-
-    def _bucket(self, k: int, a: int, t, series, lo: int, hi: int) -> None:
-        """One bucket's extremes over the samples ``lo:hi`` of the block, against those it holds already."""
-        for j, x in enumerate(series):
-            for side, pick in enumerate((np.argmin, np.argmax)):
-                i = lo + int(pick(x[lo:hi]))
-                v = x[i]
-                if self.index[k, j, side] < 0 or (v < self.best[k, j, side] if side == 0 else
-                                                  v > self.best[k, j, side]):  # fmt: skip
-                    self.best[k, j, side], self.index[k, j, side], self.time[k, j, side] = v, a + i, t[i]
-                    self.row[k, j, side] = [y[i] for y in series]
-
-    def _buckets(self, ks: range, a: int, t, series, lo: int, hi: int) -> None:
-        """The extremes of the buckets ``ks``, every sample of each in this block (``lo:hi``), at once."""
-        size, count = self.size, len(ks)
-        full = count * size
-        for j, x in enumerate(series):
-            part = x[lo : lo + full].reshape(count, size) if lo + full <= hi else None
-            for side, pick in enumerate((np.argmin, np.argmax)):
-                if part is None:  # the last bucket is short (the window's end)
-                    at = np.array([lo + (k - ks.start) * size + int(pick(x[lo + (k - ks.start) * size :
-                                   min(lo + (k - ks.start + 1) * size, hi)])) for k in ks])  # fmt: skip
-                else:
-                    at = lo + np.arange(count) * size + pick(part, axis=1)
-                sel = slice(ks.start, ks.stop)
-                self.best[sel, j, side] = x[at]
-                self.index[sel, j, side] = a + at
-                self.time[sel, j, side] = t[at]
-                self.row[sel, j, side] = np.column_stack([y[at] for y in series])
+        else:
+            self.buckets.add_columns(self.fed, t, series)
+        self.fed += t.size
 
     def result(self) -> tuple[np.ndarray, np.ndarray]:
         """``(time, values)`` of the kept samples in time order: shapes (k,) and (k, width)."""
@@ -144,13 +90,8 @@ class BucketExtremes:
                 return np.empty(0), np.empty((0, self.width))
             parts = [np.concatenate([part[i] for part in self.whole]) for i in range(self.width + 1)]
             return parts[0], np.column_stack(parts[1:])
-        ok = self.index >= 0
-        index = np.concatenate([self.index[ok], np.fromiter(self.ends, dtype=np.int64, count=len(self.ends))])
-        time = np.concatenate([self.time[ok], [v[0] for v in self.ends.values()]])
-        rows = np.concatenate([self.row[ok].reshape(-1, self.width),
-                               np.array([v[1] for v in self.ends.values()]).reshape(-1, self.width)])  # fmt: skip
-        index, first = np.unique(index, return_index=True)
-        return time[first], rows[first]
+        kept = self.buckets.result()
+        return kept.time, kept.values
 
 
 class TraceSamples(BucketExtremes):
