@@ -254,16 +254,16 @@ def _check_plant(log: Log, params: Params) -> None:
 
 def _clocks(log: Log, method: str) -> str | None:
     """How ``method`` took inputs that came on clocks of their own, in one line (or ``None``): those ``log``
-    recorded, or, for a method that takes each sample at its own instant, those the file resampled."""
-    from ..observers.clocks import clock_note, recorded_inputs
+    recorded, or, for a method that takes each sample at its own instant, those the file resampled (as well)."""
+    from ..observers.clocks import clock_note
 
     own_clocks = get_method(method).own_clocks
-    if recorded_inputs(log.recorded) or not own_clocks:
+    if not own_clocks:
         return clock_note(log.time, log.recorded, method=method, own_clocks=own_clocks)
     from ..observers.kalman_events import input_samples
 
     samples, how = input_samples(log.time, log["wheel_velocity"], log["torsion_bar_torque"], log["motor_torque"],
-                                 restarts=log.restarts)  # fmt: skip
+                                 log.recorded, restarts=log.restarts)  # fmt: skip
     return clock_note(log.time, samples, method=method, own_clocks=True, resampled=how == "resampled")
 
 

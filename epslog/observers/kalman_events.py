@@ -773,13 +773,39 @@ def clock_noise(time, wheel_velocity, torsion_bar_torque, motor_torque, params: 
 def input_samples(time, wheel_velocity, torsion_bar_torque, motor_torque, recorded=None, restarts=()):
     """``(samples, how)``: the inputs' own samples and where they came from, ``"recorded"`` (the log's
     :attr:`~epslog.log.Log.recorded`), ``"resampled"`` (rebuilt from the file's rasters) or ``None`` (a log on
-    one clock: no samples)."""
+    one clock: no samples).
+
+    A file that resampled its inputs onto one raster keeps its raster where
+    a delay moved an input's time stamps (the reader then records that input
+    on a clock of its own, as fine as the log's): the samples of every input
+    are rebuilt from the values on the file's raster, the moved input's from
+    its own time stamps, whatever the delay did to them.  Left as they are,
+    the others would be the export's interpolated values, each mixing in the
+    message after it.
+    """
     from .clocks import recorded_inputs
-    from .rasters import resampled_inputs
+    from .rasters import rebuilt_samples, resampled_inputs
 
     own = recorded_inputs(recorded)
-    if own:
-        return own, "recorded"
     t = np.ascontiguousarray(time, dtype=np.float64)
-    found = resampled_inputs(t, wheel_velocity, torsion_bar_torque, motor_torque, restarts)
-    return (found, "resampled") if found else ({}, None)
+    if not own:
+        found = resampled_inputs(t, wheel_velocity, torsion_bar_torque, motor_torque, restarts)
+        return (found, "resampled") if found else ({}, None)
+    step = float(median(np.diff(t))) if t.size > 1 else math.nan
+    fine = {k: v for k, v in own.items() if v[0].size > 1 and float(median(np.diff(v[0]))) <= (1 + STEP_TOLERANCE) * step}
+    if not fine:
+        return own, "recorded"
+    values = dict(zip(INPUTS, (wheel_velocity, torsion_bar_torque, motor_torque)))
+    found = {}
+    for name in INPUTS:
+        if name in own and name not in fine:
+            continue
+        tk, vk = own[name] if name in own else (t, values[name])
+        tk = np.ascontiguousarray(tk, dtype=np.float64)
+        cuts = np.searchsorted(tk, t[np.asarray(restarts, dtype=np.int64)]) if len(restarts) else ()
+        rebuilt = rebuilt_samples(tk, np.ascontiguousarray(vk, dtype=np.float64), restarts=cuts)
+        if rebuilt is not None:
+            found[name] = rebuilt
+    if not found:
+        return own, "recorded"
+    return {**own, **found}, "resampled"

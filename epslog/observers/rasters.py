@@ -98,7 +98,7 @@ def rebuilt_samples(time: np.ndarray, values: np.ndarray, *, restarts: Sequence[
         if period is None:
             continue
         t_k, v_k = _held_knots(time, values, knots) if hold else _linear_knots(time, values, knots, kinked)
-        t_s, v_s = _filled(t_k, v_k, knots, period, restarts, hold=hold)
+        t_s, v_s = _filled(time, values, t_k, v_k, knots, period, restarts, hold=hold)
         again = _resample(time, t_s, v_s, hold=hold)
         inside = (time >= t_s[0]) & (time <= t_s[-1])
         if np.mean(np.abs(again[inside] - values[inside]) <= 1e3 * tol) >= REBUILT_FRACTION:
@@ -177,18 +177,31 @@ def _linear_knots(time, values, clusters, kinked):
     return t_k, v_k
 
 
-def _filled(t_k, v_k, knots, period, restarts, *, hold: bool):
-    """The knots with the samples of the periods between them that showed none (up to :data:`MAX_FILL`), never
-    across a restart."""
+def _filled(time, values, t_k, v_k, knots, period, restarts, *, hold: bool):
+    """The knots with the samples of the periods between them that showed none, never across a restart.
+
+    Up to :data:`MAX_FILL` of them in a row (a longer stretch may be a
+    message lost, the export's line drawn across); where a linear export's
+    values stay constant over the stretch, any number (a quantised channel
+    that sat on one level: its messages repeated the value, and a line
+    drawn across a lost message on a channel that moves is not flat).  On
+    the same terms, the samples before the first knot and after the last,
+    back to the start of the segment and on to its end.
+    """
+    r = np.asarray(sorted(restarts), dtype=np.int64)
     gaps = np.diff(knots)
     missing = np.rint(gaps / period).astype(np.int64) - 1
-    r = np.asarray(sorted(restarts), dtype=np.int64)
     across = np.searchsorted(r, knots[1:], side="right") > np.searchsorted(r, knots[:-1], side="right")
-    missing[(missing > MAX_FILL) | across] = 0
+    flat = np.zeros(missing.size, dtype=bool)
+    if not hold:
+        long = np.flatnonzero(missing > MAX_FILL)
+        flat[long] = [_constant(values[knots[j] + 2 : knots[j + 1] + 2]) for j in long]
+    missing[((missing > MAX_FILL) & ~flat) | across] = 0
     missing = np.maximum(missing, 0)
-    if not np.any(missing):
+    lead, trail = _edges(time, values, t_k, knots, period, r, hold=hold)
+    if not np.any(missing) and lead.size == 0 and trail.size == 0:
         return t_k, v_k
-    t_out, v_out = [t_k[:1]], [v_k[:1]]
+    t_out, v_out = [lead, t_k[:1]], [_values_at(time, values, lead, hold=hold), v_k[:1]]
     for j in range(t_k.size - 1):
         m = int(missing[j])
         if m:
@@ -197,7 +210,43 @@ def _filled(t_k, v_k, knots, period, restarts, *, hold: bool):
             v_out.append(np.full(m, v_k[j]) if hold else v_k[j] + frac * (v_k[j + 1] - v_k[j]))
         t_out.append(t_k[j + 1 : j + 2])
         v_out.append(v_k[j + 1 : j + 2])
+    t_out.append(trail)
+    v_out.append(_values_at(time, values, trail, hold=hold))
     return np.concatenate(t_out), np.concatenate(v_out)
+
+
+def _constant(part: np.ndarray) -> bool:
+    """Whether the values ``part`` are all one (and there are some)."""
+    return bool(part.size > 0 and np.all(part == part[0]))
+
+
+def _edges(time, values, t_k, knots, period, restarts, *, hold: bool):
+    """The raster's instants before the first knot and after the last, within their segments: up to
+    :data:`MAX_FILL` of them, every one where a linear export's values stay constant there."""
+    n = time.shape[0]
+    step = period * float(np.median(np.diff(time)))
+    before, after = restarts[restarts <= knots[0]], restarts[restarts > knots[-1]]
+    lo, hi = (int(before[-1]) if before.size else 0), (int(after[0]) if after.size else n)
+    # the file's values on the line (or level) before the first knot and after the last
+    head = values[lo : knots[0]] if hold else values[lo : knots[0] + 2]
+    tail = values[knots[-1] : hi] if hold else values[knots[-1] + 2 : hi]
+    out = []
+    for part, span, sign in ((head, t_k[0] - time[lo], -1.0), (tail, time[hi - 1] - t_k[-1], 1.0)):
+        count = max(int(np.floor(span / step + 1e-6)), 0)
+        if hold or not _constant(part):
+            count = min(count, MAX_FILL)
+        j = np.arange(count, 0, -1) if sign < 0 else np.arange(1, count + 1)
+        out.append((t_k[0] if sign < 0 else t_k[-1]) + sign * j * step)
+    return out[0], out[1]
+
+
+def _values_at(time, values, t, *, hold: bool):
+    """The file's values at the instants ``t`` of samples it resampled: on its line, or the one held from them."""
+    if t.size == 0:
+        return np.zeros(0)
+    if hold:
+        return values[np.minimum(np.searchsorted(time, t, side="left"), time.shape[0] - 1)]
+    return np.interp(t, time, values)
 
 
 def _resample(time, t_s, v_s, *, hold: bool):
