@@ -358,6 +358,58 @@ def test_resampled_export_within_twice_the_can_recording(params, can, hold):
     assert got[0] <= 2 * own[0] and got[1] <= 2 * own[1], (got, own)
 
 
+def test_a_linear_export_is_rebuilt_where_it_sat_on_one_level():
+    # 10 ms messages of a quantised channel that sits on one level for its first 1.5 s and for 1.2 s in the middle
+    # (120 messages in a row that repeat the value): a linear export is flat there, with no kink to find
+    t_s = 0.004 + 0.01 * np.arange(600)
+    still = (t_s < 1.5) | (np.abs(t_s - 3.5) < 0.6)
+    v_s = quantised(np.where(still, 0.0, 0.3 * np.sin(2 * np.pi * 0.7 * t_s)), 0.01)
+    t = 1e-3 * np.arange(4, 5995)
+    from epslog.observers.rasters import rebuilt_samples
+
+    got = rebuilt_samples(t, np.interp(t, t_s, v_s))
+    assert got is not None
+    # every message, the repeated ones too: the filter measures the wheel at rest as it measures it moving
+    assert got[0].size == t_s.size
+    np.testing.assert_allclose(got[0], t_s, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(got[1], v_s, rtol=0, atol=1e-12)
+
+
+def test_an_export_read_with_the_motor_torques_delay_is_rebuilt_whole(params, can):
+    """The linear export of the CAN recording, read with its motor torque's delay declared: the reader moves that
+    channel's stamps back by the delay, so it comes on a 1 ms clock of its own, and the other two are the
+    export's values on the log's raster.  Every input's samples are rebuilt, and the filter does as well as on the
+    recording itself."""
+    late = 0.01
+    export = exported(can, hold=False)
+    t_m, v_m = can.recorded["motor_torque"]
+    raster = export.time[export.time >= t_m[0] + late - 1e-9]
+    file_tm = np.interp(raster, t_m + late, v_m)  # the export of the stamps the logger saw, a cycle late
+    moved = (raster - late, file_tm)
+    time = raster[raster <= raster[-1] - late + 1e-9]
+    channels = {k: np.interp(time, export.time, v) for k, v in export.channels.items()}
+    channels["motor_torque"] = np.interp(time, *moved)
+    log = Log(time=time, channels=channels, source="export.mcap", recorded={"motor_torque": moved})
+    samples, how = KE.input_samples(log.time, *(log[k] for k in INPUTS), log.recorded, log.restarts)
+    assert how == "resampled" and set(samples) == set(INPUTS)
+    for name, (t, v) in samples.items():  # the recording's own samples, rebuilt
+        t_own, v_own = can.recorded[name]
+        j = np.clip(np.searchsorted(t_own, t), 1, t_own.size - 1)
+        j = np.where(np.abs(t_own[j - 1] - t) < np.abs(t_own[j] - t), j - 1, j)
+        assert np.max(np.abs(t_own[j] - t)) <= 0.1e-3, name  # the jitter of the file's instants
+        assert t.size >= t_own[(t_own >= t[0]) & (t_own <= t[-1])].size - 2, name  # every message
+        np.testing.assert_allclose(v, np.interp(t, t_own, v_own), rtol=0, atol=1e-6 * np.max(np.abs(v_own)))
+    span = (can.time >= time[0]) & (can.time <= time[-1])
+    own = estimate(can, params, method="kalman")
+    got = estimate(log, params, method="kalman")
+    late_ = log.time >= log.time[0] + 1.0
+    for q, truth in (("driver_torque", "driver_torque"), ("rack_force", "rack_force_true")):
+        ref = log[truth][late_]
+        e_got = np.sqrt(np.mean((getattr(got, q)[late_] - ref) ** 2))
+        e_own = np.sqrt(np.mean((getattr(own, q)[span][late_] - ref) ** 2))
+        assert e_got <= 1.05 * e_own, (q, e_got, e_own)
+
+
 def test_a_log_sampled_at_its_own_rate_is_not_taken_as_resampled(sim, short_log):
     for log in (sim, short_log, angle_velocity(sim)):
         assert resampled_inputs(log.time, *(log[k] for k in INPUTS)) == {}

@@ -46,6 +46,8 @@ FLAT_FRACTION = 0.5
 RASTER_FRACTION = 0.9
 #: Fewest changes (or kinks) a raster is found from.
 MIN_KNOTS = 20
+#: How far from a whole number of periods (in steps of the file) a spacing of knots may be, for periods under 8.
+KNOT_SLACK = 0.25
 #: Most periods without a change (or kink) filled with samples: a longer stretch may be a message lost (the
 #: export drew its line across), and is left as it is.
 MAX_FILL = 50
@@ -94,11 +96,13 @@ def rebuilt_samples(time: np.ndarray, values: np.ndarray, *, restarts: Sequence[
         hold = kind == "hold"
         kinked = None if hold else _kinked(time, values)
         knots = np.flatnonzero(np.diff(values) != 0.0) + 1 if hold else _kink_clusters(kinked)
-        period = _raster(knots)
-        if period is None:
+        if knots.size < MIN_KNOTS:
             continue
         t_k, v_k = _held_knots(time, values, knots) if hold else _linear_knots(time, values, knots, kinked)
-        t_s, v_s = _filled(time, values, t_k, v_k, knots, period, restarts, hold=hold)
+        period = _raster((t_k - time[0]) / float(np.median(np.diff(time))))
+        if period is None:
+            continue
+        t_s, v_s = _filled(time, values, t_k, v_k, knots, period, restarts, hold=hold, tol=1e3 * tol)
         again = _resample(time, t_s, v_s, hold=hold)
         inside = (time >= t_s[0]) & (time <= t_s[-1])
         if np.mean(np.abs(again[inside] - values[inside]) <= 1e3 * tol) >= REBUILT_FRACTION:
@@ -126,21 +130,26 @@ def _kink_clusters(kinked: np.ndarray) -> np.ndarray:
     return kink[starts]
 
 
-def _raster(knots: np.ndarray) -> int | None:
-    """The period (in steps of the file) that the spacings of ``knots`` keep to, or ``None``.
+def _raster(positions: np.ndarray) -> int | None:
+    """The period (in steps of the file) that the spacings of the knots at ``positions`` keep to, or ``None``.
 
+    ``positions``: the knots' instants in steps of the file from its start
+    (a kink between two instants of the file is between two whole numbers).
     The longest period of which :data:`RASTER_FRACTION` of the spacings are
     whole multiples (within one step, for periods of 8 steps or more: the
-    jitter of a sample's instant), tried from the shortest common spacing
-    down: a quantised channel repeats its value often, so that most
-    spacings span several periods.
+    jitter of a sample's instant; within :data:`KNOT_SLACK` for shorter
+    ones), tried from the shortest common spacing down: a quantised channel
+    repeats its value often, so that most spacings span several periods.
+    Positions rather than the indices of the file's instants: a sample that
+    comes close to an instant of a jittered file falls on either side of
+    it, and its index moves by one where its instant moves by microseconds.
     """
-    if knots.size < MIN_KNOTS:
+    if positions.size < MIN_KNOTS:
         return None
-    gaps = np.diff(knots)
-    longest = int(np.quantile(gaps, 0.05))
+    gaps = np.diff(positions)
+    longest = int(np.rint(np.quantile(gaps, 0.05)))
     for period in range(longest, MIN_PERIOD - 1, -1):
-        slack = 1 if period >= 8 else 0
+        slack = 1 if period >= 8 else KNOT_SLACK
         off = np.abs(gaps - period * np.maximum(np.round(gaps / period), 1))
         if np.mean(off <= slack) >= RASTER_FRACTION:
             return period
@@ -177,7 +186,7 @@ def _linear_knots(time, values, clusters, kinked):
     return t_k, v_k
 
 
-def _filled(time, values, t_k, v_k, knots, period, restarts, *, hold: bool):
+def _filled(time, values, t_k, v_k, knots, period, restarts, *, hold: bool, tol: float):
     """The knots with the samples of the periods between them that showed none, never across a restart.
 
     Up to :data:`MAX_FILL` of them in a row (a longer stretch may be a
@@ -186,7 +195,8 @@ def _filled(time, values, t_k, v_k, knots, period, restarts, *, hold: bool):
     that sat on one level: its messages repeated the value, and a line
     drawn across a lost message on a channel that moves is not flat).  On
     the same terms, the samples before the first knot and after the last,
-    back to the start of the segment and on to its end.
+    back to the start of the segment and on to its end.  Constant: within
+    ``tol`` (the rounding of the file's times and values).
     """
     r = np.asarray(sorted(restarts), dtype=np.int64)
     gaps = np.diff(knots)
@@ -195,10 +205,10 @@ def _filled(time, values, t_k, v_k, knots, period, restarts, *, hold: bool):
     flat = np.zeros(missing.size, dtype=bool)
     if not hold:
         long = np.flatnonzero(missing > MAX_FILL)
-        flat[long] = [_constant(values[knots[j] + 2 : knots[j + 1] + 2]) for j in long]
+        flat[long] = [_constant(values[knots[j] + 2 : knots[j + 1] + 2], tol) for j in long]
     missing[((missing > MAX_FILL) & ~flat) | across] = 0
     missing = np.maximum(missing, 0)
-    lead, trail = _edges(time, values, t_k, knots, period, r, hold=hold)
+    lead, trail = _edges(time, values, t_k, knots, period, r, hold=hold, tol=tol)
     if not np.any(missing) and lead.size == 0 and trail.size == 0:
         return t_k, v_k
     t_out, v_out = [lead, t_k[:1]], [_values_at(time, values, lead, hold=hold), v_k[:1]]
@@ -215,12 +225,12 @@ def _filled(time, values, t_k, v_k, knots, period, restarts, *, hold: bool):
     return np.concatenate(t_out), np.concatenate(v_out)
 
 
-def _constant(part: np.ndarray) -> bool:
-    """Whether the values ``part`` are all one (and there are some)."""
-    return bool(part.size > 0 and np.all(part == part[0]))
+def _constant(part: np.ndarray, tol: float) -> bool:
+    """Whether the values ``part`` are all one within ``tol`` (and there are some)."""
+    return bool(part.size > 0 and float(np.max(part) - np.min(part)) <= tol)
 
 
-def _edges(time, values, t_k, knots, period, restarts, *, hold: bool):
+def _edges(time, values, t_k, knots, period, restarts, *, hold: bool, tol: float):
     """The raster's instants before the first knot and after the last, within their segments: up to
     :data:`MAX_FILL` of them, every one where a linear export's values stay constant there."""
     n = time.shape[0]
@@ -233,7 +243,7 @@ def _edges(time, values, t_k, knots, period, restarts, *, hold: bool):
     out = []
     for part, span, sign in ((head, t_k[0] - time[lo], -1.0), (tail, time[hi - 1] - t_k[-1], 1.0)):
         count = max(int(np.floor(span / step + 1e-6)), 0)
-        if hold or not _constant(part):
+        if hold or not _constant(part, tol):
             count = min(count, MAX_FILL)
         j = np.arange(count, 0, -1) if sign < 0 else np.arange(1, count + 1)
         out.append((t_k[0] if sign < 0 else t_k[-1]) + sign * j * step)
