@@ -410,6 +410,19 @@ def test_an_export_read_with_the_motor_torques_delay_is_rebuilt_whole(params, ca
         assert e_got <= 1.05 * e_own, (q, e_got, e_own)
 
 
+def test_a_sample_at_an_output_instant_is_in_its_estimate_whatever_the_rounding(params, can):
+    # the same log with every instant of its time base one rounding early (as `start + k / rate` can give it):
+    # the messages stamped at those instants are still taken in before the estimates there are written
+    early = np.nextafter(can.time, -np.inf)
+    log = Log(time=early, channels=dict(can.channels), source="can", recorded=dict(can.recorded))
+    want = estimate(can, params, method="kalman")
+    got = estimate(log, params, method="kalman")
+    scale = np.max(np.abs(want.rack_force))
+    np.testing.assert_allclose(got.rack_force, want.rack_force, rtol=0, atol=1e-9 * scale)
+    np.testing.assert_allclose(got.driver_torque, want.driver_torque, rtol=0,
+                               atol=1e-9 * np.max(np.abs(want.driver_torque)))  # fmt: skip
+
+
 def test_a_log_sampled_at_its_own_rate_is_not_taken_as_resampled(sim, short_log):
     for log in (sim, short_log, angle_velocity(sim)):
         assert resampled_inputs(log.time, *(log[k] for k in INPUTS)) == {}

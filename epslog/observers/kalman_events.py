@@ -64,6 +64,8 @@ RAMP_STEP = 0.001
 SCHEDULE_INSTANTS = 4096
 #: Fraction of the instants that must repeat the cycle for it to be one.
 SCHEDULE_MATCH = 0.95
+#: Instants closer than this [s] are one (the rounding of an instant computed two ways): :func:`on_outputs`.
+SAME_INSTANT = 1e-9
 #: Gain change per cycle at which the periodic Riccati recursion is taken as converged (relative).
 PERIODIC_TOLERANCE = 1e-11
 #: Most slot updates spent on the periodic steady state.
@@ -327,14 +329,34 @@ class Segment:
             t, v = clocks.samples[name]
             if name == INPUTS[2] and name in clocks.own:
                 v = centred_hold(t, v, causal=not smooth)
-            i = int(np.searchsorted(t, t0, side="right"))
-            j = int(np.searchsorted(t, t1_, side="right"))
-            parts += [t[i:j], v[i:j]]
+            i = int(np.searchsorted(t, t0 + SAME_INSTANT, side="right"))  # a sample at t0 is in effect there
+            j = int(np.searchsorted(t, t1_ + SAME_INSTANT, side="right"))
+            parts += [on_outputs(t[i:j], t_out), v[i:j]]
             start.append(float(v[i - 1] if i > 0 else v[0]))
             if name == INPUTS[0] and angle is not None:
                 parts[-1] = angle[1][i:j]
                 angle0 = float(angle[1][i - 1] if i > 0 else angle[1][0])
         return cls(t_out, *parts, start=tuple(start), angle0=angle0 if angle is not None else math.nan)
+
+
+def on_outputs(t: np.ndarray, t_out: np.ndarray, *, tol: float = SAME_INSTANT) -> np.ndarray:
+    """The sample instants ``t`` [s], those within ``tol`` [s] of an output instant moved onto it.
+
+    A sample at an output instant is taken in before the estimate there is
+    written.  Instants that are one but computed two ways (a log resampled
+    onto ``start + k / rate``, a message's stamp) differ in their last
+    bits, and a sample stamped a rounding after the instant would wait for
+    the next one: the estimate there a step old, on every message.
+    """
+    if t.size == 0 or t_out.size == 0:
+        return t
+    j = np.clip(np.searchsorted(t_out, t), 1, t_out.size - 1) if t_out.size > 1 else np.zeros(t.size, np.int64)
+    j = np.where(np.abs(t_out[j - 1] - t) < np.abs(t_out[j] - t), j - 1, j) if t_out.size > 1 else j
+    near = np.abs(t_out[j] - t) <= tol
+    if not np.any(near):
+        return t
+    moved = np.where(near, t_out[j], t)
+    return moved if np.all(np.diff(moved) > 0) else t
 
 
 def centred_hold(t: np.ndarray, v: np.ndarray, *, causal: bool, step: float = RAMP_STEP) -> np.ndarray:
