@@ -53,6 +53,8 @@ def main() -> list[dict]:
 
 
 SCENARIOS = ("paper", "parking", "lane_change")
+#: The rate the declared profiles are scored at [Hz]: the simulated truth's.
+EVALUATION_RATE = 1000.0
 METHODS = ("implicit", "euler", "kalman", "smoother")
 
 
@@ -143,15 +145,18 @@ def calibration() -> list[dict]:
     return rows
 
 
-def declared_profiles(seed: int = 1) -> list[dict]:
+def declared_profiles(seed: int = 1, profiles: tuple[str, ...] | None = None) -> list[dict]:
     """The Kalman methods on each profile's recording as a file, told of its sensors: the profile's tables of
     the three inputs (offset, delay, resolution, angle) in the parameter file, as ``identify`` and ``validate``
-    report them, applied as ``epslog estimate`` applies them (the delays when the file is read)."""
+    report them, applied as ``epslog estimate`` applies them (the delays when the file is read).  Scored at
+    :data:`EVALUATION_RATE`, a file of clocks of its own read onto it (``epslog estimate --rate 1000``)."""
     import tempfile
     import warnings
     from dataclasses import replace
 
     from epslog.estimation.estimate import estimate_file
+    from epslog.io.options import ReadOptions
+    from epslog.observers.clocks import recorded_inputs
     from epslog.sim import SENSOR_PROFILES
     from epslog.sim.files import simulate_file
 
@@ -159,6 +164,8 @@ def declared_profiles(seed: int = 1) -> list[dict]:
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
         for profile in SENSOR_PROFILES.values():
+            if profiles is not None and profile.name not in profiles:
+                continue
             inputs = {c: s for c, s in profile.sensors().items() if c in ("wheel_velocity", "torsion_bar_torque",
                                                                          "motor_torque")}  # fmt: skip
             told = replace(params, sensors=inputs)
@@ -169,13 +176,17 @@ def declared_profiles(seed: int = 1) -> list[dict]:
                     if not path.exists():
                         simulate_file(path, scenario=scenario, seed=seed, params=params, sensors=profile.name)
                     truth = read_log(path)
+                    # a file of clocks of its own is read onto the truth's 1 kHz, so that every profile's
+                    # estimates are scored at the same instants (between two messages: the filter's prediction)
+                    read = ReadOptions(rate=EVALUATION_RATE) if recorded_inputs(truth.recorded) else None
                     with warnings.catch_warnings():
                         warnings.simplefilter("ignore")
-                        est = estimate_file(path, params=told, method=method).estimates
+                        est = estimate_file(path, params=told, method=method, read=read).estimates
                     sel = est.time >= 1.0
                     cells = []
                     for e, name in ((est.driver_torque, "driver_torque"), (est.rack_force, "rack_force_true")):
-                        ref = np.interp(est.time, truth.time, truth[name])[sel]
+                        t, v = truth.recorded.get(name, (truth.time, truth[name]))
+                        ref = np.interp(est.time, t, v)[sel]
                         cells.append(100 * _rmse(e[sel], ref) / np.max(np.abs(ref)))
                     row[scenario] = tuple(cells)
                 rows.append(row)

@@ -123,3 +123,30 @@ def test_the_motor_torque_held_at_its_ramps_middle_brings_the_rack_force_in(can_
                       / np.max(np.abs(truth[k])) for e, k in ((est.driver_torque, "driver_torque"),
                                                               (est.rack_force, "rack_force_true")))  # fmt: skip
         assert force < bound and t_d < 1.0, (method, t_d, force)
+
+
+def test_the_export_read_with_its_delay_does_as_well_as_the_recording(can_logs):
+    """The 1 ms export of the CAN recording, read with the motor torque's delay (which moves that channel's stamps
+    off the file's raster), gives the Kalman filter every message back: its errors are the recording's, both
+    scored at 1 kHz (the recording read onto that rate), within 2 %."""
+    from dataclasses import replace
+
+    from epslog.estimation.estimate import estimate_file
+    from epslog.io.options import ReadOptions
+    from epslog.sim import SENSOR_PROFILES
+
+    params = load_params(ROOT / "sample_logs" / "params.toml")
+    told = replace(params, sensors={c: s for c, s in SENSOR_PROFILES["can-10ms"].sensors().items()
+                                    if c in ("wheel_velocity", "torsion_bar_torque", "motor_torque")})  # fmt: skip
+    errors = {}
+    for kind, read in (("mcap", ReadOptions(rate=1000.0)), ("export", None)):
+        truth = read_log(can_logs[kind])
+        est = _quiet(estimate_file, can_logs[kind], params=told, method="kalman", read=read).estimates
+        sel = est.time >= est.time[0] + 1.0
+        cells = []
+        for e, k in ((est.driver_torque, "driver_torque"), (est.rack_force, "rack_force_true")):
+            t, v = truth.recorded.get(k, (truth.time, truth[k]))
+            ref = np.interp(est.time[sel], t, v)
+            cells.append(np.sqrt(np.mean((e[sel] - ref) ** 2)) / np.max(np.abs(ref)))
+        errors[kind] = np.array(cells)
+    np.testing.assert_allclose(errors["export"], errors["mcap"], rtol=0.02)
