@@ -58,8 +58,9 @@ EVALUATION_RATE = 1000.0
 METHODS = ("implicit", "euler", "kalman", "smoother")
 
 
-def sensor_profiles(seed: int = 1) -> list[dict]:
-    """Every method on the sample logs' runs recorded through each sensor profile: T_d and F RMSE, % of the peak."""
+def sensor_profiles(seed: int = 1, profiles: tuple[str, ...] | None = None) -> list[dict]:
+    """Every method on the sample logs' runs recorded through each sensor profile: T_d and F RMSE, % of the peak,
+    scored at :data:`EVALUATION_RATE` (a recording of clocks of its own aligned onto it, :func:`on_rate`)."""
     import warnings
 
     from epslog.sim import SENSOR_PROFILES, SimulationSettings, export_raster, simulate
@@ -67,11 +68,13 @@ def sensor_profiles(seed: int = 1) -> list[dict]:
     params = load_params(ROOT / "sample_logs" / "params.toml")
     rows, notes = [], {}
     for profile in SENSOR_PROFILES.values():
+        if profiles is not None and profile.name not in profiles:
+            continue
         logs = {}
         for scenario in SCENARIOS:
             log = simulate(scenario, params, rng=np.random.default_rng(seed),
                            settings=SimulationSettings(sensors=profile.sensors()))  # fmt: skip
-            logs[scenario] = export_raster(log, profile.resample) if profile.resample else log
+            logs[scenario] = export_raster(log, profile.resample) if profile.resample else on_rate(log)
         for method in METHODS:
             row = {"profile": profile.name, "method": method}
             for scenario, log in logs.items():
@@ -91,6 +94,21 @@ def sensor_profiles(seed: int = 1) -> list[dict]:
         print(f"warning in {len(where)} runs ({', '.join(sorted(where)[:3])}{', ...' if len(where) > 3 else ''}): "
               f"{message}")  # fmt: skip
     return rows
+
+
+def on_rate(log, rate: float = EVALUATION_RATE):
+    """A log whose channels came on clocks of their own (``log.recorded``) aligned onto ``rate`` Hz, as a reader
+    aligns a file with ``rate`` (``epslog estimate --rate``), so that it is scored at the truth's instants; a log
+    on one clock as it is."""
+    if not log.recorded:
+        return log
+    from epslog.align.series import Clock, Series, align
+
+    own = {name: log.recorded.get(name, (log.time, values)) for name, values in log.channels.items()}
+    clocks = {}
+    series = [Series(name, v, clocks.setdefault(id(t), Clock(time=t, label=f"the clock of '{name}'")))
+              for name, (t, v) in own.items()]  # fmt: skip
+    return align(series, source=log.source, rate=rate)
 
 
 def _print_profiles(rows: list[dict], title: str) -> None:
