@@ -5,7 +5,8 @@ peak of the truth, shaft velocity in rad/s.  Then the same runs (scenario,
 seed 1, the sample logs' parameters, which the methods are given) recorded
 through each sensor profile of :data:`epslog.sim.SENSOR_PROFILES`, as
 ``epslog simulate --sensors NAME`` writes them and a reader reads them back
-(channels on clocks of their own on the wheel velocity's clock).  Then the
+(channels on clocks of their own aligned onto the truth's 1 kHz, as ``epslog estimate --rate
+1000`` reads them, so that every profile is scored at the same instants).  Then the
 calibration of the second vehicle (``sample_logs/vehicle_b``): the plant identified from its
 robot and release logs, and every method on two other logs of the vehicle
 with the true plant, the identified one and the preset's, side by side.
