@@ -5,7 +5,8 @@ peak of the truth, shaft velocity in rad/s.  Then the same runs (scenario,
 seed 1, the sample logs' parameters, which the methods are given) recorded
 through each sensor profile of :data:`epslog.sim.SENSOR_PROFILES`, as
 ``epslog simulate --sensors NAME`` writes them and a reader reads them back
-(channels on clocks of their own on the wheel velocity's clock).  Then the
+(channels on clocks of their own aligned onto the truth's 1 kHz, as ``epslog estimate --rate
+1000`` reads them, so that every profile is scored at the same instants).  Then the
 calibration of the second vehicle (``sample_logs/vehicle_b``): the plant identified from its
 robot and release logs, and every method on two other logs of the vehicle
 with the true plant, the identified one and the preset's, side by side.
@@ -53,11 +54,14 @@ def main() -> list[dict]:
 
 
 SCENARIOS = ("paper", "parking", "lane_change")
+#: The rate the declared profiles are scored at [Hz]: the simulated truth's.
+EVALUATION_RATE = 1000.0
 METHODS = ("implicit", "euler", "kalman", "smoother")
 
 
-def sensor_profiles(seed: int = 1) -> list[dict]:
-    """Every method on the sample logs' runs recorded through each sensor profile: T_d and F RMSE, % of the peak."""
+def sensor_profiles(seed: int = 1, profiles: tuple[str, ...] | None = None) -> list[dict]:
+    """Every method on the sample logs' runs recorded through each sensor profile: T_d and F RMSE, % of the peak,
+    scored at :data:`EVALUATION_RATE` (a recording of clocks of its own aligned onto it, :func:`on_rate`)."""
     import warnings
 
     from epslog.sim import SENSOR_PROFILES, SimulationSettings, export_raster, simulate
@@ -65,11 +69,13 @@ def sensor_profiles(seed: int = 1) -> list[dict]:
     params = load_params(ROOT / "sample_logs" / "params.toml")
     rows, notes = [], {}
     for profile in SENSOR_PROFILES.values():
+        if profiles is not None and profile.name not in profiles:
+            continue
         logs = {}
         for scenario in SCENARIOS:
             log = simulate(scenario, params, rng=np.random.default_rng(seed),
                            settings=SimulationSettings(sensors=profile.sensors()))  # fmt: skip
-            logs[scenario] = export_raster(log, profile.resample) if profile.resample else log
+            logs[scenario] = export_raster(log, profile.resample) if profile.resample else on_rate(log)
         for method in METHODS:
             row = {"profile": profile.name, "method": method}
             for scenario, log in logs.items():
@@ -89,6 +95,21 @@ def sensor_profiles(seed: int = 1) -> list[dict]:
         print(f"warning in {len(where)} runs ({', '.join(sorted(where)[:3])}{', ...' if len(where) > 3 else ''}): "
               f"{message}")  # fmt: skip
     return rows
+
+
+def on_rate(log, rate: float = EVALUATION_RATE):
+    """A log whose channels came on clocks of their own (``log.recorded``) aligned onto ``rate`` Hz, as a reader
+    aligns a file with ``rate`` (``epslog estimate --rate``), so that it is scored at the truth's instants; a log
+    on one clock as it is."""
+    if not log.recorded:
+        return log
+    from epslog.align.series import Clock, Series, align
+
+    own = {name: log.recorded.get(name, (log.time, values)) for name, values in log.channels.items()}
+    clocks = {}
+    series = [Series(name, v, clocks.setdefault(id(t), Clock(time=t, label=f"the clock of '{name}'")))
+              for name, (t, v) in own.items()]  # fmt: skip
+    return align(series, source=log.source, rate=rate)
 
 
 def _print_profiles(rows: list[dict], title: str) -> None:
@@ -143,15 +164,18 @@ def calibration() -> list[dict]:
     return rows
 
 
-def declared_profiles(seed: int = 1) -> list[dict]:
+def declared_profiles(seed: int = 1, profiles: tuple[str, ...] | None = None) -> list[dict]:
     """The Kalman methods on each profile's recording as a file, told of its sensors: the profile's tables of
     the three inputs (offset, delay, resolution, angle) in the parameter file, as ``identify`` and ``validate``
-    report them, applied as ``epslog estimate`` applies them (the delays when the file is read)."""
+    report them, applied as ``epslog estimate`` applies them (the delays when the file is read).  Scored at
+    :data:`EVALUATION_RATE`, a file of clocks of its own read onto it (``epslog estimate --rate 1000``)."""
     import tempfile
     import warnings
     from dataclasses import replace
 
     from epslog.estimation.estimate import estimate_file
+    from epslog.io.options import ReadOptions
+    from epslog.observers.clocks import recorded_inputs
     from epslog.sim import SENSOR_PROFILES
     from epslog.sim.files import simulate_file
 
@@ -159,6 +183,8 @@ def declared_profiles(seed: int = 1) -> list[dict]:
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
         for profile in SENSOR_PROFILES.values():
+            if profiles is not None and profile.name not in profiles:
+                continue
             inputs = {c: s for c, s in profile.sensors().items() if c in ("wheel_velocity", "torsion_bar_torque",
                                                                          "motor_torque")}  # fmt: skip
             told = replace(params, sensors=inputs)
@@ -169,13 +195,17 @@ def declared_profiles(seed: int = 1) -> list[dict]:
                     if not path.exists():
                         simulate_file(path, scenario=scenario, seed=seed, params=params, sensors=profile.name)
                     truth = read_log(path)
+                    # a file of clocks of its own is read onto the truth's 1 kHz, so that every profile's
+                    # estimates are scored at the same instants (between two messages: the filter's prediction)
+                    read = ReadOptions(rate=EVALUATION_RATE) if recorded_inputs(truth.recorded) else None
                     with warnings.catch_warnings():
                         warnings.simplefilter("ignore")
-                        est = estimate_file(path, params=told, method=method).estimates
+                        est = estimate_file(path, params=told, method=method, read=read).estimates
                     sel = est.time >= 1.0
                     cells = []
                     for e, name in ((est.driver_torque, "driver_torque"), (est.rack_force, "rack_force_true")):
-                        ref = np.interp(est.time, truth.time, truth[name])[sel]
+                        t, v = truth.recorded.get(name, (truth.time, truth[name]))
+                        ref = np.interp(est.time, t, v)[sel]
                         cells.append(100 * _rmse(e[sel], ref) / np.max(np.abs(ref)))
                     row[scenario] = tuple(cells)
                 rows.append(row)
