@@ -687,9 +687,10 @@ def _log_timeout(ctx, param, value: str | None) -> float | None:
                   "SIGTERM: the workers are stopped, and the reports are written together, every one or none.\n"
                   + _VALIDATE_HELP)  # fmt: skip
 @click.argument("paths", nargs=-1, required=True)
-@click.option("--report", "reports", multiple=True, required=True, type=click.Path(dir_okay=False, path_type=Path),
+@click.option("--report", "reports", multiple=True, type=click.Path(dir_okay=False, path_type=Path),
               help="Report to write: .json, .md, .xml (JUnit) or .html (repeatable); '-': print it on stdout "
-                   "(in --report-format), and each log's lines and the summary on stderr.")
+                   "(in --report-format), and each log's lines and the summary on stderr. Without one, the "
+                   "lines, the summary and the exit code are all.")
 @click.option("--report-format", type=click.Choice(("json", "md", "xml")), default=None,
               help="The format of the report printed for --report - [default: json].")
 @click.option("-j", "--jobs", type=click.IntRange(min=1, max=limits.MAX_JOBS), default=None,

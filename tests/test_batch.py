@@ -156,7 +156,6 @@ def test_cli_batch(logs, tmp_path, monkeypatch):
         (["--report", "r.json", "--jobs", "0"], "Invalid value for '-j' / '--jobs'"),
         (["--report", "r.json", "--fail-if", "force > 1"], "Invalid value for '--fail-if'"),
         (["--report", "r.json", "--compare", "rsme"], "unknown metric 'rsme'"),
-        ([], "Missing option '--report'"),
     ],
 )
 def test_cli_batch_usage_errors(logs, tmp_path, args, message):
@@ -165,6 +164,15 @@ def test_cli_batch_usage_errors(logs, tmp_path, args, message):
     assert r.exit_code == 2
     assert message in r.stderr
     assert not list(tmp_path.iterdir())
+
+
+def test_a_batch_without_a_report_prints_its_lines_and_exits_with_the_worst_code(logs, tmp_path):
+    """In CI the exit code may be all one wants: no --report, nothing written."""
+    r = CliRunner().invoke(cli, ["batch", str(logs / "a.parquet"), "-j", "1", "--fail-if", "rack_force.rmse > 1e-9"],
+                           catch_exceptions=False)  # fmt: skip
+    assert r.exit_code == 1, r.output
+    assert r.stdout.splitlines()[0] == f"FAIL  {logs / 'a.parquet'}" and "1 failed a gate" in r.stdout
+    assert "wrote" not in r.output and not list(tmp_path.iterdir())
 
 
 def test_warnings_of_a_log_are_kept_with_it(tmp_path):
