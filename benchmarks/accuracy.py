@@ -183,8 +183,57 @@ def declared_profiles(seed: int = 1) -> list[dict]:
     return rows
 
 
+#: What the done-when configuration of the ``ecu-1ms`` profile tells the estimators: the torque sensor's offset
+#: (which ``--hands-off`` windows give; the scenarios below have none, so the profile's value stands in for them)
+#: and the motor torque's delay, nothing of the wheel velocity's encoder.
+GIVEN = {"torsion_bar_torque": {"offset"}, "motor_torque": {"delay"}}
+
+
+def given_profiles(seeds: tuple[int, ...] = (1, 2), profile: str = "ecu-1ms") -> list[dict]:
+    """The Kalman methods on a profile's recordings told only what a user gives (:data:`GIVEN`): T_d and F
+    RMSE, % of the peak, per seed."""
+    import tempfile
+    import warnings
+    from dataclasses import fields, replace
+
+    from epslog.estimation.estimate import estimate_file
+    from epslog.params import SensorParams
+    from epslog.sim import SENSOR_PROFILES
+    from epslog.sim.files import simulate_file
+
+    params = load_params(ROOT / "sample_logs" / "params.toml")
+    tables = SENSOR_PROFILES[profile].sensors()
+    plain = SensorParams()
+    told = replace(params, sensors={c: replace(plain, **{f.name: getattr(tables[c], f.name) for f in fields(plain)
+                                                          if f.name in keys})
+                                    for c, keys in GIVEN.items()})  # fmt: skip
+    rows = []
+    with tempfile.TemporaryDirectory() as tmp:
+        for seed in seeds:
+            for method in ("kalman", "smoother"):
+                row = {"profile": f"{profile}, seed {seed}", "method": method}
+                for scenario in SCENARIOS:
+                    path = Path(tmp) / f"{profile}-{scenario}-{seed}.mcap"
+                    if not path.exists():
+                        simulate_file(path, scenario=scenario, seed=seed, params=params, sensors=profile)
+                    truth = read_log(path)
+                    with warnings.catch_warnings():
+                        warnings.simplefilter("ignore")
+                        est = estimate_file(path, params=told, method=method).estimates
+                    sel = est.time >= 1.0
+                    cells = []
+                    for e, name in ((est.driver_torque, "driver_torque"), (est.rack_force, "rack_force_true")):
+                        ref = np.interp(est.time, truth.time, truth[name])[sel]
+                        cells.append(100 * _rmse(e[sel], ref) / np.max(np.abs(ref)))
+                    row[scenario] = tuple(cells)
+                rows.append(row)
+    _print_profiles(rows, "sensors (offset and delay given)")
+    return rows
+
+
 if __name__ == "__main__":
     main()
     sensor_profiles()
     declared_profiles()
+    given_profiles()
     calibration()

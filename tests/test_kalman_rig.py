@@ -217,19 +217,23 @@ def test_velocity_differenced_over_several_samples(params):
     # the naive rebuild (one running sum) is the mean of the window's angles, which this is not
     mean = np.convolve(phi, np.ones(m) / m, mode="valid")
     assert np.ptp(rebuilt[m - 1 :] - mean) > 10 * a
-    # declared, both methods measure that angle (at its rounding, no lag) and gain on the velocity alone
+    # declared, both methods measure that angle (at its rounding, no lag) and gain on the velocity alone (the
+    # single-rate pass, which measures the velocity with its floor); undeclared, the values show the window
     told = Params(plant=params.plant, observer=params.observer, tyre=params.tyre, sensors={"wheel_velocity": sensor})
     for method, gain in (("smoother", 2.0), ("kalman", 1.04)):
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", InconsistentNoiseWarning)
-            blind = rel(estimate(log, params, method=method), log)
+            velocity = rel(K.run_kalman(log.time, *(log[k] for k in INPUTS), told, smoother=method == "smoother"),
+                           log)  # fmt: skip
         with warnings.catch_warnings():
             warnings.simplefilter("error")
             declared = estimate(log, told, method=method)
+            found = estimate(log, params, method=method)
         got = rel(declared, log)
-        assert got[0] * gain <= blind[0] and got[1] <= blind[1], (method, got, blind)
-        noise = declared.diagnostics["noise"]
-        assert noise.wheel_angle_noise == pytest.approx(a / math.sqrt(12), rel=0.05)
+        assert got[0] * gain <= velocity[0] and got[1] <= velocity[1], (method, got, velocity)
+        assert rel(found, log) == pytest.approx(got, rel=0.02), method
+        for est in (declared, found):
+            assert est.diagnostics["noise"].wheel_angle_noise == pytest.approx(a / math.sqrt(12), rel=0.05)
 
 
 def test_rebuilt_angle_is_the_quantised_angle_of_a_simulated_encoder(params):

@@ -530,7 +530,7 @@ def test_a_diverging_estimator_is_blamed_not_the_parameters(differenced):
 # --- the reports -------------------------------------------------------------------------------------------------
 
 FACT_KEYS = {"channel", "unit", "source_unit", "samples", "own_clock", "resampled", "rate_hz", "step_s", "jitter_s",
-             "resolution", "spread", "offset", "delay_s"}  # fmt: skip
+             "resolution", "spread", "offset", "delay_s", "window_s", "angle_resolution"}  # fmt: skip
 
 
 def test_info_reports_each_channel_measured(tmp_path):

@@ -20,7 +20,12 @@ so the same facts.
 - quantisation step (``resolution``): the spacing of the channel's distinct
   values, where nearly all its samples lie on the grid of that spacing
   (:func:`resolution_of`); ``None`` for a channel whose values are not on
-  a grid (a simulated truth, a value resampled between samples).
+  a grid (a simulated truth, a value resampled between samples);
+- differencing window (``window_s``, ``angle_resolution``): for a velocity
+  channel (:data:`DIFFERENCED`) quantised in steps ``q``, the window of ``m``
+  samples its noise shows it was differenced over from a rounded angle
+  (:func:`epslog.numerics.differencing.difference_window`), and that
+  angle's step ``q m h``: what its ``[sensors.<channel>]`` table takes.
 """
 
 from __future__ import annotations
@@ -84,6 +89,12 @@ class ChannelFacts:
     delay_s : float or None
         How late the channel is against the others [s], where it is
         estimated; ``None`` where it is not.
+    window_s : float or None
+        For a velocity differenced from a rounded angle: the window it was
+        differenced over [s] (a whole number of steps); ``None`` where its
+        values do not show one.
+    angle_resolution : float or None
+        That angle's quantisation step [rad]; ``None`` likewise.
     """
 
     channel: str
@@ -99,6 +110,8 @@ class ChannelFacts:
     spread: float | None = None
     offset: float | None = None
     delay_s: float | None = None
+    window_s: float | None = None
+    angle_resolution: float | None = None
 
     @property
     def resolution_share(self) -> float | None:
@@ -126,11 +139,20 @@ class ChannelFacts:
         else:
             parts.append(f"step {self.resolution:.4g} {self.unit}{self._in_source_unit(self.resolution)}"
                          + (f" = {100 * self.resolution_share:.3g} % of its spread" if self.resolution_share else ""))
+        if self.window_s is not None and self.angle_resolution is not None:
+            parts.append(self.window_line())
         if self.offset:
             parts.append(f"offset {self.offset:.4g} {self.unit}")
         if self.delay_s:
             parts.append(f"delay {format_seconds(self.delay_s)}")
         return ", ".join(parts)
+
+    def window_line(self) -> str:
+        """What the differencing window found says, and what to put in the channel's ``[sensors]`` table."""
+        m = round(self.window_s / self.step_s) if self.step_s else 0
+        return (f"differenced from a {math.degrees(self.angle_resolution):.4g} deg angle over {m} samples "
+                f"({format_seconds(self.window_s)}): put angle_resolution = {self.angle_resolution:.5g} and "
+                f"window = {self.window_s:.4g} in [sensors.{self.channel}]")  # fmt: skip
 
     def _in_source_unit(self, value: float) -> str:
         from ..units import UNITS as UNIT_TABLE
@@ -216,14 +238,41 @@ def resolution_of(values: np.ndarray) -> float | None:
 
 
 def _facts(name: str, times: Sequence[np.ndarray], values: Sequence[np.ndarray], *, samples: int, own: bool,
-           source_unit: str | None, clock: tuple[float | None, float | None] | None = None) -> ChannelFacts:  # fmt: skip
-    """The :class:`ChannelFacts` of one channel from its pieces (``clock``: its clock's facts, where known)."""
+           source_unit: str | None, clock: tuple[float | None, float | None] | None = None,
+           nominal: float | None = None) -> ChannelFacts:  # fmt: skip
+    """The :class:`ChannelFacts` of one channel from its pieces (``clock``: its clock's facts, where known;
+    ``nominal``: its nominal step [s], where the pieces' times are not given,
+    :func:`~epslog.numerics.differencing.nominal_step`)."""
+    from ..numerics.differencing import nominal_step
+
     step, jitter = clock if clock is not None else clock_facts(times)
+    if nominal is None and times:
+        nominal = nominal_step(times)
     v = np.concatenate([np.asarray(x, dtype=np.float64) for x in values]) if values else np.empty(0)
     v = v[np.isfinite(v)]
+    resolution = resolution_of(v)
+    window, angle = differencing_of(name, values, resolution=resolution, step=nominal if nominal else step)
     return ChannelFacts(channel=name, unit=UNITS.get(name, ""), source_unit=source_unit, samples=int(samples),
                         own_clock=own, rate_hz=1.0 / step if step else None, step_s=step, jitter_s=jitter,
-                        resolution=resolution_of(v), spread=float(v.std()) if v.size > 1 else None)  # fmt: skip
+                        resolution=resolution, spread=float(v.std()) if v.size > 1 else None, window_s=window,
+                        angle_resolution=angle)  # fmt: skip
+
+
+#: The velocity channels a rig may difference from an angle sensor (its steering-angle sensor, the motor's encoder).
+DIFFERENCED = ("wheel_velocity", "motor_velocity")
+
+
+def differencing_of(name: str, pieces: Sequence[np.ndarray], *, resolution: float | None,
+                    step: float | None) -> tuple[float | None, float | None]:  # fmt: skip
+    """``(window [s], angle step [rad])`` of a velocity channel differenced from a rounded angle, found in the
+    noise of its pieces of consecutive samples; ``(None, None)`` where it is no such channel, not quantised, or
+    its noise shows no window (:func:`epslog.numerics.differencing.difference_window`)."""
+    if name not in DIFFERENCED or not resolution or not step:
+        return None, None
+    from ..numerics.differencing import angle_step, difference_window
+
+    m = difference_window([np.asarray(p, dtype=np.float64) for p in pieces])
+    return (None, None) if m is None else (m * step, angle_step(resolution, m, step))
 
 
 def _source_units(metadata: Mapping) -> dict[str, str]:
@@ -260,23 +309,27 @@ def measure_channels(log: Log, names: Sequence[str] | None = None) -> dict[str, 
     names = input_channels(log.channels) if names is None else [c for c in names if c in log.channels]
     pieces = chunks_of(len(log))
     base = clock_facts([log.time[p] for p in pieces])
+    from ..numerics.differencing import nominal_step
+
+    mean = nominal_step([log.time[p] for p in pieces])
     out = {}
     for name in names:
         if name in log.recorded:
             t, v = log.recorded[name]
             own = chunks_of(len(t))
             out[name] = _facts(name, [t[p] for p in own], [v[p] for p in own], samples=len(t), own=True,
-                               source_unit=units.get(name))  # fmt: skip
+                               source_unit=units.get(name), nominal=nominal_step([t]))  # fmt: skip
             continue
         x = log.channels[name]
         rate = rates.get(name) if several else None
-        clock = base
+        clock, nominal = base, mean
         if rate:
             same = base[0] is not None and abs(rate * base[0] - 1.0) < 0.01
-            clock = (1.0 / rate, base[1] if same else None)
+            clock, nominal = (1.0 / rate, base[1] if same else None), (mean if same else 1.0 / rate)
         facts = _facts(name, [], [x[p] for p in pieces], samples=len(log), own=bool(rate),
-                       source_unit=units.get(name), clock=clock)  # fmt: skip
-        out[name] = replace(facts, resampled=True, resolution=None, jitter_s=None) if name in resampled else facts
+                       source_unit=units.get(name), clock=clock, nominal=nominal)  # fmt: skip
+        out[name] = replace(facts, resampled=True, resolution=None, jitter_s=None, window_s=None,
+                                      angle_resolution=None) if name in resampled else facts
     return out
 
 
@@ -326,8 +379,11 @@ class ChunkSampler:
         units = _source_units(self.metadata)
         names = input_channels(chunks[0].channels) if names is None else names
         base = clock_facts([c.time for c in chunks])
+        from ..numerics.differencing import nominal_step
+
+        mean = nominal_step([c.time for c in chunks])
         return {name: _facts(name, [], [c.channels[name] for c in chunks], samples=self.n, own=False,
-                             source_unit=units.get(name), clock=base)
+                             source_unit=units.get(name), clock=base, nominal=mean)
                 for name in names if name in chunks[0].channels}  # fmt: skip
 
     def sample(self) -> LogSample:

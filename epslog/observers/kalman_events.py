@@ -630,6 +630,7 @@ def run_kalman_clocks(time, wheel_velocity, torsion_bar_torque, motor_torque, pa
     _check_own(clocks, source)
     bounds = _segment_bounds(t.size, restarts)
     clocks = clocks.with_angle(_declared_angle(clocks, params))
+    known = clocks.angle is not None  # declared, or found in the values before any pass: as good as declared
     if not clocks.own and clocks.angle is None:  # one clock: the single-rate passes, unless y1 turns out an angle
         if noise is not None:
             return run_kalman(t, *signals, params, smoother=smoother, restarts=restarts, noise=noise, source=source)
@@ -652,7 +653,7 @@ def run_kalman_clocks(time, wheel_velocity, torsion_bar_torque, motor_torque, pa
     monitor = monitor and checked(noise)
     (est, stats, p_last), noise = _monitored_run(c, params, noise, smoother=smoother, monitor=monitor)
     if monitor:
-        warn_raised(noise, source, angle=_found_note(c.clocks, params))
+        warn_raised(noise, source, angle=None if known else _found_note(c.clocks, params))
     return KalmanResult(time=t, driver_torque=est[0], shaft_velocity=est[1], rack_force=est[2],
                         method="smoother" if smoother else "kalman", noise=noise, stats=stats,
                         covariance=p_last)  # fmt: skip
@@ -674,21 +675,28 @@ def _monitored_run(c: Clocks, params: Params, noise: KalmanNoise, *, smoother: b
 
 
 def _declared_angle(clocks: OwnClocks, params: Params) -> tuple[float, float] | None:
-    """The angle y1 is differenced from, where its ``[sensors]`` table declares one and the angle can be rebuilt
-    from y1 (:func:`~epslog.observers.kalman_angle.rebuilt_angle`: a difference of its own clock's samples).
+    """The angle y1 is differenced from, where its ``[sensors]`` table declares one, or else where its values show
+    one differenced over a window of samples (:func:`~epslog.observers.kalman_noise.found_window`), and the angle
+    can be rebuilt from y1 (:func:`~epslog.observers.kalman_angle.rebuilt_angle`: a difference of its own clock's
+    samples).
 
     Where it cannot (the velocity differenced over a window of several
     samples, not of its own samples), the passes keep the velocity, with its
     differencing floor (:func:`~epslog.observers.kalman_noise.noise_floor`).
     """
-    sensor = params.sensor(INPUTS[0])
-    if sensor.angle_resolution is None:
-        return None
-    from .kalman_noise import differenced_angle
+    from .kalman_noise import differenced_angle, found_window
 
+    sensor = params.sensor(INPUTS[0])
     t, v = clocks.samples[INPUTS[0]]
-    step = float(median(np.diff(t)))
-    angle = differenced_angle(v, sensor, sample_step=step)
+    step = float(median(np.diff(t))) if t.size > 1 else 0.0
+    if sensor.angle_resolution is not None:
+        angle = differenced_angle(v, sensor, sample_step=step)
+    elif step > 0:
+        from ..numerics.differencing import nominal_step
+
+        angle = found_window(v, sample_step=nominal_step([t]))
+    else:
+        angle = None
     if angle is None or clocks.with_angle(angle).wheel_angle[1] is None:
         return None
     return angle

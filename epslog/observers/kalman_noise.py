@@ -224,8 +224,9 @@ def differenced_angle(values: np.ndarray, sensor: SensorParams, *, sample_step: 
 
     The channel's ``[sensors]`` table says so where it gives an
     ``angle_resolution`` (and a ``window`` of whole sample steps, or none:
-    one); else the values do, for a difference over one sample: quantised in steps ``q`` (so ``a = q w``), with both
-    :func:`differencing_ratios` below :data:`DIFFERENCED_RATIO`.
+    one); else the values do: quantised in steps ``q`` (so ``a = q w``), with the noise of a difference over
+    ``m`` samples (:func:`found_window`), or of one over one sample by both :func:`differencing_ratios` below
+    :data:`DIFFERENCED_RATIO`.
     """
     if sensor.angle_resolution is not None:
         w = sensor.window if sensor.window is not None else sample_step
@@ -234,5 +235,27 @@ def differenced_angle(values: np.ndarray, sensor: SensorParams, *, sample_step: 
     q = quantisation_step(values)
     if not q > 0:
         return None
+    found = found_window(values, sample_step=sample_step, step=q)
+    if found is not None:
+        return found
     r2, r4 = differencing_ratios(values)
     return (q * sample_step, float(sample_step)) if max(r2, r4) < DIFFERENCED_RATIO else None
+
+
+def found_window(values: np.ndarray, *, sample_step: float, step: float | None = None) -> tuple[float, float] | None:
+    """``(a, w)`` where the noise of ``values`` (consecutive samples) shows a velocity differenced from an angle
+    of step ``a`` [rad] over ``w`` [s] of ``m`` sample steps (:func:`epslog.numerics.differencing.difference_window`,
+    on the pieces a channel's facts are measured on: :func:`epslog.align.facts.chunks_of`); ``None`` where it
+    does not, or the values are not quantised.
+
+    ``step``: the values' quantisation step where already measured
+    (:func:`quantisation_step`); the angle's is ``a = step m h``.
+    """
+    from ..align.facts import chunks_of
+    from ..numerics.differencing import angle_step, difference_window
+
+    q = quantisation_step(values) if step is None else step
+    if not q > 0:
+        return None
+    m = difference_window([values[p] for p in chunks_of(values.size)])
+    return None if m is None else (angle_step(q, m, sample_step), m * sample_step)
