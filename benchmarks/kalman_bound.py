@@ -12,7 +12,9 @@ RTS smoother's steady state from it:
   the rebuilt angle with its rounding ``a / sqrt(12)`` and the torque sensor's 0.01 Nm step;
 * ecu, own fit: the model as fitted on the ECU log;
 * angle, torque: the ideal log's model with only the angle (the torque sensor ideal), or only the torque
-  sensor's step (the velocity sensor ideal), of the ECU.
+  sensor's step (the velocity sensor ideal), of the ECU;
+* and, in a second table, the filter's steady state were the logged motor velocity a third measurement, on the
+  ideal log's sensors and on the ECU's, each relative to the ideal filter as it runs.
 
 Printed: the predicted ratio ``sqrt(P_ecu / P_ideal)`` of T_d beside the measured ratio of the RMSE (after the
 first second).  Run from the repository root::
@@ -53,6 +55,28 @@ def td_variances(noise, plant) -> tuple[float, float]:
     return float(ss.P_post[I_TD, I_TD]), float(ps[I_TD, I_TD])
 
 
+#: The ``ecu-1ms`` and ideal profiles' motor velocity: white noise and a 0.01 rad/s step [rad/s], at the motor shaft.
+MOTOR_VELOCITY_NOISE = math.sqrt(0.05**2 + 0.01**2 / 12)
+
+
+def td_variance_with_motor_velocity(noise, plant) -> float:
+    """The filter's steady-state variance of T_d [Nm^2] were the logged motor velocity (``r_m omega_t`` plus
+    :data:`MOTOR_VELOCITY_NOISE`) a third measurement: information the filter does not take."""
+    import scipy.linalg as sla
+
+    from epslog.observers.kalman import I_TD, I_WT, continuous_model, discretize
+
+    model = continuous_model(plant, angle=noise.wheel_angle_noise is not None)
+    phi, _, qd = discretize(model, noise, STEP)
+    row = np.zeros(model.A.shape[0])
+    row[I_WT] = plant.r_m
+    H = np.vstack([model.H, row])
+    R = np.diag([noise.y1_noise**2, noise.torque_noise**2, MOTOR_VELOCITY_NOISE**2])
+    P = sla.solve_discrete_are(phi.T, H.T, qd, R)
+    K = np.linalg.solve(H @ P @ H.T + R, H @ P).T
+    return float(((np.eye(P.shape[0]) - K @ H) @ P)[I_TD, I_TD])
+
+
 def run(path: Path, params, method: str):
     from epslog.estimation.estimate import estimate_file
 
@@ -91,6 +115,9 @@ def main() -> list[dict]:
                     ratio = lambda n: math.sqrt(td_variances(n, params.plant)[k] / v_ideal)  # noqa: E731
                     row[method] = {"measured": e_ecu / e_ideal, "q_ideal": ratio(mixed), "own": ratio(n_ecu),
                                    "angle": ratio(angle), "torque": ratio(torque)}  # fmt: skip
+                    if method == "kalman":
+                        with_mv = lambda n: math.sqrt(td_variance_with_motor_velocity(n, params.plant) / v_ideal)  # noqa: E731
+                        row["motor_velocity"] = {"ideal": with_mv(n_ideal), "ecu": with_mv(mixed)}
                 rows.append(row)
     keys = ("measured", "q_ideal", "own", "angle", "torque")
     print("| scenario | seed | " + " | ".join(f"{m}: {k}" for m in ("filter", "smoother") for k in keys) + " |")
@@ -98,6 +125,9 @@ def main() -> list[dict]:
     for r in rows:
         cells = " | ".join(f"{r[m][k]:.2f}" for m in ("kalman", "smoother") for k in keys)
         print(f"| {r['scenario']} | {r['seed']} | {cells} |")
+    print("\n| scenario | seed | filter with the motor velocity measured: ideal | ecu, q ideal |\n|---|---|---|---|")
+    for r in rows:
+        print(f"| {r['scenario']} | {r['seed']} | {r['motor_velocity']['ideal']:.2f} | {r['motor_velocity']['ecu']:.2f} |")
     return rows
 
 

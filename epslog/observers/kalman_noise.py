@@ -249,13 +249,15 @@ def found_window(values: np.ndarray, *, sample_step: float, step: float | None =
     does not, or the values are not quantised.
 
     ``step``: the values' quantisation step where already measured
-    (:func:`quantisation_step`); the angle's is ``a = step m h``.
+    (:func:`quantisation_step`; else it is measured on the same pieces);
+    the angle's is ``a = step m h``.
     """
     from ..align.facts import chunks_of
     from ..numerics.differencing import angle_step, difference_window
 
-    q = quantisation_step(values) if step is None else step
-    if not q > 0:
+    pieces = [values[p] for p in chunks_of(values.size)]
+    m = difference_window(pieces)
+    if m is None:
         return None
-    m = difference_window([values[p] for p in chunks_of(values.size)])
-    return None if m is None else (angle_step(q, m, sample_step), m * sample_step)
+    q = quantisation_step(np.concatenate(pieces)) if step is None else step
+    return (angle_step(q, m, sample_step), m * sample_step) if q > 0 else None
