@@ -121,8 +121,13 @@ def test_no_window_on_the_other_profiles(params, profile, scenario):
     m = difference_window([v[i : i + 1024] for i in range(0, v.size - 1024, v.size // 16)])
     assert m is None or (profile == "angle-0.1deg" and m == 1)  # one sample: the existing test's, not a window
     assert found_window(v, sample_step=nominal_step([t])) in (None, (pytest.approx(0.1 * DEG), pytest.approx(1e-3)))
-    for facts in measure_channels(log).values():
-        assert facts.window_s is None or (profile == "angle-0.1deg" and facts.window_s == pytest.approx(1e-3))
+    for name, facts in measure_channels(log).items():
+        if profile == "angle-0.1deg" and name == "wheel_velocity":  # one sample, by the variance ratios
+            assert facts.window_s == pytest.approx(1e-3, rel=1e-6)
+            assert facts.angle_resolution == pytest.approx(0.1 * DEG, rel=1e-4)
+            assert "over 1 samples (1 ms): put angle_resolution = 0.0017453" in facts.describe()
+        else:
+            assert facts.window_s is None and facts.angle_resolution is None, (name, facts)
 
 
 def test_no_window_on_a_smooth_unquantised_velocity(params):

@@ -266,12 +266,18 @@ def differencing_of(name: str, pieces: Sequence[np.ndarray], *, resolution: floa
                     step: float | None) -> tuple[float | None, float | None]:  # fmt: skip
     """``(window [s], angle step [rad])`` of a velocity channel differenced from a rounded angle, found in the
     noise of its pieces of consecutive samples; ``(None, None)`` where it is no such channel, not quantised, or
-    its noise shows no window (:func:`epslog.numerics.differencing.difference_window`)."""
+    its noise shows no window (:func:`epslog.numerics.differencing.difference_window`, and for one sample
+    :func:`~epslog.numerics.differencing.one_sample_ratios` below
+    :data:`~epslog.numerics.differencing.ONE_SAMPLE_RATIO`, the test the
+    Kalman methods make of a velocity whose innovations ran out of bounds)."""
     if name not in DIFFERENCED or not resolution or not step:
         return None, None
-    from ..numerics.differencing import angle_step, difference_window
+    from ..numerics.differencing import ONE_SAMPLE_RATIO, angle_step, difference_window, one_sample_ratios
 
-    m = difference_window([np.asarray(p, dtype=np.float64) for p in pieces])
+    pieces = [np.asarray(p, dtype=np.float64) for p in pieces]
+    m = difference_window(pieces)
+    if m is None and max(one_sample_ratios(pieces)) < ONE_SAMPLE_RATIO:
+        m = 1
     return (None, None) if m is None else (m * step, angle_step(resolution, m, step))
 
 

@@ -134,6 +134,41 @@ def fit_window(pieces: Sequence[np.ndarray]) -> WindowFit | None:
     return WindowFit(window=m, share=share, misfit=misfit, runner_up=runner_up)
 
 
+#: Below this, the variance of a velocity's third differences over 2 (and 4) samples relative to that over 1
+#: sample marks a difference over one sample (white noise: 1; the difference of two rounded angles: 4/7).
+ONE_SAMPLE_RATIO = 0.75
+
+
+def one_sample_ratios(pieces: Sequence[np.ndarray]) -> tuple[float, float]:
+    """The variance of the third differences over lags 2 and 4, each relative to that over lag 1, pooled over
+    pieces of consecutive samples (``inf`` where there are too few).
+
+    White noise keeps both at 1 (the third difference of independent
+    samples is the same whatever the lag), the noise of a velocity
+    differenced over one sample, whose neighbours share a rounding error,
+    brings them to ``40 / 70``; a smooth signal adds ``lag^6`` times its own
+    share.  The thousandth of each piece's differences at either end is
+    left out (:func:`epslog.observers.kalman_noise.differencing_ratios` on
+    one array).
+    """
+    sums = np.zeros(3)
+    counts = np.zeros(3)
+    for v in pieces:
+        v = np.asarray(v, dtype=np.float64)
+        if v.size < 64 or not np.all(np.isfinite(v)):
+            continue
+        for i, lag in enumerate((1, 2, 4)):
+            d = v[3 * lag :] - 3 * v[2 * lag : -lag] + 3 * v[lag : -2 * lag] - v[: -3 * lag]
+            lo, hi = np.quantile(d, [0.001, 0.999])
+            d = d[(d >= lo) & (d <= hi)]
+            sums[i] += float(np.sum((d - d.mean()) ** 2))
+            counts[i] += d.size
+    if not (np.all(counts > MIN_DIFFERENCES / 2) and sums[0] > 0):
+        return math.inf, math.inf
+    var = sums / counts
+    return float(var[1] / var[0]), float(var[2] / var[0])
+
+
 def difference_window(pieces: Sequence[np.ndarray]) -> int | None:
     """The window, in samples, that a velocity of consecutive samples ``pieces`` was differenced over from a
     rounded angle, where its noise says so (:attr:`WindowFit.found`); ``None`` where it does not.
