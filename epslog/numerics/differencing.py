@@ -32,6 +32,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .stats import median
+
 #: Lags of the third differences' autocorrelation that are fitted.
 LAGS = 20
 #: The longest window looked for [samples].
@@ -52,6 +54,14 @@ _THIRD = (20.0, -15.0, 6.0, -1.0)
 def _g(j: int) -> float:
     j = abs(j)
     return _THIRD[j] if j < len(_THIRD) else 0.0
+
+
+def tails(d: np.ndarray, share: float = 0.001) -> tuple[float, float]:
+    """The values a ``share`` of ``d`` lies below and above (order statistics, by ``numpy.partition``: ``numpy.quantile``
+    imports ``numpy.ma``, a start-up cost of every command that measures a channel)."""
+    k = int(share * (d.size - 1))
+    part = np.partition(d, [k, d.size - 1 - k])
+    return float(part[k]), float(part[d.size - 1 - k])
 
 
 def pattern(m: int) -> np.ndarray:
@@ -79,7 +89,7 @@ def third_difference_acf(pieces: Sequence[np.ndarray]) -> tuple[np.ndarray, int]
         if v.size < 3 + 2 * LAGS or not np.all(np.isfinite(v)):
             continue
         d = v[3:] - 3.0 * v[2:-1] + 3.0 * v[1:-2] - v[:-3]
-        lo, hi = np.quantile(d, [0.001, 0.999])
+        lo, hi = tails(d)
         d = np.clip(d, lo, hi)
         d = d - d.mean()
         num += [float(np.dot(d[j:], d[: d.size - j])) for j in range(LAGS + 1)]
@@ -159,7 +169,7 @@ def one_sample_ratios(pieces: Sequence[np.ndarray]) -> tuple[float, float]:
             continue
         for i, lag in enumerate((1, 2, 4)):
             d = v[3 * lag :] - 3 * v[2 * lag : -lag] + 3 * v[lag : -2 * lag] - v[: -3 * lag]
-            lo, hi = np.quantile(d, [0.001, 0.999])
+            lo, hi = tails(d)
             d = d[(d >= lo) & (d <= hi)]
             sums[i] += float(np.sum((d - d.mean()) ** 2))
             counts[i] += d.size
@@ -201,7 +211,7 @@ def nominal_step(times: Sequence[np.ndarray]) -> float:
     steps = steps[np.isfinite(steps) & (steps > 0)]
     if steps.size == 0:
         return math.nan
-    h = float(np.median(steps))
+    h = median(steps)
     sxy = sxx = 0.0
     for t in runs:
         cuts = np.flatnonzero(~(np.abs(np.diff(t) - h) <= 0.1 * h)) + 1
