@@ -184,22 +184,23 @@ def declared_profiles(seed: int = 1) -> list[dict]:
 
 
 #: What the done-when configuration of the ``ecu-1ms`` profile tells the estimators: the torque sensor's offset
-#: (which ``--hands-off`` windows give; the scenarios below have none, so the profile's value stands in for them)
-#: and the motor torque's delay, nothing of the wheel velocity's encoder.
+#: and the motor torque's delay, nothing of the wheel velocity's encoder.  The release scenario's ``--hands-off``
+#: windows give the offset there; the other scenarios have none, so the profile's value stands in for them.
 GIVEN = {"torsion_bar_torque": {"offset"}, "motor_torque": {"delay"}}
+#: The scenarios of :func:`given_profiles`: those above and the release tests, whose windows measure the offset.
+GIVEN_SCENARIOS = (*SCENARIOS, "release")
 
 
 def given_profiles(seeds: tuple[int, ...] = (1, 2), profile: str = "ecu-1ms") -> list[dict]:
-    """The Kalman methods on a profile's recordings told only what a user gives (:data:`GIVEN`): T_d and F
-    RMSE, % of the peak, per seed."""
+    """The Kalman methods on a profile's recordings told only what a user gives (:data:`GIVEN`; on the release
+    scenario its hands-off windows in place of the offset): T_d and F RMSE, % of the peak, per seed."""
     import tempfile
-    import warnings
     from dataclasses import fields, replace
 
-    from epslog.estimation.estimate import estimate_file
     from epslog.params import SensorParams
+    from epslog.references.settings import HandsOff, SensorSettings
     from epslog.sim import SENSOR_PROFILES
-    from epslog.sim.files import simulate_file
+    from epslog.sim.scenarios import RELEASES
 
     params = load_params(ROOT / "sample_logs" / "params.toml")
     tables = SENSOR_PROFILES[profile].sensors()
@@ -207,28 +208,51 @@ def given_profiles(seeds: tuple[int, ...] = (1, 2), profile: str = "ecu-1ms") ->
     told = replace(params, sensors={c: replace(plain, **{f.name: getattr(tables[c], f.name) for f in fields(plain)
                                                           if f.name in keys})
                                     for c, keys in GIVEN.items()})  # fmt: skip
+    # the driver lets go at each window's start: the first 0.1 s is the torque falling to zero
+    windows = SensorSettings(hands_off=tuple(HandsOff(start=a + 0.1, end=b) for a, b in RELEASES))
+    delay_only = replace(told, sensors={c: v for c, v in told.sensors.items() if c != "torsion_bar_torque"})
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
         for seed in seeds:
             for method in ("kalman", "smoother"):
                 row = {"profile": f"{profile}, seed {seed}", "method": method}
-                for scenario in SCENARIOS:
+                for scenario in GIVEN_SCENARIOS:
                     path = Path(tmp) / f"{profile}-{scenario}-{seed}.mcap"
-                    if not path.exists():
-                        simulate_file(path, scenario=scenario, seed=seed, params=params, sensors=profile)
-                    truth = read_log(path)
-                    with warnings.catch_warnings():
-                        warnings.simplefilter("ignore")
-                        est = estimate_file(path, params=told, method=method).estimates
-                    sel = est.time >= 1.0
-                    cells = []
-                    for e, name in ((est.driver_torque, "driver_torque"), (est.rack_force, "rack_force_true")):
-                        ref = np.interp(est.time, truth.time, truth[name])[sel]
-                        cells.append(100 * _rmse(e[sel], ref) / np.max(np.abs(ref)))
-                    row[scenario] = tuple(cells)
+                    hands = scenario == "release"
+                    row[scenario] = _file_errors(path, scenario, seed, profile, method, params=params,
+                                                 told=delay_only if hands else told,
+                                                 sensors=windows if hands else None)  # fmt: skip
                 rows.append(row)
-    _print_profiles(rows, "sensors (offset and delay given)")
+    print("\n| sensors (offset and delay given) | method | " + " | ".join(f"{s}: T_d / F [%]" for s in GIVEN_SCENARIOS)
+          + " |")  # fmt: skip
+    print("|---|---|" + "---|" * len(GIVEN_SCENARIOS))
+    for r in rows:
+        cells = " | ".join(f"{r[s][0]:.3g} / {r[s][1]:.3g}" for s in GIVEN_SCENARIOS)
+        print(f"| {r['profile']} | {r['method']} | {cells} |")
     return rows
+
+
+def _file_errors(path: Path, scenario: str, seed: int, profile: str, method: str, *, params, told,
+                 sensors) -> tuple[float, float]:  # fmt: skip
+    """T_d and F RMSE after the first second [% of the peak] of ``method`` on the scenario's recording through
+    ``profile`` as a file (written to ``path`` if absent), as ``epslog estimate`` runs it."""
+    import warnings
+
+    from epslog.estimation.estimate import estimate_file
+    from epslog.sim.files import simulate_file
+
+    if not path.exists():
+        simulate_file(path, scenario=scenario, seed=seed, params=params, sensors=profile)
+    truth = read_log(path)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        est = estimate_file(path, params=told, method=method, sensors=sensors).estimates
+    sel = est.time >= 1.0
+    cells = []
+    for e, name in ((est.driver_torque, "driver_torque"), (est.rack_force, "rack_force_true")):
+        ref = np.interp(est.time, truth.time, truth[name])[sel]
+        cells.append(100 * _rmse(e[sel], ref) / np.max(np.abs(ref)))
+    return cells[0], cells[1]
 
 
 if __name__ == "__main__":
