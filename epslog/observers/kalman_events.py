@@ -716,7 +716,9 @@ def _found_angle(clocks: OwnClocks, params: Params, noise: KalmanNoise) -> tuple
     t, v = clocks.samples[INPUTS[0]]
     step = float(median(np.diff(t)))
     a, b = (v.size // 2 - 100_000, v.size // 2 + 100_000) if v.size > 200_000 else (0, v.size)
-    return differenced_angle(v[a:b], SensorParams(), sample_step=step)
+    angle = differenced_angle(v[a:b], SensorParams(), sample_step=step)
+    # a window of several samples whose residue classes drift (not the clock's own samples) has no angle to rebuild
+    return angle if angle is not None and clocks.with_angle(angle).wheel_angle[1] is not None else None
 
 
 def _found_note(clocks: OwnClocks, params: Params) -> str | None:
