@@ -334,8 +334,22 @@ def test_the_half_window_of_a_declared_differencing_is_not_advised_as_a_delay_fo
     half = DelayEstimate(channel="wheel_velocity", equation="13", delay=0.00201, step=0.001, rms_zero=2.6,
                          rms_best=0.55, window=0.004)  # fmt: skip
     assert half.of_window
-    assert "half its declared 4 ms differencing window" in half.line() and "no delay for them" in half.line()
+    assert "half its 4 ms differencing window" in half.line() and "no delay for them" in half.line()
     other = DelayEstimate(channel="wheel_velocity", equation="13", delay=0.006, step=0.001, window=0.004)
     assert not other.of_window and 'give it delay = "6 ms"' in other.line()
     undeclared = DelayEstimate(channel="wheel_velocity", equation="13", delay=0.002, step=0.001)
     assert not undeclared.of_window and 'give it delay = "2 ms"' in undeclared.line()
+
+
+def test_a_window_found_in_the_values_gets_the_advice_of_a_declared_one(tmp_path):
+    """An ECU log as logged, nothing declared: the encoder's 4 ms window is found in the wheel velocity, and
+    validate says its 2 ms lag is the window's, which the Kalman methods undo, as for a declared window."""
+    from epslog.sim.files import simulate_file
+
+    path = tmp_path / "ecu.parquet"
+    simulate_file(path, scenario="paper", seed=1, duration=8.0, sensors="ecu-1ms")
+    res = CliRunner().invoke(cli, ["validate", str(path), "--method", "kalman"])
+    assert res.exit_code == 0, res.output
+    (line,) = [x for x in res.stdout.splitlines() if x.strip().startswith("wheel_velocity lags")]
+    assert "half its 4 ms differencing window" in line and "give it no delay for them" in line
+

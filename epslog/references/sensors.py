@@ -360,9 +360,9 @@ class DelayEstimate:
     reason : str
         Why there is no estimate, or empty.
     window : float
-        The differencing window its ``[sensors]`` table declares for a
-        velocity differenced from an angle [s] (0: none): such a velocity lags
-        the angle's rate by half of it.
+        The differencing window of a velocity differenced from an angle [s],
+        as its ``[sensors]`` table declares it or as its values show it (0:
+        none): such a velocity lags the angle's rate by half of it.
     """
 
     channel: str
@@ -377,8 +377,8 @@ class DelayEstimate:
 
     @property
     def of_window(self) -> bool:
-        """Whether the delay found is the half window a declared differencing implies (within half a sample,
-        at least 0.5 ms)."""
+        """Whether the delay found is the half window of its differencing (within half a sample, at least
+        0.5 ms)."""
         return (self.delay is not None and self.window > 0
                 and abs(self.total - 0.5 * self.window) <= max(0.5e-3, 0.5 * self.step))  # fmt: skip
 
@@ -404,7 +404,7 @@ class DelayEstimate:
         verb = "lags" if self.delay > 0 else "leads"
         more = f" more than the {_ms(self.applied)} applied" if self.applied else ""
         if self.of_window:  # the Kalman methods measure the angle itself: a delay in the map would shift it
-            return (f"{self.channel} lags the other inputs by {_ms(abs(self.delay))}: half its declared "
+            return (f"{self.channel} lags the other inputs by {_ms(abs(self.delay))}: half its "
                     f"{_ms(self.window)} differencing window, which the Kalman methods undo (they measure the angle "
                     f"it was differenced from: give it no delay for them); the paper's observers gain from "
                     f"delay = \"{_ms(self.total)}\" in the map ({eq})")  # fmt: skip

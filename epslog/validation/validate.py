@@ -407,6 +407,7 @@ def _result(found: Findings, kept: dict, blocks: LogBlocks, *, params: Params, m
     facts = blocks.facts
     refs: References = kept["references"]
     recon = found.reconstruction
+    sensors = (sensors[0], _with_found_windows(sensors[1], kept["sample"].channels))
     channels = _channel_facts(kept["sample"].channels, *sensors)
     diagnosis = _diagnosis(found, channels, params=params, settings=settings, step=facts.step, method=method)
     return ValidationResult(
@@ -426,6 +427,18 @@ def _result(found: Findings, kept: dict, blocks: LogBlocks, *, params: Params, m
         residuals=found.residuals, sensors=sensors[0], delays=sensors[1], channels=channels, diagnosis=diagnosis,
         gaps=list(facts.gaps),
     )  # fmt: skip
+
+
+def _with_found_windows(delays: Mapping, measured: dict) -> dict:
+    """``delays`` with the differencing window found in a velocity's values (``ChannelFacts.window_s``) where
+    its ``[sensors]`` table declares none: the Kalman methods take a found window as a declared one, so the
+    half-window lag it implies gets the same advice (no delay in the map for them)."""
+    out = dict(delays)
+    for c, d in delays.items():
+        f = measured.get(c)
+        if not d.window and f is not None and f.window_s and f.angle_resolution is not None:
+            out[c] = replace(d, window=float(f.window_s))
+    return out
 
 
 def _channel_facts(measured: dict, corrections: SensorCorrections | None, delays: Mapping) -> dict:
