@@ -374,3 +374,44 @@ def test_what_identify_leaves_out_is_said(tmp_path):
     assert "Warning: eq. (1b) needs" in r.stderr
     j_t = next(line for line in r.stdout.splitlines() if line.startswith("J_t "))
     assert "follows eq. (2)" in j_t  # the gear changed J_t through eq. (2), not "kept"
+
+
+def test_an_ecu_encoder_is_written_as_the_testbed_has_it_and_its_lag_left_to_the_kalman_methods(tmp_path):
+    """On an ECU log the wheel velocity is a 0.01 deg encoder differenced over 4 ms: identify writes that (found in
+    its values), not the 2 ms it lags by, which the Kalman methods undo; with the file, the filter on another log
+    of the rig does as well as with the rig's sensors declared, where a written delay cost it a fifth of T_d and
+    half of F."""
+    import warnings
+
+    from epslog.estimation.estimate import estimate_file
+    from epslog.sim import SENSOR_PROFILES
+    from epslog.sim.files import simulate_file
+
+    calib, other = tmp_path / "calib.parquet", tmp_path / "other.parquet"
+    simulate_file(calib, scenario="paper", seed=3, sensors="ecu-1ms")
+    simulate_file(other, scenario="lane_change", seed=1, sensors="ecu-1ms")
+    res = CliRunner().invoke(cli, ["identify", str(calib), "-o", str(tmp_path / "rig.toml")])
+    assert res.exit_code == 0, res.output
+    assert "wheel_velocity: differenced from a 0.01 deg angle over 4 ms" in res.stdout
+    wheel = load_params(tmp_path / "rig.toml").sensor("wheel_velocity")
+    assert wheel.angle_resolution == pytest.approx(np.radians(0.01), rel=1e-4)
+    assert wheel.window == pytest.approx(0.004, rel=1e-4) and wheel.delay == 0.0
+    declared = replace(load_params(tmp_path / "rig.toml"), sensors={c: s for c, s in SENSOR_PROFILES["ecu-1ms"]
+                       .sensors().items() if c in ("wheel_velocity", "torsion_bar_torque", "motor_torque")})  # fmt: skip
+    truth = read_truth(other)
+    errors = {}
+    for name, params in (("identified", tmp_path / "rig.toml"), ("declared", declared)):
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # the gains' and noise levels' notes
+            est = estimate_file(other, params=params, method="kalman").estimates
+        sel = est.time >= 1.0
+        errors[name] = [np.sqrt(np.mean((getattr(est, q)[sel] - np.interp(est.time, *truth[q])[sel]) ** 2))
+                        for q in ("driver_torque", "rack_force")]  # fmt: skip
+    assert errors["identified"] == pytest.approx(errors["declared"], rel=0.1)
+
+
+def read_truth(path):
+    from epslog.io import read_log
+
+    log = read_log(path)
+    return {"driver_torque": (log.time, log["driver_torque"]), "rack_force": (log.time, log["rack_force_true"])}

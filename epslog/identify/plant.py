@@ -237,13 +237,17 @@ class IdentifyResult:
         return f"{key} = {value!r}  # [{UNITS[key]}] {p.note}"
 
     def sensor_lines(self) -> list[str]:
-        """One line per input whose offset or delay was found: the value and where it comes from."""
+        """One line per input whose offset, delay or differencing was found: the value and where it comes from."""
         out = []
         for channel, sensor in self.params.sensors.items():
-            for key in ("offset", "delay"):
+            for key in ("offset", "delay", "window"):
                 note = self.notes.get(f"sensors.{channel}.{key}")
                 if note is not None:
                     value = getattr(sensor, key)
+                    if key == "window":
+                        out.append(f"{channel}: differenced from a {math.degrees(sensor.angle_resolution):.4g} deg "
+                                   f"angle over {1e3 * value:.3g} ms ({note.split('] ', 1)[-1]})")  # fmt: skip
+                        continue
                     shown = f"{1e3 * value:.3g} ms" if key == "delay" else f"{value:.4g} {UNITS_LOG[channel]}"
                     out.append(f"{channel}: {key} {shown} ({note.split('] ', 1)[-1]})")
         return out
@@ -792,6 +796,14 @@ def _sensors(params: Params, logs: Sequence[Log], preps: Sequence[Prepared], equ
                                               + ("; --hands-off windows measure a log's own"
                                                  if channel == "torsion_bar_torque" else ""))  # fmt: skip
         sensors[channel] = replace(sensors.get(channel, SensorParams()), offset=value)
+    encoder = _encoder(logs)
+    if encoder is not None:
+        a, w = encoder
+        sensors["wheel_velocity"] = replace(sensors.get("wheel_velocity", SensorParams()), angle_resolution=a, window=w)
+        notes["sensors.wheel_velocity.angle_resolution"] = (f"[rad] {math.degrees(a):.4g} deg: the wheel velocity is "
+                                                            f"an angle of this step differenced over the window, "
+                                                            f"found in its values on {len(logs)} log(s)")  # fmt: skip
+        notes["sensors.wheel_velocity.window"] = f"[s] {round(w / step)} samples, found with the angle's step"
     for eq, (shift, why) in shifts.items():
         channel = DELAYED[eq]
         if not math.isfinite(shift):
@@ -804,11 +816,35 @@ def _sensors(params: Params, logs: Sequence[Log], preps: Sequence[Prepared], equ
             warnings.append(f"{channel}: on time against the other inputs (within {1e3 * abs(found):.2g} ms, "
                             f"{EQUATIONS[eq][0]}): no delay written")  # fmt: skip
             continue
+        if channel == "wheel_velocity" and encoder is not None and abs(total - 0.5 * encoder[1]) <= max(
+                0.5e-3, 0.5 * step):  # fmt: skip
+            # the differencing's own lag: the Kalman methods measure the angle and undo it, and a delay in the
+            # file would shift the angle they rebuild
+            notes["sensors.wheel_velocity.window"] += (
+                f"; the velocity lags the other inputs by {1e3 * total:.3g} ms, half the window, which the "
+                f"Kalman methods undo: no delay written (the paper's observers gain from delay = {total:.4g})")
+            continue
         notes[f"sensors.{channel}.delay"] = (f"[s] {channel} lags the other inputs by {1e3 * found:.3g} ms on these "
                                              f"logs ({EQUATIONS[eq][0]})" + (f", beyond the {1e3 * read:.3g} ms "
                                              "applied as they were read" if read else ""))  # fmt: skip
         sensors[channel] = replace(sensors.get(channel, SensorParams()), delay=total)
     return replace(params, sensors=sensors), notes
+
+
+def _encoder(logs: Sequence[Log]) -> tuple[float, float] | None:
+    """``(a, w)``: the angle step [rad] and window [s] the wheel velocity is differenced over, found in its
+    values alike on every log (:func:`epslog.observers.kalman_noise.found_window`), else ``None``."""
+    from ..numerics.differencing import nominal_step
+    from ..observers.kalman_noise import found_window
+
+    found = [found_window(np.asarray(log["wheel_velocity"], dtype=np.float64), sample_step=nominal_step([log.time]))
+             for log in logs if "wheel_velocity" in log.channels]  # fmt: skip
+    if not found or any(f is None for f in found):
+        return None
+    a, w = np.array([f[0] for f in found]), np.array([f[1] for f in found])
+    if w.max() - w.min() > 0.1 * w.min() or a.max() - a.min() > 0.01 * a.min():  # the logs disagree
+        return None
+    return float(a.mean()), float(w.mean())
 
 
 def _calibration(logs: Sequence[Log], names: Sequence[str], params: Params, *,
