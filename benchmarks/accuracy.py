@@ -170,14 +170,9 @@ def declared_profiles(seed: int = 1, profiles: tuple[str, ...] | None = None) ->
     report them, applied as ``epslog estimate`` applies them (the delays when the file is read).  Scored at
     :data:`EVALUATION_RATE`, a file of clocks of its own read onto it (``epslog estimate --rate 1000``)."""
     import tempfile
-    import warnings
     from dataclasses import replace
 
-    from epslog.estimation.estimate import estimate_file
-    from epslog.io.options import ReadOptions
-    from epslog.observers.clocks import recorded_inputs
     from epslog.sim import SENSOR_PROFILES
-    from epslog.sim.files import simulate_file
 
     params = load_params(ROOT / "sample_logs" / "params.toml")
     rows = []
@@ -191,23 +186,8 @@ def declared_profiles(seed: int = 1, profiles: tuple[str, ...] | None = None) ->
             for method in ("kalman", "smoother"):
                 row = {"profile": profile.name, "method": method}
                 for scenario in SCENARIOS:
-                    path = Path(tmp) / f"{profile.name}-{scenario}.mcap"
-                    if not path.exists():
-                        simulate_file(path, scenario=scenario, seed=seed, params=params, sensors=profile.name)
-                    truth = read_log(path)
-                    # a file of clocks of its own is read onto the truth's 1 kHz, so that every profile's
-                    # estimates are scored at the same instants (between two messages: the filter's prediction)
-                    read = ReadOptions(rate=EVALUATION_RATE) if recorded_inputs(truth.recorded) else None
-                    with warnings.catch_warnings():
-                        warnings.simplefilter("ignore")
-                        est = estimate_file(path, params=told, method=method, read=read).estimates
-                    sel = est.time >= 1.0
-                    cells = []
-                    for e, name in ((est.driver_torque, "driver_torque"), (est.rack_force, "rack_force_true")):
-                        t, v = truth.recorded.get(name, (truth.time, truth[name]))
-                        ref = np.interp(est.time, t, v)[sel]
-                        cells.append(100 * _rmse(e[sel], ref) / np.max(np.abs(ref)))
-                    row[scenario] = tuple(cells)
+                    row[scenario] = _file_errors(Path(tmp) / f"{profile.name}-{scenario}.mcap", scenario, seed,
+                                                 profile.name, method, params=params, told=told)  # fmt: skip
                 rows.append(row)
     _print_profiles(rows, "sensors (declared)")
     return rows
@@ -263,27 +243,34 @@ def given_profiles(seeds: tuple[int, ...] = (1, 2), profile: str = "ecu-1ms") ->
 
 
 def _file_errors(path: Path, scenario: str, seed: int, profile: str, method: str, *, params, told,
-                 sensors) -> tuple[float, float]:  # fmt: skip
+                 sensors=None) -> tuple[float, float]:  # fmt: skip
     """T_d and F RMSE after the first second [% of the peak] of ``method`` on the scenario's recording through
-    ``profile`` as a file (written to ``path`` if absent), as ``epslog estimate`` runs it."""
+    ``profile`` as a file (written to ``path`` if absent), as ``epslog estimate`` runs it.
+
+    A file of clocks of its own is read onto the truth's 1 kHz, so that every profile's estimates are scored
+    at the same instants (between two messages: the filter's prediction).
+    """
     import warnings
 
     from epslog.estimation.estimate import estimate_file
+    from epslog.io.options import ReadOptions
+    from epslog.observers.clocks import recorded_inputs
     from epslog.sim.files import simulate_file
 
     if not path.exists():
         simulate_file(path, scenario=scenario, seed=seed, params=params, sensors=profile)
     truth = read_log(path)
+    read = ReadOptions(rate=EVALUATION_RATE) if recorded_inputs(truth.recorded) else None
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        est = estimate_file(path, params=told, method=method, sensors=sensors).estimates
+        est = estimate_file(path, params=told, method=method, read=read, sensors=sensors).estimates
     sel = est.time >= 1.0
     cells = []
     for e, name in ((est.driver_torque, "driver_torque"), (est.rack_force, "rack_force_true")):
-        ref = np.interp(est.time, truth.time, truth[name])[sel]
+        t, v = truth.recorded.get(name, (truth.time, truth[name]))
+        ref = np.interp(est.time, t, v)[sel]
         cells.append(100 * _rmse(e[sel], ref) / np.max(np.abs(ref)))
     return cells[0], cells[1]
-
 
 if __name__ == "__main__":
     main()
