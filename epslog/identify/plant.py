@@ -237,8 +237,9 @@ class IdentifyResult:
         return f"{key} = {value!r}  # [{UNITS[key]}] {p.note}"
 
     def sensor_lines(self) -> list[str]:
-        """One line per input whose offset, delay or differencing was found: the value and where it comes from."""
-        out = []
+        """One line per input found on time, and per input whose offset, delay or differencing was found: the
+        value and where it comes from."""
+        out = [f"{key.split('.')[1]}: {note}" for key, note in self.notes.items() if key.endswith(".on_time")]
         for channel, sensor in self.params.sensors.items():
             for key in ("offset", "delay", "window"):
                 note = self.notes.get(f"sensors.{channel}.{key}")
@@ -397,30 +398,40 @@ def _delay_search(eq: str, preps: Sequence[Prepared], build, settings: IdentifyS
 
     Each candidate, ``-K .. K`` samples, is a fit of the equation with the
     input shifted (the same samples, ``K`` trimmed at each log's ends); the
-    least residual sum of squares, refined by the parabola through it and its
-    neighbours, gives the shift (as :mod:`epslog.references.sensors` does with
-    a plant given).
+    least residual sum of squares, refined by the parabola through it and the
+    fits a quarter of a candidate either side, gives the shift.
     """
     from ..references.sensors import delay_shifts, delay_substeps
 
-    channel = DELAYED[eq]
     step = float(np.median([np.median(np.diff(p.log.time)) for p in preps]))
     K = delay_shifts(step, min(p.window for p in preps), settings.max_delay)
     sub = delay_substeps(step)  # a coarse log's (a CAN message's) sample interval split into candidates
     rss = []
     for j in range(-K * sub, K * sub + 1):
-        rows = _trimmed(build([_shifted(p, channel, j / sub) for p in preps]), K + 1)
         try:
-            sol = _solve(eq, rows, settings)
+            rss.append(_shift_rss(eq, preps, build, settings, j / sub, K))
         except DataError as exc:
             return math.nan, str(exc)
-        rss.append(sol.fit.residual_rms**2 * sol.fit.samples)
     j = int(np.argmin(rss))
     if j in (0, 2 * K * sub):
         return math.nan, f"beyond the {1e3 * K * step:g} ms searched ({EQUATIONS[eq][0]} fits best at its edge)"
-    a, b, c = rss[j - 1], rss[j], rss[j + 1]
+    # The residual is quadratic in the shift only near its least: with the plant's terms free, the curve over
+    # whole candidates is lopsided, and the parabola through them put an ideal log's wheel velocity 0.28
+    # samples late. So the vertex comes from the parabola through the best candidate and a quarter of a
+    # candidate either side of it.
+    h = 0.25
+    centre = (j - K * sub) / sub
+    a, c = (_shift_rss(eq, preps, build, settings, centre + d / sub, K) for d in (-h, h))
+    b = rss[j]
     curve = a - 2.0 * b + c
-    return (j - K * sub + (0.5 * (a - c) / curve if curve > 0 else 0.0)) / sub, ""
+    return centre + (h * 0.5 * (a - c) / curve / sub if curve > 0 else 0.0), ""
+
+
+def _shift_rss(eq: str, preps: Sequence[Prepared], build, settings: IdentifySettings, shift: float, K: int) -> float:
+    """The residual sum of squares of ``eq`` fitted with its input :data:`DELAYED` moved ``shift`` samples."""
+    rows = _trimmed(build([_shifted(p, DELAYED[eq], shift) for p in preps]), K + 1)
+    sol = _solve(eq, rows, settings)
+    return sol.fit.residual_rms**2 * sol.fit.samples
 
 
 def _with_delay(eq: str, usable: list[Prepared], preps: list[Prepared], build, settings: IdentifySettings,
@@ -813,8 +824,8 @@ def _sensors(params: Params, logs: Sequence[Log], preps: Sequence[Prepared], equ
         found = shift * step + hold_time(channel, step)
         total = read + found
         if abs(found) < ON_TIME * step:
-            warnings.append(f"{channel}: on time against the other inputs (within {1e3 * abs(found):.2g} ms, "
-                            f"{EQUATIONS[eq][0]}): no delay written")  # fmt: skip
+            notes[f"sensors.{channel}.on_time"] = (f"on time against the other inputs (within "
+                                                   f"{1e3 * abs(found):.2g} ms, {EQUATIONS[eq][0]}): no delay written")
             continue
         if channel == "wheel_velocity" and encoder is not None and abs(total - 0.5 * encoder[1]) <= max(
                 0.5e-3, 0.5 * step):  # fmt: skip
