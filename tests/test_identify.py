@@ -415,3 +415,19 @@ def read_truth(path):
 
     log = read_log(path)
     return {"driver_torque": (log.time, log["driver_torque"]), "rack_force": (log.time, log["rack_force_true"])}
+
+
+@pytest.mark.parametrize("seed", [1, 2, 3])
+def test_an_ideal_log_gets_no_delay_and_its_inputs_on_time_are_no_warning(tmp_path, seed):
+    """On ideal sensors no input is late: identify writes no delay (a parabola through whole-sample candidates
+    puts paper seed 2's wheel velocity 0.28 ms late), and says the inputs are on time in its summary, not as warnings."""
+    from epslog.sim.files import simulate_file
+
+    log = tmp_path / "ideal.parquet"
+    simulate_file(log, scenario="paper", seed=seed)
+    res = CliRunner().invoke(cli, ["identify", str(log), "-o", str(tmp_path / "id.toml")])
+    assert res.exit_code == 0, res.output
+    written = load_params(tmp_path / "id.toml")
+    assert all(s.delay == 0.0 for s in written.sensors.values())
+    assert "Warning: wheel_velocity: on time" not in res.stderr
+    assert "  wheel_velocity: on time against the other inputs" in res.stdout

@@ -416,7 +416,7 @@ def _delay_search(eq: str, preps: Sequence[Prepared], build, settings: IdentifyS
     if j in (0, 2 * K * sub):
         return math.nan, f"beyond the {1e3 * K * step:g} ms searched ({EQUATIONS[eq][0]} fits best at its edge)"
     # The residual is quadratic in the shift only near its least: with the plant's terms free, the curve over
-    # whole candidates is lopsided, and the parabola through them put an ideal log's wheel velocity 0.28
+    # whole candidates is lopsided, and the parabola through them puts an ideal log's wheel velocity 0.28
     # samples late. So the vertex comes from the parabola through the best candidate and a quarter of a
     # candidate either side of it.
     h = 0.25
