@@ -7,6 +7,7 @@ decode on every frame; the numpy BLF parser equals python-can's reader.
 
 from __future__ import annotations
 
+import json
 from dataclasses import replace
 from pathlib import Path
 
@@ -333,9 +334,32 @@ def _one_error(res, *needles):
 
 
 @pytest.mark.parametrize("fmt", CAN_FILES[:3])
-def test_no_dbc_is_one_error(files, fmt):
+def test_no_dbc_is_one_error(files, fmt, tmp_path):
     path, _ = files[fmt]
-    _one_error(run("info", path), "needs a DBC to decode its frames: give --dbc FILE or dbc = [...] in the map")
+    _one_error(run("estimate", path, "-o", tmp_path / "e.parquet"),
+               "needs a DBC to decode its frames: give --dbc FILE or dbc = [...] in the map")  # fmt: skip
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_info_without_a_dbc_lists_each_ids_frames_on_each_bus(two_buses):
+    """What one runs info on a trace for before one has its DBC: which IDs it holds, on which bus, how often;
+    counted as python-can's reader reads the frames."""
+    from epslog.io.can.frames import read_with_python_can
+
+    path, _, n = two_buses
+    res = run("info", path)
+    assert res.exit_code == 0, res.output
+    ref = read_with_python_can(path, "blf")
+    want = {}
+    for bus, ident in zip(ref.bus.tolist(), ref.ids.tolist()):
+        key = f"0x{ident:X} on bus {ref.buses[bus]}"
+        want[key] = want.get(key, 0) + 1
+    report = json.loads(run("info", path, "--json").stdout)
+    assert {g["name"]: g["clock"]["samples"] for g in report["groups"]} == want
+    assert want["0x7FF on bus 2"] == (n + 1) // 2
+    first = res.stdout.splitlines()[0]
+    assert first == f"{path}: BLF, {len(ref)} frames of {len(want)} IDs on 2 buses (1, 2), not decoded (no DBC)"
+    assert "frames 0x101 on bus 1 (" in res.stdout and "needs a DBC to decode its frames" in res.stdout
 
 
 def test_a_dbc_that_does_not_parse(files, tmp_path):

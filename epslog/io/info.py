@@ -20,6 +20,7 @@ import numpy as np
 from ..errors import EpslogError
 from ..files import json_text
 from ..log import CANONICAL, REQUIRED, UNITS
+from .can import DbcNeeded
 from .described import ClockInfo, FieldInfo, GroupInfo, strip_path
 from .options import ReadOptions, read_options
 from .registry import format_named
@@ -271,6 +272,35 @@ def note_unit_candidates(channels: list[ChannelStatus], groups: list[GroupInfo])
             c.candidates = list(dict.fromkeys(kinds.get(CHANNEL_DIMENSIONS[c.channel], [])))
 
 
+def _describe_frames(path: Path, exc, *, gap_factor: float, warnings: list[str]) -> LogInfo:
+    """The report of a CAN trace read without a DBC: each ID's frames (on each bus), their rate, span and length."""
+    from ..align.series import Clock
+    from .can import read_frames
+    from .described import clock_info
+
+    frames = read_frames(path, exc.format, warnings)
+    key = (frames.bus.astype(np.int64) << 32) | frames.ids.astype(np.int64)
+    ids, inverse, counts = np.unique(key, return_inverse=True, return_counts=True)
+    rows = np.split(np.argsort(inverse, kind="stable"), np.cumsum(counts)[:-1])
+    several = len(frames.buses) > 1
+    groups = []
+    for k, at in zip(ids.tolist(), rows):
+        ident, bus = k & 0xFFFFFFFF, frames.buses[k >> 32]
+        name = f"0x{ident:X}" + (f" on bus {bus}" if several else "")
+        ext = ", extended ID" if frames.extended[at[0]] else ""
+        clock = Clock(time=frames.time_ns[at] / 1e9, label=f"frames of {name}", where=lambda i: f"frame {i + 1}")
+        groups.append(GroupInfo(name=name, kind="frames", description=f"{at.size} frames, "
+                                f"{int(frames.length[at].max())} bytes{ext}", clock=clock_info(clock, gap_factor=gap_factor),
+                                fields=[]))  # fmt: skip
+    details = {"format": exc.format, "undecoded": True, "frames": len(frames), "ids": len(groups),
+               "buses": list(frames.buses), "skipped": dict(frames.skipped)}  # fmt: skip
+    channels = [ChannelStatus(channel=name, required=name in REQUIRED or name == "time", found=False, source=None,
+                              unit=None, si_unit=UNITS[name], note="the frames are not decoded (no DBC)" if name == "time"
+                              else "") for name in CANONICAL]  # fmt: skip
+    return LogInfo(path=str(path), format=exc.format, details=details, groups=groups, channels=channels,
+                   problem=str(exc), warnings=list(warnings))  # fmt: skip
+
+
 def _facts_lines(facts: dict[str, ChannelFacts]) -> list[str]:
     """The section of what was measured of each channel read."""
     if not facts:
@@ -345,6 +375,8 @@ def describe_file(path: str | Path, options: ReadOptions | None = None, **overri
         src = open_source(path, options, notes=notes)
     except NoTimeColumn as exc:  # what one runs info for: to write the map that names the time column
         return _describe_table(path, exc.format, exc.table, problem=str(exc), warnings=notes)
+    except DbcNeeded as exc:  # or to see which frames a trace holds, and so which DBC decodes it
+        return _describe_frames(path, exc, gap_factor=gap_factor, warnings=notes)
     try:
         groups = src.groups(gap_factor)
         channels = _channel_status(src, cmap)

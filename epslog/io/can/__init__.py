@@ -58,6 +58,24 @@ def needs_dbc(path: Path, what: str) -> EpslogError:
     return EpslogError(f"{path}: {what} needs a DBC to decode its frames: give --dbc FILE or dbc = [...] in the map")
 
 
+class DbcNeeded(EpslogError):
+    """A CAN trace opened without a DBC; ``format``: the trace's (``blf``, ``asc``...), for ``info``, which
+    describes its frames instead (:func:`epslog.io.info.describe_file`)."""
+
+    def __init__(self, message: str, *, fmt: str) -> None:
+        super().__init__(message)
+        self.format = fmt
+
+
+def describe_undecoded(details: dict) -> str:
+    """``BLF, 9604 frames of 4 IDs on bus 1, not decoded (no DBC)``, from the details of a trace read without one."""
+    buses = details.get("buses", [])
+    on = f"on bus {buses[0]}" if len(buses) == 1 else f"on {len(buses)} buses ({', '.join(buses)})"
+    skipped = "".join(f"; {n} {kind} skipped" for kind, n in (details.get("skipped") or {}).items())
+    return (f"{DISPLAY.get(details.get('format'), details.get('format'))}, {details.get('frames', 0)} frames of "
+            f"{details.get('ids', 0)} IDs {on}, not decoded (no DBC){skipped}")
+
+
 class CanSource(Source):
     """A CAN trace decoded with DBC files (see the module docstring)."""
 
@@ -90,7 +108,7 @@ class CanSource(Source):
 def _open(path: Path, options: ReadOptions, notes: list[str], fmt: str) -> CanSource:
     dbcs = dbc_files(options)
     if not dbcs:
-        raise needs_dbc(path, f"{a_or_an(DISPLAY[fmt])} trace")
+        raise DbcNeeded(str(needs_dbc(path, f"{a_or_an(DISPLAY[fmt])} trace")), fmt=fmt)
     dbc = load_dbc(dbcs)
     frames = read_frames(path, fmt, notes)
     return CanSource(path, frames, dbc, fmt=fmt, can_channel=options.can_channel, notes=notes)
@@ -138,9 +156,11 @@ def open_trc(path: Path, options: ReadOptions, *, notes: list[str]) -> CanSource
 
 def describe_can(details: dict) -> str:
     """``BLF, 4 messages of the DBC, 9604 frames on bus 1, starts ...``, from the source's details."""
+    if details.get("undecoded"):
+        return describe_undecoded(details)
     start = f", starts {details['time_origin']}" if details.get("time_origin") else ""
     return f"{DISPLAY.get(details.get('format'), details.get('format'))}, {describe_frames(details)}{start}"
 
 
-__all__ = ["CanSource", "DecodedBus", "dbc_files", "describe_can", "load_dbc", "needs_dbc", "open_asc", "open_blf",
+__all__ = ["CanSource", "DbcNeeded", "DecodedBus", "dbc_files", "describe_can", "load_dbc", "needs_dbc", "open_asc", "open_blf",
            "open_candump", "open_trc", "read_frames"]  # fmt: skip
