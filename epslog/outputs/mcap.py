@@ -25,7 +25,8 @@ channel after each chunk, a summary with the schemas, channels, statistics,
 chunk indexes and the metadata index, summary offsets, CRCs), but a block's
 message records are made at once by arrow and numpy, not one Python call a
 message: a Message record is a fixed 31-byte head (:data:`MESSAGE_HEAD`)
-followed by the JSON text.
+followed by the JSON text.  A closed chunk is compressed and written by a
+thread of its own while the next rows' records are made.
 """
 
 from __future__ import annotations
@@ -34,7 +35,9 @@ import contextlib
 import json
 import struct
 import zlib
+from collections import deque
 from collections.abc import Iterable, Iterator, Mapping, Sequence
+from concurrent.futures import Future, ThreadPoolExecutor
 from pathlib import Path
 from typing import TYPE_CHECKING, BinaryIO
 
@@ -51,6 +54,10 @@ _NS = 1_000_000_000
 BATCH_ROWS = 16_384
 #: A chunk is closed with the message that takes its records past this size [bytes] (the mcap Writer's default).
 CHUNK_BYTES = 1024 * 1024
+#: The chunks' zstd level: on these JSON records level 1 is both faster and smaller than the mcap Writer's 3.
+ZSTD_LEVEL = 1
+#: Closed chunks that may wait for the thread that compresses and writes them (memory: that many chunks).
+CHUNKS_AHEAD = 2
 #: The magic bytes that open and close an MCAP file.
 MAGIC = b"\x89MCAP0\r\n"
 #: A Message record's fields before its data: opcode 0x05, record length, channel id, sequence, log and
@@ -94,7 +101,11 @@ class _DataSection:
     ``head`` (the schema and channel records) opens the first chunk's records,
     as the mcap Writer has them.  ``crc`` is the CRC-32 of every byte written
     (the Data End record's data section CRC), ``chunk_indexes`` the summary's
-    ChunkIndex records.
+    ChunkIndex records.  A closed chunk is compressed, checked and written by
+    one thread of its own (zstd, CRC-32 and the file's write release the GIL)
+    while the next block's records are made; at most :data:`CHUNKS_AHEAD`
+    wait for it.  Between the first chunk and :meth:`drain` only that thread
+    writes.
     """
 
     def __init__(self, fh: BinaryIO, head: bytes):
@@ -102,9 +113,11 @@ class _DataSection:
 
         self._fh = fh
         self._head = head
-        self._zstd = zstandard.ZstdCompressor()  # level 3, zstandard.compress's (the mcap Writer's)
+        self._zstd = zstandard.ZstdCompressor(level=ZSTD_LEVEL)
         self._parts: list[tuple[memoryview | bytes, np.ndarray, np.ndarray, np.ndarray]] = []
         self._size = 0
+        self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="epslog-mcap")
+        self._pending: deque[Future] = deque()
         self.at = 0
         self.crc = 0
         self.chunk_indexes: list = []
@@ -141,16 +154,31 @@ class _DataSection:
                 self.close_chunk()
 
     def close_chunk(self) -> None:
-        """Write the open chunk, if it has messages, and its message indexes."""
+        """Hand the open chunk, if it has messages, to the writing thread; wait while too many are ahead."""
+        parts, self._parts, self._size = self._parts, [], 0
+        if any(p[1].size for p in parts):
+            self._pending.append(self._pool.submit(self._write_chunk, parts))
+        while len(self._pending) > CHUNKS_AHEAD:
+            self._pending.popleft().result()
+
+    def drain(self) -> None:
+        """Close the open chunk and wait until every chunk is written (raising what failed in the thread)."""
+        self.close_chunk()
+        while self._pending:
+            self._pending.popleft().result()
+
+    def close(self) -> None:
+        """Stop the writing thread, dropping the chunks it has not begun (after an error)."""
+        self._pool.shutdown(wait=True, cancel_futures=True)
+
+    def _write_chunk(self, parts: list[tuple[memoryview | bytes, np.ndarray, np.ndarray, np.ndarray]]) -> None:
+        """Write a chunk of ``parts`` (records, log times, channels, offsets in the chunk) and its message indexes."""
         from mcap.records import Chunk, ChunkIndex
 
-        log = np.concatenate([p[1] for p in self._parts]) if self._parts else np.zeros(0, np.uint64)
-        if not log.size:
-            return
-        channel = np.concatenate([p[2] for p in self._parts])
-        offset = np.concatenate([p[3] for p in self._parts])
-        data = b"".join(p[0] for p in self._parts)
-        self._parts, self._size = [], 0
+        log = np.concatenate([p[1] for p in parts])
+        channel = np.concatenate([p[2] for p in parts])
+        offset = np.concatenate([p[3] for p in parts])
+        data = b"".join(p[0] for p in parts)
         packed = self._zstd.compress(data)
         chunk = Chunk(message_start_time=int(log.min()), message_end_time=int(log.max()), uncompressed_size=len(data),
                       uncompressed_crc=zlib.crc32(data), compression="zstd", data=packed)  # fmt: skip
@@ -233,32 +261,43 @@ class McapWriter:
         self.rows += time.size
         if not rows.size:
             return
-        payloads = self._payloads(block, ns, finite).take(topic * time.size + rows)
         sent = np.cumsum(finite, axis=0)
-        head = np.empty(rows.size, dtype=MESSAGE_HEAD)
-        head["opcode"] = _MESSAGE
-        head["length"] = 22 + np.diff(_offsets(payloads))
-        head["channel"] = self._ids[topic]
-        head["sequence"] = (self._sequence[topic] + sent[rows, topic] - 1).astype(np.uint32)  # u32: wraps
-        head["log_time"] = head["publish_time"] = ns[rows]
+        records = _Records(self._records(block, ns, finite, sent).take(topic * time.size + rows))
         self._sequence += sent[-1]
-        records = _join(head, payloads)
-        ends = np.asarray(records.offsets)[1:] - records.offset_start
-        lo, hi = int(head["log_time"].min()), int(head["log_time"].max())
+        log = ns[rows].astype(np.uint64)
+        lo, hi = int(log.min()), int(log.max())
         self._span = (lo, hi) if self._span is None else (min(self._span[0], lo), max(self._span[1], hi))
-        self._section.add(records.data, ends.astype(np.int64), head["log_time"], head["channel"])
+        self._section.add(records.data, records.ends, log, self._ids[topic])
 
-    def _payloads(self, block: Mapping[str, np.ndarray], ns: np.ndarray, finite: np.ndarray):
-        """Every column's JSON messages of the rows, topic after topic (shortest round-trip floats, by arrow)."""
+    def _records(self, block: Mapping[str, np.ndarray], ns: np.ndarray, finite: np.ndarray, sent: np.ndarray):
+        """Every column's Message records of the rows, topic after topic (arrow binary array, ``K * n``).
+
+        A record is its :data:`MESSAGE_HEAD` fields, then the JSON text
+        (shortest round-trip floats, by arrow); the rows of a value that is not
+        finite get one too, with a placeholder value, for the caller to leave out.
+        ``sent`` is the running count of each column's finite values, shape ``(n, K)``.
+        """
         import pyarrow as pa
         import pyarrow.compute as pc
 
         stamps = pc.binary_join_element_wise('{"timestamp":{"sec":', pa.array(ns // _NS).cast(pa.string()),
                                              ',"nsec":', pa.array(ns % _NS).cast(pa.string()), '},"value":', "")
-        texts = [pc.binary_join_element_wise(stamps, pa.array(np.where(finite[:, k], block[c.name], 0.0))
-                                             .cast(pa.string()), "}", "")
-                 for k, c in enumerate(self._columns)]  # fmt: skip
-        return pa.concat_arrays(texts).cast(pa.binary())
+        stamps = stamps.cast(pa.binary())
+        stamp_bytes = np.diff(_offsets(stamps))
+        head = np.empty((len(self._columns), ns.size), dtype=MESSAGE_HEAD)
+        head["opcode"] = _MESSAGE
+        head["channel"] = self._ids[:, None]
+        head["sequence"] = (self._sequence[:, None] + sent.T - 1).astype(np.uint32)  # u32: wraps
+        head["log_time"] = head["publish_time"] = ns
+        out = []
+        for k, c in enumerate(self._columns):
+            text = pa.array(np.where(finite[:, k], block[c.name], 0.0)).cast(pa.string()).cast(pa.binary())
+            head["length"][k] = 22 + stamp_bytes + np.diff(_offsets(text)) + 1  # the fields, the JSON text and "}"
+            width = head.dtype.itemsize
+            heads = pa.Array.from_buffers(pa.binary(), ns.size, [
+                None, pa.py_buffer(np.arange(ns.size + 1, dtype=np.int32) * width), pa.py_buffer(head[k].tobytes())])
+            out.append(pc.binary_join_element_wise(heads, stamps, text, b"}", b""))
+        return pa.concat_arrays(out)
 
     def _instants(self, time: np.ndarray) -> np.ndarray:
         """The samples' instants [ns]: the origin plus the log's time, refused before 1970 (MCAP's time 0)."""
@@ -277,23 +316,12 @@ def _offsets(array) -> np.ndarray:
 
 
 class _Records:
-    """Message records made by arrow: ``data`` their bytes back to back, ``offsets`` each one's start and end."""
+    """Message records made by arrow: ``data`` their bytes back to back, ``ends`` each one's end in it [bytes]."""
 
     def __init__(self, array):
-        self.offsets = _offsets(array)
-        self.offset_start = int(self.offsets[0])
-        self.data = memoryview(array.buffers()[2])[self.offset_start:int(self.offsets[-1])]
-
-
-def _join(head: np.ndarray, payloads) -> _Records:
-    """Each message's record: its :data:`MESSAGE_HEAD` fields, then its JSON text (one arrow call for all)."""
-    import pyarrow as pa
-    import pyarrow.compute as pc
-
-    width = head.dtype.itemsize
-    heads = pa.Array.from_buffers(pa.binary(), head.size, [None, pa.py_buffer(np.arange(head.size + 1, dtype=np.int32)
-                                  * width), pa.py_buffer(head.tobytes())])  # fmt: skip
-    return _Records(pc.binary_join_element_wise(heads, payloads, b""))
+        offsets = _offsets(array)
+        self.data = memoryview(array.buffers()[2])[int(offsets[0]):int(offsets[-1])]
+        self.ends = (offsets[1:] - offsets[0]).astype(np.int64)
 
 
 def _finish(section: _DataSection, writer: McapWriter, schemas: list, channels: list, meta: list) -> None:
@@ -375,13 +403,16 @@ def open_mcap(
                                 metadata={"unit": c.unit, "description": c.comment}))  # fmt: skip
     with atomic_path(path, inputs=inputs, into=into) as tmp, open(tmp, "wb") as fh:
         section = _DataSection(fh, b"".join(_record(s, c) for s, c in zip(schemas, channels)))
-        section.write(MAGIC)
-        section.write(_record(Header(profile="", library="epslog")))
-        out = McapWriter(section, columns, [c.id for c in channels], 0 if origin_ns is None else origin_ns, path)
-        yield out
-        section.close_chunk()
-        meta = []
-        if metadata:
-            record = _record(Metadata(name="epslog", metadata={str(k): str(v) for k, v in metadata.items()}))
-            meta.append(MetadataIndex(offset=section.write(record), length=len(record), name="epslog"))
-        _finish(section, out, schemas, channels, meta)
+        try:
+            section.write(MAGIC)
+            section.write(_record(Header(profile="", library="epslog")))
+            out = McapWriter(section, columns, [c.id for c in channels], 0 if origin_ns is None else origin_ns, path)
+            yield out
+            section.drain()
+            meta = []
+            if metadata:
+                record = _record(Metadata(name="epslog", metadata={str(k): str(v) for k, v in metadata.items()}))
+                meta.append(MetadataIndex(offset=section.write(record), length=len(record), name="epslog"))
+            _finish(section, out, schemas, channels, meta)
+        finally:
+            section.close()
