@@ -56,8 +56,9 @@ BATCH_ROWS = 16_384
 CHUNK_BYTES = 1024 * 1024
 #: The chunks' zstd level: on these JSON records level 1 is both faster and smaller than the mcap Writer's 3.
 ZSTD_LEVEL = 1
-#: Closed chunks that may wait for the thread that compresses and writes them (memory: that many chunks).
-CHUNKS_AHEAD = 2
+#: Closed chunks that may wait for the thread that compresses and writes them: more than a batch makes
+#: (about ten for five topics), so that the next batch is made meanwhile; memory, that many chunks' records.
+CHUNKS_AHEAD = 32
 #: The magic bytes that open and close an MCAP file.
 MAGIC = b"\x89MCAP0\r\n"
 #: A Message record's fields before its data: opcode 0x05, record length, channel id, sequence, log and
