@@ -25,6 +25,7 @@ from click.testing import CliRunner
 from mcap.reader import NonSeekingReader, make_reader
 
 from epslog.cli import cli
+from epslog.errors import DataError
 from epslog.io import ReadOptions, read_log
 from epslog.log import REQUIRED
 from epslog.outputs.formats import OutputColumn
@@ -252,3 +253,16 @@ def test_epslog_reads_its_mcap_back_with_the_checks_of_its_reader(tmp_path, esti
     for n in REQUIRED:
         assert np.array_equal(log[n], table[n].to_numpy())
     assert np.array_equal(log["rack_force"], table["rack_force_est"].to_numpy())
+
+
+def test_an_error_while_chunks_are_being_written_leaves_no_file_nor_thread(tmp_path):
+    import threading
+
+    rows = blocks(np.random.default_rng(3))[0]
+    before = threading.active_count()
+    late = {name: v[:10] for name, v in rows.items()} | {"time": np.arange(10) * 1e-3 - 1e3}  # before 1970
+    with pytest.raises(DataError, match="comes before MCAP's time 0"):
+        with open_mcap(tmp_path / "est.mcap", COLUMNS, origin_ns=500 * NS) as out:
+            out.write(rows)  # several chunks handed to the writing thread
+            out.write(late)
+    assert list(tmp_path.iterdir()) == [] and threading.active_count() == before

@@ -51,14 +51,11 @@ if TYPE_CHECKING:
 
 _NS = 1_000_000_000
 #: Rows whose messages are made at once: a few MB of message records.
-BATCH_ROWS = 16_384
+BATCH_ROWS = 8_192
 #: A chunk is closed with the message that takes its records past this size [bytes] (the mcap Writer's default).
 CHUNK_BYTES = 1024 * 1024
 #: The chunks' zstd level: on these JSON records level 1 is both faster and smaller than the mcap Writer's 3.
 ZSTD_LEVEL = 1
-#: Closed chunks that may wait for the thread that compresses and writes them: more than a batch makes
-#: (about ten for five topics), so that the next batch is made meanwhile; memory, that many chunks' records.
-CHUNKS_AHEAD = 32
 #: The magic bytes that open and close an MCAP file.
 MAGIC = b"\x89MCAP0\r\n"
 #: A Message record's fields before its data: opcode 0x05, record length, channel id, sequence, log and
@@ -104,9 +101,10 @@ class _DataSection:
     (the Data End record's data section CRC), ``chunk_indexes`` the summary's
     ChunkIndex records.  A closed chunk is compressed, checked and written by
     one thread of its own (zstd, CRC-32 and the file's write release the GIL)
-    while the next block's records are made; at most :data:`CHUNKS_AHEAD`
-    wait for it.  Between the first chunk and :meth:`drain` only that thread
-    writes.
+    while the next batch's records are made: :meth:`add` returns once the
+    chunks of the batch before are written, so memory holds two batches'
+    records at most.  Between the first chunk and :meth:`drain` only that
+    thread writes.
     """
 
     def __init__(self, fh: BinaryIO, head: bytes):
@@ -139,7 +137,7 @@ class _DataSection:
         closed after the message that takes it past :data:`CHUNK_BYTES`.
         """
         starts = np.concatenate(([0], ends[:-1]))
-        n, i = ends.size, 0
+        n, i, before = ends.size, 0, len(self._pending)
         while i < n:
             if not self._parts and self._head:
                 self._parts.append((self._head, log[:0], channel[:0], ends[:0]))
@@ -153,14 +151,14 @@ class _DataSection:
             i = stop
             if over < n:
                 self.close_chunk()
+        for _ in range(before):  # the chunks of the batch before
+            self._pending.popleft().result()
 
     def close_chunk(self) -> None:
-        """Hand the open chunk, if it has messages, to the writing thread; wait while too many are ahead."""
+        """Hand the open chunk, if it has messages, to the writing thread."""
         parts, self._parts, self._size = self._parts, [], 0
         if any(p[1].size for p in parts):
             self._pending.append(self._pool.submit(self._write_chunk, parts))
-        while len(self._pending) > CHUNKS_AHEAD:
-            self._pending.popleft().result()
 
     def drain(self) -> None:
         """Close the open chunk and wait until every chunk is written (raising what failed in the thread)."""
