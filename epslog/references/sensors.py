@@ -475,8 +475,11 @@ class DelaySums:
         return self
 
     def result(self, *, step: float, applied: Mapping[str, float] | None = None,
-               missing: Mapping[str, str] | None = None) -> dict[str, DelayEstimate]:  # fmt: skip
-        """The :class:`DelayEstimate` of each input (``applied``: the delays applied when the log was read)."""
+               missing: Mapping[str, str] | None = None,
+               windows: Mapping[str, float] | None = None) -> dict[str, DelayEstimate]:  # fmt: skip
+        """The :class:`DelayEstimate` of each input (``applied``: the delays applied when the log was read;
+        ``windows``: the differencing windows found in the channels' values [s], which the Kalman methods take
+        as declared ones where the ``[sensors]`` table declares none)."""
         applied = applied or {}
         out = {}
         for channel, equations in DELAY_EQUATIONS.items():
@@ -494,6 +497,8 @@ class DelaySums:
             sensor = self.params.sensor(channel)
             if sensor.angle_resolution is not None and sensor.window:
                 found = replace(found, window=float(sensor.window))
+            elif (windows or {}).get(channel):
+                found = replace(found, window=float(windows[channel]))
             out[channel] = found
         return out
 

@@ -187,7 +187,9 @@ def run_validation(blocks: LogBlocks, params: Params, *, method: str, settings: 
     except BandsNeeded as exc:  # an estimate far off left too many samples to decide: again, the bands known
         found, kept = _fed(blocks, params, method=method, settings=settings, source=source,
                            trace_points=trace_points, bands=exc.bands, hands=hands, signals=signals)  # fmt: skip
-    delays = kept["delays"].result(step=blocks.facts.step, applied=applied)
+    found_windows = {c: f.window_s for c, f in kept["sample"].channels.items()
+                     if f.window_s and f.angle_resolution is not None}  # fmt: skip
+    delays = kept["delays"].result(step=blocks.facts.step, applied=applied, windows=found_windows)
     if plausibility:
         _plausibility(kept["sample"], params, blocks=blocks, source=source)
     return _result(found, kept, blocks, params=params, method=method, settings=settings, source=source,
@@ -407,7 +409,6 @@ def _result(found: Findings, kept: dict, blocks: LogBlocks, *, params: Params, m
     facts = blocks.facts
     refs: References = kept["references"]
     recon = found.reconstruction
-    sensors = (sensors[0], _with_found_windows(sensors[1], kept["sample"].channels))
     channels = _channel_facts(kept["sample"].channels, *sensors)
     diagnosis = _diagnosis(found, channels, params=params, settings=settings, step=facts.step, method=method)
     return ValidationResult(
@@ -427,18 +428,6 @@ def _result(found: Findings, kept: dict, blocks: LogBlocks, *, params: Params, m
         residuals=found.residuals, sensors=sensors[0], delays=sensors[1], channels=channels, diagnosis=diagnosis,
         gaps=list(facts.gaps),
     )  # fmt: skip
-
-
-def _with_found_windows(delays: Mapping, measured: dict) -> dict:
-    """``delays`` with the differencing window found in a velocity's values (``ChannelFacts.window_s``) where
-    its ``[sensors]`` table declares none: the Kalman methods take a found window as a declared one, so the
-    half-window lag it implies gets the same advice (no delay in the map for them)."""
-    out = dict(delays)
-    for c, d in delays.items():
-        f = measured.get(c)
-        if not d.window and f is not None and f.window_s and f.angle_resolution is not None:
-            out[c] = replace(d, window=float(f.window_s))
-    return out
 
 
 def _channel_facts(measured: dict, corrections: SensorCorrections | None, delays: Mapping) -> dict:
