@@ -11,7 +11,12 @@ log, the sensor noise as the epslog filter derived it on that log:
 
 * ``irw``: the epslog filter's model (T_d and F integrated random walks), as a check of this filter;
 * ``iirw``: T_d and F twice-integrated random walks (``d^3 T_d/dt^3`` white), a smoother prior;
-* ``motor velocity``: ``irw`` with the logged motor velocity (``r_m omega_t``, 0.05 rad/s) a third measurement.
+* ``motor velocity``: ``irw`` with the logged motor velocity (``r_m omega_t``, 0.05 rad/s) a third measurement;
+* ``crossings``: ``irw`` on the ECU log with the encoder's crossings of a step taken as what they say: where the
+  angle moved one step from one sample to the next, slower than a step per sample, it crossed the boundary
+  between the two within the step, ``phi_k = b + omega_s (t_k - t_c)``, ``t_c`` uniform over the step (a
+  measurement of ``phi_k - omega_s h / 2`` with the variance ``(omega_s h)^2 / 12``, the predicted
+  ``omega_s`` in it), besides the angle with its rounding's variance (on the ideal log: ``irw``).
 
 Then, for ``can-10ms``, the model's own prediction (:func:`benchmarks.can_bound.periodic_covariance`) of the
 ratio with the ``iirw`` prior, its densities as fitted on the ideal log. Run from the repository root::
@@ -96,6 +101,33 @@ def steady_pass(phi, K, gam, H, A, B, y, u, dev, x0):
     return out, innov
 
 
+@numba.njit(cache=True)
+def crossings_pass(phi, gam, Qd, A, B, y, u, dev, x0, P0, step, r_tau):
+    """The time-varying filter on the ECU log's angle ``y[:, 0]`` (state ``-1``) and torque (state 2), a crossing
+    of one step also a measurement of ``phi - omega_s h / 2``; posterior states, shape (n, nx)."""
+    n, nx = y.shape[0], x0.size
+    out, x, P = np.empty((n, nx)), x0.copy(), P0.copy()
+    rows = np.zeros((3, nx))
+    rows[0, 2] = rows[1, -1] = rows[2, -1] = 1.0
+    rows[2, 0] = -0.5 * STEP
+    for k in range(n):
+        moved = abs(y[k, 0] - y[k - 1, 0]) if k > 0 else 0.0
+        crossed = abs(moved - step) < 1e-3 * step and abs(x[0]) * STEP < step
+        boundary = 0.5 * (y[k, 0] + y[k - 1, 0]) if crossed else 0.0
+        for j, (z, r) in enumerate(((y[k, 1], r_tau), (y[k, 0], step * step / 12.0),
+                                    (boundary, (x[0] * STEP) ** 2 / 12.0 + 1e-16))):  # fmt: skip
+            if j == 2 and not crossed:
+                continue
+            h = rows[j]
+            g = P @ h / (h @ P @ h + r)
+            x = x + g * (z - h @ x)
+            P = P - np.outer(g, h @ P)
+        out[k] = x
+        x = phi @ x + gam * u[k] + dev[k] * (A @ x + B * u[k])
+        P = phi @ (0.5 * (P + P.T)) @ phi.T + Qd
+    return out
+
+
 def signals(path: Path, profile: str, *, motor_velocity: bool):
     """``(log, y, u, dev, angle)``: the measurements (the rebuilt angle on the ECU log), the motor torque at
     its instants, each step's deviation from 1 ms [s]."""
@@ -137,8 +169,12 @@ def fitted_run(plant, noise, path: Path, profile: str, variant: str) -> tuple[np
 
     start = np.log([noise.driver_torque_q, noise.rack_force_q]) + (math.log(1e3) if order == 3 else 0.0)
     q = np.exp(minimize(nll, start, method="Nelder-Mead", options={"xatol": 1e-3, "fatol": 1e-3}).x)
-    phi, gam, _, K, _ = steady(q)
-    out = steady_pass(phi, K, gam, H, A, B, y, u, dev, x0)[0]
+    phi, gam, qd, K, _ = steady(q)
+    if variant == "crossings" and angle:
+        P0 = np.diag(np.diag(qd)) * 1e3 + 1e-8 * np.eye(A.shape[0])
+        out = crossings_pass(phi, gam, qd, A, B, y, u, dev, x0, P0, ENCODER, R[1, 1])
+    else:
+        out = steady_pass(phi, K, gam, H, A, B, y, u, dev, x0)[0]
     return out[:, i_td], out[:, i_f], q
 
 
@@ -152,7 +188,7 @@ def scored(log, td: np.ndarray, F: np.ndarray) -> np.ndarray:
     return np.array(out)
 
 
-VARIANTS = ("irw", "iirw", "motor velocity")
+VARIANTS = ("irw", "iirw", "motor velocity", "crossings")
 
 
 def ecu_rows(seeds=(1,)) -> list[dict]:
