@@ -36,6 +36,7 @@ from __future__ import annotations
 
 import math
 import os
+import threading
 import uuid
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
@@ -71,14 +72,21 @@ DEFAULT_MAX_SAMPLES = 4_000_000
 #: write (a full disk) either says so or, at times, leaves the flush waiting for ever; one still writing the
 #: last chunks grows the file every fraction of a second.
 FLUSH_STALL_S = 10.0
-#: Recordings whose file writer stopped: kept referenced until the process ends, since rerun would wait for
-#: ever to let them go.
-_ABANDONED: list = []
 #: Series of the widest entity: the overview's buckets are sized so that it keeps at most max_samples rows.
 WIDEST = 3
 #: Rows per ``send_columns`` call.
 SLICE_ROWS = 100_000
 TIMELINE = "time"
+
+
+def held_until_exit(obj) -> None:
+    """Keep ``obj`` referenced, its finaliser never run, until the process ends: a daemon thread waits for ever
+    with it (the interpreter stops such threads at exit without freeing what their frames hold)."""
+    threading.Thread(target=_hold, args=(obj, threading.Event()), daemon=True, name="epslog-held-recording").start()
+
+
+def _hold(obj, never: threading.Event) -> None:
+    never.wait()
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -500,7 +508,7 @@ class RrdWriter:
                 self._flush()
         except RuntimeError as failed:  # the file writer stopped: a full disk, a file system gone
             # rerun waits for ever to disconnect from a file writer that stopped, so the recording is left open
-            _ABANDONED.append(self._rec)
+            held_until_exit(self._rec)
             self._rec = None
             error = OutputError(f"{self.path}: cannot write the recording ({failed}; is the disk full?)")
             self._atomic.__exit__(OutputError, error, None)
