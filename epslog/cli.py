@@ -584,7 +584,6 @@ def validate(log: Path, json_path: Path | None, settings, gates, params_path: Pa
              rrd: Path | None, rrd_max_samples: int, spawn: bool, read) -> None:
     from .api import validate_file
     from .runtime.memory import retain_freed_memory
-    from .validation.gates import evaluate_gates
 
     _check_outputs((json_path, rrd), logs=[log], params=params_path, read=read)
     retain_freed_memory()  # the metrics' temporaries reuse freed memory rather than fault in fresh pages
@@ -598,7 +597,7 @@ def validate(log: Path, json_path: Path | None, settings, gates, params_path: Pa
         result = validate_file(log, params=params_path, method=method, settings=settings, rrd=target, read=read,
                                rrd_max_samples=rrd_max_samples, json_path=None if text else json_path,
                                gates=gates)  # fmt: skip
-        results = evaluate_gates(gates, result)
+        results = result.gates
         console().echo(result.format_table(), level=RESULT, err=text)
         if text:
             _json_out(json_path, result, log, {"gates": [g.to_dict() for g in results]})

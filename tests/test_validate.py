@@ -197,3 +197,18 @@ def test_tolerance_parsing():
         parse_tolerance("rack_force=-1")
     with pytest.raises(OptionError, match="QUANTITY=VALUE"):
         parse_tolerance("rack_force")
+
+
+def test_the_gates_checked_are_on_the_result_and_in_the_json_alike(tmp_path):
+    """A Python caller reads the ``--fail-if`` outcomes (a gate fails where its condition holds) from the result;
+    the JSON lists the same ones."""
+    from epslog.validation.gates import parse_gate
+
+    gates = [parse_gate("rack_force_sensor.nrmse_peak > 0.05"), parse_gate("driver_torque_1a.rmse > 0")]
+    out = tmp_path / "v.json"
+    r = validate_file(SAMPLES / "paper.parquet", json_path=out, gates=gates)
+    assert [g.gate for g in r.gates] == gates
+    assert [g.failed for g in r.gates] == [False, True]
+    assert r.gates[0].value == pytest.approx(r.quantities["rack_force_sensor"].nrmse_peak)
+    assert json.loads(out.read_text())["gates"] == [g.to_dict() for g in r.gates]
+    assert validate_file(SAMPLES / "paper.parquet").gates == ()

@@ -199,6 +199,11 @@ class ValidationResult:
     delays : dict of str to DelayEstimate
         What is left of each input's delay against the others, as the
         residuals tell it.
+    gates : tuple of GateResult
+        The ``--fail-if`` gates checked on this result, in order
+        (:func:`epslog.validation.gates.evaluate_gates`, which
+        :func:`~epslog.validation.validate.validate_file` runs); empty where
+        none were given.
     """
 
     log: str
@@ -224,6 +229,7 @@ class ValidationResult:
     diagnosis: Diagnosis | None = None
     sensors: SensorCorrections | None = None
     delays: dict[str, DelayEstimate] = field(default_factory=dict)
+    gates: tuple = ()
     gaps: list[tuple[float, float]] = field(default_factory=list)
 
     @property

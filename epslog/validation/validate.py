@@ -495,7 +495,8 @@ def validate_file(
         :data:`~epslog.validation.settings.DEFAULT_TRACE_POINTS` by default);
         a log read whole keeps every sample of the window.
     gates : sequence of Gate, optional
-        Gates (``--fail-if``) whose outcomes the JSON lists under ``gates``
+        Gates (``--fail-if``) whose outcomes the result keeps
+        (:attr:`ValidationResult.gates`) and the JSON lists under ``gates``
         (:func:`~epslog.validation.gates.evaluate_gates`); the key is left
         out where none are given.
     signals : bool
@@ -525,7 +526,9 @@ def validate_file(
         log = read_log(path, read)
         result = validate_log(log, params, method=method, settings=settings, name=str(path), plausibility=True,
                               signals=signals)  # fmt: skip
-    extra = {} if gates is None else {"gates": [g.to_dict() for g in evaluate_gates(gates, result)]}
+    if gates is not None:
+        result = replace(result, gates=tuple(evaluate_gates(gates, result)))
+    extra = {} if gates is None else {"gates": [g.to_dict() for g in result.gates]}
     _write_outputs(result, log, path=path, json_path=json_path, rrd=rrd, extra=extra, params=params, method=method,
                    rrd_max_samples=rrd_max_samples)  # fmt: skip
     return result
