@@ -950,14 +950,18 @@ def tune(logs, bounds, search_, margin, percentile, vary, budget, time_limit, ho
                    "for a log).")
 @click.option("--deriv-window", type=float, default=None, metavar="SECONDS",
               help="Savitzky-Golay window of every derivative and smoothed signal [default: 0.04].")
+@click.option("--instruments", is_flag=True,
+              help="Fit eq. (13) by instrumental variables (its regressors lagged as instruments): k_s without "
+                   "the low bias of noisy velocity sensors, at a larger variance; not for a wheel velocity "
+                   "differenced from an angle (docs/identification.md).")
 @click.option("--json", "json_path", type=click.Path(dir_okay=False, path_type=Path),
               help="Also write the result as JSON ('-' for standard output).")
 @params_option
 @log_read_options
 @console_options
 @reports_errors
-def identify(logs, output, hands_off, fix, no_friction, write_bounds, deriv_window, json_path, params_path,
-             read) -> None:
+def identify(logs, output, hands_off, fix, no_friction, write_bounds, deriv_window, instruments, json_path,
+             params_path, read) -> None:
     """Fit the plant parameters that LOGS make identifiable, by least squares on the model's equations
     (13), (1b) and (1a), and write them with the observer bounds and sensor noise levels measured on the
     same logs as a parameter file; what the logs cannot identify is kept from --params (or the preset),
@@ -968,7 +972,7 @@ def identify(logs, output, hands_off, fix, no_friction, write_bounds, deriv_wind
     extra = {} if deriv_window is None else {"deriv_window": deriv_window}
     with _library_errors():
         settings = IdentifySettings(hands_off=hands_off, fix=dict(fix), friction=not no_friction,
-                                    write_bounds=write_bounds, **extra)  # fmt: skip
+                                    write_bounds=write_bounds, instruments=instruments, **extra)  # fmt: skip
     to_stdout = _text_stream(json_path)
     result = identify_files(logs, params=params_path, settings=settings, read=read, output=output,
                             json_path=None if to_stdout else json_path)  # fmt: skip

@@ -14,6 +14,8 @@ so each is fitted by least squares on the log's channels
   with a measured driver torque (a steering robot's ``driver_torque``
   channel) or over release-test windows, where ``T_d = 0``.
 
+With ``IdentifySettings.instruments``, eq. (13) is fitted by two-stage least
+squares instead, its regressors lagged past the filter window as instruments.
 Every regressor and every regressand is filtered by the same zero-phase
 Savitzky-Golay filter (the derivatives by its derivative form), so that the
 filter, applied to both sides of a linear equation, leaves it true.  Each
@@ -50,6 +52,10 @@ UNITS = {key: unit for key, (unit, _) in PARAM_UNITS["plant"].items()}
 #: Standard error small enough, whatever the value, to identify the small terms of eq. (1b) [their unit]:
 #: a damping of 0.01 Nm s/rad or a friction of 5 N changes the shaft's torque balance by a few mNm.
 ABSOLUTE_SE = {"d_m": 0.01, "F_c": 5.0}
+#: The equations ``IdentifySettings.instruments`` fits by instrumental variables: eq. (13), whose regressors, two
+#: velocities, carry sensor noise that biases least squares low; eq. (1b)'s friction regressor, the sign of a
+#: velocity, has no good lagged instrument (docs/identification.md).
+INSTRUMENTED = frozenset({"13"})
 #: Blocks of this many filter windows carry the scores of the standard errors.
 BLOCK_WINDOWS = 10
 #: The 95 % two-sided quantile of the normal distribution.
@@ -124,6 +130,8 @@ class EquationFit:
         equation sees them.
     offset_stderr : dict of str to float
         The standard error of each log's intercept [residual unit].
+    estimator : {'least squares', 'instrumental variables'}
+        How the coefficients were fitted.
     """
 
     equation: str
@@ -134,12 +142,14 @@ class EquationFit:
     condition: float
     offsets: dict[str, float] = field(default_factory=dict)
     offset_stderr: dict[str, float] = field(default_factory=dict)
+    estimator: str = "least squares"
 
     def to_dict(self) -> dict:
         """JSON-ready form."""
         return {"equation": self.equation, "samples": self.samples, "logs": list(self.logs), "r2": self.r2,
                 "residual_rms": self.residual_rms, "unit": RESIDUAL_UNITS[self.equation],
-                "condition": self.condition, "offsets": self.offsets, "offset_stderr": self.offset_stderr}  # fmt: skip
+                "condition": self.condition, "offsets": self.offsets, "offset_stderr": self.offset_stderr,
+                "estimator": self.estimator}  # fmt: skip
 
 
 @dataclass(frozen=True, kw_only=True, eq=False)
@@ -187,7 +197,8 @@ class IdentifyResult:
                          "deriv_window": self.settings.deriv_window, "deriv_order": self.settings.deriv_order,
                          "friction": self.settings.friction, "max_rel_se": self.settings.max_rel_se,
                          "max_condition": self.settings.max_condition, "write_bounds": self.settings.write_bounds,
-                         "max_delay": self.settings.max_delay},
+                         "max_delay": self.settings.max_delay,
+                         "instruments": self.settings.instruments},
             "sensors": {c: s.to_dict() for c, s in self.params.sensors.items()},
         }  # fmt: skip
 
@@ -277,21 +288,29 @@ class IdentifyResult:
 
 @dataclass(kw_only=True, eq=False)
 class _Rows:
-    """An equation's rows over all logs: ``y = X coef`` plus one intercept per log."""
+    """An equation's rows over all logs: ``y = X coef`` plus one intercept per log.
+
+    ``lags``, where given, holds per log the lags [samples] of the regressors
+    that instrument them (:func:`_instrumented`).
+    """
 
     y: list[np.ndarray] = field(default_factory=list)
     columns: dict[str, list[np.ndarray]] = field(default_factory=dict)
     logs: list[str] = field(default_factory=list)
     sizes: list[int] = field(default_factory=list)
     blocks: list[int] = field(default_factory=list)
+    windows: list[int] = field(default_factory=list)
+    lags: list[range] | None = None
 
-    def add(self, name: str, y: np.ndarray, columns: Mapping[str, np.ndarray], block: int) -> None:
+    def add(self, name: str, y: np.ndarray, columns: Mapping[str, np.ndarray], window: int) -> None:
+        """A log's rows; ``window``, the samples of the filter its columns passed."""
         self.y.append(y)
         for key, values in columns.items():
             self.columns.setdefault(key, []).append(values)
         self.logs.append(name)
         self.sizes.append(y.size)
-        self.blocks.append(block)
+        self.blocks.append(BLOCK_WINDOWS * window)
+        self.windows.append(window)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -303,7 +322,8 @@ class _Solution:
 
 
 def _solve(equation: str, rows: _Rows, settings: IdentifySettings) -> _Solution:
-    """Least squares of the rows, with block-sum (autocorrelation-robust) covariance."""
+    """Least squares of the rows, or two-stage least squares where they carry instruments (:func:`_instrumented`),
+    with block-sum (autocorrelation-robust) covariance."""
     from ..numerics.fit import linear_least_squares
 
     names = tuple(rows.columns)
@@ -322,19 +342,24 @@ def _solve(equation: str, rows: _Rows, settings: IdentifySettings) -> _Solution:
     for j, key in enumerate(names):
         if not np.ptp(X[:, j]) > 0:
             raise DataError(f"{label}: the regressor of {key} is constant in {', '.join(rows.logs)}: no excitation")
-    fit = linear_least_squares(X, y)
+    # two-stage least squares is least squares on the regressors' projection on the instruments, its residual
+    # taken with the regressors themselves
+    fitted = X if rows.lags is None else _projected(X, rows, starts, label)
+    fit = linear_least_squares(fitted, y)
     if fit.rank < X.shape[1] or not fit.condition <= settings.max_condition:
-        raise DataError(f"{label}: the logs do not separate {', '.join(names)} (condition number "
+        through = "" if rows.lags is None else " through its instruments, the regressors lagged"
+        raise DataError(f"{label}: the logs do not separate {', '.join(names)}{through} (condition number "
                         f"{fit.condition:.3g} > {settings.max_condition:.3g}): too little excitation")  # fmt: skip
     resid = y - X @ fit.coef
-    cov = _block_covariance(X, resid, starts, rows.blocks)
+    cov = _block_covariance(fitted, resid, starts, rows.blocks)
     ss_tot = float(np.sum((y - y.mean()) ** 2))
     r2 = 1.0 - float(resid @ resid) / ss_tot if ss_tot > 0 else math.nan
     offsets = {log: float(fit.coef[len(names) + i]) for i, log in enumerate(rows.logs)}
     stderr = {log: float(np.sqrt(max(cov[len(names) + i, len(names) + i], 0.0))) for i, log in enumerate(rows.logs)}
     result = EquationFit(equation=equation, samples=n, logs=tuple(rows.logs), r2=r2,
                          residual_rms=float(np.sqrt(np.mean(resid**2))), condition=float(fit.condition),
-                         offsets=offsets, offset_stderr=stderr)  # fmt: skip
+                         offsets=offsets, offset_stderr=stderr,
+                         estimator="least squares" if rows.lags is None else "instrumental variables")  # fmt: skip
     coef = {key: float(fit.coef[j]) for j, key in enumerate(names)}
     return _Solution(coef=coef, cov=cov[: len(names), : len(names)], names=names, fit=result)
 
@@ -357,6 +382,86 @@ def _block_covariance(X: np.ndarray, resid: np.ndarray, starts: np.ndarray, bloc
             S += np.outer(g, g)
     inv = np.linalg.pinv(X.T @ X)
     return inv @ S @ inv
+
+
+#: Eq. (13)'s instruments: its regressors lagged by a filter window and a sample up to this many windows...
+LAST_LAG_WINDOWS = 3
+#: ... every this share of a window.
+LAG_STEP_WINDOWS = 0.25
+#: Rows of the instruments built at a time (their normal equations are summed over such chunks).
+CHUNK_ROWS = 1 << 16
+
+
+def _instrumented(rows: _Rows) -> _Rows:
+    """``rows`` with its regressors instrumented by themselves lagged (the lags of each log in ``lags``).
+
+    A filtered sample's noise spans half the filter window either side of it
+    and a central difference of filtered samples one sample more, so a
+    regressor lagged by a window and a sample shares no white noise with the
+    regressors and the regressand of the sample it instruments; nor does the
+    torque sensor's noise that the assist feeds back into the velocities
+    reach back to it.
+    Several lags, up to :data:`LAST_LAG_WINDOWS` windows, predict the
+    torsion rate better than one: it rings at the column's resonance, and a
+    single lag can fall where its correlation is small.
+    """
+    lags = [range(w + 1, LAST_LAG_WINDOWS * w + 1, max(1, round(LAG_STEP_WINDOWS * w))) for w in rows.windows]
+    return replace(rows, lags=lags)
+
+
+def _instrument_chunks(rows: _Rows, starts: np.ndarray):
+    """``(a, b, Z)``: the instruments of the stacked rows ``a:b``, one log's at a time, in chunks of
+    :data:`CHUNK_ROWS`: each regressor at each lag (zero where the lag reaches before the log's start), then one
+    intercept per log."""
+    names = list(rows.columns)
+    k = len(rows.logs)
+    width = len(names) * max(len(lags) for lags in rows.lags) + k
+    for i, lags in enumerate(rows.lags):
+        n = rows.sizes[i]
+        for lo in range(0, n, CHUNK_ROWS):
+            hi = min(lo + CHUNK_ROWS, n)
+            Z = np.zeros((hi - lo, width))
+            for j, (lag, key) in enumerate((lag, key) for lag in lags for key in names):
+                x = rows.columns[key][i]
+                a = max(lo, lag)  # rows before ``lag`` have no lagged sample: their instrument is zero
+                if a < hi:
+                    Z[a - lo:, j] = x[a - lag:hi - lag]
+            Z[:, width - k + i] = 1.0
+            yield int(starts[i]) + lo, int(starts[i]) + hi, Z
+
+
+def _projected(X: np.ndarray, rows: _Rows, starts: np.ndarray, label: str) -> np.ndarray:
+    """The columns of ``X`` projected on the instruments of ``rows`` (the first stage of two-stage least squares).
+
+    Any function of the instruments is a valid instrument, so the first stage's
+    precision moves the estimate's variance, never its consistency.
+
+    Raises
+    ------
+    DataError
+        The logs too short for the lags.
+    """
+    lagged = sum(max(0, n - lags.start) for n, lags in zip(rows.sizes, rows.lags))
+    if lagged < 10 * X.shape[1]:
+        raise DataError(f"{label}: {lagged} samples past the instruments' first lag cannot determine "
+                        f"{X.shape[1]} terms")  # fmt: skip
+    # each regressor's instruments scaled by its largest value, for the precision of the normal equations
+    names = list(rows.columns)
+    peak = {key: max(float(np.max(np.abs(x))) for x in rows.columns[key]) or 1.0 for key in names}
+    width = len(names) * max(len(lags) for lags in rows.lags)
+    scale = np.ones(width + len(rows.logs))
+    scale[:width] = np.tile([peak[key] for key in names], width // len(names))
+    zz = np.zeros((scale.size, scale.size))
+    zx = np.zeros((scale.size, X.shape[1]))
+    for a, b, Z in _instrument_chunks(rows, starts):
+        Z /= scale
+        zz += Z.T @ Z
+        zx += Z.T @ X[a:b]
+    coef = np.linalg.lstsq(zz, zx, rcond=None)[0]
+    out = np.empty_like(X)
+    for a, b, Z in _instrument_chunks(rows, starts):
+        out[a:b] = (Z / scale) @ coef
+    return out
 
 
 # --- the inputs' delays ------------------------------------------------------------------------
@@ -386,7 +491,7 @@ def _shifted(p: Prepared, channel: str, shift: float) -> Prepared:
 
 def _trimmed(rows: _Rows, k: int) -> _Rows:
     """``rows`` without the ``k`` first and last samples of each log (where a shift read past the ends)."""
-    out = _Rows(logs=list(rows.logs), blocks=list(rows.blocks))
+    out = _Rows(logs=list(rows.logs), blocks=list(rows.blocks), windows=list(rows.windows))
     out.y = [y[k:-k] for y in rows.y]
     out.columns = {key: [x[k:-k] for x in xs] for key, xs in rows.columns.items()}
     out.sizes = [y.size for y in out.y]
@@ -474,7 +579,7 @@ def _torsion_rows(preps: Sequence[Prepared], fixed: Mapping[str, float]) -> _Row
         else:
             cols["k_s"] = ws
             cols["k_s/r_m"] = -wm
-        rows.add(p.name, y, cols, BLOCK_WINDOWS * p.window)
+        rows.add(p.name, y, cols, p.window)
     return rows
 
 
@@ -530,7 +635,7 @@ def _shaft_rows(preps: Sequence[Prepared], fixed: Mapping[str, float], r_m: floa
             cols["r_t*F_c"] = h
         if not cols:
             continue
-        rows.add(p.name, y, cols, BLOCK_WINDOWS * p.window)
+        rows.add(p.name, y, cols, p.window)
     return rows
 
 
@@ -562,7 +667,7 @@ def _wheel_rows(preps: Sequence[Prepared], fixed: Mapping[str, float],
             continue
         y, cols = _split_fixed(y, {"J_s": p.d("wheel_velocity")[sel], "d_s": p.s("wheel_velocity")[sel]}, fixed)
         if cols:
-            rows.add(p.name, y, cols, BLOCK_WINDOWS * p.window)
+            rows.add(p.name, y, cols, p.window)
     return rows
 
 
@@ -633,6 +738,8 @@ def identify(
             return
         if eq in DELAYED:  # the input's delay first: the plant is fitted with the input where it fits best
             usable, rows = _with_delay(eq, usable, preps, build, settings, shifts, rows)
+        if eq in INSTRUMENTED and settings.instruments:
+            rows = _instrumented(rows)
         try:
             sol = _solve(eq, rows, settings)
         except DataError as exc:
