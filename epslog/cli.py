@@ -950,10 +950,10 @@ def tune(logs, bounds, search_, margin, percentile, vary, budget, time_limit, ho
                    "for a log).")
 @click.option("--deriv-window", type=float, default=None, metavar="SECONDS",
               help="Savitzky-Golay window of every derivative and smoothed signal [default: 0.04].")
-@click.option("--instruments", is_flag=True,
-              help="Fit eq. (13) by instrumental variables (its regressors lagged as instruments): k_s without "
-                   "the low bias of noisy velocity sensors, at a larger variance; not for a wheel velocity "
-                   "differenced from an angle (docs/identification.md).")
+@click.option("--instruments/--least-squares", default=True, show_default=True,
+              help="Fit eq. (13) by instrumental variables, its regressors lagged as instruments (k_s without the "
+                   "low bias of noisy velocity sensors, at a larger variance), or by least squares as the other "
+                   "equations (docs/identification.md).")
 @click.option("--json", "json_path", type=click.Path(dir_okay=False, path_type=Path),
               help="Also write the result as JSON ('-' for standard output).")
 @params_option

@@ -435,13 +435,13 @@ def test_an_ideal_log_gets_no_delay_and_its_inputs_on_time_are_no_warning(tmp_pa
 
 def test_instruments_take_the_noise_bias_out_of_k_s():
     """With three times the default sensor noise, least squares puts ``k_s`` 0.3 to 0.5 % low (the velocities'
-    noise in its regressors); ``--instruments`` gives it within 0.25 % of the truth, the truth inside its 95 %
+    noise in its regressors); instrumental variables, the default, give it within 0.25 % of the truth, the truth inside its 95 %
     interval; ``r_m`` and the other equations stay as least squares has them (eq. (1b) moves only with ``r_m``)."""
     noisy = scaled_noise(recording_sensors(), 3.0)
     logs = [simulate("paper", TRUTH, rng=np.random.default_rng(60 + i), settings=SimulationSettings(sensors=noisy))
             for i in range(4)]  # fmt: skip
-    iv = identify(logs, default_params(), settings=IdentifySettings(instruments=True))
-    ls = identify(logs, default_params())
+    iv = identify(logs, default_params())
+    ls = identify(logs, default_params(), settings=IdentifySettings(instruments=False))
     true = TRUTH.plant.k_s
     k_s = iv.parameters["k_s"]
     assert iv.equations["13"].estimator == "instrumental variables" and ls.equations["13"].estimator == "least squares"
@@ -459,6 +459,6 @@ def test_instruments_need_samples_past_their_lags():
     """A log too short for the instruments' lags says so, and the equation's parameters are kept."""
     log = sim("paper", 1.0, 7)
     short = Log(time=log.time[:60], channels={k: v[:60] for k, v in log.channels.items()}, source="short")
-    result = identify([short], default_params(), settings=IdentifySettings(instruments=True))
+    result = identify([short], default_params())
     assert result.parameters["k_s"].status == "kept"
     assert any("first lag" in w for w in result.warnings), result.warnings

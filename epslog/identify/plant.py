@@ -14,8 +14,10 @@ so each is fitted by least squares on the log's channels
   with a measured driver torque (a steering robot's ``driver_torque``
   channel) or over release-test windows, where ``T_d = 0``.
 
-With ``IdentifySettings.instruments``, eq. (13) is fitted by two-stage least
-squares instead, its regressors lagged past the filter window as instruments.
+Eq. (13) is fitted by two-stage least squares instead (unless
+``IdentifySettings.instruments`` is off), its regressors lagged past the
+filter window as instruments, which the velocities' sensor noise does not
+bias.
 Every regressor and every regressand is filtered by the same zero-phase
 Savitzky-Golay filter (the derivatives by its derivative form), so that the
 filter, applied to both sides of a linear equation, leaves it true.  Each
@@ -709,6 +711,8 @@ def identify(
         No equation can be fitted (the channels or the excitation are
         missing), or a release window lies outside its log.
     """
+    from ..references.sensors import applied_delays
+
     settings = settings if settings is not None else IdentifySettings()
     if not logs:
         raise EpslogError("no log to identify the plant from")
@@ -716,51 +720,113 @@ def identify(
     preps = [prepare(log, name, window_s=settings.deriv_window, polyorder=settings.deriv_order)
              for log, name in zip(logs, names)]
     windows = _release_windows(preps, settings.hands_off)
-    warnings = _unused_windows(preps, windows)
-    start = params.plant
-    fixed = dict(settings.fix)
-    found: dict[str, tuple[float, float, str]] = {}
-    equations: dict[str, EquationFit] = {}
-    reasons: dict[str, str] = {}
-    shifts: dict[str, tuple[float, str]] = {}
+    fit = _Fitter(preps=preps, settings=settings, fixed=dict(settings.fix), warnings=_unused_windows(preps, windows),
+                  encoder=_encoder(logs), read_delays=[applied_delays(log) for log in logs])  # fmt: skip
+    fixed, found, start = fit.fixed, fit.found, params.plant
+    fit.run("13", lambda ps: _torsion_rows(ps, fixed), lambda s: _torsion_params(s, fixed))
+    r_m = fixed.get("r_m", found["r_m"][0] if _accepted("r_m", found.get("r_m"), settings) else start.r_m)
+    fit.run("1b", lambda ps: _shaft_rows(ps, fixed, r_m, settings.friction), lambda s: _shaft_params(s, fixed))
+    fit.run("1a", lambda ps: _wheel_rows(ps, fixed, windows), lambda s: _plain_params(s, ("J_s", "d_s")))
+    equations, warnings = fit.equations, fit.warnings
+    if not equations:
+        raise DataError("no plant parameter can be identified: " + "; ".join(sorted(set(fit.reasons.values()))))
+    estimates = _estimates(start, fixed, found, fit.reasons, settings, warnings, equations)
+    tuned, notes = _calibration(logs, names, _with_estimates(params, estimates), write_bounds=settings.write_bounds)
+    tuned, sensor_notes = _sensors(tuned, logs, preps, equations, fit.shifts, warnings, fit.encoder)
+    return IdentifyResult(params=tuned, parameters=estimates, equations=equations, warnings=warnings,
+                          notes={**notes, **sensor_notes}, logs=tuple(names), settings=settings)  # fmt: skip
 
-    def run(eq: str, build: Callable[[Sequence[Prepared]], _Rows], extract) -> None:
+
+@dataclass(kw_only=True, eq=False)
+class _Fitter:
+    """The equations fitted one after the other on the logs (``preps``, their inputs moved by the delays found),
+    and what they found."""
+
+    preps: list[Prepared]
+    settings: IdentifySettings
+    fixed: dict[str, float]
+    warnings: list[str]
+    encoder: tuple[float, float] | None
+    read_delays: list[dict[str, float]]
+    found: dict[str, tuple[float, float, str]] = field(default_factory=dict)
+    equations: dict[str, EquationFit] = field(default_factory=dict)
+    reasons: dict[str, str] = field(default_factory=dict)
+    shifts: dict[str, tuple[float, str]] = field(default_factory=dict)
+
+    def run(self, eq: str, build: Callable[[Sequence[Prepared]], _Rows], extract) -> None:
+        """Fit ``eq`` on the logs that have its channels, its parameters into :attr:`found` (or why not)."""
         label, keys, channels = EQUATIONS[eq]
-        free = [k for k in keys if k not in fixed and (k != "F_c" or settings.friction)]
+        free = [k for k in keys if k not in self.fixed and (k != "F_c" or self.settings.friction)]
         if not free:
             return
-        usable = _usable(preps, label, channels, free, warnings)
+        usable = _usable(self.preps, label, channels, free, self.warnings)
         rows = build(usable) if usable else _Rows()
         if not rows.y:
             why = _why_not(eq, usable, channels)
-            reasons.update({k: why for k in free})
-            warnings.append(f"{why}: {', '.join(free)} kept from the start")
+            self.reasons.update({k: why for k in free})
+            self.warnings.append(f"{why}: {', '.join(free)} kept from the start")
             return
+        before = usable
         if eq in DELAYED:  # the input's delay first: the plant is fitted with the input where it fits best
-            usable, rows = _with_delay(eq, usable, preps, build, settings, shifts, rows)
-        if eq in INSTRUMENTED and settings.instruments:
-            rows = _instrumented(rows)
+            usable, rows = _with_delay(eq, usable, self.preps, build, self.settings, self.shifts, rows)
+        if eq in INSTRUMENTED and self.settings.instruments:
+            rows = _instrumented(self._differenced(eq, before, build, rows))
         try:
-            sol = _solve(eq, rows, settings)
+            sol = _solve(eq, rows, self.settings)
         except DataError as exc:
-            reasons.update({k: str(exc) for k in free})
-            warnings.append(str(exc) + f"; {', '.join(free)} kept")
+            self.reasons.update({k: str(exc) for k in free})
+            self.warnings.append(str(exc) + f"; {', '.join(free)} kept")
             return
-        equations[eq] = sol.fit
+        self.equations[eq] = sol.fit
         for key, (value, se) in extract(sol).items():
-            found[key] = (value, se, eq)
+            self.found[key] = (value, se, eq)
 
-    run("13", lambda ps: _torsion_rows(ps, fixed), lambda s: _torsion_params(s, fixed))
-    r_m = fixed.get("r_m", found["r_m"][0] if _accepted("r_m", found.get("r_m"), settings) else start.r_m)
-    run("1b", lambda ps: _shaft_rows(ps, fixed, r_m, settings.friction), lambda s: _shaft_params(s, fixed))
-    run("1a", lambda ps: _wheel_rows(ps, fixed, windows), lambda s: _plain_params(s, ("J_s", "d_s")))
-    if not equations:
-        raise DataError("no plant parameter can be identified: " + "; ".join(sorted(set(reasons.values()))))
-    estimates = _estimates(start, fixed, found, reasons, settings, warnings, equations)
-    tuned, notes = _calibration(logs, names, _with_estimates(params, estimates), write_bounds=settings.write_bounds)
-    tuned, sensor_notes = _sensors(tuned, logs, preps, equations, shifts, warnings)
-    return IdentifyResult(params=tuned, parameters=estimates, equations=equations, warnings=warnings,
-                          notes={**notes, **sensor_notes}, logs=tuple(names), settings=settings)  # fmt: skip
+    def _differenced(self, eq: str, before: list[Prepared], build, rows: _Rows) -> _Rows:
+        """Eq. (13)'s rows with the torque and the motor velocity averaged over the window a wheel velocity
+        differenced from an angle is averaged over (:func:`_as_differenced`), the wheel velocity as in the file;
+        ``rows`` where the logs' wheel velocity is no such one, or lags by more than the differencing does."""
+        shift = self.shifts.get(eq, (math.nan, ""))[0]
+        if eq != "13" or self.encoder is None or not math.isfinite(shift) or any(
+                d.get("wheel_velocity", 0.0) for d in self.read_delays):  # fmt: skip
+            return rows
+        step = float(np.median([np.median(np.diff(p.log.time)) for p in before]))
+        if not _differencing_lag(shift * step, self.encoder, step):
+            return rows
+        return build([_as_differenced(p, self.encoder[1]) for p in before])
+
+
+def _differencing_lag(total: float, encoder: tuple[float, float] | None, step: float) -> bool:
+    """Whether a wheel velocity lagging the other inputs by ``total`` [s] lags by its differencing alone: by half
+    the window of ``encoder`` (:func:`_encoder`), within half a millisecond or half a sample ``step`` [s]."""
+    return encoder is not None and abs(total - 0.5 * encoder[1]) <= max(0.5e-3, 0.5 * step)
+
+
+def _as_differenced(p: Prepared, window: float) -> Prepared:
+    """``p`` with the torque and the motor velocity as a velocity differenced from an angle over ``window`` [s]
+    sees its own: the torque's rate its difference over the window (the window's mean of its derivative), the
+    motor velocity its mean over the window (trapezoidal), both ending at each sample.
+
+    The wheel velocity so differenced is the mean of the true one over the
+    window, a filter on it alone, which lags it by half the window and
+    attenuates it at the column's resonance (0.2 % over 4 ms); the same mean
+    on the other terms of eq. (13) keeps the equation exact.
+    """
+    n = len(p.log)
+    step = float(np.median(np.diff(p.log.time)))
+    k = max(1, round(window / step))
+    index = np.arange(n)
+
+    def earlier(x: np.ndarray, j: int) -> np.ndarray:  # x j samples before, the first sample before the log
+        return x[np.maximum(index - j, 0)]
+
+    y2, wm = p.s("torsion_bar_torque"), p.s("motor_velocity")
+    mean = 0.5 * (wm + earlier(wm, k))
+    for j in range(1, k):
+        mean += earlier(wm, j)
+    cache = dict(p.cache)
+    cache[("d", "torsion_bar_torque")] = (y2 - earlier(y2, k)) / (k * step)
+    cache[("s", "motor_velocity")] = mean / k
+    return replace(p, cache=cache)
 
 
 def _unused_windows(preps: Sequence[Prepared], windows: Mapping[str, Sequence[tuple[int, int]]]) -> list[str]:
@@ -895,7 +961,7 @@ def _log_offsets(equations: Mapping[str, EquationFit], plant) -> dict[str, dict[
 
 
 def _sensors(params: Params, logs: Sequence[Log], preps: Sequence[Prepared], equations, shifts,
-             warnings: list[str]) -> tuple[Params, dict[str, str]]:  # fmt: skip
+             warnings: list[str], encoder: tuple[float, float] | None) -> tuple[Params, dict[str, str]]:  # fmt: skip
     """The parameter set with the inputs' offsets and delays found on the logs, and the comment of each."""
     from ..params import SensorParams
     from ..references.sensors import ON_TIME, applied_delays, hold_time
@@ -914,7 +980,6 @@ def _sensors(params: Params, logs: Sequence[Log], preps: Sequence[Prepared], equ
                                               + ("; --hands-off windows measure a log's own"
                                                  if channel == "torsion_bar_torque" else ""))  # fmt: skip
         sensors[channel] = replace(sensors.get(channel, SensorParams()), offset=value)
-    encoder = _encoder(logs)
     if encoder is not None:
         a, w = encoder
         sensors["wheel_velocity"] = replace(sensors.get("wheel_velocity", SensorParams()), angle_resolution=a, window=w)
@@ -934,8 +999,7 @@ def _sensors(params: Params, logs: Sequence[Log], preps: Sequence[Prepared], equ
             notes[f"sensors.{channel}.on_time"] = (f"on time against the other inputs (within "
                                                    f"{1e3 * abs(found):.2g} ms, {EQUATIONS[eq][0]}): no delay written")
             continue
-        if channel == "wheel_velocity" and encoder is not None and abs(total - 0.5 * encoder[1]) <= max(
-                0.5e-3, 0.5 * step):  # fmt: skip
+        if channel == "wheel_velocity" and _differencing_lag(total, encoder, step):
             # the differencing's own lag: the Kalman methods measure the angle and undo it, and a delay in the
             # file would shift the angle they rebuild
             notes["sensors.wheel_velocity.window"] += (

@@ -92,12 +92,11 @@ class IdentifySettings:
     max_delay : float
         Widest delay of an input searched either way [s].
     instruments : bool
-        Fit eq. (13) by instrumental variables (``--instruments``), its
-        regressors lagged past the filter window as instruments, which takes
-        out the bias that the velocities' white sensor noise gives least
-        squares, at a larger variance; by default least squares, as the
-        other equations (``docs/identification.md`` says when each is the
-        better).
+        Fit eq. (13) by instrumental variables, its regressors lagged past
+        the filter window as instruments, which takes out the bias that the
+        velocities' sensor noise gives least squares, at a larger variance;
+        ``False`` (``--least-squares``): least squares, as the other
+        equations (``docs/identification.md``).
     """
 
     hands_off: tuple[HandsOff, ...] = ()
@@ -109,7 +108,7 @@ class IdentifySettings:
     max_condition: float = DEFAULT_MAX_CONDITION
     write_bounds: bool = False
     max_delay: float = DEFAULT_MAX_DELAY
-    instruments: bool = False
+    instruments: bool = True
 
     def __post_init__(self) -> None:
         for key in self.fix:
