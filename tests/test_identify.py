@@ -462,3 +462,22 @@ def test_instruments_need_samples_past_their_lags():
     result = identify([short], default_params())
     assert result.parameters["k_s"].status == "kept"
     assert any("first lag" in w for w in result.warnings), result.warnings
+
+
+def test_instruments_on_an_ecu_recording_with_a_differenced_wheel_velocity():
+    """Through the ``ecu-1ms`` sensors (the wheel velocity a 0.01 deg encoder differenced over 4 ms, a 0.01 Nm
+    torque step, the torque sensor's offset), ``k_s`` comes within 0.25 % of the truth, where least squares
+    puts it 0.6 to 0.8 % low; the wheel velocity's lag, half the window, is still reported as the differencing's."""
+    from epslog.sim import SENSOR_PROFILES
+
+    sensors = recording_sensors(("ecu-1ms", SENSOR_PROFILES["ecu-1ms"].sensors()))
+    logs = [simulate("paper", TRUTH, rng=np.random.default_rng(60 + i), settings=SimulationSettings(sensors=sensors))
+            for i in range(3)]  # fmt: skip
+    names = [f"ecu-{i}" for i in range(3)]
+    iv = identify(logs, default_params(), names=names)
+    ls = identify(logs, default_params(), names=names, settings=IdentifySettings(instruments=False))
+    true = TRUTH.plant.k_s
+    assert abs(iv.parameters["k_s"].value / true - 1) < 0.0025, iv.parameters["k_s"].value
+    assert ls.parameters["k_s"].value < true * (1 - 0.0025), ls.parameters["k_s"].value
+    assert "half the window" in iv.notes["sensors.wheel_velocity.window"]
+    assert iv.params.sensors["wheel_velocity"].delay == 0.0
