@@ -86,7 +86,8 @@ def sensor_profiles(seed: int = 1, profiles: tuple[str, ...] | None = None) -> l
                     est = estimate(log, params, method=method)
                 for w in caught:
                     notes.setdefault(str(w.message).split(":")[-1].strip()[:160], set()).add(
-                        f"{profile.name}/{scenario}/{method}")
+                        f"{profile.name}/{scenario}/{method}"
+                    )
                 row[scenario] = (100 * _rmse(est.driver_torque[sel], T_d) / np.max(np.abs(T_d)),
                                  100 * _rmse(est.rack_force[sel], F) / np.max(np.abs(F)))  # fmt: skip
             rows.append(row)
@@ -161,6 +162,34 @@ def calibration() -> list[dict]:
         ratio = ", ".join(f"{i / t:.3f}" for i, t in zip(r["identified"], r["true"]))
         print(f"| {r['log']} | {r['method']} | {cell(r['true'])} | {cell(r['identified'])} | {ratio} "
               f"| {cell(r['preset'])} |")  # fmt: skip
+    return rows
+
+
+def stiffness_sensitivity(steps: int = 13, span: float = 0.003) -> list[dict]:
+    """How each method's errors on vehicle B's paper log (the calibration's) move with ``k_s`` alone off the truth
+    by up to ``span`` (relative): the RMSE of T_d and F relative to that with the true ``k_s``, per offset."""
+    from dataclasses import replace
+
+    from epslog.sim import simulate
+
+    truth = load_params(ROOT / "sample_logs" / "vehicle_b" / "truth.toml")
+    log = simulate("paper", truth, rng=np.random.default_rng(22))
+    sel = log.time >= 1.0
+    T_d, F = log["driver_torque"][sel], log["rack_force_true"][sel]
+    offsets = np.linspace(-span, span, steps)
+    rows = []
+    for method in ("implicit", "euler", "kalman"):
+        errors = []
+        for d in offsets:
+            p = replace(truth, plant=replace(truth.plant, k_s=truth.plant.k_s * (1.0 + d)))
+            est = estimate(log, p, method=method)
+            errors.append((_rmse(est.driver_torque[sel], T_d), _rmse(est.rack_force[sel], F)))
+        base = errors[steps // 2]
+        rows.append({"method": method, "offsets": offsets, "ratios": [(a / base[0], b / base[1]) for a, b in errors]})
+    print("\n| method | " + " | ".join(f"k_s {100 * d:+.2f} %: T_d, F" for d in offsets) + " |")
+    print("|---|" + "---|" * steps)
+    for r in rows:
+        print(f"| {r['method']} | " + " | ".join(f"{a:.3f}, {b:.3f}" for a, b in r["ratios"]) + " |")
     return rows
 
 
@@ -272,9 +301,11 @@ def _file_errors(path: Path, scenario: str, seed: int, profile: str, method: str
         cells.append(100 * _rmse(e[sel], ref) / np.max(np.abs(ref)))
     return cells[0], cells[1]
 
+
 if __name__ == "__main__":
     main()
     sensor_profiles()
     declared_profiles()
     given_profiles()
     calibration()
+    stiffness_sensitivity()
