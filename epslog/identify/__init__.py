@@ -1,8 +1,10 @@
 """The identify stage: a testbed's own plant from its own logs (``epslog identify``).
 
 :mod:`.settings` (the release-test windows, fixed keys and limits),
-:mod:`.plant` (least squares on eqs. (13), (1b) and (1a), and the parameter
-file it writes).  The filter it fits the equations through is
+:mod:`.regression` (one equation over several logs: least squares, or
+instrumental variables, with their standard errors), :mod:`.plant` (the
+rows of eqs. (13), (1b) and (1a), the inputs' delays, the sensors, and the
+parameter file it writes).  The filter it fits the equations through is
 :func:`epslog.references.residuals.prepare`, which ``validate`` uses for the
 residuals of the same equations.  The names below are imported on first use.
 """
@@ -14,7 +16,8 @@ from ..runtime.lazy import exports
 _EXPORTS = {
     **{name: "settings" for name in ("HandsOff", "IDENTIFIABLE", "IdentifySettings", "parse_fix",
                                      "parse_hands_off")},
-    **{name: "plant" for name in ("EquationFit", "IdentifyResult", "ParameterEstimate", "identify",
+    "EquationFit": "regression",
+    **{name: "plant" for name in ("IdentifyResult", "ParameterEstimate", "identify",
                                   "identify_files")},
 }  # fmt: skip
 

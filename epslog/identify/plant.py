@@ -41,6 +41,7 @@ from ..log import REQUIRED, Log
 from ..log import UNITS as UNITS_LOG
 from ..params import PARAM_UNITS, Params, load_params, with_plant
 from ..references.residuals import CHANNELS, RESIDUAL_UNITS, Prepared, prepare
+from .regression import EquationFit, Rows, Solution, instrumented, solve
 from .settings import HandsOff, IdentifySettings
 
 #: Where each equation's parameters come from, and the channels it needs.
@@ -58,8 +59,6 @@ ABSOLUTE_SE = {"d_m": 0.01, "F_c": 5.0}
 #: velocities, carry sensor noise that biases least squares low; eq. (1b)'s friction regressor, the sign of a
 #: velocity, has no good lagged instrument (docs/identification.md).
 INSTRUMENTED = frozenset({"13"})
-#: Blocks of this many filter windows carry the scores of the standard errors.
-BLOCK_WINDOWS = 10
 #: The 95 % two-sided quantile of the normal distribution.
 Z95 = 1.959963984540054
 
@@ -107,51 +106,6 @@ class ParameterEstimate:
         return {"key": self.key, "unit": UNITS[self.key], "value": self.value, "start": self.start,
                 "status": self.status, "stderr": self.stderr, "ci95": list(iv) if iv else None,
                 "equation": self.equation, "note": self.note}  # fmt: skip
-
-
-@dataclass(frozen=True, kw_only=True)
-class EquationFit:
-    """How well one equation fits the logs.
-
-    Attributes
-    ----------
-    equation : str
-        ``13``, ``1b`` or ``1a``.
-    samples : int
-        Samples used, over all logs.
-    logs : tuple of str
-        The logs that took part.
-    r2 : float
-        Coefficient of determination of the filtered equation [-].
-    residual_rms : float
-        RMS of its residual [:data:`RESIDUAL_UNITS`].
-    condition : float
-        Condition number of the column-scaled regressors [-].
-    offsets : dict of str to float
-        Each log's intercept [residual unit]: the sensors' offsets as the
-        equation sees them.
-    offset_stderr : dict of str to float
-        The standard error of each log's intercept [residual unit].
-    estimator : {'least squares', 'instrumental variables'}
-        How the coefficients were fitted.
-    """
-
-    equation: str
-    samples: int
-    logs: tuple[str, ...]
-    r2: float
-    residual_rms: float
-    condition: float
-    offsets: dict[str, float] = field(default_factory=dict)
-    offset_stderr: dict[str, float] = field(default_factory=dict)
-    estimator: str = "least squares"
-
-    def to_dict(self) -> dict:
-        """JSON-ready form."""
-        return {"equation": self.equation, "samples": self.samples, "logs": list(self.logs), "r2": self.r2,
-                "residual_rms": self.residual_rms, "unit": RESIDUAL_UNITS[self.equation],
-                "condition": self.condition, "offsets": self.offsets, "offset_stderr": self.offset_stderr,
-                "estimator": self.estimator}  # fmt: skip
 
 
 @dataclass(frozen=True, kw_only=True, eq=False)
@@ -285,187 +239,6 @@ class IdentifyResult:
         return "\n".join(out)
 
 
-# --- one linear equation ---------------------------------------------------------------------
-
-
-@dataclass(kw_only=True, eq=False)
-class _Rows:
-    """An equation's rows over all logs: ``y = X coef`` plus one intercept per log.
-
-    ``lags``, where given, holds per log the lags [samples] of the regressors
-    that instrument them (:func:`_instrumented`).
-    """
-
-    y: list[np.ndarray] = field(default_factory=list)
-    columns: dict[str, list[np.ndarray]] = field(default_factory=dict)
-    logs: list[str] = field(default_factory=list)
-    sizes: list[int] = field(default_factory=list)
-    blocks: list[int] = field(default_factory=list)
-    windows: list[int] = field(default_factory=list)
-    lags: list[range] | None = None
-
-    def add(self, name: str, y: np.ndarray, columns: Mapping[str, np.ndarray], window: int) -> None:
-        """A log's rows; ``window``, the samples of the filter its columns passed."""
-        self.y.append(y)
-        for key, values in columns.items():
-            self.columns.setdefault(key, []).append(values)
-        self.logs.append(name)
-        self.sizes.append(y.size)
-        self.blocks.append(BLOCK_WINDOWS * window)
-        self.windows.append(window)
-
-
-@dataclass(frozen=True, kw_only=True)
-class _Solution:
-    coef: dict[str, float]
-    cov: np.ndarray
-    names: tuple[str, ...]
-    fit: EquationFit
-
-
-def _solve(equation: str, rows: _Rows, settings: IdentifySettings) -> _Solution:
-    """Least squares of the rows, or two-stage least squares where they carry instruments (:func:`_instrumented`),
-    with block-sum (autocorrelation-robust) covariance."""
-    from ..numerics.fit import linear_least_squares
-
-    names = tuple(rows.columns)
-    y = np.concatenate(rows.y)
-    n = y.size
-    X = np.empty((n, len(names) + len(rows.logs)))
-    for j, key in enumerate(names):
-        X[:, j] = np.concatenate(rows.columns[key])
-    X[:, len(names):] = 0.0
-    starts = np.concatenate([[0], np.cumsum(rows.sizes)])
-    for i in range(len(rows.logs)):
-        X[starts[i]:starts[i + 1], len(names) + i] = 1.0
-    label = EQUATIONS[equation][0]
-    if n < 10 * X.shape[1]:
-        raise DataError(f"{label}: {n} samples cannot determine {X.shape[1]} terms")
-    for j, key in enumerate(names):
-        if not np.ptp(X[:, j]) > 0:
-            raise DataError(f"{label}: the regressor of {key} is constant in {', '.join(rows.logs)}: no excitation")
-    # two-stage least squares is least squares on the regressors' projection on the instruments, its residual
-    # taken with the regressors themselves
-    fitted = X if rows.lags is None else _projected(X, rows, starts, label)
-    fit = linear_least_squares(fitted, y)
-    if fit.rank < X.shape[1] or not fit.condition <= settings.max_condition:
-        through = "" if rows.lags is None else " through its instruments, the regressors lagged"
-        raise DataError(f"{label}: the logs do not separate {', '.join(names)}{through} (condition number "
-                        f"{fit.condition:.3g} > {settings.max_condition:.3g}): too little excitation")  # fmt: skip
-    resid = y - X @ fit.coef
-    cov = _block_covariance(fitted, resid, starts, rows.blocks)
-    ss_tot = float(np.sum((y - y.mean()) ** 2))
-    r2 = 1.0 - float(resid @ resid) / ss_tot if ss_tot > 0 else math.nan
-    offsets = {log: float(fit.coef[len(names) + i]) for i, log in enumerate(rows.logs)}
-    stderr = {log: float(np.sqrt(max(cov[len(names) + i, len(names) + i], 0.0))) for i, log in enumerate(rows.logs)}
-    result = EquationFit(equation=equation, samples=n, logs=tuple(rows.logs), r2=r2,
-                         residual_rms=float(np.sqrt(np.mean(resid**2))), condition=float(fit.condition),
-                         offsets=offsets, offset_stderr=stderr,
-                         estimator="least squares" if rows.lags is None else "instrumental variables")  # fmt: skip
-    coef = {key: float(fit.coef[j]) for j, key in enumerate(names)}
-    return _Solution(coef=coef, cov=cov[: len(names), : len(names)], names=names, fit=result)
-
-
-def _block_covariance(X: np.ndarray, resid: np.ndarray, starts: np.ndarray, blocks: Sequence[int]) -> np.ndarray:
-    """``(X'X)^-1 S (X'X)^-1`` with ``S`` the sum over blocks of each block's score ``X_b' r_b`` squared.
-
-    The residuals of filtered signals are correlated over about a filter
-    window; blocks many windows long make the block scores nearly
-    independent, which the ordinary formula (independent samples) is not.
-    """
-    p = X.shape[1]
-    S = np.zeros((p, p))
-    for i in range(len(blocks)):
-        a, b = int(starts[i]), int(starts[i + 1])
-        step = max(int(blocks[i]), 1)
-        for lo in range(a, b, step):
-            hi = min(lo + step, b)
-            g = X[lo:hi].T @ resid[lo:hi]
-            S += np.outer(g, g)
-    inv = np.linalg.pinv(X.T @ X)
-    return inv @ S @ inv
-
-
-#: Eq. (13)'s instruments: its regressors lagged by a filter window and a sample up to this many windows...
-LAST_LAG_WINDOWS = 3
-#: ... every this share of a window.
-LAG_STEP_WINDOWS = 0.25
-#: Rows of the instruments built at a time (their normal equations are summed over such chunks).
-CHUNK_ROWS = 1 << 16
-
-
-def _instrumented(rows: _Rows) -> _Rows:
-    """``rows`` with its regressors instrumented by themselves lagged (the lags of each log in ``lags``).
-
-    A filtered sample's noise spans half the filter window either side of it
-    and a central difference of filtered samples one sample more, so a
-    regressor lagged by a window and a sample shares no white noise with the
-    regressors and the regressand of the sample it instruments; nor does the
-    torque sensor's noise that the assist feeds back into the velocities
-    reach back to it.
-    Several lags, up to :data:`LAST_LAG_WINDOWS` windows, predict the
-    torsion rate better than one: it rings at the column's resonance, and a
-    single lag can fall where its correlation is small.
-    """
-    lags = [range(w + 1, LAST_LAG_WINDOWS * w + 1, max(1, round(LAG_STEP_WINDOWS * w))) for w in rows.windows]
-    return replace(rows, lags=lags)
-
-
-def _instrument_chunks(rows: _Rows, starts: np.ndarray):
-    """``(a, b, Z)``: the instruments of the stacked rows ``a:b``, one log's at a time, in chunks of
-    :data:`CHUNK_ROWS`: each regressor at each lag (zero where the lag reaches before the log's start), then one
-    intercept per log."""
-    names = list(rows.columns)
-    k = len(rows.logs)
-    width = len(names) * max(len(lags) for lags in rows.lags) + k
-    for i, lags in enumerate(rows.lags):
-        n = rows.sizes[i]
-        for lo in range(0, n, CHUNK_ROWS):
-            hi = min(lo + CHUNK_ROWS, n)
-            Z = np.zeros((hi - lo, width))
-            for j, (lag, key) in enumerate((lag, key) for lag in lags for key in names):
-                x = rows.columns[key][i]
-                a = max(lo, lag)  # rows before ``lag`` have no lagged sample: their instrument is zero
-                if a < hi:
-                    Z[a - lo:, j] = x[a - lag:hi - lag]
-            Z[:, width - k + i] = 1.0
-            yield int(starts[i]) + lo, int(starts[i]) + hi, Z
-
-
-def _projected(X: np.ndarray, rows: _Rows, starts: np.ndarray, label: str) -> np.ndarray:
-    """The columns of ``X`` projected on the instruments of ``rows`` (the first stage of two-stage least squares).
-
-    Any function of the instruments is a valid instrument, so the first stage's
-    precision moves the estimate's variance, never its consistency.
-
-    Raises
-    ------
-    DataError
-        The logs too short for the lags.
-    """
-    lagged = sum(max(0, n - lags.start) for n, lags in zip(rows.sizes, rows.lags))
-    if lagged < 10 * X.shape[1]:
-        raise DataError(f"{label}: {lagged} samples past the instruments' first lag cannot determine "
-                        f"{X.shape[1]} terms")  # fmt: skip
-    # each regressor's instruments scaled by its largest value, for the precision of the normal equations
-    names = list(rows.columns)
-    peak = {key: max(float(np.max(np.abs(x))) for x in rows.columns[key]) or 1.0 for key in names}
-    width = len(names) * max(len(lags) for lags in rows.lags)
-    scale = np.ones(width + len(rows.logs))
-    scale[:width] = np.tile([peak[key] for key in names], width // len(names))
-    zz = np.zeros((scale.size, scale.size))
-    zx = np.zeros((scale.size, X.shape[1]))
-    for a, b, Z in _instrument_chunks(rows, starts):
-        Z /= scale
-        zz += Z.T @ Z
-        zx += Z.T @ X[a:b]
-    coef = np.linalg.lstsq(zz, zx, rcond=None)[0]
-    out = np.empty_like(X)
-    for a, b, Z in _instrument_chunks(rows, starts):
-        out[a:b] = (Z / scale) @ coef
-    return out
-
-
 # --- the inputs' delays ------------------------------------------------------------------------
 
 #: The input whose delay each equation tells, with the other terms as its clock (docs/sensors.md).
@@ -491,9 +264,9 @@ def _shifted(p: Prepared, channel: str, shift: float) -> Prepared:
     return replace(p, cache=cache)
 
 
-def _trimmed(rows: _Rows, k: int) -> _Rows:
+def _trimmed(rows: Rows, k: int) -> Rows:
     """``rows`` without the ``k`` first and last samples of each log (where a shift read past the ends)."""
-    out = _Rows(logs=list(rows.logs), blocks=list(rows.blocks), windows=list(rows.windows))
+    out = Rows(logs=list(rows.logs), blocks=list(rows.blocks), windows=list(rows.windows))
     out.y = [y[k:-k] for y in rows.y]
     out.columns = {key: [x[k:-k] for x in xs] for key, xs in rows.columns.items()}
     out.sizes = [y.size for y in out.y]
@@ -537,12 +310,12 @@ def _delay_search(eq: str, preps: Sequence[Prepared], build, settings: IdentifyS
 def _shift_rss(eq: str, preps: Sequence[Prepared], build, settings: IdentifySettings, shift: float, K: int) -> float:
     """The residual sum of squares of ``eq`` fitted with its input :data:`DELAYED` moved ``shift`` samples."""
     rows = _trimmed(build([_shifted(p, DELAYED[eq], shift) for p in preps]), K + 1)
-    sol = _solve(eq, rows, settings)
+    sol = solve(eq, rows, settings)
     return sol.fit.residual_rms**2 * sol.fit.samples
 
 
 def _with_delay(eq: str, usable: list[Prepared], preps: list[Prepared], build, settings: IdentifySettings,
-                shifts: dict, rows: _Rows) -> tuple[list[Prepared], _Rows]:  # fmt: skip
+                shifts: dict, rows: Rows) -> tuple[list[Prepared], Rows]:  # fmt: skip
     """The logs of ``eq`` with its input moved by the shift that fits best (``preps`` too, in place, so that the
     equations after it see it moved), and their rows; the shift, or why there is none, in ``shifts[eq]``."""
     from ..references.sensors import ON_TIME, hold_time
@@ -564,9 +337,9 @@ def _with_delay(eq: str, usable: list[Prepared], preps: list[Prepared], build, s
 # --- the three equations ---------------------------------------------------------------------
 
 
-def _torsion_rows(preps: Sequence[Prepared], fixed: Mapping[str, float]) -> _Rows:
+def _torsion_rows(preps: Sequence[Prepared], fixed: Mapping[str, float]) -> Rows:
     """Eq. (13): ``dy2/dt = k_s omega_s - (k_s / r_m) omega_m``, with what is fixed moved to the left."""
-    rows = _Rows()
+    rows = Rows()
     for p in preps:
         y = p.d("torsion_bar_torque").copy()
         ws, wm = p.s("wheel_velocity"), p.s("motor_velocity")
@@ -585,7 +358,7 @@ def _torsion_rows(preps: Sequence[Prepared], fixed: Mapping[str, float]) -> _Row
     return rows
 
 
-def _torsion_params(sol: _Solution, fixed: Mapping[str, float]) -> dict[str, tuple[float, float]]:
+def _torsion_params(sol: Solution, fixed: Mapping[str, float]) -> dict[str, tuple[float, float]]:
     """``{key: (value, stderr)}`` of eq. (13)'s coefficients (delta method for ``r_m``)."""
     c, cov = sol.coef, sol.cov
     idx = {k: i for i, k in enumerate(sol.names)}
@@ -614,9 +387,9 @@ def _split_fixed(y: np.ndarray, terms: Mapping[str, np.ndarray], fixed: Mapping[
     return y, cols
 
 
-def _shaft_rows(preps: Sequence[Prepared], fixed: Mapping[str, float], r_m: float, friction: bool) -> _Rows:
+def _shaft_rows(preps: Sequence[Prepared], fixed: Mapping[str, float], r_m: float, friction: bool) -> Rows:
     """Eq. (1b) as ``y2 + r_m T_m = J_t a_t + d_m omega_t + r_t F + (r_t F_c) tanh(omega_t / v_c)``."""
-    rows = _Rows()
+    rows = Rows()
     for p in preps:
         y = p.s("torsion_bar_torque") + r_m * p.s("motor_torque")
         om = p.s("motor_velocity") / r_m
@@ -641,7 +414,7 @@ def _shaft_rows(preps: Sequence[Prepared], fixed: Mapping[str, float], r_m: floa
     return rows
 
 
-def _shaft_params(sol: _Solution, fixed: Mapping[str, float]) -> dict[str, tuple[float, float]]:
+def _shaft_params(sol: Solution, fixed: Mapping[str, float]) -> dict[str, tuple[float, float]]:
     c, cov = sol.coef, sol.cov
     idx = {k: i for i, k in enumerate(sol.names)}
     out = {k: (c[k], math.sqrt(cov[idx[k], idx[k]])) for k in ("J_t", "d_m", "r_t", "F_c") if k in c}
@@ -655,9 +428,9 @@ def _shaft_params(sol: _Solution, fixed: Mapping[str, float]) -> dict[str, tuple
 
 
 def _wheel_rows(preps: Sequence[Prepared], fixed: Mapping[str, float],
-                windows: Mapping[str, Sequence[tuple[int, int]]]) -> _Rows:
+                windows: Mapping[str, Sequence[tuple[int, int]]]) -> Rows:
     """Eq. (1a) as ``T_d - y2 = J_s a_s + d_s omega_s``: the whole log with a driver torque, else the windows."""
-    rows = _Rows()
+    rows = Rows()
     for p in preps:
         if "driver_torque" in p.log:
             sel = slice(None)
@@ -673,7 +446,7 @@ def _wheel_rows(preps: Sequence[Prepared], fixed: Mapping[str, float],
     return rows
 
 
-def _plain_params(sol: _Solution, keys: Sequence[str]) -> dict[str, tuple[float, float]]:
+def _plain_params(sol: Solution, keys: Sequence[str]) -> dict[str, tuple[float, float]]:
     idx = {k: i for i, k in enumerate(sol.names)}
     return {k: (sol.coef[k], math.sqrt(sol.cov[idx[k], idx[k]])) for k in keys if k in sol.coef}
 
@@ -753,14 +526,14 @@ class _Fitter:
     reasons: dict[str, str] = field(default_factory=dict)
     shifts: dict[str, tuple[float, str]] = field(default_factory=dict)
 
-    def run(self, eq: str, build: Callable[[Sequence[Prepared]], _Rows], extract) -> None:
+    def run(self, eq: str, build: Callable[[Sequence[Prepared]], Rows], extract) -> None:
         """Fit ``eq`` on the logs that have its channels, its parameters into :attr:`found` (or why not)."""
         label, keys, channels = EQUATIONS[eq]
         free = [k for k in keys if k not in self.fixed and (k != "F_c" or self.settings.friction)]
         if not free:
             return
         usable = _usable(self.preps, label, channels, free, self.warnings)
-        rows = build(usable) if usable else _Rows()
+        rows = build(usable) if usable else Rows()
         if not rows.y:
             why = _why_not(eq, usable, channels)
             self.reasons.update({k: why for k in free})
@@ -770,9 +543,9 @@ class _Fitter:
         if eq in DELAYED:  # the input's delay first: the plant is fitted with the input where it fits best
             usable, rows = _with_delay(eq, usable, self.preps, build, self.settings, self.shifts, rows)
         if eq in INSTRUMENTED and self.settings.instruments:
-            rows = _instrumented(self._differenced(eq, before, build, rows))
+            rows = instrumented(self._differenced(eq, before, build, rows))
         try:
-            sol = _solve(eq, rows, self.settings)
+            sol = solve(eq, rows, self.settings)
         except DataError as exc:
             self.reasons.update({k: str(exc) for k in free})
             self.warnings.append(str(exc) + f"; {', '.join(free)} kept")
@@ -781,7 +554,7 @@ class _Fitter:
         for key, (value, se) in extract(sol).items():
             self.found[key] = (value, se, eq)
 
-    def _differenced(self, eq: str, before: list[Prepared], build, rows: _Rows) -> _Rows:
+    def _differenced(self, eq: str, before: list[Prepared], build, rows: Rows) -> Rows:
         """Eq. (13)'s rows with the torque and the motor velocity averaged over the window a wheel velocity
         differenced from an angle is averaged over (:func:`_as_differenced`), the wheel velocity as in the file;
         ``rows`` where the logs' wheel velocity is no such one, or lags by more than the differencing does."""
