@@ -42,7 +42,7 @@ import math
 import numba
 import numpy as np
 
-from .kalman_kernels import _chol_solve, _matmul, _matmul_bt, discretize_exact, taylor_terms
+from .kalman_kernels import _chol_solve, _matmul, _matmul_bt, discretize_exact, predict_fixed, taylor_terms
 
 #: Rungs of the ladder the pass keeps at hand: a schedule's few steps, each on one rung or (jittered across the
 #: middle between two) on two.
@@ -52,34 +52,16 @@ EVENT_STATS = ("full_steps", "rungs", "quad", "logdet", "components", "breakdown
 
 
 @numba.njit(cache=True, error_model="numpy", inline="always")
-def _predict_fixed(v, dh, tt, tiny, out, n):
-    """``out = sum_j dh^j tt[j]' v`` with ``v = [x; u]`` for ``n`` states (a constant where inlined: its loops unroll)."""
-    for i in range(n):
-        out[i] = 0.0
-    if abs(dh) > tiny:
-        d2 = dh * dh
-        d3 = d2 * dh
-        for j in range(n + 1):
-            vj = v[j]
-            for i in range(n):
-                out[i] += (tt[0, j, i] + dh * tt[1, j, i] + d2 * tt[2, j, i] + d3 * tt[3, j, i]) * vj
-    else:
-        for j in range(n + 1):
-            vj = v[j]
-            for i in range(n):
-                out[i] += tt[0, j, i] * vj
-
-
-@numba.njit(cache=True, error_model="numpy", inline="always")
 def _predict_n(v, dh, tt, tiny, out):
-    """:func:`_predict_fixed` for ``out.shape[0]`` states, the seven and eight of the two models with constant bounds."""
+    """:func:`~.kalman_kernels.predict_fixed` for ``out.shape[0]`` states, the seven and eight of the two models
+    with constant bounds."""
     n = out.shape[0]
     if n == 7:
-        _predict_fixed(v, dh, tt, tiny, out, 7)
+        predict_fixed(v, dh, tt, tiny, out, 7)
     elif n == 8:
-        _predict_fixed(v, dh, tt, tiny, out, 8)
+        predict_fixed(v, dh, tt, tiny, out, 8)
     else:
-        _predict_fixed(v, dh, tt, tiny, out, n)
+        predict_fixed(v, dh, tt, tiny, out, n)
 
 
 @numba.njit(cache=True, error_model="numpy")

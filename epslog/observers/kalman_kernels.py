@@ -177,10 +177,10 @@ def taylor_terms(phi, gam, m, out):
                 cur[i, j] = nxt[i, j] / (order + 1)
 
 
-@numba.njit(cache=True, error_model="numpy")
-def _predict(v, dh, tt, tiny, out):
-    """``out = sum_j dh^j tt[j]' v`` with ``v = [x; u]`` (see :func:`taylor_terms`); ``|dh| <= tiny`` counts as 0."""
-    n = NX
+@numba.njit(cache=True, error_model="numpy", inline="always")
+def predict_fixed(v, dh, tt, tiny, out, n):
+    """``out = sum_j dh^j tt[j]' v`` with ``v = [x; u]`` for ``n`` states (see :func:`taylor_terms`); ``|dh| <= tiny``
+    counts as 0.  Inlined where ``n`` is a constant, so that its loops unroll."""
     for i in range(n):
         out[i] = 0.0
     if abs(dh) > tiny:
@@ -195,6 +195,12 @@ def _predict(v, dh, tt, tiny, out):
             vj = v[j]
             for i in range(n):
                 out[i] += tt[0, j, i] * vj
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _predict(v, dh, tt, tiny, out):
+    """:func:`predict_fixed` for the :data:`NX` states."""
+    predict_fixed(v, dh, tt, tiny, out, NX)
 
 
 @numba.njit(cache=True, error_model="numpy")
