@@ -418,7 +418,9 @@ def kalman_events(t_out, t1, v1, t2, v2, tu, vu, u0, a, bm, gqg, sig_u2, hm, r,
         tc = t2[i2] if i2 < n2 else inf
         td = tu[iu] if iu < nu else inf
         t_next = min(min(tb, tc), td)
-        # the output instants before the next sample of an input: predictions only
+        # the output instants before the next sample of an input: predictions only.  The rung is found by the
+        # cache scan written out here and below rather than by a call of _near_rung: with inputs in phases of their
+        # own the step changes at nearly every event, and the call's many arguments cost more than the scan.
         while io < m and t_out[io] < t_next:
             te = t_out[io]
             dt = te - t_prev
