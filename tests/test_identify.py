@@ -481,3 +481,25 @@ def test_instruments_on_an_ecu_recording_with_a_differenced_wheel_velocity():
     assert ls.parameters["k_s"].value < true * (1 - 0.0025), ls.parameters["k_s"].value
     assert "half the window" in iv.notes["sensors.wheel_velocity.window"]
     assert iv.params.sensors["wheel_velocity"].delay == 0.0
+
+
+def test_logs_of_one_name_keep_an_offset_each_and_a_log_given_twice_is_refused(tmp_path):
+    """Simulated logs share their source ('simulated ...'): each still gets its own intercept (numbered names),
+    so that the offsets written per log are each log's; the same file given twice is refused before it is read."""
+    from epslog.errors import OptionError
+    from epslog.identify.plant import identify_files
+
+    logs = [simulate("paper", TRUTH, rng=np.random.default_rng(80 + i)) for i in range(2)]
+    shifted = Log(time=logs[1].time, channels={**logs[1].channels,
+                                               "torsion_bar_torque": logs[1]["torsion_bar_torque"] + 0.05},
+                  source=logs[1].source, metadata=logs[1].metadata)  # fmt: skip
+    result = identify([logs[0], shifted], default_params())
+    assert logs[0].source == shifted.source
+    assert len(set(result.logs)) == 2
+    first, second = (result.equations["1b"].offsets[name] for name in result.logs)
+    assert second - first == pytest.approx(0.05, abs=0.005)  # the second log's torque sensor reads 0.05 Nm high
+    with pytest.raises(OptionError, match="given twice"):
+        identify([logs[0], shifted], default_params(), names=["a", "a"])
+    path = ROOT / "sample_logs" / "vehicle_b" / "robot.parquet"
+    with pytest.raises(OptionError, match="given twice"):
+        identify_files([path, path])

@@ -472,7 +472,8 @@ def identify(
     settings : IdentifySettings, optional
         Release windows, fixed values, filter, limits (the defaults if not given).
     names : sequence of str, optional
-        The logs' names (paths), for the messages and ``--hands-off LOG:...``.
+        The logs' names (paths), for the messages and ``--hands-off LOG:...``,
+        no two alike; by default the logs' sources, a repeated one numbered.
 
     Returns
     -------
@@ -483,13 +484,15 @@ def identify(
     DataError
         No equation can be fitted (the channels or the excitation are
         missing), or a release window lies outside its log.
+    OptionError
+        A name given twice, or not one per log.
     """
     from ..references.sensors import applied_delays
 
     settings = settings if settings is not None else IdentifySettings()
     if not logs:
         raise EpslogError("no log to identify the plant from")
-    names = [log.source for log in logs] if names is None else list(names)
+    names = _log_names(logs, names)
     preps = [prepare(log, name, window_s=settings.deriv_window, polyorder=settings.deriv_order)
              for log, name in zip(logs, names)]
     windows = _release_windows(preps, settings.hands_off)
@@ -508,6 +511,35 @@ def identify(
     tuned, sensor_notes = _sensors(tuned, logs, preps, equations, fit.shifts, warnings, fit.encoder)
     return IdentifyResult(params=tuned, parameters=estimates, equations=equations, warnings=warnings,
                           notes={**notes, **sensor_notes}, logs=tuple(names), settings=settings)  # fmt: skip
+
+
+def _check_distinct(names: Sequence[str]) -> None:
+    """Raise :class:`OptionError` for a log name given twice."""
+    twice = sorted({n for n in names if names.count(n) > 1})
+    if twice:
+        raise OptionError(f"{twice[0]}: given twice; each log is identified once")
+
+
+def _log_names(logs: Sequence[Log], names: Sequence[str] | None) -> list[str]:
+    """The logs' names, one each and no two alike (they key each log's offsets and its ``--hands-off LOG:``
+    windows): those given, or the logs' sources, a repeated one numbered (``simulated 'paper' (2)``).
+
+    Raises
+    ------
+    OptionError
+        ``names`` not one per log, or a name given twice (the same log twice).
+    """
+    if names is not None:
+        names = [str(n) for n in names]
+        if len(names) != len(logs):
+            raise OptionError(f"{len(names)} names for {len(logs)} logs: give one name per log")
+        _check_distinct(names)
+        return names
+    out: list[str] = []
+    for log in logs:
+        k = sum(1 for log_before in logs[: len(out)] if log_before.source == log.source)
+        out.append(log.source if k == 0 else f"{log.source} ({k + 1})")
+    return out
 
 
 @dataclass(kw_only=True, eq=False)
@@ -885,6 +917,7 @@ def identify_files(
     check_command_outputs((output, json_path), logs=paths, params=params, read=read)  # before any log is read
     params = params if isinstance(params, Params) else load_params(params)
     names = [str(p) for p in paths]
+    _check_distinct(names)  # before any log is read
     logs = [read_log(p, read) for p in paths]
     result = identify(logs, params, settings=settings, names=names)
     outs = [out for out in (output, json_path) if out is not None]
