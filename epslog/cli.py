@@ -962,9 +962,10 @@ def tune(logs, bounds, search_, margin, percentile, vary, budget, time_limit, ho
 def identify(logs, output, hands_off, fix, no_friction, write_bounds, deriv_window, instruments, json_path,
              params_path, read) -> None:
     """Fit the plant parameters that LOGS make identifiable, from the model's equations (13) (by
-    instrumental variables), (1b) and (1a) (by least squares), and write them with the observer bounds and sensor noise levels measured on the
-    same logs as a parameter file; what the logs cannot identify is kept from --params (or the preset),
-    and the file says why beside each value (README: "Calibrating epslog to a testbed")."""
+    instrumental variables), (1b) and (1a) (by least squares), and write them with the observer bounds
+    and sensor noise levels measured on the same logs as a parameter file; what the logs cannot identify
+    is kept from --params (or the preset), and the file says why beside each value (README: "Calibrating
+    epslog to a testbed")."""
     from .api import identify_files
     from .identify.settings import IdentifySettings
 
