@@ -21,7 +21,7 @@ noise (ideal sensors, CAN messages) puts less than a sixth of the noise in
 any window, and the 0.1 deg angle differenced over one sample (whose
 rounding errors are correlated: the angle stays on one level for several
 samples) fits one sample and three nearly alike, and is left to the test of
-:func:`epslog.observers.kalman_noise.differencing_ratios`.
+:func:`one_sample_ratios`.
 """
 
 from __future__ import annotations
@@ -149,17 +149,19 @@ def fit_window(pieces: Sequence[np.ndarray]) -> WindowFit | None:
 ONE_SAMPLE_RATIO = 0.75
 
 
-def one_sample_ratios(pieces: Sequence[np.ndarray]) -> tuple[float, float]:
+def one_sample_ratios(pieces: Sequence[np.ndarray], *, least: int = MIN_DIFFERENCES // 2) -> tuple[float, float]:
     """The variance of the third differences over lags 2 and 4, each relative to that over lag 1, pooled over
-    pieces of consecutive samples (``inf`` where there are too few).
+    pieces of consecutive samples (``inf`` where there are not more than ``least`` differences at each lag,
+    or a piece of 64 or more samples has none).
 
     White noise keeps both at 1 (the third difference of independent
     samples is the same whatever the lag), the noise of a velocity
     differenced over one sample, whose neighbours share a rounding error,
     brings them to ``40 / 70``; a smooth signal adds ``lag^6`` times its own
     share.  The thousandth of each piece's differences at either end is
-    left out (:func:`epslog.observers.kalman_noise.differencing_ratios` on
-    one array).
+    left out.  A channel's facts ask it of the channel's pieces, the Kalman
+    methods of the velocity whole (``least=0``:
+    :func:`epslog.observers.kalman_noise.differenced_angle`).
     """
     sums = np.zeros(3)
     counts = np.zeros(3)
@@ -173,7 +175,7 @@ def one_sample_ratios(pieces: Sequence[np.ndarray]) -> tuple[float, float]:
             d = d[(d >= lo) & (d <= hi)]
             sums[i] += float(np.sum((d - d.mean()) ** 2))
             counts[i] += d.size
-    if not (np.all(counts > MIN_DIFFERENCES / 2) and sums[0] > 0):
+    if not (np.all(counts > least) and sums[0] > 0):
         return math.inf, math.inf
     var = sums / counts
     return float(var[1] / var[0]), float(var[2] / var[0])

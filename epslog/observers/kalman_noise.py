@@ -185,37 +185,8 @@ def inconsistent_channels(windows) -> list[Inconsistency]:
     return [max(found, key=lambda f: f.factor)] if found else []
 
 
-#: Below this, the ratio of a channel's third differences over 2 (and 4) samples to those over 1 sample
-#: (in variance) marks the noise of a velocity differenced from a quantised angle over one sample: white
-#: noise keeps the ratio at 1, the difference of two rounded angles ``e_k - e_(k-1)`` brings it to 4/7.
-DIFFERENCED_RATIO = 0.75
 #: Relative deviation of a declared differencing window from the sample step up to which they are one.
 WINDOW_TOLERANCE = 0.1
-
-
-def differencing_ratios(values: np.ndarray) -> tuple[float, float]:
-    """The variance of the third differences of ``values`` over lags 2 and 4, each relative to that over lag 1.
-
-    For white noise both are 1 (the third difference of independent samples
-    is the same whatever the lag); for the noise of a velocity differenced
-    from a rounded angle over one sample, ``(e_k - e_(k-1)) / w``, whose
-    neighbours share a rounding error, they are ``40 / 70 = 4/7``.  A smooth
-    signal adds ``lag^6`` times its own share, so a channel whose noise is
-    small against its signal shows ratios above 1.  The thousandth of the
-    differences at either end (glitches) is left out.
-    """
-
-    def var(lag: int) -> float:
-        d = values[3 * lag :] - 3 * values[2 * lag : -lag] + 3 * values[lag : -2 * lag] - values[: -3 * lag]
-        lo, hi = np.quantile(d, [0.001, 0.999])
-        return float(np.var(d[(d >= lo) & (d <= hi)]))
-
-    if values.size < 64:
-        return math.inf, math.inf
-    v1 = var(1)
-    if not v1 > 0:
-        return math.inf, math.inf
-    return var(2) / v1, var(4) / v1
 
 
 def differenced_angle(values: np.ndarray, sensor: SensorParams, *, sample_step: float) -> tuple[float, float] | None:
@@ -225,8 +196,10 @@ def differenced_angle(values: np.ndarray, sensor: SensorParams, *, sample_step: 
     The channel's ``[sensors]`` table says so where it gives an
     ``angle_resolution`` (and a ``window`` of whole sample steps, or none:
     one); else the values do: quantised in steps ``q`` (so ``a = q w``), with the noise of a difference over
-    ``m`` samples (:func:`found_window`), or of one over one sample by both :func:`differencing_ratios` below
-    :data:`DIFFERENCED_RATIO`.
+    ``m`` samples (:func:`found_window`), or of one over one sample by both
+    :func:`~epslog.numerics.differencing.one_sample_ratios` below
+    :data:`~epslog.numerics.differencing.ONE_SAMPLE_RATIO` (on the values
+    whole, 64 or more of them).
     """
     if sensor.angle_resolution is not None:
         w = sensor.window if sensor.window is not None else sample_step
@@ -238,8 +211,10 @@ def differenced_angle(values: np.ndarray, sensor: SensorParams, *, sample_step: 
     found = found_window(values, sample_step=sample_step, step=q)
     if found is not None:
         return found
-    r2, r4 = differencing_ratios(values)
-    return (q * sample_step, float(sample_step)) if max(r2, r4) < DIFFERENCED_RATIO else None
+    from ..numerics.differencing import ONE_SAMPLE_RATIO, one_sample_ratios
+
+    one = max(one_sample_ratios([values], least=0)) < ONE_SAMPLE_RATIO
+    return (q * sample_step, float(sample_step)) if one else None
 
 
 def found_window(values: np.ndarray, *, sample_step: float, step: float | None = None) -> tuple[float, float] | None:
