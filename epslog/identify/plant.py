@@ -603,7 +603,9 @@ class _Fitter:
 def _differencing_lag(total: float, encoder: tuple[float, float] | None, step: float) -> bool:
     """Whether a wheel velocity lagging the other inputs by ``total`` [s] lags by its differencing alone: by half
     the window of ``encoder`` (:func:`_encoder`), within half a millisecond or half a sample ``step`` [s]."""
-    return encoder is not None and abs(total - 0.5 * encoder[1]) <= max(0.5e-3, 0.5 * step)
+    from ..references.sensors import lags_by_half_window
+
+    return encoder is not None and lags_by_half_window(total, encoder[1], step)
 
 
 def _as_differenced(p: Prepared, window: float) -> Prepared:

@@ -338,6 +338,12 @@ def _ms(seconds: float) -> str:
 # --- delays ------------------------------------------------------------------------------------
 
 
+def lags_by_half_window(total: float, window: float, step: float) -> bool:
+    """Whether a velocity lagging the other inputs by ``total`` [s] lags by its differencing over ``window`` [s]
+    alone (0: none): by half the window, within half a sample ``step`` [s] or 0.5 ms."""
+    return window > 0 and abs(total - 0.5 * window) <= max(0.5e-3, 0.5 * step)
+
+
 @dataclass(frozen=True, kw_only=True)
 class DelayEstimate:
     """What is left of one input's delay against the others, as a log's residuals tell it.
@@ -379,8 +385,7 @@ class DelayEstimate:
     def of_window(self) -> bool:
         """Whether the delay found is the half window of its differencing (within half a sample, at least
         0.5 ms)."""
-        return (self.delay is not None and self.window > 0
-                and abs(self.total - 0.5 * self.window) <= max(0.5e-3, 0.5 * self.step))  # fmt: skip
+        return self.delay is not None and lags_by_half_window(self.total, self.window, self.step)
 
     @property
     def total(self) -> float | None:
