@@ -37,6 +37,7 @@ from dataclasses import asdict, dataclass, replace
 import numpy as np
 
 from ..log import CANONICAL, UNITS, Log
+from ..numerics.differencing import ONE_SAMPLE_RATIO, angle_step, difference_window, nominal_step, one_sample_ratios
 from ..numerics.stats import median
 
 #: Consecutive samples in each piece of the sample measured.
@@ -243,8 +244,6 @@ def _facts(name: str, times: Sequence[np.ndarray], values: Sequence[np.ndarray],
     """The :class:`ChannelFacts` of one channel from its pieces (``clock``: its clock's facts, where known;
     ``nominal``: its nominal step [s], where the pieces' times are not given,
     :func:`~epslog.numerics.differencing.nominal_step`)."""
-    from ..numerics.differencing import nominal_step
-
     step, jitter = clock if clock is not None else clock_facts(times)
     if nominal is None and times:
         nominal = nominal_step(times)
@@ -272,8 +271,6 @@ def differencing_of(name: str, pieces: Sequence[np.ndarray], *, resolution: floa
     Kalman methods make of a velocity whose innovations ran out of bounds)."""
     if name not in DIFFERENCED or not resolution or not step:
         return None, None
-    from ..numerics.differencing import ONE_SAMPLE_RATIO, angle_step, difference_window, one_sample_ratios
-
     pieces = [np.asarray(p, dtype=np.float64) for p in pieces]
     m = difference_window(pieces)
     if m is None and max(one_sample_ratios(pieces)) < ONE_SAMPLE_RATIO:
@@ -315,8 +312,6 @@ def measure_channels(log: Log, names: Sequence[str] | None = None) -> dict[str, 
     names = input_channels(log.channels) if names is None else [c for c in names if c in log.channels]
     pieces = chunks_of(len(log))
     base = clock_facts([log.time[p] for p in pieces])
-    from ..numerics.differencing import nominal_step
-
     mean = nominal_step([log.time[p] for p in pieces])
     out = {}
     for name in names:
@@ -385,8 +380,6 @@ class ChunkSampler:
         units = _source_units(self.metadata)
         names = input_channels(chunks[0].channels) if names is None else names
         base = clock_facts([c.time for c in chunks])
-        from ..numerics.differencing import nominal_step
-
         mean = nominal_step([c.time for c in chunks])
         return {name: _facts(name, [], [c.channels[name] for c in chunks], samples=self.n, own=False,
                              source_unit=units.get(name), clock=base, nominal=mean)
